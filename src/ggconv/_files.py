@@ -1,0 +1,52 @@
+"""Small file helpers shared by the writers: atomic replacement of output files."""
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+from typing import IO, Iterator
+
+# mkstemp creates files readable by the owner only; outputs should get the usual permissions.
+# Reading the umask means setting it, so do it once, at import time.
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
+    """Open a temporary file beside ``path`` and rename it onto ``path`` on success.
+
+    A crash or an exception in the ``with`` body never leaves a half-written output behind (a
+    later run, or a user, would otherwise mistake it for a result): the temporary file is
+    removed and the exception propagates. The temporary lives in the same folder so that the
+    final ``os.replace`` is a rename on one file system, which is atomic. Missing parent
+    folders are created.
+
+    ``mode`` is ``"wb"`` (binary) or ``"w"`` (text, UTF-8, ``\\n`` line endings).
+    """
+    if mode not in ("wb", "w"):
+        raise ValueError(f"atomic_write mode must be 'wb' or 'w', got {mode!r}")
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        os.chmod(tmp_name, 0o666 & ~_UMASK)
+        if mode == "wb":
+            handle = os.fdopen(fd, "wb")
+        else:
+            handle = os.fdopen(fd, "w", encoding="utf-8", newline="\n")
+    except BaseException:
+        os.close(fd)
+        os.unlink(tmp_name)
+        raise
+    try:
+        with handle:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp_name, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp_name)
+        raise

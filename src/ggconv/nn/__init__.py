@@ -1,0 +1,8 @@
+"""Generalized graph convolution layers (Section 5) and the G-GNN (28)."""
+from . import functional
+from .eggc import EGGC
+from .ggnn import GGNN
+from .pggc import PGGC
+from .sggc import SGGC
+
+__all__ = ["SGGC", "PGGC", "EGGC", "GGNN", "functional"]

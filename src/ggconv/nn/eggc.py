@@ -1,0 +1,73 @@
+"""E-GGC, the enhancing generalized graph convolution (Propositions 5.5 and 5.6)."""
+from __future__ import annotations
+
+import torch
+
+from ..errors import GGConvError
+from ..operators import GraphOperator
+from . import functional as F
+from ._base import GGCLayer, xavier
+
+
+class EGGC(GGCLayer):
+    r"""Enhancing GGC layer: the p-Laplacian (13) flow of (51), ``1 < p <= 2``.
+
+    **Non-parametric** (Prop. 5.5, (48)-(51)): ``x^{l+1} = E-GGC(x^l; L) Θ``, K lagged-diffusivity
+    steps ``x <- D^-1 (M x + λ y)`` (49) with ``M_ij = w_ij^(p/2) ||x_i - x_j||^(p-2)`` and
+    ``d_i = sum_j M_ij + λ`` (50) — reading ``w_ij^(p/2)`` for the printed ``(1 - L_ij)^(p/2)``
+    (NOTES.md item 5). ``y`` is the layer input ``x^l`` (NOTES.md item 7).
+
+    **Parametric** (Prop. 5.6, (52)-(55)): per feature l,
+    ``x_il <- (sum_j M_ij x_jl θ2_l + λ y_il θ1_l) / (d_i θ2_l + λ θ1_l)`` with diagonal positive
+    ``θ1, θ2`` (``exp`` of free parameters): the non-parametric step with a per-feature
+    ``λ_l = λ θ1_l / θ2_l``. It descends the energy of NOTES.md item 7 (not (55) as printed).
+
+    Both descend the ε-smoothed energy (NOTES.md item 5)
+
+    .. math:: \tfrac{1}{p}\sum_{(i,j)}(\|(\nabla x)_{ij}\|^2 + \varepsilon^2)^{p/2}
+              + \sum_l \tfrac{\lambda_l}{2}\|x_l - y_l\|^2,
+
+    for which the iteration uses ``M_ij = w_ij (w_ij ||x_i - x_j||² + ε²)^((p-2)/2)``. ``ε`` is
+    ``eps`` (default 1e-3) times the mean edge length of the layer input in feature space,
+    fixed for the K iterations of one call.
+    """
+
+    max_step_factor = 1.0  # no step size: the iteration is a Jacobi/majorization step
+
+    def __init__(self, channels: int, out_channels: int | None = None, *, p: float = 1.5,
+                 parametric: bool = False, K: int = 3, lam: float = 1.0, eps: float = 1e-3):
+        super().__init__(K, None, parametric)
+        if not 1 < p <= 2:
+            raise GGConvError(f"E-GGC needs 1 < p <= 2, got p={p}")
+        if not lam > 0:
+            raise GGConvError(f"E-GGC needs lam > 0, got {lam}")
+        if not eps > 0:
+            raise GGConvError(f"eps must be positive, got {eps}")
+        self.p, self.lam, self.eps, self.channels = float(p), float(lam), float(eps), channels
+        if parametric:
+            if out_channels not in (None, channels):
+                raise GGConvError("parametric E-GGC keeps the feature width (out_channels = channels)")
+            self.log_theta1 = torch.nn.Parameter(torch.zeros(channels))
+            self.log_theta2 = torch.nn.Parameter(torch.zeros(channels))
+        else:
+            self.theta = xavier(channels, out_channels or channels)
+
+    def feature_lam(self) -> torch.Tensor | float:
+        """``λ`` (non-parametric) or the per-feature ``λ θ1_l / θ2_l`` (parametric)."""
+        if self.parametric:
+            return self.lam * (self.log_theta1 - self.log_theta2).exp()
+        return self.lam
+
+    def epsilon(self, x, operator: GraphOperator) -> torch.Tensor:
+        return F.eggc_epsilon(x, operator, self.eps)
+
+    def propagate(self, x, operator: GraphOperator, y=None):
+        out = F.eggc(x, operator, self.feature_lam(), self.p, self.K, y, self.epsilon(x, operator))
+        return out if self.parametric else out @ self.theta
+
+    def energy(self, x, operator: GraphOperator, y, epsilon) -> torch.Tensor:
+        """The ε-smoothed energy (51) / NOTES.md item 7 for data ``y`` and guard ``epsilon``."""
+        return F.eggc_energy(x, operator, self.feature_lam(), self.p, y, epsilon)
+
+    def extra_repr(self) -> str:
+        return f"p={self.p}, lam={self.lam}, eps={self.eps}, K={self.K}, parametric={self.parametric}"

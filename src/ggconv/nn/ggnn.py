@@ -1,0 +1,53 @@
+"""G-GNN (28): ENC -> GGC layers -> DEC, built for one fixed mesh or graph."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+from ..errors import GGConvError
+from ..operators import GraphOperator
+
+
+class GGNN(torch.nn.Module):
+    """``F(x^0) = DEC ∘ GGC_M ∘ ... ∘ GGC_1 ∘ ENC(x^0)`` (28), as in Section 7.
+
+    ENC is ``Linear(in, hidden)`` + ``LeakyReLU(0.01)`` with He-uniform initialization; the GGC
+    layers carry no activation (Section 4); DEC is ``Linear(hidden, out)`` with Xavier
+    initialization. Biases start at 0.
+
+    Args:
+        in_channels: d, the width of ``x^0`` (3 for vertex coordinates).
+        hidden_channels: n_f, the width the GGC layers work in.
+        out_channels: n_out.
+        layers: the GGC layers (any of SGGC / PGGC / EGGC, width n_f in and out).
+    """
+
+    def __init__(self, in_channels: int, hidden_channels: int, out_channels: int,
+                 layers: Sequence[torch.nn.Module] | torch.nn.Module):
+        super().__init__()
+        if isinstance(layers, torch.nn.Module):
+            layers = [layers]
+        for layer in layers:
+            width = getattr(layer, "channels", hidden_channels)
+            if width != hidden_channels:
+                raise GGConvError(f"a GGC layer of width {width} in a G-GNN of width {hidden_channels}")
+        self.encoder = torch.nn.Linear(in_channels, hidden_channels)
+        self.layers = torch.nn.ModuleList(layers)
+        self.decoder = torch.nn.Linear(hidden_channels, out_channels)
+        torch.nn.init.kaiming_uniform_(self.encoder.weight, a=0.01, nonlinearity="leaky_relu")
+        torch.nn.init.xavier_uniform_(self.decoder.weight)
+        torch.nn.init.zeros_(self.encoder.bias)
+        torch.nn.init.zeros_(self.decoder.bias)
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.nn.functional.leaky_relu(self.encoder(x), negative_slope=0.01)
+
+    def forward(self, x: torch.Tensor, operator, edge_weight: torch.Tensor | None = None) -> torch.Tensor:
+        """``operator``: a :class:`~ggconv.operators.GraphOperator` or PyG's ``edge_index``."""
+        h = self.encode(x)
+        if self.layers and not isinstance(operator, GraphOperator):
+            operator = self.layers[0].operator(h, operator, edge_weight)
+        for layer in self.layers:
+            h = layer(h, operator)
+        return self.decoder(h)

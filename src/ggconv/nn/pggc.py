@@ -1,0 +1,80 @@
+"""p-GGC, the sparsity-inducing generalized graph convolution (Propositions 5.3 and 5.4)."""
+from __future__ import annotations
+
+import torch
+
+from ..errors import GGConvError
+from ..operators import GraphOperator
+from . import functional as F
+from ._base import GGCLayer, spectral_norm_sq, xavier
+
+
+class PGGC(GGCLayer):
+    r"""Sparsity-inducing GGC layer, built on generalized soft thresholding (39)-(41).
+
+    **Non-parametric** (Prop. 5.3, (42)-(44)): ``x^{l+1} = p-GGC(x^l; L) Θ``, K proximal-gradient
+    steps ``x <- T_p^GST((I - 2αL) x; αλ)`` (43) on
+
+    .. math:: E(x) = \lambda\|x\|_p^p + \operatorname{tr}(x^T L x), \quad 0 < p \le 1. \quad (44)
+
+    **Parametric** (Prop. 5.4, (45)-(47)): K steps ``x <- T_p^GST(x - 2αLxθ2; αλ|w_l|^p)`` (46) on
+
+    .. math:: E_\Theta(x) = \lambda\|x W_1\|_p^p + \operatorname{tr}(W_2^T x^T L x W_2)  \quad (47)
+
+    with ``θ2 = W2 W2ᵀ`` and ``W1 = diag(w)``; ``w = exp(v)`` with a free ``v`` (``|w_l|^p`` is all the
+    energy sees, and it stays differentiable). Monotone descent needs ``α <= 1/(2||L||_2||θ2||_2)``
+    (NOTES.md item 10; the printed ``1/||L||_2`` is not enough for p < 1), which is the default,
+    recomputed on every call.
+
+    Args:
+        channels, out_channels, parametric, K, lam, alpha: as for :class:`~ggconv.nn.SGGC`.
+        p: the exponent of the sparsity term, in (0, 1].
+        gst_iters: fixed-point iterations inside GST (41).
+    """
+
+    max_step_factor = 1.0
+
+    def __init__(self, channels: int, out_channels: int | None = None, *, p: float = 0.5,
+                 parametric: bool = False, K: int = 4, lam: float = 0.01,
+                 alpha: float | None = None, gst_iters: int = 8):
+        super().__init__(K, alpha, parametric)
+        if not 0 < p <= 1:
+            raise GGConvError(f"p-GGC needs 0 < p <= 1, got p={p}")
+        if lam < 0:
+            raise GGConvError(f"lam must be >= 0, got {lam}")
+        self.p, self.lam, self.gst_iters, self.channels = float(p), float(lam), int(gst_iters), channels
+        if parametric:
+            if out_channels not in (None, channels):
+                raise GGConvError("parametric p-GGC keeps the feature width (out_channels = channels)")
+            self.log_w1 = torch.nn.Parameter(torch.zeros(channels))
+            self.w2 = xavier(channels, channels)
+        else:
+            self.theta = xavier(channels, out_channels or channels)
+
+    @property
+    def w1(self) -> torch.Tensor:
+        """The diagonal of ``W1`` (positive)."""
+        return self.log_w1.exp()
+
+    def lipschitz(self, operator: GraphOperator) -> torch.Tensor:
+        if self.parametric:
+            return 2.0 * operator.norm_bound * spectral_norm_sq(self.w2)
+        return torch.tensor(2.0 * operator.norm_bound, dtype=torch.float64)
+
+    def propagate(self, x, operator: GraphOperator, y=None):
+        if y is not None:
+            raise GGConvError("p-GGC (44)/(47) has no data term y")
+        alpha = self.step_size(operator)
+        if self.parametric:
+            return F.pggc_parametric(x, operator, self.w1, self.w2 @ self.w2.T, alpha, self.lam,
+                                     self.p, self.K, self.gst_iters)
+        return F.pggc(x, operator, float(alpha), self.lam, self.p, self.K, self.gst_iters) @ self.theta
+
+    def energy(self, x, operator: GraphOperator, y=None) -> torch.Tensor:
+        """The energy the K iterations descend: (44) or (47)."""
+        if self.parametric:
+            return F.pggc_parametric_energy(x, operator, self.w1, self.w2, self.lam, self.p)
+        return F.pggc_energy(x, operator, self.lam, self.p)
+
+    def extra_repr(self) -> str:
+        return f"p={self.p}, lam={self.lam}, " + super().extra_repr()

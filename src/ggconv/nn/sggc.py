@@ -1,0 +1,78 @@
+"""S-GGC, the smoothing generalized graph convolution (Propositions 5.1 and 5.2)."""
+from __future__ import annotations
+
+import torch
+
+from ..errors import GGConvError
+from ..operators import GraphOperator
+from . import functional as F
+from ._base import GGCLayer, spectral_norm_sq, xavier
+
+
+class SGGC(GGCLayer):
+    r"""Smoothing GGC layer.
+
+    **Non-parametric** (Prop. 5.1, (31)-(33)): ``x^{l+1} = S-GGC(x^l; L) Θ`` where S-GGC runs K
+    steps of ``x <- (I - 2αL - λα) x`` (32), gradient descent on
+
+    .. math:: E(x) = \tfrac{\lambda}{2}\|x\|_F^2 + \operatorname{tr}(x^T L x)   \quad (33)
+
+    with ``0 < α < 2/(λ + 2||L||_2)``; ``Θ`` (in x out) is learned. ``λ = 0, α = 1/2, K = 1`` gives
+    the GCN propagation ``A x Θ`` (Remark 2).
+
+    **Parametric** (Prop. 5.2, (36)-(38)): K steps of ``x <- x - α[λ(x - y)θ1 + 2 L x θ2]`` (37),
+    gradient descent on
+
+    .. math:: E_\Theta(x) = \tfrac{\lambda}{2}\|(x - y)W_1\|_F^2 + \operatorname{tr}(W_2^T x^T L x W_2)  \quad (38)
+
+    with learned ``θ_i = W_i W_iᵀ`` (n_f x n_f, positive semidefinite) and ``y = 0`` unless given
+    (Tasks A-D, NOTES.md item 7). The step is recomputed from ``||θ1||_2, ||θ2||_2`` on every call,
+    ``α = 1/(λ||θ1||_2 + 2||L||_2||θ2||_2)``, so the iteration stays convergent while θ trains.
+
+    Args:
+        channels: feature width n_f (input width).
+        out_channels: output width of Θ (non-parametric only; default ``channels``).
+        parametric: choose Prop. 5.2 instead of 5.1.
+        K: iterations per forward (the paper uses K < 10).
+        lam: λ of the fidelity / shrinkage term.
+        alpha: step size; ``None`` = 1/Lipschitz (the bound above with margin 2).
+    """
+
+    def __init__(self, channels: int, out_channels: int | None = None, *, parametric: bool = False,
+                 K: int = 4, lam: float = 1.0, alpha: float | None = None):
+        super().__init__(K, alpha, parametric)
+        if lam < 0:
+            raise GGConvError(f"lam must be >= 0, got {lam}")
+        self.lam = float(lam)
+        self.channels = channels
+        if parametric:
+            if out_channels not in (None, channels):
+                raise GGConvError("parametric S-GGC keeps the feature width (out_channels = channels)")
+            self.w1 = xavier(channels, channels)
+            self.w2 = xavier(channels, channels)
+        else:
+            self.theta = xavier(channels, out_channels or channels)
+
+    def thetas(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``θ1 = W1 W1ᵀ`` and ``θ2 = W2 W2ᵀ`` (parametric form)."""
+        return self.w1 @ self.w1.T, self.w2 @ self.w2.T
+
+    def lipschitz(self, operator: GraphOperator) -> torch.Tensor:
+        if self.parametric:
+            return self.lam * spectral_norm_sq(self.w1) + 2.0 * operator.norm_bound * spectral_norm_sq(self.w2)
+        return torch.tensor(self.lam + 2.0 * operator.norm_bound, dtype=torch.float64)
+
+    def propagate(self, x, operator: GraphOperator, y=None):
+        alpha = self.step_size(operator)
+        if self.parametric:
+            theta1, theta2 = self.thetas()
+            return F.sggc_parametric(x, operator, theta1, theta2, alpha, self.lam, self.K, y)
+        if y is not None:
+            raise GGConvError("non-parametric S-GGC (33) has no data term y")
+        return F.sggc(x, operator, float(alpha), self.lam, self.K) @ self.theta
+
+    def energy(self, x, operator: GraphOperator, y=None) -> torch.Tensor:
+        """The energy the K iterations descend: (33) or (38)."""
+        if self.parametric:
+            return F.sggc_parametric_energy(x, operator, self.w1, self.w2, self.lam, y)
+        return F.sggc_energy(x, operator, self.lam)

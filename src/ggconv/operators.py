@@ -1,0 +1,417 @@
+"""Graph operators on the computational mesh: weights, Laplacians, mass, torch operators, cache.
+
+The normalized Laplacian is ``L = I - D^-1/2 W D^-1/2`` ((7), (15)) with the *symmetric*
+normalization (NOTES.md item 1): it is symmetric positive semidefinite with spectrum in [0, 2]
+and ``D^1/2 1`` in its null space. Edge weights are non-negative by construction (NOTES.md item 2):
+
+* ``robust`` (default): intrinsic-Delaunay cotangent weights (Sharp & Crane 2020, the
+  ``robust-laplacian`` package); also the only choice for point clouds;
+* ``cotan``: the cotangent formula (6), negative weights clamped to 0 and counted;
+* ``uniform``: 1 on every edge of the polygon graph (quads keep their four edges, NOTES item 3).
+
+Operators are built once per mesh and cached on disk (``$GGCONV_CACHE_DIR`` or
+``~/.cache/ggconv``), keyed by a hash of the computational mesh and the options.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import torch
+
+from .errors import GGConvError
+
+WEIGHT_KINDS = ("robust", "cotan", "uniform")
+_CACHE_VERSION = "1"
+_DENSE_NORM_LIMIT = 1000  # below this many vertices ||L||_2 comes from a dense eigensolver
+
+
+# ----------------------------------------------------------------------------- weights
+def cotangent_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.csr_matrix, int]:
+    """Cotangent weights (6): ``w_ij = (cot a_ij + cot b_ij) / 2``, negatives clamped to 0.
+
+    Returns the symmetric weight matrix (zero diagonal) and the number of edges whose weight was
+    negative before clamping (NOTES.md item 2: such weights break ``D^-1/2``).
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64)
+    n = v.shape[0]
+    rows, cols, vals = [], [], []
+    for corner in range(3):
+        # The angle at `corner` is opposite the edge joining the two other corners.
+        i, j, k = t[:, corner], t[:, (corner + 1) % 3], t[:, (corner + 2) % 3]
+        e1, e2 = v[j] - v[i], v[k] - v[i]
+        cross = np.linalg.norm(np.cross(e1, e2), axis=1)
+        dot = np.einsum("ij,ij->i", e1, e2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cot = np.where(cross > 0, dot / cross, 0.0)
+        rows += [j, k]
+        cols += [k, j]
+        vals += [0.5 * cot, 0.5 * cot]
+    w = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(n, n)).tocsr()  # duplicates (the two triangles of an edge) summed
+    w.setdiag(0.0)
+    w.eliminate_zeros()
+    n_negative = int((w.data < 0).sum() // 2)
+    w.data = np.maximum(w.data, 0.0)
+    w.eliminate_zeros()
+    return w, n_negative
+
+
+def robust_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Intrinsic-Delaunay cotangent weights (non-negative) and the matching lumped mass.
+
+    With no triangles, robust-laplacian's point-cloud Laplacian (local tufted triangulations).
+    """
+    import robust_laplacian
+
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    if len(triangles) == 0:
+        stiffness, mass = robust_laplacian.point_cloud_laplacian(v)
+    else:
+        stiffness, mass = robust_laplacian.mesh_laplacian(v, np.ascontiguousarray(triangles, dtype=np.int64))
+    w = -sp.csr_matrix(stiffness)
+    w.setdiag(0.0)
+    w.eliminate_zeros()
+    # The intrinsic Delaunay weights are >= 0 up to round-off; clamp the round-off.
+    w.data = np.maximum(w.data, 0.0)
+    w.eliminate_zeros()
+    return w, np.asarray(sp.csr_matrix(mass).diagonal(), dtype=np.float64)
+
+
+def uniform_weights(edges: np.ndarray, n_vertices: int) -> sp.csr_matrix:
+    """Graph weights: 1 on each undirected edge of the polygon graph."""
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    ones = np.ones(2 * len(e))
+    w = sp.coo_matrix((ones, (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
+                      shape=(n_vertices, n_vertices)).tocsr()
+    w.data[:] = 1.0  # an edge listed twice is still one edge
+    return w
+
+
+def lumped_mass(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Barycentric lumped mass (16): a third of the area of each incident triangle.
+
+    Triangle areas come from the cross product, which equals Heron's formula in (16) and is
+    stable for needle triangles. The masses sum to the surface area.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64)
+    area = 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
+    return np.bincount(t.ravel(), weights=np.repeat(area / 3.0, 3), minlength=v.shape[0])
+
+
+# ----------------------------------------------------------------------------- Laplacians
+def normalized_adjacency(weights: sp.spmatrix) -> tuple[sp.csr_matrix, np.ndarray]:
+    """``A = D^-1/2 W D^-1/2`` (7) with the symmetric normalization (NOTES.md item 1).
+
+    Returns ``A`` and the degrees ``d_i = sum_j w_ij`` (5). Isolated vertices (``d_i = 0``) get an
+    empty row instead of a division by zero.
+    """
+    w = sp.csr_matrix(weights, dtype=np.float64)
+    degrees = np.asarray(w.sum(axis=1)).ravel()
+    inv_sqrt = np.zeros_like(degrees)
+    positive = degrees > 0
+    inv_sqrt[positive] = 1.0 / np.sqrt(degrees[positive])
+    scale = sp.diags(inv_sqrt)
+    a = (scale @ w @ scale).tocsr()
+    a = 0.5 * (a + a.T)  # exact symmetry despite round-off
+    a.sort_indices()
+    return a.tocsr(), degrees
+
+
+def normalized_laplacian(weights: sp.spmatrix) -> sp.csr_matrix:
+    """``L = I - D^-1/2 W D^-1/2`` (15): symmetric, positive semidefinite, spectrum in [0, 2]."""
+    a, _ = normalized_adjacency(weights)
+    lap = (sp.identity(a.shape[0], format="csr") - a).tocsr()
+    lap.sort_indices()
+    return lap
+
+
+def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
+    """An upper bound on ``||L||_2`` (NOTES.md item 10), at most 2 (the analytic bound).
+
+    Lanczos (or a dense solver for small graphs) gives the largest eigenvalue ``θ`` with its
+    residual ``r``; a symmetric matrix has an eigenvalue within ``||r||`` of ``θ``, so ``θ + ||r||``
+    (plus a relative margin for round-off) bounds it.
+    """
+    n = laplacian.shape[0]
+    if n == 0:
+        return 0.0
+    if n <= _DENSE_NORM_LIMIT:
+        theta = float(np.linalg.eigvalsh(laplacian.toarray())[-1])
+        residual = 0.0
+    else:
+        rng = np.random.default_rng(0)
+        vals, vecs = spla.eigsh(laplacian, k=1, which="LA", tol=1e-8, v0=rng.standard_normal(n))
+        theta = float(vals[0])
+        residual = float(np.linalg.norm(laplacian @ vecs[:, 0] - theta * vecs[:, 0]))
+    return float(min(2.0, theta + residual + 1e-6 * max(theta, 1.0)))
+
+
+def p_laplacian(x: torch.Tensor, operator: "GraphOperator", p: float, eps: float = 0.0) -> torch.Tensor:
+    """Mesh p-Laplacian (13) of node features ``x`` (n x c), as the appendix (A.14) defines it.
+
+    ``(Δ_p x)_i = sum_j w_ij^(p/2) (||x_i - x_j||^2 + eps^2)^((p-2)/2) (x_i - x_j)`` with the
+    normalized weights ``w_ij = A_ij``. (13) prints ``w^(p/2 - 1)``; the energies of Table 1 and
+    the appendix give ``w^(p/2)`` (NOTES.md item 6). The norm is over the feature vector of the
+    edge; ``eps`` guards ``p < 2`` where neighbours coincide. ``p = 2`` gives ``(diag(A 1) - A) x``,
+    which is ``L x`` only where the rows of ``A`` sum to 1 (the paper's (12) assumes they do; the
+    symmetric normalization of NOTES.md item 1 does not make them).
+    """
+    i, j = operator.edges
+    diff = x[i] - x[j]
+    factor = operator.edge_weight ** (p / 2) * (diff.pow(2).sum(1) + eps**2) ** ((p - 2) / 2)
+    flux = factor.unsqueeze(1) * diff
+    return torch.zeros_like(x).index_add_(0, i, flux).index_add_(0, j, -flux)
+
+
+# ----------------------------------------------------------------------------- torch operator
+class _SymmetricSparseMatmul(torch.autograd.Function):
+    """``y = S x`` for a symmetric sparse ``S``: the backward is one more product with ``S``.
+
+    (A plain CSR product under autograd was measured about 30x slower.) The backward calls the
+    same function, so double backward works too. ``S`` itself is not differentiated.
+    """
+
+    @staticmethod
+    def forward(ctx, matrix, x):
+        ctx.matrix = matrix
+        return matrix @ x
+
+    @staticmethod
+    def backward(ctx, grad):
+        return None, _SymmetricSparseMatmul.apply(ctx.matrix, grad)
+
+
+def symmetric_matmul(matrix: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """Differentiable product of a symmetric sparse (CSR) tensor with dense ``x`` (n or n x c)."""
+    if x.dim() == 1:
+        return _SymmetricSparseMatmul.apply(matrix, x.unsqueeze(1)).squeeze(1)
+    return _SymmetricSparseMatmul.apply(matrix, x)
+
+
+def _csr_tensor(matrix: sp.csr_matrix, dtype, device) -> torch.Tensor:
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
+        return torch.sparse_csr_tensor(
+            torch.from_numpy(matrix.indptr.astype(np.int64)),
+            torch.from_numpy(matrix.indices.astype(np.int64)),
+            torch.from_numpy(matrix.data).to(dtype),
+            size=matrix.shape, device=device, check_invariants=False)
+
+
+class GraphOperator:
+    """The normalized Laplacian of one graph as torch tensors, the argument every GGC layer takes.
+
+    Attributes: ``laplacian`` (sparse CSR ``L``), ``edges`` (2 x E, each undirected edge once,
+    ``i < j``), ``edge_weight`` (E, the normalized weights ``w_ij = A_ij``), ``num_nodes``,
+    ``norm_bound`` (an upper bound on ``||L||_2``).
+    """
+
+    def __init__(self, laplacian: sp.csr_matrix, norm_bound: float | None = None,
+                 dtype: torch.dtype = torch.float32, device: str | torch.device | None = None):
+        laplacian = sp.csr_matrix(laplacian, dtype=np.float64)
+        self.num_nodes = int(laplacian.shape[0])
+        self.norm_bound = float(laplacian_norm_bound(laplacian) if norm_bound is None else norm_bound)
+        self._scipy = laplacian
+        upper = sp.triu(laplacian, k=1).tocoo()
+        self.laplacian = _csr_tensor(laplacian, dtype, device)
+        self.edges = torch.from_numpy(np.vstack([upper.row, upper.col]).astype(np.int64)).to(device)
+        self.edge_weight = torch.from_numpy(-upper.data).to(dtype=dtype, device=device)
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.edge_weight.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self.edge_weight.device
+
+    def to(self, device=None, dtype=None) -> "GraphOperator":
+        """A copy on another device and/or with another floating dtype."""
+        return GraphOperator(self._scipy, self.norm_bound, dtype=dtype or self.dtype,
+                             device=device if device is not None else self.device)
+
+    def matmul(self, x: torch.Tensor) -> torch.Tensor:
+        """``L @ x`` with the one-product backward (``L`` is symmetric)."""
+        return symmetric_matmul(self.laplacian, x)
+
+    __matmul__ = matmul
+
+    def scipy(self) -> sp.csr_matrix:
+        """``L`` as a float64 scipy CSR matrix (for metrics and eigensolvers)."""
+        return self._scipy
+
+    @classmethod
+    def from_edge_index(cls, edge_index: torch.Tensor, edge_weight: torch.Tensor | None = None,
+                        num_nodes: int | None = None, **kwargs) -> "GraphOperator":
+        """Build from PyTorch Geometric's ``(edge_index, edge_weight)`` for any graph.
+
+        The graph is taken as undirected (``W = max(W, W^T)``, self-loops dropped) and normalized
+        as in (7), (15). Edge weights must be non-negative; they are not differentiated.
+        """
+        ei = edge_index.detach().cpu().numpy().astype(np.int64)
+        if ei.ndim != 2 or ei.shape[0] != 2:
+            raise GGConvError(f"edge_index must have shape (2, E), got {tuple(ei.shape)}")
+        n = int(num_nodes if num_nodes is not None else (ei.max() + 1 if ei.size else 0))
+        if ei.size and (ei.min() < 0 or ei.max() >= n):
+            raise GGConvError(f"edge_index refers to nodes outside 0..{n - 1}")
+        w = (np.ones(ei.shape[1]) if edge_weight is None
+             else edge_weight.detach().cpu().numpy().astype(np.float64).ravel())
+        if w.shape[0] != ei.shape[1]:
+            raise GGConvError(f"edge_weight has {w.shape[0]} entries for {ei.shape[1]} edges")
+        if not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise GGConvError("edge weights must be finite and non-negative")
+        mat = sp.coo_matrix((w, (ei[0], ei[1])), shape=(n, n)).tocsr()
+        mat = mat.maximum(mat.T).tocsr()
+        mat.setdiag(0.0)
+        mat.eliminate_zeros()
+        device = kwargs.pop("device", edge_index.device)
+        return cls(normalized_laplacian(mat), device=device, **kwargs)
+
+
+def as_operator(operator_or_edge_index, edge_weight=None, num_nodes: int | None = None,
+                cache: dict | None = None, like: torch.Tensor | None = None) -> GraphOperator:
+    """Accept a :class:`GraphOperator` or PyG's ``(edge_index, edge_weight)``.
+
+    ``cache`` (a layer's dict) keeps the operator built from an ``edge_index`` so a layer called
+    every epoch on the same graph builds it once. ``like`` sets dtype and device.
+    """
+    if isinstance(operator_or_edge_index, GraphOperator):
+        op = operator_or_edge_index
+    elif isinstance(operator_or_edge_index, Operators):
+        op = operator_or_edge_index.torch()
+    elif torch.is_tensor(operator_or_edge_index):
+        ei = operator_or_edge_index
+        key = (ei.data_ptr(), tuple(ei.shape), None if edge_weight is None else edge_weight.data_ptr(),
+               num_nodes)
+        op = cache.get(key) if cache is not None else None
+        if op is None:
+            op = GraphOperator.from_edge_index(ei, edge_weight, num_nodes)
+            if cache is not None:
+                cache.clear()
+                cache[key] = op
+    else:
+        raise TypeError("expected a GraphOperator or an edge_index tensor, got "
+                        f"{type(operator_or_edge_index).__name__}")
+    if like is not None and (op.dtype != like.dtype or op.device != like.device):
+        op = op.to(device=like.device, dtype=like.dtype)
+        if cache is not None and torch.is_tensor(operator_or_edge_index):
+            cache[next(iter(cache))] = op
+    return op
+
+
+# ----------------------------------------------------------------------------- per-mesh bundle
+@dataclass
+class Operators:
+    """Everything built once per mesh: weights ``W``, degrees, ``L`` (15), mass ``B`` (16)."""
+
+    weights_kind: str
+    weights: sp.csr_matrix
+    degrees: np.ndarray
+    laplacian: sp.csr_matrix
+    mass: np.ndarray
+    norm_bound: float
+    n_negative_weights: int
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.laplacian.shape[0])
+
+    def torch(self, device=None, dtype: torch.dtype = torch.float32) -> GraphOperator:
+        """The torch operator for the layers (float32 for training by default)."""
+        return GraphOperator(self.laplacian, self.norm_bound, dtype=dtype, device=device)
+
+    def mass_matrix(self) -> sp.csr_matrix:
+        """``B`` as a sparse diagonal matrix, for the ``B^-1 L`` variant (Remark 1)."""
+        return sp.diags(self.mass).tocsr()
+
+    def weight_stats(self) -> dict:
+        """Summary of the edge weights, as ``ggconv info`` prints it."""
+        data = sp.triu(self.weights, k=1).data
+        stats = {"kind": self.weights_kind, "n_negative_clamped": self.n_negative_weights,
+                 "n_zero_degree": int((self.degrees <= 0).sum())}
+        if data.size:
+            stats.update(min=float(data.min()), max=float(data.max()), mean=float(data.mean()))
+        return stats
+
+
+def _cache_dir(cache_dir) -> Path:
+    if cache_dir is not None:
+        return Path(cache_dir)
+    env = os.environ.get("GGCONV_CACHE_DIR")
+    return Path(env) if env else Path.home() / ".cache" / "ggconv"
+
+
+def _cache_key(mesh, weights: str) -> str:
+    h = hashlib.sha256()
+    h.update(f"ggconv-operators-{_CACHE_VERSION}-{weights}".encode())
+    for arr in (mesh.vertices, mesh.triangles, mesh.edges):
+        a = np.ascontiguousarray(arr)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:32]
+
+
+def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir=None) -> Operators:
+    """Build (or load from the disk cache) the operators of a :class:`~ggconv.mesh.Mesh`.
+
+    The cache key hashes the computational vertices, triangles, polygon edges and the options, so
+    an edited mesh never reuses a stale operator. ``cache=False`` neither reads nor writes it.
+    """
+    if weights not in WEIGHT_KINDS:
+        raise GGConvError(f"unknown weights {weights!r}; choose one of {', '.join(WEIGHT_KINDS)}")
+    if mesh.is_point_cloud and weights != "robust":
+        raise GGConvError(f"{weights!r} weights need faces; a point cloud supports only 'robust'")
+    path = _cache_dir(cache_dir) / f"operators-{_cache_key(mesh, weights)}.npz" if cache else None
+    if path is not None and path.exists():
+        try:
+            return _load_operators(path, weights)
+        except Exception:  # a damaged cache file is rebuilt, never trusted
+            pass
+    n_negative = 0
+    if weights == "robust":
+        w, mass = robust_weights(mesh.vertices, mesh.triangles)
+        if not mesh.is_point_cloud:
+            mass = lumped_mass(mesh.vertices, mesh.triangles)
+    elif weights == "cotan":
+        w, n_negative = cotangent_weights(mesh.vertices, mesh.triangles)
+        mass = lumped_mass(mesh.vertices, mesh.triangles)
+    else:
+        w = uniform_weights(mesh.edges, mesh.n_vertices)
+        mass = lumped_mass(mesh.vertices, mesh.triangles)
+    w = sp.csr_matrix(w)
+    w = 0.5 * (w + w.T)
+    lap = normalized_laplacian(w)
+    ops = Operators(weights, w.tocsr(), np.asarray(w.sum(axis=1)).ravel(), lap, mass,
+                    laplacian_norm_bound(lap), n_negative)
+    if path is not None:
+        _save_operators(path, ops)
+    return ops
+
+
+def _save_operators(path: Path, ops: Operators) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+        w = ops.weights.tocsr()
+        np.savez(tmp, indptr=w.indptr, indices=w.indices, data=w.data, shape=np.array(w.shape),
+                 mass=ops.mass, norm_bound=ops.norm_bound, n_negative=ops.n_negative_weights)
+        os.replace(tmp, path)
+    except OSError:
+        pass  # an unwritable cache only costs a rebuild next time
+
+
+def _load_operators(path: Path, weights: str) -> Operators:
+    with np.load(path) as z:
+        w = sp.csr_matrix((z["data"], z["indices"], z["indptr"]), shape=tuple(z["shape"]))
+        lap = normalized_laplacian(w)
+        return Operators(weights, w, np.asarray(w.sum(axis=1)).ravel(), lap, z["mass"],
+                         float(z["norm_bound"]), int(z["n_negative"]))

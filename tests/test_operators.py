@@ -1,0 +1,182 @@
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+import torch
+
+from ggconv.errors import GGConvError
+from ggconv.mesh import load_mesh, mesh_from_arrays
+from ggconv.operators import (WEIGHT_KINDS, GraphOperator, build_operators, cotangent_weights,
+                              laplacian_norm_bound, normalized_laplacian, p_laplacian,
+                              symmetric_matmul)
+
+from helpers import sphere_mesh
+
+
+@pytest.mark.parametrize("weights", WEIGHT_KINDS)
+def test_laplacian_is_symmetric_psd_with_spectrum_in_0_2(weights):
+    mesh = sphere_mesh(2, jitter=0.1)
+    ops = build_operators(mesh, weights, cache=False)
+    lap = ops.laplacian.toarray()
+    assert np.abs(lap - lap.T).max() < 1e-14
+    ev = np.linalg.eigvalsh(lap)
+    assert ev.min() > -1e-12 and ev.max() < 2 + 1e-12
+    assert np.abs(lap @ np.sqrt(ops.degrees)).max() < 1e-12  # D^1/2 1 spans the null space
+    assert ev.max() <= ops.norm_bound <= 2.0
+    assert ops.norm_bound - ev.max() < 1e-3
+
+
+def test_norm_bound_by_lanczos_on_a_larger_mesh():
+    mesh = sphere_mesh(4, jitter=0.05)  # 2,562 vertices: the Lanczos path
+    lap = build_operators(mesh, cache=False).laplacian
+    bound = laplacian_norm_bound(lap)
+    top = np.linalg.eigvalsh(lap.toarray())[-1]
+    assert top <= bound < top + 1e-3
+
+
+@pytest.mark.parametrize("weights", ["robust", "cotan"])
+def test_mass_sums_to_surface_area(weights):
+    mesh = sphere_mesh(2, jitter=0.1)
+    ops = build_operators(mesh, weights, cache=False)
+    tri = mesh.vertices[mesh.triangles]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    assert ops.mass.sum() == pytest.approx(area, rel=1e-12)
+    assert np.all(ops.mass > 0)
+
+
+def test_robust_weights_are_non_negative_where_cotan_is_negative():
+    # A flat kite whose shared edge (0, 1) faces two angles of about 168.6 degrees.
+    v = np.array([[-1.0, 0, 0], [1.0, 0, 0], [0, 0.1, 0], [0, -0.1, 0]])
+    f = np.array([[0, 1, 2], [1, 0, 3]])
+    w, n_negative = cotangent_weights(v, f)
+    assert n_negative == 1
+    assert w[0, 1] == 0.0  # clamped
+    # Edge (0, 2) lies in one triangle, opposite the angle at vertex 1:
+    # cot = <(-2, 0), (-1, 0.1)> / |(-2, 0) x (-1, 0.1)| = 2 / 0.2 = 10, so w = 10 / 2.
+    assert w[0, 2] == pytest.approx(5.0, rel=1e-12)
+    assert w[1, 2] == pytest.approx(5.0, rel=1e-12)
+    mesh = mesh_from_arrays(v, f, normalize=False)
+    robust = build_operators(mesh, "robust", cache=False)
+    assert robust.weights.data.min() >= 0
+    assert build_operators(mesh, "cotan", cache=False).n_negative_weights == 1
+
+
+def test_cotangent_weights_of_a_right_triangle():
+    v = np.array([[0.0, 0, 0], [1.0, 0, 0], [0, 1.0, 0]])
+    w, n_negative = cotangent_weights(v, np.array([[0, 1, 2]]))
+    # The right angle at vertex 0 faces edge (1, 2): cot 90° = 0; the 45° angles give 1/2.
+    assert n_negative == 0
+    assert w[1, 2] == pytest.approx(0.0, abs=1e-15)
+    assert w[0, 1] == pytest.approx(0.5) and w[0, 2] == pytest.approx(0.5)
+
+
+def test_isolated_vertices_and_components_give_finite_operators():
+    # Two separate edges and one isolated node.
+    edge_index = torch.tensor([[0, 1, 2, 3], [1, 0, 3, 2]])
+    op = GraphOperator.from_edge_index(edge_index, num_nodes=5, dtype=torch.float64)
+    lap = op.scipy().toarray()
+    assert np.all(np.isfinite(lap))
+    assert lap[4, 4] == 1.0 and np.count_nonzero(lap[4]) == 1
+    ev = np.linalg.eigvalsh(lap)
+    assert np.sum(ev < 1e-12) == 2  # one zero eigenvalue per component with edges
+    x = torch.randn(5, 3, dtype=torch.float64)
+    assert torch.isfinite(op.matmul(x)).all()
+    assert torch.isfinite(p_laplacian(x, op, 1.5, eps=1e-6)).all()
+
+
+def test_from_edge_index_matches_mesh_operator():
+    mesh = sphere_mesh(1, jitter=0.1)
+    ops = build_operators(mesh, cache=False)
+    coo = ops.weights.tocoo()
+    edge_index = torch.from_numpy(np.vstack([coo.row, coo.col]))
+    op = GraphOperator.from_edge_index(edge_index, torch.from_numpy(coo.data), dtype=torch.float64)
+    assert abs(op.scipy() - ops.laplacian).max() < 1e-14
+
+
+def test_from_edge_index_rejects_bad_input():
+    with pytest.raises(GGConvError):
+        GraphOperator.from_edge_index(torch.tensor([[0, 5]]).T, num_nodes=3)
+    with pytest.raises(GGConvError):
+        GraphOperator.from_edge_index(torch.tensor([[0, 1], [1, 0]]), torch.tensor([1.0, -1.0]))
+
+
+def test_sparse_product_and_its_backward_are_products_with_L():
+    mesh = sphere_mesh(2, jitter=0.1)
+    ops = build_operators(mesh, cache=False)
+    op = ops.torch(dtype=torch.float64)
+    x = torch.randn(mesh.n_vertices, 4, dtype=torch.float64, requires_grad=True)
+    y = op.matmul(x)
+    np.testing.assert_allclose(y.detach().numpy(), ops.laplacian @ x.detach().numpy(), atol=1e-13)
+    g = torch.randn_like(y)
+    (grad,) = torch.autograd.grad(y, x, g)
+    np.testing.assert_allclose(grad.numpy(), ops.laplacian @ g.numpy(), atol=1e-13)
+    v = torch.randn(mesh.n_vertices, dtype=torch.float64)
+    np.testing.assert_allclose(symmetric_matmul(op.laplacian, v).numpy(), ops.laplacian @ v.numpy(), atol=1e-13)
+
+
+def test_p_laplacian_at_p_2_is_the_laplacian_of_A():
+    op = build_operators(sphere_mesh(2, jitter=0.1), cache=False).torch(dtype=torch.float64)
+    x = torch.randn(op.num_nodes, 3, dtype=torch.float64)
+    # (11) with w = A_ij: sum_j w_ij (x_i - x_j) = (diag(A 1) - A) x. It is L x = (I - A) x only
+    # where the rows of A sum to 1, which the symmetric normalization does not promise.
+    a = np.eye(op.num_nodes) - op.scipy().toarray()
+    expected = (np.diag(a.sum(1)) - a) @ x.numpy()
+    np.testing.assert_allclose(p_laplacian(x, op, 2.0).numpy(), expected, atol=1e-12)
+
+
+def test_p_laplacian_is_the_gradient_of_the_tv_p_energy():
+    op = build_operators(sphere_mesh(1, jitter=0.1), cache=False).torch(dtype=torch.float64)
+    x = torch.randn(op.num_nodes, 3, dtype=torch.float64, requires_grad=True)
+    p, eps = 1.4, 1e-3
+    i, j = op.edges
+    # (1/p) sum_edges w^(p/2) (||x_i - x_j||^2 + eps^2)^(p/2): its gradient is the p-Laplacian.
+    energy = (op.edge_weight ** (p / 2) * ((x[i] - x[j]).pow(2).sum(1) + eps**2) ** (p / 2)).sum() / p
+    (grad,) = torch.autograd.grad(energy, x)
+    torch.testing.assert_close(p_laplacian(x.detach(), op, p, eps), grad)
+
+
+def test_operator_cache_round_trip(tmp_path):
+    mesh = sphere_mesh(2, jitter=0.1)
+    first = build_operators(mesh, "cotan", cache_dir=tmp_path)
+    files = list(tmp_path.glob("operators-*.npz"))
+    assert len(files) == 1
+    again = build_operators(mesh, "cotan", cache_dir=tmp_path)
+    assert abs(again.laplacian - first.laplacian).max() == 0
+    assert again.norm_bound == first.norm_bound
+    build_operators(mesh, "uniform", cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("operators-*.npz"))) == 2
+    files[0].write_bytes(b"damaged")  # a damaged cache entry is rebuilt
+    assert abs(build_operators(mesh, "cotan", cache_dir=tmp_path).laplacian - first.laplacian).max() == 0
+
+
+def test_unknown_weights_and_point_cloud_options():
+    mesh = sphere_mesh(1)
+    with pytest.raises(GGConvError, match="unknown weights"):
+        build_operators(mesh, "harmonic", cache=False)
+    cloud = mesh_from_arrays(np.random.default_rng(0).standard_normal((200, 3)), None)
+    ops = build_operators(cloud, "robust", cache=False)
+    ev = np.linalg.eigvalsh(ops.laplacian.toarray())
+    assert np.all(np.isfinite(ev)) and ev.min() > -1e-10 and ev.max() < 2 + 1e-10
+    with pytest.raises(GGConvError, match="point cloud"):
+        build_operators(cloud, "cotan", cache=False)
+
+
+def _n_components(matrix) -> int:
+    return csgraph.connected_components(sp.csr_matrix(matrix), directed=False)[0]
+
+
+def test_quad_mesh_uniform_graph_keeps_quad_edges(shared_meshes):
+    mesh = load_mesh(shared_meshes / "common" / "horse_quad.obj")
+    ops = build_operators(mesh, "uniform", cache=False)
+    assert sp.triu(ops.weights, k=1).nnz == 4796  # V - E + F = 2400 - 4796 + 2398 = 2
+    robust = build_operators(mesh, "robust", cache=False)
+    assert sp.triu(robust.weights, k=1).nnz > 4796  # the triangulation adds the diagonals
+
+
+def test_spot_welds_to_one_connected_operator(shared_meshes):
+    mesh = load_mesh(shared_meshes / "spot" / "spot_triangulated.obj")
+    assert mesh.n_vertices == 2930
+    ops = build_operators(mesh, cache=False)
+    assert ops.n_vertices == 2930
+    assert _n_components(ops.weights) == 1
+    assert np.all(np.isfinite(ops.laplacian.data))
