@@ -91,11 +91,12 @@ def _pyg_layers(op, channels, K, torch_geometric):
 
 
 def _time(fn, x, repeats):
-    """Median seconds of forward + backward (sum of squares of the output)."""
+    """Median seconds of forward + backward (an upstream gradient fixed in advance)."""
+    upstream = torch.randn_like(x)
+
     def once():
-        if x.grad is not None:
-            x.grad = None
-        fn(x).pow(2).sum().backward()
+        x.grad = None
+        fn(x).backward(upstream)
 
     for _ in range(3):
         once()
@@ -125,7 +126,7 @@ def run(mesh_path: Path, channels: int, K: int, repeats: int) -> list[tuple[str,
                       PGGC(channels, p=0.5, lam=0.05, K=K), EGGC(channels, p=1.5, K=K))
     theta1, theta2 = (t.detach() for t in sp_.thetas())
     alpha_s = float(s.step_size(op))
-    alpha_sp = float(sp_.step_size(op))
+    alpha_sp = float(sp_.step_size(op).detach())
     alpha_p = float(pg.step_size(op))
     eps = float(eg.epsilon(x.detach(), op))
     cases = [
@@ -151,7 +152,7 @@ def _table(rows, args, n_vertices) -> str:
             f"torch {torch.__version__} ({torch.get_num_threads()} threads)  \n"
             f"Date: {datetime.date.today().isoformat()}  \n"
             f"Mesh: {args.mesh.name} ({n_vertices} vertices), {args.channels} channels, K = {args.K}, "
-            f"float32, median of {args.repeats} forward+backward passes\n\n"
+            f"float32, median of {args.repeats} forward+backward passes (backward from a fixed upstream gradient)\n\n"
             "| computation | ggconv (ms) | PyG MessagePassing (ms) | speed-up |\n|---|---|---|---|\n")
     body = "".join(f"| {name} | {ours * 1e3:.2f} | {theirs * 1e3:.2f} | {theirs / ours:.1f}x |\n"
                    for name, ours, theirs in rows)

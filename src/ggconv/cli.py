@@ -20,9 +20,10 @@ class _Parser(argparse.ArgumentParser):
 
 def _info(args) -> int:
     from .mesh import load_mesh, mesh_report
-    from .operators import build_operators
 
     mesh = load_mesh(args.mesh)
+    from .operators import build_operators  # torch loads only once the mesh is known to be good
+
     report = mesh_report(mesh)
     ops = build_operators(mesh, args.weights, cache=not args.no_cache)
     report["weights"] = ops.weight_stats()

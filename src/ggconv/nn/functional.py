@@ -49,24 +49,72 @@ def gst(z: torch.Tensor, beta, p: float, iters: int = 8) -> torch.Tensor:
         return torch.sign(z) * torch.relu(magnitude - beta)
     beta = beta.clamp_min(_TINY_BETA)
     tau = gst_threshold(beta, p)
-    support = magnitude > tau
-    base = torch.where(support, magnitude, tau.expand_as(magnitude))
+    # Off the support the base is τ > 0, so s^(p-1) stays finite; the support indicator is
+    # sign(relu(|z| - τ)) rather than a boolean mask (boolean ops are ~20x slower on CPU here).
+    base = torch.maximum(magnitude, tau)
     s = base
     for _ in range(iters):
         s = base - beta * p * s.pow(p - 1.0)
-    return torch.where(support, torch.sign(z) * s, torch.zeros_like(z))
+    return torch.sign(z) * torch.sign(torch.relu(magnitude - tau)) * s
 
 
 # ----------------------------------------------------------------------------- S-GGC
+class _SGGCChain(torch.autograd.Function):
+    """K steps of ``x <- x A - L (x B) + C``, with a hand-written backward.
+
+    Both S-GGC forms are this recursion: (32) with scalars ``A = 1 - αλ``, ``B = 2α``, ``C = 0``
+    (one fused sparse ``addmm`` per step); (37) with ``A = I - αλθ1``, ``B = 2αθ2``, ``C = αλ y θ1``.
+    Running the K steps as one function costs one sparse product per step forward and one per
+    step backward (``L`` is symmetric), without autograd's per-operation overhead and buffers.
+    ``A``/``B`` are Python floats (then not differentiated, and ``C`` is None) or n_f x n_f tensors.
+    """
+
+    @staticmethod
+    def forward(ctx, laplacian, x, a, b, c, K):
+        ctx.laplacian, ctx.K, ctx.scalar, ctx.has_c = laplacian, K, not torch.is_tensor(a), c is not None
+        if ctx.scalar:
+            ctx.coefficients = (a, b)
+            for _ in range(K):
+                x = torch.addmm(x, laplacian, x, beta=a, alpha=-b)
+            return x
+        iterates = []
+        for _ in range(K):
+            iterates.append(x)
+            x = torch.addmm(x @ a, laplacian, x @ b, alpha=-1.0)
+            if c is not None:
+                x = x + c
+        ctx.save_for_backward(a, b, *iterates)
+        return x
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad):
+        lap = ctx.laplacian
+        if ctx.scalar:
+            a, b = ctx.coefficients
+            for _ in range(ctx.K):
+                grad = torch.addmm(grad, lap, grad, beta=a, alpha=-b)
+            return None, grad, None, None, None, None
+        a, b, *iterates = ctx.saved_tensors
+        grad_a, grad_b = torch.zeros_like(a), torch.zeros_like(b)
+        grad_c = torch.zeros_like(grad) if ctx.has_c else None
+        for x in reversed(iterates):
+            if grad_c is not None:
+                grad_c += grad
+            lap_grad = lap @ grad
+            grad_a += x.T @ grad
+            grad_b -= x.T @ lap_grad
+            grad = torch.addmm(grad @ a.T, lap_grad, b.T, alpha=-1.0)
+        return None, grad, grad_a, grad_b, grad_c, None
+
+
 def sggc(x: torch.Tensor, operator: GraphOperator, alpha: float, lam: float, K: int) -> torch.Tensor:
     """Non-parametric S-GGC iterations (32): ``x <- (I - 2αL - λα) x``, K times.
 
     Gradient descent on ``E(x) = λ/2 ||x||² + tr(xᵀ L x)`` (33); converges for
     ``0 < α < 2 / (λ + 2||L||_2)``. With ``λ = 0``, ``α = 1/2``, one iteration is ``A x`` (Remark 2).
     """
-    for _ in range(K):
-        x = x - alpha * (2.0 * operator.matmul(x) + lam * x)
-    return x
+    return _SGGCChain.apply(operator.laplacian, x, 1.0 - alpha * lam, 2.0 * alpha, None, K)
 
 
 def sggc_energy(x: torch.Tensor, operator: GraphOperator, lam: float) -> torch.Tensor:
@@ -83,10 +131,11 @@ def sggc_parametric(x: torch.Tensor, operator: GraphOperator, theta1: torch.Tens
     converges for ``0 < α < 2 / (λ||θ1||_2 + 2||L||_2 ||θ2||_2)``. ``y = 0`` when omitted
     (Tasks A-D "neglect y", NOTES.md item 7).
     """
-    for _ in range(K):
-        residual = x if y is None else x - y
-        x = x - alpha * (lam * residual @ theta1 + 2.0 * operator.matmul(x @ theta2))
-    return x
+    eye = torch.eye(theta1.shape[0], dtype=x.dtype, device=x.device)
+    a = eye - alpha * lam * theta1
+    b = 2.0 * alpha * theta2
+    c = None if y is None else alpha * lam * (y @ theta1)
+    return _SGGCChain.apply(operator.laplacian, x, a, b, c, K)
 
 
 def sggc_parametric_energy(x, operator: GraphOperator, w1: torch.Tensor, w2: torch.Tensor,
@@ -154,16 +203,66 @@ def eggc_epsilon(x: torch.Tensor, operator: GraphOperator, eps: float) -> torch.
     i, j = operator.edges
     if i.numel() == 0:
         return x.new_tensor(1e-12)
-    lengths = ((x[i] - x[j]).pow(2).sum(1) + 1e-30).sqrt()
+    lengths = ((x.index_select(0, i) - x.index_select(0, j)).pow(2).sum(1) + 1e-30).sqrt()
     return eps * lengths.mean() + 1e-12
 
 
-def _eggc_weights(x, operator: GraphOperator, p: float, epsilon) -> torch.Tensor:
-    # M_ij = w_ij (w_ij ||x_i - x_j||² + ε²)^((p-2)/2): the IRLS weight of the ε-smoothed
-    # energy; at ε = 0 it is (50) with w_ij^(p/2) for (1 - L_ij)^(p/2) (NOTES.md item 5).
-    i, j = operator.edges
-    w = operator.edge_weight
-    return w * (w * (x[i] - x[j]).pow(2).sum(1) + epsilon**2) ** ((p - 2.0) / 2.0)
+class _EGGCStep(torch.autograd.Function):
+    """One E-GGC iteration ``x' = (M x + λ y) / (M 1 + λ)`` with a hand-written backward.
+
+    ``M_ij = w_ij s_ij^q`` with ``s_ij = w_ij ||x_i - x_j||² + ε²`` and ``q = (p - 2)/2``. ``M x``
+    and the row sums ``M 1`` come from one sparse product with ``[x | 1]``; the backward needs two
+    more (``M`` is symmetric, and the derivative through ``s`` is a weighted Laplacian product).
+    Plain autograd over gathers and ``index_add`` measured about 10x slower. ``lam`` is a float
+    or a per-feature row; ``eps_sq`` a 0-dim tensor.
+    """
+
+    @staticmethod
+    def forward(ctx, operator, x, y, lam, eps_sq, p):
+        i, j = operator.edges
+        w = operator.edge_weight
+        diff = x.index_select(0, i) - x.index_select(0, j)
+        s = w * diff.pow(2).sum(1) + eps_sq
+        m = w * s.pow((p - 2.0) / 2.0)
+        ones = x.new_ones(x.shape[0], 1)
+        out = operator.edge_matrix(m) @ torch.cat([x, ones], 1)
+        mx, degree = out[:, :-1], out[:, -1:]
+        den = degree + lam
+        x_new = (mx + lam * y) / den
+        ctx.operator, ctx.p = operator, p
+        ctx.save_for_backward(x, y, lam if torch.is_tensor(lam) else None, diff, s, m, den, x_new)
+        ctx.lam = lam
+        return x_new
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad):
+        x, y, lam_t, diff, s, m, den, x_new = ctx.saved_tensors
+        operator, p = ctx.operator, ctx.p
+        lam = lam_t if lam_t is not None else ctx.lam
+        i, j = operator.edges
+        w = operator.edge_weight
+        g_num = grad / den
+        g_den = -(g_num * x_new)  # per feature; the degree gets the sum over features
+        # through M x (M symmetric) and through the row sums of M, per edge value m_e:
+        grad_x = operator.edge_matrix(m) @ g_num
+        g_m = ((g_num.index_select(0, i) * x.index_select(0, j)).sum(1)
+               + (g_num.index_select(0, j) * x.index_select(0, i)).sum(1))
+        g_degree = g_den.sum(1)
+        g_m = g_m + g_degree.index_select(0, i) + g_degree.index_select(0, j)
+        # m = w s^q  ->  ds = q m / s;  s = w ||x_i - x_j||² + ε²
+        g_s = g_m * ((p - 2.0) / 2.0) * m / s
+        c = 2.0 * g_s * w  # d s / d(x_i - x_j) = 2 w (x_i - x_j): a Laplacian with edge values c
+        cx = operator.edge_matrix(c) @ torch.cat([x, x.new_ones(x.shape[0], 1)], 1)
+        grad_x = grad_x + cx[:, -1:] * x - cx[:, :-1]
+        grad_y = g_num * lam if ctx.needs_input_grad[2] else None
+        grad_lam = None
+        if ctx.needs_input_grad[3]:
+            grad_lam = (g_num * y + g_den).sum(0)
+            grad_lam = grad_lam if lam_t.dim() else grad_lam.sum()
+            grad_lam = grad_lam.reshape(lam_t.shape)
+        grad_eps = g_s.sum() if ctx.needs_input_grad[4] else None
+        return None, grad_x, grad_y, grad_lam, grad_eps, None
 
 
 def eggc(x: torch.Tensor, operator: GraphOperator, lam, p: float, K: int,
@@ -174,19 +273,17 @@ def eggc(x: torch.Tensor, operator: GraphOperator, lam, p: float, K: int,
     resolved in NOTES.md item 7). ``y`` defaults to the input ``x``. Each iteration is a Jacobi
     step on the quadratic majorizer of the ε-smoothed energy (:func:`eggc_energy`); the majorizer's
     Hessian ``L_M + λI`` satisfies ``2 diag - H = D_M + M + λI ≻ 0``, so the energy decreases
-    monotonically for ``1 < p <= 2``.
+    monotonically for ``1 < p <= 2``. ``M_ij = w_ij (w_ij ||x_i - x_j||² + ε²)^((p-2)/2)`` is the
+    majorizer's weight; at ε = 0 it is (50) with ``w_ij^(p/2)`` for ``(1 - L_ij)^(p/2)``
+    (NOTES.md item 5).
     """
     if y is None:
         y = x
     if epsilon is None:
         epsilon = eggc_epsilon(x, operator, 1e-3)
-    i, j = operator.edges
-    n = x.shape[0]
+    eps_sq = torch.as_tensor(epsilon, dtype=x.dtype, device=x.device) ** 2
     for _ in range(K):
-        m = _eggc_weights(x, operator, p, epsilon)
-        mx = torch.zeros_like(x).index_add(0, i, m.unsqueeze(1) * x[j]).index_add(0, j, m.unsqueeze(1) * x[i])
-        d = x.new_zeros(n).index_add(0, i, m).index_add(0, j, m)
-        x = (mx + lam * y) / (d.unsqueeze(1) + lam)
+        x = _EGGCStep.apply(operator, x, y, lam, eps_sq, p)
     return x
 
 
