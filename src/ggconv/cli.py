@@ -50,10 +50,7 @@ def _info(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="ggconv", description="Generalized graph convolutions and G-GNNs on 3D meshes.")
-    parser.add_argument("--version", action="version", version=f"ggconv {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+def _add_info(sub) -> None:
     info = sub.add_parser("info", help="counts, topology and operator statistics of a mesh")
     info.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME")
     info.add_argument("--json", action="store_true", help="print one JSON object")
@@ -61,6 +58,18 @@ def build_parser() -> argparse.ArgumentParser:
                       help="edge weights of the Laplacian (default: robust)")
     info.add_argument("--no-cache", action="store_true", help="do not read or write the operator cache")
     info.set_defaults(run=_info)
+
+
+# Each command contributes one ``_add_<name>(sub)`` function; they are listed here in help order.
+_COMMANDS = [_add_info]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="ggconv", description="Generalized graph convolutions and G-GNNs on 3D meshes.")
+    parser.add_argument("--version", action="version", version=f"ggconv {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for add in _COMMANDS:
+        add(sub)
     return parser
 
 

@@ -1,0 +1,1 @@
+"""Methods the paper compares with, implemented from their published descriptions."""

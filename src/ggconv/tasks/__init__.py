@@ -1,0 +1,1 @@
+"""The workflows the commands run, one module per task of the paper (Section 6)."""

@@ -1,0 +1,52 @@
+"""Output folders and result files shared by the task commands (atomic writes, JSON)."""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .._files import atomic_write
+
+
+def output_dir(out: str | Path | None, command: str, mesh_name: str) -> Path:
+    """``out`` or ``ggconv-out/<command>-<mesh name>/`` (created)."""
+    if out is None:
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", mesh_name).strip("_") or "mesh"
+        out = Path("ggconv-out") / f"{command}-{safe}"
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _plain(value):
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, float) and not np.isfinite(value):
+        return None  # JSON has no NaN/inf
+    return value
+
+
+def write_json(path: str | Path, data: dict) -> Path:
+    """Write ``data`` as indented JSON, atomically (numpy values converted, NaN -> null)."""
+    path = Path(path)
+    with atomic_write(path, "w") as fh:
+        json.dump(_plain(data), fh, indent=2)
+        fh.write("\n")
+    return path
+
+
+def save_array(path: str | Path, array: np.ndarray) -> Path:
+    path = Path(path)
+    with atomic_write(path, "wb") as fh:
+        np.save(fh, np.asarray(array))
+    return path

@@ -1,0 +1,100 @@
+"""Training a G-GNN for a spectral basis (Tasks A-D): one GGC layer, x^0 = V, the loss (59).
+
+Shared by ``ggconv eigen`` (S-GGC), ``ggconv reconstruct`` (S-GGC, several Ne), ``ggconv cmodes``
+(p-GGC) and the shape-aware embedding of ``ggconv field``.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .. import losses, metrics
+from ..errors import GGConvError
+from ..nn import GGNN
+from ..operators import Operators
+from ..training import TrainResult, resolve_device, train
+
+
+@dataclass
+class SpectralConfig:
+    """Options of a spectral G-GNN run (the eigen/reconstruct/cmodes flags)."""
+
+    ne: int
+    epochs: int = 3000
+    K: int = 2
+    lam: float = 1.0
+    gamma1: float = 1e4
+    gamma2: float = 1.0
+    lr: float = 1e-3
+    seed: int = 0
+
+    def validate(self, n_vertices: int) -> None:
+        if self.ne < 1:
+            raise GGConvError(f"--ne must be at least 1, got {self.ne}")
+        if self.ne > n_vertices:
+            raise GGConvError(f"--ne {self.ne} exceeds the {n_vertices} vertices of the mesh")
+        if self.epochs < 0:
+            raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
+        if self.K < 1:
+            raise GGConvError(f"--iters must be >= 1, got {self.K}")
+        if not self.lr > 0:
+            raise GGConvError(f"--lr must be positive, got {self.lr}")
+        if self.gamma1 < 0 or self.gamma2 < 0:
+            raise GGConvError("--gamma1 and --gamma2 must be >= 0")
+
+
+@dataclass
+class SpectralRun:
+    basis: np.ndarray          # n_v x Ne, float64: the network output x̂
+    result: TrainResult
+    model: GGNN
+
+
+def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
+                   layer_factory: Callable[[SpectralConfig], torch.nn.Module], *,
+                   out_dir: Path | None = None, resume: bool = False, device: str | None = "cpu",
+                   progress: bool = True, description: str = "training",
+                   extra_config: dict | None = None) -> SpectralRun:
+    """Train ``GGNN(3, Ne, Ne, [layer])`` on one mesh with (59): ``γ1 L1 + γ2 L2 + L3``.
+
+    ``vertices`` are the normalized coordinates (NOTES.md item 14): ``x^0`` and the target V of
+    L3 = ``||x xᵀ V - V||²``. Training runs in float32; the returned basis is float64.
+    """
+    config.validate(ops.n_vertices)
+    torch.manual_seed(config.seed)
+    dev = resolve_device(device)
+    op = ops.torch(device=dev)
+    v = torch.as_tensor(vertices, dtype=torch.float32, device=dev)
+    model = GGNN(v.shape[1], config.ne, config.ne, [layer_factory(config)]).to(dev)
+
+    def loss_fn():
+        x = model(v, op)
+        return losses.ggnn_loss(x, op, v, config.gamma1, config.gamma2)
+
+    def monitor():
+        x = model(v, op)
+        return {"ER": float(losses.eigen_residual_loss(x, op)) / config.ne,
+                "EOR": float(losses.orthonormality_loss(x)) / config.ne}
+
+    run_config = {**asdict(config), **(extra_config or {})}
+    result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
+                   monitor=monitor, description=description, progress=progress, config=run_config)
+    with torch.no_grad():
+        basis = model(v, op).double().cpu().numpy()
+    return SpectralRun(basis, result, model)
+
+
+def basis_metrics(basis: np.ndarray, ops: Operators, vertices: np.ndarray) -> dict:
+    """ER (57), EOR (56), SR (27) of ``M^(Ne) = x xᵀ V`` (26), and sorted Rayleigh quotients (20),
+    all in float64."""
+    lap = ops.laplacian
+    return {
+        "ER": metrics.er(lap, basis),
+        "EOR": metrics.eor(basis),
+        "SR": metrics.sr(vertices, metrics.reconstruct(basis, vertices)),
+        "eigenvalues": np.sort(metrics.rayleigh_quotients(lap, basis)),
+    }
