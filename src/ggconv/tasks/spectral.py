@@ -80,7 +80,8 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
         return {"ER": float(losses.eigen_residual_loss(x, op)) / config.ne,
                 "EOR": float(losses.orthonormality_loss(x)) / config.ne}
 
-    run_config = {**asdict(config), **(extra_config or {})}
+    # What a resumed run must share with the checkpoint (more epochs may be asked for).
+    run_config = {k: v for k, v in {**asdict(config), **(extra_config or {})}.items() if k != "epochs"}
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
                    monitor=monitor, description=description, progress=progress, config=run_config)
     with torch.no_grad():

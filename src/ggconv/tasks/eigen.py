@@ -1,0 +1,115 @@
+"""Task A (Section 8.1): learned Laplacian eigenfunctions ("Shape-DNA") with one S-GGC layer.
+
+``ggconv eigen MESH --ne N``: a G-GNN ENC -> S-GGC -> DEC with n_f = Ne, x^0 = the normalized
+vertex coordinates, trained on this one mesh with the loss (59); compared with the first Ne
+Lanczos eigenpairs of the same L.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from .. import metrics
+from ..baselines.lanczos import lanczos_eigenpairs
+from ..errors import GGConvError
+from ..mesh import Mesh, save_vertex_arrays
+from ..nn import SGGC
+from ..operators import Operators
+from ._output import write_json
+from .spectral import SpectralConfig, SpectralRun, basis_metrics, train_spectral
+
+LAYERS = {"sggc": False, "sggc-param": True}
+NEAREST_DENSE_LIMIT = 5000
+NEAREST_MAX_PAIRS = 500
+
+
+def sggc_layer(layer: str):
+    """A layer factory for :func:`train_spectral`: one S-GGC layer of width Ne."""
+    if layer not in LAYERS:
+        raise GGConvError(f"unknown layer {layer!r} for this task; choose one of {', '.join(LAYERS)}")
+    parametric = LAYERS[layer]
+    return lambda c: SGGC(c.ne, parametric=parametric, K=c.K, lam=c.lam)
+
+
+def nearest_eigen(ops: Operators, learned: np.ndarray) -> dict:
+    """For each learned Rayleigh quotient, the index of the nearest true eigenvalue of L.
+
+    Dense ``eigh`` up to 5,000 vertices; beyond, ``eigsh`` in growing batches where at most 500
+    pairs reach the largest learned quotient; otherwise ``{"reason": ...}`` without indices.
+    """
+    lap = ops.laplacian
+    n = lap.shape[0]
+    top = float(np.max(learned))
+    if n <= NEAREST_DENSE_LIMIT:
+        spectrum, method = np.linalg.eigvalsh(lap.toarray()), "dense eigh"
+    else:
+        spectrum, method, k = None, "eigsh", 50
+        while spectrum is None:
+            k = min(k, NEAREST_MAX_PAIRS, n - 2)
+            values = np.sort(spla.eigsh(lap, k=k, sigma=-1e-3, which="LM",
+                                        v0=np.random.default_rng(0).standard_normal(n))[0])
+            if values[-1] >= top:
+                spectrum = values
+            elif k >= min(NEAREST_MAX_PAIRS, n - 2):
+                return {"indices": None, "distances": None,
+                        "reason": f"more than {k} eigenvalues lie below the largest learned Rayleigh "
+                                  f"quotient {top:.4g} (the {k}th is {values[-1]:.4g})"}
+            else:
+                k *= 2
+    index = np.abs(spectrum[None, :] - learned[:, None]).argmin(axis=1)
+    return {"indices": index.tolist(), "distances": np.abs(spectrum[index] - learned).tolist(),
+            "method": method, "n_eigenvalues_computed": int(len(spectrum))}
+
+
+def lanczos_baseline(ops: Operators, vertices: np.ndarray, ne: int) -> tuple[dict, np.ndarray]:
+    """The first Ne eigenpairs of the same L, their reconstruction SR (26)-(27) and time."""
+    pairs = lanczos_eigenpairs(ops.laplacian, ne)
+    recon = metrics.reconstruct(pairs.vectors, vertices)
+    return ({"eigenvalues": pairs.values, "SR": metrics.sr(vertices, recon), "seconds": pairs.seconds,
+             "method": pairs.method}, pairs.vectors)
+
+
+def order_by_rayleigh(basis: np.ndarray, ops: Operators) -> np.ndarray:
+    """Columns sorted by Rayleigh quotient (20), so column j goes with ``eigenvalues[j]``."""
+    return basis[:, np.argsort(metrics.rayleigh_quotients(ops.laplacian, basis), kind="stable")]
+
+
+def write_results(out: Path, mesh: Mesh, ops: Operators, run: SpectralRun, config: SpectralConfig,
+                  layer: str, pictures: bool = True) -> dict:
+    """Everything ``ggconv eigen`` writes: metrics.json, the functions (npy, ply), figures."""
+    basis = order_by_rayleigh(run.basis, ops)
+    found = basis_metrics(basis, ops, mesh.vertices)
+    lanczos, _ = lanczos_baseline(ops, mesh.vertices, config.ne)
+    result = {
+        "mesh": mesh.name, "n_vertices": mesh.n_vertices, "ne": config.ne, "layer": layer,
+        "ER": found["ER"], "EOR": found["EOR"], "SR": found["SR"],
+        "SR_definition": metrics.SR_DEFINITION, "eigenvalues": found["eigenvalues"],
+        "epochs": run.result.epochs, "seconds": run.result.seconds,
+        "interrupted": run.result.interrupted, "lanczos": lanczos,
+        "nearest_eigen": nearest_eigen(ops, found["eigenvalues"]),
+        "config": asdict(config), "weights": ops.weights_kind, "history": run.result.history,
+    }
+    save_vertex_arrays(out, "eigenfunctions", basis, mesh)
+    mesh.write(out / "eigenfunctions.ply", {f"phi_{j:02d}": basis[:, j] for j in range(config.ne)})
+    write_json(out / "metrics.json", result)
+    if pictures:
+        from .figures import eigenfunction_grid, eigenvalue_plot, loss_plot
+
+        eigenvalue_plot(out / "eigenvalues.png", found["eigenvalues"], lanczos["eigenvalues"], mesh.name)
+        loss_plot(out / "loss.png", run.result.history)
+        eigenfunction_grid(out / "eigenfunctions.png", mesh, basis, found["eigenvalues"])
+    return result
+
+
+def run_eigen(mesh: Mesh, ops: Operators, config: SpectralConfig, layer: str = "sggc-param", *,
+              out: Path, resume: bool = False, device: str | None = "cpu", progress: bool = True,
+              pictures: bool = True) -> dict:
+    """Train, evaluate and write the results of Task A into ``out``."""
+    factory = sggc_layer(layer)
+    run = train_spectral(mesh.vertices, ops, config, factory, out_dir=out, resume=resume,
+                         device=device, progress=progress, description=f"eigen {mesh.name}",
+                         extra_config={"layer": layer, "weights": ops.weights_kind})
+    return write_results(out, mesh, ops, run, config, layer, pictures)

@@ -1,0 +1,94 @@
+"""Task B (Section 8.2, Tables 3-4): shape reconstruction from few learned eigenfunctions.
+
+For each Ne a G-GNN with one S-GGC layer (n_f = Ne) is trained as in Task A; the shape is
+rebuilt as ``M^(Ne) = x xᵀ V`` (26) from the learned basis and from the first Ne Lanczos
+eigenvectors, and compared by SR (27).
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from .. import metrics
+from ..errors import GGConvError
+from ..mesh import Mesh, write_obj
+from ..operators import Operators
+from ._output import write_json
+from .eigen import lanczos_baseline, sggc_layer
+from .spectral import SpectralConfig, basis_metrics, train_spectral
+
+
+def parse_ne(values: list[str], n_vertices: int) -> list[int]:
+    """``8 15 50% 100%`` -> counts of eigenfunctions (percentages of n_v, rounded, at least 1)."""
+    result = []
+    for value in values:
+        match = re.fullmatch(r"(\d+(?:\.\d+)?)%", value)
+        try:
+            ne = max(1, round(float(match.group(1)) / 100 * n_vertices)) if match else int(value)
+        except ValueError:
+            raise GGConvError(f"--ne takes counts or percentages of the vertices (8, 15, 50%), got {value!r}")
+        if not 1 <= ne <= n_vertices:
+            raise GGConvError(f"--ne {value} gives {ne}; it must lie in 1..{n_vertices} (the vertex count)")
+        result.append(ne)
+    return result
+
+
+def run_reconstruct(mesh: Mesh, ops: Operators, base: SpectralConfig, ne_values: list[int],
+                    layer: str = "sggc-param", *, out: Path, resume: bool = False,
+                    device: str | None = "cpu", progress: bool = True, pictures: bool = True) -> dict:
+    """Train one G-GNN per Ne; write reconstructions (OBJ, input frame), metrics.json, a grid picture.
+
+    Each Ne keeps its own checkpoint folder ``ne<N>/`` so an interrupted sweep resumes where it
+    stopped.
+    """
+    factory = sggc_layer(layer)
+    rows, shapes, captions = [], [], []
+    for ne in ne_values:
+        config = replace(base, ne=ne)
+        sub = out / f"ne{ne}"
+        sub.mkdir(exist_ok=True)
+        resume_this = resume and (sub / "checkpoint.pt").exists()
+        run = train_spectral(mesh.vertices, ops, config, factory, out_dir=sub, resume=resume_this,
+                             device=device, progress=progress, description=f"reconstruct Ne={ne}",
+                             extra_config={"layer": layer, "weights": ops.weights_kind})
+        found = basis_metrics(run.basis, ops, mesh.vertices)
+        lanczos, vectors = lanczos_baseline(ops, mesh.vertices, ne)
+        learned_shape = metrics.reconstruct(run.basis, mesh.vertices)
+        lanczos_shape = metrics.reconstruct(vectors, mesh.vertices)
+        write_obj(out / f"reconstruction-ggnn-ne{ne}.obj", mesh.to_input_frame(learned_shape), mesh.polygons)
+        write_obj(out / f"reconstruction-lanczos-ne{ne}.obj", mesh.to_input_frame(lanczos_shape), mesh.polygons)
+        rows.append({"ne": ne, "SR_ggnn": found["SR"], "SR_lanczos": lanczos["SR"], "ER": found["ER"],
+                     "EOR": found["EOR"], "epochs": run.result.epochs, "seconds": run.result.seconds,
+                     "lanczos_seconds": lanczos["seconds"], "interrupted": run.result.interrupted})
+        shapes += [learned_shape, lanczos_shape]
+        captions += [f"G-GNN Ne={ne} SR={found['SR']:.2e}", f"Lanczos Ne={ne} SR={lanczos['SR']:.2e}"]
+        if run.result.interrupted:
+            break
+    result = {"mesh": mesh.name, "n_vertices": mesh.n_vertices, "layer": layer, "rows": rows,
+              "SR_definition": metrics.SR_DEFINITION, "config": {**asdict(base), "ne": ne_values},
+              "weights": ops.weights_kind}
+    write_json(out / "metrics.json", result)
+    if pictures:
+        _reconstruction_grid(out / "reconstructions.png", mesh, shapes, captions)
+    return result
+
+
+def _reconstruction_grid(path: Path, mesh: Mesh, shapes: list[np.ndarray], captions: list[str]) -> bool:
+    """Table 4: learned and Lanczos reconstructions side by side with their SR."""
+    try:
+        from ..render import render_meshes, save_png
+    except ImportError:
+        return False
+    save_png(path, render_meshes(shapes, mesh.triangles, captions=captions, size=(256, 256)))
+    return True
+
+
+def format_table(result: dict) -> str:
+    lines = [f"{'Ne':>6} {'SR G-GNN':>11} {'SR Lanczos':>11} {'ER':>10} {'EOR':>10}"]
+    for row in result["rows"]:
+        lines.append(f"{row['ne']:>6} {row['SR_ggnn']:>11.3e} {row['SR_lanczos']:>11.3e} "
+                     f"{row['ER']:>10.3e} {row['EOR']:>10.3e}")
+    return "\n".join(lines)

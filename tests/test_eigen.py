@@ -1,0 +1,115 @@
+"""Tasks A and B: the eigen and reconstruct commands and what they write."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from ggconv import metrics
+from ggconv.mesh import make_sphere, mesh_from_arrays
+from ggconv.operators import build_operators
+from ggconv.tasks.eigen import nearest_eigen, sggc_layer
+from ggconv.tasks.reconstruct import parse_ne
+from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral
+
+
+def _small_mesh():
+    s = trimesh.creation.icosphere(2)
+    v = np.array(s.vertices) * np.array([1.0, 0.7, 0.5])  # an ellipsoid: a simple spectrum
+    return mesh_from_arrays(v, np.array(s.faces), name="ellipsoid")
+
+
+def test_short_training_lowers_er_eor_and_sr_well_below_their_initial_values():
+    mesh = _small_mesh()
+    ops = build_operators(mesh, cache=False)
+    config = SpectralConfig(ne=6, epochs=0, lr=1e-2, gamma1=100.0, gamma2=100.0, seed=0)
+    start = basis_metrics(train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"),
+                                         progress=False).basis, ops, mesh.vertices)
+    config.epochs = 600
+    run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
+    end = basis_metrics(run.basis, ops, mesh.vertices)
+    assert end["EOR"] < 1e-2 * start["EOR"]
+    assert end["ER"] < 0.3 * start["ER"]
+    assert end["SR"] < 0.1 * start["SR"]
+    losses = [h["loss"] for h in run.result.history]
+    assert losses[-1] < 1e-2 * losses[0]
+
+
+def test_nearest_eigen_finds_the_true_eigenvalues():
+    ops = build_operators(_small_mesh(), cache=False)
+    spectrum = np.linalg.eigvalsh(ops.laplacian.toarray())
+    near = nearest_eigen(ops, spectrum[[0, 5, 40]] + 1e-9)
+    assert near["indices"] == [0, 5, 40]
+    assert max(near["distances"]) < 1e-8
+
+
+def test_parse_ne():
+    assert parse_ne(["8", "15", "50%", "100%"], 152) == [8, 15, 76, 152]
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "ggconv", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def test_eigen_command_writes_its_outputs(tmp_path):
+    out = tmp_path / "run"
+    proc = _cli("eigen", "builtin:sphere", "--ne", "5", "--epochs", "40", "--quiet", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert str(out) in proc.stdout
+    result = json.loads((out / "metrics.json").read_text())
+    for key in ("n_vertices", "ne", "ER", "EOR", "SR", "eigenvalues", "epochs", "seconds", "lanczos",
+                "nearest_eigen"):
+        assert key in result
+    assert set(result["lanczos"]) >= {"eigenvalues", "SR", "seconds"}
+    assert result["eigenvalues"] == sorted(result["eigenvalues"]) and len(result["eigenvalues"]) == 5
+    assert len(result["nearest_eigen"]["indices"]) == 5
+    basis = np.load(out / "eigenfunctions.npy")
+    assert basis.shape == (result["n_vertices"], 5)
+    assert np.load(out / "vertex_map.npy").shape == (result["n_vertices"],)
+    ply = trimesh.load(out / "eigenfunctions.ply", process=False)
+    assert len(ply.vertices) == result["n_vertices"]
+    assert (out / "eigenvalues.png").stat().st_size > 0
+    ops = build_operators(make_sphere(), cache=False)
+    assert result["ER"] == pytest.approx(metrics.er(ops.laplacian, basis), rel=1e-9)
+
+
+def test_eigen_resume_continues_to_more_epochs(tmp_path):
+    out = tmp_path / "run"
+    assert _cli("eigen", "builtin:sphere", "--ne", "4", "--epochs", "20", "--quiet", "--no-pictures",
+                "--out", str(out)).returncode == 0
+    proc = _cli("eigen", "builtin:sphere", "--ne", "4", "--epochs", "35", "--quiet", "--no-pictures",
+                "--resume", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((out / "metrics.json").read_text())["epochs"] == 35
+    proc = _cli("eigen", "builtin:sphere", "--ne", "5", "--epochs", "40", "--quiet", "--resume", str(out))
+    assert proc.returncode == 2 and proc.stderr.startswith("error:") and "ne" in proc.stderr
+
+
+def test_reconstruct_command(tmp_path):
+    out = tmp_path / "rec"
+    proc = _cli("reconstruct", "builtin:sphere", "--ne", "4", "50%", "--epochs", "20", "--quiet",
+                "--no-pictures", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    rows = json.loads((out / "metrics.json").read_text())["rows"]
+    assert [r["ne"] for r in rows] == [4, 321]
+    assert set(rows[0]) >= {"ne", "SR_ggnn", "SR_lanczos", "ER", "EOR"}
+    for name in ("reconstruction-ggnn-ne4.obj", "reconstruction-lanczos-ne321.obj"):
+        assert len(trimesh.load(out / name, process=False).vertices) == 642
+
+
+@pytest.mark.parametrize("args", [
+    ["eigen", "builtin:sphere", "--ne", "0"],
+    ["eigen", "builtin:sphere", "--ne", "100000"],
+    ["eigen", "builtin:sphere", "--layer", "gcn"],
+    ["eigen", "builtin:sphere", "--epochs", "-5"],
+    ["eigen", "builtin:sphere", "--lr", "0"],
+    ["reconstruct", "builtin:sphere", "--ne", "8", "200%"],
+    ["reconstruct", "builtin:sphere", "--ne", "eight"],
+])
+def test_bad_options_give_one_error_line(args, tmp_path):
+    proc = _cli(*args, "--out", str(tmp_path / "x"))
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("error:") and proc.stderr.count("\n") == 1
+    assert "Traceback" not in proc.stderr
