@@ -60,8 +60,367 @@ def _add_info(sub) -> None:
     info.set_defaults(run=_info)
 
 
+def _render(args) -> int:
+    from .render import render_to_file
+
+    path, mesh = render_to_file(args.mesh, args.out, field=args.field, columns=args.columns,
+                                colormap=args.colormap, texture=args.texture, views=args.views,
+                                size=args.size, threshold=args.threshold, up=args.up,
+                                shading="flat" if args.flat else "smooth", colorbar=args.colorbar)
+    for message in mesh.warnings:
+        print(f"warning: {message}", file=sys.stderr)
+    print(f"wrote {path}")
+    return 0
+
+
+def _add_render(sub) -> None:
+    p = sub.add_parser("render", help="render a mesh, per-vertex fields or a texture to a PNG (CPU, headless)")
+    p.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME")
+    p.add_argument("--field", metavar="FILE", help="per-vertex values: .npy (n,) or (n, k), or a .ply with "
+                   "vertex scalar properties; n = computational or file vertices")
+    p.add_argument("--columns", type=int, nargs="+", metavar="C", help="columns of the field to show (default: all)")
+    p.add_argument("--colormap", default="diverging", help="diverging (blue-white-red, symmetric; default), "
+                   "thresholded (gray near zero) or sequential (viridis)")
+    p.add_argument("--threshold", type=float, help="thresholded: |value| below this is gray "
+                   "(default 1e-3 * max |column|)")
+    p.add_argument("--texture", metavar="IMAGE", help="texture image sampled with the mesh's UVs")
+    p.add_argument("--views", type=int, default=1, help="views turned around the up axis, side by side (default 1)")
+    p.add_argument("--size", default="800x800", metavar="WxH", help="pixels of one view (default 800x800)")
+    p.add_argument("--up", default="y", help="up axis: x, y or z, optionally signed (default y)")
+    p.add_argument("--flat", action="store_true", help="flat shading (face normals)")
+    p.add_argument("--colorbar", action="store_true", help="a colour bar with its range under each panel")
+    p.add_argument("--out", required=True, metavar="IMAGE.png", help="the PNG to write")
+    p.set_defaults(run=_render)
+
+
+def _view(args) -> int:
+    from .view import write_view
+
+    path = write_view(args.source, args.out)
+    print(f"wrote {path}")
+    return 0
+
+
+def _add_view(sub) -> None:
+    p = sub.add_parser("view", help="a self-contained interactive HTML viewer of a mesh or an output folder")
+    p.add_argument("source", metavar="DIR_OR_MESH", help="an output folder of a command (its PLY/OBJ files "
+                   "and their per-vertex fields) or a mesh file")
+    p.add_argument("--out", metavar="PAGE.html", help="the page to write (default: DIR/view.html, or "
+                   "<mesh name>-view.html in the current folder)")
+    p.set_defaults(run=_view)
+
+
+def _add_spectral_flags(parser, layers: tuple[str, ...], default_layer: str) -> None:
+    """Flags shared by the spectral commands (eigen, reconstruct): the G-GNN and its training."""
+    from .tasks.spectral import SpectralConfig
+
+    d = SpectralConfig(ne=1)
+    parser.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME (e.g. builtin:blob)")
+    parser.add_argument("--layer", default=default_layer, help=f"GGC layer: {' or '.join(layers)} (default: {default_layer})")
+    parser.add_argument("--epochs", type=int, default=d.epochs, help=f"training epochs (default: {d.epochs})")
+    parser.add_argument("--iters", type=int, default=d.K, help=f"iterations K of the GGC layer (default: {d.K})")
+    parser.add_argument("--lam", type=float, default=d.lam, help=f"λ of the S-GGC energy (default: {d.lam})")
+    parser.add_argument("--gamma1", type=float, default=d.gamma1, help=f"weight of L1, the eigen-residual (default: {d.gamma1:g})")
+    parser.add_argument("--gamma2", type=float, default=d.gamma2, help=f"weight of L2, orthonormality (default: {d.gamma2:g})")
+    parser.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default: {d.lr:g})")
+    parser.add_argument("--seed", type=int, default=d.seed, help=f"random seed (default: {d.seed})")
+    parser.add_argument("--weights", choices=("robust", "cotan", "uniform"), default="robust",
+                        help="edge weights of the Laplacian (default: robust)")
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)")
+    parser.add_argument("--out", metavar="DIR", help="output folder (default: ggconv-out/<command>-<mesh>/)")
+    parser.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint is in DIR (same options)")
+    parser.add_argument("--no-pictures", action="store_true", help="do not write PNG figures")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _spectral_setup(args, command: str, ne_of):
+    """Load the mesh and operators, build the config, choose the output folder.
+
+    ``ne_of(n_vertices)`` gives Ne (or the largest of several) once the mesh is known.
+    """
+    from .mesh import load_mesh
+    from .tasks._output import output_dir
+    from .tasks.spectral import SpectralConfig
+
+    mesh = load_mesh(args.mesh)
+    for message in mesh.warnings:
+        print(f"warning: {message}", file=sys.stderr)
+    from .operators import build_operators
+
+    ops = build_operators(mesh, args.weights)
+    config = SpectralConfig(ne=ne_of(mesh.n_vertices), epochs=args.epochs, K=args.iters, lam=args.lam, gamma1=args.gamma1,
+                            gamma2=args.gamma2, lr=args.lr, seed=args.seed)
+    config.validate(mesh.n_vertices)
+    out = output_dir(args.resume or args.out, command, mesh.name)
+    return mesh, ops, config, out
+
+
+def _eigen(args) -> int:
+    from .tasks.eigen import run_eigen, sggc_layer
+
+    sggc_layer(args.layer)  # validates the name before any work
+    mesh, ops, config, out = _spectral_setup(args, "eigen", lambda n: args.ne)
+    result = run_eigen(mesh, ops, config, args.layer, out=out, resume=bool(args.resume), device=args.device,
+                       progress=not args.quiet, pictures=not args.no_pictures)
+    lz = result["lanczos"]
+    print(f"{mesh.name}: {mesh.n_vertices} vertices, Ne = {config.ne}, {result['epochs']} epochs in "
+          f"{result['seconds']:.1f} s\n"
+          f"  G-GNN    ER {result['ER']:.3e}  EOR {result['EOR']:.3e}  SR {result['SR']:.3e}\n"
+          f"  Lanczos  SR {lz['SR']:.3e} ({lz['seconds']:.2f} s)")
+    if result["interrupted"]:
+        print(f"interrupted: resume with --resume {out}", file=sys.stderr)
+    print(f"wrote {out}/")
+    return 0
+
+
+def _add_eigen(sub) -> None:
+    p = sub.add_parser("eigen", help="Task A: learned Laplacian eigenfunctions (Shape-DNA) with one S-GGC layer")
+    _add_spectral_flags(p, ("sggc", "sggc-param"), "sggc-param")
+    p.add_argument("--ne", type=int, default=15, help="number of eigenfunctions Ne = n_f (default: 15)")
+    p.set_defaults(run=_eigen)
+
+
+def _reconstruct(args) -> int:
+    from dataclasses import replace
+
+    from .tasks.eigen import sggc_layer
+    from .tasks.reconstruct import format_table, parse_ne, run_reconstruct
+
+    sggc_layer(args.layer)
+    mesh, ops, config, out = _spectral_setup(args, "reconstruct", lambda n: max(parse_ne(args.ne, n)))
+    ne_values = parse_ne(args.ne, mesh.n_vertices)
+    result = run_reconstruct(mesh, ops, replace(config, ne=1), ne_values, args.layer, out=out,
+                             resume=bool(args.resume), device=args.device, progress=not args.quiet,
+                             pictures=not args.no_pictures)
+    print(f"{mesh.name}: {mesh.n_vertices} vertices; SR = ||M - M^(Ne)||_F / n_v")
+    print(format_table(result))
+    if any(row["interrupted"] for row in result["rows"]):
+        print(f"interrupted: resume with --resume {out}", file=sys.stderr)
+    print(f"wrote {out}/")
+    return 0
+
+
+def _add_reconstruct(sub) -> None:
+    p = sub.add_parser("reconstruct", help="Task B: shape reconstruction from Ne learned eigenfunctions vs. Lanczos")
+    _add_spectral_flags(p, ("sggc", "sggc-param"), "sggc-param")
+    p.add_argument("--ne", nargs="+", default=["8", "15", "50%", "100%"],
+                   help="numbers of eigenfunctions, counts or percentages of n_v (default: 8 15 50%% 100%%)")
+    p.set_defaults(run=_reconstruct)
+
+
+def _cmodes(args) -> int:
+    from .tasks.cmodes import CModesConfig, run_cmodes
+
+    config = CModesConfig(ne=args.ne, p=args.p, method=args.method, layer=args.layer,
+                          sparsity=args.sparsity, epochs=args.epochs, K=args.iters, lr=args.lr,
+                          gamma1=args.gamma1, gamma2=args.gamma2, seed=args.seed,
+                          max_iter=args.max_iter, mass=args.mass)
+    if not 0 < args.p <= 1:  # before the mesh is read
+        raise GGConvError(f"--p must be in (0, 1], got {args.p}")
+    result = run_cmodes(args.mesh, config, out=args.resume or args.out, weights=args.weights,
+                        resume=bool(args.resume),
+                        device=args.device, progress=not args.quiet, pictures=not args.no_pictures)
+    m = result.metrics
+    how = f"{m['iterations']} {m['iterations_meaning']}"
+    if args.method == "admm":
+        how += f", stopped by {m['stopped_by']}, ||Phi - Q||_F = {m['phi_minus_q']:.3g}"
+    print(f"{args.method} ({args.layer if args.method == 'ggnn' else 'variational'}), Ne = {args.ne}, "
+          f"p = {args.p}, sparsity weight {m['config']['sparsity']:g}: {how}, {m['seconds']:.1f} s")
+    print(f"EOR {m['EOR']['mean']:.3e}  ER {m['ER']['mean']:.3e}  SR {m['SR']['mean']:.3e}  "
+          f"sparsity {m['sparsity']['mean']:.3f} (eigenvectors {m['eigenvectors']['sparsity']:.3f})  "
+          f"support area {m['support_area']['mean']:.3f}")
+    if isinstance(m.get("pictures"), str):
+        print(f"pictures: {m['pictures']}")
+    print(f"wrote {result.out_dir}/ (modes.npy, modes.ply, metrics.json)")
+    return 0
+
+
+def _add_cmodes(sub) -> None:
+    cm = sub.add_parser("cmodes", help="Lp compressed modes (Task C): G-GNN with a p-GGC layer, or ADMM")
+    cm.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME")
+    cm.add_argument("--ne", type=int, required=True, help="number of modes Ne")
+    cm.add_argument("--p", type=float, required=True, help="exponent of the sparsity term, 0 < p <= 1")
+    cm.add_argument("--method", choices=("ggnn", "admm"), default="ggnn",
+                    help="ggnn: G-GNN with one p-GGC layer, loss (59) (default); admm: variational (24)")
+    cm.add_argument("--layer", choices=("pggc-param", "pggc"), default="pggc-param",
+                    help="parametric (Prop. 5.4, default) or non-parametric (Prop. 5.3) p-GGC")
+    cm.add_argument("--sparsity", type=float, default=None,
+                    help="weight S of ||psi||_p^p on the normalized mesh (1/mu in (24); lambda in "
+                         "(44)/(47)); default per method, from benchmarks/search_cmodes.py")
+    cm.add_argument("--epochs", type=int, default=3000, help="G-GNN training epochs (default 3000)")
+    cm.add_argument("--iters", type=int, default=2, help="p-GGC iterations K per layer (default 2)")
+    cm.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
+    cm.add_argument("--gamma1", type=float, default=1e4, help="weight of L1 in (59) (default 1e4)")
+    cm.add_argument("--gamma2", type=float, default=1.0, help="weight of L2 in (59) (default 1)")
+    cm.add_argument("--max-iter", type=int, default=10000, help="ADMM iteration cap (default 10000)")
+    cm.add_argument("--mass", action="store_true",
+                    help="ADMM: mass-orthonormal modes (Phi^T B Phi = I) with the cotangent stiffness")
+    cm.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    cm.add_argument("--weights", choices=("robust", "cotan", "uniform"), default="robust",
+                    help="edge weights of the Laplacian (default: robust)")
+    cm.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)")
+    cm.add_argument("--resume", metavar="DIR", help="continue the G-GNN run whose checkpoint is in DIR (same options)")
+    cm.add_argument("--no-pictures", action="store_true", help="do not write modes.png")
+    cm.add_argument("--quiet", action="store_true", help="no progress bar")
+    cm.add_argument("--out", metavar="DIR", default=None, help="output folder (default ggconv-out/cmodes-<mesh name>/)")
+    cm.set_defaults(run=_cmodes)
+
+
+def _parse_levels(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise GGConvError(f"--levels must be LO:HI (e.g. 0.1:0.5), got {text!r}") from None
+    if not 0 <= lo <= hi:
+        raise GGConvError(f"--levels must satisfy 0 <= LO <= HI, got {text}")
+    return lo, hi
+
+
+def _noise(args) -> int:
+    from .tasks.denoise import run_noise
+
+    if not args.level >= 0:  # before the mesh is read
+        raise GGConvError(f"--level must be >= 0, got {args.level}")
+    path = run_noise(args.clean, args.level, args.out, seed=args.seed)
+    print(f"noise level {args.level:g} x mean edge length along vertex normals (seed {args.seed})")
+    print(f"wrote {path}")
+    return 0
+
+
+def _add_noise(sub) -> None:
+    p = sub.add_parser("noise", help="Task E: add Gaussian noise along vertex normals, model (58)")
+    p.add_argument("clean", metavar="CLEAN", help="mesh file (OBJ/PLY/OFF/STL/GLB) or builtin:NAME")
+    p.add_argument("--level", type=float, required=True,
+                   help="noise level G >= 0: sigma = G x the mean edge length")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--out", required=True, metavar="NOISY.obj", help="output OBJ (same vertex order and faces)")
+    p.set_defaults(run=_noise)
+
+
+def _denoise_config(args, epochs_default: int):
+    from dataclasses import replace
+
+    from .tasks.denoise import DenoiseConfig
+
+    base = DenoiseConfig.paper() if args.preset == "paper" else DenoiseConfig()
+    values = {"lam": args.lam, "p": args.p, "layers": args.layers, "K": args.iters, "width": args.width,
+              "epochs": args.epochs if args.epochs is not None else epochs_default, "lr": args.lr,
+              "seed": args.seed}
+    config = replace(base, **{k: v for k, v in values.items() if v is not None})
+    if args.p is not None and not 1 < args.p <= 2:
+        raise GGConvError(f"--p must satisfy 1 < p <= 2 (E-GGC), got {args.p}")
+    config.validate()
+    return config
+
+
+def _add_ggnn_flags(p) -> None:
+    p.add_argument("--p", type=float, default=None, help="E-GGC exponent, 1 < p <= 2 (default: searched)")
+    p.add_argument("--lam", type=float, default=None, help="E-GGC fidelity weight lambda > 0 (default: searched)")
+    p.add_argument("--layers", type=int, default=None, help="number M of E-GGC layers (default 6)")
+    p.add_argument("--iters", type=int, default=None, help="E-GGC iterations K per layer (default: searched)")
+    p.add_argument("--width", type=int, default=None, help="feature width F of ENC/E-GGC (default: searched)")
+    p.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 1e-3)")
+    p.add_argument("--preset", choices=("paper",), default=None,
+                   help="paper: the literal setting of Section 8.5 (lambda = 100, p = 1.8)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _denoise(args) -> int:
+    from .tasks.denoise import run_denoise
+
+    ggnn_only = [f"--{k}" for k in ("lam", "p", "iters", "width", "layers", "lr", "epochs")
+                 if getattr(args, k) is not None] + (["--preset"] if args.preset else [])
+    if args.method != "ggnn" and (ggnn_only or args.model):
+        raise GGConvError(f"{', '.join(ggnn_only + (['--model'] if args.model else []))} apply to "
+                          "--method ggnn only")
+    if args.method != "taubin" and any(v is not None for v in (args.taubin_lambda, args.taubin_mu, args.taubin_iters)):
+        raise GGConvError("--taubin-* options apply to --method taubin only")
+    if args.method != "bilateral" and any(v is not None for v in (args.sigma_s, args.normal_iters, args.vertex_iters)):
+        raise GGConvError("--sigma-s, --normal-iters and --vertex-iters apply to --method bilateral only")
+    config = _denoise_config(args, 2000) if args.method == "ggnn" else None
+    params = {"lamb": args.taubin_lambda, "nu": args.taubin_mu, "iterations": args.taubin_iters,
+              "sigma_s": args.sigma_s, "normal_iterations": args.normal_iters,
+              "vertex_iterations": args.vertex_iters}
+    out, record = run_denoise(args.noisy, method=args.method, config=config, model_path=args.model,
+                              clean=args.clean, out=args.resume or args.out, params=params,
+                              pictures=not args.no_pictures, progress=not args.quiet,
+                              resume=bool(args.resume))
+    line = f"{args.method}: {record['n_vertices']} vertices, {record['seconds']:.1f} s"
+    if args.method == "ggnn":
+        c = record["config"]
+        line += (f" ({record['mode']}; p = {c['p']:g}, lambda = {c['lam']:g}, K = {c['K']}, F = {c['width']}, "
+                 f"{c['layers']} layers, {record['epochs']} epochs)")
+    print(line)
+    if "MAD" in record:
+        print(f"MAD {record['MAD_noisy']:.2f} -> {record['MAD']:.2f} deg  SR {record['SR']:.3e}  "
+              f"chamfer {record['chamfer']:.3e}  hausdorff {record['hausdorff']:.3e}")
+    if record.get("interrupted"):
+        print(f"interrupted: resume with --resume {out}", file=sys.stderr)
+    if isinstance(record.get("picture"), str) and record["picture"].startswith("not written"):
+        print(f"picture {record['picture']}", file=sys.stderr)
+    print(f"wrote {out}/ (denoised.obj, metrics.json{', denoise.png' if record.get('picture') and not str(record['picture']).startswith('not') else ''})")
+    return 0
+
+
+def _add_denoise(sub) -> None:
+    p = sub.add_parser("denoise", help="Task E: denoise a mesh (G-GNN of E-GGC layers, Taubin, bilateral)")
+    p.add_argument("noisy", metavar="NOISY", help="noisy mesh file (OBJ/PLY/OFF/STL/GLB)")
+    p.add_argument("--method", choices=("ggnn", "taubin", "bilateral"), default="ggnn",
+                   help="ggnn: single-instance G-GNN (default); taubin: lambda|mu smoothing; "
+                        "bilateral: bilateral normal filtering + vertex update")
+    _add_ggnn_flags(p)
+    p.add_argument("--epochs", type=int, default=None, help="G-GNN training epochs (default 2000)")
+    p.add_argument("--model", metavar="MODEL.pt", default=None,
+                   help="infer with a model from 'ggconv denoise-train' instead of training")
+    p.add_argument("--taubin-lambda", type=float, default=None, help="Taubin lambda (default 0.5)")
+    p.add_argument("--taubin-mu", type=float, default=None, help="Taubin mu, positive (default 0.53)")
+    p.add_argument("--taubin-iters", type=int, default=None, help="Taubin iterations (default 50)")
+    p.add_argument("--sigma-s", type=float, default=None, help="bilateral normal-range sigma (default 0.35)")
+    p.add_argument("--normal-iters", type=int, default=None, help="bilateral normal-filter iterations (default 20)")
+    p.add_argument("--vertex-iters", type=int, default=None, help="bilateral vertex-update iterations (default 20)")
+    p.add_argument("--clean", metavar="CLEAN", default=None,
+                   help="ground truth (same vertices and faces) for MAD, SR, Chamfer, Hausdorff; "
+                        "only measured, never used to stop or tune the run")
+    p.add_argument("--resume", metavar="DIR", help="continue the G-GNN run whose checkpoint is in DIR")
+    p.add_argument("--no-pictures", action="store_true", help="do not write denoise.png")
+    p.add_argument("--out", metavar="DIR", default=None, help="output folder (default ggconv-out/denoise-<mesh name>/)")
+    p.set_defaults(run=_denoise)
+
+
+def _denoise_train(args) -> int:
+    from .tasks.denoise import run_denoise_train
+
+    levels = _parse_levels(args.levels)
+    if args.copies < 1:
+        raise GGConvError(f"--copies must be >= 1, got {args.copies}")
+    config = _denoise_config(args, 50)
+    path, record = run_denoise_train(args.clean, model_path=args.model, copies=args.copies, levels=levels,
+                                     config=config, test_copies=args.test_copies, seed=args.seed,
+                                     progress=not args.quiet)
+    print(f"trained on {args.copies} noisy copies (levels {levels[0]:g}:{levels[1]:g}), {record['epochs']} epochs, "
+          f"{record['train_seconds']:.1f} s")
+    if record["test"]:
+        print(f"{len(record['test'])} test copies: MAD {record['MAD_noisy_test_mean']:.2f} -> "
+              f"{record['MAD_test_mean']:.2f} deg, inference {record['inference_seconds_mean']:.3f} s each")
+    print(f"wrote {args.model} and {path}")
+    return 0
+
+
+def _add_denoise_train(sub) -> None:
+    p = sub.add_parser("denoise-train", help="Task E: multiple-instance G-GNN training on noisy copies of a mesh")
+    p.add_argument("clean", metavar="CLEAN", help="the mesh the noisy copies are made from")
+    p.add_argument("--copies", type=int, default=100, help="noisy training copies (default 100)")
+    p.add_argument("--levels", default="0.1:0.5", help="noise levels LO:HI, drawn uniformly (default 0.1:0.5)")
+    p.add_argument("--test-copies", type=int, default=20, help="further noisy draws to measure MAD on (default 20)")
+    p.add_argument("--epochs", type=int, default=None, help="passes over the copies (default 50)")
+    _add_ggnn_flags(p)
+    p.add_argument("--model", required=True, metavar="MODEL.pt", help="where to write the model (MODEL.json beside it)")
+    p.set_defaults(run=_denoise_train)
+
+
 # Each command contributes one ``_add_<name>(sub)`` function; they are listed here in help order.
-_COMMANDS = [_add_info]
+_COMMANDS = [_add_info, _add_eigen, _add_reconstruct, _add_cmodes, _add_render, _add_view, _add_noise, _add_denoise, _add_denoise_train]
 
 
 def build_parser() -> argparse.ArgumentParser:
