@@ -39,10 +39,10 @@ def _setup(name: str):
     return mesh, build_operators(mesh)
 
 
-def _config(ne: int, epochs: int):
+def _config(ne: int, epochs: int, variant: bool = False):
     from ggconv.tasks.spectral import SpectralConfig
 
-    return replace(SpectralConfig(ne=ne), epochs=epochs)
+    return replace(SpectralConfig(ne=ne), epochs=epochs, orthonormalize=variant)
 
 
 def _done(folder: Path) -> dict | None:
@@ -54,15 +54,15 @@ def _done(folder: Path) -> dict | None:
     return None
 
 
-def task_a(epochs: int) -> dict:
+def task_a(epochs: int, variant: bool = False) -> dict:
     from ggconv.tasks.eigen import run_eigen
 
-    folder = OUT / f"task-a-stanford-bunny-{epochs}"
+    folder = OUT / f"task-a-stanford-bunny-{epochs}{'-orthonormalized' if variant else ''}"
     result = _done(folder)
     if result is None:
         mesh, ops = _setup("stanford-bunny.obj")
         folder.mkdir(parents=True, exist_ok=True)
-        result = run_eigen(mesh, ops, _config(15, epochs), "sggc-param", out=folder,
+        result = run_eigen(mesh, ops, _config(15, epochs, variant), "sggc-param", out=folder,
                            resume=(folder / "checkpoint.pt").exists())
         result["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         from ggconv.tasks._output import write_json
@@ -87,17 +87,17 @@ def table3(epochs: int) -> dict:
     return results
 
 
-def table4(epochs: int) -> dict:
+def table4(epochs: int, variant: bool = False) -> dict:
     from ggconv.tasks.reconstruct import parse_ne, run_reconstruct
 
     results = {}
     for name, ne in TABLE4:
-        folder = OUT / f"table4-{Path(name).stem}-{epochs}"
+        folder = OUT / f"table4-{Path(name).stem}-{epochs}{'-orthonormalized' if variant else ''}"
         result = _done(folder)
         if result is None:
             mesh, ops = _setup(name)
             folder.mkdir(parents=True, exist_ok=True)
-            result = run_reconstruct(mesh, ops, _config(1, epochs), parse_ne(ne, mesh.n_vertices),
+            result = run_reconstruct(mesh, ops, _config(1, epochs, variant), parse_ne(ne, mesh.n_vertices),
                                      "sggc-param", out=folder, resume=True)
         results[name] = result
     return results
@@ -107,7 +107,7 @@ def _verdict(ours: float, paper: float) -> str:
     return "reached" if ours <= paper else f"not reached ({ours / paper:.3g}x the paper's)"
 
 
-def markdown(a, t3, t4, epochs: dict, command: str) -> str:
+def markdown(a, t3, t4, epochs: dict, command: str, a_var=None, t4_var=None) -> str:
     lines = [f"Command: `{command}`  ",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU  ",
              f"Date: {datetime.date.today().isoformat()}  ",
@@ -122,6 +122,9 @@ def markdown(a, t3, t4, epochs: dict, command: str) -> str:
                   f"| ggconv (2-core CPU) | {a['ER']:.3g} | {a['EOR']:.3g} | {a['SR']:.3g} | "
                   f"{a['lanczos']['SR']:.3g} | {a['epochs']} | {a['seconds']:.0f} s | "
                   f"{1e3 * a['seconds'] / max(a['epochs'], 1):.1f} | {a.get('peak_memory_mb', float('nan')):.0f} MB |",
+                  *([f"| variant: orthonormalized output (not the paper's method) | {a_var['ER']:.3g} | {a_var['EOR']:.3g} | "
+                     f"{a_var['SR']:.3g} | {a_var['lanczos']['SR']:.3g} | {a_var['epochs']} | {a_var['seconds']:.0f} s | "
+                     f"{1e3 * a_var['seconds'] / max(a_var['epochs'], 1):.1f} | |"] if a_var else []),
                   "", f"ER: {_verdict(a['ER'], PAPER_A['ER'])}; EOR: {_verdict(a['EOR'], PAPER_A['EOR'])}; "
                   f"speed target (10,000 epochs in at most 3 minutes): "
                   f"{'met' if a['seconds'] <= 180 and a['epochs'] >= 10000 else 'not met'}.", "",
@@ -138,11 +141,16 @@ def markdown(a, t3, t4, epochs: dict, command: str) -> str:
         lines.append("")
     if t4:
         lines += [f"### Table 4: SR of the learned basis against the first Ne Lanczos eigenvectors ({epochs['table4']} epochs, parametric S-GGC)", "",
-                  "| mesh | Ne | SR G-GNN | SR Lanczos | learned lower? | ER | EOR |", "|---|---|---|---|---|---|---|"]
+                  "| mesh | Ne | SR G-GNN | SR Lanczos | learned lower? | ER | EOR | SR, orthonormalized variant |",
+                  "|---|---|---|---|---|---|---|---|"]
         for name, r in t4.items():
+            variant_rows = {row["ne"]: row for row in (t4_var or {}).get(name, {}).get("rows", [])}
             for row in r["rows"]:
+                v = variant_rows.get(row["ne"])
+                variant_sr = f"{v['SR_ggnn']:.3g}" if v else ""
                 lines.append(f"| {name} | {row['ne']} | {row['SR_ggnn']:.3g} | {row['SR_lanczos']:.3g} | "
-                             f"{'yes' if row['SR_ggnn'] < row['SR_lanczos'] else 'no'} | {row['ER']:.3g} | {row['EOR']:.3g} |")
+                             f"{'yes' if row['SR_ggnn'] < row['SR_lanczos'] else 'no'} | {row['ER']:.3g} | {row['EOR']:.3g} | "
+                             f"{variant_sr} |")
         lines.append("")
     return "\n".join(lines)
 
@@ -166,6 +174,7 @@ def main():
     parser.add_argument("--epochs-a", type=int, default=10000)
     parser.add_argument("--epochs-table3", type=int, default=6000)
     parser.add_argument("--epochs-table4", type=int, default=6000)
+    parser.add_argument("--no-variants", action="store_true", help="skip the orthonormalized-output variant runs")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     if not MESHES.exists():
@@ -174,8 +183,11 @@ def main():
     a = task_a(args.epochs_a) if "A" in only else None
     t3 = table3(args.epochs_table3) if "table3" in only else None
     t4 = table4(args.epochs_table4) if "table4" in only else None
+    variants = not args.no_variants
+    a_var = task_a(args.epochs_a, variant=True) if variants and "A" in only else None
+    t4_var = table4(args.epochs_table4, variant=True) if variants and "table4" in only else None
     text = markdown(a, t3, t4, {"table3": args.epochs_table3, "table4": args.epochs_table4},
-                    "python " + " ".join(["benchmarks/reproduce_spectral.py", *sys.argv[1:]]))
+                    "python " + " ".join(["benchmarks/reproduce_spectral.py", *sys.argv[1:]]), a_var, t4_var)
     print(text)
     if args.record:
         record(text)

@@ -86,7 +86,7 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
             optimizer.zero_grad(set_to_none=True)
             loss, terms = loss_fn()
             if not torch.isfinite(loss):
-                raise GGConvError(f"the loss became {float(loss)} at epoch {epoch + 1}; "
+                raise GGConvError(f"the loss became {float(loss.detach())} at epoch {epoch + 1}; "
                                   "try a smaller learning rate")
             loss.backward()
             optimizer.step()

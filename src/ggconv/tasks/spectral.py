@@ -31,6 +31,8 @@ class SpectralConfig:
     gamma2: float = 1.0
     lr: float = 1e-3
     seed: int = 0
+    #: the "orthonormalized output" variant (not the paper's method): x = x̂ (x̂ᵀx̂)^(-1/2)
+    orthonormalize: bool = False
 
     def validate(self, n_vertices: int) -> None:
         if self.ne < 1:
@@ -71,12 +73,15 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
     v = torch.as_tensor(vertices, dtype=torch.float32, device=dev)
     model = GGNN(v.shape[1], config.ne, config.ne, [layer_factory(config)]).to(dev)
 
-    def loss_fn():
+    def output():
         x = model(v, op)
-        return losses.ggnn_loss(x, op, v, config.gamma1, config.gamma2)
+        return symmetric_orthonormalize(x) if config.orthonormalize else x
+
+    def loss_fn():
+        return losses.ggnn_loss(output(), op, v, config.gamma1, config.gamma2)
 
     def monitor():
-        x = model(v, op)
+        x = output()
         return {"ER": float(losses.eigen_residual_loss(x, op)) / config.ne,
                 "EOR": float(losses.orthonormality_loss(x)) / config.ne}
 
@@ -85,8 +90,19 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
                    monitor=monitor, description=description, progress=progress, config=run_config)
     with torch.no_grad():
-        basis = model(v, op).double().cpu().numpy()
+        basis = output().double().cpu().numpy()
     return SpectralRun(basis, result, model)
+
+
+def symmetric_orthonormalize(x: torch.Tensor) -> torch.Tensor:
+    """``x (xᵀx)^(-1/2)``: the orthonormal matrix closest to ``x`` (Löwdin), differentiable.
+
+    Used only by the clearly named "orthonormalized output" variant, never by the paper's method.
+    """
+    gram = (x.T @ x).double()
+    values, vectors = torch.linalg.eigh(gram + 1e-12 * gram.diagonal().mean() * torch.eye(gram.shape[0], dtype=gram.dtype, device=gram.device))
+    inv_sqrt = (vectors * values.clamp_min(1e-30).rsqrt()) @ vectors.T
+    return x @ inv_sqrt.to(x.dtype)
 
 
 def basis_metrics(basis: np.ndarray, ops: Operators, vertices: np.ndarray) -> dict:

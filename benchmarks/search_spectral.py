@@ -1,0 +1,78 @@
+"""Grid search for the spectral defaults (γ1, γ2, lr, K, λ), as the paper's "rough grid search".
+
+    python benchmarks/search_spectral.py [--mesh bunny152.obj] [--ne 15] [--epochs 3000] [--record]
+
+Trains one parametric S-GGC G-GNN per grid point and ranks them by the product ER · EOR · SR
+(each relative to the Lanczos basis is not possible for ER/EOR, which are 0 there, so the product
+of the raw figures is used: it rewards configurations good at all three). ``--record`` writes the
+table into benchmarks/RESULTS.md.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import itertools
+import os
+import platform
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MESHES = ROOT.parent / "shared" / "meshes" / "common"
+
+GRID = {"lr": [1e-2, 3e-2], "gamma1": [1.0, 100.0, 1e4], "gamma2": [10.0, 100.0, 1000.0],
+        "K": [1, 2], "lam": [1.0]}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--mesh", default="bunny152.obj")
+    parser.add_argument("--ne", type=int, default=15)
+    parser.add_argument("--epochs", type=int, default=3000)
+    parser.add_argument("--layer", default="sggc-param")
+    parser.add_argument("--record", action="store_true")
+    args = parser.parse_args()
+    if not (MESHES / args.mesh).exists():
+        sys.exit(f"error: {MESHES / args.mesh} not found")
+    import torch
+
+    from ggconv import build_operators, load_mesh
+    from ggconv.tasks.eigen import sggc_layer
+    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral
+
+    mesh = load_mesh(MESHES / args.mesh)
+    ops = build_operators(mesh)
+    rows = []
+    for values in itertools.product(*GRID.values()):
+        config = replace(SpectralConfig(ne=args.ne, epochs=args.epochs), **dict(zip(GRID, values)))
+        run = train_spectral(mesh.vertices, ops, config, sggc_layer(args.layer), progress=False)
+        m = basis_metrics(run.basis, ops, mesh.vertices)
+        rows.append((m["ER"] * m["EOR"] * m["SR"], dict(zip(GRID, values)), m, run.result.seconds))
+        print(dict(zip(GRID, values)), f"ER {m['ER']:.3g} EOR {m['EOR']:.3g} SR {m['SR']:.3g}", flush=True)
+    rows.sort(key=lambda r: r[0])
+    lines = [f"Command: `python benchmarks/search_spectral.py --mesh {args.mesh} --ne {args.ne} "
+             f"--epochs {args.epochs} --layer {args.layer}`  ",
+             f"Machine: {platform.machine()}, {os.cpu_count()} cores; torch {torch.__version__}; "
+             f"date {datetime.date.today().isoformat()}; {len(rows)} configurations, ranked by ER·EOR·SR", "",
+             "| rank | lr | γ1 | γ2 | K | λ | ER | EOR | SR | seconds |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for rank, (_, cfg, m, sec) in enumerate(rows[:15], 1):
+        lines.append(f"| {rank} | {cfg['lr']:g} | {cfg['gamma1']:g} | {cfg['gamma2']:g} | {cfg['K']} | "
+                     f"{cfg['lam']:g} | {m['ER']:.3g} | {m['EOR']:.3g} | {m['SR']:.3g} | {sec:.1f} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.record:
+        path = ROOT / "benchmarks" / "RESULTS.md"
+        begin, end = "<!-- spectral-search:begin -->", "<!-- spectral-search:end -->"
+        content = path.read_text()
+        section = f"{begin}\n{text}{end}"
+        if begin in content:
+            before, rest = content.split(begin, 1)
+            content = before + section + rest.split(end, 1)[1]
+        else:
+            content += f"\n## Spectral defaults: grid search (Tasks A-B)\n\n{section}\n"
+        path.write_text(content)
+
+
+if __name__ == "__main__":
+    main()
