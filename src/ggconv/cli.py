@@ -129,6 +129,8 @@ def _add_spectral_flags(parser, layers: tuple[str, ...], default_layer: str) -> 
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)")
     parser.add_argument("--out", metavar="DIR", help="output folder (default: ggconv-out/<command>-<mesh>/)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint is in DIR (same options)")
+    parser.add_argument("--orthonormalize", action="store_true",
+                        help="variant, not the paper's method: train on x (xᵀx)^-1/2, the orthonormalized output")
     parser.add_argument("--no-pictures", action="store_true", help="do not write PNG figures")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -149,7 +151,7 @@ def _spectral_setup(args, command: str, ne_of):
 
     ops = build_operators(mesh, args.weights)
     config = SpectralConfig(ne=ne_of(mesh.n_vertices), epochs=args.epochs, K=args.iters, lam=args.lam, gamma1=args.gamma1,
-                            gamma2=args.gamma2, lr=args.lr, seed=args.seed)
+                            gamma2=args.gamma2, lr=args.lr, seed=args.seed, orthonormalize=args.orthonormalize)
     config.validate(mesh.n_vertices)
     out = output_dir(args.resume or args.out, command, mesh.name)
     return mesh, ops, config, out
