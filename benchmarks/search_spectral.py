@@ -2,10 +2,11 @@
 
     python benchmarks/search_spectral.py [--mesh bunny152.obj] [--ne 15] [--epochs 3000] [--record]
 
-Trains one parametric S-GGC G-GNN per grid point and ranks them by the product ER · EOR · SR
-(each relative to the Lanczos basis is not possible for ER/EOR, which are 0 there, so the product
-of the raw figures is used: it rewards configurations good at all three). ``--record`` writes the
-table into benchmarks/RESULTS.md.
+Trains one parametric S-GGC G-GNN per grid point and ranks them by their worst figure relative to
+the paper's Table 3 (parametric S-GGC: SR 1.11e-4, ER 2.20e-3, EOR 9.46e-5): the score is
+``max(SR / 1.11e-4, ER / 2.20e-3, EOR / 9.46e-5)``, so a configuration must be good at all three
+(a plain product rewards an ER of 1e-4 bought with a basis that is not orthonormal at all).
+``--record`` writes the table into benchmarks/RESULTS.md.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ MESHES = ROOT.parent / "shared" / "meshes" / "common"
 
 GRID = {"lr": [1e-2, 3e-2], "gamma1": [1.0, 100.0, 1e4], "gamma2": [10.0, 100.0, 1000.0],
         "K": [1, 2], "lam": [1.0]}
+PAPER = {"SR": 1.11e-4, "ER": 2.20e-3, "EOR": 9.46e-5}  # Table 3, parametric S-GGC
 
 
 def main():
@@ -48,17 +50,20 @@ def main():
         config = replace(SpectralConfig(ne=args.ne, epochs=args.epochs), **dict(zip(GRID, values)))
         run = train_spectral(mesh.vertices, ops, config, sggc_layer(args.layer), progress=False)
         m = basis_metrics(run.basis, ops, mesh.vertices)
-        rows.append((m["ER"] * m["EOR"] * m["SR"], dict(zip(GRID, values)), m, run.result.seconds))
+        score = max(m["SR"] / PAPER["SR"], m["ER"] / PAPER["ER"], m["EOR"] / PAPER["EOR"])
+        rows.append((score, dict(zip(GRID, values)), m, run.result.seconds))
         print(dict(zip(GRID, values)), f"ER {m['ER']:.3g} EOR {m['EOR']:.3g} SR {m['SR']:.3g}", flush=True)
     rows.sort(key=lambda r: r[0])
     lines = [f"Command: `python benchmarks/search_spectral.py --mesh {args.mesh} --ne {args.ne} "
              f"--epochs {args.epochs} --layer {args.layer}`  ",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores; torch {torch.__version__}; "
-             f"date {datetime.date.today().isoformat()}; {len(rows)} configurations, ranked by ER·EOR·SR", "",
-             "| rank | lr | γ1 | γ2 | K | λ | ER | EOR | SR | seconds |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for rank, (_, cfg, m, sec) in enumerate(rows[:15], 1):
+             f"date {datetime.date.today().isoformat()}; {len(rows)} configurations, ranked by the worst "
+             "ratio to the paper's Table 3 figures (score = max(SR/1.11e-4, ER/2.2e-3, EOR/9.46e-5))", "",
+             "| rank | lr | γ1 | γ2 | K | λ | ER | EOR | SR | score | seconds |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for rank, (score, cfg, m, sec) in enumerate(rows[:15], 1):
         lines.append(f"| {rank} | {cfg['lr']:g} | {cfg['gamma1']:g} | {cfg['gamma2']:g} | {cfg['K']} | "
-                     f"{cfg['lam']:g} | {m['ER']:.3g} | {m['EOR']:.3g} | {m['SR']:.3g} | {sec:.1f} |")
+                     f"{cfg['lam']:g} | {m['ER']:.3g} | {m['EOR']:.3g} | {m['SR']:.3g} | {score:.3g} | {sec:.1f} |")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.record:

@@ -24,12 +24,13 @@ class SpectralConfig:
     """Options of a spectral G-GNN run (the eigen/reconstruct/cmodes flags)."""
 
     ne: int
+    # Defaults from benchmarks/search_spectral.py (bunny152, Ne = 15, 3000 epochs; RESULTS.md).
     epochs: int = 3000
-    K: int = 2
+    K: int = 1
     lam: float = 1.0
-    gamma1: float = 1e4
-    gamma2: float = 1.0
-    lr: float = 1e-3
+    gamma1: float = 1.0
+    gamma2: float = 100.0
+    lr: float = 3e-2
     seed: int = 0
     #: the "orthonormalized output" variant (not the paper's method): x = x̂ (x̂ᵀx̂)^(-1/2)
     orthonormalize: bool = False

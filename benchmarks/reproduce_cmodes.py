@@ -1,0 +1,150 @@
+"""Task C (Section 8.3): Lp compressed modes, G-GNN with one p-GGC layer against ADMM.
+
+    python benchmarks/reproduce_cmodes.py [--epochs 3000] [--admm-iters 10000] [--record]
+
+bunny2503 (the paper's "bunny2") with p = 0.1 and horse_quad (stand-in for the 2,500-vertex
+"hand", NOTES.md item 15) with p = 0.5, Ne = 50: the parametric p-GGC G-GNN (Prop. 5.4), the
+non-parametric one (Prop. 5.3), both trained with the loss (59), and the ADMM baseline on (24),
+each with the default --sparsity of ``ggconv cmodes``. Each run is what
+
+    ggconv cmodes MESH --ne 50 --p P --layer pggc-param|pggc --epochs E
+    ggconv cmodes MESH --ne 50 --p P --method admm --max-iter N
+
+computes; the outputs (modes.npy, modes.ply, metrics.json) go to --out (default
+ggconv-out/reproduce-cmodes/). The first Ne Laplacian eigenvectors are listed for reference.
+``--record`` writes the table, the checks and everything printed between
+``<!-- cmodes:begin -->`` and ``<!-- cmodes:end -->`` in benchmarks/RESULTS.md.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MESHES = ROOT.parent / "shared" / "meshes" / "common"
+CASES = [("bunny2503.obj", 0.1, "bunny2"), ("horse_quad.obj", 0.5, "hand")]
+PAPER = {  # Section 8.3
+    ("bunny2503.obj", "pggc-param"): "EOR 8.93e-5", ("horse_quad.obj", "pggc-param"): "EOR 8.93e-5",
+    ("bunny2503.obj", "pggc"): "EOR 1.12e-3", ("horse_quad.obj", "pggc"): "EOR 1.12e-3",
+    ("bunny2503.obj", "admm"): "SR 2e-3", ("horse_quad.obj", "admm"): "SR 3e-2",
+}
+METHODS = [("pggc-param", "G-GNN, parametric p-GGC"), ("pggc", "G-GNN, non-parametric p-GGC"),
+           ("admm", "ADMM (24)")]
+
+
+def _record(text: str) -> None:
+    path = ROOT / "benchmarks" / "RESULTS.md"
+    begin, end = "<!-- cmodes:begin -->", "<!-- cmodes:end -->"
+    content = path.read_text() if path.exists() else "# Benchmark results\n"
+    section = f"{begin}\n{text}{end}"
+    if begin in content:
+        before, rest = content.split(begin, 1)
+        content = before + section + rest.split(end, 1)[1]
+    else:
+        content += f"\n## Task C: Lp compressed modes (Section 8.3)\n\n{section}\n"
+    path.write_text(content)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--epochs", type=int, default=3000)
+    parser.add_argument("--admm-iters", type=int, default=10000)
+    parser.add_argument("--ne", type=int, default=50)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=Path("ggconv-out") / "reproduce-cmodes")
+    parser.add_argument("--record", action="store_true")
+    args = parser.parse_args()
+    import numpy as np
+    import torch
+
+    from ggconv import build_operators, load_mesh, metrics
+    from ggconv.tasks.cmodes import CModesConfig, compute_cmodes, write_outputs
+
+    torch.set_num_threads(args.threads)
+    printed: list[str] = []
+
+    def say(line: str = "") -> None:
+        print(line, flush=True)
+        printed.append(line)
+
+    rows, results, pictures = [], {}, set()
+    t_all = time.perf_counter()
+    for name, p, paper_name in CASES:
+        path = MESHES / name
+        if not path.exists():
+            sys.exit(f"error: {path} not found (the shared meshes are needed)")
+        mesh = load_mesh(path)
+        ops = build_operators(mesh)
+        for layer, label in METHODS:
+            method = "admm" if layer == "admm" else "ggnn"
+            cfg = CModesConfig(ne=args.ne, p=p, method=method, layer="pggc-param" if method == "admm" else layer,
+                               epochs=args.epochs, max_iter=args.admm_iters)
+            say(f"{name} p={p} {label}: running ...")
+            res = compute_cmodes(mesh, ops, cfg, progress=False)
+            out = args.out / f"{Path(name).stem}-{layer}"
+            out.mkdir(parents=True, exist_ok=True)
+            write_outputs(mesh, ops, res, out)
+            m = res.metrics
+            pictures.add(str(m["pictures"]) if not isinstance(m["pictures"], Path) else "written")
+            results[(name, layer)] = m
+            if method == "admm":
+                its = f"{m['iterations']} ({'converged' if m['converged'] else 'cap'}), ‖Φ-Q‖ {m['phi_minus_q']:.2g}"
+            else:
+                its = f"{m['iterations']} epochs (fixed)"
+            say(f"  S = {m['config']['sparsity']:g}, {its}, {m['seconds']:.0f} s: EOR {m['EOR']['mean']:.3e} "
+                f"ER {m['ER']['mean']:.3e} SR {m['SR']['mean']:.3e} sparsity {m['sparsity']['mean']:.3f} "
+                f"support area {m['support_area']['mean']:.3f}")
+            rows.append(f"| {name} ({paper_name}) | {p} | {label} | {m['config']['sparsity']:g} | {its} | "
+                        f"{m['EOR']['mean']:.2e} | {m['ER']['mean']:.2e} | {m['SR']['mean']:.2e} | "
+                        f"{m['sparsity']['mean']:.3f} | {m['support_area']['mean']:.3f} | {m['seconds']:.0f} | "
+                        f"{PAPER[(name, layer)]} |")
+        eig = m["eigenvectors"]
+        from ggconv.baselines.admm import initial_modes
+
+        vecs = initial_modes(ops.laplacian, args.ne, np.ones(ops.n_vertices))
+        sr_eig = metrics.sr(mesh.vertices, metrics.reconstruct(vecs, mesh.vertices))
+        rows.append(f"| {name} ({paper_name}) | – | first {args.ne} eigenvectors of L (reference) | – | – | "
+                    f"0 | 0 | {sr_eig:.2e} | {eig['sparsity']:.3f} | {eig['support_area']:.3f} | – | – |")
+        results[(name, "eig")] = {"SR": sr_eig, **eig}
+        say(f"  first {args.ne} eigenvectors: SR {sr_eig:.3e} sparsity {eig['sparsity']:.3f}")
+
+    checks = []
+    for name, _, _ in CASES:
+        par, non, admm, eig = (results[(name, k)] for k in ("pggc-param", "pggc", "admm", "eig"))
+        checks.append(f"- {name}: parametric EOR {par['EOR']['mean']:.2e} "
+                      f"{'<=' if par['EOR']['mean'] <= 1e-4 else '>'} 1e-4 "
+                      f"({'met' if par['EOR']['mean'] <= 1e-4 else 'NOT met'}); "
+                      f"SR parametric {par['SR']['mean']:.2e} / non-parametric {non['SR']['mean']:.2e} vs ADMM "
+                      f"{admm['SR']['mean']:.2e} (G-GNN lower: "
+                      f"{'yes' if par['SR']['mean'] < admm['SR']['mean'] else 'no'}); sparsity parametric "
+                      f"{par['sparsity']['mean']:.3f}, non-parametric {non['sparsity']['mean']:.3f}, ADMM "
+                      f"{admm['sparsity']['mean']:.3f}, eigenvectors {eig['sparsity']:.3f}")
+    for line in checks:
+        say(line)
+    say(f"total {time.perf_counter() - t_all:.0f} s")
+    if args.record:
+        cmd = f"python benchmarks/reproduce_cmodes.py --epochs {args.epochs} --admm-iters {args.admm_iters} --record"
+        text = (f"Command: `{cmd}`  \nMachine: {platform.machine()}, {os.cpu_count()} cores (shared with other "
+                f"jobs), torch {torch.__version__} ({args.threads} thread{'s' if args.threads > 1 else ''})  \n"
+                f"Date: {datetime.date.today()}  \n"
+                f"Ne = {args.ne}; G-GNN = GGNN(3, Ne, Ne, [p-GGC]) (28), K = 2, loss (59) with γ1 = 1e4, γ2 = 1, "
+                f"Adam lr 1e-3, {args.epochs} epochs (a fixed budget, not a convergence test); ADMM from the "
+                f"first Ne eigenvectors, ρ0 = 1, stops on the residuals or at {args.admm_iters} iterations "
+                "(which one is given). S = the --sparsity weight (λ of (44)/(47) for p-GGC, 1/μ of (24) for "
+                "ADMM; defaults from the search below). sparsity = mean fraction of entries above 1e-3 of "
+                "their mode's max |ψ|; support area likewise, by lumped vertex area. "
+                "SR = ‖M - M^(K)‖_F / n_v, M^(K) = x xᵀ M (26). Time = training / solver seconds.\n\n"
+                "| mesh | p | method | S | iterations | EOR | ER | SR | sparsity | support area | s | paper |\n"
+                "|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
+                "Checks:\n" + "\n".join(checks) + "\n\n"
+                f"Pictures: {', '.join(sorted(pictures))}.\n\nPrinted:\n\n```\n" + "\n".join(printed) + "\n```\n")
+        _record(text)
+
+
+if __name__ == "__main__":
+    main()

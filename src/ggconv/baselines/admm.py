@@ -1,0 +1,234 @@
+"""ADMM for Lp compressed modes, the variational baseline of Task C.
+
+Solves (24) of the paper,
+
+.. math:: \\min_\\Psi \\; \\operatorname{tr}(\\Psi^T H \\Psi) + S \\sum_{i,l} |\\psi_{il}|^p
+          \\quad \\text{s.t.} \\quad \\Psi^T D^2 \\Psi = I, \\qquad 0 < p \\le 1,
+
+(``S`` is the paper's ``1/μ``) with the orthogonality constraint split off, as Neumann et al. 2014
+("Compressed manifold modes for mesh processing", p = 1) and Huska, Lazzaro, Morigi ("Shape
+partitioning via Lp compressed modes", the paper's [22], 0 < p < 1) do: three copies of the modes,
+``Φ`` (orthonormal), ``Q`` (sparse) and ``P`` (smooth), scaled duals ``U0``, ``U1`` and the
+augmented Lagrangian
+
+    tr(PᵀHP) + S‖Q‖_p^p + ρ/2 ‖Φ - Q + U0‖² + ρ/2 ‖Φ - P + U1‖²,   ΦᵀD²Φ = I.
+
+One iteration (notes/BASELINES.md, "ADMM for compressed modes"):
+
+* Φ-step: ``Φ = D⁻¹ polar(D (Q - U0 + P - U1))``, the polar factor from the eigendecomposition of
+  the Ne x Ne matrix ``AᵀA`` (an SVD of A without ever factoring the n_v x Ne matrix);
+* Q-step: ``Q = prox_{(S/ρ)|.|^p}(Φ + U0)``: soft thresholding for p = 1, generalized soft
+  thresholding (39)-(41) for p < 1;
+* P-step: ``(2H + ρI) P = ρ (Φ + U1)``, one sparse LU factorization reused until ρ changes;
+* ``U0 += Φ - Q``, ``U1 += Φ - P``.
+
+Every ``check_every`` iterations the primal residual ``r = ‖[Φ-Q; Φ-P]‖`` and the dual residual
+``s = ρ‖[Q-Q_old; P-P_old]‖`` are compared: ``r > 5s`` doubles ρ (duals halved), ``s > 5r`` halves it
+(duals doubled), and the run stops when ``r < sqrt(2 Ne) ε_abs + ε_rel max(‖Φ‖, ‖[Q;P]‖)`` and
+``s < sqrt(Ne) ε_abs + ε_rel ‖ρU‖``. For p < 1 the iteration is not guaranteed to converge, so
+``max_iter`` caps it; :class:`ADMMResult` says which of the two ended the run.
+
+``H`` is the normalized Laplacian ``L`` with ``D = I`` (the paper's setting), or, with
+``mass=True``, the cotangent stiffness ``diag(d) - W`` with ``D = B^{1/2}`` (B the lumped mass), so
+the modes are B-orthonormal (the generalized problem (21)).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import GGConvError
+
+
+@dataclass
+class ADMMResult:
+    phi: np.ndarray            # n_v x Ne, orthonormal (B-orthonormal with mass=True): the modes
+    q: np.ndarray              # n_v x Ne, the sparse copy
+    iterations: int
+    converged: bool            # stopped on the residuals (False: stopped by max_iter)
+    seconds: float
+    rho: float                 # the final penalty
+    objective_start: float     # tr(ΦᵀHΦ) + S‖Φ‖_p^p of the initial Φ
+    objective: float           # the same of the final Q (the sparse copy)
+    objective_phi: float       # the same of the final Φ
+    phi_minus_q: float         # ‖Φ - Q‖_F
+    history: list[dict] = field(default_factory=list)  # every check: iteration, r, s, rho, objective
+
+
+def soft_threshold(z: np.ndarray, beta: float) -> np.ndarray:
+    """The prox of ``β|.|``: ``sign(z) max(|z| - β, 0)``."""
+    return np.sign(z) * np.maximum(np.abs(z) - beta, 0.0)
+
+
+def gst_threshold(beta: float, p: float) -> float:
+    """``τ(β)`` of (40): GST returns 0 for ``|z| <= τ`` (``τ = β`` at p = 1)."""
+    if p == 1:
+        return float(beta)
+    base = 2.0 * beta * (1.0 - p)
+    return float(base ** (1.0 / (2.0 - p)) + beta * p * base ** ((p - 1.0) / (2.0 - p)))
+
+
+def gst(z: np.ndarray, beta: float, p: float, iters: int = 8) -> np.ndarray:
+    """Generalized soft thresholding (39)-(41), the prox of ``β|.|^p`` (numpy, float64).
+
+    0 where ``|z| <= τ(β)``; elsewhere ``sign(z) s`` with ``s`` the fixed point of
+    ``s <- |z| - βp s^(p-1)`` started at ``|z|`` (NOTES.md item 9). Soft thresholding at p = 1.
+    """
+    if not 0 < p <= 1:
+        raise GGConvError(f"GST needs 0 < p <= 1, got p={p}")
+    if p == 1:
+        return soft_threshold(z, beta)
+    if beta <= 0:
+        return z.copy()
+    magnitude = np.abs(z)
+    support = magnitude > gst_threshold(beta, p)
+    out = np.zeros_like(z)
+    zs = magnitude[support]
+    s = zs.copy()
+    for _ in range(iters):
+        s = zs - beta * p * s ** (p - 1.0)
+    out[support] = np.sign(z[support]) * s
+    return out
+
+
+def lp_norm_p(x: np.ndarray, p: float) -> float:
+    """``Σ |x_ij|^p`` (``0^p = 0``)."""
+    a = np.abs(x)
+    return float(np.sum(a[a > 0] ** p))
+
+
+def objective(h: sp.spmatrix, x: np.ndarray, sparsity: float, p: float) -> float:
+    """``tr(xᵀHx) + S Σ|x|^p``, the functional of (24)."""
+    return float(np.sum(x * (h @ x)) + sparsity * lp_norm_p(x, p))
+
+
+def stiffness(weights: sp.spmatrix) -> sp.csr_matrix:
+    """The cotangent stiffness ``diag(d) - W`` (unnormalized Laplacian) of edge weights W."""
+    w = sp.csr_matrix(weights, dtype=np.float64)
+    d = np.asarray(w.sum(axis=1)).ravel()
+    return (sp.diags(d) - w).tocsr()
+
+
+def _polar(a: np.ndarray) -> np.ndarray:
+    """The orthonormal polar factor ``A (AᵀA)^{-1/2}`` of a tall matrix, from the Ne x Ne ``AᵀA``."""
+    gram = a.T @ a
+    vals, vecs = np.linalg.eigh(gram)
+    floor = max(vals.max(), 1e-300) * 1e-14
+    inv_sqrt = 1.0 / np.sqrt(np.maximum(vals, floor))
+    return a @ ((vecs * inv_sqrt) @ vecs.T)
+
+
+def _orthonormalize(x: np.ndarray, d: np.ndarray) -> np.ndarray:
+    q, _ = np.linalg.qr(d[:, None] * x)
+    return q / d[:, None]
+
+
+def initial_modes(h: sp.spmatrix, ne: int, d: np.ndarray, init: str = "eigen", seed: int = 0) -> np.ndarray:
+    """The starting Φ: the first ``ne`` eigenvectors of ``(H, D²)`` (``init="eigen"``) or an
+    orthonormalized Gaussian matrix (``init="random"``)."""
+    n = h.shape[0]
+    if init == "random":
+        rng = np.random.default_rng(seed)
+        return _orthonormalize(rng.standard_normal((n, ne)), d)
+    if init != "eigen":
+        raise GGConvError(f"unknown ADMM initialization {init!r}; choose eigen or random")
+    if n <= 2000 or ne >= n - 1:
+        import scipy.linalg
+
+        dinv = 1.0 / d
+        dense = (dinv[:, None] * h.toarray()) * dinv[None, :]
+        _, vecs = scipy.linalg.eigh(dense, subset_by_index=(0, ne - 1))
+        return vecs * dinv[:, None]
+    m = sp.diags(d**2).tocsc()
+    scale = float(abs(h).sum(axis=1).max())
+    rng = np.random.default_rng(seed)
+    _, vecs = spla.eigsh(h.tocsc(), k=ne, M=m, sigma=-1e-3 * scale, which="LM", v0=rng.standard_normal(n))
+    return _orthonormalize(vecs, d)  # exact (B-)orthonormality for the Φ-step's start
+
+
+def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: float, *,
+                          mass: np.ndarray | None = None, rho: float = 1.0, max_iter: int = 10000,
+                          eps_abs: float = 1e-8, eps_rel: float = 1e-6, check_every: int = 10,
+                          init: str | np.ndarray = "eigen", seed: int = 0, gst_iters: int = 8,
+                          adapt_rho: bool = True, callback=None) -> ADMMResult:
+    """Lp compressed modes by ADMM (module docstring). ``laplacian`` is ``H``; ``mass`` (the lumped
+    vertex areas) switches on B-orthonormality ``ΦᵀBΦ = I`` (then pass the stiffness as ``H``).
+
+    ``sparsity`` is ``S`` (the paper's ``1/μ`` in (24)). Returns the orthonormal Φ and its sparse
+    copy Q; ``converged`` is False when ``max_iter`` ended the run.
+    """
+    h = sp.csr_matrix(laplacian, dtype=np.float64)
+    n = h.shape[0]
+    if not 0 < p <= 1:
+        raise GGConvError(f"p must be in (0, 1], got {p}")
+    if not 1 <= ne <= n:
+        raise GGConvError(f"Ne = {ne} must be between 1 and the {n} vertices of the mesh")
+    if sparsity < 0:
+        raise GGConvError(f"the sparsity weight must be >= 0, got {sparsity}")
+    if not rho > 0 or max_iter < 0 or check_every < 1:
+        raise GGConvError("ADMM needs rho > 0, max_iter >= 0, check_every >= 1")
+    if mass is None:
+        d = np.ones(n)
+    else:
+        mass = np.asarray(mass, dtype=np.float64)
+        if mass.shape != (n,) or not np.all(mass > 0):
+            raise GGConvError("the mass must be one positive value per vertex")
+        d = np.sqrt(mass)
+    t0 = time.perf_counter()
+    if isinstance(init, np.ndarray):
+        phi = _orthonormalize(np.asarray(init, dtype=np.float64), d)
+    else:
+        phi = initial_modes(h, ne, d, init, seed)
+
+    def prox(z, beta):
+        return soft_threshold(z, beta) if p == 1 else gst(z, beta, p, gst_iters)
+
+    identity = sp.identity(n, format="csc")
+    h2 = (2.0 * h).tocsc()
+
+    def factor(r):
+        return spla.splu((h2 + r * identity).tocsc())
+
+    objective_start = objective(h, phi, sparsity, p)
+    q, pp = phi.copy(), phi.copy()
+    u0, u1 = np.zeros_like(phi), np.zeros_like(phi)
+    lu = factor(rho)
+    converged, history, it = False, [], 0
+    for it in range(1, max_iter + 1):
+        a = q - u0 + pp - u1
+        phi = _polar(d[:, None] * a) / d[:, None]
+        q_old, p_old = q, pp
+        q = prox(phi + u0, sparsity / rho)
+        pp = lu.solve(rho * (phi + u1))
+        u0 += phi - q
+        u1 += phi - pp
+        if it % check_every and it != max_iter:
+            continue
+        r = np.sqrt(np.sum((phi - q) ** 2) + np.sum((phi - pp) ** 2))
+        s = rho * np.sqrt(np.sum((q - q_old) ** 2) + np.sum((pp - p_old) ** 2))
+        eps_pri = np.sqrt(2 * ne) * eps_abs + eps_rel * max(np.linalg.norm(phi),
+                                                            np.sqrt(np.sum(q**2) + np.sum(pp**2)))
+        eps_dual = np.sqrt(ne) * eps_abs + eps_rel * rho * np.sqrt(np.sum(u0**2) + np.sum(u1**2))
+        record = {"iteration": it, "r": float(r), "s": float(s), "rho": rho,
+                  "objective": objective(h, q, sparsity, p)}
+        history.append(record)
+        if callback is not None:
+            callback(record)
+        if r < eps_pri and s < eps_dual:
+            converged = True
+            break
+        if adapt_rho and (r > 5 * s or s > 5 * r):
+            factor_change = 2.0 if r > 5 * s else 0.5
+            rho *= factor_change
+            u0 /= factor_change
+            u1 /= factor_change
+            lu = factor(rho)
+    seconds = time.perf_counter() - t0
+    return ADMMResult(phi=phi, q=q, iterations=it, converged=converged, seconds=seconds, rho=rho,
+                      objective_start=objective_start, objective=objective(h, q, sparsity, p),
+                      objective_phi=objective(h, phi, sparsity, p),
+                      phi_minus_q=float(np.linalg.norm(phi - q)), history=history)

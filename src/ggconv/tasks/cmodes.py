@@ -1,0 +1,270 @@
+"""Task C: Lp compressed modes (Section 8.3), by a G-GNN with one p-GGC layer or by ADMM.
+
+``run_cmodes`` is ``ggconv cmodes``: it computes Ne modes of (24) on one mesh and writes
+``modes.npy`` (n_v x Ne, computational vertices, sorted by Rayleigh quotient), ``modes.ply`` (the
+mesh with one ``mode_<j>`` field per mode), ``metrics.json`` and, where :mod:`ggconv.render` is
+available, ``modes.png``.
+
+* ``method="ggnn"`` (the paper's): ``GGNN(3, Ne, Ne, [PGGC(Ne, p, λ = S)])`` (28) trained with the
+  loss (59), x^0 = the normalized vertices; parametric p-GGC (Prop. 5.4) by default,
+  non-parametric (Prop. 5.3) with ``layer="pggc"``. The sparsity weight S is λ of (44)/(47).
+* ``method="admm"``: :func:`ggconv.baselines.admm.admm_compressed_modes` on (24) with S = 1/μ;
+  the modes are its orthonormal copy Φ, and ``phi_minus_q`` = ‖Φ - Q‖_F says how far Φ is from
+  its sparse copy Q.
+
+Sparsity of a mode ψ_l: the fraction of its entries with ``|ψ_il| > 1e-3 max_i |ψ_il|``; its
+support area: the fraction of the surface area (lumped mass) on those vertices.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import metrics
+from ..errors import GGConvError
+
+METHODS = ("ggnn", "admm")
+LAYERS = ("pggc-param", "pggc")
+SUPPORT_THRESHOLD = 1e-3  # relative to each mode's max |ψ|
+
+# Defaults of --sparsity, chosen by benchmarks/search_cmodes.py (RESULTS.md, "cmodes-search").
+# ADMM: 1e-3 is the sparsest weight whose Φ stays within 10% of its sparse copy Q on both Task C
+# meshes. G-GNN: the output sparsity hardly moves with λ (0.997-0.998 over 1e-3..1 after 500
+# epochs: the loss (59) has no sparsity term and DEC mixes the p-GGC features), so 1e-2 is kept.
+DEFAULT_SPARSITY = {"ggnn": 1e-2, "admm": 1e-3}
+
+
+@dataclass
+class CModesConfig:
+    ne: int
+    p: float
+    method: str = "ggnn"
+    layer: str = "pggc-param"
+    sparsity: float | None = None   # None: DEFAULT_SPARSITY[method]
+    epochs: int = 3000              # G-GNN
+    K: int = 2                      # p-GGC iterations per layer
+    lr: float = 1e-3
+    gamma1: float = 1e4
+    gamma2: float = 1.0
+    seed: int = 0
+    max_iter: int = 10000           # ADMM iteration cap
+    mass: bool = False              # ADMM: B-orthonormal modes with the cotangent stiffness
+
+    def resolved_sparsity(self) -> float:
+        return DEFAULT_SPARSITY[self.method] if self.sparsity is None else float(self.sparsity)
+
+    def validate(self, n_vertices: int) -> None:
+        if self.method not in METHODS:
+            raise GGConvError(f"unknown --method {self.method!r}; choose {' or '.join(METHODS)}")
+        if self.layer not in LAYERS:
+            raise GGConvError(f"unknown --layer {self.layer!r}; choose {' or '.join(LAYERS)}")
+        if not 0 < self.p <= 1:
+            raise GGConvError(f"--p must be in (0, 1], got {self.p}")
+        if self.ne < 1:
+            raise GGConvError(f"--ne must be at least 1, got {self.ne}")
+        if self.ne > n_vertices:
+            raise GGConvError(f"--ne {self.ne} exceeds the {n_vertices} vertices of the mesh")
+        if not self.resolved_sparsity() >= 0:
+            raise GGConvError(f"--sparsity must be >= 0, got {self.sparsity}")
+        if self.max_iter < 1:
+            raise GGConvError(f"--max-iter must be >= 1, got {self.max_iter}")
+        if self.epochs < 0:
+            raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
+
+
+@dataclass
+class CModesResult:
+    modes: np.ndarray      # n_v x Ne, sorted by Rayleigh quotient
+    metrics: dict
+    out_dir: Path | None
+
+
+# ----------------------------------------------------------------------------- metrics
+def support_mask(modes: np.ndarray, threshold: float = SUPPORT_THRESHOLD) -> np.ndarray:
+    """``|ψ_il| > threshold · max_i |ψ_il|`` per column."""
+    a = np.abs(np.asarray(modes, dtype=np.float64))
+    return a > threshold * a.max(axis=0, keepdims=True)
+
+
+def _summary(per_mode) -> dict:
+    per_mode = np.asarray(per_mode, dtype=np.float64)
+    return {"mean": float(per_mode.mean()) if per_mode.size else float("nan"), "per_mode": per_mode}
+
+
+def mode_metrics(modes: np.ndarray, laplacian, vertices: np.ndarray, mass: np.ndarray) -> dict:
+    """EOR (56), ER (57), SR (27), sparsity and support area, each as ``{mean, per_mode}``.
+
+    Per mode: EOR's row ``||(xᵀx - I)_l||²`` (their mean is EOR), ER's term
+    ``||L x_l - R x_l||²`` (mean: ER), sparsity and support area. SR is a property of the whole
+    basis: its ``mean`` is SR of all Ne modes and ``per_mode[j]`` the SR with modes ``0..j``
+    (cumulative, in the output order).
+    """
+    x = np.asarray(modes, dtype=np.float64)
+    ne = x.shape[1]
+    gram = x.T @ x - np.eye(ne)
+    eor_rows = np.sum(gram**2, axis=1)
+    rq = metrics.rayleigh_quotients(laplacian, x)
+    er_terms = np.sum((laplacian @ x - x * rq) ** 2, axis=0)
+    mask = support_mask(x)
+    area = np.asarray(mass, dtype=np.float64)
+    # cumulative SR: (26) with the first j+1 modes, x_{0..j} x_{0..j}ᵀ V
+    coeff = x.T @ vertices                           # (Ne, 3)
+    partial = np.cumsum(x[:, :, None] * coeff[None, :, :], axis=1)  # (n_v, Ne, 3)
+    sr_cum = np.linalg.norm(vertices[:, None, :] - partial, axis=(0, 2)) / vertices.shape[0]
+    sr_all = metrics.sr(vertices, metrics.reconstruct(x, vertices))
+    return {
+        "EOR": _summary(eor_rows),
+        "ER": _summary(er_terms),
+        "SR": {"mean": sr_all, "per_mode": sr_cum, "definition": metrics.SR_DEFINITION,
+               "per_mode_meaning": "SR of the projection (26) onto modes 0..j"},
+        "sparsity": _summary(mask.mean(axis=0)),
+        "support_area": _summary((area[:, None] * mask).sum(axis=0) / area.sum()),
+        "eigenvalues": rq,
+    }
+
+
+def sort_by_energy(modes: np.ndarray, laplacian) -> np.ndarray:
+    """Columns in ascending Rayleigh quotient (20), each signed so its largest-|ψ| entry is > 0."""
+    order = np.argsort(metrics.rayleigh_quotients(laplacian, modes), kind="stable")
+    x = np.asarray(modes, dtype=np.float64)[:, order]
+    idx = np.abs(x).argmax(axis=0)
+    signs = np.sign(x[idx, np.arange(x.shape[1])])
+    signs[signs == 0] = 1.0
+    return x * signs
+
+
+def eigenvector_sparsity(laplacian, ne: int, mass: np.ndarray) -> dict:
+    """Sparsity and support area of the first Ne eigenvectors of L, for comparison."""
+    from ..baselines.admm import initial_modes
+
+    vecs = initial_modes(laplacian, ne, np.ones(laplacian.shape[0]))
+    mask = support_mask(vecs)
+    area = np.asarray(mass, dtype=np.float64)
+    return {"sparsity": float(mask.mean()),
+            "support_area": float(((area[:, None] * mask).sum(axis=0) / area.sum()).mean())}
+
+
+# ----------------------------------------------------------------------------- the two methods
+def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress):
+    from ..nn import PGGC
+    from .spectral import SpectralConfig, train_spectral
+
+    sparsity = config.resolved_sparsity()
+    parametric = config.layer == "pggc-param"
+    spectral = SpectralConfig(ne=config.ne, epochs=config.epochs, K=config.K, lam=sparsity,
+                              gamma1=config.gamma1, gamma2=config.gamma2, lr=config.lr, seed=config.seed)
+    run = train_spectral(
+        mesh.vertices, ops, spectral,
+        lambda c: PGGC(c.ne, p=config.p, lam=sparsity, parametric=parametric, K=c.K),
+        out_dir=out_dir, resume=resume, device=device, progress=progress,
+        description=f"cmodes {config.layer}",
+        extra_config={"task": "cmodes", "p": config.p, "layer": config.layer, "sparsity": sparsity})
+    info = {"iterations": run.result.epochs, "iterations_meaning": "epochs",
+            "seconds": run.result.seconds, "interrupted": run.result.interrupted,
+            "history": run.result.history}
+    return run.basis, info
+
+
+def _run_admm(mesh, ops, config: CModesConfig):
+    from ..baselines.admm import admm_compressed_modes, stiffness
+
+    sparsity = config.resolved_sparsity()
+    h = stiffness(ops.weights) if config.mass else ops.laplacian
+    res = admm_compressed_modes(h, config.ne, config.p, sparsity, mass=ops.mass if config.mass else None,
+                                max_iter=config.max_iter, seed=config.seed)
+    info = {"iterations": res.iterations, "iterations_meaning": "ADMM iterations",
+            "converged": res.converged,
+            "stopped_by": "residuals" if res.converged else f"iteration cap ({config.max_iter})",
+            "seconds": res.seconds, "phi_minus_q": res.phi_minus_q, "rho_final": res.rho,
+            "objective_start": res.objective_start, "objective_q": res.objective,
+            "objective_phi": res.objective_phi, "history": res.history}
+    if config.mass:
+        gram = res.phi.T @ (ops.mass[:, None] * res.phi)
+        info["EOR_mass"] = float(np.sum((gram - np.eye(config.ne)) ** 2) / config.ne)
+    return res.phi, info
+
+
+def compute_cmodes(mesh, ops, config: CModesConfig, *, out_dir: Path | None = None, resume: bool = False,
+                   device: str | None = "cpu", progress: bool = True) -> CModesResult:
+    """Compute the modes and their metrics (no files written besides the training checkpoint)."""
+    config.validate(ops.n_vertices)
+    t0 = time.perf_counter()
+    if config.method == "ggnn":
+        modes, info = _run_ggnn(mesh, ops, config, out_dir, resume, device, progress)
+    else:
+        if resume:
+            raise GGConvError("--resume applies to --method ggnn only")
+        modes, info = _run_admm(mesh, ops, config)
+    modes = sort_by_energy(modes, ops.laplacian)
+    result = mode_metrics(modes, ops.laplacian, mesh.vertices, ops.mass)
+    result.update(info)
+    result["eigenvectors"] = eigenvector_sparsity(ops.laplacian, config.ne, ops.mass)
+    result["config"] = {**asdict(config), "sparsity": config.resolved_sparsity()}
+    result["mesh"] = {"name": mesh.name, "n_vertices": mesh.n_vertices}
+    result["wall_seconds"] = time.perf_counter() - t0
+    return CModesResult(modes, result, out_dir)
+
+
+def write_outputs(mesh, ops, result: CModesResult, out_dir: Path, pictures: bool = True) -> list[Path]:
+    from ._output import save_array, write_json
+
+    paths = [save_array(out_dir / "modes.npy", result.modes),
+             mesh.write(out_dir / "modes.ply", {"mode": result.modes})]
+    result.metrics["pictures"] = _pictures(mesh, result, out_dir) if pictures else "off (--no-pictures)"
+    if isinstance(result.metrics["pictures"], Path):
+        paths.append(result.metrics["pictures"])
+    paths.append(write_json(out_dir / "metrics.json", result.metrics))
+    return paths
+
+
+def _pictures(mesh, result: CModesResult, out_dir: Path):
+    """``modes.png``: four modes in the thresholded colormap and the reconstruction (Table 5)."""
+    try:
+        from ..render import render_fields, render_meshes, save_png
+    except ImportError:
+        return "skipped: ggconv.render is not available"
+    try:
+        modes = result.modes
+        picks = np.unique(np.linspace(0, modes.shape[1] - 1, min(4, modes.shape[1])).round().astype(int))
+        recon = metrics.reconstruct(modes, mesh.vertices)
+        size = (300, 300)
+        recon_img = render_meshes([mesh.vertices, recon], mesh.triangles, size=size,
+                                  captions=["original", f"M^({modes.shape[1]}) (26)"])
+        fields_img = render_fields(mesh, modes[:, picks], captions=[f"mode {j}" for j in picks],
+                                   colormap="thresholded", size=size)
+        h = max(recon_img.shape[0], fields_img.shape[0])
+
+        def pad(img):
+            out = np.full((h, img.shape[1], img.shape[2]), 255, dtype=np.uint8)
+            out[: img.shape[0]] = img
+            return out
+
+        path = out_dir / "modes.png"
+        save_png(path, np.concatenate([pad(recon_img), pad(fields_img)], axis=1))
+        return path
+    except Exception as exc:  # a picture must never lose the computed modes
+        return f"skipped: rendering failed ({type(exc).__name__}: {exc})"
+
+
+def run_cmodes(mesh_path: str, config: CModesConfig, *, out: str | Path | None = None,
+               weights: str = "robust", resume: bool = False, device: str | None = "cpu",
+               progress: bool = True, pictures: bool = True) -> CModesResult:
+    """``ggconv cmodes``: load, compute, write; returns the result (``out_dir`` set)."""
+    from ..mesh import load_mesh
+    from ..operators import build_operators
+    from ._output import output_dir
+
+    mesh = load_mesh(mesh_path)
+    if mesh.is_point_cloud:
+        raise GGConvError(f"{mesh_path}: cmodes needs a surface mesh, not a point cloud")
+    config.validate(mesh.n_vertices)
+    ops = build_operators(mesh, weights)
+    out_dir = output_dir(out, "cmodes", mesh.name)
+    result = compute_cmodes(mesh, ops, config, out_dir=out_dir, resume=resume, device=device,
+                            progress=progress)
+    result.out_dir = out_dir
+    write_outputs(mesh, ops, result, out_dir, pictures)
+    return result

@@ -1,0 +1,140 @@
+"""Task C: the ADMM baseline for Lp compressed modes, the p-GGC G-GNN and ``ggconv cmodes``."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from ggconv.baselines.admm import admm_compressed_modes, gst as gst_np, initial_modes, objective
+from ggconv.cli import main
+from ggconv.nn.functional import gst, gst_threshold
+from ggconv.operators import build_operators
+from ggconv.tasks.cmodes import CModesConfig, compute_cmodes, support_mask
+
+from helpers import sphere_mesh
+
+
+@pytest.fixture(scope="module")
+def small():
+    mesh = sphere_mesh(2, jitter=0.1)  # 162 vertices
+    return mesh, build_operators(mesh, cache=False)
+
+
+def _sparsity(x):
+    return support_mask(x).mean()
+
+
+def test_admm_p1_orthonormal_sparse_and_descends(small):
+    mesh, ops = small
+    ne = 8
+    res = admm_compressed_modes(ops.laplacian, ne, 1.0, 3e-2, max_iter=6000)
+    gram = res.phi.T @ res.phi
+    assert np.abs(gram - np.eye(ne)).max() < 1e-8
+    eig = initial_modes(ops.laplacian, ne, np.ones(mesh.n_vertices))
+    assert _sparsity(res.phi) < 0.6 * _sparsity(eig)
+    assert res.objective_phi < res.objective_start
+    assert res.objective < res.objective_start
+    assert res.phi_minus_q < 1e-3  # p = 1 converges: Φ is (nearly) its sparse copy
+    assert res.converged
+
+
+def test_admm_smaller_p_is_sparser(small):
+    _, ops = small
+    ne, s = 8, 3e-2
+    one = admm_compressed_modes(ops.laplacian, ne, 1.0, s, max_iter=4000)
+    small_p = admm_compressed_modes(ops.laplacian, ne, 0.2, s, max_iter=4000)
+    # the orthonormal modes Φ and, by far, their sparse copies Q
+    assert _sparsity(small_p.phi) < 0.9 * _sparsity(one.phi)
+    assert _sparsity(small_p.q) < 0.5 * _sparsity(one.q)
+    assert np.abs(small_p.phi.T @ small_p.phi - np.eye(ne)).max() < 1e-8
+
+
+def test_admm_mass_orthonormal(small):
+    from ggconv.baselines.admm import stiffness
+
+    _, ops = small
+    res = admm_compressed_modes(stiffness(ops.weights), 6, 1.0, 1e-2, mass=ops.mass, max_iter=500)
+    gram = res.phi.T @ (ops.mass[:, None] * res.phi)
+    assert np.abs(gram - np.eye(6)).max() < 1e-8
+
+
+def test_admm_objective_matches_definition(small):
+    _, ops = small
+    x = initial_modes(ops.laplacian, 4, np.ones(ops.n_vertices))
+    expect = np.trace(x.T @ (ops.laplacian @ x)) + 0.3 * np.sum(np.abs(x) ** 0.5)
+    assert objective(ops.laplacian, x, 0.3, 0.5) == pytest.approx(expect, rel=1e-12)
+
+
+@pytest.mark.parametrize("p", [0.1, 0.5, 1.0])
+def test_gst_really_zeroes(p):
+    z = torch.linspace(-1, 1, 2001, dtype=torch.float64)
+    beta = 0.05
+    tau = float(gst_threshold(torch.tensor(beta, dtype=torch.float64), p))
+    out = gst(z, beta, p)
+    below = z.abs() <= tau
+    assert below.any() and (~below).any()
+    assert torch.all(out[below] == 0)          # exactly zero, not shrunk
+    assert torch.all(out[~below] != 0)
+    assert torch.all(out[~below].abs() < z[~below].abs())
+    # the numpy prox of the ADMM Q-step agrees with the torch GST of the layers
+    np.testing.assert_allclose(gst_np(z.numpy(), beta, p), out.numpy(), atol=1e-6)
+    # and it minimizes ½(s - z)² + β|s|^p better than 0 and than z itself, on the support
+    s, zz = out[~below], z[~below]
+    h = 0.5 * (s - zz) ** 2 + beta * s.abs() ** p
+    assert torch.all(h <= 0.5 * zz**2 + 1e-12)
+    assert torch.all(h <= beta * zz.abs() ** p + 1e-12)
+
+
+def test_short_pggc_run_lowers_eor_and_loss(small):
+    mesh, ops = small
+    cfg = CModesConfig(ne=6, p=0.5, sparsity=1e-2, epochs=150, lr=3e-3)
+    start = compute_cmodes(mesh, ops, CModesConfig(ne=6, p=0.5, sparsity=1e-2, epochs=0),
+                           progress=False).metrics
+    res = compute_cmodes(mesh, ops, cfg, progress=False)
+    m = res.metrics
+    assert m["EOR"]["mean"] < 0.5 * start["EOR"]["mean"]
+    hist = m["history"]
+    assert hist[-1]["loss"] < hist[0]["loss"]
+    assert res.modes.shape == (mesh.n_vertices, 6)
+    for key in ("EOR", "ER", "SR", "sparsity", "support_area"):
+        assert len(m[key]["per_mode"]) == 6
+    assert m["EOR"]["mean"] == pytest.approx(np.mean(m["EOR"]["per_mode"]))
+
+
+def test_nonparametric_layer_runs(small):
+    mesh, ops = small
+    m = compute_cmodes(mesh, ops, CModesConfig(ne=4, p=0.5, layer="pggc", epochs=20), progress=False).metrics
+    assert np.isfinite(m["EOR"]["mean"]) and m["iterations"] == 20
+
+
+def test_cli_admm_writes_outputs(tmp_path, capsys):
+    out = tmp_path / "cm"
+    rc = main(["cmodes", "builtin:blob", "--ne", "6", "--p", "1", "--method", "admm", "--max-iter", "300",
+               "--sparsity", "1e-2", "--out", str(out), "--quiet", "--no-pictures"])
+    assert rc == 0
+    assert str(out) in capsys.readouterr().out
+    modes = np.load(out / "modes.npy")
+    m = json.loads((out / "metrics.json").read_text())
+    assert modes.shape[1] == 6
+    for key in ("EOR", "ER", "SR", "sparsity", "support_area"):
+        assert set(m[key]) >= {"mean", "per_mode"}
+    assert {"iterations", "seconds", "phi_minus_q"} <= set(m)
+    assert (out / "modes.ply").stat().st_size > 0
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--ne", "4", "--p", "0"], "--p"),
+    (["--ne", "4", "--p", "1.5"], "--p"),
+    (["--ne", "4", "--p", "-0.5", "--method", "admm"], "--p"),
+    (["--ne", "100000", "--p", "0.5"], "exceeds"),
+    (["--ne", "100000", "--p", "0.5", "--method", "admm"], "exceeds"),
+    (["--ne", "0", "--p", "0.5"], "--ne"),
+    (["--ne", "4", "--p", "0.5", "--sparsity", "-1"], "--sparsity"),
+])
+def test_cli_bad_options(argv, needle, tmp_path, capsys):
+    rc = main(["cmodes", "builtin:blob", *argv, "--out", str(tmp_path / "o"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and err[0].startswith("error:") and needle in err[0]
