@@ -249,11 +249,13 @@ def _add_cmodes(sub) -> None:
     cm.add_argument("--sparsity", type=float, default=None,
                     help="weight S of ||psi||_p^p on the normalized mesh (1/mu in (24); lambda in "
                          "(44)/(47)); default per method, from benchmarks/search_cmodes.py")
-    cm.add_argument("--epochs", type=int, default=3000, help="G-GNN training epochs (default 3000)")
-    cm.add_argument("--iters", type=int, default=2, help="p-GGC iterations K per layer (default 2)")
-    cm.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
-    cm.add_argument("--gamma1", type=float, default=1e4, help="weight of L1 in (59) (default 1e4)")
-    cm.add_argument("--gamma2", type=float, default=1.0, help="weight of L2 in (59) (default 1)")
+    from .tasks.spectral import SpectralConfig as d
+
+    cm.add_argument("--epochs", type=int, default=d.epochs, help=f"G-GNN training epochs (default {d.epochs})")
+    cm.add_argument("--iters", type=int, default=d.K, help=f"p-GGC iterations K per layer (default {d.K})")
+    cm.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default {d.lr:g})")
+    cm.add_argument("--gamma1", type=float, default=d.gamma1, help=f"weight of L1 in (59) (default {d.gamma1:g})")
+    cm.add_argument("--gamma2", type=float, default=d.gamma2, help=f"weight of L2 in (59) (default {d.gamma2:g})")
     cm.add_argument("--max-iter", type=int, default=10000, help="ADMM iteration cap (default 10000)")
     cm.add_argument("--mass", action="store_true",
                     help="ADMM: mass-orthonormal modes (Phi^T B Phi = I) with the cotangent stiffness")

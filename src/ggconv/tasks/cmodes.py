@@ -25,6 +25,7 @@ import numpy as np
 
 from .. import metrics
 from ..errors import GGConvError
+from .spectral import SpectralConfig
 
 METHODS = ("ggnn", "admm")
 LAYERS = ("pggc-param", "pggc")
@@ -44,11 +45,12 @@ class CModesConfig:
     method: str = "ggnn"
     layer: str = "pggc-param"
     sparsity: float | None = None   # None: DEFAULT_SPARSITY[method]
-    epochs: int = 3000              # G-GNN
-    K: int = 2                      # p-GGC iterations per layer
-    lr: float = 1e-3
-    gamma1: float = 1e4
-    gamma2: float = 1.0
+    # G-GNN training: the spectral defaults (benchmarks/search_spectral.py), shared with Tasks A-B
+    epochs: int = SpectralConfig.epochs
+    K: int = SpectralConfig.K       # p-GGC iterations per layer
+    lr: float = SpectralConfig.lr
+    gamma1: float = SpectralConfig.gamma1
+    gamma2: float = SpectralConfig.gamma2
     seed: int = 0
     max_iter: int = 10000           # ADMM iteration cap
     mass: bool = False              # ADMM: B-orthonormal modes with the cotangent stiffness
@@ -150,7 +152,7 @@ def eigenvector_sparsity(laplacian, ne: int, mass: np.ndarray) -> dict:
 # ----------------------------------------------------------------------------- the two methods
 def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress):
     from ..nn import PGGC
-    from .spectral import SpectralConfig, train_spectral
+    from .spectral import train_spectral
 
     sparsity = config.resolved_sparsity()
     parametric = config.layer == "pggc-param"

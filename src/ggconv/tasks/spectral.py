@@ -9,14 +9,19 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-import torch
+from typing import TYPE_CHECKING
 
-from .. import losses, metrics
+import numpy as np
+
+from .. import metrics
 from ..errors import GGConvError
-from ..nn import GGNN
-from ..operators import Operators
-from ..training import TrainResult, resolve_device, train
+
+if TYPE_CHECKING:  # torch is imported where it is used: the CLI reads SpectralConfig's defaults
+    import torch   # to build its help, and `ggconv --help` should not wait for torch.
+
+    from ..nn import GGNN
+    from ..operators import Operators
+    from ..training import TrainResult
 
 
 @dataclass
@@ -67,6 +72,12 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
     ``vertices`` are the normalized coordinates (NOTES.md item 14): ``x^0`` and the target V of
     L3 = ``||x xᵀ V - V||²``. Training runs in float32; the returned basis is float64.
     """
+    import torch
+
+    from .. import losses
+    from ..nn import GGNN
+    from ..training import resolve_device, train
+
     config.validate(ops.n_vertices)
     torch.manual_seed(config.seed)
     dev = resolve_device(device)
@@ -100,6 +111,8 @@ def symmetric_orthonormalize(x: torch.Tensor) -> torch.Tensor:
 
     Used only by the clearly named "orthonormalized output" variant, never by the paper's method.
     """
+    import torch
+
     gram = (x.T @ x).double()
     values, vectors = torch.linalg.eigh(gram + 1e-12 * gram.diagonal().mean() * torch.eye(gram.shape[0], dtype=gram.dtype, device=gram.device))
     inv_sqrt = (vectors * values.clamp_min(1e-30).rsqrt()) @ vectors.T
