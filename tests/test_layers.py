@@ -89,7 +89,7 @@ def test_parametric_sggc_step_follows_theta(op):
     t1, t2 = (np.linalg.norm(t.detach().numpy(), 2) for t in layer.thetas())
     assert alpha == pytest.approx(1.0 / (t1 + 2 * op.norm_bound * t2), rel=1e-10)
     capped = SGGC(4, parametric=True, lam=1.0, alpha=10.0).double()
-    assert float(capped.step_size(op)) < 10.0
+    assert float(capped.step_size(op).detach()) < 10.0
     assert torch.isfinite(layer(x, op)).all()
 
 

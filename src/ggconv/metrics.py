@@ -51,3 +51,79 @@ def sr(coordinates, reconstruction) -> float:
 
 
 SR_DEFINITION = "SR = ||M - M^(K)||_F / n_v  (eq. 27, first form; NOTES.md item 13)"
+
+
+# ----------------------------------------------------------------------------- mesh denoising
+def face_normals(vertices, triangles, unit: bool = True) -> np.ndarray:
+    """Per-triangle normals (float64): ``(v1 - v0) x (v2 - v0)``, unit length where ``unit``
+    (a zero-area face keeps a zero normal)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64)
+    n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    if unit:
+        norm = np.linalg.norm(n, axis=1, keepdims=True)
+        n = np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+    return n
+
+
+def mad(vertices, reference, triangles) -> float:
+    """Mean angular difference (degrees): the mean over faces of the angle between the normal of
+    a face of ``vertices`` and that of the same face of ``reference`` (same connectivity).
+
+    The angle is ``atan2(|n_a x n_b|, n_a · n_b)``, accurate near 0 (unlike ``acos``).
+    """
+    a = face_normals(vertices, triangles, unit=False)
+    b = face_normals(reference, triangles, unit=False)
+    angles = np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
+    return float(np.degrees(angles).mean()) if angles.size else 0.0
+
+
+def surface_samples(vertices, triangles, n_samples: int = 50_000, seed: int = 0) -> np.ndarray:
+    """``n_samples`` points on the surface, area-weighted, deterministic for a given ``seed``.
+
+    The triangle of each sample is drawn from the triangle *areas*; two meshes with the same
+    connectivity and areas (e.g. a translated copy) get the same barycentric samples.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64)
+    if t.shape[0] == 0:
+        return v.copy()
+    area = 0.5 * np.linalg.norm(face_normals(v, t, unit=False), axis=1)
+    total = area.sum()
+    rng = np.random.default_rng(seed)
+    cdf = np.cumsum(area / total) if total > 0 else np.linspace(0, 1, t.shape[0] + 1)[1:]
+    face = np.minimum(np.searchsorted(cdf, rng.random(n_samples), side="right"), t.shape[0] - 1)
+    r1, r2 = rng.random(n_samples), rng.random(n_samples)
+    s = np.sqrt(r1)
+    w = np.stack([1.0 - s, s * (1.0 - r2), s * r2], axis=1)
+    return np.einsum("kj,kjd->kd", w, v[t[face]])
+
+
+def _directed_distances(va, ta, vb, tb, n_samples: int, seed: int):
+    from scipy.spatial import cKDTree
+
+    a = surface_samples(va, ta, n_samples, seed)
+    b = surface_samples(vb, tb, n_samples, seed)
+    d_ab = cKDTree(b).query(a, workers=1)[0]
+    d_ba = cKDTree(a).query(b, workers=1)[0]
+    diagonal = float(np.linalg.norm(np.ptp(np.asarray(vb, dtype=np.float64), axis=0)))
+    return d_ab, d_ba, diagonal if diagonal > 0 else 1.0
+
+
+def chamfer(vertices, triangles, reference, reference_triangles=None, n_samples: int = 50_000,
+            seed: int = 0) -> float:
+    """Chamfer distance between two surfaces, not squared: the mean of the two directions' mean
+    closest-point distances between ``n_samples`` surface samples of each, divided by the
+    bounding-box diagonal of ``reference`` (the clean mesh)."""
+    ref_t = triangles if reference_triangles is None else reference_triangles
+    d_ab, d_ba, diagonal = _directed_distances(vertices, triangles, reference, ref_t, n_samples, seed)
+    return float(0.5 * (d_ab.mean() + d_ba.mean()) / diagonal)
+
+
+def hausdorff(vertices, triangles, reference, reference_triangles=None, n_samples: int = 50_000,
+              seed: int = 0) -> float:
+    """Symmetric Hausdorff distance between surface samples (the larger of the two directions'
+    maxima), divided by the bounding-box diagonal of ``reference``."""
+    ref_t = triangles if reference_triangles is None else reference_triangles
+    d_ab, d_ba, diagonal = _directed_distances(vertices, triangles, reference, ref_t, n_samples, seed)
+    return float(max(d_ab.max(), d_ba.max()) / diagonal)

@@ -7,6 +7,8 @@ descends, as printed or as resolved in NOTES.md, so that users and tests can che
 """
 from __future__ import annotations
 
+import warnings
+
 import torch
 
 from ..operators import GraphOperator
@@ -207,54 +209,112 @@ def eggc_epsilon(x: torch.Tensor, operator: GraphOperator, eps: float) -> torch.
     return eps * lengths.mean() + 1e-12
 
 
+class _EGGCStructures:
+    """Per-operator sparse structures of the E-GGC fast path, built once and cached on it.
+
+    ``incidence``: the E x n_v signed edge-vertex matrix (``incidence @ x`` gives ``x_i - x_j``
+    per edge in one sparse product, faster than two gathers); ``pattern``: the symmetric
+    off-diagonal CSR pattern with the edge behind each entry (``edge_of_entry``) and, per
+    edge, the positions of its two entries (``pos_ij``, ``pos_ji``).
+    """
+
+    def __init__(self, operator: GraphOperator):
+        i, j = operator.edges
+        n, n_edges = operator.num_nodes, i.numel()
+        device = operator.device
+        crow, col, edge_of_entry = operator._pattern
+        self.crow, self.col, self.edge_of_entry = crow, col, edge_of_entry
+        self.size = (n, n)
+        rows = torch.arange(n_edges + 1, device=device, dtype=crow.dtype) * 2
+        cols = torch.stack([i, j], 1).reshape(-1).to(col.dtype)
+        signs = torch.tensor([1.0, -1.0], device=device).repeat(n_edges)
+        self._incidence_parts = (rows, cols, signs, (n_edges, n))
+        order = torch.argsort(edge_of_entry, stable=True).reshape(-1, 2)
+        # entries of edge e in CSR order: the (i, j) one (row i < j) comes first
+        self.pos_ij, self.pos_ji = order[:, 0].contiguous(), order[:, 1].contiguous()
+        self._by_dtype: dict = {}
+
+    def _csr(self, crow, col, values, size):
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
+            return torch.sparse_csr_tensor(crow, col, values, size=size, check_invariants=False)
+
+    def incidence(self, dtype) -> torch.Tensor:
+        if dtype not in self._by_dtype:
+            rows, cols, signs, size = self._incidence_parts
+            self._by_dtype[dtype] = (self._csr(rows, cols, signs.to(dtype), size),
+                                     self._csr(self.crow, self.col, torch.zeros(self.col.numel(), dtype=dtype,
+                                                                               device=signs.device), self.size))
+        return self._by_dtype[dtype][0]
+
+    def matrix(self, edge_values: torch.Tensor) -> torch.Tensor:
+        """The symmetric CSR matrix with ``edge_values[e]`` at both entries of edge e."""
+        return self._csr(self.crow, self.col, edge_values.index_select(0, self.edge_of_entry), self.size)
+
+    def edge_dots(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """Per edge e = (i, j): ``a_i · b_j + a_j · b_i`` (one sampled dense-dense product)."""
+        self.incidence(a.dtype)
+        sampled = torch.sparse.sampled_addmm(self._by_dtype[a.dtype][1], a, b.T, beta=0.0).values()
+        return sampled.index_select(0, self.pos_ij) + sampled.index_select(0, self.pos_ji)
+
+
+def _eggc_structures(operator: GraphOperator) -> _EGGCStructures:
+    cached = getattr(operator, "_eggc_structures", None)
+    if cached is None:
+        cached = _EGGCStructures(operator)
+        operator._eggc_structures = cached
+    return cached
+
+
 class _EGGCStep(torch.autograd.Function):
     """One E-GGC iteration ``x' = (M x + λ y) / (M 1 + λ)`` with a hand-written backward.
 
-    ``M_ij = w_ij s_ij^q`` with ``s_ij = w_ij ||x_i - x_j||² + ε²`` and ``q = (p - 2)/2``. ``M x``
-    and the row sums ``M 1`` come from one sparse product with ``[x | 1]``; the backward needs two
-    more (``M`` is symmetric, and the derivative through ``s`` is a weighted Laplacian product).
-    Plain autograd over gathers and ``index_add`` measured about 10x slower. ``lam`` is a float
-    or a per-feature row; ``eps_sq`` a 0-dim tensor.
+    ``M_ij = w_ij s_ij^q`` with ``s_ij = w_ij ||x_i - x_j||² + ε²`` and ``q = (p - 2)/2``. The
+    edge differences are one sparse product with the signed incidence matrix; ``M x`` and the
+    row sums ``M 1`` one sparse product with ``[x | 1]``. The backward is two more sparse
+    products (``M`` is symmetric, and the derivative through ``s`` is a weighted Laplacian
+    product) and one sampled dense-dense product for the per-edge derivative
+    ``g_i·x_j + g_j·x_i`` (measured ~3x faster than four row gathers). Plain autograd over
+    gathers and ``index_add`` measured about 10x slower. ``lam`` is a float or a per-feature
+    row; ``eps_sq`` a 0-dim tensor.
     """
 
     @staticmethod
     def forward(ctx, operator, x, y, lam, eps_sq, p):
-        i, j = operator.edges
+        st = _eggc_structures(operator)
         w = operator.edge_weight
-        diff = x.index_select(0, i) - x.index_select(0, j)
-        s = w * diff.pow(2).sum(1) + eps_sq
+        diff = st.incidence(x.dtype) @ x
+        s = w * (diff * diff).sum(1) + eps_sq
         m = w * s.pow((p - 2.0) / 2.0)
-        ones = x.new_ones(x.shape[0], 1)
-        out = operator.edge_matrix(m) @ torch.cat([x, ones], 1)
+        x1 = torch.cat([x, x.new_ones(x.shape[0], 1)], 1)
+        out = st.matrix(m) @ x1
         mx, degree = out[:, :-1], out[:, -1:]
         den = degree + lam
         x_new = (mx + lam * y) / den
         ctx.operator, ctx.p = operator, p
-        ctx.save_for_backward(x, y, lam if torch.is_tensor(lam) else None, diff, s, m, den, x_new)
+        ctx.save_for_backward(x1, y, lam if torch.is_tensor(lam) else None, s, m, den, x_new)
         ctx.lam = lam
         return x_new
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad):
-        x, y, lam_t, diff, s, m, den, x_new = ctx.saved_tensors
+        x1, y, lam_t, s, m, den, x_new = ctx.saved_tensors
         operator, p = ctx.operator, ctx.p
+        st = _eggc_structures(operator)
         lam = lam_t if lam_t is not None else ctx.lam
-        i, j = operator.edges
         w = operator.edge_weight
         g_num = grad / den
         g_den = -(g_num * x_new)  # per feature; the degree gets the sum over features
-        # through M x (M symmetric) and through the row sums of M, per edge value m_e:
-        grad_x = operator.edge_matrix(m) @ g_num
-        g_m = ((g_num.index_select(0, i) * x.index_select(0, j)).sum(1)
-               + (g_num.index_select(0, j) * x.index_select(0, i)).sum(1))
-        g_degree = g_den.sum(1)
-        g_m = g_m + g_degree.index_select(0, i) + g_degree.index_select(0, j)
+        # through M x (M symmetric) and, per edge value m_e, through M x and the row sums of M:
+        # g_m[e] = g_i·x_j + g_j·x_i + g_degree_i + g_degree_j = edge_dots([g | g_degree], [x | 1])
+        grad_x = st.matrix(m) @ g_num
+        g_m = st.edge_dots(torch.cat([g_num, g_den.sum(1, keepdim=True)], 1), x1)
         # m = w s^q  ->  ds = q m / s;  s = w ||x_i - x_j||² + ε²
         g_s = g_m * ((p - 2.0) / 2.0) * m / s
         c = 2.0 * g_s * w  # d s / d(x_i - x_j) = 2 w (x_i - x_j): a Laplacian with edge values c
-        cx = operator.edge_matrix(c) @ torch.cat([x, x.new_ones(x.shape[0], 1)], 1)
-        grad_x = grad_x + cx[:, -1:] * x - cx[:, :-1]
+        cx = st.matrix(c) @ x1
+        grad_x = grad_x + cx[:, -1:] * x1[:, :-1] - cx[:, :-1]
         grad_y = g_num * lam if ctx.needs_input_grad[2] else None
         grad_lam = None
         if ctx.needs_input_grad[3]:

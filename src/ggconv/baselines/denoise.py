@@ -1,0 +1,117 @@
+"""Classical mesh denoisers for Task E: Taubin λ|μ smoothing and bilateral normal filtering.
+
+* :func:`taubin` — Taubin (1995) λ|μ smoothing, trimesh's implementation
+  (``trimesh.smoothing.filter_taubin``; its ``nu`` is the positive μ). Published defaults
+  ``λ = 0.5``, ``μ = 0.53``, 50 iterations (see ../shared/notes/BASELINES.md).
+* :func:`bilateral` — bilateral normal filtering (Zheng, Fu, Au, Tai 2011, local scheme):
+  neighbours of face i are the faces sharing a vertex with it;
+  ``n_i <- normalize(Σ_j A_j exp(-|c_i - c_j|²/2σ_c²) exp(-|n_i - n_j|²/2σ_s²) n_j)`` with the
+  centroids fixed, ``σ_c`` = mean distance between centroids of edge-adjacent faces,
+  ``σ_s = 0.35``, 20 iterations; then the iterative vertex update of Sun et al. (2007):
+  ``p_v <- p_v + (1/|F(v)|) Σ_{f∋v} n_f <n_f, c_f - p_v>``, 20 iterations.
+
+Both work on (n_v, 3) float64 positions and (n_t, 3) triangles, keep the vertex order and the
+faces, and are vectorized with sparse matrices.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import GGConvError
+from ..metrics import face_normals
+
+TAUBIN_DEFAULTS = {"lamb": 0.5, "nu": 0.53, "iterations": 50}
+BILATERAL_DEFAULTS = {"sigma_s": 0.35, "normal_iterations": 20, "vertex_iterations": 20}
+
+
+def taubin(vertices: np.ndarray, triangles: np.ndarray, lamb: float = 0.5, nu: float = 0.53,
+           iterations: int = 50) -> np.ndarray:
+    """Taubin λ|μ smoothing (trimesh's ``filter_taubin``, umbrella weights); returns new positions."""
+    import trimesh
+    import trimesh.smoothing
+
+    if not 0 < lamb < 1 or not 0 < nu < 1:
+        raise GGConvError(f"Taubin needs 0 < lambda, nu < 1, got lambda={lamb}, nu={nu}")
+    if iterations < 0:
+        raise GGConvError(f"Taubin iterations must be >= 0, got {iterations}")
+    mesh = trimesh.Trimesh(vertices=np.array(vertices, dtype=np.float64), faces=np.asarray(triangles),
+                           process=False)
+    trimesh.smoothing.filter_taubin(mesh, lamb=lamb, nu=nu, iterations=int(iterations))
+    return np.asarray(mesh.vertices, dtype=np.float64)
+
+
+def _vertex_face_incidence(triangles: np.ndarray, n_vertices: int) -> sp.csr_matrix:
+    """``F`` (n_t x n_v), 1 where the face holds the vertex."""
+    n_t = triangles.shape[0]
+    rows = np.repeat(np.arange(n_t), 3)
+    return sp.csr_matrix((np.ones(3 * n_t), (rows, triangles.ravel())), shape=(n_t, n_vertices))
+
+
+def _edge_adjacent_faces(triangles: np.ndarray) -> np.ndarray:
+    """Pairs (f, g) of faces sharing an edge (each pair once)."""
+    n_t = triangles.shape[0]
+    edges = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
+    face = np.tile(np.arange(n_t), 3)
+    order = np.lexsort((edges[:, 1], edges[:, 0]))
+    edges, face = edges[order], face[order]
+    same = np.all(edges[1:] == edges[:-1], axis=1)
+    return np.stack([face[:-1][same], face[1:][same]], axis=1)
+
+
+def vertex_update(vertices: np.ndarray, triangles: np.ndarray, normals: np.ndarray,
+                  iterations: int = 20) -> np.ndarray:
+    """Sun et al. (2007): move vertices so that faces become orthogonal to the target ``normals``.
+
+    ``p_v <- p_v + (1/|F(v)|) Σ_{f∋v} n_f <n_f, c_f - p_v>``, with the centroids ``c_f``
+    recomputed every iteration.
+    """
+    x = np.array(vertices, dtype=np.float64)
+    incidence = _vertex_face_incidence(triangles, x.shape[0])
+    coo = incidence.tocoo()                          # one entry per (face, vertex) incidence
+    f_idx, v_idx = coo.row, coo.col
+    count = np.bincount(v_idx, minlength=x.shape[0]).astype(np.float64)
+    count[count == 0] = 1.0
+    n_e = normals[f_idx]
+    for _ in range(iterations):
+        centroids = x[triangles].mean(axis=1)
+        proj = np.einsum("ij,ij->i", n_e, centroids[f_idx] - x[v_idx])
+        move = np.stack([np.bincount(v_idx, n_e[:, k] * proj, minlength=x.shape[0]) for k in range(3)], 1)
+        x = x + move / count[:, None]
+    return x
+
+
+def bilateral(vertices: np.ndarray, triangles: np.ndarray, sigma_s: float = 0.35,
+              normal_iterations: int = 20, vertex_iterations: int = 20,
+              sigma_c: float | None = None) -> np.ndarray:
+    """Bilateral normal filtering (Zheng et al. 2011) + vertex update (Sun et al. 2007).
+
+    ``sigma_c`` defaults to the mean distance between centroids of edge-adjacent faces.
+    """
+    if not sigma_s > 0:
+        raise GGConvError(f"bilateral sigma_s must be positive, got {sigma_s}")
+    if normal_iterations < 0 or vertex_iterations < 0:
+        raise GGConvError("bilateral iteration counts must be >= 0")
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64)
+    raw = face_normals(v, t, unit=False)
+    area = 0.5 * np.linalg.norm(raw, axis=1)
+    normals = face_normals(v, t)
+    centroids = v[t].mean(axis=1)
+    if sigma_c is None:
+        pairs = _edge_adjacent_faces(t)
+        sigma_c = float(np.linalg.norm(centroids[pairs[:, 0]] - centroids[pairs[:, 1]], axis=1).mean()) \
+            if len(pairs) else 1.0
+    if not sigma_c > 0:
+        raise GGConvError(f"bilateral sigma_c must be positive, got {sigma_c}")
+    incidence = _vertex_face_incidence(t, v.shape[0])
+    share = (incidence @ incidence.T).tocoo()        # faces sharing a vertex (self included)
+    fi, fj = share.row, share.col
+    spatial = area[fj] * np.exp(-np.sum((centroids[fi] - centroids[fj]) ** 2, axis=1) / (2 * sigma_c**2))
+    n_t = t.shape[0]
+    for _ in range(normal_iterations):
+        weight = spatial * np.exp(-np.sum((normals[fi] - normals[fj]) ** 2, axis=1) / (2 * sigma_s**2))
+        filtered = sp.csr_matrix((weight, (fi, fj)), shape=(n_t, n_t)) @ normals
+        norm = np.linalg.norm(filtered, axis=1, keepdims=True)
+        normals = np.divide(filtered, norm, out=normals.copy(), where=norm > 0)
+    return vertex_update(v, t, normals, vertex_iterations)

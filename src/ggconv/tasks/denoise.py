@@ -1,0 +1,458 @@
+"""Task E (Section 8.5): mesh denoising with a G-GNN of non-parametric E-GGC layers.
+
+* :func:`add_noise` — the degradation model (58): ``Ṽ = V + ν n`` with ``n`` the unit vertex
+  normals and ``ν ~ N(0, σ²)`` one scalar per vertex, ``σ = level × mean edge length``.
+* :func:`denoise_ggnn` — **single instance**: ``GGNN(3, F, 3, [EGGC(F, p, K, λ)] × M)`` with
+  ``x^0 = Ṽ`` (the noisy coordinates, normalized frame), trained for E epochs on
+  ``L3 = ||x̂ - Ṽ||²`` only (γ1 = γ2 = 0); the output ``x̂`` is the denoised mesh. The network
+  cannot reproduce Ṽ exactly through the E-GGC layers (each is a p-Laplacian flow whose
+  smoothing is set by λ and p, with ``y`` = the layer input, NOTES.md item 7): what it returns
+  is the noisy shape as seen through that smoothing. Nothing looks at a clean mesh while it runs.
+* :func:`train_multiple` — **multiple instance**: the same network trained on noisy copies of
+  one mesh (58), levels uniform in [LO, HI], each copy its own input and target of L3 (the
+  paper: "trained on noisy data, without explicit correspondence"); the clean mesh only makes
+  the copies. Inference on a new noisy mesh with the same connectivity is one forward pass.
+* :func:`evaluate` — MAD, SR (27), Chamfer and Hausdorff against a clean mesh, in the noisy
+  input's normalized frame (NOTES.md item 14).
+
+The defaults of λ, p, K and F come from ``benchmarks/search_denoise.py`` (its table is in
+``benchmarks/RESULTS.md``, NOTES.md item 16); ``preset="paper"`` is the literal λ = 100, p = 1.8.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .. import metrics
+from ..errors import GGConvError
+
+#: the defaults chosen by benchmarks/search_denoise.py (see RESULTS.md, "Denoising defaults")
+DEFAULTS = {"lam": 100.0, "p": 1.1, "K": 3, "width": 8, "lr": 1e-2}
+#: Section 8.5 as printed: λ = 100, p = 1.8 (p = 1.1 is reported too), Adam with its default lr
+PAPER = {"lam": 100.0, "p": 1.8, "lr": 1e-3}
+METHODS = ("ggnn", "taubin", "bilateral")
+
+
+# ----------------------------------------------------------------------------- noise (58)
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (sum of the incident faces' cross products)."""
+    raw = metrics.face_normals(vertices, triangles, unit=False)
+    n = np.zeros((vertices.shape[0], 3))
+    for k in range(3):
+        np.add.at(n, triangles[:, k], raw)
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+
+
+def mean_edge_length(vertices: np.ndarray, edges: np.ndarray) -> float:
+    if len(edges) == 0:
+        return 0.0
+    return float(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1).mean())
+
+
+def add_noise(vertices: np.ndarray, triangles: np.ndarray, edges: np.ndarray, level: float,
+              rng: np.random.Generator | int | None = 0) -> np.ndarray:
+    """The degradation model (58): ``Ṽ = V + ν n``, ``ν_i ~ N(0, (level × mean edge)²)``.
+
+    One Gaussian scalar per vertex along its unit (area-weighted) normal, as in the denoising
+    literature (BASELINES.md). Same vertex order; the faces are untouched.
+    """
+    if not level >= 0:
+        raise GGConvError(f"the noise level must be >= 0, got {level}")
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    v = np.asarray(vertices, dtype=np.float64)
+    sigma = level * mean_edge_length(v, edges)
+    return v + rng.standard_normal(v.shape[0])[:, None] * sigma * vertex_normals(v, triangles)
+
+
+def noise_mesh(mesh, level: float, seed: int = 0) -> np.ndarray:
+    """Noisy positions of a loaded mesh, in its normalized frame (σ relative to its edges)."""
+    if mesh.is_point_cloud:
+        raise GGConvError("noise along normals needs a mesh with faces, not a point cloud")
+    return add_noise(mesh.vertices, mesh.triangles, mesh.edges, level, seed)
+
+
+# ----------------------------------------------------------------------------- comparison
+def load_reference(noisy, clean_source) -> tuple[np.ndarray, dict]:
+    """The clean mesh's vertices in the noisy input's normalized frame (NOTES.md item 14).
+
+    The clean mesh must have the same vertices and faces (connectivity) as the noisy one. When
+    its centroid is offset from the noisy one's by more than 1e-3 of the bounding-box diagonal
+    (dmp-dragon: about 8.7 units in z), it is first translated onto it.
+    """
+    from ..mesh import load_mesh
+
+    clean = load_mesh(clean_source, normalize=False)
+    if clean.n_vertices != noisy.n_vertices or clean.n_input_vertices != noisy.n_input_vertices:
+        raise GGConvError(f"the clean mesh has {clean.n_input_vertices} vertices, the noisy one "
+                          f"{noisy.n_input_vertices}: they must have the same vertices and faces")
+    if (clean.triangles.shape != noisy.triangles.shape or not np.array_equal(clean.triangles, noisy.triangles)
+            or not np.array_equal(clean.vertex_map, noisy.vertex_map)):
+        raise GGConvError("the clean mesh's faces differ from the noisy mesh's: MAD needs the same connectivity")
+    positions = clean.vertices  # file frame (normalize=False)
+    offset = noisy.vertices_input_frame().mean(0) - positions.mean(0)
+    diagonal = float(np.linalg.norm(np.ptp(positions, axis=0))) or 1.0
+    translated = bool(np.linalg.norm(offset) > 1e-3 * diagonal)
+    if translated:
+        positions = positions + offset
+    info = {"clean_translated": translated, "clean_offset": offset.tolist() if translated else [0.0, 0.0, 0.0]}
+    return noisy.to_normalized_frame(positions), info
+
+
+def evaluate(result: np.ndarray, clean: np.ndarray, noisy: np.ndarray, triangles: np.ndarray,
+             n_samples: int = 50_000) -> dict:
+    """MAD (degrees) of the result and of the noisy input, SR (27), Chamfer and Hausdorff
+    (divided by the clean bounding-box diagonal), all in the noisy input's normalized frame."""
+    return {
+        "MAD": metrics.mad(result, clean, triangles),
+        "MAD_noisy": metrics.mad(noisy, clean, triangles),
+        "SR": metrics.sr(clean, result),
+        "chamfer": metrics.chamfer(result, triangles, clean, n_samples=n_samples),
+        "hausdorff": metrics.hausdorff(result, triangles, clean, n_samples=n_samples),
+        "SR_definition": metrics.SR_DEFINITION,
+        "distance_definition": "chamfer: mean of the two directions' mean closest-point distances; "
+                               "hausdorff: larger of the two maxima; between 50,000 area-weighted surface "
+                               "samples per mesh, divided by the clean mesh's bounding-box diagonal",
+    }
+
+
+# ----------------------------------------------------------------------------- G-GNN
+@dataclass
+class DenoiseConfig:
+    """Options of the G-GNN denoiser (the ``ggconv denoise --method ggnn`` flags)."""
+
+    lam: float = DEFAULTS["lam"]
+    p: float = DEFAULTS["p"]
+    layers: int = 6
+    K: int = DEFAULTS["K"]
+    width: int = DEFAULTS["width"]
+    epochs: int = 2000
+    lr: float = DEFAULTS["lr"]
+    eps: float = 1e-3
+    seed: int = 0
+
+    def validate(self) -> None:
+        if not 1 < self.p <= 2:
+            raise GGConvError(f"--p must satisfy 1 < p <= 2 (E-GGC, Prop. 5.5), got {self.p}")
+        if not self.lam > 0:
+            raise GGConvError(f"--lam must be positive, got {self.lam}")
+        if self.layers < 1:
+            raise GGConvError(f"--layers must be >= 1, got {self.layers}")
+        if self.K < 1:
+            raise GGConvError(f"--iters must be >= 1, got {self.K}")
+        if self.width < 1:
+            raise GGConvError(f"--width must be >= 1, got {self.width}")
+        if self.epochs < 0:
+            raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
+        if not self.lr > 0:
+            raise GGConvError(f"--lr must be positive, got {self.lr}")
+
+    @classmethod
+    def paper(cls, **overrides) -> "DenoiseConfig":
+        return replace(cls(), **{**PAPER, **overrides})
+
+
+def build_model(config: DenoiseConfig):
+    """``GGNN(3, F, 3, [EGGC(F, p, K, λ)] × M)``: ENC 3 -> F, M non-parametric E-GGC layers, DEC F -> 3."""
+    import torch
+
+    from ..nn import EGGC, GGNN
+
+    torch.manual_seed(config.seed)
+    layers = [EGGC(config.width, p=config.p, K=config.K, lam=config.lam, eps=config.eps)
+              for _ in range(config.layers)]
+    return GGNN(3, config.width, 3, layers)
+
+
+@dataclass
+class GGNNResult:
+    vertices: np.ndarray      # float64, normalized frame
+    seconds: float
+    epochs: int
+    interrupted: bool
+    final_loss: float | None
+    model: object
+
+
+def _threads():
+    import torch
+
+    return torch.get_num_threads()
+
+
+def denoise_ggnn(vertices: np.ndarray, ops, config: DenoiseConfig, *, out_dir: Path | None = None,
+                 resume: bool = False, progress: bool = True) -> GGNNResult:
+    """Single-instance G-GNN denoising: train on ``L3 = ||x̂ - Ṽ||²`` for ``config.epochs``.
+
+    ``vertices`` (normalized frame) are both ``x^0`` and the target. Float32 on the CPU.
+    """
+    import torch
+
+    from .. import losses
+    from ..training import train
+
+    config.validate()
+    op = ops.torch()
+    v = torch.as_tensor(vertices, dtype=torch.float32)
+    model = build_model(config)
+
+    def loss_fn():
+        x = model(v, op)
+        return losses.ggnn_loss(x, op, v, 0.0, 0.0, projection=False)
+
+    result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
+                   description="denoise", progress=progress, config=asdict(config),
+                   checkpoint_every=500 if out_dir is not None else 0)
+    with torch.no_grad():
+        x = model(v, op).double().numpy()
+    final = result.history[-1]["loss"] if result.history else None
+    return GGNNResult(x, result.seconds, result.epochs, result.interrupted, final, model)
+
+
+def infer(model, vertices: np.ndarray, ops) -> np.ndarray:
+    """One forward pass of a trained model on new noisy vertices (normalized frame)."""
+    import torch
+
+    model.eval()
+    with torch.no_grad():
+        return model(torch.as_tensor(vertices, dtype=torch.float32), ops.torch()).double().numpy()
+
+
+def train_multiple(mesh, ops, config: DenoiseConfig, *, copies: int = 100, levels=(0.1, 0.5),
+                   test_copies: int = 20, seed: int = 0, progress: bool = True) -> dict:
+    """Multiple-instance training (Section 8.5) on noisy copies (58) of ``mesh``.
+
+    ``copies`` noisy copies with levels uniform in ``levels``; one epoch is one Adam step per
+    copy (in a shuffled order), each on ``L3 = ||x̂(Ṽ_c) - Ṽ_c||²`` — only the noisy copies
+    enter the loss. Then MAD on ``test_copies`` further draws (another random stream).
+    Returns ``{"model", "train_seconds", "test": [...], ...}``.
+    """
+    import torch
+
+    config.validate()
+    lo, hi = levels
+    if not 0 <= lo <= hi:
+        raise GGConvError(f"--levels must be LO:HI with 0 <= LO <= HI, got {lo}:{hi}")
+    if copies < 1 or test_copies < 0:
+        raise GGConvError("--copies must be >= 1")
+    rng = np.random.default_rng(seed)
+    train_levels = rng.uniform(lo, hi, copies)
+    train_set = [torch.as_tensor(noise_mesh(mesh, lv, rng), dtype=torch.float32) for lv in train_levels]
+    op = ops.torch()
+    model = build_model(config)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    from tqdm.auto import tqdm
+
+    order_rng = np.random.default_rng(seed + 1)
+    t0 = time.perf_counter()
+    bar = tqdm(total=config.epochs * copies, desc="denoise-train", unit="step", disable=not progress,
+               leave=False, mininterval=0.5)
+    interrupted, epochs_done, last = False, 0, None
+    try:
+        for _ in range(config.epochs):
+            for c in order_rng.permutation(copies):
+                v = train_set[c]
+                optimizer.zero_grad(set_to_none=True)
+                loss = (model(v, op) - v).pow(2).sum()
+                if not torch.isfinite(loss):
+                    raise GGConvError("the loss became non-finite; try a smaller --lr")
+                loss.backward()
+                optimizer.step()
+                last = float(loss.detach())
+                bar.update(1)
+            epochs_done += 1
+            bar.set_postfix(L3=f"{last:.3g}", refresh=False)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+    train_seconds = time.perf_counter() - t0
+    test_rng = np.random.default_rng(seed + 2)
+    tests = []
+    for lv in test_rng.uniform(lo, hi, test_copies):
+        noisy = noise_mesh(mesh, lv, test_rng)
+        t = time.perf_counter()
+        out = infer(model, noisy, ops)
+        seconds = time.perf_counter() - t
+        tests.append({"level": float(lv), "MAD_noisy": metrics.mad(noisy, mesh.vertices, mesh.triangles),
+                      "MAD": metrics.mad(out, mesh.vertices, mesh.triangles), "seconds": seconds})
+    return {"model": model, "train_seconds": train_seconds, "epochs": epochs_done,
+            "interrupted": interrupted, "final_loss": last, "train_levels": train_levels.tolist(),
+            "test": tests}
+
+
+# ----------------------------------------------------------------------------- model files
+def save_model(path: Path, model, config: DenoiseConfig, mesh, extra: dict) -> Path:
+    import torch
+
+    from .._files import atomic_write
+
+    state = {"state_dict": model.state_dict(), "config": asdict(config), "n_vertices": mesh.n_vertices,
+             "triangles": mesh.triangles, "format": "ggconv-denoise-1", **extra}
+    with atomic_write(path, "wb") as fh:
+        torch.save(state, fh)
+    return path
+
+
+def load_model(path, mesh):
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise GGConvError(f"{path}: no such model file")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is the user's input
+        raise GGConvError(f"{path}: not a model written by 'ggconv denoise-train' ({exc.__class__.__name__})")
+    if not isinstance(state, dict) or state.get("format") != "ggconv-denoise-1":
+        raise GGConvError(f"{path}: not a model written by 'ggconv denoise-train'")
+    if state["n_vertices"] != mesh.n_vertices or not np.array_equal(state["triangles"], mesh.triangles):
+        raise GGConvError(f"{path} was trained on a mesh with other vertices or faces "
+                          f"({state['n_vertices']} vertices; this one has {mesh.n_vertices})")
+    config = DenoiseConfig(**state["config"])
+    model = build_model(config)
+    model.load_state_dict(state["state_dict"])
+    return model, config
+
+
+# ----------------------------------------------------------------------------- workflows (CLI)
+def run_noise(clean_source, level: float, out, seed: int = 0) -> Path:
+    """``ggconv noise``: write a noisy copy (58) in the input's frame, vertex order and faces."""
+    from ..mesh import load_mesh, write_obj
+
+    if not level >= 0:
+        raise GGConvError(f"--level must be >= 0, got {level}")
+    out = Path(out)
+    if out.suffix.lower() != ".obj":
+        raise GGConvError(f"--out must be an .obj file, got {out}")
+    mesh = load_mesh(clean_source)
+    noisy = noise_mesh(mesh, level, seed)
+    return write_obj(out, mesh.to_input_frame(noisy), mesh.polygons)
+
+
+def _method_params(method: str, args: dict) -> dict:
+    from ..baselines.denoise import BILATERAL_DEFAULTS, TAUBIN_DEFAULTS
+
+    if method == "taubin":
+        params = {**TAUBIN_DEFAULTS, **{k: v for k, v in args.items() if k in TAUBIN_DEFAULTS and v is not None}}
+    elif method == "bilateral":
+        params = {**BILATERAL_DEFAULTS,
+                  **{k: v for k, v in args.items() if k in BILATERAL_DEFAULTS and v is not None}}
+    else:
+        params = {}
+    return params
+
+
+def run_denoise(noisy_source, *, method: str = "ggnn", config: DenoiseConfig | None = None,
+                model_path=None, clean=None, out=None, params: dict | None = None,
+                pictures: bool = True, progress: bool = True, resume: bool = False) -> tuple[Path, dict]:
+    """``ggconv denoise``: denoise one mesh, write ``denoised.obj`` and ``metrics.json``."""
+    from ..baselines import denoise as classical
+    from ..mesh import load_mesh, write_obj
+    from ..operators import build_operators
+    from ._output import output_dir, save_array, write_json
+
+    if method not in METHODS:
+        raise GGConvError(f"unknown --method {method!r}; choose one of {', '.join(METHODS)}")
+    if method != "ggnn" and model_path is not None:
+        raise GGConvError("--model applies to --method ggnn only")
+    config = config or DenoiseConfig()
+    if method == "ggnn":
+        config.validate()
+    mesh = load_mesh(noisy_source)
+    if mesh.is_point_cloud:
+        raise GGConvError(f"{noisy_source}: a point cloud; denoising needs a mesh with faces")
+    reference, ref_info = (load_reference(mesh, clean) if clean is not None else (None, {}))
+    out_dir = output_dir(out, "denoise", mesh.name)
+    record: dict = {"input": str(noisy_source), "method": method, "n_vertices": mesh.n_vertices,
+                    "n_triangles": mesh.n_triangles}
+    t0 = time.perf_counter()
+    if method == "ggnn":
+        ops = build_operators(mesh)
+        if model_path is not None:
+            model, config = load_model(model_path, mesh)
+            t0 = time.perf_counter()
+            result = infer(model, mesh.vertices, ops)
+            record.update(mode="multiple instance (inference)", model=str(model_path), epochs=0)
+        else:
+            run = denoise_ggnn(mesh.vertices, ops, config, out_dir=out_dir, resume=resume, progress=progress)
+            result = run.vertices
+            record.update(mode="single instance", epochs=run.epochs, interrupted=run.interrupted,
+                          final_loss=run.final_loss)
+        record["config"] = asdict(config)
+        record["torch_threads"] = _threads()
+    else:
+        params = _method_params(method, params or {})
+        if method == "taubin":
+            result = classical.taubin(mesh.vertices, mesh.triangles, **params)
+        else:
+            result = classical.bilateral(mesh.vertices, mesh.triangles, **params)
+        record.update(params=params, epochs=0)
+    record["seconds"] = time.perf_counter() - t0
+    if reference is not None:
+        record.update(evaluate(result, reference, mesh.vertices, mesh.triangles))
+        record.update(ref_info, clean=str(clean))
+    write_obj(out_dir / "denoised.obj", mesh.to_input_frame(result), mesh.polygons)
+    if not np.array_equal(mesh.vertex_map, np.arange(mesh.n_input_vertices)):
+        save_array(out_dir / "vertex_map.npy", mesh.vertex_map)
+        record["vertex_map"] = ("denoised.obj holds the computational mesh; vertex_map.npy maps the "
+                                "file's vertices to its rows (-1: dropped)")
+    if pictures:
+        record["picture"] = _picture(out_dir / "denoise.png", mesh, result, reference, record)
+    write_json(out_dir / "metrics.json", record)
+    return out_dir, record
+
+
+def _picture(path: Path, mesh, result, reference, record) -> str | None:
+    try:
+        from ..render import render_meshes, save_png
+    except ImportError:
+        return None
+    sets, captions = [mesh.vertices, result], ["noisy", f"denoised ({record['method']})"]
+    if reference is not None:
+        captions = [f"noisy, MAD {record['MAD_noisy']:.2f}°", f"{record['method']}, MAD {record['MAD']:.2f}°"]
+        sets.append(reference)
+        captions.append("clean")
+    try:
+        image = render_meshes(sets, mesh.triangles, captions=captions)
+        save_png(path, image)
+    except GGConvError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a picture must never cost the result
+        return f"not written: {exc.__class__.__name__}: {exc}"
+    return str(path)
+
+
+def run_denoise_train(clean_source, *, model_path, copies: int = 100, levels=(0.1, 0.5),
+                      config: DenoiseConfig | None = None, test_copies: int = 20, seed: int = 0,
+                      progress: bool = True) -> tuple[Path, dict]:
+    """``ggconv denoise-train``: multiple-instance training; writes MODEL.pt and MODEL.json."""
+    from ..mesh import load_mesh
+    from ..operators import build_operators
+    from ._output import write_json
+
+    config = config or DenoiseConfig(epochs=50)
+    config.validate()
+    model_path = Path(model_path)
+    if model_path.suffix != ".pt":
+        raise GGConvError(f"--model must end in .pt, got {model_path}")
+    mesh = load_mesh(clean_source)
+    if mesh.is_point_cloud:
+        raise GGConvError(f"{clean_source}: a point cloud; denoising needs a mesh with faces")
+    ops = build_operators(mesh)
+    out = train_multiple(mesh, ops, config, copies=copies, levels=levels, test_copies=test_copies,
+                         seed=seed, progress=progress)
+    model = out.pop("model")
+    save_model(model_path, model, config, mesh, {"levels": list(levels), "copies": copies})
+    tests = out["test"]
+    record = {"clean": str(clean_source), "copies": copies, "levels": list(levels), "config": asdict(config),
+              **out, "seconds": out["train_seconds"],
+              "MAD_test_mean": float(np.mean([t["MAD"] for t in tests])) if tests else None,
+              "MAD_noisy_test_mean": float(np.mean([t["MAD_noisy"] for t in tests])) if tests else None,
+              "inference_seconds_mean": float(np.mean([t["seconds"] for t in tests])) if tests else None,
+              "torch_threads": _threads()}
+    json_path = write_json(model_path.with_suffix(".json"), record)
+    return json_path, record
