@@ -110,18 +110,15 @@ def _add_view(sub) -> None:
     p.set_defaults(run=_view)
 
 
-def _add_spectral_flags(parser, layers: tuple[str, ...], default_layer: str) -> None:
-    """Flags shared by the spectral commands (eigen, reconstruct): the G-GNN and its training."""
-    from .tasks.spectral import SpectralConfig
+def _add_training_flags(parser, layer_name: str) -> None:
+    """Flags of every command that trains a spectral G-GNN (eigen, reconstruct, cmodes)."""
+    from .tasks.spectral import SpectralConfig as d
 
-    d = SpectralConfig(ne=1)
     parser.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME (e.g. builtin:blob)")
-    parser.add_argument("--layer", default=default_layer, help=f"GGC layer: {' or '.join(layers)} (default: {default_layer})")
     parser.add_argument("--epochs", type=int, default=d.epochs, help=f"training epochs (default: {d.epochs})")
-    parser.add_argument("--iters", type=int, default=d.K, help=f"iterations K of the GGC layer (default: {d.K})")
-    parser.add_argument("--lam", type=float, default=d.lam, help=f"λ of the S-GGC energy (default: {d.lam})")
-    parser.add_argument("--gamma1", type=float, default=d.gamma1, help=f"weight of L1, the eigen-residual (default: {d.gamma1:g})")
-    parser.add_argument("--gamma2", type=float, default=d.gamma2, help=f"weight of L2, orthonormality (default: {d.gamma2:g})")
+    parser.add_argument("--iters", type=int, default=d.K, help=f"iterations K of the {layer_name} layer (default: {d.K})")
+    parser.add_argument("--gamma1", type=float, default=d.gamma1, help=f"weight of L1 in (59), the eigen-residual (default: {d.gamma1:g})")
+    parser.add_argument("--gamma2", type=float, default=d.gamma2, help=f"weight of L2 in (59), orthonormality (default: {d.gamma2:g})")
     parser.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default: {d.lr:g})")
     parser.add_argument("--seed", type=int, default=d.seed, help=f"random seed (default: {d.seed})")
     parser.add_argument("--weights", choices=("robust", "cotan", "uniform"), default="robust",
@@ -129,10 +126,19 @@ def _add_spectral_flags(parser, layers: tuple[str, ...], default_layer: str) -> 
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)")
     parser.add_argument("--out", metavar="DIR", help="output folder (default: ggconv-out/<command>-<mesh>/)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint is in DIR (same options)")
-    parser.add_argument("--orthonormalize", action="store_true",
-                        help="variant, not the paper's method: train on x (xᵀx)^-1/2, the orthonormalized output")
     parser.add_argument("--no-pictures", action="store_true", help="do not write PNG figures")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_spectral_flags(parser, layers: tuple[str, ...], default_layer: str) -> None:
+    """The training flags plus the S-GGC ones (eigen, reconstruct)."""
+    from .tasks.spectral import SpectralConfig as d
+
+    _add_training_flags(parser, "S-GGC")
+    parser.add_argument("--layer", default=default_layer, help=f"GGC layer: {' or '.join(layers)} (default: {default_layer})")
+    parser.add_argument("--lam", type=float, default=d.lam, help=f"λ of the S-GGC energy (default: {d.lam})")
+    parser.add_argument("--orthonormalize", action="store_true",
+                        help="variant, not the paper's method: train on x (xᵀx)^-1/2, the orthonormalized output")
 
 
 def _spectral_setup(args, command: str, ne_of):
@@ -239,7 +245,7 @@ def _cmodes(args) -> int:
 
 def _add_cmodes(sub) -> None:
     cm = sub.add_parser("cmodes", help="Lp compressed modes (Task C): G-GNN with a p-GGC layer, or ADMM")
-    cm.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME")
+    _add_training_flags(cm, "p-GGC")
     cm.add_argument("--ne", type=int, required=True, help="number of modes Ne")
     cm.add_argument("--p", type=float, required=True, help="exponent of the sparsity term, 0 < p <= 1")
     cm.add_argument("--method", choices=("ggnn", "admm"), default="ggnn",
@@ -249,24 +255,9 @@ def _add_cmodes(sub) -> None:
     cm.add_argument("--sparsity", type=float, default=None,
                     help="weight S of ||psi||_p^p on the normalized mesh (1/mu in (24); lambda in "
                          "(44)/(47)); default per method, from benchmarks/search_cmodes.py")
-    from .tasks.spectral import SpectralConfig as d
-
-    cm.add_argument("--epochs", type=int, default=d.epochs, help=f"G-GNN training epochs (default {d.epochs})")
-    cm.add_argument("--iters", type=int, default=d.K, help=f"p-GGC iterations K per layer (default {d.K})")
-    cm.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default {d.lr:g})")
-    cm.add_argument("--gamma1", type=float, default=d.gamma1, help=f"weight of L1 in (59) (default {d.gamma1:g})")
-    cm.add_argument("--gamma2", type=float, default=d.gamma2, help=f"weight of L2 in (59) (default {d.gamma2:g})")
     cm.add_argument("--max-iter", type=int, default=10000, help="ADMM iteration cap (default 10000)")
     cm.add_argument("--mass", action="store_true",
                     help="ADMM: mass-orthonormal modes (Phi^T B Phi = I) with the cotangent stiffness")
-    cm.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    cm.add_argument("--weights", choices=("robust", "cotan", "uniform"), default="robust",
-                    help="edge weights of the Laplacian (default: robust)")
-    cm.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)")
-    cm.add_argument("--resume", metavar="DIR", help="continue the G-GNN run whose checkpoint is in DIR (same options)")
-    cm.add_argument("--no-pictures", action="store_true", help="do not write modes.png")
-    cm.add_argument("--quiet", action="store_true", help="no progress bar")
-    cm.add_argument("--out", metavar="DIR", default=None, help="output folder (default ggconv-out/cmodes-<mesh name>/)")
     cm.set_defaults(run=_cmodes)
 
 
