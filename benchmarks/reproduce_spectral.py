@@ -26,6 +26,9 @@ MESHES = ROOT.parent / "shared" / "meshes" / "common"
 OUT = ROOT / "ggconv-out" / "reproduce-spectral"
 
 PAPER_A = {"ER": 3.27e-7, "EOR": 2.83e-5}
+# Task A is also run with the best setting of `search_spectral.py --grid large-mesh` (the defaults
+# come from a 152-vertex mesh; on 35k vertices L3 outweighs L2 unless γ2 grows with n_v).
+LARGE_MESH = {"lr": 0.1, "gamma2": 1e4}
 PAPER_TABLE3 = {"sggc": {"SR": 9.84e-5, "ER": 1.94e-3, "EOR": 6.57e-3},
                 "sggc-param": {"SR": 1.11e-4, "ER": 2.20e-3, "EOR": 9.46e-5}}
 TABLE4 = [("bunny152.obj", ["8", "15", "50%", "100%"]), ("decimated-knight.off", ["8", "15", "50%", "100%"]),
@@ -39,10 +42,10 @@ def _setup(name: str):
     return mesh, build_operators(mesh)
 
 
-def _config(ne: int, epochs: int, variant: bool = False):
+def _config(ne: int, epochs: int, variant: bool = False, **options):
     from ggconv.tasks.spectral import SpectralConfig
 
-    return replace(SpectralConfig(ne=ne), epochs=epochs, orthonormalize=variant)
+    return replace(SpectralConfig(ne=ne), epochs=epochs, orthonormalize=variant, **options)
 
 
 def _done(folder: Path) -> dict | None:
@@ -54,15 +57,17 @@ def _done(folder: Path) -> dict | None:
     return None
 
 
-def task_a(epochs: int, variant: bool = False) -> dict:
+def task_a(epochs: int, variant: bool = False, large_mesh: bool = False) -> dict:
     from ggconv.tasks.eigen import run_eigen
 
-    folder = OUT / f"task-a-stanford-bunny-{epochs}{'-orthonormalized' if variant else ''}"
+    folder = OUT / (f"task-a-stanford-bunny-{epochs}{'-orthonormalized' if variant else ''}"
+                    f"{'-large-mesh-setting' if large_mesh else ''}")
     result = _done(folder)
     if result is None:
         mesh, ops = _setup("stanford-bunny.obj")
         folder.mkdir(parents=True, exist_ok=True)
-        result = run_eigen(mesh, ops, _config(15, epochs, variant), "sggc-param", out=folder,
+        options = LARGE_MESH if large_mesh else {}
+        result = run_eigen(mesh, ops, _config(15, epochs, variant, **options), "sggc-param", out=folder,
                            resume=(folder / "checkpoint.pt").exists())
         result["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         from ggconv.tasks._output import write_json
@@ -107,7 +112,13 @@ def _verdict(ours: float, paper: float) -> str:
     return "reached" if ours <= paper else f"not reached ({ours / paper:.3g}x the paper's)"
 
 
-def markdown(a, t3, t4, epochs: dict, command: str, a_var=None, t4_var=None) -> str:
+def _a_row(label: str, r: dict) -> str:
+    return (f"| {label} | {r['ER']:.3g} | {r['EOR']:.3g} | {r['SR']:.3g} | {r['lanczos']['SR']:.3g} | "
+            f"{r['epochs']} | {r['seconds']:.0f} s | {1e3 * r['seconds'] / max(r['epochs'], 1):.1f} | "
+            f"{r.get('peak_memory_mb', float('nan')):.0f} MB |")
+
+
+def markdown(a, t3, t4, epochs: dict, command: str, a_var=None, t4_var=None, a_large=None) -> str:
     lines = [f"Command: `{command}`  ",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU  ",
              f"Date: {datetime.date.today().isoformat()}  ",
@@ -119,15 +130,15 @@ def markdown(a, t3, t4, epochs: dict, command: str, a_var=None, t4_var=None) -> 
                   "| | ER | EOR | SR | Lanczos SR (first 15) | epochs | time | ms/epoch | peak memory |",
                   "|---|---|---|---|---|---|---|---|---|",
                   f"| paper (cat, V100) | {PAPER_A['ER']:.3g} | {PAPER_A['EOR']:.3g} | | | 10,000 | < 45 min | | |",
-                  f"| ggconv (2-core CPU) | {a['ER']:.3g} | {a['EOR']:.3g} | {a['SR']:.3g} | "
-                  f"{a['lanczos']['SR']:.3g} | {a['epochs']} | {a['seconds']:.0f} s | "
-                  f"{1e3 * a['seconds'] / max(a['epochs'], 1):.1f} | {a.get('peak_memory_mb', float('nan')):.0f} MB |",
-                  *([f"| variant: orthonormalized output (not the paper's method) | {a_var['ER']:.3g} | {a_var['EOR']:.3g} | "
-                     f"{a_var['SR']:.3g} | {a_var['lanczos']['SR']:.3g} | {a_var['epochs']} | {a_var['seconds']:.0f} s | "
-                     f"{1e3 * a_var['seconds'] / max(a_var['epochs'], 1):.1f} | |"] if a_var else []),
-                  "", f"ER: {_verdict(a['ER'], PAPER_A['ER'])}; EOR: {_verdict(a['EOR'], PAPER_A['EOR'])}; "
+                  _a_row("ggconv, defaults (lr 0.03, γ1 1, γ2 100, K 1)", a),
+                  *([_a_row(f"ggconv, large-mesh setting (lr {LARGE_MESH['lr']:g}, γ2 {LARGE_MESH['gamma2']:g})", a_large)]
+                    if a_large else []),
+                  *([_a_row("variant: orthonormalized output (not the paper's method), defaults", a_var)] if a_var else []),
+                  "", f"With the defaults — ER: {_verdict(a['ER'], PAPER_A['ER'])}; EOR: {_verdict(a['EOR'], PAPER_A['EOR'])}; "
                   f"speed target (10,000 epochs in at most 3 minutes): "
-                  f"{'met' if a['seconds'] <= 180 and a['epochs'] >= 10000 else 'not met'}.", "",
+                  f"{'met' if a['seconds'] <= 180 and a['epochs'] >= 10000 else 'not met'}.",
+                  *([f"With the large-mesh setting — ER: {_verdict(a_large['ER'], PAPER_A['ER'])}; "
+                     f"EOR: {_verdict(a_large['EOR'], PAPER_A['EOR'])}."] if a_large else []), "",
                   f"Learned Rayleigh quotients: {', '.join(f'{v:.3g}' for v in a['eigenvalues'])}  ",
                   f"First 15 Lanczos eigenvalues: {', '.join(f'{v:.3g}' for v in a['lanczos']['eigenvalues'])}  ",
                   f"Nearest true eigenvalue index of each learned function: {a['nearest_eigen'].get('indices') or a['nearest_eigen'].get('reason')}", ""]
@@ -185,9 +196,10 @@ def main():
     t4 = table4(args.epochs_table4) if "table4" in only else None
     variants = not args.no_variants
     a_var = task_a(args.epochs_a, variant=True) if variants and "A" in only else None
+    a_large = task_a(args.epochs_a, large_mesh=True) if "A" in only else None
     t4_var = table4(args.epochs_table4, variant=True) if variants and "table4" in only else None
     text = markdown(a, t3, t4, {"table3": args.epochs_table3, "table4": args.epochs_table4},
-                    "python " + " ".join(["benchmarks/reproduce_spectral.py", *sys.argv[1:]]), a_var, t4_var)
+                    "python " + " ".join(["benchmarks/reproduce_spectral.py", *sys.argv[1:]]), a_var, t4_var, a_large)
     print(text)
     if args.record:
         record(text)

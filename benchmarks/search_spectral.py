@@ -22,8 +22,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 
-GRID = {"lr": [1e-2, 3e-2], "gamma1": [1.0, 100.0, 1e4], "gamma2": [10.0, 100.0, 1000.0],
-        "K": [1, 2], "lam": [1.0]}
+GRIDS = {
+    # the defaults of the spectral commands: bunny152, Ne = 15, 3000 epochs
+    "default": {"lr": [1e-2, 3e-2], "gamma1": [1.0, 100.0, 1e4], "gamma2": [10.0, 100.0, 1000.0],
+                "K": [1, 2], "lam": [1.0]},
+    # a probe for large meshes (Task A's 35k-vertex bunny): L3 grows with n_v, L2 does not
+    "large-mesh": {"lr": [3e-2, 1e-1], "gamma1": [1.0], "gamma2": [100.0, 1e4, 1e5], "K": [1], "lam": [1.0]},
+}
 PAPER = {"SR": 1.11e-4, "ER": 2.20e-3, "EOR": 9.46e-5}  # Table 3, parametric S-GGC
 
 
@@ -33,6 +38,7 @@ def main():
     parser.add_argument("--ne", type=int, default=15)
     parser.add_argument("--epochs", type=int, default=3000)
     parser.add_argument("--layer", default="sggc-param")
+    parser.add_argument("--grid", choices=sorted(GRIDS), default="default")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     if not (MESHES / args.mesh).exists():
@@ -45,17 +51,18 @@ def main():
 
     mesh = load_mesh(MESHES / args.mesh)
     ops = build_operators(mesh)
+    grid = GRIDS[args.grid]
     rows = []
-    for values in itertools.product(*GRID.values()):
-        config = replace(SpectralConfig(ne=args.ne, epochs=args.epochs), **dict(zip(GRID, values)))
+    for values in itertools.product(*grid.values()):
+        config = replace(SpectralConfig(ne=args.ne, epochs=args.epochs), **dict(zip(grid, values)))
         run = train_spectral(mesh.vertices, ops, config, sggc_layer(args.layer), progress=False)
         m = basis_metrics(run.basis, ops, mesh.vertices)
         score = max(m["SR"] / PAPER["SR"], m["ER"] / PAPER["ER"], m["EOR"] / PAPER["EOR"])
-        rows.append((score, dict(zip(GRID, values)), m, run.result.seconds))
-        print(dict(zip(GRID, values)), f"ER {m['ER']:.3g} EOR {m['EOR']:.3g} SR {m['SR']:.3g}", flush=True)
+        rows.append((score, dict(zip(grid, values)), m, run.result.seconds))
+        print(dict(zip(grid, values)), f"ER {m['ER']:.3g} EOR {m['EOR']:.3g} SR {m['SR']:.3g}", flush=True)
     rows.sort(key=lambda r: r[0])
     lines = [f"Command: `python benchmarks/search_spectral.py --mesh {args.mesh} --ne {args.ne} "
-             f"--epochs {args.epochs} --layer {args.layer}`  ",
+             f"--epochs {args.epochs} --layer {args.layer} --grid {args.grid}`  ",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores; torch {torch.__version__}; "
              f"date {datetime.date.today().isoformat()}; {len(rows)} configurations, ranked by the worst "
              "ratio to the paper's Table 3 figures (score = max(SR/1.11e-4, ER/2.2e-3, EOR/9.46e-5))", "",
@@ -68,14 +75,15 @@ def main():
     print(text)
     if args.record:
         path = ROOT / "benchmarks" / "RESULTS.md"
-        begin, end = "<!-- spectral-search:begin -->", "<!-- spectral-search:end -->"
+        tag = "spectral-search" if args.grid == "default" else f"spectral-search-{args.grid}"
+        begin, end = f"<!-- {tag}:begin -->", f"<!-- {tag}:end -->"
         content = path.read_text()
         section = f"{begin}\n{text}{end}"
         if begin in content:
             before, rest = content.split(begin, 1)
             content = before + section + rest.split(end, 1)[1]
         else:
-            content += f"\n## Spectral defaults: grid search (Tasks A-B)\n\n{section}\n"
+            content += f"\n## Spectral hyperparameters: grid search '{args.grid}' (Tasks A-B)\n\n{section}\n"
         path.write_text(content)
 
 
