@@ -21,6 +21,8 @@ from pathlib import Path
 
 import torch
 
+from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
 
@@ -159,18 +161,6 @@ def _table(rows, args, n_vertices) -> str:
     return head + body
 
 
-def _record(text: str) -> None:
-    path = ROOT / "benchmarks" / "RESULTS.md"
-    begin, end = "<!-- core:begin -->", "<!-- core:end -->"
-    content = path.read_text() if path.exists() else "# Benchmark results\n"
-    section = f"{begin}\n{text}{end}"
-    if begin in content:
-        before, rest = content.split(begin, 1)
-        content = before + section + rest.split(end, 1)[1]
-    else:
-        content += f"\n## Core: sparse product and GGC layers against PyTorch Geometric\n\n{section}\n"
-    path.write_text(content)
-
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -188,7 +178,7 @@ def main():
     text = _table(rows, args, load_mesh(args.mesh).n_vertices)
     print(text)
     if args.record:
-        _record(text)
+        record_section("core", "Core: sparse product and GGC layers against PyTorch Geometric", text)
 
 
 if __name__ == "__main__":

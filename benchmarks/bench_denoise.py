@@ -25,6 +25,8 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
+from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
 PUBLISHED = {("tgv-fandisk", "tgv"): 2.07, ("tgv-block", "tgv"): 2.85,
@@ -119,18 +121,6 @@ def _table(rows, args) -> str:
     return head + "".join(lines)
 
 
-def _record(text: str) -> None:
-    path = ROOT / "benchmarks" / "RESULTS.md"
-    begin, end = "<!-- denoise:begin -->", "<!-- denoise:end -->"
-    content = path.read_text() if path.exists() else "# Benchmark results\n"
-    section = f"{begin}\n{text}{end}"
-    if begin in content:
-        before, rest = content.split(begin, 1)
-        content = before + section + rest.split(end, 1)[1]
-    else:
-        content += f"\n## Mesh denoising (Task E)\n\n{section}\n"
-    path.write_text(content)
-
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -161,7 +151,7 @@ def main() -> None:
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     if args.record:
-        _record(text)
+        record_section("denoise", "Mesh denoising (Task E)", text)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
 TARGET_S = 2.0
@@ -89,18 +91,6 @@ def _table(rows, args, n_vertices, size) -> str:
     return head + body
 
 
-def _record(text: str) -> None:
-    path = ROOT / "benchmarks" / "RESULTS.md"
-    begin, end = "<!-- render:begin -->", "<!-- render:end -->"
-    content = path.read_text() if path.exists() else "# Benchmark results\n"
-    section = f"{begin}\n{text}{end}"
-    if begin in content:
-        before, rest = content.split(begin, 1)
-        content = before + section + rest.split(end, 1)[1]
-    else:
-        content = content.rstrip("\n") + f"\n\n## Rendering: an 800x800 picture of the bunny\n\n{section}\n"
-    path.write_text(content)
-
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -118,7 +108,7 @@ def main():
     text = _table(rows, args, n_vertices, size)
     print(text)
     if args.record:
-        _record(text)
+        record_section("render", "Rendering: an 800x800 picture of the bunny", text)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 CASES = [("bunny2503.obj", 0.1, "bunny2"), ("horse_quad.obj", 0.5, "hand")]
@@ -36,18 +38,6 @@ PAPER = {  # Section 8.3
 METHODS = [("pggc-param", "G-GNN, parametric p-GGC"), ("pggc", "G-GNN, non-parametric p-GGC"),
            ("admm", "ADMM (24)")]
 
-
-def _record(text: str) -> None:
-    path = ROOT / "benchmarks" / "RESULTS.md"
-    begin, end = "<!-- cmodes:begin -->", "<!-- cmodes:end -->"
-    content = path.read_text() if path.exists() else "# Benchmark results\n"
-    section = f"{begin}\n{text}{end}"
-    if begin in content:
-        before, rest = content.split(begin, 1)
-        content = before + section + rest.split(end, 1)[1]
-    else:
-        content += f"\n## Task C: Lp compressed modes (Section 8.3)\n\n{section}\n"
-    path.write_text(content)
 
 
 def main():
@@ -143,7 +133,7 @@ def main():
                 "|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
                 "Checks:\n" + "\n".join(checks) + "\n\n"
                 f"Pictures: {', '.join(sorted(pictures))}.\n\nPrinted:\n\n```\n" + "\n".join(printed) + "\n```\n")
-        _record(text)
+        record_section("cmodes", "Task C: Lp compressed modes (Section 8.3)", text)
 
 
 if __name__ == "__main__":

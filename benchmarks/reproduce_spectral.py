@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 OUT = ROOT / "ggconv-out" / "reproduce-spectral"
@@ -97,6 +99,8 @@ def table4(epochs: int, variant: bool = False) -> dict:
 
     results = {}
     for name, ne in TABLE4:
+        if variant:  # the variant is compared where the paper's claim is: small Ne
+            ne = [n for n in ne if not n.endswith("%")]
         folder = OUT / f"table4-{Path(name).stem}-{epochs}{'-orthonormalized' if variant else ''}"
         result = _done(folder)
         if result is None:
@@ -166,18 +170,6 @@ def markdown(a, t3, t4, epochs: dict, command: str, a_var=None, t4_var=None, a_l
     return "\n".join(lines)
 
 
-def record(text: str) -> None:
-    path = ROOT / "benchmarks" / "RESULTS.md"
-    begin, end = "<!-- spectral:begin -->", "<!-- spectral:end -->"
-    content = path.read_text()
-    section = f"{begin}\n{text}\n{end}"
-    if begin in content:
-        before, rest = content.split(begin, 1)
-        content = before + section + rest.split(end, 1)[1]
-    else:
-        content += f"\n## Tasks A and B: learned eigenfunctions and reconstruction (paper's figures beside ours)\n\n{section}\n"
-    path.write_text(content)
-
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -202,7 +194,7 @@ def main():
                     "python " + " ".join(["benchmarks/reproduce_spectral.py", *sys.argv[1:]]), a_var, t4_var, a_large)
     print(text)
     if args.record:
-        record(text)
+        record_section("spectral", "Tasks A and B: learned eigenfunctions and reconstruction (paper's figures beside ours)", text)
 
 
 if __name__ == "__main__":

@@ -24,24 +24,14 @@ import platform
 import sys
 from pathlib import Path
 
+from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 CASES = [("bunny2503.obj", 0.1), ("horse_quad.obj", 0.5)]
 ADMM_GRID = [1e-5, 1e-4, 1e-3, 1e-2]
 GGNN_GRID = [1e-3, 1e-2, 1e-1, 1.0]
 
-
-def _record(text: str, tag: str, title: str) -> None:
-    path = ROOT / "benchmarks" / "RESULTS.md"
-    begin, end = f"<!-- {tag}:begin -->", f"<!-- {tag}:end -->"
-    content = path.read_text() if path.exists() else "# Benchmark results\n"
-    section = f"{begin}\n{text}{end}"
-    if begin in content:
-        before, rest = content.split(begin, 1)
-        content = before + section + rest.split(end, 1)[1]
-    else:
-        content += f"\n## {title}\n\n{section}\n"
-    path.write_text(content)
 
 
 def main():
@@ -113,7 +103,7 @@ def main():
                 "G-GNN — sparsest S with EOR within 10x of the grid's best on both meshes.  \n"
                 f"Chosen: {', '.join(f'{k} S = {v:g}' for k, v in choice.items())} "
                 "(DEFAULT_SPARSITY in src/ggconv/tasks/cmodes.py).\n")
-        _record(text, "cmodes-search", "Task C: the --sparsity search")
+        record_section("cmodes-search", "Task C: the --sparsity search", text)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
 DEFAULT_MESHES = ["gnf-fandisk0.3", "dmp-bumpy", "gnf-twelve0.5imp"]
@@ -88,18 +90,6 @@ def _table(rows, args) -> str:
     return head + "".join(lines) + tail
 
 
-def _record(text: str) -> None:
-    path = ROOT / "benchmarks" / "RESULTS.md"
-    begin, end = "<!-- denoise-search:begin -->", "<!-- denoise-search:end -->"
-    content = path.read_text() if path.exists() else "# Benchmark results\n"
-    section = f"{begin}\n{text}{end}"
-    if begin in content:
-        before, rest = content.split(begin, 1)
-        content = before + section + rest.split(end, 1)[1]
-    else:
-        content += f"\n## Denoising defaults (Task E): the search\n\n{section}\n"
-    path.write_text(content)
-
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -127,7 +117,7 @@ def main() -> None:
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     if args.record:
-        _record(text)
+        record_section("denoise-search", "Denoising defaults (Task E): the search", text)
 
 
 if __name__ == "__main__":

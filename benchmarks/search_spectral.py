@@ -74,17 +74,10 @@ def main():
     text = "\n".join(lines) + "\n"
     print(text)
     if args.record:
-        path = ROOT / "benchmarks" / "RESULTS.md"
+        from _results import record_section
+
         tag = "spectral-search" if args.grid == "default" else f"spectral-search-{args.grid}"
-        begin, end = f"<!-- {tag}:begin -->", f"<!-- {tag}:end -->"
-        content = path.read_text()
-        section = f"{begin}\n{text}{end}"
-        if begin in content:
-            before, rest = content.split(begin, 1)
-            content = before + section + rest.split(end, 1)[1]
-        else:
-            content += f"\n## Spectral hyperparameters: grid search '{args.grid}' (Tasks A-B)\n\n{section}\n"
-        path.write_text(content)
+        record_section(tag, f"Spectral hyperparameters: grid search '{args.grid}' (Tasks A-B)", text)
 
 
 if __name__ == "__main__":
