@@ -118,12 +118,14 @@ def main():
         say(line)
     say(f"total {time.perf_counter() - t_all:.0f} s")
     if args.record:
+        from ggconv.tasks.spectral import SpectralConfig as d  # the G-GNN options cmodes trains with
+
         cmd = f"python benchmarks/reproduce_cmodes.py --epochs {args.epochs} --admm-iters {args.admm_iters} --record"
         text = (f"Command: `{cmd}`  \nMachine: {platform.machine()}, {os.cpu_count()} cores (shared with other "
                 f"jobs), torch {torch.__version__} ({args.threads} thread{'s' if args.threads > 1 else ''})  \n"
                 f"Date: {datetime.date.today()}  \n"
-                f"Ne = {args.ne}; G-GNN = GGNN(3, Ne, Ne, [p-GGC]) (28), K = 2, loss (59) with γ1 = 1e4, γ2 = 1, "
-                f"Adam lr 1e-3, {args.epochs} epochs (a fixed budget, not a convergence test); ADMM from the "
+                f"Ne = {args.ne}; G-GNN = GGNN(3, Ne, Ne, [p-GGC]) (28), K = {d.K}, loss (59) with γ1 = {d.gamma1:g}, "
+                f"γ2 = {d.gamma2:g}, Adam lr {d.lr:g}, {args.epochs} epochs (a fixed budget, not a convergence test); ADMM from the "
                 f"first Ne eigenvectors, ρ0 = 1, stops on the residuals or at {args.admm_iters} iterations "
                 "(which one is given). S = the --sparsity weight (λ of (44)/(47) for p-GGC, 1/μ of (24) for "
                 "ADMM; defaults from the search below). sparsity = mean fraction of entries above 1e-3 of "
