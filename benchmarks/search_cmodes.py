@@ -90,10 +90,12 @@ def main():
         cmd = "python benchmarks/search_cmodes.py" + (f" --only {args.only}" if args.only else "") + \
               f" --admm-iters {args.admm_iters} --epochs {args.epochs} --record"
         eig = {n: next(iter(rows["admm" if rows["admm"] else "ggnn"].values()))[n]["eig"] for n, _ in CASES}
+        from ggconv.tasks.spectral import SpectralConfig as d  # the G-GNN options of cmodes
+
         text = (f"Command: `{cmd}`  \nMachine: {platform.machine()}, {os.cpu_count()} cores, "
                 f"torch {torch.__version__} (1 thread)  \nDate: {datetime.date.today()}  \n"
                 f"Ne = {args.ne}; ADMM capped at {args.admm_iters} iterations, G-GNN (parametric p-GGC, "
-                f"K = 2, loss (59) with γ1 = 1e4, γ2 = 1) trained {args.epochs} epochs. "
+                f"K = {d.K}, loss (59) with γ1 = {d.gamma1:g}, γ2 = {d.gamma2:g}, Adam lr {d.lr:g}) trained {args.epochs} epochs. "
                 "sparsity = mean fraction of entries above 1e-3 of their mode's max |ψ|; the first Ne "
                 "Laplacian eigenvectors give " + ", ".join(f"{eig[n]:.3f} ({n})" for n in eig) +
                 ". `rel` = ‖Φ - Q‖_F / ‖Φ‖_F (ADMM). SR = ‖M - M^(K)‖_F / n_v.\n\n"

@@ -33,9 +33,10 @@ SUPPORT_THRESHOLD = 1e-3  # relative to each mode's max |ψ|
 
 # Defaults of --sparsity, chosen by benchmarks/search_cmodes.py (RESULTS.md, "cmodes-search").
 # ADMM: 1e-3 is the sparsest weight whose Φ stays within 10% of its sparse copy Q on both Task C
-# meshes. G-GNN: the output sparsity hardly moves with λ (0.997-0.998 over 1e-3..1 after 500
-# epochs: the loss (59) has no sparsity term and DEC mixes the p-GGC features), so 1e-2 is kept.
-DEFAULT_SPARSITY = {"ggnn": 1e-2, "admm": 1e-3}
+# meshes. G-GNN: the search's rule picks 0.1, though the output sparsity hardly moves with λ
+# (0.990-0.999 over 1e-3..1 after 500 epochs: the loss (59) has no sparsity term and DEC mixes
+# the p-GGC features).
+DEFAULT_SPARSITY = {"ggnn": 0.1, "admm": 1e-3}
 
 
 @dataclass
