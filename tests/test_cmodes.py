@@ -45,8 +45,9 @@ def test_admm_smaller_p_is_sparser(small):
     ne, s = 8, 3e-2
     one = admm_compressed_modes(ops.laplacian, ne, 1.0, s, max_iter=4000)
     small_p = admm_compressed_modes(ops.laplacian, ne, 0.2, s, max_iter=4000)
-    # the orthonormal modes Φ and, by far, their sparse copies Q
-    assert _sparsity(small_p.phi) < 0.9 * _sparsity(one.phi)
+    # The sparse copies Q: for p < 1 the split does not converge within the cap, and where the
+    # orthonormal Φ ends up is chaotic (it changed with the BLAS thread count: 0.27 of entries
+    # non-negligible with 1 thread, 0.89 with 2), while Q's sparsity is stable (0.06 / 0.04).
     assert _sparsity(small_p.q) < 0.5 * _sparsity(one.q)
     assert np.abs(small_p.phi.T @ small_p.phi - np.eye(ne)).max() < 1e-8
 
