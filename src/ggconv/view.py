@@ -46,10 +46,14 @@ def _colorscale(name: str, n: int = 11) -> list:
 def _compact(values: np.ndarray) -> list:
     """Numbers for the page's JSON, 6 significant digits (NaN -> null)."""
     values = np.asarray(values, dtype=np.float64)
-    out = [float(f"{v:.6g}") for v in values.tolist()]
-    if not np.all(np.isfinite(values)):
-        out = [v if np.isfinite(v) else None for v in out]
-    return out
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        scale = 10.0 ** (5 - np.floor(np.log10(np.abs(values))))
+        rounded = np.where(np.isfinite(scale), np.round(values * scale) / scale, values)
+    if np.all(np.isfinite(rounded)):
+        return rounded.tolist()
+    out = rounded.astype(object)
+    out[~np.isfinite(rounded)] = None
+    return out.tolist()
 
 
 def _style(values: np.ndarray) -> dict:
