@@ -18,6 +18,12 @@ class _Parser(argparse.ArgumentParser):
         raise GGConvError(f"{message} (see '{self.prog} --help')")
 
 
+def _warn(mesh) -> None:
+    """What loading repaired (welded, dropped), one ``warning:`` line each on stderr."""
+    for message in mesh.warnings:
+        print(f"warning: {message}", file=sys.stderr)
+
+
 def _info(args) -> int:
     from .mesh import load_mesh, mesh_report
 
@@ -32,8 +38,7 @@ def _info(args) -> int:
     if args.json:
         print(json.dumps(report))
         return 0
-    for message in mesh.warnings:
-        print(f"warning: {message}", file=sys.stderr)
+    _warn(mesh)
     w = report["weights"]
     lines = [
         f"mesh            {args.mesh}",
@@ -67,8 +72,7 @@ def _render(args) -> int:
                                 colormap=args.colormap, texture=args.texture, views=args.views,
                                 size=args.size, threshold=args.threshold, up=args.up,
                                 shading="flat" if args.flat else "smooth", colorbar=args.colorbar)
-    for message in mesh.warnings:
-        print(f"warning: {message}", file=sys.stderr)
+    _warn(mesh)
     print(f"wrote {path}")
     return 0
 
@@ -151,8 +155,7 @@ def _spectral_setup(args, command: str, ne_of):
     from .tasks.spectral import SpectralConfig
 
     mesh = load_mesh(args.mesh)
-    for message in mesh.warnings:
-        print(f"warning: {message}", file=sys.stderr)
+    _warn(mesh)
     from .operators import build_operators
 
     ops = build_operators(mesh, args.weights)
