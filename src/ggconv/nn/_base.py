@@ -47,11 +47,11 @@ class GGCLayer(torch.nn.Module):
             return 1.0 / lipschitz
         bound = self.max_step_factor / lipschitz
         if self.parametric:
-            return torch.minimum(torch.as_tensor(self.alpha, dtype=bound.dtype), bound)
+            return torch.minimum(torch.as_tensor(self.alpha, dtype=bound.dtype, device=bound.device), bound)
         if self.alpha > float(bound) * (1 + 1e-9):
             raise GGConvError(f"alpha={self.alpha} exceeds the convergence bound {float(bound):.6g} "
                               f"of {type(self).__name__} (Prop. 5.x)")
-        return torch.as_tensor(self.alpha, dtype=bound.dtype)
+        return torch.as_tensor(self.alpha, dtype=bound.dtype, device=bound.device)
 
     def forward(self, x: torch.Tensor, operator, edge_weight: torch.Tensor | None = None, *,
                 y: torch.Tensor | None = None) -> torch.Tensor:
