@@ -1,6 +1,8 @@
 """Writing a benchmark's section of benchmarks/RESULTS.md (shared by the scripts here)."""
 from __future__ import annotations
 
+import json
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
@@ -18,3 +20,13 @@ def record_section(tag: str, title: str, text: str) -> None:
     else:
         content += f"\n## {title}\n\n{section}\n"
     RESULTS.write_text(content)
+
+
+def run_jobs(fn, jobs: list, n_processes: int) -> list[dict]:
+    """``fn`` over ``jobs`` in ``n_processes`` processes, each result printed as one JSON line."""
+    rows = []
+    with ProcessPoolExecutor(n_processes) as pool:
+        for row in pool.map(fn, jobs):
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    return rows

@@ -21,11 +21,10 @@ import os
 import platform
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
-from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
@@ -141,11 +140,7 @@ def main() -> None:
         sys.exit(f"error: {DATA} not found (the shared meshes are needed)")
     folders = [DATA / m for m in args.meshes] if args.meshes else sorted(p for p in DATA.iterdir() if p.is_dir())
     jobs = [(f, args.epochs, args.mi_copies, args.mi_epochs, args.threads) for f in folders]
-    rows = []
-    with ProcessPoolExecutor(args.jobs) as pool:
-        for row in pool.map(_folder, jobs):
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+    rows = run_jobs(_folder, jobs, args.jobs)
     text = _table(rows, args)
     print(text)
     if args.json:

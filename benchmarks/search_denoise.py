@@ -20,10 +20,9 @@ import os
 import platform
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
@@ -107,11 +106,7 @@ def main() -> None:
     if missing:
         sys.exit(f"error: not found: {', '.join(missing)} (the shared meshes are needed)")
     jobs = [(f, *s, args.epochs, args.threads) for s in GRIDS[args.grid] for f in folders]
-    rows = []
-    with ProcessPoolExecutor(args.jobs) as pool:
-        for row in pool.map(_one, jobs):
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+    rows = run_jobs(_one, jobs, args.jobs)
     text = _table(rows, args)
     print(text)
     if args.json:

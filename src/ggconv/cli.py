@@ -134,12 +134,13 @@ def _add_training_flags(parser, layer_name: str) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _add_spectral_flags(parser, layers: tuple[str, ...], default_layer: str) -> None:
+def _add_spectral_flags(parser) -> None:
     """The training flags plus the S-GGC ones (eigen, reconstruct)."""
     from .tasks.spectral import SpectralConfig as d
 
     _add_training_flags(parser, "S-GGC")
-    parser.add_argument("--layer", default=default_layer, help=f"GGC layer: {' or '.join(layers)} (default: {default_layer})")
+    parser.add_argument("--layer", choices=("sggc-param", "sggc"), default="sggc-param",
+                        help="parametric (Prop. 5.2, default) or non-parametric (Prop. 5.1) S-GGC")
     parser.add_argument("--lam", type=float, default=d.lam, help=f"λ of the S-GGC energy (default: {d.lam})")
     parser.add_argument("--orthonormalize", action="store_true",
                         help="variant, not the paper's method: train on x (xᵀx)^-1/2, the orthonormalized output")
@@ -167,9 +168,8 @@ def _spectral_setup(args, command: str, ne_of):
 
 
 def _eigen(args) -> int:
-    from .tasks.eigen import run_eigen, sggc_layer
+    from .tasks.eigen import run_eigen
 
-    sggc_layer(args.layer)  # validates the name before any work
     mesh, ops, config, out = _spectral_setup(args, "eigen", lambda n: args.ne)
     result = run_eigen(mesh, ops, config, args.layer, out=out, resume=bool(args.resume), device=args.device,
                        progress=not args.quiet, pictures=not args.no_pictures)
@@ -186,7 +186,7 @@ def _eigen(args) -> int:
 
 def _add_eigen(sub) -> None:
     p = sub.add_parser("eigen", help="Task A: learned Laplacian eigenfunctions (Shape-DNA) with one S-GGC layer")
-    _add_spectral_flags(p, ("sggc", "sggc-param"), "sggc-param")
+    _add_spectral_flags(p)
     p.add_argument("--ne", type=int, default=15, help="number of eigenfunctions Ne = n_f (default: 15)")
     p.set_defaults(run=_eigen)
 
@@ -194,10 +194,8 @@ def _add_eigen(sub) -> None:
 def _reconstruct(args) -> int:
     from dataclasses import replace
 
-    from .tasks.eigen import sggc_layer
     from .tasks.reconstruct import format_table, parse_ne, run_reconstruct
 
-    sggc_layer(args.layer)
     mesh, ops, config, out = _spectral_setup(args, "reconstruct", lambda n: max(parse_ne(args.ne, n)))
     ne_values = parse_ne(args.ne, mesh.n_vertices)
     result = run_reconstruct(mesh, ops, replace(config, ne=1), ne_values, args.layer, out=out,
@@ -213,7 +211,7 @@ def _reconstruct(args) -> int:
 
 def _add_reconstruct(sub) -> None:
     p = sub.add_parser("reconstruct", help="Task B: shape reconstruction from Ne learned eigenfunctions vs. Lanczos")
-    _add_spectral_flags(p, ("sggc", "sggc-param"), "sggc-param")
+    _add_spectral_flags(p)
     p.add_argument("--ne", nargs="+", default=["8", "15", "50%", "100%"],
                    help="numbers of eigenfunctions, counts or percentages of n_v (default: 8 15 50%% 100%%)")
     p.set_defaults(run=_reconstruct)
