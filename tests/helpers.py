@@ -20,3 +20,28 @@ def sphere_mesh(subdivisions: int = 2, jitter: float = 0.0, seed: int = 0):
 def sphere_operator(subdivisions: int = 2, dtype=torch.float64, weights: str = "robust", jitter: float = 0.1):
     mesh = sphere_mesh(subdivisions, jitter)
     return mesh, build_operators(mesh, weights, cache=False).torch(dtype=dtype)
+
+
+def textured_sphere(subdivisions: int = 2, soup: bool = True):
+    """An icosphere with spherical UVs (u = longitude, v = latitude; face-varying, the u seam
+    unwrapped per triangle), for texture tests. ``soup=True`` gives every triangle its own three
+    file vertices, so that loading welds them all (as UV seams are welded)."""
+    s = trimesh.creation.icosphere(subdivisions)
+    v, f = np.array(s.vertices), np.array(s.faces)
+    p = v[f]                                                    # (m, 3, 3) corner positions
+    u = np.arctan2(p[..., 2], p[..., 0]) / (2.0 * np.pi) + 0.5
+    u = np.where(u.max(axis=1, keepdims=True) - u > 0.5, u + 1.0, u)    # no triangle spans the seam
+    t = 1.0 - np.arccos(np.clip(p[..., 1], -1.0, 1.0)) / np.pi
+    uvs = np.stack([u, t], axis=-1)
+    if soup:
+        return mesh_from_arrays(p.reshape(-1, 3), np.arange(3 * len(f)).reshape(-1, 3), corner_uvs=uvs,
+                                name="textured_sphere")
+    return mesh_from_arrays(v, f, corner_uvs=uvs, name="textured_sphere")
+
+
+def checker_texture(size: int = 64, squares: int = 8) -> np.ndarray:
+    """An (size, size, 3) uint8 texture: a coloured checkerboard with a smooth gradient in it."""
+    y, x = np.mgrid[0:size, 0:size] / size
+    check = ((np.floor(x * squares) + np.floor(y * squares)) % 2)[..., None]
+    rgb = np.stack([x, y, 1.0 - x], axis=-1)
+    return np.rint(255.0 * (0.25 + 0.75 * check * rgb + 0.2 * (1 - check))).clip(0, 255).astype(np.uint8)

@@ -415,8 +415,37 @@ def _add_denoise_train(sub) -> None:
     p.set_defaults(run=_denoise_train)
 
 
+def _field_data(args) -> int:
+    from .tasks.field_data import make_field_data
+
+    data = make_field_data(args.mesh, args.texture, args.out, split=args.split, size=args.size,
+                           seed=args.seed, fov_degrees=args.fov, progress=not args.quiet)
+    for message in data.meta.get("warnings", []):
+        print(f"warning: {message}", file=sys.stderr)
+    counts = data.meta["split"]
+    print(f"{len(data.views)} views ({counts['train']} train, {counts['val']} val, {counts['test']} test), "
+          f"{data.size[0]}x{data.size[1]}, {data.meta['n_vertices']} vertices, {data.meta['n_triangles']} triangles")
+    print(f"wrote {data.path}/ (field_data.json, mesh.npz, views/, images/)")
+    return 0
+
+
+def _add_field_data(sub) -> None:
+    p = sub.add_parser("field-data", help="Task D: render a textured mesh into posed views with per-pixel "
+                       "faces and barycentrics (intrinsic neural field training data)")
+    p.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file with UVs, or builtin:NAME")
+    p.add_argument("--texture", required=True, metavar="TEX.png", help="the texture image")
+    p.add_argument("--split", default="40:5:20", metavar="TRAIN:VAL:TEST",
+                   help="views per split, interleaved on a Fibonacci sphere (default 40:5:20)")
+    p.add_argument("--size", default="256x256", metavar="WxH", help="pixels of each view (default 256x256)")
+    p.add_argument("--seed", type=int, default=0, help="turns the sphere of cameras (default 0)")
+    p.add_argument("--fov", type=float, default=40.0, help="vertical field of view in degrees (default 40)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, metavar="DATA", help="the folder to write")
+    p.set_defaults(run=_field_data)
+
+
 # Each command contributes one ``_add_<name>(sub)`` function; they are listed here in help order.
-_COMMANDS = [_add_info, _add_eigen, _add_reconstruct, _add_cmodes, _add_render, _add_view, _add_noise, _add_denoise, _add_denoise_train]
+_COMMANDS = [_add_info, _add_eigen, _add_reconstruct, _add_cmodes, _add_render, _add_view, _add_noise, _add_denoise, _add_denoise_train, _add_field_data]
 
 
 def build_parser() -> argparse.ArgumentParser:

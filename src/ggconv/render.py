@@ -7,6 +7,8 @@ Everything runs on the CPU, with no display and no network:
   axis), or the bounding sphere when the camera is lifted (``elevation``). The default
   looks along ``-z`` with ``+y`` up (the OBJ / glTF convention); ``up="z"`` looks along ``+y``
   with ``+z`` up. ``views=N`` turns the camera around the up axis in N equal steps.
+  (``_PinholeCamera`` is the perspective camera of ``ggconv field-data``; both ray casters take
+  either, and both give the barycentric weights of the 3D hit point.)
 * **Visibility.** One ray per pixel centre, cast with Embree (``embreex``, the ray engine trimesh
   uses) when it imports, else a vectorized numpy z-buffer rasterizer (same pixel centres, same
   barycentric weights; slower, equally correct). ``backend="numpy"`` forces the fallback.
@@ -39,9 +41,9 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence
 
 import numpy as np
 
@@ -107,6 +109,83 @@ class _Camera:
             + x[None, :, None] * self.right + y[:, None, None] * self.up
         directions = np.broadcast_to(-self.eye, origins.shape)
         return origins.reshape(-1, 3), directions.reshape(-1, 3)
+
+
+@dataclass
+class _PinholeCamera:
+    """A perspective (pinhole) camera at ``eye`` looking at ``target``, in OpenCV conventions.
+
+    Camera axes: x right, y down, z forward (``world_to_camera`` maps world points to them).
+    Pixel ``(col, row)`` centres lie at integer image coordinates, so the principal point of
+    this centred camera is ``((W - 1) / 2, (H - 1) / 2)``; pixels are square and
+    ``fov_degrees`` is the vertical field of view. ``up`` is the world direction drawn
+    upwards; it is orthogonalized against the viewing direction (``self.up`` is then the
+    camera's true up, a unit vector). ``rays`` (Embree) and ``project`` (the numpy rasterizer,
+    which then interpolates perspective-correctly, see :func:`_rasterize`) agree on pixels.
+    """
+
+    eye: np.ndarray
+    target: np.ndarray
+    up: np.ndarray
+    width: int
+    height: int
+    fov_degrees: float
+    perspective: ClassVar[bool] = True
+    rotation: np.ndarray = field(init=False, repr=False)   # rows: camera x, y, z in world
+    near: float = field(init=False, repr=False)            # nearest drawable depth
+
+    def __post_init__(self) -> None:
+        self.eye = np.asarray(self.eye, dtype=np.float64)
+        self.target = np.asarray(self.target, dtype=np.float64)
+        forward = self.target - self.eye
+        dist = float(np.linalg.norm(forward))
+        if not dist > 0:
+            raise GGConvError("a camera's eye and target must differ")
+        forward /= dist
+        right = np.cross(forward, np.asarray(self.up, dtype=np.float64))
+        if not np.linalg.norm(right) > 1e-9:
+            raise GGConvError("a camera's up direction must not be parallel to its viewing direction")
+        right /= np.linalg.norm(right)
+        down = np.cross(forward, right)
+        self.up = -down
+        self.rotation = np.stack([right, down, forward])
+        self.near = 1e-6 * dist
+
+    @property
+    def focal(self) -> float:
+        """Focal length in pixels."""
+        return 0.5 * self.height / math.tan(math.radians(self.fov_degrees) / 2.0)
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        f = self.focal
+        return np.array([[f, 0.0, (self.width - 1) / 2.0], [0.0, f, (self.height - 1) / 2.0], [0.0, 0.0, 1.0]])
+
+    @property
+    def world_to_camera(self) -> np.ndarray:
+        m = np.eye(4)
+        m[:3, :3] = self.rotation
+        m[:3, 3] = -self.rotation @ self.eye
+        return m
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pixel coordinates (column, row; pixel centres at integers) and depth (camera z)."""
+        c = (np.asarray(points, dtype=np.float64) - self.eye) @ self.rotation.T
+        z = c[:, 2]
+        safe = np.where(z > self.near, z, np.inf)    # behind the camera: the rasterizer drops it
+        f = self.focal
+        return f * c[:, 0] / safe + (self.width - 1) / 2.0, f * c[:, 1] / safe + (self.height - 1) / 2.0, z
+
+    def rays(self) -> tuple[np.ndarray, np.ndarray]:
+        """One ray per pixel centre (row-major): origins at the eye, unit directions."""
+        f = self.focal
+        x = (np.arange(self.width) - (self.width - 1) / 2.0) / f
+        y = (np.arange(self.height) - (self.height - 1) / 2.0) / f
+        cam = np.stack(np.broadcast_arrays(x[None, :], y[:, None], np.ones((1, 1))), axis=-1).reshape(-1, 3)
+        directions = cam @ self.rotation
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        origins = np.broadcast_to(self.eye, directions.shape)
+        return origins, directions
 
 
 def _parse_up(up: str) -> tuple[np.ndarray, np.ndarray]:
@@ -217,10 +296,22 @@ class _Scene:
 def _rasterize(vertices: np.ndarray, triangles: np.ndarray, cam: _Camera,
                chunk: int = 2_000_000) -> _Hits:
     """Pure-numpy z-buffer: every (triangle, pixel-centre-in-its-bounding-box) pair is tested
-    with edge functions, the nearest covering triangle wins each pixel (ties: lowest index)."""
+    with edge functions, the nearest covering triangle wins each pixel (ties: lowest index).
+
+    With a perspective camera (``cam.perspective``) the screen-space weights are not those of
+    the 3D point on the ray: 1/depth is affine in screen space, so the depth test compares
+    interpolated 1/depth and the weights are corrected to ``w_i / z_i / sum_j w_j / z_j`` (the
+    barycentric coordinates of the hit point, as Embree returns them). Triangles reaching
+    behind the camera's near plane are not drawn (the framing never puts any there)."""
     W, H = cam.width, cam.height
+    perspective = bool(getattr(cam, "perspective", False))
     col, row, depth = cam.project(vertices)
     tc, tr, td = col[triangles], row[triangles], depth[triangles]        # (n_t, 3)
+    if perspective:
+        visible = (td > cam.near).all(axis=1)
+        tc, tr = np.where(visible[:, None], tc, -1.0), np.where(visible[:, None], tr, -1.0)
+        inv_depth = 1.0 / np.where(visible[:, None], td, 1.0)
+        td = -inv_depth          # affine in screen space; smaller is nearer, as for depth
     x0 = np.clip(np.ceil(tc.min(axis=1)), 0, W).astype(np.int64)
     x1 = np.clip(np.floor(tc.max(axis=1)), -1, W - 1).astype(np.int64)
     y0 = np.clip(np.ceil(tr.min(axis=1)), 0, H).astype(np.int64)
@@ -258,6 +349,10 @@ def _rasterize(vertices: np.ndarray, triangles: np.ndarray, cam: _Camera,
         inside = (w0 >= eps) & (w1 >= eps) & (w2 >= eps)
         t, px, py, w0, w1, w2 = t[inside], px[inside], py[inside], w0[inside], w1[inside], w2[inside]
         z = w0 * td[t, 0] + w1 * td[t, 1] + w2 * td[t, 2]
+        if perspective:
+            a0, a1, a2 = w0 * inv_depth[t, 0], w1 * inv_depth[t, 1], w2 * inv_depth[t, 2]
+            total = a0 + a1 + a2
+            w1, w2 = a1 / total, a2 / total
         pix = py * W + px
         order = np.lexsort((t, z, pix))
         pix_sorted = pix[order]
