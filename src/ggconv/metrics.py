@@ -1,4 +1,5 @@
-"""Metrics of Sections 3 and 6, in float64: Rayleigh quotients (20), EOR (56), ER (57), SR (27)."""
+"""Metrics of Sections 3 and 6, in float64: Rayleigh quotients (20), EOR (56), ER (57), SR (27); mesh
+denoising errors (Task E); PSNR and DSSIM of rendered views (Task D)."""
 from __future__ import annotations
 
 import numpy as np
@@ -127,3 +128,74 @@ def hausdorff(vertices, triangles, reference, reference_triangles=None, n_sample
     ref_t = triangles if reference_triangles is None else reference_triangles
     d_ab, d_ba, diagonal = _directed_distances(vertices, triangles, reference, ref_t, n_samples, seed)
     return float(max(d_ab.max(), d_ba.max()) / diagonal)
+
+
+# ----------------------------------------------------------------------------- images (Task D)
+def _as_unit_image(image) -> np.ndarray:
+    a = np.asarray(image)
+    if a.dtype == np.uint8:
+        return a.astype(np.float64) / 255.0
+    return a.astype(np.float64)
+
+
+def psnr(prediction, target, mask=None) -> float:
+    """Peak signal-to-noise ratio in dB, ``10 log10(1 / MSE)``, for colours in [0, 1].
+
+    ``prediction`` and ``target`` are images (H, W, 3) or colour lists (m, 3), uint8 (divided by
+    255) or float in [0, 1]; ``mask`` (H, W) bool keeps the object pixels only, as INF reports it
+    (background pixels are not counted). The MSE is over every kept pixel and channel; a perfect
+    match gives ``inf``.
+    """
+    p, t = _as_unit_image(prediction), _as_unit_image(target)
+    if p.shape != t.shape:
+        raise ValueError(f"psnr: shapes differ, {p.shape} and {t.shape}")
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        p, t = p[mask], t[mask]
+    if p.size == 0:
+        raise ValueError("psnr: no pixels to compare")
+    mse = float(np.mean((p - t) ** 2))
+    return float("inf") if mse == 0 else float(10.0 * np.log10(1.0 / mse))
+
+
+def ssim(prediction, target, sigma: float = 1.5, k1: float = 0.01, k2: float = 0.03,
+         truncate: float = 3.5) -> float:
+    """Structural similarity (Wang et al. 2004) of two (H, W, 3) images in [0, 1] (or uint8).
+
+    The standard Gaussian-window form: local means, variances and covariance by a Gaussian of
+    ``sigma = 1.5`` px (truncated at ``truncate`` sigma, i.e. an 11 x 11 window), ``C1 = (k1)^2``,
+    ``C2 = (k2)^2`` for a data range of 1, Gaussian-weighted (not sample-corrected) variances as in
+    Wang et al., the SSIM map averaged over the pixels at least half a window (5 px) from the
+    border, then over channels (scikit-image's ``gaussian_weights=True,
+    use_sample_covariance=False``). (INF called
+    scikit-image's default, a 7 x 7 uniform window; the values differ slightly.)
+    """
+    from scipy.ndimage import gaussian_filter
+
+    p, t = _as_unit_image(prediction), _as_unit_image(target)
+    if p.shape != t.shape or p.ndim != 3:
+        raise ValueError(f"ssim needs two (H, W, C) images of one shape, got {p.shape} and {t.shape}")
+    radius = int(truncate * sigma + 0.5)
+    cov_norm = 1.0
+    c1, c2 = k1**2, k2**2
+    values = []
+    for c in range(p.shape[2]):
+        x, y = p[..., c], t[..., c]
+
+        def blur(a):
+            return gaussian_filter(a, sigma, truncate=truncate, mode="reflect")
+
+        ux, uy = blur(x), blur(y)
+        vx = cov_norm * (blur(x * x) - ux * ux)
+        vy = cov_norm * (blur(y * y) - uy * uy)
+        vxy = cov_norm * (blur(x * y) - ux * uy)
+        s = ((2 * ux * uy + c1) * (2 * vxy + c2)) / ((ux**2 + uy**2 + c1) * (vx + vy + c2))
+        inner = s[radius:s.shape[0] - radius, radius:s.shape[1] - radius]
+        values.append(float((inner if inner.size else s).mean()))
+    return float(np.mean(values))
+
+
+def dssim(prediction, target, **kwargs) -> float:
+    """Structural dissimilarity ``(1 - SSIM) / 2`` on the whole image (background included), as
+    INF reports it; 0 for identical images. ``kwargs`` go to :func:`ssim`."""
+    return float((1.0 - ssim(prediction, target, **kwargs)) / 2.0)

@@ -1,0 +1,522 @@
+"""Task D (Section 8.4): intrinsic neural fields (INF) fed by a feature embedding of the surface.
+
+``ggconv field DATA --embedding ggnn|lbo|rff|xyz --ne N``: an INF MLP
+(:class:`ggconv.nn.field.IntrinsicField`: 6 layers of 128, ReLU, input re-injected at layer 3,
+sigmoid output) is fitted with the L1 loss, Adam and batches of 4096 rays to the colours of the
+training rays of a field data set (``ggconv field-data``: rendered views of a textured mesh, the
+hit triangle and barycentric weights of each object pixel). The input of a ray is its
+embedding interpolated with the barycentric weights of its hit:
+
+* ``lbo`` — the first N Laplace-Beltrami eigenfunctions as INF computes them: the cotangent
+  stiffness ``S = D - W`` (the ``cotan`` weights of :mod:`ggconv.operators`, negative weights
+  clamped; INF used libigl's unclamped ``cotmatrix``) with the lumped mass ``B`` (16) (INF: the
+  Voronoi mass), the generalized problem ``S φ = λ B φ`` (21) by shift-invert Lanczos, N + 1
+  pairs with the constant one dropped (``ΦᵀBΦ = I``);
+* ``ggnn`` — the paper's shape-aware embedding: N learned eigenfunctions of the normalized
+  Laplacian (robust weights) from a G-GNN with one parametric S-GGC layer trained with the loss
+  (59) exactly as ``ggconv eigen`` does (Tasks A/B, the :class:`SpectralConfig` defaults);
+* ``rff`` — random Fourier features of the hit point (INF's "TF+RFF" baseline):
+  ``[cos 2πxB, sin 2πxB, x]`` with ``B ~ N(0, σ²)``, ``σ = 8`` (INF's ``embed_std``), and
+  ``k = max(1, (N - 3) // 2)`` frequencies, so the width ``2k + 3`` is N for odd N ≥ 5;
+* ``xyz`` — the hit point's coordinates (normalized frame), width 3.
+
+``lbo`` and ``ggnn`` columns are each divided by their range ``max - min`` (INF's "standard"
+rescaling). ``rff`` and ``xyz`` act on the interpolated hit point itself.
+
+The epoch with the lowest validation L1 loss is kept; the test views are rendered from it and
+compared with the ground truth: PSNR over the object pixels, DSSIM = (1 - SSIM)/2 over the
+whole image (:mod:`ggconv.metrics`). A checkpoint is written after every epoch; Ctrl-C stops
+after the current batch and the results so far are written; ``resume=True`` continues.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import metrics
+from ..errors import GGConvError
+
+EMBEDDINGS = ("ggnn", "lbo", "rff", "xyz")
+#: INF's tf_rff configs: embed_std 8 for coordinates in a unit-size frame
+RFF_SCALE = 8.0
+CHECKPOINT_NAME = "field-checkpoint.pt"
+_EMBEDDING_CACHE_VERSION = "1"
+SR_DEFINITION = ("SR = ||M - M^(K)||_F / n_v (27) with M^(K) = Φ Φᵀ M (26); ggnn: Φ = the raw G-GNN "
+                 "output, as in Tasks A/B; lbo: an orthonormal (QR) basis of the span of the N "
+                 "eigenfunctions, since they are B-orthonormal, not orthonormal; rff/xyz: none. sr_span: the "
+                 "projection onto the span (QR) for both")
+
+
+@dataclass
+class FieldConfig:
+    """Options of one ``ggconv field`` run."""
+
+    embedding: str = "ggnn"
+    ne: int = 35
+    #: passes over the training rays; chosen so that one N = 35 run on 40 views of 256 x 256
+    #: fits in 10 minutes on a 2-core machine (benchmarks/reproduce_fields.py --speed, RESULTS.md)
+    epochs: int = 80
+    lr: float = 1e-3
+    batch_size: int = 4096
+    hidden: int = 128
+    layers: int = 6
+    skip: int = 3
+    seed: int = 0
+    rff_scale: float = RFF_SCALE
+    #: epochs of the G-GNN behind the ggnn embedding (the SpectralConfig default when None)
+    ggnn_epochs: int | None = None
+
+    def validate(self, n_vertices: int | None = None) -> None:
+        if self.embedding not in EMBEDDINGS:
+            raise GGConvError(f"unknown --embedding {self.embedding!r}; choose one of {', '.join(EMBEDDINGS)}")
+        if self.ne < 1:
+            raise GGConvError(f"--ne must be at least 1, got {self.ne}")
+        if n_vertices is not None:
+            limit = n_vertices - 1 if self.embedding == "lbo" else n_vertices
+            if self.ne > limit:
+                why = (f" less one: lbo drops the constant eigenfunction, so N <= {limit}"
+                       if self.embedding == "lbo" else "")
+                raise GGConvError(f"--ne {self.ne} exceeds the {n_vertices} vertices of the mesh{why}")
+        if self.epochs < 0:
+            raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
+        if not self.lr > 0:
+            raise GGConvError(f"--lr must be positive, got {self.lr}")
+        if self.batch_size < 1:
+            raise GGConvError(f"--batch-size must be >= 1, got {self.batch_size}")
+        if not self.rff_scale > 0:
+            raise GGConvError(f"the RFF scale must be positive, got {self.rff_scale}")
+        if self.ggnn_epochs is not None and self.ggnn_epochs < 0:
+            raise GGConvError(f"--ggnn-epochs must be >= 0, got {self.ggnn_epochs}")
+
+
+# ----------------------------------------------------------------------------- embeddings
+@dataclass
+class Embedding:
+    """A per-vertex feature embedding of the surface (interpolated per ray).
+
+    ``vertex_features`` (n_v, d0) float32 are interpolated with the barycentric weights of a hit;
+    for ``rff`` they are the coordinates and ``frequencies`` (3, k) map the interpolated point to
+    ``[cos 2πxB, sin 2πxB, x]``. ``basis`` is the unscaled spectral basis (for SR), if any.
+    """
+
+    kind: str
+    vertex_features: np.ndarray
+    frequencies: np.ndarray | None = None
+    basis: np.ndarray | None = None
+    info: dict = field(default_factory=dict)
+
+    @property
+    def dim(self) -> int:
+        d0 = self.vertex_features.shape[1]
+        return d0 if self.frequencies is None else 2 * self.frequencies.shape[1] + d0
+
+    def ray_features(self, corners: np.ndarray, bary: np.ndarray):
+        """Features of rays hitting the triangles with vertex indices ``corners`` (m, 3) at the
+        barycentric weights ``bary`` (m, 3): a float32 torch tensor (m, dim)."""
+        import torch
+
+        f = torch.from_numpy(np.ascontiguousarray(self.vertex_features, dtype=np.float32))
+        idx = torch.from_numpy(np.ascontiguousarray(corners, dtype=np.int64))
+        w = torch.from_numpy(np.ascontiguousarray(bary, dtype=np.float32))
+        x = (f[idx] * w.unsqueeze(-1)).sum(1)
+        if self.frequencies is None:
+            return x
+        proj = (2 * math.pi * x) @ torch.from_numpy(self.frequencies.astype(np.float32))
+        return torch.cat([proj.cos(), proj.sin(), x], dim=1)
+
+
+def unit_range(columns: np.ndarray) -> np.ndarray:
+    """Each column divided by its range ``max - min`` (INF's "standard" rescaling); a constant
+    column is left as it is."""
+    c = np.asarray(columns, dtype=np.float64)
+    span = c.max(axis=0) - c.min(axis=0)
+    return c / np.where(span > 0, span, 1.0)
+
+
+def _computational(vertices: np.ndarray, triangles: np.ndarray):
+    from ..mesh import mesh_from_arrays
+
+    mesh = mesh_from_arrays(np.asarray(vertices, dtype=np.float64), np.asarray(triangles, dtype=np.int64),
+                            name="field", normalize=False)
+    if mesh.n_vertices != len(vertices) or not np.array_equal(mesh.vertex_map, np.arange(len(vertices))):
+        raise GGConvError(f"the field data's mesh is not a computational mesh: {len(vertices)} vertices "
+                          f"become {mesh.n_vertices} (or move) once welded (regenerate it with 'ggconv field-data')")
+    return mesh
+
+
+def lbo_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, ne: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The first ``ne`` non-constant eigenpairs of ``S φ = λ B φ`` (cotangent stiffness, lumped
+    mass), INF's embedding before its rescaling: ``(values (ne,), vectors (n_v, ne), info)``,
+    with ``vectorsᵀ B vectors = I``."""
+    import scipy.sparse as sp
+
+    from ..baselines.lanczos import lanczos_eigenpairs
+    from ..operators import build_operators
+
+    mesh = _computational(vertices, triangles)
+    if ne + 1 > mesh.n_vertices:
+        raise GGConvError(f"--ne {ne} exceeds the {mesh.n_vertices - 1} non-constant eigenfunctions "
+                          f"of the {mesh.n_vertices}-vertex mesh")
+    ops = build_operators(mesh, "cotan")
+    stiffness = (sp.diags(np.asarray(ops.weights.sum(axis=1)).ravel()) - ops.weights).tocsr()
+    pairs = lanczos_eigenpairs(stiffness, ne + 1, mass=ops.mass)
+    info = {"eigenvalues": pairs.values[1:], "dropped_eigenvalue": float(pairs.values[0]),
+            "solver": pairs.method, "solver_seconds": pairs.seconds,
+            "negative_cotangent_weights_clamped": ops.n_negative_weights, "mass": "lumped (16)"}
+    return pairs.values[1:], pairs.vectors[:, 1:], info
+
+
+def ggnn_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, ne: int, seed: int, *,
+                        epochs: int | None = None, progress: bool = True, device: str | None = "cpu") -> tuple[np.ndarray, dict]:
+    """N learned eigenfunctions: ``ggconv eigen``'s G-GNN (one parametric S-GGC layer, the loss
+    (59), the :class:`SpectralConfig` defaults) on the normalized Laplacian (robust weights),
+    columns sorted by Rayleigh quotient. Returns ``(basis (n_v, ne) float64, info)``."""
+    from ..operators import build_operators
+    from .eigen import order_by_rayleigh, sggc_layer
+    from .spectral import SpectralConfig, basis_metrics, train_spectral
+
+    mesh = _computational(vertices, triangles)
+    ops = build_operators(mesh)
+    config = SpectralConfig(ne=ne, seed=seed)
+    if epochs is not None:
+        config.epochs = epochs
+    run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), out_dir=None,
+                         device=device, progress=progress, description=f"G-GNN embedding (Ne {ne})")
+    basis = order_by_rayleigh(run.basis, ops)
+    found = basis_metrics(basis, ops, mesh.vertices)
+    info = {"layer": "sggc-param", "spectral_config": asdict(config), "weights": ops.weights_kind,
+            "ER": found["ER"], "EOR": found["EOR"], "eigenvalues": found["eigenvalues"],
+            "train_seconds": run.result.seconds, "epochs": run.result.epochs,
+            "interrupted": run.result.interrupted}
+    if run.result.interrupted:
+        raise KeyboardInterrupt
+    return basis, info
+
+
+def rff_frequencies(k: int, scale: float, seed: int) -> np.ndarray:
+    """``B`` (3, k), entries N(0, scale²), from a fixed generator seeded with ``seed``."""
+    return np.random.default_rng(seed).standard_normal((3, k)) * scale
+
+
+def _embedding_key(kind: str, vertices, triangles, ne: int, seed: int, extra: dict) -> str:
+    h = hashlib.sha256()
+    h.update(f"ggconv-field-embedding-{_EMBEDDING_CACHE_VERSION}-{kind}-{ne}-{seed}-{sorted(extra.items())}".encode())
+    for a in (np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(triangles, dtype=np.int64)):
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:32]
+
+
+def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne: int, seed: int = 0, *,
+                      rff_scale: float = RFF_SCALE, ggnn_epochs: int | None = None, cache: bool = True,
+                      cache_dir=None, progress: bool = True, device: str | None = "cpu") -> Embedding:
+    """The ``kind`` embedding of a mesh (see the module docstring).
+
+    ``lbo`` and ``ggnn`` are cached on disk beside the operators (``$GGCONV_CACHE_DIR`` or
+    ``~/.cache/ggconv``), keyed by the mesh, N, the seed and the G-GNN's settings, so reruns do
+    not retrain the G-GNN.
+    """
+    from ..operators import _cache_dir
+
+    if kind not in EMBEDDINGS:
+        raise GGConvError(f"unknown embedding {kind!r}; choose one of {', '.join(EMBEDDINGS)}")
+    vertices = np.asarray(vertices, dtype=np.float64)
+    triangles = np.asarray(triangles, dtype=np.int64)
+    n_v = len(vertices)
+    if kind == "xyz":
+        return Embedding(kind, vertices.astype(np.float32), info={"dim": 3})
+    if kind == "rff":
+        k = max(1, (ne - 3) // 2)
+        freq = rff_frequencies(k, rff_scale, seed)
+        return Embedding(kind, vertices.astype(np.float32), frequencies=freq,
+                         info={"dim": 2 * k + 3, "frequencies": k, "scale": rff_scale, "seed": seed})
+    if ne > n_v or (kind == "lbo" and ne + 1 > n_v):
+        raise GGConvError(f"--ne {ne} is too large for the {n_v}-vertex mesh")
+    extra = {"epochs": ggnn_epochs} if kind == "ggnn" else {}
+    path = (_cache_dir(cache_dir) / f"field-embedding-{_embedding_key(kind, vertices, triangles, ne, seed, extra)}.npz"
+            if cache else None)
+    if path is not None and path.exists():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                basis = z["basis"]
+                info = {"eigenvalues": z["eigenvalues"], **{k: float(z[k]) for k in ("ER", "EOR") if k in z}}
+            info["cached"] = str(path)
+            if basis.shape == (n_v, ne):
+                return Embedding(kind, unit_range(basis).astype(np.float32), basis=basis,
+                                 info={"dim": ne, **info})
+        except Exception:  # a damaged cache file is recomputed, never trusted
+            pass
+    t0 = time.perf_counter()
+    if kind == "lbo":
+        values, basis, info = lbo_eigenfunctions(vertices, triangles, ne)
+    else:
+        basis, info = ggnn_eigenfunctions(vertices, triangles, ne, seed, epochs=ggnn_epochs,
+                                          progress=progress, device=device)
+        values = info["eigenvalues"]
+    info["seconds"] = time.perf_counter() - t0
+    if path is not None:
+        try:
+            from .._files import atomic_write
+
+            arrays = {"basis": basis, "eigenvalues": np.asarray(values)}
+            arrays.update({k: np.asarray(info[k]) for k in ("ER", "EOR") if k in info})
+            with atomic_write(path, "wb") as fh:
+                np.savez(fh, **arrays)
+        except OSError:  # an unwritable cache only costs time
+            pass
+    return Embedding(kind, unit_range(basis).astype(np.float32), basis=basis, info={"dim": ne, **info})
+
+
+def embedding_sr(embedding: Embedding, vertices: np.ndarray, span: bool = False) -> float | None:
+    """SR (27) of the embedding's basis (see :data:`SR_DEFINITION`); None for rff and xyz.
+
+    ``span=True``: the SR of the orthogonal projection onto the span of the basis (QR), for
+    every kind — the best any combination of the N functions does, so ggnn and lbo compare on
+    equal terms whatever the orthonormality of the G-GNN output (its EOR)."""
+    if embedding.basis is None:
+        return None
+    basis = embedding.basis
+    if span or embedding.kind == "lbo":
+        basis = np.linalg.qr(basis)[0]
+    return metrics.sr(vertices, metrics.reconstruct(basis, vertices))
+
+
+# ----------------------------------------------------------------------------- rays
+def split_rays(embedding: Embedding, triangles: np.ndarray, views) -> tuple:
+    """Features (R, dim) and colours (R, 3) of all rays of ``views``, float32 torch tensors."""
+    import torch
+
+    feats, cols = [], []
+    for view in views:
+        corners = triangles[np.asarray(view.face, dtype=np.int64)]
+        feats.append(embedding.ray_features(corners, view.bary))
+        cols.append(torch.from_numpy(np.ascontiguousarray(view.colors, dtype=np.float32)))
+    if not feats:
+        return torch.zeros((0, embedding.dim)), torch.zeros((0, 3))
+    return torch.cat(feats), torch.cat(cols)
+
+
+def _predict(model, x, chunk: int = 65536):
+    import torch
+
+    with torch.no_grad():
+        return torch.cat([model(x[i:i + chunk]) for i in range(0, len(x), chunk)]) if len(x) else x.new_zeros((0, 3))
+
+
+def render_view(model, embedding: Embedding, triangles: np.ndarray, view) -> np.ndarray:
+    """The predicted image of ``view``: (H, W, 3) float64 in [0, 1], white background, the mask
+    pixels predicted (row-major order of ``np.flatnonzero(mask)``)."""
+    corners = triangles[np.asarray(view.face, dtype=np.int64)]
+    rgb = _predict(model, embedding.ray_features(corners, view.bary)).double().numpy()
+    image = np.ones(view.mask.shape + (3,))
+    image.reshape(-1, 3)[np.flatnonzero(view.mask)] = rgb
+    return image
+
+
+def _to_uint8(image: np.ndarray) -> np.ndarray:
+    return np.clip(np.round(np.asarray(image, dtype=np.float64) * 255.0), 0, 255).astype(np.uint8)
+
+
+# ----------------------------------------------------------------------------- training
+def _check_data(data) -> None:
+    for name in ("train", "val", "test"):
+        if not data.split(name):
+            raise GGConvError(f"{data.path}: the field data has no {name!r} views")
+    n_v = len(data.vertices)
+    for view in data.views:
+        face = np.asarray(view.face)
+        if face.size and (face.min() < 0 or face.max() >= len(data.triangles)):
+            raise GGConvError(f"{data.path}: a view hits triangle {int(face.max())}, outside the mesh's "
+                              f"{len(data.triangles)} triangles")
+        if len(face) != int(np.count_nonzero(view.mask)) or np.asarray(view.bary).shape != (len(face), 3):
+            raise GGConvError(f"{data.path}: a {view.split} view's hits do not match its mask")
+    if np.asarray(data.triangles).size and np.asarray(data.triangles).max() >= n_v:
+        raise GGConvError(f"{data.path}: a triangle indexes past the {n_v} vertices")
+
+
+def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: bool = True,
+                resume: bool = False, device: str | None = "cpu", pictures: bool = True,
+                cache: bool = True) -> dict:
+    """Fit an INF to ``data`` (a :class:`~ggconv.tasks.field_data.FieldData`) and write into
+    ``out_dir``: ``metrics.json``, ``model.pt`` (the best epoch), ``embedding.npy`` (the
+    per-vertex features the MLP saw, n_v x d0), ``test_XX.png`` and ``test_grid.png``
+    (ground truth above, prediction below). Returns the metrics dict."""
+    import torch
+
+    from ..nn.field import IntrinsicField
+    from ..render import save_png
+    from ..training import resolve_device
+    from ._output import save_array, write_json
+
+    config.validate(len(data.vertices))
+    _check_data(data)
+    out_dir = Path(out_dir)
+    checkpoint = out_dir / CHECKPOINT_NAME
+    run_config = {k: v for k, v in asdict(config).items() if k != "epochs"}
+    state = None
+    if resume:
+        if not checkpoint.exists():
+            raise GGConvError(f"nothing to resume: no {CHECKPOINT_NAME} in {out_dir}")
+        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        if state.get("config") != run_config:
+            changed = sorted(k for k in set(run_config) | set(state.get("config", {}))
+                             if run_config.get(k) != state.get("config", {}).get(k))
+            raise GGConvError(f"cannot resume {out_dir}: options differ from the checkpoint's ({', '.join(changed)})")
+    dev = resolve_device(device)
+    t_start = time.perf_counter()
+    triangles = np.asarray(data.triangles, dtype=np.int64)
+    embedding = compute_embedding(config.embedding, data.vertices, triangles, config.ne, config.seed,
+                                  rff_scale=config.rff_scale, ggnn_epochs=config.ggnn_epochs, cache=cache,
+                                  progress=progress, device=device)
+    embedding_seconds = time.perf_counter() - t_start
+    x_train, y_train = split_rays(embedding, triangles, data.split("train"))
+    x_val, y_val = split_rays(embedding, triangles, data.split("val"))
+    x_train, y_train, x_val, y_val = (t.to(dev) for t in (x_train, y_train, x_val, y_val))
+
+    torch.manual_seed(config.seed)
+    model = IntrinsicField(embedding.dim, config.hidden, config.layers, config.skip).to(dev)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    generator = torch.Generator().manual_seed(config.seed)
+    epoch, train_seconds, history = 0, 0.0, []
+    best = {"epoch": 0, "val_loss": math.inf, "state": copy.deepcopy(model.state_dict())}
+    if state is not None:
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        generator.set_state(state["generator"])
+        epoch, train_seconds, history, best = state["epoch"], state["seconds"], state["history"], state["best"]
+
+    def save_checkpoint() -> None:
+        from .._files import atomic_write
+
+        snapshot = {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "epoch": epoch,
+                    "seconds": train_seconds, "history": history, "best": best,
+                    "generator": generator.get_state(), "config": run_config}
+        with atomic_write(checkpoint, "wb") as fh:
+            torch.save(snapshot, fh)
+
+    def validate() -> tuple[float, float]:
+        pred = _predict(model, x_val)
+        l1 = float((pred - y_val).abs().mean())
+        mse = float(((pred - y_val) ** 2).mean())
+        return l1, (math.inf if mse == 0 else -10.0 * math.log10(mse))
+
+    from tqdm.auto import tqdm
+
+    n_rays = len(x_train)
+    bar = tqdm(total=config.epochs, initial=min(epoch, config.epochs), desc=f"field {config.embedding} N={config.ne}",
+               unit="epoch", disable=not progress, dynamic_ncols=True, mininterval=0.5, leave=False)
+    interrupted, rays_done = False, 0
+    t0 = time.perf_counter()
+    try:
+        while epoch < config.epochs:
+            model.train()
+            perm = torch.randperm(n_rays, generator=generator).to(dev)
+            total, batches = 0.0, 0
+            for i in range(0, n_rays, config.batch_size):
+                idx = perm[i:i + config.batch_size]
+                optimizer.zero_grad(set_to_none=True)
+                loss = (model(x_train[idx]) - y_train[idx]).abs().mean()
+                loss.backward()
+                optimizer.step()
+                total += float(loss.detach())
+                batches += 1
+                rays_done += len(idx)
+            epoch += 1
+            model.eval()
+            val_loss, val_psnr = validate()
+            if val_loss < best["val_loss"]:
+                best = {"epoch": epoch, "val_loss": val_loss, "val_psnr": val_psnr,
+                        "state": copy.deepcopy(model.state_dict())}
+            elapsed = train_seconds + time.perf_counter() - t0
+            history.append({"epoch": epoch, "loss": total / max(batches, 1), "val_loss": val_loss,
+                            "val_psnr": val_psnr, "seconds": elapsed})
+            bar.set_postfix({"loss": f"{total / max(batches, 1):.4f}", "val PSNR": f"{val_psnr:.2f}"}, refresh=False)
+            bar.update(1)
+            t_now = time.perf_counter()
+            train_seconds += t_now - t0
+            t0 = t_now
+            save_checkpoint()
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+    train_seconds += time.perf_counter() - t0
+    if interrupted:
+        save_checkpoint()
+    if epoch == 0:  # nothing trained: the initial network
+        best["val_loss"], best["val_psnr"] = validate()
+    model.load_state_dict(best["state"])
+    model.eval()
+
+    per_psnr, per_dssim, images = [], [], []
+    t_render = time.perf_counter()
+    for view in data.split("test"):
+        image = render_view(model, embedding, triangles, view)
+        truth = np.asarray(view.image, dtype=np.float64) / 255.0
+        per_psnr.append(metrics.psnr(image, truth, view.mask))
+        per_dssim.append(metrics.dssim(image, truth))
+        images.append((_to_uint8(image), np.asarray(view.image, dtype=np.uint8)))
+    render_seconds = time.perf_counter() - t_render
+    seconds_total = time.perf_counter() - t_start
+    result = {
+        "data": str(data.path), "embedding": config.embedding, "ne": config.ne, "input_dim": embedding.dim,
+        "psnr": {"mean": float(np.mean(per_psnr)), "per_view": per_psnr,
+                 "definition": "10 log10(1 / MSE) over the object pixels of each test view, colours in [0, 1]"},
+        "dssim": {"mean": float(np.mean(per_dssim)), "per_view": per_dssim,
+                  "definition": "(1 - SSIM) / 2 over the whole image (white background), Gaussian SSIM "
+                                "sigma 1.5, K1 0.01, K2 0.03"},
+        "sr": embedding_sr(embedding, data.vertices), "sr_definition": SR_DEFINITION,
+        "sr_span": embedding_sr(embedding, data.vertices, span=True),
+        "seconds": seconds_total, "embedding_seconds": embedding_seconds, "train_seconds": train_seconds,
+        "render_seconds": render_seconds,
+        "rays_per_second": (rays_done / train_seconds if rays_done and train_seconds > 0 else None),
+        "n_train_rays": n_rays, "n_val_rays": len(x_val),
+        "n_views": {s: len(data.split(s)) for s in ("train", "val", "test")},
+        "image_size": list(data.size), "epochs": epoch, "best_epoch": best["epoch"],
+        "best_val_loss": best["val_loss"], "best_val_psnr": best.get("val_psnr"),
+        "interrupted": interrupted, "config": asdict(config), "embedding_info": embedding.info,
+        "torch_threads": torch.get_num_threads(), "device": str(dev), "history": history,
+    }
+    from .._files import atomic_write
+
+    with atomic_write(out_dir / "model.pt", "wb") as fh:
+        torch.save({"state_dict": best["state"], "in_features": embedding.dim, "config": asdict(config)}, fh)
+    save_array(out_dir / "embedding.npy", embedding.vertex_features)
+    if embedding.frequencies is not None:
+        save_array(out_dir / "rff_frequencies.npy", embedding.frequencies)
+    if pictures and images:
+        for j, (pred, _) in enumerate(images):
+            save_png(out_dir / f"test_{j:02d}.png", pred)
+        result["grid"] = str(save_png(out_dir / "test_grid.png", view_grid(images)))
+    write_json(out_dir / "metrics.json", result)
+    return result
+
+
+def view_grid(pairs: list[tuple[np.ndarray, np.ndarray]], max_views: int = 8) -> np.ndarray:
+    """Ground truth (top row) above prediction (bottom row) for up to ``max_views`` views."""
+    pairs = pairs[:max_views]
+    top = np.concatenate([t for _, t in pairs], axis=1)
+    bottom = np.concatenate([p for p, _ in pairs], axis=1)
+    return np.concatenate([top, bottom], axis=0)
+
+
+def run_field(data_path, config: FieldConfig, *, out=None, resume: bool = False, progress: bool = True,
+              device: str | None = "cpu", pictures: bool = True) -> tuple[Path, dict]:
+    """``ggconv field``: load the data, validate, train, write; returns ``(out_dir, metrics)``."""
+    from ._output import output_dir
+    from .field_data import load_field_data
+
+    config.validate()
+    data = load_field_data(data_path)
+    config.validate(len(data.vertices))
+    _check_data(data)
+    name = f"{Path(str(data.path)).name}-{config.embedding}-{config.ne}"
+    out_dir = output_dir(out, "field", name)
+    return out_dir, train_field(data, config, out_dir, progress=progress, resume=resume, device=device,
+                                pictures=pictures)
