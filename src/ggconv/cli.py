@@ -444,8 +444,54 @@ def _add_field_data(sub) -> None:
     p.set_defaults(run=_field_data)
 
 
+def _field(args) -> int:
+    from .tasks.field import FieldConfig, run_field
+
+    config = FieldConfig(embedding=args.embedding, ne=args.ne, epochs=args.epochs, lr=args.lr, seed=args.seed,
+                         ggnn_epochs=args.ggnn_epochs)
+    if args.threads is not None:
+        if args.threads < 1:
+            raise GGConvError(f"--threads must be >= 1, got {args.threads}")
+        import torch
+
+        torch.set_num_threads(args.threads)
+    out, m = run_field(args.data, config, out=args.resume or args.out, resume=bool(args.resume),
+                       progress=not args.quiet, device=args.device, pictures=not args.no_pictures)
+    sr = "n/a" if m["sr"] is None else f"{m['sr']:.3e}"
+    print(f"{args.embedding}, N = {args.ne} (input width {m['input_dim']}): {m['epochs']} epochs (best {m['best_epoch']}), "
+          f"{m['n_train_rays']} training rays, {m['seconds']:.1f} s ({m['rays_per_second'] or 0:.0f} rays/s)")
+    print(f"test views: PSNR {m['psnr']['mean']:.2f} dB (object pixels)  DSSIM {m['dssim']['mean']:.4f}  SR {sr}")
+    if m["interrupted"]:
+        print(f"interrupted: resume with --resume {out}", file=sys.stderr)
+    print(f"wrote {out}/ (metrics.json, model.pt, test_grid.png)")
+    return 0
+
+
+def _add_field(sub) -> None:
+    from .tasks.field import EMBEDDINGS, FieldConfig as d
+
+    p = sub.add_parser("field", help="Task D: fit an intrinsic neural field (INF MLP) to the views of 'ggconv field-data'")
+    p.add_argument("data", metavar="DATA", help="a folder written by 'ggconv field-data'")
+    p.add_argument("--embedding", choices=EMBEDDINGS, default=d.embedding,
+                   help="ggnn: G-GNN learned eigenfunctions (default); lbo: first N Laplace-Beltrami "
+                        "eigenfunctions; rff: random Fourier features of xyz; xyz: coordinates")
+    p.add_argument("--ne", type=int, default=d.ne, help=f"number N of embedding functions (default {d.ne})")
+    p.add_argument("--epochs", type=int, default=d.epochs, help=f"passes over the training rays (default {d.epochs})")
+    p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default {d.lr:g})")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the MLP, the batches and the embedding (default {d.seed})")
+    p.add_argument("--ggnn-epochs", type=int, default=None, help="epochs of the G-GNN behind --embedding ggnn "
+                   "(default: ggconv eigen's)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: ggconv-out/field-<data>-<embedding>-<N>/)")
+    p.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint is in DIR (same options)")
+    p.add_argument("--no-pictures", action="store_true", help="do not write the test-view PNGs")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=_field)
+
+
 # Each command contributes one ``_add_<name>(sub)`` function; they are listed here in help order.
-_COMMANDS = [_add_info, _add_eigen, _add_reconstruct, _add_cmodes, _add_render, _add_view, _add_noise, _add_denoise, _add_denoise_train, _add_field_data]
+_COMMANDS = [_add_info, _add_eigen, _add_reconstruct, _add_cmodes, _add_render, _add_view, _add_noise, _add_denoise, _add_denoise_train, _add_field_data, _add_field]
 
 
 def build_parser() -> argparse.ArgumentParser:
