@@ -7,7 +7,7 @@ bunny2503 (the paper's "bunny2") with p = 0.1 and horse_quad (stand-in for the 2
 non-parametric one (Prop. 5.3), both trained with the loss (59), and the ADMM baseline on (24),
 each with the default --sparsity of ``ggconv cmodes``. Each run is what
 
-    ggconv cmodes MESH --ne 50 --p P --layer pggc-param|pggc --epochs E
+    ggconv cmodes MESH --ne 50 --p P --layer pggc-param|pggc [--no-decoder] --epochs E
     ggconv cmodes MESH --ne 50 --p P --method admm --max-iter N
 
 computes; the outputs (modes.npy, modes.ply, metrics.json) go to --out (default
@@ -35,8 +35,11 @@ PAPER = {  # Section 8.3
     ("bunny2503.obj", "pggc"): "EOR 1.12e-3", ("horse_quad.obj", "pggc"): "EOR 1.12e-3",
     ("bunny2503.obj", "admm"): "SR 2e-3", ("horse_quad.obj", "admm"): "SR 3e-2",
 }
-METHODS = [("pggc-param", "G-GNN, parametric p-GGC"), ("pggc", "G-GNN, non-parametric p-GGC"),
-           ("admm", "ADMM (24)")]
+# (key, label, layer, method, decoder); the last row is our variant, not the paper's method
+METHODS = [("pggc-param", "G-GNN, parametric p-GGC", "pggc-param", "ggnn", True),
+           ("pggc", "G-GNN, non-parametric p-GGC", "pggc", "ggnn", True),
+           ("admm", "ADMM (24)", "pggc-param", "admm", True),
+           ("no-decoder", "variant: parametric p-GGC, no DEC (--no-decoder)", "pggc-param", "ggnn", False)]
 
 
 
@@ -70,42 +73,41 @@ def main():
             sys.exit(f"error: {path} not found (the shared meshes are needed)")
         mesh = load_mesh(path)
         ops = build_operators(mesh)
-        for layer, label in METHODS:
-            method = "admm" if layer == "admm" else "ggnn"
-            cfg = CModesConfig(ne=args.ne, p=p, method=method, layer="pggc-param" if method == "admm" else layer,
+        for key, label, layer, method, decoder in METHODS:
+            cfg = CModesConfig(ne=args.ne, p=p, method=method, layer=layer, decoder=decoder,
                                epochs=args.epochs, max_iter=args.admm_iters)
             say(f"{name} p={p} {label}: running ...")
             res = compute_cmodes(mesh, ops, cfg, progress=False)
-            out = args.out / f"{Path(name).stem}-{layer}"
+            out = args.out / f"{Path(name).stem}-{key}"
             out.mkdir(parents=True, exist_ok=True)
             write_outputs(mesh, ops, res, out)
             m = res.metrics
             pictures.add(str(m["pictures"]) if not isinstance(m["pictures"], Path) else "written")
-            results[(name, layer)] = m
+            results[(name, key)] = m
             if method == "admm":
                 its = f"{m['iterations']} ({'converged' if m['converged'] else 'cap'}), ‖Φ-Q‖ {m['phi_minus_q']:.2g}"
             else:
                 its = f"{m['iterations']} epochs (fixed)"
             say(f"  S = {m['config']['sparsity']:g}, {its}, {m['seconds']:.0f} s: EOR {m['EOR']['mean']:.3e} "
                 f"ER {m['ER']['mean']:.3e} SR {m['SR']['mean']:.3e} sparsity {m['sparsity']['mean']:.3f} "
-                f"support area {m['support_area']['mean']:.3f}")
+                f"support area {m['support_area']['mean']:.3f} zero modes {m['zero_modes']}")
             rows.append(f"| {name} ({paper_name}) | {p} | {label} | {m['config']['sparsity']:g} | {its} | "
                         f"{m['EOR']['mean']:.2e} | {m['ER']['mean']:.2e} | {m['SR']['mean']:.2e} | "
-                        f"{m['sparsity']['mean']:.3f} | {m['support_area']['mean']:.3f} | {m['seconds']:.0f} | "
-                        f"{PAPER[(name, layer)]} |")
+                        f"{m['sparsity']['mean']:.3f} | {m['zero_modes']} | {m['support_area']['mean']:.3f} | "
+                        f"{m['seconds']:.0f} | {PAPER.get((name, key), '–')} |")
         eig = m["eigenvectors"]
         from ggconv.baselines.admm import initial_modes
 
         vecs = initial_modes(ops.laplacian, args.ne, np.ones(ops.n_vertices))
         sr_eig = metrics.sr(mesh.vertices, metrics.reconstruct(vecs, mesh.vertices))
         rows.append(f"| {name} ({paper_name}) | – | first {args.ne} eigenvectors of L (reference) | – | – | "
-                    f"0 | 0 | {sr_eig:.2e} | {eig['sparsity']:.3f} | {eig['support_area']:.3f} | – | – |")
+                    f"0 | 0 | {sr_eig:.2e} | {eig['sparsity']:.3f} | 0 | {eig['support_area']:.3f} | – | – |")
         results[(name, "eig")] = {"SR": sr_eig, **eig}
         say(f"  first {args.ne} eigenvectors: SR {sr_eig:.3e} sparsity {eig['sparsity']:.3f}")
 
     checks = []
     for name, _, _ in CASES:
-        par, non, admm, eig = (results[(name, k)] for k in ("pggc-param", "pggc", "admm", "eig"))
+        par, non, admm, var, eig = (results[(name, k)] for k in ("pggc-param", "pggc", "admm", "no-decoder", "eig"))
         checks.append(f"- {name}: parametric EOR {par['EOR']['mean']:.2e} "
                       f"{'<=' if par['EOR']['mean'] <= 1e-4 else '>'} 1e-4 "
                       f"({'met' if par['EOR']['mean'] <= 1e-4 else 'NOT met'}); "
@@ -113,7 +115,9 @@ def main():
                       f"{admm['SR']['mean']:.2e} (G-GNN lower: "
                       f"{'yes' if par['SR']['mean'] < admm['SR']['mean'] else 'no'}); sparsity parametric "
                       f"{par['sparsity']['mean']:.3f}, non-parametric {non['sparsity']['mean']:.3f}, ADMM "
-                      f"{admm['sparsity']['mean']:.3f}, eigenvectors {eig['sparsity']:.3f}")
+                      f"{admm['sparsity']['mean']:.3f}, eigenvectors {eig['sparsity']:.3f}; variant (no DEC): "
+                      f"EOR {var['EOR']['mean']:.2e}, SR {var['SR']['mean']:.2e}, sparsity "
+                      f"{var['sparsity']['mean']:.3f} with {var['zero_modes']} zero modes")
     for line in checks:
         say(line)
     say(f"total {time.perf_counter() - t_all:.0f} s")
@@ -129,10 +133,12 @@ def main():
                 f"first Ne eigenvectors, ρ0 = 1, stops on the residuals or at {args.admm_iters} iterations "
                 "(which one is given). S = the --sparsity weight (λ of (44)/(47) for p-GGC, 1/μ of (24) for "
                 "ADMM; defaults from the search below). sparsity = mean fraction of entries above 1e-3 of "
-                "their mode's max |ψ|; support area likewise, by lumped vertex area. "
+                "their mode's max |ψ|; support area likewise, by lumped vertex area; zero modes = modes that "
+                "vanish everywhere (they count as sparsity 0). The last row per mesh is our variant without DEC, "
+                "not the paper's method. "
                 "SR = ‖M - M^(K)‖_F / n_v, M^(K) = x xᵀ M (26). Time = training / solver seconds.\n\n"
-                "| mesh | p | method | S | iterations | EOR | ER | SR | sparsity | support area | s | paper |\n"
-                "|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
+                "| mesh | p | method | S | iterations | EOR | ER | SR | sparsity | zero modes | support area | s | paper |\n"
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
                 "Checks:\n" + "\n".join(checks) + "\n\n"
                 f"Pictures: {', '.join(sorted(pictures))}.\n\nPrinted:\n\n```\n" + "\n".join(printed) + "\n```\n")
         record_section("cmodes", "Task C: Lp compressed modes (Section 8.3)", text)

@@ -110,6 +110,28 @@ def test_nonparametric_layer_runs(small):
     assert np.isfinite(m["EOR"]["mean"]) and m["iterations"] == 20
 
 
+def test_no_decoder_variant_keeps_gst_zeros(small):
+    mesh, ops = small
+    kw = dict(ne=6, p=0.5, sparsity=3e-2, epochs=30)
+    paper = compute_cmodes(mesh, ops, CModesConfig(**kw), progress=False)
+    variant = compute_cmodes(mesh, ops, CModesConfig(**kw, decoder=False), progress=False)
+    # DEC's mixing and bias fill GST's zeros in; without it they are exact zeros
+    assert np.mean(paper.modes == 0) < 0.01
+    assert np.mean(variant.modes == 0) > 0.3
+    assert variant.metrics["sparsity"]["mean"] < paper.metrics["sparsity"]["mean"]
+    assert variant.metrics["config"]["decoder"] is False
+    zero = int(np.sum(~np.any(variant.modes != 0, axis=0)))
+    assert variant.metrics["zero_modes"] == zero
+
+
+def test_ggnn_without_decoder_needs_equal_widths():
+    from ggconv.errors import GGConvError
+    from ggconv.nn import GGNN, PGGC
+
+    with pytest.raises(GGConvError, match="without DEC"):
+        GGNN(3, 8, 4, [PGGC(8)], decoder=False)
+
+
 def test_cli_admm_writes_outputs(tmp_path, capsys):
     out = tmp_path / "cm"
     rc = main(["cmodes", "builtin:blob", "--ne", "6", "--p", "1", "--method", "admm", "--max-iter", "300",
@@ -133,6 +155,7 @@ def test_cli_admm_writes_outputs(tmp_path, capsys):
     (["--ne", "100000", "--p", "0.5", "--method", "admm"], "exceeds"),
     (["--ne", "0", "--p", "0.5"], "--ne"),
     (["--ne", "4", "--p", "0.5", "--sparsity", "-1"], "--sparsity"),
+    (["--ne", "4", "--p", "0.5", "--method", "admm", "--no-decoder"], "--no-decoder"),
 ])
 def test_cli_bad_options(argv, needle, tmp_path, capsys):
     rc = main(["cmodes", "builtin:blob", *argv, "--out", str(tmp_path / "o"), "--quiet"])

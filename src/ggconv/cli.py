@@ -223,7 +223,7 @@ def _cmodes(args) -> int:
     config = CModesConfig(ne=args.ne, p=args.p, method=args.method, layer=args.layer,
                           sparsity=args.sparsity, epochs=args.epochs, K=args.iters, lr=args.lr,
                           gamma1=args.gamma1, gamma2=args.gamma2, seed=args.seed,
-                          max_iter=args.max_iter, mass=args.mass)
+                          max_iter=args.max_iter, mass=args.mass, decoder=not args.no_decoder)
     if not 0 < args.p <= 1:  # before the mesh is read
         raise GGConvError(f"--p must be in (0, 1], got {args.p}")
     result = run_cmodes(args.mesh, config, out=args.resume or args.out, weights=args.weights,
@@ -233,11 +233,12 @@ def _cmodes(args) -> int:
     how = f"{m['iterations']} {m['iterations_meaning']}"
     if args.method == "admm":
         how += f", stopped by {m['stopped_by']}, ||Phi - Q||_F = {m['phi_minus_q']:.3g}"
-    print(f"{args.method} ({args.layer if args.method == 'ggnn' else 'variational'}), Ne = {args.ne}, "
+    kind = args.layer + (", no DEC (variant)" if args.no_decoder else "") if args.method == "ggnn" else "variational"
+    print(f"{args.method} ({kind}), Ne = {args.ne}, "
           f"p = {args.p}, sparsity weight {m['config']['sparsity']:g}: {how}, {m['seconds']:.1f} s")
     print(f"EOR {m['EOR']['mean']:.3e}  ER {m['ER']['mean']:.3e}  SR {m['SR']['mean']:.3e}  "
           f"sparsity {m['sparsity']['mean']:.3f} (eigenvectors {m['eigenvectors']['sparsity']:.3f})  "
-          f"support area {m['support_area']['mean']:.3f}")
+          f"support area {m['support_area']['mean']:.3f}  zero modes {m['zero_modes']}")
     if isinstance(m.get("pictures"), str):
         print(f"pictures: {m['pictures']}")
     print(f"wrote {result.out_dir}/ (modes.npy, modes.ply, metrics.json)")
@@ -256,6 +257,9 @@ def _add_cmodes(sub) -> None:
     cm.add_argument("--sparsity", type=float, default=None,
                     help="weight S of ||psi||_p^p on the normalized mesh (1/mu in (24); lambda in "
                          "(44)/(47)); default per method, from benchmarks/search_cmodes.py")
+    cm.add_argument("--no-decoder", action="store_true",
+                    help="variant, not the paper's method: drop DEC so the modes are the p-GGC output "
+                         "itself and GST's zeros survive (its own default --sparsity)")
     cm.add_argument("--max-iter", type=int, default=10000, help="ADMM iteration cap (default 10000)")
     cm.add_argument("--mass", action="store_true",
                     help="ADMM: mass-orthonormal modes (Phi^T B Phi = I) with the cotangent stiffness")

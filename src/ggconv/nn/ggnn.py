@@ -21,11 +21,16 @@ class GGNN(torch.nn.Module):
         hidden_channels: n_f, the width the GGC layers work in.
         out_channels: n_out.
         layers: the GGC layers (any of SGGC / PGGC / EGGC, width n_f in and out).
+        decoder: False drops DEC (not the paper's G-GNN: a variant whose output is the last GGC
+            layer's, e.g. so that the zeros of p-GGC's thresholding survive); needs
+            ``out_channels == hidden_channels``.
     """
 
     def __init__(self, in_channels: int, hidden_channels: int, out_channels: int,
-                 layers: Sequence[torch.nn.Module] | torch.nn.Module):
+                 layers: Sequence[torch.nn.Module] | torch.nn.Module, *, decoder: bool = True):
         super().__init__()
+        if not decoder and out_channels != hidden_channels:
+            raise GGConvError(f"without DEC the output width is n_f = {hidden_channels}, not {out_channels}")
         if isinstance(layers, torch.nn.Module):
             layers = [layers]
         for layer in layers:
@@ -34,11 +39,12 @@ class GGNN(torch.nn.Module):
                 raise GGConvError(f"a GGC layer of width {width} in a G-GNN of width {hidden_channels}")
         self.encoder = torch.nn.Linear(in_channels, hidden_channels)
         self.layers = torch.nn.ModuleList(layers)
-        self.decoder = torch.nn.Linear(hidden_channels, out_channels)
+        self.decoder = torch.nn.Linear(hidden_channels, out_channels) if decoder else None
         torch.nn.init.kaiming_uniform_(self.encoder.weight, a=0.01, nonlinearity="leaky_relu")
-        torch.nn.init.xavier_uniform_(self.decoder.weight)
         torch.nn.init.zeros_(self.encoder.bias)
-        torch.nn.init.zeros_(self.decoder.bias)
+        if decoder:
+            torch.nn.init.xavier_uniform_(self.decoder.weight)
+            torch.nn.init.zeros_(self.decoder.bias)
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         return torch.nn.functional.leaky_relu(self.encoder(x), negative_slope=0.01)
@@ -50,4 +56,4 @@ class GGNN(torch.nn.Module):
             operator = self.layers[0].operator(h, operator, edge_weight)
         for layer in self.layers:
             h = layer(h, operator)
-        return self.decoder(h)
+        return h if self.decoder is None else self.decoder(h)

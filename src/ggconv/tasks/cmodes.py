@@ -8,12 +8,16 @@ available, ``modes.png``.
 * ``method="ggnn"`` (the paper's): ``GGNN(3, Ne, Ne, [PGGC(Ne, p, λ = S)])`` (28) trained with the
   loss (59), x^0 = the normalized vertices; parametric p-GGC (Prop. 5.4) by default,
   non-parametric (Prop. 5.3) with ``layer="pggc"``. The sparsity weight S is λ of (44)/(47).
+* ``decoder=False`` (``--no-decoder``, a variant, not the paper's method): the same G-GNN without
+  DEC, so the modes are the p-GGC layer's output and the zeros GST makes are kept (with DEC, the
+  Ne x Ne mixing and its bias fill them in). Its sparsity weight has its own default.
 * ``method="admm"``: :func:`ggconv.baselines.admm.admm_compressed_modes` on (24) with S = 1/μ;
   the modes are its orthonormal copy Φ, and ``phi_minus_q`` = ‖Φ - Q‖_F says how far Φ is from
   its sparse copy Q.
 
 Sparsity of a mode ψ_l: the fraction of its entries with ``|ψ_il| > 1e-3 max_i |ψ_il|``; its
-support area: the fraction of the surface area (lumped mass) on those vertices.
+support area: the fraction of the surface area (lumped mass) on those vertices. A mode that is
+zero everywhere counts in ``zero_modes`` (its sparsity is 0, which is no merit).
 """
 from __future__ import annotations
 
@@ -36,7 +40,9 @@ SUPPORT_THRESHOLD = 1e-3  # relative to each mode's max |ψ|
 # meshes. G-GNN: the search's rule picks 0.1, though the output sparsity hardly moves with λ
 # (0.990-0.999 over 1e-3..1 after 500 epochs: the loss (59) has no sparsity term and DEC mixes
 # the p-GGC features).
-DEFAULT_SPARSITY = {"ggnn": 0.1, "admm": 1e-3}
+# The no-DEC variant: its own rows of the same search; sparsest S that kills no mode.
+VARIANT_SPARSITY = 1e-2
+DEFAULT_SPARSITY = {"ggnn": 0.1, "admm": 1e-3, "ggnn-no-decoder": VARIANT_SPARSITY}
 
 
 @dataclass
@@ -45,7 +51,7 @@ class CModesConfig:
     p: float
     method: str = "ggnn"
     layer: str = "pggc-param"
-    sparsity: float | None = None   # None: DEFAULT_SPARSITY[method]
+    sparsity: float | None = None   # None: DEFAULT_SPARSITY[self.variant]
     # G-GNN training: the spectral defaults (benchmarks/search_spectral.py), shared with Tasks A-B
     epochs: int = SpectralConfig.epochs
     K: int = SpectralConfig.K       # p-GGC iterations per layer
@@ -55,9 +61,15 @@ class CModesConfig:
     seed: int = 0
     max_iter: int = 10000           # ADMM iteration cap
     mass: bool = False              # ADMM: B-orthonormal modes with the cotangent stiffness
+    decoder: bool = True            # False: the no-DEC variant (G-GNN only)
+
+    @property
+    def variant(self) -> str:
+        """The key of DEFAULT_SPARSITY: ``ggnn``, ``admm`` or ``ggnn-no-decoder``."""
+        return "ggnn-no-decoder" if self.method == "ggnn" and not self.decoder else self.method
 
     def resolved_sparsity(self) -> float:
-        return DEFAULT_SPARSITY[self.method] if self.sparsity is None else float(self.sparsity)
+        return DEFAULT_SPARSITY[self.variant] if self.sparsity is None else float(self.sparsity)
 
     def validate(self, n_vertices: int) -> None:
         if self.method not in METHODS:
@@ -76,6 +88,8 @@ class CModesConfig:
             raise GGConvError(f"--max-iter must be >= 1, got {self.max_iter}")
         if self.epochs < 0:
             raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
+        if self.method == "admm" and not self.decoder:
+            raise GGConvError("--no-decoder applies to --method ggnn only")
 
 
 @dataclass
@@ -125,6 +139,7 @@ def mode_metrics(modes: np.ndarray, laplacian, vertices: np.ndarray, mass: np.nd
                "per_mode_meaning": "SR of the projection (26) onto modes 0..j"},
         "sparsity": _summary(mask.mean(axis=0)),
         "support_area": _summary((area[:, None] * mask).sum(axis=0) / area.sum()),
+        "zero_modes": int(np.sum(~mask.any(axis=0))),
         "eigenvalues": rq,
     }
 
@@ -163,7 +178,7 @@ def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress
         mesh.vertices, ops, spectral,
         lambda c: PGGC(c.ne, p=config.p, lam=sparsity, parametric=parametric, K=c.K),
         out_dir=out_dir, resume=resume, device=device, progress=progress,
-        description=f"cmodes {config.layer}",
+        description=f"cmodes {config.layer}", decoder=config.decoder,
         extra_config={"task": "cmodes", "p": config.p, "layer": config.layer, "sparsity": sparsity})
     info = {"iterations": run.result.epochs, "iterations_meaning": "epochs",
             "seconds": run.result.seconds, "interrupted": run.result.interrupted,

@@ -66,8 +66,10 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
                    layer_factory: Callable[[SpectralConfig], torch.nn.Module], *,
                    out_dir: Path | None = None, resume: bool = False, device: str | None = "cpu",
                    progress: bool = True, description: str = "training",
-                   extra_config: dict | None = None) -> SpectralRun:
+                   extra_config: dict | None = None, decoder: bool = True) -> SpectralRun:
     """Train ``GGNN(3, Ne, Ne, [layer])`` on one mesh with (59): ``γ1 L1 + γ2 L2 + L3``.
+
+    ``decoder=False``: the variant without DEC (the basis is the layer's output itself).
 
     ``vertices`` are the normalized coordinates (NOTES.md item 14): ``x^0`` and the target V of
     L3 = ``||x xᵀ V - V||²``. Training runs in float32; the returned basis is float64.
@@ -83,7 +85,7 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
     dev = resolve_device(device)
     op = ops.torch(device=dev)
     v = torch.as_tensor(vertices, dtype=torch.float32, device=dev)
-    model = GGNN(v.shape[1], config.ne, config.ne, [layer_factory(config)]).to(dev)
+    model = GGNN(v.shape[1], config.ne, config.ne, [layer_factory(config)], decoder=decoder).to(dev)
 
     def output():
         x = model(v, op)
@@ -98,7 +100,9 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
                 "EOR": float(losses.orthonormality_loss(x)) / config.ne}
 
     # What a resumed run must share with the checkpoint (more epochs may be asked for).
-    run_config = {k: v for k, v in {**asdict(config), **(extra_config or {})}.items() if k != "epochs"}
+    variant = {} if decoder else {"decoder": False}  # checkpoints of the paper's G-GNN stay as they were
+    run_config = {k: v for k, v in {**asdict(config), **variant, **(extra_config or {})}.items()
+                  if k != "epochs"}
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
                    monitor=monitor, description=description, progress=progress, config=run_config)
     with torch.no_grad():
