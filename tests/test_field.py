@@ -251,3 +251,17 @@ def test_field_command_refuses_n_above_the_vertex_count(tiny_data, tmp_path):
     assert not out.exists()
     proc = _cli("field", str(tmp_path / "missing"), "--out", str(out))
     assert proc.returncode == 2 and proc.stderr.startswith("error:")
+
+
+@pytest.mark.slow
+def test_reproduce_fields_tiny_sweep_runs_and_skips_finished_runs(shared_meshes, tmp_path):
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "reproduce_fields.py"
+    args = [sys.executable, str(script), "--ne", "5", "--embeddings", "ggnn", "lbo", "--seeds", "0",
+            "--epochs", "2", "--ggnn-epochs", "30", "--size", "32x32", "--split", "6:2:2", "--quiet",
+            "--out", str(tmp_path)]
+    first = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    assert "| 5 |" in first.stdout and "paper's claim" in first.stdout
+    assert (tmp_path / "spot-32x32-6-2-2-s0" / "table6_grid.png").exists()
+    again = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and "running" not in again.stdout
