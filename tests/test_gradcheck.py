@@ -49,3 +49,13 @@ def test_gradcheck_ggnn(op):
     net = GGNN(3, 4, 2, [SGGC(4, parametric=True, K=2)]).double()
     x = torch.randn(op.num_nodes, 3, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(lambda x: net(x, op), (x,))
+
+
+def test_gradcheck_eggc_epsilon(op):
+    from ggconv.nn.functional import eggc_epsilon
+
+    x = torch.randn(op.num_nodes, 3, dtype=torch.float64, requires_grad=True)
+    i, j = op.edges
+    expected = 0.1 * (x[i] - x[j]).norm(dim=1).mean() + 1e-12
+    assert torch.allclose(eggc_epsilon(x, op, 0.1), expected)
+    assert torch.autograd.gradcheck(lambda x: eggc_epsilon(x, op, 0.1), (x,))

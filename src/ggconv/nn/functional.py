@@ -196,19 +196,6 @@ def _abs_pow(x: torch.Tensor, p: float) -> torch.Tensor:
 
 
 # ----------------------------------------------------------------------------- E-GGC
-def eggc_epsilon(x: torch.Tensor, operator: GraphOperator, eps: float) -> torch.Tensor:
-    """The guard ``ε = eps × mean edge length of the features x`` (NOTES.md item 5).
-
-    Computed once from the layer input, so the energy the K iterations descend is fixed.
-    A floor of 1e-12 keeps ``(·)^((p-2)/2)`` finite when every feature coincides.
-    """
-    i, j = operator.edges
-    if i.numel() == 0:
-        return x.new_tensor(1e-12)
-    lengths = ((x.index_select(0, i) - x.index_select(0, j)).pow(2).sum(1) + 1e-30).sqrt()
-    return eps * lengths.mean() + 1e-12
-
-
 class _EGGCStructures:
     """Per-operator sparse structures of the E-GGC fast path, built once and cached on it.
 
@@ -239,13 +226,22 @@ class _EGGCStructures:
             warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
             return torch.sparse_csr_tensor(crow, col, values, size=size, check_invariants=False)
 
-    def incidence(self, dtype) -> torch.Tensor:
+    def _matrices(self, dtype) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         if dtype not in self._by_dtype:
             rows, cols, signs, size = self._incidence_parts
-            self._by_dtype[dtype] = (self._csr(rows, cols, signs.to(dtype), size),
-                                     self._csr(self.crow, self.col, torch.zeros(self.col.numel(), dtype=dtype,
-                                                                               device=signs.device), self.size))
-        return self._by_dtype[dtype][0]
+            incidence = self._csr(rows, cols, signs.to(dtype), size)
+            pattern = self._csr(self.crow, self.col, torch.zeros(self.col.numel(), dtype=dtype,
+                                                                  device=signs.device), self.size)
+            self._by_dtype[dtype] = (incidence, pattern, incidence.t().to_sparse_csr())
+        return self._by_dtype[dtype]
+
+    def incidence(self, dtype) -> torch.Tensor:
+        return self._matrices(dtype)[0]
+
+    def incidence_t(self, dtype) -> torch.Tensor:
+        """The n_v x E transpose of :meth:`incidence` (CSR): ``incidence_t @ z`` scatters per-edge
+        rows to their two vertices with signs."""
+        return self._matrices(dtype)[2]
 
     def matrix(self, edge_values: torch.Tensor) -> torch.Tensor:
         """The symmetric CSR matrix with ``edge_values[e]`` at both entries of edge e."""
@@ -253,8 +249,7 @@ class _EGGCStructures:
 
     def edge_dots(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         """Per edge e = (i, j): ``a_i · b_j + a_j · b_i`` (one sampled dense-dense product)."""
-        self.incidence(a.dtype)
-        sampled = torch.sparse.sampled_addmm(self._by_dtype[a.dtype][1], a, b.T, beta=0.0).values()
+        sampled = torch.sparse.sampled_addmm(self._matrices(a.dtype)[1], a, b.T, beta=0.0).values()
         return sampled.index_select(0, self.pos_ij) + sampled.index_select(0, self.pos_ji)
 
 
@@ -264,6 +259,37 @@ def _eggc_structures(operator: GraphOperator) -> _EGGCStructures:
         cached = _EGGCStructures(operator)
         operator._eggc_structures = cached
     return cached
+
+
+class _MeanEdgeLength(torch.autograd.Function):
+    """``mean_e ||x_i - x_j||`` by one product with the incidence matrix, backward by one with its
+    transpose (two row gathers and their scatter-add backward measured ~3x slower)."""
+
+    @staticmethod
+    def forward(ctx, operator, x):
+        diff = _eggc_structures(operator).incidence(x.dtype) @ x
+        lengths = ((diff * diff).sum(1) + 1e-30).sqrt()
+        ctx.operator = operator
+        ctx.save_for_backward(diff, lengths)
+        return lengths.mean()
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad):
+        diff, lengths = ctx.saved_tensors
+        z = diff * (grad / lengths.numel() / lengths).unsqueeze(1)
+        return None, _eggc_structures(ctx.operator).incidence_t(z.dtype) @ z
+
+
+def eggc_epsilon(x: torch.Tensor, operator: GraphOperator, eps: float) -> torch.Tensor:
+    """The guard ``ε = eps × mean edge length of the features x`` (NOTES.md item 5).
+
+    Computed once from the layer input, so the energy the K iterations descend is fixed.
+    A floor of 1e-12 keeps ``(·)^((p-2)/2)`` finite when every feature coincides.
+    """
+    if operator.edges[0].numel() == 0:
+        return x.new_tensor(1e-12)
+    return eps * _MeanEdgeLength.apply(operator, x) + 1e-12
 
 
 class _EGGCStep(torch.autograd.Function):

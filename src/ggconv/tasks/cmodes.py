@@ -41,7 +41,7 @@ SUPPORT_THRESHOLD = 1e-3  # relative to each mode's max |ψ|
 # (0.990-0.999 over 1e-3..1 after 500 epochs: the loss (59) has no sparsity term and DEC mixes
 # the p-GGC features).
 # The no-DEC variant: its own rows of the same search; sparsest S that kills no mode.
-VARIANT_SPARSITY = 1e-2
+VARIANT_SPARSITY = 1e-3
 DEFAULT_SPARSITY = {"ggnn": 0.1, "admm": 1e-3, "ggnn-no-decoder": VARIANT_SPARSITY}
 
 
