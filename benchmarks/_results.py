@@ -22,11 +22,30 @@ def record_section(tag: str, title: str, text: str) -> None:
     RESULTS.write_text(content)
 
 
-def run_jobs(fn, jobs: list, n_processes: int) -> list[dict]:
-    """``fn`` over ``jobs`` in ``n_processes`` processes, each result printed as one JSON line."""
-    rows = []
-    with ProcessPoolExecutor(n_processes) as pool:
-        for row in pool.map(fn, jobs):
-            rows.append(row)
-            print(json.dumps(row), flush=True)
-    return rows
+def run_jobs(fn, jobs: list, n_processes: int, keep: Path | None = None, key=None) -> list[dict]:
+    """``fn`` over ``jobs`` in ``n_processes`` processes, each result printed as one JSON line.
+
+    With ``keep`` (a folder) and ``key`` (job -> file stem), each finished row is stored as
+    ``keep/<key(job)>.json`` and a job whose row is there is not run again, so a long benchmark
+    can be completed over several sittings. Rows come back in the order of ``jobs``.
+    """
+    rows: dict[int, dict] = {}
+    todo = []
+    for index, job in enumerate(jobs):
+        path = keep / f"{key(job)}.json" if keep is not None else None
+        if path is not None and path.exists():
+            rows[index] = json.loads(path.read_text())
+            print(f"kept: {path}", flush=True)
+        else:
+            todo.append((index, job, path))
+    if todo:
+        with ProcessPoolExecutor(n_processes) as pool:
+            for (index, _, path), row in zip(todo, pool.map(fn, [job for _, job, _ in todo])):
+                rows[index] = row
+                print(json.dumps(row), flush=True)
+                if path is not None:
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    tmp = path.with_suffix(".tmp")
+                    tmp.write_text(json.dumps(row))
+                    tmp.replace(path)
+    return [rows[i] for i in range(len(jobs))]

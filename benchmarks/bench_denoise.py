@@ -1,7 +1,7 @@
 """Task E benchmark: MAD of every denoiser on every folder of ../shared/meshes/denoise.
 
     python benchmarks/bench_denoise.py [--meshes NAME ...] [--epochs 2000] [--mi-copies 100]
-        [--mi-epochs 50] [--no-mi] [--jobs 1] [--record]
+        [--mi-epochs 50] [--no-mi] [--jobs 1] [--keep DIR] [--record]
 
 Per folder: MAD (degrees, against clean.obj, NOTES.md item 14 frame) of the noisy input, the
 single-instance G-GNN with p = 1.1 and p = 1.8 (the other options at their defaults), the
@@ -10,7 +10,8 @@ levels uniform in 0.1:0.5, then applied to noisy.obj: the folder's own noisy mes
 the training copies), Taubin, bilateral, and the published results stored in ``peers/``, each
 with its time in seconds (G-GNN single instance: the whole training; multiple instance: the
 inference, training time in its own column). No run looks at clean.obj except to be measured.
-``--record`` writes the table between ``<!-- denoise:begin/end -->`` in RESULTS.md.
+``--record`` writes the table between ``<!-- denoise:begin/end -->`` in RESULTS.md. Each finished
+folder is kept under ``--keep`` and skipped when the command is rerun (the full run takes hours).
 """
 from __future__ import annotations
 
@@ -131,6 +132,8 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--threads", type=int, default=None, help="torch threads per job (default: cores / jobs)")
     parser.add_argument("--json", type=Path, default=None, help="also write the raw rows here")
+    parser.add_argument("--keep", type=Path, default=ROOT / "ggconv-out" / "bench-denoise",
+                        help="finished folders are kept here and not rerun (default: ggconv-out/bench-denoise)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     if args.no_mi:
@@ -140,7 +143,12 @@ def main() -> None:
         sys.exit(f"error: {DATA} not found (the shared meshes are needed)")
     folders = [DATA / m for m in args.meshes] if args.meshes else sorted(p for p in DATA.iterdir() if p.is_dir())
     jobs = [(f, args.epochs, args.mi_copies, args.mi_epochs, args.threads) for f in folders]
-    rows = run_jobs(_folder, jobs, args.jobs)
+    from ggconv.tasks.denoise import DEFAULTS
+
+    # a kept row is reused only for the same folder, budget and G-GNN defaults
+    tag = "-".join(f"{k}{v:g}" for k, v in sorted(DEFAULTS.items()))
+    rows = run_jobs(_folder, jobs, args.jobs, args.keep,
+                    key=lambda j: f"{j[0].name}-e{j[1]}-mi{j[2]}x{j[3]}-{tag}")
     text = _table(rows, args)
     print(text)
     if args.json:

@@ -98,6 +98,8 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--threads", type=int, default=None, help="torch threads per job (default: cores / jobs)")
     parser.add_argument("--json", type=Path, default=None, help="also write the raw rows here")
+    parser.add_argument("--keep", type=Path, default=ROOT / "ggconv-out" / "search-denoise",
+                        help="finished runs are kept here and not rerun (default: ggconv-out/search-denoise)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     args.threads = args.threads or max(1, (os.cpu_count() or 1) // args.jobs)
@@ -106,7 +108,8 @@ def main() -> None:
     if missing:
         sys.exit(f"error: not found: {', '.join(missing)} (the shared meshes are needed)")
     jobs = [(f, *s, args.epochs, args.threads) for s in GRIDS[args.grid] for f in folders]
-    rows = run_jobs(_one, jobs, args.jobs)
+    rows = run_jobs(_one, jobs, args.jobs, args.keep,
+                    key=lambda j: f"{j[0].name}-p{j[1]:g}-lam{j[2]:g}-K{j[3]}-F{j[4]}-lr{j[5]:g}-e{j[6]}")
     text = _table(rows, args)
     print(text)
     if args.json:
