@@ -314,12 +314,15 @@ def _denoise_config(args, epochs_default: int):
 
 
 def _add_ggnn_flags(p) -> None:
-    p.add_argument("--p", type=float, default=None, help="E-GGC exponent, 1 < p <= 2 (default: searched)")
-    p.add_argument("--lam", type=float, default=None, help="E-GGC fidelity weight lambda > 0 (default: searched)")
-    p.add_argument("--layers", type=int, default=None, help="number M of E-GGC layers (default 6)")
-    p.add_argument("--iters", type=int, default=None, help="E-GGC iterations K per layer (default: searched)")
-    p.add_argument("--width", type=int, default=None, help="feature width F of ENC/E-GGC (default: searched)")
-    p.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 1e-3)")
+    from .tasks.denoise import DEFAULTS as d, DenoiseConfig
+
+    searched = "from benchmarks/search_denoise.py"
+    p.add_argument("--p", type=float, default=None, help=f"E-GGC exponent, 1 < p <= 2 (default {d['p']:g}, {searched})")
+    p.add_argument("--lam", type=float, default=None, help=f"E-GGC fidelity weight lambda > 0 (default {d['lam']:g}, {searched})")
+    p.add_argument("--layers", type=int, default=None, help=f"number M of E-GGC layers (default {DenoiseConfig.layers})")
+    p.add_argument("--iters", type=int, default=None, help=f"E-GGC iterations K per layer (default {d['K']}, {searched})")
+    p.add_argument("--width", type=int, default=None, help=f"feature width F of ENC/E-GGC (default {d['width']}, {searched})")
+    p.add_argument("--lr", type=float, default=None, help=f"Adam learning rate (default {d['lr']:g}, {searched})")
     p.add_argument("--preset", choices=("paper",), default=None,
                    help="paper: the literal setting of Section 8.5 (lambda = 100, p = 1.8)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
