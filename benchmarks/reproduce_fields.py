@@ -159,7 +159,8 @@ def _speed(args) -> None:
         f"| rendering and scoring {m['n_views']['test']} test views | {m['render_seconds']:.1f} |",
         f"| **total (wall, incl. loading)** | **{wall:.1f}** |",
         "",
-        f"Rays per second (training, forward + backward + Adam, batch 4096): {m['rays_per_second']:,.0f}.  ",
+        f"Training rays per second (batches of 4096: forward, backward, Adam; over the whole epoch loop, "
+        f"validation and checkpoints included): {m['rays_per_second']:,.0f}.  ",
         f"Target (one N = 35 run on 40 views of 256x256 in at most 10 minutes): {verdict}.  ",
         f"Test PSNR {m['psnr']['mean']:.2f} dB, DSSIM {m['dssim']['mean']:.4f} (seed 0).",
     ]
@@ -199,7 +200,7 @@ def main():
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     data, args.data_name = _data(args)
-    results, stopped, t_all = {}, False, time.perf_counter()
+    results, stopped = {}, False
     for ne in args.ne:
         for seed in args.seeds:
             for emb in args.embeddings:
@@ -264,7 +265,6 @@ def main():
     elif checks:
         claim = "does NOT hold here at every N (see the lines above)"
     grid = _grid(results, data, args, args.out / args.data_name / "table6_grid.png") if results else None
-    total = time.perf_counter() - t_all
     for line in rows + checks:
         print(line)
     if claim:
@@ -282,9 +282,22 @@ def main():
            + (f" --ggnn-epochs {args.ggnn_epochs}" if args.ggnn_epochs is not None else "")
            + (f" --threads {args.threads}" if args.threads else "") + " --record")
     m0 = next(iter(results.values())) if results else None
+    short = [what for what, cut in (
+        (f"{args.epochs} epochs instead of {FieldConfig.epochs}", args.epochs < FieldConfig.epochs),
+        (f"N in {{{', '.join(map(str, args.ne))}}} instead of {{5, 15, 25, 35}}", sorted(args.ne) != FULL["ne"]),
+        (f"embeddings {', '.join(args.embeddings)}", not set(args.embeddings) >= set(FULL["embeddings"])),
+        (f"{len(args.seeds)} seed(s) instead of 3", len(args.seeds) < 3),
+        (f"views of {args.size} instead of {FULL['size']}", args.size != FULL["size"]),
+        (f"split {args.split} instead of {FULL['split']}", args.split != FULL["split"]),
+        (f"{args.ggnn_epochs} G-GNN epochs instead of ggconv eigen's", args.ggnn_epochs is not None)) if cut]
     label = ("Full settings." if full else
-             "**SHORT SETTINGS — a smoke run of the pipeline, not the reproduction**: fewer epochs, "
-             "views, pixels, N or seeds than the full sweep (run the script without options for that).")
+             "**SHORT SETTINGS — a first part of the sweep, not the reproduction**: "
+             + "; ".join(short) + ". Run the script without options for the full sweep.")
+    still = sum(r["best_epoch"] == r["epochs"] for r in results.values())
+    eor = {ne: [results[("ggnn", ne, s)]["embedding_info"].get("EOR") for s in args.seeds
+                if ("ggnn", ne, s) in results] for ne in args.ne}
+    eor_text = ", ".join(f"N = {ne}: {np.mean([e for e in v if e is not None]):.2f}"
+                         for ne, v in eor.items() if any(e is not None for e in v))
     text = "\n".join([
         f"Command: `{cmd}`  ",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores (shared with other jobs), torch {torch.__version__} "
@@ -313,6 +326,10 @@ def main():
         "Checks (the paper: the learned embedding gives higher PSNR than the first N eigenfunctions at every N):",
         *checks,
         f"- paper's claim: {claim or 'not checked (ggnn and lbo both needed)'}",
+        f"- convergence: the best validation epoch is the last one in {still} of {len(results)} runs "
+        "(still improving when the budget ended)",
+        *([f"- the G-GNN embedding is far from orthonormal: its EOR (56) averages {eor_text} (lbo's "
+           "columns are B-orthonormal), so its N columns span fewer independent directions"] if eor_text else []),
         "",
         "The paper's Table 6 prints its PSNR values under the pictures, which the text of the paper "
         "available here does not contain; only its claim (above) can be compared. Its setup: the "
@@ -330,7 +347,8 @@ def main():
         "- SSIM with the Gaussian 11x11 window (INF: scikit-image's 7x7 uniform default); no LPIPS (no network weights here).",
         "",
         f"Grid: `{grid}` (rows: N; columns: ground truth, then {', '.join(args.embeddings)}, seed "
-        f"{args.seeds[0]}, test view 0, its PSNR in the caption). Sweep time this sitting: {total:.0f} s.",
+        f"{args.seeds[0]}, test view 0, its PSNR in the caption). Run time of the {len(results)} runs "
+        f"(their metrics.json `seconds`, summed): {sum(r['seconds'] for r in results.values()) / 60:.0f} min.",
     ])
     record_section("fields", "Task D: intrinsic neural fields (Section 8.4, Table 6)", text)
 

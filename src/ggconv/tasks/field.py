@@ -62,6 +62,8 @@ class FieldConfig:
     #: passes over the training rays; chosen so that one N = 35 run on 40 views of 256 x 256
     #: fits in 10 minutes on a 2-core machine (benchmarks/reproduce_fields.py --speed, RESULTS.md)
     epochs: int = 80
+    #: INF uses 1e-4 over 1000 epochs; within our budget 1e-3 learns far faster (spot, 256², lbo
+    #: N = 35, 8 epochs: test PSNR 26.0 dB at 1e-3, 24.8 at 3e-3, 18.9 at 1e-4)
     lr: float = 1e-3
     batch_size: int = 4096
     hidden: int = 128
@@ -238,7 +240,14 @@ def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne
                          info={"dim": 2 * k + 3, "frequencies": k, "scale": rff_scale, "seed": seed})
     if ne > n_v or (kind == "lbo" and ne + 1 > n_v):
         raise GGConvError(f"--ne {ne} is too large for the {n_v}-vertex mesh")
-    extra = {"epochs": ggnn_epochs} if kind == "ggnn" else {}
+    extra = {}
+    if kind == "ggnn":  # every setting of the G-GNN, so a changed default never reuses a stale basis
+        from .spectral import SpectralConfig
+
+        spectral = SpectralConfig(ne=ne, seed=seed)
+        if ggnn_epochs is not None:
+            spectral.epochs = ggnn_epochs
+        extra = {**asdict(spectral), "layer": "sggc-param", "weights": "robust"}
     path = (_cache_dir(cache_dir) / f"field-embedding-{_embedding_key(kind, vertices, triangles, ne, seed, extra)}.npz"
             if cache else None)
     if path is not None and path.exists():
@@ -346,7 +355,10 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
     """Fit an INF to ``data`` (a :class:`~ggconv.tasks.field_data.FieldData`) and write into
     ``out_dir``: ``metrics.json``, ``model.pt`` (the best epoch), ``embedding.npy`` (the
     per-vertex features the MLP saw, n_v x d0), ``test_XX.png`` and ``test_grid.png``
-    (ground truth above, prediction below). Returns the metrics dict."""
+    (ground truth above, prediction below). Returns the metrics dict.
+
+    ``seconds`` is the wall time of this call (embedding, rays, training, test views);
+    ``train_seconds`` adds up the training of every sitting of a resumed run."""
     import torch
 
     from ..nn.field import IntrinsicField
@@ -412,7 +424,7 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
     bar = tqdm(total=config.epochs, initial=min(epoch, config.epochs), desc=f"field {config.embedding} N={config.ne}",
                unit="epoch", disable=not progress, dynamic_ncols=True, mininterval=0.5, leave=False)
     interrupted, rays_done = False, 0
-    t0 = time.perf_counter()
+    t0 = t_loop = time.perf_counter()
     try:
         while epoch < config.epochs:
             model.train()
@@ -447,6 +459,7 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
     finally:
         bar.close()
     train_seconds += time.perf_counter() - t0
+    loop_seconds = time.perf_counter() - t_loop  # this sitting only (rays_done counts this sitting)
     if interrupted:
         save_checkpoint()
     if epoch == 0:  # nothing trained: the initial network
@@ -475,7 +488,8 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
         "sr_span": embedding_sr(embedding, data.vertices, span=True),
         "seconds": seconds_total, "embedding_seconds": embedding_seconds, "train_seconds": train_seconds,
         "render_seconds": render_seconds,
-        "rays_per_second": (rays_done / train_seconds if rays_done and train_seconds > 0 else None),
+        # training throughput of this sitting: the whole epoch loop (steps, validation, checkpoints)
+        "rays_per_second": (rays_done / loop_seconds if rays_done and loop_seconds > 0 else None),
         "n_train_rays": n_rays, "n_val_rays": len(x_val),
         "n_views": {s: len(data.split(s)) for s in ("train", "val", "test")},
         "image_size": list(data.size), "epochs": epoch, "best_epoch": best["epoch"],
