@@ -19,7 +19,8 @@ after writing the current run's results so far.
 ``--record`` writes the table (PSNR and DSSIM on the test views, mean ± standard deviation over
 the seeds, the SR of each basis), the check of the paper's claim, the setup differences from
 INF and the grid picture's path between ``<!-- fields:begin -->`` and ``<!-- fields:end -->``
-in benchmarks/RESULTS.md; runs with other than the full settings are labelled as such.
+in benchmarks/RESULTS.md (``--tag T``: between ``<!-- T:begin -->`` and ``<!-- T:end -->``
+instead); runs with other than the full settings are labelled as such.
 ``--speed``: one ggnn run at N = 35 on the default data (G-GNN embedding trained, not cached),
 timed against the 10-minute target, rays per second and the machine's load recorded
 (``<!-- fields-speed:begin -->``).
@@ -187,6 +188,8 @@ def main():
     parser.add_argument("--speed", action="store_true", help="time one N = 35 ggnn run instead of the sweep")
     parser.add_argument("--quiet", action="store_true")
     parser.add_argument("--record", action="store_true")
+    parser.add_argument("--tag", default="fields", help="RESULTS.md section to record into (default fields; "
+                        "another tag keeps a partial sweep beside the main table)")
     args = parser.parse_args()
     if not (SPOT / "spot_triangulated.obj").exists():
         sys.exit(f"error: {SPOT} not found (the shared meshes are needed)")
@@ -264,7 +267,7 @@ def main():
         claim = "holds here: ggnn's mean PSNR is above lbo's at every N"
     elif checks:
         claim = "does NOT hold here at every N (see the lines above)"
-    grid = _grid(results, data, args, args.out / args.data_name / "table6_grid.png") if results else None
+    grid = _grid(results, data, args, args.out / args.data_name / f"table6_grid-e{args.epochs}.png") if results else None
     for line in rows + checks:
         print(line)
     if claim:
@@ -280,7 +283,8 @@ def main():
            f" --embeddings {' '.join(args.embeddings)} --seeds {' '.join(map(str, args.seeds))}"
            f" --epochs {args.epochs} --size {args.size} --split {args.split}"
            + (f" --ggnn-epochs {args.ggnn_epochs}" if args.ggnn_epochs is not None else "")
-           + (f" --threads {args.threads}" if args.threads else "") + " --record")
+           + (f" --threads {args.threads}" if args.threads else "")
+           + (f" --tag {args.tag}" if args.tag != "fields" else "") + " --record")
     m0 = next(iter(results.values())) if results else None
     short = [what for what, cut in (
         (f"{args.epochs} epochs instead of {FieldConfig.epochs}", args.epochs < FieldConfig.epochs),
@@ -350,7 +354,8 @@ def main():
         f"{args.seeds[0]}, test view 0, its PSNR in the caption). Run time of the {len(results)} runs "
         f"(their metrics.json `seconds`, summed): {sum(r['seconds'] for r in results.values()) / 60:.0f} min.",
     ])
-    record_section("fields", "Task D: intrinsic neural fields (Section 8.4, Table 6)", text)
+    title = "Task D: intrinsic neural fields (Section 8.4, Table 6)"
+    record_section(args.tag, title if args.tag == "fields" else f"{title}, {args.tag}", text)
 
 
 if __name__ == "__main__":

@@ -262,6 +262,6 @@ def test_reproduce_fields_tiny_sweep_runs_and_skips_finished_runs(shared_meshes,
     first = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr
     assert "| 5 |" in first.stdout and "paper's claim" in first.stdout
-    assert (tmp_path / "spot-32x32-6-2-2-s0" / "table6_grid.png").exists()
+    assert (tmp_path / "spot-32x32-6-2-2-s0" / "table6_grid-e2.png").exists()
     again = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and "running" not in again.stdout
