@@ -42,7 +42,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SPOT = ROOT.parent / "shared" / "meshes" / "spot"
 FULL = {"ne": [5, 15, 25, 35], "embeddings": ["ggnn", "lbo", "rff"], "seeds": [0, 1, 2],
         "size": "256x256", "split": "40:5:20"}
-LABELS = {"ggnn": "G-GNN (learned, paper)", "lbo": "LBO first N (INF)", "rff": "RFF of xyz", "xyz": "xyz"}
+LABELS = {"ggnn": "G-GNN (learned, paper)", "lbo": "LBO first N (INF)", "rff": "RFF of xyz", "xyz": "xyz",
+          "ggnn-orth": "variant: G-GNN, orthonormalized output"}
 SPEED_TARGET_S = 600.0
 
 
@@ -67,7 +68,7 @@ def _data(args):
 
 def _run_name(emb: str, ne: int, seed: int, args) -> str:
     name = f"{emb}-n{ne}-s{seed}-e{args.epochs}"
-    return name + (f"-g{args.ggnn_epochs}" if args.ggnn_epochs is not None and emb == "ggnn" else "")
+    return name + (f"-g{args.ggnn_epochs}" if args.ggnn_epochs is not None and emb.startswith("ggnn") else "")
 
 
 def _finished(folder: Path, epochs: int) -> dict | None:
@@ -176,7 +177,7 @@ def main():
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ne", type=int, nargs="+", default=FULL["ne"])
-    parser.add_argument("--embeddings", nargs="+", default=FULL["embeddings"], choices=("ggnn", "lbo", "rff", "xyz"))
+    parser.add_argument("--embeddings", nargs="+", default=FULL["embeddings"], choices=tuple(LABELS))
     parser.add_argument("--seeds", type=int, nargs="+", default=FULL["seeds"])
     parser.add_argument("--epochs", type=int, default=FieldConfig.epochs)
     parser.add_argument("--ggnn-epochs", type=int, default=None, help="G-GNN epochs (default: ggconv eigen's)")

@@ -129,6 +129,15 @@ def test_ggnn_embedding_is_the_spectral_gnn_output_and_is_cached(tmp_path):
     assert "cached" not in other.info and not np.allclose(other.basis, first.basis)
 
 
+def test_orthonormalized_ggnn_variant_has_orthonormal_columns_and_its_own_cache_entry(tmp_path):
+    vertices, triangles = _sphere()
+    plain = compute_embedding("ggnn", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
+    orth = compute_embedding("ggnn-orth", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
+    assert "cached" not in orth.info
+    assert np.abs(orth.basis.T @ orth.basis - np.eye(4)).max() < 1e-4
+    assert not np.allclose(orth.basis, plain.basis)
+
+
 # ----------------------------------------------------------------------------- learning
 def test_constant_texture_is_learned_above_40_db(tmp_path):
     data = _synthetic_data(lambda p: np.tile([0.2, 0.6, 0.9], (len(p), 1)))

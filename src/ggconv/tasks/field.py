@@ -15,6 +15,8 @@ embedding interpolated with the barycentric weights of its hit:
 * ``ggnn`` — the paper's shape-aware embedding: N learned eigenfunctions of the normalized
   Laplacian (robust weights) from a G-GNN with one parametric S-GGC layer trained with the loss
   (59) exactly as ``ggconv eigen`` does (Tasks A/B, the :class:`SpectralConfig` defaults);
+* ``ggnn-orth`` — a variant, not the paper's method: the same G-GNN trained with its output
+  orthonormalized, ``x (xᵀx)^(-1/2)`` (``ggconv eigen --orthonormalize``);
 * ``rff`` — random Fourier features of the hit point (INF's "TF+RFF" baseline):
   ``[cos 2πxB, sin 2πxB, x]`` with ``B ~ N(0, σ²)``, ``σ = 8`` (INF's ``embed_std``), and
   ``k = max(1, (N - 3) // 2)`` frequencies, so the width ``2k + 3`` is N for odd N ≥ 5;
@@ -42,7 +44,8 @@ import numpy as np
 from .. import metrics
 from ..errors import GGConvError
 
-EMBEDDINGS = ("ggnn", "lbo", "rff", "xyz")
+EMBEDDINGS = ("ggnn", "lbo", "rff", "xyz", "ggnn-orth")
+LEARNED = ("ggnn", "ggnn-orth")  # the G-GNN embeddings: orthonormalized output or not
 #: INF's tf_rff configs: embed_std 8 for coordinates in a unit-size frame
 RFF_SCALE = 8.0
 CHECKPOINT_NAME = "field-checkpoint.pt"
@@ -175,17 +178,19 @@ def lbo_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, ne: int) -> 
 
 
 def ggnn_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, ne: int, seed: int, *,
-                        epochs: int | None = None, progress: bool = True, device: str | None = "cpu") -> tuple[np.ndarray, dict]:
+                        epochs: int | None = None, orthonormalize: bool = False, progress: bool = True,
+                        device: str | None = "cpu") -> tuple[np.ndarray, dict]:
     """N learned eigenfunctions: ``ggconv eigen``'s G-GNN (one parametric S-GGC layer, the loss
-    (59), the :class:`SpectralConfig` defaults) on the normalized Laplacian (robust weights),
-    columns sorted by Rayleigh quotient. Returns ``(basis (n_v, ne) float64, info)``."""
+    (59), the :class:`SpectralConfig` defaults; ``orthonormalize``: its clearly named variant) on
+    the normalized Laplacian (robust weights), columns sorted by Rayleigh quotient.
+    Returns ``(basis (n_v, ne) float64, info)``."""
     from ..operators import build_operators
     from .eigen import order_by_rayleigh, sggc_layer
     from .spectral import SpectralConfig, basis_metrics, train_spectral
 
     mesh = _computational(vertices, triangles)
     ops = build_operators(mesh)
-    config = SpectralConfig(ne=ne, seed=seed)
+    config = SpectralConfig(ne=ne, seed=seed, orthonormalize=orthonormalize)
     if epochs is not None:
         config.epochs = epochs
     run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), out_dir=None,
@@ -241,10 +246,10 @@ def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne
     if ne > n_v or (kind == "lbo" and ne + 1 > n_v):
         raise GGConvError(f"--ne {ne} is too large for the {n_v}-vertex mesh")
     extra = {}
-    if kind == "ggnn":  # every setting of the G-GNN, so a changed default never reuses a stale basis
+    if kind in LEARNED:  # every setting of the G-GNN, so a changed default never reuses a stale basis
         from .spectral import SpectralConfig
 
-        spectral = SpectralConfig(ne=ne, seed=seed)
+        spectral = SpectralConfig(ne=ne, seed=seed, orthonormalize=kind == "ggnn-orth")
         if ggnn_epochs is not None:
             spectral.epochs = ggnn_epochs
         extra = {**asdict(spectral), "layer": "sggc-param", "weights": "robust"}
@@ -266,7 +271,7 @@ def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne
         values, basis, info = lbo_eigenfunctions(vertices, triangles, ne)
     else:
         basis, info = ggnn_eigenfunctions(vertices, triangles, ne, seed, epochs=ggnn_epochs,
-                                          progress=progress, device=device)
+                                          orthonormalize=kind == "ggnn-orth", progress=progress, device=device)
         values = info["eigenvalues"]
     info["seconds"] = time.perf_counter() - t0
     if path is not None:
