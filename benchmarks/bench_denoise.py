@@ -2,6 +2,7 @@
 
     python benchmarks/bench_denoise.py [--meshes NAME ...] [--epochs 2000] [--mi-copies 100]
         [--mi-epochs 50] [--no-mi] [--jobs 1] [--keep DIR] [--record]
+    python benchmarks/bench_denoise.py --speed [--record]
 
 Per folder: MAD (degrees, against clean.obj, NOTES.md item 14 frame) of the noisy input, the
 single-instance G-GNN with p = 1.1 and p = 1.8 (the other options at their defaults), the
@@ -12,6 +13,9 @@ with its time in seconds (G-GNN single instance: the whole training; multiple in
 inference, training time in its own column). No run looks at clean.obj except to be measured.
 ``--record`` writes the table between ``<!-- denoise:begin/end -->`` in RESULTS.md. Each finished
 folder is kept under ``--keep`` and skipped when the command is rerun (the full run takes hours).
+``--speed``: the speed target, ``dmp-dragon`` single instance with the defaults (2000 epochs, all
+the machine's cores), timed against 3 minutes with the machine's load average beside it
+(``<!-- denoise-speed:begin/end -->``).
 """
 from __future__ import annotations
 
@@ -85,6 +89,33 @@ def _folder(job) -> dict:
     return row
 
 
+def _speed(args) -> str:
+    import torch
+
+    from ggconv import build_operators, load_mesh, metrics
+    from ggconv.tasks import denoise as dn
+
+    folder = DATA / "dmp-dragon"
+    load_before = os.getloadavg()
+    mesh = load_mesh(folder / "noisy.obj")
+    ops = build_operators(mesh)
+    config = dn.DenoiseConfig(epochs=args.epochs)
+    t0 = time.perf_counter()
+    run = dn.denoise_ggnn(mesh.vertices, ops, config, progress=False)
+    seconds = time.perf_counter() - t0
+    clean, _ = dn.load_reference(mesh, folder / "clean.obj")
+    mad, mad_noisy = metrics.mad(run.vertices, clean, mesh.triangles), metrics.mad(mesh.vertices, clean, mesh.triangles)
+    verdict = "met" if seconds <= 180 else f"NOT met ({seconds / 180 - 1:.0%} over)"
+    budget = f" --epochs {args.epochs}" if args.epochs != 2000 else ""
+    return (f"Command: `python benchmarks/bench_denoise.py --speed{budget}{' --record' if args.record else ''}`  \n"
+            f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+            f"({torch.get_num_threads()} threads); load average before {load_before[0]:.2f}, after "
+            f"{os.getloadavg()[0]:.2f}  \nDate: {datetime.date.today().isoformat()}  \n"
+            f"dmp-dragon ({mesh.n_vertices:,} vertices), single-instance G-GNN with the defaults, "
+            f"{run.epochs} epochs: **{seconds:.1f} s** ({seconds / max(run.epochs, 1) * 1e3:.1f} ms/epoch; "
+            f"target 180 s: {verdict}); MAD {mad_noisy:.2f}° → {mad:.2f}°.\n")
+
+
 def _table(rows, args) -> str:
     cmd = (f"python benchmarks/bench_denoise.py --epochs {args.epochs} "
            + (f"--mi-copies {args.mi_copies} --mi-epochs {args.mi_epochs} " if args.mi_copies else "--no-mi ")
@@ -134,8 +165,15 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None, help="also write the raw rows here")
     parser.add_argument("--keep", type=Path, default=ROOT / "ggconv-out" / "bench-denoise",
                         help="finished folders are kept here and not rerun (default: ggconv-out/bench-denoise)")
+    parser.add_argument("--speed", action="store_true", help="time the dmp-dragon speed target instead")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
+    if args.speed:
+        text = _speed(args)
+        print(text)
+        if args.record:
+            record_section("denoise-speed", "Mesh denoising (Task E): the speed target", text)
+        return
     if args.no_mi:
         args.mi_copies = 0
     args.threads = args.threads or max(1, (os.cpu_count() or 1) // args.jobs)
