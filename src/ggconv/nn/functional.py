@@ -196,6 +196,12 @@ def _abs_pow(x: torch.Tensor, p: float) -> torch.Tensor:
 
 
 # ----------------------------------------------------------------------------- E-GGC
+def _row_sq_norms(a: torch.Tensor) -> torch.Tensor:
+    """``(a * a).sum(1)`` as a batched 1 x F by F x 1 product: for the E x F edge differences
+    (F ~ 8) measured ~30% faster than the elementwise product and the narrow reduction."""
+    return torch.bmm(a.unsqueeze(1), a.unsqueeze(2)).view(-1)
+
+
 class _EGGCStructures:
     """Per-operator sparse structures of the E-GGC fast path, built once and cached on it.
 
@@ -268,7 +274,7 @@ class _MeanEdgeLength(torch.autograd.Function):
     @staticmethod
     def forward(ctx, operator, x):
         diff = _eggc_structures(operator).incidence(x.dtype) @ x
-        lengths = ((diff * diff).sum(1) + 1e-30).sqrt()
+        lengths = (_row_sq_norms(diff) + 1e-30).sqrt()
         ctx.operator = operator
         ctx.save_for_backward(diff, lengths)
         return lengths.mean()
@@ -310,7 +316,7 @@ class _EGGCStep(torch.autograd.Function):
         st = _eggc_structures(operator)
         w = operator.edge_weight
         diff = st.incidence(x.dtype) @ x
-        s = w * (diff * diff).sum(1) + eps_sq
+        s = w * _row_sq_norms(diff) + eps_sq
         m = w * s.pow((p - 2.0) / 2.0)
         x1 = torch.cat([x, x.new_ones(x.shape[0], 1)], 1)
         out = st.matrix(m) @ x1
