@@ -59,10 +59,11 @@ class EGGC(GGCLayer):
         return self.lam
 
     def epsilon(self, x, operator: GraphOperator) -> torch.Tensor:
+        """The guard ε this layer uses for the input ``x`` (the one :meth:`energy` needs)."""
         return F.eggc_epsilon(x, operator, self.eps)
 
     def propagate(self, x, operator: GraphOperator, y=None):
-        out = F.eggc(x, operator, self.feature_lam(), self.p, self.K, y, self.epsilon(x, operator))
+        out = F.eggc(x, operator, self.feature_lam(), self.p, self.K, y, eps=self.eps)
         return out if self.parametric else out @ self.theta
 
     def energy(self, x, operator: GraphOperator, y, epsilon) -> torch.Tensor:

@@ -268,12 +268,12 @@ def _eggc_structures(operator: GraphOperator) -> _EGGCStructures:
 
 
 class _MeanEdgeLength(torch.autograd.Function):
-    """``mean_e ||x_i - x_j||`` by one product with the incidence matrix, backward by one with its
-    transpose (two row gathers and their scatter-add backward measured ~3x slower)."""
+    """``mean_e ||x_i - x_j||`` from the edge differences ``diff = incidence @ x`` (computed once
+    by the caller and reused by the first E-GGC step), backward by one product with the
+    transposed incidence (two row gathers and their scatter-add backward measured ~3x slower)."""
 
     @staticmethod
-    def forward(ctx, operator, x):
-        diff = _eggc_structures(operator).incidence(x.dtype) @ x
+    def forward(ctx, operator, x, diff):
         lengths = (_row_sq_norms(diff) + 1e-30).sqrt()
         ctx.operator = operator
         ctx.save_for_backward(diff, lengths)
@@ -284,7 +284,21 @@ class _MeanEdgeLength(torch.autograd.Function):
     def backward(ctx, grad):
         diff, lengths = ctx.saved_tensors
         z = diff * (grad / lengths.numel() / lengths).unsqueeze(1)
-        return None, _eggc_structures(ctx.operator).incidence_t(z.dtype) @ z
+        return None, _eggc_structures(ctx.operator).incidence_t(z.dtype) @ z, None
+
+
+def _edge_differences(x: torch.Tensor, operator: GraphOperator) -> torch.Tensor:
+    """``x_i - x_j`` per edge (E x F), one sparse product, outside autograd (the Functions
+    that take it carry their own backward through ``x``)."""
+    if operator.edges[0].numel() == 0:
+        return x.new_zeros(0, x.shape[1])
+    return _eggc_structures(operator).incidence(x.dtype) @ x.detach()
+
+
+def _epsilon(x: torch.Tensor, operator: GraphOperator, eps: float, diff: torch.Tensor) -> torch.Tensor:
+    if diff.shape[0] == 0:
+        return x.new_tensor(1e-12)
+    return eps * _MeanEdgeLength.apply(operator, x, diff) + 1e-12
 
 
 def eggc_epsilon(x: torch.Tensor, operator: GraphOperator, eps: float) -> torch.Tensor:
@@ -293,29 +307,29 @@ def eggc_epsilon(x: torch.Tensor, operator: GraphOperator, eps: float) -> torch.
     Computed once from the layer input, so the energy the K iterations descend is fixed.
     A floor of 1e-12 keeps ``(·)^((p-2)/2)`` finite when every feature coincides.
     """
-    if operator.edges[0].numel() == 0:
-        return x.new_tensor(1e-12)
-    return eps * _MeanEdgeLength.apply(operator, x) + 1e-12
+    return _epsilon(x, operator, eps, _edge_differences(x, operator))
 
 
 class _EGGCStep(torch.autograd.Function):
     """One E-GGC iteration ``x' = (M x + λ y) / (M 1 + λ)`` with a hand-written backward.
 
     ``M_ij = w_ij s_ij^q`` with ``s_ij = w_ij ||x_i - x_j||² + ε²`` and ``q = (p - 2)/2``. The
-    edge differences are one sparse product with the signed incidence matrix; ``M x`` and the
-    row sums ``M 1`` one sparse product with ``[x | 1]``. The backward is two more sparse
-    products (``M`` is symmetric, and the derivative through ``s`` is a weighted Laplacian
-    product) and one sampled dense-dense product for the per-edge derivative
-    ``g_i·x_j + g_j·x_i`` (measured ~3x faster than four row gathers). Plain autograd over
-    gathers and ``index_add`` measured about 10x slower. ``lam`` is a float or a per-feature
-    row; ``eps_sq`` a 0-dim tensor.
+    edge differences ``diff`` are one sparse product with the signed incidence matrix (passed in
+    when the caller has them already); ``M x`` and the row sums ``M 1`` one sparse product with
+    ``[x | 1]``. The backward is two more sparse products (``M`` is symmetric, and the derivative
+    through ``s`` is a weighted Laplacian product) and one sampled dense-dense product for the
+    per-edge derivative ``g_i·x_j + g_j·x_i`` (measured ~3x faster than four row gathers, and
+    as fast as ``g_i·x_i + g_j·x_j - (g_i - g_j)·diff_e``). Plain autograd over gathers and
+    ``index_add`` measured about 10x slower. ``lam`` is a float or a per-feature row;
+    ``eps_sq`` a 0-dim tensor.
     """
 
     @staticmethod
-    def forward(ctx, operator, x, y, lam, eps_sq, p):
+    def forward(ctx, operator, x, y, lam, eps_sq, p, diff=None):
         st = _eggc_structures(operator)
         w = operator.edge_weight
-        diff = st.incidence(x.dtype) @ x
+        if diff is None:
+            diff = st.incidence(x.dtype) @ x
         s = w * _row_sq_norms(diff) + eps_sq
         m = w * s.pow((p - 2.0) / 2.0)
         x1 = torch.cat([x, x.new_ones(x.shape[0], 1)], 1)
@@ -354,11 +368,11 @@ class _EGGCStep(torch.autograd.Function):
             grad_lam = grad_lam if lam_t.dim() else grad_lam.sum()
             grad_lam = grad_lam.reshape(lam_t.shape)
         grad_eps = g_s.sum() if ctx.needs_input_grad[4] else None
-        return None, grad_x, grad_y, grad_lam, grad_eps, None
+        return None, grad_x, grad_y, grad_lam, grad_eps, None, None
 
 
 def eggc(x: torch.Tensor, operator: GraphOperator, lam, p: float, K: int,
-         y: torch.Tensor | None = None, epsilon=None) -> torch.Tensor:
+         y: torch.Tensor | None = None, epsilon=None, eps: float = 1e-3) -> torch.Tensor:
     """E-GGC iterations (49): ``x <- D^-1 (M x + λ y)`` with ``d_i = sum_j M_ij + λ`` (50).
 
     ``lam`` is a scalar (Prop. 5.5) or a per-feature row ``λ θ1_l / θ2_l`` (Prop. 5.6 as
@@ -367,15 +381,17 @@ def eggc(x: torch.Tensor, operator: GraphOperator, lam, p: float, K: int,
     Hessian ``L_M + λI`` satisfies ``2 diag - H = D_M + M + λI ≻ 0``, so the energy decreases
     monotonically for ``1 < p <= 2``. ``M_ij = w_ij (w_ij ||x_i - x_j||² + ε²)^((p-2)/2)`` is the
     majorizer's weight; at ε = 0 it is (50) with ``w_ij^(p/2)`` for ``(1 - L_ij)^(p/2)``
-    (NOTES.md item 5).
+    (NOTES.md item 5). ``epsilon`` defaults to :func:`eggc_epsilon` of ``x`` with factor ``eps``.
     """
     if y is None:
         y = x
+    diff = _edge_differences(x, operator)
     if epsilon is None:
-        epsilon = eggc_epsilon(x, operator, 1e-3)
+        epsilon = _epsilon(x, operator, eps, diff)
     eps_sq = torch.as_tensor(epsilon, dtype=x.dtype, device=x.device) ** 2
     for _ in range(K):
-        x = _EGGCStep.apply(operator, x, y, lam, eps_sq, p)
+        x = _EGGCStep.apply(operator, x, y, lam, eps_sq, p, diff)
+        diff = None
     return x
 
 
