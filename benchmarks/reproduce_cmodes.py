@@ -1,6 +1,7 @@
 """Task C (Section 8.3): Lp compressed modes, G-GNN with one p-GGC layer against ADMM.
 
     python benchmarks/reproduce_cmodes.py [--epochs 3000] [--admm-iters 10000] [--record]
+    python benchmarks/reproduce_cmodes.py --speed [--threads 2] [--record]
 
 bunny2503 (the paper's "bunny2") with p = 0.1 and horse_quad (stand-in for the 2,500-vertex
 "hand", NOTES.md item 15) with p = 0.5, Ne = 50: the parametric p-GGC G-GNN (Prop. 5.4), the
@@ -13,7 +14,9 @@ each with the default --sparsity of ``ggconv cmodes``. Each run is what
 computes; the outputs (modes.npy, modes.ply, metrics.json) go to --out (default
 ggconv-out/reproduce-cmodes/). The first Ne Laplacian eigenvectors are listed for reference.
 ``--record`` writes the table, the checks and everything printed between
-``<!-- cmodes:begin -->`` and ``<!-- cmodes:end -->`` in benchmarks/RESULTS.md.
+``<!-- cmodes:begin -->`` and ``<!-- cmodes:end -->`` in benchmarks/RESULTS.md. ``--speed`` times
+only the speed target's two runs (bunny2503, p = 0.1: the parametric G-GNN for --epochs, ADMM to
+convergence or its cap) with the machine's load recorded (section ``cmodes-speed``).
 """
 from __future__ import annotations
 
@@ -42,6 +45,41 @@ METHODS = [("pggc-param", "G-GNN, parametric p-GGC", "pggc-param", "ggnn", True)
            ("no-decoder", "variant: parametric p-GGC, no DEC (--no-decoder)", "pggc-param", "ggnn", False)]
 
 
+def _speed(args) -> str:
+    import torch
+
+    from ggconv import build_operators, load_mesh
+    from ggconv.tasks.cmodes import CModesConfig, compute_cmodes
+
+    name, p, _ = CASES[0]
+    load_before = os.getloadavg()
+    mesh = load_mesh(MESHES / name)
+    ops = build_operators(mesh)
+    lines = []
+    for method in ("ggnn", "admm"):
+        cfg = CModesConfig(ne=args.ne, p=p, method=method, epochs=args.epochs, max_iter=args.admm_iters)
+        t0 = time.perf_counter()
+        m = compute_cmodes(mesh, ops, cfg, progress=False).metrics
+        seconds = time.perf_counter() - t0
+        if method == "admm":
+            stop = f"{m['iterations']} iterations ({'converged' if m['converged'] else 'its cap'})"
+            label = "ADMM (24)"
+        else:
+            stop = f"{m['iterations']} epochs (a fixed budget; no convergence test)"
+            label = "G-GNN, parametric p-GGC"
+        lines.append(f"| {label} | {stop} | {seconds:.1f} | {m['seconds']:.1f} | {m['SR']['mean']:.2e} | "
+                     f"{m['sparsity']['mean']:.3f} |")
+    cmd = (f"python benchmarks/reproduce_cmodes.py --speed --epochs {args.epochs} --admm-iters {args.admm_iters} "
+           f"--threads {args.threads}{' --record' if args.record else ''}")
+    return (f"Command: `{cmd}`  \nMachine: {platform.machine()}, {os.cpu_count()} cores, torch "
+            f"{torch.__version__} ({torch.get_num_threads()} threads); load average before {load_before[0]:.2f}, "
+            f"after {os.getloadavg()[0]:.2f}  \nDate: {datetime.date.today().isoformat()}  \n"
+            f"{name} ({mesh.n_vertices:,} vertices), p = {p}, Ne = {args.ne}, default --sparsity of each method. "
+            "Wall = the whole run (operators built once before; pictures not drawn); solver = the run's own "
+            "`seconds` (training or iterations only).\n\n"
+            "| method | stopped after | wall s | solver s | SR | sparsity |\n|---|---|---|---|---|---|\n"
+            + "\n".join(lines) + "\n")
+
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -50,15 +88,23 @@ def main():
     parser.add_argument("--ne", type=int, default=50)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("ggconv-out") / "reproduce-cmodes")
+    parser.add_argument("--speed", action="store_true", help="time the speed target's two runs instead")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     import numpy as np
     import torch
 
+    torch.set_num_threads(args.threads)
+    if args.speed:
+        text = _speed(args)
+        print(text)
+        if args.record:
+            record_section("cmodes-speed", "Task C: the speed target", text)
+        return
+
     from ggconv import build_operators, load_mesh, metrics
     from ggconv.tasks.cmodes import CModesConfig, compute_cmodes, write_outputs
 
-    torch.set_num_threads(args.threads)
     printed: list[str] = []
 
     def say(line: str = "") -> None:
