@@ -335,8 +335,8 @@ def _denoise(args) -> int:
     ggnn_only = [f"--{k}" for k in ("lam", "p", "iters", "width", "layers", "lr", "epochs")
                  if getattr(args, k) is not None] + (["--preset"] if args.preset else [])
     if args.method != "ggnn" and (ggnn_only or args.model):
-        raise GGConvError(f"{', '.join(ggnn_only + (['--model'] if args.model else []))} apply to "
-                          "--method ggnn only")
+        named = ggnn_only + (["--model"] if args.model else [])
+        raise GGConvError(f"{', '.join(named)} appl{'ies' if len(named) == 1 else 'y'} to --method ggnn only")
     if args.method != "taubin" and any(v is not None for v in (args.taubin_lambda, args.taubin_mu, args.taubin_iters)):
         raise GGConvError("--taubin-* options apply to --method taubin only")
     if args.method != "bilateral" and any(v is not None for v in (args.sigma_s, args.normal_iters, args.vertex_iters)):
