@@ -119,7 +119,7 @@ def _speed(args) -> str:
 def _table(rows, args) -> str:
     cmd = (f"python benchmarks/bench_denoise.py --epochs {args.epochs} "
            + (f"--mi-copies {args.mi_copies} --mi-epochs {args.mi_epochs} " if args.mi_copies else "--no-mi ")
-           + f"--jobs {args.jobs}" + (f" --meshes {' '.join(args.meshes)}" if args.meshes else "")
+           + f"--jobs {args.jobs} --threads {args.threads}" + (f" --meshes {' '.join(args.meshes)}" if args.meshes else "")
            + (" --record" if args.record else ""))
     from ggconv.tasks.denoise import DEFAULTS
 
