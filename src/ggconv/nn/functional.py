@@ -329,7 +329,7 @@ class _EGGCStep(torch.autograd.Function):
         st = _eggc_structures(operator)
         w = operator.edge_weight
         if diff is None:
-            diff = st.incidence(x.dtype) @ x
+            diff = _edge_differences(x, operator)
         s = w * _row_sq_norms(diff) + eps_sq
         m = w * s.pow((p - 2.0) / 2.0)
         x1 = torch.cat([x, x.new_ones(x.shape[0], 1)], 1)
