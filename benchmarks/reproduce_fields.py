@@ -42,8 +42,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SPOT = ROOT.parent / "shared" / "meshes" / "spot"
 FULL = {"ne": [5, 15, 25, 35], "embeddings": ["ggnn", "lbo", "rff"], "seeds": [0, 1, 2],
         "size": "256x256", "split": "40:5:20"}
-LABELS = {"ggnn": "G-GNN (learned, paper)", "lbo": "LBO first N (INF)", "rff": "RFF of xyz", "xyz": "xyz",
-          "ggnn-orth": "variant: G-GNN, orthonormalized output"}
+LABELS = {"ggnn": "G-GNN (learned, ggconv default)", "lbo": "LBO first N (INF)", "rff": "RFF of xyz", "xyz": "xyz",
+          "ggnn-paper": "G-GNN (learned, the paper's training)"}
 SPEED_TARGET_S = 600.0
 
 

@@ -88,10 +88,11 @@ def test_gst_really_zeroes(p):
     assert torch.all(h <= beta * zz.abs() ** p + 1e-12)
 
 
-def test_short_pggc_run_lowers_eor_and_loss(small):
+def test_short_pggc_run_of_the_paper_method_lowers_eor_and_loss(small):
     mesh, ops = small
-    cfg = CModesConfig(ne=6, p=0.5, sparsity=1e-2, epochs=150, lr=3e-3)
-    start = compute_cmodes(mesh, ops, CModesConfig(ne=6, p=0.5, sparsity=1e-2, epochs=0),
+    raw = {"output": "raw", "post_step": "none", "lr": 3e-3}
+    cfg = CModesConfig(ne=6, p=0.5, sparsity=1e-2, training={**raw, "epochs": 150})
+    start = compute_cmodes(mesh, ops, CModesConfig(ne=6, p=0.5, sparsity=1e-2, training={**raw, "epochs": 0}),
                            progress=False).metrics
     res = compute_cmodes(mesh, ops, cfg, progress=False)
     m = res.metrics
@@ -104,15 +105,19 @@ def test_short_pggc_run_lowers_eor_and_loss(small):
     assert m["EOR"]["mean"] == pytest.approx(np.mean(m["EOR"]["per_mode"]))
 
 
-def test_nonparametric_layer_runs(small):
+@pytest.mark.parametrize("layer", ["pggc", "pggc-param"])
+def test_default_training_gives_orthonormal_modes_and_lowers_the_loss(small, layer):
     mesh, ops = small
-    m = compute_cmodes(mesh, ops, CModesConfig(ne=4, p=0.5, layer="pggc", epochs=20), progress=False).metrics
-    assert np.isfinite(m["EOR"]["mean"]) and m["iterations"] == 20
+    m = compute_cmodes(mesh, ops, CModesConfig(ne=4, p=0.5, layer=layer, sparsity=1e-2, training={"epochs": 60}),
+                       progress=False).metrics
+    assert m["iterations"] == 60
+    assert m["EOR"]["mean"] < 1e-12        # the orthonormal output, folded into DEC
+    assert m["history"][-1]["loss"] < 0.5 * m["history"][0]["loss"]
 
 
 def test_no_decoder_variant_keeps_gst_zeros(small):
     mesh, ops = small
-    kw = dict(ne=6, p=0.5, sparsity=3e-2, epochs=30)
+    kw = dict(ne=6, p=0.5, sparsity=3e-2, training={"epochs": 30, "output": "raw", "post_step": "none"})
     paper = compute_cmodes(mesh, ops, CModesConfig(**kw), progress=False)
     variant = compute_cmodes(mesh, ops, CModesConfig(**kw, decoder=False), progress=False)
     # DEC's mixing and bias fill GST's zeros in; without it they are exact zeros

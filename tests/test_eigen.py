@@ -12,7 +12,7 @@ from ggconv.mesh import make_sphere, mesh_from_arrays
 from ggconv.operators import build_operators
 from ggconv.tasks.eigen import nearest_eigen, sggc_layer
 from ggconv.tasks.reconstruct import parse_ne
-from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral
+from ggconv.tasks.spectral import SpectralConfig, basis_metrics, eigenproblem, train_spectral
 
 
 def _small_mesh():
@@ -21,10 +21,11 @@ def _small_mesh():
     return mesh_from_arrays(v, np.array(s.faces), name="ellipsoid")
 
 
-def test_short_training_lowers_er_eor_and_sr_well_below_their_initial_values():
+def test_short_training_of_the_raw_output_lowers_er_eor_and_sr_well_below_their_initial_values():
     mesh = _small_mesh()
     ops = build_operators(mesh, cache=False)
-    config = SpectralConfig(ne=6, epochs=0, lr=1e-2, gamma1=100.0, gamma2=100.0, seed=0)
+    config = SpectralConfig(ne=6, epochs=0, lr=1e-2, gamma1=100.0, gamma2=100.0, seed=0, output="raw",
+                            post_step="none", loss_scale="none")
     start = basis_metrics(train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"),
                                          progress=False).basis, ops, mesh.vertices)
     config.epochs = 600
@@ -40,7 +41,7 @@ def test_short_training_lowers_er_eor_and_sr_well_below_their_initial_values():
 def test_nearest_eigen_finds_the_true_eigenvalues():
     ops = build_operators(_small_mesh(), cache=False)
     spectrum = np.linalg.eigvalsh(ops.laplacian.toarray())
-    near = nearest_eigen(ops, spectrum[[0, 5, 40]] + 1e-9)
+    near = nearest_eigen(eigenproblem(ops), spectrum[[0, 5, 40]] + 1e-9)
     assert near["indices"] == [0, 5, 40]
     assert max(near["distances"]) < 1e-8
 

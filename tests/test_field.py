@@ -129,13 +129,14 @@ def test_ggnn_embedding_is_the_spectral_gnn_output_and_is_cached(tmp_path):
     assert "cached" not in other.info and not np.allclose(other.basis, first.basis)
 
 
-def test_orthonormalized_ggnn_variant_has_orthonormal_columns_and_its_own_cache_entry(tmp_path):
+def test_default_ggnn_embedding_is_orthonormal_and_the_paper_one_has_its_own_cache_entry(tmp_path):
     vertices, triangles = _sphere()
-    plain = compute_embedding("ggnn", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
-    orth = compute_embedding("ggnn-orth", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
-    assert "cached" not in orth.info
-    assert np.abs(orth.basis.T @ orth.basis - np.eye(4)).max() < 1e-4
-    assert not np.allclose(orth.basis, plain.basis)
+    default = compute_embedding("ggnn", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
+    paper = compute_embedding("ggnn-paper", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
+    assert "cached" not in paper.info
+    assert np.abs(default.basis.T @ default.basis - np.eye(4)).max() < 1e-10
+    assert np.abs(paper.basis.T @ paper.basis - np.eye(4)).max() > 1e-3  # the raw output is not
+    assert not np.allclose(default.basis, paper.basis)
 
 
 # ----------------------------------------------------------------------------- learning

@@ -115,15 +115,43 @@ def _add_view(sub) -> None:
 
 
 def _add_training_flags(parser, layer_name: str) -> None:
-    """Flags of every command that trains a spectral G-GNN (eigen, reconstruct, cmodes)."""
-    from .tasks.spectral import SpectralConfig as d
+    """Flags of every command that trains a spectral G-GNN (eigen, reconstruct, cmodes).
+
+    Options that a ``--preset`` sets default to None here, so that an explicit flag overrides the
+    preset and the preset overrides SpectralConfig's default (:func:`_spectral_config`).
+    """
+    from .tasks.spectral import DTYPES, INPUTS, OUTPUTS, POST_STEPS, PRESETS, SpectralConfig as d
+    from .training import OPTIMIZERS
 
     parser.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME (e.g. builtin:blob)")
-    parser.add_argument("--epochs", type=int, default=d.epochs, help=f"training epochs (default: {d.epochs})")
-    parser.add_argument("--iters", type=int, default=d.K, help=f"iterations K of the {layer_name} layer (default: {d.K})")
-    parser.add_argument("--gamma1", type=float, default=d.gamma1, help=f"weight of L1 in (59), the eigen-residual (default: {d.gamma1:g})")
-    parser.add_argument("--gamma2", type=float, default=d.gamma2, help=f"weight of L2 in (59), orthonormality (default: {d.gamma2:g})")
-    parser.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default: {d.lr:g})")
+    parser.add_argument("--preset", choices=tuple(PRESETS), default=None,
+                        help="paper: the paper's method as printed (raw output, Adam lr 1e-3, K 1, γ1 = γ2 = 1); "
+                             "adam-raw: the raw output with the earlier Adam defaults (lr 0.03, γ2 100)")
+    parser.add_argument("--epochs", type=int, default=None, help=f"Adam epochs or L-BFGS iterations (default: {d.epochs})")
+    parser.add_argument("--iters", type=int, default=None, help=f"iterations K of the {layer_name} layer (default: {d.K})")
+    parser.add_argument("--gamma1", type=float, default=None, help=f"weight of L1 in (59), the eigen-residual (default: {d.gamma1:g})")
+    parser.add_argument("--gamma2", type=float, default=None, help=f"weight of L2 in (59), orthonormality (default: {d.gamma2:g}; "
+                        "no effect with --output orthonormal, where L2 vanishes)")
+    parser.add_argument("--lr", type=float, default=None, help=f"Adam learning rate (default: {d.lr:g})")
+    parser.add_argument("--output", choices=OUTPUTS, default=None,
+                        help=f"orthonormal: train through x (xᵀx)^-1/2, folded into DEC at the end; raw: the paper's "
+                             f"output (default: {d.output})")
+    parser.add_argument("--post-step", choices=POST_STEPS, default=None,
+                        help=f"closed-form step folded into DEC after training: ritz (Rayleigh-Ritz in the output's "
+                             f"span), lowdin (nearest orthonormal basis) or none (default: {d.post_step})")
+    parser.add_argument("--optimizer", choices=OPTIMIZERS, default=None,
+                        help=f"adam, lbfgs (strong-Wolfe line search; --epochs counts its iterations) or adam+lbfgs "
+                             f"(--epochs of Adam, then --lbfgs-iters) (default: {d.optimizer})")
+    parser.add_argument("--lbfgs-iters", type=int, default=None, help="L-BFGS iterations after Adam (adam+lbfgs)")
+    parser.add_argument("--dtype", choices=DTYPES, default=None, help=f"training precision (default: {d.dtype}; "
+                        "metrics are always float64)")
+    parser.add_argument("--mass", action="store_true", default=None,
+                        help="B-orthonormal Laplace-Beltrami eigenfunctions, (D - W) phi = lambda B phi with the lumped "
+                             "mass B, instead of the normalized L's")
+    parser.add_argument("--input", choices=INPUTS, default=None,
+                        help=f"ENC input: xyz, or degree (coordinates weighted by sqrt(degree)) (default: {d.input})")
+    parser.add_argument("--input-smoothing", type=int, default=None, metavar="M",
+                        help=f"S-GGC smoothing steps applied to the input once (default: {d.input_smoothing})")
     parser.add_argument("--seed", type=int, default=d.seed, help=f"random seed (default: {d.seed})")
     parser.add_argument("--weights", choices=("robust", "cotan", "uniform"), default="robust",
                         help="edge weights of the Laplacian (default: robust)")
@@ -134,6 +162,27 @@ def _add_training_flags(parser, layer_name: str) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+_TRAINING_FLAGS = {"epochs": "epochs", "iters": "K", "gamma1": "gamma1", "gamma2": "gamma2", "lr": "lr",
+                   "output": "output", "post_step": "post_step", "optimizer": "optimizer",
+                   "lbfgs_iters": "lbfgs_iters", "dtype": "dtype", "mass": "mass", "input": "input",
+                   "input_smoothing": "input_smoothing", "lam": "lam", "seed": "seed"}
+
+
+def _given_training_flags(args) -> dict:
+    """The SpectralConfig fields set by flags given explicitly."""
+    return {field: getattr(args, flag) for flag, field in _TRAINING_FLAGS.items()
+            if getattr(args, flag, None) is not None}
+
+
+def _spectral_config(args, ne: int):
+    """SpectralConfig defaults, then ``--preset``, then the flags given explicitly."""
+    from dataclasses import replace
+
+    from .tasks.spectral import SpectralConfig, with_preset
+
+    return replace(with_preset(SpectralConfig(ne=ne), args.preset), **_given_training_flags(args))
+
+
 def _add_spectral_flags(parser) -> None:
     """The training flags plus the S-GGC ones (eigen, reconstruct)."""
     from .tasks.spectral import SpectralConfig as d
@@ -141,9 +190,7 @@ def _add_spectral_flags(parser) -> None:
     _add_training_flags(parser, "S-GGC")
     parser.add_argument("--layer", choices=("sggc-param", "sggc"), default="sggc-param",
                         help="parametric (Prop. 5.2, default) or non-parametric (Prop. 5.1) S-GGC")
-    parser.add_argument("--lam", type=float, default=d.lam, help=f"λ of the S-GGC energy (default: {d.lam})")
-    parser.add_argument("--orthonormalize", action="store_true",
-                        help="variant, not the paper's method: train on x (xᵀx)^-1/2, the orthonormalized output")
+    parser.add_argument("--lam", type=float, default=None, help=f"λ of the S-GGC energy (default: {d.lam})")
 
 
 def _spectral_setup(args, command: str, ne_of):
@@ -153,15 +200,13 @@ def _spectral_setup(args, command: str, ne_of):
     """
     from .mesh import load_mesh
     from .tasks._output import output_dir
-    from .tasks.spectral import SpectralConfig
 
     mesh = load_mesh(args.mesh)
     _warn(mesh)
     from .operators import build_operators
 
     ops = build_operators(mesh, args.weights)
-    config = SpectralConfig(ne=ne_of(mesh.n_vertices), epochs=args.epochs, K=args.iters, lam=args.lam, gamma1=args.gamma1,
-                            gamma2=args.gamma2, lr=args.lr, seed=args.seed, orthonormalize=args.orthonormalize)
+    config = _spectral_config(args, ne_of(mesh.n_vertices))
     config.validate(mesh.n_vertices)
     out = output_dir(args.resume or args.out, command, mesh.name)
     return mesh, ops, config, out
@@ -220,10 +265,12 @@ def _add_reconstruct(sub) -> None:
 def _cmodes(args) -> int:
     from .tasks.cmodes import CModesConfig, run_cmodes
 
+    from .tasks.spectral import PRESETS
+
+    training = {**PRESETS.get(args.preset, {}), **_given_training_flags(args)}
     config = CModesConfig(ne=args.ne, p=args.p, method=args.method, layer=args.layer,
-                          sparsity=args.sparsity, epochs=args.epochs, K=args.iters, lr=args.lr,
-                          gamma1=args.gamma1, gamma2=args.gamma2, seed=args.seed,
-                          max_iter=args.max_iter, mass=args.mass, decoder=not args.no_decoder)
+                          sparsity=args.sparsity, seed=args.seed, max_iter=args.max_iter,
+                          mass=bool(args.mass), decoder=not args.no_decoder, training=training)
     if not 0 < args.p <= 1:  # before the mesh is read
         raise GGConvError(f"--p must be in (0, 1], got {args.p}")
     result = run_cmodes(args.mesh, config, out=args.resume or args.out, weights=args.weights,
@@ -261,8 +308,6 @@ def _add_cmodes(sub) -> None:
                     help="variant, not the paper's method: drop DEC so the modes are the p-GGC output "
                          "itself and GST's zeros survive (its own default --sparsity)")
     cm.add_argument("--max-iter", type=int, default=10000, help="ADMM iteration cap (default 10000)")
-    cm.add_argument("--mass", action="store_true",
-                    help="ADMM: mass-orthonormal modes (Phi^T B Phi = I) with the cotangent stiffness")
     cm.set_defaults(run=_cmodes)
 
 

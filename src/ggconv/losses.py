@@ -1,4 +1,11 @@
-"""The G-GNN loss (59): ``γ1 L1 + γ2 L2 + L3``, in torch (float32 for training)."""
+"""The G-GNN loss (59): ``γ1 L1 + γ2 L2 + L3``, in torch (float32 or float64 for training).
+
+Every term takes an optional ``mass`` (the diagonal of the lumped mass B (16)): then the
+eigenproblem is the generalized ``L φ = λ B φ`` (21), ``L`` the stiffness, and the inner products
+are B's — ``R = xᵀLx / xᵀBx`` (22), ``L1 = Σ_j ||B^-1/2 (L x^j - R_j B x^j)||²``,
+``L2 = ||xᵀBx - I||²``, ``L3 = ||x xᵀ B V - V||²_B`` — for Laplace–Beltrami eigenfunctions rather
+than graph-Laplacian ones (docs/paper.md#mass).
+"""
 from __future__ import annotations
 
 import torch
@@ -6,43 +13,54 @@ import torch
 from .operators import GraphOperator
 
 
-def rayleigh_quotients(x: torch.Tensor, operator: GraphOperator) -> torch.Tensor:
-    """``R(L, x^j) = <L x^j, x^j> / <x^j, x^j>`` (20) for every column of ``x``."""
+def _weighted(x: torch.Tensor, mass: torch.Tensor | None) -> torch.Tensor:
+    return x if mass is None else mass.unsqueeze(1) * x
+
+
+def rayleigh_quotients(x: torch.Tensor, operator: GraphOperator, mass: torch.Tensor | None = None) -> torch.Tensor:
+    """``R(L, x^j) = <L x^j, x^j> / <x^j, x^j>_B`` ((20), (22)) for every column of ``x``."""
+    return _rayleigh(operator.matmul(x), x, mass)
+
+
+def _rayleigh(lx, x, mass):
+    return (lx * x).sum(0) / (_weighted(x, mass) * x).sum(0).clamp_min(torch.finfo(x.dtype).tiny)
+
+
+def eigen_residual_loss(x: torch.Tensor, operator: GraphOperator, mass: torch.Tensor | None = None) -> torch.Tensor:
+    """L1 = ``sum_j ||L x^j - R(L, x^j) x^j||²`` (59) with the sign fixed (docs/paper.md#loss);
+    with ``mass``, ``sum_j ||B^-1/2 (L x^j - R_j B x^j)||²``."""
     lx = operator.matmul(x)
-    return (lx * x).sum(0) / x.pow(2).sum(0).clamp_min(torch.finfo(x.dtype).tiny)
+    residual = lx - _weighted(x, mass) * _rayleigh(lx, x, mass)
+    return residual.pow(2).sum() if mass is None else (residual.pow(2) / mass.unsqueeze(1)).sum()
 
 
-def eigen_residual_loss(x: torch.Tensor, operator: GraphOperator) -> torch.Tensor:
-    """L1 = ``sum_j ||L x^j - R(L, x^j) x^j||²`` (59) with the sign fixed (NOTES.md item 11)."""
-    lx = operator.matmul(x)
-    r = (lx * x).sum(0) / x.pow(2).sum(0).clamp_min(torch.finfo(x.dtype).tiny)
-    return (lx - x * r).pow(2).sum()
-
-
-def orthonormality_loss(x: torch.Tensor) -> torch.Tensor:
-    """L2 = ``||xᵀ x - I||_F²`` (59)."""
-    gram = x.T @ x
+def orthonormality_loss(x: torch.Tensor, mass: torch.Tensor | None = None) -> torch.Tensor:
+    """L2 = ``||xᵀ x - I||_F²`` (59) (``xᵀBx`` with ``mass``)."""
+    gram = x.T @ _weighted(x, mass)
     return (gram - torch.eye(gram.shape[0], dtype=x.dtype, device=x.device)).pow(2).sum()
 
 
-def reconstruction_loss(x: torch.Tensor, target: torch.Tensor, projection: bool = True) -> torch.Tensor:
-    """L3 (59): ``||x xᵀ V - V||_F²`` (Tasks A-D, the projection (26)) or ``||x - V||_F²`` (Task E).
+def reconstruction_loss(x: torch.Tensor, target: torch.Tensor, projection: bool = True,
+                        mass: torch.Tensor | None = None) -> torch.Tensor:
+    """L3 (59): ``||x xᵀ V - V||_F²`` (Tasks A-D, the projection (26)) or ``||x - V||_F²`` (Task E);
+    with ``mass`` the B-orthogonal projection ``x xᵀ B V`` and the B-norm.
 
     ``x (xᵀ V)`` is evaluated right to left, so the cost is O(n_v · n_e · 3), never n_v².
     """
-    recon = x @ (x.T @ target) if projection else x
-    return (recon - target).pow(2).sum()
+    recon = x @ (x.T @ _weighted(target, mass)) if projection else x
+    return _weighted((recon - target).pow(2), mass).sum()
 
 
 def ggnn_loss(x: torch.Tensor, operator: GraphOperator, target: torch.Tensor, gamma1: float,
-              gamma2: float, projection: bool = True) -> tuple[torch.Tensor, dict[str, float]]:
+              gamma2: float, projection: bool = True,
+              mass: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
     """The loss (59) and its three terms (as floats, for progress bars and logs)."""
-    terms = {"L3": reconstruction_loss(x, target, projection)}
+    terms = {"L3": reconstruction_loss(x, target, projection, mass)}
     total = terms["L3"]
     if gamma1:
-        terms["L1"] = eigen_residual_loss(x, operator)
+        terms["L1"] = eigen_residual_loss(x, operator, mass)
         total = total + gamma1 * terms["L1"]
     if gamma2:
-        terms["L2"] = orthonormality_loss(x)
+        terms["L2"] = orthonormality_loss(x, mass)
         total = total + gamma2 * terms["L2"]
     return total, {k: float(v.detach()) for k, v in terms.items()}

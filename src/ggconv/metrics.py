@@ -13,45 +13,66 @@ def _as_f64(x) -> np.ndarray:
     return x[:, None] if x.ndim == 1 else x
 
 
-def rayleigh_quotients(laplacian: sp.spmatrix, x) -> np.ndarray:
-    """``R(L, x^j) = <L x^j, x^j> / <x^j, x^j>`` (20) per column (0 for a zero column)."""
+def _weighted(x: np.ndarray, mass) -> np.ndarray:
+    return x if mass is None else np.asarray(mass, dtype=np.float64)[:, None] * x
+
+
+def rayleigh_quotients(laplacian: sp.spmatrix, x, mass=None) -> np.ndarray:
+    """``R(L, x^j) = <L x^j, x^j> / <x^j, x^j>`` (20) per column (0 for a zero column); with
+    ``mass`` (diag B) the generalized quotient ``<L x^j, x^j> / <B x^j, x^j>`` (22)."""
     x = _as_f64(x)
     num = np.einsum("ij,ij->j", laplacian @ x, x)
-    den = np.einsum("ij,ij->j", x, x)
+    den = np.einsum("ij,ij->j", _weighted(x, mass), x)
     return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
 
 
-def eor(x) -> float:
-    """Eigenfunctions Orthogonality Recovery error (56): ``(1/Ne) ||xᵀx - I||_F²``."""
+def orthonormality_errors(x, mass=None) -> np.ndarray:
+    """Per column l, ``||(xᵀx - I)_l||²`` (``xᵀBx`` with ``mass``): the terms of EOR (56)."""
     x = _as_f64(x)
-    gram = x.T @ x
-    return float(np.sum((gram - np.eye(gram.shape[0])) ** 2) / x.shape[1])
+    gram = x.T @ _weighted(x, mass)
+    return np.sum((gram - np.eye(gram.shape[0])) ** 2, axis=1)
 
 
-def er(laplacian: sp.spmatrix, x) -> float:
-    """Eigenvalues Recovery error (57) with the squared norm (NOTES.md item 12):
+def eor(x, mass=None) -> float:
+    """Eigenfunctions Orthogonality Recovery error (56): ``(1/Ne) ||xᵀx - I||_F²`` (``xᵀBx`` with
+    ``mass``)."""
+    return float(np.mean(orthonormality_errors(x, mass)))
 
-    ``ER = (1/Ne) sum_j ||L x^j - R(L, x^j) x^j||²``.
+
+def eigen_residuals(laplacian: sp.spmatrix, x, mass=None) -> np.ndarray:
+    """Per column j, ``||L x^j - R(L, x^j) x^j||²`` (with ``mass``: ``||B^-1/2 (L x^j - R_j B x^j)||²``),
+    the terms of ER (57)."""
+    x = _as_f64(x)
+    residual = laplacian @ x - _weighted(x, mass) * rayleigh_quotients(laplacian, x, mass)
+    if mass is not None:
+        residual = residual / np.sqrt(np.asarray(mass, dtype=np.float64))[:, None]
+    return np.sum(residual**2, axis=0)
+
+
+def er(laplacian: sp.spmatrix, x, mass=None) -> float:
+    """Eigenvalues Recovery error (57) with the squared norm (docs/paper.md#metrics):
+
+    ``ER = (1/Ne) sum_j ||L x^j - R(L, x^j) x^j||²``; with ``mass``, the generalized residual in
+    the B^-1 norm, ``(1/Ne) sum_j ||B^-1/2 (L x^j - R_j B x^j)||²``.
     """
-    x = _as_f64(x)
-    residual = laplacian @ x - x * rayleigh_quotients(laplacian, x)
-    return float(np.sum(residual**2) / x.shape[1])
+    return float(np.mean(eigen_residuals(laplacian, x, mass)))
 
 
-def reconstruct(basis, coordinates) -> np.ndarray:
-    """``M^(K) = Φ Φᵀ M`` (26): the projection of the coordinates onto the basis' span."""
+def reconstruct(basis, coordinates, mass=None) -> np.ndarray:
+    """``M^(K) = Φ Φᵀ M`` (26): the projection of the coordinates onto the basis' span (``Φ Φᵀ B M``,
+    the B-orthogonal one, for a B-orthonormal basis with ``mass``)."""
     basis = _as_f64(basis)
     coordinates = _as_f64(coordinates)
-    return basis @ (basis.T @ coordinates)
+    return basis @ (basis.T @ _weighted(coordinates, mass))
 
 
 def sr(coordinates, reconstruction) -> float:
-    """Shape Recovery error (27), first form (NOTES.md item 13): ``||M - M^(K)||_F / n_v``."""
+    """Shape Recovery error (27), first form (docs/paper.md#metrics): ``||M - M^(K)||_F / n_v``."""
     m = _as_f64(coordinates)
     return float(np.linalg.norm(m - _as_f64(reconstruction)) / m.shape[0])
 
 
-SR_DEFINITION = "SR = ||M - M^(K)||_F / n_v  (eq. 27, first form; NOTES.md item 13)"
+SR_DEFINITION = "SR = ||M - M^(K)||_F / n_v  (eq. 27, first form; docs/paper.md#metrics)"
 
 
 # ----------------------------------------------------------------------------- mesh denoising

@@ -197,6 +197,17 @@ def symmetric_matmul(matrix: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     return _SymmetricSparseMatmul.apply(matrix, x)
 
 
+class SymmetricOperator:
+    """Any symmetric sparse matrix (e.g. the stiffness ``D - W``) as a torch CSR tensor whose
+    ``matmul`` has the one-product backward; what the losses need of an operator."""
+
+    def __init__(self, matrix: sp.spmatrix, dtype: torch.dtype = torch.float32, device=None):
+        self.matrix = _csr_tensor(sp.csr_matrix(matrix, dtype=np.float64), dtype, device)
+
+    def matmul(self, x: torch.Tensor) -> torch.Tensor:
+        return symmetric_matmul(self.matrix, x)
+
+
 def _csr_tensor(matrix: sp.csr_matrix, dtype, device) -> torch.Tensor:
     # 32-bit indices take MKL's faster sparse kernels (measured 0.30 ms against 0.42 ms for 64-bit
     # on a 35k-vertex Laplacian with 15 channels).
@@ -358,6 +369,12 @@ class Operators:
     def mass_matrix(self) -> sp.csr_matrix:
         """``B`` as a sparse diagonal matrix, for the ``B^-1 L`` variant (Remark 1)."""
         return sp.diags(self.mass).tocsr()
+
+    @property
+    def stiffness(self) -> sp.csr_matrix:
+        """The unnormalized Laplacian ``D - W`` (14) of the same weights: with the mass ``B`` the
+        Laplace–Beltrami problem ``(D - W) φ = λ B φ`` (21) (the FEM one for cotangent weights)."""
+        return (sp.diags(self.degrees) - self.weights).tocsr()
 
     def weight_stats(self) -> dict:
         """Summary of the edge weights, as ``ggconv info`` prints it."""

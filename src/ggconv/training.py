@@ -1,4 +1,5 @@
-"""Training loop shared by the task commands: Adam, progress bar, checkpoints, resume, Ctrl-C.
+"""Training loop shared by the task commands: Adam and/or L-BFGS, progress bar, checkpoints,
+resume, Ctrl-C.
 
 A run keeps ``checkpoint.pt`` in its output folder every ``checkpoint_every`` epochs (and when it
 is interrupted); ``resume=True`` continues from it to the requested number of epochs. Ctrl-C
@@ -7,6 +8,7 @@ writes its results (``TrainResult.interrupted`` says so).
 """
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -26,6 +28,7 @@ class TrainResult:
     seconds: float                    # wall time of the training itself (all sittings)
     interrupted: bool
     history: list[dict] = field(default_factory=list)  # {"epoch", "loss", terms..., monitors...}
+    converged: bool = False           # L-BFGS met its tolerances before the requested iterations
 
 
 def resolve_device(name: str | None) -> torch.device:
@@ -39,24 +42,56 @@ def resolve_device(name: str | None) -> torch.device:
     return torch.device(name)
 
 
+OPTIMIZERS = ("adam", "lbfgs", "adam+lbfgs")
+#: L-BFGS iterations per call of ``LBFGS.step`` (a progress, monitor and Ctrl-C point)
+LBFGS_CHUNK = 25
+
+
+def optimizer_schedule(optimizer: str, epochs: int, lbfgs_iters: int = 0) -> list[tuple[str, int]]:
+    """The phases of a run: ``adam`` for ``epochs`` steps, ``lbfgs`` for ``epochs`` iterations, or
+    ``adam+lbfgs``: ``epochs`` Adam steps, then ``lbfgs_iters`` L-BFGS iterations."""
+    if optimizer not in OPTIMIZERS:
+        raise GGConvError(f"unknown --optimizer {optimizer!r}; choose one of {', '.join(OPTIMIZERS)}")
+    if epochs < 0 or lbfgs_iters < 0:
+        raise GGConvError(f"the number of epochs must be >= 0, got {min(epochs, lbfgs_iters)}")
+    if optimizer == "adam+lbfgs":
+        return [("adam", epochs), ("lbfgs", lbfgs_iters)]
+    return [(optimizer, epochs)]
+
+
+def _make_optimizer(kind: str, params, lr: float) -> torch.optim.Optimizer:
+    if kind == "adam":
+        return torch.optim.Adam(params, lr=lr)
+    # Strong-Wolfe line search: each iteration's step is accepted only with sufficient decrease,
+    # so the learning rate plays no role. Tolerances far below float32 round-off: a run stops
+    # early only where float64 progress has really ended.
+    return torch.optim.LBFGS(params, lr=1.0, max_iter=LBFGS_CHUNK, max_eval=10 * LBFGS_CHUNK,
+                             history_size=50, tolerance_grad=1e-14, tolerance_change=1e-16,
+                             line_search_fn="strong_wolfe")
+
+
 def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict]], *, epochs: int,
-          lr: float, out_dir: Path | None = None, resume: bool = False, checkpoint_every: int = 500,
+          lr: float, optimizer: str = "adam", lbfgs_iters: int = 0, out_dir: Path | None = None,
+          resume: bool = False, checkpoint_every: int = 500,
           monitor: Callable[[], dict] | None = None, monitor_every: int = 50,
           description: str = "training", progress: bool = True,
           config: dict | None = None) -> TrainResult:
-    """Minimize ``loss_fn()`` over ``model``'s parameters with Adam (default betas) for ``epochs``.
+    """Minimize ``loss_fn()`` over ``model``'s parameters by the phases of
+    :func:`optimizer_schedule` (Adam with default betas; L-BFGS with a strong-Wolfe line search).
 
     ``loss_fn`` returns the loss and a dict of floats (its terms); ``monitor`` (optional) returns
     more floats (ER, EOR, ...) every ``monitor_every`` epochs, shown in the progress bar and kept
-    in the history. ``config`` is stored in the checkpoint; resuming with a different config is
-    refused, since the result would mix two setups.
+    in the history. An "epoch" is one Adam step or one L-BFGS iteration. L-BFGS ends the run early
+    when it meets its tolerances (``TrainResult.converged``). ``config`` is stored in the
+    checkpoint; resuming with a different config is refused, since the result would mix two setups.
     """
-    if epochs < 0:
-        raise GGConvError(f"the number of epochs must be >= 0, got {epochs}")
+    phases = optimizer_schedule(optimizer, epochs, lbfgs_iters)
     if not lr > 0:
         raise GGConvError(f"the learning rate must be positive, got {lr}")
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
-    start, seconds, history = 0, 0.0, []
+    ends = [sum(n for _, n in phases[:i + 1]) for i in range(len(phases))]
+    total = ends[-1]
+    params = [p for p in model.parameters() if p.requires_grad]
+    start, seconds, history, converged, saved_optimizer = 0, 0.0, [], False, None
     checkpoint = out_dir / CHECKPOINT_NAME if out_dir is not None else None
     if resume:
         if checkpoint is None or not checkpoint.exists():
@@ -67,48 +102,99 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
                              if config.get(k) != state.get("config", {}).get(k))
             raise GGConvError(f"cannot resume {out_dir}: options differ from the checkpoint's ({', '.join(changed)})")
         model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
         start, seconds, history = state["epoch"], state["seconds"], state["history"]
+        # a converged L-BFGS run asked for no more iterations stays finished
+        converged = state.get("converged", False) and start >= total
+        saved_optimizer = (state.get("phase", 0), state["optimizer"])
         torch.set_rng_state(state["rng"])
+
+    phase = next((i for i, end in enumerate(ends) if start < end), len(phases) - 1)
+    opt = _make_optimizer(phases[phase][0], params, lr)
+    if saved_optimizer is not None and saved_optimizer[0] == phase and phases[phase][1] > 0:
+        opt.load_state_dict(saved_optimizer[1])
 
     def save(epoch: int, elapsed: float) -> None:
         if checkpoint is None:
             return
-        state = {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "epoch": epoch,
-                 "seconds": elapsed, "history": history, "rng": torch.get_rng_state(), "config": config}
+        state = {"model": model.state_dict(), "optimizer": opt.state_dict(), "phase": phase,
+                 "epoch": epoch, "seconds": elapsed, "history": history, "rng": torch.get_rng_state(),
+                 "config": config, "converged": converged}
         with atomic_write(checkpoint, "wb") as fh:
             torch.save(state, fh)
 
-    bar = _progress(start, epochs, description, progress)
+    def evaluate() -> tuple[torch.Tensor, dict]:
+        loss, terms = loss_fn()
+        if not torch.isfinite(loss):
+            raise GGConvError(f"the loss became {float(loss.detach())} at epoch {epoch + 1}; "
+                              "try a smaller learning rate")
+        return loss, terms
+
+    def closure():
+        opt.zero_grad(set_to_none=True)
+        loss, _ = evaluate()
+        loss.backward()
+        return loss
+
+    def log(loss: float, terms: dict) -> None:
+        record = {"epoch": epoch, "loss": loss, **terms}
+        if monitor is not None:
+            with torch.no_grad():
+                record.update(monitor())
+        history.append(record)
+        bar.set_postfix({k: f"{v:.3g}" for k, v in record.items() if k != "epoch"}, refresh=False)
+
+    bar = _progress(start, total, description, progress)
     epoch, interrupted, t0 = start, False, time.perf_counter()
     try:
-        while epoch < epochs:
-            optimizer.zero_grad(set_to_none=True)
-            loss, terms = loss_fn()
-            if not torch.isfinite(loss):
-                raise GGConvError(f"the loss became {float(loss.detach())} at epoch {epoch + 1}; "
-                                  "try a smaller learning rate")
-            loss.backward()
-            optimizer.step()
-            epoch += 1
-            if epoch % monitor_every == 0 or epoch == epochs or epoch == start + 1:
-                record = {"epoch": epoch, "loss": float(loss.detach()), **terms}
-                if monitor is not None:
-                    with torch.no_grad():
-                        record.update(monitor())
-                history.append(record)
-                bar.set_postfix({k: f"{v:.3g}" for k, v in record.items() if k != "epoch"}, refresh=False)
-            bar.update(1)
-            if checkpoint_every and epoch % checkpoint_every == 0 and epoch < epochs:
+        while epoch < total and not converged:
+            if epoch >= ends[phase]:
+                phase += 1
+                opt = _make_optimizer(phases[phase][0], params, lr)
+                continue
+            if phases[phase][0] == "adam":
+                opt.zero_grad(set_to_none=True)
+                loss, terms = evaluate()
+                loss.backward()
+                opt.step()
+                epoch += 1
+                bar.update(1)
+                if epoch % monitor_every == 0 or epoch == total or epoch == start + 1:
+                    log(float(loss.detach()), terms)
+            else:
+                # up to the next monitor / checkpoint point; on Ctrl-C the run goes back to the
+                # chunk's start (a line search may have left the parameters at a trial point)
+                stops = [ends[phase], (epoch // monitor_every + 1) * monitor_every, epoch + LBFGS_CHUNK]
+                if checkpoint_every:
+                    stops.append((epoch // checkpoint_every + 1) * checkpoint_every)
+                chunk = min(stops) - epoch
+                snapshot = copy.deepcopy((model.state_dict(), opt.state_dict()))
+                state = opt.state[params[0]]
+                before = (state.get("n_iter", 0), state.get("func_evals", 0))
+                opt.param_groups[0].update(max_iter=chunk, max_eval=10 * chunk)
+                try:
+                    opt.step(closure)
+                except KeyboardInterrupt:
+                    model.load_state_dict(snapshot[0])
+                    opt.load_state_dict(snapshot[1])
+                    raise
+                state = opt.state[params[0]]
+                done = state["n_iter"] - before[0]
+                converged = done < chunk and state["func_evals"] - before[1] < 10 * chunk
+                epoch += done
+                bar.update(done)
+                with torch.no_grad():
+                    loss, terms = evaluate()
+                log(float(loss), terms)
+            if checkpoint_every and epoch % checkpoint_every == 0 and epoch < total:
                 save(epoch, seconds + time.perf_counter() - t0)
     except KeyboardInterrupt:
         interrupted = True
     finally:
         bar.close()
     seconds += time.perf_counter() - t0
-    if interrupted or epochs > start:
+    if interrupted or epoch > start:
         save(epoch, seconds)
-    return TrainResult(epoch, seconds, interrupted, history)
+    return TrainResult(epoch, seconds, interrupted, history, converged)
 
 
 def _progress(start: int, total: int, description: str, enabled: bool):

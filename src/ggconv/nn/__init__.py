@@ -2,7 +2,8 @@
 from . import functional
 from .eggc import EGGC
 from .ggnn import GGNN
+from .orthonormal import polar
 from .pggc import PGGC
 from .sggc import SGGC
 
-__all__ = ["SGGC", "PGGC", "EGGC", "GGNN", "functional"]
+__all__ = ["SGGC", "PGGC", "EGGC", "GGNN", "polar", "functional"]

@@ -46,6 +46,24 @@ class GGNN(torch.nn.Module):
             torch.nn.init.xavier_uniform_(self.decoder.weight)
             torch.nn.init.zeros_(self.decoder.bias)
 
+    @torch.no_grad()
+    def fold_output(self, coefficients) -> None:
+        """Replace DEC by DEC followed by ``x ↦ x C`` (``C``: n_out x k): weight ``Cᵀ W``, bias
+        ``Cᵀ b``. Exact, since DEC is linear: the network's output becomes ``F(x^0) C`` and the
+        network stays the paper's G-GNN (28) (see :mod:`ggconv.nn.orthonormal`)."""
+        if self.decoder is None:
+            raise GGConvError("a G-GNN without DEC has no linear output map to fold into")
+        c = torch.as_tensor(coefficients, dtype=torch.float64)
+        if c.dim() != 2 or c.shape[0] != self.decoder.out_features:
+            raise GGConvError(f"fold_output needs an {self.decoder.out_features} x k matrix, got {tuple(c.shape)}")
+        weight = (c.T @ self.decoder.weight.double()).to(self.decoder.weight.dtype)
+        bias = (c.T @ self.decoder.bias.double()).to(self.decoder.bias.dtype)
+        decoder = torch.nn.Linear(self.decoder.in_features, c.shape[1], dtype=weight.dtype,
+                                  device=weight.device)
+        decoder.weight.copy_(weight)
+        decoder.bias.copy_(bias)
+        self.decoder = decoder
+
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         return torch.nn.functional.leaky_relu(self.encoder(x), negative_slope=0.01)
 

@@ -22,14 +22,14 @@ zero everywhere counts in ``zero_modes`` (its sparsity is 0, which is no merit).
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from .. import metrics
 from ..errors import GGConvError
-from .spectral import SpectralConfig
+from .spectral import Eigenproblem, SpectralConfig, eigenproblem
 
 METHODS = ("ggnn", "admm")
 LAYERS = ("pggc-param", "pggc")
@@ -52,16 +52,15 @@ class CModesConfig:
     method: str = "ggnn"
     layer: str = "pggc-param"
     sparsity: float | None = None   # None: DEFAULT_SPARSITY[self.variant]
-    # G-GNN training: the spectral defaults (benchmarks/search_spectral.py), shared with Tasks A-B
-    epochs: int = SpectralConfig.epochs
-    K: int = SpectralConfig.K       # p-GGC iterations per layer
-    lr: float = SpectralConfig.lr
-    gamma1: float = SpectralConfig.gamma1
-    gamma2: float = SpectralConfig.gamma2
     seed: int = 0
     max_iter: int = 10000           # ADMM iteration cap
-    mass: bool = False              # ADMM: B-orthonormal modes with the cotangent stiffness
+    #: B-orthonormal modes of (D - W) with the lumped mass (ADMM's Φᵀ B Φ = I; the G-GNN's
+    #: SpectralConfig.mass)
+    mass: bool = False
     decoder: bool = True            # False: the no-DEC variant (G-GNN only)
+    #: the G-GNN's training options: SpectralConfig fields over its defaults (ne, seed, mass and
+    #: λ = the sparsity weight are set from this config)
+    training: dict = field(default_factory=dict)
 
     @property
     def variant(self) -> str:
@@ -70,6 +69,16 @@ class CModesConfig:
 
     def resolved_sparsity(self) -> float:
         return DEFAULT_SPARSITY[self.variant] if self.sparsity is None else float(self.sparsity)
+
+    def spectral(self) -> SpectralConfig:
+        """The SpectralConfig the G-GNN trains with. The no-DEC variant has no linear output map
+        to orthonormalize or fold, so it keeps the raw output unless told otherwise."""
+        base = SpectralConfig(ne=self.ne) if self.decoder else SpectralConfig(ne=self.ne, output="raw", post_step="none")
+        unknown = set(self.training) - {f.name for f in fields(SpectralConfig)}
+        if unknown:
+            raise GGConvError(f"unknown G-GNN training options: {', '.join(sorted(unknown))}")
+        options = {k: v for k, v in self.training.items() if k not in ("ne", "seed", "mass", "lam")}
+        return replace(base, **options, ne=self.ne, seed=self.seed, mass=self.mass, lam=self.resolved_sparsity())
 
     def validate(self, n_vertices: int) -> None:
         if self.method not in METHODS:
@@ -86,10 +95,10 @@ class CModesConfig:
             raise GGConvError(f"--sparsity must be >= 0, got {self.sparsity}")
         if self.max_iter < 1:
             raise GGConvError(f"--max-iter must be >= 1, got {self.max_iter}")
-        if self.epochs < 0:
-            raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
         if self.method == "admm" and not self.decoder:
             raise GGConvError("--no-decoder applies to --method ggnn only")
+        if self.method == "ggnn":
+            self.spectral().validate(n_vertices)
 
 
 @dataclass
@@ -111,42 +120,40 @@ def _summary(per_mode) -> dict:
     return {"mean": float(per_mode.mean()) if per_mode.size else float("nan"), "per_mode": per_mode}
 
 
-def mode_metrics(modes: np.ndarray, laplacian, vertices: np.ndarray, mass: np.ndarray) -> dict:
+def mode_metrics(modes: np.ndarray, problem: Eigenproblem, vertices: np.ndarray, area: np.ndarray) -> dict:
     """EOR (56), ER (57), SR (27), sparsity and support area, each as ``{mean, per_mode}``.
 
     Per mode: EOR's row ``||(xᵀx - I)_l||²`` (their mean is EOR), ER's term
-    ``||L x_l - R x_l||²`` (mean: ER), sparsity and support area. SR is a property of the whole
-    basis: its ``mean`` is SR of all Ne modes and ``per_mode[j]`` the SR with modes ``0..j``
-    (cumulative, in the output order).
+    ``||L x_l - R x_l||²`` (mean: ER), sparsity and support area (``area``: the lumped vertex
+    areas). SR is a property of the whole basis: its ``mean`` is SR of all Ne modes and
+    ``per_mode[j]`` the SR with modes ``0..j`` (cumulative, in the output order). With a mass
+    problem, every inner product is B's.
     """
     x = np.asarray(modes, dtype=np.float64)
-    ne = x.shape[1]
-    gram = x.T @ x - np.eye(ne)
-    eor_rows = np.sum(gram**2, axis=1)
-    rq = metrics.rayleigh_quotients(laplacian, x)
-    er_terms = np.sum((laplacian @ x - x * rq) ** 2, axis=0)
+    b = problem.mass
     mask = support_mask(x)
-    area = np.asarray(mass, dtype=np.float64)
-    # cumulative SR: (26) with the first j+1 modes, x_{0..j} x_{0..j}ᵀ V
-    coeff = x.T @ vertices                           # (Ne, 3)
-    partial = np.cumsum(x[:, :, None] * coeff[None, :, :], axis=1)  # (n_v, Ne, 3)
+    area = np.asarray(area, dtype=np.float64)
+    # cumulative SR: (26) with the first j+1 modes, x_{0..j} x_{0..j}ᵀ (B) V
+    coeff = x.T @ (vertices if b is None else b[:, None] * vertices)      # (Ne, 3)
+    partial = np.cumsum(x[:, :, None] * coeff[None, :, :], axis=1)     # (n_v, Ne, 3)
     sr_cum = np.linalg.norm(vertices[:, None, :] - partial, axis=(0, 2)) / vertices.shape[0]
-    sr_all = metrics.sr(vertices, metrics.reconstruct(x, vertices))
     return {
-        "EOR": _summary(eor_rows),
-        "ER": _summary(er_terms),
-        "SR": {"mean": sr_all, "per_mode": sr_cum, "definition": metrics.SR_DEFINITION,
+        "EOR": _summary(metrics.orthonormality_errors(x, b)),
+        "ER": _summary(metrics.eigen_residuals(problem.matrix, x, b)),
+        "SR": {"mean": float(sr_cum[-1]) if sr_cum.size else float("nan"), "per_mode": sr_cum,
+               "definition": metrics.SR_DEFINITION,
                "per_mode_meaning": "SR of the projection (26) onto modes 0..j"},
         "sparsity": _summary(mask.mean(axis=0)),
         "support_area": _summary((area[:, None] * mask).sum(axis=0) / area.sum()),
         "zero_modes": int(np.sum(~mask.any(axis=0))),
-        "eigenvalues": rq,
+        "eigenvalues": metrics.rayleigh_quotients(problem.matrix, x, b),
+        "problem": problem.description,
     }
 
 
-def sort_by_energy(modes: np.ndarray, laplacian) -> np.ndarray:
+def sort_by_energy(modes: np.ndarray, problem: Eigenproblem) -> np.ndarray:
     """Columns in ascending Rayleigh quotient (20), each signed so its largest-|ψ| entry is > 0."""
-    order = np.argsort(metrics.rayleigh_quotients(laplacian, modes), kind="stable")
+    order = np.argsort(metrics.rayleigh_quotients(problem.matrix, modes, problem.mass), kind="stable")
     x = np.asarray(modes, dtype=np.float64)[:, order]
     idx = np.abs(x).argmax(axis=0)
     signs = np.sign(x[idx, np.arange(x.shape[1])])
@@ -170,27 +177,26 @@ def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress
     from ..nn import PGGC
     from .spectral import train_spectral
 
-    sparsity = config.resolved_sparsity()
+    spectral = config.spectral()
     parametric = config.layer == "pggc-param"
-    spectral = SpectralConfig(ne=config.ne, epochs=config.epochs, K=config.K, lam=sparsity,
-                              gamma1=config.gamma1, gamma2=config.gamma2, lr=config.lr, seed=config.seed)
     run = train_spectral(
         mesh.vertices, ops, spectral,
-        lambda c: PGGC(c.ne, p=config.p, lam=sparsity, parametric=parametric, K=c.K),
+        lambda c: PGGC(c.hidden, p=config.p, lam=c.lam, parametric=parametric, K=c.K),
         out_dir=out_dir, resume=resume, device=device, progress=progress,
         description=f"cmodes {config.layer}", decoder=config.decoder,
-        extra_config={"task": "cmodes", "p": config.p, "layer": config.layer, "sparsity": sparsity})
+        extra_config={"task": "cmodes", "p": config.p, "layer": config.layer})
     info = {"iterations": run.result.epochs, "iterations_meaning": "epochs",
             "seconds": run.result.seconds, "interrupted": run.result.interrupted,
-            "history": run.result.history}
+            "converged": run.result.converged, "history": run.result.history,
+            "training": asdict(spectral)}
     return run.basis, info
 
 
 def _run_admm(mesh, ops, config: CModesConfig):
-    from ..baselines.admm import admm_compressed_modes, stiffness
+    from ..baselines.admm import admm_compressed_modes
 
     sparsity = config.resolved_sparsity()
-    h = stiffness(ops.weights) if config.mass else ops.laplacian
+    h = ops.stiffness if config.mass else ops.laplacian
     res = admm_compressed_modes(h, config.ne, config.p, sparsity, mass=ops.mass if config.mass else None,
                                 max_iter=config.max_iter, seed=config.seed)
     info = {"iterations": res.iterations, "iterations_meaning": "ADMM iterations",
@@ -199,9 +205,6 @@ def _run_admm(mesh, ops, config: CModesConfig):
             "seconds": res.seconds, "phi_minus_q": res.phi_minus_q, "rho_final": res.rho,
             "objective_start": res.objective_start, "objective_q": res.objective,
             "objective_phi": res.objective_phi, "history": res.history}
-    if config.mass:
-        gram = res.phi.T @ (ops.mass[:, None] * res.phi)
-        info["EOR_mass"] = float(np.sum((gram - np.eye(config.ne)) ** 2) / config.ne)
     return res.phi, info
 
 
@@ -216,8 +219,9 @@ def compute_cmodes(mesh, ops, config: CModesConfig, *, out_dir: Path | None = No
         if resume:
             raise GGConvError("--resume applies to --method ggnn only")
         modes, info = _run_admm(mesh, ops, config)
-    modes = sort_by_energy(modes, ops.laplacian)
-    result = mode_metrics(modes, ops.laplacian, mesh.vertices, ops.mass)
+    problem = eigenproblem(ops, config.mass)
+    modes = sort_by_energy(modes, problem)
+    result = mode_metrics(modes, problem, mesh.vertices, ops.mass)
     result.update(info)
     result["eigenvectors"] = eigenvector_sparsity(ops.laplacian, config.ne, ops.mass)
     result["config"] = {**asdict(config), "sparsity": config.resolved_sparsity()}

@@ -19,7 +19,7 @@ from ..mesh import Mesh, save_vertex_arrays
 from ..nn import SGGC
 from ..operators import Operators
 from ._output import write_json
-from .spectral import SpectralConfig, SpectralRun, basis_metrics, train_spectral
+from .spectral import Eigenproblem, SpectralConfig, SpectralRun, basis_metrics, eigenproblem, train_spectral
 
 LAYERS = {"sggc": False, "sggc-param": True}
 NEAREST_DENSE_LIMIT = 5000
@@ -31,25 +31,31 @@ def sggc_layer(layer: str):
     if layer not in LAYERS:
         raise GGConvError(f"unknown layer {layer!r} for this task; choose one of {', '.join(LAYERS)}")
     parametric = LAYERS[layer]
-    return lambda c: SGGC(c.ne, parametric=parametric, K=c.K, lam=c.lam)
+    return lambda c: SGGC(c.hidden, parametric=parametric, K=c.K, lam=c.lam)
 
 
-def nearest_eigen(ops: Operators, learned: np.ndarray) -> dict:
-    """For each learned Rayleigh quotient, the index of the nearest true eigenvalue of L.
+def nearest_eigen(problem: Eigenproblem, learned: np.ndarray) -> dict:
+    """For each learned Rayleigh quotient, the index of the nearest true eigenvalue of the problem
+    (L, or (D - W, B)).
 
     Dense ``eigh`` up to 5,000 vertices; beyond, ``eigsh`` in growing batches where at most 500
     pairs reach the largest learned quotient; otherwise ``{"reason": ...}`` without indices.
     """
-    lap = ops.laplacian
+    import scipy.linalg
+    import scipy.sparse as sp
+
+    lap, mass = problem.matrix, problem.mass
     n = lap.shape[0]
     top = float(np.max(learned))
     if n <= NEAREST_DENSE_LIMIT:
-        spectrum, method = np.linalg.eigvalsh(lap.toarray()), "dense eigh"
+        spectrum = scipy.linalg.eigvalsh(lap.toarray(), None if mass is None else np.diag(mass))
+        method = "dense eigh"
     else:
         spectrum, method, k = None, "eigsh", 50
+        m = None if mass is None else sp.diags(mass).tocsc()
         while spectrum is None:
             k = min(k, NEAREST_MAX_PAIRS, n - 2)
-            values = np.sort(spla.eigsh(lap, k=k, sigma=-1e-3, which="LM",
+            values = np.sort(spla.eigsh(lap, k=k, M=m, sigma=-1e-3, which="LM",
                                         v0=np.random.default_rng(0).standard_normal(n))[0])
             if values[-1] >= top:
                 spectrum = values
@@ -64,35 +70,57 @@ def nearest_eigen(ops: Operators, learned: np.ndarray) -> dict:
             "method": method, "n_eigenvalues_computed": int(len(spectrum))}
 
 
-def lanczos_baseline(ops: Operators, vertices: np.ndarray, ne: int) -> tuple[dict, np.ndarray]:
-    """The first Ne eigenpairs of the same L, their reconstruction SR (26)-(27) and time."""
-    pairs = lanczos_eigenpairs(ops.laplacian, ne)
-    recon = metrics.reconstruct(pairs.vectors, vertices)
+def lanczos_baseline(ops: Operators, vertices: np.ndarray, ne: int, mass: bool = False) -> tuple[dict, np.ndarray]:
+    """The first Ne eigenpairs of the same problem (L, or (D - W, B) with ``mass``), their
+    reconstruction SR (26)-(27) and time."""
+    problem = eigenproblem(ops, mass)
+    pairs = lanczos_eigenpairs(problem.matrix, ne, mass=problem.mass)
+    recon = metrics.reconstruct(pairs.vectors, vertices, problem.mass)
     return ({"eigenvalues": pairs.values, "SR": metrics.sr(vertices, recon), "seconds": pairs.seconds,
              "method": pairs.method}, pairs.vectors)
 
 
-def order_by_rayleigh(basis: np.ndarray, ops: Operators) -> np.ndarray:
+def order_by_rayleigh(basis: np.ndarray, ops: Operators, mass: bool = False) -> np.ndarray:
     """Columns sorted by Rayleigh quotient (20), so column j goes with ``eigenvalues[j]``."""
-    return basis[:, np.argsort(metrics.rayleigh_quotients(ops.laplacian, basis), kind="stable")]
+    problem = eigenproblem(ops, mass)
+    quotients = metrics.rayleigh_quotients(problem.matrix, basis, problem.mass)
+    return basis[:, np.argsort(quotients, kind="stable")]
+
+
+def save_model(path: Path, run: SpectralRun, config: SpectralConfig, layer: str) -> Path:
+    """``model.pt``: the trained G-GNN (float64, the post-step folded into DEC: the paper's plain
+    network (28)) with what rebuilds it — ``GGNN(d, Ne, Ne, [the layer])`` — and its input x^0."""
+    import torch
+
+    from .._files import atomic_write
+
+    state = {"state_dict": run.model.state_dict(), "layer": layer, "config": asdict(config),
+             "network_input": run.network_input}
+    with atomic_write(path, "wb") as fh:
+        torch.save(state, fh)
+    return path
 
 
 def write_results(out: Path, mesh: Mesh, ops: Operators, run: SpectralRun, config: SpectralConfig,
                   layer: str, pictures: bool = True) -> dict:
     """Everything ``ggconv eigen`` writes: metrics.json, the functions (npy, ply), figures."""
-    basis = order_by_rayleigh(run.basis, ops)
-    found = basis_metrics(basis, ops, mesh.vertices)
-    lanczos, _ = lanczos_baseline(ops, mesh.vertices, config.ne)
+    basis = order_by_rayleigh(run.basis, ops, config.mass)
+    found = basis_metrics(basis, ops, mesh.vertices, config.mass)
+    lanczos, _ = lanczos_baseline(ops, mesh.vertices, config.ne, config.mass)
+    problem = eigenproblem(ops, config.mass)
     result = {
         "mesh": mesh.name, "n_vertices": mesh.n_vertices, "ne": config.ne, "layer": layer,
+        "problem": problem.description,
         "ER": found["ER"], "EOR": found["EOR"], "SR": found["SR"],
         "SR_definition": metrics.SR_DEFINITION, "eigenvalues": found["eigenvalues"],
         "epochs": run.result.epochs, "seconds": run.result.seconds,
         "interrupted": run.result.interrupted, "lanczos": lanczos,
-        "nearest_eigen": nearest_eigen(ops, found["eigenvalues"]),
-        "config": asdict(config), "weights": ops.weights_kind, "history": run.result.history,
+        "nearest_eigen": nearest_eigen(problem, found["eigenvalues"]),
+        "config": asdict(config), "weights": ops.weights_kind, "converged": run.result.converged,
+        "history": run.result.history,
     }
     save_vertex_arrays(out, "eigenfunctions", basis, mesh)
+    save_model(out / "model.pt", run, config, layer)
     mesh.write(out / "eigenfunctions.ply", {f"phi_{j:02d}": basis[:, j] for j in range(config.ne)})
     write_json(out / "metrics.json", result)
     if pictures:

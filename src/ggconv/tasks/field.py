@@ -14,9 +14,10 @@ embedding interpolated with the barycentric weights of its hit:
   pairs with the constant one dropped (``ΦᵀBΦ = I``);
 * ``ggnn`` — the paper's shape-aware embedding: N learned eigenfunctions of the normalized
   Laplacian (robust weights) from a G-GNN with one parametric S-GGC layer trained with the loss
-  (59) exactly as ``ggconv eigen`` does (Tasks A/B, the :class:`SpectralConfig` defaults);
-* ``ggnn-orth`` — a variant, not the paper's method: the same G-GNN trained with its output
-  orthonormalized, ``x (xᵀx)^(-1/2)`` (``ggconv eigen --orthonormalize``);
+  (59) exactly as ``ggconv eigen`` does with its defaults (Tasks A/B, the :class:`SpectralConfig`
+  defaults: the orthonormal output with the Rayleigh–Ritz post-step);
+* ``ggnn-paper`` — the same G-GNN trained by the paper's method as printed
+  (``ggconv eigen --preset paper``: the raw output, Adam at lr 1e-3);
 * ``rff`` — random Fourier features of the hit point (INF's "TF+RFF" baseline):
   ``[cos 2πxB, sin 2πxB, x]`` with ``B ~ N(0, σ²)``, ``σ = 8`` (INF's ``embed_std``), and
   ``k = max(1, (N - 3) // 2)`` frequencies, so the width ``2k + 3`` is N for odd N ≥ 5;
@@ -44,12 +45,13 @@ import numpy as np
 from .. import metrics
 from ..errors import GGConvError
 
-EMBEDDINGS = ("ggnn", "lbo", "rff", "xyz", "ggnn-orth")
-LEARNED = ("ggnn", "ggnn-orth")  # the G-GNN embeddings: orthonormalized output or not
+EMBEDDINGS = ("ggnn", "lbo", "rff", "xyz", "ggnn-paper")
+#: the G-GNN embeddings and the --preset of `ggconv eigen` each is trained with
+LEARNED = {"ggnn": None, "ggnn-paper": "paper"}
 #: INF's tf_rff configs: embed_std 8 for coordinates in a unit-size frame
 RFF_SCALE = 8.0
 CHECKPOINT_NAME = "field-checkpoint.pt"
-_EMBEDDING_CACHE_VERSION = "1"
+_EMBEDDING_CACHE_VERSION = "2"
 SR_DEFINITION = ("SR = ||M - M^(K)||_F / n_v (27) with M^(K) = Φ Φᵀ M (26); ggnn: Φ = the raw G-GNN "
                  "output, as in Tasks A/B; lbo: an orthonormal (QR) basis of the span of the N "
                  "eigenfunctions, since they are B-orthonormal, not orthonormal; rff/xyz: none. sr_span: the "
@@ -177,26 +179,31 @@ def lbo_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, ne: int) -> 
     return pairs.values[1:], pairs.vectors[:, 1:], info
 
 
-def ggnn_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, ne: int, seed: int, *,
-                        epochs: int | None = None, orthonormalize: bool = False, progress: bool = True,
+def ggnn_config(kind: str, ne: int, seed: int, epochs: int | None = None):
+    """The :class:`SpectralConfig` of a learned embedding (``kind`` in :data:`LEARNED`)."""
+    from dataclasses import replace
+
+    from .spectral import SpectralConfig, with_preset
+
+    config = with_preset(SpectralConfig(ne=ne, seed=seed), LEARNED[kind])
+    return config if epochs is None else replace(config, epochs=epochs)
+
+
+def ggnn_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, config, *, progress: bool = True,
                         device: str | None = "cpu") -> tuple[np.ndarray, dict]:
-    """N learned eigenfunctions: ``ggconv eigen``'s G-GNN (one parametric S-GGC layer, the loss
-    (59), the :class:`SpectralConfig` defaults; ``orthonormalize``: its clearly named variant) on
-    the normalized Laplacian (robust weights), columns sorted by Rayleigh quotient.
-    Returns ``(basis (n_v, ne) float64, info)``."""
+    """Ne learned eigenfunctions: ``ggconv eigen``'s G-GNN (one parametric S-GGC layer, the loss
+    (59), trained as ``config`` says) on the normalized Laplacian (robust weights), columns sorted
+    by Rayleigh quotient. Returns ``(basis (n_v, ne) float64, info)``."""
     from ..operators import build_operators
     from .eigen import order_by_rayleigh, sggc_layer
-    from .spectral import SpectralConfig, basis_metrics, train_spectral
+    from .spectral import basis_metrics, train_spectral
 
     mesh = _computational(vertices, triangles)
     ops = build_operators(mesh)
-    config = SpectralConfig(ne=ne, seed=seed, orthonormalize=orthonormalize)
-    if epochs is not None:
-        config.epochs = epochs
     run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), out_dir=None,
-                         device=device, progress=progress, description=f"G-GNN embedding (Ne {ne})")
-    basis = order_by_rayleigh(run.basis, ops)
-    found = basis_metrics(basis, ops, mesh.vertices)
+                         device=device, progress=progress, description=f"G-GNN embedding (Ne {config.ne})")
+    basis = order_by_rayleigh(run.basis, ops, config.mass)
+    found = basis_metrics(basis, ops, mesh.vertices, config.mass)
     info = {"layer": "sggc-param", "spectral_config": asdict(config), "weights": ops.weights_kind,
             "ER": found["ER"], "EOR": found["EOR"], "eigenvalues": found["eigenvalues"],
             "train_seconds": run.result.seconds, "epochs": run.result.epochs,
@@ -247,11 +254,7 @@ def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne
         raise GGConvError(f"--ne {ne} is too large for the {n_v}-vertex mesh")
     extra = {}
     if kind in LEARNED:  # every setting of the G-GNN, so a changed default never reuses a stale basis
-        from .spectral import SpectralConfig
-
-        spectral = SpectralConfig(ne=ne, seed=seed, orthonormalize=kind == "ggnn-orth")
-        if ggnn_epochs is not None:
-            spectral.epochs = ggnn_epochs
+        spectral = ggnn_config(kind, ne, seed, ggnn_epochs)
         extra = {**asdict(spectral), "layer": "sggc-param", "weights": "robust"}
     path = (_cache_dir(cache_dir) / f"field-embedding-{_embedding_key(kind, vertices, triangles, ne, seed, extra)}.npz"
             if cache else None)
@@ -270,8 +273,7 @@ def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne
     if kind == "lbo":
         values, basis, info = lbo_eigenfunctions(vertices, triangles, ne)
     else:
-        basis, info = ggnn_eigenfunctions(vertices, triangles, ne, seed, epochs=ggnn_epochs,
-                                          orthonormalize=kind == "ggnn-orth", progress=progress, device=device)
+        basis, info = ggnn_eigenfunctions(vertices, triangles, spectral, progress=progress, device=device)
         values = info["eigenvalues"]
     info["seconds"] = time.perf_counter() - t0
     if path is not None:

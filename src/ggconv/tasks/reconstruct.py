@@ -18,7 +18,7 @@ from ..mesh import Mesh, write_obj
 from ..operators import Operators
 from ._output import write_json
 from .eigen import lanczos_baseline, sggc_layer
-from .spectral import SpectralConfig, basis_metrics, train_spectral
+from .spectral import SpectralConfig, basis_metrics, eigenproblem, train_spectral
 
 
 def parse_ne(values: list[str], n_vertices: int) -> list[int]:
@@ -54,10 +54,11 @@ def run_reconstruct(mesh: Mesh, ops: Operators, base: SpectralConfig, ne_values:
         run = train_spectral(mesh.vertices, ops, config, factory, out_dir=sub, resume=resume_this,
                              device=device, progress=progress, description=f"reconstruct Ne={ne}",
                              extra_config={"layer": layer, "weights": ops.weights_kind})
-        found = basis_metrics(run.basis, ops, mesh.vertices)
-        lanczos, vectors = lanczos_baseline(ops, mesh.vertices, ne)
-        learned_shape = metrics.reconstruct(run.basis, mesh.vertices)
-        lanczos_shape = metrics.reconstruct(vectors, mesh.vertices)
+        found = basis_metrics(run.basis, ops, mesh.vertices, config.mass)
+        lanczos, vectors = lanczos_baseline(ops, mesh.vertices, ne, config.mass)
+        mass = eigenproblem(ops, config.mass).mass
+        learned_shape = metrics.reconstruct(run.basis, mesh.vertices, mass)
+        lanczos_shape = metrics.reconstruct(vectors, mesh.vertices, mass)
         write_obj(out / f"reconstruction-ggnn-ne{ne}.obj", mesh.to_input_frame(learned_shape), mesh.polygons)
         write_obj(out / f"reconstruction-lanczos-ne{ne}.obj", mesh.to_input_frame(lanczos_shape), mesh.polygons)
         rows.append({"ne": ne, "SR_ggnn": found["SR"], "SR_lanczos": lanczos["SR"], "ER": found["ER"],

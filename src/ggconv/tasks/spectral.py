@@ -2,11 +2,17 @@
 
 Shared by ``ggconv eigen`` (S-GGC), ``ggconv reconstruct`` (S-GGC, several Ne), ``ggconv cmodes``
 (p-GGC) and the shape-aware embedding of ``ggconv field``.
+
+The paper's method trains the raw G-GNN output with Adam (``output="raw"``, ``--preset paper``).
+ggconv's default trains through the orthonormal factor of the output (:func:`ggconv.nn.polar`),
+then folds the closed-form post-step (Rayleigh–Ritz or Löwdin, :mod:`ggconv.linalg`) into DEC, so
+the saved model is still the paper's G-GNN (28) — see docs/paper.md#orthonormal-output.
 """
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from typing import TYPE_CHECKING
@@ -17,11 +23,18 @@ from .. import metrics
 from ..errors import GGConvError
 
 if TYPE_CHECKING:  # torch is imported where it is used: the CLI reads SpectralConfig's defaults
-    import torch   # to build its help, and `ggconv --help` should not wait for torch.
+    import scipy.sparse as sp  # to build its help, and `ggconv --help` should not wait for torch.
+    import torch
 
     from ..nn import GGNN
     from ..operators import Operators
     from ..training import TrainResult
+
+OUTPUTS = ("orthonormal", "raw")
+POST_STEPS = ("ritz", "lowdin", "none")
+DTYPES = ("float32", "float64")
+INPUTS = ("xyz", "degree")
+LOSS_SCALES = ("mesh", "none")
 
 
 @dataclass
@@ -29,7 +42,7 @@ class SpectralConfig:
     """Options of a spectral G-GNN run (the eigen/reconstruct/cmodes flags)."""
 
     ne: int
-    # Defaults from benchmarks/search_spectral.py (bunny152, Ne = 15, 3000 epochs; RESULTS.md).
+    # Defaults from benchmarks/search_spectral.py (RESULTS.md, "spectral-search").
     epochs: int = 3000
     K: int = 1
     lam: float = 1.0
@@ -37,8 +50,28 @@ class SpectralConfig:
     gamma2: float = 100.0
     lr: float = 3e-2
     seed: int = 0
-    #: the "orthonormalized output" variant (not the paper's method): x = x̂ (x̂ᵀx̂)^(-1/2)
-    orthonormalize: bool = False
+    #: "orthonormal": train through x̂ (x̂ᵀx̂)^-1/2 and fold it into DEC; "raw": the paper's output
+    output: str = "orthonormal"
+    #: closed-form step folded into DEC after training: Rayleigh–Ritz, Löwdin or none
+    post_step: str = "ritz"
+    optimizer: str = "adam"
+    #: L-BFGS iterations after the Adam epochs (optimizer "adam+lbfgs")
+    lbfgs_iters: int = 0
+    dtype: str = "float32"
+    #: B-orthonormal basis of the Laplace–Beltrami problem (D - W) φ = λ B φ instead of L's
+    mass: bool = False
+    #: ENC input: the coordinates, or the coordinates weighted by sqrt(degree / mean degree)
+    input: str = "xyz"
+    #: non-parametric S-GGC steps (32) (λ = 0, α = 1/(2||L||)) applied to the input once
+    input_smoothing: int = 0
+    #: n_f, the width of ENC and the GGC layer (None: n_f = Ne, the paper's)
+    width: int | None = None
+    #: "mesh": γ1, γ2 are relative to the mesh's scales (:func:`loss_weights`); "none": as in (59)
+    loss_scale: str = "mesh"
+
+    @property
+    def hidden(self) -> int:
+        return self.ne if self.width is None else self.width
 
     def validate(self, n_vertices: int) -> None:
         if self.ne < 1:
@@ -51,15 +84,107 @@ class SpectralConfig:
             raise GGConvError(f"--iters must be >= 1, got {self.K}")
         if not self.lr > 0:
             raise GGConvError(f"--lr must be positive, got {self.lr}")
-        if self.gamma1 < 0 or self.gamma2 < 0:
-            raise GGConvError("--gamma1 and --gamma2 must be >= 0")
+        for flag, value in (("--gamma1", self.gamma1), ("--gamma2", self.gamma2), ("--lam", self.lam)):
+            if not value >= 0:  # also refuses NaN
+                raise GGConvError(f"{flag} must be >= 0, got {value}")
+        for flag, value, choices in (("--output", self.output, OUTPUTS), ("--post-step", self.post_step, POST_STEPS),
+                                     ("--dtype", self.dtype, DTYPES), ("--input", self.input, INPUTS),
+                                     ("--loss-scale", self.loss_scale, LOSS_SCALES)):
+            if value not in choices:
+                raise GGConvError(f"unknown {flag} {value!r}; choose one of {', '.join(choices)}")
+        from ..training import optimizer_schedule
+
+        optimizer_schedule(self.optimizer, self.epochs, self.lbfgs_iters)
+        if self.input_smoothing < 0:
+            raise GGConvError(f"--input-smoothing must be >= 0, got {self.input_smoothing}")
+        if self.width is not None and self.width < 1:
+            raise GGConvError(f"--width must be >= 1, got {self.width}")
+
+
+#: Named settings (``--preset``). ``paper``: the paper's method as printed — the raw output, Adam
+#: with its default rate, one S-GGC iteration, and γ1 = γ2 = 1 (Section 7 gives no values: "tuned
+#: by a rough grid search"). ``adam-raw``: the raw output with ggconv's earlier searched Adam
+#: setting (lr 0.03, γ2 = 100), kept as a comparison row.
+PRESETS = {
+    "paper": {"output": "raw", "post_step": "none", "optimizer": "adam", "lr": 1e-3, "K": 1,
+              "gamma1": 1.0, "gamma2": 1.0, "dtype": "float32", "mass": False, "input": "xyz",
+              "input_smoothing": 0, "width": None, "loss_scale": "none"},
+    "adam-raw": {"output": "raw", "post_step": "none", "optimizer": "adam", "lr": 3e-2, "K": 1,
+                 "gamma1": 1.0, "gamma2": 100.0, "dtype": "float32", "mass": False, "input": "xyz",
+                 "input_smoothing": 0, "width": None, "loss_scale": "none"},
+}
+
+
+def with_preset(config: SpectralConfig, preset: str | None) -> SpectralConfig:
+    if preset is None:
+        return config
+    if preset not in PRESETS:
+        raise GGConvError(f"unknown --preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    return replace(config, **PRESETS[preset])
+
+
+@dataclass
+class Eigenproblem:
+    """The matrix whose eigenpairs are learned: ``L φ = λ φ`` or ``(D - W) φ = λ B φ``."""
+
+    matrix: sp.csr_matrix
+    mass: np.ndarray | None
+    description: str
+
+
+def eigenproblem(ops: Operators, mass: bool = False) -> Eigenproblem:
+    if mass:
+        return Eigenproblem(ops.stiffness, ops.mass, "(D - W) phi = lambda B phi, B the lumped mass (21)")
+    return Eigenproblem(ops.laplacian, None, "L phi = lambda phi, L the normalized Laplacian (15)")
 
 
 @dataclass
 class SpectralRun:
-    basis: np.ndarray          # n_v x Ne, float64: the network output x̂
+    basis: np.ndarray          # n_v x Ne, float64: the output of the (folded) network
     result: TrainResult
-    model: GGNN
+    model: GGNN                # float64, the post-step folded into DEC
+    network_input: np.ndarray  # x^0 (n_v x d)
+    loss_weights: dict         # γ1, γ2 as (59) used them (see loss_weights)
+
+
+def loss_weights(vertices: np.ndarray, ops: Operators, config: SpectralConfig) -> tuple[float, float]:
+    """γ1 and γ2 of (59) as the loss uses them.
+
+    With ``loss_scale="mesh"`` the configured values are relative: L1 is measured against
+    ``Ne λ_ref²`` and L2 against ``Ne``, both against L3's ``||V||²``, so that
+    ``γ1 L1 + γ2 L2 + L3 ∝ γ1 L1/(Ne λ_ref²) + γ2 L2/Ne + L3/||V||²`` — the same (59) with
+    ``γ1 ||V||²/(Ne λ_ref²)`` and ``γ2 ||V||²/Ne``. ``λ_ref`` is the mean Rayleigh quotient (20) of
+    the coordinate functions: eigenvalues shrink like 1/n_v as a mesh is refined while L3 grows
+    like n_v, so fixed γ's in (59) would mean different trade-offs on every mesh
+    (docs/paper.md#loss-scale).
+    """
+    if config.loss_scale == "none":
+        return config.gamma1, config.gamma2
+    problem = eigenproblem(ops, config.mass)
+    v = np.asarray(vertices, dtype=np.float64)
+    norm_v = float(np.sum(v * v if problem.mass is None else problem.mass[:, None] * v * v))
+    reference = float(np.mean(metrics.rayleigh_quotients(problem.matrix, v, problem.mass)))
+    return (config.gamma1 * norm_v / (config.ne * reference**2) if reference > 0 else config.gamma1,
+            config.gamma2 * norm_v / config.ne)
+
+
+def network_input(vertices: np.ndarray, ops: Operators, config: SpectralConfig) -> np.ndarray:
+    """``x^0``: the normalized coordinates (the paper's), or weighted by ``sqrt(d / mean d)``
+    (``input="degree"``; the low eigenvectors of the normalized L carry that D^1/2 factor), then
+    ``input_smoothing`` steps of the non-parametric S-GGC iteration (32) with λ = 0."""
+    import torch
+
+    from ..nn import functional as F
+
+    x = np.asarray(vertices, dtype=np.float64)
+    if config.input == "degree":
+        d = ops.degrees
+        x = np.sqrt(d / d.mean())[:, None] * x
+    if config.input_smoothing:
+        op = ops.torch(dtype=torch.float64)
+        with torch.no_grad():
+            x = F.sggc(torch.from_numpy(x), op, 0.5 / op.norm_bound, 0.0, config.input_smoothing).numpy()
+    return x
 
 
 def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
@@ -67,69 +192,99 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
                    out_dir: Path | None = None, resume: bool = False, device: str | None = "cpu",
                    progress: bool = True, description: str = "training",
                    extra_config: dict | None = None, decoder: bool = True) -> SpectralRun:
-    """Train ``GGNN(3, Ne, Ne, [layer])`` on one mesh with (59): ``γ1 L1 + γ2 L2 + L3``.
+    """Train ``GGNN(d, Ne, Ne, [layer])`` on one mesh with (59): ``γ1 L1 + γ2 L2 + L3``.
 
-    ``decoder=False``: the variant without DEC (the basis is the layer's output itself).
-
-    ``vertices`` are the normalized coordinates (NOTES.md item 14): ``x^0`` and the target V of
-    L3 = ``||x xᵀ V - V||²``. Training runs in float32; the returned basis is float64.
+    ``decoder=False``: the variant without DEC (the basis is the layer's output itself; needs
+    ``output="raw"`` and no post-step). ``vertices`` are the normalized coordinates
+    (docs/paper.md#frame): the target V of L3 = ``||x xᵀ V - V||²`` and, through
+    :func:`network_input`, ``x^0``. With ``output="orthonormal"`` L2 vanishes identically, so γ2
+    plays no role. The returned basis is the float64 output of the network with the post-step
+    folded into DEC.
     """
     import torch
 
     from .. import losses
-    from ..nn import GGNN
+    from ..nn import GGNN, polar
+    from ..operators import SymmetricOperator
     from ..training import resolve_device, train
 
     config.validate(ops.n_vertices)
+    if not decoder and (config.output != "raw" or config.post_step != "none"):
+        raise GGConvError("without DEC there is no linear output map to orthonormalize or fold: "
+                          "use --output raw --post-step none")
+    dtype = torch.float64 if config.dtype == "float64" else torch.float32
     torch.manual_seed(config.seed)
     dev = resolve_device(device)
-    op = ops.torch(device=dev)
-    v = torch.as_tensor(vertices, dtype=torch.float32, device=dev)
-    model = GGNN(v.shape[1], config.ne, config.ne, [layer_factory(config)], decoder=decoder).to(dev)
+    problem = eigenproblem(ops, config.mass)
+    op = ops.torch(device=dev, dtype=dtype)
+    target_op = op if problem.mass is None else SymmetricOperator(problem.matrix, dtype, dev)
+    mass = None if problem.mass is None else torch.as_tensor(problem.mass, dtype=dtype, device=dev)
+    x0_np = network_input(vertices, ops, config)
+    x0 = torch.as_tensor(x0_np, dtype=dtype, device=dev)
+    v = torch.as_tensor(vertices, dtype=dtype, device=dev)
+    model = GGNN(x0.shape[1], config.hidden, config.ne, [layer_factory(config)], decoder=decoder).to(dev, dtype)
+    orthonormal = config.output == "orthonormal"
+    gamma1, gamma2 = loss_weights(vertices, ops, config)
+    if orthonormal:
+        gamma2 = 0.0
 
     def output():
-        x = model(v, op)
-        return symmetric_orthonormalize(x) if config.orthonormalize else x
+        x = model(x0, op)
+        return polar(x, mass) if orthonormal else x
 
     def loss_fn():
-        return losses.ggnn_loss(output(), op, v, config.gamma1, config.gamma2)
+        return losses.ggnn_loss(output(), target_op, v, gamma1, gamma2, mass=mass)
 
     def monitor():
         x = output()
-        return {"ER": float(losses.eigen_residual_loss(x, op)) / config.ne,
-                "EOR": float(losses.orthonormality_loss(x)) / config.ne}
+        return {"ER": float(losses.eigen_residual_loss(x, target_op, mass)) / config.ne,
+                "EOR": float(losses.orthonormality_loss(x, mass)) / config.ne}
 
     # What a resumed run must share with the checkpoint (more epochs may be asked for).
-    variant = {} if decoder else {"decoder": False}  # checkpoints of the paper's G-GNN stay as they were
+    variant = {} if decoder else {"decoder": False}
     run_config = {k: v for k, v in {**asdict(config), **variant, **(extra_config or {})}.items()
-                  if k != "epochs"}
-    result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
-                   monitor=monitor, description=description, progress=progress, config=run_config)
-    with torch.no_grad():
-        basis = output().double().cpu().numpy()
-    return SpectralRun(basis, result, model)
+                  if k not in ("epochs", "lbfgs_iters")}
+    result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, optimizer=config.optimizer,
+                   lbfgs_iters=config.lbfgs_iters, out_dir=out_dir, resume=resume, monitor=monitor,
+                   description=description, progress=progress, config=run_config)
+    folded, basis = finish(model, x0_np, ops, config)
+    return SpectralRun(basis, result, folded, x0_np, {"gamma1": gamma1, "gamma2": gamma2})
 
 
-def symmetric_orthonormalize(x: torch.Tensor) -> torch.Tensor:
-    """``x (xᵀx)^(-1/2)``: the orthonormal matrix closest to ``x`` (Löwdin), differentiable.
-
-    Used only by the clearly named "orthonormalized output" variant, never by the paper's method.
-    """
+def finish(model: GGNN, x0: np.ndarray, ops: Operators, config: SpectralConfig) -> tuple[GGNN, np.ndarray]:
+    """A float64 copy of the trained network with the closed-form output step folded into DEC,
+    and its output: Rayleigh–Ritz (``post_step="ritz"``), Löwdin (``"lowdin"``, and always for
+    the orthonormal output, whose training forward ends with it), or nothing (raw, ``"none"``)."""
     import torch
 
-    gram = (x.T @ x).double()
-    values, vectors = torch.linalg.eigh(gram + 1e-12 * gram.diagonal().mean() * torch.eye(gram.shape[0], dtype=gram.dtype, device=gram.device))
-    inv_sqrt = (vectors * values.clamp_min(1e-30).rsqrt()) @ vectors.T
-    return x @ inv_sqrt.to(x.dtype)
+    from ..linalg import orthonormalizing_map, rayleigh_ritz
+
+    folded = copy.deepcopy(model).double().cpu()
+    op = ops.torch(dtype=torch.float64)
+    x = torch.from_numpy(x0)
+    with torch.no_grad():
+        basis = folded(x, op).numpy()
+    step = "lowdin" if config.post_step == "none" and config.output == "orthonormal" else config.post_step
+    if step != "none":
+        problem = eigenproblem(ops, config.mass)
+        if step == "ritz":
+            coefficients = rayleigh_ritz(basis, problem.matrix, problem.mass).coefficients
+        else:
+            coefficients = orthonormalizing_map(basis, problem.mass)
+        folded.fold_output(coefficients)
+        with torch.no_grad():
+            basis = folded(x, op).numpy()
+    return folded, basis
 
 
-def basis_metrics(basis: np.ndarray, ops: Operators, vertices: np.ndarray) -> dict:
+def basis_metrics(basis: np.ndarray, ops: Operators, vertices: np.ndarray, mass: bool = False) -> dict:
     """ER (57), EOR (56), SR (27) of ``M^(Ne) = x xᵀ V`` (26), and sorted Rayleigh quotients (20),
-    all in float64."""
-    lap = ops.laplacian
+    all in float64 (with ``mass``: of the generalized problem, in B's inner product)."""
+    problem = eigenproblem(ops, mass)
+    lap, b = problem.matrix, problem.mass
     return {
-        "ER": metrics.er(lap, basis),
-        "EOR": metrics.eor(basis),
-        "SR": metrics.sr(vertices, metrics.reconstruct(basis, vertices)),
-        "eigenvalues": np.sort(metrics.rayleigh_quotients(lap, basis)),
+        "ER": metrics.er(lap, basis, b),
+        "EOR": metrics.eor(basis, b),
+        "SR": metrics.sr(vertices, metrics.reconstruct(basis, vertices, b)),
+        "eigenvalues": np.sort(metrics.rayleigh_quotients(lap, basis, b)),
     }
