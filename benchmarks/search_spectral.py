@@ -1,83 +1,146 @@
-"""Grid search for the spectral defaults (γ1, γ2, lr, K, λ), as the paper's "rough grid search".
+"""Search for the spectral training defaults (Tasks A-D) on a declared tuning set.
 
-    python benchmarks/search_spectral.py [--mesh bunny152.obj] [--ne 15] [--epochs 3000] [--record]
+    python benchmarks/search_spectral.py [--ne 15] [--jobs 2] [--record]
 
-Trains one parametric S-GGC G-GNN per grid point and ranks them by their worst figure relative to
-the paper's Table 3 (parametric S-GGC: SR 1.11e-4, ER 2.20e-3, EOR 9.46e-5): the score is
-``max(SR / 1.11e-4, ER / 2.20e-3, EOR / 9.46e-5)``, so a configuration must be good at all three
-(a plain product rewards an ER of 1e-4 bought with a basis that is not orthonormal at all).
-``--record`` writes the table into benchmarks/RESULTS.md.
+The paper tunes γ1, γ2 "by a rough grid search"; this script compares named training settings of
+``ggconv eigen`` on the **tuning set** below — meshes that are rows of no reported table (the
+evaluation meshes bunny152, bunny2503, decimated-knight, horse_quad, stanford-bunny and spot are
+never used here). Each setting trains one G-GNN (one parametric S-GGC layer, Ne = 15) per mesh
+and is scored by
+
+* ER (57) of the learned basis (geometric mean over the meshes), and
+* SR (27) relative to the first Ne Lanczos eigenvectors' SR on the same mesh (the basis should
+  reconstruct the shape at least as well as the eigenvectors it replaces; worst mesh).
+
+Rule: among the settings with SR ratio < 1 on every tuning mesh, the lowest geometric-mean ER;
+the chosen setting becomes SpectralConfig's default (src/ggconv/tasks/spectral.py). Finished runs
+are kept under ggconv-out/search-spectral/ and skipped when rerun. ``--record`` writes the table
+into benchmarks/RESULTS.md.
 """
 from __future__ import annotations
 
 import argparse
 import datetime
-import itertools
+import math
 import os
 import platform
+import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
+
+from _results import record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
+KEEP = ROOT / "ggconv-out" / "search-spectral"
+TUNING = ["woody.obj", "bumpy.off", "fertility.off", "cheburashka.obj", "rocker-arm.obj"]
 
-GRIDS = {
-    # the defaults of the spectral commands: bunny152, Ne = 15, 3000 epochs
-    "default": {"lr": [1e-2, 3e-2], "gamma1": [1.0, 100.0, 1e4], "gamma2": [10.0, 100.0, 1000.0],
-                "K": [1, 2], "lam": [1.0]},
-    # a probe for large meshes (Task A's 35k-vertex bunny): L3 grows with n_v, L2 does not
-    "large-mesh": {"lr": [3e-2, 1e-1], "gamma1": [1.0], "gamma2": [100.0, 1e4, 1e5], "K": [1], "lam": [1.0]},
+# Named settings: SpectralConfig fields over its defaults.
+RAW = {"output": "raw", "post_step": "none", "loss_scale": "none"}
+LBFGS = {"optimizer": "lbfgs", "dtype": "float64", "epochs": 1000}
+SETTINGS = {
+    "paper": {**RAW, "lr": 1e-3, "gamma1": 1.0, "gamma2": 1.0},
+    "adam-raw": {**RAW, "lr": 3e-2, "gamma1": 1.0, "gamma2": 100.0},
+    "orth": {},
+    "orth K3": {"K": 3},
+    "orth K3 g0.01": {"K": 3, "gamma1": 0.01},
+    "orth K3 g100": {"K": 3, "gamma1": 100.0},
+    "orth K3 w2": {"K": 3, "width": 30},
+    "orth K3 w4": {"K": 3, "width": 60},
+    "orth K8 w4": {"K": 8, "width": 60},
+    "orth K3 w4 degree": {"K": 3, "width": 60, "input": "degree"},
+    "orth K3 w4 smooth": {"K": 3, "width": 60, "input": "degree", "input_smoothing": 100},
+    "orth K3 w4 lr0.01": {"K": 3, "width": 60, "lr": 1e-2},
+    "lbfgs K3": {"K": 3, **LBFGS},
+    "lbfgs K3 w4": {"K": 3, "width": 60, **LBFGS},
+    "lbfgs K3 w4 g100": {"K": 3, "width": 60, "gamma1": 100.0, **LBFGS},
+    "lbfgs K8 w4": {"K": 8, "width": 60, **LBFGS},
+    "lbfgs K3 w4 smooth": {"K": 3, "width": 60, "input": "degree", "input_smoothing": 100, **LBFGS},
 }
-PAPER = {"SR": 1.11e-4, "ER": 2.20e-3, "EOR": 9.46e-5}  # Table 3, parametric S-GGC
+
+
+def _job(job: dict) -> dict:
+    import time
+
+    import torch
+
+    from ggconv import build_operators, load_mesh
+    from ggconv.tasks.eigen import lanczos_baseline, sggc_layer
+    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral
+
+    torch.set_num_threads(job["threads"])
+    mesh = load_mesh(MESHES / job["mesh"])
+    ops = build_operators(mesh)
+    config = SpectralConfig(ne=job["ne"], **SETTINGS[job["setting"]])
+    t0 = time.perf_counter()
+    run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
+    seconds = time.perf_counter() - t0
+    m = basis_metrics(run.basis, ops, mesh.vertices)
+    lanczos, _ = lanczos_baseline(ops, mesh.vertices, job["ne"])
+    return {**job, "ER": m["ER"], "EOR": m["EOR"], "SR": m["SR"], "SR_lanczos": lanczos["SR"],
+            "seconds": seconds, "epochs": run.result.epochs, "n_vertices": mesh.n_vertices}
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--mesh", default="bunny152.obj")
     parser.add_argument("--ne", type=int, default=15)
-    parser.add_argument("--epochs", type=int, default=3000)
-    parser.add_argument("--layer", default="sggc-param")
-    parser.add_argument("--grid", choices=sorted(GRIDS), default="default")
+    parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
-    if not (MESHES / args.mesh).exists():
-        sys.exit(f"error: {MESHES / args.mesh} not found")
-    import torch
-
-    from ggconv import build_operators, load_mesh
-    from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral
-
-    mesh = load_mesh(MESHES / args.mesh)
-    ops = build_operators(mesh)
-    grid = GRIDS[args.grid]
-    rows = []
-    for values in itertools.product(*grid.values()):
-        config = replace(SpectralConfig(ne=args.ne, epochs=args.epochs), **dict(zip(grid, values)))
-        run = train_spectral(mesh.vertices, ops, config, sggc_layer(args.layer), progress=False)
-        m = basis_metrics(run.basis, ops, mesh.vertices)
-        score = max(m["SR"] / PAPER["SR"], m["ER"] / PAPER["ER"], m["EOR"] / PAPER["EOR"])
-        rows.append((score, dict(zip(grid, values)), m, run.result.seconds))
-        print(dict(zip(grid, values)), f"ER {m['ER']:.3g} EOR {m['EOR']:.3g} SR {m['SR']:.3g}", flush=True)
-    rows.sort(key=lambda r: r[0])
-    lines = [f"Command: `python benchmarks/search_spectral.py --mesh {args.mesh} --ne {args.ne} "
-             f"--epochs {args.epochs} --layer {args.layer} --grid {args.grid}`  ",
-             f"Machine: {platform.machine()}, {os.cpu_count()} cores; torch {torch.__version__}; "
-             f"date {datetime.date.today().isoformat()}; {len(rows)} configurations, ranked by the worst "
-             "ratio to the paper's Table 3 figures (score = max(SR/1.11e-4, ER/2.2e-3, EOR/9.46e-5))", "",
-             "| rank | lr | γ1 | γ2 | K | λ | ER | EOR | SR | score | seconds |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for rank, (score, cfg, m, sec) in enumerate(rows[:15], 1):
-        lines.append(f"| {rank} | {cfg['lr']:g} | {cfg['gamma1']:g} | {cfg['gamma2']:g} | {cfg['K']} | "
-                     f"{cfg['lam']:g} | {m['ER']:.3g} | {m['EOR']:.3g} | {m['SR']:.3g} | {score:.3g} | {sec:.1f} |")
+    missing = [m for m in TUNING if not (MESHES / m).exists()]
+    if missing:
+        sys.exit(f"error: tuning meshes not found in {MESHES}: {', '.join(missing)}")
+    commit = _commit()
+    jobs = [{"mesh": m, "setting": s, "ne": args.ne, "threads": args.threads, "commit": commit}
+            for s in args.settings for m in TUNING]
+    rows = run_jobs(_job, jobs, args.jobs, keep=KEEP / commit,
+                    key=lambda j: f"{Path(j['mesh']).stem}-{j['setting'].replace(' ', '_')}-ne{j['ne']}")
+    table = {}
+    for r in rows:
+        table.setdefault(r["setting"], {})[r["mesh"]] = r
+    summary = []
+    for setting, per_mesh in table.items():
+        ers = [per_mesh[m]["ER"] for m in TUNING]
+        ratios = [per_mesh[m]["SR"] / per_mesh[m]["SR_lanczos"] for m in TUNING]
+        summary.append((setting, math.exp(sum(math.log(e) for e in ers) / len(ers)), max(ratios),
+                        max(per_mesh[m]["EOR"] for m in TUNING), sum(per_mesh[m]["seconds"] for m in TUNING)))
+    eligible = [s for s in summary if s[2] < 1.0]
+    chosen = min(eligible, key=lambda s: s[1])[0] if eligible else None
+    head = "| setting | " + " | ".join(f"{Path(m).stem} ER / SR÷SR_L" for m in TUNING) + \
+           " | ER (geo. mean) | worst SR÷SR_L | worst EOR | seconds (sum) |"
+    lines = [f"Command: `python benchmarks/search_spectral.py --ne {args.ne} --jobs {args.jobs} --threads {args.threads}"
+             f"{' --settings ' + ' '.join(repr(s) for s in args.settings) if args.settings != list(SETTINGS) else ''} --record`  ",
+             f"Commit: {commit}  ",
+             f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} job(s) at {args.threads} thread(s)  ",
+             f"Date: {datetime.date.today().isoformat()}  ",
+             f"Tuning set (no evaluation mesh): {', '.join(TUNING)}; Ne = {args.ne}; one parametric S-GGC layer. "
+             "SR÷SR_L = SR of the learned basis over SR of the first Ne Lanczos eigenvectors (< 1: the learned "
+             "basis reconstructs the shape better). Settings are SpectralConfig fields over the defaults of the "
+             "commit; `paper`/`adam-raw` = the raw output as printed / with the earlier Adam setting; `orth` = the "
+             "orthonormal output with the Rayleigh-Ritz post-step, γ's relative (docs/paper.md#loss-scale); "
+             "`w2`/`w4` = n_f = 2 Ne / 4 Ne; `degree` = sqrt(degree)-weighted input; `smooth` = 100 S-GGC "
+             "smoothing steps of it; `lbfgs` = L-BFGS in float64, 1000 iterations (Adam: 3000 epochs).", "",
+             head, "|" + "---|" * (len(TUNING) + 5)]
+    for setting, er, worst, eor, sec in summary:
+        cells = " | ".join(f"{table[setting][m]['ER']:.2e} / {table[setting][m]['SR'] / table[setting][m]['SR_lanczos']:.2f}"
+                           for m in TUNING)
+        lines.append(f"| {setting} | {cells} | {er:.2e} | {worst:.2f} | {eor:.1e} | {sec:.0f} |")
+    lines += ["", f"Rule: the lowest geometric-mean ER among the settings with SR÷SR_L < 1 on every tuning mesh. "
+                  f"Chosen: **{chosen}**" + (f" ({SETTINGS[chosen]})" if chosen else " (none eligible)") + "."]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.record:
-        from _results import record_section
-
-        tag = "spectral-search" if args.grid == "default" else f"spectral-search-{args.grid}"
-        record_section(tag, f"Spectral hyperparameters: grid search '{args.grid}' (Tasks A-B)", text)
+        record_section("spectral-search", "Spectral training defaults: the search on the tuning set (Tasks A-D)", text)
 
 
 if __name__ == "__main__":
