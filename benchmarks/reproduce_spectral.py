@@ -1,11 +1,19 @@
 """Reproduce the spectral results of the paper (Task A, Tables 3 and 4) on the stand-in meshes.
 
-    python benchmarks/reproduce_spectral.py [--record] [--only A|table3|table4] [--epochs-scale F]
+    python benchmarks/reproduce_spectral.py [--only A table3 table4] [--threads 2] [--record]
 
-Each run writes its own folder under ``ggconv-out/reproduce-spectral/`` and is skipped when rerun
-once finished, so the sweep can be completed over several sittings (delete a folder to redo it).
+Rows, each trained by ``ggconv eigen`` / ``ggconv reconstruct`` with the named setting:
+
+* ``paper``: ``--preset paper`` — the raw output, Adam at its default rate 1e-3, K = 1, γ1 = γ2 = 1
+  (the paper's method as printed);
+* ``adam-raw``: ``--preset adam-raw`` — the raw output with the earlier searched Adam setting;
+* ``default``: ggconv's defaults (the orthonormal output, Rayleigh–Ritz folded into DEC);
+* Task A only: further candidate settings for the hard ER target (:data:`TASK_A_CANDIDATES`).
+
+Each run writes its own folder under ``ggconv-out/reproduce-spectral/<commit>/`` and is skipped when
+rerun once finished, so the sweep can be completed over several sittings. The Task A default row
+doubles as the speed benchmark (ms per epoch, peak memory): run it alone on the machine.
 ``--record`` writes the tables, the paper's figures beside ours, into benchmarks/RESULTS.md.
-The Task A row doubles as the speed benchmark (ms per epoch, peak memory).
 """
 from __future__ import annotations
 
@@ -15,26 +23,40 @@ import json
 import os
 import platform
 import resource
+import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
-
-import numpy as np
 
 from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
-OUT = ROOT / "ggconv-out" / "reproduce-spectral"
 
 PAPER_A = {"ER": 3.27e-7, "EOR": 2.83e-5}
-# Task A is also run with the best setting of `search_spectral.py --grid large-mesh` (the defaults
-# come from a 152-vertex mesh; on 35k vertices L3 outweighs L2 unless γ2 grows with n_v).
-LARGE_MESH = {"lr": 0.1, "gamma2": 1e4}
 PAPER_TABLE3 = {"sggc": {"SR": 9.84e-5, "ER": 1.94e-3, "EOR": 6.57e-3},
                 "sggc-param": {"SR": 1.11e-4, "ER": 2.20e-3, "EOR": 9.46e-5}}
 TABLE4 = [("bunny152.obj", ["8", "15", "50%", "100%"]), ("decimated-knight.off", ["8", "15", "50%", "100%"]),
           ("horse_quad.obj", ["8", "15"])]
+#: epochs of the presets (the paper: 10,000 for the 35k-vertex cat, 3,000-6,000 below 10k vertices)
+PRESET_EPOCHS = {"A": 10000, "table3": 6000, "table4": 6000}
+#: settings tried for Task A's ER target besides the default (SpectralConfig fields)
+TASK_A_CANDIDATES = {
+    "L-BFGS float64, K 8, n_f 60, 1000 iterations": {"optimizer": "lbfgs", "dtype": "float64", "epochs": 1000,
+                                                     "K": 8, "width": 60},
+    "L-BFGS float64, K 3, n_f 60, degree input + 200 smoothing steps, 1000 iterations":
+        {"optimizer": "lbfgs", "dtype": "float64", "epochs": 1000, "K": 3, "width": 60, "input": "degree",
+         "input_smoothing": 200},
+    "Adam, γ1 100 (relative), K 3, n_f 30": {"K": 3, "width": 30, "gamma1": 100.0},
+}
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
 
 
 def _setup(name: str):
@@ -44,10 +66,12 @@ def _setup(name: str):
     return mesh, build_operators(mesh)
 
 
-def _config(ne: int, epochs: int, variant: bool = False, **options):
-    from ggconv.tasks.spectral import SpectralConfig
+def _config(ne: int, setting: str, epochs: int | None, options: dict | None = None):
+    from ggconv.tasks.spectral import SpectralConfig, with_preset
 
-    return replace(SpectralConfig(ne=ne), epochs=epochs, orthonormalize=variant, **options)
+    config = with_preset(SpectralConfig(ne=ne), setting if setting in ("paper", "adam-raw") else None)
+    config = replace(config, **(options or {}))
+    return replace(config, epochs=epochs) if epochs is not None and setting in ("paper", "adam-raw") else config
 
 
 def _done(folder: Path) -> dict | None:
@@ -59,57 +83,38 @@ def _done(folder: Path) -> dict | None:
     return None
 
 
-def task_a(epochs: int, variant: bool = False, large_mesh: bool = False) -> dict:
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "-" for c in text).strip("-")[:60]
+
+
+def eigen_run(out: Path, mesh_name: str, ne: int, layer: str, setting: str, epochs: int | None,
+              options: dict | None = None) -> dict:
+    from ggconv.tasks._output import write_json
     from ggconv.tasks.eigen import run_eigen
 
-    folder = OUT / (f"task-a-stanford-bunny-{epochs}{'-orthonormalized' if variant else ''}"
-                    f"{'-large-mesh-setting' if large_mesh else ''}")
+    folder = out / f"eigen-{Path(mesh_name).stem}-{layer}-ne{ne}-{_slug(setting)}"
     result = _done(folder)
     if result is None:
-        mesh, ops = _setup("stanford-bunny.obj")
+        mesh, ops = _setup(mesh_name)
         folder.mkdir(parents=True, exist_ok=True)
-        options = LARGE_MESH if large_mesh else {}
-        result = run_eigen(mesh, ops, _config(15, epochs, variant, **options), "sggc-param", out=folder,
-                           resume=(folder / "checkpoint.pt").exists())
+        result = run_eigen(mesh, ops, _config(ne, setting, epochs, options), layer, out=folder,
+                           resume=(folder / "checkpoint.pt").exists(), progress=False)
         result["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        from ggconv.tasks._output import write_json
-
         write_json(folder / "metrics.json", result)
     return result
 
 
-def table3(epochs: int) -> dict:
-    from ggconv.tasks.eigen import run_eigen
-
-    results = {}
-    for layer in ("sggc", "sggc-param"):
-        folder = OUT / f"table3-bunny152-{layer}-{epochs}"
-        result = _done(folder)
-        if result is None:
-            mesh, ops = _setup("bunny152.obj")
-            folder.mkdir(parents=True, exist_ok=True)
-            result = run_eigen(mesh, ops, _config(mesh.n_vertices, epochs), layer, out=folder,
-                               resume=(folder / "checkpoint.pt").exists())
-        results[layer] = result
-    return results
-
-
-def table4(epochs: int, variant: bool = False) -> dict:
+def reconstruct_run(out: Path, mesh_name: str, ne: list[str], setting: str, epochs: int | None) -> dict:
     from ggconv.tasks.reconstruct import parse_ne, run_reconstruct
 
-    results = {}
-    for name, ne in TABLE4:
-        if variant:  # the variant is compared where the paper's claim is: small Ne
-            ne = [n for n in ne if not n.endswith("%")]
-        folder = OUT / f"table4-{Path(name).stem}-{epochs}{'-orthonormalized' if variant else ''}"
-        result = _done(folder)
-        if result is None:
-            mesh, ops = _setup(name)
-            folder.mkdir(parents=True, exist_ok=True)
-            result = run_reconstruct(mesh, ops, _config(1, epochs, variant), parse_ne(ne, mesh.n_vertices),
-                                     "sggc-param", out=folder, resume=True)
-        results[name] = result
-    return results
+    folder = out / f"reconstruct-{Path(mesh_name).stem}-{_slug(setting)}"
+    result = _done(folder)
+    if result is None:
+        mesh, ops = _setup(mesh_name)
+        folder.mkdir(parents=True, exist_ok=True)
+        result = run_reconstruct(mesh, ops, _config(1, setting, epochs), parse_ne(ne, mesh.n_vertices),
+                                 "sggc-param", out=folder, resume=True, progress=False)
+    return result
 
 
 def _verdict(ours: float, paper: float) -> str:
@@ -122,76 +127,101 @@ def _a_row(label: str, r: dict) -> str:
             f"{r.get('peak_memory_mb', float('nan')):.0f} MB |")
 
 
-def markdown(a, t3, t4, epochs: dict, command: str, a_var=None, t4_var=None, a_large=None) -> str:
-    lines = [f"Command: `{command}`  ",
-             f"Machine: {platform.machine()}, {os.cpu_count()} cores, no GPU  ",
-             f"Date: {datetime.date.today().isoformat()}  ",
-             "Definitions: ER (57) with the squared norm, EOR (56), "
-             "SR = ||M - M^(Ne)||_F / n_v with M^(Ne) = x xᵀ V (26), (27) first form (NOTES.md 11-13); "
-             "all in the normalized frame (unit bounding box), float64.", ""]
-    if a:
-        lines += ["### Task A: stanford-bunny (34,834 vertices, for the 35k cat), Ne = 15, one parametric S-GGC layer", "",
-                  "| | ER | EOR | SR | Lanczos SR (first 15) | epochs | time | ms/epoch | peak memory |",
-                  "|---|---|---|---|---|---|---|---|---|",
-                  f"| paper (cat, V100) | {PAPER_A['ER']:.3g} | {PAPER_A['EOR']:.3g} | | | 10,000 | < 45 min | | |",
-                  _a_row("ggconv, defaults (lr 0.03, γ1 1, γ2 100, K 1)", a),
-                  *([_a_row(f"ggconv, large-mesh setting (lr {LARGE_MESH['lr']:g}, γ2 {LARGE_MESH['gamma2']:g})", a_large)]
-                    if a_large else []),
-                  *([_a_row("variant: orthonormalized output (not the paper's method), defaults", a_var)] if a_var else []),
-                  "", f"With the defaults — ER: {_verdict(a['ER'], PAPER_A['ER'])}; EOR: {_verdict(a['EOR'], PAPER_A['EOR'])}; "
-                  f"speed target (10,000 epochs in at most 3 minutes): "
-                  f"{'met' if a['seconds'] <= 180 and a['epochs'] >= 10000 else 'not met'}.",
-                  *([f"With the large-mesh setting — ER: {_verdict(a_large['ER'], PAPER_A['ER'])}; "
-                     f"EOR: {_verdict(a_large['EOR'], PAPER_A['EOR'])}."] if a_large else []), "",
-                  f"Learned Rayleigh quotients: {', '.join(f'{v:.3g}' for v in a['eigenvalues'])}  ",
-                  f"First 15 Lanczos eigenvalues: {', '.join(f'{v:.3g}' for v in a['lanczos']['eigenvalues'])}  ",
-                  f"Nearest true eigenvalue index of each learned function: {a['nearest_eigen'].get('indices') or a['nearest_eigen'].get('reason')}", ""]
-    if t3:
-        lines += [f"### Table 3: bunny152, Ne = n_v = 152 ({epochs['table3']} epochs)", "",
-                  "| layer | SR (paper) | SR | ER (paper) | ER | EOR (paper) | EOR |", "|---|---|---|---|---|---|---|"]
-        for layer, r in t3.items():
-            p = PAPER_TABLE3[layer]
-            lines.append(f"| {layer} | {p['SR']:.3g} | {r['SR']:.3g} | {p['ER']:.3g} | {r['ER']:.3g} | "
-                         f"{p['EOR']:.3g} | {r['EOR']:.3g} |")
-        lines.append("")
-    if t4:
-        lines += [f"### Table 4: SR of the learned basis against the first Ne Lanczos eigenvectors ({epochs['table4']} epochs, parametric S-GGC)", "",
-                  "| mesh | Ne | SR G-GNN | SR Lanczos | learned lower? | ER | EOR | SR, orthonormalized variant |",
-                  "|---|---|---|---|---|---|---|---|"]
-        for name, r in t4.items():
-            variant_rows = {row["ne"]: row for row in (t4_var or {}).get(name, {}).get("rows", [])}
-            for row in r["rows"]:
-                v = variant_rows.get(row["ne"])
-                variant_sr = f"{v['SR_ggnn']:.3g}" if v else ""
-                lines.append(f"| {name} | {row['ne']} | {row['SR_ggnn']:.3g} | {row['SR_lanczos']:.3g} | "
-                             f"{'yes' if row['SR_ggnn'] < row['SR_lanczos'] else 'no'} | {row['ER']:.3g} | {row['EOR']:.3g} | "
-                             f"{variant_sr} |")
-        lines.append("")
-    return "\n".join(lines)
+def task_a_text(rows: dict) -> list[str]:
+    default = rows["default"]
+    best_label, best = min(rows.items(), key=lambda kv: kv[1]["ER"])
+    lines = ["### Task A: stanford-bunny (34,834 vertices, for the 35k cat), Ne = 15, one parametric S-GGC layer", "",
+             "| setting | ER | EOR | SR | Lanczos SR (first 15) | epochs | time | ms/epoch | peak memory |",
+             "|---|---|---|---|---|---|---|---|---|",
+             f"| paper (cat, V100) | {PAPER_A['ER']:.3g} | {PAPER_A['EOR']:.3g} | | | 10,000 | < 45 min | | |"]
+    lines += [_a_row(label, r) for label, r in rows.items()]
+    lines += ["", f"ggconv default — ER: {_verdict(default['ER'], PAPER_A['ER'])}; EOR: {_verdict(default['EOR'], PAPER_A['EOR'])}; "
+                  f"time {default['seconds']:.0f} s (target 3 minutes: {'met' if default['seconds'] <= 180 else 'not met'}).",
+              f"Lowest ER of the rows: {best['ER']:.3g} ({best_label}), {best['ER'] / PAPER_A['ER']:.3g}x the paper's.", ""]
+    for label in dict.fromkeys(["default", best_label]):
+        r = rows[label]
+        near = r["nearest_eigen"]
+        lines += [f"{label}: learned Rayleigh quotients {', '.join(f'{v:.3g}' for v in r['eigenvalues'])}  ",
+                  f"nearest true eigenvalue index of each: {near.get('indices') or near.get('reason')}  "]
+    lines += [f"First 15 Lanczos eigenvalues: {', '.join(f'{v:.3g}' for v in default['lanczos']['eigenvalues'])}", ""]
+    return lines
 
+
+def table3_text(rows: dict) -> list[str]:
+    lines = ["### Table 3: bunny152, Ne = n_v = 152", "",
+             "| layer | setting | SR | ER | EOR | paper SR | paper ER | paper EOR | all three at or below the paper's |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for (layer, setting), r in rows.items():
+        p = PAPER_TABLE3[layer]
+        ok = all(r[k] <= p[k] for k in ("SR", "ER", "EOR"))
+        lines.append(f"| {layer} | {setting} ({r['epochs']} epochs) | {r['SR']:.3g} | {r['ER']:.3g} | {r['EOR']:.3g} | "
+                     f"{p['SR']:.3g} | {p['ER']:.3g} | {p['EOR']:.3g} | {'yes' if ok else 'no'} |")
+    lines += ["", "At Ne = n_v the output spans the whole space: SR and EOR then test the linear algebra of the "
+                  "output step (see the evidence section), and ER that of the Ritz solve.", ""]
+    return lines
+
+
+def table4_text(rows: dict) -> list[str]:
+    lines = ["### Table 4: the learned basis against the first Ne Lanczos eigenvectors, with held-out signals", "",
+             "SR (27) of the coordinates; ER (57) of the basis (the eigenvectors' is 0); and the relative projection "
+             "error ||f - ΦΦᵀf|| / ||f|| of two signals the loss never sees: |H| (mean-curvature magnitude) and a "
+             "smooth random field (diffused white noise). Lower is better everywhere; ‘learned lower’ compares SR.", "",
+             "| mesh | setting | Ne | SR G-GNN | SR Lanczos | learned lower | ER G-GNN | EOR G-GNN | |H| G-GNN / Lanczos | random field G-GNN / Lanczos |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for (name, setting), r in rows.items():
+        for row in r["rows"]:
+            h, f = row["heldout"]["mean_curvature"], row["heldout"]["smooth_random_field"]
+            lines.append(f"| {name} | {setting} | {row['ne']} | {row['SR_ggnn']:.3g} | {row['SR_lanczos']:.3g} | "
+                         f"{'yes' if row['SR_ggnn'] < row['SR_lanczos'] else 'no'} | {row['ER']:.3g} | {row['EOR']:.2g} | "
+                         f"{h['ggnn']:.3f} / {h['lanczos']:.3f} | {f['ggnn']:.3f} / {f['lanczos']:.3f} |")
+    lines.append("")
+    return lines
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--only", choices=("A", "table3", "table4"), action="append")
-    parser.add_argument("--epochs-a", type=int, default=10000)
-    parser.add_argument("--epochs-table3", type=int, default=6000)
-    parser.add_argument("--epochs-table4", type=int, default=6000)
-    parser.add_argument("--no-variants", action="store_true", help="skip the orthonormalized-output variant runs")
+    parser.add_argument("--only", choices=("A", "table3", "table4"), nargs="+", default=["A", "table3", "table4"])
+    parser.add_argument("--no-candidates", action="store_true", help="Task A: only the preset and default rows")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     if not MESHES.exists():
         sys.exit(f"error: {MESHES} not found (the shared meshes are needed)")
-    only = set(args.only or ("A", "table3", "table4"))
-    a = task_a(args.epochs_a) if "A" in only else None
-    t3 = table3(args.epochs_table3) if "table3" in only else None
-    t4 = table4(args.epochs_table4) if "table4" in only else None
-    variants = not args.no_variants
-    a_var = task_a(args.epochs_a, variant=True) if variants and "A" in only else None
-    a_large = task_a(args.epochs_a, large_mesh=True) if "A" in only else None
-    t4_var = table4(args.epochs_table4, variant=True) if variants and "table4" in only else None
-    text = markdown(a, t3, t4, {"table3": args.epochs_table3, "table4": args.epochs_table4},
-                    "python " + " ".join(["benchmarks/reproduce_spectral.py", *sys.argv[1:]]), a_var, t4_var, a_large)
+    import torch
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    commit = _commit()
+    out = ROOT / "ggconv-out" / "reproduce-spectral" / commit
+    text = [f"Command: `python benchmarks/reproduce_spectral.py --only {' '.join(args.only)}"
+            f"{' --no-candidates' if args.no_candidates else ''}{f' --threads {args.threads}' if args.threads else ''}"
+            f"{' --record' if args.record else ''}`  ",
+            f"Commit: {commit}  ",
+            f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} ({torch.get_num_threads()} threads)  ",
+            f"Date: {datetime.date.today().isoformat()}  ",
+            "Definitions: ER (57) with the squared norm, EOR (56), SR = ||M - M^(Ne)||_F / n_v with "
+            "M^(Ne) = x xᵀ V (26), (27) first form (docs/paper.md#metrics); all in the normalized frame, float64. "
+            "Settings: `paper` = `--preset paper`, `adam-raw` = `--preset adam-raw` (both the raw output), "
+            "`default` = ggconv's defaults (the orthonormal output with Rayleigh-Ritz folded into DEC).", ""]
+    if "A" in args.only:
+        rows = {s: eigen_run(out, "stanford-bunny.obj", 15, "sggc-param", s, PRESET_EPOCHS["A"])
+                for s in ("paper", "adam-raw", "default")}
+        if not args.no_candidates:
+            rows.update({label: eigen_run(out, "stanford-bunny.obj", 15, "sggc-param", label, None, options)
+                         for label, options in TASK_A_CANDIDATES.items()})
+        text += task_a_text(rows)
+    if "table3" in args.only:
+        rows = {(layer, s): eigen_run(out, "bunny152.obj", 152, layer, s, PRESET_EPOCHS["table3"])
+                for layer in ("sggc", "sggc-param") for s in ("paper", "default")}
+        text += table3_text(rows)
+    if "table4" in args.only:
+        rows = {}
+        for name, ne in TABLE4:
+            rows[(name, "default")] = reconstruct_run(out, name, ne, "default", None)
+            rows[(name, "paper")] = reconstruct_run(out, name, [n for n in ne if not n.endswith("%")], "paper",
+                                                    PRESET_EPOCHS["table4"])
+        text += table4_text(rows)
+    text = "\n".join(text)
     print(text)
     if args.record:
         record_section("spectral", "Tasks A and B: learned eigenfunctions and reconstruction (paper's figures beside ours)", text)

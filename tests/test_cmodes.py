@@ -53,10 +53,8 @@ def test_admm_smaller_p_is_sparser(small):
 
 
 def test_admm_mass_orthonormal(small):
-    from ggconv.baselines.admm import stiffness
-
     _, ops = small
-    res = admm_compressed_modes(stiffness(ops.weights), 6, 1.0, 1e-2, mass=ops.mass, max_iter=500)
+    res = admm_compressed_modes(ops.stiffness, 6, 1.0, 1e-2, mass=ops.mass, max_iter=500)
     gram = res.phi.T @ (ops.mass[:, None] * res.phi)
     assert np.abs(gram - np.eye(6)).max() < 1e-8
 
@@ -167,3 +165,31 @@ def test_cli_bad_options(argv, needle, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert len(err) == 1 and err[0].startswith("error:") and needle in err[0]
+
+
+def test_localization_keeps_span_and_orthonormality_and_sparsifies(small):
+    from ggconv.baselines.admm import initial_modes, lp_norm_p
+    from ggconv.tasks.cmodes import localize_modes
+
+    mesh, ops = small
+    x = initial_modes(ops.laplacian, 8, np.ones(mesh.n_vertices))
+    step = localize_modes(x, 0.5, 1e-2, max_iter=3000)
+    y = x @ step.rotation
+    np.testing.assert_allclose(step.rotation.T @ step.rotation, np.eye(8), atol=1e-10)
+    np.testing.assert_allclose(y.T @ y, np.eye(8), atol=1e-10)
+    # same span: the projection onto it is unchanged, so SR (27) is too
+    np.testing.assert_allclose(y @ y.T, x @ x.T, atol=1e-10)
+    assert lp_norm_p(y, 0.5) < 0.9 * lp_norm_p(x, 0.5)
+    assert support_mask(y).mean() < support_mask(x).mean()
+
+
+def test_default_ggnn_modes_are_localized_orthonormal_and_folded(small):
+    mesh, ops = small
+    res = compute_cmodes(mesh, ops, CModesConfig(ne=6, p=0.5, training={"epochs": 100, "lr": 3e-3}),
+                         progress=False)
+    dense = compute_cmodes(mesh, ops, CModesConfig(ne=6, p=0.5, localize=False, training={"epochs": 100, "lr": 3e-3}),
+                           progress=False)
+    m = res.metrics
+    assert m["EOR"]["mean"] < 1e-12 and "localization" in m
+    assert m["SR"]["mean"] == pytest.approx(dense.metrics["SR"]["mean"], rel=1e-6)   # the span is kept
+    assert m["sparsity"]["mean"] < dense.metrics["sparsity"]["mean"]

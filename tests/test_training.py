@@ -51,3 +51,38 @@ def test_a_diverging_loss_is_an_error():
     model = torch.nn.Linear(1, 1)
     with pytest.raises(GGConvError, match="loss became"):
         train(model, lambda: (model.weight.sum() * float("inf"), {}), epochs=3, lr=1e-2, progress=False)
+
+
+def _least_squares():
+    torch.manual_seed(0)
+    model = torch.nn.Linear(3, 1).double()
+    x, y = torch.randn(64, 3, dtype=torch.float64), torch.randn(64, 1, dtype=torch.float64)
+    return model, x, y, lambda: (((model(x) - y) ** 2).mean(), {})
+
+
+def test_lbfgs_reaches_the_least_squares_solution_and_stops_when_converged():
+    model, x, y, loss = _least_squares()
+    result = train(model, loss, epochs=200, lr=1.0, optimizer="lbfgs", progress=False, monitor_every=5)
+    design = torch.cat([x, torch.ones(64, 1, dtype=torch.float64)], 1)
+    solution = torch.linalg.lstsq(design, y).solution.ravel()
+    fitted = torch.cat([model.weight.ravel(), model.bias]).detach()
+    torch.testing.assert_close(fitted, solution, atol=1e-8, rtol=0)
+    assert result.converged and result.epochs < 200
+
+
+def test_adam_then_lbfgs_runs_both_phases_and_resumes_into_the_second(tmp_path):
+    model, _, _, loss = _least_squares()
+    first = train(model, loss, epochs=10, lr=1e-2, optimizer="adam+lbfgs", lbfgs_iters=0,
+                  out_dir=tmp_path, progress=False, config={"a": 1})
+    assert first.epochs == 10 and not first.converged
+    model2, _, _, loss2 = _least_squares()
+    resumed = train(model2, loss2, epochs=10, lr=1e-2, optimizer="adam+lbfgs", lbfgs_iters=100,
+                    out_dir=tmp_path, resume=True, progress=False, config={"a": 1})
+    assert 10 < resumed.epochs <= 110 and resumed.converged
+    assert resumed.history[-1]["loss"] < first.history[-1]["loss"]
+
+
+def test_an_unknown_optimizer_is_an_error():
+    model, _, _, loss = _least_squares()
+    with pytest.raises(GGConvError, match="--optimizer"):
+        train(model, loss, epochs=3, lr=1e-2, optimizer="sgd", progress=False)

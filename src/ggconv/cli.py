@@ -269,8 +269,9 @@ def _cmodes(args) -> int:
 
     training = {**PRESETS.get(args.preset, {}), **_given_training_flags(args)}
     config = CModesConfig(ne=args.ne, p=args.p, method=args.method, layer=args.layer,
-                          sparsity=args.sparsity, seed=args.seed, max_iter=args.max_iter,
-                          mass=bool(args.mass), decoder=not args.no_decoder, training=training)
+                          sparsity=args.sparsity, layer_lam=args.layer_lam, localize=not args.no_localize,
+                          seed=args.seed, max_iter=args.max_iter, mass=bool(args.mass),
+                          decoder=not args.no_decoder, training=training)
     if not 0 < args.p <= 1:  # before the mesh is read
         raise GGConvError(f"--p must be in (0, 1], got {args.p}")
     result = run_cmodes(args.mesh, config, out=args.resume or args.out, weights=args.weights,
@@ -281,8 +282,11 @@ def _cmodes(args) -> int:
     if args.method == "admm":
         how += f", stopped by {m['stopped_by']}, ||Phi - Q||_F = {m['phi_minus_q']:.3g}"
     kind = args.layer + (", no DEC (variant)" if args.no_decoder else "") if args.method == "ggnn" else "variational"
-    print(f"{args.method} ({kind}), Ne = {args.ne}, "
-          f"p = {args.p}, sparsity weight {m['config']['sparsity']:g}: {how}, {m['seconds']:.1f} s")
+    weights = f"S {m['config']['sparsity']:g}" + (f", p-GGC lambda {m['config']['layer_lam']:g}"
+                                                  if args.method == "ggnn" else "")
+    if "localization" in m:
+        how += f", localized in {m['localization']['iterations']} iterations"
+    print(f"{args.method} ({kind}), Ne = {args.ne}, p = {args.p}, {weights}: {how}, {m['seconds']:.1f} s")
     print(f"EOR {m['EOR']['mean']:.3e}  ER {m['ER']['mean']:.3e}  SR {m['SR']['mean']:.3e}  "
           f"sparsity {m['sparsity']['mean']:.3f} (eigenvectors {m['eigenvectors']['sparsity']:.3f})  "
           f"support area {m['support_area']['mean']:.3f}  zero modes {m['zero_modes']}")
@@ -302,11 +306,16 @@ def _add_cmodes(sub) -> None:
     cm.add_argument("--layer", choices=("pggc-param", "pggc"), default="pggc-param",
                     help="parametric (Prop. 5.4, default) or non-parametric (Prop. 5.3) p-GGC")
     cm.add_argument("--sparsity", type=float, default=None,
-                    help="weight S of ||psi||_p^p on the normalized mesh (1/mu in (24); lambda in "
-                         "(44)/(47)); default per method, from benchmarks/search_cmodes.py")
+                    help="weight S of ||psi||_p^p in (24) (1/mu) on the normalized mesh: ADMM's, and the G-GNN's "
+                         "localization step's (default from benchmarks/search_cmodes.py)")
+    cm.add_argument("--layer-lam", type=float, default=None,
+                    help="lambda of the p-GGC energy (44)/(47) (default from benchmarks/search_cmodes.py)")
+    cm.add_argument("--no-localize", action="store_true",
+                    help="G-GNN: keep the learned modes as trained, without rotating them to the sparsest "
+                         "orthonormal basis of their span")
     cm.add_argument("--no-decoder", action="store_true",
-                    help="variant, not the paper's method: drop DEC so the modes are the p-GGC output "
-                         "itself and GST's zeros survive (its own default --sparsity)")
+                    help="variant, not the paper's method: drop DEC (and use the raw output) so the modes are "
+                         "the p-GGC output itself and GST's zeros survive (its own default --layer-lam)")
     cm.add_argument("--max-iter", type=int, default=10000, help="ADMM iteration cap (default 10000)")
     cm.set_defaults(run=_cmodes)
 

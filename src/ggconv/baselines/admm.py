@@ -106,13 +106,6 @@ def objective(h: sp.spmatrix, x: np.ndarray, sparsity: float, p: float) -> float
     return float(np.sum(x * (h @ x)) + sparsity * lp_norm_p(x, p))
 
 
-def stiffness(weights: sp.spmatrix) -> sp.csr_matrix:
-    """The cotangent stiffness ``diag(d) - W`` (unnormalized Laplacian) of edge weights W."""
-    w = sp.csr_matrix(weights, dtype=np.float64)
-    d = np.asarray(w.sum(axis=1)).ravel()
-    return (sp.diags(d) - w).tocsr()
-
-
 def _polar(a: np.ndarray) -> np.ndarray:
     """The orthonormal polar factor ``A (AᵀA)^{-1/2}`` of a tall matrix, from the Ne x Ne ``AᵀA``."""
     gram = a.T @ a
@@ -154,7 +147,7 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
                           mass: np.ndarray | None = None, rho: float = 1.0, max_iter: int = 10000,
                           eps_abs: float = 1e-8, eps_rel: float = 1e-6, check_every: int = 10,
                           init: str | np.ndarray = "eigen", seed: int = 0, gst_iters: int = 8,
-                          adapt_rho: bool = True, callback=None) -> ADMMResult:
+                          adapt_rho: bool = True, rho_growth: float = 1.0, callback=None) -> ADMMResult:
     """Lp compressed modes by ADMM (module docstring). ``laplacian`` is ``H``; ``mass`` (the lumped
     vertex areas) switches on B-orthonormality ``ΦᵀBΦ = I`` (then pass the stiffness as ``H``).
 
@@ -221,8 +214,12 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
         if r < eps_pri and s < eps_dual:
             converged = True
             break
+        factor_change = 1.0
         if adapt_rho and (r > 5 * s or s > 5 * r):
             factor_change = 2.0 if r > 5 * s else 0.5
+        elif rho_growth != 1.0:
+            factor_change = rho_growth
+        if factor_change != 1.0:
             rho *= factor_change
             u0 /= factor_change
             u1 /= factor_change

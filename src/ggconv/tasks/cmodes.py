@@ -5,12 +5,16 @@
 mesh with one ``mode_<j>`` field per mode), ``metrics.json`` and, where :mod:`ggconv.render` is
 available, ``modes.png``.
 
-* ``method="ggnn"`` (the paper's): ``GGNN(3, Ne, Ne, [PGGC(Ne, p, λ = S)])`` (28) trained with the
+* ``method="ggnn"`` (the paper's): ``GGNN(3, Ne, Ne, [PGGC(Ne, p, λ)])`` (28) trained with the
   loss (59), x^0 = the normalized vertices; parametric p-GGC (Prop. 5.4) by default,
-  non-parametric (Prop. 5.3) with ``layer="pggc"``. The sparsity weight S is λ of (44)/(47).
+  non-parametric (Prop. 5.3) with ``layer="pggc"``; ``layer_lam`` is λ of (44)/(47). With the
+  default (orthonormal) output, DEC's mixing makes the modes dense; the ``localize`` step (on by
+  default) then rotates them within their span to the sparsest orthonormal basis of it
+  (:func:`localize_modes`: (24) restricted to the span, with the weight S = ``sparsity``) and folds
+  the rotation into DEC, leaving the span, hence SR, and the orthonormality unchanged.
 * ``decoder=False`` (``--no-decoder``, a variant, not the paper's method): the same G-GNN without
-  DEC, so the modes are the p-GGC layer's output and the zeros GST makes are kept (with DEC, the
-  Ne x Ne mixing and its bias fill them in). Its sparsity weight has its own default.
+  DEC and with the raw output, so the modes are the p-GGC layer's output and the zeros GST makes
+  are kept. Its λ has its own default.
 * ``method="admm"``: :func:`ggconv.baselines.admm.admm_compressed_modes` on (24) with S = 1/μ;
   the modes are its orthonormal copy Φ, and ``phi_minus_q`` = ‖Φ - Q‖_F says how far Φ is from
   its sparse copy Q.
@@ -35,14 +39,11 @@ METHODS = ("ggnn", "admm")
 LAYERS = ("pggc-param", "pggc")
 SUPPORT_THRESHOLD = 1e-3  # relative to each mode's max |ψ|
 
-# Defaults of --sparsity, chosen by benchmarks/search_cmodes.py (RESULTS.md, "cmodes-search").
-# ADMM: 1e-3 is the sparsest weight whose Φ stays within 10% of its sparse copy Q on both Task C
-# meshes. G-GNN: the search's rule picks 0.1, though the output sparsity hardly moves with λ
-# (0.990-0.999 over 1e-3..1 after 500 epochs: the loss (59) has no sparsity term and DEC mixes
-# the p-GGC features).
-# The no-DEC variant: its own rows of the same search; sparsest S that kills no mode.
-VARIANT_SPARSITY = 1e-3
-DEFAULT_SPARSITY = {"ggnn": 0.1, "admm": 1e-3, "ggnn-no-decoder": VARIANT_SPARSITY}
+# Defaults chosen by benchmarks/search_cmodes.py on its tuning set (RESULTS.md, "cmodes-search"):
+# S, the weight of ||ψ||_p^p in (24), for ADMM and for the G-GNN's localization step; and λ of the
+# p-GGC layer (the no-DEC variant keeps GST's zeros, so its λ is its sparsity).
+DEFAULT_SPARSITY = 1e-3
+DEFAULT_LAYER_LAM = {"ggnn": 0.01, "ggnn-no-decoder": 1e-3}
 
 
 @dataclass
@@ -51,7 +52,12 @@ class CModesConfig:
     p: float
     method: str = "ggnn"
     layer: str = "pggc-param"
-    sparsity: float | None = None   # None: DEFAULT_SPARSITY[self.variant]
+    #: S of (24): ADMM's weight, and that of the G-GNN's localization step (None: DEFAULT_SPARSITY)
+    sparsity: float | None = None
+    #: λ of the p-GGC energy (44)/(47) (None: DEFAULT_LAYER_LAM of the variant)
+    layer_lam: float | None = None
+    #: G-GNN with DEC: rotate the learned modes within their span to the sparsest basis
+    localize: bool = True
     seed: int = 0
     max_iter: int = 10000           # ADMM iteration cap
     #: B-orthonormal modes of (D - W) with the lumped mass (ADMM's Φᵀ B Φ = I; the G-GNN's
@@ -64,11 +70,18 @@ class CModesConfig:
 
     @property
     def variant(self) -> str:
-        """The key of DEFAULT_SPARSITY: ``ggnn``, ``admm`` or ``ggnn-no-decoder``."""
+        """``ggnn``, ``admm`` or ``ggnn-no-decoder``."""
         return "ggnn-no-decoder" if self.method == "ggnn" and not self.decoder else self.method
 
     def resolved_sparsity(self) -> float:
-        return DEFAULT_SPARSITY[self.variant] if self.sparsity is None else float(self.sparsity)
+        return DEFAULT_SPARSITY if self.sparsity is None else float(self.sparsity)
+
+    def resolved_layer_lam(self) -> float:
+        return DEFAULT_LAYER_LAM[self.variant] if self.layer_lam is None else float(self.layer_lam)
+
+    @property
+    def localizes(self) -> bool:
+        return self.method == "ggnn" and self.decoder and self.localize
 
     def spectral(self) -> SpectralConfig:
         """The SpectralConfig the G-GNN trains with. The no-DEC variant has no linear output map
@@ -78,7 +91,7 @@ class CModesConfig:
         if unknown:
             raise GGConvError(f"unknown G-GNN training options: {', '.join(sorted(unknown))}")
         options = {k: v for k, v in self.training.items() if k not in ("ne", "seed", "mass", "lam")}
-        return replace(base, **options, ne=self.ne, seed=self.seed, mass=self.mass, lam=self.resolved_sparsity())
+        return replace(base, **options, ne=self.ne, seed=self.seed, mass=self.mass, lam=self.resolved_layer_lam())
 
     def validate(self, n_vertices: int) -> None:
         if self.method not in METHODS:
@@ -93,6 +106,8 @@ class CModesConfig:
             raise GGConvError(f"--ne {self.ne} exceeds the {n_vertices} vertices of the mesh")
         if not self.resolved_sparsity() >= 0:
             raise GGConvError(f"--sparsity must be >= 0, got {self.sparsity}")
+        if self.method == "ggnn" and not self.resolved_layer_lam() >= 0:
+            raise GGConvError(f"--layer-lam must be >= 0, got {self.layer_lam}")
         if self.max_iter < 1:
             raise GGConvError(f"--max-iter must be >= 1, got {self.max_iter}")
         if self.method == "admm" and not self.decoder:
@@ -172,6 +187,54 @@ def eigenvector_sparsity(laplacian, ne: int, mass: np.ndarray) -> dict:
             "support_area": float(((area[:, None] * mask).sum(axis=0) / area.sum()).mean())}
 
 
+@dataclass
+class Localization:
+    rotation: np.ndarray      # Ne x Ne orthogonal: the localized modes are basis @ rotation
+    iterations: int
+    converged: bool
+    phi_minus_q: float        # ‖Φ - Q‖_F at the end (Q: the exactly sparse copy)
+    seconds: float
+
+
+def localize_modes(basis: np.ndarray, p: float, sparsity: float, mass: np.ndarray | None = None, *,
+                   max_iter: int = 5000, rho: float = 1.0, growth: float = 1.005, tol: float = 1e-6) -> Localization:
+    """The sparsest orthonormal basis of ``span(basis)``: (24) restricted to the span.
+
+    For ``Ψ = X R`` with ``X`` (B-)orthonormal and ``R`` orthogonal, ``tr(ΨᵀLΨ) = tr(XᵀLX)`` does not
+    depend on ``R``, so (24) on the span is ``min_R S Σ|(XR)_il|^p``. ADMM over ``Φ = X R`` and a
+    sparse copy ``Q``: ``R = polar(Xᵀ B (Q - U))`` (the nearest rotation, by the SVD), ``Q = GST(Φ + U;
+    S/ρ)``, ``U += Φ - Q``, with ρ growing by ``growth`` per iteration (ρ-continuation: for p < 1 the
+    iteration is not convex, and the growing penalty forces Φ = Q). Stops when
+    ``‖Φ - Q‖ <= tol ‖Φ‖`` and the rotation moved less than ``tol``. The span — hence SR (27) — and
+    the orthonormality are unchanged; ``R`` folds into DEC like the other output steps.
+    """
+    import time
+
+    from ..baselines.admm import gst, soft_threshold
+    from ..linalg import polar_factor
+
+    x = np.asarray(basis, dtype=np.float64)
+    b = np.ones(x.shape[0]) if mass is None else np.asarray(mass, dtype=np.float64)
+    t0 = time.perf_counter()
+    rotation = np.eye(x.shape[1])
+    phi, q, u = x.copy(), x.copy(), np.zeros_like(x)
+    converged, it = False, 0
+    for it in range(1, max_iter + 1):
+        previous = rotation
+        rotation = polar_factor(x.T @ (b[:, None] * (q - u)))
+        phi = x @ rotation
+        z = phi + u
+        q = soft_threshold(z, sparsity / rho) if p == 1 else gst(z, sparsity / rho, p)
+        u += phi - q
+        if (np.linalg.norm(phi - q) <= tol * np.linalg.norm(phi)
+                and np.linalg.norm(rotation - previous) <= tol):
+            converged = True
+            break
+        rho *= growth
+        u /= growth
+    return Localization(rotation, it, converged, float(np.linalg.norm(phi - q)), time.perf_counter() - t0)
+
+
 # ----------------------------------------------------------------------------- the two methods
 def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress):
     from ..nn import PGGC
@@ -188,8 +251,15 @@ def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress
     info = {"iterations": run.result.epochs, "iterations_meaning": "epochs",
             "seconds": run.result.seconds, "interrupted": run.result.interrupted,
             "converged": run.result.converged, "history": run.result.history,
-            "training": asdict(spectral)}
-    return run.basis, info
+            "training": asdict(spectral), "loss_weights": run.loss_weights}
+    basis = run.basis
+    if config.localizes:
+        step = localize_modes(basis, config.p, config.resolved_sparsity(), eigenproblem(ops, config.mass).mass)
+        run.model.fold_output(step.rotation)
+        basis = basis @ step.rotation
+        info["localization"] = {"iterations": step.iterations, "converged": step.converged,
+                                "phi_minus_q": step.phi_minus_q, "seconds": step.seconds}
+    return basis, info
 
 
 def _run_admm(mesh, ops, config: CModesConfig):
@@ -224,7 +294,8 @@ def compute_cmodes(mesh, ops, config: CModesConfig, *, out_dir: Path | None = No
     result = mode_metrics(modes, problem, mesh.vertices, ops.mass)
     result.update(info)
     result["eigenvectors"] = eigenvector_sparsity(ops.laplacian, config.ne, ops.mass)
-    result["config"] = {**asdict(config), "sparsity": config.resolved_sparsity()}
+    result["config"] = {**asdict(config), "sparsity": config.resolved_sparsity(),
+                        "layer_lam": config.resolved_layer_lam() if config.method == "ggnn" else None}
     result["mesh"] = {"name": mesh.name, "n_vertices": mesh.n_vertices}
     result["wall_seconds"] = time.perf_counter() - t0
     return CModesResult(modes, result, out_dir)

@@ -36,6 +36,38 @@ def parse_ne(values: list[str], n_vertices: int) -> list[int]:
     return result
 
 
+#: diffusion time of the smooth random field, in the unit-box frame (correlation length ~ sqrt(t))
+RANDOM_FIELD_TIME = 1e-2
+
+
+def heldout_signals(mesh: Mesh, ops: Operators, seed: int = 0) -> dict[str, np.ndarray]:
+    """Functions on the mesh that the loss (59) never sees, to test a basis on beyond SR:
+
+    * ``mean_curvature``: ``|H| = ½ ||(B⁻¹ (D - W) V)_i||``, the magnitude of the mean-curvature
+      normal (the Laplace–Beltrami operator of the coordinates, with the mesh's own weights);
+    * ``smooth_random_field``: ``(B + t (D - W))⁻¹ B ξ`` with ``ξ ~ N(0, 1)`` per vertex: white
+      noise diffused for a time ``t = 1e-2`` (a correlation length of about 0.1 of the bounding box).
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    stiffness = ops.stiffness
+    curvature = 0.5 * np.linalg.norm((stiffness @ mesh.vertices) / ops.mass[:, None], axis=1)
+    noise = np.random.default_rng(seed).standard_normal(mesh.n_vertices)
+    b = sp.diags(ops.mass)
+    field = spla.spsolve((b + RANDOM_FIELD_TIME * stiffness).tocsc(), ops.mass * noise)
+    return {"mean_curvature": curvature, "smooth_random_field": field}
+
+
+def projection_error(basis: np.ndarray, signal: np.ndarray, mass: np.ndarray | None = None) -> float:
+    """``||f - Φ Φᵀ f|| / ||f||`` (B-norm and projection with ``mass``): how much of a signal the
+    span of an orthonormal basis misses."""
+    f = np.asarray(signal, dtype=np.float64)[:, None]
+    residual = f - metrics.reconstruct(basis, f, mass)
+    weight = 1.0 if mass is None else mass[:, None]
+    return float(np.sqrt(np.sum(weight * residual**2) / np.sum(weight * f**2)))
+
+
 def run_reconstruct(mesh: Mesh, ops: Operators, base: SpectralConfig, ne_values: list[int],
                     layer: str = "sggc-param", *, out: Path, resume: bool = False,
                     device: str | None = "cpu", progress: bool = True, pictures: bool = True) -> dict:
@@ -45,6 +77,7 @@ def run_reconstruct(mesh: Mesh, ops: Operators, base: SpectralConfig, ne_values:
     stopped.
     """
     factory = sggc_layer(layer)
+    signals = heldout_signals(mesh, ops)
     rows, shapes, captions = [], [], []
     for ne in ne_values:
         config = replace(base, ne=ne)
@@ -61,15 +94,20 @@ def run_reconstruct(mesh: Mesh, ops: Operators, base: SpectralConfig, ne_values:
         lanczos_shape = metrics.reconstruct(vectors, mesh.vertices, mass)
         write_obj(out / f"reconstruction-ggnn-ne{ne}.obj", mesh.to_input_frame(learned_shape), mesh.polygons)
         write_obj(out / f"reconstruction-lanczos-ne{ne}.obj", mesh.to_input_frame(lanczos_shape), mesh.polygons)
+        heldout = {name: {"ggnn": projection_error(run.basis, f, mass), "lanczos": projection_error(vectors, f, mass)}
+                   for name, f in signals.items()}
         rows.append({"ne": ne, "SR_ggnn": found["SR"], "SR_lanczos": lanczos["SR"], "ER": found["ER"],
-                     "EOR": found["EOR"], "epochs": run.result.epochs, "seconds": run.result.seconds,
-                     "lanczos_seconds": lanczos["seconds"], "interrupted": run.result.interrupted})
+                     "EOR": found["EOR"], "heldout": heldout, "epochs": run.result.epochs,
+                     "seconds": run.result.seconds, "lanczos_seconds": lanczos["seconds"],
+                     "interrupted": run.result.interrupted})
         shapes += [learned_shape, lanczos_shape]
         captions += [f"G-GNN Ne={ne} SR={found['SR']:.2e}", f"Lanczos Ne={ne} SR={lanczos['SR']:.2e}"]
         if run.result.interrupted:
             break
     result = {"mesh": mesh.name, "n_vertices": mesh.n_vertices, "layer": layer, "rows": rows,
               "SR_definition": metrics.SR_DEFINITION, "config": {**asdict(base), "ne": ne_values},
+              "heldout_definition": "||f - Phi Phi^T f|| / ||f|| for signals the loss never sees: the mean "
+                                    "curvature magnitude and a smooth random field (heldout_signals)",
               "weights": ops.weights_kind}
     write_json(out / "metrics.json", result)
     if pictures:
@@ -88,8 +126,10 @@ def _reconstruction_grid(path: Path, mesh: Mesh, shapes: list[np.ndarray], capti
 
 
 def format_table(result: dict) -> str:
-    lines = [f"{'Ne':>6} {'SR G-GNN':>11} {'SR Lanczos':>11} {'ER':>10} {'EOR':>10}"]
+    lines = [f"{'Ne':>6} {'SR G-GNN':>11} {'SR Lanczos':>11} {'ER':>10} {'EOR':>10} "
+             f"{'|H| G-GNN':>10} {'|H| Lanczos':>11}"]
     for row in result["rows"]:
+        h = row["heldout"]["mean_curvature"]
         lines.append(f"{row['ne']:>6} {row['SR_ggnn']:>11.3e} {row['SR_lanczos']:>11.3e} "
-                     f"{row['ER']:>10.3e} {row['EOR']:>10.3e}")
+                     f"{row['ER']:>10.3e} {row['EOR']:>10.3e} {h['ggnn']:>10.3f} {h['lanczos']:>11.3f}")
     return "\n".join(lines)
