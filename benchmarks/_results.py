@@ -2,10 +2,28 @@
 from __future__ import annotations
 
 import json
+import subprocess
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
+ROOT = RESULTS.parents[1]
+#: the code of the spectral G-GNN runs (what their figures depend on)
+SPECTRAL_CODE = ("src/ggconv/tasks/spectral.py", "src/ggconv/tasks/eigen.py", "src/ggconv/training.py",
+                 "src/ggconv/nn", "src/ggconv/losses.py", "src/ggconv/operators.py", "src/ggconv/linalg.py",
+                 "src/ggconv/metrics.py", "src/ggconv/baselines/lanczos.py", "src/ggconv/mesh.py")
+
+
+def code_commit(paths=("src",)) -> str:
+    """The last commit that changed ``paths`` — the code a benchmark's figures depend on — with
+    ``+dirty`` when they hold uncommitted changes. Kept rows are filed under it, so rows computed
+    by different code are never mixed in one table."""
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True)
+
+    commit = git("log", "-1", "--format=%h", "--", *paths).stdout.strip() or "unknown"
+    dirty = git("status", "--porcelain", "--", *paths).stdout.strip()
+    return commit + ("+dirty" if dirty else "")
 
 
 def record_section(tag: str, title: str, text: str) -> None:

@@ -12,10 +12,14 @@ and is scored by
 * SR (27) relative to the first Ne Lanczos eigenvectors' SR on the same mesh (the basis should
   reconstruct the shape at least as well as the eigenvectors it replaces; worst mesh).
 
-Rule: among the settings with SR ratio < 1 on every tuning mesh, the lowest geometric-mean ER;
-the chosen setting becomes SpectralConfig's default (src/ggconv/tasks/spectral.py). Finished runs
-are kept under ggconv-out/search-spectral/ and skipped when rerun. ``--record`` writes the table
-into benchmarks/RESULTS.md.
+and timed on a **timing probe**: the built-in blob subdivided six times (40,962 vertices, more
+than Task A's 34,834), 2 threads, alone on the machine, 10 epochs after a warm-up, extrapolated
+to the setting's epochs (the time of ``ggconv eigen`` on a mesh of that size).
+
+Rule: among the settings with SR ratio < 1 on every tuning mesh and a probe time within Task A's
+3 minutes, the lowest geometric-mean ER; the chosen setting becomes SpectralConfig's default
+(src/ggconv/tasks/spectral.py). Finished runs are kept under ggconv-out/search-spectral/ and
+skipped when rerun. ``--record`` writes the table into benchmarks/RESULTS.md.
 """
 from __future__ import annotations
 
@@ -24,11 +28,10 @@ import datetime
 import math
 import os
 import platform
-import subprocess
 import sys
 from pathlib import Path
 
-from _results import record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import SPECTRAL_CODE, code_commit, record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -56,7 +59,14 @@ SETTINGS = {
     "lbfgs K3 w4 g100": {"K": 3, "width": 60, "gamma1": 100.0, **LBFGS},
     "lbfgs K8 w4": {"K": 8, "width": 60, **LBFGS},
     "lbfgs K3 w4 smooth": {"K": 3, "width": 60, "input": "degree", "input_smoothing": 100, **LBFGS},
+    "lbfgs K3 w4 degree": {"K": 3, "width": 60, "input": "degree", **LBFGS},
+    "lbfgs K5 w4 degree": {"K": 5, "width": 60, "input": "degree", **LBFGS},
+    "lbfgs K8 w4 degree": {"K": 8, "width": 60, "input": "degree", **LBFGS},
+    "lbfgs K8 w2 degree": {"K": 8, "width": 30, "input": "degree", **LBFGS},
+    "lbfgs K3 w3 degree": {"K": 3, "width": 45, "input": "degree", **LBFGS},
 }
+#: the time limit of Task A (35k vertices, 2 cores): a setting must fit it on the timing probe
+TIME_LIMIT_S = 180.0
 
 
 def _job(job: dict) -> dict:
@@ -81,12 +91,31 @@ def _job(job: dict) -> dict:
             "seconds": seconds, "epochs": run.result.epochs, "n_vertices": mesh.n_vertices}
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+def probe_seconds(setting: str, ne: int, epochs: int = 10) -> float:
+    """Seconds of ``setting``'s full training on the timing probe, from ``epochs`` timed epochs."""
+    import time
+    from dataclasses import replace
+
+    import torch
+
+    from ggconv import build_operators
+    from ggconv.mesh import make_blob
+    from ggconv.tasks.eigen import sggc_layer
+    from ggconv.tasks.spectral import SpectralConfig, train_spectral
+
+    torch.set_num_threads(2)
+    mesh = make_blob(6)
+    ops = build_operators(mesh)
+    config = SpectralConfig(ne=ne, **SETTINGS[setting])
+    train_spectral(mesh.vertices, ops, replace(config, epochs=2), sggc_layer("sggc-param"), progress=False)
+    t0 = time.perf_counter()
+    run = train_spectral(mesh.vertices, ops, replace(config, epochs=epochs), sggc_layer("sggc-param"), progress=False)
+    per_epoch = run.result.seconds / max(run.result.epochs, 1)
+    return per_epoch * config.epochs + (time.perf_counter() - t0 - run.result.seconds)
+
+
+def _probe_job(job: dict) -> dict:
+    return {"setting": job["setting"], "seconds": probe_seconds(job["setting"], job["ne"])}
 
 
 def main():
@@ -100,7 +129,7 @@ def main():
     missing = [m for m in TUNING if not (MESHES / m).exists()]
     if missing:
         sys.exit(f"error: tuning meshes not found in {MESHES}: {', '.join(missing)}")
-    commit = _commit()
+    commit = code_commit(SPECTRAL_CODE)
     jobs = [{"mesh": m, "setting": s, "ne": args.ne, "threads": args.threads, "commit": commit}
             for s in args.settings for m in TUNING]
     rows = run_jobs(_job, jobs, args.jobs, keep=KEEP / commit,
@@ -108,19 +137,23 @@ def main():
     table = {}
     for r in rows:
         table.setdefault(r["setting"], {})[r["mesh"]] = r
+    timing = run_jobs(_probe_job, [{"setting": s, "ne": args.ne} for s in args.settings], 1,
+                      keep=KEEP / commit / "probe", key=lambda j: j["setting"].replace(" ", "_"))
+    probe = {t["setting"]: t["seconds"] for t in timing}
     summary = []
     for setting, per_mesh in table.items():
         ers = [per_mesh[m]["ER"] for m in TUNING]
         ratios = [per_mesh[m]["SR"] / per_mesh[m]["SR_lanczos"] for m in TUNING]
         summary.append((setting, math.exp(sum(math.log(e) for e in ers) / len(ers)), max(ratios),
-                        max(per_mesh[m]["EOR"] for m in TUNING), sum(per_mesh[m]["seconds"] for m in TUNING)))
-    eligible = [s for s in summary if s[2] < 1.0]
+                        max(per_mesh[m]["EOR"] for m in TUNING), sum(per_mesh[m]["seconds"] for m in TUNING),
+                        probe[setting]))
+    eligible = [s for s in summary if s[2] < 1.0 and s[5] <= TIME_LIMIT_S]
     chosen = min(eligible, key=lambda s: s[1])[0] if eligible else None
     head = "| setting | " + " | ".join(f"{Path(m).stem} ER / SR÷SR_L" for m in TUNING) + \
-           " | ER (geo. mean) | worst SR÷SR_L | worst EOR | seconds (sum) |"
+           " | ER (geo. mean) | worst SR÷SR_L | worst EOR | seconds (sum) | probe s (41k vertices) |"
     lines = [f"Command: `python benchmarks/search_spectral.py --ne {args.ne} --jobs {args.jobs} --threads {args.threads}"
              f"{' --settings ' + ' '.join(repr(s) for s in args.settings) if args.settings != list(SETTINGS) else ''} --record`  ",
-             f"Commit: {commit}  ",
+             f"Commit: {commit} (the last commit of the code these runs execute)  ",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} job(s) at {args.threads} thread(s)  ",
              f"Date: {datetime.date.today().isoformat()}  ",
              f"Tuning set (no evaluation mesh): {', '.join(TUNING)}; Ne = {args.ne}; one parametric S-GGC layer. "
@@ -130,12 +163,13 @@ def main():
              "orthonormal output with the Rayleigh-Ritz post-step, γ's relative (docs/paper.md#loss-scale); "
              "`w2`/`w4` = n_f = 2 Ne / 4 Ne; `degree` = sqrt(degree)-weighted input; `smooth` = 100 S-GGC "
              "smoothing steps of it; `lbfgs` = L-BFGS in float64, 1000 iterations (Adam: 3000 epochs).", "",
-             head, "|" + "---|" * (len(TUNING) + 5)]
-    for setting, er, worst, eor, sec in summary:
+             head, "|" + "---|" * (len(TUNING) + 6)]
+    for setting, er, worst, eor, sec, probe_s in summary:
         cells = " | ".join(f"{table[setting][m]['ER']:.2e} / {table[setting][m]['SR'] / table[setting][m]['SR_lanczos']:.2f}"
                            for m in TUNING)
-        lines.append(f"| {setting} | {cells} | {er:.2e} | {worst:.2f} | {eor:.1e} | {sec:.0f} |")
-    lines += ["", f"Rule: the lowest geometric-mean ER among the settings with SR÷SR_L < 1 on every tuning mesh. "
+        lines.append(f"| {setting} | {cells} | {er:.2e} | {worst:.2f} | {eor:.1e} | {sec:.0f} | {probe_s:.0f} |")
+    lines += ["", f"Rule: the lowest geometric-mean ER among the settings with SR÷SR_L < 1 on every tuning mesh and a "
+                  f"probe time within {TIME_LIMIT_S:.0f} s. "
                   f"Chosen: **{chosen}**" + (f" ({SETTINGS[chosen]})" if chosen else " (none eligible)") + "."]
     text = "\n".join(lines) + "\n"
     print(text)

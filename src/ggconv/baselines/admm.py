@@ -25,8 +25,11 @@ One iteration (notes/BASELINES.md, "ADMM for compressed modes"):
 Every ``check_every`` iterations the primal residual ``r = ‖[Φ-Q; Φ-P]‖`` and the dual residual
 ``s = ρ‖[Q-Q_old; P-P_old]‖`` are compared: ``r > 5s`` doubles ρ (duals halved), ``s > 5r`` halves it
 (duals doubled), and the run stops when ``r < sqrt(2 Ne) ε_abs + ε_rel max(‖Φ‖, ‖[Q;P]‖)`` and
-``s < sqrt(Ne) ε_abs + ε_rel ‖ρU‖``. For p < 1 the iteration is not guaranteed to converge, so
-``max_iter`` caps it; :class:`ADMMResult` says which of the two ended the run.
+``s < sqrt(Ne) ε_abs + ε_rel ‖ρU‖``. For p < 1 the problem is not convex and with a fixed ρ the
+iteration can cycle between supports for ever (r ≈ s, no balancing step fires): there ρ is never
+lowered, and it grows by 10% at every check where r has not fallen by 1% (ρ-continuation: a large
+enough penalty makes nonconvex ADMM converge). ``max_iter`` still caps the run;
+:class:`ADMMResult` says which of the two ended it.
 
 ``H`` is the normalized Laplacian ``L`` with ``D = I`` (the paper's setting), or, with
 ``mass=True``, the cotangent stiffness ``diag(d) - W`` with ``D = B^{1/2}`` (B the lumped mass), so
@@ -42,6 +45,12 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import GGConvError
+
+
+#: p < 1: a check whose primal residual is above this fraction of the previous one counts as
+#: stagnation (the nonconvex iteration cycles between supports), and ρ grows by STAGNATION_GROWTH
+STAGNATION = 0.99
+STAGNATION_GROWTH = 1.1
 
 
 @dataclass
@@ -147,7 +156,7 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
                           mass: np.ndarray | None = None, rho: float = 1.0, max_iter: int = 10000,
                           eps_abs: float = 1e-8, eps_rel: float = 1e-6, check_every: int = 10,
                           init: str | np.ndarray = "eigen", seed: int = 0, gst_iters: int = 8,
-                          adapt_rho: bool = True, rho_growth: float = 1.0, callback=None) -> ADMMResult:
+                          adapt_rho: bool = True, callback=None) -> ADMMResult:
     """Lp compressed modes by ADMM (module docstring). ``laplacian`` is ``H``; ``mass`` (the lumped
     vertex areas) switches on B-orthonormality ``ΦᵀBΦ = I`` (then pass the stiffness as ``H``).
 
@@ -190,7 +199,7 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
     q, pp = phi.copy(), phi.copy()
     u0, u1 = np.zeros_like(phi), np.zeros_like(phi)
     lu = factor(rho)
-    converged, history, it = False, [], 0
+    converged, history, it, previous_r = False, [], 0, None
     for it in range(1, max_iter + 1):
         a = q - u0 + pp - u1
         phi = _polar(d[:, None] * a) / d[:, None]
@@ -215,10 +224,14 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
             converged = True
             break
         factor_change = 1.0
-        if adapt_rho and (r > 5 * s or s > 5 * r):
-            factor_change = 2.0 if r > 5 * s else 0.5
-        elif rho_growth != 1.0:
-            factor_change = rho_growth
+        if adapt_rho:
+            if r > 5 * s:
+                factor_change = 2.0
+            elif s > 5 * r and p == 1:
+                factor_change = 0.5
+            elif p < 1 and previous_r is not None and r > STAGNATION * previous_r:
+                factor_change = STAGNATION_GROWTH
+        previous_r = r
         if factor_change != 1.0:
             rho *= factor_change
             u0 /= factor_change
