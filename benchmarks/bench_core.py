@@ -5,6 +5,9 @@ used) runs in the same process on the same data, so the ratio is measured in one
 
     python benchmarks/bench_core.py [--mesh PATH] [--channels 15] [--K 8] [--repeats 20] [--record]
 
+It also times the orthonormal output's polar factor and Rayleigh–Ritz post-step against one
+training epoch of ``ggconv eigen`` (both cost O(n_v Ne²) and must stay a small fraction of it).
+
 ``--record`` rewrites the "Core" section of benchmarks/RESULTS.md. Needs torch_geometric
 (``pip install -e .[bench]``) and ../shared/meshes.
 """
@@ -147,6 +150,53 @@ def run(mesh_path: Path, channels: int, K: int, repeats: int) -> list[tuple[str,
     return rows
 
 
+def output_steps(mesh_path: Path, ne: int, repeats: int) -> list[tuple[str, float]]:
+    """Milliseconds of the orthonormal output's steps beside one training epoch of ``ggconv eigen``
+    (its default setting, float32 for the per-epoch rows): the polar factor (forward + backward,
+    every epoch) and the closed-form Rayleigh–Ritz post-step (float64, once per run)."""
+    from dataclasses import replace
+
+    from ggconv import build_operators, load_mesh, losses
+    from ggconv.linalg import rayleigh_ritz
+    from ggconv.nn import GGNN, polar
+    from ggconv.tasks.eigen import sggc_layer
+    from ggconv.tasks.spectral import SpectralConfig, loss_weights, network_input
+
+    mesh = load_mesh(mesh_path)
+    ops = build_operators(mesh)
+    op = ops.torch()
+    config = replace(SpectralConfig(ne=ne), dtype="float32")
+    x0 = torch.as_tensor(network_input(mesh.vertices, ops, config), dtype=torch.float32)
+    v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
+    torch.manual_seed(0)
+    net = GGNN(x0.shape[1], config.hidden, ne, [sggc_layer("sggc-param")(config)])
+    gamma1, _ = loss_weights(mesh.vertices, ops, config)
+
+    def epoch():
+        net.zero_grad()
+        loss, _ = losses.ggnn_loss(polar(net(x0, op)), op, v, gamma1, 0.0)
+        loss.backward()
+
+    def timed(fn):
+        for _ in range(3):
+            fn()
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return 1e3 * statistics.median(times)
+
+    out = torch.randn(mesh.n_vertices, ne, requires_grad=True)
+    upstream = torch.randn_like(out)
+    with torch.no_grad():
+        basis = net(x0, op).double().numpy()
+    return [(f"one training epoch (forward + backward, K = {config.K}, n_f = {config.hidden})", timed(epoch)),
+            (f"polar factor of the {mesh.n_vertices} x {ne} output (forward + backward)",
+             timed(lambda: polar(out).backward(upstream))),
+            ("Rayleigh–Ritz post-step (float64, once per run)", timed(lambda: rayleigh_ritz(basis, ops.laplacian)))]
+
+
 def _table(rows, args, n_vertices) -> str:
     head = (f"Command: `python benchmarks/bench_core.py --channels {args.channels} --K {args.K} "
             f"--repeats {args.repeats}{' --record' if args.record else ''}`  \n"
@@ -176,6 +226,12 @@ def main():
 
     rows = run(args.mesh, args.channels, args.K, args.repeats)
     text = _table(rows, args, load_mesh(args.mesh).n_vertices)
+    steps = output_steps(args.mesh, args.channels, args.repeats)
+    epoch_ms = steps[0][1]
+    text += ("\nThe orthonormal output's steps (docs/paper.md#orthonormal-output) beside one epoch of `ggconv eigen` "
+             f"with its defaults, Ne = {args.channels}, median of {args.repeats}:\n\n"
+             "| step | ms | share of an epoch |\n|---|---|---|\n"
+             + "".join(f"| {name} | {ms:.2f} | {ms / epoch_ms:.0%} |\n" for name, ms in steps))
     print(text)
     if args.record:
         record_section("core", "Core: sparse product and GGC layers against PyTorch Geometric", text)

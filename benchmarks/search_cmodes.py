@@ -1,22 +1,26 @@
-"""The search behind the default ``--sparsity`` of ``ggconv cmodes`` (one default per method).
+"""The search behind the defaults of ``ggconv cmodes`` (Task C), on a declared tuning set.
 
-    python benchmarks/search_cmodes.py [--admm-iters 2000] [--epochs 500] [--record]
+    python benchmarks/search_cmodes.py [--admm-iters 5000] [--jobs 2] [--record]
 
-On the two Task C meshes (bunny2503 with p = 0.1, horse_quad with p = 0.5, Ne = 50) it runs ADMM
-(capped at --admm-iters) and the parametric p-GGC G-GNN (--epochs) over a grid of weights S and
-prints EOR, ER, SR, sparsity, ‖Φ - Q‖ and time. Rules (fixed before looking at the numbers):
+Tuning set: fertility.off with p = 0.1 and cheburashka.obj with p = 0.5, Ne = 50 (the evaluation
+meshes of Task C, bunny2503 and horse_quad, are never used here). Grids:
 
-* ADMM: the S with the sparsest modes (lowest mean sparsity, both meshes averaged) among those
-  whose orthonormal Φ stays close to its sparse copy Q on both meshes (‖Φ - Q‖_F / ‖Φ‖_F <= 0.1);
-  a larger S that Φ cannot follow is not sparser modes, just a failed split.
-* G-GNN: the S with the lowest mean sparsity among those whose EOR is within 10x of the best EOR
-  of the grid on both meshes (the loss (59) has no sparsity term; λ must not wreck (59)).
-* G-GNN without DEC (the ``--no-decoder`` variant): the same rule among the S that leave no mode
-  zero everywhere on either mesh (GST can threshold a whole column away, and a dead column gets
-  no gradient back; its "sparsity" of 0 is no merit).
+* ADMM, S (the weight of ||ψ||_p^p in (24)) in {1e-4, 1e-3, 1e-2}, capped at --admm-iters;
+* the G-GNN (parametric p-GGC, ggconv's default training), the p-GGC λ (``--layer-lam``) in
+  {1e-3, 1e-2, 1e-1} and the localization weight S in {1e-4, 1e-3, 1e-2};
+* the no-DEC variant (``--no-decoder``), λ in {1e-4, 1e-3, 1e-2}.
 
-``--record`` writes the table and the choice between ``<!-- cmodes-search:begin -->`` and
-``<!-- cmodes-search:end -->`` in benchmarks/RESULTS.md.
+Rules (fixed before looking at the numbers):
+
+* ADMM: the sparsest S (mean sparsity over both meshes) among those whose run converged and whose
+  orthonormal Φ stays close to its sparse copy Q (‖Φ - Q‖_F / ‖Φ‖_F <= 0.1) on both meshes.
+* G-GNN: the sparsest (λ, S) among those with an SR below ADMM's (at its chosen S) on both meshes
+  — sparse modes bought with a worse reconstruction than the baseline's are not the goal.
+* the variant: the sparsest λ that leaves no mode zero everywhere on either mesh.
+
+sparsity = mean fraction of a mode's entries above 1e-3 of its max |ψ|. Finished runs are kept
+under ggconv-out/search-cmodes/<commit>/ and skipped when rerun. ``--record`` writes the table
+and the choice into benchmarks/RESULTS.md.
 """
 from __future__ import annotations
 
@@ -27,26 +31,19 @@ import platform
 import sys
 from pathlib import Path
 
-from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import code_commit, record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
-CASES = [("bunny2503.obj", 0.1), ("horse_quad.obj", 0.5)]
-ADMM_GRID = [1e-5, 1e-4, 1e-3, 1e-2]
-GGNN_GRID = [1e-3, 1e-2, 1e-1, 1.0]
-VARIANT_GRID = [1e-4, 1e-3, 3e-3, 1e-2, 1e-1]
-VARIANT = "ggnn-no-decoder"
+KEEP = ROOT / "ggconv-out" / "search-cmodes"
+TUNING = [("fertility.off", 0.1), ("cheburashka.obj", 0.5)]
+ADMM_GRID = [1e-4, 1e-3, 1e-2]
+LAYER_GRID = [1e-3, 1e-2, 1e-1]
+LOCALIZE_GRID = [1e-4, 1e-3, 1e-2]
+VARIANT_GRID = [1e-4, 1e-3, 1e-2]
 
 
-
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--admm-iters", type=int, default=2000)
-    parser.add_argument("--epochs", type=int, default=500)
-    parser.add_argument("--ne", type=int, default=50)
-    parser.add_argument("--only", choices=("admm", "ggnn", VARIANT), default=None)
-    parser.add_argument("--record", action="store_true")
-    args = parser.parse_args()
+def _job(job: dict) -> dict:
     import numpy as np
     import torch
 
@@ -54,69 +51,94 @@ def main():
     from ggconv.tasks.cmodes import CModesConfig, compute_cmodes
 
     torch.set_num_threads(1)
-    rows = {"admm": {}, "ggnn": {}, VARIANT: {}}
-    lines = []
-    for name, p in CASES:
-        path = MESHES / name
-        if not path.exists():
-            sys.exit(f"error: {path} not found (the shared meshes are needed)")
-        mesh = load_mesh(path)
-        ops = build_operators(mesh)
-        for method, grid in (("admm", ADMM_GRID), ("ggnn", GGNN_GRID), (VARIANT, VARIANT_GRID)):
-            if args.only and method != args.only:
-                continue
-            for s in grid:
-                cfg = CModesConfig(ne=args.ne, p=p, method="admm" if method == "admm" else "ggnn",
-                                   decoder=method != VARIANT, sparsity=s, epochs=args.epochs,
-                                   max_iter=args.admm_iters)
-                m = compute_cmodes(mesh, ops, cfg, progress=False).metrics
-                rel = m.get("phi_minus_q", float("nan")) / np.sqrt(args.ne) if method == "admm" else float("nan")
-                row = {"EOR": m["EOR"]["mean"], "ER": m["ER"]["mean"], "SR": m["SR"]["mean"],
-                       "sparsity": m["sparsity"]["mean"], "area": m["support_area"]["mean"],
-                       "rel": rel, "it": m["iterations"], "seconds": m["seconds"], "zero": m["zero_modes"],
-                       "eig": m["eigenvectors"]["sparsity"]}
-                rows[method].setdefault(s, {})[name] = row
-                line = (f"| {name} | {p} | {method} | {s:g} | {row['it']} | {row['EOR']:.2e} | {row['ER']:.2e} | "
-                        f"{row['SR']:.2e} | {row['sparsity']:.3f} | {row['zero']} | {row['area']:.3f} | "
-                        f"{f'{rel:.3f}' if method == 'admm' else ''} | {row['seconds']:.0f} |")
-                lines.append(line)
-                print(line, flush=True)
+    mesh = load_mesh(MESHES / job["mesh"])
+    ops = build_operators(mesh)
+    cfg = CModesConfig(ne=job["ne"], p=job["p"], method="admm" if job["method"] == "admm" else "ggnn",
+                       decoder=job["method"] != "variant", sparsity=job.get("S"), layer_lam=job.get("lam"),
+                       max_iter=job["admm_iters"])
+    m = compute_cmodes(mesh, ops, cfg, progress=False).metrics
+    return {**job, "EOR": m["EOR"]["mean"], "ER": m["ER"]["mean"], "SR": m["SR"]["mean"],
+            "sparsity": m["sparsity"]["mean"], "zero": m["zero_modes"], "iterations": m["iterations"],
+            "converged": bool(m.get("converged", m.get("localization", {}).get("converged", False))),
+            "rel": m.get("phi_minus_q", float("nan")) / np.sqrt(job["ne"]), "seconds": m["seconds"],
+            "eigenvectors": m["eigenvectors"]["sparsity"]}
 
-    choice = {}
-    if rows["admm"]:
-        ok = [s for s, r in rows["admm"].items() if all(v["rel"] <= 0.1 for v in r.values())]
-        if ok:
-            choice["admm"] = min(ok, key=lambda s: np.mean([v["sparsity"] for v in rows["admm"][s].values()]))
-    for method in ("ggnn", VARIANT):
-        if not rows[method]:
-            continue
-        best = {n: min(r[n]["EOR"] for r in rows[method].values()) for n, _ in CASES}
-        ok = [s for s, r in rows[method].items() if all(v["EOR"] <= 10 * best[n] for n, v in r.items())
-              and (method == "ggnn" or all(v["zero"] == 0 for v in r.values()))]
-        if ok:
-            choice[method] = min(ok, key=lambda s: np.mean([v["sparsity"] for v in rows[method][s].values()]))
-    print("chosen defaults:", choice)
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--admm-iters", type=int, default=5000)
+    parser.add_argument("--ne", type=int, default=50)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--record", action="store_true")
+    args = parser.parse_args()
+    for name, _ in TUNING:
+        if not (MESHES / name).exists():
+            sys.exit(f"error: {MESHES / name} not found (the shared meshes are needed)")
+    import numpy as np
+
+    commit = code_commit()
+    base = {"ne": args.ne, "admm_iters": args.admm_iters}
+    jobs = []
+    for name, p in TUNING:
+        common = {**base, "mesh": name, "p": p}
+        jobs += [{**common, "method": "admm", "S": s} for s in ADMM_GRID]
+        jobs += [{**common, "method": "ggnn", "lam": lam, "S": s} for lam in LAYER_GRID for s in LOCALIZE_GRID]
+        jobs += [{**common, "method": "variant", "lam": lam} for lam in VARIANT_GRID]
+
+    def key(j):
+        return f"{Path(j['mesh']).stem}-{j['method']}-lam{j.get('lam')}-S{j.get('S')}-ne{j['ne']}-it{j['admm_iters']}"
+
+    rows = run_jobs(_job, jobs, args.jobs, keep=KEEP / commit, key=key)
+
+    def grouped(method, keys):
+        out = {}
+        for r in rows:
+            if r["method"] == method:
+                out.setdefault(tuple(r.get(k) for k in keys), {})[r["mesh"]] = r
+        return out
+
+    def mean_sparsity(per_mesh):
+        return float(np.mean([r["sparsity"] for r in per_mesh.values()]))
+
+    admm = grouped("admm", ("S",))
+    ok = [k for k, v in admm.items() if all(r["converged"] and r["rel"] <= 0.1 for r in v.values())]
+    choice = {"admm": min(ok, key=lambda k: mean_sparsity(admm[k])) if ok else None}
+    ggnn = grouped("ggnn", ("lam", "S"))
+    if choice["admm"] is not None:
+        reference = admm[choice["admm"]]
+        ok = [k for k, v in ggnn.items() if all(v[m]["SR"] < reference[m]["SR"] for m in v)]
+        choice["ggnn"] = min(ok, key=lambda k: mean_sparsity(ggnn[k])) if ok else None
+    variant = grouped("variant", ("lam",))
+    ok = [k for k, v in variant.items() if all(r["zero"] == 0 for r in v.values())]
+    choice["variant"] = min(ok, key=lambda k: mean_sparsity(variant[k])) if ok else None
+
+    lines = [f"Command: `python benchmarks/search_cmodes.py --admm-iters {args.admm_iters} --jobs {args.jobs}"
+             f"{' --record' if args.record else ''}`  ",
+             f"Commit: {commit}  ",
+             f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} job(s) at 1 thread  ",
+             f"Date: {datetime.date.today().isoformat()}  ",
+             f"Tuning set (no Task C evaluation mesh): {', '.join(f'{n} (p = {p})' for n, p in TUNING)}; Ne = {args.ne}. "
+             "ADMM capped at the iterations given; the G-GNN with ggconv's default training. sparsity = mean fraction "
+             "of entries above 1e-3 of their mode's max |ψ| (the first Ne eigenvectors: "
+             + ", ".join(f"{r['eigenvectors']:.3f} ({r['mesh']})" for r in rows[:1] + [x for x in rows if x['mesh'] != rows[0]['mesh']][:1])
+             + "); `rel` = ‖Φ - Q‖_F / ‖Φ‖_F (ADMM); SR = ‖M - M^(K)‖_F / n_v.", "",
+             "| mesh | p | method | λ (p-GGC) | S | iterations | converged | EOR | ER | SR | sparsity | zero modes | rel | s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lam = "" if r.get("lam") is None else f"{r['lam']:g}"
+        s = "" if r.get("S") is None else f"{r['S']:g}"
+        rel = f"{r['rel']:.3f}" if r["method"] == "admm" else ""
+        lines.append(f"| {r['mesh']} | {r['p']} | {r['method']} | {lam} | {s} | {r['iterations']} | "
+                     f"{'yes' if r['converged'] else 'no'} | {r['EOR']:.1e} | {r['ER']:.2e} | {r['SR']:.2e} | "
+                     f"{r['sparsity']:.3f} | {r['zero']} | {rel} | {r['seconds']:.0f} |")
+    lines += ["", "Rules (the script's docstring): ADMM — the sparsest S that converged with rel <= 0.1 on both meshes; "
+                  "G-GNN — the sparsest (λ, S) whose SR is below ADMM's on both; variant — the sparsest λ with no zero mode.  ",
+              f"Chosen: ADMM S = {choice['admm']}, G-GNN (λ, S) = {choice.get('ggnn')}, variant λ = {choice['variant']} "
+              "(DEFAULT_SPARSITY and DEFAULT_LAYER_LAM in src/ggconv/tasks/cmodes.py)."]
+    text = "\n".join(lines) + "\n"
+    print(text)
     if args.record:
-        cmd = "python benchmarks/search_cmodes.py" + (f" --only {args.only}" if args.only else "") + \
-              f" --admm-iters {args.admm_iters} --epochs {args.epochs} --record"
-        eig = {n: next(iter(rows["admm" if rows["admm"] else "ggnn"].values()))[n]["eig"] for n, _ in CASES}
-        from ggconv.tasks.spectral import SpectralConfig as d  # the G-GNN options of cmodes
-
-        text = (f"Command: `{cmd}`  \nMachine: {platform.machine()}, {os.cpu_count()} cores, "
-                f"torch {torch.__version__} (1 thread)  \nDate: {datetime.date.today()}  \n"
-                f"Ne = {args.ne}; ADMM capped at {args.admm_iters} iterations, G-GNN (parametric p-GGC, "
-                f"K = {d.K}, loss (59) with γ1 = {d.gamma1:g}, γ2 = {d.gamma2:g}, Adam lr {d.lr:g}) trained {args.epochs} epochs. "
-                "sparsity = mean fraction of entries above 1e-3 of their mode's max |ψ|; the first Ne "
-                "Laplacian eigenvectors give " + ", ".join(f"{eig[n]:.3f} ({n})" for n in eig) +
-                ". `rel` = ‖Φ - Q‖_F / ‖Φ‖_F (ADMM). SR = ‖M - M^(K)‖_F / n_v.\n\n"
-                "| mesh | p | method | S | iterations | EOR | ER | SR | sparsity | zero modes | support area | rel | s |\n"
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(lines) + "\n\n"
-                "Rule (see the script's docstring): ADMM — sparsest S with rel <= 0.1 on both meshes; "
-                "G-GNN — sparsest S with EOR within 10x of the grid's best on both meshes; "
-                f"{VARIANT} (variant) — the same among the S with no zero mode.  \n"
-                f"Chosen: {', '.join(f'{k} S = {v:g}' for k, v in choice.items())} "
-                "(DEFAULT_SPARSITY in src/ggconv/tasks/cmodes.py).\n")
-        record_section("cmodes-search", "Task C: the --sparsity search", text)
+        record_section("cmodes-search", "Task C: the search behind the cmodes defaults", text)
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ SUPPORT_THRESHOLD = 1e-3  # relative to each mode's max |ψ|
 # Defaults chosen by benchmarks/search_cmodes.py on its tuning set (RESULTS.md, "cmodes-search"):
 # S, the weight of ||ψ||_p^p in (24), for ADMM and for the G-GNN's localization step; and λ of the
 # p-GGC layer (the no-DEC variant keeps GST's zeros, so its λ is its sparsity).
-DEFAULT_SPARSITY = 1e-3
+DEFAULT_SPARSITY = {"admm": 1e-3, "ggnn": 1e-3}
 DEFAULT_LAYER_LAM = {"ggnn": 0.01, "ggnn-no-decoder": 1e-3}
 
 
@@ -52,7 +52,8 @@ class CModesConfig:
     p: float
     method: str = "ggnn"
     layer: str = "pggc-param"
-    #: S of (24): ADMM's weight, and that of the G-GNN's localization step (None: DEFAULT_SPARSITY)
+    #: S of (24): ADMM's weight, and that of the G-GNN's localization step (None: DEFAULT_SPARSITY
+    #: of the method)
     sparsity: float | None = None
     #: λ of the p-GGC energy (44)/(47) (None: DEFAULT_LAYER_LAM of the variant)
     layer_lam: float | None = None
@@ -74,7 +75,7 @@ class CModesConfig:
         return "ggnn-no-decoder" if self.method == "ggnn" and not self.decoder else self.method
 
     def resolved_sparsity(self) -> float:
-        return DEFAULT_SPARSITY if self.sparsity is None else float(self.sparsity)
+        return DEFAULT_SPARSITY[self.method] if self.sparsity is None else float(self.sparsity)
 
     def resolved_layer_lam(self) -> float:
         return DEFAULT_LAYER_LAM[self.variant] if self.layer_lam is None else float(self.layer_lam)
