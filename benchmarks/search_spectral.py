@@ -64,6 +64,12 @@ SETTINGS = {
     "lbfgs K8 w4 degree": {"K": 8, "width": 60, "input": "degree", **LBFGS},
     "lbfgs K8 w2 degree": {"K": 8, "width": 30, "input": "degree", **LBFGS},
     "lbfgs K3 w3 degree": {"K": 3, "width": 45, "input": "degree", **LBFGS},
+    # within Task A's time: fewer iterations of the wider, deeper settings
+    "lbfgs K8 w2 degree 400": {"K": 8, "width": 30, "input": "degree", **LBFGS, "epochs": 400},
+    "lbfgs K5 w2 degree 500": {"K": 5, "width": 30, "input": "degree", **LBFGS, "epochs": 500},
+    "lbfgs K3 w2 degree 700": {"K": 3, "width": 30, "input": "degree", **LBFGS, "epochs": 700},
+    "lbfgs K5 w3 degree 300": {"K": 5, "width": 45, "input": "degree", **LBFGS, "epochs": 300},
+    "orth K3 w2 degree": {"K": 3, "width": 30, "input": "degree"},
 }
 #: the time limit of Task A (35k vertices, 2 cores): a setting must fit it on the timing probe
 TIME_LIMIT_S = 180.0
@@ -162,7 +168,7 @@ def main():
              "commit; `paper`/`adam-raw` = the raw output as printed / with the earlier Adam setting; `orth` = the "
              "orthonormal output with the Rayleigh-Ritz post-step, γ's relative (docs/paper.md#loss-scale); "
              "`w2`/`w4` = n_f = 2 Ne / 4 Ne; `degree` = sqrt(degree)-weighted input; `smooth` = 100 S-GGC "
-             "smoothing steps of it; `lbfgs` = L-BFGS in float64, 1000 iterations (Adam: 3000 epochs).", "",
+             "smoothing steps of it; `lbfgs` = L-BFGS in float64, 1000 iterations unless a count follows (Adam: 3000 epochs).", "",
              head, "|" + "---|" * (len(TUNING) + 6)]
     for setting, er, worst, eor, sec, probe_s in summary:
         cells = " | ".join(f"{table[setting][m]['ER']:.2e} / {table[setting][m]['SR'] / table[setting][m]['SR_lanczos']:.2f}"
