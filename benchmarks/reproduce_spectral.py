@@ -42,12 +42,9 @@ TABLE4 = [("bunny152.obj", ["8", "15", "50%", "100%"]), ("decimated-knight.off",
 PRESET_EPOCHS = {"A": 10000, "table3": 6000, "table4": 6000}
 #: settings tried for Task A's ER target besides the default (SpectralConfig fields)
 TASK_A_CANDIDATES = {
-    "L-BFGS float64, K 8, n_f 60, 1000 iterations": {"optimizer": "lbfgs", "dtype": "float64", "epochs": 1000,
-                                                     "K": 8, "width": 60},
-    "L-BFGS float64, K 3, n_f 60, degree input + 200 smoothing steps, 1000 iterations":
-        {"optimizer": "lbfgs", "dtype": "float64", "epochs": 1000, "K": 3, "width": 60, "input": "degree",
-         "input_smoothing": 200},
-    "Adam, γ1 100 (relative), K 3, n_f 30": {"K": 3, "width": 30, "gamma1": 100.0},
+    "default with n_f 4 Ne, 1000 iterations": {"width_factor": 4, "epochs": 1000},
+    "default with 200 input smoothing steps, 1000 iterations": {"input_smoothing": 200, "epochs": 1000},
+    "default with γ1 100 (relative), 1000 iterations": {"gamma1": 100.0, "epochs": 1000},
 }
 
 

@@ -38,7 +38,11 @@ MESHES = ROOT.parent / "shared" / "meshes" / "common"
 KEEP = ROOT / "ggconv-out" / "search-spectral"
 TUNING = ["woody.obj", "bumpy.off", "fertility.off", "cheburashka.obj", "rocker-arm.obj"]
 
-# Named settings: SpectralConfig fields over its defaults.
+# Named settings: SpectralConfig fields over BASE (the defaults these settings were searched from,
+# spelled out so that a rerun at a later commit trains the same networks).
+BASE = {"epochs": 3000, "K": 1, "lam": 1.0, "gamma1": 1.0, "gamma2": 100.0, "lr": 3e-2, "output": "orthonormal",
+        "post_step": "ritz", "optimizer": "adam", "lbfgs_iters": 0, "dtype": "float32", "mass": False,
+        "input": "xyz", "input_smoothing": 0, "width_factor": 1, "loss_scale": "mesh"}
 RAW = {"output": "raw", "post_step": "none", "loss_scale": "none"}
 LBFGS = {"optimizer": "lbfgs", "dtype": "float64", "epochs": 1000}
 SETTINGS = {
@@ -48,28 +52,28 @@ SETTINGS = {
     "orth K3": {"K": 3},
     "orth K3 g0.01": {"K": 3, "gamma1": 0.01},
     "orth K3 g100": {"K": 3, "gamma1": 100.0},
-    "orth K3 w2": {"K": 3, "width": 30},
-    "orth K3 w4": {"K": 3, "width": 60},
-    "orth K8 w4": {"K": 8, "width": 60},
-    "orth K3 w4 degree": {"K": 3, "width": 60, "input": "degree"},
-    "orth K3 w4 smooth": {"K": 3, "width": 60, "input": "degree", "input_smoothing": 100},
-    "orth K3 w4 lr0.01": {"K": 3, "width": 60, "lr": 1e-2},
+    "orth K3 w2": {"K": 3, "width_factor": 2},
+    "orth K3 w4": {"K": 3, "width_factor": 4},
+    "orth K8 w4": {"K": 8, "width_factor": 4},
+    "orth K3 w4 degree": {"K": 3, "width_factor": 4, "input": "degree"},
+    "orth K3 w4 smooth": {"K": 3, "width_factor": 4, "input": "degree", "input_smoothing": 100},
+    "orth K3 w4 lr0.01": {"K": 3, "width_factor": 4, "lr": 1e-2},
     "lbfgs K3": {"K": 3, **LBFGS},
-    "lbfgs K3 w4": {"K": 3, "width": 60, **LBFGS},
-    "lbfgs K3 w4 g100": {"K": 3, "width": 60, "gamma1": 100.0, **LBFGS},
-    "lbfgs K8 w4": {"K": 8, "width": 60, **LBFGS},
-    "lbfgs K3 w4 smooth": {"K": 3, "width": 60, "input": "degree", "input_smoothing": 100, **LBFGS},
-    "lbfgs K3 w4 degree": {"K": 3, "width": 60, "input": "degree", **LBFGS},
-    "lbfgs K5 w4 degree": {"K": 5, "width": 60, "input": "degree", **LBFGS},
-    "lbfgs K8 w4 degree": {"K": 8, "width": 60, "input": "degree", **LBFGS},
-    "lbfgs K8 w2 degree": {"K": 8, "width": 30, "input": "degree", **LBFGS},
-    "lbfgs K3 w3 degree": {"K": 3, "width": 45, "input": "degree", **LBFGS},
+    "lbfgs K3 w4": {"K": 3, "width_factor": 4, **LBFGS},
+    "lbfgs K3 w4 g100": {"K": 3, "width_factor": 4, "gamma1": 100.0, **LBFGS},
+    "lbfgs K8 w4": {"K": 8, "width_factor": 4, **LBFGS},
+    "lbfgs K3 w4 smooth": {"K": 3, "width_factor": 4, "input": "degree", "input_smoothing": 100, **LBFGS},
+    "lbfgs K3 w4 degree": {"K": 3, "width_factor": 4, "input": "degree", **LBFGS},
+    "lbfgs K5 w4 degree": {"K": 5, "width_factor": 4, "input": "degree", **LBFGS},
+    "lbfgs K8 w4 degree": {"K": 8, "width_factor": 4, "input": "degree", **LBFGS},
+    "lbfgs K8 w2 degree": {"K": 8, "width_factor": 2, "input": "degree", **LBFGS},
+    "lbfgs K3 w3 degree": {"K": 3, "width_factor": 3, "input": "degree", **LBFGS},
     # within Task A's time: fewer iterations of the wider, deeper settings
-    "lbfgs K8 w2 degree 400": {"K": 8, "width": 30, "input": "degree", **LBFGS, "epochs": 400},
-    "lbfgs K5 w2 degree 500": {"K": 5, "width": 30, "input": "degree", **LBFGS, "epochs": 500},
-    "lbfgs K3 w2 degree 700": {"K": 3, "width": 30, "input": "degree", **LBFGS, "epochs": 700},
-    "lbfgs K5 w3 degree 300": {"K": 5, "width": 45, "input": "degree", **LBFGS, "epochs": 300},
-    "orth K3 w2 degree": {"K": 3, "width": 30, "input": "degree"},
+    "lbfgs K8 w2 degree 400": {"K": 8, "width_factor": 2, "input": "degree", **LBFGS, "epochs": 400},
+    "lbfgs K5 w2 degree 500": {"K": 5, "width_factor": 2, "input": "degree", **LBFGS, "epochs": 500},
+    "lbfgs K3 w2 degree 700": {"K": 3, "width_factor": 2, "input": "degree", **LBFGS, "epochs": 700},
+    "lbfgs K5 w3 degree 300": {"K": 5, "width_factor": 3, "input": "degree", **LBFGS, "epochs": 300},
+    "orth K3 w2 degree": {"K": 3, "width_factor": 2, "input": "degree"},
 }
 #: the time limit of Task A (35k vertices, 2 cores): a setting must fit it on the timing probe
 TIME_LIMIT_S = 180.0
@@ -87,7 +91,7 @@ def _job(job: dict) -> dict:
     torch.set_num_threads(job["threads"])
     mesh = load_mesh(MESHES / job["mesh"])
     ops = build_operators(mesh)
-    config = SpectralConfig(ne=job["ne"], **SETTINGS[job["setting"]])
+    config = SpectralConfig(ne=job["ne"], **{**BASE, **SETTINGS[job["setting"]]})
     t0 = time.perf_counter()
     run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
     seconds = time.perf_counter() - t0
@@ -112,7 +116,7 @@ def probe_seconds(setting: str, ne: int, epochs: int = 10) -> float:
     torch.set_num_threads(2)
     mesh = make_blob(6)
     ops = build_operators(mesh)
-    config = SpectralConfig(ne=ne, **SETTINGS[setting])
+    config = SpectralConfig(ne=ne, **{**BASE, **SETTINGS[setting]})
     train_spectral(mesh.vertices, ops, replace(config, epochs=2), sggc_layer("sggc-param"), progress=False)
     t0 = time.perf_counter()
     run = train_spectral(mesh.vertices, ops, replace(config, epochs=epochs), sggc_layer("sggc-param"), progress=False)
@@ -164,8 +168,8 @@ def main():
              f"Date: {datetime.date.today().isoformat()}  ",
              f"Tuning set (no evaluation mesh): {', '.join(TUNING)}; Ne = {args.ne}; one parametric S-GGC layer. "
              "SR÷SR_L = SR of the learned basis over SR of the first Ne Lanczos eigenvectors (< 1: the learned "
-             "basis reconstructs the shape better). Settings are SpectralConfig fields over the defaults of the "
-             "commit; `paper`/`adam-raw` = the raw output as printed / with the earlier Adam setting; `orth` = the "
+             "basis reconstructs the shape better). Settings are SpectralConfig fields over `BASE` in the "
+             "script; `paper`/`adam-raw` = the raw output as printed / with the earlier Adam setting; `orth` = the "
              "orthonormal output with the Rayleigh-Ritz post-step, γ's relative (docs/paper.md#loss-scale); "
              "`w2`/`w4` = n_f = 2 Ne / 4 Ne; `degree` = sqrt(degree)-weighted input; `smooth` = 100 S-GGC "
              "smoothing steps of it; `lbfgs` = L-BFGS in float64, 1000 iterations unless a count follows (Adam: 3000 epochs).", "",

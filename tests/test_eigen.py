@@ -38,6 +38,29 @@ def test_short_training_of_the_raw_output_lowers_er_eor_and_sr_well_below_their_
     assert losses[-1] < 1e-2 * losses[0]
 
 
+def test_default_training_on_a_162_vertex_ellipsoid_reaches_eor_1e6_and_er_1e4():
+    mesh = _small_mesh()
+    assert mesh.n_vertices == 162
+    ops = build_operators(mesh, cache=False)
+    run = train_spectral(mesh.vertices, ops, SpectralConfig(ne=10), sggc_layer("sggc-param"), progress=False)
+    m = basis_metrics(run.basis, ops, mesh.vertices)
+    assert m["EOR"] < 1e-6 and m["ER"] < 1e-4, m
+
+
+def test_mass_training_gives_a_b_orthonormal_basis_of_the_laplace_beltrami_problem():
+    mesh = _small_mesh()
+    ops = build_operators(mesh, cache=False)
+    config = SpectralConfig(ne=6, mass=True, epochs=100)
+    run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
+    gram = run.basis.T @ (ops.mass[:, None] * run.basis)
+    assert np.abs(gram - np.eye(6)).max() < 1e-10
+    m = basis_metrics(run.basis, ops, mesh.vertices, mass=True)
+    # Ritz vectors of (D - W, B): their Rayleigh quotients are the diagonal of XᵀSX
+    projected = run.basis.T @ (ops.stiffness @ run.basis)
+    np.testing.assert_allclose(np.sort(np.diag(projected)), m["eigenvalues"], rtol=1e-10, atol=1e-12)
+    assert np.abs(projected - np.diag(np.diag(projected))).max() < 1e-8 * np.abs(projected).max()
+
+
 def test_nearest_eigen_finds_the_true_eigenvalues():
     ops = build_operators(_small_mesh(), cache=False)
     spectrum = np.linalg.eigvalsh(ops.laplacian.toarray())

@@ -132,7 +132,8 @@ def _add_training_flags(parser, layer_name: str) -> None:
     parser.add_argument("--gamma1", type=float, default=None, help=f"weight of L1 in (59), the eigen-residual (default: {d.gamma1:g})")
     parser.add_argument("--gamma2", type=float, default=None, help=f"weight of L2 in (59), orthonormality (default: {d.gamma2:g}; "
                         "no effect with --output orthonormal, where L2 vanishes)")
-    parser.add_argument("--lr", type=float, default=None, help=f"Adam learning rate (default: {d.lr:g})")
+    parser.add_argument("--lr", type=float, default=None, help=f"Adam learning rate (default: {d.lr:g}; L-BFGS has a "
+                        "line search instead)")
     parser.add_argument("--output", choices=OUTPUTS, default=None,
                         help=f"orthonormal: train through x (xᵀx)^-1/2, folded into DEC at the end; raw: the paper's "
                              f"output (default: {d.output})")
@@ -152,6 +153,8 @@ def _add_training_flags(parser, layer_name: str) -> None:
                         help=f"ENC input: xyz, or degree (coordinates weighted by sqrt(degree)) (default: {d.input})")
     parser.add_argument("--input-smoothing", type=int, default=None, metavar="M",
                         help=f"S-GGC smoothing steps applied to the input once (default: {d.input_smoothing})")
+    parser.add_argument("--width-factor", type=int, default=None, metavar="F",
+                        help=f"n_f = F x Ne, the width of ENC and the GGC layer (default: {d.width_factor}; the paper's: 1)")
     parser.add_argument("--seed", type=int, default=d.seed, help=f"random seed (default: {d.seed})")
     parser.add_argument("--weights", choices=("robust", "cotan", "uniform"), default="robust",
                         help="edge weights of the Laplacian (default: robust)")
@@ -165,7 +168,8 @@ def _add_training_flags(parser, layer_name: str) -> None:
 _TRAINING_FLAGS = {"epochs": "epochs", "iters": "K", "gamma1": "gamma1", "gamma2": "gamma2", "lr": "lr",
                    "output": "output", "post_step": "post_step", "optimizer": "optimizer",
                    "lbfgs_iters": "lbfgs_iters", "dtype": "dtype", "mass": "mass", "input": "input",
-                   "input_smoothing": "input_smoothing", "lam": "lam", "seed": "seed"}
+                   "input_smoothing": "input_smoothing", "width_factor": "width_factor", "lam": "lam",
+                   "seed": "seed"}
 
 
 def _given_training_flags(args) -> dict:

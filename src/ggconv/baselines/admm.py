@@ -27,8 +27,9 @@ Every ``check_every`` iterations the primal residual ``r = ‖[Φ-Q; Φ-P]‖`` 
 (duals doubled), and the run stops when ``r < sqrt(2 Ne) ε_abs + ε_rel max(‖Φ‖, ‖[Q;P]‖)`` and
 ``s < sqrt(Ne) ε_abs + ε_rel ‖ρU‖``. For p < 1 the problem is not convex and with a fixed ρ the
 iteration can cycle between supports for ever (r ≈ s, no balancing step fires): there ρ is never
-lowered, and it grows by 10% at every check where r has not fallen by 1% (ρ-continuation: a large
-enough penalty makes nonconvex ADMM converge). ``max_iter`` still caps the run;
+lowered, and it doubles whenever r has not halved within 100 iterations (a
+large enough fixed penalty makes nonconvex ADMM converge; the doubling finds one). ``max_iter``
+still caps the run;
 :class:`ADMMResult` says which of the two ended it.
 
 ``H`` is the normalized Laplacian ``L`` with ``D = I`` (the paper's setting), or, with
@@ -47,10 +48,9 @@ import scipy.sparse.linalg as spla
 from ..errors import GGConvError
 
 
-#: p < 1: a check whose primal residual is above this fraction of the previous one counts as
-#: stagnation (the nonconvex iteration cycles between supports), and ρ grows by STAGNATION_GROWTH
-STAGNATION = 0.99
-STAGNATION_GROWTH = 1.1
+#: p < 1: when the primal residual has not halved within this many iterations (since the last
+#: halving or change of ρ), the iteration is cycling between supports, and ρ doubles
+STAGNATION_WINDOW = 100
 
 
 @dataclass
@@ -101,6 +101,31 @@ def gst(z: np.ndarray, beta: float, p: float, iters: int = 8) -> np.ndarray:
     for _ in range(iters):
         s = zs - beta * p * s ** (p - 1.0)
     out[support] = np.sign(z[support]) * s
+    return out
+
+
+def gst_local(z: np.ndarray, beta: float, p: float, previous: np.ndarray, iters: int = 8) -> np.ndarray:
+    """GST with hysteresis: the local minimizer of ``½(s - z)² + β|s|^p`` on the side of 0 that
+    ``previous`` is on, wherever that side has one.
+
+    For ``z_min <= |z| <= τ(β)`` the scalar problem has two local minimizers, 0 and ``s* > 0``
+    (``z_min = s₀ + βp s₀^(p-1)``, ``s₀ = (βp(1-p))^(1/(2-p))``, where ``s*`` appears); GST takes
+    the global one, so an entry near the threshold flips between 0 and ``s* ≥ (2β(1-p))^(1/(2-p))``
+    from one iteration to the next. Keeping the previous side there stops the flipping; both
+    answers are minimizers, and the global GST is kept wherever only one exists.
+    """
+    if p == 1 or beta <= 0:
+        return gst(z, beta, p, iters)
+    magnitude = np.abs(z)
+    s0 = (beta * p * (1.0 - p)) ** (1.0 / (2.0 - p))
+    z_min = s0 + beta * p * s0 ** (p - 1.0)
+    support = np.where(previous != 0, magnitude >= z_min, magnitude > gst_threshold(beta, p))
+    out = np.zeros_like(z)
+    zs = magnitude[support]
+    s = zs.copy()
+    for _ in range(iters):
+        s = zs - beta * p * np.maximum(s, s0) ** (p - 1.0)
+    out[support] = np.sign(z[support]) * np.maximum(s, s0)
     return out
 
 
@@ -186,8 +211,8 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
     else:
         phi = initial_modes(h, ne, d, init, seed)
 
-    def prox(z, beta):
-        return soft_threshold(z, beta) if p == 1 else gst(z, beta, p, gst_iters)
+    def prox(z, beta, previous):
+        return soft_threshold(z, beta) if p == 1 else gst_local(z, beta, p, previous, gst_iters)
 
     identity = sp.identity(n, format="csc")
     h2 = (2.0 * h).tocsc()
@@ -199,12 +224,13 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
     q, pp = phi.copy(), phi.copy()
     u0, u1 = np.zeros_like(phi), np.zeros_like(phi)
     lu = factor(rho)
-    converged, history, it, previous_r = False, [], 0, None
+    converged, history, it = False, [], 0
+    r_reference, reference_it = np.inf, 0   # p < 1: the residual a window started from, and when
     for it in range(1, max_iter + 1):
         a = q - u0 + pp - u1
         phi = _polar(d[:, None] * a) / d[:, None]
         q_old, p_old = q, pp
-        q = prox(phi + u0, sparsity / rho)
+        q = prox(phi + u0, sparsity / rho, q_old)
         pp = lu.solve(rho * (phi + u1))
         u0 += phi - q
         u1 += phi - pp
@@ -229,10 +255,13 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
                 factor_change = 2.0
             elif s > 5 * r and p == 1:
                 factor_change = 0.5
-            elif p < 1 and previous_r is not None and r > STAGNATION * previous_r:
-                factor_change = STAGNATION_GROWTH
-        previous_r = r
+            elif p < 1:
+                if r <= 0.5 * r_reference:      # progress: a new window starts here
+                    r_reference, reference_it = r, it
+                elif it - reference_it >= STAGNATION_WINDOW:
+                    factor_change = 2.0
         if factor_change != 1.0:
+            r_reference, reference_it = r, it
             rho *= factor_change
             u0 /= factor_change
             u1 /= factor_change

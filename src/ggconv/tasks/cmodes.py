@@ -44,6 +44,9 @@ SUPPORT_THRESHOLD = 1e-3  # relative to each mode's max |ψ|
 # p-GGC layer (the no-DEC variant keeps GST's zeros, so its λ is its sparsity).
 DEFAULT_SPARSITY = {"admm": 1e-3, "ggnn": 1e-3}
 DEFAULT_LAYER_LAM = {"ggnn": 0.01, "ggnn-no-decoder": 1e-3}
+#: the G-GNN training of Task C, over SpectralConfig's defaults: Adam in float32 — GST makes the
+#: loss piecewise discontinuous, where L-BFGS's line search stops at once
+TRAINING = {"optimizer": "adam", "dtype": "float32", "epochs": 3000, "K": 1, "width_factor": 1, "input": "xyz"}
 
 
 @dataclass
@@ -65,8 +68,8 @@ class CModesConfig:
     #: SpectralConfig.mass)
     mass: bool = False
     decoder: bool = True            # False: the no-DEC variant (G-GNN only)
-    #: the G-GNN's training options: SpectralConfig fields over its defaults (ne, seed, mass and
-    #: λ = the sparsity weight are set from this config)
+    #: the G-GNN's training options: SpectralConfig fields over TRAINING (ne, seed, mass and λ are
+    #: set from this config)
     training: dict = field(default_factory=dict)
 
     @property
@@ -87,7 +90,9 @@ class CModesConfig:
     def spectral(self) -> SpectralConfig:
         """The SpectralConfig the G-GNN trains with. The no-DEC variant has no linear output map
         to orthonormalize or fold, so it keeps the raw output unless told otherwise."""
-        base = SpectralConfig(ne=self.ne) if self.decoder else SpectralConfig(ne=self.ne, output="raw", post_step="none")
+        base = SpectralConfig(ne=self.ne, **TRAINING)
+        if not self.decoder:
+            base = replace(base, output="raw", post_step="none")
         unknown = set(self.training) - {f.name for f in fields(SpectralConfig)}
         if unknown:
             raise GGConvError(f"unknown G-GNN training options: {', '.join(sorted(unknown))}")

@@ -42,36 +42,40 @@ class SpectralConfig:
     """Options of a spectral G-GNN run (the eigen/reconstruct/cmodes flags)."""
 
     ne: int
-    # Defaults from benchmarks/search_spectral.py (RESULTS.md, "spectral-search").
-    epochs: int = 3000
-    K: int = 1
+    # Defaults from benchmarks/search_spectral.py on its tuning set (RESULTS.md, "spectral-search"):
+    # the lowest ER among the settings that reconstruct the shape better than the first Ne
+    # eigenvectors on every tuning mesh and fit Task A's 3 minutes on a 41k-vertex mesh.
+    #: Adam epochs or L-BFGS iterations
+    epochs: int = 400
+    K: int = 8
     lam: float = 1.0
     gamma1: float = 1.0
     gamma2: float = 100.0
+    #: Adam's learning rate (L-BFGS has a line search instead)
     lr: float = 3e-2
     seed: int = 0
     #: "orthonormal": train through x̂ (x̂ᵀx̂)^-1/2 and fold it into DEC; "raw": the paper's output
     output: str = "orthonormal"
     #: closed-form step folded into DEC after training: Rayleigh–Ritz, Löwdin or none
     post_step: str = "ritz"
-    optimizer: str = "adam"
+    optimizer: str = "lbfgs"
     #: L-BFGS iterations after the Adam epochs (optimizer "adam+lbfgs")
     lbfgs_iters: int = 0
-    dtype: str = "float32"
+    dtype: str = "float64"
     #: B-orthonormal basis of the Laplace–Beltrami problem (D - W) φ = λ B φ instead of L's
     mass: bool = False
     #: ENC input: the coordinates, or the coordinates weighted by sqrt(degree / mean degree)
-    input: str = "xyz"
+    input: str = "degree"
     #: non-parametric S-GGC steps (32) (λ = 0, α = 1/(2||L||)) applied to the input once
     input_smoothing: int = 0
-    #: n_f, the width of ENC and the GGC layer (None: n_f = Ne, the paper's)
-    width: int | None = None
+    #: n_f = width_factor x Ne, the width of ENC and the GGC layer (1: the paper's n_f = Ne)
+    width_factor: int = 2
     #: "mesh": γ1, γ2 are relative to the mesh's scales (:func:`loss_weights`); "none": as in (59)
     loss_scale: str = "mesh"
 
     @property
     def hidden(self) -> int:
-        return self.ne if self.width is None else self.width
+        return self.width_factor * self.ne
 
     def validate(self, n_vertices: int) -> None:
         if self.ne < 1:
@@ -97,8 +101,8 @@ class SpectralConfig:
         optimizer_schedule(self.optimizer, self.epochs, self.lbfgs_iters)
         if self.input_smoothing < 0:
             raise GGConvError(f"--input-smoothing must be >= 0, got {self.input_smoothing}")
-        if self.width is not None and self.width < 1:
-            raise GGConvError(f"--width must be >= 1, got {self.width}")
+        if self.width_factor < 1:
+            raise GGConvError(f"--width-factor must be >= 1, got {self.width_factor}")
 
 
 #: Named settings (``--preset``). ``paper``: the paper's method as printed — the raw output, Adam
@@ -108,10 +112,10 @@ class SpectralConfig:
 PRESETS = {
     "paper": {"output": "raw", "post_step": "none", "optimizer": "adam", "lr": 1e-3, "K": 1,
               "gamma1": 1.0, "gamma2": 1.0, "dtype": "float32", "mass": False, "input": "xyz",
-              "input_smoothing": 0, "width": None, "loss_scale": "none"},
+              "input_smoothing": 0, "width_factor": 1, "loss_scale": "none", "epochs": 3000},
     "adam-raw": {"output": "raw", "post_step": "none", "optimizer": "adam", "lr": 3e-2, "K": 1,
                  "gamma1": 1.0, "gamma2": 100.0, "dtype": "float32", "mass": False, "input": "xyz",
-                 "input_smoothing": 0, "width": None, "loss_scale": "none"},
+                 "input_smoothing": 0, "width_factor": 1, "loss_scale": "none", "epochs": 3000},
 }
 
 
