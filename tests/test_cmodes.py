@@ -45,10 +45,10 @@ def test_admm_smaller_p_is_sparser(small):
     ne, s = 8, 3e-2
     one = admm_compressed_modes(ops.laplacian, ne, 1.0, s, max_iter=4000)
     small_p = admm_compressed_modes(ops.laplacian, ne, 0.2, s, max_iter=4000)
-    # The sparse copies Q: for p < 1 the split does not converge within the cap, and where the
-    # orthonormal Φ ends up is chaotic (it changed with the BLAS thread count: 0.27 of entries
-    # non-negligible with 1 thread, 0.89 with 2), while Q's sparsity is stable (0.06 / 0.04).
+    # p < 1 converges too (ρ grows until the supports settle; the iterates' change is tested)
+    assert small_p.converged and small_p.phi_minus_q < 1e-5
     assert _sparsity(small_p.q) < 0.5 * _sparsity(one.q)
+    assert _sparsity(small_p.phi) == _sparsity(small_p.q)
     assert np.abs(small_p.phi.T @ small_p.phi - np.eye(ne)).max() < 1e-8
 
 

@@ -28,8 +28,10 @@ Every ``check_every`` iterations the primal residual ``r = ‖[Φ-Q; Φ-P]‖`` 
 ``s < sqrt(Ne) ε_abs + ε_rel ‖ρU‖``. For p < 1 the problem is not convex and with a fixed ρ the
 iteration can cycle between supports for ever (r ≈ s, no balancing step fires): there ρ is never
 lowered, and it doubles whenever r has not halved within 100 iterations (a
-large enough fixed penalty makes nonconvex ADMM converge; the doubling finds one). ``max_iter``
-still caps the run;
+large enough fixed penalty makes nonconvex ADMM converge; the doubling finds one), and the run
+stops when r and the change of the iterates ``‖[Q-Q_old; P-P_old]‖`` (the unscaled dual residual:
+with ρ unbounded, ρ times it measures ρ, not stationarity) are both below the primal tolerance.
+``max_iter`` still caps the run;
 :class:`ADMMResult` says which of the two ended it.
 
 ``H`` is the normalized Laplacian ``L`` with ``D = I`` (the paper's setting), or, with
@@ -246,7 +248,9 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
         history.append(record)
         if callback is not None:
             callback(record)
-        if r < eps_pri and s < eps_dual:
+        # p < 1: ρ grows without bound, so ρ‖ΔQ‖ measures the penalty rather than stationarity;
+        # there the iterates' own change ‖Δ‖ = s/ρ is held to the primal tolerance instead
+        if r < eps_pri and (s < eps_dual if p == 1 else s / rho < eps_pri):
             converged = True
             break
         factor_change = 1.0
