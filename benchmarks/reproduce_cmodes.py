@@ -1,14 +1,16 @@
 """Task C (Section 8.3): Lp compressed modes, G-GNN with one p-GGC layer against ADMM.
 
-    python benchmarks/reproduce_cmodes.py [--epochs 3000] [--admm-iters 10000] [--record]
+    python benchmarks/reproduce_cmodes.py [--epochs E] [--admm-iters 10000] [--record]
     python benchmarks/reproduce_cmodes.py --speed [--threads 2] [--record]
 
 bunny2503 (the paper's "bunny2") with p = 0.1 and horse_quad (stand-in for the 2,500-vertex
 "hand", NOTES.md item 15) with p = 0.5, Ne = 50: the parametric p-GGC G-GNN (Prop. 5.4), the
-non-parametric one (Prop. 5.3), both trained with the loss (59), and the ADMM baseline on (24),
-each with the default --sparsity of ``ggconv cmodes``. Each run is what
+non-parametric one (Prop. 5.3), both trained with the loss (59) and localized within their span
+(ggconv's defaults), the parametric one as the paper prints it (``--preset paper``: the raw output,
+no localization), the ADMM baseline on (24), and the variant without DEC, each with the default
+--sparsity / --layer-lam of ``ggconv cmodes``. Each run is what
 
-    ggconv cmodes MESH --ne 50 --p P --layer pggc-param|pggc [--no-decoder] --epochs E
+    ggconv cmodes MESH --ne 50 --p P --layer pggc-param|pggc [--no-decoder] [--preset paper --no-localize]
     ggconv cmodes MESH --ne 50 --p P --method admm --max-iter N
 
 computes; the outputs (modes.npy, modes.ply, metrics.json) go to --out (default
@@ -28,7 +30,7 @@ import sys
 import time
 from pathlib import Path
 
-from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -38,18 +40,31 @@ PAPER = {  # Section 8.3
     ("bunny2503.obj", "pggc"): "EOR 1.12e-3", ("horse_quad.obj", "pggc"): "EOR 1.12e-3",
     ("bunny2503.obj", "admm"): "SR 2e-3", ("horse_quad.obj", "admm"): "SR 3e-2",
 }
-# (key, label, layer, method, decoder); the last row is our variant, not the paper's method
-METHODS = [("pggc-param", "G-GNN, parametric p-GGC", "pggc-param", "ggnn", True),
-           ("pggc", "G-GNN, non-parametric p-GGC", "pggc", "ggnn", True),
-           ("admm", "ADMM (24)", "pggc-param", "admm", True),
-           ("no-decoder", "variant: parametric p-GGC, no DEC (--no-decoder)", "pggc-param", "ggnn", False)]
+# (key, label, CModesConfig options); the last row is our variant, not the paper's method
+METHODS = [("pggc-param", "G-GNN, parametric p-GGC (default)", {"layer": "pggc-param"}),
+           ("pggc", "G-GNN, non-parametric p-GGC (default)", {"layer": "pggc"}),
+           ("paper", "G-GNN, parametric p-GGC, as printed (--preset paper --no-localize)",
+            {"layer": "pggc-param", "localize": False, "preset": "paper"}),
+           ("admm", "ADMM (24)", {"method": "admm"}),
+           ("no-decoder", "variant: parametric p-GGC, no DEC (--no-decoder)", {"layer": "pggc-param", "decoder": False})]
+
+
+def _config(ne: int, p: float, options: dict, epochs: int | None, admm_iters: int):
+    from ggconv.tasks.cmodes import CModesConfig
+    from ggconv.tasks.spectral import PRESETS
+
+    options = dict(options)
+    training = dict(PRESETS[options.pop("preset")]) if "preset" in options else {}
+    if epochs is not None:
+        training["epochs"] = epochs
+    return CModesConfig(ne=ne, p=p, max_iter=admm_iters, training=training, **options)
 
 
 def _speed(args) -> str:
     import torch
 
     from ggconv import build_operators, load_mesh
-    from ggconv.tasks.cmodes import CModesConfig, compute_cmodes
+    from ggconv.tasks.cmodes import compute_cmodes
 
     name, p, _ = CASES[0]
     load_before = os.getloadavg()
@@ -57,7 +72,7 @@ def _speed(args) -> str:
     ops = build_operators(mesh)
     lines = []
     for method in ("ggnn", "admm"):
-        cfg = CModesConfig(ne=args.ne, p=p, method=method, epochs=args.epochs, max_iter=args.admm_iters)
+        cfg = _config(args.ne, p, {"method": method}, args.epochs, args.admm_iters)
         t0 = time.perf_counter()
         m = compute_cmodes(mesh, ops, cfg, progress=False).metrics
         seconds = time.perf_counter() - t0
@@ -65,7 +80,7 @@ def _speed(args) -> str:
             stop = f"{m['iterations']} iterations ({'converged' if m['converged'] else 'its cap'})"
             label = "ADMM (24)"
         else:
-            stop = f"{m['iterations']} epochs (a fixed budget; no convergence test)"
+            stop = f"{m['iterations']} epochs (a fixed budget) + localization"
             label = "G-GNN, parametric p-GGC"
         lines.append(f"| {label} | {stop} | {seconds:.1f} | {m['seconds']:.1f} | {m['SR']['mean']:.2e} | "
                      f"{m['sparsity']['mean']:.3f} |")
@@ -83,7 +98,7 @@ def _speed(args) -> str:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--epochs", type=int, default=3000)
+    parser.add_argument("--epochs", type=int, default=None, help="G-GNN epochs (default: cmodes' own)")
     parser.add_argument("--admm-iters", type=int, default=10000)
     parser.add_argument("--ne", type=int, default=50)
     parser.add_argument("--threads", type=int, default=1)
@@ -103,7 +118,7 @@ def main():
         return
 
     from ggconv import build_operators, load_mesh, metrics
-    from ggconv.tasks.cmodes import CModesConfig, compute_cmodes, write_outputs
+    from ggconv.tasks.cmodes import TRAINING, compute_cmodes, write_outputs
 
     printed: list[str] = []
 
@@ -119,9 +134,8 @@ def main():
             sys.exit(f"error: {path} not found (the shared meshes are needed)")
         mesh = load_mesh(path)
         ops = build_operators(mesh)
-        for key, label, layer, method, decoder in METHODS:
-            cfg = CModesConfig(ne=args.ne, p=p, method=method, layer=layer, decoder=decoder,
-                               epochs=args.epochs, max_iter=args.admm_iters)
+        for key, label, options in METHODS:
+            cfg = _config(args.ne, p, options, args.epochs, args.admm_iters)
             say(f"{name} p={p} {label}: running ...")
             res = compute_cmodes(mesh, ops, cfg, progress=False)
             out = args.out / f"{Path(name).stem}-{key}"
@@ -130,14 +144,19 @@ def main():
             m = res.metrics
             pictures.add(str(m["pictures"]) if not isinstance(m["pictures"], Path) else "written")
             results[(name, key)] = m
-            if method == "admm":
+            if cfg.method == "admm":
                 its = f"{m['iterations']} ({'converged' if m['converged'] else 'cap'}), ‖Φ-Q‖ {m['phi_minus_q']:.2g}"
             else:
                 its = f"{m['iterations']} epochs (fixed)"
-            say(f"  S = {m['config']['sparsity']:g}, {its}, {m['seconds']:.0f} s: EOR {m['EOR']['mean']:.3e} "
+                if "localization" in m:
+                    loc = m["localization"]
+                    its += f" + {loc['iterations']} localization ({'converged' if loc['converged'] else 'cap'})"
+            lam = "–" if m["config"]["layer_lam"] is None else f"{m['config']['layer_lam']:g}"
+            sparsity = f"{m['config']['sparsity']:g}" if cfg.method == "admm" or cfg.localizes else "–"
+            say(f"  λ = {lam}, S = {sparsity}, {its}, {m['seconds']:.0f} s: EOR {m['EOR']['mean']:.3e} "
                 f"ER {m['ER']['mean']:.3e} SR {m['SR']['mean']:.3e} sparsity {m['sparsity']['mean']:.3f} "
                 f"support area {m['support_area']['mean']:.3f} zero modes {m['zero_modes']}")
-            rows.append(f"| {name} ({paper_name}) | {p} | {label} | {m['config']['sparsity']:g} | {its} | "
+            rows.append(f"| {name} ({paper_name}) | {p} | {label} | {lam} | {sparsity} | {its} | "
                         f"{m['EOR']['mean']:.2e} | {m['ER']['mean']:.2e} | {m['SR']['mean']:.2e} | "
                         f"{m['sparsity']['mean']:.3f} | {m['zero_modes']} | {m['support_area']['mean']:.3f} | "
                         f"{m['seconds']:.0f} | {PAPER.get((name, key), '–')} |")
@@ -146,45 +165,46 @@ def main():
 
         vecs = initial_modes(ops.laplacian, args.ne, np.ones(ops.n_vertices))
         sr_eig = metrics.sr(mesh.vertices, metrics.reconstruct(vecs, mesh.vertices))
-        rows.append(f"| {name} ({paper_name}) | – | first {args.ne} eigenvectors of L (reference) | – | – | "
+        rows.append(f"| {name} ({paper_name}) | – | first {args.ne} eigenvectors of L (reference) | – | – | – | "
                     f"0 | 0 | {sr_eig:.2e} | {eig['sparsity']:.3f} | 0 | {eig['support_area']:.3f} | – | – |")
         results[(name, "eig")] = {"SR": sr_eig, **eig}
         say(f"  first {args.ne} eigenvectors: SR {sr_eig:.3e} sparsity {eig['sparsity']:.3f}")
 
     checks = []
     for name, _, _ in CASES:
-        par, non, admm, var, eig = (results[(name, k)] for k in ("pggc-param", "pggc", "admm", "no-decoder", "eig"))
-        checks.append(f"- {name}: parametric EOR {par['EOR']['mean']:.2e} "
-                      f"{'<=' if par['EOR']['mean'] <= 1e-4 else '>'} 1e-4 "
-                      f"({'met' if par['EOR']['mean'] <= 1e-4 else 'NOT met'}); "
-                      f"SR parametric {par['SR']['mean']:.2e} / non-parametric {non['SR']['mean']:.2e} vs ADMM "
-                      f"{admm['SR']['mean']:.2e} (G-GNN lower: "
-                      f"{'yes' if par['SR']['mean'] < admm['SR']['mean'] else 'no'}); sparsity parametric "
-                      f"{par['sparsity']['mean']:.3f}, non-parametric {non['sparsity']['mean']:.3f}, ADMM "
-                      f"{admm['sparsity']['mean']:.3f}, eigenvectors {eig['sparsity']:.3f}; variant (no DEC): "
-                      f"EOR {var['EOR']['mean']:.2e}, SR {var['SR']['mean']:.2e}, sparsity "
-                      f"{var['sparsity']['mean']:.3f} with {var['zero_modes']} zero modes")
+        admm, eig = results[(name, "admm")], results[(name, "eig")]
+        for key in ("pggc-param", "pggc", "paper"):
+            m = results[(name, key)]
+            eor, sr, sparsity = m["EOR"]["mean"], m["SR"]["mean"], m["sparsity"]["mean"]
+            met = eor <= 1e-4 and sr < admm["SR"]["mean"] and sparsity < 0.9
+            checks.append(f"- {name}, {key}: EOR {eor:.2e} (<= 1e-4: {'yes' if eor <= 1e-4 else 'no'}), SR {sr:.2e} "
+                          f"vs ADMM {admm['SR']['mean']:.2e} (lower: {'yes' if sr < admm['SR']['mean'] else 'no'}), "
+                          f"sparsity {sparsity:.3f} (< 0.9: {'yes' if sparsity < 0.9 else 'no'}; eigenvectors "
+                          f"{eig['sparsity']:.3f}): target {'met' if met else 'NOT met'}")
+        checks.append(f"- {name}, ADMM: {'converged to its tolerances' if admm['converged'] else 'stopped at the cap'} "
+                      f"after {admm['iterations']} iterations; sparsity {admm['sparsity']['mean']:.3f}")
     for line in checks:
         say(line)
     say(f"total {time.perf_counter() - t_all:.0f} s")
     if args.record:
-        from ggconv.tasks.spectral import SpectralConfig as d  # the G-GNN options cmodes trains with
-
-        cmd = f"python benchmarks/reproduce_cmodes.py --epochs {args.epochs} --admm-iters {args.admm_iters} --record"
-        text = (f"Command: `{cmd}`  \nMachine: {platform.machine()}, {os.cpu_count()} cores (shared with other "
-                f"jobs), torch {torch.__version__} ({args.threads} thread{'s' if args.threads > 1 else ''})  \n"
+        cmd = (f"python benchmarks/reproduce_cmodes.py{f' --epochs {args.epochs}' if args.epochs else ''} "
+               f"--admm-iters {args.admm_iters} --record")
+        text = (f"Command: `{cmd}`  \nCommit: {code_commit()}  \nMachine: {platform.machine()}, {os.cpu_count()} cores "
+                f"(shared with other jobs), torch {torch.__version__} ({args.threads} thread{'s' if args.threads > 1 else ''})  \n"
                 f"Date: {datetime.date.today()}  \n"
-                f"Ne = {args.ne}; G-GNN = GGNN(3, Ne, Ne, [p-GGC]) (28), K = {d.K}, loss (59) with γ1 = {d.gamma1:g}, "
-                f"γ2 = {d.gamma2:g}, Adam lr {d.lr:g}, {args.epochs} epochs (a fixed budget, not a convergence test); ADMM from the "
+                f"Ne = {args.ne}; G-GNN = GGNN(3, Ne, Ne, [p-GGC]) (28) trained with the loss (59), "
+                f"training {TRAINING}{f' but {args.epochs} epochs' if args.epochs else ''} (a fixed budget) through the "
+                "orthonormal output, then localized within the span (ADMM on (24) over rotations, weight S); the "
+                "`paper` row trains `--preset paper` (raw output, Adam lr 1e-3) and is not localized. ADMM from the "
                 f"first Ne eigenvectors, ρ0 = 1, stops on the residuals or at {args.admm_iters} iterations "
-                "(which one is given). S = the --sparsity weight (λ of (44)/(47) for p-GGC, 1/μ of (24) for "
-                "ADMM; defaults from the search below). sparsity = mean fraction of entries above 1e-3 of "
+                "(which one is given). λ = --layer-lam (the p-GGC energy (44)/(47)), S = --sparsity (1/μ of "
+                "(24), ADMM's and the localization's); defaults from the search (section cmodes-search). sparsity = mean fraction of entries above 1e-3 of "
                 "their mode's max |ψ|; support area likewise, by lumped vertex area; zero modes = modes that "
                 "vanish everywhere (they count as sparsity 0). The last row per mesh is our variant without DEC, "
                 "not the paper's method. "
                 "SR = ‖M - M^(K)‖_F / n_v, M^(K) = x xᵀ M (26). Time = training / solver seconds.\n\n"
-                "| mesh | p | method | S | iterations | EOR | ER | SR | sparsity | zero modes | support area | s | paper |\n"
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
+                "| mesh | p | method | λ | S | iterations | EOR | ER | SR | sparsity | zero modes | support area | s | paper |\n"
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
                 "Checks:\n" + "\n".join(checks) + "\n\n"
                 f"Pictures: {', '.join(sorted(pictures))}.\n\nPrinted:\n\n```\n" + "\n".join(printed) + "\n```\n")
         record_section("cmodes", "Task C: Lp compressed modes (Section 8.3)", text)
