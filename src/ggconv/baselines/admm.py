@@ -220,7 +220,10 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
     h2 = (2.0 * h).tocsc()
 
     def factor(r):
-        return spla.splu((h2 + r * identity).tocsc())
+        # symmetric positive definite: a symmetric ordering and no pivoting (half the fill of the
+        # default COLAMD, a several times faster solve of the Ne right-hand sides)
+        return spla.splu((h2 + r * identity).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                         options={"SymmetricMode": True})
 
     objective_start = objective(h, phi, sparsity, p)
     q, pp = phi.copy(), phi.copy()
