@@ -27,6 +27,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from dataclasses import replace
+
 import numpy as np
 
 from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
@@ -60,7 +62,7 @@ def optimizer_check(epochs: int) -> list[str]:
     lines = []
     spectra = {}
     for e in (0, epochs):
-        config = with_preset(SpectralConfig(ne=15, epochs=e), "adam-raw")
+        config = replace(with_preset(SpectralConfig(ne=15), "adam-raw"), epochs=e)  # the preset sets epochs
         run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
         x = run.basis
         spectra[e] = np.linalg.eigvalsh(x.T @ x)
@@ -108,7 +110,8 @@ def table3_check() -> list[str]:
                  "(Table 3, parametric: SR 1.11e-4, ER 2.20e-3, EOR 9.46e-5).")
     gram = x.T @ x
     values, vectors = np.linalg.eigh(gram)
-    condition = values.max() / max(values.min(), np.finfo(float).tiny)
+    singular = np.linalg.svd(x, compute_uv=False)
+    condition = (singular[0] / singular[-1]) ** 2   # the Gram matrix's, from x̂'s own (accurate) SVD
     through_gram = x @ ((vectors / np.sqrt(np.abs(values))) @ vectors.T)
     lines.append(f"- The same orthonormalization through the Gram matrix (condition number {condition:.1e}): "
                  f"EOR {metrics.eor(through_gram):.2g} — it fails; the SVD route works on x̂ itself "
