@@ -162,6 +162,34 @@ def test_multiple_instance_training_and_inference(sphere_files, tmp_path, capsys
     assert main(["denoise", str(other), "--model", str(model), "--out", str(tmp_path / "x")]) == 2
 
 
+def test_model_inference_is_the_users_path(sphere_files, tmp_path):
+    """``ggconv denoise NOISY --model M`` = :func:`dn.apply_model` on the loaded noisy file (its
+    own operators and frame), which is also the path of the training's test copies and of the
+    benchmark; a noisy copy made in memory is the mesh a user would load from its file."""
+    from ggconv.tasks.denoise import apply_model, load_model
+
+    folder, clean, noisy = sphere_files
+    model_path = tmp_path / "model.pt"
+    assert main(["denoise-train", str(clean), "--copies", "2", "--epochs", "3", "--test-copies", "0",
+                 "--model", str(model_path), "--quiet"]) == 0
+    assert main(["denoise", str(noisy), "--model", str(model_path), "--out", str(tmp_path / "inf"),
+                 "--no-pictures"]) == 0
+    noisy_mesh = load_mesh(noisy)
+    model, _ = load_model(model_path, noisy_mesh)
+    expected = noisy_mesh.to_input_frame(apply_model(model, noisy_mesh, cache=False))
+    written = load_mesh(tmp_path / "inf" / "denoised.obj", normalize=False).vertices
+    assert np.allclose(written, expected, atol=1e-5)
+
+    clean_mesh = load_mesh(clean)
+    copy = dn.noisy_copy(clean_mesh, 0.3, seed=4)
+    path = tmp_path / "copy.obj"
+    write_obj(path, copy.vertices_input_frame(), copy.polygons)
+    loaded = load_mesh(path)
+    assert np.allclose(loaded.vertices, copy.vertices, atol=1e-6)
+    assert np.allclose(loaded.center, copy.center, atol=1e-6) and loaded.scale == pytest.approx(copy.scale)
+    assert np.allclose(apply_model(model, loaded, cache=False), apply_model(model, copy, cache=False), atol=1e-4)
+
+
 def test_dmp_dragon_clean_is_translated_onto_the_noisy_one(shared_meshes):
     folder = shared_meshes / "denoise" / "dmp-dragon"
     mesh = load_mesh(folder / "noisy.obj")

@@ -17,6 +17,7 @@ import io
 import logging
 import os
 import re
+import dataclasses
 import struct
 import warnings as _warnings
 from dataclasses import dataclass, field
@@ -158,6 +159,19 @@ class Mesh:
 
     def vertices_input_frame(self) -> np.ndarray:
         return self.to_input_frame(self.vertices)
+
+    def with_positions(self, positions: np.ndarray) -> "Mesh":
+        """The same mesh (faces, vertex order, texture) at other vertex positions, given in the
+        file's frame and normalized in their own frame — what :func:`load_mesh` returns for a file
+        with these positions (a noisy copy, a deformed pose)."""
+        positions = np.asarray(positions, dtype=np.float64)
+        if positions.shape != self.vertices.shape:
+            raise MeshError(f"expected {self.vertices.shape[0]} positions of 3 coordinates, got shape {positions.shape}")
+        if not np.all(np.isfinite(positions)):
+            raise MeshError("vertex positions must be finite")
+        center, scale = normalization(positions)
+        return dataclasses.replace(self, vertices=(positions - center) / scale, center=center, scale=scale,
+                                   warnings=list(self.warnings))
 
     def triangle_areas(self) -> np.ndarray:
         return _triangle_areas(self.vertices, self.triangles)
@@ -461,13 +475,7 @@ def mesh_from_arrays(
     edges = _unique_rows(_polygon_edge_pairs(polygons))[0] if polygons.indices.size else np.zeros((0, 2), np.int64)
 
     # 6. Normalize (NOTES.md item 14): bounding-box centre to the origin, longest side 1.
-    if normalize:
-        lo, hi = computational.min(axis=0), computational.max(axis=0)
-        center = 0.5 * (lo + hi)
-        longest = float(np.max(hi - lo))
-        scale = longest if longest > 0 else 1.0  # a single point: nothing to scale
-    else:
-        center, scale = np.zeros(3), 1.0
+    center, scale = normalization(computational) if normalize else (np.zeros(3), 1.0)
     return Mesh(
         vertices=(computational - center) / scale,
         triangles=triangles.reshape(-1, 3).astype(np.int64),
@@ -1014,6 +1022,13 @@ def _read_gltf(path: Path, normalize: bool, name: str) -> Mesh:
 
 _READERS = {".obj": _read_obj, ".off": _read_off, ".ply": _read_ply, ".stl": _read_stl,
             ".glb": _read_gltf, ".gltf": _read_gltf}
+
+
+def normalization(positions: np.ndarray) -> tuple[np.ndarray, float]:
+    """NOTES.md item 14: the bounding-box centre and the longest side (1 for a single point)."""
+    lo, hi = positions.min(axis=0), positions.max(axis=0)
+    longest = float(np.max(hi - lo))
+    return 0.5 * (lo + hi), (longest if longest > 0 else 1.0)
 
 
 def load_mesh(source: Any, *, normalize: bool = True, name: str | None = None) -> Mesh:

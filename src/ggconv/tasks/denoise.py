@@ -11,7 +11,9 @@
 * :func:`train_multiple` — **multiple instance**: the same network trained on noisy copies of
   one mesh (58), levels uniform in [LO, HI], each copy its own input and target of L3 (the
   paper: "trained on noisy data, without explicit correspondence"); the clean mesh only makes
-  the copies. Inference on a new noisy mesh with the same connectivity is one forward pass.
+  the copies; every copy has its own frame and operators, as a noisy file would.
+* :func:`apply_model` — inference on a new noisy mesh with the same connectivity: one forward
+  pass with the noisy mesh's own operators (what ``ggconv denoise NOISY --model M`` runs).
 * :func:`evaluate` — MAD, SR (27), Chamfer and Hausdorff against a clean mesh, in the noisy
   input's normalized frame (NOTES.md item 14).
 
@@ -73,6 +75,12 @@ def noise_mesh(mesh, level: float, seed: int = 0) -> np.ndarray:
     if mesh.is_point_cloud:
         raise GGConvError("noise along normals needs a mesh with faces, not a point cloud")
     return add_noise(mesh.vertices, mesh.triangles, mesh.edges, level, seed)
+
+
+def noisy_copy(mesh, level: float, seed=0):
+    """A noisy copy (58) of ``mesh`` as a user would load it from a file: same faces, normalized
+    in its own frame (so its operators, built by :func:`apply_model`, are the noisy mesh's)."""
+    return mesh.with_positions(mesh.to_input_frame(noise_mesh(mesh, level, seed)))
 
 
 # ----------------------------------------------------------------------------- comparison
@@ -221,16 +229,29 @@ def infer(model, vertices: np.ndarray, ops) -> np.ndarray:
         return model(torch.as_tensor(vertices, dtype=torch.float32), ops.torch()).double().numpy()
 
 
-def train_multiple(mesh, ops, config: DenoiseConfig, *, copies: int = 100, levels=(0.1, 0.5),
+def apply_model(model, noisy, *, cache: bool = True) -> np.ndarray:
+    """Multiple-instance inference as a user gets it: the operators and the frame are the noisy
+    mesh's own (nothing from a clean mesh). Returns the denoised vertices in ``noisy``'s
+    normalized frame. ``ggconv denoise NOISY --model M``, the test copies of
+    :func:`train_multiple` and the benchmark all go through here."""
+    from ..operators import build_operators
+
+    return infer(model, noisy.vertices, build_operators(noisy, cache=cache))
+
+
+def train_multiple(mesh, config: DenoiseConfig, *, copies: int = 100, levels=(0.1, 0.5),
                    test_copies: int = 20, seed: int = 0, progress: bool = True) -> dict:
     """Multiple-instance training (Section 8.5) on noisy copies (58) of ``mesh``.
 
     ``copies`` noisy copies with levels uniform in ``levels``; one epoch is one Adam step per
     copy (in a shuffled order), each on ``L3 = ||x̂(Ṽ_c) - Ṽ_c||²`` — only the noisy copies
-    enter the loss. Then MAD on ``test_copies`` further draws (another random stream).
-    Returns ``{"model", "train_seconds", "test": [...], ...}``.
+    enter the loss. Each copy is what a user would load (:func:`noisy_copy`): its own frame and
+    its own operators, as at inference. Then MAD on ``test_copies`` further draws (another
+    random stream), denoised by :func:`apply_model`. Returns ``{"model", "train_seconds", "test": [...], ...}``.
     """
     import torch
+
+    from ..operators import build_operators
 
     config.validate()
     lo, hi = levels
@@ -240,8 +261,11 @@ def train_multiple(mesh, ops, config: DenoiseConfig, *, copies: int = 100, level
         raise GGConvError("--copies must be >= 1")
     rng = np.random.default_rng(seed)
     train_levels = rng.uniform(lo, hi, copies)
-    train_set = [torch.as_tensor(noise_mesh(mesh, lv, rng), dtype=torch.float32) for lv in train_levels]
-    op = ops.torch()
+    train_set = []
+    for lv in train_levels:
+        copy = noisy_copy(mesh, lv, rng)
+        train_set.append((torch.as_tensor(copy.vertices, dtype=torch.float32),
+                          build_operators(copy, cache=False).torch()))
     model = build_model(config)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     from tqdm.auto import tqdm
@@ -254,7 +278,7 @@ def train_multiple(mesh, ops, config: DenoiseConfig, *, copies: int = 100, level
     try:
         for _ in range(config.epochs):
             for c in order_rng.permutation(copies):
-                v = train_set[c]
+                v, op = train_set[c]
                 optimizer.zero_grad(set_to_none=True)
                 loss = (model(v, op) - v).pow(2).sum()
                 if not torch.isfinite(loss):
@@ -273,12 +297,13 @@ def train_multiple(mesh, ops, config: DenoiseConfig, *, copies: int = 100, level
     test_rng = np.random.default_rng(seed + 2)
     tests = []
     for lv in test_rng.uniform(lo, hi, test_copies):
-        noisy = noise_mesh(mesh, lv, test_rng)
+        noisy = noisy_copy(mesh, lv, test_rng)
+        clean = noisy.to_normalized_frame(mesh.vertices_input_frame())  # for scoring only
         t = time.perf_counter()
-        out = infer(model, noisy, ops)
+        out = apply_model(model, noisy, cache=False)
         seconds = time.perf_counter() - t
-        tests.append({"level": float(lv), "MAD_noisy": metrics.mad(noisy, mesh.vertices, mesh.triangles),
-                      "MAD": metrics.mad(out, mesh.vertices, mesh.triangles), "seconds": seconds})
+        tests.append({"level": float(lv), "MAD_noisy": metrics.mad(noisy.vertices, clean, mesh.triangles),
+                      "MAD": metrics.mad(out, clean, mesh.triangles), "seconds": seconds})
     return {"model": model, "train_seconds": train_seconds, "epochs": epochs_done,
             "interrupted": interrupted, "final_loss": last, "train_levels": train_levels.tolist(),
             "test": tests}
@@ -371,13 +396,13 @@ def run_denoise(noisy_source, *, method: str = "ggnn", config: DenoiseConfig | N
                     "n_triangles": mesh.n_triangles}
     t0 = time.perf_counter()
     if method == "ggnn":
-        ops = build_operators(mesh)
         if model_path is not None:
             model, config = load_model(model_path, mesh)
             t0 = time.perf_counter()
-            result = infer(model, mesh.vertices, ops)
+            result = apply_model(model, mesh)
             record.update(mode="multiple instance (inference)", model=str(model_path), epochs=0)
         else:
+            ops = build_operators(mesh)
             run = denoise_ggnn(mesh.vertices, ops, config, out_dir=out_dir, resume=resume, progress=progress)
             result = run.vertices
             record.update(mode="single instance", epochs=run.epochs, interrupted=run.interrupted,
@@ -431,7 +456,6 @@ def run_denoise_train(clean_source, *, model_path, copies: int = 100, levels=(0.
                       progress: bool = True) -> tuple[Path, dict]:
     """``ggconv denoise-train``: multiple-instance training; writes MODEL.pt and MODEL.json."""
     from ..mesh import load_mesh
-    from ..operators import build_operators
     from ._output import write_json
 
     config = config or DenoiseConfig(epochs=50)
@@ -442,8 +466,7 @@ def run_denoise_train(clean_source, *, model_path, copies: int = 100, levels=(0.
     mesh = load_mesh(clean_source)
     if mesh.is_point_cloud:
         raise GGConvError(f"{clean_source}: a point cloud; denoising needs a mesh with faces")
-    ops = build_operators(mesh)
-    out = train_multiple(mesh, ops, config, copies=copies, levels=levels, test_copies=test_copies,
+    out = train_multiple(mesh, config, copies=copies, levels=levels, test_copies=test_copies,
                          seed=seed, progress=progress)
     model = out.pop("model")
     save_model(model_path, model, config, mesh, {"levels": list(levels), "copies": copies})
