@@ -4,15 +4,25 @@
         [--mi-epochs 50] [--no-mi] [--jobs 1] [--keep DIR] [--record]
     python benchmarks/bench_denoise.py --speed [--record]
 
-Per folder: MAD (degrees, against clean.obj, NOTES.md item 14 frame) of the noisy input, the
-single-instance G-GNN with p = 1.1 and p = 1.8 (the other options at their defaults), the
-multiple-instance G-GNN (trained on ``--mi-copies`` noisy copies of clean.obj made by (58),
-levels uniform in 0.1:0.5, then applied to noisy.obj: the folder's own noisy mesh is not among
-the training copies), Taubin, bilateral, and the published results stored in ``peers/``, each
-with its time in seconds (G-GNN single instance: the whole training; multiple instance: the
-inference, training time in its own column). No run looks at clean.obj except to be measured.
-``--record`` writes the table between ``<!-- denoise:begin/end -->`` in RESULTS.md. Each finished
-folder is kept under ``--keep`` and skipped when the command is rerun (the full run takes hours).
+Per folder: MAD (degrees, against clean.obj, NOTES.md item 14 frame) of the noisy input and of
+
+* ``ggconv denoise NOISY`` (the single-instance G-GNN with its defaults, p = 1.1), the same with
+  ``--p 1.8`` (the other options at the defaults), and ``--preset paper`` (the paper's literal
+  λ, p and learning rate);
+* the multiple-instance G-GNN: ``ggconv denoise-train clean.obj`` (``--mi-copies`` noisy copies
+  (58), levels uniform in 0.1:0.5, ``--mi-epochs``), then ``ggconv denoise noisy.obj --model``
+  — the same code path (``run_denoise``): operators and frame from the noisy mesh only;
+* Taubin, bilateral, and the published results stored in ``peers/``;
+
+each with its time in seconds (single instance: the whole training; multiple instance: the
+inference, training time in its own column). No run looks at clean.obj except to be measured
+(and, for the multiple instance, to make its training copies, the paper's protocol). The folders
+are split once into a tuning set and an evaluation set (benchmarks/_denoise_sets.py): the table
+marks each row's set and gives the means of each set apart.
+``--record`` writes the table between ``<!-- denoise:begin/end -->`` in RESULTS.md. Each
+finished folder is kept under ``--keep/<commit of src/>/`` and skipped when the command is rerun
+(the full run takes hours); rows carry that commit, and ``--record`` refuses uncommitted code or
+rows of another commit, so a table never mixes code versions.
 ``--speed``: the speed target, ``dmp-dragon`` single instance with the defaults (2000 epochs, all
 the machine's cores), timed against 3 minutes with the machine's load average beside it
 (``<!-- denoise-speed:begin/end -->``).
@@ -29,7 +39,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from _results import record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
+from _denoise_sets import split_of  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import code_commit, record_section, run_jobs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
@@ -37,9 +48,16 @@ PUBLISHED = {("tgv-fandisk", "tgv"): 2.07, ("tgv-block", "tgv"): 2.85,
              ("gcnd-fandisk-n6", "gcn-denoiser"): 3.95}
 
 
+#: the single-instance columns: (row key, header, DenoiseConfig of the run)
+SINGLE = [("ggnn", "`ggconv denoise` (defaults, p = 1.1)", lambda c: c),
+          ("ggnn_p1.8", "`--p 1.8` (other defaults)", lambda c: replace(c, p=1.8)),
+          ("ggnn_paper", "`--preset paper`", lambda c: c.paper(epochs=c.epochs))]
+
+
 def _folder(job) -> dict:
-    folder, epochs, mi_copies, mi_epochs, threads = job
-    import numpy as np
+    folder, epochs, mi_copies, mi_epochs, threads, keep, commit = job
+    import tempfile
+
     import torch
 
     torch.set_num_threads(threads)
@@ -51,7 +69,7 @@ def _folder(job) -> dict:
     clean, _ = dn.load_reference(mesh, folder / "clean.obj")
     tri = mesh.triangles
     ops = build_operators(mesh)
-    row = {"mesh": folder.name, "n_vertices": mesh.n_vertices,
+    row = {"mesh": folder.name, "set": split_of(folder.name), "commit": commit, "n_vertices": mesh.n_vertices,
            "noisy": metrics.mad(mesh.vertices, clean, tri)}
 
     def timed(name, fn):
@@ -61,24 +79,17 @@ def _folder(job) -> dict:
         row[name + "_s"] = time.perf_counter() - t0
 
     base = dn.DenoiseConfig(epochs=epochs)
-    for p in (1.1, 1.8):
-        timed(f"ggnn_p{p}", lambda: dn.denoise_ggnn(mesh.vertices, ops, replace(base, p=p), progress=False).vertices)
+    for key, _, config_of in SINGLE:
+        timed(key, lambda: dn.denoise_ggnn(mesh.vertices, ops, config_of(base), progress=False).vertices)
     if mi_copies:
-        clean_mesh = load_mesh(folder / "clean.obj")
-        clean_ops = build_operators(clean_mesh)
-        t0 = time.perf_counter()
-        trained = dn.train_multiple(clean_mesh, clean_ops, replace(base, epochs=mi_epochs), copies=mi_copies,
-                                    test_copies=0, progress=False)
-        row["ggnn_mi_train_s"] = time.perf_counter() - t0
-        # the noisy mesh in the clean mesh's normalized frame (the model was trained there)
-        noisy_in_clean = clean_mesh.to_normalized_frame(mesh.vertices_input_frame())
-        offset = clean_mesh.vertices.mean(0) - noisy_in_clean.mean(0)
-        if np.linalg.norm(offset) > 1e-3:  # dmp-dragon's clean is offset from its noisy mesh
-            noisy_in_clean = noisy_in_clean + offset
-        t0 = time.perf_counter()
-        out = dn.infer(trained["model"], noisy_in_clean, clean_ops)
-        row["ggnn_mi_s"] = time.perf_counter() - t0
-        row["ggnn_mi"] = metrics.mad(out, clean_mesh.vertices, tri)
+        model = Path(keep) / f"{folder.name}-mi{mi_copies}x{mi_epochs}.pt"
+        _, trained = dn.run_denoise_train(folder / "clean.obj", model_path=model, copies=mi_copies,
+                                          config=replace(base, epochs=mi_epochs), test_copies=0, progress=False)
+        row["ggnn_mi_train_s"] = trained["train_seconds"]
+        with tempfile.TemporaryDirectory() as out:   # what `ggconv denoise noisy.obj --model` runs
+            _, record = dn.run_denoise(folder / "noisy.obj", model_path=model, clean=folder / "clean.obj",
+                                       out=out, pictures=False, progress=False)
+        row["ggnn_mi"], row["ggnn_mi_s"] = record["MAD"], record["seconds"]
     timed("taubin", lambda: taubin(mesh.vertices, tri))
     timed("bilateral", lambda: bilateral(mesh.vertices, tri))
     peers = {}
@@ -116,41 +127,48 @@ def _speed(args) -> str:
             f"target 180 s: {verdict}); MAD {mad_noisy:.2f}° → {mad:.2f}°.\n")
 
 
-def _table(rows, args) -> str:
+def _table(rows, args, commit: str) -> str:
     cmd = (f"python benchmarks/bench_denoise.py --epochs {args.epochs} "
            + (f"--mi-copies {args.mi_copies} --mi-epochs {args.mi_epochs} " if args.mi_copies else "--no-mi ")
            + f"--jobs {args.jobs} --threads {args.threads}" + (f" --meshes {' '.join(args.meshes)}" if args.meshes else "")
            + (" --record" if args.record else ""))
-    from ggconv.tasks.denoise import DEFAULTS
+    from ggconv.tasks.denoise import DEFAULTS, PAPER
 
+    methods = [(k, h) for k, h, _ in SINGLE] + [("ggnn_mi", "multiple instance (`denoise-train`, `--model`)"),
+                                                ("taubin", "Taubin"), ("bilateral", "bilateral")]
     head = (f"Command: `{cmd}`  \n"
+            f"Commit: {commit} (every row)  \n"
             f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} job(s) at {args.threads} "
             f"thread(s) each  \n"
             f"Date: {datetime.date.today().isoformat()}  \n"
-            f"G-GNN: 6 non-parametric E-GGC layers, λ = {DEFAULTS['lam']:g}, K = {DEFAULTS['K']}, "
-            f"F = {DEFAULTS['width']}, L3 only, {args.epochs} epochs (single instance); multiple instance: "
-            f"p = {DEFAULTS['p']:g}, {args.mi_copies} copies, {args.mi_epochs} epochs. MAD in degrees "
+            f"G-GNN: 6 non-parametric E-GGC layers, L3 only, {args.epochs} epochs (single instance); defaults "
+            f"{DEFAULTS}, `--preset paper` {PAPER}; multiple instance: the defaults, {args.mi_copies} copies, "
+            f"{args.mi_epochs} epochs, inference on noisy.obj with its own operators and frame. MAD in degrees "
             "(mean angle between corresponding face normals, against clean.obj); time in seconds "
-            "(MI: inference; its training time in brackets)\n\n"
-            "| mesh | n_v | noisy | G-GNN p=1.1 | G-GNN p=1.8 | G-GNN MI | Taubin | bilateral | peers (ours / published) |\n"
-            "|---|---|---|---|---|---|---|---|---|\n")
+            "(MI: inference; its training time in brackets). Set: the folder's side of the one "
+            "tuning/evaluation split (benchmarks/_denoise_sets.py)\n\n"
+            "| mesh | set | n_v | noisy | " + " | ".join(h for _, h in methods) + " | peers (ours / published) |\n"
+            "|---|---|---|---|" + "---|" * len(methods) + "---|\n")
     lines = []
     for r in rows:
         def cell(k):
+            if k == "ggnn_mi":
+                return (f"{r[k]:.2f} ({r[k + '_s']:.2f} s) [{r['ggnn_mi_train_s']:.0f} s]" if k in r else "–")
             return f"{r[k]:.2f} ({r[k + '_s']:.1f} s)" if k in r else "–"
-        mi = (f"{r['ggnn_mi']:.2f} ({r['ggnn_mi_s']:.2f} s) [{r['ggnn_mi_train_s']:.0f} s]"
-              if "ggnn_mi" in r else "–")
         peers = ", ".join(f"{k} {v:.2f}" + (f" / {PUBLISHED[(r['mesh'], k)]:.2f}" if (r["mesh"], k) in PUBLISHED else "")
                           for k, v in r["peers"].items()) or "–"
-        lines.append(f"| {r['mesh']} | {r['n_vertices']} | {r['noisy']:.2f} | {cell('ggnn_p1.1')} | "
-                     f"{cell('ggnn_p1.8')} | {mi} | {cell('taubin')} | {cell('bilateral')} | {peers} |\n")
-    methods = ["ggnn_p1.1", "ggnn_p1.8", "ggnn_mi", "taubin", "bilateral"]
-    means = {m: sum(r[m] for r in rows if m in r) / max(1, sum(m in r for r in rows)) for m in methods}
-    lines.append("| **mean** | | {:.2f} | {} |\n".format(
-        sum(r["noisy"] for r in rows) / len(rows),
-        " | ".join(f"{means[m]:.2f}" if any(m in r for r in rows) else "–" for m in methods) + " |"))
+        lines.append(f"| {r['mesh']} | {r['set']} | {r['n_vertices']} | {r['noisy']:.2f} | "
+                     + " | ".join(cell(k) for k, _ in methods) + f" | {peers} |\n")
+    for split in ("evaluation", "tuning"):
+        part = [r for r in rows if r["set"] == split]
+        if not part:
+            continue
+        def mean(k):
+            values = [r[k] for r in part if k in r]
+            return f"{sum(values) / len(values):.2f}" if values else "–"
+        lines.append(f"| **mean, {split} set ({len(part)})** | | | {mean('noisy')} | "
+                     + " | ".join(mean(k) for k, _ in methods) + " | |\n")
     return head + "".join(lines)
-
 
 
 def main() -> None:
@@ -180,14 +198,18 @@ def main() -> None:
     if not DATA.is_dir():
         sys.exit(f"error: {DATA} not found (the shared meshes are needed)")
     folders = [DATA / m for m in args.meshes] if args.meshes else sorted(p for p in DATA.iterdir() if p.is_dir())
-    jobs = [(f, args.epochs, args.mi_copies, args.mi_epochs, args.threads) for f in folders]
-    from ggconv.tasks.denoise import DEFAULTS
-
-    # a kept row is reused only for the same folder, budget and G-GNN defaults
-    tag = "-".join(f"{k}{v:g}" for k, v in sorted(DEFAULTS.items()))
-    rows = run_jobs(_folder, jobs, args.jobs, args.keep,
-                    key=lambda j: f"{j[0].name}-e{j[1]}-mi{j[2]}x{j[3]}-{tag}")
-    text = _table(rows, args)
+    commit = code_commit()
+    if args.record and commit.endswith("+dirty"):
+        sys.exit("error: src/ has uncommitted changes; commit them before --record (rows name their commit)")
+    keep = args.keep / commit
+    keep.mkdir(parents=True, exist_ok=True)
+    jobs = [(f, args.epochs, args.mi_copies, args.mi_epochs, args.threads, str(keep), commit) for f in folders]
+    # a kept row is reused only for the same code, folder and budget
+    rows = run_jobs(_folder, jobs, args.jobs, keep, key=lambda j: f"{j[0].name}-e{j[1]}-mi{j[2]}x{j[3]}")
+    others = sorted({r.get("commit") for r in rows} - {commit})
+    if args.record and others:
+        sys.exit(f"error: kept rows of other commits ({', '.join(map(str, others))}) in {keep}; rerun them")
+    text = _table(rows, args, commit)
     print(text)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))

@@ -4,7 +4,8 @@
         [--grid default|small] [--jobs 1] [--record]
 
 Runs the single-instance G-GNN (6 non-parametric E-GGC layers, L3 only) for every setting of the
-grid on every mesh, and reports MAD against the folder's clean mesh. This is choosing defaults on
+grid on every mesh of the tuning set (benchmarks/_denoise_sets.py; evaluation folders are
+refused), and reports MAD against the folder's clean mesh. This is choosing defaults on
 development data (NOTES.md item 16): each run still trains blind for its full number of epochs —
 no run is stopped, selected or tuned by its own ground truth. The setting with the lowest mean
 MAD (ties: faster) becomes ``ggconv.tasks.denoise.DEFAULTS`` (with the Adam learning rate) (set by hand from the table).
@@ -22,11 +23,11 @@ import sys
 import time
 from pathlib import Path
 
-from _results import record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
+from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import record_section, run_jobs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
-DEFAULT_MESHES = ["gnf-fandisk0.3", "dmp-bumpy", "gnf-twelve0.5imp"]
 GRIDS = {
     # p, lam, K, width, Adam learning rate
     "default": list(itertools.product([1.1, 1.5, 1.8], [1.0, 10.0, 30.0, 100.0, 300.0], [3], [8], [1e-3, 1e-2])),
@@ -92,7 +93,7 @@ def _table(rows, args) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--meshes", nargs="+", default=DEFAULT_MESHES)
+    parser.add_argument("--meshes", nargs="+", default=list(TUNING), help="tuning-set folders (default: all of it)")
     parser.add_argument("--epochs", type=int, default=2000)
     parser.add_argument("--grid", choices=sorted(GRIDS), default="default")
     parser.add_argument("--jobs", type=int, default=1)
@@ -103,6 +104,9 @@ def main() -> None:
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     args.threads = args.threads or max(1, (os.cpu_count() or 1) // args.jobs)
+    outside = [m for m in args.meshes if m not in TUNING]
+    if outside:
+        sys.exit(f"error: {', '.join(outside)} not in the tuning set ({', '.join(TUNING)}; benchmarks/_denoise_sets.py)")
     folders = [DATA / m for m in args.meshes]
     missing = [str(f) for f in folders if not (f / "noisy.obj").exists()]
     if missing:
