@@ -7,3 +7,7 @@ class GGConvError(ValueError):
 
 class MeshError(GGConvError):
     """A mesh file that is missing, unreadable, corrupt or unusable."""
+
+
+class RankDeficientError(GGConvError):
+    """A basis that should have Ne independent columns has fewer (it cannot be orthonormalized)."""

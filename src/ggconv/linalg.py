@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import GGConvError
+from .errors import RankDeficientError
 
 #: singular values below this fraction of the largest count as zero (rank deficiency)
 RANK_TOLERANCE = 1e-12
@@ -28,7 +28,7 @@ def _svd(x: np.ndarray):
     u, s, vh = np.linalg.svd(x, full_matrices=False)
     if s.size == 0 or not s[-1] > RANK_TOLERANCE * s[0]:
         rank = int(np.sum(s > RANK_TOLERANCE * s[0])) if s.size else 0
-        raise GGConvError(f"the output has rank {rank} < {x.shape[1]}: its columns cannot be "
+        raise RankDeficientError(f"the output has rank {rank} < {x.shape[1]}: its columns cannot be "
                           "orthonormalized (a column is zero or repeats others)")
     return u, s, vh
 

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import metrics
-from ..errors import GGConvError
+from ..errors import GGConvError, RankDeficientError
 from .spectral import Eigenproblem, SpectralConfig, eigenproblem
 
 METHODS = ("ggnn", "admm")
@@ -248,12 +248,16 @@ def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress
 
     spectral = config.spectral()
     parametric = config.layer == "pggc-param"
-    run = train_spectral(
-        mesh.vertices, ops, spectral,
-        lambda c: PGGC(c.hidden, p=config.p, lam=c.lam, parametric=parametric, K=c.K),
-        out_dir=out_dir, resume=resume, device=device, progress=progress,
-        description=f"cmodes {config.layer}", decoder=config.decoder,
-        extra_config={"task": "cmodes", "p": config.p, "layer": config.layer})
+    try:
+        run = train_spectral(
+            mesh.vertices, ops, spectral,
+            lambda c: PGGC(c.hidden, p=config.p, lam=c.lam, parametric=parametric, K=c.K),
+            out_dir=out_dir, resume=resume, device=device, progress=progress,
+            description=f"cmodes {config.layer}", decoder=config.decoder,
+            extra_config={"task": "cmodes", "p": config.p, "layer": config.layer})
+    except RankDeficientError as exc:
+        raise GGConvError(f"{exc}: GST in the p-GGC layer zeroed whole channels; try a smaller --layer-lam "
+                          f"(now {config.resolved_layer_lam():g})") from None
     info = {"iterations": run.result.epochs, "iterations_meaning": "epochs",
             "seconds": run.result.seconds, "interrupted": run.result.interrupted,
             "converged": run.result.converged, "history": run.result.history,
