@@ -129,12 +129,15 @@ def test_ggnn_embedding_is_the_spectral_gnn_output_and_is_cached(tmp_path):
     assert "cached" not in other.info and not np.allclose(other.basis, first.basis)
 
 
-def test_default_ggnn_embedding_is_orthonormal_and_the_paper_one_has_its_own_cache_entry(tmp_path):
+def test_default_ggnn_embedding_drops_the_trivial_function_and_the_paper_one_has_its_own_cache_entry(tmp_path):
     vertices, triangles = _sphere()
     default = compute_embedding("ggnn", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
     paper = compute_embedding("ggnn-paper", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
     assert "cached" not in paper.info
-    assert np.abs(default.basis.T @ default.basis - np.eye(4)).max() < 1e-10
+    # ggnn: N + 1 orthonormal φ learned, the lowest dropped, ψ = D^-1/2 φ, so ψᵀDψ = I
+    degrees = build_operators(mesh_from_arrays(vertices, triangles, normalize=False), cache=False).degrees
+    assert np.abs(default.basis.T @ (degrees[:, None] * default.basis) - np.eye(4)).max() < 1e-10
+    assert default.info["dropped_eigenvalue"] <= min(default.info["eigenvalues"])
     assert np.abs(paper.basis.T @ paper.basis - np.eye(4)).max() > 1e-3  # the raw output is not
     assert not np.allclose(default.basis, paper.basis)
 

@@ -15,7 +15,11 @@ embedding interpolated with the barycentric weights of its hit:
 * ``ggnn`` — the paper's shape-aware embedding: N learned eigenfunctions of the normalized
   Laplacian (robust weights) from a G-GNN with one parametric S-GGC layer trained with the loss
   (59) exactly as ``ggconv eigen`` does with its defaults (Tasks A/B, the :class:`SpectralConfig`
-  defaults: the orthonormal output with the Rayleigh–Ritz post-step);
+  defaults: the orthonormal output with the Rayleigh–Ritz post-step), treated as LBO's are: the
+  G-GNN learns N + 1 functions and the lowest (≈ D^1/2 1, the null vector of L, which carries
+  the triangulation's degrees and no geometry) is dropped, as LBO drops its constant; the rest
+  are mapped to ``ψ = D^-1/2 φ``, the eigenfunctions of the random-walk Laplacian, which are
+  smooth as LBO's are where φ carries the √degree factor (docs/paper.md#degree-factor);
 * ``ggnn-paper`` — the same G-GNN trained by the paper's method as printed
   (``ggconv eigen --preset paper``: the raw output, Adam at lr 1e-3);
 * ``rff`` — random Fourier features of the hit point (INF's "TF+RFF" baseline):
@@ -51,11 +55,11 @@ LEARNED = {"ggnn": None, "ggnn-paper": "paper"}
 #: INF's tf_rff configs: embed_std 8 for coordinates in a unit-size frame
 RFF_SCALE = 8.0
 CHECKPOINT_NAME = "field-checkpoint.pt"
-_EMBEDDING_CACHE_VERSION = "2"
-SR_DEFINITION = ("SR = ||M - M^(K)||_F / n_v (27) with M^(K) = Φ Φᵀ M (26); ggnn: Φ = the raw G-GNN "
-                 "output, as in Tasks A/B; lbo: an orthonormal (QR) basis of the span of the N "
-                 "eigenfunctions, since they are B-orthonormal, not orthonormal; rff/xyz: none. sr_span: the "
-                 "projection onto the span (QR) for both")
+_EMBEDDING_CACHE_VERSION = "3"
+SR_DEFINITION = ("SR = ||M - M^(K)||_F / n_v (27) with M^(K) = Φ Φᵀ M (26); ggnn-paper: Φ = the raw "
+                 "G-GNN output, as in Tasks A/B; ggnn and lbo: an orthonormal (QR) basis of the span of the N "
+                 "functions, since they are not orthonormal (ψ = D^-1/2 φ; B-orthonormal); rff/xyz: none. "
+                 "sr_span: the projection onto the span (QR) for all")
 
 
 @dataclass
@@ -190,10 +194,13 @@ def ggnn_config(kind: str, ne: int, seed: int, epochs: int | None = None):
 
 
 def ggnn_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, config, *, progress: bool = True,
-                        device: str | None = "cpu") -> tuple[np.ndarray, dict]:
+                        device: str | None = "cpu", drop_trivial: bool = False) -> tuple[np.ndarray, dict]:
     """Ne learned eigenfunctions: ``ggconv eigen``'s G-GNN (one parametric S-GGC layer, the loss
     (59), trained as ``config`` says) on the normalized Laplacian (robust weights), columns sorted
-    by Rayleigh quotient. Returns ``(basis (n_v, ne) float64, info)``."""
+    by Rayleigh quotient. ``drop_trivial``: the lowest column (≈ the null vector D^1/2 1) is
+    dropped and the others mapped to ``ψ = D^-1/2 φ`` (the ``ggnn`` embedding, module docstring).
+    Returns ``(basis (n_v, ne) float64, or (n_v, ne - 1) with drop_trivial, info)``; ER and EOR
+    in ``info`` are those of the learned φ."""
     from ..operators import build_operators
     from .eigen import order_by_rayleigh, sggc_layer
     from .spectral import basis_metrics, train_spectral
@@ -210,6 +217,11 @@ def ggnn_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, config, *, 
             "interrupted": run.result.interrupted}
     if run.result.interrupted:
         raise KeyboardInterrupt
+    if drop_trivial:
+        degrees = np.maximum(ops.degrees, np.finfo(float).tiny)
+        basis = basis[:, 1:] / np.sqrt(degrees)[:, None]
+        info.update(eigenvalues=found["eigenvalues"][1:], dropped_eigenvalue=float(found["eigenvalues"][0]),
+                    functions="psi = D^-1/2 phi, the lowest learned phi dropped")
     return basis, info
 
 
@@ -250,11 +262,12 @@ def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne
         freq = rff_frequencies(k, rff_scale, seed)
         return Embedding(kind, vertices.astype(np.float32), frequencies=freq,
                          info={"dim": 2 * k + 3, "frequencies": k, "scale": rff_scale, "seed": seed})
-    if ne > n_v or (kind == "lbo" and ne + 1 > n_v):
+    if ne > n_v or (kind in ("lbo", "ggnn") and ne + 1 > n_v):
         raise GGConvError(f"--ne {ne} is too large for the {n_v}-vertex mesh")
     extra = {}
     if kind in LEARNED:  # every setting of the G-GNN, so a changed default never reuses a stale basis
-        spectral = ggnn_config(kind, ne, seed, ggnn_epochs)
+        drop_trivial = kind == "ggnn"   # ggnn-paper stays the paper's N raw outputs
+        spectral = ggnn_config(kind, ne + drop_trivial, seed, ggnn_epochs)
         extra = {**asdict(spectral), "layer": "sggc-param", "weights": "robust"}
     path = (_cache_dir(cache_dir) / f"field-embedding-{_embedding_key(kind, vertices, triangles, ne, seed, extra)}.npz"
             if cache else None)
@@ -273,7 +286,8 @@ def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne
     if kind == "lbo":
         values, basis, info = lbo_eigenfunctions(vertices, triangles, ne)
     else:
-        basis, info = ggnn_eigenfunctions(vertices, triangles, spectral, progress=progress, device=device)
+        basis, info = ggnn_eigenfunctions(vertices, triangles, spectral, progress=progress, device=device,
+                                          drop_trivial=drop_trivial)
         values = info["eigenvalues"]
     info["seconds"] = time.perf_counter() - t0
     if path is not None:
@@ -298,7 +312,7 @@ def embedding_sr(embedding: Embedding, vertices: np.ndarray, span: bool = False)
     if embedding.basis is None:
         return None
     basis = embedding.basis
-    if span or embedding.kind == "lbo":
+    if span or embedding.kind != "ggnn-paper":
         basis = np.linalg.qr(basis)[0]
     return metrics.sr(vertices, metrics.reconstruct(basis, vertices))
 
