@@ -10,8 +10,10 @@ Rows, each trained by ``ggconv eigen`` / ``ggconv reconstruct`` with the named s
 * ``default``: ggconv's defaults (the orthonormal output, Rayleigh–Ritz folded into DEC);
 * Task A only: further candidate settings for the hard ER target (:data:`TASK_A_CANDIDATES`).
 
-Each run writes its own folder under ``ggconv-out/reproduce-spectral/<commit>/`` and is skipped when
-rerun once finished, so the sweep can be completed over several sittings. The Task A default row
+Each run writes its own folder under ``ggconv-out/reproduce-spectral/`` and is skipped when rerun
+once finished, so the sweep can be completed over several sittings; every row records the commit
+it was computed at (its metrics.json ``commit``, the tables' last column) — delete a folder to
+recompute it with the current code. The Task A default row
 doubles as the speed benchmark (ms per epoch, peak memory): run it alone on the machine.
 ``--record`` writes the tables, the paper's figures beside ours, into benchmarks/RESULTS.md.
 """
@@ -80,13 +82,21 @@ def _done(folder: Path) -> dict | None:
     return None
 
 
+def _stamp(folder: Path, result: dict) -> dict:
+    """Write the row with the commit it is computed at."""
+    from ggconv.tasks._output import write_json
+
+    result["commit"] = _commit()
+    write_json(folder / "metrics.json", result)
+    return result
+
+
 def _slug(text: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in text).strip("-")[:60]
 
 
 def eigen_run(out: Path, mesh_name: str, ne: int, layer: str, setting: str, epochs: int | None,
               options: dict | None = None) -> dict:
-    from ggconv.tasks._output import write_json
     from ggconv.tasks.eigen import run_eigen
 
     folder = out / f"eigen-{Path(mesh_name).stem}-{layer}-ne{ne}-{_slug(setting)}"
@@ -97,7 +107,7 @@ def eigen_run(out: Path, mesh_name: str, ne: int, layer: str, setting: str, epoc
         result = run_eigen(mesh, ops, _config(ne, setting, epochs, options), layer, out=folder,
                            resume=(folder / "checkpoint.pt").exists(), progress=False)
         result["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        write_json(folder / "metrics.json", result)
+        result = _stamp(folder, result)
     return result
 
 
@@ -111,6 +121,7 @@ def reconstruct_run(out: Path, mesh_name: str, ne: list[str], setting: str, epoc
         folder.mkdir(parents=True, exist_ok=True)
         result = run_reconstruct(mesh, ops, _config(1, setting, epochs), parse_ne(ne, mesh.n_vertices),
                                  "sggc-param", out=folder, resume=True, progress=False)
+        result = _stamp(folder, result)
     return result
 
 
@@ -121,16 +132,16 @@ def _verdict(ours: float, paper: float) -> str:
 def _a_row(label: str, r: dict) -> str:
     return (f"| {label} | {r['ER']:.3g} | {r['EOR']:.3g} | {r['SR']:.3g} | {r['lanczos']['SR']:.3g} | "
             f"{r['epochs']} | {r['seconds']:.0f} s | {1e3 * r['seconds'] / max(r['epochs'], 1):.1f} | "
-            f"{r.get('peak_memory_mb', float('nan')):.0f} MB |")
+            f"{r.get('peak_memory_mb', float('nan')):.0f} MB | {r.get('commit', '?')} |")
 
 
 def task_a_text(rows: dict) -> list[str]:
     default = rows["default"]
     best_label, best = min(rows.items(), key=lambda kv: kv[1]["ER"])
     lines = ["### Task A: stanford-bunny (34,834 vertices, for the 35k cat), Ne = 15, one parametric S-GGC layer", "",
-             "| setting | ER | EOR | SR | Lanczos SR (first 15) | epochs | time | ms/epoch | peak memory |",
-             "|---|---|---|---|---|---|---|---|---|",
-             f"| paper (cat, V100) | {PAPER_A['ER']:.3g} | {PAPER_A['EOR']:.3g} | | | 10,000 | < 45 min | | |"]
+             "| setting | ER | EOR | SR | Lanczos SR (first 15) | epochs | time | ms/epoch | peak memory | commit |",
+             "|---|---|---|---|---|---|---|---|---|---|",
+             f"| paper (cat, V100) | {PAPER_A['ER']:.3g} | {PAPER_A['EOR']:.3g} | | | 10,000 | < 45 min | | | |"]
     lines += [_a_row(label, r) for label, r in rows.items()]
     lines += ["", f"ggconv default — ER: {_verdict(default['ER'], PAPER_A['ER'])}; EOR: {_verdict(default['EOR'], PAPER_A['EOR'])}; "
                   f"time {default['seconds']:.0f} s (target 3 minutes: {'met' if default['seconds'] <= 180 else 'not met'}).",
@@ -146,13 +157,13 @@ def task_a_text(rows: dict) -> list[str]:
 
 def table3_text(rows: dict) -> list[str]:
     lines = ["### Table 3: bunny152, Ne = n_v = 152", "",
-             "| layer | setting | SR | ER | EOR | paper SR | paper ER | paper EOR | all three at or below the paper's |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| layer | setting | SR | ER | EOR | paper SR | paper ER | paper EOR | all three at or below the paper's | commit |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for (layer, setting), r in rows.items():
         p = PAPER_TABLE3[layer]
         ok = all(r[k] <= p[k] for k in ("SR", "ER", "EOR"))
         lines.append(f"| {layer} | {setting} ({r['epochs']} epochs) | {r['SR']:.3g} | {r['ER']:.3g} | {r['EOR']:.3g} | "
-                     f"{p['SR']:.3g} | {p['ER']:.3g} | {p['EOR']:.3g} | {'yes' if ok else 'no'} |")
+                     f"{p['SR']:.3g} | {p['ER']:.3g} | {p['EOR']:.3g} | {'yes' if ok else 'no'} | {r.get('commit', '?')} |")
     lines += ["", "At Ne = n_v the output spans the whole space: SR and EOR then test the linear algebra of the "
                   "output step (see the evidence section), and ER that of the Ritz solve.", ""]
     return lines
@@ -163,14 +174,14 @@ def table4_text(rows: dict) -> list[str]:
              "SR (27) of the coordinates; ER (57) of the basis (the eigenvectors' is 0); and the relative projection "
              "error ||f - ΦΦᵀf|| / ||f|| of two signals the loss never sees: |H| (mean-curvature magnitude) and a "
              "smooth random field (diffused white noise). Lower is better everywhere; ‘learned lower’ compares SR.", "",
-             "| mesh | setting | Ne | SR G-GNN | SR Lanczos | learned lower | ER G-GNN | EOR G-GNN | |H| G-GNN / Lanczos | random field G-GNN / Lanczos |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| mesh | setting | Ne | SR G-GNN | SR Lanczos | learned lower | ER G-GNN | EOR G-GNN | |H| G-GNN / Lanczos | random field G-GNN / Lanczos | commit |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (name, setting), r in rows.items():
         for row in r["rows"]:
             h, f = row["heldout"]["mean_curvature"], row["heldout"]["smooth_random_field"]
             lines.append(f"| {name} | {setting} | {row['ne']} | {row['SR_ggnn']:.3g} | {row['SR_lanczos']:.3g} | "
                          f"{'yes' if row['SR_ggnn'] < row['SR_lanczos'] else 'no'} | {row['ER']:.3g} | {row['EOR']:.2g} | "
-                         f"{h['ggnn']:.3f} / {h['lanczos']:.3f} | {f['ggnn']:.3f} / {f['lanczos']:.3f} |")
+                         f"{h['ggnn']:.3f} / {h['lanczos']:.3f} | {f['ggnn']:.3f} / {f['lanczos']:.3f} | {r.get('commit', '?')} |")
     lines.append("")
     return lines
 
@@ -189,11 +200,11 @@ def main():
     if args.threads:
         torch.set_num_threads(args.threads)
     commit = _commit()
-    out = ROOT / "ggconv-out" / "reproduce-spectral" / commit
+    out = ROOT / "ggconv-out" / "reproduce-spectral"
     text = [f"Command: `python benchmarks/reproduce_spectral.py --only {' '.join(args.only)}"
             f"{' --no-candidates' if args.no_candidates else ''}{f' --threads {args.threads}' if args.threads else ''}"
             f"{' --record' if args.record else ''}`  ",
-            f"Commit: {commit}  ",
+            f"Commit: {commit} (this command; each row names the commit it was computed at)  ",
             f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} ({torch.get_num_threads()} threads)  ",
             f"Date: {datetime.date.today().isoformat()}  ",
             "Definitions: ER (57) with the squared norm, EOR (56), SR = ||M - M^(Ne)||_F / n_v with "
