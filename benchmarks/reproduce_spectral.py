@@ -46,7 +46,6 @@ PRESET_EPOCHS = {"A": 10000, "table3": 6000, "table4": 6000}
 TASK_A_CANDIDATES = {
     "default with n_f 4 Ne, 1000 iterations": {"width_factor": 4, "epochs": 1000},
     "default with 200 input smoothing steps, 1000 iterations": {"input_smoothing": 200, "epochs": 1000},
-    "default with γ1 100 (relative), 1000 iterations": {"gamma1": 100.0, "epochs": 1000},
 }
 
 
