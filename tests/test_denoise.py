@@ -63,6 +63,24 @@ def test_noise_has_the_requested_deviation_along_the_normals():
 
 
 # ----------------------------------------------------------------------------- metrics
+def _cube(subdivisions=5):
+    box = trimesh.creation.box()
+    for _ in range(subdivisions):
+        box = box.subdivide()
+    return mesh_from_arrays(np.array(box.vertices), np.array(box.faces), name="cube")
+
+
+@pytest.mark.parametrize("shape", ["sphere", "cube"])
+def test_noise_level_estimate_recovers_the_level_from_the_noisy_mesh(shape):
+    mesh = _sphere(4) if shape == "sphere" else _cube()
+    clean = dn.estimate_noise_level(mesh.vertices, mesh.triangles, mesh.edges)["level"]
+    assert clean < 0.03   # no noise reads as (nearly) none
+    for level in (0.1, 0.3, 0.5):
+        noisy = dn.noise_mesh(mesh, level, seed=3)
+        estimate = dn.estimate_noise_level(noisy, mesh.triangles, mesh.edges)["level"]
+        assert abs(estimate - level) <= 0.2 * level, (level, estimate)
+
+
 def test_mad_is_zero_against_itself_and_measures_a_tilted_face():
     mesh = _sphere(2)
     assert metrics.mad(mesh.vertices, mesh.vertices, mesh.triangles) == 0.0
