@@ -159,7 +159,7 @@ def output_steps(mesh_path: Path, ne: int, repeats: int) -> list[tuple[str, floa
     from ggconv import build_operators, load_mesh, losses
     from ggconv.linalg import rayleigh_ritz
     from ggconv.nn import GGNN, polar
-    from ggconv.tasks.eigen import sggc_layer
+    from ggconv.tasks.eigen import DEFAULT_K, sggc_layer
     from ggconv.tasks.spectral import SpectralConfig, loss_weights, network_input
 
     mesh = load_mesh(mesh_path)
@@ -191,7 +191,7 @@ def output_steps(mesh_path: Path, ne: int, repeats: int) -> list[tuple[str, floa
     upstream = torch.randn_like(out)
     with torch.no_grad():
         basis = net(x0, op).double().numpy()
-    return [(f"one training epoch (forward + backward, K = {config.K}, n_f = {config.hidden})", timed(epoch)),
+    return [(f"one training epoch (forward + backward, K = {DEFAULT_K['sggc-param']}, n_f = {config.hidden})", timed(epoch)),
             (f"polar factor of the {mesh.n_vertices} x {ne} output (forward + backward)",
              timed(lambda: polar(out).backward(upstream))),
             ("Rayleigh–Ritz post-step (float64, once per run)", timed(lambda: rayleigh_ritz(basis, ops.laplacian)))]

@@ -47,6 +47,19 @@ def test_default_training_on_a_162_vertex_ellipsoid_reaches_eor_1e6_and_er_1e4()
     assert m["EOR"] < 1e-6 and m["ER"] < 1e-4, m
 
 
+def test_non_parametric_layer_default_keeps_full_rank_at_ne_equal_n_v(shared_meshes):
+    # Table 3's setting: K = 8 smoothing steps without weights lose rank (141 of 152); the
+    # non-parametric layer's default K is 1
+    from ggconv.mesh import load_mesh
+
+    mesh = load_mesh(shared_meshes / "common" / "bunny152.obj")
+    ops = build_operators(mesh, cache=False)
+    run = train_spectral(mesh.vertices, ops, SpectralConfig(ne=mesh.n_vertices, epochs=20), sggc_layer("sggc"),
+                         progress=False)
+    m = basis_metrics(run.basis, ops, mesh.vertices)
+    assert m["EOR"] < 1e-8 and m["SR"] < 1e-6, m
+
+
 def test_mass_training_gives_a_b_orthonormal_basis_of_the_laplace_beltrami_problem():
     mesh = _small_mesh()
     ops = build_operators(mesh, cache=False)

@@ -114,7 +114,7 @@ def _add_view(sub) -> None:
     p.set_defaults(run=_view)
 
 
-def _add_training_flags(parser, layer_name: str) -> None:
+def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
     """Flags of every command that trains a spectral G-GNN (eigen, reconstruct, cmodes).
 
     Options that a ``--preset`` sets default to None here, so that an explicit flag overrides the
@@ -128,7 +128,7 @@ def _add_training_flags(parser, layer_name: str) -> None:
                         help="paper: the paper's method as printed (raw output, Adam lr 1e-3, K 1, γ1 = γ2 = 1); "
                              "adam-raw: the raw output with the earlier Adam defaults (lr 0.03, γ2 100)")
     parser.add_argument("--epochs", type=int, default=None, help=f"Adam epochs or L-BFGS iterations (default: {d.epochs})")
-    parser.add_argument("--iters", type=int, default=None, help=f"iterations K of the {layer_name} layer (default: {d.K})")
+    parser.add_argument("--iters", type=int, default=None, help=f"iterations K of the {layer_name} layer (default: {default_k})")
     parser.add_argument("--gamma1", type=float, default=None, help=f"weight of L1 in (59), the eigen-residual (default: {d.gamma1:g})")
     parser.add_argument("--gamma2", type=float, default=None, help=f"weight of L2 in (59), orthonormality (default: {d.gamma2:g}; "
                         "no effect with --output orthonormal, where L2 vanishes)")
@@ -191,7 +191,7 @@ def _add_spectral_flags(parser) -> None:
     """The training flags plus the S-GGC ones (eigen, reconstruct)."""
     from .tasks.spectral import SpectralConfig as d
 
-    _add_training_flags(parser, "S-GGC")
+    _add_training_flags(parser, "S-GGC", "8 for sggc-param, 1 for sggc")
     parser.add_argument("--layer", choices=("sggc-param", "sggc"), default="sggc-param",
                         help="parametric (Prop. 5.2, default) or non-parametric (Prop. 5.1) S-GGC")
     parser.add_argument("--lam", type=float, default=None, help=f"λ of the S-GGC energy (default: {d.lam})")
@@ -302,7 +302,7 @@ def _cmodes(args) -> int:
 
 def _add_cmodes(sub) -> None:
     cm = sub.add_parser("cmodes", help="Lp compressed modes (Task C): G-GNN with a p-GGC layer, or ADMM")
-    _add_training_flags(cm, "p-GGC")
+    _add_training_flags(cm, "p-GGC", "1")
     cm.add_argument("--ne", type=int, required=True, help="number of modes Ne")
     cm.add_argument("--p", type=float, required=True, help="exponent of the sparsity term, 0 < p <= 1")
     cm.add_argument("--method", choices=("ggnn", "admm"), default="ggnn",

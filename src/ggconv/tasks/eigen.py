@@ -22,6 +22,10 @@ from ._output import write_json
 from .spectral import Eigenproblem, SpectralConfig, SpectralRun, basis_metrics, eigenproblem, train_spectral
 
 LAYERS = {"sggc": False, "sggc-param": True}
+#: K of each layer when none is given: 8 for the parametric S-GGC (benchmarks/search_spectral.py);
+#: the non-parametric one keeps the paper's 1 — it has no weights to undo the low-pass filter of
+#: more steps, and near Ne = n_v its output loses rank (bunny152, Ne = 152: rank 141 at K = 8)
+DEFAULT_K = {"sggc": 1, "sggc-param": 8}
 NEAREST_DENSE_LIMIT = 5000
 NEAREST_MAX_PAIRS = 500
 
@@ -31,7 +35,7 @@ def sggc_layer(layer: str):
     if layer not in LAYERS:
         raise GGConvError(f"unknown layer {layer!r} for this task; choose one of {', '.join(LAYERS)}")
     parametric = LAYERS[layer]
-    return lambda c: SGGC(c.hidden, parametric=parametric, K=c.K, lam=c.lam)
+    return lambda c: SGGC(c.hidden, parametric=parametric, K=DEFAULT_K[layer] if c.K is None else c.K, lam=c.lam)
 
 
 def nearest_eigen(problem: Eigenproblem, learned: np.ndarray) -> dict:

@@ -47,7 +47,8 @@ class SpectralConfig:
     # eigenvectors on every tuning mesh and fit Task A's 3 minutes on a 41k-vertex mesh.
     #: Adam epochs or L-BFGS iterations
     epochs: int = 400
-    K: int = 8
+    #: iterations of the GGC layer; None: the layer's own default (``eigen.DEFAULT_K``)
+    K: int | None = None
     lam: float = 1.0
     gamma1: float = 1.0
     gamma2: float = 100.0
@@ -84,7 +85,7 @@ class SpectralConfig:
             raise GGConvError(f"--ne {self.ne} exceeds the {n_vertices} vertices of the mesh")
         if self.epochs < 0:
             raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
-        if self.K < 1:
+        if self.K is not None and self.K < 1:
             raise GGConvError(f"--iters must be >= 1, got {self.K}")
         if not self.lr > 0:
             raise GGConvError(f"--lr must be positive, got {self.lr}")
