@@ -94,11 +94,15 @@ def _slug(text: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in text).strip("-")[:60]
 
 
+def _eigen_folder(out: Path, mesh_name: str, ne: int, layer: str, setting: str) -> Path:
+    return out / f"eigen-{Path(mesh_name).stem}-{layer}-ne{ne}-{_slug(setting)}"
+
+
 def eigen_run(out: Path, mesh_name: str, ne: int, layer: str, setting: str, epochs: int | None,
               options: dict | None = None) -> dict:
     from ggconv.tasks.eigen import run_eigen
 
-    folder = out / f"eigen-{Path(mesh_name).stem}-{layer}-ne{ne}-{_slug(setting)}"
+    folder = _eigen_folder(out, mesh_name, ne, layer, setting)
     result = _done(folder)
     if result is None:
         mesh, ops = _setup(mesh_name)
@@ -188,7 +192,7 @@ def table4_text(rows: dict) -> list[str]:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", choices=("A", "table3", "table4"), nargs="+", default=["A", "table3", "table4"])
-    parser.add_argument("--no-candidates", action="store_true", help="Task A: only the preset and default rows")
+    parser.add_argument("--no-candidates", action="store_true", help="Task A: compute only the preset and default rows (finished candidate rows are still shown)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
@@ -213,9 +217,9 @@ def main():
     if "A" in args.only:
         rows = {s: eigen_run(out, "stanford-bunny.obj", 15, "sggc-param", s, PRESET_EPOCHS["A"])
                 for s in ("paper", "adam-raw", "default")}
-        if not args.no_candidates:
-            rows.update({label: eigen_run(out, "stanford-bunny.obj", 15, "sggc-param", label, None, options)
-                         for label, options in TASK_A_CANDIDATES.items()})
+        for label, options in TASK_A_CANDIDATES.items():
+            if not args.no_candidates or _done(_eigen_folder(out, "stanford-bunny.obj", 15, "sggc-param", label)):
+                rows[label] = eigen_run(out, "stanford-bunny.obj", 15, "sggc-param", label, None, options)
         text += task_a_text(rows)
     if "table3" in args.only:
         rows = {(layer, s): eigen_run(out, "bunny152.obj", 152, layer, s, PRESET_EPOCHS["table3"])
