@@ -36,7 +36,7 @@ import sys
 import time
 from pathlib import Path
 
-from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 SPOT = ROOT.parent / "shared" / "meshes" / "spot"
@@ -301,10 +301,13 @@ def main():
     still = sum(r["best_epoch"] == r["epochs"] for r in results.values())
     eor = {ne: [results[("ggnn", ne, s)]["embedding_info"].get("EOR") for s in args.seeds
                 if ("ggnn", ne, s) in results] for ne in args.ne}
-    eor_text = ", ".join(f"N = {ne}: {np.mean([e for e in v if e is not None]):.2f}"
-                         for ne, v in eor.items() if any(e is not None for e in v))
+    means = {ne: float(np.mean([e for e in v if e is not None])) for ne, v in eor.items() if any(e is not None for e in v)}
+    eor_text = ", ".join(f"N = {ne}: {m:.2g}" for ne, m in means.items())
+    worst_eor = max(means.values(), default=0.0)
     text = "\n".join([
         f"Command: `{cmd}`  ",
+        f"Commit: {code_commit()} (the last commit of src/; runs are reused across commits, so rerun into a fresh "
+        "--out after changing the code)  ",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores (shared with other jobs), torch {torch.__version__} "
         f"({torch.get_num_threads()} threads)  ",
         f"Date: {datetime.date.today()}  ",
@@ -333,8 +336,9 @@ def main():
         f"- paper's claim: {claim or 'not checked (ggnn and lbo both needed)'}",
         f"- convergence: the best validation epoch is the last one in {still} of {len(results)} runs "
         "(still improving when the budget ended)",
-        *([f"- the G-GNN embedding is far from orthonormal: its EOR (56) averages {eor_text} (lbo's "
-           "columns are B-orthonormal), so its N columns span fewer independent directions"] if eor_text else []),
+        *([f"- the learned φ's EOR (56) (before ψ = D^-1/2 φ) averages {eor_text}"
+           + (" — far from orthonormal, so its N columns span fewer independent directions"
+              if worst_eor > 1e-3 else "")] if eor_text else []),
         "",
         "The paper's Table 6 prints its PSNR values under the pictures, which the text of the paper "
         "available here does not contain; only its claim (above) can be compared. Its setup: the "
