@@ -95,6 +95,18 @@ def _pyg_layers(op, channels, K, torch_geometric):
     return lap, sggc, sggc_param, pggc, eggc
 
 
+def _median_seconds(fn, repeats):
+    """Median seconds of ``fn()`` over ``repeats`` calls, after 3 warm-up calls."""
+    for _ in range(3):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
 def _time(fn, x, repeats):
     """Median seconds of forward + backward (an upstream gradient fixed in advance)."""
     upstream = torch.randn_like(x)
@@ -103,14 +115,7 @@ def _time(fn, x, repeats):
         x.grad = None
         fn(x).backward(upstream)
 
-    for _ in range(3):
-        once()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        once()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return _median_seconds(once, repeats)
 
 
 def run(mesh_path: Path, channels: int, K: int, repeats: int) -> list[tuple[str, float, float]]:
@@ -178,14 +183,7 @@ def output_steps(mesh_path: Path, ne: int, repeats: int) -> list[tuple[str, floa
         loss.backward()
 
     def timed(fn):
-        for _ in range(3):
-            fn()
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t0)
-        return 1e3 * statistics.median(times)
+        return 1e3 * _median_seconds(fn, repeats)
 
     out = torch.randn(mesh.n_vertices, ne, requires_grad=True)
     upstream = torch.randn_like(out)
