@@ -29,8 +29,11 @@ def code_commit(paths=("src",)) -> str:
 
 def record_section(tag: str, title: str, text: str) -> None:
     """Replace what stands between ``<!-- tag:begin -->`` and ``<!-- tag:end -->`` with ``text``;
-    a section seen for the first time is appended under the heading ``title``."""
+    a section seen for the first time is appended under the heading ``title``. A text that names no
+    commit gets a ``Commit:`` line with the last commit of src/ (the code its figures come from)."""
     begin, end = f"<!-- {tag}:begin -->", f"<!-- {tag}:end -->"
+    if "Commit:" not in text:
+        text = f"Commit: {code_commit()} (the last commit of src/)  \n{text}"
     content = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
     section = f"{begin}\n{text.rstrip()}\n{end}"
     if begin in content:

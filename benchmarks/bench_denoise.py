@@ -4,7 +4,7 @@
         [--mi-epochs 50] [--no-mi] [--jobs 1] [--keep DIR] [--record]
     python benchmarks/bench_denoise.py --speed [--record]
 
-Per folder: MAD (degrees, against clean.obj, NOTES.md item 14 frame) of the noisy input and of
+Per folder: MAD (degrees, against clean.obj, docs/paper.md#frame) of the noisy input and of
 
 * ``ggconv denoise NOISY`` (the single-instance G-GNN with its defaults, p = 1.1), the same with
   ``--p 1.8`` (the other options at the defaults), and ``--preset paper`` (the paper's literal

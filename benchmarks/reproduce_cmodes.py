@@ -4,7 +4,7 @@
     python benchmarks/reproduce_cmodes.py --speed [--threads 2] [--record]
 
 bunny2503 (the paper's "bunny2") with p = 0.1 and horse_quad (stand-in for the 2,500-vertex
-"hand", NOTES.md item 15) with p = 0.5, Ne = 50: the parametric p-GGC G-GNN (Prop. 5.4), the
+"hand", docs/paper.md#stand-ins) with p = 0.5, Ne = 50: the parametric p-GGC G-GNN (Prop. 5.4), the
 non-parametric one (Prop. 5.3), both trained with the loss (59) and localized within their span
 (ggconv's defaults), the parametric one as the paper prints it (``--preset paper``: the raw output,
 no localization), the ADMM baseline on (24), and the variant without DEC, each with the default

@@ -6,7 +6,7 @@
 Runs the single-instance G-GNN (6 non-parametric E-GGC layers, L3 only) for every setting of the
 grid on every mesh of the tuning set (benchmarks/_denoise_sets.py; evaluation folders are
 refused), and reports MAD against the folder's clean mesh. This is choosing defaults on
-development data (NOTES.md item 16): each run still trains blind for its full number of epochs —
+development data (docs/paper.md#defaults): each run still trains blind for its full number of epochs —
 no run is stopped, selected or tuned by its own ground truth. The setting with the lowest mean
 MAD (ties: faster) becomes ``ggconv.tasks.denoise.DEFAULTS`` (with the Adam learning rate) (set by hand from the table).
 ``--record`` writes the table between ``<!-- denoise-search:begin/end -->`` in RESULTS.md.

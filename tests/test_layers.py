@@ -98,7 +98,7 @@ def test_pggc_descends_44_and_reaches_its_minimizer(op, p):
     lam = 0.02
     layer = PGGC(4, p=p, lam=lam, K=1).double()
     alpha = float(layer.step_size(op))
-    assert alpha == pytest.approx(1.0 / (2.0 * op.norm_bound))  # NOTES.md item 10
+    assert alpha == pytest.approx(1.0 / (2.0 * op.norm_bound))  # docs/paper.md#step-sizes
     x0 = torch.randn(op.num_nodes, 4, dtype=torch.float64) * 0.3 + 0.2
     step = lambda x: F.pggc(x, op, alpha, lam, p, 1, gst_iters=40)
     energy = lambda x: F.pggc_energy(x, op, lam, p)

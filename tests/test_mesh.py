@@ -1,4 +1,4 @@
-"""Loading, the computational mesh (NOTES.md items 3, 4, 14), reports, built-ins, writers."""
+"""Loading, the computational mesh (docs/paper.md#computational-mesh, docs/paper.md#frame), reports, built-ins, writers."""
 from __future__ import annotations
 
 import json
@@ -27,7 +27,7 @@ from ggconv.mesh import (
     write_ply,
 )
 
-# ---------------------------------------------------------------- public meshes (NOTES item 4)
+# ---------------------------------------------------------------- public meshes (docs/paper.md#computational-mesh)
 
 
 def test_spot_welds_to_computational_mesh_with_uvs(shared_meshes):

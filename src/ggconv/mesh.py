@@ -2,10 +2,10 @@
 
 Every reader (OBJ, OFF, PLY, STL, glTF, a ``trimesh.Trimesh``, the built-in shapes) produces
 plain arrays and goes through :func:`mesh_from_arrays`, which builds the *computational mesh*
-of NOTES.md item 4 (welded, unreferenced vertices and degenerate/duplicate faces dropped, the
-map back to the file kept) in the normalized frame of NOTES.md item 14. Quads and polygons are
+of docs/paper.md#computational-mesh (welded, unreferenced vertices and degenerate/duplicate faces dropped, the
+map back to the file kept) in the normalized frame of docs/paper.md#frame. Quads and polygons are
 kept as polygons (their edges form the graph) and fan-triangulated for the cotangent weights
-(NOTES.md item 3).
+(docs/paper.md#computational-mesh).
 
 Anything a user can get wrong in a file raises :class:`~ggconv.errors.MeshError` with one
 specific line; reader exceptions are wrapped, never shown as tracebacks.
@@ -67,13 +67,13 @@ class Polygons(NamedTuple):
 
 @dataclass
 class Mesh:
-    """The computational mesh of NOTES.md item 4, with the way back to the file.
+    """The computational mesh of docs/paper.md#computational-mesh, with the way back to the file.
 
     Attributes
     ----------
     vertices : (n_v, 3) float64
         Computational vertices (UV-seam duplicates welded by position, unreferenced vertices
-        dropped), in the normalized frame of NOTES.md item 14: ``(v - center) / scale``.
+        dropped), in the normalized frame of docs/paper.md#frame: ``(v - center) / scale``.
         They keep the file's order (first occurrence of each welded position).
     triangles : (n_t, 3) int64
         Triangulation of the polygon faces over the computational vertices (degenerate and
@@ -154,7 +154,7 @@ class Mesh:
         return np.asarray(positions, dtype=np.float64) * self.scale + self.center
 
     def to_normalized_frame(self, positions: np.ndarray) -> np.ndarray:
-        """Map positions from the file's frame into this mesh's normalized frame (item 14)."""
+        """Map positions from the file's frame into this mesh's normalized frame (docs/paper.md#frame)."""
         return (np.asarray(positions, dtype=np.float64) - self.center) / self.scale
 
     def vertices_input_frame(self) -> np.ndarray:
@@ -204,7 +204,7 @@ class Mesh:
 
 
 # --------------------------------------------------------------------------------------------
-# Building the computational mesh (NOTES.md items 3, 4, 14)
+# Building the computational mesh (docs/paper.md#computational-mesh, docs/paper.md#frame)
 # --------------------------------------------------------------------------------------------
 
 
@@ -274,7 +274,7 @@ def _triangle_areas(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 
 
 def _fan_triangulate(polygons: Polygons) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fan triangulation of each polygon from its first corner (NOTES.md item 3).
+    """Fan triangulation of each polygon from its first corner (docs/paper.md#computational-mesh).
 
     Returns ``(triangle_corners, triangle_face)``: the (n_t, 3) *corner positions* into
     ``polygons.indices`` (so face-varying data such as UVs can be gathered too) and the polygon
@@ -337,7 +337,7 @@ def mesh_from_arrays(
     n_faces_input: int | None = None,
     warnings: Sequence[str] = (),
 ) -> Mesh:
-    """Build the computational mesh (NOTES.md item 4) from file vertices and polygon faces.
+    """Build the computational mesh (docs/paper.md#computational-mesh) from file vertices and polygon faces.
 
     Parameters
     ----------
@@ -349,7 +349,7 @@ def mesh_from_arrays(
         Face-varying texture coordinates, one (u, v) per polygon corner: an (m, k, 2) array for
         (m, k) faces or an (n_corners, 2) array in corner order.
     normalize : bool
-        Apply NOTES.md item 14 (bounding-box centre to the origin, longest side 1); otherwise
+        Apply docs/paper.md#frame (bounding-box centre to the origin, longest side 1); otherwise
         ``center = 0`` and ``scale = 1``.
     n_faces_input, warnings
         For readers: the face count of the file (defaults to the number of faces given) and
@@ -357,8 +357,8 @@ def mesh_from_arrays(
 
     Steps: weld vertices with exactly equal positions (UV-seam duplicates), drop degenerate
     faces (a repeated vertex after welding, fewer than 3 vertices, or zero area) and duplicate
-    faces (same vertex set), drop vertices no face references, fan-triangulate (item 3),
-    normalize (item 14). Each repair is recorded in ``mesh.warnings``.
+    faces (same vertex set), drop vertices no face references, fan-triangulate (docs/paper.md#computational-mesh),
+    normalize (docs/paper.md#frame). Each repair is recorded in ``mesh.warnings``.
     """
     notes = list(warnings)
     vertices = np.asarray(vertices)
@@ -474,7 +474,7 @@ def mesh_from_arrays(
             tri_uv = None if tri_uv is None else tri_uv[~flat]
     edges = _unique_rows(_polygon_edge_pairs(polygons))[0] if polygons.indices.size else np.zeros((0, 2), np.int64)
 
-    # 6. Normalize (NOTES.md item 14): bounding-box centre to the origin, longest side 1.
+    # 6. Normalize (docs/paper.md#frame): bounding-box centre to the origin, longest side 1.
     center, scale = normalization(computational) if normalize else (np.zeros(3), 1.0)
     return Mesh(
         vertices=(computational - center) / scale,
@@ -1025,14 +1025,14 @@ _READERS = {".obj": _read_obj, ".off": _read_off, ".ply": _read_ply, ".stl": _re
 
 
 def normalization(positions: np.ndarray) -> tuple[np.ndarray, float]:
-    """NOTES.md item 14: the bounding-box centre and the longest side (1 for a single point)."""
+    """docs/paper.md#frame: the bounding-box centre and the longest side (1 for a single point)."""
     lo, hi = positions.min(axis=0), positions.max(axis=0)
     longest = float(np.max(hi - lo))
     return 0.5 * (lo + hi), (longest if longest > 0 else 1.0)
 
 
 def load_mesh(source: Any, *, normalize: bool = True, name: str | None = None) -> Mesh:
-    """Load a mesh as the computational mesh of NOTES.md item 4 (normalized per item 14).
+    """Load a mesh as the computational mesh of docs/paper.md#computational-mesh.
 
     ``source`` is a path (``.obj``, ``.off``, ``.ply``, ``.stl``, ``.glb``, ``.gltf``), a
     ``trimesh.Trimesh``, or ``"builtin:NAME"`` for a shape generated in code (see
@@ -1197,7 +1197,7 @@ def make_torus(n_major: int = 32, n_minor: int = 16, *, normalize: bool = True) 
 
 
 def make_quad_torus(n_major: int = 24, n_minor: int = 12, *, normalize: bool = True) -> Mesh:
-    """All-quad torus: genus 1; its polygon edges have no diagonals (NOTES.md item 3)."""
+    """All-quad torus: genus 1; its polygon edges have no diagonals (docs/paper.md#computational-mesh)."""
     if n_major < 3 or n_minor < 3:
         raise MeshError("a torus needs n_major, n_minor >= 3")
     return mesh_from_arrays(_torus_vertices(n_major, n_minor), _grid_quads(n_major, n_minor, True, True),
@@ -1332,7 +1332,7 @@ def write_ply(path: str | os.PathLike, vertices: np.ndarray, faces: Any = None,
 
 def save_vertex_arrays(directory: str | os.PathLike, stem: str, array: np.ndarray, mesh: Mesh) -> tuple[Path, Path]:
     """Write ``stem.npy`` (an array over the computational vertices) and ``vertex_map.npy``
-    beside it (NOTES.md item 4: the way back to the file's vertex order; -1 = dropped).
+    beside it (docs/paper.md#computational-mesh: the way back to the file's vertex order; -1 = dropped).
 
     ``array[mesh.vertex_map[i]]`` is the value of file vertex ``i`` where the map is >= 0.
     """

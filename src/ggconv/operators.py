@@ -1,13 +1,13 @@
 """Graph operators on the computational mesh: weights, Laplacians, mass, torch operators, cache.
 
 The normalized Laplacian is ``L = I - D^-1/2 W D^-1/2`` ((7), (15)) with the *symmetric*
-normalization (NOTES.md item 1): it is symmetric positive semidefinite with spectrum in [0, 2]
-and ``D^1/2 1`` in its null space. Edge weights are non-negative by construction (NOTES.md item 2):
+normalization (docs/paper.md#normalization): it is symmetric positive semidefinite with spectrum in [0, 2]
+and ``D^1/2 1`` in its null space. Edge weights are non-negative by construction (docs/paper.md#normalization):
 
 * ``robust`` (default): intrinsic-Delaunay cotangent weights (Sharp & Crane 2020, the
   ``robust-laplacian`` package); also the only choice for point clouds;
 * ``cotan``: the cotangent formula (6), negative weights clamped to 0 and counted;
-* ``uniform``: 1 on every edge of the polygon graph (quads keep their four edges, NOTES item 3).
+* ``uniform``: 1 on every edge of the polygon graph (quads keep their four edges, docs/paper.md#computational-mesh).
 
 Operators are built once per mesh and cached on disk (``$GGCONV_CACHE_DIR`` or
 ``~/.cache/ggconv``), keyed by a hash of the computational mesh and the options.
@@ -37,7 +37,7 @@ def cotangent_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.c
     """Cotangent weights (6): ``w_ij = (cot a_ij + cot b_ij) / 2``, negatives clamped to 0.
 
     Returns the symmetric weight matrix (zero diagonal) and the number of edges whose weight was
-    negative before clamping (NOTES.md item 2: such weights break ``D^-1/2``).
+    negative before clamping (docs/paper.md#normalization: such weights break ``D^-1/2``).
     """
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
@@ -109,7 +109,7 @@ def lumped_mass(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- Laplacians
 def normalized_adjacency(weights: sp.spmatrix) -> tuple[sp.csr_matrix, np.ndarray]:
-    """``A = D^-1/2 W D^-1/2`` (7) with the symmetric normalization (NOTES.md item 1).
+    """``A = D^-1/2 W D^-1/2`` (7) with the symmetric normalization (docs/paper.md#normalization).
 
     Returns ``A`` and the degrees ``d_i = sum_j w_ij`` (5). Isolated vertices (``d_i = 0``) get an
     empty row instead of a division by zero.
@@ -135,7 +135,7 @@ def normalized_laplacian(weights: sp.spmatrix) -> sp.csr_matrix:
 
 
 def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
-    """An upper bound on ``||L||_2`` (NOTES.md item 10), at most 2 (the analytic bound).
+    """An upper bound on ``||L||_2`` (docs/paper.md#step-sizes), at most 2 (the analytic bound).
 
     Lanczos (or a dense solver for small graphs) gives the largest eigenvalue ``θ`` with its
     residual ``r``; a symmetric matrix has an eigenvalue within ``||r||`` of ``θ``, so ``θ + ||r||``
@@ -160,10 +160,10 @@ def p_laplacian(x: torch.Tensor, operator: "GraphOperator", p: float, eps: float
 
     ``(Δ_p x)_i = sum_j w_ij^(p/2) (||x_i - x_j||^2 + eps^2)^((p-2)/2) (x_i - x_j)`` with the
     normalized weights ``w_ij = A_ij``. (13) prints ``w^(p/2 - 1)``; the energies of Table 1 and
-    the appendix give ``w^(p/2)`` (NOTES.md item 6). The norm is over the feature vector of the
+    the appendix give ``w^(p/2)`` (docs/paper.md#layers). The norm is over the feature vector of the
     edge; ``eps`` guards ``p < 2`` where neighbours coincide. ``p = 2`` gives ``(diag(A 1) - A) x``,
     which is ``L x`` only where the rows of ``A`` sum to 1 (the paper's (12) assumes they do; the
-    symmetric normalization of NOTES.md item 1 does not make them).
+    symmetric normalization of docs/paper.md#normalization does not make them).
     """
     i, j = operator.edges
     diff = x[i] - x[j]

@@ -87,7 +87,7 @@ def gst(z: np.ndarray, beta: float, p: float, iters: int = 8) -> np.ndarray:
     """Generalized soft thresholding (39)-(41), the prox of ``β|.|^p`` (numpy, float64).
 
     0 where ``|z| <= τ(β)``; elsewhere ``sign(z) s`` with ``s`` the fixed point of
-    ``s <- |z| - βp s^(p-1)`` started at ``|z|`` (NOTES.md item 9). Soft thresholding at p = 1.
+    ``s <- |z| - βp s^(p-1)`` started at ``|z|`` (docs/paper.md#gst). Soft thresholding at p = 1.
     """
     if not 0 < p <= 1:
         raise GGConvError(f"GST needs 0 < p <= 1, got p={p}")

@@ -15,7 +15,7 @@ class GGCLayer(torch.nn.Module):
     """
 
     #: the largest allowed step as a multiple of 1/Lipschitz (2 for gradient descent on a
-    #: quadratic, 1 for proximal gradient with a non-convex prox, NOTES.md item 10)
+    #: quadratic, 1 for proximal gradient with a non-convex prox, docs/paper.md#step-sizes)
     max_step_factor = 2.0
 
     def __init__(self, K: int, alpha: float | None, parametric: bool):

@@ -15,14 +15,14 @@ class EGGC(GGCLayer):
     **Non-parametric** (Prop. 5.5, (48)-(51)): ``x^{l+1} = E-GGC(x^l; L) Θ``, K lagged-diffusivity
     steps ``x <- D^-1 (M x + λ y)`` (49) with ``M_ij = w_ij^(p/2) ||x_i - x_j||^(p-2)`` and
     ``d_i = sum_j M_ij + λ`` (50) — reading ``w_ij^(p/2)`` for the printed ``(1 - L_ij)^(p/2)``
-    (NOTES.md item 5). ``y`` is the layer input ``x^l`` (NOTES.md item 7).
+    (docs/paper.md#layers). ``y`` is the layer input ``x^l`` (docs/paper.md#layers).
 
     **Parametric** (Prop. 5.6, (52)-(55)): per feature l,
     ``x_il <- (sum_j M_ij x_jl θ2_l + λ y_il θ1_l) / (d_i θ2_l + λ θ1_l)`` with diagonal positive
     ``θ1, θ2`` (``exp`` of free parameters): the non-parametric step with a per-feature
-    ``λ_l = λ θ1_l / θ2_l``. It descends the energy of NOTES.md item 7 (not (55) as printed).
+    ``λ_l = λ θ1_l / θ2_l``. It descends the energy of docs/paper.md#layers (not (55) as printed).
 
-    Both descend the ε-smoothed energy (NOTES.md item 5)
+    Both descend the ε-smoothed energy (docs/paper.md#layers)
 
     .. math:: \tfrac{1}{p}\sum_{(i,j)}(\|(\nabla x)_{ij}\|^2 + \varepsilon^2)^{p/2}
               + \sum_l \tfrac{\lambda_l}{2}\|x_l - y_l\|^2,
@@ -67,7 +67,7 @@ class EGGC(GGCLayer):
         return out if self.parametric else out @ self.theta
 
     def energy(self, x, operator: GraphOperator, y, epsilon) -> torch.Tensor:
-        """The ε-smoothed energy (51) / NOTES.md item 7 for data ``y`` and guard ``epsilon``."""
+        """The ε-smoothed energy (51) / docs/paper.md#layers for data ``y`` and guard ``epsilon``."""
         return F.eggc_energy(x, operator, self.feature_lam(), self.p, y, epsilon)
 
     def extra_repr(self) -> str:

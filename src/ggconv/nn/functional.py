@@ -3,7 +3,7 @@
 Every function takes node features ``x`` (n_v x n_f) and a :class:`~ggconv.operators.GraphOperator`
 and runs ``K`` iterations with an explicit step ``alpha``; the layers in :mod:`ggconv.nn` choose
 ``alpha`` from the convergence bounds. The ``*_energy`` functions return the energy each iteration
-descends, as printed or as resolved in NOTES.md, so that users and tests can check descent.
+descends, as printed or as resolved in docs/paper.md, so that users and tests can check descent.
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ def gst_threshold(beta: torch.Tensor, p: float) -> torch.Tensor:
     """Threshold ``τ(β)`` of (40) below which GST returns 0 (``τ = β`` at ``p = 1``).
 
     ``τ = (2β(1-p))^(1/(2-p)) + βp (2β(1-p))^((p-1)/(2-p))``: the ``|z|`` at which the non-zero
-    local minimum of (A.9) ties with 0 (NOTES.md item 8: ``τ = β`` only at ``p = 1``).
+    local minimum of (A.9) ties with 0 (docs/paper.md#gst: ``τ = β`` only at ``p = 1``).
     """
     beta = torch.as_tensor(beta)
     if p == 1:
@@ -37,7 +37,7 @@ def gst(z: torch.Tensor, beta, p: float, iters: int = 8) -> torch.Tensor:
     Elementwise minimizer of ``h(s) = ½ (s - z)² + β |s|^p`` for ``0 < p <= 1`` (A.9). Where
     ``|z| > τ(β)`` (40), the fixed point ``s <- |z| - βp s^(p-1)`` started at ``s = |z|`` solves (41)
     (it contracts with rate at most p/2, so ``iters`` = 8 is accurate to ~1e-5 relative for
-    p = 0.5); the result is ``sign(z) s``, and 0 below the threshold (NOTES.md item 9). ``p = 1``
+    p = 0.5); the result is ``sign(z) s``, and 0 below the threshold (docs/paper.md#gst). ``p = 1``
     is soft thresholding. ``beta`` broadcasts against ``z`` (a per-feature row for (46)).
 
     Differentiable almost everywhere: the powers are evaluated only on the support (off it the
@@ -131,7 +131,7 @@ def sggc_parametric(x: torch.Tensor, operator: GraphOperator, theta1: torch.Tens
 
     Gradient descent on (38), ``λ/2 ||(x - y) W1||² + tr(W2ᵀ xᵀ L x W2)`` with ``θ = W Wᵀ``;
     converges for ``0 < α < 2 / (λ||θ1||_2 + 2||L||_2 ||θ2||_2)``. ``y = 0`` when omitted
-    (Tasks A-D "neglect y", NOTES.md item 7).
+    (Tasks A-D "neglect y", docs/paper.md#layers).
     """
     eye = torch.eye(theta1.shape[0], dtype=x.dtype, device=x.device)
     a = eye - alpha * lam * theta1
@@ -154,7 +154,7 @@ def pggc(x: torch.Tensor, operator: GraphOperator, alpha: float, lam: float, p: 
     """Non-parametric p-GGC iterations (43): ``x <- T_p^GST((I - 2αL) x; αλ)``.
 
     Proximal gradient on ``E(x) = λ ||x||_p^p + tr(xᵀ L x)`` (44), ``0 < p <= 1``. Monotone descent
-    needs ``α <= 1 / (2||L||_2)`` (NOTES.md item 10; the printed ``1/||L||_2`` is not enough).
+    needs ``α <= 1 / (2||L||_2)`` (docs/paper.md#step-sizes; the printed ``1/||L||_2`` is not enough).
     """
     for _ in range(K):
         x = gst(x - 2.0 * alpha * operator.matmul(x), alpha * lam, p, gst_iters)
@@ -172,7 +172,7 @@ def pggc_parametric(x: torch.Tensor, operator: GraphOperator, w1: torch.Tensor,
     """Parametric p-GGC iterations (46): ``x <- T_p^GST(x - 2α L x θ2; αλ|w_l|^p)``.
 
     ``w1`` is the diagonal of ``W1``; feature ``l`` is thresholded with ``β_l = αλ|w_l|^p``
-    (A.12), NOTES.md item 8. Proximal gradient on (47), ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)``,
+    (A.12), docs/paper.md#gst. Proximal gradient on (47), ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)``,
     monotone for ``α <= 1 / (2||L||_2 ||θ2||_2)``.
     """
     beta = alpha * lam * w1.abs().pow(p)
@@ -302,7 +302,7 @@ def _epsilon(x: torch.Tensor, operator: GraphOperator, eps: float, diff: torch.T
 
 
 def eggc_epsilon(x: torch.Tensor, operator: GraphOperator, eps: float) -> torch.Tensor:
-    """The guard ``ε = eps × mean edge length of the features x`` (NOTES.md item 5).
+    """The guard ``ε = eps × mean edge length of the features x`` (docs/paper.md#layers).
 
     Computed once from the layer input, so the energy the K iterations descend is fixed.
     A floor of 1e-12 keeps ``(·)^((p-2)/2)`` finite when every feature coincides.
@@ -376,12 +376,12 @@ def eggc(x: torch.Tensor, operator: GraphOperator, lam, p: float, K: int,
     """E-GGC iterations (49): ``x <- D^-1 (M x + λ y)`` with ``d_i = sum_j M_ij + λ`` (50).
 
     ``lam`` is a scalar (Prop. 5.5) or a per-feature row ``λ θ1_l / θ2_l`` (Prop. 5.6 as
-    resolved in NOTES.md item 7). ``y`` defaults to the input ``x``. Each iteration is a Jacobi
+    resolved in docs/paper.md#layers). ``y`` defaults to the input ``x``. Each iteration is a Jacobi
     step on the quadratic majorizer of the ε-smoothed energy (:func:`eggc_energy`); the majorizer's
     Hessian ``L_M + λI`` satisfies ``2 diag - H = D_M + M + λI ≻ 0``, so the energy decreases
     monotonically for ``1 < p <= 2``. ``M_ij = w_ij (w_ij ||x_i - x_j||² + ε²)^((p-2)/2)`` is the
     majorizer's weight; at ε = 0 it is (50) with ``w_ij^(p/2)`` for ``(1 - L_ij)^(p/2)``
-    (NOTES.md item 5). ``epsilon`` defaults to :func:`eggc_epsilon` of ``x`` with factor ``eps``.
+    (docs/paper.md#layers). ``epsilon`` defaults to :func:`eggc_epsilon` of ``x`` with factor ``eps``.
     """
     if y is None:
         y = x
@@ -397,7 +397,7 @@ def eggc(x: torch.Tensor, operator: GraphOperator, lam, p: float, K: int,
 
 def eggc_energy(x: torch.Tensor, operator: GraphOperator, lam, p: float, y: torch.Tensor,
                 epsilon) -> torch.Tensor:
-    """The ε-smoothed (51) (NOTES.md items 5, 7) that :func:`eggc` descends.
+    """The ε-smoothed (51) (docs/paper.md#layers) that :func:`eggc` descends.
 
     ``(1/p) sum_{edges} (||(∇x)_ij||² + ε²)^(p/2) + sum_l (λ_l / 2) ||x_l - y_l||²`` with
     ``(∇x)_ij = sqrt(w_ij)(x_i - x_j)`` (8), each undirected edge once.

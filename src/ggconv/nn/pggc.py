@@ -23,7 +23,7 @@ class PGGC(GGCLayer):
 
     with ``θ2 = W2 W2ᵀ`` and ``W1 = diag(w)``; ``w = exp(v)`` with a free ``v`` (``|w_l|^p`` is all the
     energy sees, and it stays differentiable). Monotone descent needs ``α <= 1/(2||L||_2||θ2||_2)``
-    (NOTES.md item 10; the printed ``1/||L||_2`` is not enough for p < 1), which is the default,
+    (docs/paper.md#step-sizes; the printed ``1/||L||_2`` is not enough for p < 1), which is the default,
     recomputed on every call.
 
     Args:

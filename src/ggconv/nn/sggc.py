@@ -26,7 +26,7 @@ class SGGC(GGCLayer):
     .. math:: E_\Theta(x) = \tfrac{\lambda}{2}\|(x - y)W_1\|_F^2 + \operatorname{tr}(W_2^T x^T L x W_2)  \quad (38)
 
     with learned ``θ_i = W_i W_iᵀ`` (n_f x n_f, positive semidefinite) and ``y = 0`` unless given
-    (Tasks A-D, NOTES.md item 7). The step is recomputed from ``||θ1||_2, ||θ2||_2`` on every call,
+    (Tasks A-D, docs/paper.md#layers). The step is recomputed from ``||θ1||_2, ||θ2||_2`` on every call,
     ``α = 1/(λ||θ1||_2 + 2||L||_2||θ2||_2)``, so the iteration stays convergent while θ trains.
 
     Args:

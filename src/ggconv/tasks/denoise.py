@@ -6,7 +6,7 @@
   ``x^0 = Ṽ`` (the noisy coordinates, normalized frame), trained for E epochs on
   ``L3 = ||x̂ - Ṽ||²`` only (γ1 = γ2 = 0); the output ``x̂`` is the denoised mesh. The network
   cannot reproduce Ṽ exactly through the E-GGC layers (each is a p-Laplacian flow whose
-  smoothing is set by λ and p, with ``y`` = the layer input, NOTES.md item 7): what it returns
+  smoothing is set by λ and p, with ``y`` = the layer input, docs/paper.md#layers): what it returns
   is the noisy shape as seen through that smoothing. Nothing looks at a clean mesh while it runs.
 * :func:`train_multiple` — **multiple instance**: the same network trained on noisy copies of
   one mesh (58), levels uniform in [LO, HI], each copy its own input and target of L3 (the
@@ -15,10 +15,10 @@
 * :func:`apply_model` — inference on a new noisy mesh with the same connectivity: one forward
   pass with the noisy mesh's own operators (what ``ggconv denoise NOISY --model M`` runs).
 * :func:`evaluate` — MAD, SR (27), Chamfer and Hausdorff against a clean mesh, in the noisy
-  input's normalized frame (NOTES.md item 14).
+  input's normalized frame (docs/paper.md#frame).
 
 The defaults of λ, p, K and F come from ``benchmarks/search_denoise.py`` (its table is in
-``benchmarks/RESULTS.md``, NOTES.md item 16); ``preset="paper"`` is the literal λ = 100, p = 1.8.
+``benchmarks/RESULTS.md``, docs/paper.md#defaults); ``preset="paper"`` is the literal λ = 100, p = 1.8.
 """
 from __future__ import annotations
 
@@ -95,8 +95,7 @@ def estimate_noise_level(vertices: np.ndarray, triangles: np.ndarray, edges: np.
     median absolute deviation, ignores the few vertices at sharp features). Noise lengthens the
     edges (``E|e|² = h² + 2σ²`` across an edge), which is undone before dividing. Within 20% of
     the true level at 0.1-0.5 on a sphere and a cube of 6k vertices (tests/test_denoise.py); where
-    many vertices lie on sharp edges or the mesh is coarse and curved, low levels read high (the
-    cube at 1.5k vertices: 0.128 for 0.1; bunny2503: 0.122).
+    many vertices lie on sharp edges or the mesh is coarse and curved, low levels read high.
     """
     import scipy.sparse as sp
 
@@ -126,7 +125,7 @@ def estimate_noise_level(vertices: np.ndarray, triangles: np.ndarray, edges: np.
 
 # ----------------------------------------------------------------------------- comparison
 def load_reference(noisy, clean_source) -> tuple[np.ndarray, dict]:
-    """The clean mesh's vertices in the noisy input's normalized frame (NOTES.md item 14).
+    """The clean mesh's vertices in the noisy input's normalized frame (docs/paper.md#frame).
 
     The clean mesh must have the same vertices and faces (connectivity) as the noisy one. When
     its centroid is offset from the noisy one's by more than 1e-3 of the bounding-box diagonal
