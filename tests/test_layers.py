@@ -118,15 +118,26 @@ def test_parametric_pggc_descends_47(op, p):
     layer = PGGC(4, p=p, lam=lam, parametric=True, K=1).double()
     with torch.no_grad():
         layer.log_w1.copy_(torch.tensor([0.0, 0.5, -0.5, 1.0]))
-    w1, w2 = layer.w1.detach(), layer.w2.detach()
+    w1_pow, w2 = layer.w1_pow.detach(), layer.w2.detach()
     alpha = layer.step_size(op).detach()
     assert float(alpha) == pytest.approx(1.0 / (2 * op.norm_bound * np.linalg.norm(w2.numpy(), 2) ** 2))
-    step = lambda x: F.pggc_parametric(x, op, w1, w2 @ w2.T, alpha, lam, p, 1, gst_iters=40)
+    step = lambda x: F.pggc_parametric(x, op, w1_pow, w2 @ w2.T, alpha, lam, p, 1, gst_iters=40)
     x0 = torch.randn(op.num_nodes, 4, dtype=torch.float64) * 0.3
-    x, values = _descent(step, lambda x: F.pggc_parametric_energy(x, op, w1, w2, lam, p), x0, 1500)
+    x, values = _descent(step, lambda x: F.pggc_parametric_energy(x, op, w1_pow, w2, lam, p), x0, 1500)
     _assert_monotone(values, rtol=1e-9)
     assert (x == 0).any()
     torch.testing.assert_close(step(x), x, atol=1e-8, rtol=0)
+
+
+def test_parametric_pggc_stays_finite_where_w1_overflows(op):
+    # a Task C training at p = 0.1 drove log w1 to 89, past float32's exp overflow (88.7)
+    layer = PGGC(4, p=0.1, lam=1e-5, parametric=True, K=2)
+    with torch.no_grad():
+        layer.log_w1.fill_(200.0)
+    x = torch.randn(op.num_nodes, 4)
+    out = layer.propagate(x, op.to(dtype=torch.float32))
+    out.sum().backward()
+    assert torch.isfinite(out).all() and torch.isfinite(layer.log_w1.grad).all()
 
 
 @pytest.mark.parametrize("p", [1.1, 1.5, 1.8])

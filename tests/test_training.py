@@ -53,6 +53,18 @@ def test_a_diverging_loss_is_an_error():
         train(model, lambda: (model.weight.sum() * float("inf"), {}), epochs=3, lr=1e-2, progress=False)
 
 
+def test_non_finite_parameters_are_an_error_not_a_linalg_traceback():
+    model = torch.nn.Linear(2, 2)
+
+    def loss():  # the SVD raises once a step has left the weights non-finite
+        return torch.linalg.svdvals(model.weight).sum() * 0 + (model.weight ** 2).sum(), {}
+
+    with torch.no_grad():
+        model.weight.fill_(float("nan"))
+    with pytest.raises(GGConvError, match="parameters became non-finite at epoch 1"):
+        train(model, loss, epochs=3, lr=1e-2, progress=False)
+
+
 def _least_squares():
     torch.manual_seed(0)
     model = torch.nn.Linear(3, 1).double()

@@ -123,7 +123,13 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
             torch.save(state, fh)
 
     def evaluate() -> tuple[torch.Tensor, dict]:
-        loss, terms = loss_fn()
+        try:
+            loss, terms = loss_fn()
+        except RuntimeError:   # e.g. an SVD of a non-finite output: say why, not where
+            if all(bool(torch.isfinite(p).all()) for p in params):
+                raise
+            raise GGConvError(f"the parameters became non-finite at epoch {epoch + 1}; "
+                              "try a smaller learning rate") from None
         if not torch.isfinite(loss):
             raise GGConvError(f"the loss became {float(loss.detach())} at epoch {epoch + 1}; "
                               "try a smaller learning rate")

@@ -166,26 +166,27 @@ def pggc_energy(x: torch.Tensor, operator: GraphOperator, lam: float, p: float) 
     return lam * _abs_pow(x, p).sum() + (x * operator.matmul(x)).sum()
 
 
-def pggc_parametric(x: torch.Tensor, operator: GraphOperator, w1: torch.Tensor,
+def pggc_parametric(x: torch.Tensor, operator: GraphOperator, w1_pow: torch.Tensor,
                     theta2: torch.Tensor, alpha, lam: float, p: float, K: int,
                     gst_iters: int = 8) -> torch.Tensor:
     """Parametric p-GGC iterations (46): ``x <- T_p^GST(x - 2α L x θ2; αλ|w_l|^p)``.
 
-    ``w1`` is the diagonal of ``W1``; feature ``l`` is thresholded with ``β_l = αλ|w_l|^p``
-    (A.12), docs/paper.md#gst. Proximal gradient on (47), ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)``,
-    monotone for ``α <= 1 / (2||L||_2 ||θ2||_2)``.
+    ``w1_pow`` is ``|w_l|^p`` for the diagonal ``w`` of ``W1`` — the power, not ``w``, because
+    it is all (46)-(47) use and at small p it stays finite where ``w`` itself overflows. Feature
+    ``l`` is thresholded with ``β_l = αλ|w_l|^p`` (A.12), docs/paper.md#gst. Proximal gradient
+    on (47), ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)``, monotone for ``α <= 1 / (2||L||_2 ||θ2||_2)``.
     """
-    beta = alpha * lam * w1.abs().pow(p)
+    beta = alpha * lam * w1_pow
     for _ in range(K):
         x = gst(x - 2.0 * alpha * operator.matmul(x @ theta2), beta, p, gst_iters)
     return x
 
 
-def pggc_parametric_energy(x, operator: GraphOperator, w1: torch.Tensor, w2: torch.Tensor,
+def pggc_parametric_energy(x, operator: GraphOperator, w1_pow: torch.Tensor, w2: torch.Tensor,
                            lam: float, p: float) -> torch.Tensor:
-    """(47): ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)`` with ``W1 = diag(w1)``."""
+    """(47): ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)`` with ``W1 = diag(w)``, ``w1_pow = |w|^p``."""
     xw2 = x @ w2
-    return lam * _abs_pow(x * w1, p).sum() + (xw2 * operator.matmul(xw2)).sum()
+    return lam * (_abs_pow(x, p) * w1_pow).sum() + (xw2 * operator.matmul(xw2)).sum()
 
 
 def _abs_pow(x: torch.Tensor, p: float) -> torch.Tensor:

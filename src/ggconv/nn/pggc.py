@@ -21,8 +21,9 @@ class PGGC(GGCLayer):
 
     .. math:: E_\Theta(x) = \lambda\|x W_1\|_p^p + \operatorname{tr}(W_2^T x^T L x W_2)  \quad (47)
 
-    with ``θ2 = W2 W2ᵀ`` and ``W1 = diag(w)``; ``w = exp(v)`` with a free ``v`` (``|w_l|^p`` is all the
-    energy sees, and it stays differentiable). Monotone descent needs ``α <= 1/(2||L||_2||θ2||_2)``
+    with ``θ2 = W2 W2ᵀ`` and ``W1 = diag(w)``; ``w = exp(v)`` with a free ``v``, and ``|w_l|^p`` — all
+    the energy sees — is computed as ``exp(p v)``: at p = 0.1 a trained ``v`` reached 89, where
+    ``exp(v)`` overflows float32 and ``exp(p v)`` is 7e3. Monotone descent needs ``α <= 1/(2||L||_2||θ2||_2)``
     (docs/paper.md#step-sizes; the printed ``1/||L||_2`` is not enough for p < 1), which is the default,
     recomputed on every call.
 
@@ -52,9 +53,9 @@ class PGGC(GGCLayer):
             self.theta = xavier(channels, out_channels or channels)
 
     @property
-    def w1(self) -> torch.Tensor:
-        """The diagonal of ``W1`` (positive)."""
-        return self.log_w1.exp()
+    def w1_pow(self) -> torch.Tensor:
+        """``|w_l|^p`` for the diagonal ``w`` of ``W1``."""
+        return (self.p * self.log_w1).exp()
 
     def lipschitz(self, operator: GraphOperator) -> torch.Tensor:
         if self.parametric:
@@ -66,14 +67,14 @@ class PGGC(GGCLayer):
             raise GGConvError("p-GGC (44)/(47) has no data term y")
         alpha = self.step_size(operator)
         if self.parametric:
-            return F.pggc_parametric(x, operator, self.w1, self.w2 @ self.w2.T, alpha, self.lam,
+            return F.pggc_parametric(x, operator, self.w1_pow, self.w2 @ self.w2.T, alpha, self.lam,
                                      self.p, self.K, self.gst_iters)
         return F.pggc(x, operator, float(alpha), self.lam, self.p, self.K, self.gst_iters) @ self.theta
 
     def energy(self, x, operator: GraphOperator, y=None) -> torch.Tensor:
         """The energy the K iterations descend: (44) or (47)."""
         if self.parametric:
-            return F.pggc_parametric_energy(x, operator, self.w1, self.w2, self.lam, self.p)
+            return F.pggc_parametric_energy(x, operator, self.w1_pow, self.w2, self.lam, self.p)
         return F.pggc_energy(x, operator, self.lam, self.p)
 
     def extra_repr(self) -> str:
