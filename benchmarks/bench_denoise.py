@@ -80,7 +80,7 @@ def _folder(job) -> dict:
 
     base = dn.DenoiseConfig(epochs=epochs)
     for key, _, config_of in SINGLE:
-        timed(key, lambda: dn.denoise_ggnn(mesh.vertices, ops, config_of(base), progress=False).vertices)
+        timed(key, lambda: dn.denoise_ggnn(mesh, ops, config_of(base), progress=False).vertices)
     if mi_copies:
         model = Path(keep) / f"{folder.name}-mi{mi_copies}x{mi_epochs}.pt"
         _, trained = dn.run_denoise_train(folder / "clean.obj", model_path=model, copies=mi_copies,
@@ -112,7 +112,7 @@ def _speed(args) -> str:
     ops = build_operators(mesh)
     config = dn.DenoiseConfig(epochs=args.epochs)
     t0 = time.perf_counter()
-    run = dn.denoise_ggnn(mesh.vertices, ops, config, progress=False)
+    run = dn.denoise_ggnn(mesh, ops, config, progress=False)
     seconds = time.perf_counter() - t0
     clean, _ = dn.load_reference(mesh, folder / "clean.obj")
     mad, mad_noisy = metrics.mad(run.vertices, clean, mesh.triangles), metrics.mad(mesh.vertices, clean, mesh.triangles)

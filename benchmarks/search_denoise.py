@@ -49,7 +49,7 @@ def _one(job) -> dict:
     reference, _ = load_reference(mesh, folder / "clean.obj")
     config = DenoiseConfig(lam=lam, p=p, K=K, width=width, epochs=epochs, lr=lr)
     t0 = time.perf_counter()
-    run = denoise_ggnn(mesh.vertices, build_operators(mesh), config, progress=False)
+    run = denoise_ggnn(mesh, build_operators(mesh), config, progress=False)
     return {"mesh": folder.name, "p": p, "lam": lam, "K": K, "width": width, "lr": lr, "epochs": epochs,
             "MAD": metrics.mad(run.vertices, reference, mesh.triangles),
             "MAD_noisy": metrics.mad(mesh.vertices, reference, mesh.triangles),

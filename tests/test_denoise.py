@@ -160,6 +160,24 @@ def test_ground_truth_does_not_change_the_result(sphere_files, tmp_path):
     assert "MAD" not in json.loads((a / "metrics.json").read_text())
 
 
+def test_discrepancy_stop_reads_only_the_noisy_mesh_and_stops_at_the_noise_energy(sphere_files, tmp_path):
+    folder, clean, noisy = sphere_files
+    a, b = tmp_path / "a", tmp_path / "b"
+    common = ["denoise", str(noisy), "--stop", "discrepancy", "--stop-factor", "1.5", "--no-pictures", "--quiet"]
+    assert main([*common, "--out", str(a)]) == 0
+    assert main([*common, "--out", str(b), "--clean", str(clean)]) == 0
+    # the clean mesh, given, changes nothing: the rule's inputs are the noisy file and the options
+    assert (a / "denoised.obj").read_text() == (b / "denoised.obj").read_text()
+    record = json.loads((b / "metrics.json").read_text())
+    assert record["stopped_early"] and 0 < record["epochs"] < 2000
+    mesh = load_mesh(noisy)
+    result = mesh.to_normalized_frame(load_mesh(b / "denoised.obj", normalize=False).vertices)
+    residual = float(((result - mesh.vertices) ** 2).sum())
+    target = 1.5 * mesh.n_vertices * record["noise_estimate"]["sigma"] ** 2
+    assert residual <= 1.001 * target   # float32 training, float64 here
+    assert record["MAD"] < 0.6 * record["MAD_noisy"], record
+
+
 def test_multiple_instance_training_and_inference(sphere_files, tmp_path, capsys):
     folder, clean, noisy = sphere_files
     model = tmp_path / "model.pt"
@@ -240,6 +258,8 @@ def test_bad_options_end_with_one_error_line(sphere_files, tmp_path):
         "negative level": ["noise", clean, "--level", "-0.1", "--out", tmp_path / "n.obj"],
         "bad levels": ["denoise-train", clean, "--levels", "0.5:0.1", "--model", tmp_path / "m.pt"],
         "ggnn flag for taubin": ["denoise", noisy, "--method", "taubin", "--lam", "3"],
+        "stop for taubin": ["denoise", noisy, "--method", "taubin", "--stop", "discrepancy"],
+        "stop factor": ["denoise", noisy, "--stop", "discrepancy", "--stop-factor", "0"],
     }
     for name, args in cases.items():
         code = main([str(a) for a in args])

@@ -65,6 +65,18 @@ def test_non_finite_parameters_are_an_error_not_a_linalg_traceback():
         train(model, loss, epochs=3, lr=1e-2, progress=False)
 
 
+def test_a_stop_rule_ends_the_run_with_the_parameters_that_met_it():
+    straight, straight_loss = _problem()
+    history = train(straight, straight_loss, epochs=200, lr=5e-2, progress=False, monitor_every=1).history
+    values = [h["loss"] for h in history]   # values[k]: the loss after k steps
+    threshold = 1.05 * min(values)
+    first = next(k for k, v in enumerate(values) if v <= threshold)
+    model, loss = _problem()
+    result = train(model, loss, epochs=200, lr=5e-2, progress=False, stop=lambda value, terms: value <= threshold)
+    assert result.converged and 0 < result.epochs == first < 199
+    assert float(loss()[0].detach()) == pytest.approx(values[first], rel=1e-6)
+
+
 def _least_squares():
     torch.manual_seed(0)
     model = torch.nn.Linear(3, 1).double()

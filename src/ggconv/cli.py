@@ -363,7 +363,7 @@ def _denoise_config(args, epochs_default: int):
     base = DenoiseConfig.paper() if args.preset == "paper" else DenoiseConfig()
     values = {"lam": args.lam, "p": args.p, "layers": args.layers, "K": args.iters, "width": args.width,
               "epochs": args.epochs if args.epochs is not None else epochs_default, "lr": args.lr,
-              "seed": args.seed}
+              "seed": args.seed, "stop": getattr(args, "stop", None), "stop_factor": getattr(args, "stop_factor", None)}
     config = replace(base, **{k: v for k, v in values.items() if v is not None})
     if args.p is not None and not 1 < args.p <= 2:
         raise GGConvError(f"--p must satisfy 1 < p <= 2 (E-GGC), got {args.p}")
@@ -390,7 +390,8 @@ def _add_ggnn_flags(p) -> None:
 def _denoise(args) -> int:
     from .tasks.denoise import run_denoise
 
-    ggnn_only = [f"--{k}" for k in ("lam", "p", "iters", "width", "layers", "lr", "epochs")
+    ggnn_only = [f"--{k.replace('_', '-')}" for k in ("lam", "p", "iters", "width", "layers", "lr", "epochs",
+                                                       "stop", "stop_factor")
                  if getattr(args, k) is not None] + (["--preset"] if args.preset else [])
     if args.method != "ggnn" and (ggnn_only or args.model):
         named = ggnn_only + (["--model"] if args.model else [])
@@ -432,6 +433,11 @@ def _add_denoise(sub) -> None:
                         "bilateral: bilateral normal filtering + vertex update")
     _add_ggnn_flags(p)
     p.add_argument("--epochs", type=int, default=None, help="G-GNN training epochs (default 2000)")
+    p.add_argument("--stop", choices=("epochs", "discrepancy"), default=None,
+                   help="epochs: train all of them (default); discrepancy: stop at the first epoch whose residual "
+                        "||x - noisy||^2 reaches the noise energy n sigma^2, sigma estimated from the noisy mesh")
+    p.add_argument("--stop-factor", type=float, default=None,
+                   help="discrepancy: stop at stop-factor x n sigma^2 (default 1)")
     p.add_argument("--model", metavar="MODEL.pt", default=None,
                    help="infer with a model from 'ggconv denoise-train' instead of training")
     p.add_argument("--taubin-lambda", type=float, default=None, help="Taubin lambda (default 0.5)")

@@ -28,7 +28,8 @@ class TrainResult:
     seconds: float                    # wall time of the training itself (all sittings)
     interrupted: bool
     history: list[dict] = field(default_factory=list)  # {"epoch", "loss", terms..., monitors...}
-    converged: bool = False           # L-BFGS met its tolerances before the requested iterations
+    #: the run ended before the requested epochs: L-BFGS met its tolerances, or ``stop`` said so
+    converged: bool = False
 
 
 def resolve_device(name: str | None) -> torch.device:
@@ -75,7 +76,7 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
           resume: bool = False, checkpoint_every: int = 500,
           monitor: Callable[[], dict] | None = None, monitor_every: int = 50,
           description: str = "training", progress: bool = True,
-          config: dict | None = None) -> TrainResult:
+          config: dict | None = None, stop: Callable[[float, dict], bool] | None = None) -> TrainResult:
     """Minimize ``loss_fn()`` over ``model``'s parameters by the phases of
     :func:`optimizer_schedule` (Adam with default betas; L-BFGS with a strong-Wolfe line search).
 
@@ -84,6 +85,8 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
     in the history. An "epoch" is one Adam step or one L-BFGS iteration. L-BFGS ends the run early
     when it meets its tolerances (``TrainResult.converged``). ``config`` is stored in the
     checkpoint; resuming with a different config is refused, since the result would mix two setups.
+    ``stop`` (Adam phases) is called with each step's loss and terms before the step is taken; when
+    it returns True the run ends with the parameters that gave that loss (``converged``).
     """
     phases = optimizer_schedule(optimizer, epochs, lbfgs_iters)
     if not lr > 0:
@@ -160,6 +163,10 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
             if phases[phase][0] == "adam":
                 opt.zero_grad(set_to_none=True)
                 loss, terms = evaluate()
+                if stop is not None and stop(float(loss.detach()), terms):
+                    converged = True
+                    log(float(loss.detach()), terms)
+                    break
                 loss.backward()
                 opt.step()
                 epoch += 1

@@ -36,6 +36,7 @@ DEFAULTS = {"lam": 100.0, "p": 1.1, "K": 3, "width": 8, "lr": 1e-2}
 #: Section 8.5 as printed: λ = 100, p = 1.8 (p = 1.1 is reported too), Adam with its default lr
 PAPER = {"lam": 100.0, "p": 1.8, "lr": 1e-3}
 METHODS = ("ggnn", "taubin", "bilateral")
+STOP_RULES = ("epochs", "discrepancy")
 
 
 # ----------------------------------------------------------------------------- noise (58)
@@ -181,6 +182,11 @@ class DenoiseConfig:
     lr: float = DEFAULTS["lr"]
     eps: float = 1e-3
     seed: int = 0
+    #: when to stop: ``epochs`` (all of them) or ``discrepancy`` — Morozov's discrepancy principle,
+    #: the first epoch whose residual ``||x̂ - Ṽ||²`` is at most ``stop_factor · n_v σ̂²``, σ̂ the
+    #: noise estimated from the noisy mesh itself (:func:`estimate_noise_level`)
+    stop: str = "epochs"
+    stop_factor: float = 1.0
 
     def validate(self) -> None:
         if not 1 < self.p <= 2:
@@ -197,6 +203,10 @@ class DenoiseConfig:
             raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
         if not self.lr > 0:
             raise GGConvError(f"--lr must be positive, got {self.lr}")
+        if self.stop not in STOP_RULES:
+            raise GGConvError(f"unknown --stop {self.stop!r}; choose {' or '.join(STOP_RULES)}")
+        if not self.stop_factor > 0:
+            raise GGConvError(f"--stop-factor must be positive, got {self.stop_factor}")
 
     @classmethod
     def paper(cls, **overrides) -> "DenoiseConfig":
@@ -223,6 +233,8 @@ class GGNNResult:
     interrupted: bool
     final_loss: float | None
     model: object
+    stopped_early: bool = False       # the stop rule ended the run before config.epochs
+    noise: dict | None = None         # estimate_noise_level's output, where the stop rule used it
 
 
 def _threads():
@@ -231,11 +243,13 @@ def _threads():
     return torch.get_num_threads()
 
 
-def denoise_ggnn(vertices: np.ndarray, ops, config: DenoiseConfig, *, out_dir: Path | None = None,
+def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = None,
                  resume: bool = False, progress: bool = True) -> GGNNResult:
-    """Single-instance G-GNN denoising: train on ``L3 = ||x̂ - Ṽ||²`` for ``config.epochs``.
+    """Single-instance G-GNN denoising: train on ``L3 = ||x̂ - Ṽ||²`` for ``config.epochs``, or
+    until the discrepancy principle stops it (``config.stop``, docs/paper.md#stopping).
 
-    ``vertices`` (normalized frame) are both ``x^0`` and the target. Float32 on the CPU.
+    The noisy ``mesh``'s vertices (normalized frame) are both ``x^0`` and the target; nothing
+    else is read. Float32 on the CPU.
     """
     import torch
 
@@ -244,8 +258,13 @@ def denoise_ggnn(vertices: np.ndarray, ops, config: DenoiseConfig, *, out_dir: P
 
     config.validate()
     op = ops.torch()
-    v = torch.as_tensor(vertices, dtype=torch.float32)
+    v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
     model = build_model(config)
+    stop, noise = None, None
+    if config.stop == "discrepancy":
+        noise = estimate_noise_level(mesh.vertices, mesh.triangles, mesh.edges)
+        target = config.stop_factor * mesh.n_vertices * noise["sigma"] ** 2
+        stop = lambda loss, terms: terms["L3"] <= target  # noqa: E731
 
     def loss_fn():
         x = model(v, op)
@@ -253,11 +272,12 @@ def denoise_ggnn(vertices: np.ndarray, ops, config: DenoiseConfig, *, out_dir: P
 
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
                    description="denoise", progress=progress, config=asdict(config),
-                   checkpoint_every=500 if out_dir is not None else 0)
+                   checkpoint_every=500 if out_dir is not None else 0, stop=stop)
     with torch.no_grad():
         x = model(v, op).double().numpy()
     final = result.history[-1]["loss"] if result.history else None
-    return GGNNResult(x, result.seconds, result.epochs, result.interrupted, final, model)
+    return GGNNResult(x, result.seconds, result.epochs, result.interrupted, final, model,
+                      result.converged, noise)
 
 
 def infer(model, vertices: np.ndarray, ops) -> np.ndarray:
@@ -443,10 +463,12 @@ def run_denoise(noisy_source, *, method: str = "ggnn", config: DenoiseConfig | N
             record.update(mode="multiple instance (inference)", model=str(model_path), epochs=0)
         else:
             ops = build_operators(mesh)
-            run = denoise_ggnn(mesh.vertices, ops, config, out_dir=out_dir, resume=resume, progress=progress)
+            run = denoise_ggnn(mesh, ops, config, out_dir=out_dir, resume=resume, progress=progress)
             result = run.vertices
             record.update(mode="single instance", epochs=run.epochs, interrupted=run.interrupted,
-                          final_loss=run.final_loss)
+                          final_loss=run.final_loss, stopped_early=run.stopped_early)
+            if run.noise is not None:
+                record["noise_estimate"] = run.noise
         record["config"] = asdict(config)
         record["torch_threads"] = _threads()
     else:
