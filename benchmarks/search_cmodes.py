@@ -7,10 +7,11 @@ meshes of Task C, bunny2503 and horse_quad, are never used here). Grids:
 
 * ADMM, S (the weight of ||ψ||_p^p in (24)) in {1e-4, 1e-3, 1e-2}, capped at --admm-iters;
 * the G-GNN (parametric p-GGC, ggconv's default training), the p-GGC λ (``--layer-lam``) in
-  {1e-5, 1e-4, 1e-3} — one training each — and, on each trained span, the localization weight S
-  in {1e-4, 1e-3, 1e-2}. (The first grid, λ in {1e-3, 1e-2, 1e-1}, lost rank at λ = 1e-3 on
-  fertility: GST zeroed whole channels, and larger λ threshold more; a run that loses rank is a
-  row marked failed, never a choice.)
+  {0, 1e-6, 1e-5, 1e-4, 1e-3} — one training each — and, on each trained span, the localization
+  weight S in {1e-4, 1e-3, 1e-2}. (The first grid, λ in {1e-3, 1e-2, 1e-1}, lost rank at λ = 1e-3
+  on fertility: GST zeroed whole channels, and larger λ threshold more; the second, {1e-5, 1e-4,
+  1e-3}, lost rank on fertility (p = 0.1) at all three, the learned thresholds αλ|w_l|^p having
+  grown with w, hence 0 and 1e-6. A run that loses rank is a row marked failed, never a choice.)
 
 The no-DEC variant's λ keeps its earlier search (RESULTS.md, 2026-12-12: 1e-3).
 
@@ -41,7 +42,7 @@ MESHES = ROOT.parent / "shared" / "meshes" / "common"
 KEEP = ROOT / "ggconv-out" / "search-cmodes"
 TUNING = [("fertility.off", 0.1), ("cheburashka.obj", 0.5)]
 ADMM_GRID = [1e-4, 1e-3, 1e-2]
-LAYER_GRID = [1e-5, 1e-4, 1e-3]
+LAYER_GRID = [0.0, 1e-6, 1e-5, 1e-4, 1e-3]
 LOCALIZE_GRID = [1e-4, 1e-3, 1e-2]
 
 

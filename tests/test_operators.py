@@ -6,7 +6,8 @@ import torch
 
 from ggconv.errors import GGConvError
 from ggconv.mesh import load_mesh, mesh_from_arrays
-from ggconv.operators import (WEIGHT_KINDS, GraphOperator, build_operators, cotangent_weights,
+from ggconv.operators import (WEIGHT_KINDS, GraphOperator, build_operators, cotangent_weights, dual_graph_laplacian,
+                              edge_adjacent_faces,
                               laplacian_norm_bound, normalized_laplacian, p_laplacian,
                               symmetric_matmul)
 
@@ -180,3 +181,15 @@ def test_spot_welds_to_one_connected_operator(shared_meshes):
     assert ops.n_vertices == 2930
     assert _n_components(ops.weights) == 1
     assert np.all(np.isfinite(ops.laplacian.data))
+
+
+def test_dual_graph_links_faces_that_share_an_edge():
+    # a tetrahedron: every face shares an edge with the three others; a strip of two triangles
+    # sharing one edge, plus one touching them at a vertex only
+    tet = np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [0, 2, 3]])
+    lap = dual_graph_laplacian(tet).toarray()
+    np.testing.assert_allclose(lap, np.eye(4) - (np.ones((4, 4)) - np.eye(4)) / 3)
+    strip = np.array([[0, 1, 2], [2, 1, 3], [3, 4, 5]])
+    np.testing.assert_array_equal(edge_adjacent_faces(strip), [[0, 1]])
+    lap = dual_graph_laplacian(strip).toarray()
+    assert lap[0, 1] == pytest.approx(-1.0) and not lap[2, :2].any()   # the third face: no neighbour

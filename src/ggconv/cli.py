@@ -398,12 +398,19 @@ def _denoise(args) -> int:
         raise GGConvError(f"{', '.join(named)} appl{'ies' if len(named) == 1 else 'y'} to --method ggnn only")
     if args.method != "taubin" and any(v is not None for v in (args.taubin_lambda, args.taubin_mu, args.taubin_iters)):
         raise GGConvError("--taubin-* options apply to --method taubin only")
-    if args.method != "bilateral" and any(v is not None for v in (args.sigma_s, args.normal_iters, args.vertex_iters)):
-        raise GGConvError("--sigma-s, --normal-iters and --vertex-iters apply to --method bilateral only")
+    if args.method != "bilateral" and any(v is not None for v in (args.sigma_s, args.normal_iters)):
+        raise GGConvError("--sigma-s and --normal-iters apply to --method bilateral only")
+    if args.method != "eggc-normals" and any(v is not None for v in (args.eggc_p, args.eggc_lam, args.eggc_iters,
+                                                                    args.eggc_rounds, args.eggc_eps)):
+        raise GGConvError("--eggc-p, --eggc-lam, --eggc-iters, --eggc-rounds and --eggc-eps apply to "
+                          "--method eggc-normals only")
+    if args.method not in ("bilateral", "eggc-normals") and args.vertex_iters is not None:
+        raise GGConvError("--vertex-iters applies to --method bilateral or eggc-normals only")
     config = _denoise_config(args, 2000) if args.method == "ggnn" else None
     params = {"lamb": args.taubin_lambda, "nu": args.taubin_mu, "iterations": args.taubin_iters,
               "sigma_s": args.sigma_s, "normal_iterations": args.normal_iters,
-              "vertex_iterations": args.vertex_iters}
+              "vertex_iterations": args.vertex_iters, "p": args.eggc_p, "lam": args.eggc_lam,
+              "K": args.eggc_iters, "rounds": args.eggc_rounds, "eps": args.eggc_eps}
     out, record = run_denoise(args.noisy, method=args.method, config=config, model_path=args.model,
                               clean=args.clean, out=args.resume or args.out, params=params,
                               pictures=not args.no_pictures, progress=not args.quiet,
@@ -426,10 +433,13 @@ def _denoise(args) -> int:
 
 
 def _add_denoise(sub) -> None:
+    from .tasks.denoise import NORMAL_DEFAULTS
+
     p = sub.add_parser("denoise", help="Task E: denoise a mesh (G-GNN of E-GGC layers, Taubin, bilateral)")
     p.add_argument("noisy", metavar="NOISY", help="noisy mesh file (OBJ/PLY/OFF/STL/GLB)")
-    p.add_argument("--method", choices=("ggnn", "taubin", "bilateral"), default="ggnn",
-                   help="ggnn: single-instance G-GNN (default); taubin: lambda|mu smoothing; "
+    p.add_argument("--method", choices=("ggnn", "eggc-normals", "taubin", "bilateral"), default="ggnn",
+                   help="ggnn: single-instance G-GNN (default); eggc-normals: the E-GGC layer on the face "
+                        "normals (dual graph) + vertex update; taubin: lambda|mu smoothing; "
                         "bilateral: bilateral normal filtering + vertex update")
     _add_ggnn_flags(p)
     p.add_argument("--epochs", type=int, default=None, help="G-GNN training epochs (default 2000)")
@@ -445,7 +455,15 @@ def _add_denoise(sub) -> None:
     p.add_argument("--taubin-iters", type=int, default=None, help="Taubin iterations (default 50)")
     p.add_argument("--sigma-s", type=float, default=None, help="bilateral normal-range sigma (default 0.35)")
     p.add_argument("--normal-iters", type=int, default=None, help="bilateral normal-filter iterations (default 20)")
-    p.add_argument("--vertex-iters", type=int, default=None, help="bilateral vertex-update iterations (default 20)")
+    p.add_argument("--vertex-iters", type=int, default=None,
+                   help="bilateral / eggc-normals vertex-update iterations (default 20)")
+    n = NORMAL_DEFAULTS
+    p.add_argument("--eggc-p", type=float, default=None, help=f"eggc-normals: E-GGC exponent, 1 < p <= 2 (default {n['p']:g})")
+    p.add_argument("--eggc-lam", type=float, default=None, help=f"eggc-normals: fidelity weight (default {n['lam']:g})")
+    p.add_argument("--eggc-iters", type=int, default=None, help=f"eggc-normals: E-GGC iterations (default {n['K']})")
+    p.add_argument("--eggc-rounds", type=int, default=None,
+                   help=f"eggc-normals: filter-then-update rounds (default {n['rounds']})")
+    p.add_argument("--eggc-eps", type=float, default=None, help=f"eggc-normals: E-GGC guard factor (default {n['eps']:g})")
     p.add_argument("--clean", metavar="CLEAN", default=None,
                    help="ground truth (same vertices and faces) for MAD, SR, Chamfer, Hausdorff; "
                         "only measured, never used to stop or tune the run")

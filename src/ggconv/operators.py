@@ -134,6 +134,27 @@ def normalized_laplacian(weights: sp.spmatrix) -> sp.csr_matrix:
     return lap
 
 
+def edge_adjacent_faces(triangles: np.ndarray) -> np.ndarray:
+    """Pairs (f, g), f < g, of triangles sharing an edge (each pair once)."""
+    t = np.asarray(triangles, dtype=np.int64)
+    edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    face = np.tile(np.arange(t.shape[0]), 3)
+    order = np.lexsort((face, edges[:, 1], edges[:, 0]))
+    edges, face = edges[order], face[order]
+    same = np.all(edges[1:] == edges[:-1], axis=1)
+    return np.stack([face[:-1][same], face[1:][same]], axis=1)
+
+
+def dual_graph_laplacian(triangles: np.ndarray) -> sp.csr_matrix:
+    """The normalized Laplacian (15) of the dual graph: one node per triangle, unit weights
+    between triangles that share an edge. E-GGC on it filters per-face signals such as the face
+    normals (docs/paper.md#normal-filtering)."""
+    pairs = edge_adjacent_faces(triangles)
+    n = int(np.asarray(triangles).shape[0])
+    w = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return normalized_laplacian((w + w.T).tocsr())
+
+
 def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
     """An upper bound on ``||L||_2`` (docs/paper.md#step-sizes), at most 2 (the analytic bound).
 

@@ -20,6 +20,7 @@ import scipy.sparse as sp
 
 from ..errors import GGConvError
 from ..metrics import face_normals
+from ..operators import edge_adjacent_faces
 
 TAUBIN_DEFAULTS = {"lamb": 0.5, "nu": 0.53, "iterations": 50}
 BILATERAL_DEFAULTS = {"sigma_s": 0.35, "normal_iterations": 20, "vertex_iterations": 20}
@@ -46,17 +47,6 @@ def _vertex_face_incidence(triangles: np.ndarray, n_vertices: int) -> sp.csr_mat
     n_t = triangles.shape[0]
     rows = np.repeat(np.arange(n_t), 3)
     return sp.csr_matrix((np.ones(3 * n_t), (rows, triangles.ravel())), shape=(n_t, n_vertices))
-
-
-def _edge_adjacent_faces(triangles: np.ndarray) -> np.ndarray:
-    """Pairs (f, g) of faces sharing an edge (each pair once)."""
-    n_t = triangles.shape[0]
-    edges = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
-    face = np.tile(np.arange(n_t), 3)
-    order = np.lexsort((edges[:, 1], edges[:, 0]))
-    edges, face = edges[order], face[order]
-    same = np.all(edges[1:] == edges[:-1], axis=1)
-    return np.stack([face[:-1][same], face[1:][same]], axis=1)
 
 
 def vertex_update(vertices: np.ndarray, triangles: np.ndarray, normals: np.ndarray,
@@ -99,7 +89,7 @@ def bilateral(vertices: np.ndarray, triangles: np.ndarray, sigma_s: float = 0.35
     normals = face_normals(v, t)
     centroids = v[t].mean(axis=1)
     if sigma_c is None:
-        pairs = _edge_adjacent_faces(t)
+        pairs = edge_adjacent_faces(t)
         sigma_c = float(np.linalg.norm(centroids[pairs[:, 0]] - centroids[pairs[:, 1]], axis=1).mean()) \
             if len(pairs) else 1.0
     if not sigma_c > 0:

@@ -35,7 +35,7 @@ from ..errors import GGConvError
 DEFAULTS = {"lam": 100.0, "p": 1.1, "K": 3, "width": 8, "lr": 1e-2}
 #: Section 8.5 as printed: λ = 100, p = 1.8 (p = 1.1 is reported too), Adam with its default lr
 PAPER = {"lam": 100.0, "p": 1.8, "lr": 1e-3}
-METHODS = ("ggnn", "taubin", "bilateral")
+METHODS = ("ggnn", "eggc-normals", "taubin", "bilateral")
 STOP_RULES = ("epochs", "discrepancy")
 
 
@@ -280,6 +280,68 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
                       result.converged, noise)
 
 
+# ----------------------------------------------------------------------------- E-GGC on face normals
+#: chosen by benchmarks/search_normals.py on the tuning set (RESULTS.md, "normals-search")
+NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "vertex_iterations": 20}
+
+
+@dataclass
+class NormalFilterConfig:
+    """Options of ``--method eggc-normals`` (docs/paper.md#normal-filtering)."""
+
+    p: float = NORMAL_DEFAULTS["p"]
+    lam: float = NORMAL_DEFAULTS["lam"]
+    K: int = NORMAL_DEFAULTS["K"]
+    #: filter-then-update rounds, each from the normals of the previous round's vertices
+    rounds: int = NORMAL_DEFAULTS["rounds"]
+    eps: float = NORMAL_DEFAULTS["eps"]
+    vertex_iterations: int = NORMAL_DEFAULTS["vertex_iterations"]
+
+    def validate(self) -> None:
+        if not 1 < self.p <= 2:
+            raise GGConvError(f"--eggc-p must satisfy 1 < p <= 2 (E-GGC), got {self.p}")
+        if not self.lam > 0:
+            raise GGConvError(f"--eggc-lam must be positive, got {self.lam}")
+        if self.K < 1:
+            raise GGConvError(f"--eggc-iters must be >= 1, got {self.K}")
+        if self.rounds < 1:
+            raise GGConvError(f"--eggc-rounds must be >= 1, got {self.rounds}")
+        if not self.eps > 0:
+            raise GGConvError(f"--eggc-eps must be positive, got {self.eps}")
+        if self.vertex_iterations < 0:
+            raise GGConvError(f"--vertex-iters must be >= 0, got {self.vertex_iterations}")
+
+
+def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: NormalFilterConfig) -> np.ndarray:
+    """E-GGC on the dual graph of faces, acting on the face normals, then the vertex update.
+
+    The non-parametric E-GGC layer (49) — K iterations, fidelity λ to the noisy normals, p close
+    to 1 (a total-variation flow that keeps sharp creases) — on the unit normals of the noisy
+    faces over :func:`~ggconv.operators.dual_graph_laplacian`; the filtered normals are
+    renormalized and the vertices moved to fit them (Sun et al. 2007,
+    :func:`ggconv.baselines.denoise.vertex_update`). With ``rounds`` > 1 the filter starts again
+    from the normals of the updated vertices. Float64; reads the noisy mesh only.
+    """
+    import torch
+
+    from ..baselines.denoise import vertex_update
+    from ..metrics import face_normals
+    from ..nn import functional as F
+    from ..operators import GraphOperator, dual_graph_laplacian
+
+    config.validate()
+    op = GraphOperator(dual_graph_laplacian(triangles), dtype=torch.float64)
+    x = np.asarray(vertices, dtype=np.float64)
+    for _ in range(config.rounds):
+        start = torch.from_numpy(face_normals(x, triangles))
+        with torch.no_grad():
+            filtered = F.eggc(start, op, config.lam, config.p, config.K, y=start, eps=config.eps).numpy()
+        norm = np.linalg.norm(filtered, axis=1, keepdims=True)
+        normals = np.divide(filtered, norm, out=start.numpy().copy(), where=norm > 0)
+        x = vertex_update(x, triangles, normals, config.vertex_iterations)
+    return x
+
+
 def infer(model, vertices: np.ndarray, ops) -> np.ndarray:
     """One forward pass of a trained model on new noisy vertices (normalized frame)."""
     import torch
@@ -426,6 +488,9 @@ def _method_params(method: str, args: dict) -> dict:
     elif method == "bilateral":
         params = {**BILATERAL_DEFAULTS,
                   **{k: v for k, v in args.items() if k in BILATERAL_DEFAULTS and v is not None}}
+    elif method == "eggc-normals":
+        params = asdict(NormalFilterConfig(**{k: v for k, v in args.items()
+                                              if k in NORMAL_DEFAULTS and v is not None}))
     else:
         params = {}
     return params
@@ -475,6 +540,8 @@ def run_denoise(noisy_source, *, method: str = "ggnn", config: DenoiseConfig | N
         params = _method_params(method, params or {})
         if method == "taubin":
             result = classical.taubin(mesh.vertices, mesh.triangles, **params)
+        elif method == "eggc-normals":
+            result = filter_normals_eggc(mesh.vertices, mesh.triangles, NormalFilterConfig(**params))
         else:
             result = classical.bilateral(mesh.vertices, mesh.triangles, **params)
         record.update(params=params, epochs=0)
