@@ -18,7 +18,7 @@ import platform
 from pathlib import Path
 
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import record_section  # noqa: E402
+from _results import code_commit, record_section  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "denoise"
 
@@ -65,6 +65,7 @@ def main() -> None:
     if not DATA.is_dir():
         raise SystemExit(f"skipped: {DATA} is absent (the shared noisy/clean pairs)")
     torch.set_num_threads(1)
+    commit = code_commit()   # at the start: the code the trajectories come from
     runs = {m: _trajectory(DATA / m, args.every) for m in args.meshes}
     epochs = [args.every * (i + 1) for i in range(len(next(iter(runs.values()))["points"]))]
     lines = ["| epoch | " + " | ".join(f"{m} ratio | MAD" for m in runs) + " |",
@@ -81,6 +82,7 @@ def main() -> None:
                        f"{r['points'][best][1]:.2f}° at epoch {epochs[best]}")
     text = "\n".join([
         f"Command: `python benchmarks/denoise_residual.py --every {args.every} --record`  ",
+        f"Commit: {commit} (the last commit of src/)  ",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} (1 thread)  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",

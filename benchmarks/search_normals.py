@@ -68,6 +68,7 @@ def main() -> None:
     if not DATA.is_dir():
         raise SystemExit(f"skipped: {DATA} is absent (the shared noisy/clean pairs)")
     torch.set_num_threads(1)
+    commit = code_commit()   # at the start: the code the figures come from
     folders = sorted(p for p in DATA.iterdir() if (p / "noisy.obj").exists() and (p / "clean.obj").exists())
     tuning = [f for f in folders if split_of(f.name) == "tuning"]
     evaluation = [f for f in folders if split_of(f.name) == "evaluation"]
@@ -118,7 +119,7 @@ def main() -> None:
             f"**the code's NORMAL_DEFAULTS {defaults} differ from this choice: update them**")
     text = "\n".join([
         "Command: `python benchmarks/search_normals.py --record`  ",
-        f"Commit: {code_commit()} (the last commit of src/)  ",
+        f"Commit: {commit} (the last commit of src/)  ",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} (1 thread)  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",
