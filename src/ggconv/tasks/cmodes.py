@@ -42,8 +42,8 @@ SUPPORT_THRESHOLD = 1e-3  # relative to each mode's max |ψ|
 # Defaults chosen by benchmarks/search_cmodes.py on its tuning set (RESULTS.md, "cmodes-search"):
 # S, the weight of ||ψ||_p^p in (24), for ADMM and for the G-GNN's localization step; and λ of the
 # p-GGC layer (the no-DEC variant keeps GST's zeros, so its λ is its sparsity).
-DEFAULT_SPARSITY = {"admm": 1e-3, "ggnn": 1e-3}
-DEFAULT_LAYER_LAM = {"ggnn": 0.01, "ggnn-no-decoder": 1e-3}
+DEFAULT_SPARSITY = {"admm": 1e-2, "ggnn": 1e-4}
+DEFAULT_LAYER_LAM = {"ggnn": 1e-6, "ggnn-no-decoder": 1e-3}
 #: the G-GNN training of Task C, over SpectralConfig's defaults: Adam in float32 — GST makes the
 #: loss piecewise discontinuous, where L-BFGS's line search stops at once
 TRAINING = {"optimizer": "adam", "dtype": "float32", "epochs": 3000, "K": 1, "width_factor": 1, "input": "xyz"}
