@@ -189,6 +189,14 @@ def test_ground_truth_does_not_change_the_result(sphere_files, tmp_path):
     assert "MAD" not in json.loads((a / "metrics.json").read_text())
 
 
+def test_the_default_method_is_eggc_normals_and_a_ggnn_option_selects_the_ggnn(sphere_files, tmp_path):
+    folder, clean, noisy = sphere_files
+    for extra, method in (([], "eggc-normals"), (["--epochs", "1"], "ggnn")):
+        out = tmp_path / method
+        assert main(["denoise", str(noisy), "--out", str(out), "--no-pictures", "--quiet", *extra]) == 0
+        assert json.loads((out / "metrics.json").read_text())["method"] == method
+
+
 def test_discrepancy_stop_reads_only_the_noisy_mesh_and_stops_at_the_noise_energy(sphere_files, tmp_path):
     folder, clean, noisy = sphere_files
     a, b = tmp_path / "a", tmp_path / "b"

@@ -388,35 +388,36 @@ def _add_ggnn_flags(p) -> None:
 
 
 def _denoise(args) -> int:
-    from .tasks.denoise import run_denoise
+    from .tasks.denoise import resolve_method, run_denoise
 
     ggnn_only = [f"--{k.replace('_', '-')}" for k in ("lam", "p", "iters", "width", "layers", "lr", "epochs",
                                                        "stop", "stop_factor")
                  if getattr(args, k) is not None] + (["--preset"] if args.preset else [])
-    if args.method != "ggnn" and (ggnn_only or args.model):
+    method = resolve_method(args.method, ggnn_options=bool(ggnn_only or args.model or args.resume))
+    if method != "ggnn" and (ggnn_only or args.model):
         named = ggnn_only + (["--model"] if args.model else [])
         raise GGConvError(f"{', '.join(named)} appl{'ies' if len(named) == 1 else 'y'} to --method ggnn only")
-    if args.method != "taubin" and any(v is not None for v in (args.taubin_lambda, args.taubin_mu, args.taubin_iters)):
+    if method != "taubin" and any(v is not None for v in (args.taubin_lambda, args.taubin_mu, args.taubin_iters)):
         raise GGConvError("--taubin-* options apply to --method taubin only")
-    if args.method != "bilateral" and any(v is not None for v in (args.sigma_s, args.normal_iters)):
+    if method != "bilateral" and any(v is not None for v in (args.sigma_s, args.normal_iters)):
         raise GGConvError("--sigma-s and --normal-iters apply to --method bilateral only")
-    if args.method != "eggc-normals" and any(v is not None for v in (args.eggc_p, args.eggc_lam, args.eggc_iters,
+    if method != "eggc-normals" and any(v is not None for v in (args.eggc_p, args.eggc_lam, args.eggc_iters,
                                                                     args.eggc_rounds, args.eggc_eps)):
         raise GGConvError("--eggc-p, --eggc-lam, --eggc-iters, --eggc-rounds and --eggc-eps apply to "
                           "--method eggc-normals only")
-    if args.method not in ("bilateral", "eggc-normals") and args.vertex_iters is not None:
+    if method not in ("bilateral", "eggc-normals") and args.vertex_iters is not None:
         raise GGConvError("--vertex-iters applies to --method bilateral or eggc-normals only")
-    config = _denoise_config(args, 2000) if args.method == "ggnn" else None
+    config = _denoise_config(args, 2000) if method == "ggnn" else None
     params = {"lamb": args.taubin_lambda, "nu": args.taubin_mu, "iterations": args.taubin_iters,
               "sigma_s": args.sigma_s, "normal_iterations": args.normal_iters,
               "vertex_iterations": args.vertex_iters, "p": args.eggc_p, "lam": args.eggc_lam,
               "K": args.eggc_iters, "rounds": args.eggc_rounds, "eps": args.eggc_eps}
-    out, record = run_denoise(args.noisy, method=args.method, config=config, model_path=args.model,
+    out, record = run_denoise(args.noisy, method=method, config=config, model_path=args.model,
                               clean=args.clean, out=args.resume or args.out, params=params,
                               pictures=not args.no_pictures, progress=not args.quiet,
                               resume=bool(args.resume))
-    line = f"{args.method}: {record['n_vertices']} vertices, {record['seconds']:.1f} s"
-    if args.method == "ggnn":
+    line = f"{method}: {record['n_vertices']} vertices, {record['seconds']:.1f} s"
+    if method == "ggnn":
         c = record["config"]
         line += (f" ({record['mode']}; p = {c['p']:g}, lambda = {c['lam']:g}, K = {c['K']}, F = {c['width']}, "
                  f"{c['layers']} layers, {record['epochs']} epochs)")
@@ -437,10 +438,11 @@ def _add_denoise(sub) -> None:
 
     p = sub.add_parser("denoise", help="Task E: denoise a mesh (G-GNN of E-GGC layers, Taubin, bilateral)")
     p.add_argument("noisy", metavar="NOISY", help="noisy mesh file (OBJ/PLY/OFF/STL/GLB)")
-    p.add_argument("--method", choices=("ggnn", "eggc-normals", "taubin", "bilateral"), default="ggnn",
-                   help="ggnn: single-instance G-GNN (default); eggc-normals: the E-GGC layer on the face "
-                        "normals (dual graph) + vertex update; taubin: lambda|mu smoothing; "
-                        "bilateral: bilateral normal filtering + vertex update")
+    p.add_argument("--method", choices=("ggnn", "eggc-normals", "taubin", "bilateral"), default=None,
+                   help="eggc-normals: the E-GGC layer on the face normals (dual graph) + vertex update "
+                        "(the default); ggnn: the single-instance G-GNN of the paper (the default when a "
+                        "G-GNN option such as --epochs, --model or --resume is given); taubin: lambda|mu "
+                        "smoothing; bilateral: bilateral normal filtering + vertex update")
     _add_ggnn_flags(p)
     p.add_argument("--epochs", type=int, default=None, help="G-GNN training epochs (default 2000)")
     p.add_argument("--stop", choices=("epochs", "discrepancy"), default=None,

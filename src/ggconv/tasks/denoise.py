@@ -36,6 +36,10 @@ DEFAULTS = {"lam": 100.0, "p": 1.1, "K": 3, "width": 8, "lr": 1e-2}
 #: Section 8.5 as printed: λ = 100, p = 1.8 (p = 1.1 is reported too), Adam with its default lr
 PAPER = {"lam": 100.0, "p": 1.8, "lr": 1e-3}
 METHODS = ("ggnn", "eggc-normals", "taubin", "bilateral")
+#: what ``ggconv denoise`` runs when neither --method nor a G-GNN option is given: the method with
+#: the lowest mean MAD on the tuning set (RESULTS.md, "normals-search": eggc-normals 6.38°, the
+#: G-GNN 10.5°, Taubin 8.07°, bilateral 9.58°)
+DEFAULT_METHOD = "eggc-normals"
 STOP_RULES = ("epochs", "discrepancy")
 
 
@@ -496,17 +500,28 @@ def _method_params(method: str, args: dict) -> dict:
     return params
 
 
-def run_denoise(noisy_source, *, method: str = "ggnn", config: DenoiseConfig | None = None,
+def resolve_method(method: str | None, *, ggnn_options: bool) -> str:
+    """``method``, or, when None, ``ggnn`` where G-GNN options (a model, a config) were given and
+    :data:`DEFAULT_METHOD` otherwise."""
+    if method is None:
+        return "ggnn" if ggnn_options else DEFAULT_METHOD
+    if method not in METHODS:
+        raise GGConvError(f"unknown --method {method!r}; choose one of {', '.join(METHODS)}")
+    return method
+
+
+def run_denoise(noisy_source, *, method: str | None = None, config: DenoiseConfig | None = None,
                 model_path=None, clean=None, out=None, params: dict | None = None,
                 pictures: bool = True, progress: bool = True, resume: bool = False) -> tuple[Path, dict]:
-    """``ggconv denoise``: denoise one mesh, write ``denoised.obj`` and ``metrics.json``."""
+    """``ggconv denoise``: denoise one mesh, write ``denoised.obj`` and ``metrics.json``.
+
+    ``method`` None: :func:`resolve_method` (the G-GNN where ``model_path`` or ``config`` is given)."""
     from ..baselines import denoise as classical
     from ..mesh import load_mesh, write_obj
     from ..operators import build_operators
     from ._output import output_dir, save_array, write_json
 
-    if method not in METHODS:
-        raise GGConvError(f"unknown --method {method!r}; choose one of {', '.join(METHODS)}")
+    method = resolve_method(method, ggnn_options=model_path is not None or config is not None)
     if method != "ggnn" and model_path is not None:
         raise GGConvError("--model applies to --method ggnn only")
     config = config or DenoiseConfig()
