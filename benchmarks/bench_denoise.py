@@ -6,7 +6,8 @@
 
 Per folder: MAD (degrees, against clean.obj, docs/paper.md#frame) of the noisy input and of
 
-* ``ggconv denoise NOISY`` (the single-instance G-GNN with its defaults, p = 1.1), the same with
+* ``ggconv denoise NOISY`` with its defaults (``eggc-normals``: E-GGC on the face normals);
+* ``--method ggnn`` (the single-instance G-GNN with its defaults, p = 1.1), the same with
   ``--p 1.8`` (the other options at the defaults), and ``--preset paper`` (the paper's literal
   λ, p and learning rate);
 * the multiple-instance G-GNN: ``ggconv denoise-train clean.obj`` (``--mi-copies`` noisy copies
@@ -23,9 +24,9 @@ marks each row's set and gives the means of each set apart.
 finished folder is kept under ``--keep/<commit of src/>/`` and skipped when the command is rerun
 (the full run takes hours); rows carry that commit, and ``--record`` refuses uncommitted code or
 rows of another commit, so a table never mixes code versions.
-``--speed``: the speed target, ``dmp-dragon`` single instance with the defaults (2000 epochs, all
-the machine's cores), timed against 3 minutes with the machine's load average beside it
-(``<!-- denoise-speed:begin/end -->``).
+``--speed``: the speed target, ``ggconv denoise`` on ``dmp-dragon`` with its defaults (the whole
+command), timed against 60 s, and the single-instance G-GNN (2000 epochs), all the machine's
+cores, the load average beside them (``<!-- denoise-speed:begin/end -->``).
 """
 from __future__ import annotations
 
@@ -49,7 +50,7 @@ PUBLISHED = {("tgv-fandisk", "tgv"): 2.07, ("tgv-block", "tgv"): 2.85,
 
 
 #: the single-instance columns: (row key, header, DenoiseConfig of the run)
-SINGLE = [("ggnn", "`ggconv denoise` (defaults, p = 1.1)", lambda c: c),
+SINGLE = [("ggnn", "`--method ggnn` (defaults, p = 1.1)", lambda c: c),
           ("ggnn_p1.8", "`--p 1.8` (other defaults)", lambda c: replace(c, p=1.8)),
           ("ggnn_paper", "`--preset paper`", lambda c: c.paper(epochs=c.epochs))]
 
@@ -90,6 +91,7 @@ def _folder(job) -> dict:
             _, record = dn.run_denoise(folder / "noisy.obj", model_path=model, clean=folder / "clean.obj",
                                        out=out, pictures=False, progress=False)
         row["ggnn_mi"], row["ggnn_mi_s"] = record["MAD"], record["seconds"]
+    timed("eggc_normals", lambda: dn.filter_normals_eggc(mesh.vertices, tri, dn.NormalFilterConfig()))
     timed("taubin", lambda: taubin(mesh.vertices, tri))
     timed("bilateral", lambda: bilateral(mesh.vertices, tri))
     peers = {}
@@ -101,6 +103,10 @@ def _folder(job) -> dict:
 
 
 def _speed(args) -> str:
+    """The issue-12 target: ``ggconv denoise`` on dmp-dragon with its defaults within 60 s (the
+    whole command: load, operators, the method, the files), and the single-instance G-GNN."""
+    import tempfile
+
     import torch
 
     from ggconv import build_operators, load_mesh, metrics
@@ -108,23 +114,29 @@ def _speed(args) -> str:
 
     folder = DATA / "dmp-dragon"
     load_before = os.getloadavg()
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        _, record = dn.run_denoise(folder / "noisy.obj", clean=folder / "clean.obj", out=out, progress=False)
+        command_seconds = time.perf_counter() - t0
     mesh = load_mesh(folder / "noisy.obj")
     ops = build_operators(mesh)
-    config = dn.DenoiseConfig(epochs=args.epochs)
     t0 = time.perf_counter()
-    run = dn.denoise_ggnn(mesh, ops, config, progress=False)
+    run = dn.denoise_ggnn(mesh, ops, dn.DenoiseConfig(epochs=args.epochs), progress=False)
     seconds = time.perf_counter() - t0
     clean, _ = dn.load_reference(mesh, folder / "clean.obj")
     mad, mad_noisy = metrics.mad(run.vertices, clean, mesh.triangles), metrics.mad(mesh.vertices, clean, mesh.triangles)
-    verdict = "met" if seconds <= 180 else f"NOT met ({seconds / 180 - 1:.0%} over)"
+    verdict = "met" if command_seconds <= 60 else f"NOT met ({command_seconds / 60 - 1:.0%} over)"
     budget = f" --epochs {args.epochs}" if args.epochs != 2000 else ""
     return (f"Command: `python benchmarks/bench_denoise.py --speed{budget}{' --record' if args.record else ''}`  \n"
+            f"Commit: {code_commit()} (the last commit of src/)  \n"
             f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
             f"({torch.get_num_threads()} threads); load average before {load_before[0]:.2f}, after "
             f"{os.getloadavg()[0]:.2f}  \nDate: {datetime.date.today().isoformat()}  \n"
-            f"dmp-dragon ({mesh.n_vertices:,} vertices), single-instance G-GNN with the defaults, "
-            f"{run.epochs} epochs: **{seconds:.1f} s** ({seconds / max(run.epochs, 1) * 1e3:.1f} ms/epoch; "
-            f"target 180 s: {verdict}); MAD {mad_noisy:.2f}° → {mad:.2f}°.\n")
+            f"dmp-dragon ({mesh.n_vertices:,} vertices), `ggconv denoise NOISY` with its defaults "
+            f"({record['method']}, the whole command with a picture): **{command_seconds:.1f} s** (target 60 s: "
+            f"{verdict}); MAD {record['MAD_noisy']:.2f}° → {record['MAD']:.2f}°.  \n"
+            f"The single-instance G-GNN (`--method ggnn`) with its defaults, {run.epochs} epochs: {seconds:.1f} s "
+            f"({seconds / max(run.epochs, 1) * 1e3:.1f} ms/epoch); MAD {mad_noisy:.2f}° → {mad:.2f}°.\n")
 
 
 def _table(rows, args, commit: str) -> str:
@@ -134,8 +146,9 @@ def _table(rows, args, commit: str) -> str:
            + (" --record" if args.record else ""))
     from ggconv.tasks.denoise import DEFAULTS, PAPER
 
-    methods = [(k, h) for k, h, _ in SINGLE] + [("ggnn_mi", "multiple instance (`denoise-train`, `--model`)"),
-                                                ("taubin", "Taubin"), ("bilateral", "bilateral")]
+    methods = ([("eggc_normals", "`ggconv denoise` (defaults: eggc-normals)")] + [(k, h) for k, h, _ in SINGLE]
+               + [("ggnn_mi", "multiple instance (`denoise-train`, `--model`)"),
+                  ("taubin", "Taubin"), ("bilateral", "bilateral")])
     head = (f"Command: `{cmd}`  \n"
             f"Commit: {commit} (every row)  \n"
             f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} job(s) at {args.threads} "
