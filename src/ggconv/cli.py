@@ -434,18 +434,18 @@ def _denoise(args) -> int:
 
 
 def _add_denoise(sub) -> None:
-    from .tasks.denoise import NORMAL_DEFAULTS
+    from .tasks.denoise import METHODS, NORMAL_DEFAULTS, STOP_RULES
 
     p = sub.add_parser("denoise", help="Task E: denoise a mesh (G-GNN of E-GGC layers, Taubin, bilateral)")
     p.add_argument("noisy", metavar="NOISY", help="noisy mesh file (OBJ/PLY/OFF/STL/GLB)")
-    p.add_argument("--method", choices=("ggnn", "eggc-normals", "taubin", "bilateral"), default=None,
+    p.add_argument("--method", choices=METHODS, default=None,
                    help="eggc-normals: the E-GGC layer on the face normals (dual graph) + vertex update "
                         "(the default); ggnn: the single-instance G-GNN of the paper (the default when a "
                         "G-GNN option such as --epochs, --model or --resume is given); taubin: lambda|mu "
                         "smoothing; bilateral: bilateral normal filtering + vertex update")
     _add_ggnn_flags(p)
     p.add_argument("--epochs", type=int, default=None, help="G-GNN training epochs (default 2000)")
-    p.add_argument("--stop", choices=("epochs", "discrepancy"), default=None,
+    p.add_argument("--stop", choices=STOP_RULES, default=None,
                    help="epochs: train all of them (default); discrepancy: stop at the first epoch whose residual "
                         "||x - noisy||^2 reaches the noise energy n sigma^2, sigma estimated from the noisy mesh")
     p.add_argument("--stop-factor", type=float, default=None,
