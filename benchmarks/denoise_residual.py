@@ -45,10 +45,12 @@ def _trajectory(folder: Path, every: int) -> dict:
                        metrics.mad(x, clean, mesh.triangles)))
         return {}
 
-    train(model, lambda: losses.ggnn_loss(model(v, op), op, v, 0.0, 0.0, projection=False),
-          epochs=config.epochs, lr=config.lr, monitor=monitor, monitor_every=every, progress=False)
+    result = train(model, lambda: losses.ggnn_loss(model(v, op), op, v, 0.0, 0.0, projection=False),
+                   epochs=config.epochs, lr=config.lr, monitor=monitor, monitor_every=every, progress=False)
     true_rms = float(np.sqrt(((mesh.vertices - clean) ** 2).sum(1).mean()))
-    return {"sigma": sigma, "true_rms": true_rms, "points": points}
+    # the monitor runs when an epoch is logged, after its step: the network after ``epoch`` steps
+    return {"sigma": sigma, "true_rms": true_rms, "points": points,
+            "steps": [h["epoch"] for h in result.history]}
 
 
 def main() -> None:
@@ -67,8 +69,8 @@ def main() -> None:
     torch.set_num_threads(1)
     commit = code_commit()   # at the start: the code the trajectories come from
     runs = {m: _trajectory(DATA / m, args.every) for m in args.meshes}
-    epochs = [args.every * (i + 1) for i in range(len(next(iter(runs.values()))["points"]))]
-    lines = ["| epoch | " + " | ".join(f"{m} ratio | MAD" for m in runs) + " |",
+    epochs = next(iter(runs.values()))["steps"]
+    lines = ["| Adam steps | " + " | ".join(f"{m} ratio | MAD" for m in runs) + " |",
              "|---" * (2 * len(runs) + 1) + "|"]
     for i, epoch in enumerate(epochs):
         lines.append(f"| {epoch} | " + " | ".join(f"{r['points'][i][0]:.3f} | {r['points'][i][1]:.2f}"
@@ -79,7 +81,7 @@ def main() -> None:
         best = min(range(len(ratios)), key=lambda i: r["points"][i][1])
         summary.append(f"- {m}: σ̂ {r['sigma']:.4g} (RMS of the true displacement {r['true_rms']:.4g}); the ratio's "
                        f"minimum {min(ratios):.3f}; MAD at the last epoch {r['points'][-1][1]:.2f}°, lowest "
-                       f"{r['points'][best][1]:.2f}° at epoch {epochs[best]}")
+                       f"{r['points'][best][1]:.2f}° after {epochs[best]} steps")
     text = "\n".join([
         f"Command: `python benchmarks/denoise_residual.py --every {args.every} --record`  ",
         f"Commit: {commit} (the last commit of src/)  ",
@@ -88,7 +90,7 @@ def main() -> None:
         "",
         "The default `ggconv denoise` G-GNN on the tuning set; ratio = ||x̂ - Ṽ||² / (n_v σ̂²), "
         "`--stop discrepancy --stop-factor c` stops at the first epoch with ratio <= c. Rows every "
-        f"{args.every} epochs (the value after that many Adam steps).",
+        f"{args.every} epochs (the network after that many Adam steps).",
         "",
         *lines,
         "",
