@@ -444,12 +444,13 @@ def _add_denoise(sub) -> None:
                         "G-GNN option such as --epochs, --model or --resume is given); taubin: lambda|mu "
                         "smoothing; bilateral: bilateral normal filtering + vertex update")
     _add_ggnn_flags(p)
-    p.add_argument("--epochs", type=int, default=None, help="G-GNN training epochs (default 2000)")
+    p.add_argument("--epochs", type=int, default=None, help="G-GNN training epochs, at most (default 2000)")
     p.add_argument("--stop", choices=STOP_RULES, default=None,
-                   help="epochs: train all of them (default); discrepancy: stop at the first epoch whose residual "
-                        "||x - noisy||^2 reaches the noise energy n sigma^2, sigma estimated from the noisy mesh")
+                   help="discrepancy (default; --preset paper: epochs): stop at the first epoch whose residual "
+                        "||x - noisy||^2 reaches stop-factor x n sigma^2, sigma the noise estimated from the noisy "
+                        "mesh, --epochs being a cap; epochs: train all of them")
     p.add_argument("--stop-factor", type=float, default=None,
-                   help="discrepancy: stop at stop-factor x n sigma^2 (default 1)")
+                   help="discrepancy: stop at stop-factor x n sigma^2 (default 1.2, from benchmarks/search_stop.py)")
     p.add_argument("--model", metavar="MODEL.pt", default=None,
                    help="infer with a model from 'ggconv denoise-train' instead of training")
     p.add_argument("--taubin-lambda", type=float, default=None, help="Taubin lambda (default 0.5)")

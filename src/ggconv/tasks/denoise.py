@@ -34,7 +34,7 @@ from ..errors import GGConvError
 #: the defaults chosen by benchmarks/search_denoise.py (see RESULTS.md, "Denoising defaults")
 DEFAULTS = {"lam": 100.0, "p": 1.1, "K": 3, "width": 8, "lr": 1e-2}
 #: Section 8.5 as printed: λ = 100, p = 1.8 (p = 1.1 is reported too), Adam with its default lr
-PAPER = {"lam": 100.0, "p": 1.8, "lr": 1e-3}
+PAPER = {"lam": 100.0, "p": 1.8, "lr": 1e-3, "stop": "epochs"}
 METHODS = ("ggnn", "eggc-normals", "taubin", "bilateral")
 #: what ``ggconv denoise`` runs when neither --method nor a G-GNN option is given: the method with
 #: the lowest mean MAD on the tuning set (RESULTS.md, "normals-search": eggc-normals 6.38°, the
@@ -188,9 +188,11 @@ class DenoiseConfig:
     seed: int = 0
     #: when to stop: ``epochs`` (all of them) or ``discrepancy`` — Morozov's discrepancy principle,
     #: the first epoch whose residual ``||x̂ - Ṽ||²`` is at most ``stop_factor · n_v σ̂²``, σ̂ the
-    #: noise estimated from the noisy mesh itself (:func:`estimate_noise_level`)
-    stop: str = "epochs"
-    stop_factor: float = 1.0
+    #: noise estimated from the noisy mesh itself (:func:`estimate_noise_level`); ``epochs`` is then
+    #: a cap. The default, discrepancy at 1.2, from benchmarks/search_stop.py on the tuning set
+    #: (RESULTS.md, "stop-search": mean MAD 10.26° in 1,108 epochs against 10.47° in 2,000)
+    stop: str = "discrepancy"
+    stop_factor: float = 1.2
 
     def validate(self) -> None:
         if not 1 < self.p <= 2:
