@@ -37,8 +37,8 @@ DEFAULTS = {"lam": 100.0, "p": 1.1, "K": 3, "width": 8, "lr": 1e-2}
 PAPER = {"lam": 100.0, "p": 1.8, "lr": 1e-3, "stop": "epochs"}
 METHODS = ("ggnn", "eggc-normals", "taubin", "bilateral")
 #: what ``ggconv denoise`` runs when neither --method nor a G-GNN option is given: the method with
-#: the lowest mean MAD on the tuning set (RESULTS.md, "normals-search": eggc-normals 6.38°, the
-#: G-GNN 10.5°, Taubin 8.07°, bilateral 9.58°)
+#: the lowest mean MAD on the tuning set (RESULTS.md: eggc-normals 6.38°, Taubin 8.07°, bilateral
+#: 9.58° in "normals-search"; the G-GNN 10.26° with its stop rule in "stop-search")
 DEFAULT_METHOD = "eggc-normals"
 STOP_RULES = ("epochs", "discrepancy")
 
