@@ -47,7 +47,9 @@ def _one(job) -> dict:
 
     mesh = load_mesh(folder / "noisy.obj")
     reference, _ = load_reference(mesh, folder / "clean.obj")
-    config = DenoiseConfig(lam=lam, p=p, K=K, width=width, epochs=epochs, lr=lr)
+    # all the epochs, as when this grid was searched (the discrepancy stop came later, chosen by
+    # search_stop.py for the setting chosen here)
+    config = DenoiseConfig(lam=lam, p=p, K=K, width=width, epochs=epochs, lr=lr, stop="epochs")
     t0 = time.perf_counter()
     run = denoise_ggnn(mesh, build_operators(mesh), config, progress=False)
     return {"mesh": folder.name, "p": p, "lam": lam, "K": K, "width": width, "lr": lr, "epochs": epochs,

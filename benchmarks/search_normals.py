@@ -1,14 +1,14 @@
 """Defaults of ``ggconv denoise --method eggc-normals`` on the tuning set, then the evaluation set.
 
-    python benchmarks/search_normals.py [--record]
+    python benchmarks/search_normals.py [--grid first|second|final] [--record]
 
 The method (docs/paper.md#normal-filtering): the non-parametric E-GGC layer on the dual graph of
 faces, acting on the face normals, then the vertex update, in R rounds. Grid: p = 1.01, λ in
 {0.3, 1, 3, 10}, K in {10, 30, 100, 300}, R in {1, 3, 10, 30} (ε factor 1e-3, 20 vertex-update
-iterations). Earlier grids, on the same tuning set: p in {1.01, 1.1}, λ in {0.1, 0.3, 1}, K in
-{100, 300, 1000}, R = 1 chose p 1.01, λ 0.3, K 300 (mean tuning MAD 7.91°; p 1.1's best 8.23°);
-λ in {0.3, 1, 3}, K in {30, 100, 300}, R in {1, 3, 10} chose λ 3, K 30, R 10 (6.39°), at the
-grid's edge, hence this one. Rule, fixed before looking: the
+iterations). Earlier grids on the same tuning set: ``--grid first``, p in {1.01, 1.1}, λ in
+{0.1, 0.3, 1}, K in {100, 300, 1000}, R = 1, chose p 1.01, λ 0.3, K 300 (mean tuning MAD 7.91°;
+p 1.1's best 8.23°); ``--grid second``, λ in {0.3, 1, 3}, K in {30, 100, 300}, R in {1, 3, 10},
+chose λ 3, K 30, R 10 (6.39°), at the grid's edge, hence this one. Rule, fixed before looking: the
 setting with the lowest mean MAD over the tuning set (benchmarks/_denoise_sets.py; ties: fewer
 iterations K·R). The evaluation folders are then denoised once with that setting and
 with Taubin and bilateral filtering at their defaults — their clean meshes are read only to score.
@@ -30,7 +30,10 @@ from _results import code_commit, record_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
-GRID = list(itertools.product([1.01], [0.3, 1.0, 3.0, 10.0], [10, 30, 100, 300], [1, 3, 10, 30]))
+#: (p, λ, K, rounds) of each grid tried, in order; ``--grid`` reruns an earlier one
+GRIDS = {"first": list(itertools.product([1.01, 1.1], [0.1, 0.3, 1.0], [100, 300, 1000], [1])),
+         "second": list(itertools.product([1.01], [0.3, 1.0, 3.0], [30, 100, 300], [1, 3, 10])),
+         "final": list(itertools.product([1.01], [0.3, 1.0, 3.0, 10.0], [10, 30, 100, 300], [1, 3, 10, 30]))}
 
 
 def _load(folder):
@@ -56,8 +59,12 @@ def _timed(fn):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--grid", choices=tuple(GRIDS), default="final", help="the grid to search (default final)")
     parser.add_argument("--record", action="store_true", help="write the tables into benchmarks/RESULTS.md")
     args = parser.parse_args()
+    if args.record and args.grid != "final":
+        raise SystemExit("error: --record writes the final grid's section; run an earlier grid without it")
+    grid = GRIDS[args.grid]
     import numpy as np
     import torch
 
@@ -76,12 +83,12 @@ def main() -> None:
     search = {}
     for folder in tuning:
         mesh, clean = _load(folder)
-        for setting in GRID:
+        for setting in grid:
             out = filter_normals_eggc(mesh.vertices, mesh.triangles, _config(setting))
             search[(folder.name, *setting)] = metrics.mad(out, clean, mesh.triangles)
             print(folder.name, *setting, f"{search[(folder.name, *setting)]:.2f}", flush=True)
-    means = {s: float(np.mean([search[(f.name, *s)] for f in tuning])) for s in GRID}
-    best = min(GRID, key=lambda s: (round(means[s], 6), s[2] * s[3]))
+    means = {s: float(np.mean([search[(f.name, *s)] for f in tuning])) for s in grid}
+    best = min(grid, key=lambda s: (round(means[s], 6), s[2] * s[3]))
     defaults = tuple(NORMAL_DEFAULTS[k] for k in ("p", "lam", "K", "rounds"))
 
     rows = []
@@ -96,10 +103,10 @@ def main() -> None:
         rows.append(row)
         print(row, flush=True)
 
-    head = ["| λ | K | rounds | " + " | ".join(f.name for f in tuning) + " | mean |", "|---" * (len(tuning) + 4) + "|"]
-    for setting in GRID:
+    head = ["| p | λ | K | rounds | " + " | ".join(f.name for f in tuning) + " | mean |", "|---" * (len(tuning) + 5) + "|"]
+    for setting in grid:
         mark = "**%.2f**" if setting == best else "%.2f"
-        head.append(f"| {setting[1]:g} | {setting[2]} | {setting[3]} | "
+        head.append(f"| {setting[0]:g} | {setting[1]:g} | {setting[2]} | {setting[3]} | "
                     + " | ".join(f"{search[(f.name, *setting)]:.2f}" for f in tuning) + f" | {mark % means[setting]} |")
     table = ["| folder | split | vertices | noisy | eggc-normals | s | Taubin | bilateral |", "|---" * 8 + "|"]
     for r in rows:
