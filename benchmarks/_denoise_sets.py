@@ -11,3 +11,16 @@ TUNING = ("gnf-fandisk0.3", "dmp-bumpy", "gnf-twelve0.5imp")
 
 def split_of(folder_name: str) -> str:
     return "tuning" if folder_name in TUNING else "evaluation"
+
+
+#: Noisy copies (58) of clean meshes no evaluation folder holds — common shapes that are not an
+#: evaluation shape, and the tuning folders' own clean meshes at other levels — for searches
+#: that need more shapes than three folders (search_smooth.py): (path under ../shared/meshes,
+#: noise level). Noise seed 1. The bunny, fandisk.obj, dragon and the rest of the evaluation
+#: shapes are left out.
+SYNTHETIC_TUNING = (("common/camelhead.off", 0.3), ("common/camelhead.off", 0.6), ("common/lion.off", 0.3),
+                    ("common/rocker-arm.obj", 0.3), ("common/rocker-arm.obj", 0.6),
+                    ("common/cheburashka.obj", 0.5), ("common/fertility.off", 0.5), ("common/cow.obj", 0.3),
+                    ("denoise/gnf-fandisk0.3/clean.obj", 0.2), ("denoise/gnf-fandisk0.3/clean.obj", 0.6),
+                    ("denoise/gnf-twelve0.5imp/clean.obj", 0.8))
+SYNTHETIC_SEED = 1

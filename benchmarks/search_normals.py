@@ -48,7 +48,7 @@ def _config(setting):
     from ggconv.tasks.denoise import NormalFilterConfig
 
     p, lam, K, rounds = setting
-    return NormalFilterConfig(p=p, lam=lam, K=K, rounds=rounds)
+    return NormalFilterConfig(p=p, lam=lam, K=K, rounds=rounds, smooth=0)   # the filter alone (search_smooth.py adds the rest)
 
 
 def _timed(fn):

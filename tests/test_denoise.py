@@ -156,6 +156,28 @@ def test_eggc_normal_filter_lowers_mad_and_straightens_the_cube_creases(shape):
             (deviation, noisy_deviation, taubin_deviation)
 
 
+def test_gauss_map_spread_separates_flat_from_curved_shapes():
+    cube, sphere = _cube(4), _sphere(4)
+    assert dn.gauss_map_spread(cube.vertices, cube.triangles) < 0.01       # six normals: six cells
+    assert dn.gauss_map_spread(sphere.vertices, sphere.triangles) > 0.5    # normals everywhere
+
+
+@pytest.mark.parametrize("shape", ["sphere", "cube"])
+def test_auto_smoothing_smooths_the_curved_shape_and_spares_the_creases(shape):
+    mesh = _sphere(4) if shape == "sphere" else _cube(4)
+    noisy = dn.noisy_copy(mesh, 0.3, seed=2)
+    clean = noisy.to_normalized_frame(mesh.vertices_input_frame())
+    info: dict = {}
+    auto = dn.filter_normals_eggc(noisy.vertices, noisy.triangles, dn.NormalFilterConfig(), info)
+    alone = dn.filter_normals_eggc(noisy.vertices, noisy.triangles, dn.NormalFilterConfig(smooth=0))
+    if shape == "cube":
+        assert info["smooth_iterations"] == 0 and info["gauss_map_spread"] <= dn.AUTO_SMOOTH["spread"]
+        np.testing.assert_array_equal(auto, alone)
+    else:
+        assert info["smooth_iterations"] == dn.AUTO_SMOOTH["iterations"]
+        assert metrics.mad(auto, clean, noisy.triangles) < metrics.mad(alone, clean, noisy.triangles)
+
+
 @pytest.mark.parametrize("method", ["ggnn", "eggc-normals", "taubin", "bilateral"])
 def test_denoise_command_halves_mad_and_keeps_order_and_faces(sphere_files, tmp_path, method):
     folder, clean, noisy = sphere_files
@@ -299,6 +321,9 @@ def test_bad_options_end_with_one_error_line(sphere_files, tmp_path):
         "stop factor": ["denoise", noisy, "--stop", "discrepancy", "--stop-factor", "0"],
         "eggc flag for bilateral": ["denoise", noisy, "--method", "bilateral", "--eggc-lam", "1"],
         "eggc p": ["denoise", noisy, "--method", "eggc-normals", "--eggc-p", "1"],
+        "eggc smooth word": ["denoise", noisy, "--eggc-smooth", "some"],
+        "eggc smooth negative": ["denoise", noisy, "--eggc-smooth", "-1"],
+        "eggc smooth for taubin": ["denoise", noisy, "--method", "taubin", "--eggc-smooth", "10"],
     }
     for name, args in cases.items():
         code = main([str(a) for a in args])

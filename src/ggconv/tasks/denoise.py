@@ -287,8 +287,32 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
 
 
 # ----------------------------------------------------------------------------- E-GGC on face normals
-#: chosen by benchmarks/search_normals.py on the tuning set (RESULTS.md, "normals-search")
-NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "vertex_iterations": 20}
+#: chosen by benchmarks/search_normals.py on the tuning set (RESULTS.md, "normals-search");
+#: ``smooth`` "auto": :data:`AUTO_SMOOTH` (benchmarks/search_smooth.py, "smooth-search")
+NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "vertex_iterations": 20,
+                   "smooth": "auto"}
+#: ``smooth="auto"``: Taubin iterations after the filter where the filtered mesh's Gauss-map spread
+#: exceeds the threshold (docs/paper.md#normal-filtering); chosen on the extended tuning set
+AUTO_SMOOTH = {"spread": 0.166, "iterations": 80}
+
+
+def gauss_map_spread(vertices: np.ndarray, triangles: np.ndarray, cells: int = 2000, share: float = 0.8) -> float:
+    """The fraction of ``cells`` equal cells of the unit sphere (a Fibonacci point set, each face
+    in the cell of its nearest point) needed to hold ``share`` of the surface area, by the unit
+    face normals: small where a few planes and cylinders carry the area (CAD shapes), large where
+    the normals cover the sphere (organic shapes, and heavy leftover noise). Reads only ``vertices``."""
+    raw = metrics.face_normals(vertices, triangles, unit=False)
+    area = np.linalg.norm(raw, axis=1)
+    normals = raw / np.maximum(area, np.finfo(float).tiny)[:, None]
+    i = np.arange(cells) + 0.5
+    polar, azimuth = np.arccos(1 - 2 * i / cells), np.pi * (1 + 5**0.5) * i
+    points = np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)], 1)
+    cell = np.argmax(normals @ points.T, axis=1)
+    mass = np.sort(np.bincount(cell, weights=area, minlength=cells))[::-1]
+    total = mass.sum()
+    if not total > 0:
+        return 0.0
+    return float(np.searchsorted(np.cumsum(mass) / total, share) + 1) / cells
 
 
 @dataclass
@@ -302,6 +326,8 @@ class NormalFilterConfig:
     rounds: int = NORMAL_DEFAULTS["rounds"]
     eps: float = NORMAL_DEFAULTS["eps"]
     vertex_iterations: int = NORMAL_DEFAULTS["vertex_iterations"]
+    #: Taubin iterations after the last round, or "auto" (:data:`AUTO_SMOOTH`)
+    smooth: int | str = NORMAL_DEFAULTS["smooth"]
 
     def validate(self) -> None:
         if not 1 < self.p <= 2:
@@ -316,9 +342,12 @@ class NormalFilterConfig:
             raise GGConvError(f"--eggc-eps must be positive, got {self.eps}")
         if self.vertex_iterations < 0:
             raise GGConvError(f"--vertex-iters must be >= 0, got {self.vertex_iterations}")
+        if self.smooth != "auto" and not (isinstance(self.smooth, int) and self.smooth >= 0):
+            raise GGConvError(f"--eggc-smooth must be 'auto' or an integer >= 0, got {self.smooth!r}")
 
 
-def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: NormalFilterConfig) -> np.ndarray:
+def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: NormalFilterConfig,
+                        info: dict | None = None) -> np.ndarray:
     """E-GGC on the dual graph of faces, acting on the face normals, then the vertex update.
 
     The non-parametric E-GGC layer (49) — K iterations, fidelity λ to the noisy normals, p close
@@ -326,11 +355,15 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
     faces over :func:`~ggconv.operators.dual_graph_laplacian`; the filtered normals are
     renormalized and the vertices moved to fit them (Sun et al. 2007,
     :func:`ggconv.baselines.denoise.vertex_update`). With ``rounds`` > 1 the filter starts again
-    from the normals of the updated vertices. Float64; reads the noisy mesh only.
+    from the normals of the updated vertices. Then ``smooth`` Taubin iterations; "auto" smooths
+    (:data:`AUTO_SMOOTH`) only where :func:`gauss_map_spread` of the filtered mesh is large — a TV
+    flow leaves false creases on curved surfaces, which the smoothing removes, and keeps the
+    creases of piecewise-flat shapes, which it would round. ``info``, if given, receives the
+    spread and the iterations used. Float64; reads the noisy mesh only.
     """
     import torch
 
-    from ..baselines.denoise import vertex_update
+    from ..baselines.denoise import taubin, vertex_update
     from ..metrics import face_normals
     from ..nn import functional as F
     from ..operators import GraphOperator, dual_graph_laplacian
@@ -345,7 +378,15 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
         norm = np.linalg.norm(filtered, axis=1, keepdims=True)
         normals = np.divide(filtered, norm, out=start.numpy().copy(), where=norm > 0)
         x = vertex_update(x, triangles, normals, config.vertex_iterations)
-    return x
+    iterations = config.smooth
+    if iterations == "auto":
+        spread = gauss_map_spread(x, triangles)
+        iterations = AUTO_SMOOTH["iterations"] if spread > AUTO_SMOOTH["spread"] else 0
+        if info is not None:
+            info["gauss_map_spread"] = spread
+    if info is not None:
+        info["smooth_iterations"] = iterations
+    return taubin(x, triangles, iterations=iterations) if iterations else x
 
 
 def infer(model, vertices: np.ndarray, ops) -> np.ndarray:
@@ -558,7 +599,9 @@ def run_denoise(noisy_source, *, method: str | None = None, config: DenoiseConfi
         if method == "taubin":
             result = classical.taubin(mesh.vertices, mesh.triangles, **params)
         elif method == "eggc-normals":
-            result = filter_normals_eggc(mesh.vertices, mesh.triangles, NormalFilterConfig(**params))
+            info: dict = {}
+            result = filter_normals_eggc(mesh.vertices, mesh.triangles, NormalFilterConfig(**params), info)
+            record.update(info)
         else:
             result = classical.bilateral(mesh.vertices, mesh.triangles, **params)
         record.update(params=params, epochs=0)

@@ -1,0 +1,174 @@
+"""``ggconv denoise --eggc-smooth auto``: when to smooth after the E-GGC normal filter, and how much.
+
+    python benchmarks/search_smooth.py [--jobs 2] [--record]
+
+The TV flow of ``eggc-normals`` (p 1.01) keeps the creases of piecewise-flat shapes and leaves
+false creases on curved ones; Taubin smoothing after it removes those and rounds the real ones.
+The rule smooths N iterations where the filtered mesh's Gauss-map spread
+(``tasks.denoise.gauss_map_spread``: the share of 2,000 sphere cells that holds 80% of the area
+by normal) exceeds τ — a statistic of the noisy run alone.
+
+Search set: the three tuning folders and the noisy copies (58) of ``SYNTHETIC_TUNING``
+(benchmarks/_denoise_sets.py: common shapes that are no evaluation shape, and the tuning folders'
+clean meshes at other levels; the three folders alone hold one curved shape). Grid: N in {10, 20,
+40, 80, 160}; τ at every midpoint between consecutive spreads of the search set (and below and
+above all). Rule, fixed before looking: the (N, τ) with the lowest mean MAD over the search set,
+ties fewer iterations. The evaluation folders are then denoised once with the filter alone (the
+previous default), with the rule, with Taubin and with bilateral filtering at their defaults;
+their clean meshes are read only to score. ``--record`` writes the section ``smooth-search``.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from _denoise_sets import SYNTHETIC_SEED, SYNTHETIC_TUNING, TUNING, split_of  # noqa: E402
+from _results import code_commit, record_section  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+MESHES = ROOT.parent / "shared" / "meshes"
+DATA = MESHES / "denoise"
+ITERATIONS = (10, 20, 40, 80, 160)
+
+
+def _case(spec):
+    """(name, noisy vertices, triangles, clean vertices) of a folder name or a synthetic spec."""
+    from ggconv import load_mesh
+    from ggconv.tasks.denoise import add_noise, load_reference
+
+    if isinstance(spec, str):
+        mesh = load_mesh(DATA / spec / "noisy.obj")
+        return spec, mesh.vertices, mesh.triangles, load_reference(mesh, DATA / spec / "clean.obj")[0]
+    path, level = spec
+    mesh = load_mesh(MESHES / path)
+    name = f"{Path(path).parent.name if path.startswith('denoise/') else Path(path).stem}@{level:g}"
+    noisy = add_noise(mesh.vertices, mesh.triangles, mesh.edges, level, rng=SYNTHETIC_SEED)
+    return name, noisy, mesh.triangles, mesh.vertices
+
+
+def _search_row(spec):
+    import torch
+
+    from ggconv import metrics
+    from ggconv.baselines.denoise import taubin
+    from ggconv.tasks.denoise import NormalFilterConfig, filter_normals_eggc, gauss_map_spread
+
+    torch.set_num_threads(1)
+    name, v, t, clean = _case(spec)
+    filtered = filter_normals_eggc(v, t, NormalFilterConfig(smooth=0))
+    row = {"case": name, "n_v": len(v), "noisy": metrics.mad(v, clean, t), "spread": gauss_map_spread(filtered, t),
+           0: metrics.mad(filtered, clean, t)}
+    row.update({n: metrics.mad(taubin(filtered, t, iterations=n), clean, t) for n in ITERATIONS})
+    return row
+
+
+def _evaluation_row(folder):
+    import torch
+
+    from ggconv import metrics
+    from ggconv.baselines.denoise import bilateral, taubin
+    from ggconv.tasks.denoise import NormalFilterConfig, filter_normals_eggc
+
+    torch.set_num_threads(1)
+    name, v, t, clean = _case(folder)
+    info: dict = {}
+    auto = filter_normals_eggc(v, t, NormalFilterConfig(), info)
+    return {"case": name, "split": split_of(name), "n_v": len(v), "noisy": metrics.mad(v, clean, t),
+            "filter": metrics.mad(filter_normals_eggc(v, t, NormalFilterConfig(smooth=0)), clean, t),
+            "auto": metrics.mad(auto, clean, t), "spread": info["gauss_map_spread"],
+            "smoothed": info["smooth_iterations"], "taubin": metrics.mad(taubin(v, t), clean, t),
+            "bilateral": metrics.mad(bilateral(v, t), clean, t)}
+
+
+def choose(rows):
+    """(N, τ, mean) of the rule: lowest mean MAD of 'smooth N where spread > τ', ties fewer N."""
+    import numpy as np
+
+    spreads = sorted({r["spread"] for r in rows})
+    taus = [spreads[0] / 2] + [(a + b) / 2 for a, b in zip(spreads, spreads[1:])] + [spreads[-1] + 1.0]
+    best = None
+    for n in ITERATIONS:
+        for tau in taus:
+            mean = float(np.mean([r[n] if r["spread"] > tau else r[0] for r in rows]))
+            if best is None or round(mean, 9) < round(best[2], 9):
+                best = (n, tau, mean)
+    return best
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes, one thread each (default 2)")
+    parser.add_argument("--record", action="store_true", help="write the tables into benchmarks/RESULTS.md")
+    args = parser.parse_args()
+    import numpy as np
+    import torch
+
+    from ggconv.tasks.denoise import AUTO_SMOOTH
+
+    if not DATA.is_dir():
+        raise SystemExit(f"skipped: {DATA} is absent (the shared noisy/clean pairs)")
+    commit = code_commit()   # at the start: the code the figures come from
+    folders = sorted(p.name for p in DATA.iterdir() if (p / "noisy.obj").exists() and (p / "clean.obj").exists())
+    with ProcessPoolExecutor(args.jobs) as pool:
+        search = list(pool.map(_search_row, [*TUNING, *SYNTHETIC_TUNING]))
+        for r in search:
+            print(r, flush=True)
+        n, tau, mean = choose(search)
+        chosen = (n, round(tau, 3)) == (AUTO_SMOOTH["iterations"], AUTO_SMOOTH["spread"])
+        evaluation = list(pool.map(_evaluation_row, [f for f in folders if split_of(f) == "evaluation"]))
+    head = ["| case | vertices | noisy | spread | filter alone | " + " | ".join(f"+{k}" for k in ITERATIONS) + " | rule |",
+            "|---" * (len(ITERATIONS) + 6) + "|"]
+    for r in sorted(search, key=lambda r: r["spread"]):
+        rule = r[n] if r["spread"] > tau else r[0]
+        head.append(f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['spread']:.3f} | {r[0]:.2f} | "
+                    + " | ".join(f"{r[k]:.2f}" for k in ITERATIONS) + f" | {rule:.2f} |")
+    head.append(f"| **mean ({len(search)})** | | {np.mean([r['noisy'] for r in search]):.2f} | | "
+                f"{np.mean([r[0] for r in search]):.2f} | "
+                + " | ".join(f"{np.mean([r[k] for r in search]):.2f}" for k in ITERATIONS) + f" | **{mean:.2f}** |")
+    table = ["| folder | vertices | noisy | spread | smoothed | eggc-normals, filter alone | eggc-normals, --eggc-smooth auto | Taubin | bilateral |",
+             "|---" * 9 + "|"]
+    for r in evaluation:
+        table.append(f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['spread']:.3f} | {r['smoothed']} | "
+                     f"{r['filter']:.2f} | {r['auto']:.2f} | {r['taubin']:.2f} | {r['bilateral']:.2f} |")
+    means = {k: float(np.mean([r[k] for r in evaluation])) for k in ("noisy", "filter", "auto", "taubin", "bilateral")}
+    table.append(f"| **mean ({len(evaluation)})** | | {means['noisy']:.2f} | | | {means['filter']:.2f} | "
+                 f"**{means['auto']:.2f}** | {means['taubin']:.2f} | {means['bilateral']:.2f} |")
+    lines = [f"- {label}: below both Taubin and bilateral on {wins} of {len(evaluation)} folders "
+             f"({wins / len(evaluation):.0%}); mean MAD {means[key]:.2f}°"
+             for key, label in (("filter", "filter alone"), ("auto", "--eggc-smooth auto"))
+             for wins in [sum(r[key] < min(r["taubin"], r["bilateral"]) for r in evaluation)]]
+    note = ("the code's AUTO_SMOOTH is this choice" if chosen else
+            f"**the code's AUTO_SMOOTH {AUTO_SMOOTH} differs from this choice: update it**")
+    text = "\n".join([
+        "Command: `python benchmarks/search_smooth.py --record`  ",
+        f"Commit: {commit} (the last commit of src/)  ",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} ({args.jobs} jobs at 1 thread)  ",
+        f"Date: {datetime.date.today().isoformat()}  ",
+        "",
+        "`--eggc-smooth auto`: after the E-GGC normal filter (its defaults from normals-search), N Taubin "
+        "iterations (λ 0.5, μ 0.53) where the filtered mesh's Gauss-map spread exceeds τ. MAD in degrees.",
+        "",
+        f"Search set: the tuning folders ({', '.join(TUNING)}) and noisy copies (58, seed {SYNTHETIC_SEED}) of "
+        "clean meshes no evaluation folder holds (`SYNTHETIC_TUNING`, named shape@level). Rule: lowest mean "
+        f"MAD, ties fewer iterations. Chosen: N {n}, τ {tau:.3f} — {note}. Columns +N: the filter then N "
+        "Taubin iterations; rule: the chosen (N, τ).",
+        "",
+        *head,
+        "",
+        "The evaluation folders (never in the search), once each:",
+        "",
+        *table,
+        "",
+        *lines,
+    ])
+    print(text)
+    if args.record:
+        record_section("smooth-search", "Task E: smoothing after the normal filter (--eggc-smooth)", text)
+
+
+if __name__ == "__main__":
+    main()
