@@ -6,14 +6,15 @@ The TV flow of ``eggc-normals`` (p 1.01) keeps the creases of piecewise-flat sha
 false creases on curved ones; Taubin smoothing after it removes those and rounds the real ones.
 The rule smooths N iterations where the filtered mesh's Gauss-map spread
 (``tasks.denoise.gauss_map_spread``: the share of 2,000 sphere cells that holds 80% of the area
-by normal) exceeds τ — a statistic of the noisy run alone.
+by normal) exceeds τ — a statistic of the noisy run alone — and elsewhere runs F more filter
+rounds (more rounds straighten a flat shape's creases and flatten curved ones into facets).
 
 Search set: the three tuning folders and the noisy copies (58) of ``SYNTHETIC_TUNING``
 (benchmarks/_denoise_sets.py: common shapes that are no evaluation shape, and the tuning folders'
 clean meshes at other levels; the three folders alone hold one curved shape). Grid: N in {10, 20,
-40, 80, 160}; τ at every midpoint between consecutive spreads of the search set (and below and
-above all). Rule, fixed before looking: the (N, τ) with the lowest mean MAD over the search set,
-ties fewer iterations. The evaluation folders are then denoised once with the filter alone (the
+40, 80, 160}; F in {0, 10, 20, 30}; τ at every midpoint between consecutive spreads of the search
+set (and below and above all). Rule, fixed before looking: the (N, F, τ) with the lowest mean MAD
+over the search set, ties fewer iterations N, then fewer rounds F. The evaluation folders are then denoised once with the filter alone (the
 previous default), with the rule, with Taubin and with bilateral filtering at their defaults;
 their clean meshes are read only to score. ``--record`` writes the section ``smooth-search``.
 """
@@ -24,6 +25,7 @@ import datetime
 import os
 import platform
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 from _denoise_sets import SYNTHETIC_SEED, SYNTHETIC_TUNING, TUNING, split_of  # noqa: E402
@@ -33,6 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes"
 DATA = MESHES / "denoise"
 ITERATIONS = (10, 20, 40, 80, 160)
+EXTRA_ROUNDS = (0, 10, 20, 30)
 
 
 def _case(spec):
@@ -59,10 +62,13 @@ def _search_row(spec):
 
     torch.set_num_threads(1)
     name, v, t, clean = _case(spec)
-    filtered = filter_normals_eggc(v, t, NormalFilterConfig(smooth=0))
-    row = {"case": name, "n_v": len(v), "noisy": metrics.mad(v, clean, t), "spread": gauss_map_spread(filtered, t),
-           0: metrics.mad(filtered, clean, t)}
+    config = NormalFilterConfig(smooth=0)
+    filtered = filter_normals_eggc(v, t, config)
+    row = {"case": name, "n_v": len(v), "noisy": metrics.mad(v, clean, t), "spread": gauss_map_spread(filtered, t)}
     row.update({n: metrics.mad(taubin(filtered, t, iterations=n), clean, t) for n in ITERATIONS})
+    for extra in EXTRA_ROUNDS:   # the rounds are deterministic: rounds + extra from the start = rounds, then extra
+        more = filtered if extra == 0 else filter_normals_eggc(v, t, replace(config, rounds=config.rounds + extra))
+        row[f"R+{extra}"] = metrics.mad(more, clean, t)
     return row
 
 
@@ -80,22 +86,25 @@ def _evaluation_row(folder):
     return {"case": name, "split": split_of(name), "n_v": len(v), "noisy": metrics.mad(v, clean, t),
             "filter": metrics.mad(filter_normals_eggc(v, t, NormalFilterConfig(smooth=0)), clean, t),
             "auto": metrics.mad(auto, clean, t), "spread": info["gauss_map_spread"],
-            "smoothed": info["smooth_iterations"], "taubin": metrics.mad(taubin(v, t), clean, t),
+            "finish": (f"Taubin {info['smooth_iterations']}" if info["smooth_iterations"]
+                       else f"{info['extra_rounds']} more rounds"), "taubin": metrics.mad(taubin(v, t), clean, t),
             "bilateral": metrics.mad(bilateral(v, t), clean, t)}
 
 
 def choose(rows):
-    """(N, τ, mean) of the rule: lowest mean MAD of 'smooth N where spread > τ', ties fewer N."""
+    """(N, F, τ, mean) of the rule: lowest mean MAD of 'smooth N where spread > τ, else F more rounds',
+    ties fewer N, then fewer F."""
     import numpy as np
 
     spreads = sorted({r["spread"] for r in rows})
     taus = [spreads[0] / 2] + [(a + b) / 2 for a, b in zip(spreads, spreads[1:])] + [spreads[-1] + 1.0]
     best = None
     for n in ITERATIONS:
-        for tau in taus:
-            mean = float(np.mean([r[n] if r["spread"] > tau else r[0] for r in rows]))
-            if best is None or round(mean, 9) < round(best[2], 9):
-                best = (n, tau, mean)
+        for extra in EXTRA_ROUNDS:
+            for tau in taus:
+                mean = float(np.mean([r[n] if r["spread"] > tau else r[f"R+{extra}"] for r in rows]))
+                if best is None or round(mean, 9) < round(best[3], 9):
+                    best = (n, extra, tau, mean)
     return best
 
 
@@ -117,22 +126,23 @@ def main() -> None:
         search = list(pool.map(_search_row, [*TUNING, *SYNTHETIC_TUNING]))
         for r in search:
             print(r, flush=True)
-        n, tau, mean = choose(search)
-        chosen = (n, round(tau, 3)) == (AUTO_SMOOTH["iterations"], AUTO_SMOOTH["spread"])
+        n, extra, tau, mean = choose(search)
+        chosen = (n, extra, round(tau, 3)) == (AUTO_SMOOTH["iterations"], AUTO_SMOOTH["flat_rounds"],
+                                               AUTO_SMOOTH["spread"])
         evaluation = list(pool.map(_evaluation_row, [f for f in folders if split_of(f) == "evaluation"]))
-    head = ["| case | vertices | noisy | spread | filter alone | " + " | ".join(f"+{k}" for k in ITERATIONS) + " | rule |",
-            "|---" * (len(ITERATIONS) + 6) + "|"]
+    columns = [f"R+{k}" for k in EXTRA_ROUNDS] + list(ITERATIONS)
+    head = ["| case | vertices | noisy | spread | " + " | ".join(f"{k}" if isinstance(k, str) else f"+{k}" for k in columns)
+            + " | rule |", "|---" * (len(columns) + 5) + "|"]
     for r in sorted(search, key=lambda r: r["spread"]):
-        rule = r[n] if r["spread"] > tau else r[0]
-        head.append(f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['spread']:.3f} | {r[0]:.2f} | "
-                    + " | ".join(f"{r[k]:.2f}" for k in ITERATIONS) + f" | {rule:.2f} |")
+        rule = r[n] if r["spread"] > tau else r[f"R+{extra}"]
+        head.append(f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['spread']:.3f} | "
+                    + " | ".join(f"{r[k]:.2f}" for k in columns) + f" | {rule:.2f} |")
     head.append(f"| **mean ({len(search)})** | | {np.mean([r['noisy'] for r in search]):.2f} | | "
-                f"{np.mean([r[0] for r in search]):.2f} | "
-                + " | ".join(f"{np.mean([r[k] for r in search]):.2f}" for k in ITERATIONS) + f" | **{mean:.2f}** |")
-    table = ["| folder | vertices | noisy | spread | smoothed | eggc-normals, filter alone | eggc-normals, --eggc-smooth auto | Taubin | bilateral |",
+                + " | ".join(f"{np.mean([r[k] for r in search]):.2f}" for k in columns) + f" | **{mean:.2f}** |")
+    table = ["| folder | vertices | noisy | spread | auto's finish | eggc-normals, filter alone | eggc-normals, --eggc-smooth auto | Taubin | bilateral |",
              "|---" * 9 + "|"]
     for r in evaluation:
-        table.append(f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['spread']:.3f} | {r['smoothed']} | "
+        table.append(f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['spread']:.3f} | {r['finish']} | "
                      f"{r['filter']:.2f} | {r['auto']:.2f} | {r['taubin']:.2f} | {r['bilateral']:.2f} |")
     means = {k: float(np.mean([r[k] for r in evaluation])) for k in ("noisy", "filter", "auto", "taubin", "bilateral")}
     table.append(f"| **mean ({len(evaluation)})** | | {means['noisy']:.2f} | | | {means['filter']:.2f} | "
@@ -150,12 +160,14 @@ def main() -> None:
         f"Date: {datetime.date.today().isoformat()}  ",
         "",
         "`--eggc-smooth auto`: after the E-GGC normal filter (its defaults from normals-search), N Taubin "
-        "iterations (λ 0.5, μ 0.53) where the filtered mesh's Gauss-map spread exceeds τ. MAD in degrees.",
+        "iterations (λ 0.5, μ 0.53) where the filtered mesh's Gauss-map spread exceeds τ, F more filter rounds "
+        "elsewhere. MAD in degrees.",
         "",
         f"Search set: the tuning folders ({', '.join(TUNING)}) and noisy copies (58, seed {SYNTHETIC_SEED}) of "
         "clean meshes no evaluation folder holds (`SYNTHETIC_TUNING`, named shape@level). Rule: lowest mean "
-        f"MAD, ties fewer iterations. Chosen: N {n}, τ {tau:.3f} — {note}. Columns +N: the filter then N "
-        "Taubin iterations; rule: the chosen (N, τ).",
+        f"MAD, ties fewer N, then fewer F. Chosen: N {n}, F {extra}, τ {tau:.3f} — {note}. Columns R+F: the "
+        "filter with F more rounds (R+0: the filter alone, its default 10 rounds); +N: the filter then N Taubin "
+        "iterations; rule: the chosen (N, F, τ).",
         "",
         *head,
         "",

@@ -291,9 +291,10 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
 #: ``smooth`` "auto": :data:`AUTO_SMOOTH` (benchmarks/search_smooth.py, "smooth-search")
 NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "vertex_iterations": 20,
                    "smooth": "auto"}
-#: ``smooth="auto"``: Taubin iterations after the filter where the filtered mesh's Gauss-map spread
-#: exceeds the threshold (docs/paper.md#normal-filtering); chosen on the extended tuning set
-AUTO_SMOOTH = {"spread": 0.166, "iterations": 80}
+#: ``smooth="auto"``: where the filtered mesh's Gauss-map spread exceeds ``spread``, ``iterations``
+#: Taubin iterations after the filter; elsewhere ``flat_rounds`` more filter rounds
+#: (docs/paper.md#normal-filtering); chosen on the extended tuning set
+AUTO_SMOOTH = {"spread": 0.166, "iterations": 80, "flat_rounds": 20}
 
 
 def gauss_map_spread(vertices: np.ndarray, triangles: np.ndarray, cells: int = 2000, share: float = 0.8) -> float:
@@ -357,9 +358,10 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
     :func:`ggconv.baselines.denoise.vertex_update`). With ``rounds`` > 1 the filter starts again
     from the normals of the updated vertices. Then ``smooth`` Taubin iterations; "auto" smooths
     (:data:`AUTO_SMOOTH`) only where :func:`gauss_map_spread` of the filtered mesh is large — a TV
-    flow leaves false creases on curved surfaces, which the smoothing removes, and keeps the
-    creases of piecewise-flat shapes, which it would round. ``info``, if given, receives the
-    spread and the iterations used. Float64; reads the noisy mesh only.
+    flow leaves false creases on curved surfaces, which the smoothing removes — and runs more
+    rounds elsewhere, where the creases of a piecewise-flat shape are worth keeping and more
+    rounds straighten them. ``info``, if given, receives the spread, the iterations and the extra
+    rounds used. Float64; reads the noisy mesh only.
     """
     import torch
 
@@ -370,22 +372,28 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
 
     config.validate()
     op = GraphOperator(dual_graph_laplacian(triangles), dtype=torch.float64)
-    x = np.asarray(vertices, dtype=np.float64)
-    for _ in range(config.rounds):
-        start = torch.from_numpy(face_normals(x, triangles))
-        with torch.no_grad():
-            filtered = F.eggc(start, op, config.lam, config.p, config.K, y=start, eps=config.eps).numpy()
-        norm = np.linalg.norm(filtered, axis=1, keepdims=True)
-        normals = np.divide(filtered, norm, out=start.numpy().copy(), where=norm > 0)
-        x = vertex_update(x, triangles, normals, config.vertex_iterations)
-    iterations = config.smooth
+
+    def rounds(x, count):
+        for _ in range(count):
+            start = torch.from_numpy(face_normals(x, triangles))
+            with torch.no_grad():
+                filtered = F.eggc(start, op, config.lam, config.p, config.K, y=start, eps=config.eps).numpy()
+            norm = np.linalg.norm(filtered, axis=1, keepdims=True)
+            normals = np.divide(filtered, norm, out=start.numpy().copy(), where=norm > 0)
+            x = vertex_update(x, triangles, normals, config.vertex_iterations)
+        return x
+
+    x = rounds(np.asarray(vertices, dtype=np.float64), config.rounds)
+    iterations, extra = config.smooth, 0
     if iterations == "auto":
         spread = gauss_map_spread(x, triangles)
-        iterations = AUTO_SMOOTH["iterations"] if spread > AUTO_SMOOTH["spread"] else 0
+        curved = spread > AUTO_SMOOTH["spread"]
+        iterations, extra = (AUTO_SMOOTH["iterations"], 0) if curved else (0, AUTO_SMOOTH["flat_rounds"])
         if info is not None:
             info["gauss_map_spread"] = spread
     if info is not None:
-        info["smooth_iterations"] = iterations
+        info.update(smooth_iterations=iterations, extra_rounds=extra)
+    x = rounds(x, extra)
     return taubin(x, triangles, iterations=iterations) if iterations else x
 
 
