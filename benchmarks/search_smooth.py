@@ -7,14 +7,16 @@ false creases on curved ones; Taubin smoothing after it removes those and rounds
 The rule smooths N iterations where the filtered mesh's Gauss-map spread
 (``tasks.denoise.gauss_map_spread``: the share of 2,000 sphere cells that holds 80% of the area
 by normal) exceeds τ — a statistic of the noisy run alone — and elsewhere runs F more filter
-rounds (more rounds straighten a flat shape's creases and flatten curved ones into facets).
+rounds with range weights of width σ_r on the dual graph (more rounds straighten a flat shape's
+creases and flatten curved ones into facets; σ_r = 0: unit weights).
 
 Search set: the three tuning folders and the noisy copies (58) of ``SYNTHETIC_TUNING``
 (benchmarks/_denoise_sets.py: common shapes that are no evaluation shape, and the tuning folders'
 clean meshes at other levels; the three folders alone hold one curved shape). Grid: N in {10, 20,
-40, 80, 160}; F in {0, 10, 20, 30}; τ at every midpoint between consecutive spreads of the search
-set (and below and above all). Rule, fixed before looking: the (N, F, τ) with the lowest mean MAD
-over the search set, ties fewer iterations N, then fewer rounds F. The evaluation folders are then denoised once with the filter alone (the
+40, 80, 160}; F in {0, 10, 20, 30}; σ_r in {0, 0.2, 0.3, 0.5}; τ at every midpoint between
+consecutive spreads of the search set (and below and above all). Rule, fixed before looking: the
+(N, F, σ_r, τ) with the lowest mean MAD over the search set, ties fewer iterations N, then fewer
+rounds F, then the smaller σ_r. The evaluation folders are then denoised once with the filter alone (the
 previous default), with the rule, with Taubin and with bilateral filtering at their defaults;
 their clean meshes are read only to score. ``--record`` writes the section ``smooth-search``.
 """
@@ -25,7 +27,6 @@ import datetime
 import os
 import platform
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from pathlib import Path
 
 from _denoise_sets import SYNTHETIC_SEED, SYNTHETIC_TUNING, TUNING, split_of  # noqa: E402
@@ -36,6 +37,11 @@ MESHES = ROOT.parent / "shared" / "meshes"
 DATA = MESHES / "denoise"
 ITERATIONS = (10, 20, 40, 80, 160)
 EXTRA_ROUNDS = (0, 10, 20, 30)
+RANGE_SIGMAS = (0.0, 0.2, 0.3, 0.5)
+
+
+def _flat_key(extra, sigma):
+    return "R+0" if extra == 0 else f"R+{extra} σ{sigma:g}"
 
 
 def _case(spec):
@@ -58,7 +64,7 @@ def _search_row(spec):
 
     from ggconv import metrics
     from ggconv.baselines.denoise import taubin
-    from ggconv.tasks.denoise import NormalFilterConfig, filter_normals_eggc, gauss_map_spread
+    from ggconv.tasks.denoise import NormalFilterConfig, filter_normals_eggc, gauss_map_spread, normal_filter_rounds
 
     torch.set_num_threads(1)
     name, v, t, clean = _case(spec)
@@ -66,9 +72,12 @@ def _search_row(spec):
     filtered = filter_normals_eggc(v, t, config)
     row = {"case": name, "n_v": len(v), "noisy": metrics.mad(v, clean, t), "spread": gauss_map_spread(filtered, t)}
     row.update({n: metrics.mad(taubin(filtered, t, iterations=n), clean, t) for n in ITERATIONS})
-    for extra in EXTRA_ROUNDS:   # the rounds are deterministic: rounds + extra from the start = rounds, then extra
-        more = filtered if extra == 0 else filter_normals_eggc(v, t, replace(config, rounds=config.rounds + extra))
-        row[f"R+{extra}"] = metrics.mad(more, clean, t)
+    row["R+0"] = metrics.mad(filtered, clean, t)
+    for sigma in RANGE_SIGMAS:
+        more, done = filtered, 0
+        for extra in EXTRA_ROUNDS[1:]:
+            more, done = normal_filter_rounds(more, t, config, extra - done, sigma), extra
+            row[_flat_key(extra, sigma)] = metrics.mad(more, clean, t)
     return row
 
 
@@ -92,8 +101,8 @@ def _evaluation_row(folder):
 
 
 def choose(rows):
-    """(N, F, τ, mean) of the rule: lowest mean MAD of 'smooth N where spread > τ, else F more rounds',
-    ties fewer N, then fewer F."""
+    """(N, F, σ_r, τ, mean) of the rule: lowest mean MAD of 'smooth N where spread > τ, else F more
+    rounds at σ_r', ties fewer N, then fewer F, then smaller σ_r."""
     import numpy as np
 
     spreads = sorted({r["spread"] for r in rows})
@@ -101,10 +110,12 @@ def choose(rows):
     best = None
     for n in ITERATIONS:
         for extra in EXTRA_ROUNDS:
-            for tau in taus:
-                mean = float(np.mean([r[n] if r["spread"] > tau else r[f"R+{extra}"] for r in rows]))
-                if best is None or round(mean, 9) < round(best[3], 9):
-                    best = (n, extra, tau, mean)
+            for sigma in RANGE_SIGMAS if extra else RANGE_SIGMAS[:1]:
+                for tau in taus:
+                    flat = _flat_key(extra, sigma)
+                    mean = float(np.mean([r[n] if r["spread"] > tau else r[flat] for r in rows]))
+                    if best is None or round(mean, 9) < round(best[4], 9):
+                        best = (n, extra, sigma, tau, mean)
     return best
 
 
@@ -126,15 +137,15 @@ def main() -> None:
         search = list(pool.map(_search_row, [*TUNING, *SYNTHETIC_TUNING]))
         for r in search:
             print(r, flush=True)
-        n, extra, tau, mean = choose(search)
-        chosen = (n, extra, round(tau, 3)) == (AUTO_SMOOTH["iterations"], AUTO_SMOOTH["flat_rounds"],
-                                               AUTO_SMOOTH["spread"])
+        n, extra, sigma, tau, mean = choose(search)
+        chosen = (n, extra, sigma, round(tau, 3)) == (AUTO_SMOOTH["iterations"], AUTO_SMOOTH["flat_rounds"],
+                                                      AUTO_SMOOTH["range_sigma"], AUTO_SMOOTH["spread"])
         evaluation = list(pool.map(_evaluation_row, [f for f in folders if split_of(f) == "evaluation"]))
-    columns = [f"R+{k}" for k in EXTRA_ROUNDS] + list(ITERATIONS)
+    columns = ["R+0"] + [_flat_key(k, g) for g in RANGE_SIGMAS for k in EXTRA_ROUNDS[1:]] + list(ITERATIONS)
     head = ["| case | vertices | noisy | spread | " + " | ".join(f"{k}" if isinstance(k, str) else f"+{k}" for k in columns)
             + " | rule |", "|---" * (len(columns) + 5) + "|"]
     for r in sorted(search, key=lambda r: r["spread"]):
-        rule = r[n] if r["spread"] > tau else r[f"R+{extra}"]
+        rule = r[n] if r["spread"] > tau else r[_flat_key(extra, sigma)]
         head.append(f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['spread']:.3f} | "
                     + " | ".join(f"{r[k]:.2f}" for k in columns) + f" | {rule:.2f} |")
     head.append(f"| **mean ({len(search)})** | | {np.mean([r['noisy'] for r in search]):.2f} | | "
@@ -161,13 +172,13 @@ def main() -> None:
         "",
         "`--eggc-smooth auto`: after the E-GGC normal filter (its defaults from normals-search), N Taubin "
         "iterations (λ 0.5, μ 0.53) where the filtered mesh's Gauss-map spread exceeds τ, F more filter rounds "
-        "elsewhere. MAD in degrees.",
+        "with range weights σ_r elsewhere. MAD in degrees.",
         "",
         f"Search set: the tuning folders ({', '.join(TUNING)}) and noisy copies (58, seed {SYNTHETIC_SEED}) of "
         "clean meshes no evaluation folder holds (`SYNTHETIC_TUNING`, named shape@level). Rule: lowest mean "
-        f"MAD, ties fewer N, then fewer F. Chosen: N {n}, F {extra}, τ {tau:.3f} — {note}. Columns R+F: the "
-        "filter with F more rounds (R+0: the filter alone, its default 10 rounds); +N: the filter then N Taubin "
-        "iterations; rule: the chosen (N, F, τ).",
+        f"MAD, ties fewer N, then fewer F, then smaller σ_r. Chosen: N {n}, F {extra}, σ_r {sigma:g}, τ {tau:.3f} "
+        f"— {note}. Columns R+F σ: the filter with F more rounds at range width σ (σ0: unit weights; R+0: the "
+        "filter alone, its default 10 rounds); +N: the filter then N Taubin iterations; rule: the chosen values.",
         "",
         *head,
         "",

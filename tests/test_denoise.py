@@ -155,8 +155,8 @@ def test_eggc_normal_filter_lowers_mad_and_straightens_the_cube_creases(shape):
 
 def test_eggc_normals_keeps_the_cube_creases_within_10_degrees():
     """The median crease edge of a noisy cube within 10° of 90°, on average over three noise seeds
-    (seeds 1-3: 10.7°, 8.7°, 9.7°; the noise leaves 19-22°, the filter without its extra rounds
-    13-17°, bilateral filtering 3-5°)."""
+    (seeds 1-3: 3.8°, 3.3°, 4.2°; the noise leaves 19-22°, the filter without its range-weighted
+    extra rounds 13-17°, bilateral filtering 3-5°)."""
     deviations = []
     for seed in (1, 2, 3):
         mesh = _cube(4)
@@ -181,10 +181,11 @@ def test_auto_smoothing_smooths_the_curved_shape_and_spares_the_creases(shape):
     info: dict = {}
     auto = dn.filter_normals_eggc(noisy.vertices, noisy.triangles, dn.NormalFilterConfig(), info)
     alone = dn.filter_normals_eggc(noisy.vertices, noisy.triangles, dn.NormalFilterConfig(smooth=0))
-    if shape == "cube":     # flat: no smoothing, more rounds, which straighten the creases further
+    if shape == "cube":     # flat: no smoothing, more rounds with range weights, which straighten the creases
         assert info["smooth_iterations"] == 0 and info["gauss_map_spread"] <= dn.AUTO_SMOOTH["spread"]
-        longer = dn.NormalFilterConfig(smooth=0, rounds=dn.NORMAL_DEFAULTS["rounds"] + dn.AUTO_SMOOTH["flat_rounds"])
-        np.testing.assert_array_equal(auto, dn.filter_normals_eggc(noisy.vertices, noisy.triangles, longer))
+        longer = dn.normal_filter_rounds(alone, noisy.triangles, dn.NormalFilterConfig(), dn.AUTO_SMOOTH["flat_rounds"],
+                                         dn.AUTO_SMOOTH["range_sigma"])
+        np.testing.assert_array_equal(auto, longer)
         assert _crease_deviation(auto, clean, noisy.triangles) < _crease_deviation(alone, clean, noisy.triangles)
     else:
         assert info["smooth_iterations"] == dn.AUTO_SMOOTH["iterations"] and info["extra_rounds"] == 0

@@ -193,3 +193,23 @@ def test_dual_graph_links_faces_that_share_an_edge():
     np.testing.assert_array_equal(edge_adjacent_faces(strip), [[0, 1]])
     lap = dual_graph_laplacian(strip).toarray()
     assert lap[0, 1] == pytest.approx(-1.0) and not lap[2, :2].any()   # the third face: no neighbour
+
+
+def test_dual_graph_laplacian_takes_one_weight_per_adjacent_pair():
+    import trimesh
+
+    from ggconv.operators import edge_adjacent_faces
+
+    triangles = np.asarray(trimesh.creation.box().faces)
+    pairs = edge_adjacent_faces(triangles)
+    unit = dual_graph_laplacian(triangles)
+    np.testing.assert_allclose(dual_graph_laplacian(triangles, np.full(len(pairs), 3.0)).toarray(), unit.toarray())
+    weights = np.linspace(0.1, 1.0, len(pairs))
+    weighted = dual_graph_laplacian(triangles, weights).toarray()
+    f, g = pairs[0]
+    degree = np.zeros(len(triangles))
+    np.add.at(degree, pairs[:, 0], weights)
+    np.add.at(degree, pairs[:, 1], weights)
+    assert weighted[f, g] == pytest.approx(-weights[0] / np.sqrt(degree[f] * degree[g]))
+    with pytest.raises(GGConvError, match="one per adjacent face pair"):
+        dual_graph_laplacian(triangles, weights[:-1])

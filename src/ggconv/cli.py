@@ -479,7 +479,8 @@ def _add_denoise(sub) -> None:
     p.add_argument("--eggc-smooth", type=_auto_or_count, default=None, metavar="auto|N",
                    help=f"eggc-normals: Taubin iterations after the filter; auto: {AUTO_SMOOTH['iterations']} where "
                         f"the filtered normals' Gauss-map spread exceeds {AUTO_SMOOTH['spread']:g} (curved shapes), "
-                        f"else {AUTO_SMOOTH['flat_rounds']} more filter rounds (default {n['smooth']})")
+                        f"else {AUTO_SMOOTH['flat_rounds']} more filter rounds with range weights (sigma_r "
+                        f"{AUTO_SMOOTH['range_sigma']:g}) (default {n['smooth']})")
     p.add_argument("--clean", metavar="CLEAN", default=None,
                    help="ground truth (same vertices and faces) for MAD, SR, Chamfer, Hausdorff; "
                         "only measured, never used to stop or tune the run")

@@ -145,13 +145,19 @@ def edge_adjacent_faces(triangles: np.ndarray) -> np.ndarray:
     return np.stack([face[:-1][same], face[1:][same]], axis=1)
 
 
-def dual_graph_laplacian(triangles: np.ndarray) -> sp.csr_matrix:
-    """The normalized Laplacian (15) of the dual graph: one node per triangle, unit weights
-    between triangles that share an edge. E-GGC on it filters per-face signals such as the face
-    normals (docs/paper.md#normal-filtering)."""
+def dual_graph_laplacian(triangles: np.ndarray, weights: np.ndarray | None = None) -> sp.csr_matrix:
+    """The normalized Laplacian (15) of the dual graph: one node per triangle, an edge between
+    triangles that share an edge, with unit weights or ``weights`` (one per pair of
+    :func:`edge_adjacent_faces`, in its order). E-GGC on it filters per-face signals such as the
+    face normals (docs/paper.md#normal-filtering)."""
     pairs = edge_adjacent_faces(triangles)
     n = int(np.asarray(triangles).shape[0])
-    w = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    if weights is None:
+        weights = np.ones(len(pairs))
+    elif np.shape(weights) != (len(pairs),):
+        raise GGConvError(f"dual graph weights: expected {len(pairs)} (one per adjacent face pair), "
+                          f"got shape {np.shape(weights)}")
+    w = sp.coo_matrix((weights, (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     return normalized_laplacian((w + w.T).tocsr())
 
 

@@ -292,9 +292,10 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
 NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "vertex_iterations": 20,
                    "smooth": "auto"}
 #: ``smooth="auto"``: where the filtered mesh's Gauss-map spread exceeds ``spread``, ``iterations``
-#: Taubin iterations after the filter; elsewhere ``flat_rounds`` more filter rounds
-#: (docs/paper.md#normal-filtering); chosen on the extended tuning set
-AUTO_SMOOTH = {"spread": 0.166, "iterations": 80, "flat_rounds": 20}
+#: Taubin iterations after the filter; elsewhere ``flat_rounds`` more filter rounds on the dual
+#: graph with range weights of width ``range_sigma`` (docs/paper.md#normal-filtering); chosen on
+#: the extended tuning set
+AUTO_SMOOTH = {"spread": 0.166, "iterations": 80, "flat_rounds": 30, "range_sigma": 0.3}
 
 
 def gauss_map_spread(vertices: np.ndarray, triangles: np.ndarray, cells: int = 2000, share: float = 0.8) -> float:
@@ -347,6 +348,38 @@ class NormalFilterConfig:
             raise GGConvError(f"--eggc-smooth must be 'auto' or an integer >= 0, got {self.smooth!r}")
 
 
+def normal_filter_rounds(vertices: np.ndarray, triangles: np.ndarray, config: NormalFilterConfig, count: int,
+                         range_sigma: float = 0.0) -> np.ndarray:
+    """``count`` rounds of eggc-normals from ``vertices``: the E-GGC layer (49) on the dual graph
+    acting on the face normals, renormalized, then the vertex update. ``range_sigma`` > 0 weights
+    the dual edge between faces f, g by ``exp(-|n_f - n_g|² / 2σ²)`` of the round's starting
+    normals (bilateral filtering's range weight), so the flow no longer mixes across creases."""
+    import torch
+
+    from ..baselines.denoise import vertex_update
+    from ..metrics import face_normals
+    from ..nn import functional as F
+    from ..operators import GraphOperator, dual_graph_laplacian, edge_adjacent_faces
+
+    x = np.asarray(vertices, dtype=np.float64)
+    pairs = edge_adjacent_faces(triangles) if range_sigma > 0 else None
+    op = None if range_sigma > 0 else GraphOperator(dual_graph_laplacian(triangles), dtype=torch.float64)
+    for _ in range(count):
+        start = face_normals(x, triangles)
+        if range_sigma > 0:
+            jump = np.sum((start[pairs[:, 0]] - start[pairs[:, 1]]) ** 2, axis=1)
+            weights = np.exp(-jump / (2 * range_sigma**2))
+            # the analytic bound ||L|| <= 2: a Lanczos solve per round would cost more than the round
+            op = GraphOperator(dual_graph_laplacian(triangles, weights), norm_bound=2.0, dtype=torch.float64)
+        y = torch.from_numpy(start)
+        with torch.no_grad():
+            filtered = F.eggc(y, op, config.lam, config.p, config.K, y=y, eps=config.eps).numpy()
+        norm = np.linalg.norm(filtered, axis=1, keepdims=True)
+        x = vertex_update(x, triangles, np.divide(filtered, norm, out=start.copy(), where=norm > 0),
+                          config.vertex_iterations)
+    return x
+
+
 def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: NormalFilterConfig,
                         info: dict | None = None) -> np.ndarray:
     """E-GGC on the dual graph of faces, acting on the face normals, then the vertex update.
@@ -356,34 +389,17 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
     faces over :func:`~ggconv.operators.dual_graph_laplacian`; the filtered normals are
     renormalized and the vertices moved to fit them (Sun et al. 2007,
     :func:`ggconv.baselines.denoise.vertex_update`). With ``rounds`` > 1 the filter starts again
-    from the normals of the updated vertices. Then ``smooth`` Taubin iterations; "auto" smooths
-    (:data:`AUTO_SMOOTH`) only where :func:`gauss_map_spread` of the filtered mesh is large — a TV
-    flow leaves false creases on curved surfaces, which the smoothing removes — and runs more
-    rounds elsewhere, where the creases of a piecewise-flat shape are worth keeping and more
-    rounds straighten them. ``info``, if given, receives the spread, the iterations and the extra
-    rounds used. Float64; reads the noisy mesh only.
+    from the normals of the updated vertices (:func:`normal_filter_rounds`). Then ``smooth``
+    Taubin iterations; "auto" smooths (:data:`AUTO_SMOOTH`) only where :func:`gauss_map_spread`
+    of the filtered mesh is large — a TV flow leaves false creases on curved surfaces, which the
+    smoothing removes — and elsewhere, where the creases of a piecewise-flat shape are worth
+    keeping, runs more rounds with range weights, which straighten them. ``info``, if given,
+    receives the spread, the iterations and the extra rounds used. Float64; reads the noisy mesh only.
     """
-    import torch
-
-    from ..baselines.denoise import taubin, vertex_update
-    from ..metrics import face_normals
-    from ..nn import functional as F
-    from ..operators import GraphOperator, dual_graph_laplacian
+    from ..baselines.denoise import taubin
 
     config.validate()
-    op = GraphOperator(dual_graph_laplacian(triangles), dtype=torch.float64)
-
-    def rounds(x, count):
-        for _ in range(count):
-            start = torch.from_numpy(face_normals(x, triangles))
-            with torch.no_grad():
-                filtered = F.eggc(start, op, config.lam, config.p, config.K, y=start, eps=config.eps).numpy()
-            norm = np.linalg.norm(filtered, axis=1, keepdims=True)
-            normals = np.divide(filtered, norm, out=start.numpy().copy(), where=norm > 0)
-            x = vertex_update(x, triangles, normals, config.vertex_iterations)
-        return x
-
-    x = rounds(np.asarray(vertices, dtype=np.float64), config.rounds)
+    x = normal_filter_rounds(vertices, triangles, config, config.rounds)
     iterations, extra = config.smooth, 0
     if iterations == "auto":
         spread = gauss_map_spread(x, triangles)
@@ -393,7 +409,8 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
             info["gauss_map_spread"] = spread
     if info is not None:
         info.update(smooth_iterations=iterations, extra_rounds=extra)
-    x = rounds(x, extra)
+    if extra:
+        x = normal_filter_rounds(x, triangles, config, extra, AUTO_SMOOTH["range_sigma"])
     return taubin(x, triangles, iterations=iterations) if iterations else x
 
 
