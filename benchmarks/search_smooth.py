@@ -13,10 +13,13 @@ creases and flatten curved ones into facets; σ_r = 0: unit weights).
 Search set: the three tuning folders and the noisy copies (58) of ``SYNTHETIC_TUNING``
 (benchmarks/_denoise_sets.py: common shapes that are no evaluation shape, and the tuning folders'
 clean meshes at other levels; the three folders alone hold one curved shape). Grid: N in {10, 20,
-40, 80, 160}; F in {0, 10, 20, 30}; σ_r in {0, 0.2, 0.3, 0.5}; τ at every midpoint between
+40, 80, 160}; F in {0, 10, 20, 30, 45, 60}; σ_r in {0, 0.2, 0.3, 0.5}; τ at every midpoint between
 consecutive spreads of the search set (and below and above all). Rule, fixed before looking: the
 (N, F, σ_r, τ) with the lowest mean MAD over the search set, ties fewer iterations N, then fewer
-rounds F, then the smaller σ_r. The evaluation folders are then denoised once with the filter alone (the
+rounds F, then the smaller σ_r. F stops at 60 for cost (60 rounds are 6x the filter's own): the
+grid was first {0, ..., 30} (chose 30, its edge), then up to 120, which chose F 120, σ_r 0.2 for a
+mean of 6.99° against 7.01° at F 60 — one mesh (gnf-twelve0.5imp) gaining, the others flat or
+worse — not worth twice the time. The evaluation folders are then denoised once with the filter alone (the
 previous default), with the rule, with Taubin and with bilateral filtering at their defaults;
 their clean meshes are read only to score. ``--record`` writes the section ``smooth-search``.
 """
@@ -36,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes"
 DATA = MESHES / "denoise"
 ITERATIONS = (10, 20, 40, 80, 160)
-EXTRA_ROUNDS = (0, 10, 20, 30)
+EXTRA_ROUNDS = (0, 10, 20, 30, 45, 60)
 RANGE_SIGMAS = (0.0, 0.2, 0.3, 0.5)
 
 

@@ -155,7 +155,7 @@ def test_eggc_normal_filter_lowers_mad_and_straightens_the_cube_creases(shape):
 
 def test_eggc_normals_keeps_the_cube_creases_within_10_degrees():
     """The median crease edge of a noisy cube within 10° of 90°, on average over three noise seeds
-    (seeds 1-3: 3.8°, 3.3°, 4.2°; the noise leaves 19-22°, the filter without its range-weighted
+    (seeds 1-3: 2.5°, 2.5°, 2.8°; the noise leaves 19-22°, the filter without its range-weighted
     extra rounds 13-17°, bilateral filtering 3-5°)."""
     deviations = []
     for seed in (1, 2, 3):

@@ -295,7 +295,7 @@ NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "v
 #: Taubin iterations after the filter; elsewhere ``flat_rounds`` more filter rounds on the dual
 #: graph with range weights of width ``range_sigma`` (docs/paper.md#normal-filtering); chosen on
 #: the extended tuning set
-AUTO_SMOOTH = {"spread": 0.166, "iterations": 80, "flat_rounds": 30, "range_sigma": 0.3}
+AUTO_SMOOTH = {"spread": 0.166, "iterations": 80, "flat_rounds": 60, "range_sigma": 0.3}
 
 
 def gauss_map_spread(vertices: np.ndarray, triangles: np.ndarray, cells: int = 2000, share: float = 0.8) -> float:
