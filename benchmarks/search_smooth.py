@@ -4,19 +4,20 @@
 
 The TV flow of ``eggc-normals`` (p 1.01) keeps the creases of piecewise-flat shapes and leaves
 false creases on curved ones; Taubin smoothing after it removes those and rounds the real ones.
-The rule smooths N iterations where the filtered mesh's Gauss-map spread
-(``tasks.denoise.gauss_map_spread``: the share of 2,000 sphere cells that holds 80% of the area
-by normal) exceeds τ — a statistic of the noisy run alone — and elsewhere runs F more filter
-rounds with range weights of width σ_r on the dual graph (more rounds straighten a flat shape's
-creases and flatten curved ones into facets; σ_r = 0: unit weights).
+Where the filtered mesh's Gauss-map spread (``tasks.denoise.gauss_map_spread``: the share of
+2,000 sphere cells that holds 80% of the area by normal) exceeds τ — a statistic of the noisy run
+alone — the rule filters the noisy mesh again at exponent p_c for R_c rounds (a curved shape may
+want less than a total variation) and smooths N Taubin iterations; elsewhere it runs F more
+filter rounds with range weights of width σ_r on the dual graph (more rounds straighten a flat
+shape's creases and flatten curved ones into facets; σ_r = 0: unit weights).
 
 Search set: the three tuning folders and the noisy copies (58) of ``SYNTHETIC_TUNING``
 (benchmarks/_denoise_sets.py: common shapes that are no evaluation shape, and the tuning folders'
 clean meshes at other levels; the three folders alone hold one curved shape). Grid: N in {10, 20,
-40, 80, 160}; F in {0, 10, 20, 30, 45, 60}; σ_r in {0, 0.2, 0.3, 0.5}; τ at every midpoint between
-consecutive spreads of the search set (and below and above all). Rule, fixed before looking: the
-(N, F, σ_r, τ) with the lowest mean MAD over the search set, ties fewer iterations N, then fewer
-rounds F, then the smaller σ_r. F stops at 60 for cost (60 rounds are 6x the filter's own): the
+40, 80, 160}; (p_c, R_c) in ``CURVED_FILTERS`` (p 1.01-1.8, 5 or 10 rounds); F in {0, 10, 20, 30,
+45, 60}; σ_r in {0, 0.2, 0.3, 0.5}; τ at every midpoint between consecutive spreads of the search
+set (and below and above all). Rule, fixed before looking: the setting with the lowest mean MAD
+over the search set, ties to the filter's own p and rounds, then fewer N, fewer F, smaller σ_r. F stops at 60 for cost (60 rounds are 6x the filter's own): the
 grid was first {0, ..., 30} (chose 30, its edge), then up to 120, which chose F 120, σ_r 0.2 for a
 mean of 6.99° against 7.01° at F 60 — one mesh (gnf-twelve0.5imp) gaining, the others flat or
 worse — not worth twice the time. The evaluation folders are then denoised once with the filter alone (the
@@ -30,6 +31,7 @@ import datetime
 import os
 import platform
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 from _denoise_sets import SYNTHETIC_SEED, SYNTHETIC_TUNING, TUNING, split_of  # noqa: E402
@@ -39,12 +41,18 @@ ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes"
 DATA = MESHES / "denoise"
 ITERATIONS = (10, 20, 40, 80, 160)
+#: the curved branch's filter (p, rounds), the first the filter's defaults (no rerun)
+CURVED_FILTERS = ((1.01, 10), (1.01, 5), (1.3, 10), (1.3, 5), (1.5, 10), (1.5, 5), (1.8, 10), (1.8, 5))
 EXTRA_ROUNDS = (0, 10, 20, 30, 45, 60)
 RANGE_SIGMAS = (0.0, 0.2, 0.3, 0.5)
 
 
 def _flat_key(extra, sigma):
     return "R+0" if extra == 0 else f"R+{extra} σ{sigma:g}"
+
+
+def _curved_key(p, rounds, n):
+    return f"p{p:g} R{rounds} +{n}"
 
 
 def _case(spec):
@@ -63,6 +71,7 @@ def _case(spec):
 
 
 def _search_row(spec):
+    import numpy as np
     import torch
 
     from ggconv import metrics
@@ -74,7 +83,12 @@ def _search_row(spec):
     config = NormalFilterConfig(smooth=0)
     filtered = filter_normals_eggc(v, t, config)
     row = {"case": name, "n_v": len(v), "noisy": metrics.mad(v, clean, t), "spread": gauss_map_spread(filtered, t)}
-    row.update({n: metrics.mad(taubin(filtered, t, iterations=n), clean, t) for n in ITERATIONS})
+    for p in sorted({p for p, _ in CURVED_FILTERS}):
+        x, done = np.asarray(v, dtype=np.float64), 0
+        for rounds in sorted(r for q, r in CURVED_FILTERS if q == p):
+            x, done = normal_filter_rounds(x, t, replace(config, p=p), rounds - done), rounds
+            row.update({_curved_key(p, rounds, n): metrics.mad(taubin(x, t, iterations=n), clean, t)
+                        for n in ITERATIONS})
     row["R+0"] = metrics.mad(filtered, clean, t)
     for sigma in RANGE_SIGMAS:
         more, done = filtered, 0
@@ -104,21 +118,24 @@ def _evaluation_row(folder):
 
 
 def choose(rows):
-    """(N, F, σ_r, τ, mean) of the rule: lowest mean MAD of 'smooth N where spread > τ, else F more
-    rounds at σ_r', ties fewer N, then fewer F, then smaller σ_r."""
+    """(p_c, R_c, N, F, σ_r, τ, mean) of the rule: lowest mean MAD of 'where spread > τ, the filter
+    at p_c, R_c rounds then N Taubin iterations; else F more rounds at σ_r'; ties go to the earlier
+    of CURVED_FILTERS, then fewer N, then fewer F, then smaller σ_r."""
     import numpy as np
 
     spreads = sorted({r["spread"] for r in rows})
     taus = [spreads[0] / 2] + [(a + b) / 2 for a, b in zip(spreads, spreads[1:])] + [spreads[-1] + 1.0]
     best = None
-    for n in ITERATIONS:
-        for extra in EXTRA_ROUNDS:
-            for sigma in RANGE_SIGMAS if extra else RANGE_SIGMAS[:1]:
-                for tau in taus:
+    for p, rounds in CURVED_FILTERS:
+        for n in ITERATIONS:
+            curved = _curved_key(p, rounds, n)
+            for extra in EXTRA_ROUNDS:
+                for sigma in RANGE_SIGMAS if extra else RANGE_SIGMAS[:1]:
                     flat = _flat_key(extra, sigma)
-                    mean = float(np.mean([r[n] if r["spread"] > tau else r[flat] for r in rows]))
-                    if best is None or round(mean, 9) < round(best[4], 9):
-                        best = (n, extra, sigma, tau, mean)
+                    for tau in taus:
+                        mean = float(np.mean([r[curved] if r["spread"] > tau else r[flat] for r in rows]))
+                        if best is None or round(mean, 9) < round(best[-1], 9):
+                            best = (p, rounds, n, extra, sigma, tau, mean)
     return best
 
 
@@ -140,15 +157,17 @@ def main() -> None:
         search = list(pool.map(_search_row, [*TUNING, *SYNTHETIC_TUNING]))
         for r in search:
             print(r, flush=True)
-        n, extra, sigma, tau, mean = choose(search)
-        chosen = (n, extra, sigma, round(tau, 3)) == (AUTO_SMOOTH["iterations"], AUTO_SMOOTH["flat_rounds"],
-                                                      AUTO_SMOOTH["range_sigma"], AUTO_SMOOTH["spread"])
+        p_c, r_c, n, extra, sigma, tau, mean = choose(search)
+        chosen = (p_c, r_c, n, extra, sigma, round(tau, 3)) == tuple(AUTO_SMOOTH[k] for k in (
+            "curved_p", "curved_rounds", "iterations", "flat_rounds", "range_sigma", "spread"))
         evaluation = list(pool.map(_evaluation_row, [f for f in folders if split_of(f) == "evaluation"]))
-    columns = ["R+0"] + [_flat_key(k, g) for g in RANGE_SIGMAS for k in EXTRA_ROUNDS[1:]] + list(ITERATIONS)
-    head = ["| case | vertices | noisy | spread | " + " | ".join(f"{k}" if isinstance(k, str) else f"+{k}" for k in columns)
-            + " | rule |", "|---" * (len(columns) + 5) + "|"]
+    columns = (["R+0"] + [_flat_key(k, g) for g in RANGE_SIGMAS for k in EXTRA_ROUNDS[1:]]
+               + [_curved_key(q, rounds, n) for q, rounds in CURVED_FILTERS]
+               + [_curved_key(p_c, r_c, k) for k in ITERATIONS if k != n])
+    head = ["| case | vertices | noisy | spread | " + " | ".join(columns) + " | rule |",
+            "|---" * (len(columns) + 5) + "|"]
     for r in sorted(search, key=lambda r: r["spread"]):
-        rule = r[n] if r["spread"] > tau else r[_flat_key(extra, sigma)]
+        rule = r[_curved_key(p_c, r_c, n)] if r["spread"] > tau else r[_flat_key(extra, sigma)]
         head.append(f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['spread']:.3f} | "
                     + " | ".join(f"{r[k]:.2f}" for k in columns) + f" | {rule:.2f} |")
     head.append(f"| **mean ({len(search)})** | | {np.mean([r['noisy'] for r in search]):.2f} | | "
@@ -173,15 +192,16 @@ def main() -> None:
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} ({args.jobs} jobs at 1 thread)  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",
-        "`--eggc-smooth auto`: after the E-GGC normal filter (its defaults from normals-search), N Taubin "
-        "iterations (λ 0.5, μ 0.53) where the filtered mesh's Gauss-map spread exceeds τ, F more filter rounds "
-        "with range weights σ_r elsewhere. MAD in degrees.",
+        "`--eggc-smooth auto`: after the E-GGC normal filter (its defaults from normals-search), where the "
+        "filtered mesh's Gauss-map spread exceeds τ the noisy mesh filtered again at p_c for R_c rounds, then N "
+        "Taubin iterations (λ 0.5, μ 0.53); elsewhere F more filter rounds with range weights σ_r. MAD in degrees.",
         "",
         f"Search set: the tuning folders ({', '.join(TUNING)}) and noisy copies (58, seed {SYNTHETIC_SEED}) of "
         "clean meshes no evaluation folder holds (`SYNTHETIC_TUNING`, named shape@level). Rule: lowest mean "
-        f"MAD, ties fewer N, then fewer F, then smaller σ_r. Chosen: N {n}, F {extra}, σ_r {sigma:g}, τ {tau:.3f} "
-        f"— {note}. Columns R+F σ: the filter with F more rounds at range width σ (σ0: unit weights; R+0: the "
-        "filter alone, its default 10 rounds); +N: the filter then N Taubin iterations; rule: the chosen values.",
+        f"MAD, ties to the filter's own p and rounds, then fewer N, fewer F, smaller σ_r. Chosen: p_c {p_c:g}, "
+        f"R_c {r_c}, N {n}, F {extra}, σ_r {sigma:g}, τ {tau:.3f} — {note}. Columns R+F σ: the filter with F more "
+        "rounds at range width σ (σ0: unit weights; R+0: the filter alone, its default 10 rounds); p R +N: the "
+        "noisy mesh filtered at p for R rounds, then N Taubin iterations; rule: the chosen values.",
         "",
         *head,
         "",

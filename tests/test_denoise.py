@@ -189,6 +189,7 @@ def test_auto_smoothing_smooths_the_curved_shape_and_spares_the_creases(shape):
         assert _crease_deviation(auto, clean, noisy.triangles) < _crease_deviation(alone, clean, noisy.triangles)
     else:
         assert info["smooth_iterations"] == dn.AUTO_SMOOTH["iterations"] and info["extra_rounds"] == 0
+        assert info["refiltered_p"] == dn.AUTO_SMOOTH["curved_p"]
     assert metrics.mad(auto, clean, noisy.triangles) < metrics.mad(alone, clean, noisy.triangles)
 
 

@@ -477,8 +477,9 @@ def _add_denoise(sub) -> None:
                    help=f"eggc-normals: filter-then-update rounds (default {n['rounds']})")
     p.add_argument("--eggc-eps", type=float, default=None, help=f"eggc-normals: E-GGC guard factor (default {n['eps']:g})")
     p.add_argument("--eggc-smooth", type=_auto_or_count, default=None, metavar="auto|N",
-                   help=f"eggc-normals: Taubin iterations after the filter; auto: {AUTO_SMOOTH['iterations']} where "
-                        f"the filtered normals' Gauss-map spread exceeds {AUTO_SMOOTH['spread']:g} (curved shapes), "
+                   help=f"eggc-normals: Taubin iterations after the filter; auto: where the filtered normals' Gauss-map "
+                        f"spread exceeds {AUTO_SMOOTH['spread']:g} (curved shapes), the filter again at p "
+                        f"{AUTO_SMOOTH['curved_p']:g} and {AUTO_SMOOTH['iterations']} iterations, "
                         f"else {AUTO_SMOOTH['flat_rounds']} more filter rounds with range weights (sigma_r "
                         f"{AUTO_SMOOTH['range_sigma']:g}) (default {n['smooth']})")
     p.add_argument("--clean", metavar="CLEAN", default=None,

@@ -291,11 +291,13 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
 #: ``smooth`` "auto": :data:`AUTO_SMOOTH` (benchmarks/search_smooth.py, "smooth-search")
 NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "vertex_iterations": 20,
                    "smooth": "auto"}
-#: ``smooth="auto"``: where the filtered mesh's Gauss-map spread exceeds ``spread``, ``iterations``
-#: Taubin iterations after the filter; elsewhere ``flat_rounds`` more filter rounds on the dual
-#: graph with range weights of width ``range_sigma`` (docs/paper.md#normal-filtering); chosen on
-#: the extended tuning set
-AUTO_SMOOTH = {"spread": 0.166, "iterations": 80, "flat_rounds": 60, "range_sigma": 0.3}
+#: ``smooth="auto"``: where the filtered mesh's Gauss-map spread exceeds ``spread``, the noisy mesh
+#: filtered again at exponent ``curved_p`` for ``curved_rounds`` rounds (unless those are the
+#: config's own), then ``iterations`` Taubin iterations; elsewhere ``flat_rounds`` more filter
+#: rounds on the dual graph with range weights of width ``range_sigma``
+#: (docs/paper.md#normal-filtering); chosen on the extended tuning set
+AUTO_SMOOTH = {"spread": 0.166, "curved_p": 1.5, "curved_rounds": 10, "iterations": 80, "flat_rounds": 60,
+               "range_sigma": 0.3}
 
 
 def gauss_map_spread(vertices: np.ndarray, triangles: np.ndarray, cells: int = 2000, share: float = 0.8) -> float:
@@ -392,7 +394,8 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
     from the normals of the updated vertices (:func:`normal_filter_rounds`). Then ``smooth``
     Taubin iterations; "auto" smooths (:data:`AUTO_SMOOTH`) only where :func:`gauss_map_spread`
     of the filtered mesh is large — a TV flow leaves false creases on curved surfaces, which the
-    smoothing removes — and elsewhere, where the creases of a piecewise-flat shape are worth
+    smoothing removes; there the noisy mesh may first be filtered again at another p and rounds —
+    and elsewhere, where the creases of a piecewise-flat shape are worth
     keeping, runs more rounds with range weights, which straighten them. ``info``, if given,
     receives the spread, the iterations and the extra rounds used. Float64; reads the noisy mesh only.
     """
@@ -405,6 +408,11 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
         spread = gauss_map_spread(x, triangles)
         curved = spread > AUTO_SMOOTH["spread"]
         iterations, extra = (AUTO_SMOOTH["iterations"], 0) if curved else (0, AUTO_SMOOTH["flat_rounds"])
+        if curved and (AUTO_SMOOTH["curved_p"], AUTO_SMOOTH["curved_rounds"]) != (config.p, config.rounds):
+            x = normal_filter_rounds(vertices, triangles, replace(config, p=AUTO_SMOOTH["curved_p"]),
+                                     AUTO_SMOOTH["curved_rounds"])
+            if info is not None:
+                info.update(refiltered_p=AUTO_SMOOTH["curved_p"], refiltered_rounds=AUTO_SMOOTH["curved_rounds"])
         if info is not None:
             info["gauss_map_spread"] = spread
     if info is not None:
