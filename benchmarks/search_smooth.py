@@ -112,8 +112,8 @@ def _evaluation_row(folder):
     return {"case": name, "split": split_of(name), "n_v": len(v), "noisy": metrics.mad(v, clean, t),
             "filter": metrics.mad(filter_normals_eggc(v, t, NormalFilterConfig(smooth=0)), clean, t),
             "auto": metrics.mad(auto, clean, t), "spread": info["gauss_map_spread"],
-            "finish": (f"Taubin {info['smooth_iterations']}" if info["smooth_iterations"]
-                       else f"{info['extra_rounds']} more rounds"), "taubin": metrics.mad(taubin(v, t), clean, t),
+            "finish": (f"p {info.get('refiltered_p', NormalFilterConfig.p):g}, Taubin {info['smooth_iterations']}"
+                       if info["smooth_iterations"] else f"{info['extra_rounds']} more rounds"), "taubin": metrics.mad(taubin(v, t), clean, t),
             "bilateral": metrics.mad(bilateral(v, t), clean, t)}
 
 
