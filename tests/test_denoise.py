@@ -272,6 +272,27 @@ def test_multiple_instance_training_and_inference(sphere_files, tmp_path, capsys
     assert main(["denoise", str(other), "--model", str(model), "--out", str(tmp_path / "x")]) == 2
 
 
+def test_denoise_train_over_a_folder_of_meshes_gives_a_model_for_any_mesh(sphere_files, tmp_path):
+    folder, clean, noisy = sphere_files
+    shapes = tmp_path / "shapes"
+    shapes.mkdir()
+    for name, mesh in (("sphere", _sphere(2)), ("cube", _cube(3))):
+        write_obj(shapes / f"{name}.obj", mesh.vertices_input_frame(), mesh.polygons)
+    (shapes / "notes.txt").write_text("not a mesh")
+    model = tmp_path / "many.pt"
+    assert main(["denoise-train", str(shapes), "--copies", "4", "--epochs", "2", "--test-copies", "2",
+                 "--model", str(model), "--quiet"]) == 0
+    record = json.loads(model.with_suffix(".json").read_text())
+    assert record["clean"] == [str(shapes / "cube.obj"), str(shapes / "sphere.obj")]
+    assert [t["mesh"] for t in record["test"]] == ["cube", "sphere"]
+    # a mesh none of the training meshes has: the model of several meshes applies to it
+    assert main(["denoise", str(noisy), "--model", str(model), "--out", str(tmp_path / "inf"), "--no-pictures"]) == 0
+    assert json.loads((tmp_path / "inf" / "metrics.json").read_text())["mode"].startswith("multiple")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["denoise-train", str(empty), "--model", str(tmp_path / "e.pt"), "--quiet"]) == 2
+
+
 def test_model_inference_is_the_users_path(sphere_files, tmp_path):
     """``ggconv denoise NOISY --model M`` = :func:`dn.apply_model` on the loaded noisy file (its
     own operators and frame), which is also the path of the training's test copies and of the

@@ -511,8 +511,10 @@ def _denoise_train(args) -> int:
 
 
 def _add_denoise_train(sub) -> None:
-    p = sub.add_parser("denoise-train", help="Task E: multiple-instance G-GNN training on noisy copies of a mesh")
-    p.add_argument("clean", metavar="CLEAN", help="the mesh the noisy copies are made from")
+    p = sub.add_parser("denoise-train", help="Task E: multiple-instance G-GNN training on noisy copies of meshes")
+    p.add_argument("clean", metavar="CLEAN", nargs="+",
+                   help="the mesh(es) the noisy copies are made from: files, or folders of mesh files (or of "
+                        "noisy/clean pairs, their */clean.obj); a model of several meshes applies to any mesh")
     p.add_argument("--copies", type=int, default=100, help="noisy training copies (default 100)")
     p.add_argument("--levels", default="0.1:0.5", help="noise levels LO:HI, drawn uniformly (default 0.1:0.5)")
     p.add_argument("--test-copies", type=int, default=20, help="further noisy draws to measure MAD on (default 20)")

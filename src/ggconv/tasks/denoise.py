@@ -441,15 +441,17 @@ def apply_model(model, noisy, *, cache: bool = True) -> np.ndarray:
     return infer(model, noisy.vertices, build_operators(noisy, cache=cache))
 
 
-def train_multiple(mesh, config: DenoiseConfig, *, copies: int = 100, levels=(0.1, 0.5),
+def train_multiple(meshes, config: DenoiseConfig, *, copies: int = 100, levels=(0.1, 0.5),
                    test_copies: int = 20, seed: int = 0, progress: bool = True) -> dict:
-    """Multiple-instance training (Section 8.5) on noisy copies (58) of ``mesh``.
+    """Multiple-instance training (Section 8.5) on noisy copies (58) of ``meshes`` (one mesh or a list).
 
-    ``copies`` noisy copies with levels uniform in ``levels``; one epoch is one Adam step per
-    copy (in a shuffled order), each on ``L3 = ||x̂(Ṽ_c) - Ṽ_c||²`` — only the noisy copies
-    enter the loss. Each copy is what a user would load (:func:`noisy_copy`): its own frame and
-    its own operators, as at inference. Then MAD on ``test_copies`` further draws (another
-    random stream), denoised by :func:`apply_model`. Returns ``{"model", "train_seconds", "test": [...], ...}``.
+    ``copies`` noisy copies with levels uniform in ``levels``, the meshes taken in turn; one
+    epoch is one Adam step per copy (in a shuffled order), each on ``L3 = ||x̂(Ṽ_c) - Ṽ_c||²`` —
+    only the noisy copies enter the loss. Each copy is what a user would load
+    (:func:`noisy_copy`): its own frame and its own operators, as at inference. The GGC layers
+    take the operator as an argument, so one network serves every mesh. Then MAD on
+    ``test_copies`` further draws (another random stream, the meshes in turn), denoised by
+    :func:`apply_model`. Returns ``{"model", "train_seconds", "test": [...], ...}``.
     """
     import torch
 
@@ -461,11 +463,12 @@ def train_multiple(mesh, config: DenoiseConfig, *, copies: int = 100, levels=(0.
         raise GGConvError(f"--levels must be LO:HI with 0 <= LO <= HI, got {lo}:{hi}")
     if copies < 1 or test_copies < 0:
         raise GGConvError("--copies must be >= 1")
+    meshes = list(meshes) if isinstance(meshes, (list, tuple)) else [meshes]
     rng = np.random.default_rng(seed)
     train_levels = rng.uniform(lo, hi, copies)
     train_set = []
-    for lv in train_levels:
-        copy = noisy_copy(mesh, lv, rng)
+    for c, lv in enumerate(train_levels):
+        copy = noisy_copy(meshes[c % len(meshes)], lv, rng)
         train_set.append((torch.as_tensor(copy.vertices, dtype=torch.float32),
                           build_operators(copy, cache=False).torch()))
     model = build_model(config)
@@ -498,13 +501,14 @@ def train_multiple(mesh, config: DenoiseConfig, *, copies: int = 100, levels=(0.
     train_seconds = time.perf_counter() - t0
     test_rng = np.random.default_rng(seed + 2)
     tests = []
-    for lv in test_rng.uniform(lo, hi, test_copies):
+    for c, lv in enumerate(test_rng.uniform(lo, hi, test_copies)):
+        mesh = meshes[c % len(meshes)]
         noisy = noisy_copy(mesh, lv, test_rng)
         clean = noisy.to_normalized_frame(mesh.vertices_input_frame())  # for scoring only
         t = time.perf_counter()
         out = apply_model(model, noisy, cache=False)
         seconds = time.perf_counter() - t
-        tests.append({"level": float(lv), "MAD_noisy": metrics.mad(noisy.vertices, clean, mesh.triangles),
+        tests.append({"mesh": mesh.name, "level": float(lv), "MAD_noisy": metrics.mad(noisy.vertices, clean, mesh.triangles),
                       "MAD": metrics.mad(out, clean, mesh.triangles), "seconds": seconds})
     return {"model": model, "train_seconds": train_seconds, "epochs": epochs_done,
             "interrupted": interrupted, "final_loss": last, "train_levels": train_levels.tolist(),
@@ -517,8 +521,14 @@ def save_model(path: Path, model, config: DenoiseConfig, mesh, extra: dict) -> P
 
     from .._files import atomic_write
 
-    state = {"state_dict": model.state_dict(), "config": asdict(config), "n_vertices": mesh.n_vertices,
-             "triangles": mesh.triangles, "format": "ggconv-denoise-1", **extra}
+    meshes = list(mesh) if isinstance(mesh, (list, tuple)) else [mesh]
+    # a model of one mesh keeps that mesh's connectivity (the paper's setting, checked at
+    # inference); a model of several is meant for any mesh
+    single = meshes[0] if len(meshes) == 1 else None
+    state = {"state_dict": model.state_dict(), "config": asdict(config),
+             "n_vertices": single.n_vertices if single else None,
+             "triangles": single.triangles if single else None, "meshes": [m.name for m in meshes],
+             "format": "ggconv-denoise-1", **extra}
     with atomic_write(path, "wb") as fh:
         torch.save(state, fh)
     return path
@@ -536,9 +546,11 @@ def load_model(path, mesh):
         raise GGConvError(f"{path}: not a model written by 'ggconv denoise-train' ({exc.__class__.__name__})")
     if not isinstance(state, dict) or state.get("format") != "ggconv-denoise-1":
         raise GGConvError(f"{path}: not a model written by 'ggconv denoise-train'")
-    if state["n_vertices"] != mesh.n_vertices or not np.array_equal(state["triangles"], mesh.triangles):
+    if state["n_vertices"] is not None and (state["n_vertices"] != mesh.n_vertices
+                                            or not np.array_equal(state["triangles"], mesh.triangles)):
         raise GGConvError(f"{path} was trained on a mesh with other vertices or faces "
-                          f"({state['n_vertices']} vertices; this one has {mesh.n_vertices})")
+                          f"({state['n_vertices']} vertices; this one has {mesh.n_vertices}); a model "
+                          f"trained on several meshes applies to any")
     config = DenoiseConfig(**state["config"])
     model = build_model(config)
     model.load_state_dict(state["state_dict"])
@@ -673,10 +685,30 @@ def _picture(path: Path, mesh, result, reference, record) -> str | None:
     return str(path)
 
 
+def clean_sources(sources) -> list[Path]:
+    """The mesh files of ``sources``: files as given, folders expanded to the mesh files directly
+    inside them (sorted), and to ``*/clean.obj`` for a folder of noisy/clean pairs."""
+    from ..mesh import SUPPORTED_EXTENSIONS
+
+    files: list[Path] = []
+    for source in [sources] if isinstance(sources, (str, Path)) else sources:
+        source = Path(source)
+        if source.is_dir():
+            found = sorted(p for p in source.iterdir() if p.is_file() and p.suffix.lower() in SUPPORTED_EXTENSIONS)
+            found = found or sorted(source.glob("*/clean.obj"))
+            if not found:
+                raise GGConvError(f"{source}: no mesh files in this folder")
+            files.extend(found)
+        else:
+            files.append(source)
+    return files
+
+
 def run_denoise_train(clean_source, *, model_path, copies: int = 100, levels=(0.1, 0.5),
                       config: DenoiseConfig | None = None, test_copies: int = 20, seed: int = 0,
                       progress: bool = True) -> tuple[Path, dict]:
-    """``ggconv denoise-train``: multiple-instance training; writes MODEL.pt and MODEL.json."""
+    """``ggconv denoise-train``: multiple-instance training on one clean mesh or several
+    (:func:`clean_sources`: files and folders); writes MODEL.pt and MODEL.json."""
     from ..mesh import load_mesh
     from ._output import write_json
 
@@ -685,15 +717,20 @@ def run_denoise_train(clean_source, *, model_path, copies: int = 100, levels=(0.
     model_path = Path(model_path)
     if model_path.suffix != ".pt":
         raise GGConvError(f"--model must end in .pt, got {model_path}")
-    mesh = load_mesh(clean_source)
-    if mesh.is_point_cloud:
-        raise GGConvError(f"{clean_source}: a point cloud; denoising needs a mesh with faces")
-    out = train_multiple(mesh, config, copies=copies, levels=levels, test_copies=test_copies,
+    sources = clean_sources(clean_source)
+    meshes = []
+    for source in sources:
+        mesh = load_mesh(source)
+        if mesh.is_point_cloud:
+            raise GGConvError(f"{source}: a point cloud; denoising needs a mesh with faces")
+        meshes.append(mesh)
+    out = train_multiple(meshes, config, copies=copies, levels=levels, test_copies=test_copies,
                          seed=seed, progress=progress)
     model = out.pop("model")
-    save_model(model_path, model, config, mesh, {"levels": list(levels), "copies": copies})
+    save_model(model_path, model, config, meshes, {"levels": list(levels), "copies": copies})
     tests = out["test"]
-    record = {"clean": str(clean_source), "copies": copies, "levels": list(levels), "config": asdict(config),
+    record = {"clean": [str(p) for p in sources] if len(sources) > 1 else str(sources[0]), "copies": copies,
+              "levels": list(levels), "config": asdict(config),
               **out, "seconds": out["train_seconds"],
               "MAD_test_mean": float(np.mean([t["MAD"] for t in tests])) if tests else None,
               "MAD_noisy_test_mean": float(np.mean([t["MAD_noisy"] for t in tests])) if tests else None,
