@@ -508,7 +508,8 @@ def train_multiple(meshes, config: DenoiseConfig, *, copies: int = 100, levels=(
         t = time.perf_counter()
         out = apply_model(model, noisy, cache=False)
         seconds = time.perf_counter() - t
-        tests.append({"mesh": mesh.name, "level": float(lv), "MAD_noisy": metrics.mad(noisy.vertices, clean, mesh.triangles),
+        tests.append({"mesh": mesh.name, "level": float(lv),
+                      "MAD_noisy": metrics.mad(noisy.vertices, clean, mesh.triangles),
                       "MAD": metrics.mad(out, clean, mesh.triangles), "seconds": seconds})
     return {"model": model, "train_seconds": train_seconds, "epochs": epochs_done,
             "interrupted": interrupted, "final_loss": last, "train_levels": train_levels.tolist(),
@@ -516,12 +517,13 @@ def train_multiple(meshes, config: DenoiseConfig, *, copies: int = 100, levels=(
 
 
 # ----------------------------------------------------------------------------- model files
-def save_model(path: Path, model, config: DenoiseConfig, mesh, extra: dict) -> Path:
+def save_model(path: Path, model, config: DenoiseConfig, meshes, extra: dict) -> Path:
+    """MODEL.pt of a denoiser trained on ``meshes`` (one mesh or a list)."""
     import torch
 
     from .._files import atomic_write
 
-    meshes = list(mesh) if isinstance(mesh, (list, tuple)) else [mesh]
+    meshes = list(meshes) if isinstance(meshes, (list, tuple)) else [meshes]
     # a model of one mesh keeps that mesh's connectivity (the paper's setting, checked at
     # inference); a model of several is meant for any mesh
     single = meshes[0] if len(meshes) == 1 else None
