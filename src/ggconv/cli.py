@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from . import __version__
 from .errors import GGConvError
@@ -600,7 +601,60 @@ def _add_field(sub) -> None:
 
 
 # Each command contributes one ``_add_<name>(sub)`` function; they are listed here in help order.
-_COMMANDS = [_add_info, _add_eigen, _add_reconstruct, _add_cmodes, _add_render, _add_view, _add_noise, _add_denoise, _add_denoise_train, _add_field_data, _add_field]
+def _batch(args) -> int:
+    from .tasks.batch import run_batch
+
+    flags, out, jobs = [], None, 1
+    rest = iter(args.flags)
+    for token in rest:     # --out and --jobs are batch's; every other flag goes to the command
+        if token in ("--out", "--jobs"):
+            value = next(rest, None)
+            if value is None:
+                raise GGConvError(f"{token} needs a value")
+            if token == "--out":
+                out = value
+            else:
+                try:
+                    jobs = int(value)
+                except ValueError:
+                    raise GGConvError(f"--jobs must be an integer, got {value!r}") from None
+        else:
+            flags.append(token)
+    if out is None:
+        raise GGConvError("batch needs --out DIR (each mesh gets DIR/<name>/, and DIR/manifest.jsonl)")
+    result = run_batch(args.batch_command, args.inputs, out, flags, jobs=jobs)
+    rows = result["rows"]
+    print(f"batch {args.batch_command}: {len(rows)} run, {result['ok']} ok, {result['error']} failed, "
+          f"{result['skipped']} already done (skipped); {result['seconds']:.1f} s")
+    for row in rows:
+        if row["status"] == "error":
+            message = row["error"]
+            print(f"  failed: {message if message.startswith(row['input']) else row['input'] + ': ' + message}")
+    print(f"manifest: {Path(out) / 'manifest.jsonl'}")
+    if rows and result["ok"] == 0 and result["skipped"] == 0:
+        print(f"error: every mesh failed ({len(rows)})", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if result["error"]:
+        print(f"warning: {result['error']} of {len(rows)} meshes failed (see the manifest)", file=sys.stderr)
+    return 0
+
+
+def _add_batch(sub) -> None:
+    from .tasks.batch import COMMANDS
+
+    p = sub.add_parser("batch", help="run one command over many meshes (resumable; a manifest of results)",
+                       description="ggconv batch COMMAND INPUTS... --out DIR [--jobs N] [the command's flags]: "
+                                   "INPUTS are files, folders (their mesh files, recursively) or glob patterns, "
+                                   "and come right after COMMAND. Each mesh gets DIR/<name>/; DIR/manifest.jsonl "
+                                   "has a row per mesh (status, seconds, metrics); a rerun skips the meshes done.")
+    p.add_argument("batch_command", metavar="COMMAND", choices=tuple(COMMANDS), help=f"one of {', '.join(COMMANDS)}")
+    p.add_argument("inputs", metavar="INPUTS", nargs="+", help="mesh files, folders or glob patterns")
+    p.add_argument("flags", nargs=argparse.REMAINDER,
+                   help="--out DIR (required), --jobs N (meshes at once, default 1), then the command's own flags")
+    p.set_defaults(run=_batch)
+
+
+_COMMANDS = [_add_info, _add_eigen, _add_reconstruct, _add_cmodes, _add_render, _add_view, _add_noise, _add_denoise, _add_denoise_train, _add_field_data, _add_field, _add_batch]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,166 @@
+"""``ggconv batch``: one command over many meshes, resumable, one output folder per mesh.
+
+Each mesh runs as ``ggconv COMMAND MESH [flags] --out DIR/<name>/`` would (the same code path,
+:func:`ggconv.cli.main`), in worker processes with the torch threads split between them. Every
+finished mesh appends one JSON line to ``DIR/manifest.jsonl`` — input, output folder, status
+(``ok`` or ``error`` with the message), seconds and the metrics the command wrote — so a batch
+stopped at any point resumes where it was: a rerun skips the inputs with an ``ok`` row. One bad
+mesh is an ``error`` row; it never stops the batch.
+"""
+from __future__ import annotations
+
+import glob
+import io
+import json
+import os
+import time
+from contextlib import redirect_stderr, redirect_stdout
+from pathlib import Path
+
+from ..errors import GGConvError
+
+#: commands that take one mesh and write an output (folder, or the file for render)
+COMMANDS = {"eigen": "folder", "reconstruct": "folder", "cmodes": "folder", "denoise": "folder",
+            "render": "render.png"}
+MANIFEST = "manifest.jsonl"
+
+
+def expand_inputs(inputs) -> list[Path]:
+    """Files as given, folders as the mesh files inside them (recursively, sorted), glob patterns
+    as their matches; each mesh once, in that order."""
+    from ..mesh import SUPPORTED_EXTENSIONS
+
+    found: list[Path] = []
+    for item in inputs:
+        item = str(item)
+        if any(ch in item for ch in "*?["):
+            matches = [Path(p) for p in sorted(glob.glob(item, recursive=True))]
+            if not matches:
+                raise GGConvError(f"{item}: the pattern matches no file")
+            found.extend(p for p in matches if p.is_file())
+        elif Path(item).is_dir():
+            found.extend(sorted(p for p in Path(item).rglob("*")
+                                if p.is_file() and p.suffix.lower() in SUPPORTED_EXTENSIONS))
+        else:
+            found.append(Path(item))   # a missing file becomes that mesh's error row
+    unique = list(dict.fromkeys(found))
+    if not unique:
+        raise GGConvError("no meshes among the inputs")
+    return unique
+
+
+def output_names(paths: list[Path]) -> list[str]:
+    """One folder name per input: the file's stem, with the parent folder's name prefixed where
+    stems repeat (``dmp-bumpy-noisy`` for ``dmp-bumpy/noisy.obj``), then a counter if still equal."""
+    stems = [p.stem for p in paths]
+    names = [f"{p.parent.name}-{p.stem}" if stems.count(p.stem) > 1 else p.stem for p in paths]
+    seen: dict[str, int] = {}
+    unique = []
+    for name in names:
+        seen[name] = seen.get(name, 0) + 1
+        unique.append(name if seen[name] == 1 and names.count(name) == 1 else f"{name}-{seen[name]}")
+    return unique
+
+
+def read_manifest(out: Path) -> dict[str, dict]:
+    """The last row per input of ``out/manifest.jsonl`` (a torn last line, from a kill, is ignored)."""
+    rows: dict[str, dict] = {}
+    path = out / MANIFEST
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            rows[row["input"]] = row
+    return rows
+
+
+def _ignore_interrupts() -> None:
+    """Workers leave Ctrl-C to the batch, which drops the meshes in flight (they rerun next time)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_one(command: str, source: str, target: str, flags: list[str], threads: int) -> dict:
+    """One mesh in a worker: ``ggconv COMMAND SOURCE FLAGS --out TARGET``, stdout and stderr captured."""
+    import torch
+
+    from .. import cli
+
+    torch.set_num_threads(threads)
+    err, out = io.StringIO(), io.StringIO()
+    t0 = time.perf_counter()
+    try:
+        with redirect_stderr(err), redirect_stdout(out):
+            code = cli.main([command, source, *flags, "--out", target])
+    except Exception as exc:  # noqa: BLE001 - a failing mesh is a row, not a stopped batch
+        code, message = 1, f"{exc.__class__.__name__}: {exc}"
+    else:
+        lines = [line for line in err.getvalue().splitlines() if line.startswith("error:")]
+        message = lines[-1][len("error:"):].strip() if lines else f"exit status {code}"
+    row = {"input": source, "out": target, "seconds": round(time.perf_counter() - t0, 3)}
+    if code == 0:
+        row["status"] = "ok"
+        metrics_file = Path(target) / "metrics.json"
+        if metrics_file.is_file():
+            row["metrics"] = json.loads(metrics_file.read_text())
+    else:
+        row.update(status="error", error=message)
+    return row
+
+
+def run_batch(command: str, inputs, out, flags: list[str] | None = None, jobs: int = 1,
+              progress: bool = True) -> dict:
+    """Run ``command`` on every mesh of ``inputs`` (:func:`expand_inputs`) into ``out``.
+
+    Returns ``{"rows": [...], "skipped": n, "ok": n, "error": n, "seconds": s}``, the rows of this
+    run in input order; the manifest holds every run's rows."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm.auto import tqdm
+
+    if command not in COMMANDS:
+        raise GGConvError(f"batch runs one of {', '.join(COMMANDS)}, not {command!r}")
+    if jobs < 1:
+        raise GGConvError(f"--jobs must be >= 1, got {jobs}")
+    flags = list(flags or [])
+    if "--out" in flags:
+        raise GGConvError("--out is batch's own (each mesh gets DIR/<name>/); give it once, for the batch")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = expand_inputs(inputs)
+    done = {source for source, row in read_manifest(out).items() if row["status"] == "ok"}
+    targets = {str(p): out / name for p, name in zip(paths, output_names(paths))}
+    if COMMANDS[command] != "folder":
+        targets = {source: folder / COMMANDS[command] for source, folder in targets.items()}
+    todo = [source for source in targets if source not in done]
+    threads = max(1, (os.cpu_count() or 1) // min(jobs, max(len(todo), 1)))
+    t0 = time.perf_counter()
+    rows: dict[str, dict] = {}
+    bar = tqdm(total=len(todo), desc=f"batch {command}", unit="mesh", disable=not progress)
+    pool = ProcessPoolExecutor(jobs, initializer=_ignore_interrupts)
+    try:
+        with open(out / MANIFEST, "a") as manifest:
+            futures = {}
+            for source in todo:
+                targets[source].parent.mkdir(parents=True, exist_ok=True)
+                futures[pool.submit(_run_one, command, source, str(targets[source]), flags, threads)] = source
+            for future in as_completed(futures):
+                row = future.result()
+                manifest.write(json.dumps(row) + "\n")
+                manifest.flush()     # a row per finished mesh: an interrupted batch resumes from here
+                rows[futures[future]] = row
+                bar.update(1)
+                bar.set_postfix(errors=sum(r["status"] == "error" for r in rows.values()), refresh=False)
+    except KeyboardInterrupt:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    finally:
+        bar.close()
+    pool.shutdown()
+    ordered = [rows[source] for source in todo]
+    return {"rows": ordered, "skipped": len(targets) - len(todo),
+            "ok": sum(r["status"] == "ok" for r in ordered), "error": sum(r["status"] == "error" for r in ordered),
+            "seconds": time.perf_counter() - t0}
