@@ -102,3 +102,24 @@ def test_batch_refuses_bad_options(tmp_path):
         (tmp_path / "empty").mkdir(exist_ok=True)
         assert main(args) == 2, args
     assert not (tmp_path / "o" / "manifest.jsonl").exists()
+
+
+def test_the_dask_path_gives_the_local_paths_results(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    shapes = _shapes(tmp_path / "shapes")
+    local, remote = tmp_path / "local", tmp_path / "dask"
+    assert main(["batch", "denoise", str(shapes), "--out", str(local), "--no-pictures"]) == 0
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        assert main(["batch", "denoise", str(shapes), "--out", str(remote), "--no-pictures",
+                     "--scheduler", cluster.scheduler_address]) == 0
+    a, b = read_manifest(local), read_manifest(remote)
+    assert sorted(a) == sorted(b)
+    for source, row in a.items():
+        assert b[source]["status"] == row["status"]
+        if row["status"] == "ok":
+            name = os.path.basename(row["out"])
+            np.testing.assert_array_equal(load_mesh(local / name / "denoised.obj", normalize=False).vertices,
+                                          load_mesh(remote / name / "denoised.obj", normalize=False).vertices)
+        else:
+            assert b[source]["error"] == row["error"]
+    assert main(["batch", "denoise", str(shapes), "--out", str(tmp_path / "x"), "--scheduler", "tcp://127.0.0.1:1"]) == 2

@@ -604,15 +604,17 @@ def _add_field(sub) -> None:
 def _batch(args) -> int:
     from .tasks.batch import run_batch
 
-    flags, out, jobs = [], None, 1
+    flags, out, jobs, scheduler = [], None, 1, None
     rest = iter(args.flags)
-    for token in rest:     # --out and --jobs are batch's; every other flag goes to the command
-        if token in ("--out", "--jobs"):
+    for token in rest:     # --out, --jobs and --scheduler are batch's; every other flag goes to the command
+        if token in ("--out", "--jobs", "--scheduler"):
             value = next(rest, None)
             if value is None:
                 raise GGConvError(f"{token} needs a value")
             if token == "--out":
                 out = value
+            elif token == "--scheduler":
+                scheduler = value
             else:
                 try:
                     jobs = int(value)
@@ -622,7 +624,7 @@ def _batch(args) -> int:
             flags.append(token)
     if out is None:
         raise GGConvError("batch needs --out DIR (each mesh gets DIR/<name>/, and DIR/manifest.jsonl)")
-    result = run_batch(args.batch_command, args.inputs, out, flags, jobs=jobs)
+    result = run_batch(args.batch_command, args.inputs, out, flags, jobs=jobs, scheduler=scheduler)
     rows = result["rows"]
     print(f"batch {args.batch_command}: {len(rows)} run, {result['ok']} ok, {result['error']} failed, "
           f"{result['skipped']} already done (skipped); {result['seconds']:.1f} s")
@@ -643,14 +645,16 @@ def _add_batch(sub) -> None:
     from .tasks.batch import COMMANDS
 
     p = sub.add_parser("batch", help="run one command over many meshes (resumable; a manifest of results)",
-                       description="ggconv batch COMMAND INPUTS... --out DIR [--jobs N] [the command's flags]: "
+                       description="ggconv batch COMMAND INPUTS... --out DIR [--jobs N | --scheduler ADDRESS] "
+                                   "[the command's flags]: "
                                    "INPUTS are files, folders (their mesh files, recursively) or glob patterns, "
                                    "and come right after COMMAND. Each mesh gets DIR/<name>/; DIR/manifest.jsonl "
                                    "has a row per mesh (status, seconds, metrics); a rerun skips the meshes done.")
     p.add_argument("batch_command", metavar="COMMAND", choices=tuple(COMMANDS), help=f"one of {', '.join(COMMANDS)}")
     p.add_argument("inputs", metavar="INPUTS", nargs="+", help="mesh files, folders or glob patterns")
     p.add_argument("flags", nargs=argparse.REMAINDER,
-                   help="--out DIR (required), --jobs N (meshes at once, default 1), then the command's own flags")
+                   help="--out DIR (required), --jobs N (meshes at once, default 1) or --scheduler ADDRESS (a Dask "
+                        "distributed scheduler; paths must be visible to its workers), then the command's own flags")
     p.set_defaults(run=_batch)
 
 

@@ -1,7 +1,8 @@
 """``ggconv batch``: one command over many meshes, resumable, one output folder per mesh.
 
-Each mesh runs as ``ggconv COMMAND MESH [flags] --out DIR/<name>/`` would (the same code path,
-:func:`ggconv.cli.main`), in worker processes with the torch threads split between them. Every
+Each mesh runs as ``ggconv COMMAND MESH [flags] --out DIR/<name>/`` would (the same parser and
+command), in local worker processes with the torch threads split between them, or as tasks on a
+Dask distributed cluster (``--scheduler ADDRESS``). Every
 finished mesh appends one JSON line to ``DIR/manifest.jsonl`` — input, output folder, status
 (``ok`` or ``error`` with the message), seconds and the metrics the command wrote — so a batch
 stopped at any point resumes where it was: a rerun skips the inputs with an ``ok`` row. One bad
@@ -83,25 +84,31 @@ def _ignore_interrupts() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _run_one(command: str, source: str, target: str, flags: list[str], threads: int) -> dict:
-    """One mesh in a worker: ``ggconv COMMAND SOURCE FLAGS --out TARGET``, stdout and stderr captured."""
+def _run_one(command: str, source: str, target: str, flags: list[str], threads: int, capture: bool = True) -> dict:
+    """One mesh: what ``ggconv COMMAND SOURCE FLAGS --out TARGET`` runs, its error as the row's
+    message. ``capture`` silences its printing (one task per process: the local pool; Dask worker
+    threads share ``sys.stdout``, so they leave it alone)."""
     import torch
 
     from .. import cli
 
     torch.set_num_threads(threads)
-    err, out = io.StringIO(), io.StringIO()
     t0 = time.perf_counter()
+    sink = io.StringIO()
     try:
-        with redirect_stderr(err), redirect_stdout(out):
-            code = cli.main([command, source, *flags, "--out", target])
+        args = cli.build_parser().parse_args([command, source, *flags, "--out", target])
+        if capture:
+            with redirect_stderr(sink), redirect_stdout(sink):
+                code = args.run(args)
+        else:
+            code = args.run(args)
+        message = None if code == 0 else f"exit status {code}"
+    except GGConvError as exc:
+        message = str(exc)
     except Exception as exc:  # noqa: BLE001 - a failing mesh is a row, not a stopped batch
-        code, message = 1, f"{exc.__class__.__name__}: {exc}"
-    else:
-        lines = [line for line in err.getvalue().splitlines() if line.startswith("error:")]
-        message = lines[-1][len("error:"):].strip() if lines else f"exit status {code}"
+        message = f"{exc.__class__.__name__}: {exc}"
     row = {"input": source, "out": target, "seconds": round(time.perf_counter() - t0, 3)}
-    if code == 0:
+    if message is None:
         row["status"] = "ok"
         metrics_file = Path(target) / "metrics.json"
         if metrics_file.is_file():
@@ -111,14 +118,51 @@ def _run_one(command: str, source: str, target: str, flags: list[str], threads: 
     return row
 
 
+def _local_rows(tasks, jobs: int, threads: int):
+    """Rows as the meshes finish, ``jobs`` worker processes."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    pool = ProcessPoolExecutor(jobs, initializer=_ignore_interrupts)
+    try:
+        futures = [pool.submit(_run_one, *task, threads) for task in tasks]
+        for future in as_completed(futures):
+            yield future.result()
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+
+
+def _dask_rows(tasks, scheduler: str):
+    """Rows as the meshes finish on the Dask cluster at ``scheduler`` (one thread per task; the
+    inputs and DIR must be paths the workers see)."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise GGConvError("--scheduler needs dask.distributed: pip install distributed") from None
+    try:
+        client = Client(scheduler, timeout=10)
+    except (OSError, TimeoutError) as exc:
+        raise GGConvError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+    try:
+        futures = [client.submit(_run_one, *task, 1, False, pure=False) for task in tasks]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        except BaseException:
+            client.cancel(futures)
+            raise
+    finally:
+        client.close()
+
+
 def run_batch(command: str, inputs, out, flags: list[str] | None = None, jobs: int = 1,
-              progress: bool = True) -> dict:
-    """Run ``command`` on every mesh of ``inputs`` (:func:`expand_inputs`) into ``out``.
+              scheduler: str | None = None, progress: bool = True) -> dict:
+    """Run ``command`` on every mesh of ``inputs`` (:func:`expand_inputs`) into ``out``, locally
+    on ``jobs`` processes or on the Dask cluster at ``scheduler``.
 
     Returns ``{"rows": [...], "skipped": n, "ok": n, "error": n, "seconds": s}``, the rows of this
     run in input order; the manifest holds every run's rows."""
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
     from tqdm.auto import tqdm
 
     if command not in COMMANDS:
@@ -136,30 +180,26 @@ def run_batch(command: str, inputs, out, flags: list[str] | None = None, jobs: i
     if COMMANDS[command] != "folder":
         targets = {source: folder / COMMANDS[command] for source, folder in targets.items()}
     todo = [source for source in targets if source not in done]
-    threads = max(1, (os.cpu_count() or 1) // min(jobs, max(len(todo), 1)))
+    for source in todo:
+        targets[source].parent.mkdir(parents=True, exist_ok=True)
+    tasks = [(command, source, str(targets[source]), flags) for source in todo]
+    if scheduler:
+        produced = _dask_rows(tasks, scheduler)
+    else:
+        produced = _local_rows(tasks, jobs, max(1, (os.cpu_count() or 1) // min(jobs, max(len(todo), 1))))
     t0 = time.perf_counter()
     rows: dict[str, dict] = {}
     bar = tqdm(total=len(todo), desc=f"batch {command}", unit="mesh", disable=not progress)
-    pool = ProcessPoolExecutor(jobs, initializer=_ignore_interrupts)
     try:
         with open(out / MANIFEST, "a") as manifest:
-            futures = {}
-            for source in todo:
-                targets[source].parent.mkdir(parents=True, exist_ok=True)
-                futures[pool.submit(_run_one, command, source, str(targets[source]), flags, threads)] = source
-            for future in as_completed(futures):
-                row = future.result()
+            for row in produced:
                 manifest.write(json.dumps(row) + "\n")
                 manifest.flush()     # a row per finished mesh: an interrupted batch resumes from here
-                rows[futures[future]] = row
+                rows[row["input"]] = row
                 bar.update(1)
                 bar.set_postfix(errors=sum(r["status"] == "error" for r in rows.values()), refresh=False)
-    except KeyboardInterrupt:
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
     finally:
         bar.close()
-    pool.shutdown()
     ordered = [rows[source] for source in todo]
     return {"rows": ordered, "skipped": len(targets) - len(todo),
             "ok": sum(r["status"] == "ok" for r in ordered), "error": sum(r["status"] == "error" for r in ordered),
