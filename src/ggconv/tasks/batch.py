@@ -2,11 +2,11 @@
 
 Each mesh runs as ``ggconv COMMAND MESH [flags] --out DIR/<name>/`` would (the same parser and
 command), in local worker processes with the torch threads split between them, or as tasks on a
-Dask distributed cluster (``--scheduler ADDRESS``). Every
-finished mesh appends one JSON line to ``DIR/manifest.jsonl`` — input, output folder, status
-(``ok`` or ``error`` with the message), seconds and the metrics the command wrote — so a batch
-stopped at any point resumes where it was: a rerun skips the inputs with an ``ok`` row. One bad
-mesh is an ``error`` row; it never stops the batch.
+Dask distributed cluster (``--scheduler ADDRESS``). Every finished mesh appends one JSON line to
+``DIR/manifest.jsonl`` — input, output folder, status (``ok`` or ``error`` with the message),
+seconds and the metrics the command wrote — so a batch stopped at any point resumes where it was:
+a rerun skips the inputs with an ``ok`` row. One bad mesh is an ``error`` row; it never stops the
+batch.
 """
 from __future__ import annotations
 
@@ -53,13 +53,15 @@ def expand_inputs(inputs) -> list[Path]:
 def output_names(paths: list[Path]) -> list[str]:
     """One folder name per input: the file's stem, with the parent folder's name prefixed where
     stems repeat (``dmp-bumpy-noisy`` for ``dmp-bumpy/noisy.obj``), then a counter if still equal."""
-    stems = [p.stem for p in paths]
-    names = [f"{p.parent.name}-{p.stem}" if stems.count(p.stem) > 1 else p.stem for p in paths]
-    seen: dict[str, int] = {}
+    from collections import Counter
+
+    stems = Counter(p.stem for p in paths)
+    names = [f"{p.parent.name}-{p.stem}" if stems[p.stem] > 1 else p.stem for p in paths]
+    counts, seen = Counter(names), Counter()
     unique = []
     for name in names:
-        seen[name] = seen.get(name, 0) + 1
-        unique.append(name if seen[name] == 1 and names.count(name) == 1 else f"{name}-{seen[name]}")
+        seen[name] += 1
+        unique.append(name if counts[name] == 1 else f"{name}-{seen[name]}")
     return unique
 
 
