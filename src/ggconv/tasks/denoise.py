@@ -311,7 +311,11 @@ def gauss_map_spread(vertices: np.ndarray, triangles: np.ndarray, cells: int = 2
     i = np.arange(cells) + 0.5
     polar, azimuth = np.arccos(1 - 2 * i / cells), np.pi * (1 + 5**0.5) * i
     points = np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)], 1)
-    cell = np.argmax(normals @ points.T, axis=1)
+    # nearest cell point = largest dot product on the unit sphere; a k-d tree keeps memory O(F)
+    # (the dense F x cells product is 18 GB at a million faces)
+    from scipy.spatial import cKDTree
+
+    cell = cKDTree(points).query(normals)[1]
     mass = np.sort(np.bincount(cell, weights=area, minlength=cells))[::-1]
     total = mass.sum()
     if not total > 0:
