@@ -83,7 +83,7 @@ def _timed(cmd: list[str], env: dict, work: Path) -> dict:
     seconds = time.perf_counter() - t
     peak_kb = float(peak_file.read_text().split()[-1])
     return {"seconds": seconds, "peak_gb": peak_kb / 2**20, "rc": proc.returncode,
-            "stdout": proc.stdout, "stderr": proc.stderr.strip().splitlines()[-2:-1] if proc.returncode else []}
+            "stdout": proc.stdout, "stderr": proc.stderr.strip().splitlines()[-1:] if proc.returncode else []}
 
 
 def _level(path: Path, epochs: int, work: Path) -> dict:

@@ -76,19 +76,22 @@ def _search_row(spec):
 
     from ggconv import metrics
     from ggconv.baselines.denoise import taubin
-    from ggconv.tasks.denoise import NormalFilterConfig, filter_normals_eggc, gauss_map_spread, normal_filter_rounds
+    from ggconv.tasks.denoise import NormalFilterConfig, gauss_map_spread, normal_filter_rounds
 
     torch.set_num_threads(1)
     name, v, t, clean = _case(spec)
     config = NormalFilterConfig(smooth=0)
-    filtered = filter_normals_eggc(v, t, config)
-    row = {"case": name, "n_v": len(v), "noisy": metrics.mad(v, clean, t), "spread": gauss_map_spread(filtered, t)}
+    row = {"case": name, "n_v": len(v), "noisy": metrics.mad(v, clean, t)}
+    filtered = {}     # (p, rounds) -> the noisy mesh filtered; the filter's own is CURVED_FILTERS[0]
     for p in sorted({p for p, _ in CURVED_FILTERS}):
         x, done = np.asarray(v, dtype=np.float64), 0
         for rounds in sorted(r for q, r in CURVED_FILTERS if q == p):
             x, done = normal_filter_rounds(x, t, replace(config, p=p), rounds - done), rounds
+            filtered[p, rounds] = x
             row.update({_curved_key(p, rounds, n): metrics.mad(taubin(x, t, iterations=n), clean, t)
                         for n in ITERATIONS})
+    filtered = filtered[config.p, config.rounds]
+    row["spread"] = gauss_map_spread(filtered, t)
     row["R+0"] = metrics.mad(filtered, clean, t)
     for sigma in RANGE_SIGMAS:
         more, done = filtered, 0

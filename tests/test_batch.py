@@ -9,6 +9,7 @@ import pytest
 import trimesh
 
 from ggconv.cli import main
+from ggconv.errors import GGConvError
 from ggconv.mesh import load_mesh, write_obj
 from ggconv.tasks.batch import expand_inputs, output_names, read_manifest
 
@@ -89,7 +90,7 @@ def test_inputs_expand_and_get_distinct_output_names(tmp_path):
     found = expand_inputs([tmp_path / "a", str(tmp_path / "b" / "s*.obj")])
     assert [p.name for p in found] == ["box.obj", "capsule.obj", "cylinder.obj", "sphere.obj", "sphere.obj"]
     assert output_names(found) == ["box", "capsule", "cylinder", "a-sphere", "b-sphere"]
-    with pytest.raises(Exception, match="matches no file"):
+    with pytest.raises(GGConvError, match="matches no file"):
         expand_inputs([str(tmp_path / "none*.obj")])
 
 

@@ -600,7 +600,6 @@ def _add_field(sub) -> None:
     p.set_defaults(run=_field)
 
 
-# Each command contributes one ``_add_<name>(sub)`` function; they are listed here in help order.
 def _batch(args) -> int:
     from .tasks.batch import run_batch
 
@@ -658,6 +657,7 @@ def _add_batch(sub) -> None:
     p.set_defaults(run=_batch)
 
 
+# Each command contributes one ``_add_<name>(sub)`` function; they are listed here in help order.
 _COMMANDS = [_add_info, _add_eigen, _add_reconstruct, _add_cmodes, _add_render, _add_view, _add_noise, _add_denoise, _add_denoise_train, _add_field_data, _add_field, _add_batch]
 
 

@@ -145,12 +145,13 @@ def edge_adjacent_faces(triangles: np.ndarray) -> np.ndarray:
     return np.stack([face[:-1][same], face[1:][same]], axis=1)
 
 
-def dual_graph_laplacian(triangles: np.ndarray, weights: np.ndarray | None = None) -> sp.csr_matrix:
+def dual_graph_laplacian(triangles: np.ndarray, weights: np.ndarray | None = None,
+                         pairs: np.ndarray | None = None) -> sp.csr_matrix:
     """The normalized Laplacian (15) of the dual graph: one node per triangle, an edge between
     triangles that share an edge, with unit weights or ``weights`` (one per pair of
-    :func:`edge_adjacent_faces`, in its order). E-GGC on it filters per-face signals such as the
-    face normals (docs/paper.md#normal-filtering)."""
-    pairs = edge_adjacent_faces(triangles)
+    :func:`edge_adjacent_faces`, in its order; ``pairs``: those pairs, where the caller has them).
+    E-GGC on it filters per-face signals such as the face normals (docs/paper.md#normal-filtering)."""
+    pairs = edge_adjacent_faces(triangles) if pairs is None else pairs
     n = int(np.asarray(triangles).shape[0])
     if weights is None:
         weights = np.ones(len(pairs))

@@ -376,7 +376,7 @@ def normal_filter_rounds(vertices: np.ndarray, triangles: np.ndarray, config: No
             jump = np.sum((start[pairs[:, 0]] - start[pairs[:, 1]]) ** 2, axis=1)
             weights = np.exp(-jump / (2 * range_sigma**2))
             # the analytic bound ||L|| <= 2: a Lanczos solve per round would cost more than the round
-            op = GraphOperator(dual_graph_laplacian(triangles, weights), norm_bound=2.0, dtype=torch.float64)
+            op = GraphOperator(dual_graph_laplacian(triangles, weights, pairs), norm_bound=2.0, dtype=torch.float64)
         y = torch.from_numpy(start)
         with torch.no_grad():
             filtered = F.eggc(y, op, config.lam, config.p, config.K, y=y, eps=config.eps).numpy()
@@ -407,22 +407,21 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
 
     config.validate()
     x = normal_filter_rounds(vertices, triangles, config, config.rounds)
-    iterations, extra = config.smooth, 0
-    if iterations == "auto":
-        spread = gauss_map_spread(x, triangles)
-        curved = spread > AUTO_SMOOTH["spread"]
-        iterations, extra = (AUTO_SMOOTH["iterations"], 0) if curved else (0, AUTO_SMOOTH["flat_rounds"])
-        if curved and (AUTO_SMOOTH["curved_p"], AUTO_SMOOTH["curved_rounds"]) != (config.p, config.rounds):
-            x = normal_filter_rounds(vertices, triangles, replace(config, p=AUTO_SMOOTH["curved_p"]),
-                                     AUTO_SMOOTH["curved_rounds"])
-            if info is not None:
-                info.update(refiltered_p=AUTO_SMOOTH["curved_p"], refiltered_rounds=AUTO_SMOOTH["curved_rounds"])
-        if info is not None:
-            info["gauss_map_spread"] = spread
+    record = {"smooth_iterations": config.smooth, "extra_rounds": 0}
+    if config.smooth == "auto":
+        record["gauss_map_spread"] = spread = gauss_map_spread(x, triangles)
+        if spread > AUTO_SMOOTH["spread"]:        # curved: refilter (at another p), then smooth
+            record["smooth_iterations"] = AUTO_SMOOTH["iterations"]
+            curved = (AUTO_SMOOTH["curved_p"], AUTO_SMOOTH["curved_rounds"])
+            if curved != (config.p, config.rounds):
+                x = normal_filter_rounds(vertices, triangles, replace(config, p=curved[0]), curved[1])
+                record.update(refiltered_p=curved[0], refiltered_rounds=curved[1])
+        else:                                     # flat: more rounds with range weights
+            record.update(smooth_iterations=0, extra_rounds=AUTO_SMOOTH["flat_rounds"])
+            x = normal_filter_rounds(x, triangles, config, AUTO_SMOOTH["flat_rounds"], AUTO_SMOOTH["range_sigma"])
     if info is not None:
-        info.update(smooth_iterations=iterations, extra_rounds=extra)
-    if extra:
-        x = normal_filter_rounds(x, triangles, config, extra, AUTO_SMOOTH["range_sigma"])
+        info.update(record)
+    iterations = record["smooth_iterations"]
     return taubin(x, triangles, iterations=iterations) if iterations else x
 
 
