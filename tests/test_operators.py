@@ -9,7 +9,7 @@ from ggconv.mesh import load_mesh, mesh_from_arrays
 from ggconv.operators import (WEIGHT_KINDS, GraphOperator, build_operators, cotangent_weights, dual_graph_laplacian,
                               edge_adjacent_faces,
                               laplacian_norm_bound, normalized_laplacian, p_laplacian,
-                              symmetric_matmul)
+                              locality_order, symmetric_matmul, tall_gram)
 
 from helpers import sphere_mesh
 
@@ -213,3 +213,29 @@ def test_dual_graph_laplacian_takes_one_weight_per_adjacent_pair():
     assert weighted[f, g] == pytest.approx(-weights[0] / np.sqrt(degree[f] * degree[g]))
     with pytest.raises(GGConvError, match="one per adjacent face pair"):
         dual_graph_laplacian(triangles, weights[:-1])
+
+
+def test_tall_gram_sums_blocks_and_differentiates(monkeypatch):
+    import ggconv.operators as operators
+
+    monkeypatch.setattr(operators, "GRAM_BLOCK", 7)   # 50 rows: 8 blocks, the last one short
+    a = torch.randn(50, 4, dtype=torch.float64, requires_grad=True)
+    b = torch.randn(50, 3, dtype=torch.float64, requires_grad=True)
+    assert torch.allclose(tall_gram(a, b), a.T @ b, atol=1e-12)
+    assert torch.autograd.gradcheck(tall_gram, (a, b))
+
+
+def test_locality_order_is_a_permutation_that_narrows_the_band():
+    mesh = sphere_mesh(subdivisions=3)
+    lap = build_operators(mesh, cache=False).laplacian
+    scrambled = np.random.default_rng(0).permutation(lap.shape[0])
+    lap = lap[scrambled][:, scrambled].tocsr()
+    order = locality_order(lap)
+    assert np.array_equal(np.sort(order), np.arange(lap.shape[0]))
+    band = lambda m: int(np.max(np.abs(m.tocoo().row - m.tocoo().col)))  # noqa: E731
+    assert band(lap[order][:, order]) < band(lap) / 4
+    op = GraphOperator(lap)
+    x = torch.randn(lap.shape[0], 3)
+    permuted = op.permuted(order)
+    assert permuted.norm_bound == op.norm_bound
+    assert torch.allclose(permuted.matmul(x[order]), op.matmul(x)[order], atol=1e-5)

@@ -671,6 +671,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ._allocator import retain_freed_memory
+
+    retain_freed_memory()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

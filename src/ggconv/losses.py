@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-from .operators import GraphOperator
+from .operators import GraphOperator, tall_gram
 
 
 def _weighted(x: torch.Tensor, mass: torch.Tensor | None) -> torch.Tensor:
@@ -36,7 +36,7 @@ def eigen_residual_loss(x: torch.Tensor, operator: GraphOperator, mass: torch.Te
 
 def orthonormality_loss(x: torch.Tensor, mass: torch.Tensor | None = None) -> torch.Tensor:
     """L2 = ``||xᵀ x - I||_F²`` (59) (``xᵀBx`` with ``mass``)."""
-    gram = x.T @ _weighted(x, mass)
+    gram = tall_gram(x, _weighted(x, mass))
     return (gram - torch.eye(gram.shape[0], dtype=x.dtype, device=x.device)).pow(2).sum()
 
 
@@ -47,7 +47,7 @@ def reconstruction_loss(x: torch.Tensor, target: torch.Tensor, projection: bool 
 
     ``x (xᵀ V)`` is evaluated right to left, so the cost is O(n_v · n_e · 3), never n_v².
     """
-    recon = x @ (x.T @ _weighted(target, mass)) if projection else x
+    recon = x @ tall_gram(x, _weighted(target, mass)) if projection else x
     return _weighted((recon - target).pow(2), mass).sum()
 
 

@@ -218,6 +218,56 @@ class _SymmetricSparseMatmul(torch.autograd.Function):
         return None, _SymmetricSparseMatmul.apply(ctx.matrix, grad)
 
 
+def locality_order(matrix: sp.spmatrix) -> np.ndarray:
+    """A renumbering of the nodes of a sparse symmetric matrix's graph that keeps neighbours
+    close in memory (reverse Cuthill–McKee): new node ``k`` is old node ``order[k]``.
+
+    A sparse product gathers the rows of every node's neighbours; in a mesh file's order those
+    lie anywhere (a subdivided mesh appends its new vertices at the end), so on a large mesh most
+    gathers miss the cache. Training renumbers its arrays by this order and maps the result back
+    (:func:`ggconv.tasks.spectral.train_spectral`); on 556k vertices ``addmm`` with 30 columns
+    took 29 ms in this order against 62 ms in the file's (benchmarks/bench_scale.py).
+    """
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    return np.asarray(reverse_cuthill_mckee(sp.csr_matrix(matrix), symmetric_mode=True), dtype=np.int64)
+
+
+#: rows per block of :func:`tall_gram`
+GRAM_BLOCK = 16384
+
+
+def _blocked_gram(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    if a.shape[0] <= GRAM_BLOCK:
+        return a.T @ b
+    out = a.new_zeros(a.shape[1], b.shape[1])
+    for start in range(0, a.shape[0], GRAM_BLOCK):
+        out.addmm_(a[start:start + GRAM_BLOCK].T, b[start:start + GRAM_BLOCK])
+    return out
+
+
+class _TallGram(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, a, b):
+        ctx.save_for_backward(a, b)
+        return _blocked_gram(a, b)
+
+    @staticmethod
+    def backward(ctx, grad):
+        a, b = ctx.saved_tensors
+        return (b @ grad.T if ctx.needs_input_grad[0] else None,
+                a @ grad if ctx.needs_input_grad[1] else None)
+
+
+def tall_gram(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``aᵀ b`` of two tall n x k matrices, differentiable, summed over blocks of rows.
+
+    MKL's float64 product with the long dimension as the inner one was measured 4x slower than
+    the blocked sum at 139k-556k rows (and far worse per row than at 35k); float32 is unaffected.
+    """
+    return _TallGram.apply(a, b)
+
+
 def symmetric_matmul(matrix: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     """Differentiable product of a symmetric sparse (CSR) tensor with dense ``x`` (n or n x c)."""
     if x.dim() == 1:
@@ -286,6 +336,11 @@ class GraphOperator:
     @property
     def device(self) -> torch.device:
         return self.edge_weight.device
+
+    def permuted(self, order: np.ndarray) -> "GraphOperator":
+        """The same operator on the graph renumbered so that new node ``k`` is old ``order[k]``
+        (``L[order][:, order]``; the norm bound is kept: a permutation does not change it)."""
+        return GraphOperator(self._scipy[order][:, order], self.norm_bound, dtype=self.dtype, device=self.device)
 
     def to(self, device=None, dtype=None) -> "GraphOperator":
         """A copy on another device and/or with another floating dtype."""

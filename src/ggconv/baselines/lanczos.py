@@ -1,9 +1,14 @@
 """The Lanczos baseline: the first eigenpairs of ``L`` (or of ``(L, B)``) by scipy.
 
-Shift-invert ``eigsh`` with a small negative shift (the normalized L is singular: a shift of 0
-would factor a singular matrix); where the factorization fails, a diagonal shift growing 10x from
-1e-8 is added, up to 4 times (as DiffusionNet does). Dense ``eigh`` where ``eigsh`` cannot return
-what is asked (``k >= n - 1``) or the mesh is small (n <= 2,000), where it is also faster.
+Shift-invert ``eigsh`` with a small negative shift σ (the normalized L is singular: a shift of 0
+would factor a singular matrix). σ is relative to the spectrum's scale, ``-1e-6 tr(L) / tr(B)``:
+shift-invert converges by the ratios ``(λ_j - σ) / (λ_k - σ)``, and a fixed σ = -1e-3 sat far
+below the low eigenvalues of a large mesh (they shrink like 1/n_v), which cost 262 solves on 556k
+vertices against 65 (benchmarks/bench_scale.py). Where the factorization fails, a diagonal shift
+growing 10x from 1e-8 is added, up to 4 times (as DiffusionNet does). The factorization is kept
+(:class:`ShiftInvert`) so later eigenvalue queries on the same operator reuse it. Dense ``eigh``
+where ``eigsh`` cannot return what is asked (``k >= n - 1``) or the mesh is small (n <= 2,000),
+where it is also faster.
 """
 from __future__ import annotations
 
@@ -26,6 +31,7 @@ class Eigenpairs:
     vectors: np.ndarray  # (n, k): orthonormal (B-orthonormal for the generalized problem)
     seconds: float
     method: str          # "dense" or "eigsh"
+    solver: "ShiftInvert | None" = None   # the factorization eigsh used (None for dense)
 
 
 def _fix_signs(vectors: np.ndarray) -> np.ndarray:
@@ -37,11 +43,12 @@ def _fix_signs(vectors: np.ndarray) -> np.ndarray:
 
 
 def lanczos_eigenpairs(laplacian: sp.spmatrix, k: int, mass: np.ndarray | None = None,
-                       sigma: float = -1e-3, method: str = "auto") -> Eigenpairs:
+                       sigma: float | None = None, method: str = "auto") -> Eigenpairs:
     """The ``k`` smallest eigenpairs of ``L`` (``mass=None``) or of ``L φ = λ B φ``.
 
     ``method``: ``auto`` (dense for ``k >= n - 1`` or ``n <= 2000``, else eigsh), ``dense`` or
     ``eigsh``. Vectors are orthonormal (``ΦᵀBΦ = I`` for the generalized problem), signs fixed.
+    ``sigma``: the shift (default :func:`default_shift`).
     """
     n = laplacian.shape[0]
     if not 1 <= k <= n:
@@ -51,27 +58,55 @@ def lanczos_eigenpairs(laplacian: sp.spmatrix, k: int, mass: np.ndarray | None =
     if method == "eigsh" and k >= n - 1:
         raise GGConvError(f"eigsh returns at most n - 2 = {n - 2} pairs; use the dense solver")
     t0 = time.perf_counter()
+    solver = None
     if method == "dense":
         b = None if mass is None else np.diag(mass)
         values, vectors = scipy.linalg.eigh(laplacian.toarray(), b, subset_by_index=[0, k - 1])
     elif method == "eigsh":
-        values, vectors = _shift_invert(sp.csc_matrix(laplacian), k, mass, sigma)
+        solver = ShiftInvert(laplacian, mass, sigma)
+        values, vectors = solver.eigsh(k)
     else:
         raise GGConvError(f"unknown eigensolver {method!r}; choose auto, dense or eigsh")
     order = np.argsort(values)
-    return Eigenpairs(values[order], _fix_signs(vectors[:, order]), time.perf_counter() - t0, method)
+    return Eigenpairs(values[order], _fix_signs(vectors[:, order]), time.perf_counter() - t0, method, solver)
 
 
-def _shift_invert(lap: sp.csc_matrix, k: int, mass, sigma: float):
-    m = None if mass is None else sp.diags(mass).tocsc()
-    n = lap.shape[0]
-    v0 = np.random.default_rng(0).standard_normal(n)  # deterministic start
-    shift = 0.0
-    for attempt in range(5):
-        try:
-            matrix = lap if shift == 0 else lap + shift * (sp.identity(n, format="csc") if m is None else m)
-            values, vectors = spla.eigsh(matrix, k=k, M=m, sigma=sigma, which="LM", v0=v0)
-            return values - shift, vectors
-        except RuntimeError:  # the factorization of L - σB failed
-            shift = 1e-8 if shift == 0 else shift * 10
-    raise GGConvError("eigsh failed to factor the shifted Laplacian even with a diagonal shift of 1e-4")
+def default_shift(laplacian: sp.spmatrix, mass: np.ndarray | None = None) -> float:
+    """``-1e-6 tr(L) / tr(B)`` (``tr(B) = n`` without a mass): below the spectrum by a millionth
+    of its mean, whatever the mesh's size and the operator's scaling."""
+    n = laplacian.shape[0]
+    scale = float(laplacian.diagonal().sum()) / (n if mass is None else float(np.sum(mass)))
+    return -1e-6 * (scale if scale > 0 else 1.0)
+
+
+class ShiftInvert:
+    """``(L - σB)^-1`` factored once (SuperLU), for any number of ``eigsh`` calls on ``(L, B)``."""
+
+    def __init__(self, laplacian: sp.spmatrix, mass: np.ndarray | None = None, sigma: float | None = None):
+        self.laplacian = sp.csc_matrix(laplacian)
+        self.mass = None if mass is None else sp.diags(mass).tocsc()
+        self.sigma = default_shift(laplacian, mass) if sigma is None else float(sigma)
+        n = self.laplacian.shape[0]
+        self.shift = 0.0
+        for _ in range(5):
+            try:
+                identity = sp.identity(n, format="csc") if self.mass is None else self.mass
+                self._lu = spla.splu((self.laplacian + (self.shift - self.sigma) * identity).tocsc())
+                break
+            except RuntimeError:  # the factorization of L - σB failed: shift the diagonal
+                self.shift = 1e-8 if self.shift == 0 else self.shift * 10
+        else:
+            raise GGConvError("eigsh failed to factor the shifted Laplacian even with a diagonal shift of 1e-4")
+        self.inverse = spla.LinearOperator((n, n), matvec=self._lu.solve, dtype=np.float64)
+
+    def eigsh(self, k: int, vectors: bool = True):
+        """The ``k`` eigenvalues nearest σ (the smallest), and their vectors if asked."""
+        n = self.laplacian.shape[0]
+        matrix = self.laplacian if self.shift == 0 else self.laplacian + self.shift * (
+            sp.identity(n, format="csc") if self.mass is None else self.mass)
+        v0 = np.random.default_rng(0).standard_normal(n)  # deterministic start
+        result = spla.eigsh(matrix, k=k, M=self.mass, sigma=self.sigma, which="LM", OPinv=self.inverse,
+                            v0=v0, return_eigenvectors=vectors)
+        if vectors:
+            return result[0] - self.shift, result[1]
+        return np.sort(result) - self.shift

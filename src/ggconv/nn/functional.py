@@ -11,7 +11,7 @@ import warnings
 
 import torch
 
-from ..operators import GraphOperator
+from ..operators import GraphOperator, tall_gram
 
 _TINY_BETA = 1e-30  # keeps the powers in (40) finite where a threshold is exactly 0
 
@@ -79,10 +79,12 @@ class _SGGCChain(torch.autograd.Function):
             for _ in range(K):
                 x = torch.addmm(x, laplacian, x, beta=a, alpha=-b)
             return x
-        iterates = []
+        iterates, width = [], a.shape[1]
+        ab = torch.cat([a, b], 1)   # one dense pass over x per step for both products
         for _ in range(K):
             iterates.append(x)
-            x = torch.addmm(x @ a, laplacian, x @ b, alpha=-1.0)
+            xab = x @ ab
+            x = torch.addmm(xab[:, :width], laplacian, xab[:, width:], alpha=-1.0)
             if c is not None:
                 x = x + c
         ctx.save_for_backward(a, b, *iterates)
@@ -100,13 +102,17 @@ class _SGGCChain(torch.autograd.Function):
         a, b, *iterates = ctx.saved_tensors
         grad_a, grad_b = torch.zeros_like(a), torch.zeros_like(b)
         grad_c = torch.zeros_like(grad) if ctx.has_c else None
+        width = a.shape[1]
+        back = torch.cat([a.T, -b.T], 0)
         for x in reversed(iterates):
             if grad_c is not None:
                 grad_c += grad
-            lap_grad = lap @ grad
-            grad_a += x.T @ grad
-            grad_b -= x.T @ lap_grad
-            grad = torch.addmm(grad @ a.T, lap_grad, b.T, alpha=-1.0)
+            # [G | L G] side by side: one Gram product and one dense product per step
+            both = torch.cat([grad, lap @ grad], 1)
+            grads = tall_gram(x, both)
+            grad_a += grads[:, :width]
+            grad_b -= grads[:, width:]
+            grad = both @ back
         return None, grad, grad_a, grad_b, grad_c, None
 
 

@@ -27,6 +27,7 @@ import torch
 
 from ..errors import GGConvError
 from ..linalg import RANK_TOLERANCE
+from ..operators import tall_gram
 
 
 class _Polar(torch.autograd.Function):
@@ -49,7 +50,7 @@ class _Polar(torch.autograd.Function):
     def backward(ctx, grad):
         u, s, vh = ctx.saved_tensors
         v = vh.mT
-        ug = u.mT @ grad                       # Uᵀ G   (k x k)
+        ug = tall_gram(u, grad)                # Uᵀ G   (k x k)
         g_hat = ug @ v                         # Uᵀ G V
         inner = (g_hat - g_hat.mT) / (s.unsqueeze(-1) + s.unsqueeze(-2))
         h_inv = (v / s.unsqueeze(-2)) @ vh     # V Σ⁻¹ Vᵀ

@@ -10,10 +10,9 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from .. import metrics
-from ..baselines.lanczos import lanczos_eigenpairs
+from ..baselines.lanczos import Eigenpairs, ShiftInvert, lanczos_eigenpairs
 from ..errors import GGConvError
 from ..mesh import Mesh, save_vertex_arrays
 from ..nn import SGGC
@@ -38,15 +37,16 @@ def sggc_layer(layer: str):
     return lambda c: SGGC(c.hidden, parametric=parametric, K=DEFAULT_K[layer] if c.K is None else c.K, lam=c.lam)
 
 
-def nearest_eigen(problem: Eigenproblem, learned: np.ndarray) -> dict:
+def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs | None = None) -> dict:
     """For each learned Rayleigh quotient, the index of the nearest true eigenvalue of the problem
     (L, or (D - W, B)).
 
-    Dense ``eigh`` up to 5,000 vertices; beyond, ``eigsh`` in growing batches where at most 500
-    pairs reach the largest learned quotient; otherwise ``{"reason": ...}`` without indices.
+    Dense ``eigh`` up to 5,000 vertices. Beyond, the smallest eigenvalues already ``known`` (the
+    Lanczos baseline's) where they reach the largest learned quotient, else ``eigsh`` — on the
+    baseline's factorization when it has one — in batches doubling from 2 Ne + 2 while at most
+    500 pairs reach the largest learned quotient; otherwise ``{"reason": ...}`` without indices.
     """
     import scipy.linalg
-    import scipy.sparse as sp
 
     lap, mass = problem.matrix, problem.mass
     n = lap.shape[0]
@@ -54,13 +54,14 @@ def nearest_eigen(problem: Eigenproblem, learned: np.ndarray) -> dict:
     if n <= NEAREST_DENSE_LIMIT:
         spectrum = scipy.linalg.eigvalsh(lap.toarray(), None if mass is None else np.diag(mass))
         method = "dense eigh"
+    elif known is not None and known.values[-1] >= top:
+        spectrum, method = known.values, "the Lanczos baseline's"
     else:
-        spectrum, method, k = None, "eigsh", 50
-        m = None if mass is None else sp.diags(mass).tocsc()
+        solver = known.solver if known is not None and known.solver is not None else ShiftInvert(lap, mass)
+        spectrum, method, k = None, "eigsh", 2 * len(learned) + 2
         while spectrum is None:
             k = min(k, NEAREST_MAX_PAIRS, n - 2)
-            values = np.sort(spla.eigsh(lap, k=k, M=m, sigma=-1e-3, which="LM",
-                                        v0=np.random.default_rng(0).standard_normal(n))[0])
+            values = solver.eigsh(k, vectors=False)
             if values[-1] >= top:
                 spectrum = values
             elif k >= min(NEAREST_MAX_PAIRS, n - 2):
@@ -74,14 +75,14 @@ def nearest_eigen(problem: Eigenproblem, learned: np.ndarray) -> dict:
             "method": method, "n_eigenvalues_computed": int(len(spectrum))}
 
 
-def lanczos_baseline(ops: Operators, vertices: np.ndarray, ne: int, mass: bool = False) -> tuple[dict, np.ndarray]:
+def lanczos_baseline(ops: Operators, vertices: np.ndarray, ne: int, mass: bool = False) -> tuple[dict, Eigenpairs]:
     """The first Ne eigenpairs of the same problem (L, or (D - W, B) with ``mass``), their
     reconstruction SR (26)-(27) and time."""
     problem = eigenproblem(ops, mass)
     pairs = lanczos_eigenpairs(problem.matrix, ne, mass=problem.mass)
     recon = metrics.reconstruct(pairs.vectors, vertices, problem.mass)
     return ({"eigenvalues": pairs.values, "SR": metrics.sr(vertices, recon), "seconds": pairs.seconds,
-             "method": pairs.method}, pairs.vectors)
+             "method": pairs.method}, pairs)
 
 
 def order_by_rayleigh(basis: np.ndarray, ops: Operators, mass: bool = False) -> np.ndarray:
@@ -110,7 +111,7 @@ def write_results(out: Path, mesh: Mesh, ops: Operators, run: SpectralRun, confi
     """Everything ``ggconv eigen`` writes: metrics.json, the functions (npy, ply), figures."""
     basis = order_by_rayleigh(run.basis, ops, config.mass)
     found = basis_metrics(basis, ops, mesh.vertices, config.mass)
-    lanczos, _ = lanczos_baseline(ops, mesh.vertices, config.ne, config.mass)
+    lanczos, lanczos_pairs = lanczos_baseline(ops, mesh.vertices, config.ne, config.mass)
     problem = eigenproblem(ops, config.mass)
     result = {
         "mesh": mesh.name, "n_vertices": mesh.n_vertices, "ne": config.ne, "layer": layer,
@@ -119,7 +120,7 @@ def write_results(out: Path, mesh: Mesh, ops: Operators, run: SpectralRun, confi
         "SR_definition": metrics.SR_DEFINITION, "eigenvalues": found["eigenvalues"],
         "epochs": run.result.epochs, "seconds": run.result.seconds,
         "interrupted": run.result.interrupted, "lanczos": lanczos,
-        "nearest_eigen": nearest_eigen(problem, found["eigenvalues"]),
+        "nearest_eigen": nearest_eigen(problem, found["eigenvalues"], lanczos_pairs),
         "config": asdict(config), "weights": ops.weights_kind, "converged": run.result.converged,
         "history": run.result.history,
     }

@@ -88,13 +88,13 @@ def run_reconstruct(mesh: Mesh, ops: Operators, base: SpectralConfig, ne_values:
                              device=device, progress=progress, description=f"reconstruct Ne={ne}",
                              extra_config={"layer": layer, "weights": ops.weights_kind})
         found = basis_metrics(run.basis, ops, mesh.vertices, config.mass)
-        lanczos, vectors = lanczos_baseline(ops, mesh.vertices, ne, config.mass)
+        lanczos, pairs = lanczos_baseline(ops, mesh.vertices, ne, config.mass)
         mass = eigenproblem(ops, config.mass).mass
         learned_shape = metrics.reconstruct(run.basis, mesh.vertices, mass)
-        lanczos_shape = metrics.reconstruct(vectors, mesh.vertices, mass)
+        lanczos_shape = metrics.reconstruct(pairs.vectors, mesh.vertices, mass)
         write_obj(out / f"reconstruction-ggnn-ne{ne}.obj", mesh.to_input_frame(learned_shape), mesh.polygons)
         write_obj(out / f"reconstruction-lanczos-ne{ne}.obj", mesh.to_input_frame(lanczos_shape), mesh.polygons)
-        heldout = {name: {"ggnn": projection_error(run.basis, f, mass), "lanczos": projection_error(vectors, f, mass)}
+        heldout = {name: {"ggnn": projection_error(run.basis, f, mass), "lanczos": projection_error(pairs.vectors, f, mass)}
                    for name, f in signals.items()}
         rows.append({"ne": ne, "SR_ggnn": found["SR"], "SR_lanczos": lanczos["SR"], "ER": found["ER"],
                      "EOR": found["EOR"], "heldout": heldout, "epochs": run.result.epochs,

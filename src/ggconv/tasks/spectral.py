@@ -210,7 +210,7 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
 
     from .. import losses
     from ..nn import GGNN, polar
-    from ..operators import SymmetricOperator
+    from ..operators import GraphOperator, SymmetricOperator, locality_order
     from ..training import resolve_device, train
 
     config.validate(ops.n_vertices)
@@ -221,12 +221,16 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
     torch.manual_seed(config.seed)
     dev = resolve_device(device)
     problem = eigenproblem(ops, config.mass)
-    op = ops.torch(device=dev, dtype=dtype)
-    target_op = op if problem.mass is None else SymmetricOperator(problem.matrix, dtype, dev)
-    mass = None if problem.mass is None else torch.as_tensor(problem.mass, dtype=dtype, device=dev)
+    # The network is permutation-equivariant: train on the vertices renumbered for locality (a
+    # large mesh's sparse products miss the cache in the file's order), keep the file's order
+    # for everything after (finish).
+    order = locality_order(ops.laplacian)
+    op = GraphOperator(ops.laplacian[order][:, order], ops.norm_bound, dtype=dtype, device=dev)
+    target_op = op if problem.mass is None else SymmetricOperator(problem.matrix[order][:, order], dtype, dev)
+    mass = None if problem.mass is None else torch.as_tensor(problem.mass[order], dtype=dtype, device=dev)
     x0_np = network_input(vertices, ops, config)
-    x0 = torch.as_tensor(x0_np, dtype=dtype, device=dev)
-    v = torch.as_tensor(vertices, dtype=dtype, device=dev)
+    x0 = torch.as_tensor(x0_np[order], dtype=dtype, device=dev)
+    v = torch.as_tensor(np.asarray(vertices)[order], dtype=dtype, device=dev)
     model = GGNN(x0.shape[1], config.hidden, config.ne, [layer_factory(config)], decoder=decoder).to(dev, dtype)
     orthonormal = config.output == "orthonormal"
     gamma1, gamma2 = loss_weights(vertices, ops, config)
