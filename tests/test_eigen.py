@@ -82,6 +82,23 @@ def test_nearest_eigen_finds_the_true_eigenvalues():
     assert max(near["distances"]) < 1e-8
 
 
+def test_nearest_eigen_beyond_the_dense_limit(monkeypatch):
+    import ggconv.tasks.eigen as eigen
+    from ggconv.baselines.lanczos import lanczos_eigenpairs
+
+    ops = build_operators(_small_mesh(), cache=False)
+    spectrum = np.linalg.eigvalsh(ops.laplacian.toarray())
+    monkeypatch.setattr(eigen, "NEAREST_DENSE_LIMIT", 10)
+    known = lanczos_eigenpairs(ops.laplacian, 8, method="eigsh")
+    inside = nearest_eigen(eigenproblem(ops), spectrum[[1, 6]] + 1e-9, known)
+    assert inside["indices"] == [1, 6] and inside["method"] == "the Lanczos baseline's"
+    beyond = nearest_eigen(eigenproblem(ops), spectrum[[2, 30]] + 1e-9, known)   # on the baseline's factor
+    assert beyond["indices"] == [2, 30] and beyond["method"] == "eigsh"
+    monkeypatch.setattr(eigen, "NEAREST_EIGSH_LIMIT", 10)
+    refused = nearest_eigen(eigenproblem(ops), spectrum[[2, 30]] + 1e-9, known)
+    assert refused["indices"] is None and "above the first 8 eigenvalues" in refused["reason"]
+
+
 def test_parse_ne():
     assert parse_ne(["8", "15", "50%", "100%"], 152) == [8, 15, 76, 152]
 

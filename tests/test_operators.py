@@ -35,6 +35,14 @@ def test_norm_bound_by_lanczos_on_a_larger_mesh():
     assert top <= bound < top + 1e-3
 
 
+def test_norm_bound_is_the_analytic_2_above_the_lanczos_limit(monkeypatch):
+    import ggconv.operators as operators
+
+    monkeypatch.setattr(operators, "_LANCZOS_NORM_LIMIT", 100)
+    lap = build_operators(sphere_mesh(2), cache=False).laplacian
+    assert laplacian_norm_bound(lap) == 2.0 >= np.linalg.eigvalsh(lap.toarray())[-1]
+
+
 @pytest.mark.parametrize("weights", ["robust", "cotan"])
 def test_mass_sums_to_surface_area(weights):
     mesh = sphere_mesh(2, jitter=0.1)

@@ -30,6 +30,7 @@ from .errors import GGConvError
 WEIGHT_KINDS = ("robust", "cotan", "uniform")
 _CACHE_VERSION = "1"
 _DENSE_NORM_LIMIT = 1000  # below this many vertices ||L||_2 comes from a dense eigensolver
+_LANCZOS_NORM_LIMIT = 100_000  # above, the analytic bound 2
 
 
 # ----------------------------------------------------------------------------- weights
@@ -167,11 +168,16 @@ def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
 
     Lanczos (or a dense solver for small graphs) gives the largest eigenvalue ``θ`` with its
     residual ``r``; a symmetric matrix has an eigenvalue within ``||r||`` of ``θ``, so ``θ + ||r||``
-    (plus a relative margin for round-off) bounds it.
+    (plus a relative margin for round-off) bounds it. Above 100,000 nodes the analytic 2: there
+    the top of a mesh's spectrum crowds against 2 (1.9960 on 556k vertices, 1.9853 on 35k), so
+    Lanczos converges ever more slowly (7 s on 556k vertices, more than the weights) for a step
+    size 0.2% larger.
     """
     n = laplacian.shape[0]
     if n == 0:
         return 0.0
+    if n > _LANCZOS_NORM_LIMIT:
+        return 2.0
     if n <= _DENSE_NORM_LIMIT:
         theta = float(np.linalg.eigvalsh(laplacian.toarray())[-1])
         residual = 0.0

@@ -27,6 +27,7 @@ LAYERS = {"sggc": False, "sggc-param": True}
 DEFAULT_K = {"sggc": 1, "sggc-param": 8}
 NEAREST_DENSE_LIMIT = 5000
 NEAREST_MAX_PAIRS = 500
+NEAREST_EIGSH_LIMIT = 200_000
 
 
 def sggc_layer(layer: str):
@@ -42,23 +43,33 @@ def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs 
     (L, or (D - W, B)).
 
     Dense ``eigh`` up to 5,000 vertices. Beyond, the smallest eigenvalues already ``known`` (the
-    Lanczos baseline's) where they reach the largest learned quotient, else ``eigsh`` — on the
-    baseline's factorization when it has one — in batches doubling from 2 Ne + 2 while at most
-    500 pairs reach the largest learned quotient; otherwise ``{"reason": ...}`` without indices.
+    Lanczos baseline's) where they reach the largest learned quotient; else, up to 200,000
+    vertices, ``eigsh`` — on the baseline's factorization when it has one — for as many pairs as
+    Weyl's law (eigenvalue k of a surface grows like k) predicts from the known ones, doubled
+    while short, at most 500; otherwise ``{"reason": ...}`` without indices (on a 556k-vertex mesh
+    32 more pairs cost a minute).
     """
     import scipy.linalg
 
     lap, mass = problem.matrix, problem.mass
     n = lap.shape[0]
     top = float(np.max(learned))
+    spectrum = None
     if n <= NEAREST_DENSE_LIMIT:
         spectrum = scipy.linalg.eigvalsh(lap.toarray(), None if mass is None else np.diag(mass))
         method = "dense eigh"
     elif known is not None and known.values[-1] >= top:
         spectrum, method = known.values, "the Lanczos baseline's"
+    elif n > NEAREST_EIGSH_LIMIT:
+        below = "" if known is None else f" above the first {len(known.values)} eigenvalues (up to {known.values[-1]:.4g})"
+        return {"indices": None, "distances": None,
+                "reason": f"the largest learned Rayleigh quotient {top:.4g} lies{below}; more eigenvalues "
+                          f"are not computed above {NEAREST_EIGSH_LIMIT:,} vertices"}
     else:
         solver = known.solver if known is not None and known.solver is not None else ShiftInvert(lap, mass)
-        spectrum, method, k = None, "eigsh", 2 * len(learned) + 2
+        method, k = "eigsh", 2 * len(learned) + 2
+        if known is not None and known.values[-1] > 0:
+            k = max(k, int(np.ceil(1.25 * len(known.values) * top / known.values[-1])) + 2)
         while spectrum is None:
             k = min(k, NEAREST_MAX_PAIRS, n - 2)
             values = solver.eigsh(k, vectors=False)
