@@ -30,7 +30,8 @@ from _results import code_commit, record_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BUNNY = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
-STAGES = ("load", "weights", "laplacian", "norm_bound", "lanczos15")
+STAGES = ("load", "weights", "laplacian", "norm_bound", "lanczos15", "adam_epoch")
+ADAM_EPOCHS = 5
 
 
 def _mesh_file(level: int, work: Path) -> Path:
@@ -48,10 +49,18 @@ def _mesh_file(level: int, work: Path) -> Path:
 
 
 def _stages(path: str) -> dict:
-    """In this (fresh) process: the operator stages one by one, and the peak memory after them."""
+    """In this (fresh) process, set up as the command line sets itself up: the operator stages one
+    by one, then ``eigen``'s training with Adam (one forward and backward per epoch, so the epochs
+    of two meshes compare, unlike L-BFGS's, whose line search evaluates a varying number of times),
+    and the peak memory after them."""
+    from ggconv._allocator import retain_freed_memory
     from ggconv.baselines.lanczos import lanczos_eigenpairs
     from ggconv.mesh import load_mesh
-    from ggconv.operators import laplacian_norm_bound, normalized_laplacian, robust_weights
+    from ggconv.operators import build_operators, laplacian_norm_bound, normalized_laplacian, robust_weights
+    from ggconv.tasks.eigen import sggc_layer
+    from ggconv.tasks.spectral import SpectralConfig, train_spectral
+
+    retain_freed_memory()
 
     out = {}
     t = time.perf_counter()
@@ -69,6 +78,10 @@ def _stages(path: str) -> dict:
     t = time.perf_counter()
     lanczos_eigenpairs(lap, 15)
     out["lanczos15"] = time.perf_counter() - t
+    ops = build_operators(mesh, cache=False)
+    config = SpectralConfig(ne=15, epochs=ADAM_EPOCHS, optimizer="adam")
+    run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
+    out["adam_epoch"] = run.result.seconds / ADAM_EPOCHS
     out["n_vertices"] = mesh.n_vertices
     out["peak_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     return out
@@ -97,6 +110,9 @@ def _level(path: Path, epochs: int, work: Path) -> dict:
                     "--out", str(work / f"eigen-{path.stem}")], env, work)
     match = re.search(r"(\d+) epochs in ([0-9.]+) s", eigen["stdout"])
     eigen["train_seconds"] = float(match.group(2)) if match else None
+    metrics_file = work / f"eigen-{path.stem}" / "metrics.json"
+    eigen["lanczos_seconds"] = (json.loads(metrics_file.read_text())["lanczos"]["seconds"]
+                                if eigen["rc"] == 0 and metrics_file.exists() else None)
     row["eigen"] = eigen
     row["denoise"] = _timed([*ggconv, "denoise", str(path), "--no-pictures", "--out", str(work / f"dn-{path.stem}")], env, work)
     row["render"] = _timed([*ggconv, "render", str(path), "--out", str(work / f"{path.stem}.png")], env, work)
@@ -133,17 +149,18 @@ def main() -> None:
         return (seconds / n) / (base_seconds / n0) if base_seconds and seconds is not None else float("nan")
 
     head = ["| level | vertices | " + " | ".join(STAGES) + " | stages peak GB |", "|---" * (len(STAGES) + 3) + "|"]
-    cmds = ["| level | vertices | info s (GB) | eigen train s/epoch | eigen rest s | eigen GB | denoise s (GB) | "
-            "render s (GB) |", "|---" * 8 + "|"]
+    cmds = ["| level | vertices | info s (GB) | eigen train s/epoch | eigen Lanczos s | eigen rest s | eigen GB | "
+            "denoise s (GB) | render s (GB) |", "|---" * 9 + "|"]
     ratios = ["| level | " + " | ".join(STAGES) + " | info | eigen epoch | denoise | render |", "|---" * (len(STAGES) + 5) + "|"]
     for level, row in rows.items():
         st, e = row["stages"], row["eigen"]
         epoch = e["train_seconds"] / args.epochs if e["train_seconds"] is not None else None
         head.append(f"| {level} | {st['n_vertices']:,} | " + " | ".join(f"{st[s]:.2f}" for s in STAGES)
                     + f" | {st['peak_gb']:.2f} |")
-        rest = e["seconds"] - e["train_seconds"] if e["train_seconds"] is not None else float("nan")
+        lanczos = e["lanczos_seconds"] if e["lanczos_seconds"] is not None else float("nan")
+        rest = e["seconds"] - e["train_seconds"] - lanczos if e["train_seconds"] is not None else float("nan")
         cmds.append(f"| {level} | {st['n_vertices']:,} | {row['info']['seconds']:.1f} ({row['info']['peak_gb']:.2f}) | "
-                    f"{epoch if epoch is not None else float('nan'):.3f} | {rest:.1f} | {e['peak_gb']:.2f} | "
+                    f"{epoch if epoch is not None else float('nan'):.3f} | {lanczos:.1f} | {rest:.1f} | {e['peak_gb']:.2f} | "
                     f"{row['denoise']['seconds']:.1f} ({row['denoise']['peak_gb']:.2f}) | "
                     f"{row['render']['seconds']:.1f} ({row['render']['peak_gb']:.2f}) |"
                     + ("" if all(row[c]["rc"] == 0 for c in ("info", "eigen", "denoise", "render")) else
@@ -168,8 +185,9 @@ def main() -> None:
         *head,
         "",
         "The commands as a user runs them (wall seconds, peak GB of the child; no operator cache; eigen with "
-        f"--ne 15 --epochs {args.epochs} --no-pictures, its training time divided by the epochs, 'rest' = the command "
-        "minus training: loading, operators, Lanczos, metrics, files; denoise with its defaults; render 800x800):",
+        f"--ne 15 --epochs {args.epochs} --no-pictures, its training time (L-BFGS) divided by the epochs, its Lanczos "
+        "baseline's seconds (metrics.json), 'rest' = the command minus both: start-up, loading, operators, metrics, "
+        "files; denoise with its defaults; render 800x800):",
         "",
         *cmds,
         "",
