@@ -13,11 +13,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import torch
+from typing import TYPE_CHECKING
 
 from ._files import atomic_write
 from .errors import GGConvError
+
+if TYPE_CHECKING:  # torch is imported where it is used: the CLI's parser reads OPTIMIZERS, and
+    import torch   # `ggconv render` / `info` / `--help` should not wait two seconds for torch
 
 CHECKPOINT_NAME = "checkpoint.pt"
 
@@ -34,6 +36,8 @@ class TrainResult:
 
 def resolve_device(name: str | None) -> torch.device:
     """``cpu``, ``cuda`` or None (cuda where available)."""
+    import torch
+
     if name in (None, "auto"):
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
@@ -61,6 +65,8 @@ def optimizer_schedule(optimizer: str, epochs: int, lbfgs_iters: int = 0) -> lis
 
 
 def _make_optimizer(kind: str, params, lr: float) -> torch.optim.Optimizer:
+    import torch
+
     if kind == "adam":
         return torch.optim.Adam(params, lr=lr)
     # Strong-Wolfe line search: each iteration's step is accepted only with sufficient decrease,
@@ -88,6 +94,8 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
     ``stop`` (Adam phases) is called with each step's loss and terms before the step is taken; when
     it returns True the run ends with the parameters that gave that loss (``converged``).
     """
+    import torch
+
     phases = optimizer_schedule(optimizer, epochs, lbfgs_iters)
     if not lr > 0:
         raise GGConvError(f"the learning rate must be positive, got {lr}")
