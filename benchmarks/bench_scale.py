@@ -49,18 +49,16 @@ def _mesh_file(level: int, work: Path) -> Path:
 
 
 def _stages(path: str) -> dict:
-    """In this (fresh) process, set up as the command line sets itself up: the operator stages one
+    """In this (fresh) process, started as the command line starts itself: the operator stages one
     by one, then ``eigen``'s training with Adam (one forward and backward per epoch, so the epochs
     of two meshes compare, unlike L-BFGS's, whose line search evaluates a varying number of times),
     and the peak memory after them."""
-    from ggconv._allocator import retain_freed_memory
     from ggconv.baselines.lanczos import lanczos_eigenpairs
     from ggconv.mesh import load_mesh
     from ggconv.operators import build_operators, laplacian_norm_bound, normalized_laplacian, robust_weights
     from ggconv.tasks.eigen import sggc_layer
     from ggconv.tasks.spectral import SpectralConfig, train_spectral
 
-    retain_freed_memory()
 
     out = {}
     t = time.perf_counter()
@@ -100,7 +98,10 @@ def _timed(cmd: list[str], env: dict, work: Path) -> dict:
 
 
 def _level(path: Path, epochs: int, work: Path) -> dict:
+    from ggconv._allocator import huge_page_environment
+
     env = {**os.environ, "GGCONV_CACHE_DIR": str(work / "cache-off")}
+    env = huge_page_environment(env) or env   # the stage process starts as the command does
     ggconv = [sys.executable, "-m", "ggconv"]
     stages = json.loads(subprocess.run([sys.executable, __file__, "--stages", str(path)], capture_output=True,
                                        text=True, check=True, env=env).stdout.splitlines()[-1])

@@ -31,7 +31,8 @@ def _shapes(folder, corrupt=True, subdivide=0):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "ggconv", *map(str, args)], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "ggconv", *map(str, args)], capture_output=True, text=True,
+                          timeout=300)   # a hung batch fails the test instead of stalling the suite
 
 
 def test_batch_over_a_folder_records_every_mesh_and_survives_a_bad_one(tmp_path):

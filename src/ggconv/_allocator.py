@@ -1,30 +1,42 @@
-"""Keep freed memory in the process heap instead of returning it to the system (glibc only).
+"""Large temporaries without a page fault per 4 KB: glibc's malloc on transparent huge pages.
 
 glibc serves every allocation above 32 MB from a fresh ``mmap`` and unmaps it on free, so each
 large temporary is paid again in page faults: an n_v x 30 float64 array on a 556k-vertex mesh
-(133 MB) copied in 90 ms instead of 15 ms, and the training epoch's elementwise work ran at about
-1.5 GB/s (benchmarks/bench_scale.py). :func:`retain_freed_memory` turns ``mmap``
-off for the heap and the trimming of its top off, so freed blocks are reused. The peak memory is
-unchanged (what is freed is reused, not kept twice); the resident size does not shrink after the
-peak. The command line calls it; a library user may (or set ``MALLOC_MMAP_MAX_=0`` and
-``MALLOC_TRIM_THRESHOLD_`` in the environment).
+(133 MB) copied in 90 ms instead of 15 ms, and three epochs of ``eigen``'s training took 96 s
+instead of 56 s (benchmarks/bench_scale.py). glibc (2.35 and later) backs those blocks with
+transparent huge pages — 512 times fewer faults — when the tunable ``glibc.malloc.hugetlb=1`` is
+set, which it reads only at start-up: so the ``ggconv`` command starts itself again once with it
+(:func:`exec_with_huge_pages`). Freed blocks still go back to the system: keeping them in the heap
+instead (``M_MMAP_MAX = 0``) was as fast but fragmented the heap, 5.2 GB against 2.9 GB for
+the same training. Elsewhere (another C library, huge pages off) nothing changes. A library user
+gets the same by starting Python with ``GLIBC_TUNABLES=glibc.malloc.hugetlb=1``.
 """
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
+import os
+import sys
 
-_M_TRIM_THRESHOLD = -1
-_M_MMAP_MAX = -4
+HUGE_PAGES = "glibc.malloc.hugetlb=1"
 
 
-def retain_freed_memory() -> bool:
-    """Set glibc's ``M_MMAP_MAX`` to 0 and ``M_TRIM_THRESHOLD`` to its maximum; True if done
-    (False where the C library is not glibc)."""
+def huge_page_environment(environ: dict[str, str]) -> dict[str, str] | None:
+    """``environ`` with :data:`HUGE_PAGES` added to ``GLIBC_TUNABLES``, or None where it is
+    already there or the system is not Linux."""
+    if not sys.platform.startswith("linux"):
+        return None
+    tunables = environ.get("GLIBC_TUNABLES", "")
+    if "glibc.malloc.hugetlb" in tunables:
+        return None
+    return {**environ, "GLIBC_TUNABLES": f"{tunables}:{HUGE_PAGES}" if tunables else HUGE_PAGES}
+
+
+def exec_with_huge_pages(argv: list[str]) -> None:
+    """Replace this process by ``python -m ggconv ARGV`` with the tunable set (before anything
+    large is imported); returns only where that is not needed or not possible."""
+    environ = huge_page_environment(dict(os.environ))
+    if environ is None:
+        return
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
-        return False
-    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
-    return bool(mallopt(_M_MMAP_MAX, 0)) and bool(mallopt(_M_TRIM_THRESHOLD, 2**31 - 1))
+        os.execve(sys.executable, [sys.executable, "-m", "ggconv", *argv], environ)
+    except OSError:
+        return

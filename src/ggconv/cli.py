@@ -671,9 +671,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ._allocator import retain_freed_memory
-
-    retain_freed_memory()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -689,5 +686,14 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-if __name__ == "__main__":
+def run() -> None:
+    """The ``ggconv`` command: :func:`main` on the command line's arguments, in a process whose
+    large allocations use huge pages (:mod:`ggconv._allocator`)."""
+    from ._allocator import exec_with_huge_pages
+
+    exec_with_huge_pages(sys.argv[1:])
     raise SystemExit(main())
+
+
+if __name__ == "__main__":
+    run()
