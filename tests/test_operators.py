@@ -242,8 +242,6 @@ def test_locality_order_is_a_permutation_that_narrows_the_band():
     assert np.array_equal(np.sort(order), np.arange(lap.shape[0]))
     band = lambda m: int(np.max(np.abs(m.tocoo().row - m.tocoo().col)))  # noqa: E731
     assert band(lap[order][:, order]) < band(lap) / 4
-    op = GraphOperator(lap)
     x = torch.randn(lap.shape[0], 3)
-    permuted = op.permuted(order)
-    assert permuted.norm_bound == op.norm_bound
-    assert torch.allclose(permuted.matmul(x[order]), op.matmul(x)[order], atol=1e-5)
+    renumbered = GraphOperator(lap[order][:, order])
+    assert torch.allclose(renumbered.matmul(x[order]), GraphOperator(lap).matmul(x)[order], atol=1e-5)

@@ -343,11 +343,6 @@ class GraphOperator:
     def device(self) -> torch.device:
         return self.edge_weight.device
 
-    def permuted(self, order: np.ndarray) -> "GraphOperator":
-        """The same operator on the graph renumbered so that new node ``k`` is old ``order[k]``
-        (``L[order][:, order]``; the norm bound is kept: a permutation does not change it)."""
-        return GraphOperator(self._scipy[order][:, order], self.norm_bound, dtype=self.dtype, device=self.device)
-
     def to(self, device=None, dtype=None) -> "GraphOperator":
         """A copy on another device and/or with another floating dtype."""
         return GraphOperator(self._scipy, self.norm_bound, dtype=dtype or self.dtype,

@@ -87,11 +87,11 @@ class ShiftInvert:
         self.mass = None if mass is None else sp.diags(mass).tocsc()
         self.sigma = default_shift(laplacian, mass) if sigma is None else float(sigma)
         n = self.laplacian.shape[0]
+        self._diagonal = sp.identity(n, format="csc") if self.mass is None else self.mass   # I or B
         self.shift = 0.0
         for _ in range(5):
             try:
-                identity = sp.identity(n, format="csc") if self.mass is None else self.mass
-                self._lu = spla.splu((self.laplacian + (self.shift - self.sigma) * identity).tocsc())
+                self._lu = spla.splu((self.laplacian + (self.shift - self.sigma) * self._diagonal).tocsc())
                 break
             except RuntimeError:  # the factorization of L - σB failed: shift the diagonal
                 self.shift = 1e-8 if self.shift == 0 else self.shift * 10
@@ -101,10 +101,8 @@ class ShiftInvert:
 
     def eigsh(self, k: int, vectors: bool = True):
         """The ``k`` eigenvalues nearest σ (the smallest), and their vectors if asked."""
-        n = self.laplacian.shape[0]
-        matrix = self.laplacian if self.shift == 0 else self.laplacian + self.shift * (
-            sp.identity(n, format="csc") if self.mass is None else self.mass)
-        v0 = np.random.default_rng(0).standard_normal(n)  # deterministic start
+        matrix = self.laplacian if self.shift == 0 else self.laplacian + self.shift * self._diagonal
+        v0 = np.random.default_rng(0).standard_normal(matrix.shape[0])  # deterministic start
         result = spla.eigsh(matrix, k=k, M=self.mass, sigma=self.sigma, which="LM", OPinv=self.inverse,
                             v0=v0, return_eigenvectors=vectors)
         if vectors:
