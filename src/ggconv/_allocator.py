@@ -3,7 +3,8 @@
 glibc serves every allocation above 32 MB from a fresh ``mmap`` and unmaps it on free, so each
 large temporary is paid again in page faults: an n_v x 30 float64 array on a 556k-vertex mesh
 (133 MB) copied in 90 ms instead of 15 ms, and three epochs of ``eigen``'s training took 96 s
-instead of 56 s (benchmarks/bench_scale.py). glibc (2.35 and later) backs those blocks with
+instead of 56 s (one-off measurements, not a script here; benchmarks/bench_scale.py
+records the end-to-end timings). glibc (2.35 and later) backs those blocks with
 transparent huge pages — 512 times fewer faults — when the tunable ``glibc.malloc.hugetlb=1`` is
 set, which it reads only at start-up: so the ``ggconv`` command starts itself again once with it
 (:func:`exec_with_huge_pages`). Freed blocks still go back to the system: keeping them in the heap

@@ -232,7 +232,8 @@ def locality_order(matrix: sp.spmatrix) -> np.ndarray:
     lie anywhere (a subdivided mesh appends its new vertices at the end), so on a large mesh most
     gathers miss the cache. Training renumbers its arrays by this order and maps the result back
     (:func:`ggconv.tasks.spectral.train_spectral`); on 556k vertices ``addmm`` with 30 columns
-    took 29 ms in this order against 62 ms in the file's (benchmarks/bench_scale.py).
+    took 29 ms in this order against 62 ms in the file's (a one-off measurement;
+    benchmarks/bench_scale.py records the training epoch).
     """
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 
@@ -243,20 +244,16 @@ def locality_order(matrix: sp.spmatrix) -> np.ndarray:
 GRAM_BLOCK = 16384
 
 
-def _blocked_gram(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    if a.shape[0] <= GRAM_BLOCK:
-        return a.T @ b
-    out = a.new_zeros(a.shape[1], b.shape[1])
-    for start in range(0, a.shape[0], GRAM_BLOCK):
-        out.addmm_(a[start:start + GRAM_BLOCK].T, b[start:start + GRAM_BLOCK])
-    return out
-
-
 class _TallGram(torch.autograd.Function):
     @staticmethod
     def forward(ctx, a, b):
         ctx.save_for_backward(a, b)
-        return _blocked_gram(a, b)
+        if a.shape[0] <= GRAM_BLOCK:
+            return a.T @ b
+        out = a.new_zeros(a.shape[1], b.shape[1])
+        for start in range(0, a.shape[0], GRAM_BLOCK):
+            out.addmm_(a[start:start + GRAM_BLOCK].T, b[start:start + GRAM_BLOCK])
+        return out
 
     @staticmethod
     def backward(ctx, grad):
