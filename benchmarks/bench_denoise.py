@@ -7,9 +7,9 @@
 Per folder: MAD (degrees, against clean.obj, docs/paper.md#frame) of the noisy input and of
 
 * ``ggconv denoise NOISY`` with its defaults (``eggc-normals``: E-GGC on the face normals);
-* ``--method ggnn`` (the single-instance G-GNN with its defaults, p = 1.1), the same with
-  ``--p 1.8`` (the other options at the defaults), and ``--preset paper`` (the paper's literal
-  λ, p and learning rate);
+* ``--eggc-smooth 0`` (the E-GGC normal filter alone, without the finish that ``auto`` picks);
+* ``--method ggnn`` (the single-instance G-GNN with its defaults, p = 1.1) and ``--preset paper``
+  (the paper's literal λ, p and learning rate);
 * the multiple-instance G-GNN: ``ggconv denoise-train clean.obj`` (``--mi-copies`` noisy copies
   (58), levels uniform in 0.1:0.5, ``--mi-epochs``), then ``ggconv denoise noisy.obj --model``
   — the same code path (``run_denoise``): operators and frame from the noisy mesh only;
@@ -51,7 +51,6 @@ PUBLISHED = {("tgv-fandisk", "tgv"): 2.07, ("tgv-block", "tgv"): 2.85,
 
 #: the single-instance columns: (row key, header, DenoiseConfig of the run)
 SINGLE = [("ggnn", "`--method ggnn` (defaults, p = 1.1)", lambda c: c),
-          ("ggnn_p1.8", "`--p 1.8` (other defaults)", lambda c: replace(c, p=1.8)),
           ("ggnn_paper", "`--preset paper`", lambda c: c.paper(epochs=c.epochs))]
 
 
@@ -92,6 +91,7 @@ def _folder(job) -> dict:
                                        out=out, pictures=False, progress=False)
         row["ggnn_mi"], row["ggnn_mi_s"] = record["MAD"], record["seconds"]
     timed("eggc_normals", lambda: dn.filter_normals_eggc(mesh.vertices, tri, dn.NormalFilterConfig()))
+    timed("eggc_filter", lambda: dn.filter_normals_eggc(mesh.vertices, tri, dn.NormalFilterConfig(smooth=0)))
     timed("taubin", lambda: taubin(mesh.vertices, tri))
     timed("bilateral", lambda: bilateral(mesh.vertices, tri))
     peers = {}
@@ -146,7 +146,8 @@ def _table(rows, args, commit: str) -> str:
            + (" --record" if args.record else ""))
     from ggconv.tasks.denoise import DEFAULTS, PAPER
 
-    methods = ([("eggc_normals", "`ggconv denoise` (defaults: eggc-normals)")] + [(k, h) for k, h, _ in SINGLE]
+    methods = ([("eggc_normals", "`ggconv denoise` (defaults: eggc-normals, `--eggc-smooth auto`)"),
+                ("eggc_filter", "`--eggc-smooth 0` (the filter alone)")] + [(k, h) for k, h, _ in SINGLE]
                + [("ggnn_mi", "multiple instance (`denoise-train`, `--model`)"),
                   ("taubin", "Taubin"), ("bilateral", "bilateral")])
     head = (f"Command: `{cmd}`  \n"
