@@ -1,0 +1,158 @@
+"""Issue 12's last untried G-GNN ideas, measured on the tuning set against the default G-GNN.
+
+    python benchmarks/search_ggnn_ideas.py [--jobs 1] [--epochs 2000] [--record]
+
+Each idea changes one thing of ``ggconv denoise --method ggnn`` (6 non-parametric E-GGC layers,
+p 1.1, λ 100, K 3, F 8, Adam lr 1e-2, L3 only, the discrepancy stop at 1.2, at most 2000 epochs):
+
+* ``mixed p-GGC``: every second E-GGC layer replaced by a non-parametric p-GGC layer (44)
+  (sparsity exponent ``p_s``, weight ``λ_s``, K 3) — p-GGC mixed with E-GGC, the paper's future work;
+* ``bnc c``: Deep Mesh Prior's bilateral-normal consistency term added to the loss,
+  ``β Σ_f (1 - n_fᵀ n̄_f)`` with ``n̄_f`` the bilateral average (range width 0.3, area
+  weighted) of the edge-adjacent faces' normals of the current output, held fixed in each step
+  (no gradient through it); ``β = c · n_v σ̂² / BNC(Ṽ)`` so that the term starts at ``c`` times
+  the residual the stop rule aims at (σ̂ from the noisy mesh, :func:`estimate_noise_level`);
+* ``smoothed input``: Deep Mesh Prior's smoothed copy as the network's input — ``x^0`` = 10
+  Taubin iterations of Ṽ, the target still Ṽ.
+
+Nothing reads a clean mesh except to score. Rule, fixed before looking: an idea is kept (made an
+option of ``ggconv denoise``) if its tuning mean MAD is below the default G-GNN's. ``--record``
+writes section ``ggnn-ideas``.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+from pathlib import Path
+
+from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import code_commit, record_section, run_jobs  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "denoise"
+IDEAS = [("default", {}),
+         ("mixed p-GGC p_s 1, λ_s 1e-2", {"mixed": (1.0, 1e-2)}),
+         ("mixed p-GGC p_s 0.5, λ_s 1e-2", {"mixed": (0.5, 1e-2)}),
+         ("mixed p-GGC p_s 1, λ_s 1e-1", {"mixed": (1.0, 1e-1)}),
+         ("bnc c 0.1", {"bnc": 0.1}),
+         ("bnc c 1", {"bnc": 1.0}),
+         ("smoothed input", {"smoothed": 10})]
+
+
+def _bnc(x, triangles, pairs, range_sigma: float = 0.3):
+    """``Σ_f (1 - n_fᵀ n̄_f)``, n̄ the bilateral (range-weighted, area-weighted) mean of the
+    neighbours' normals, detached."""
+    import torch
+
+    raw = torch.linalg.cross(x[triangles[:, 1]] - x[triangles[:, 0]], x[triangles[:, 2]] - x[triangles[:, 0]])
+    area = raw.norm(dim=1, keepdim=True).clamp_min(1e-30)
+    n = raw / area
+    with torch.no_grad():
+        f, g = pairs[:, 0], pairs[:, 1]
+        w = torch.exp(-((n[f] - n[g]) ** 2).sum(1) / (2 * range_sigma**2))
+        avg = torch.zeros_like(n)
+        avg.index_add_(0, f, (w[:, None] * area[g]) * n[g])
+        avg.index_add_(0, g, (w[:, None] * area[f]) * n[f])
+        avg = avg / avg.norm(dim=1, keepdim=True).clamp_min(1e-30)
+    return (1 - (n * avg).sum(1)).sum()
+
+
+def _one(job) -> dict:
+    import time
+
+    import numpy as np
+    import torch
+
+    torch.set_num_threads(1)
+    from ggconv import build_operators, load_mesh, losses, metrics
+    from ggconv.baselines.denoise import taubin
+    from ggconv.nn import EGGC, GGNN, PGGC
+    from ggconv.operators import edge_adjacent_faces
+    from ggconv.tasks import denoise as dn
+    from ggconv.training import train
+
+    folder, name, epochs = job
+    idea = dict(IDEAS)[name]
+    mesh = load_mesh(DATA / folder / "noisy.obj")
+    clean, _ = dn.load_reference(mesh, DATA / folder / "clean.obj")
+    config = dn.DenoiseConfig(epochs=epochs)
+    op = build_operators(mesh).torch()
+    v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
+    x0 = v if "smoothed" not in idea else torch.as_tensor(
+        taubin(mesh.vertices, mesh.triangles, iterations=idea["smoothed"]), dtype=torch.float32)
+    torch.manual_seed(config.seed)
+    layers = []
+    for i in range(config.layers):
+        if "mixed" in idea and i % 2 == 1:
+            p_s, lam_s = idea["mixed"]
+            layers.append(PGGC(config.width, p=p_s, K=config.K, lam=lam_s))
+        else:
+            layers.append(EGGC(config.width, p=config.p, K=config.K, lam=config.lam, eps=config.eps))
+    model = GGNN(3, config.width, 3, layers)
+    noise = dn.estimate_noise_level(mesh.vertices, mesh.triangles, mesh.edges)
+    target = config.stop_factor * mesh.n_vertices * noise["sigma"] ** 2
+    tri = torch.as_tensor(mesh.triangles, dtype=torch.long)
+    pairs = torch.as_tensor(edge_adjacent_faces(mesh.triangles), dtype=torch.long)
+    beta = 0.0
+    if "bnc" in idea:
+        beta = idea["bnc"] * target / config.stop_factor / float(_bnc(v, tri, pairs))
+
+    def loss_fn():
+        x = model(x0, op)
+        total, terms = losses.ggnn_loss(x, op, v, 0.0, 0.0, projection=False)
+        if beta:
+            term = _bnc(x, tri, pairs)
+            terms["BNC"] = float(term.detach())
+            total = total + beta * term
+        return total, terms
+
+    t0 = time.perf_counter()
+    result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, progress=False,
+                   stop=lambda loss, terms: terms["L3"] <= target)
+    with torch.no_grad():
+        x = model(x0, op).double().numpy()
+    return {"folder": folder, "idea": name, "epochs": result.epochs, "seconds": time.perf_counter() - t0,
+            "MAD": metrics.mad(x, clean, mesh.triangles), "MAD_noisy": metrics.mad(mesh.vertices, clean, mesh.triangles),
+            "finite": bool(np.isfinite(x).all())}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--epochs", type=int, default=2000, help="the cap on each run (default 2000)")
+    parser.add_argument("--record", action="store_true")
+    args = parser.parse_args()
+    import numpy as np
+    import torch
+
+    if not DATA.is_dir():
+        raise SystemExit(f"skipped: {DATA} is absent (the shared noisy/clean pairs)")
+    commit = code_commit()
+    names = [n for n, _ in IDEAS]
+    rows = run_jobs(_one, [(f, n, args.epochs) for n in names for f in TUNING], args.jobs)
+    cell = {(r["folder"], r["idea"]): r for r in rows}
+    mean = {n: float(np.mean([cell[(f, n)]["MAD"] for f in TUNING])) for n in names}
+    lines = [f"Command: `python benchmarks/search_ggnn_ideas.py --jobs {args.jobs}{f' --epochs {args.epochs}' if args.epochs != 2000 else ''}{' --record' if args.record else ''}`  \n"
+             f"Commit: {commit} (the last commit of src/)  \n"
+             f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+             f"({args.jobs} job(s) at 1 thread; the machine was shared, seconds are indicative)  \n"
+             f"Date: {datetime.date.today().isoformat()}  \n\n"
+             + __doc__.split("\n\n", 2)[2].split("Nothing reads")[0].strip() + "\n\n"
+             "MAD in degrees against clean.obj (epochs in brackets: the stop rule's, at most 2000).\n\n"
+             "| idea | " + " | ".join(TUNING) + " | tuning mean |\n|---|" + "---|" * (len(TUNING) + 1) + "\n"
+             "| (noisy) | " + " | ".join(f"{cell[(f, 'default')]['MAD_noisy']:.2f}" for f in TUNING) + " | |\n"]
+    for n in names:
+        lines.append(f"| {n} | " + " | ".join(f"{cell[(f, n)]['MAD']:.2f} ({cell[(f, n)]['epochs']})" for f in TUNING)
+                     + f" | {mean[n]:.2f} |\n")
+    kept = [n for n in names[1:] if mean[n] < mean["default"]]
+    lines.append("\nKept (tuning mean below the default G-GNN's " f"{mean['default']:.2f}°): "
+                 + (", ".join(kept) if kept else "none") + ".\n")
+    text = "".join(lines)
+    print(text)
+    if args.record:
+        record_section("ggnn-ideas", "Task E: the last G-GNN ideas (p-GGC mixed with E-GGC, DMP's tricks)", text)
+
+
+if __name__ == "__main__":
+    main()
