@@ -139,6 +139,12 @@ def test_eigen_resume_continues_to_more_epochs(tmp_path):
     assert json.loads((out / "metrics.json").read_text())["epochs"] == 35
     proc = _cli("eigen", "builtin:sphere", "--ne", "5", "--epochs", "40", "--quiet", "--resume", str(out))
     assert proc.returncode == 2 and proc.stderr.startswith("error:") and "ne" in proc.stderr
+    # another mesh with the same options: refused, and the folder's results are left as they were
+    before = (out / "metrics.json").read_bytes()
+    proc = _cli("eigen", "builtin:torus", "--ne", "4", "--epochs", "40", "--quiet", "--no-pictures",
+                "--resume", str(out))
+    assert proc.returncode == 2 and proc.stderr.startswith("error:") and "another mesh" in proc.stderr
+    assert (out / "metrics.json").read_bytes() == before
 
 
 def test_reconstruct_command(tmp_path):

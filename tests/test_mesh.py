@@ -339,3 +339,16 @@ def test_bad_array_inputs():
         load_mesh(12)
     with pytest.raises(MeshError):
         load_mesh(trimesh.Trimesh())
+
+
+@pytest.mark.parametrize("scale", [1e300, 1e-300])
+def test_huge_and_tiny_coordinates_load_without_overflow_in_the_area_test(scale):
+    tetra = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]) * scale
+    mesh = mesh_from_arrays(tetra, [[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])
+    assert mesh.n_faces == 4 and mesh.n_degenerate_faces_dropped == 0
+    assert np.isfinite(mesh.vertices).all() and np.ptp(mesh.vertices, axis=0).max() == pytest.approx(1.0)
+
+
+def test_a_bounding_box_beyond_float64_is_named_as_such():
+    with pytest.raises(MeshError, match="coordinates are too large"):
+        mesh_from_arrays(np.array([[-1e308, 0, 0], [1e308, 0, 0], [0, 1, 0.0]]), [[0, 1, 2]])

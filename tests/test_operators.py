@@ -5,7 +5,7 @@ import scipy.sparse.csgraph as csgraph
 import torch
 
 from ggconv.errors import GGConvError
-from ggconv.mesh import load_mesh, mesh_from_arrays
+from ggconv.mesh import load_mesh, make_sphere, mesh_from_arrays
 from ggconv.operators import (WEIGHT_KINDS, GraphOperator, build_operators, cotangent_weights, dual_graph_laplacian,
                               edge_adjacent_faces,
                               laplacian_norm_bound, normalized_laplacian, p_laplacian,
@@ -245,3 +245,36 @@ def test_locality_order_is_a_permutation_that_narrows_the_band():
     x = torch.randn(lap.shape[0], 3)
     renumbered = GraphOperator(lap[order][:, order])
     assert torch.allclose(renumbered.matmul(x[order]), GraphOperator(lap).matmul(x)[order], atol=1e-5)
+
+
+def test_point_clouds_too_small_or_on_a_line_are_refused_in_words():
+    from ggconv.operators import POINT_CLOUD_MIN_POINTS, robust_weights
+
+    with pytest.raises(GGConvError, match=f"at least {POINT_CLOUD_MIN_POINTS} points"):
+        robust_weights(np.random.default_rng(0).random((4, 3)), np.zeros((0, 3), np.int64))
+    t = np.linspace(0, 1, 40)
+    with pytest.raises(GGConvError, match="one line"):
+        robust_weights(np.stack([t, 2 * t, 0 * t], 1), np.zeros((0, 3), np.int64))
+    w, mass = robust_weights(np.random.default_rng(0).random((POINT_CLOUD_MIN_POINTS, 3)), np.zeros((0, 3), np.int64))
+    assert w.shape == (POINT_CLOUD_MIN_POINTS,) * 2 and (mass > 0).all()
+
+
+def test_a_vertex_on_a_polygon_side_gets_no_weights_instead_of_a_crash():
+    # the fan of the quad (0, 1, 2, 3) from corner 0 has the zero-area triangle (0, 1, 2): vertex 1
+    # lies on the diagonal 0-2, so no triangle of the computational mesh references it
+    mesh = mesh_from_arrays(np.array([[0, 0, 0], [0.5, 0.5, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0]]),
+                            [[0, 1, 2, 3], [0, 3, 4], [3, 2, 4], [2, 0, 4]])
+    assert 1 not in mesh.triangles
+    ops = build_operators(mesh, cache=False)
+    assert ops.mass[1] == 0 and ops.degrees[1] == 0 and (np.delete(ops.mass, 1) > 0).all()
+    assert np.isfinite(ops.laplacian.data).all()
+
+
+def test_the_norm_bound_falls_back_to_2_when_lanczos_does_not_converge(monkeypatch):
+    import ggconv.operators as operators
+
+    lap = build_operators(make_sphere(4), cache=False).laplacian   # 2,562 vertices: the Lanczos path
+    assert lap.shape[0] > operators._DENSE_NORM_LIMIT
+    assert operators.laplacian_norm_bound(lap) < 2.0
+    monkeypatch.setattr(operators, "_NORM_LANCZOS_MAXITER", 1)
+    assert operators.laplacian_norm_bound(lap) == 2.0

@@ -1,7 +1,8 @@
-"""Small file helpers shared by the writers: atomic replacement of output files."""
+"""Small file helpers: atomic replacement of output files, fingerprints of the data a file is keyed by."""
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import tempfile
 from pathlib import Path
@@ -11,6 +12,19 @@ from typing import IO, Iterator
 # Reading the umask means setting it, so do it once, at import time.
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)
+
+
+def array_fingerprint(salt: str, *arrays) -> str:
+    """32 hex digits of SHA-256 over ``salt`` and each array's dtype, shape and bytes: the key of a
+    cache file, and what a checkpoint records of the mesh it was trained on."""
+    import numpy as np
+
+    h = hashlib.sha256(salt.encode())
+    for arr in arrays:
+        a = np.ascontiguousarray(arr)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:32]
 
 
 @contextlib.contextmanager

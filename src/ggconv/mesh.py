@@ -19,6 +19,7 @@ import os
 import re
 import dataclasses
 import struct
+import sys
 import warnings as _warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -273,6 +274,13 @@ def _triangle_areas(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
 
 
+def _unit_box(positions: np.ndarray) -> np.ndarray:
+    """``positions`` moved and scaled so that the longest side of their bounding box is 1."""
+    lo = positions.min(axis=0)
+    extent = float(np.max(positions.max(axis=0) - lo))
+    return (positions - lo) / extent if extent > 0 else positions - lo
+
+
 def _fan_triangulate(polygons: Polygons) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fan triangulation of each polygon from its first corner (docs/paper.md#computational-mesh).
 
@@ -374,6 +382,11 @@ def mesh_from_arrays(
             f"{_plural(int(bad.sum()), 'vertex', 'vertices')} with NaN or "
             f"infinite coordinates (first: vertex {int(np.argmax(bad))})"
         )
+    with np.errstate(over="ignore"):
+        span = np.ptp(vertices, axis=0)
+    if not np.isfinite(span).all():
+        raise MeshError(f"the coordinates are too large: the bounding box spans more than float64 holds "
+                        f"(largest |coordinate| {np.abs(vertices).max():.3g}); rescale the file")
     polygons = _polygons_from_faces(faces)
     n_faces_given = polygons.offsets.size - 1
     if n_faces_input is None:
@@ -415,13 +428,12 @@ def mesh_from_arrays(
         repeated = (sorted_idx[1:] == sorted_idx[:-1]) & (face_id[1:] == face_id[:-1])
         degenerate = sizes < 3
         degenerate[face_id[1:][repeated]] = True
-        # Zero area: the fan triangles of the polygon add up to (numerically) nothing.
-        extent = float(np.max(np.ptp(welded_positions, axis=0))) if welded_positions.shape[0] else 0.0
+        # Zero area: the fan triangles of the polygon add up to (numerically) nothing, measured
+        # in the unit box (areas of coordinates near 1e308 overflow, near 1e-300 underflow).
         _, tri_face, tris = _fan_triangulate(polygons)
-        tri_area = _triangle_areas(welded_positions, tris)
+        tri_area = _triangle_areas(_unit_box(welded_positions), tris)
         face_area = np.bincount(tri_face, weights=tri_area, minlength=sizes.size)
-        area_tol = 0.5 * _ZERO_AREA_RTOL * extent * extent
-        degenerate |= face_area <= area_tol
+        degenerate |= face_area <= 0.5 * _ZERO_AREA_RTOL
         n_degenerate = int(degenerate.sum())
         # 3. Duplicate faces (same vertex set, whatever the orientation): keep the first one.
         duplicate = np.zeros(sizes.size, bool)
@@ -466,8 +478,7 @@ def mesh_from_arrays(
     corners, _, triangles = _fan_triangulate(polygons)
     tri_uv = None if uv is None else uv[corners]
     if triangles.shape[0]:
-        extent = float(np.max(np.ptp(computational, axis=0)))
-        flat = _triangle_areas(computational, triangles) <= 0.5 * _ZERO_AREA_RTOL * extent * extent
+        flat = _triangle_areas(_unit_box(computational), triangles) <= 0.5 * _ZERO_AREA_RTOL
         if flat.any():
             notes.append(f"left {_plural(int(flat.sum()), 'zero-area triangle')} of polygon fans out of the triangulation")
             triangles = triangles[~flat]
@@ -1042,10 +1053,7 @@ def load_mesh(source: Any, *, normalize: bool = True, name: str | None = None) -
     or truncated data, no vertices, NaN/inf coordinates, face indices out of range, zero total
     area) raises :class:`MeshError` with one line naming the file and the problem.
     """
-    try:
-        import trimesh
-    except ImportError:  # pragma: no cover - trimesh is a dependency
-        trimesh = None
+    trimesh = sys.modules.get("trimesh")  # a Trimesh object means trimesh is imported (a 1-3 s import)
     if trimesh is not None and isinstance(source, trimesh.Trimesh):
         return _mesh_from_trimesh(source, normalize, name or "trimesh")
     if isinstance(source, Mesh):

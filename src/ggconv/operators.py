@@ -14,7 +14,6 @@ Operators are built once per mesh and cached on disk (``$GGCONV_CACHE_DIR`` or
 """
 from __future__ import annotations
 
-import hashlib
 import os
 import warnings
 from dataclasses import dataclass
@@ -25,12 +24,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import torch
 
+from ._files import array_fingerprint
 from .errors import GGConvError
 
 WEIGHT_KINDS = ("robust", "cotan", "uniform")
 _CACHE_VERSION = "1"
 _DENSE_NORM_LIMIT = 1000  # below this many vertices ||L||_2 comes from a dense eigensolver
 _LANCZOS_NORM_LIMIT = 100_000  # above, the analytic bound 2
+_NORM_LANCZOS_MAXITER = 200  # ARPACK restarts for ||L||_2 (meshes need 5-10); past them the analytic bound 2
 
 
 # ----------------------------------------------------------------------------- weights
@@ -65,25 +66,58 @@ def cotangent_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.c
     return w, n_negative
 
 
+#: robust-laplacian's point-cloud Laplacian joins each point to its 30 nearest neighbours
+POINT_CLOUD_MIN_POINTS = 31
+
+
 def robust_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
     """Intrinsic-Delaunay cotangent weights (non-negative) and the matching lumped mass.
 
-    With no triangles, robust-laplacian's point-cloud Laplacian (local tufted triangulations).
+    With no triangles, robust-laplacian's point-cloud Laplacian (local tufted triangulations),
+    which needs :data:`POINT_CLOUD_MIN_POINTS` points not all on one line. A vertex that no
+    triangle references (it lies on a side of its polygon, whose fan left that zero-area triangle
+    out) gets no weights and no mass: robust-laplacian asserts that every vertex is referenced.
     """
     import robust_laplacian
 
     v = np.ascontiguousarray(vertices, dtype=np.float64)
+    n = v.shape[0]
     if len(triangles) == 0:
-        stiffness, mass = robust_laplacian.point_cloud_laplacian(v)
+        if n < POINT_CLOUD_MIN_POINTS:
+            raise GGConvError(f"a point cloud needs at least {POINT_CLOUD_MIN_POINTS} points for its Laplacian "
+                              f"(each is joined to its 30 nearest neighbours); this one has {n}")
+        if np.linalg.matrix_rank(v - v.mean(0), tol=1e-9 * float(np.ptp(v, axis=0).max())) < 2:
+            raise GGConvError("the point cloud's points all lie on one line: it has no surface Laplacian")
+        stiffness, mass = _robust_call("", robust_laplacian.point_cloud_laplacian, v)
+        used = np.arange(n)
     else:
-        stiffness, mass = robust_laplacian.mesh_laplacian(v, np.ascontiguousarray(triangles, dtype=np.int64))
+        t = np.asarray(triangles, dtype=np.int64)
+        used = np.unique(t)
+        local = np.full(n, -1, np.int64)
+        local[used] = np.arange(used.size)
+        stiffness, mass = _robust_call("; try --weights uniform", robust_laplacian.mesh_laplacian,
+                                       np.ascontiguousarray(v[used]),
+                                       np.ascontiguousarray(local[t]))
     w = -sp.csr_matrix(stiffness)
+    if used.size < n:        # scatter back to the full vertex numbering
+        w = w.tocoo()
+        w = sp.csr_matrix((w.data, (used[w.row], used[w.col])), shape=(n, n))
     w.setdiag(0.0)
     w.eliminate_zeros()
     # The intrinsic Delaunay weights are >= 0 up to round-off; clamp the round-off.
     w.data = np.maximum(w.data, 0.0)
     w.eliminate_zeros()
-    return w, np.asarray(sp.csr_matrix(mass).diagonal(), dtype=np.float64)
+    full_mass = np.zeros(n)
+    full_mass[used] = sp.csr_matrix(mass).diagonal()
+    return w, full_mass
+
+
+def _robust_call(hint: str, fn, *args):
+    """robust-laplacian's C++ checks raise RuntimeError with its own text: ours is a GGConvError."""
+    try:
+        return fn(*args)
+    except RuntimeError as exc:
+        raise GGConvError(f"robust-laplacian could not build the weights ({str(exc).splitlines()[0]}){hint}") from exc
 
 
 def uniform_weights(edges: np.ndarray, n_vertices: int) -> sp.csr_matrix:
@@ -183,7 +217,11 @@ def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
         residual = 0.0
     else:
         rng = np.random.default_rng(0)
-        vals, vecs = spla.eigsh(laplacian, k=1, which="LA", tol=1e-8, v0=rng.standard_normal(n))
+        try:   # a clustered top spectrum (a 10,000-gon's fan) can take 10^5 iterations: cap them
+            vals, vecs = spla.eigsh(laplacian, k=1, which="LA", tol=1e-8, v0=rng.standard_normal(n),
+                                    maxiter=_NORM_LANCZOS_MAXITER)
+        except spla.ArpackNoConvergence:
+            return 2.0
         theta = float(vals[0])
         residual = float(np.linalg.norm(laplacian @ vecs[:, 0] - theta * vecs[:, 0]))
     return float(min(2.0, theta + residual + 1e-6 * max(theta, 1.0)))
@@ -475,13 +513,7 @@ def _cache_dir(cache_dir) -> Path:
 
 
 def _cache_key(mesh, weights: str) -> str:
-    h = hashlib.sha256()
-    h.update(f"ggconv-operators-{_CACHE_VERSION}-{weights}".encode())
-    for arr in (mesh.vertices, mesh.triangles, mesh.edges):
-        a = np.ascontiguousarray(arr)
-        h.update(str((a.dtype.str, a.shape)).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()[:32]
+    return array_fingerprint(f"ggconv-operators-{_CACHE_VERSION}-{weights}", mesh.vertices, mesh.triangles, mesh.edges)
 
 
 def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir=None) -> Operators:

@@ -15,13 +15,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ._files import atomic_write
+from ._files import array_fingerprint, atomic_write
 from .errors import GGConvError
 
 if TYPE_CHECKING:  # torch is imported where it is used: the CLI's parser reads OPTIMIZERS, and
     import torch   # `ggconv render` / `info` / `--help` should not wait two seconds for torch
 
 CHECKPOINT_NAME = "checkpoint.pt"
+
+
+def resume_config(options: dict, vertices, ops) -> dict:
+    """What a resumed run must share with its checkpoint: the options except the epoch budgets
+    (a resumed run may be given more), and the mesh — its normalized coordinates and Laplacian,
+    so ``--resume`` into another mesh's run is refused."""
+    lap = ops.laplacian
+    return {**{k: v for k, v in options.items() if k not in ("epochs", "lbfgs_iters")},
+            "mesh": array_fingerprint("ggconv-training-mesh", vertices, lap.indptr, lap.indices, lap.data)}
 
 
 @dataclass
@@ -111,6 +120,9 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
         if config is not None and state.get("config") != config:
             changed = sorted(k for k in set(config) | set(state.get("config", {}))
                              if config.get(k) != state.get("config", {}).get(k))
+            if "mesh" in changed:
+                raise GGConvError(f"cannot resume {out_dir}: its checkpoint was trained on another mesh "
+                                  f"(options differ from the checkpoint's: {', '.join(changed)})")
             raise GGConvError(f"cannot resume {out_dir}: options differ from the checkpoint's ({', '.join(changed)})")
         model.load_state_dict(state["model"])
         start, seconds, history = state["epoch"], state["seconds"], state["history"]

@@ -260,7 +260,7 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
     import torch
 
     from .. import losses
-    from ..training import train
+    from ..training import resume_config, train
 
     config.validate()
     op = ops.torch()
@@ -277,7 +277,8 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
         return losses.ggnn_loss(x, op, v, 0.0, 0.0, projection=False)
 
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
-                   description="denoise", progress=progress, config=asdict(config),
+                   description="denoise", progress=progress,
+                   config=resume_config(asdict(config), mesh.vertices, ops),
                    checkpoint_every=500 if out_dir is not None else 0, stop=stop)
     with torch.no_grad():
         x = model(v, op).double().numpy()

@@ -38,7 +38,6 @@ after the current batch and the results so far are written; ``resume=True`` cont
 from __future__ import annotations
 
 import copy
-import hashlib
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -47,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import metrics
+from .._files import array_fingerprint
 from ..errors import GGConvError
 
 EMBEDDINGS = ("ggnn", "lbo", "rff", "xyz", "ggnn-paper")
@@ -231,12 +231,8 @@ def rff_frequencies(k: int, scale: float, seed: int) -> np.ndarray:
 
 
 def _embedding_key(kind: str, vertices, triangles, ne: int, seed: int, extra: dict) -> str:
-    h = hashlib.sha256()
-    h.update(f"ggconv-field-embedding-{_EMBEDDING_CACHE_VERSION}-{kind}-{ne}-{seed}-{sorted(extra.items())}".encode())
-    for a in (np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(triangles, dtype=np.int64)):
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()[:32]
+    return array_fingerprint(f"ggconv-field-embedding-{_EMBEDDING_CACHE_VERSION}-{kind}-{ne}-{seed}-{sorted(extra.items())}",
+                             np.asarray(vertices, dtype=np.float64), np.asarray(triangles, dtype=np.int64))
 
 
 def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne: int, seed: int = 0, *,

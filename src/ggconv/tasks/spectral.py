@@ -211,7 +211,7 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
     from .. import losses
     from ..nn import GGNN, polar
     from ..operators import GraphOperator, SymmetricOperator, locality_order
-    from ..training import resolve_device, train
+    from ..training import resolve_device, resume_config, train
 
     config.validate(ops.n_vertices)
     if not decoder and (config.output != "raw" or config.post_step != "none"):
@@ -249,10 +249,8 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
         return {"ER": float(losses.eigen_residual_loss(x, target_op, mass)) / config.ne,
                 "EOR": float(losses.orthonormality_loss(x, mass)) / config.ne}
 
-    # What a resumed run must share with the checkpoint (more epochs may be asked for).
     variant = {} if decoder else {"decoder": False}
-    run_config = {k: v for k, v in {**asdict(config), **variant, **(extra_config or {})}.items()
-                  if k not in ("epochs", "lbfgs_iters")}
+    run_config = resume_config({**asdict(config), **variant, **(extra_config or {})}, vertices, ops)
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, optimizer=config.optimizer,
                    lbfgs_iters=config.lbfgs_iters, out_dir=out_dir, resume=resume, monitor=monitor,
                    description=description, progress=progress, config=run_config)
