@@ -67,6 +67,20 @@ def build_bad_mesh_files(folder: Path) -> dict[str, Path]:
     return files
 
 
+def build_bad_operator_files(folder: Path) -> dict[str, Path]:
+    """Files that load but have no operators (the fuzzer's finds): ``info`` must refuse them with
+    one error line, not robust-laplacian's RuntimeError."""
+    folder.mkdir(parents=True, exist_ok=True)
+    files = {"two_points.obj": "v 0 0 0\nv 1 0 0\n",
+             "four_points.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n",
+             "no_faces.off": "OFF\n3 0 0\n0 0 0\n1 0 0\n0 1 0\n",
+             "collinear_points.obj": "".join(f"v {i} {2 * i} 0\n" for i in range(40)),
+             "box_beyond_float64.obj": "v -1e308 0 0\nv 1e308 0 0\nv 0 1 0\nf 1 2 3\n"}
+    for name, text in files.items():
+        (folder / name).write_text(text)
+    return {name: folder / name for name in files}
+
+
 @pytest.fixture
 def bad_mesh_files(tmp_path: Path) -> dict[str, Path]:
     return build_bad_mesh_files(tmp_path / "bad")
@@ -74,5 +88,7 @@ def bad_mesh_files(tmp_path: Path) -> dict[str, Path]:
 
 @pytest.fixture(scope="session")
 def bad_mesh_files_session(tmp_path_factory) -> dict[str, Path]:
-    """The same bad files, built once per session (for the slower CLI subprocess tests)."""
-    return build_bad_mesh_files(tmp_path_factory.mktemp("bad_meshes"))
+    """The same bad files and the operator stage's, built once per session (for the slower CLI
+    subprocess tests)."""
+    folder = tmp_path_factory.mktemp("bad_meshes")
+    return {**build_bad_mesh_files(folder), **build_bad_operator_files(folder / "operators")}

@@ -41,3 +41,27 @@ def test_cli_refuses_bad_meshes_with_one_error_line(bad_mesh_files_session):
         elif len(lines) != 1 or not lines[0].startswith("error:") or "Traceback" in result.stderr:
             failures.append(f"{name}: stderr is not one 'error:' line: {result.stderr[-300:]!r}")
     assert not failures, "\n".join(failures)
+
+
+@pytest.mark.parametrize("argv", [
+    ["eigen", "builtin:sphere", "--epochs", "5", "--out", "{file}"],
+    ["eigen", "builtin:sphere", "--epochs", "5", "--out", "{file}/sub"],
+    ["reconstruct", "builtin:sphere", "--epochs", "5", "--out", "{file}"],
+    ["cmodes", "builtin:sphere", "--ne", "4", "--p", "1", "--out", "{file}"],
+    ["denoise", "builtin:sphere", "--out", "{file}"],
+    ["render", "builtin:sphere", "--out", "{file}/picture.png"],
+    ["render", "builtin:sphere", "--out", "{folder}"],
+    ["noise", "builtin:sphere", "--level", "0.2", "--out", "{file}/noisy.obj"],
+    ["denoise-train", "builtin:sphere", "--model", "{file}/model.pt"],
+    ["batch", "eigen", "builtin:sphere", "--out", "{file}"],
+    ["eigen", "builtin:sphere", "--resume", "{folder}/no-such-run"],
+])
+def test_an_output_that_cannot_be_written_fails_before_any_work(tmp_path, capsys, argv):
+    from ggconv.cli import main
+
+    (tmp_path / "a-file").write_text("not a folder")
+    argv = [a.format(file=tmp_path / "a-file", folder=tmp_path) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and ("cannot write to" in err[0] or "nothing to resume" in err[0])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]

@@ -14,6 +14,43 @@ _UMASK = os.umask(0o022)
 os.umask(_UMASK)
 
 
+def _unwritable(folder: Path) -> str | None:
+    """Why no file can be made in ``folder`` (created with its parents), or None."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".ggconv-probe.", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except FileExistsError:
+        return f"{folder} is a file, not a folder"
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
+def ensure_writable_dir(path: str | os.PathLike) -> Path:
+    """Create the folder ``path`` (with its parents) and check that a file can be made in it, so a
+    command that cannot write its results says so before its work rather than after it."""
+    from .errors import GGConvError
+
+    folder = Path(path)
+    reason = _unwritable(folder)
+    if reason is not None:
+        raise GGConvError(f"cannot write to {folder}: {reason}")
+    return folder
+
+
+def ensure_writable_file(path: str | os.PathLike) -> Path:
+    """Check that the file ``path`` can be written (its folder is made): see :func:`ensure_writable_dir`."""
+    from .errors import GGConvError
+
+    target = Path(path)
+    reason = "it is a folder (a file name is needed)" if target.is_dir() else _unwritable(target.parent)
+    if reason is not None:
+        raise GGConvError(f"cannot write to {target}: {reason}")
+    return target
+
+
 def array_fingerprint(salt: str, *arrays) -> str:
     """32 hex digits of SHA-256 over ``salt`` and each array's dtype, shape and bytes: the key of a
     cache file, and what a checkpoint records of the mesh it was trained on."""

@@ -601,6 +601,7 @@ def _add_field(sub) -> None:
 
 
 def _batch(args) -> int:
+    from ._files import ensure_writable_dir
     from .tasks.batch import run_batch
 
     flags, out, jobs, scheduler = [], None, 1, None
@@ -623,6 +624,7 @@ def _batch(args) -> int:
             flags.append(token)
     if out is None:
         raise GGConvError("batch needs --out DIR (each mesh gets DIR/<name>/, and DIR/manifest.jsonl)")
+    ensure_writable_dir(out)
     result = run_batch(args.batch_command, args.inputs, out, flags, jobs=jobs, scheduler=scheduler)
     rows = result["rows"]
     print(f"batch {args.batch_command}: {len(rows)} run, {result['ok']} ok, {result['error']} failed, "
@@ -670,6 +672,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: per command, the options naming what it writes, checked before any work (a result that cannot
+#: be written should fail the command at once, not after training): "file", "dir", "parent" (a
+#: folder written beside itself, then renamed) or "resume" (a run folder that must exist)
+_OUTPUTS = {"render": [("out", "file")], "view": [("out", "file")], "noise": [("out", "file")],
+            "denoise-train": [("model", "file")], "field-data": [("out", "parent")],
+            **{c: [("out", "dir"), ("resume", "resume")] for c in ("eigen", "reconstruct", "cmodes", "denoise", "field")}}
+
+
+def _check_outputs(args) -> None:
+    from ._files import ensure_writable_dir, ensure_writable_file
+
+    for attribute, kind in _OUTPUTS.get(args.command, []):
+        path = getattr(args, attribute, None)
+        if path is None:
+            continue
+        if kind == "resume" and not Path(path).is_dir():
+            raise GGConvError(f"nothing to resume: {path} is not a folder")
+        if kind == "file":
+            ensure_writable_file(path)
+        else:
+            ensure_writable_dir(Path(path).parent if kind == "parent" else path)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
@@ -677,6 +702,7 @@ def main(argv: list[str] | None = None) -> int:
         if not getattr(args, "command", None):
             parser.print_help()
             return 0
+        _check_outputs(args)
         return args.run(args)
     except GGConvError as exc:
         print(f"error: {exc}", file=sys.stderr)

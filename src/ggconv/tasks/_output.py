@@ -7,17 +7,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import atomic_write
+from .._files import atomic_write, ensure_writable_dir
 
 
 def output_dir(out: str | Path | None, command: str, mesh_name: str) -> Path:
-    """``out`` or ``ggconv-out/<command>-<mesh name>/`` (created)."""
+    """``out`` or ``ggconv-out/<command>-<mesh name>/``, created, and checked to be writable."""
     if out is None:
         safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", mesh_name).strip("_") or "mesh"
         out = Path("ggconv-out") / f"{command}-{safe}"
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+    return ensure_writable_dir(out)
 
 
 def _plain(value):
