@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -10,6 +11,19 @@ from . import __version__
 from .errors import GGConvError
 
 EXIT_BAD_INPUT = 2
+#: a run stopped by Ctrl-C or SIGTERM (after writing what it had): 128 + the signal, as shells report it
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+_terminated = False
+
+
+def _terminate(signum, frame):
+    """SIGTERM becomes the Ctrl-C path (KeyboardInterrupt): training stops after its epoch and
+    writes its results, and an atomic write in progress removes its temporary file, where the
+    default handler would kill the process mid-write."""
+    global _terminated
+    _terminated = True
+    raise KeyboardInterrupt
 
 
 class _Parser(argparse.ArgumentParser):
@@ -17,6 +31,27 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         raise GGConvError(f"{message} (see '{self.prog} --help')")
+
+
+def finite_float(text: str) -> float:
+    """The type of every real-valued option: a finite number (nan and inf never reach a run)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def _exit_status(interrupted: bool, resume_dir=None) -> int:
+    """0, or :data:`EXIT_INTERRUPTED` with a line on stderr saying what was kept, so that a script
+    can tell an interrupted run from a finished one."""
+    if not interrupted:
+        return 0
+    how = f"; resume with --resume {resume_dir}" if resume_dir is not None else ""
+    print(f"interrupted: the results so far are written{how}", file=sys.stderr)
+    return EXIT_TERMINATED if _terminated else EXIT_INTERRUPTED
 
 
 def _warn(mesh) -> None:
@@ -86,7 +121,7 @@ def _add_render(sub) -> None:
     p.add_argument("--columns", type=int, nargs="+", metavar="C", help="columns of the field to show (default: all)")
     p.add_argument("--colormap", default="diverging", help="diverging (blue-white-red, symmetric; default), "
                    "thresholded (gray near zero) or sequential (viridis)")
-    p.add_argument("--threshold", type=float, help="thresholded: |value| below this is gray "
+    p.add_argument("--threshold", type=finite_float, help="thresholded: |value| below this is gray "
                    "(default 1e-3 * max |column|)")
     p.add_argument("--texture", metavar="IMAGE", help="texture image sampled with the mesh's UVs")
     p.add_argument("--views", type=int, default=1, help="views turned around the up axis, side by side (default 1)")
@@ -115,6 +150,12 @@ def _add_view(sub) -> None:
     p.set_defaults(run=_view)
 
 
+def _add_checkpoint_flag(parser, default: int) -> None:
+    parser.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
+                        help=f"epochs between checkpoints in the output folder, which --resume continues from "
+                             f"(default {default}; 0: only at the end or on Ctrl-C)")
+
+
 def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
     """Flags of every command that trains a spectral G-GNN (eigen, reconstruct, cmodes).
 
@@ -130,10 +171,10 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
                              "adam-raw: the raw output with the earlier Adam defaults (lr 0.03, γ2 100)")
     parser.add_argument("--epochs", type=int, default=None, help=f"Adam epochs or L-BFGS iterations (default: {d.epochs})")
     parser.add_argument("--iters", type=int, default=None, help=f"iterations K of the {layer_name} layer (default: {default_k})")
-    parser.add_argument("--gamma1", type=float, default=None, help=f"weight of L1 in (59), the eigen-residual (default: {d.gamma1:g})")
-    parser.add_argument("--gamma2", type=float, default=None, help=f"weight of L2 in (59), orthonormality (default: {d.gamma2:g}; "
+    parser.add_argument("--gamma1", type=finite_float, default=None, help=f"weight of L1 in (59), the eigen-residual (default: {d.gamma1:g})")
+    parser.add_argument("--gamma2", type=finite_float, default=None, help=f"weight of L2 in (59), orthonormality (default: {d.gamma2:g}; "
                         "no effect with --output orthonormal, where L2 vanishes)")
-    parser.add_argument("--lr", type=float, default=None, help=f"Adam learning rate (default: {d.lr:g}; L-BFGS has a "
+    parser.add_argument("--lr", type=finite_float, default=None, help=f"Adam learning rate (default: {d.lr:g}; L-BFGS has a "
                         "line search instead)")
     parser.add_argument("--output", choices=OUTPUTS, default=None,
                         help=f"orthonormal: train through x (xᵀx)^-1/2, folded into DEC at the end; raw: the paper's "
@@ -162,6 +203,7 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)")
     parser.add_argument("--out", metavar="DIR", help="output folder (default: ggconv-out/<command>-<mesh>/)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint is in DIR (same options)")
+    _add_checkpoint_flag(parser, d.checkpoint_every)
     parser.add_argument("--no-pictures", action="store_true", help="do not write PNG figures")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -170,7 +212,7 @@ _TRAINING_FLAGS = {"epochs": "epochs", "iters": "K", "gamma1": "gamma1", "gamma2
                    "output": "output", "post_step": "post_step", "optimizer": "optimizer",
                    "lbfgs_iters": "lbfgs_iters", "dtype": "dtype", "mass": "mass", "input": "input",
                    "input_smoothing": "input_smoothing", "width_factor": "width_factor", "lam": "lam",
-                   "seed": "seed"}
+                   "seed": "seed", "checkpoint_every": "checkpoint_every"}
 
 
 def _given_training_flags(args) -> dict:
@@ -195,7 +237,7 @@ def _add_spectral_flags(parser) -> None:
     _add_training_flags(parser, "S-GGC", "8 for sggc-param, 1 for sggc")
     parser.add_argument("--layer", choices=("sggc-param", "sggc"), default="sggc-param",
                         help="parametric (Prop. 5.2, default) or non-parametric (Prop. 5.1) S-GGC")
-    parser.add_argument("--lam", type=float, default=None, help=f"λ of the S-GGC energy (default: {d.lam})")
+    parser.add_argument("--lam", type=finite_float, default=None, help=f"λ of the S-GGC energy (default: {d.lam})")
 
 
 def _spectral_setup(args, command: str, ne_of):
@@ -228,10 +270,8 @@ def _eigen(args) -> int:
           f"{result['seconds']:.1f} s\n"
           f"  G-GNN    ER {result['ER']:.3e}  EOR {result['EOR']:.3e}  SR {result['SR']:.3e}\n"
           f"  Lanczos  SR {lz['SR']:.3e} ({lz['seconds']:.2f} s)")
-    if result["interrupted"]:
-        print(f"interrupted: resume with --resume {out}", file=sys.stderr)
     print(f"wrote {out}/")
-    return 0
+    return _exit_status(result["interrupted"], out)
 
 
 def _add_eigen(sub) -> None:
@@ -253,10 +293,8 @@ def _reconstruct(args) -> int:
                              pictures=not args.no_pictures)
     print(f"{mesh.name}: {mesh.n_vertices} vertices; SR = ||M - M^(Ne)||_F / n_v")
     print(format_table(result))
-    if any(row["interrupted"] for row in result["rows"]):
-        print(f"interrupted: resume with --resume {out}", file=sys.stderr)
     print(f"wrote {out}/")
-    return 0
+    return _exit_status(any(row["interrupted"] for row in result["rows"]), out)
 
 
 def _add_reconstruct(sub) -> None:
@@ -298,22 +336,22 @@ def _cmodes(args) -> int:
     if isinstance(m.get("pictures"), str):
         print(f"pictures: {m['pictures']}")
     print(f"wrote {result.out_dir}/ (modes.npy, modes.ply, metrics.json)")
-    return 0
+    return _exit_status(bool(m.get("interrupted")), result.out_dir)
 
 
 def _add_cmodes(sub) -> None:
     cm = sub.add_parser("cmodes", help="Lp compressed modes (Task C): G-GNN with a p-GGC layer, or ADMM")
     _add_training_flags(cm, "p-GGC", "1")
     cm.add_argument("--ne", type=int, required=True, help="number of modes Ne")
-    cm.add_argument("--p", type=float, required=True, help="exponent of the sparsity term, 0 < p <= 1")
+    cm.add_argument("--p", type=finite_float, required=True, help="exponent of the sparsity term, 0 < p <= 1")
     cm.add_argument("--method", choices=("ggnn", "admm"), default="ggnn",
                     help="ggnn: G-GNN with one p-GGC layer, loss (59) (default); admm: variational (24)")
     cm.add_argument("--layer", choices=("pggc-param", "pggc"), default="pggc-param",
                     help="parametric (Prop. 5.4, default) or non-parametric (Prop. 5.3) p-GGC")
-    cm.add_argument("--sparsity", type=float, default=None,
+    cm.add_argument("--sparsity", type=finite_float, default=None,
                     help="weight S of ||psi||_p^p in (24) (1/mu) on the normalized mesh: ADMM's, and the G-GNN's "
                          "localization step's (default from benchmarks/search_cmodes.py)")
-    cm.add_argument("--layer-lam", type=float, default=None,
+    cm.add_argument("--layer-lam", type=finite_float, default=None,
                     help="lambda of the p-GGC energy (44)/(47) (default from benchmarks/search_cmodes.py)")
     cm.add_argument("--no-localize", action="store_true",
                     help="G-GNN: keep the learned modes as trained, without rotating them to the sparsest "
@@ -349,7 +387,7 @@ def _noise(args) -> int:
 def _add_noise(sub) -> None:
     p = sub.add_parser("noise", help="Task E: add Gaussian noise along vertex normals, model (58)")
     p.add_argument("clean", metavar="CLEAN", help="mesh file (OBJ/PLY/OFF/STL/GLB) or builtin:NAME")
-    p.add_argument("--level", type=float, required=True,
+    p.add_argument("--level", type=finite_float, required=True,
                    help="noise level G >= 0: sigma = G x the mean edge length")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--out", required=True, metavar="NOISY.obj", help="output OBJ (same vertex order and faces)")
@@ -364,7 +402,8 @@ def _denoise_config(args, epochs_default: int):
     base = DenoiseConfig.paper() if args.preset == "paper" else DenoiseConfig()
     values = {"lam": args.lam, "p": args.p, "layers": args.layers, "K": args.iters, "width": args.width,
               "epochs": args.epochs if args.epochs is not None else epochs_default, "lr": args.lr,
-              "seed": args.seed, "stop": getattr(args, "stop", None), "stop_factor": getattr(args, "stop_factor", None)}
+              "seed": args.seed, "stop": getattr(args, "stop", None), "stop_factor": getattr(args, "stop_factor", None),
+              "checkpoint_every": getattr(args, "checkpoint_every", None)}
     config = replace(base, **{k: v for k, v in values.items() if v is not None})
     if args.p is not None and not 1 < args.p <= 2:
         raise GGConvError(f"--p must satisfy 1 < p <= 2 (E-GGC), got {args.p}")
@@ -376,12 +415,12 @@ def _add_ggnn_flags(p) -> None:
     from .tasks.denoise import DEFAULTS as d, DenoiseConfig
 
     searched = "from benchmarks/search_denoise.py"
-    p.add_argument("--p", type=float, default=None, help=f"E-GGC exponent, 1 < p <= 2 (default {d['p']:g}, {searched})")
-    p.add_argument("--lam", type=float, default=None, help=f"E-GGC fidelity weight lambda > 0 (default {d['lam']:g}, {searched})")
+    p.add_argument("--p", type=finite_float, default=None, help=f"E-GGC exponent, 1 < p <= 2 (default {d['p']:g}, {searched})")
+    p.add_argument("--lam", type=finite_float, default=None, help=f"E-GGC fidelity weight lambda > 0 (default {d['lam']:g}, {searched})")
     p.add_argument("--layers", type=int, default=None, help=f"number M of E-GGC layers (default {DenoiseConfig.layers})")
     p.add_argument("--iters", type=int, default=None, help=f"E-GGC iterations K per layer (default {d['K']}, {searched})")
     p.add_argument("--width", type=int, default=None, help=f"feature width F of ENC/E-GGC (default {d['width']}, {searched})")
-    p.add_argument("--lr", type=float, default=None, help=f"Adam learning rate (default {d['lr']:g}, {searched})")
+    p.add_argument("--lr", type=finite_float, default=None, help=f"Adam learning rate (default {d['lr']:g}, {searched})")
     p.add_argument("--preset", choices=("paper",), default=None,
                    help="paper: the literal setting of Section 8.5 (lambda = 100, p = 1.8)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -392,7 +431,7 @@ def _denoise(args) -> int:
     from .tasks.denoise import resolve_method, run_denoise
 
     ggnn_only = [f"--{k.replace('_', '-')}" for k in ("lam", "p", "iters", "width", "layers", "lr", "epochs",
-                                                       "stop", "stop_factor")
+                                                       "stop", "stop_factor", "checkpoint_every")
                  if getattr(args, k) is not None] + (["--preset"] if args.preset else [])
     method = resolve_method(args.method, ggnn_options=bool(ggnn_only or args.model or args.resume))
     if method != "ggnn" and (ggnn_only or args.model):
@@ -426,12 +465,10 @@ def _denoise(args) -> int:
     if "MAD" in record:
         print(f"MAD {record['MAD_noisy']:.2f} -> {record['MAD']:.2f} deg  SR {record['SR']:.3e}  "
               f"chamfer {record['chamfer']:.3e}  hausdorff {record['hausdorff']:.3e}")
-    if record.get("interrupted"):
-        print(f"interrupted: resume with --resume {out}", file=sys.stderr)
     if isinstance(record.get("picture"), str) and record["picture"].startswith("not written"):
         print(f"picture {record['picture']}", file=sys.stderr)
     print(f"wrote {out}/ (denoised.obj, metrics.json{', denoise.png' if record.get('picture') and not str(record['picture']).startswith('not') else ''})")
-    return 0
+    return _exit_status(bool(record.get("interrupted")), out)
 
 
 def _auto_or_count(text: str):
@@ -444,7 +481,7 @@ def _auto_or_count(text: str):
 
 
 def _add_denoise(sub) -> None:
-    from .tasks.denoise import AUTO_SMOOTH, METHODS, NORMAL_DEFAULTS, STOP_RULES
+    from .tasks.denoise import AUTO_SMOOTH, METHODS, NORMAL_DEFAULTS, STOP_RULES, DenoiseConfig
 
     p = sub.add_parser("denoise", help="Task E: denoise a mesh (G-GNN of E-GGC layers, Taubin, bilateral)")
     p.add_argument("noisy", metavar="NOISY", help="noisy mesh file (OBJ/PLY/OFF/STL/GLB)")
@@ -459,24 +496,24 @@ def _add_denoise(sub) -> None:
                    help="discrepancy (default; --preset paper: epochs): stop at the first epoch whose residual "
                         "||x - noisy||^2 reaches stop-factor x n sigma^2, sigma the noise estimated from the noisy "
                         "mesh, --epochs being a cap; epochs: train all of them")
-    p.add_argument("--stop-factor", type=float, default=None,
+    p.add_argument("--stop-factor", type=finite_float, default=None,
                    help="discrepancy: stop at stop-factor x n sigma^2 (default 1.2, from benchmarks/search_stop.py)")
     p.add_argument("--model", metavar="MODEL.pt", default=None,
                    help="infer with a model from 'ggconv denoise-train' instead of training")
-    p.add_argument("--taubin-lambda", type=float, default=None, help="Taubin lambda (default 0.5)")
-    p.add_argument("--taubin-mu", type=float, default=None, help="Taubin mu, positive (default 0.53)")
+    p.add_argument("--taubin-lambda", type=finite_float, default=None, help="Taubin lambda (default 0.5)")
+    p.add_argument("--taubin-mu", type=finite_float, default=None, help="Taubin mu, positive (default 0.53)")
     p.add_argument("--taubin-iters", type=int, default=None, help="Taubin iterations (default 50)")
-    p.add_argument("--sigma-s", type=float, default=None, help="bilateral normal-range sigma (default 0.35)")
+    p.add_argument("--sigma-s", type=finite_float, default=None, help="bilateral normal-range sigma (default 0.35)")
     p.add_argument("--normal-iters", type=int, default=None, help="bilateral normal-filter iterations (default 20)")
     p.add_argument("--vertex-iters", type=int, default=None,
                    help="bilateral / eggc-normals vertex-update iterations (default 20)")
     n = NORMAL_DEFAULTS
-    p.add_argument("--eggc-p", type=float, default=None, help=f"eggc-normals: E-GGC exponent, 1 < p <= 2 (default {n['p']:g})")
-    p.add_argument("--eggc-lam", type=float, default=None, help=f"eggc-normals: fidelity weight (default {n['lam']:g})")
+    p.add_argument("--eggc-p", type=finite_float, default=None, help=f"eggc-normals: E-GGC exponent, 1 < p <= 2 (default {n['p']:g})")
+    p.add_argument("--eggc-lam", type=finite_float, default=None, help=f"eggc-normals: fidelity weight (default {n['lam']:g})")
     p.add_argument("--eggc-iters", type=int, default=None, help=f"eggc-normals: E-GGC iterations (default {n['K']})")
     p.add_argument("--eggc-rounds", type=int, default=None,
                    help=f"eggc-normals: filter-then-update rounds (default {n['rounds']})")
-    p.add_argument("--eggc-eps", type=float, default=None, help=f"eggc-normals: E-GGC guard factor (default {n['eps']:g})")
+    p.add_argument("--eggc-eps", type=finite_float, default=None, help=f"eggc-normals: E-GGC guard factor (default {n['eps']:g})")
     p.add_argument("--eggc-smooth", type=_auto_or_count, default=None, metavar="auto|N",
                    help=f"eggc-normals: Taubin iterations after the filter; auto: where the filtered normals' Gauss-map "
                         f"spread exceeds {AUTO_SMOOTH['spread']:g} (curved shapes), the filter again at p "
@@ -487,6 +524,7 @@ def _add_denoise(sub) -> None:
                    help="ground truth (same vertices and faces) for MAD, SR, Chamfer, Hausdorff; "
                         "only measured, never used to stop or tune the run")
     p.add_argument("--resume", metavar="DIR", help="continue the G-GNN run whose checkpoint is in DIR")
+    _add_checkpoint_flag(p, DenoiseConfig.checkpoint_every)
     p.add_argument("--no-pictures", action="store_true", help="do not write denoise.png")
     p.add_argument("--out", metavar="DIR", default=None, help="output folder (default ggconv-out/denoise-<mesh name>/)")
     p.set_defaults(run=_denoise)
@@ -508,7 +546,7 @@ def _denoise_train(args) -> int:
         print(f"{len(record['test'])} test copies: MAD {record['MAD_noisy_test_mean']:.2f} -> "
               f"{record['MAD_test_mean']:.2f} deg, inference {record['inference_seconds_mean']:.3f} s each")
     print(f"wrote {args.model} and {path}")
-    return 0
+    return _exit_status(bool(record.get("interrupted")))
 
 
 def _add_denoise_train(sub) -> None:
@@ -548,7 +586,7 @@ def _add_field_data(sub) -> None:
                    help="views per split, interleaved on a Fibonacci sphere (default 40:5:20)")
     p.add_argument("--size", default="256x256", metavar="WxH", help="pixels of each view (default 256x256)")
     p.add_argument("--seed", type=int, default=0, help="turns the sphere of cameras (default 0)")
-    p.add_argument("--fov", type=float, default=40.0, help="vertical field of view in degrees (default 40)")
+    p.add_argument("--fov", type=finite_float, default=40.0, help="vertical field of view in degrees (default 40)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, metavar="DATA", help="the folder to write")
     p.set_defaults(run=_field_data)
@@ -571,10 +609,8 @@ def _field(args) -> int:
     print(f"{args.embedding}, N = {args.ne} (input width {m['input_dim']}): {m['epochs']} epochs (best {m['best_epoch']}), "
           f"{m['n_train_rays']} training rays, {m['seconds']:.1f} s ({m['rays_per_second'] or 0:.0f} rays/s)")
     print(f"test views: PSNR {m['psnr']['mean']:.2f} dB (object pixels)  DSSIM {m['dssim']['mean']:.4f}  SR {sr}")
-    if m["interrupted"]:
-        print(f"interrupted: resume with --resume {out}", file=sys.stderr)
     print(f"wrote {out}/ (metrics.json, model.pt, test_grid.png)")
-    return 0
+    return _exit_status(m["interrupted"], out)
 
 
 def _add_field(sub) -> None:
@@ -587,7 +623,7 @@ def _add_field(sub) -> None:
                         "eigenfunctions; rff: random Fourier features of xyz; xyz: coordinates")
     p.add_argument("--ne", type=int, default=d.ne, help=f"number N of embedding functions (default {d.ne})")
     p.add_argument("--epochs", type=int, default=d.epochs, help=f"passes over the training rays (default {d.epochs})")
-    p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default {d.lr:g})")
+    p.add_argument("--lr", type=finite_float, default=d.lr, help=f"Adam learning rate (default {d.lr:g})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the MLP, the batches and the embedding (default {d.seed})")
     p.add_argument("--ggnn-epochs", type=int, default=None, help="epochs of the G-GNN behind --embedding ggnn "
                    "(default: ggconv eigen's)")
@@ -696,7 +732,14 @@ def _check_outputs(args) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
+    global _terminated
+    _terminated = False
     parser = build_parser()
+    in_main_thread = threading.current_thread() is threading.main_thread()  # where handlers can be set
+    previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
     try:
         args = parser.parse_args(argv)
         if not getattr(args, "command", None):
@@ -709,7 +752,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_TERMINATED if _terminated else EXIT_INTERRUPTED
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def run() -> None:

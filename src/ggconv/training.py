@@ -8,6 +8,7 @@ writes its results (``TrainResult.interrupted`` says so).
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import time
 from collections.abc import Callable
@@ -26,10 +27,10 @@ CHECKPOINT_NAME = "checkpoint.pt"
 
 def resume_config(options: dict, vertices, ops) -> dict:
     """What a resumed run must share with its checkpoint: the options except the epoch budgets
-    (a resumed run may be given more), and the mesh — its normalized coordinates and Laplacian,
+    (a resumed run may be given more) and the checkpoint interval, and the mesh — its normalized coordinates and Laplacian,
     so ``--resume`` into another mesh's run is refused."""
     lap = ops.laplacian
-    return {**{k: v for k, v in options.items() if k not in ("epochs", "lbfgs_iters")},
+    return {**{k: v for k, v in options.items() if k not in ("epochs", "lbfgs_iters", "checkpoint_every")},
             "mesh": array_fingerprint("ggconv-training-mesh", vertices, lap.indptr, lap.indices, lap.data)}
 
 
@@ -174,60 +175,118 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
 
     bar = _progress(start, total, description, progress)
     epoch, interrupted, t0 = start, False, time.perf_counter()
-    try:
-        while epoch < total and not converged:
-            if epoch >= ends[phase]:
-                phase += 1
-                opt = _make_optimizer(phases[phase][0], params, lr)
-                continue
-            if phases[phase][0] == "adam":
-                opt.zero_grad(set_to_none=True)
-                loss, terms = evaluate()
-                if stop is not None and stop(float(loss.detach()), terms):
-                    converged = True
-                    log(float(loss.detach()), terms)
-                    break
-                loss.backward()
-                opt.step()
-                epoch += 1
-                bar.update(1)
-                if epoch % monitor_every == 0 or epoch == total or epoch == start + 1:
-                    log(float(loss.detach()), terms)
-            else:
-                # up to the next monitor / checkpoint point; on Ctrl-C the run goes back to the
-                # chunk's start (a line search may have left the parameters at a trial point)
-                stops = [ends[phase], (epoch // monitor_every + 1) * monitor_every, epoch + LBFGS_CHUNK]
-                if checkpoint_every:
-                    stops.append((epoch // checkpoint_every + 1) * checkpoint_every)
-                chunk = min(stops) - epoch
-                snapshot = copy.deepcopy((model.state_dict(), opt.state_dict()))
-                state = opt.state[params[0]]
-                before = (state.get("n_iter", 0), state.get("func_evals", 0))
-                opt.param_groups[0].update(max_iter=chunk, max_eval=10 * chunk)
-                try:
-                    opt.step(closure)
-                except KeyboardInterrupt:
-                    model.load_state_dict(snapshot[0])
-                    opt.load_state_dict(snapshot[1])
-                    raise
-                state = opt.state[params[0]]
-                done = state["n_iter"] - before[0]
-                converged = done < chunk and state["func_evals"] - before[1] < 10 * chunk
-                epoch += done
-                bar.update(done)
-                with torch.no_grad():
+    with _StepGuard() as guard:
+        try:
+            while epoch < total and not converged:
+                if epoch >= ends[phase]:
+                    phase += 1
+                    opt = _make_optimizer(phases[phase][0], params, lr)
+                    continue
+                if phases[phase][0] == "adam":
+                    opt.zero_grad(set_to_none=True)
                     loss, terms = evaluate()
-                log(float(loss), terms)
-            if checkpoint_every and epoch % checkpoint_every == 0 and epoch < total:
-                save(epoch, seconds + time.perf_counter() - t0)
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        bar.close()
+                    if stop is not None and stop(float(loss.detach()), terms):
+                        converged = True
+                        log(float(loss.detach()), terms)
+                        break
+                    with guard.step():   # a step is whole or not taken: a resumed run stays exact
+                        loss.backward()
+                        opt.step()
+                        epoch += 1
+                    bar.update(1)
+                    if epoch % monitor_every == 0 or epoch == total or epoch == start + 1:
+                        log(float(loss.detach()), terms)
+                else:
+                    # up to the next monitor / checkpoint point; on Ctrl-C the run goes back to the
+                    # chunk's start (a line search may have left the parameters at a trial point)
+                    stops = [ends[phase], (epoch // monitor_every + 1) * monitor_every, epoch + LBFGS_CHUNK]
+                    if checkpoint_every:
+                        stops.append((epoch // checkpoint_every + 1) * checkpoint_every)
+                    chunk = min(stops) - epoch
+                    snapshot = copy.deepcopy((model.state_dict(), opt.state_dict()))
+                    state = opt.state[params[0]]
+                    before = (state.get("n_iter", 0), state.get("func_evals", 0))
+                    opt.param_groups[0].update(max_iter=chunk, max_eval=10 * chunk)
+                    try:
+                        opt.step(closure)
+                    except KeyboardInterrupt:
+                        model.load_state_dict(snapshot[0])
+                        opt.load_state_dict(snapshot[1])
+                        raise
+                    state = opt.state[params[0]]
+                    done = state["n_iter"] - before[0]
+                    converged = done < chunk and state["func_evals"] - before[1] < 10 * chunk
+                    epoch += done
+                    bar.update(done)
+                    with torch.no_grad():
+                        loss, terms = evaluate()
+                    log(float(loss), terms)
+                if checkpoint_every and epoch % checkpoint_every == 0 and epoch < total:
+                    save(epoch, seconds + time.perf_counter() - t0)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.close()
     seconds += time.perf_counter() - t0
     if interrupted or epoch > start:
         save(epoch, seconds)
     return TrainResult(epoch, seconds, interrupted, history, converged)
+
+
+class _StepGuard:
+    """While installed, SIGINT and SIGTERM that arrive inside a :meth:`step` block are held until
+    the block ends, then go to the handlers they had (elsewhere they go there at once).
+
+    Ctrl-C inside ``opt.step()`` would leave some parameters stepped and others not, and the
+    checkpoint written on the way out would resume to a different run. Only the main thread can
+    set handlers; elsewhere the guard does nothing."""
+
+    _SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __init__(self):
+        self.in_step, self.pending, self.previous = False, None, {}
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for name in self._SIGNALS:
+                sig = getattr(signal, name)
+                self.previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+    def _handle(self, signum, frame):
+        if self.in_step:
+            self.pending = signum
+        else:
+            self._deliver(signum)
+
+    def _deliver(self, signum):
+        import signal
+
+        handler = self.previous.get(signum, signal.default_int_handler)
+        if callable(handler):
+            handler(signum, None)
+        elif handler != signal.SIG_IGN:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def step(self):
+        self.in_step = True
+        try:
+            yield
+        finally:
+            self.in_step = False
+        if self.pending is not None:
+            signum, self.pending = self.pending, None
+            self._deliver(signum)
 
 
 def _progress(start: int, total: int, description: str, enabled: bool):

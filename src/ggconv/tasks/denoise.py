@@ -193,6 +193,8 @@ class DenoiseConfig:
     #: (RESULTS.md, "stop-search": mean MAD 10.26° in 1,108 epochs against 10.47° in 2,000)
     stop: str = "discrepancy"
     stop_factor: float = 1.2
+    #: epochs between checkpoints in the output folder (0: only at the end or on Ctrl-C)
+    checkpoint_every: int = 500
 
     def validate(self) -> None:
         if not 1 < self.p <= 2:
@@ -213,6 +215,8 @@ class DenoiseConfig:
             raise GGConvError(f"unknown --stop {self.stop!r}; choose {' or '.join(STOP_RULES)}")
         if not self.stop_factor > 0:
             raise GGConvError(f"--stop-factor must be positive, got {self.stop_factor}")
+        if self.checkpoint_every < 0:
+            raise GGConvError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
 
     @classmethod
     def paper(cls, **overrides) -> "DenoiseConfig":
@@ -279,7 +283,7 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
                    description="denoise", progress=progress,
                    config=resume_config(asdict(config), mesh.vertices, ops),
-                   checkpoint_every=500 if out_dir is not None else 0, stop=stop)
+                   checkpoint_every=config.checkpoint_every if out_dir is not None else 0, stop=stop)
     with torch.no_grad():
         x = model(v, op).double().numpy()
     final = result.history[-1]["loss"] if result.history else None

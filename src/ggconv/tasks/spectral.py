@@ -73,6 +73,8 @@ class SpectralConfig:
     width_factor: int = 2
     #: "mesh": γ1, γ2 are relative to the mesh's scales (:func:`loss_weights`); "none": as in (59)
     loss_scale: str = "mesh"
+    #: epochs between checkpoints in the output folder (0: only at the end or on Ctrl-C)
+    checkpoint_every: int = 500
 
     @property
     def hidden(self) -> int:
@@ -87,6 +89,8 @@ class SpectralConfig:
             raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
         if self.K is not None and self.K < 1:
             raise GGConvError(f"--iters must be >= 1, got {self.K}")
+        if self.checkpoint_every < 0:
+            raise GGConvError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
         if not self.lr > 0:
             raise GGConvError(f"--lr must be positive, got {self.lr}")
         for flag, value in (("--gamma1", self.gamma1), ("--gamma2", self.gamma2), ("--lam", self.lam)):
@@ -253,7 +257,8 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
     run_config = resume_config({**asdict(config), **variant, **(extra_config or {})}, vertices, ops)
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, optimizer=config.optimizer,
                    lbfgs_iters=config.lbfgs_iters, out_dir=out_dir, resume=resume, monitor=monitor,
-                   description=description, progress=progress, config=run_config)
+                   description=description, progress=progress, config=run_config,
+                   checkpoint_every=config.checkpoint_every)
     folded, basis = finish(model, x0_np, ops, config)
     return SpectralRun(basis, result, folded, x0_np, {"gamma1": gamma1, "gamma2": gamma2})
 
