@@ -352,3 +352,23 @@ def test_huge_and_tiny_coordinates_load_without_overflow_in_the_area_test(scale)
 def test_a_bounding_box_beyond_float64_is_named_as_such():
     with pytest.raises(MeshError, match="coordinates are too large"):
         mesh_from_arrays(np.array([[-1e308, 0, 0], [1e308, 0, 0], [0, 1, 0.0]]), [[0, 1, 2]])
+
+
+def test_data_past_the_header_counts_is_reported_not_silently_dropped(tmp_path):
+    off = tmp_path / "extra.off"
+    off.write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 2 1\n")
+    header = (b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+              b"property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n")
+    ply = tmp_path / "extra.ply"
+    ply.write_bytes(header + np.eye(3, dtype="<f4").tobytes() + struct.pack("<B3i", 3, 0, 1, 2) + b"junk")
+    for path, what in ((off, "1 data line after the 3 vertices and 1 faces"), (ply, "4 bytes after the elements")):
+        mesh = load_mesh(path)
+        assert mesh.n_faces == 1 and any(what in note for note in mesh.warnings), mesh.warnings
+
+
+def test_an_stl_welds_its_repeated_corners_and_says_why(tmp_path):
+    path = tmp_path / "box.stl"
+    trimesh.creation.box().export(path)
+    mesh = load_mesh(path)
+    assert mesh.n_vertices == 8
+    assert any("STL stores each triangle's corners apart" in note for note in mesh.warnings)

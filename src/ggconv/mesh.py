@@ -735,8 +735,11 @@ def _read_off(path: Path, normalize: bool, name: str) -> Mesh:
     if polygons.indices.size and (polygons.indices.min() < 0 or polygons.indices.max() >= n_v):
         bad = int(polygons.indices.max() if polygons.indices.max() >= n_v else polygons.indices.min())
         raise MeshError(f"{path}: face index {bad} is out of range for {n_v:,} vertices")
+    extra = available - n_v - n_f
+    notes = [f"{_plural(extra, 'data line')} after the {n_v:,} vertices and {n_f:,} faces the header "
+             "declares; ignored"] if extra > 0 else []
     return mesh_from_arrays(vertices, polygons if n_f else None, name=name, normalize=normalize,
-                            n_faces_input=n_f)
+                            n_faces_input=n_f, warnings=notes)
 
 
 _PLY_TYPES = {
@@ -918,12 +921,17 @@ def _read_ply(path: Path, normalize: bool, name: str) -> Mesh:
                 lists[e.name] = {e.properties[0][0]: _parse_counted_rows(rows, path, f"{e.name}s")}
             else:
                 tables[e.name], lists[e.name] = {}, {}
+        extra = sum(1 for line in body[row:] if line.strip())
+        unread = f"{_plural(extra, 'data line')}" if extra else ""
     else:
         endian = "<" if fmt == "binary_little_endian" else ">"
         for e in elements:
             table, lst, pos = _read_ply_binary_element(data, pos, e, endian, path)
             tables[e.name] = table
             lists[e.name] = lst
+        unread = f"{_plural(len(data) - pos, 'byte')}" if len(data) > pos else ""
+    counts = ", ".join(f"{e.count:,} {e.name}" for e in elements)
+    notes = [f"{unread} after the elements the header declares ({counts}); ignored"] if unread else []
     if "vertex" not in tables:
         raise MeshError(f"{path}: PLY file has no vertex element")
     vt = tables["vertex"]
@@ -944,7 +952,7 @@ def _read_ply(path: Path, normalize: bool, name: str) -> Mesh:
                 corner_uvs = per_vertex[polygons.indices]
             break
     return mesh_from_arrays(vertices, polygons if n_f else None, corner_uvs=corner_uvs, name=name,
-                            normalize=normalize, n_faces_input=n_f)
+                            normalize=normalize, n_faces_input=n_f, warnings=notes)
 
 
 @contextlib.contextmanager
@@ -1006,7 +1014,11 @@ def _read_stl(path: Path, normalize: bool, name: str) -> Mesh:
         if b"\x00" in text[:65536] or b"facet" not in text:
             raise MeshError(f"{path}: not a valid ASCII STL file (no facets)")
     tm = _trimesh_load(path, file_type="stl")
-    return _mesh_from_trimesh(tm, normalize, name, where=str(path))
+    mesh = _mesh_from_trimesh(tm, normalize, name, where=str(path))
+    # STL has no shared vertices: every triangle lists its own three corners
+    mesh.warnings = [note.replace("(e.g. UV seams)", "(STL stores each triangle's corners apart)")
+                     for note in mesh.warnings]
+    return mesh
 
 
 def _trimesh_load(path: Path, **kwargs):
