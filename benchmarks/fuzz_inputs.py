@@ -1,0 +1,331 @@
+"""Fuzz the loaders: mutated mesh files through ``ggconv info --json``, each under a time and a memory limit.
+
+    python benchmarks/fuzz_inputs.py [--count 1000] [--seed 0] [--timeout 20] [--memory-gib 4]
+        [--work DIR] [--record]
+
+Seeds: small valid files of every format we read (OBJ with UVs and a quad, OFF, ASCII and binary
+PLY in both byte orders, ASCII and binary STL, GLB). Mutations: truncation, byte flips, header
+counts from 0 to 2^63, NaN / inf / 1e308 coordinates, negative and out-of-range indices (OBJ's
+relative ones too), faces of 0-2 vertices, repeated faces, all-coincident vertices, non-UTF-8 and
+NUL bytes, a 10 MB line, CRLF and mixed line ends, repeated and shuffled lines; and the empty file,
+a directory and a file without read permission. Each file runs ``ggconv info FILE --json
+--no-cache`` (``cli.main`` in a child forked from a process that has imported ggconv once, so a
+thousand files take minutes, not the hour a fresh interpreter each would), and is classified:
+
+* ok — exit 0 and one JSON object on stdout;
+* clean error — exit 2, the last stderr line starts with ``error:``, no traceback;
+* crash — anything else (a traceback, another exit status, a signal);
+* hang — still running after ``--timeout`` seconds (killed);
+* blow-up — resident memory above ``--memory-gib`` (killed).
+
+Target: no crash, hang or blow-up. The files that are neither ok nor a clean error are kept
+under ``--work`` with their stderr; every class found becomes a test (tests/conftest.py).
+``--record`` writes section ``fuzz`` of RESULTS.md.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import datetime
+import io
+import json
+import os
+import platform
+import random
+import re
+import shutil
+import signal
+import struct
+import sys
+import time
+from pathlib import Path
+
+from _results import code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ----------------------------------------------------------------------------- seeds
+def _seeds() -> dict[str, bytes]:
+    import numpy as np
+    import trimesh
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0.5]], dtype=np.float64)
+    tri = [(0, 2, 1), (0, 1, 3), (0, 3, 2), (1, 2, 3)]
+    obj = ("# seed\n" + "".join(f"v {a:g} {b:g} {c:g}\n" for a, b, c in v) + "vt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\n"
+           "f 1/1 3/3 2/2\nf 1/1 2/2 4/4\nf 1 4 3\nf 2 3 4\nf 2 5 3 4\n").encode()
+    off = ("OFF\n5 5 0\n" + "".join(f"{a:g} {b:g} {c:g}\n" for a, b, c in v)
+           + "".join(f"3 {a} {b} {c}\n" for a, b, c in tri) + "4 1 4 2 3\n").encode()
+
+    def ply(fmt: str) -> bytes:
+        head = (f"ply\nformat {fmt} 1.0\ncomment seed\nelement vertex {len(v)}\nproperty float x\nproperty float y\n"
+                f"property float z\nelement face {len(tri)}\nproperty list uchar int vertex_indices\nend_header\n").encode()
+        if fmt == "ascii":
+            return head + "".join(f"{a:g} {b:g} {c:g}\n" for a, b, c in v).encode() + \
+                "".join(f"3 {a} {b} {c}\n" for a, b, c in tri).encode()
+        e = "<" if fmt == "binary_little_endian" else ">"
+        return head + v.astype(e + "f4").tobytes() + b"".join(struct.pack(e + "B3i", 3, *t) for t in tri)
+
+    mesh = trimesh.Trimesh(v[:4], tri, process=False)
+    stl_ascii = trimesh.exchange.stl.export_stl_ascii(mesh).encode()
+    stl_binary = trimesh.exchange.stl.export_stl(mesh)
+    glb = mesh.export(file_type="glb")
+    return {"seed.obj": obj, "seed.off": off, "ascii.ply": ply("ascii"), "le.ply": ply("binary_little_endian"),
+            "be.ply": ply("binary_big_endian"), "ascii.stl": stl_ascii, "binary.stl": stl_binary, "seed.glb": glb}
+
+
+# ----------------------------------------------------------------------------- mutations
+NUMBER = re.compile(rb"-?\d+(\.\d+)?(e[-+]?\d+)?")
+HUGE_COUNTS = [b"0", b"1", b"2", b"-1", b"255", b"65536", b"2147483647", b"4294967296", b"9223372036854775807",
+               b"18446744073709551616"]
+BAD_NUMBERS = [b"nan", b"inf", b"-inf", b"1e308", b"-1e308", b"1e-320", b"1e400", b"0x10", b"--1", b""]
+BAD_INDICES = [b"0", b"-1", b"-99", b"99", b"2147483648", b"-2147483649", b"1.5", b"x"]
+
+
+def _replace_number(data: bytes, rng: random.Random, choices) -> bytes:
+    found = list(NUMBER.finditer(data))
+    if not found:
+        return data
+    m = rng.choice(found)
+    return data[:m.start()] + rng.choice(choices) + data[m.end():]
+
+
+def _lines(data: bytes) -> list[bytes]:
+    return data.split(b"\n")
+
+
+def _text_mutation(kind: str, data: bytes, rng: random.Random) -> bytes:
+    lines = _lines(data)
+    if kind == "counts":            # a header count (the first numbers of the file) made huge/zero/negative
+        head = data[:200]
+        found = list(NUMBER.finditer(head))
+        if found:
+            m = rng.choice(found[:6])
+            return data[:m.start()] + rng.choice(HUGE_COUNTS) + data[m.end():]
+        return data
+    if kind == "coordinate":
+        return _replace_number(data, rng, BAD_NUMBERS)
+    if kind == "index":             # an index of a face line (OBJ: f, OFF / PLY: lines after the vertices)
+        face_lines = [i for i, ln in enumerate(lines) if ln.startswith(b"f ")] or list(range(len(lines) // 2, len(lines)))
+        i = rng.choice(face_lines)
+        lines[i] = _replace_number(lines[i], rng, BAD_INDICES) if lines[i] else lines[i]
+        return b"\n".join(lines)
+    if kind == "short-face":        # a face of 0, 1 or 2 vertices
+        face_lines = [i for i, ln in enumerate(lines) if ln.startswith(b"f ")]
+        k = rng.randint(0, 2)
+        if face_lines:
+            lines[rng.choice(face_lines)] = b"f" + b"".join(b" %d" % (j + 1) for j in range(k))
+        else:
+            idx = rng.randrange(len(lines) // 2, len(lines))
+            lines[idx] = b"%d" % k + b"".join(b" %d" % j for j in range(k))
+        return b"\n".join(lines)
+    if kind == "repeat-faces":
+        i = rng.randrange(len(lines) // 2, len(lines))
+        return b"\n".join(lines[:i] + [lines[i]] * rng.randint(2, 50) + lines[i + 1:])
+    if kind == "coincident":        # every vertex at one point
+        return re.sub(rb"^(v |)(-?[\d.]+) (-?[\d.]+) (-?[\d.]+)$", rb"\g<1>1 1 1", data, flags=re.M)
+    if kind == "shuffle":
+        body = lines[1:]
+        rng.shuffle(body)
+        return b"\n".join(lines[:1] + body)
+    if kind == "crlf":
+        return data.replace(b"\n", b"\r\n") if rng.random() < 0.5 else \
+            b"".join(ln + rng.choice([b"\n", b"\r\n", b"\r"]) for ln in lines)
+    if kind == "long-line":
+        i = rng.randrange(len(lines))
+        return b"\n".join(lines[:i] + [b"v " + b"1 " * 5_000_000] + lines[i:])
+    raise ValueError(kind)
+
+
+def _byte_mutation(kind: str, data: bytes, rng: random.Random) -> bytes:
+    b = bytearray(data)
+    if kind == "truncate":
+        return bytes(b[:rng.randrange(len(b))])
+    if kind == "flip":
+        for _ in range(rng.randint(1, 8)):
+            b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+        return bytes(b)
+    if kind == "non-utf8":
+        at = rng.randrange(len(b))
+        return bytes(b[:at] + bytes(rng.choice([0x80, 0xC3, 0xE9, 0xFF, 0xFE]) for _ in range(rng.randint(1, 8))) + b[at:])
+    if kind == "nul":
+        at = rng.randrange(len(b))
+        return bytes(b[:at] + b"\0" * rng.choice([1, 16, 1000]) + b[at:])
+    if kind == "binary-count":      # the 32-bit counts of a binary STL / PLY body
+        at = rng.randrange(max(len(b) - 4, 1))
+        b[at:at + 4] = struct.pack("<I", rng.choice([0, 1, 2**31 - 1, 2**32 - 1, 10**9]))
+        return bytes(b)
+    raise ValueError(kind)
+
+
+TEXT_KINDS = ["counts", "coordinate", "index", "short-face", "repeat-faces", "coincident", "shuffle", "crlf", "long-line"]
+BYTE_KINDS = ["truncate", "flip", "non-utf8", "nul", "binary-count"]
+TEXT_SEEDS = ("seed.obj", "seed.off", "ascii.ply", "ascii.stl")
+
+
+def generate(folder: Path, count: int, seed: int) -> list[tuple[Path, str]]:
+    """``count`` mutated files (plus the special cases) in ``folder``: (path, mutation)."""
+    rng = random.Random(seed)
+    seeds = _seeds()
+    folder.mkdir(parents=True, exist_ok=True)
+    cases: list[tuple[Path, str]] = []
+    for name, data in seeds.items():             # the seeds themselves must load
+        (folder / name).write_bytes(data)
+        cases.append((folder / name, "none"))
+    special = folder / "special"
+    special.mkdir(exist_ok=True)
+    (special / "empty.obj").write_bytes(b"")
+    (special / "a-folder.ply").mkdir(exist_ok=True)
+    (special / "unreadable.off").write_bytes(seeds["seed.off"])
+    os.chmod(special / "unreadable.off", 0)
+    cases += [(special / "empty.obj", "empty"), (special / "a-folder.ply", "directory"),
+              (special / "unreadable.off", "no read permission")]
+    names = sorted(seeds)
+    for i in range(count - len(cases)):
+        name = names[i % len(names)]
+        kinds = BYTE_KINDS + (TEXT_KINDS if name in TEXT_SEEDS else [])
+        chain = [rng.choice(kinds) for _ in range(1 if rng.random() < 0.7 else 2)]
+        data = seeds[name]
+        for kind in chain:
+            data = (_text_mutation if kind in TEXT_KINDS else _byte_mutation)(kind, data, rng)
+        path = folder / f"{i:05d}-{'+'.join(chain)}-{name}"
+        path.write_bytes(data)
+        cases.append((path, "+".join(chain)))
+    return cases
+
+
+# ----------------------------------------------------------------------------- running
+def _rss_bytes(pid: int) -> int:
+    try:
+        with open(f"/proc/{pid}/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, IndexError, ValueError):
+        return 0
+
+
+def run_case(path: Path, timeout: float, memory: int, out: Path) -> dict:
+    """``ggconv info PATH --json --no-cache`` in a forked child; the class and the child's stderr."""
+    from ggconv import cli
+
+    stdout, stderr = out / "stdout", out / "stderr"
+    t0 = time.perf_counter()
+    pid = os.fork()
+    if pid == 0:                                  # the child: the command, then exit with its status
+        code = 1
+        try:
+            fd_out = os.open(stdout, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+            fd_err = os.open(stderr, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+            os.dup2(fd_out, 1)
+            os.dup2(fd_err, 2)
+            sys.stdout = io.TextIOWrapper(os.fdopen(1, "wb", buffering=0), write_through=True)
+            sys.stderr = io.TextIOWrapper(os.fdopen(2, "wb", buffering=0), write_through=True)
+            code = cli.main(["info", str(path), "--json", "--no-cache"])
+        except BaseException:                     # what escapes main() is a crash: show it as Python would
+            import traceback
+
+            traceback.print_exc()
+            code = 1
+        finally:
+            os._exit(code if isinstance(code, int) else 1)
+    status, peak, verdict = None, 0, None
+    while True:
+        done, raw = os.waitpid(pid, os.WNOHANG)
+        if done:
+            status = raw
+            break
+        peak = max(peak, _rss_bytes(pid))
+        if peak > memory:
+            verdict = "blow-up"
+        elif time.perf_counter() - t0 > timeout:
+            verdict = "hang"
+        if verdict:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            break
+        time.sleep(0.01)
+    err = stderr.read_text(errors="replace") if stderr.exists() else ""
+    text = stdout.read_text(errors="replace") if stdout.exists() else ""
+    if verdict is None:
+        code = os.waitstatus_to_exitcode(status)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        if code == 0:
+            try:
+                json.loads(text)
+                verdict = "ok"
+            except ValueError:
+                verdict = "crash"
+        elif code == 2 and lines and lines[-1].startswith("error:") and "Traceback" not in err:
+            verdict = "clean error"
+        else:
+            verdict = "crash"
+    return {"file": path.name, "class": verdict, "seconds": time.perf_counter() - t0, "peak_bytes": peak,
+            "stderr": err.strip().splitlines()[-1][:300] if err.strip() else ""}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--count", type=int, default=1000, help="files to generate and run (default 1000)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--timeout", type=float, default=20.0, help="seconds per file (default 20)")
+    parser.add_argument("--memory-gib", type=float, default=4.0, help="resident memory limit per file (default 4)")
+    parser.add_argument("--work", type=Path, default=ROOT / "ggconv-out" / "fuzz", help="where the files go")
+    parser.add_argument("--record", action="store_true")
+    args = parser.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # imported once, before the forks (each child would otherwise import torch and trimesh itself)
+    import robust_laplacian  # noqa: F401
+    import trimesh  # noqa: F401
+
+    import ggconv.cli  # noqa: F401
+    import ggconv.operators  # noqa: F401
+
+    if args.work.exists():
+        for p in args.work.rglob("*"):
+            if p.is_file():
+                os.chmod(p, 0o644)
+        shutil.rmtree(args.work)
+    cases = generate(args.work / "files", args.count, args.seed)
+    scratch = args.work / "scratch"
+    scratch.mkdir(parents=True)
+    kept = args.work / "found"
+    rows, t0 = [], time.perf_counter()
+    for i, (path, mutation) in enumerate(cases):
+        row = {**run_case(path, args.timeout, int(args.memory_gib * 2**30), scratch), "mutation": mutation}
+        rows.append(row)
+        if row["class"] not in ("ok", "clean error"):
+            kept.mkdir(exist_ok=True)
+            if path.is_file() and os.access(path, os.R_OK):
+                shutil.copy(path, kept / path.name)
+            (kept / f"{path.name}.stderr").write_text((scratch / "stderr").read_text(errors="replace"))
+        if (i + 1) % 100 == 0:
+            counts = collections.Counter(r["class"] for r in rows)
+            print(f"{i + 1}/{len(cases)} files, {time.perf_counter() - t0:.0f} s: {dict(counts)}", file=sys.stderr)
+    (args.work / "rows.json").write_text(json.dumps(rows, indent=1))
+    counts = collections.Counter(r["class"] for r in rows)
+    seeds_ok = all(r["class"] == "ok" for r in rows if r["mutation"] == "none")
+    slowest = max(rows, key=lambda r: r["seconds"])
+    largest = max(rows, key=lambda r: r["peak_bytes"])
+    bad = [r for r in rows if r["class"] not in ("ok", "clean error")]
+    text = (f"Command: `python benchmarks/fuzz_inputs.py --count {args.count} --seed {args.seed}"
+            f"{' --record' if args.record else ''}`  \n"
+            f"Commit: {code_commit()} (the last commit of src/)  \n"
+            f"Machine: {platform.machine()}, {os.cpu_count()} cores; one file at a time, `ggconv info FILE --json "
+            f"--no-cache` in a forked child, {args.timeout:g} s and {args.memory_gib:g} GiB limits  \n"
+            f"Date: {datetime.date.today().isoformat()}  \n\n"
+            f"{len(rows)} files from {len(_seeds())} seeds (the seeds themselves: {'all ok' if seeds_ok else 'NOT all ok'}), "
+            f"{time.perf_counter() - t0:.0f} s in all; slowest {slowest['seconds']:.1f} s ({slowest['file']}), "
+            f"largest resident memory {largest['peak_bytes'] / 2**20:.0f} MiB ({largest['file']}).\n\n"
+            "| class | files |\n|---|---|\n"
+            + "".join(f"| {c} | {counts.get(c, 0)} |\n" for c in ("ok", "clean error", "crash", "hang", "blow-up"))
+            + "\nTarget: 0 crashes, 0 hangs, 0 blow-ups: " + ("**met**." if not bad else f"**not met** ({len(bad)} files).")
+            + "\n")
+    if bad:
+        text += "\n| file | class | last stderr line |\n|---|---|---|\n" + "".join(
+            f"| {r['file']} | {r['class']} | {r['stderr'].replace('|', '/')[:160]} |\n" for r in bad[:40])
+    print(text)
+    if args.record:
+        record_section("fuzz", "Reliability: fuzzed inputs through `ggconv info`", text)
+
+
+if __name__ == "__main__":
+    main()
