@@ -1,7 +1,7 @@
 """Fuzz the loaders: mutated mesh files through ``ggconv info --json``, each under a time and a memory limit.
 
     python benchmarks/fuzz_inputs.py [--count 1000] [--seed 0] [--timeout 20] [--memory-gib 4]
-        [--work DIR] [--record]
+        [--next-stage 50] [--work DIR] [--record]
 
 Seeds: small valid files of every format we read (OBJ with UVs and a quad, OFF, ASCII and binary
 PLY in both byte orders, ASCII and binary STL, GLB). Mutations: truncation, byte flips, header
@@ -17,6 +17,9 @@ thousand files take minutes, not the hour a fresh interpreter each would), and i
 * crash — anything else (a traceback, another exit status, a signal);
 * hang — still running after ``--timeout`` seconds (killed);
 * blow-up — resident memory above ``--memory-gib`` (killed).
+
+Then ``--next-stage`` of the accepted files run ``eigen FILE --ne 2 --epochs 5`` and ``denoise FILE
+--method ggnn --epochs 5`` the same way; a run that exits 0 must have finite outputs.
 
 Target: no crash, hang or blow-up. The files that are neither ok nor a clean error are kept
 under ``--work`` with their stderr; every class found becomes a test (tests/conftest.py).
@@ -203,9 +206,13 @@ def _rss_bytes(pid: int) -> int:
         return 0
 
 
-def run_case(path: Path, timeout: float, memory: int, out: Path) -> dict:
-    """``ggconv info PATH --json --no-cache`` in a forked child; the class and the child's stderr."""
+def run_case(path: Path, timeout: float, memory: int, out: Path, argv: list[str] | None = None,
+             finite=None) -> dict:
+    """``ggconv info PATH --json --no-cache`` (or ``argv``) in a forked child; the class and the
+    child's stderr. ``finite()``, if given, checks the outputs of a run that exits 0."""
     from ggconv import cli
+
+    argv = argv or ["info", str(path), "--json", "--no-cache"]
 
     stdout, stderr = out / "stdout", out / "stderr"
     t0 = time.perf_counter()
@@ -219,7 +226,7 @@ def run_case(path: Path, timeout: float, memory: int, out: Path) -> dict:
             os.dup2(fd_err, 2)
             sys.stdout = io.TextIOWrapper(os.fdopen(1, "wb", buffering=0), write_through=True)
             sys.stderr = io.TextIOWrapper(os.fdopen(2, "wb", buffering=0), write_through=True)
-            code = cli.main(["info", str(path), "--json", "--no-cache"])
+            code = cli.main(argv)
         except BaseException:                     # what escapes main() is a crash: show it as Python would
             import traceback
 
@@ -248,7 +255,9 @@ def run_case(path: Path, timeout: float, memory: int, out: Path) -> dict:
     if verdict is None:
         code = os.waitstatus_to_exitcode(status)
         lines = [ln for ln in err.splitlines() if ln.strip()]
-        if code == 0:
+        if code == 0 and finite is not None:
+            verdict = "ok" if finite() else "non-finite output"
+        elif code == 0:
             try:
                 json.loads(text)
                 verdict = "ok"
@@ -262,12 +271,42 @@ def run_case(path: Path, timeout: float, memory: int, out: Path) -> dict:
             "stderr": err.strip().splitlines()[-1][:300] if err.strip() else ""}
 
 
+def next_stage(rows: list[dict], files: Path, sample: int, seed: int, timeout: float, memory: int,
+               scratch: Path) -> list[dict]:
+    """``eigen --epochs 5`` and ``denoise --method ggnn --epochs 5`` on a sample of the files
+    ``info`` accepted (a mesh that loads can still have no area, one face or isolated vertices)."""
+    import numpy as np
+
+    accepted = sorted(r["file"] for r in rows if r["class"] == "ok" and (files / r["file"]).is_file())
+    chosen = random.Random(seed).sample(accepted, min(sample, len(accepted)))
+    out = []
+    for name in chosen:
+        path = str(files / name)
+        eigen, denoise = scratch / "eigen", scratch / "denoise"
+        for command, argv, result in (
+                ("eigen", ["eigen", path, "--ne", "2", "--epochs", "5", "--quiet", "--no-pictures", "--overwrite",
+                           "--out", str(eigen)], eigen / "eigenfunctions.npy"),
+                ("denoise", ["denoise", path, "--method", "ggnn", "--epochs", "5", "--quiet", "--no-pictures",
+                             "--overwrite", "--out", str(denoise)], denoise / "denoised.obj")):
+            def finite(result=result):
+                if result.suffix == ".npy":
+                    return bool(np.isfinite(np.load(result)).all())
+                values = [float(t) for line in result.read_text().splitlines() if line.startswith("v ")
+                          for t in line.split()[1:4]]
+                return bool(np.isfinite(values).all())
+            row = run_case(files / name, timeout, memory, scratch, argv, finite)
+            out.append({**row, "command": command})
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--count", type=int, default=1000, help="files to generate and run (default 1000)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timeout", type=float, default=20.0, help="seconds per file (default 20)")
     parser.add_argument("--memory-gib", type=float, default=4.0, help="resident memory limit per file (default 4)")
+    parser.add_argument("--next-stage", type=int, default=50, metavar="N",
+                        help="accepted files that then run eigen and denoise for 5 epochs (default 50)")
     parser.add_argument("--work", type=Path, default=ROOT / "ggconv-out" / "fuzz", help="where the files go")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
@@ -300,12 +339,14 @@ def main() -> None:
         if (i + 1) % 100 == 0:
             counts = collections.Counter(r["class"] for r in rows)
             print(f"{i + 1}/{len(cases)} files, {time.perf_counter() - t0:.0f} s: {dict(counts)}", file=sys.stderr)
-    (args.work / "rows.json").write_text(json.dumps(rows, indent=1))
+    staged = next_stage(rows, args.work / "files", args.next_stage, args.seed, args.timeout,
+                        int(args.memory_gib * 2**30), scratch)
+    (args.work / "rows.json").write_text(json.dumps({"info": rows, "next_stage": staged}, indent=1))
     counts = collections.Counter(r["class"] for r in rows)
     seeds_ok = all(r["class"] == "ok" for r in rows if r["mutation"] == "none")
     slowest = max(rows, key=lambda r: r["seconds"])
     largest = max(rows, key=lambda r: r["peak_bytes"])
-    bad = [r for r in rows if r["class"] not in ("ok", "clean error")]
+    bad = [r for r in rows + staged if r["class"] not in ("ok", "clean error")]
     text = (f"Command: `python benchmarks/fuzz_inputs.py --count {args.count} --seed {args.seed}"
             f"{' --record' if args.record else ''}`  \n"
             f"Commit: {code_commit()} (the last commit of src/)  \n"
@@ -317,14 +358,23 @@ def main() -> None:
             f"largest resident memory {largest['peak_bytes'] / 2**20:.0f} MiB ({largest['file']}).\n\n"
             "| class | files |\n|---|---|\n"
             + "".join(f"| {c} | {counts.get(c, 0)} |\n" for c in ("ok", "clean error", "crash", "hang", "blow-up"))
-            + "\nTarget: 0 crashes, 0 hangs, 0 blow-ups: " + ("**met**." if not bad else f"**not met** ({len(bad)} files).")
             + "\n")
+    staged_counts = collections.Counter((r["command"], r["class"]) for r in staged)
+    classes = sorted({c for _, c in staged_counts})
+    text += (f"The next stage: {len(staged) // 2} of the accepted files (drawn with seed {args.seed}) through "
+             "`eigen FILE --ne 2 --epochs 5` and `denoise FILE --method ggnn --epochs 5` (a finished run must have "
+             "finite outputs):\n\n| command | " + " | ".join(classes) + " |\n|---|" + "---|" * len(classes) + "\n"
+             + "".join(f"| {cmd} | " + " | ".join(str(staged_counts.get((cmd, c), 0)) for c in classes) + " |\n"
+                       for cmd in ("eigen", "denoise"))
+             + "\nTarget: 0 crashes, 0 hangs, 0 blow-ups (and no non-finite output): "
+             + ("**met**.\n" if not bad else f"**not met** ({len(bad)} runs).\n"))
     if bad:
         text += "\n| file | class | last stderr line |\n|---|---|---|\n" + "".join(
-            f"| {r['file']} | {r['class']} | {r['stderr'].replace('|', '/')[:160]} |\n" for r in bad[:40])
+            f"| {r['file']} {r.get('command', 'info')} | {r['class']} | {r['stderr'].replace('|', '/')[:160]} |\n"
+            for r in bad[:40])
     print(text)
     if args.record:
-        record_section("fuzz", "Reliability: fuzzed inputs through `ggconv info`", text)
+        record_section("fuzz", "Reliability: fuzzed inputs through `ggconv info`, then eigen and denoise", text)
 
 
 if __name__ == "__main__":

@@ -65,3 +65,29 @@ def test_an_output_that_cannot_be_written_fails_before_any_work(tmp_path, capsys
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and ("cannot write to" in err[0] or "nothing to resume" in err[0])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_a_folder_with_an_earlier_run_needs_overwrite_or_resume(tmp_path, capsys):
+    from ggconv.cli import main
+
+    out = tmp_path / "run"
+    argv = ["denoise", "builtin:sphere", "--method", "taubin", "--no-pictures", "--out", str(out)]
+    assert main(argv) == 0
+    before = (out / "metrics.json").read_bytes()
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "--overwrite" in err[0]
+    assert (out / "metrics.json").read_bytes() == before
+    (out / "checkpoint.pt").write_bytes(b"an earlier run's checkpoint")
+    assert main(argv + ["--overwrite"]) == 0
+    assert not (out / "checkpoint.pt").exists()    # a later --resume cannot continue the replaced run
+
+
+@pytest.mark.parametrize("flag, value", [("--lr", "inf"), ("--gamma1", "nan"), ("--lam", "-inf"), ("--lr", "fast")])
+def test_real_valued_options_must_be_finite_numbers(capsys, flag, value):
+    from ggconv.cli import main
+
+    assert main(["eigen", "builtin:sphere", f"{flag}={value}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: argument {flag}: must be a")

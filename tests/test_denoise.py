@@ -379,3 +379,21 @@ def test_noise_command_writes_same_order_and_faces(sphere_files, tmp_path, capsy
     np.testing.assert_array_equal(a.triangles, b.triangles)
     sigma = 0.2 * dn.mean_edge_length(a.vertices, a.edges)
     assert np.linalg.norm(b.vertices - a.vertices, axis=1).max() < 6 * sigma
+
+
+def test_a_ggnn_run_resumes_to_more_epochs_but_not_onto_another_mesh(tmp_path):
+    from ggconv import build_operators
+    from ggconv.errors import GGConvError
+    from ggconv.mesh import make_sphere, make_torus
+
+    mesh = make_sphere(2)
+    ops = build_operators(mesh, cache=False)
+    config = dn.DenoiseConfig(epochs=10, stop="epochs")
+    dn.denoise_ggnn(mesh, ops, config, out_dir=tmp_path, progress=False)
+    more = dn.denoise_ggnn(mesh, ops, dn.DenoiseConfig(epochs=20, stop="epochs"), out_dir=tmp_path, resume=True,
+                           progress=False)
+    assert more.epochs == 20               # like eigen: a resumed run may be given more epochs
+    torus = make_torus(8, 6)
+    with pytest.raises(GGConvError, match="another mesh"):
+        dn.denoise_ggnn(torus, build_operators(torus, cache=False), dn.DenoiseConfig(epochs=30, stop="epochs"),
+                        out_dir=tmp_path, resume=True, progress=False)

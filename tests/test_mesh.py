@@ -372,3 +372,10 @@ def test_an_stl_welds_its_repeated_corners_and_says_why(tmp_path):
     mesh = load_mesh(path)
     assert mesh.n_vertices == 8
     assert any("STL stores each triangle's corners apart" in note for note in mesh.warnings)
+
+
+def test_an_ascii_stl_with_a_latin1_solid_name_loads(tmp_path):
+    path = tmp_path / "latin1.stl"
+    path.write_bytes(b"solid caf\xe9\n facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n   vertex 1 0 0\n"
+                     b"   vertex 0 1 0\n  endloop\n endfacet\nendsolid\n")
+    assert load_mesh(path).n_faces == 1

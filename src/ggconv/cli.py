@@ -150,6 +150,18 @@ def _add_view(sub) -> None:
     p.set_defaults(run=_view)
 
 
+def _add_run_folder_flags(parser, default_checkpoints: int) -> None:
+    """--checkpoint-every and --overwrite, for the commands that write a run folder."""
+    _add_checkpoint_flag(parser, default_checkpoints)
+    _add_overwrite_flag(parser)
+
+
+def _add_overwrite_flag(parser) -> None:
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the outputs of an earlier run in the output folder (without it, such a folder "
+                             "is refused)")
+
+
 def _add_checkpoint_flag(parser, default: int) -> None:
     parser.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
                         help=f"epochs between checkpoints in the output folder, which --resume continues from "
@@ -203,7 +215,7 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)")
     parser.add_argument("--out", metavar="DIR", help="output folder (default: ggconv-out/<command>-<mesh>/)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint is in DIR (same options)")
-    _add_checkpoint_flag(parser, d.checkpoint_every)
+    _add_run_folder_flags(parser, d.checkpoint_every)
     parser.add_argument("--no-pictures", action="store_true", help="do not write PNG figures")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -255,7 +267,7 @@ def _spectral_setup(args, command: str, ne_of):
     ops = build_operators(mesh, args.weights)
     config = _spectral_config(args, ne_of(mesh.n_vertices))
     config.validate(mesh.n_vertices)
-    out = output_dir(args.resume or args.out, command, mesh.name)
+    out = output_dir(args.resume or args.out, command, mesh.name, resume=bool(args.resume), overwrite=args.overwrite)
     return mesh, ops, config, out
 
 
@@ -318,7 +330,7 @@ def _cmodes(args) -> int:
     if not 0 < args.p <= 1:  # before the mesh is read
         raise GGConvError(f"--p must be in (0, 1], got {args.p}")
     result = run_cmodes(args.mesh, config, out=args.resume or args.out, weights=args.weights,
-                        resume=bool(args.resume),
+                        resume=bool(args.resume), overwrite=args.overwrite,
                         device=args.device, progress=not args.quiet, pictures=not args.no_pictures)
     m = result.metrics
     how = f"{m['iterations']} {m['iterations_meaning']}"
@@ -455,7 +467,7 @@ def _denoise(args) -> int:
     out, record = run_denoise(args.noisy, method=method, config=config, model_path=args.model,
                               clean=args.clean, out=args.resume or args.out, params=params,
                               pictures=not args.no_pictures, progress=not args.quiet,
-                              resume=bool(args.resume))
+                              resume=bool(args.resume), overwrite=args.overwrite)
     line = f"{method}: {record['n_vertices']} vertices, {record['seconds']:.1f} s"
     if method == "ggnn":
         c = record["config"]
@@ -524,7 +536,7 @@ def _add_denoise(sub) -> None:
                    help="ground truth (same vertices and faces) for MAD, SR, Chamfer, Hausdorff; "
                         "only measured, never used to stop or tune the run")
     p.add_argument("--resume", metavar="DIR", help="continue the G-GNN run whose checkpoint is in DIR")
-    _add_checkpoint_flag(p, DenoiseConfig.checkpoint_every)
+    _add_run_folder_flags(p, DenoiseConfig.checkpoint_every)
     p.add_argument("--no-pictures", action="store_true", help="do not write denoise.png")
     p.add_argument("--out", metavar="DIR", default=None, help="output folder (default ggconv-out/denoise-<mesh name>/)")
     p.set_defaults(run=_denoise)
@@ -603,7 +615,7 @@ def _field(args) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
-    out, m = run_field(args.data, config, out=args.resume or args.out, resume=bool(args.resume),
+    out, m = run_field(args.data, config, out=args.resume or args.out, resume=bool(args.resume), overwrite=args.overwrite,
                        progress=not args.quiet, device=args.device, pictures=not args.no_pictures)
     sr = "n/a" if m["sr"] is None else f"{m['sr']:.3e}"
     print(f"{args.embedding}, N = {args.ne} (input width {m['input_dim']}): {m['epochs']} epochs (best {m['best_epoch']}), "
@@ -631,6 +643,7 @@ def _add_field(sub) -> None:
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)")
     p.add_argument("--out", metavar="DIR", help="output folder (default: ggconv-out/field-<data>-<embedding>-<N>/)")
     p.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint is in DIR (same options)")
+    _add_overwrite_flag(p)
     p.add_argument("--no-pictures", action="store_true", help="do not write the test-view PNGs")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_field)

@@ -8,14 +8,30 @@ from pathlib import Path
 import numpy as np
 
 from .._files import atomic_write, ensure_writable_dir
+from ..errors import GGConvError
 
 
-def output_dir(out: str | Path | None, command: str, mesh_name: str) -> Path:
-    """``out`` or ``ggconv-out/<command>-<mesh name>/``, created, and checked to be writable."""
+#: files that mark a folder as holding a run's outputs
+RUN_MARKERS = ("metrics.json", "checkpoint.pt")
+
+
+def output_dir(out: str | Path | None, command: str, mesh_name: str, *, resume: bool = False,
+               overwrite: bool = False) -> Path:
+    """``out`` or ``ggconv-out/<command>-<mesh name>/``, created, and checked to be writable.
+
+    A folder that holds an earlier run's outputs (:data:`RUN_MARKERS`) is refused unless the run
+    resumes it or ``overwrite`` is given; overwriting drops the earlier run's checkpoint, so that
+    a later ``--resume`` cannot continue a run whose outputs are gone."""
     if out is None:
         safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", mesh_name).strip("_") or "mesh"
         out = Path("ggconv-out") / f"{command}-{safe}"
-    return ensure_writable_dir(out)
+    folder = Path(out)
+    if not resume and any((folder / name).is_file() for name in RUN_MARKERS):
+        if not overwrite:
+            raise GGConvError(f"{folder} holds the outputs of an earlier run: pass --overwrite to replace them, "
+                              f"--resume {folder} to continue it, or choose another --out")
+        (folder / "checkpoint.pt").unlink(missing_ok=True)
+    return ensure_writable_dir(folder)
 
 
 def _plain(value):

@@ -99,6 +99,8 @@ def _run_one(command: str, source: str, target: str, flags: list[str], threads: 
     sink = io.StringIO()
     try:
         args = cli.build_parser().parse_args([command, source, *flags, "--out", target])
+        if hasattr(args, "overwrite"):   # the batch's own folders: a mesh that failed before is rerun into its own
+            args.overwrite = True
         if capture:
             with redirect_stderr(sink), redirect_stdout(sink):
                 code = args.run(args)

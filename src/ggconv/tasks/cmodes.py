@@ -354,7 +354,7 @@ def _pictures(mesh, result: CModesResult, out_dir: Path):
 
 def run_cmodes(mesh_path: str, config: CModesConfig, *, out: str | Path | None = None,
                weights: str = "robust", resume: bool = False, device: str | None = "cpu",
-               progress: bool = True, pictures: bool = True) -> CModesResult:
+               progress: bool = True, pictures: bool = True, overwrite: bool = False) -> CModesResult:
     """``ggconv cmodes``: load, compute, write; returns the result (``out_dir`` set)."""
     from ..mesh import load_mesh
     from ..operators import build_operators
@@ -365,7 +365,7 @@ def run_cmodes(mesh_path: str, config: CModesConfig, *, out: str | Path | None =
         raise GGConvError(f"{mesh_path}: cmodes needs a surface mesh, not a point cloud")
     config.validate(mesh.n_vertices)
     ops = build_operators(mesh, weights)
-    out_dir = output_dir(out, "cmodes", mesh.name)
+    out_dir = output_dir(out, "cmodes", mesh.name, resume=resume, overwrite=overwrite)
     result = compute_cmodes(mesh, ops, config, out_dir=out_dir, resume=resume, device=device,
                             progress=progress)
     result.out_dir = out_dir

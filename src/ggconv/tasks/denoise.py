@@ -610,7 +610,8 @@ def resolve_method(method: str | None, *, ggnn_options: bool) -> str:
 
 def run_denoise(noisy_source, *, method: str | None = None, config: DenoiseConfig | None = None,
                 model_path=None, clean=None, out=None, params: dict | None = None,
-                pictures: bool = True, progress: bool = True, resume: bool = False) -> tuple[Path, dict]:
+                pictures: bool = True, progress: bool = True, resume: bool = False,
+                overwrite: bool = False) -> tuple[Path, dict]:
     """``ggconv denoise``: denoise one mesh, write ``denoised.obj`` and ``metrics.json``.
 
     ``method`` None: :func:`resolve_method` (the G-GNN where ``model_path`` or ``config`` is given)."""
@@ -629,7 +630,7 @@ def run_denoise(noisy_source, *, method: str | None = None, config: DenoiseConfi
     if mesh.is_point_cloud:
         raise GGConvError(f"{noisy_source}: a point cloud; denoising needs a mesh with faces")
     reference, ref_info = (load_reference(mesh, clean) if clean is not None else (None, {}))
-    out_dir = output_dir(out, "denoise", mesh.name)
+    out_dir = output_dir(out, "denoise", mesh.name, resume=resume, overwrite=overwrite)
     record: dict = {"input": str(noisy_source), "method": method, "n_vertices": mesh.n_vertices,
                     "n_triangles": mesh.n_triangles}
     t0 = time.perf_counter()

@@ -538,7 +538,7 @@ def view_grid(pairs: list[tuple[np.ndarray, np.ndarray]], max_views: int = 8) ->
 
 
 def run_field(data_path, config: FieldConfig, *, out=None, resume: bool = False, progress: bool = True,
-              device: str | None = "cpu", pictures: bool = True) -> tuple[Path, dict]:
+              device: str | None = "cpu", pictures: bool = True, overwrite: bool = False) -> tuple[Path, dict]:
     """``ggconv field``: load the data, validate, train, write; returns ``(out_dir, metrics)``."""
     from ._output import output_dir
     from .field_data import load_field_data
@@ -548,6 +548,6 @@ def run_field(data_path, config: FieldConfig, *, out=None, resume: bool = False,
     config.validate(len(data.vertices))
     _check_data(data)
     name = f"{Path(str(data.path)).name}-{config.embedding}-{config.ne}"
-    out_dir = output_dir(out, "field", name)
+    out_dir = output_dir(out, "field", name, resume=resume, overwrite=overwrite)
     return out_dir, train_field(data, config, out_dir, progress=progress, resume=resume, device=device,
                                 pictures=pictures)
