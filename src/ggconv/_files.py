@@ -14,8 +14,19 @@ _UMASK = os.umask(0o022)
 os.umask(_UMASK)
 
 
-def _unwritable(folder: Path) -> str | None:
-    """Why no file can be made in ``folder`` (created with its parents), or None."""
+def _unwritable(folder: Path, create: bool) -> str | None:
+    """Why no file can be made in ``folder``, or None. ``create``: make the folder (with its
+    parents) and a probe file in it; otherwise look only, changing nothing — the nearest existing
+    ancestor must be a folder this process may write to."""
+    if not create:
+        ancestor = folder
+        while not ancestor.exists() and ancestor.parent != ancestor:
+            ancestor = ancestor.parent
+        if not ancestor.is_dir():
+            return f"{ancestor} is a file, not a folder"
+        if not os.access(ancestor, os.W_OK | os.X_OK):
+            return f"{ancestor} is not writable"
+        return None
     try:
         folder.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=".ggconv-probe.", dir=folder)
@@ -28,24 +39,25 @@ def _unwritable(folder: Path) -> str | None:
     return None
 
 
-def ensure_writable_dir(path: str | os.PathLike) -> Path:
+def ensure_writable_dir(path: str | os.PathLike, create: bool = True) -> Path:
     """Create the folder ``path`` (with its parents) and check that a file can be made in it, so a
-    command that cannot write its results says so before its work rather than after it."""
+    command that cannot write its results says so before its work rather than after it.
+    ``create=False`` checks without creating anything (for a command not yet sure to run)."""
     from .errors import GGConvError
 
     folder = Path(path)
-    reason = _unwritable(folder)
+    reason = _unwritable(folder, create)
     if reason is not None:
         raise GGConvError(f"cannot write to {folder}: {reason}")
     return folder
 
 
 def ensure_writable_file(path: str | os.PathLike) -> Path:
-    """Check that the file ``path`` can be written (its folder is made): see :func:`ensure_writable_dir`."""
+    """Check, changing nothing, that the file ``path`` can be written: see :func:`ensure_writable_dir`."""
     from .errors import GGConvError
 
     target = Path(path)
-    reason = "it is a folder (a file name is needed)" if target.is_dir() else _unwritable(target.parent)
+    reason = "it is a folder (a file name is needed)" if target.is_dir() else _unwritable(target.parent, False)
     if reason is not None:
         raise GGConvError(f"cannot write to {target}: {reason}")
     return target

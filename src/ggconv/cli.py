@@ -673,7 +673,7 @@ def _batch(args) -> int:
             flags.append(token)
     if out is None:
         raise GGConvError("batch needs --out DIR (each mesh gets DIR/<name>/, and DIR/manifest.jsonl)")
-    ensure_writable_dir(out)
+    ensure_writable_dir(out, create=False)
     result = run_batch(args.batch_command, args.inputs, out, flags, jobs=jobs, scheduler=scheduler)
     rows = result["rows"]
     print(f"batch {args.batch_command}: {len(rows)} run, {result['ok']} ok, {result['error']} failed, "
@@ -740,8 +740,8 @@ def _check_outputs(args) -> None:
             raise GGConvError(f"nothing to resume: {path} is not a folder")
         if kind == "file":
             ensure_writable_file(path)
-        else:
-            ensure_writable_dir(Path(path).parent if kind == "parent" else path)
+        else:   # only looked at: a command refused for its options leaves no folder behind
+            ensure_writable_dir(Path(path).parent if kind == "parent" else path, create=False)
 
 
 def main(argv: list[str] | None = None) -> int:
