@@ -16,8 +16,9 @@ p 1.1, λ 100, K 3, F 8, Adam lr 1e-2, L3 only, the discrepancy stop at 1.2, at 
   Taubin iterations of Ṽ, the target still Ṽ.
 
 Nothing reads a clean mesh except to score. Rule, fixed before looking: an idea is kept (made an
-option of ``ggconv denoise``) if its tuning mean MAD is below the default G-GNN's. ``--record``
-writes section ``ggnn-ideas``.
+option of ``ggconv denoise``) if its tuning mean MAD is below the default G-GNN's. (c 10 and 100
+were added after c 0.1 and 1 had barely moved the result.) Finished rows are kept under
+``--keep/<commit of src/>/`` and not rerun. ``--record`` writes section ``ggnn-ideas``.
 """
 from __future__ import annotations
 
@@ -37,6 +38,8 @@ IDEAS = [("default", {}),
          ("mixed p-GGC p_s 1, λ_s 1e-1", {"mixed": (1.0, 1e-1)}),
          ("bnc c 0.1", {"bnc": 0.1}),
          ("bnc c 1", {"bnc": 1.0}),
+         ("bnc c 10", {"bnc": 10.0}),
+         ("bnc c 100", {"bnc": 100.0}),
          ("smoothed input", {"smoothed": 10})]
 
 
@@ -121,6 +124,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--epochs", type=int, default=2000, help="the cap on each run (default 2000)")
+    parser.add_argument("--keep", type=Path, default=Path(__file__).resolve().parents[1] / "ggconv-out" / "ggnn-ideas",
+                        help="finished rows are kept here and not rerun (default: ggconv-out/ggnn-ideas)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     import numpy as np
@@ -130,7 +135,10 @@ def main() -> None:
         raise SystemExit(f"skipped: {DATA} is absent (the shared noisy/clean pairs)")
     commit = code_commit()
     names = [n for n, _ in IDEAS]
-    rows = run_jobs(_one, [(f, n, args.epochs) for n in names for f in TUNING], args.jobs)
+    keep = args.keep / commit
+    keep.mkdir(parents=True, exist_ok=True)
+    rows = run_jobs(_one, [(f, n, args.epochs) for n in names for f in TUNING], args.jobs, keep,
+                    key=lambda job: f"{job[0]}-{job[1]}-e{job[2]}".replace(" ", "_").replace(",", ""))
     cell = {(r["folder"], r["idea"]): r for r in rows}
     mean = {n: float(np.mean([cell[(f, n)]["MAD"] for f in TUNING])) for n in names}
     lines = [f"Command: `python benchmarks/search_ggnn_ideas.py --jobs {args.jobs}{f' --epochs {args.epochs}' if args.epochs != 2000 else ''}{' --record' if args.record else ''}`  \n"
