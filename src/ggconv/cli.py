@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -715,6 +716,9 @@ _COMMANDS = [_add_info, _add_eigen, _add_reconstruct, _add_cmodes, _add_render, 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="ggconv", description="Generalized graph convolutions and G-GNNs on 3D meshes.")
     parser.add_argument("--version", action="version", version=f"ggconv {__version__}")
+    parser.add_argument("--max-memory", metavar="SIZE", default=None,
+                        help="refuse (before allocating) any stage estimated to need more, e.g. 8G (default: the "
+                             "memory the system reports available)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for add in _COMMANDS:
         add(sub)
@@ -753,11 +757,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     in_main_thread = threading.current_thread() is threading.main_thread()  # where handlers can be set
     previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
+    memory_limit = os.environ.get("GGCONV_MAX_MEMORY")
     try:
         args = parser.parse_args(argv)
         if not getattr(args, "command", None):
             parser.print_help()
             return 0
+        if args.max_memory is not None:
+            from ._memory import parse_size
+
+            parse_size(args.max_memory)
+            os.environ["GGCONV_MAX_MEMORY"] = args.max_memory   # read by every stage, batch workers too
         _check_outputs(args)
         return args.run(args)
     except GGConvError as exc:
@@ -769,6 +779,10 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if in_main_thread:
             signal.signal(signal.SIGTERM, previous)
+        if memory_limit is None:       # --max-memory holds for this command only
+            os.environ.pop("GGCONV_MAX_MEMORY", None)
+        else:
+            os.environ["GGCONV_MAX_MEMORY"] = memory_limit
 
 
 def run() -> None:

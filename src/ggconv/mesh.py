@@ -30,6 +30,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from ._files import atomic_write
+from ._memory import load_estimate, require
 from .errors import MeshError
 
 __all__ = [
@@ -1093,6 +1094,11 @@ def load_mesh(source: Any, *, normalize: bool = True, name: str | None = None) -
     try:
         if path.stat().st_size == 0:
             raise MeshError(f"{path}: empty file")
+        estimate = load_estimate(path)
+    except OSError as exc:
+        raise MeshError(f"{path}: could not read the file ({type(exc).__name__}: {exc})") from None
+    require(estimate, f"loading {path} ({path.stat().st_size / 2**20:,.0f} MiB)")
+    try:
         return _READERS[ext](path, normalize, name or path.stem)
     except MeshError as exc:
         message = str(exc)

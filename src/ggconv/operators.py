@@ -25,6 +25,7 @@ import scipy.sparse.linalg as spla
 import torch
 
 from ._files import array_fingerprint
+from ._memory import operator_estimate, require
 from .errors import GGConvError
 
 WEIGHT_KINDS = ("robust", "cotan", "uniform")
@@ -532,6 +533,7 @@ def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir
             return _load_operators(path, weights)
         except Exception:  # a damaged cache file is rebuilt, never trusted
             pass
+    require(operator_estimate(mesh.n_vertices), f"the operators of {mesh.n_vertices:,} vertices")
     n_negative = 0
     if weights == "robust":
         w, mass = robust_weights(mesh.vertices, mesh.triangles)

@@ -214,6 +214,7 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
 
     from .. import losses
     from ..nn import GGNN, polar
+    from .._memory import require, training_estimate
     from ..operators import GraphOperator, SymmetricOperator, locality_order
     from ..training import resolve_device, resume_config, train
 
@@ -221,6 +222,8 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
     if not decoder and (config.output != "raw" or config.post_step != "none"):
         raise GGConvError("without DEC there is no linear output map to orthonormalize or fold: "
                           "use --output raw --post-step none")
+    require(training_estimate(ops.n_vertices, config.hidden),
+            f"training on {ops.n_vertices:,} vertices with n_f = {config.hidden}")
     dtype = torch.float64 if config.dtype == "float64" else torch.float32
     torch.manual_seed(config.seed)
     dev = resolve_device(device)

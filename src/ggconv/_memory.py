@@ -1,0 +1,88 @@
+"""Memory stated up front: estimate what a stage will need and refuse, in words, before allocating.
+
+A mesh too large for the machine should end in ``error: ...: about 9.1 GiB needed (estimated), more
+than the 6.2 GiB available`` rather than in the kernel's OOM killer after minutes of work. The
+estimates are linear in the size of the input, with the factors of the peaks that
+``benchmarks/bench_scale.py`` measures (RESULTS.md, section scale; 556k vertices: loading a
+binary PLY 0.75 GB, the operators 2.2 GB, `eigen --ne 15` 2.9 GB) rounded up; they are meant to
+catch a machine several times too small, not to be exact. The limit is the memory the system
+reports available (``MemAvailable``, or the cgroup's limit where lower), or ``--max-memory``
+(``GGCONV_MAX_MEMORY``) where given.
+"""
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+from .errors import GGConvError
+
+#: peak bytes per byte of the file while parsing it (OBJ text 60 MB -> 1.3 GB; binary PLY 21 MB -> 0.75 GB)
+LOAD_BYTES_PER_FILE_BYTE = {"text": 25, "binary": 40}
+#: peak bytes per vertex of the operator build (robust weights, L, mass, ||L|| bound; 3.5 KB measured)
+OPERATOR_BYTES_PER_VERTEX = 4_000
+#: peak bytes per vertex and per feature column of a spectral G-GNN's training, on top of the
+#: operators (float64; eigen's 2.9 GB at Ne 15, width 30, 556k vertices, less the operators' 2.2 GB:
+#: about 42 measured)
+TRAINING_BYTES_PER_VERTEX_COLUMN = 100
+#: what the process holds before any of it (Python, numpy, scipy, torch)
+BASE_BYTES = 400 * 2**20
+
+_UNITS = {"": 1, "B": 1, "K": 2**10, "KB": 2**10, "KIB": 2**10, "M": 2**20, "MB": 2**20, "MIB": 2**20,
+          "G": 2**30, "GB": 2**30, "GIB": 2**30, "T": 2**40, "TB": 2**40, "TIB": 2**40}
+
+
+def parse_size(text: str) -> int:
+    """``"8G"``, ``"512MiB"``, ``"1.5 GB"`` or a number of bytes (units of 1024)."""
+    match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*([A-Za-z]*)\s*", str(text))
+    if not match or match.group(2).upper() not in _UNITS or not float(match.group(1)) > 0:
+        raise GGConvError(f"--max-memory must be a size such as 8G or 512M, got {text!r}")
+    return int(float(match.group(1)) * _UNITS[match.group(2).upper()])
+
+
+def available_bytes() -> int | None:
+    """``--max-memory`` / ``GGCONV_MAX_MEMORY`` where set, else the system's available memory
+    (the lower of ``MemAvailable`` and the cgroup's limit), or None where neither can be read."""
+    limit = os.environ.get("GGCONV_MAX_MEMORY")
+    if limit:
+        return parse_size(limit)
+    found = []
+    try:
+        meminfo = Path("/proc/meminfo").read_text()
+        found.append(int(re.search(r"^MemAvailable:\s+(\d+) kB", meminfo, re.M).group(1)) * 1024)
+    except (OSError, AttributeError):
+        pass
+    try:
+        cgroup = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        if cgroup.isdigit():
+            found.append(int(cgroup))
+    except OSError:
+        pass
+    return min(found) if found else None
+
+
+def _size(nbytes: float) -> str:
+    return f"{nbytes / 2**30:.1f} GiB" if nbytes >= 2**30 else f"{nbytes / 2**20:.0f} MiB"
+
+
+def require(estimate: float, what: str) -> None:
+    """Refuse, before allocating, a stage whose estimated peak exceeds :func:`available_bytes`."""
+    limit = available_bytes()
+    if limit is not None and estimate > limit:
+        raise GGConvError(f"{what}: about {_size(estimate)} needed (estimated), more than the {_size(limit)} "
+                          "available; use a machine with more memory, a coarser mesh, or --max-memory to set the limit")
+
+
+def load_estimate(path: Path) -> float:
+    """Parsing the file ``path`` (by its size; binary formats hold more per byte)."""
+    text = path.suffix.lower() in (".obj", ".off")
+    return BASE_BYTES + LOAD_BYTES_PER_FILE_BYTE["text" if text else "binary"] * path.stat().st_size
+
+
+def operator_estimate(n_vertices: int) -> float:
+    return BASE_BYTES + OPERATOR_BYTES_PER_VERTEX * n_vertices
+
+
+def training_estimate(n_vertices: int, columns: int) -> float:
+    """A spectral G-GNN on ``n_vertices`` with ``columns`` feature columns (n_f), operators included."""
+    return operator_estimate(n_vertices) + TRAINING_BYTES_PER_VERTEX_COLUMN * n_vertices * columns
