@@ -317,12 +317,16 @@ def main() -> None:
 
     import ggconv.cli  # noqa: F401
     import ggconv.operators  # noqa: F401
+    import ggconv.tasks.denoise  # noqa: F401  (the next stage's)
+    import ggconv.tasks.eigen  # noqa: F401
+    import ggconv.torch_operators  # noqa: F401
 
     if args.work.exists():
         for p in args.work.rglob("*"):
             if p.is_file():
                 os.chmod(p, 0o644)
         shutil.rmtree(args.work)
+    commit = code_commit()   # the code the forks run is the code imported now
     cases = generate(args.work / "files", args.count, args.seed)
     scratch = args.work / "scratch"
     scratch.mkdir(parents=True)
@@ -349,7 +353,7 @@ def main() -> None:
     bad = [r for r in rows + staged if r["class"] not in ("ok", "clean error")]
     text = (f"Command: `python benchmarks/fuzz_inputs.py --count {args.count} --seed {args.seed}"
             f"{' --record' if args.record else ''}`  \n"
-            f"Commit: {code_commit()} (the last commit of src/)  \n"
+            f"Commit: {commit} (the last commit of src/)  \n"
             f"Machine: {platform.machine()}, {os.cpu_count()} cores; one file at a time, `ggconv info FILE --json "
             f"--no-cache` in a forked child, {args.timeout:g} s and {args.memory_gib:g} GiB limits  \n"
             f"Date: {datetime.date.today().isoformat()}  \n\n"

@@ -397,3 +397,18 @@ def test_a_ggnn_run_resumes_to_more_epochs_but_not_onto_another_mesh(tmp_path):
     with pytest.raises(GGConvError, match="another mesh"):
         dn.denoise_ggnn(torus, build_operators(torus, cache=False), dn.DenoiseConfig(epochs=30, stop="epochs"),
                         out_dir=tmp_path, resume=True, progress=False)
+
+
+@pytest.mark.parametrize("shape", ["sphere", "cube"])
+def test_the_smoothed_input_option_lowers_mad(shape):
+    """--input-taubin (x^0 = Taubin(Ṽ), the target Ṽ): below the noisy input on a sphere and a cube."""
+    from ggconv import build_operators
+
+    mesh = _sphere(3) if shape == "sphere" else _cube(3)
+    noisy = dn.noisy_copy(mesh, 0.3, seed=2)
+    clean = noisy.to_normalized_frame(mesh.vertices_input_frame())
+    config = dn.DenoiseConfig(epochs=150, stop="epochs", input_taubin=10)
+    run = dn.denoise_ggnn(noisy, build_operators(noisy, cache=False), config, progress=False)
+    before = metrics.mad(noisy.vertices, clean, noisy.triangles)
+    after = metrics.mad(run.vertices, clean, noisy.triangles)
+    assert after < 0.8 * before, (before, after)

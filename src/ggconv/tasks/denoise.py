@@ -195,6 +195,10 @@ class DenoiseConfig:
     stop_factor: float = 1.2
     #: epochs between checkpoints in the output folder (0: only at the end or on Ctrl-C)
     checkpoint_every: int = 500
+    #: single instance: the network's input x^0 is this many Taubin iterations of the noisy mesh
+    #: (Deep Mesh Prior's smoothed input; the target of L3 stays Ṽ); 0: x^0 = Ṽ, the paper's.
+    #: benchmarks/search_ggnn_ideas.py (RESULTS.md, "ggnn-ideas"): 10 lowers the tuning mean MAD
+    input_taubin: int = 0
 
     def validate(self) -> None:
         if not 1 < self.p <= 2:
@@ -217,6 +221,8 @@ class DenoiseConfig:
             raise GGConvError(f"--stop-factor must be positive, got {self.stop_factor}")
         if self.checkpoint_every < 0:
             raise GGConvError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
+        if self.input_taubin < 0:
+            raise GGConvError(f"--input-taubin must be >= 0, got {self.input_taubin}")
 
     @classmethod
     def paper(cls, **overrides) -> "DenoiseConfig":
@@ -258,8 +264,9 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
     """Single-instance G-GNN denoising: train on ``L3 = ||x̂ - Ṽ||²`` for ``config.epochs``, or
     until the discrepancy principle stops it (``config.stop``, docs/paper.md#stopping).
 
-    The noisy ``mesh``'s vertices (normalized frame) are both ``x^0`` and the target; nothing
-    else is read. Float32 on the CPU.
+    The noisy ``mesh``'s vertices (normalized frame) are both ``x^0`` and the target (with
+    ``config.input_taubin``, x^0 is their Taubin-smoothed copy); nothing else is read. Float32 on
+    the CPU.
     """
     import torch
 
@@ -269,6 +276,12 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
     config.validate()
     op = ops.torch()
     v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
+    x0 = v
+    if config.input_taubin:
+        from ..baselines.denoise import taubin
+
+        x0 = torch.as_tensor(taubin(mesh.vertices, mesh.triangles, iterations=config.input_taubin),
+                             dtype=torch.float32)
     model = build_model(config)
     stop, noise = None, None
     if config.stop == "discrepancy":
@@ -277,7 +290,7 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
         stop = lambda loss, terms: terms["L3"] <= target  # noqa: E731
 
     def loss_fn():
-        x = model(v, op)
+        x = model(x0, op)
         return losses.ggnn_loss(x, op, v, 0.0, 0.0, projection=False)
 
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
@@ -285,7 +298,7 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
                    config=resume_config(asdict(config), mesh.vertices, ops),
                    checkpoint_every=config.checkpoint_every if out_dir is not None else 0, stop=stop)
     with torch.no_grad():
-        x = model(v, op).double().numpy()
+        x = model(x0, op).double().numpy()
     final = result.history[-1]["loss"] if result.history else None
     return GGNNResult(x, result.seconds, result.epochs, result.interrupted, final, model,
                       result.converged, noise)
@@ -466,6 +479,8 @@ def train_multiple(meshes, config: DenoiseConfig, *, copies: int = 100, levels=(
     from ..operators import build_operators
 
     config.validate()
+    if config.input_taubin:
+        raise GGConvError("--input-taubin applies to the single-instance G-GNN ('ggconv denoise'), not to denoise-train")
     lo, hi = levels
     if not 0 <= lo <= hi:
         raise GGConvError(f"--levels must be LO:HI with 0 <= LO <= HI, got {lo}:{hi}")

@@ -1,0 +1,240 @@
+"""The torch side of the graph operators: the operator the GGC layers take, and the sparse and
+tall-skinny products with hand-written backwards that keep training fast.
+
+Split from :mod:`ggconv.operators` so that what needs only the numpy/scipy side (``ggconv info``,
+the operator cache, the baselines) does not pay torch's import; every name here is importable from
+``ggconv.operators`` too.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import scipy.sparse as sp
+import torch
+
+from .errors import GGConvError
+from .operators import Operators, laplacian_norm_bound, normalized_laplacian
+
+
+def p_laplacian(x: torch.Tensor, operator: "GraphOperator", p: float, eps: float = 0.0) -> torch.Tensor:
+    """Mesh p-Laplacian (13) of node features ``x`` (n x c), as the appendix (A.14) defines it.
+
+    ``(Δ_p x)_i = sum_j w_ij^(p/2) (||x_i - x_j||^2 + eps^2)^((p-2)/2) (x_i - x_j)`` with the
+    normalized weights ``w_ij = A_ij``. (13) prints ``w^(p/2 - 1)``; the energies of Table 1 and
+    the appendix give ``w^(p/2)`` (docs/paper.md#layers). The norm is over the feature vector of the
+    edge; ``eps`` guards ``p < 2`` where neighbours coincide. ``p = 2`` gives ``(diag(A 1) - A) x``,
+    which is ``L x`` only where the rows of ``A`` sum to 1 (the paper's (12) assumes they do; the
+    symmetric normalization of docs/paper.md#normalization does not make them).
+    """
+    i, j = operator.edges
+    diff = x[i] - x[j]
+    factor = operator.edge_weight ** (p / 2) * (diff.pow(2).sum(1) + eps**2) ** ((p - 2) / 2)
+    flux = factor.unsqueeze(1) * diff
+    return torch.zeros_like(x).index_add_(0, i, flux).index_add_(0, j, -flux)
+
+
+# ----------------------------------------------------------------------------- torch operator
+class _SymmetricSparseMatmul(torch.autograd.Function):
+    """``y = S x`` for a symmetric sparse ``S``: the backward is one more product with ``S``.
+
+    (A plain CSR product under autograd was measured about 30x slower.) The backward calls the
+    same function, so double backward works too. ``S`` itself is not differentiated.
+    """
+
+    @staticmethod
+    def forward(ctx, matrix, x):
+        ctx.matrix = matrix
+        return matrix @ x
+
+    @staticmethod
+    def backward(ctx, grad):
+        return None, _SymmetricSparseMatmul.apply(ctx.matrix, grad)
+
+
+GRAM_BLOCK = 16384
+
+
+class _TallGram(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, a, b):
+        ctx.save_for_backward(a, b)
+        if a.shape[0] <= GRAM_BLOCK:
+            return a.T @ b
+        out = a.new_zeros(a.shape[1], b.shape[1])
+        for start in range(0, a.shape[0], GRAM_BLOCK):
+            out.addmm_(a[start:start + GRAM_BLOCK].T, b[start:start + GRAM_BLOCK])
+        return out
+
+    @staticmethod
+    def backward(ctx, grad):
+        a, b = ctx.saved_tensors
+        return (b @ grad.T if ctx.needs_input_grad[0] else None,
+                a @ grad if ctx.needs_input_grad[1] else None)
+
+
+def tall_gram(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``aᵀ b`` of two tall n x k matrices, differentiable, summed over blocks of rows.
+
+    MKL's float64 product with the long dimension as the inner one was measured 4x slower than
+    the blocked sum at 139k-556k rows (and far worse per row than at 35k); float32 is unaffected.
+    """
+    return _TallGram.apply(a, b)
+
+
+def symmetric_matmul(matrix: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """Differentiable product of a symmetric sparse (CSR) tensor with dense ``x`` (n or n x c)."""
+    if x.dim() == 1:
+        return _SymmetricSparseMatmul.apply(matrix, x.unsqueeze(1)).squeeze(1)
+    return _SymmetricSparseMatmul.apply(matrix, x)
+
+
+class SymmetricOperator:
+    """Any symmetric sparse matrix (e.g. the stiffness ``D - W``) as a torch CSR tensor whose
+    ``matmul`` has the one-product backward; what the losses need of an operator."""
+
+    def __init__(self, matrix: sp.spmatrix, dtype: torch.dtype = torch.float32, device=None):
+        self.matrix = _csr_tensor(sp.csr_matrix(matrix, dtype=np.float64), dtype, device)
+
+    def matmul(self, x: torch.Tensor) -> torch.Tensor:
+        return symmetric_matmul(self.matrix, x)
+
+
+def _csr_tensor(matrix: sp.csr_matrix, dtype, device) -> torch.Tensor:
+    # 32-bit indices take MKL's faster sparse kernels (measured 0.30 ms against 0.42 ms for 64-bit
+    # on a 35k-vertex Laplacian with 15 channels).
+    index = np.int32 if matrix.nnz < 2**31 - 1 else np.int64
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
+        return torch.sparse_csr_tensor(
+            torch.from_numpy(matrix.indptr.astype(index)),
+            torch.from_numpy(matrix.indices.astype(index)),
+            torch.from_numpy(matrix.data).to(dtype),
+            size=matrix.shape, device=device, check_invariants=False)
+
+
+class GraphOperator:
+    """The normalized Laplacian of one graph as torch tensors, the argument every GGC layer takes.
+
+    Attributes: ``laplacian`` (sparse CSR ``L``), ``edges`` (2 x E, each undirected edge once,
+    ``i < j``), ``edge_weight`` (E, the normalized weights ``w_ij = A_ij``), ``num_nodes``,
+    ``norm_bound`` (an upper bound on ``||L||_2``).
+    """
+
+    def __init__(self, laplacian: sp.csr_matrix, norm_bound: float | None = None,
+                 dtype: torch.dtype = torch.float32, device: str | torch.device | None = None):
+        laplacian = sp.csr_matrix(laplacian, dtype=np.float64)
+        self.num_nodes = int(laplacian.shape[0])
+        self.norm_bound = float(laplacian_norm_bound(laplacian) if norm_bound is None else norm_bound)
+        self._scipy = laplacian
+        upper = sp.triu(laplacian, k=1).tocoo()
+        self.laplacian = _csr_tensor(laplacian, dtype, device)
+        self.edges = torch.from_numpy(np.vstack([upper.row, upper.col]).astype(np.int64)).to(device)
+        self.edge_weight = torch.from_numpy(-upper.data).to(dtype=dtype, device=device)
+        # The off-diagonal pattern in CSR order, with the undirected edge behind each entry, so
+        # that a symmetric matrix with per-edge values (E-GGC's M) is one gather away.
+        n_edges = upper.nnz
+        ids = np.arange(1, n_edges + 1, dtype=np.float64)
+        pattern = sp.coo_matrix((np.r_[ids, ids], (np.r_[upper.row, upper.col], np.r_[upper.col, upper.row])),
+                                shape=laplacian.shape).tocsr()
+        pattern.sort_indices()
+        index = np.int32 if pattern.nnz < 2**31 - 1 else np.int64
+        self._pattern = (torch.from_numpy(pattern.indptr.astype(index)).to(device),
+                         torch.from_numpy(pattern.indices.astype(index)).to(device),
+                         torch.from_numpy(pattern.data.astype(np.int64) - 1).to(device))
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.edge_weight.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self.edge_weight.device
+
+    def to(self, device=None, dtype=None) -> "GraphOperator":
+        """A copy on another device and/or with another floating dtype."""
+        return GraphOperator(self._scipy, self.norm_bound, dtype=dtype or self.dtype,
+                             device=device if device is not None else self.device)
+
+    def edge_matrix(self, values: torch.Tensor) -> torch.Tensor:
+        """The symmetric sparse CSR matrix with ``values[e]`` at ``(i, j)`` and ``(j, i)`` of edge e.
+
+        Not differentiable by itself: :mod:`ggconv.nn.functional` uses it inside hand-written
+        backward passes.
+        """
+        crow, col, edge_of_entry = self._pattern
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
+            return torch.sparse_csr_tensor(crow, col, values[edge_of_entry], size=(self.num_nodes,) * 2,
+                                           check_invariants=False)
+
+    def matmul(self, x: torch.Tensor) -> torch.Tensor:
+        """``L @ x`` with the one-product backward (``L`` is symmetric)."""
+        return symmetric_matmul(self.laplacian, x)
+
+    __matmul__ = matmul
+
+    def scipy(self) -> sp.csr_matrix:
+        """``L`` as a float64 scipy CSR matrix (for metrics and eigensolvers)."""
+        return self._scipy
+
+    @classmethod
+    def from_edge_index(cls, edge_index: torch.Tensor, edge_weight: torch.Tensor | None = None,
+                        num_nodes: int | None = None, **kwargs) -> "GraphOperator":
+        """Build from PyTorch Geometric's ``(edge_index, edge_weight)`` for any graph.
+
+        The graph is taken as undirected (``W = max(W, W^T)``, self-loops dropped) and normalized
+        as in (7), (15). Edge weights must be non-negative; they are not differentiated.
+        """
+        ei = edge_index.detach().cpu().numpy().astype(np.int64)
+        if ei.ndim != 2 or ei.shape[0] != 2:
+            raise GGConvError(f"edge_index must have shape (2, E), got {tuple(ei.shape)}")
+        n = int(num_nodes if num_nodes is not None else (ei.max() + 1 if ei.size else 0))
+        if ei.size and (ei.min() < 0 or ei.max() >= n):
+            raise GGConvError(f"edge_index refers to nodes outside 0..{n - 1}")
+        w = (np.ones(ei.shape[1]) if edge_weight is None
+             else edge_weight.detach().cpu().numpy().astype(np.float64).ravel())
+        if w.shape[0] != ei.shape[1]:
+            raise GGConvError(f"edge_weight has {w.shape[0]} entries for {ei.shape[1]} edges")
+        if not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise GGConvError("edge weights must be finite and non-negative")
+        mat = sp.coo_matrix((w, (ei[0], ei[1])), shape=(n, n)).tocsr()
+        mat = mat.maximum(mat.T).tocsr()
+        mat.setdiag(0.0)
+        mat.eliminate_zeros()
+        device = kwargs.pop("device", edge_index.device)
+        return cls(normalized_laplacian(mat), device=device, **kwargs)
+
+
+def as_operator(operator_or_edge_index, edge_weight=None, num_nodes: int | None = None,
+                cache: dict | None = None, like: torch.Tensor | None = None) -> GraphOperator:
+    """Accept a :class:`GraphOperator` or PyG's ``(edge_index, edge_weight)``.
+
+    ``cache`` (a layer's dict) keeps the operator built from an ``edge_index`` so a layer called
+    every epoch on the same graph builds it once. ``like`` sets dtype and device.
+    """
+    if isinstance(operator_or_edge_index, GraphOperator):
+        op = operator_or_edge_index
+    elif isinstance(operator_or_edge_index, Operators):
+        op = operator_or_edge_index.torch()
+    elif torch.is_tensor(operator_or_edge_index):
+        ei = operator_or_edge_index
+        key = (ei.data_ptr(), tuple(ei.shape), None if edge_weight is None else edge_weight.data_ptr(),
+               num_nodes)
+        op = cache.get(key) if cache is not None else None
+        if op is None:
+            op = GraphOperator.from_edge_index(ei, edge_weight, num_nodes)
+            if cache is not None:
+                cache.clear()
+                cache[key] = op
+    else:
+        raise TypeError("expected a GraphOperator or an edge_index tensor, got "
+                        f"{type(operator_or_edge_index).__name__}")
+    if like is not None and (op.dtype != like.dtype or op.device != like.device):
+        op = op.to(device=like.device, dtype=like.dtype)
+        if cache is not None and torch.is_tensor(operator_or_edge_index):
+            cache[next(iter(cache))] = op
+    return op
+
+
+# ----------------------------------------------------------------------------- per-mesh bundle
