@@ -12,12 +12,12 @@ p 1.1, λ 100, K 3, F 8, Adam lr 1e-2, L3 only, the discrepancy stop at 1.2, at 
   weighted) of the edge-adjacent faces' normals of the current output, held fixed in each step
   (no gradient through it); ``β = c · n_v σ̂² / BNC(Ṽ)`` so that the term starts at ``c`` times
   the residual the stop rule aims at (σ̂ from the noisy mesh, :func:`estimate_noise_level`);
-* ``smoothed input``: Deep Mesh Prior's smoothed copy as the network's input — ``x^0`` = 10
-  Taubin iterations of Ṽ, the target still Ṽ.
+* ``smoothed input [N]``: Deep Mesh Prior's smoothed copy as the network's input — ``x^0`` = N
+  (10 unless named) Taubin iterations of Ṽ, the target still Ṽ (``--input-taubin N``).
 
 Nothing reads a clean mesh except to score. Rule, fixed before looking: an idea is kept (made an
-option of ``ggconv denoise``) if its tuning mean MAD is below the default G-GNN's. (c 10 and 100
-were added after c 0.1 and 1 had barely moved the result.) Finished rows are kept under
+option of ``ggconv denoise``) if its tuning mean MAD is below the default G-GNN's. (c 10 was added
+after c 0.1 and 1 had barely moved the result, and 30 smoothing iterations after 10 had helped.) Finished rows are kept under
 ``--keep/<commit of src/>/`` and not rerun. ``--record`` writes section ``ggnn-ideas``.
 """
 from __future__ import annotations
@@ -39,8 +39,8 @@ IDEAS = [("default", {}),
          ("bnc c 0.1", {"bnc": 0.1}),
          ("bnc c 1", {"bnc": 1.0}),
          ("bnc c 10", {"bnc": 10.0}),
-         ("bnc c 100", {"bnc": 100.0}),
-         ("smoothed input", {"smoothed": 10})]
+         ("smoothed input", {"smoothed": 10}),
+         ("smoothed input 30", {"smoothed": 30})]
 
 
 def _bnc(x, triangles, pairs, range_sigma: float = 0.3):
