@@ -16,10 +16,11 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 ENV = dict(os.environ, PYTHONPATH=str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""),
            OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
 
-#: (command line without --out, the output compared, how to read it); 100 Adam epochs, the
-#: first checkpoint at epoch 10 (the signal is sent when it appears)
+#: (command line without --out, the output compared, how to read it); Adam epochs enough for the
+#: signal, sent when the first checkpoint (epoch 10) appears, to arrive during training on a fast
+#: machine too (eigen: about 5 ms an epoch on this sphere)
 COMMANDS = {
-    "eigen": (["eigen", "builtin:sphere", "--ne", "4", "--optimizer", "adam", "--epochs", "100",
+    "eigen": (["eigen", "builtin:sphere", "--ne", "4", "--optimizer", "adam", "--epochs", "400",
                "--checkpoint-every", "10", "--quiet", "--no-pictures"], "eigenfunctions.npy", np.load),
     "denoise": (["denoise", "builtin:sphere", "--method", "ggnn", "--stop", "epochs", "--epochs", "100",
                  "--checkpoint-every", "10", "--quiet", "--no-pictures"], "denoised.obj", lambda p: p.read_bytes()),
