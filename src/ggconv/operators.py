@@ -16,9 +16,9 @@ Operators are built once per mesh and cached on disk (``$GGCONV_CACHE_DIR`` or
 from __future__ import annotations
 
 import os
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -27,6 +27,9 @@ import scipy.sparse.linalg as spla
 from ._files import array_fingerprint
 from ._memory import operator_estimate, require
 from .errors import GGConvError
+
+if TYPE_CHECKING:
+    from .torch_operators import GraphOperator
 
 WEIGHT_KINDS = ("robust", "cotan", "uniform")
 _CACHE_VERSION = "1"
