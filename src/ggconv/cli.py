@@ -152,8 +152,10 @@ def _add_view(sub) -> None:
 
 
 def _add_run_folder_flags(parser, default_checkpoints: int) -> None:
-    """--checkpoint-every and --overwrite, for the commands that write a run folder."""
-    _add_checkpoint_flag(parser, default_checkpoints)
+    """--checkpoint-every and --overwrite, for the commands that train into a run folder."""
+    parser.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
+                        help=f"epochs between checkpoints in the output folder, which --resume continues from "
+                             f"(default {default_checkpoints}; 0: only at the end or on Ctrl-C)")
     _add_overwrite_flag(parser)
 
 
@@ -161,12 +163,6 @@ def _add_overwrite_flag(parser) -> None:
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the outputs of an earlier run in the output folder (without it, such a folder "
                              "is refused)")
-
-
-def _add_checkpoint_flag(parser, default: int) -> None:
-    parser.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
-                        help=f"epochs between checkpoints in the output folder, which --resume continues from "
-                             f"(default {default}; 0: only at the end or on Ctrl-C)")
 
 
 def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
