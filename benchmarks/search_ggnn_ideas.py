@@ -43,24 +43,6 @@ IDEAS = [("default", {}),
          ("smoothed input 30", {"smoothed": 30})]
 
 
-def _bnc(x, triangles, pairs, range_sigma: float = 0.3):
-    """``Σ_f (1 - n_fᵀ n̄_f)``, n̄ the bilateral (range-weighted, area-weighted) mean of the
-    neighbours' normals, detached."""
-    import torch
-
-    raw = torch.linalg.cross(x[triangles[:, 1]] - x[triangles[:, 0]], x[triangles[:, 2]] - x[triangles[:, 0]])
-    area = raw.norm(dim=1, keepdim=True).clamp_min(1e-30)
-    n = raw / area
-    with torch.no_grad():
-        f, g = pairs[:, 0], pairs[:, 1]
-        w = torch.exp(-((n[f] - n[g]) ** 2).sum(1) / (2 * range_sigma**2))
-        avg = torch.zeros_like(n)
-        avg.index_add_(0, f, (w[:, None] * area[g]) * n[g])
-        avg.index_add_(0, g, (w[:, None] * area[f]) * n[f])
-        avg = avg / avg.norm(dim=1, keepdim=True).clamp_min(1e-30)
-    return (1 - (n * avg).sum(1)).sum()
-
-
 def _one(job) -> dict:
     import time
 
@@ -99,13 +81,13 @@ def _one(job) -> dict:
     pairs = torch.as_tensor(edge_adjacent_faces(mesh.triangles), dtype=torch.long)
     beta = 0.0
     if "bnc" in idea:
-        beta = idea["bnc"] * target / config.stop_factor / float(_bnc(v, tri, pairs))
+        beta = idea["bnc"] * target / config.stop_factor / float(losses.bilateral_normal_consistency(v, tri, pairs))
 
     def loss_fn():
         x = model(x0, op)
         total, terms = losses.ggnn_loss(x, op, v, 0.0, 0.0, projection=False)
         if beta:
-            term = _bnc(x, tri, pairs)
+            term = losses.bilateral_normal_consistency(x, tri, pairs)
             terms["BNC"] = float(term.detach())
             total = total + beta * term
         return total, terms

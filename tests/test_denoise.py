@@ -400,14 +400,16 @@ def test_a_ggnn_run_resumes_to_more_epochs_but_not_onto_another_mesh(tmp_path):
 
 
 @pytest.mark.parametrize("shape", ["sphere", "cube"])
-def test_the_smoothed_input_option_lowers_mad(shape):
-    """--input-taubin (x^0 = Taubin(Ṽ), the target Ṽ): below the noisy input on a sphere and a cube."""
+@pytest.mark.parametrize("option", [{"input_taubin": 10}, {"normal_weight": 10.0}])
+def test_the_smoothed_input_and_the_normal_term_lower_mad(shape, option):
+    """--input-taubin (x^0 = Taubin(Ṽ), the target Ṽ) and --normal-weight (DMP's bilateral-normal
+    term): below the noisy input on a sphere and a cube."""
     from ggconv import build_operators
 
     mesh = _sphere(3) if shape == "sphere" else _cube(3)
     noisy = dn.noisy_copy(mesh, 0.3, seed=2)
     clean = noisy.to_normalized_frame(mesh.vertices_input_frame())
-    config = dn.DenoiseConfig(epochs=150, stop="epochs", input_taubin=10)
+    config = dn.DenoiseConfig(epochs=150, stop="epochs", **option)
     run = dn.denoise_ggnn(noisy, build_operators(noisy, cache=False), config, progress=False)
     before = metrics.mad(noisy.vertices, clean, noisy.triangles)
     after = metrics.mad(run.vertices, clean, noisy.triangles)

@@ -55,3 +55,23 @@ def test_loss_59_terms_and_weights(mesh_op):
     assert float(total) == pytest.approx(2 * l1 + 3 * l2 + l3)
     direct, terms = losses.ggnn_loss(v + 0.1, op, v, 0.0, 0.0, projection=False)
     assert set(terms) == {"L3"} and float(direct) == pytest.approx(0.01 * v.numel())
+
+
+def test_bilateral_normal_consistency_vanishes_on_a_plane_and_grows_with_noise():
+    from ggconv.losses import bilateral_normal_consistency
+    from ggconv.mesh import make_grid
+    from ggconv.operators import edge_adjacent_faces
+
+    grid = make_grid(12, 12)
+    tri = torch.as_tensor(grid.triangles)
+    pairs = torch.as_tensor(edge_adjacent_faces(grid.triangles))
+    flat = torch.as_tensor(grid.vertices)
+    assert float(bilateral_normal_consistency(flat, tri, pairs)) == pytest.approx(0.0, abs=1e-12)
+    bumped = flat.clone()
+    bumped[:, 2] += 0.02 * torch.as_tensor(np.random.default_rng(0).standard_normal(len(flat)))
+    small, large = (float(bilateral_normal_consistency(flat + s * (bumped - flat), tri, pairs)) for s in (0.5, 1.0))
+    assert 0 < small < large
+    # the average is held fixed: the gradient is that of sum(1 - n_f . n̄_f) with n̄ constant
+    x = bumped.clone().requires_grad_(True)
+    bilateral_normal_consistency(x, tri, pairs).backward()
+    assert torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0

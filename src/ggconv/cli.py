@@ -413,7 +413,8 @@ def _denoise_config(args, epochs_default: int):
               "epochs": args.epochs if args.epochs is not None else epochs_default, "lr": args.lr,
               "seed": args.seed, "stop": getattr(args, "stop", None), "stop_factor": getattr(args, "stop_factor", None),
               "checkpoint_every": getattr(args, "checkpoint_every", None),
-              "input_taubin": getattr(args, "input_taubin", None)}
+              "input_taubin": getattr(args, "input_taubin", None),
+              "normal_weight": getattr(args, "normal_weight", None)}
     config = replace(base, **{k: v for k, v in values.items() if v is not None})
     if args.p is not None and not 1 < args.p <= 2:
         raise GGConvError(f"--p must satisfy 1 < p <= 2 (E-GGC), got {args.p}")
@@ -441,7 +442,8 @@ def _denoise(args) -> int:
     from .tasks.denoise import resolve_method, run_denoise
 
     ggnn_only = [f"--{k.replace('_', '-')}" for k in ("lam", "p", "iters", "width", "layers", "lr", "epochs",
-                                                       "stop", "stop_factor", "checkpoint_every", "input_taubin")
+                                                       "stop", "stop_factor", "checkpoint_every", "input_taubin",
+                                                       "normal_weight")
                  if getattr(args, k) is not None] + (["--preset"] if args.preset else [])
     method = resolve_method(args.method, ggnn_options=bool(ggnn_only or args.model or args.resume))
     if method != "ggnn" and (ggnn_only or args.model):
@@ -536,6 +538,9 @@ def _add_denoise(sub) -> None:
     p.add_argument("--input-taubin", type=int, default=None, metavar="N",
                    help="G-GNN: its input is N Taubin iterations of the noisy mesh (Deep Mesh Prior's smoothed input; "
                         "the loss still fits the noisy mesh); default 0, the paper's input")
+    p.add_argument("--normal-weight", type=finite_float, default=None, metavar="C",
+                   help="G-GNN: add Deep Mesh Prior's bilateral-normal consistency term to the loss, starting at C times "
+                        "the residual the stop rule aims at; default 0, the paper's loss")
     p.add_argument("--resume", metavar="DIR", help="continue the G-GNN run whose checkpoint is in DIR")
     _add_run_folder_flags(p, DenoiseConfig.checkpoint_every)
     p.add_argument("--no-pictures", action="store_true", help="do not write denoise.png")

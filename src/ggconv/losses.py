@@ -64,3 +64,23 @@ def ggnn_loss(x: torch.Tensor, operator: GraphOperator, target: torch.Tensor, ga
         terms["L2"] = orthonormality_loss(x, mass)
         total = total + gamma2 * terms["L2"]
     return total, {k: float(v.detach()) for k, v in terms.items()}
+
+
+def bilateral_normal_consistency(x: torch.Tensor, triangles: torch.Tensor, pairs: torch.Tensor,
+                                 range_sigma: float = 0.3) -> torch.Tensor:
+    """Deep Mesh Prior's bilateral-normal consistency term ``Σ_f (1 - n_fᵀ n̄_f)`` of the mesh with
+    vertices ``x``: ``n_f`` its unit face normals, ``n̄_f`` the bilateral average of the normals of
+    the faces edge-adjacent to f (``pairs``: :func:`~ggconv.operators.edge_adjacent_faces`), weighted
+    by area and by ``exp(-|n_f - n_g|² / 2σ²)``, held fixed (no gradient through it): the output is
+    pulled towards piecewise-smooth normals (docs/paper.md#normal-filtering)."""
+    raw = torch.linalg.cross(x[triangles[:, 1]] - x[triangles[:, 0]], x[triangles[:, 2]] - x[triangles[:, 0]])
+    area = raw.norm(dim=1, keepdim=True).clamp_min(torch.finfo(x.dtype).tiny)
+    n = raw / area
+    with torch.no_grad():
+        f, g = pairs[:, 0], pairs[:, 1]
+        w = torch.exp(-((n[f] - n[g]) ** 2).sum(1) / (2 * range_sigma**2))
+        avg = torch.zeros_like(n)
+        avg.index_add_(0, f, (w[:, None] * area[g]) * n[g])
+        avg.index_add_(0, g, (w[:, None] * area[f]) * n[f])
+        avg = avg / avg.norm(dim=1, keepdim=True).clamp_min(torch.finfo(x.dtype).tiny)
+    return (1 - (n * avg).sum(1)).sum()

@@ -199,6 +199,10 @@ class DenoiseConfig:
     #: (Deep Mesh Prior's smoothed input; the target of L3 stays Ṽ); 0: x^0 = Ṽ, the paper's.
     #: benchmarks/search_ggnn_ideas.py (RESULTS.md, "ggnn-ideas"): 10 lowers the tuning mean MAD
     input_taubin: int = 0
+    #: single instance: weight c of Deep Mesh Prior's bilateral-normal consistency term in the loss,
+    #: ``L3 + β BNC(x̂)`` with ``β = c n_v σ̂² / BNC(Ṽ)`` (the term starts at c times the residual the
+    #: stop rule aims at); 0: L3 alone, the paper's. search_ggnn_ideas.py: c 10 lowers the tuning mean
+    normal_weight: float = 0.0
 
     def validate(self) -> None:
         if not 1 < self.p <= 2:
@@ -223,6 +227,8 @@ class DenoiseConfig:
             raise GGConvError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
         if self.input_taubin < 0:
             raise GGConvError(f"--input-taubin must be >= 0, got {self.input_taubin}")
+        if not self.normal_weight >= 0:
+            raise GGConvError(f"--normal-weight must be >= 0, got {self.normal_weight}")
 
     @classmethod
     def paper(cls, **overrides) -> "DenoiseConfig":
@@ -250,7 +256,7 @@ class GGNNResult:
     final_loss: float | None
     model: object
     stopped_early: bool = False       # the stop rule ended the run before config.epochs
-    noise: dict | None = None         # estimate_noise_level's output, where the stop rule used it
+    noise: dict | None = None         # estimate_noise_level's output, where the stop rule or BNC used it
 
 
 def _threads():
@@ -283,15 +289,28 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
         x0 = torch.as_tensor(taubin(mesh.vertices, mesh.triangles, iterations=config.input_taubin),
                              dtype=torch.float32)
     model = build_model(config)
-    stop, noise = None, None
-    if config.stop == "discrepancy":
+    stop, noise, beta = None, None, 0.0
+    if config.stop == "discrepancy" or config.normal_weight:
         noise = estimate_noise_level(mesh.vertices, mesh.triangles, mesh.edges)
-        target = config.stop_factor * mesh.n_vertices * noise["sigma"] ** 2
-        stop = lambda loss, terms: terms["L3"] <= target  # noqa: E731
+        residual = mesh.n_vertices * noise["sigma"] ** 2
+    if config.stop == "discrepancy":
+        stop = lambda loss, terms: terms["L3"] <= config.stop_factor * residual  # noqa: E731
+    if config.normal_weight:
+        from ..operators import edge_adjacent_faces
+
+        tri = torch.as_tensor(mesh.triangles, dtype=torch.long)
+        pairs = torch.as_tensor(edge_adjacent_faces(mesh.triangles), dtype=torch.long)
+        beta = config.normal_weight * residual / max(float(losses.bilateral_normal_consistency(v, tri, pairs)),
+                                                     torch.finfo(torch.float32).tiny)
 
     def loss_fn():
         x = model(x0, op)
-        return losses.ggnn_loss(x, op, v, 0.0, 0.0, projection=False)
+        total, terms = losses.ggnn_loss(x, op, v, 0.0, 0.0, projection=False)
+        if beta:
+            term = losses.bilateral_normal_consistency(x, tri, pairs)
+            terms["BNC"] = float(term.detach())
+            total = total + beta * term
+        return total, terms
 
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
                    description="denoise", progress=progress,
@@ -481,6 +500,8 @@ def train_multiple(meshes, config: DenoiseConfig, *, copies: int = 100, levels=(
     config.validate()
     if config.input_taubin:
         raise GGConvError("--input-taubin applies to the single-instance G-GNN ('ggconv denoise'), not to denoise-train")
+    if config.normal_weight:
+        raise GGConvError("--normal-weight applies to the single-instance G-GNN ('ggconv denoise'), not to denoise-train")
     lo, hi = levels
     if not 0 <= lo <= hi:
         raise GGConvError(f"--levels must be LO:HI with 0 <= LO <= HI, got {lo}:{hi}")
