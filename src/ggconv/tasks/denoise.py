@@ -197,7 +197,7 @@ class DenoiseConfig:
     checkpoint_every: int = 500
     #: single instance: the network's input x^0 is this many Taubin iterations of the noisy mesh
     #: (Deep Mesh Prior's smoothed input; the target of L3 stays Ṽ); 0: x^0 = Ṽ, the paper's.
-    #: benchmarks/search_ggnn_ideas.py (RESULTS.md, "ggnn-ideas"): 10 lowers the tuning mean MAD
+    #: benchmarks/search_ggnn_ideas.py (RESULTS.md, "ggnn-ideas"): 10 and 30 lower the tuning mean MAD
     input_taubin: int = 0
     #: single instance: weight c of Deep Mesh Prior's bilateral-normal consistency term in the loss,
     #: ``L3 + β BNC(x̂)`` with ``β = c n_v σ̂² / BNC(Ṽ)`` (the term starts at c times the residual the
