@@ -11,7 +11,8 @@ p 1.1, λ 100, K 3, F 8, Adam lr 1e-2, L3 only, the discrepancy stop at 1.2, at 
   ``β Σ_f (1 - n_fᵀ n̄_f)`` with ``n̄_f`` the bilateral average (range width 0.3, area
   weighted) of the edge-adjacent faces' normals of the current output, held fixed in each step
   (no gradient through it); ``β = c · n_v σ̂² / BNC(Ṽ)`` so that the term starts at ``c`` times
-  the residual the stop rule aims at (σ̂ from the noisy mesh, :func:`estimate_noise_level`);
+  the residual the stop rule aims at (σ̂ from the noisy mesh, :func:`estimate_noise_level`;
+  ``--normal-weight c``);
 * ``smoothed input [N]``: Deep Mesh Prior's smoothed copy as the network's input — ``x^0`` = N
   (10 unless named) Taubin iterations of Ṽ, the target still Ṽ (``--input-taubin N``).
 
@@ -44,62 +45,30 @@ IDEAS = [("default", {}),
 
 
 def _one(job) -> dict:
-    import time
-
     import numpy as np
     import torch
 
     torch.set_num_threads(1)
-    from ggconv import build_operators, load_mesh, losses, metrics
-    from ggconv.baselines.denoise import taubin
+    from ggconv import build_operators, load_mesh, metrics
     from ggconv.nn import EGGC, GGNN, PGGC
-    from ggconv.operators import edge_adjacent_faces
     from ggconv.tasks import denoise as dn
-    from ggconv.training import train
 
     folder, name, epochs = job
     idea = dict(IDEAS)[name]
     mesh = load_mesh(DATA / folder / "noisy.obj")
     clean, _ = dn.load_reference(mesh, DATA / folder / "clean.obj")
-    config = dn.DenoiseConfig(epochs=epochs)
-    op = build_operators(mesh).torch()
-    v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
-    x0 = v if "smoothed" not in idea else torch.as_tensor(
-        taubin(mesh.vertices, mesh.triangles, iterations=idea["smoothed"]), dtype=torch.float32)
-    torch.manual_seed(config.seed)
-    layers = []
-    for i in range(config.layers):
-        if "mixed" in idea and i % 2 == 1:
-            p_s, lam_s = idea["mixed"]
-            layers.append(PGGC(config.width, p=p_s, K=config.K, lam=lam_s))
-        else:
-            layers.append(EGGC(config.width, p=config.p, K=config.K, lam=config.lam, eps=config.eps))
-    model = GGNN(3, config.width, 3, layers)
-    noise = dn.estimate_noise_level(mesh.vertices, mesh.triangles, mesh.edges)
-    target = config.stop_factor * mesh.n_vertices * noise["sigma"] ** 2
-    tri = torch.as_tensor(mesh.triangles, dtype=torch.long)
-    pairs = torch.as_tensor(edge_adjacent_faces(mesh.triangles), dtype=torch.long)
-    beta = 0.0
-    if "bnc" in idea:
-        beta = idea["bnc"] * target / config.stop_factor / float(losses.bilateral_normal_consistency(v, tri, pairs))
-
-    def loss_fn():
-        x = model(x0, op)
-        total, terms = losses.ggnn_loss(x, op, v, 0.0, 0.0, projection=False)
-        if beta:
-            term = losses.bilateral_normal_consistency(x, tri, pairs)
-            terms["BNC"] = float(term.detach())
-            total = total + beta * term
-        return total, terms
-
-    t0 = time.perf_counter()
-    result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, progress=False,
-                   stop=lambda loss, terms: terms["L3"] <= target)
-    with torch.no_grad():
-        x = model(x0, op).double().numpy()
-    return {"folder": folder, "idea": name, "epochs": result.epochs, "seconds": time.perf_counter() - t0,
-            "MAD": metrics.mad(x, clean, mesh.triangles), "MAD_noisy": metrics.mad(mesh.vertices, clean, mesh.triangles),
-            "finite": bool(np.isfinite(x).all())}
+    config = dn.DenoiseConfig(epochs=epochs, input_taubin=idea.get("smoothed", 0), normal_weight=idea.get("bnc", 0.0))
+    model = None
+    if "mixed" in idea:      # every second E-GGC layer a p-GGC layer
+        p_s, lam_s = idea["mixed"]
+        torch.manual_seed(config.seed)
+        model = GGNN(3, config.width, 3, [PGGC(config.width, p=p_s, K=config.K, lam=lam_s) if i % 2 else
+                                          EGGC(config.width, p=config.p, K=config.K, lam=config.lam, eps=config.eps)
+                                          for i in range(config.layers)])
+    run = dn.denoise_ggnn(mesh, build_operators(mesh), config, model=model, progress=False)
+    return {"folder": folder, "idea": name, "epochs": run.epochs, "seconds": run.seconds,
+            "MAD": metrics.mad(run.vertices, clean, mesh.triangles),
+            "MAD_noisy": metrics.mad(mesh.vertices, clean, mesh.triangles), "finite": bool(np.isfinite(run.vertices).all())}
 
 
 def main() -> None:

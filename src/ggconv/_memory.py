@@ -2,10 +2,11 @@
 
 A mesh too large for the machine should end in ``error: ...: about 9.1 GiB needed (estimated), more
 than the 6.2 GiB available`` rather than in the kernel's OOM killer after minutes of work. The
-estimates are linear in the size of the input, with the factors of the peaks that
-``benchmarks/bench_scale.py`` measures (RESULTS.md, section scale; 556k vertices: loading a
-binary PLY 0.75 GB, the operators 2.2 GB, `eigen --ne 15` 2.9 GB) rounded up; they are meant to
-catch a machine several times too small, not to be exact. The limit is the memory the system
+estimates are linear in the size of the input, their factors rounded up from peaks on bench_scale's
+556k-vertex bunny: `eigen --ne 15` 2.9 GB (RESULTS.md, section scale), and one-off ``/usr/bin/time``
+measurements that no repository command repeats (loading its binary PLY 0.75 GB, its 60 MB OBJ
+1.3 GB, the operators 2.2 GB). They are meant to catch a machine several times too small, not to
+be exact. The limit is the memory the system
 reports available (``MemAvailable``, or the cgroup's limit where lower), or ``--max-memory``
 (``GGCONV_MAX_MEMORY``) where given.
 """
@@ -73,10 +74,10 @@ def require(estimate: float, what: str) -> None:
                           "available; use a machine with more memory, a coarser mesh, or --max-memory to set the limit")
 
 
-def load_estimate(path: Path) -> float:
-    """Parsing the file ``path`` (by its size; binary formats hold more per byte)."""
-    text = path.suffix.lower() in (".obj", ".off")
-    return BASE_BYTES + LOAD_BYTES_PER_FILE_BYTE["text" if text else "binary"] * path.stat().st_size
+def load_estimate(suffix: str, size: int) -> float:
+    """Parsing a file of ``size`` bytes with the extension ``suffix`` (binary formats hold more per byte)."""
+    kind = "text" if suffix.lower() in (".obj", ".off") else "binary"
+    return BASE_BYTES + LOAD_BYTES_PER_FILE_BYTE[kind] * size
 
 
 def operator_estimate(n_vertices: int) -> float:

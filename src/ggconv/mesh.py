@@ -1092,12 +1092,12 @@ def load_mesh(source: Any, *, normalize: bool = True, name: str | None = None) -
         raise MeshError(f"{path}: unsupported file type {ext or '(no extension)'!r}; "
                         f"supported: {', '.join(SUPPORTED_EXTENSIONS)}")
     try:
-        if path.stat().st_size == 0:
-            raise MeshError(f"{path}: empty file")
-        estimate = load_estimate(path)
+        size = path.stat().st_size
     except OSError as exc:
         raise MeshError(f"{path}: could not read the file ({type(exc).__name__}: {exc})") from None
-    require(estimate, f"loading {path} ({path.stat().st_size / 2**20:,.0f} MiB)")
+    if size == 0:
+        raise MeshError(f"{path}: empty file")
+    require(load_estimate(ext, size), f"loading {path} ({size / 2**20:,.0f} MiB)")
     try:
         return _READERS[ext](path, normalize, name or path.stem)
     except MeshError as exc:

@@ -266,13 +266,14 @@ def _threads():
 
 
 def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = None,
-                 resume: bool = False, progress: bool = True) -> GGNNResult:
+                 resume: bool = False, progress: bool = True, model=None) -> GGNNResult:
     """Single-instance G-GNN denoising: train on ``L3 = ||x̂ - Ṽ||²`` for ``config.epochs``, or
     until the discrepancy principle stops it (``config.stop``, docs/paper.md#stopping).
 
     The noisy ``mesh``'s vertices (normalized frame) are both ``x^0`` and the target (with
     ``config.input_taubin``, x^0 is their Taubin-smoothed copy); nothing else is read. Float32 on
-    the CPU.
+    the CPU. ``model``: the network to train instead of :func:`build_model`'s (other layers, 3
+    channels in and out).
     """
     import torch
 
@@ -288,7 +289,7 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
 
         x0 = torch.as_tensor(taubin(mesh.vertices, mesh.triangles, iterations=config.input_taubin),
                              dtype=torch.float32)
-    model = build_model(config)
+    model = build_model(config) if model is None else model
     stop, noise, beta = None, None, 0.0
     if config.stop == "discrepancy" or config.normal_weight:
         noise = estimate_noise_level(mesh.vertices, mesh.triangles, mesh.edges)
