@@ -45,3 +45,15 @@ def checker_texture(size: int = 64, squares: int = 8) -> np.ndarray:
     check = ((np.floor(x * squares) + np.floor(y * squares)) % 2)[..., None]
     rgb = np.stack([x, y, 1.0 - x], axis=-1)
     return np.rint(255.0 * (0.25 + 0.75 * check * rgb + 0.2 * (1 - check))).clip(0, 255).astype(np.uint8)
+
+
+def reference_p_laplacian(x: torch.Tensor, operator, p: float, epsilon: float = 0.0) -> torch.Tensor:
+    """The ε-smoothed mesh p-Laplacian (13) that E-GGC's energy differentiates to, written
+    independently of ggconv.nn.functional (row gathers and index_add, not its sparse matrices):
+    ``(Δ_p x)_i = Σ_j w_ij (w_ij ||x_i - x_j||² + ε²)^((p-2)/2) (x_i - x_j)``, ``w_ij = A_ij``
+    (docs/paper.md#layers; at ε = 0 the appendix's ``w^(p/2) ||x_i - x_j||^(p-2)``)."""
+    i, j = operator.edges
+    diff = x[i] - x[j]
+    w = operator.edge_weight
+    flux = (w * (w * diff.pow(2).sum(1) + epsilon**2) ** ((p - 2) / 2)).unsqueeze(1) * diff
+    return torch.zeros_like(x).index_add_(0, i, flux).index_add_(0, j, -flux)

@@ -219,7 +219,9 @@ def test_denoise_command_halves_mad_and_keeps_order_and_faces(sphere_files, tmp_
 def test_ground_truth_does_not_change_the_result(sphere_files, tmp_path):
     folder, clean, noisy = sphere_files
     a, b = tmp_path / "a", tmp_path / "b"
-    common = ["denoise", str(noisy), "--epochs", "2", "--no-pictures", "--quiet"]
+    # the default method; the G-GNN's stop rule gets the same check below (a 2-epoch G-GNN's
+    # collapsed output makes the chamfer samples' nearest-neighbour search quadratic)
+    common = ["denoise", str(noisy), "--no-pictures", "--quiet"]
     assert main([*common, "--out", str(a)]) == 0
     assert main([*common, "--out", str(b), "--clean", str(clean)]) == 0
     assert (a / "denoised.obj").read_text() == (b / "denoised.obj").read_text()

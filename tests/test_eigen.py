@@ -149,13 +149,13 @@ def test_eigen_resume_continues_to_more_epochs(tmp_path):
 
 def test_reconstruct_command(tmp_path):
     out = tmp_path / "rec"
-    proc = _cli("reconstruct", "builtin:sphere", "--ne", "4", "50%", "--epochs", "20", "--quiet",
+    proc = _cli("reconstruct", "builtin:sphere", "--ne", "4", "10%", "--epochs", "20", "--optimizer", "adam", "--quiet",
                 "--no-pictures", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     rows = json.loads((out / "metrics.json").read_text())["rows"]
-    assert [r["ne"] for r in rows] == [4, 321]
+    assert [r["ne"] for r in rows] == [4, 64]
     assert set(rows[0]) >= {"ne", "SR_ggnn", "SR_lanczos", "ER", "EOR"}
-    for name in ("reconstruction-ggnn-ne4.obj", "reconstruction-lanczos-ne321.obj"):
+    for name in ("reconstruction-ggnn-ne4.obj", "reconstruction-lanczos-ne64.obj"):
         assert len(trimesh.load(out / name, process=False).vertices) == 642
 
 

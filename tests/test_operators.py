@@ -8,10 +8,10 @@ from ggconv.errors import GGConvError
 from ggconv.mesh import load_mesh, make_sphere, mesh_from_arrays
 from ggconv.operators import (WEIGHT_KINDS, GraphOperator, build_operators, cotangent_weights, dual_graph_laplacian,
                               edge_adjacent_faces,
-                              laplacian_norm_bound, normalized_laplacian, p_laplacian,
+                              laplacian_norm_bound, normalized_laplacian,
                               locality_order, symmetric_matmul, tall_gram)
 
-from helpers import sphere_mesh
+from helpers import reference_p_laplacian, sphere_mesh
 
 
 @pytest.mark.parametrize("weights", WEIGHT_KINDS)
@@ -90,7 +90,6 @@ def test_isolated_vertices_and_components_give_finite_operators():
     assert np.sum(ev < 1e-12) == 2  # one zero eigenvalue per component with edges
     x = torch.randn(5, 3, dtype=torch.float64)
     assert torch.isfinite(op.matmul(x)).all()
-    assert torch.isfinite(p_laplacian(x, op, 1.5, eps=1e-6)).all()
 
 
 def test_from_edge_index_matches_mesh_operator():
@@ -130,18 +129,34 @@ def test_p_laplacian_at_p_2_is_the_laplacian_of_A():
     # where the rows of A sum to 1, which the symmetric normalization does not promise.
     a = np.eye(op.num_nodes) - op.scipy().toarray()
     expected = (np.diag(a.sum(1)) - a) @ x.numpy()
-    np.testing.assert_allclose(p_laplacian(x, op, 2.0).numpy(), expected, atol=1e-12)
+    np.testing.assert_allclose(reference_p_laplacian(x, op, 2.0).numpy(), expected, atol=1e-12)
 
 
-def test_p_laplacian_is_the_gradient_of_the_tv_p_energy():
+def test_p_laplacian_is_the_gradient_of_the_smoothed_eggc_energy():
+    from ggconv.nn import functional as F
+
     op = build_operators(sphere_mesh(1, jitter=0.1), cache=False).torch(dtype=torch.float64)
     x = torch.randn(op.num_nodes, 3, dtype=torch.float64, requires_grad=True)
-    p, eps = 1.4, 1e-3
-    i, j = op.edges
-    # (1/p) sum_edges w^(p/2) (||x_i - x_j||^2 + eps^2)^(p/2): its gradient is the p-Laplacian.
-    energy = (op.edge_weight ** (p / 2) * ((x[i] - x[j]).pow(2).sum(1) + eps**2) ** (p / 2)).sum() / p
+    p, eps = 1.4, 1e-2
+    # the fidelity term vanishes at y = x, so the gradient is the smooth part's alone
+    energy = F.eggc_energy(x, op, 1.0, p, x.detach(), torch.tensor(eps, dtype=torch.float64))
     (grad,) = torch.autograd.grad(energy, x)
-    torch.testing.assert_close(p_laplacian(x.detach(), op, p, eps), grad)
+    torch.testing.assert_close(reference_p_laplacian(x.detach(), op, p, eps), grad)
+
+
+def test_eggc_converges_to_the_solution_of_its_euler_lagrange_equation():
+    """E-GGC's fixed point x* solves Δ_p x* + λ (x* - y) = 0 (the minimizer of (51), ε-smoothed),
+    with the p-Laplacian computed independently."""
+    from ggconv.nn import functional as F
+
+    op = build_operators(sphere_mesh(1, jitter=0.1), cache=False).torch(dtype=torch.float64)
+    y = torch.randn(op.num_nodes, 2, dtype=torch.float64)
+    p, lam = 1.5, 0.7
+    epsilon = F.eggc_epsilon(y, op, 1e-1)
+    x = F.eggc(y, op, lam, p, K=3000, y=y, epsilon=epsilon)
+    residual = reference_p_laplacian(x, op, p, float(epsilon)) + lam * (x - y)
+    assert float(residual.abs().max()) < 1e-9 * float(y.abs().max())
+    assert float((x - y).abs().max()) > 0.1      # a non-trivial minimizer, not the input
 
 
 def test_operator_cache_round_trip(tmp_path):

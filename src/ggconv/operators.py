@@ -249,7 +249,7 @@ def locality_order(matrix: sp.spmatrix) -> np.ndarray:
 
 #: rows per block of :func:`tall_gram`
 #: the torch operators, importable from here; loaded (with torch) on first use
-_TORCH_NAMES = frozenset({"p_laplacian", "symmetric_matmul", "SymmetricOperator", "GraphOperator", "as_operator", "tall_gram", "GRAM_BLOCK"})
+_TORCH_NAMES = frozenset({"symmetric_matmul", "SymmetricOperator", "GraphOperator", "as_operator", "tall_gram", "GRAM_BLOCK"})
 
 
 def __getattr__(name):
@@ -283,10 +283,6 @@ class Operators:
         from .torch_operators import GraphOperator
 
         return GraphOperator(self.laplacian, self.norm_bound, dtype=dtype or torch.float32, device=device)
-
-    def mass_matrix(self) -> sp.csr_matrix:
-        """``B`` as a sparse diagonal matrix, for the ``B^-1 L`` variant (Remark 1)."""
-        return sp.diags(self.mass).tocsr()
 
     @property
     def stiffness(self) -> sp.csr_matrix:

@@ -17,23 +17,6 @@ from .errors import GGConvError
 from .operators import Operators, laplacian_norm_bound, normalized_laplacian
 
 
-def p_laplacian(x: torch.Tensor, operator: "GraphOperator", p: float, eps: float = 0.0) -> torch.Tensor:
-    """Mesh p-Laplacian (13) of node features ``x`` (n x c), as the appendix (A.14) defines it.
-
-    ``(Δ_p x)_i = sum_j w_ij^(p/2) (||x_i - x_j||^2 + eps^2)^((p-2)/2) (x_i - x_j)`` with the
-    normalized weights ``w_ij = A_ij``. (13) prints ``w^(p/2 - 1)``; the energies of Table 1 and
-    the appendix give ``w^(p/2)`` (docs/paper.md#layers). The norm is over the feature vector of the
-    edge; ``eps`` guards ``p < 2`` where neighbours coincide. ``p = 2`` gives ``(diag(A 1) - A) x``,
-    which is ``L x`` only where the rows of ``A`` sum to 1 (the paper's (12) assumes they do; the
-    symmetric normalization of docs/paper.md#normalization does not make them).
-    """
-    i, j = operator.edges
-    diff = x[i] - x[j]
-    factor = operator.edge_weight ** (p / 2) * (diff.pow(2).sum(1) + eps**2) ** ((p - 2) / 2)
-    flux = factor.unsqueeze(1) * diff
-    return torch.zeros_like(x).index_add_(0, i, flux).index_add_(0, j, -flux)
-
-
 # ----------------------------------------------------------------------------- torch operator
 class _SymmetricSparseMatmul(torch.autograd.Function):
     """``y = S x`` for a symmetric sparse ``S``: the backward is one more product with ``S``.
@@ -155,18 +138,6 @@ class GraphOperator:
         """A copy on another device and/or with another floating dtype."""
         return GraphOperator(self._scipy, self.norm_bound, dtype=dtype or self.dtype,
                              device=device if device is not None else self.device)
-
-    def edge_matrix(self, values: torch.Tensor) -> torch.Tensor:
-        """The symmetric sparse CSR matrix with ``values[e]`` at ``(i, j)`` and ``(j, i)`` of edge e.
-
-        Not differentiable by itself: :mod:`ggconv.nn.functional` uses it inside hand-written
-        backward passes.
-        """
-        crow, col, edge_of_entry = self._pattern
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
-            return torch.sparse_csr_tensor(crow, col, values[edge_of_entry], size=(self.num_nodes,) * 2,
-                                           check_invariants=False)
 
     def matmul(self, x: torch.Tensor) -> torch.Tensor:
         """``L @ x`` with the one-product backward (``L`` is symmetric)."""
