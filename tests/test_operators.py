@@ -8,23 +8,68 @@ from ggconv.errors import GGConvError
 from ggconv.mesh import load_mesh, make_sphere, mesh_from_arrays
 from ggconv.operators import (WEIGHT_KINDS, GraphOperator, build_operators, cotangent_weights, dual_graph_laplacian,
                               edge_adjacent_faces,
-                              laplacian_norm_bound, normalized_laplacian,
+                              laplacian_norm_bound,
                               locality_order, symmetric_matmul, tall_gram)
 
 from helpers import reference_p_laplacian, sphere_mesh
 
 
 @pytest.mark.parametrize("weights", WEIGHT_KINDS)
-def test_laplacian_is_symmetric_psd_with_spectrum_in_0_2(weights):
+def test_laplacian_is_symmetric_psd_with_its_spectrum_under_the_norm_bound(weights):
     mesh = sphere_mesh(2, jitter=0.1)
     ops = build_operators(mesh, weights, cache=False)
     lap = ops.laplacian.toarray()
     assert np.abs(lap - lap.T).max() < 1e-14
     ev = np.linalg.eigvalsh(lap)
-    assert ev.min() > -1e-12 and ev.max() < 2 + 1e-12
+    assert ev.min() > -1e-12
     assert np.abs(lap @ np.sqrt(ops.degrees)).max() < 1e-12  # D^1/2 1 spans the null space
-    assert ev.max() <= ops.norm_bound <= 2.0
-    assert ops.norm_bound - ev.max() < 1e-3
+    assert ev.max() <= ops.norm_bound and ops.norm_bound - ev.max() < 1e-3
+    if ops.weights.data.min() >= 0:          # non-negative weights: the spectrum lies in [0, 2]
+        assert ops.norm_bound <= 2.0
+
+
+def test_signed_cotangent_spectrum_beyond_2_is_bounded_by_gershgorin(monkeypatch):
+    import ggconv.operators as operators
+
+    # the kite of the test below: its long edge's weight is about -4.9
+    v = np.array([[-1.0, 0, 0], [1.0, 0, 0], [0, 0.1, 0], [0, -0.1, 0]])
+    mesh = mesh_from_arrays(v, np.array([[0, 1, 2], [1, 0, 3]]), normalize=False)
+    lap = build_operators(mesh, "cotan", cache=False).laplacian
+    top = np.linalg.eigvalsh(lap.toarray())[-1]
+    assert top > 2.0
+    monkeypatch.setattr(operators, "_LANCZOS_NORM_LIMIT", 2)     # the analytic path
+    assert top <= laplacian_norm_bound(lap) == pytest.approx(np.abs(lap.toarray()).sum(1).max())
+
+
+def test_eggc_refuses_signed_weights():
+    from ggconv.nn import EGGC
+
+    op = build_operators(sphere_mesh(2, jitter=0.3), "cotan", cache=False).torch(dtype=torch.float64)
+    assert not op.nonnegative
+    with pytest.raises(GGConvError, match="non-negative"):
+        EGGC(3)(torch.randn(op.num_nodes, 3, dtype=torch.float64), op)
+
+
+def test_cotan_with_the_lumped_mass_gives_lapys_eigenvalues_and_robust_comes_close(shared_meshes):
+    """LaPy's FEM Laplace-Beltrami solver (lumped mass) on bunny2503: the signed cotangent
+    stiffness with our lumped mass is the same matrix pair (eigenvalues 2-20 to round-off); the
+    default robust weights (intrinsic Delaunay) come within 0.18% (median), while clamping the 1,027
+    negative weights of 7,503 edges moves them by 22%."""
+    lapy = pytest.importorskip("lapy")
+    from ggconv.baselines.lanczos import lanczos_eigenpairs
+
+    mesh = load_mesh(shared_meshes / "common" / "bunny2503.obj")
+    k = 20
+    reference = lapy.Solver(lapy.TriaMesh(mesh.vertices, mesh.triangles), lump=True).eigs(k=k)[0][1:]
+
+    def median_deviation(weights):
+        ops = build_operators(mesh, weights, cache=False)
+        values = lanczos_eigenpairs(ops.stiffness, k, mass=ops.mass).values[1:]
+        return float(np.median(np.abs(values / reference - 1)))
+
+    assert median_deviation("cotan") < 1e-9
+    assert median_deviation("robust") < 0.005
+    assert median_deviation("cotan-clamped") > 0.1
 
 
 def test_norm_bound_by_lanczos_on_a_larger_mesh():
@@ -58,16 +103,21 @@ def test_robust_weights_are_non_negative_where_cotan_is_negative():
     v = np.array([[-1.0, 0, 0], [1.0, 0, 0], [0, 0.1, 0], [0, -0.1, 0]])
     f = np.array([[0, 1, 2], [1, 0, 3]])
     w, n_negative = cotangent_weights(v, f)
-    assert n_negative == 1
-    assert w[0, 1] == 0.0  # clamped
+    # cot 168.58° = -4.95 on each side: w = (cot a + cot b) / 2
+    assert n_negative == 1 and w[0, 1] == pytest.approx(1 / np.tan(2 * np.arctan(10)), rel=1e-12)
+    clamped, n_clamped = cotangent_weights(v, f, clamp=True)
+    assert n_clamped == 1 and clamped[0, 1] == 0.0
     # Edge (0, 2) lies in one triangle, opposite the angle at vertex 1:
     # cot = <(-2, 0), (-1, 0.1)> / |(-2, 0) x (-1, 0.1)| = 2 / 0.2 = 10, so w = 10 / 2.
-    assert w[0, 2] == pytest.approx(5.0, rel=1e-12)
-    assert w[1, 2] == pytest.approx(5.0, rel=1e-12)
+    for weights in (w, clamped):
+        assert weights[0, 2] == pytest.approx(5.0, rel=1e-12)
+        assert weights[1, 2] == pytest.approx(5.0, rel=1e-12)
     mesh = mesh_from_arrays(v, f, normalize=False)
     robust = build_operators(mesh, "robust", cache=False)
     assert robust.weights.data.min() >= 0
-    assert build_operators(mesh, "cotan", cache=False).n_negative_weights == 1
+    for kind in ("cotan", "cotan-clamped"):
+        assert build_operators(mesh, kind, cache=False).n_negative_weights == 1
+    assert build_operators(mesh, "cotan", cache=False).degrees.min() > 0
 
 
 def test_cotangent_weights_of_a_right_triangle():

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import GGConvError
+from .operators import WEIGHT_KINDS
 
 EXIT_BAD_INPUT = 2
 #: a run stopped by Ctrl-C or SIGTERM (after writing what it had): 128 + the signal, as shells report it
@@ -84,7 +85,7 @@ def _info(args) -> int:
         f"components      {report['n_components']}",
         f"boundary loops  {report['n_boundary_loops']}",
         f"genus           {report['genus'] if report['genus'] is not None else 'n/a'}",
-        f"weights         {w['kind']}: {w['n_negative_clamped']} negative clamped to 0, "
+        f"weights         {w['kind']}: {w['n_negative']} negative{' clamped to 0' if w['kind'] == 'cotan-clamped' else ''}, "
         f"{w['n_zero_degree']} vertices of zero degree",
         f"||L||_2         <= {ops.norm_bound:.6f}",
     ]
@@ -96,7 +97,7 @@ def _add_info(sub) -> None:
     info = sub.add_parser("info", help="counts, topology and operator statistics of a mesh")
     info.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME")
     info.add_argument("--json", action="store_true", help="print one JSON object")
-    info.add_argument("--weights", choices=("robust", "cotan", "uniform"), default="robust",
+    info.add_argument("--weights", choices=WEIGHT_KINDS, default="robust",
                       help="edge weights of the Laplacian (default: robust)")
     info.add_argument("--no-cache", action="store_true", help="do not read or write the operator cache")
     info.set_defaults(run=_info)
@@ -207,7 +208,7 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
     parser.add_argument("--width-factor", type=int, default=None, metavar="F",
                         help=f"n_f = F x Ne, the width of ENC and the GGC layer (default: {d.width_factor}; the paper's: 1)")
     parser.add_argument("--seed", type=int, default=d.seed, help=f"random seed (default: {d.seed})")
-    parser.add_argument("--weights", choices=("robust", "cotan", "uniform"), default="robust",
+    parser.add_argument("--weights", choices=WEIGHT_KINDS, default="robust",
                         help="edge weights of the Laplacian (default: robust)")
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)")
     parser.add_argument("--out", metavar="DIR", help="output folder (default: ggconv-out/<command>-<mesh>/)")

@@ -7,7 +7,11 @@ and ``D^1/2 1`` in its null space. Edge weights are non-negative by construction
 
 * ``robust`` (default): intrinsic-Delaunay cotangent weights (Sharp & Crane 2020, the
   ``robust-laplacian`` package); also the only choice for point clouds;
-* ``cotan``: the cotangent formula (6), negative weights clamped to 0 and counted;
+* ``cotan``: the cotangent formula (6) as it is, signed: the FEM stiffness ``D - W`` with the
+  lumped mass gives LaPy's eigenvalues (tests/test_operators.py). Its degrees are positive all the
+  same (a triangle adds ``(cot β + cot γ)/2 = sin α / (2 sin β sin γ) > 0`` to the degree of its
+  vertex at α), so ``D^-1/2`` exists; E-GGC refuses it (its weights enter powers);
+* ``cotan-clamped``: the same with negative weights clamped to 0 (and counted);
 * ``uniform``: 1 on every edge of the polygon graph (quads keep their four edges, docs/paper.md#computational-mesh).
 
 Operators are built once per mesh and cached on disk (``$GGCONV_CACHE_DIR`` or
@@ -31,19 +35,20 @@ from .errors import GGConvError
 if TYPE_CHECKING:
     from .torch_operators import GraphOperator
 
-WEIGHT_KINDS = ("robust", "cotan", "uniform")
-_CACHE_VERSION = "1"
+WEIGHT_KINDS = ("robust", "cotan", "cotan-clamped", "uniform")
+_CACHE_VERSION = "2"  # 2: "cotan" became signed
 _DENSE_NORM_LIMIT = 1000  # below this many vertices ||L||_2 comes from a dense eigensolver
 _LANCZOS_NORM_LIMIT = 100_000  # above, the analytic bound 2
 _NORM_LANCZOS_MAXITER = 200  # ARPACK restarts for ||L||_2 (meshes need 5-10); past them the analytic bound 2
 
 
 # ----------------------------------------------------------------------------- weights
-def cotangent_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.csr_matrix, int]:
-    """Cotangent weights (6): ``w_ij = (cot a_ij + cot b_ij) / 2``, negatives clamped to 0.
+def cotangent_weights(vertices: np.ndarray, triangles: np.ndarray, clamp: bool = False) -> tuple[sp.csr_matrix, int]:
+    """Cotangent weights (6): ``w_ij = (cot a_ij + cot b_ij) / 2``, negative where the two opposite
+    angles sum to more than π; ``clamp=True`` sets those to 0.
 
-    Returns the symmetric weight matrix (zero diagonal) and the number of edges whose weight was
-    negative before clamping (docs/paper.md#normalization: such weights break ``D^-1/2``).
+    Returns the symmetric weight matrix (zero diagonal) and the number of edges whose weight is
+    negative (before clamping; docs/paper.md#normalization).
     """
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
@@ -65,8 +70,9 @@ def cotangent_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.c
     w.setdiag(0.0)
     w.eliminate_zeros()
     n_negative = int((w.data < 0).sum() // 2)
-    w.data = np.maximum(w.data, 0.0)
-    w.eliminate_zeros()
+    if clamp:
+        w.data = np.maximum(w.data, 0.0)
+        w.eliminate_zeros()
     return w, n_negative
 
 
@@ -202,7 +208,9 @@ def dual_graph_laplacian(triangles: np.ndarray, weights: np.ndarray | None = Non
 
 
 def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
-    """An upper bound on ``||L||_2`` (docs/paper.md#step-sizes), at most 2 (the analytic bound).
+    """An upper bound on ``||L||_2`` (docs/paper.md#step-sizes), at most the analytic bound: 2 for
+    non-negative weights, Gershgorin's largest absolute row sum where some are negative (signed
+    cotangent weights can push the spectrum beyond 2).
 
     Lanczos (or a dense solver for small graphs) gives the largest eigenvalue ``θ`` with its
     residual ``r``; a symmetric matrix has an eigenvalue within ``||r||`` of ``θ``, so ``θ + ||r||``
@@ -214,8 +222,13 @@ def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
     n = laplacian.shape[0]
     if n == 0:
         return 0.0
+    off_diagonal = sp.csr_matrix(laplacian - sp.diags(laplacian.diagonal()))
+    if off_diagonal.nnz and off_diagonal.data.max() > 0:     # a negative weight: L_ij = -A_ij > 0
+        analytic = float(np.asarray(abs(sp.csr_matrix(laplacian)).sum(axis=1)).max())
+    else:
+        analytic = 2.0
     if n > _LANCZOS_NORM_LIMIT:
-        return 2.0
+        return analytic
     if n <= _DENSE_NORM_LIMIT:
         theta = float(np.linalg.eigvalsh(laplacian.toarray())[-1])
         residual = 0.0
@@ -225,10 +238,10 @@ def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
             vals, vecs = spla.eigsh(laplacian, k=1, which="LA", tol=1e-8, v0=rng.standard_normal(n),
                                     maxiter=_NORM_LANCZOS_MAXITER)
         except spla.ArpackNoConvergence:
-            return 2.0
+            return analytic
         theta = float(vals[0])
         residual = float(np.linalg.norm(laplacian @ vecs[:, 0] - theta * vecs[:, 0]))
-    return float(min(2.0, theta + residual + 1e-6 * max(theta, 1.0)))
+    return float(min(analytic, theta + residual + 1e-6 * max(theta, 1.0)))
 
 
 def locality_order(matrix: sp.spmatrix) -> np.ndarray:
@@ -293,7 +306,7 @@ class Operators:
     def weight_stats(self) -> dict:
         """Summary of the edge weights, as ``ggconv info`` prints it."""
         data = sp.triu(self.weights, k=1).data
-        stats = {"kind": self.weights_kind, "n_negative_clamped": self.n_negative_weights,
+        stats = {"kind": self.weights_kind, "n_negative": self.n_negative_weights,
                  "n_zero_degree": int((self.degrees <= 0).sum())}
         if data.size:
             stats.update(min=float(data.min()), max=float(data.max()), mean=float(data.mean()))
@@ -333,8 +346,8 @@ def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir
         w, mass = robust_weights(mesh.vertices, mesh.triangles)
         if not mesh.is_point_cloud:
             mass = lumped_mass(mesh.vertices, mesh.triangles)
-    elif weights == "cotan":
-        w, n_negative = cotangent_weights(mesh.vertices, mesh.triangles)
+    elif weights in ("cotan", "cotan-clamped"):
+        w, n_negative = cotangent_weights(mesh.vertices, mesh.triangles, clamp=weights == "cotan-clamped")
         mass = lumped_mass(mesh.vertices, mesh.triangles)
     else:
         w = uniform_weights(mesh.edges, mesh.n_vertices)

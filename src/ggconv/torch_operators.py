@@ -114,6 +114,8 @@ class GraphOperator:
         self.laplacian = _csr_tensor(laplacian, dtype, device)
         self.edges = torch.from_numpy(np.vstack([upper.row, upper.col]).astype(np.int64)).to(device)
         self.edge_weight = torch.from_numpy(-upper.data).to(dtype=dtype, device=device)
+        #: False for signed (cotangent) weights, which E-GGC's w^(p/2) cannot take
+        self.nonnegative = bool((upper.data <= 0).all())
         # The off-diagonal pattern in CSR order, with the undirected edge behind each entry, so
         # that a symmetric matrix with per-edge values (E-GGC's M) is one gather away.
         n_edges = upper.nnz

@@ -11,6 +11,7 @@ import warnings
 
 import torch
 
+from ..errors import GGConvError
 from ..operators import GraphOperator, tall_gram
 
 _TINY_BETA = 1e-30  # keeps the powers in (40) finite where a threshold is exactly 0
@@ -390,6 +391,9 @@ def eggc(x: torch.Tensor, operator: GraphOperator, lam, p: float, K: int,
     majorizer's weight; at ε = 0 it is (50) with ``w_ij^(p/2)`` for ``(1 - L_ij)^(p/2)``
     (docs/paper.md#layers). ``epsilon`` defaults to :func:`eggc_epsilon` of ``x`` with factor ``eps``.
     """
+    if not operator.nonnegative:
+        raise GGConvError("E-GGC needs non-negative edge weights (its w_ij enter powers); these are signed: "
+                          "use --weights robust or cotan-clamped")
     if y is None:
         y = x
     diff = _edge_differences(x, operator)

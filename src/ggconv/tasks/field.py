@@ -8,8 +8,9 @@ hit triangle and barycentric weights of each object pixel). The input of a ray i
 embedding interpolated with the barycentric weights of its hit:
 
 * ``lbo`` — the first N Laplace-Beltrami eigenfunctions as INF computes them: the cotangent
-  stiffness ``S = D - W`` (the ``cotan`` weights of :mod:`ggconv.operators`, negative weights
-  clamped; INF used libigl's unclamped ``cotmatrix``) with the lumped mass ``B`` (16) (INF: the
+  stiffness ``S = D - W`` (the ``cotan-clamped`` weights of :mod:`ggconv.operators`, negative
+  weights clamped, as Table 6's recorded runs were computed; INF used libigl's signed ``cotmatrix``,
+  which is ``--weights cotan``) with the lumped mass ``B`` (16) (INF: the
   Voronoi mass), the generalized problem ``S φ = λ B φ`` (21) by shift-invert Lanczos, N + 1
   pairs with the constant one dropped (``ΦᵀBΦ = I``);
 * ``ggnn`` — the paper's shape-aware embedding: N learned eigenfunctions of the normalized
@@ -165,8 +166,6 @@ def lbo_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, ne: int) -> 
     """The first ``ne`` non-constant eigenpairs of ``S φ = λ B φ`` (cotangent stiffness, lumped
     mass), INF's embedding before its rescaling: ``(values (ne,), vectors (n_v, ne), info)``,
     with ``vectorsᵀ B vectors = I``."""
-    import scipy.sparse as sp
-
     from ..baselines.lanczos import lanczos_eigenpairs
     from ..operators import build_operators
 
@@ -174,9 +173,8 @@ def lbo_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, ne: int) -> 
     if ne + 1 > mesh.n_vertices:
         raise GGConvError(f"--ne {ne} exceeds the {mesh.n_vertices - 1} non-constant eigenfunctions "
                           f"of the {mesh.n_vertices}-vertex mesh")
-    ops = build_operators(mesh, "cotan")
-    stiffness = (sp.diags(np.asarray(ops.weights.sum(axis=1)).ravel()) - ops.weights).tocsr()
-    pairs = lanczos_eigenpairs(stiffness, ne + 1, mass=ops.mass)
+    ops = build_operators(mesh, "cotan-clamped")
+    pairs = lanczos_eigenpairs(ops.stiffness, ne + 1, mass=ops.mass)
     info = {"eigenvalues": pairs.values[1:], "dropped_eigenvalue": float(pairs.values[0]),
             "solver": pairs.method, "solver_seconds": pairs.seconds,
             "negative_cotangent_weights_clamped": ops.n_negative_weights, "mass": "lumped (16)"}
