@@ -325,8 +325,7 @@ def _cmodes(args) -> int:
                           sparsity=args.sparsity, layer_lam=args.layer_lam, localize=not args.no_localize,
                           seed=args.seed, max_iter=args.max_iter, mass=bool(args.mass),
                           decoder=not args.no_decoder, training=training)
-    if not 0 < args.p <= 1:  # before the mesh is read
-        raise GGConvError(f"--p must be in (0, 1], got {args.p}")
+    config.validate()  # before the mesh is read
     result = run_cmodes(args.mesh, config, out=args.resume or args.out, weights=args.weights,
                         resume=bool(args.resume), overwrite=args.overwrite,
                         device=args.device, progress=not args.quiet, pictures=not args.no_pictures)
@@ -378,16 +377,12 @@ def _parse_levels(text: str) -> tuple[float, float]:
         lo, hi = (float(v) for v in text.split(":"))
     except ValueError:
         raise GGConvError(f"--levels must be LO:HI (e.g. 0.1:0.5), got {text!r}") from None
-    if not 0 <= lo <= hi:
-        raise GGConvError(f"--levels must satisfy 0 <= LO <= HI, got {text}")
-    return lo, hi
+    return lo, hi  # their range is the task's to check
 
 
 def _noise(args) -> int:
     from .tasks.denoise import run_noise
 
-    if not args.level >= 0:  # before the mesh is read
-        raise GGConvError(f"--level must be >= 0, got {args.level}")
     path = run_noise(args.clean, args.level, args.out, seed=args.seed)
     print(f"noise level {args.level:g} x mean edge length along vertex normals (seed {args.seed})")
     print(f"wrote {path}")
@@ -417,8 +412,6 @@ def _denoise_config(args, epochs_default: int):
               "input_taubin": getattr(args, "input_taubin", None),
               "normal_weight": getattr(args, "normal_weight", None)}
     config = replace(base, **{k: v for k, v in values.items() if v is not None})
-    if args.p is not None and not 1 < args.p <= 2:
-        raise GGConvError(f"--p must satisfy 1 < p <= 2 (E-GGC), got {args.p}")
     config.validate()
     return config
 
@@ -553,8 +546,6 @@ def _denoise_train(args) -> int:
     from .tasks.denoise import run_denoise_train
 
     levels = _parse_levels(args.levels)
-    if args.copies < 1:
-        raise GGConvError(f"--copies must be >= 1, got {args.copies}")
     config = _denoise_config(args, 50)
     path, record = run_denoise_train(args.clean, model_path=args.model, copies=args.copies, levels=levels,
                                      config=config, test_copies=args.test_copies, seed=args.seed,

@@ -99,7 +99,8 @@ class CModesConfig:
         options = {k: v for k, v in self.training.items() if k not in ("ne", "seed", "mass", "lam")}
         return replace(base, **options, ne=self.ne, seed=self.seed, mass=self.mass, lam=self.resolved_layer_lam())
 
-    def validate(self, n_vertices: int) -> None:
+    def validate(self, n_vertices: int | None = None) -> None:
+        """The options alone, and with ``n_vertices`` their fit to the mesh."""
         if self.method not in METHODS:
             raise GGConvError(f"unknown --method {self.method!r}; choose {' or '.join(METHODS)}")
         if self.layer not in LAYERS:
@@ -108,7 +109,7 @@ class CModesConfig:
             raise GGConvError(f"--p must be in (0, 1], got {self.p}")
         if self.ne < 1:
             raise GGConvError(f"--ne must be at least 1, got {self.ne}")
-        if self.ne > n_vertices:
+        if n_vertices is not None and self.ne > n_vertices:
             raise GGConvError(f"--ne {self.ne} exceeds the {n_vertices} vertices of the mesh")
         if not self.resolved_sparsity() >= 0:
             raise GGConvError(f"--sparsity must be >= 0, got {self.sparsity}")

@@ -507,7 +507,7 @@ def train_multiple(meshes, config: DenoiseConfig, *, copies: int = 100, levels=(
     if not 0 <= lo <= hi:
         raise GGConvError(f"--levels must be LO:HI with 0 <= LO <= HI, got {lo}:{hi}")
     if copies < 1 or test_copies < 0:
-        raise GGConvError("--copies must be >= 1")
+        raise GGConvError(f"--copies must be >= 1 (and --test-copies >= 0), got {copies} ({test_copies})")
     meshes = list(meshes) if isinstance(meshes, (list, tuple)) else [meshes]
     rng = np.random.default_rng(seed)
     train_levels = rng.uniform(lo, hi, copies)
