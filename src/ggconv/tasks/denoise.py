@@ -482,6 +482,19 @@ def apply_model(model, noisy, *, cache: bool = True) -> np.ndarray:
     return infer(model, noisy.vertices, build_operators(noisy, cache=cache))
 
 
+def _check_multiple_options(config: DenoiseConfig, copies: int, levels, test_copies: int) -> None:
+    config.validate()
+    if config.input_taubin:
+        raise GGConvError("--input-taubin applies to the single-instance G-GNN ('ggconv denoise'), not to denoise-train")
+    if config.normal_weight:
+        raise GGConvError("--normal-weight applies to the single-instance G-GNN ('ggconv denoise'), not to denoise-train")
+    lo, hi = levels
+    if not 0 <= lo <= hi:
+        raise GGConvError(f"--levels must be LO:HI with 0 <= LO <= HI, got {lo}:{hi}")
+    if copies < 1 or test_copies < 0:
+        raise GGConvError(f"--copies must be >= 1 (and --test-copies >= 0), got {copies} ({test_copies})")
+
+
 def train_multiple(meshes, config: DenoiseConfig, *, copies: int = 100, levels=(0.1, 0.5),
                    test_copies: int = 20, seed: int = 0, progress: bool = True) -> dict:
     """Multiple-instance training (Section 8.5) on noisy copies (58) of ``meshes`` (one mesh or a list).
@@ -498,16 +511,7 @@ def train_multiple(meshes, config: DenoiseConfig, *, copies: int = 100, levels=(
 
     from ..operators import build_operators
 
-    config.validate()
-    if config.input_taubin:
-        raise GGConvError("--input-taubin applies to the single-instance G-GNN ('ggconv denoise'), not to denoise-train")
-    if config.normal_weight:
-        raise GGConvError("--normal-weight applies to the single-instance G-GNN ('ggconv denoise'), not to denoise-train")
-    lo, hi = levels
-    if not 0 <= lo <= hi:
-        raise GGConvError(f"--levels must be LO:HI with 0 <= LO <= HI, got {lo}:{hi}")
-    if copies < 1 or test_copies < 0:
-        raise GGConvError(f"--copies must be >= 1 (and --test-copies >= 0), got {copies} ({test_copies})")
+    _check_multiple_options(config, copies, levels, test_copies)
     meshes = list(meshes) if isinstance(meshes, (list, tuple)) else [meshes]
     rng = np.random.default_rng(seed)
     train_levels = rng.uniform(lo, hi, copies)
@@ -733,13 +737,16 @@ def _picture(path: Path, mesh, result, reference, record) -> str | None:
     return str(path)
 
 
-def clean_sources(sources) -> list[Path]:
-    """The mesh files of ``sources``: files as given, folders expanded to the mesh files directly
-    inside them (sorted), and to ``*/clean.obj`` for a folder of noisy/clean pairs."""
+def clean_sources(sources) -> list[Path | str]:
+    """The mesh files of ``sources``: files (and ``builtin:NAME``) as given, folders expanded to the
+    mesh files directly inside them (sorted), and to ``*/clean.obj`` for a folder of noisy/clean pairs."""
     from ..mesh import SUPPORTED_EXTENSIONS
 
     files: list[Path] = []
     for source in [sources] if isinstance(sources, (str, Path)) else sources:
+        if str(source).startswith("builtin:"):
+            files.append(str(source))    # a shape generated in code, as load_mesh takes it
+            continue
         source = Path(source)
         if source.is_dir():
             found = sorted(p for p in source.iterdir() if p.is_file() and p.suffix.lower() in SUPPORTED_EXTENSIONS)
@@ -761,7 +768,7 @@ def run_denoise_train(clean_source, *, model_path, copies: int = 100, levels=(0.
     from ._output import write_json
 
     config = config or DenoiseConfig(epochs=50)
-    config.validate()
+    _check_multiple_options(config, copies, levels, test_copies)   # before any mesh is read
     model_path = Path(model_path)
     if model_path.suffix != ".pt":
         raise GGConvError(f"--model must end in .pt, got {model_path}")
