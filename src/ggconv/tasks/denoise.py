@@ -512,6 +512,7 @@ def train_multiple(meshes, config: DenoiseConfig, *, copies: int = 100, levels=(
     from ..operators import build_operators
 
     _check_multiple_options(config, copies, levels, test_copies)
+    lo, hi = levels
     meshes = list(meshes) if isinstance(meshes, (list, tuple)) else [meshes]
     rng = np.random.default_rng(seed)
     train_levels = rng.uniform(lo, hi, copies)
