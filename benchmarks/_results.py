@@ -11,7 +11,7 @@ ROOT = RESULTS.parents[1]
 #: the code of the spectral G-GNN runs (what their figures depend on)
 SPECTRAL_CODE = ("src/ggconv/tasks/spectral.py", "src/ggconv/tasks/eigen.py", "src/ggconv/training.py",
                  "src/ggconv/nn", "src/ggconv/losses.py", "src/ggconv/operators.py", "src/ggconv/linalg.py",
-                 "src/ggconv/metrics.py", "src/ggconv/baselines/lanczos.py", "src/ggconv/mesh.py")
+                 "src/ggconv/metrics.py", "src/ggconv/baselines/lanczos.py", "src/ggconv/mesh")
 CMODES_CODE = (*SPECTRAL_CODE, "src/ggconv/tasks/cmodes.py", "src/ggconv/baselines/admm.py")
 
 

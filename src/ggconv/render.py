@@ -871,13 +871,13 @@ def read_ply_fields(path: str | os.PathLike) -> tuple[int, dict[str, np.ndarray]
     """The vertex count of a PLY file and its per-vertex scalar properties other than position,
     normal, colour and UV (in file order), e.g. those written by :meth:`Mesh.write`."""
     from .errors import MeshError
-    from .mesh import _parse_ply_header, _read_ply_binary_element
+    from .mesh.ply import _read_ply_binary_element, parse_ply_header
 
     path = Path(path)
     if not path.is_file():
         raise GGConvError(f"{path}: no such file")
     data = path.read_bytes()
-    fmt, elements, pos = _parse_ply_header(path, data)
+    fmt, elements, pos = parse_ply_header(path, data)
     vertex = next((e for e in elements if e.name == "vertex"), None)
     if vertex is None:
         raise MeshError(f"{path}: PLY file has no vertex element")

@@ -1,0 +1,228 @@
+"""PLY (ASCII, binary little/big endian): our own reader, after validating the header."""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import MeshError
+from .model import Mesh
+from .polygons import Polygons
+from .text_parsing import parse_counted_rows, parse_floats
+from .weld import counted, mesh_from_arrays
+
+
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
+    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+@dataclass
+class PlyElement:
+    name: str
+    count: int
+    # (name, dtype) for scalars, (name, count dtype, item dtype) for lists
+    properties: list[tuple]
+
+
+def parse_ply_header(path: Path, data: bytes) -> tuple[str, list[PlyElement], int]:
+    """Validate a PLY header; returns (format, elements, offset of the body).
+
+    Checked before reading any body: for binary files the element counts times the minimum row
+    size must fit in the bytes after the header; for ASCII the lines after the header must be
+    at least as many as the rows claimed. A header claiming 10^9 vertices in a tiny file is
+    therefore an error found without allocating anything.
+    """
+    if not data.startswith(b"ply"):
+        raise MeshError(f"{path}: not a PLY file (missing 'ply' magic)")
+    end = re.search(rb"end_header[ \t]*\r?\n", data[:1 << 20])
+    if end is None:
+        if data.rstrip().endswith(b"end_header"):
+            end_offset = len(data)
+        else:
+            raise MeshError(f"{path}: PLY header has no end_header line")
+    else:
+        end_offset = end.end()
+    header = data[:end_offset].decode("latin-1").splitlines()
+    fmt = None
+    elements: list[PlyElement] = []
+    for raw in header[1:]:
+        words = raw.split()
+        if not words or words[0] in ("comment", "obj_info", "end_header"):
+            continue
+        if words[0] == "format":
+            if len(words) < 2 or words[1] not in ("ascii", "binary_little_endian", "binary_big_endian"):
+                raise MeshError(f"{path}: unknown PLY format line {raw.strip()[:60]!r}")
+            fmt = words[1]
+        elif words[0] == "element":
+            try:
+                count = int(words[2])
+            except (IndexError, ValueError):
+                raise MeshError(f"{path}: bad PLY element line {raw.strip()[:60]!r}") from None
+            if count < 0:
+                raise MeshError(f"{path}: negative element count in {raw.strip()[:60]!r}")
+            elements.append(PlyElement(words[1], count, []))
+        elif words[0] == "property":
+            if not elements:
+                raise MeshError(f"{path}: PLY property before any element")
+            try:
+                if words[1] == "list":
+                    prop = (words[4], np.dtype(_PLY_TYPES[words[2]]), np.dtype(_PLY_TYPES[words[3]]))
+                else:
+                    prop = (words[2], np.dtype(_PLY_TYPES[words[1]]))
+            except (IndexError, KeyError):
+                raise MeshError(f"{path}: bad PLY property line {raw.strip()[:60]!r}") from None
+            elements[-1].properties.append(prop)
+        else:
+            raise MeshError(f"{path}: unexpected PLY header line {raw.strip()[:60]!r}")
+    if fmt is None:
+        raise MeshError(f"{path}: PLY header has no format line")
+    if fmt == "ascii":
+        remaining = data[end_offset:]
+        n_lines = remaining.count(b"\n") + (0 if remaining.endswith(b"\n") or not remaining else 1)
+        claimed = sum(e.count for e in elements)
+        if claimed > n_lines:
+            raise MeshError(f"{path}: header claims {claimed:,} rows but the file holds only {n_lines:,} lines")
+    else:
+        available = len(data) - end_offset
+        needed = 0
+        for e in elements:
+            row = sum(p[1].itemsize for p in e.properties)  # a list costs at least its count
+            needed += e.count * row
+        if needed > available:
+            counts = ", ".join(f"element {e.name} {e.count:,}" for e in elements)
+            raise MeshError(f"{path}: header claims {counts} (at least {needed:,} bytes) but only "
+                            f"{available:,} bytes follow the header")
+    return fmt, elements, end_offset
+
+
+def _read_ply_binary_element(data: bytes, pos: int, e: PlyElement, endian: str, path: Path):
+    """One binary element: a structured array for scalars, and the list columns as Polygons."""
+    props = [(p[0], p[1].newbyteorder(endian)) if len(p) == 2 else (p[0], p[1].newbyteorder(endian),
+             p[2].newbyteorder(endian)) for p in e.properties]
+    if all(len(p) == 2 for p in props):
+        dtype = np.dtype([(p[0], p[1]) for p in props])
+        table = np.frombuffer(data, dtype=dtype, count=e.count, offset=pos)
+        return table, {}, pos + e.count * dtype.itemsize
+    if e.count == 0:
+        empty = Polygons(np.zeros(0, np.int64), np.zeros(1, np.int64))
+        return {}, {p[0]: empty for p in props if len(p) == 3}, pos
+    # With list properties, try the usual case first: every row has the same list lengths
+    # (all triangles, all quads), so the element is a fixed-size record.
+    fields, cursor = [], pos
+    for p in props:
+        if len(p) == 2:
+            fields.append((p[0], p[1]))
+            cursor += p[1].itemsize
+        else:
+            if cursor + p[1].itemsize > len(data):
+                raise MeshError(f"{path}: PLY file truncated in element {e.name!r}")
+            k = int(np.frombuffer(data, dtype=p[1], count=1, offset=cursor)[0])
+            fields.append((p[0] + "__count", p[1]))
+            fields.append((p[0], p[2], (k,)))
+            cursor += p[1].itemsize + k * p[2].itemsize
+    dtype = np.dtype(fields)
+    if e.count == 0 or pos + e.count * dtype.itemsize <= len(data):
+        table = np.frombuffer(data, dtype=dtype, count=e.count, offset=pos)
+        uniform = all(np.all(table[p[0] + "__count"] == table[p[0]].shape[1]) for p in props if len(p) == 3)
+        if uniform:
+            lists = {p[0]: Polygons(table[p[0]].reshape(-1).astype(np.int64),
+                                    np.arange(e.count + 1, dtype=np.int64) * (table[p[0]].shape[1] if e.count else 0))
+                     for p in props if len(p) == 3}
+            return table, lists, pos + e.count * dtype.itemsize
+    # Mixed list lengths: row by row (slow, but only for mixed polygon files).
+    scalars = {p[0]: [] for p in props if len(p) == 2}
+    list_values = {p[0]: ([], [0]) for p in props if len(p) == 3}
+    for _ in range(e.count):
+        for p in props:
+            size = p[1].itemsize
+            if pos + size > len(data):
+                raise MeshError(f"{path}: PLY file truncated in element {e.name!r}")
+            value = np.frombuffer(data, dtype=p[1], count=1, offset=pos)[0]
+            pos += size
+            if len(p) == 2:
+                scalars[p[0]].append(value)
+            else:
+                k = int(value)
+                if k < 0 or pos + k * p[2].itemsize > len(data):
+                    raise MeshError(f"{path}: PLY file truncated in element {e.name!r}")
+                items, offs = list_values[p[0]]
+                items.append(np.frombuffer(data, dtype=p[2], count=k, offset=pos))
+                offs.append(offs[-1] + k)
+                pos += k * p[2].itemsize
+    table = {name: np.asarray(vals) for name, vals in scalars.items()}
+    lists = {name: Polygons(np.concatenate(items).astype(np.int64) if items else np.zeros(0, np.int64),
+                            np.asarray(offs, np.int64)) for name, (items, offs) in list_values.items()}
+    return table, lists, pos
+
+
+def read_ply(path: Path, normalize: bool, name: str) -> Mesh:
+    """PLY (ASCII, binary little/big endian) with our own reader after header validation.
+
+    Vertex ``x, y, z`` are required; ``s, t`` / ``u, v`` / ``texture_u, texture_v`` are
+    taken as per-vertex UVs (spread to the face corners); the face list is
+    ``vertex_indices`` (or ``vertex_index``); other elements and properties are skipped.
+    A PLY with vertices only is a point cloud.
+    """
+    data = path.read_bytes()
+    fmt, elements, pos = parse_ply_header(path, data)
+    tables: dict[str, Any] = {}
+    lists: dict[str, dict[str, Polygons]] = {}
+    if fmt == "ascii":
+        body = data[pos:].decode("latin-1").splitlines()
+        row = 0
+        for e in elements:
+            rows = body[row:row + e.count]
+            row += e.count
+            if all(len(p) == 2 for p in e.properties):
+                n_p = len(e.properties)
+                values = parse_floats(" ".join(rows), f"{e.name} values", path)
+                if values.size != n_p * e.count:
+                    raise MeshError(f"{path}: {e.name} rows do not have {n_p} values each")
+                values = values.reshape(e.count, n_p)
+                tables[e.name] = {p[0]: values[:, i] for i, p in enumerate(e.properties)}
+                lists[e.name] = {}
+            elif len(e.properties) == 1 or (len(e.properties[0]) == 3):
+                # The usual face element: the list comes first (extra scalars after it are ignored).
+                tables[e.name] = {}
+                lists[e.name] = {e.properties[0][0]: parse_counted_rows(rows, path, f"{e.name}s")}
+            else:
+                tables[e.name], lists[e.name] = {}, {}
+        extra = sum(1 for line in body[row:] if line.strip())
+        unread = f"{counted(extra, 'data line')}" if extra else ""
+    else:
+        endian = "<" if fmt == "binary_little_endian" else ">"
+        for e in elements:
+            table, lst, pos = _read_ply_binary_element(data, pos, e, endian, path)
+            tables[e.name] = table
+            lists[e.name] = lst
+        unread = f"{counted(len(data) - pos, 'byte')}" if len(data) > pos else ""
+    counts = ", ".join(f"{e.count:,} {e.name}" for e in elements)
+    notes = [f"{unread} after the elements the header declares ({counts}); ignored"] if unread else []
+    if "vertex" not in tables:
+        raise MeshError(f"{path}: PLY file has no vertex element")
+    vt = tables["vertex"]
+    names = vt.dtype.names if isinstance(vt, np.ndarray) else tuple(vt.keys())
+    if not all(c in names for c in "xyz"):
+        raise MeshError(f"{path}: PLY vertex element lacks x, y, z properties")
+    vertices = np.stack([np.asarray(vt[c], dtype=np.float64) for c in "xyz"], axis=1)
+    if vertices.shape[0] == 0:
+        raise MeshError(f"{path}: the mesh has no vertices")
+    face_lists = lists.get("face", {})
+    polygons = face_lists.get("vertex_indices", face_lists.get("vertex_index"))
+    n_f = next((e.count for e in elements if e.name == "face"), 0)
+    corner_uvs = None
+    for u_name, v_name in (("s", "t"), ("u", "v"), ("texture_u", "texture_v")):
+        if polygons is not None and u_name in names and v_name in names:
+            per_vertex = np.stack([np.asarray(vt[u_name], np.float64), np.asarray(vt[v_name], np.float64)], axis=1)
+            if polygons.indices.size and 0 <= polygons.indices.min() and polygons.indices.max() < len(per_vertex):
+                corner_uvs = per_vertex[polygons.indices]
+            break
+    return mesh_from_arrays(vertices, polygons if n_f else None, corner_uvs=corner_uvs, name=name,
+                            normalize=normalize, n_faces_input=n_f, warnings=notes)
