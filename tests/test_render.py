@@ -197,6 +197,28 @@ def test_cli_render_npy_and_ply_fields(tmp_path, capsys, sphere):
     assert np.asarray(Image.open(tmp_path / "p.png")).shape[1] == 2 * 2 * 64
 
 
+def test_ascii_and_binary_ply_fields_read_alike_by_the_mesh_reader(tmp_path, sphere):
+    """Field files go through the PLY reader of load_mesh (ggconv.mesh.ply): ASCII or binary, a
+    face element before the vertex element, normals and colours left out of the fields."""
+    fields = {"height": sphere.vertices[:, 2], "width": sphere.vertices[:, 0]}
+    binary = sphere.write(tmp_path / "binary.ply", fields)
+    n_v = sphere.n_vertices
+    rows = "\n".join(f"3 {a} {b} {c}" for a, b, c in sphere.triangles)
+    table = np.column_stack([sphere.vertices, np.tile([0.0, 0.0, 1.0], (n_v, 1)), fields["height"], fields["width"]])
+    vertex_rows = "\n".join(" ".join(f"{value:.17g}" for value in row) for row in table)
+    ascii_ply = tmp_path / "ascii.ply"
+    ascii_ply.write_text(f"ply\nformat ascii 1.0\nelement face {sphere.n_triangles}\n"
+                         "property list uchar int vertex_indices\n"
+                         f"element vertex {n_v}\nproperty double x\nproperty double y\nproperty double z\n"
+                         "property float nx\nproperty float ny\nproperty float nz\n"
+                         f"property double height\nproperty double width\nend_header\n{rows}\n{vertex_rows}\n")
+    values, names = load_field(ascii_ply)
+    binary_values, binary_names = load_field(binary)
+    assert names == binary_names == ["height", "width"]
+    np.testing.assert_allclose(values, binary_values, rtol=1e-6)    # the binary file stores float32
+    np.testing.assert_array_equal(values, np.column_stack(list(fields.values())))
+
+
 def test_cli_render_plain_and_texture(tmp_path, capsys):
     mesh = _seamed_square()
     obj = tmp_path / "sq.obj"

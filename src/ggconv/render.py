@@ -49,6 +49,7 @@ import numpy as np
 
 from ._files import atomic_write
 from .errors import GGConvError
+from .mesh.ply import read_ply_fields
 
 __all__ = ["render_fields", "render_meshes", "save_png", "load_field", "read_ply_fields", "COLORMAPS",
            "parse_size", "embree_available"]
@@ -862,58 +863,10 @@ def save_png(path: str | os.PathLike, image: np.ndarray) -> Path:
 # Field files
 # --------------------------------------------------------------------------------------------
 
-# Vertex properties that are geometry or appearance, not fields.
-_NON_FIELD_PROPERTIES = {"x", "y", "z", "nx", "ny", "nz", "red", "green", "blue", "alpha", "s", "t",
-                         "u", "v", "texture_u", "texture_v"}
-
-
-def read_ply_fields(path: str | os.PathLike) -> tuple[int, dict[str, np.ndarray]]:
-    """The vertex count of a PLY file and its per-vertex scalar properties other than position,
-    normal, colour and UV (in file order), e.g. those written by :meth:`Mesh.write`."""
-    from .errors import MeshError
-    from .mesh.ply import _read_ply_binary_element, parse_ply_header
-
-    path = Path(path)
-    if not path.is_file():
-        raise GGConvError(f"{path}: no such file")
-    data = path.read_bytes()
-    fmt, elements, pos = parse_ply_header(path, data)
-    vertex = next((e for e in elements if e.name == "vertex"), None)
-    if vertex is None:
-        raise MeshError(f"{path}: PLY file has no vertex element")
-    names = [p[0] for p in vertex.properties if len(p) == 2 and p[0].lower() not in _NON_FIELD_PROPERTIES]
-    if fmt == "ascii":
-        lines = data[pos:].decode("latin-1").splitlines()
-        start = 0
-        for e in elements:
-            if e is vertex:
-                break
-            start += e.count
-        if any(len(p) == 3 for p in vertex.properties):
-            raise MeshError(f"{path}: list properties in the vertex element are not supported")
-        try:
-            table = np.array([[float(w) for w in line.split()] for line in lines[start:start + vertex.count]])
-        except ValueError:
-            raise MeshError(f"{path}: bad number in the vertex rows") from None
-        if table.shape != (vertex.count, len(vertex.properties)):
-            raise MeshError(f"{path}: vertex rows do not have {len(vertex.properties)} values each")
-        index = {p[0]: i for i, p in enumerate(vertex.properties)}
-        fields = {n: table[:, index[n]].astype(np.float64) for n in names}
-    else:
-        endian = "<" if fmt == "binary_little_endian" else ">"
-        table = None
-        for e in elements:
-            tab, _, pos = _read_ply_binary_element(data, pos, e, endian, path)
-            if e is vertex:
-                table = tab
-                break
-        fields = {n: np.asarray(table[n], dtype=np.float64) for n in names}
-    return vertex.count, fields
-
 
 def load_field(path: str | os.PathLike) -> tuple[np.ndarray, list[str] | None]:
     """A field file: ``.npy`` ((n,) or (n, k)) or ``.ply`` (its vertex scalar properties, see
-    :func:`read_ply_fields`). Returns the (n, k) values and the column names (PLY) or None."""
+    :func:`~ggconv.mesh.ply.read_ply_fields`). Returns the (n, k) values and the column names (PLY) or None."""
     path = Path(path)
     if not path.is_file():
         raise GGConvError(f"{path}: no such field file")

@@ -167,7 +167,7 @@ def view_entries_from_dir(directory: str | os.PathLike) -> list[_Geometry]:
     """The meshes of an output folder: each PLY (its vertex scalar properties are the fields,
     e.g. ``eigenfunctions.ply``, ``modes.ply``) and each other mesh file (shown plain)."""
     from .mesh import load_mesh
-    from .render import read_ply_fields
+    from .mesh.ply import read_ply_fields
 
     directory = Path(directory)
     files = sorted(p for p in directory.iterdir() if p.is_file() and p.suffix.lower() in _MESH_EXTENSIONS
@@ -210,7 +210,7 @@ def write_view(source: str | os.PathLike, out: str | os.PathLike | None = None) 
     path = Path(out) if out is not None else Path(f"{name}-view.html")
     fields = {"x": v[:, 0], "y": v[:, 1], "z": v[:, 2]}
     if str(source).lower().endswith(".ply"):
-        from .render import read_ply_fields
+        from .mesh.ply import read_ply_fields
 
         fields = {**read_ply_fields(source)[1], **fields}   # a PLY's own fields first
     return write_view_html(path, mesh, fields, title=name)

@@ -1,19 +1,20 @@
-"""PLY (ASCII, binary little/big endian): our own reader, after validating the header."""
+"""PLY (ASCII, binary little/big endian): the one PLY reader, for meshes (:func:`read_ply`) and for
+the per-vertex fields of a PLY file (:func:`read_ply_fields`)."""
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..errors import MeshError
+from ..errors import GGConvError, MeshError
 from .model import Mesh
 from .polygons import Polygons
 from .text_parsing import parse_counted_rows, parse_floats
 from .weld import counted, mesh_from_arrays
-
 
 _PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -31,8 +32,26 @@ class PlyElement:
     properties: list[tuple]
 
 
-def parse_ply_header(path: Path, data: bytes) -> tuple[str, list[PlyElement], int]:
-    """Validate a PLY header; returns (format, elements, offset of the body).
+class PlyHeader(NamedTuple):
+    format: str                  # "ascii", "binary_little_endian" or "binary_big_endian"
+    elements: list[PlyElement]
+    body_offset: int             # where the data after ``end_header`` begins
+
+
+@dataclass
+class PlyBody:
+    """The elements read, by name: each one's scalar properties (a structured array, or a dict of
+    columns for ASCII) and its list properties (as :class:`Polygons`)."""
+
+    scalars: dict[str, Any]
+    lists: dict[str, dict[str, Polygons]]
+    #: what follows the declared elements ("12 data lines", "3 bytes", or "" for nothing); None
+    #: when the reading stopped at an earlier element
+    trailing: str | None
+
+
+def parse_ply_header(path: Path, data: bytes) -> PlyHeader:
+    """Validate a PLY header; returns the format, the elements and the offset of the body.
 
     Checked before reading any body: for binary files the element counts times the minimum row
     size must fit in the bytes after the header; for ASCII the lines after the header must be
@@ -99,7 +118,7 @@ def parse_ply_header(path: Path, data: bytes) -> tuple[str, list[PlyElement], in
             counts = ", ".join(f"element {e.name} {e.count:,}" for e in elements)
             raise MeshError(f"{path}: header claims {counts} (at least {needed:,} bytes) but only "
                             f"{available:,} bytes follow the header")
-    return fmt, elements, end_offset
+    return PlyHeader(fmt, elements, end_offset)
 
 
 def _read_ply_binary_element(data: bytes, pos: int, e: PlyElement, endian: str, path: Path):
@@ -162,6 +181,46 @@ def _read_ply_binary_element(data: bytes, pos: int, e: PlyElement, endian: str, 
     return table, lists, pos
 
 
+def _read_ply_ascii_element(rows: list[str], e: PlyElement, path: Path) -> tuple[dict, dict]:
+    """One ASCII element from its rows: its scalar columns, or the list of an element whose first
+    property is a list (the usual face element; extra scalars after it are ignored). Any other
+    mixture is skipped."""
+    if all(len(p) == 2 for p in e.properties):
+        n_p = len(e.properties)
+        values = parse_floats(" ".join(rows), f"{e.name} values", path)
+        if values.size != n_p * e.count:
+            raise MeshError(f"{path}: {e.name} rows do not have {n_p} values each")
+        values = values.reshape(e.count, n_p)
+        return {p[0]: values[:, i] for i, p in enumerate(e.properties)}, {}
+    if len(e.properties[0]) == 3:
+        return {}, {e.properties[0][0]: parse_counted_rows(rows, path, f"{e.name}s")}
+    return {}, {}
+
+
+def read_ply_body(path: Path, data: bytes, header: PlyHeader, last: str | None = None) -> PlyBody:
+    """The elements of a PLY file in file order, up to and including the one named ``last`` (all
+    of them by default: only then is :attr:`PlyBody.trailing` known)."""
+    scalars: dict[str, Any] = {}
+    lists: dict[str, dict[str, Polygons]] = {}
+    if header.format == "ascii":
+        body = data[header.body_offset:].decode("latin-1").splitlines()
+        row = 0
+        for e in header.elements:
+            scalars[e.name], lists[e.name] = _read_ply_ascii_element(body[row:row + e.count], e, path)
+            row += e.count
+            if e.name == last:
+                return PlyBody(scalars, lists, None)
+        extra = sum(1 for line in body[row:] if line.strip())
+        return PlyBody(scalars, lists, counted(extra, "data line") if extra else "")
+    endian = "<" if header.format == "binary_little_endian" else ">"
+    pos = header.body_offset
+    for e in header.elements:
+        scalars[e.name], lists[e.name], pos = _read_ply_binary_element(data, pos, e, endian, path)
+        if e.name == last:
+            return PlyBody(scalars, lists, None)
+    return PlyBody(scalars, lists, counted(len(data) - pos, "byte") if len(data) > pos else "")
+
+
 def read_ply(path: Path, normalize: bool, name: str) -> Mesh:
     """PLY (ASCII, binary little/big endian) with our own reader after header validation.
 
@@ -171,50 +230,21 @@ def read_ply(path: Path, normalize: bool, name: str) -> Mesh:
     A PLY with vertices only is a point cloud.
     """
     data = path.read_bytes()
-    fmt, elements, pos = parse_ply_header(path, data)
-    tables: dict[str, Any] = {}
-    lists: dict[str, dict[str, Polygons]] = {}
-    if fmt == "ascii":
-        body = data[pos:].decode("latin-1").splitlines()
-        row = 0
-        for e in elements:
-            rows = body[row:row + e.count]
-            row += e.count
-            if all(len(p) == 2 for p in e.properties):
-                n_p = len(e.properties)
-                values = parse_floats(" ".join(rows), f"{e.name} values", path)
-                if values.size != n_p * e.count:
-                    raise MeshError(f"{path}: {e.name} rows do not have {n_p} values each")
-                values = values.reshape(e.count, n_p)
-                tables[e.name] = {p[0]: values[:, i] for i, p in enumerate(e.properties)}
-                lists[e.name] = {}
-            elif len(e.properties) == 1 or (len(e.properties[0]) == 3):
-                # The usual face element: the list comes first (extra scalars after it are ignored).
-                tables[e.name] = {}
-                lists[e.name] = {e.properties[0][0]: parse_counted_rows(rows, path, f"{e.name}s")}
-            else:
-                tables[e.name], lists[e.name] = {}, {}
-        extra = sum(1 for line in body[row:] if line.strip())
-        unread = f"{counted(extra, 'data line')}" if extra else ""
-    else:
-        endian = "<" if fmt == "binary_little_endian" else ">"
-        for e in elements:
-            table, lst, pos = _read_ply_binary_element(data, pos, e, endian, path)
-            tables[e.name] = table
-            lists[e.name] = lst
-        unread = f"{counted(len(data) - pos, 'byte')}" if len(data) > pos else ""
+    header = parse_ply_header(path, data)
+    elements = header.elements
+    body = read_ply_body(path, data, header)
     counts = ", ".join(f"{e.count:,} {e.name}" for e in elements)
-    notes = [f"{unread} after the elements the header declares ({counts}); ignored"] if unread else []
-    if "vertex" not in tables:
+    notes = [f"{body.trailing} after the elements the header declares ({counts}); ignored"] if body.trailing else []
+    if "vertex" not in body.scalars:
         raise MeshError(f"{path}: PLY file has no vertex element")
-    vt = tables["vertex"]
+    vt = body.scalars["vertex"]
     names = vt.dtype.names if isinstance(vt, np.ndarray) else tuple(vt.keys())
     if not all(c in names for c in "xyz"):
         raise MeshError(f"{path}: PLY vertex element lacks x, y, z properties")
     vertices = np.stack([np.asarray(vt[c], dtype=np.float64) for c in "xyz"], axis=1)
     if vertices.shape[0] == 0:
         raise MeshError(f"{path}: the mesh has no vertices")
-    face_lists = lists.get("face", {})
+    face_lists = body.lists.get("face", {})
     polygons = face_lists.get("vertex_indices", face_lists.get("vertex_index"))
     n_f = next((e.count for e in elements if e.name == "face"), 0)
     corner_uvs = None
@@ -226,3 +256,28 @@ def read_ply(path: Path, normalize: bool, name: str) -> Mesh:
             break
     return mesh_from_arrays(vertices, polygons if n_f else None, corner_uvs=corner_uvs, name=name,
                             normalize=normalize, n_faces_input=n_f, warnings=notes)
+
+
+# Vertex properties that are geometry or appearance, not fields.
+_NON_FIELD_PROPERTIES = {"x", "y", "z", "nx", "ny", "nz", "red", "green", "blue", "alpha", "s", "t",
+                         "u", "v", "texture_u", "texture_v"}
+
+
+def read_ply_fields(path: str | os.PathLike) -> tuple[int, dict[str, np.ndarray]]:
+    """The vertex count of a PLY file and its per-vertex scalar properties other than position,
+    normal, colour and UV (in file order), e.g. those written by :meth:`Mesh.write`. The elements
+    after the vertex element are not read."""
+    path = Path(path)
+    if not path.is_file():
+        raise GGConvError(f"{path}: no such file")
+    data = path.read_bytes()
+    header = parse_ply_header(path, data)
+    vertex = next((e for e in header.elements if e.name == "vertex"), None)
+    if vertex is None:
+        raise MeshError(f"{path}: PLY file has no vertex element")
+    if header.format == "ascii" and any(len(p) == 3 for p in vertex.properties):
+        # the ASCII reader skips an element that mixes scalars and lists
+        raise MeshError(f"{path}: list properties in the vertex element are not supported")
+    names = [p[0] for p in vertex.properties if len(p) == 2 and p[0].lower() not in _NON_FIELD_PROPERTIES]
+    table = read_ply_body(path, data, header, last="vertex").scalars["vertex"]
+    return vertex.count, {n: np.asarray(table[n], dtype=np.float64) for n in names}
