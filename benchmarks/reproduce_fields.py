@@ -99,7 +99,8 @@ def _grid(results: dict, data, args, path: Path, view: int = 0):
     import numpy as np
     from PIL import Image
 
-    from ggconv.render import _draw_text_centered, save_png
+    from ggconv.render import save_png
+    from ggconv.render.layout import draw_text_centered
 
     truth = np.asarray(data.split("test")[view].image)
     h, w = truth.shape[:2]
@@ -109,7 +110,7 @@ def _grid(results: dict, data, args, path: Path, view: int = 0):
     def cell(image, text):
         out = np.full((h + cap, w, 3), 255, np.uint8)
         out[cap:] = image
-        return _draw_text_centered(out, text, 0, cap)
+        return draw_text_centered(out, text, 0, cap)
 
     rows = []
     for ne in args.ne:

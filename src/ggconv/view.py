@@ -35,9 +35,9 @@ class _Geometry:
 
 
 def _colorscale(name: str, n: int = 11) -> list:
-    from .render import _lut
+    from .render.colormap import colormap_lut
 
-    lut = _lut(name)
+    lut = colormap_lut(name)
     idx = np.rint(np.linspace(0, 255, n)).astype(int)
     return [[float(i / (n - 1)), "rgb({},{},{})".format(*(int(round(c * 255)) for c in lut[j]))]
             for i, j in enumerate(idx)]
@@ -70,7 +70,7 @@ def _style(values: np.ndarray) -> dict:
 
 
 def _expand_fields(mesh, fields: dict | None) -> list[tuple[str, np.ndarray]]:
-    from .render import _to_computational
+    from .render.fields import to_computational
 
     out = []
     for name, values in (fields or {}).items():
@@ -80,7 +80,7 @@ def _expand_fields(mesh, fields: dict | None) -> list[tuple[str, np.ndarray]]:
             raise GGConvError(f"field {name!r} is not numeric") from None
         if values.ndim not in (1, 2) or values.shape[0] == 0:
             raise GGConvError(f"field {name!r} must be (n_v,) or (n_v, k), got shape {values.shape}")
-        values = _to_computational(mesh, values, what=f"field {name!r}")
+        values = to_computational(mesh, values, what=f"field {name!r}")
         if values.ndim == 1:
             out.append((str(name), values))
         else:

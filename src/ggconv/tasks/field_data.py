@@ -4,7 +4,7 @@ Koestler et al., *Intrinsic Neural Fields* (ECCV 2022), learn a texture as a fie
 surface from posed images. This module makes such data from a textured mesh, so that every
 pixel's surface point is known exactly:
 
-* **Cameras.** ``N = train + val + test`` pinhole cameras (:class:`ggconv.render._PinholeCamera`,
+* **Cameras.** ``N = train + val + test`` pinhole cameras (:class:`ggconv.render.camera.PinholeCamera`,
   OpenCV conventions: camera x right, y down, z forward, pixel centres at integer coordinates)
   with their eyes on a Fibonacci sphere around the bounding-sphere centre (bounding-box centre,
   radius the farthest vertex), all looking at that centre, at the distance where the bounding
@@ -199,7 +199,7 @@ def interleaved_splits(counts: tuple[int, int, int]) -> list[str]:
 
 
 def _cameras(vertices: np.ndarray, n: int, size: tuple[int, int], fov: float, seed: int):
-    from ..render import _PinholeCamera
+    from ..render.camera import PinholeCamera
 
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     center = (lo + hi) / 2.0
@@ -216,7 +216,7 @@ def _cameras(vertices: np.ndarray, n: int, size: tuple[int, int], fov: float, se
     cams = []
     for d in directions:
         up = world_up if abs(d @ world_up) < 0.999 else np.array([0.0, 0.0, 1.0])
-        cams.append(_PinholeCamera(center + distance * d, center, up, w, h, fov))
+        cams.append(PinholeCamera(center + distance * d, center, up, w, h, fov))
     return cams
 
 
@@ -239,19 +239,20 @@ def texture_colors(texture: Any, corner_uvs: np.ndarray, face: np.ndarray, bary:
     the lookup that made the images: ``np.rint(texture_colors(...) * 255)`` on a view's stored
     ``face`` and ``bary`` is its stored image on the mask.
     """
-    from ..render import _load_texture
+    from ..render.texture import load_texture
 
-    return _sample(_load_texture(texture), np.asarray(corner_uvs, dtype=np.float64), face, bary)
+    return _sample(load_texture(texture), np.asarray(corner_uvs, dtype=np.float64), face, bary)
 
 
 def _sample(tex: np.ndarray, corner_uvs: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
     """:func:`texture_colors` on a texture already loaded as floats (no per-view reload)."""
-    from ..render import _Hits, _texture_colors
+    from ..render.raster import Hits
+    from ..render.texture import texture_colors
 
     face = np.asarray(face, dtype=np.int64)
     weights = np.asarray(bary, dtype=np.float32).astype(np.float64)   # the stored precision
-    hits = _Hits(np.arange(face.size), face, weights, face.size)
-    return np.clip(_texture_colors(hits, corner_uvs, tex), 0.0, 1.0)
+    hits = Hits(np.arange(face.size), face, weights, face.size)
+    return np.clip(texture_colors(hits, corner_uvs, tex), 0.0, 1.0)
 
 
 def _to_uint8(colors: np.ndarray) -> np.ndarray:
@@ -323,7 +324,9 @@ def make_field_data(mesh, texture, out, *, split=(40, 5, 20), size=(256, 256), s
     is written; bad input raises :class:`~ggconv.errors.GGConvError`.
     """
     from ..mesh import Mesh, load_mesh
-    from ..render import _load_texture, _Scene, parse_size
+    from ..render.layout import parse_size
+    from ..render.raycast import Scene
+    from ..render.texture import load_texture
 
     counts = parse_split(split)
     size = parse_size(size)
@@ -343,7 +346,7 @@ def make_field_data(mesh, texture, out, *, split=(40, 5, 20), size=(256, 256), s
         raise GGConvError(f"{source}: the mesh has no texture coordinates (UVs) to sample the texture with")
     if mesh.triangles.shape[0] == 0:
         raise GGConvError(f"{source}: nothing to render: the mesh has no faces")
-    tex = _load_texture(texture)
+    tex = load_texture(texture)
     tex_u8 = _to_uint8(tex)
     tex = tex_u8.astype(np.float64) / 255.0     # exactly what texture.png holds
     texture_source = str(texture) if isinstance(texture, (str, os.PathLike)) else None
@@ -351,7 +354,7 @@ def make_field_data(mesh, texture, out, *, split=(40, 5, 20), size=(256, 256), s
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     triangles = np.asarray(mesh.triangles, dtype=np.int64)
     corner_uvs = np.asarray(mesh.corner_uvs, dtype=np.float64)
-    scene = _Scene(vertices, triangles, backend)
+    scene = Scene(vertices, triangles, backend)
     n = sum(counts)
     labels = interleaved_splits(counts)
     cams = _cameras(vertices, n, size, fov, seed)

@@ -1,0 +1,70 @@
+"""Colours of field values: the diverging (``bwr``), thresholded and sequential (viridis) colormaps,
+as 256-entry tables of matplotlib's colormaps."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .raster import Hits
+
+COLORMAPS = ("diverging", "thresholded", "sequential")
+
+_ZERO_GRAY = np.array([0.55, 0.55, 0.55])   # thresholded: |value| < threshold
+_NAN_GRAY = np.array([0.25, 0.25, 0.25])
+_RELATIVE_THRESHOLD = 1e-3
+
+_LUTS: dict[str, np.ndarray] = {}
+
+
+def colormap_lut(name: str) -> np.ndarray:
+    """A 256-entry RGB table of a matplotlib colormap (colormaps only: no figure, no backend)."""
+    if name not in _LUTS:
+        from matplotlib import colormaps
+
+        _LUTS[name] = np.asarray(colormaps[name](np.linspace(0.0, 1.0, 256)))[:, :3]
+    return _LUTS[name]
+
+
+def apply_lut(lut: np.ndarray, t: np.ndarray) -> np.ndarray:
+    idx = np.clip(np.rint(np.nan_to_num(t, nan=0.0) * 255.0), 0, 255).astype(np.int64)
+    return lut[idx]
+
+
+@dataclass
+class ColumnStyle:
+    lo: float
+    hi: float
+    threshold: float | None
+
+
+def column_style(values: np.ndarray, colormap: str, threshold: float | None) -> ColumnStyle:
+    finite = values[np.isfinite(values)]
+    if colormap == "sequential":
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+        if hi <= lo:
+            lo, hi = lo - 0.5, lo + 0.5
+        return ColumnStyle(lo, hi, None)
+    m = float(np.abs(finite).max()) if finite.size else 0.0
+    thr = None
+    if colormap == "thresholded":
+        thr = float(threshold) if threshold is not None else _RELATIVE_THRESHOLD * m
+    if m <= 0:
+        m = 1.0
+    return ColumnStyle(-m, m, thr)
+
+
+def field_colors(hits: Hits, triangles: np.ndarray, values: np.ndarray, colormap: str,
+                 style: ColumnStyle) -> np.ndarray:
+    corners = triangles[hits.triangle]
+    vals = np.einsum("mk,mk->m", hits.weights, values[corners])
+    if colormap == "sequential":
+        rgb = apply_lut(colormap_lut("viridis"), (vals - style.lo) / (style.hi - style.lo))
+    else:
+        rgb = apply_lut(colormap_lut("bwr"), 0.5 + 0.5 * vals / style.hi)
+    if style.threshold is not None:
+        near_zero = (np.abs(values) < style.threshold).astype(np.float64)
+        mask = np.einsum("mk,mk->m", hits.weights, near_zero[corners]) > 0.5
+        rgb[mask] = _ZERO_GRAY
+    rgb[~np.isfinite(vals)] = _NAN_GRAY
+    return rgb

@@ -1,0 +1,49 @@
+"""Textures: an image (path or array) sampled bilinearly, wrapping, at the UVs of the hit points."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import GGConvError
+from .raster import Hits
+
+
+def load_texture(texture: Any) -> np.ndarray:
+    if isinstance(texture, (str, os.PathLike)):
+        path = Path(texture)
+        if not path.is_file():
+            raise GGConvError(f"{path}: no such texture file")
+        from PIL import Image, UnidentifiedImageError
+
+        try:
+            with Image.open(path) as img:
+                arr = np.asarray(img.convert("RGB"))
+        except (UnidentifiedImageError, OSError) as exc:
+            raise GGConvError(f"{path}: cannot read the texture image ({exc})") from None
+    else:
+        arr = np.asarray(texture)
+    if arr.ndim == 2:
+        arr = np.repeat(arr[:, :, None], 3, axis=2)
+    if arr.ndim != 3 or arr.shape[2] not in (3, 4) or arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise GGConvError(f"a texture must be an (H, W, 3) image, got shape {arr.shape}")
+    arr = arr[:, :, :3]
+    if arr.dtype.kind in "ui":
+        return arr.astype(np.float64) / 255.0
+    return np.clip(arr.astype(np.float64), 0.0, 1.0)
+
+
+def texture_colors(hits: Hits, corner_uvs: np.ndarray, tex: np.ndarray) -> np.ndarray:
+    uv = np.einsum("mk,mkd->md", hits.weights, corner_uvs[hits.triangle])
+    th, tw = tex.shape[:2]
+    x = np.mod(uv[:, 0], 1.0) * tw - 0.5
+    y = (1.0 - np.mod(uv[:, 1], 1.0)) * th - 0.5
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    x0 = x0.astype(np.int64) % tw
+    y0 = y0.astype(np.int64) % th
+    x1, y1 = (x0 + 1) % tw, (y0 + 1) % th
+    return ((tex[y0, x0] * (1 - fx) + tex[y0, x1] * fx) * (1 - fy)
+            + (tex[y1, x0] * (1 - fx) + tex[y1, x1] * fx) * fy)
