@@ -22,6 +22,7 @@ from ggconv import metrics
 from ggconv.baselines.denoise import bilateral, taubin
 from ggconv.cli import main
 from ggconv.mesh import load_mesh, mesh_from_arrays, write_obj
+from ggconv.mesh.geometry import vertex_normals
 from ggconv.tasks import denoise as dn
 
 SRC = Path(__file__).resolve().parents[1] / "src"
@@ -49,7 +50,7 @@ def test_noise_has_the_requested_deviation_along_the_normals():
     level = 0.3
     noisy = dn.noise_mesh(mesh, level, seed=3)
     displacement = noisy - mesh.vertices
-    normals = dn.vertex_normals(mesh.vertices, mesh.triangles)
+    normals = vertex_normals(mesh.vertices, mesh.triangles)
     along = np.einsum("ij,ij->i", displacement, normals)
     # along the normals: no tangential part
     np.testing.assert_allclose(displacement, along[:, None] * normals, atol=1e-12)

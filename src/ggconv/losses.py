@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import torch
 
+from .mesh.geometry import face_normals_torch
 from .operators import GraphOperator, tall_gram
 
 
@@ -73,7 +74,7 @@ def bilateral_normal_consistency(x: torch.Tensor, triangles: torch.Tensor, pairs
     the faces edge-adjacent to f (``pairs``: :func:`~ggconv.operators.edge_adjacent_faces`), weighted
     by area and by ``exp(-|n_f - n_g|² / 2σ²)``, held fixed (no gradient through it): the output is
     pulled towards piecewise-smooth normals (docs/paper.md#normal-filtering)."""
-    raw = torch.linalg.cross(x[triangles[:, 1]] - x[triangles[:, 0]], x[triangles[:, 2]] - x[triangles[:, 0]])
+    raw = face_normals_torch(x, triangles)
     area = raw.norm(dim=1, keepdim=True).clamp_min(torch.finfo(x.dtype).tiny)
     n = raw / area
     with torch.no_grad():

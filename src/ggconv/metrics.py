@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .mesh.geometry import face_areas, face_normals
+
 
 def _as_f64(x) -> np.ndarray:
     if hasattr(x, "detach"):
@@ -76,18 +78,6 @@ SR_DEFINITION = "SR = ||M - M^(K)||_F / n_v  (eq. 27, first form; docs/paper.md#
 
 
 # ----------------------------------------------------------------------------- mesh denoising
-def face_normals(vertices, triangles, unit: bool = True) -> np.ndarray:
-    """Per-triangle normals (float64): ``(v1 - v0) x (v2 - v0)``, unit length where ``unit``
-    (a zero-area face keeps a zero normal)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    t = np.asarray(triangles, dtype=np.int64)
-    n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
-    if unit:
-        norm = np.linalg.norm(n, axis=1, keepdims=True)
-        n = np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
-    return n
-
-
 def mad(vertices, reference, triangles) -> float:
     """Mean angular difference (degrees): the mean over faces of the angle between the normal of
     a face of ``vertices`` and that of the same face of ``reference`` (same connectivity).
@@ -110,7 +100,7 @@ def surface_samples(vertices, triangles, n_samples: int = 50_000, seed: int = 0)
     t = np.asarray(triangles, dtype=np.int64)
     if t.shape[0] == 0:
         return v.copy()
-    area = 0.5 * np.linalg.norm(face_normals(v, t, unit=False), axis=1)
+    area = face_areas(v, t)
     total = area.sum()
     rng = np.random.default_rng(seed)
     cdf = np.cumsum(area / total) if total > 0 else np.linspace(0, 1, t.shape[0] + 1)[1:]

@@ -27,6 +27,7 @@ import scipy.sparse.linalg as spla
 from ._files import array_fingerprint
 from ._memory import operator_estimate, require
 from .errors import GGConvError
+from .mesh.geometry import face_areas
 
 if TYPE_CHECKING:
     from .torch_operators import GraphOperator
@@ -53,6 +54,7 @@ def cotangent_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.c
         # The angle at `corner` is opposite the edge joining the two other corners.
         i, j, k = t[:, corner], t[:, (corner + 1) % 3], t[:, (corner + 2) % 3]
         e1, e2 = v[j] - v[i], v[k] - v[i]
+        # cot = e1·e2 / |e1 x e2| from this corner's own edges (cos over sin, the lengths cancel)
         cross = np.linalg.norm(np.cross(e1, e2), axis=1)
         dot = np.einsum("ij,ij->i", e1, e2)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -137,13 +139,13 @@ def uniform_weights(edges: np.ndarray, n_vertices: int) -> sp.csr_matrix:
 def lumped_mass(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Barycentric lumped mass (16): a third of the area of each incident triangle.
 
-    Triangle areas come from the cross product, which equals Heron's formula in (16) and is
-    stable for needle triangles. The masses sum to the surface area.
+    Triangle areas come from the cross product (:func:`~ggconv.mesh.geometry.face_areas`), which
+    equals Heron's formula in (16) and is stable for needle triangles. The masses sum to the
+    surface area.
     """
-    v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
-    area = 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
-    return np.bincount(t.ravel(), weights=np.repeat(area / 3.0, 3), minlength=v.shape[0])
+    area = face_areas(vertices, t)
+    return np.bincount(t.ravel(), weights=np.repeat(area / 3.0, 3), minlength=len(vertices))
 
 
 # ----------------------------------------------------------------------------- Laplacians

@@ -19,7 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import GGConvError
-from ..metrics import face_normals
+from ..mesh.geometry import face_areas, face_normals
 from ..operators import edge_adjacent_faces
 
 TAUBIN_DEFAULTS = {"lamb": 0.5, "nu": 0.53, "iterations": 50}
@@ -86,8 +86,7 @@ def bilateral(vertices: np.ndarray, triangles: np.ndarray, sigma_s: float = 0.35
         raise GGConvError("bilateral iteration counts must be >= 0")
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
-    raw = face_normals(v, t, unit=False)
-    area = 0.5 * np.linalg.norm(raw, axis=1)
+    area = face_areas(v, t)
     normals = face_normals(v, t)
     centroids = v[t].mean(axis=1)
     if sigma_c is None:

@@ -1,8 +1,9 @@
 """Triangle areas, face normals and vertex normals: the one implementation every module uses.
 
-Plain numpy over arrays (float64 positions, (n_t, 3) integer triangles), measured by the cross
-product ``(v1 - v0) x (v2 - v0)``, whose length is twice the area (stable for needle triangles,
-where Heron's formula loses digits).
+Plain numpy over arrays (float64 positions, (n_t, 3) integer triangles), so the mesh model, the
+operators (the lumped mass (16), docs/paper.md#mass), the metrics, the renderer and the denoisers
+all measure a triangle the same way: by the cross product ``(v1 - v0) x (v2 - v0)``, whose length
+is twice the area (stable for needle triangles, where Heron's formula loses digits).
 """
 from __future__ import annotations
 
@@ -25,3 +26,32 @@ def face_normals(vertices, triangles, unit: bool = True) -> np.ndarray:
 def face_areas(vertices, triangles) -> np.ndarray:
     """Per-triangle areas: half the length of :func:`face_normals` (``unit=False``)."""
     return 0.5 * np.linalg.norm(face_normals(vertices, triangles, unit=False), axis=1)
+
+
+def vertex_normals(vertices, triangles, unit: bool = True) -> np.ndarray:
+    """Area-weighted vertex normals: the sum of the incident faces' cross products, unit length
+    where ``unit`` (zero where they cancel), otherwise the raw sums (the renderer interpolates
+    those and normalizes per pixel).
+
+    The sums run over the corners in order (every triangle's first corner, then the second, the
+    third), one ``bincount`` per axis.
+    """
+    t = np.asarray(triangles, dtype=np.int64)
+    raw = face_normals(vertices, t, unit=False)
+    n_v = np.shape(vertices)[0]
+    corners = t.T.reshape(-1)
+    n = np.stack([np.bincount(corners, weights=np.tile(raw[:, axis], 3), minlength=n_v) for axis in range(3)],
+                 axis=1)
+    if unit:
+        norm = np.linalg.norm(n, axis=1, keepdims=True)
+        n = np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+    return n
+
+
+def face_normals_torch(x, triangles):
+    """The differentiable twin of :func:`face_normals` (``unit=False``) for a torch tensor of
+    positions: a training loss on the network's output (the bilateral-normal consistency term,
+    docs/paper.md#normal-filtering) needs the gradient through the normals, which numpy cannot give."""
+    import torch
+
+    return torch.linalg.cross(x[triangles[:, 1]] - x[triangles[:, 0]], x[triangles[:, 2]] - x[triangles[:, 0]])

@@ -11,13 +11,14 @@ import numpy as np
 from .._files import atomic_write
 from ..errors import GGConvError
 from ..mesh import load_mesh
+from ..mesh.geometry import face_normals, vertex_normals
 from .camera import orbit_cameras
 from .colormap import COLORMAPS, column_style, field_colors
 from .fields import as_field_matrix, load_field
 from .layout import caption_height, colorbar_strip, grid, grid_columns, panel, parse_size
 from .raster import Hits
 from .raycast import Scene
-from .shade import compose_image, face_normals, lambert_intensity, vertex_normals
+from .shade import compose_image, lambert_intensity
 from .texture import load_texture, texture_colors
 
 _BASE_GRAY = np.array([0.80, 0.80, 0.82])   # plain mesh
@@ -107,8 +108,8 @@ def render_fields(mesh, fields=None, *, captions=None, colormap: str = "divergin
             captions = list(captions)[:1] or [None]
 
     scene = Scene(vertices, triangles, backend)
-    face_n = face_normals(vertices, triangles)
-    vert_n = vertex_normals(vertices, triangles, face_n) if shading == "smooth" else None
+    face_n = face_normals(vertices, triangles, unit=False)
+    vert_n = vertex_normals(vertices, triangles, unit=False) if shading == "smooth" else None
     cams = orbit_cameras(vertices, size, views, up, azimuth, elevation)
     cast = []
     for cam in cams:
@@ -186,8 +187,8 @@ def render_meshes(vertex_sets, triangles, *, captions=None, size=(400, 400), col
     for i, v in enumerate(sets):
         scene = Scene(v, triangles, backend)
         hits = scene.cast(cam)
-        face_n = face_normals(v, triangles)
-        vert_n = vertex_normals(v, triangles, face_n) if shading == "smooth" else None
+        face_n = face_normals(v, triangles, unit=False)
+        vert_n = vertex_normals(v, triangles, unit=False) if shading == "smooth" else None
         shade = lambert_intensity(hits, cam, face_n, vert_n, triangles)
         rgb = _mesh_color(None if colors is None else colors[i], n_v, hits.pixel.size, hits, triangles)
         panels.append(panel([compose_image(hits, cam, rgb, shade)], None if captions is None else captions[i], size))

@@ -12,22 +12,11 @@ _AMBIENT = 0.3
 _DIFFUSE = 0.7
 
 
-def face_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    a, b, c = (vertices[triangles[:, i]] for i in range(3))
-    n = np.cross(b - a, c - a)  # length = twice the area: area-weighted when summed
-    return n
-
-
-def vertex_normals(vertices: np.ndarray, triangles: np.ndarray, face_n: np.ndarray) -> np.ndarray:
-    vn = np.zeros_like(vertices)
-    for k in range(3):
-        for axis in range(3):
-            vn[:, axis] += np.bincount(triangles[:, k], weights=face_n[:, axis], minlength=vertices.shape[0])
-    return vn
-
-
 def lambert_intensity(hits: Hits, cam: OrthographicCamera, face_n: np.ndarray, vert_n: np.ndarray | None,
                       triangles: np.ndarray) -> np.ndarray:
+    """Light per hit pixel. ``face_n`` and ``vert_n`` are area-weighted, not unit, normals
+    (:mod:`ggconv.mesh.geometry` with ``unit=False``): the vertex normals are interpolated with the
+    hit's barycentric weights, then normalized; ``vert_n=None`` shades flat."""
     if vert_n is not None:
         corners = triangles[hits.triangle]
         n = np.einsum("mk,mkd->md", hits.weights, vert_n[corners])
@@ -47,6 +36,7 @@ def lambert_intensity(hits: Hits, cam: OrthographicCamera, face_n: np.ndarray, v
 
 
 def compose_image(hits: Hits, cam: OrthographicCamera, rgb: np.ndarray, intensity: np.ndarray) -> np.ndarray:
+    """The (H, W, 3) uint8 view: the hit pixels' colours times their light, white elsewhere."""
     image = np.empty((cam.height * cam.width, 3), np.uint8)
     image[:] = _BACKGROUND
     shaded = np.clip(rgb * intensity[:, None], 0.0, 1.0)

@@ -30,6 +30,7 @@ import numpy as np
 
 from .. import metrics
 from ..errors import GGConvError
+from ..mesh.geometry import face_areas, face_normals, vertex_normals
 
 #: the defaults chosen by benchmarks/search_denoise.py (see RESULTS.md, "Denoising defaults")
 DEFAULTS = {"lam": 100.0, "p": 1.1, "K": 3, "width": 8, "lr": 1e-2}
@@ -44,16 +45,6 @@ STOP_RULES = ("epochs", "discrepancy")
 
 
 # ----------------------------------------------------------------------------- noise (58)
-def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals (sum of the incident faces' cross products)."""
-    raw = metrics.face_normals(vertices, triangles, unit=False)
-    n = np.zeros((vertices.shape[0], 3))
-    for k in range(3):
-        np.add.at(n, triangles[:, k], raw)
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
-
-
 def mean_edge_length(vertices: np.ndarray, edges: np.ndarray) -> float:
     if len(edges) == 0:
         return 0.0
@@ -343,9 +334,8 @@ def gauss_map_spread(vertices: np.ndarray, triangles: np.ndarray, cells: int = 2
     in the cell of its nearest point) needed to hold ``share`` of the surface area, by the unit
     face normals: small where a few planes and cylinders carry the area (CAD shapes), large where
     the normals cover the sphere (organic shapes, and heavy leftover noise). Reads only ``vertices``."""
-    raw = metrics.face_normals(vertices, triangles, unit=False)
-    area = np.linalg.norm(raw, axis=1)
-    normals = raw / np.maximum(area, np.finfo(float).tiny)[:, None]
+    area = face_areas(vertices, triangles)
+    normals = face_normals(vertices, triangles)
     i = np.arange(cells) + 0.5
     polar, azimuth = np.arccos(1 - 2 * i / cells), np.pi * (1 + 5**0.5) * i
     points = np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)], 1)
@@ -401,7 +391,6 @@ def normal_filter_rounds(vertices: np.ndarray, triangles: np.ndarray, config: No
     import torch
 
     from ..baselines.denoise import vertex_update
-    from ..metrics import face_normals
     from ..nn import functional as F
     from ..operators import GraphOperator, dual_graph_laplacian, edge_adjacent_faces
 
