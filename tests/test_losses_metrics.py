@@ -57,6 +57,24 @@ def test_loss_59_terms_and_weights(mesh_op):
     assert set(terms) == {"L3"} and float(direct) == pytest.approx(0.01 * v.numel())
 
 
+def test_the_loss_terms_are_the_metrics_twins_with_the_mass():
+    """L1 = Ne·ER, L2 = Ne·EOR and the Rayleigh quotients of the generalized problem (22), torch
+    against the float64 metrics (docs/paper.md#mass)."""
+    from helpers import sphere_mesh
+
+    from ggconv.operators import SymmetricOperator, build_operators
+
+    mesh = sphere_mesh(2, jitter=0.1)
+    ops = build_operators(mesh, "cotan", cache=False)
+    x = np.random.default_rng(0).standard_normal((mesh.n_vertices, 4)) / 10
+    stiffness, mass = ops.stiffness, ops.mass
+    op, b, xt = SymmetricOperator(stiffness, torch.float64), torch.from_numpy(mass), torch.from_numpy(x)
+    assert float(losses.eigen_residual_loss(xt, op, b)) == pytest.approx(4 * metrics.er(stiffness, x, mass), rel=1e-12)
+    assert float(losses.orthonormality_loss(xt, b)) == pytest.approx(4 * metrics.eor(x, mass), rel=1e-12)
+    np.testing.assert_allclose(losses.rayleigh_quotients(xt, op, b).numpy(),
+                               metrics.rayleigh_quotients(stiffness, x, mass), rtol=1e-12)
+
+
 def test_bilateral_normal_consistency_vanishes_on_a_plane_and_grows_with_noise():
     from ggconv.losses import bilateral_normal_consistency
     from ggconv.mesh import make_grid

@@ -5,6 +5,12 @@ eigenproblem is the generalized ``L φ = λ B φ`` (21), ``L`` the stiffness, an
 are B's — ``R = xᵀLx / xᵀBx`` (22), ``L1 = Σ_j ||B^-1/2 (L x^j - R_j B x^j)||²``,
 ``L2 = ||xᵀBx - I||²``, ``L3 = ||x xᵀ B V - V||²_B`` — for Laplace–Beltrami eigenfunctions rather
 than graph-Laplacian ones (docs/paper.md#mass).
+
+L1, L2 and the Rayleigh quotients are the differentiable twins of :func:`ggconv.metrics.eigen_residuals`,
+:func:`~ggconv.metrics.orthonormality_errors` and :func:`~ggconv.metrics.rayleigh_quotients`
+(summed over the columns: L1 = Ne·ER, L2 = Ne·EOR, docs/paper.md#loss): the same formulas on torch
+tensors, in the training dtype and with gradients, where the metrics convert to float64 numpy for
+reporting. tests/test_losses_metrics.py holds them equal.
 """
 from __future__ import annotations
 

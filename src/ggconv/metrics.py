@@ -1,5 +1,8 @@
-"""Metrics of Sections 3 and 6, in float64: Rayleigh quotients (20), EOR (56), ER (57), SR (27); mesh
-denoising errors (Task E); PSNR and DSSIM of rendered views (Task D)."""
+"""Metrics of Sections 3 and 6, in float64: Rayleigh quotients (20), EOR (56), ER (57), SR (27)
+(docs/paper.md#metrics); mesh denoising errors (Task E); PSNR and DSSIM of rendered views (Task D).
+
+The loss (59) computes L1 = Ne·ER and L2 = Ne·EOR on torch tensors: :mod:`ggconv.losses` holds
+their differentiable twins, in the training dtype; everything reported comes from here."""
 from __future__ import annotations
 
 import numpy as np
@@ -72,6 +75,16 @@ def sr(coordinates, reconstruction) -> float:
     """Shape Recovery error (27), first form (docs/paper.md#metrics): ``||M - M^(K)||_F / n_v``."""
     m = _as_f64(coordinates)
     return float(np.linalg.norm(m - _as_f64(reconstruction)) / m.shape[0])
+
+
+def cumulative_sr(basis, coordinates, mass=None) -> np.ndarray:
+    """SR (27) of the projection (26) onto the first ``j + 1`` columns of ``basis``, for every j
+    (B-orthogonal with ``mass``): how the shape recovery improves mode by mode."""
+    x = _as_f64(basis)
+    v = _as_f64(coordinates)
+    coeff = x.T @ _weighted(v, mass)                                   # (Ne, 3)
+    partial = np.cumsum(x[:, :, None] * coeff[None, :, :], axis=1)     # (n_v, Ne, 3): M^(1), ..., M^(Ne)
+    return np.linalg.norm(v[:, None, :] - partial, axis=(0, 2)) / v.shape[0]
 
 
 SR_DEFINITION = "SR = ||M - M^(K)||_F / n_v  (eq. 27, first form; docs/paper.md#metrics)"

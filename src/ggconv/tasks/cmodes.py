@@ -154,10 +154,7 @@ def mode_metrics(modes: np.ndarray, problem: Eigenproblem, vertices: np.ndarray,
     b = problem.mass
     mask = support_mask(x)
     area = np.asarray(area, dtype=np.float64)
-    # cumulative SR: (26) with the first j+1 modes, x_{0..j} x_{0..j}ᵀ (B) V
-    coeff = x.T @ (vertices if b is None else b[:, None] * vertices)      # (Ne, 3)
-    partial = np.cumsum(x[:, :, None] * coeff[None, :, :], axis=1)     # (n_v, Ne, 3)
-    sr_cum = np.linalg.norm(vertices[:, None, :] - partial, axis=(0, 2)) / vertices.shape[0]
+    sr_cum = metrics.cumulative_sr(x, vertices, b)
     return {
         "EOR": _summary(metrics.orthonormality_errors(x, b)),
         "ER": _summary(metrics.eigen_residuals(problem.matrix, x, b)),

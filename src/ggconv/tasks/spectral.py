@@ -252,6 +252,8 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
         return losses.ggnn_loss(output(), target_op, v, gamma1, gamma2, mass=mass)
 
     def monitor():
+        # ER and EOR while training, from the loss's twins in the training dtype (basis_metrics
+        # reports the float64 ones)
         x = output()
         return {"ER": float(losses.eigen_residual_loss(x, target_op, mass)) / config.ne,
                 "EOR": float(losses.orthonormality_loss(x, mass)) / config.ne}
