@@ -5,11 +5,18 @@ eigenproblem is the generalized ``L φ = λ B φ`` (21), ``L`` the stiffness, an
 are B's — ``R = xᵀLx / xᵀBx`` (22), ``L1 = Σ_j ||B^-1/2 (L x^j - R_j B x^j)||²``,
 ``L2 = ||xᵀBx - I||²``, ``L3 = ||x xᵀ B V - V||²_B`` — for Laplace–Beltrami eigenfunctions rather
 than graph-Laplacian ones (docs/paper.md#mass).
+
+L1, L2 and the Rayleigh quotients are the differentiable twins of :func:`ggconv.metrics.eigen_residuals`,
+:func:`~ggconv.metrics.orthonormality_errors` and :func:`~ggconv.metrics.rayleigh_quotients`
+(summed over the columns: L1 = Ne·ER, L2 = Ne·EOR, docs/paper.md#loss): the same formulas on torch
+tensors, in the training dtype and with gradients, where the metrics convert to float64 numpy for
+reporting. tests/test_losses_metrics.py holds them equal.
 """
 from __future__ import annotations
 
 import torch
 
+from .mesh.geometry import face_normals_torch
 from .operators import GraphOperator, tall_gram
 
 
@@ -73,7 +80,7 @@ def bilateral_normal_consistency(x: torch.Tensor, triangles: torch.Tensor, pairs
     the faces edge-adjacent to f (``pairs``: :func:`~ggconv.operators.edge_adjacent_faces`), weighted
     by area and by ``exp(-|n_f - n_g|² / 2σ²)``, held fixed (no gradient through it): the output is
     pulled towards piecewise-smooth normals (docs/paper.md#normal-filtering)."""
-    raw = torch.linalg.cross(x[triangles[:, 1]] - x[triangles[:, 0]], x[triangles[:, 2]] - x[triangles[:, 0]])
+    raw = face_normals_torch(x, triangles)
     area = raw.norm(dim=1, keepdim=True).clamp_min(torch.finfo(x.dtype).tiny)
     n = raw / area
     with torch.no_grad():

@@ -1,9 +1,14 @@
-"""Metrics of Sections 3 and 6, in float64: Rayleigh quotients (20), EOR (56), ER (57), SR (27); mesh
-denoising errors (Task E); PSNR and DSSIM of rendered views (Task D)."""
+"""Metrics of Sections 3 and 6, in float64: Rayleigh quotients (20), EOR (56), ER (57), SR (27)
+(docs/paper.md#metrics); mesh denoising errors (Task E); PSNR and DSSIM of rendered views (Task D).
+
+The loss (59) computes L1 = Ne·ER and L2 = Ne·EOR on torch tensors: :mod:`ggconv.losses` holds
+their differentiable twins, in the training dtype; everything reported comes from here."""
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+
+from .mesh.geometry import face_areas, face_normals
 
 
 def _as_f64(x) -> np.ndarray:
@@ -72,22 +77,20 @@ def sr(coordinates, reconstruction) -> float:
     return float(np.linalg.norm(m - _as_f64(reconstruction)) / m.shape[0])
 
 
+def cumulative_sr(basis, coordinates, mass=None) -> np.ndarray:
+    """SR (27) of the projection (26) onto the first ``j + 1`` columns of ``basis``, for every j
+    (B-orthogonal with ``mass``): how the shape recovery improves mode by mode."""
+    x = _as_f64(basis)
+    v = _as_f64(coordinates)
+    coeff = x.T @ _weighted(v, mass)                                   # (Ne, 3)
+    partial = np.cumsum(x[:, :, None] * coeff[None, :, :], axis=1)     # (n_v, Ne, 3): M^(1), ..., M^(Ne)
+    return np.linalg.norm(v[:, None, :] - partial, axis=(0, 2)) / v.shape[0]
+
+
 SR_DEFINITION = "SR = ||M - M^(K)||_F / n_v  (eq. 27, first form; docs/paper.md#metrics)"
 
 
 # ----------------------------------------------------------------------------- mesh denoising
-def face_normals(vertices, triangles, unit: bool = True) -> np.ndarray:
-    """Per-triangle normals (float64): ``(v1 - v0) x (v2 - v0)``, unit length where ``unit``
-    (a zero-area face keeps a zero normal)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    t = np.asarray(triangles, dtype=np.int64)
-    n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
-    if unit:
-        norm = np.linalg.norm(n, axis=1, keepdims=True)
-        n = np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
-    return n
-
-
 def mad(vertices, reference, triangles) -> float:
     """Mean angular difference (degrees): the mean over faces of the angle between the normal of
     a face of ``vertices`` and that of the same face of ``reference`` (same connectivity).
@@ -110,7 +113,7 @@ def surface_samples(vertices, triangles, n_samples: int = 50_000, seed: int = 0)
     t = np.asarray(triangles, dtype=np.int64)
     if t.shape[0] == 0:
         return v.copy()
-    area = 0.5 * np.linalg.norm(face_normals(v, t, unit=False), axis=1)
+    area = face_areas(v, t)
     total = area.sum()
     rng = np.random.default_rng(seed)
     cdf = np.cumsum(area / total) if total > 0 else np.linspace(0, 1, t.shape[0] + 1)[1:]

@@ -35,9 +35,9 @@ class _Geometry:
 
 
 def _colorscale(name: str, n: int = 11) -> list:
-    from .render import _lut
+    from .render.colormap import colormap_lut
 
-    lut = _lut(name)
+    lut = colormap_lut(name)
     idx = np.rint(np.linspace(0, 255, n)).astype(int)
     return [[float(i / (n - 1)), "rgb({},{},{})".format(*(int(round(c * 255)) for c in lut[j]))]
             for i, j in enumerate(idx)]
@@ -70,7 +70,7 @@ def _style(values: np.ndarray) -> dict:
 
 
 def _expand_fields(mesh, fields: dict | None) -> list[tuple[str, np.ndarray]]:
-    from .render import _to_computational
+    from .render.fields import to_computational
 
     out = []
     for name, values in (fields or {}).items():
@@ -80,7 +80,7 @@ def _expand_fields(mesh, fields: dict | None) -> list[tuple[str, np.ndarray]]:
             raise GGConvError(f"field {name!r} is not numeric") from None
         if values.ndim not in (1, 2) or values.shape[0] == 0:
             raise GGConvError(f"field {name!r} must be (n_v,) or (n_v, k), got shape {values.shape}")
-        values = _to_computational(mesh, values, what=f"field {name!r}")
+        values = to_computational(mesh, values, what=f"field {name!r}")
         if values.ndim == 1:
             out.append((str(name), values))
         else:
@@ -167,7 +167,7 @@ def view_entries_from_dir(directory: str | os.PathLike) -> list[_Geometry]:
     """The meshes of an output folder: each PLY (its vertex scalar properties are the fields,
     e.g. ``eigenfunctions.ply``, ``modes.ply``) and each other mesh file (shown plain)."""
     from .mesh import load_mesh
-    from .render import read_ply_fields
+    from .mesh.ply import read_ply_fields
 
     directory = Path(directory)
     files = sorted(p for p in directory.iterdir() if p.is_file() and p.suffix.lower() in _MESH_EXTENSIONS
@@ -210,7 +210,7 @@ def write_view(source: str | os.PathLike, out: str | os.PathLike | None = None) 
     path = Path(out) if out is not None else Path(f"{name}-view.html")
     fields = {"x": v[:, 0], "y": v[:, 1], "z": v[:, 2]}
     if str(source).lower().endswith(".ply"):
-        from .render import read_ply_fields
+        from .mesh.ply import read_ply_fields
 
         fields = {**read_ply_fields(source)[1], **fields}   # a PLY's own fields first
     return write_view_html(path, mesh, fields, title=name)
