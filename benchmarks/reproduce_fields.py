@@ -11,7 +11,8 @@ trains, for every N, embedding and seed, what
     ggconv field DATA --embedding EMB --ne N --seed S --epochs E
 
 computes: the same MLP, epoch budget and seeds for every embedding. Each run has its own folder
-``--out/<data>/<emb>-n<N>-s<S>-e<E>/`` (the data in ``--out/data/<data>/``); a finished run (metrics.json, not interrupted) is
+``--out/<commit of src/>/<data>/<emb>-n<N>-s<S>-e<E>/`` (the data in ``--out/<commit>/data/<data>/``; runs of
+another commit are never reused); a finished run (metrics.json, not interrupted) is
 skipped when the script is rerun, an interrupted one resumes from its checkpoint, so the sweep
 (hours at the full settings) can be completed over several sittings. Ctrl-C stops the sweep
 after writing the current run's results so far.
@@ -193,6 +194,7 @@ def main():
     parser.add_argument("--tag", default="fields", help="RESULTS.md section to record into (default fields; "
                         "another tag keeps a partial sweep beside the main table)")
     args = parser.parse_args()
+    args.out = args.out / code_commit()   # runs of one commit of src/ only: a table never mixes code versions
     if not (SPOT / "spot_triangulated.obj").exists():
         sys.exit(f"error: {SPOT} not found (the shared meshes are needed)")
     if args.speed:
@@ -254,7 +256,7 @@ def main():
             srs.append(f"{np.mean(vals):.2e}" if vals else "–")
         rows.append(f"| {ne} | " + " | ".join(cells) + f" | {srs[0]} / {srs[1]} |")
         if "ggnn" in args.embeddings and "lbo" in args.embeddings:
-            (pg, rg), (pl, rl) = summary[("ggnn", ne)], summary[("lbo", ne)]
+            (pg, _), (pl, _) = summary[("ggnn", ne)], summary[("lbo", ne)]
             if pg[0] is None or pl[0] is None:
                 checks.append(f"- N = {ne}: not all runs done")
                 continue
@@ -307,8 +309,7 @@ def main():
     worst_eor = max(means.values(), default=0.0)
     text = "\n".join([
         f"Command: `{cmd}`  ",
-        f"Commit: {code_commit()} (the last commit of src/; runs are reused across commits, so rerun into a fresh "
-        "--out after changing the code)  ",
+        f"Commit: {code_commit()} (the last commit of src/; every run of the table, kept under --out/<commit>/)  ",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores (shared with other jobs), torch {torch.__version__} "
         f"({torch.get_num_threads()} threads)  ",
         f"Date: {datetime.date.today()}  ",

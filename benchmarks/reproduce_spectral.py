@@ -10,10 +10,9 @@ Rows, each trained by ``ggconv eigen`` / ``ggconv reconstruct`` with the named s
 * ``default``: ggconv's defaults (the orthonormal output, Rayleigh–Ritz folded into DEC);
 * Task A only: further candidate settings for the hard ER target (:data:`TASK_A_CANDIDATES`).
 
-Each run writes its own folder under ``ggconv-out/reproduce-spectral/`` and is skipped when rerun
-once finished, so the sweep can be completed over several sittings; every row records the commit
-it was computed at (its metrics.json ``commit``, the tables' last column) — delete a folder to
-recompute it with the current code. The Task A default row
+Each run writes its own folder under ``ggconv-out/reproduce-spectral/<commit of src/>/`` and is
+skipped when rerun once finished, so the sweep can be completed over several sittings at one
+commit; a change to src/ starts a fresh table (every row records its commit, the tables' last column). The Task A default row
 doubles as the speed benchmark (ms per epoch, peak memory): run it alone on the machine.
 ``--record`` writes the tables, the paper's figures beside ours, into benchmarks/RESULTS.md.
 """
@@ -25,12 +24,11 @@ import json
 import os
 import platform
 import resource
-import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
 
-from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -47,14 +45,6 @@ TASK_A_CANDIDATES = {
     "default with n_f 4 Ne, 1000 iterations": {"width_factor": 4, "epochs": 1000},
     "default with 200 input smoothing steps, 1000 iterations": {"input_smoothing": 200, "epochs": 1000},
 }
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def _setup(name: str):
@@ -85,7 +75,7 @@ def _stamp(folder: Path, result: dict) -> dict:
     """Write the row with the commit it is computed at."""
     from ggconv.tasks._output import write_json
 
-    result["commit"] = _commit()
+    result["commit"] = code_commit()
     write_json(folder / "metrics.json", result)
     return result
 
@@ -202,12 +192,12 @@ def main():
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    commit = _commit()
-    out = ROOT / "ggconv-out" / "reproduce-spectral"
+    commit = code_commit()
+    out = ROOT / "ggconv-out" / "reproduce-spectral" / commit   # one commit of src/ per table
     text = [f"Command: `python benchmarks/reproduce_spectral.py --only {' '.join(args.only)}"
             f"{' --no-candidates' if args.no_candidates else ''}{f' --threads {args.threads}' if args.threads else ''}"
             f"{' --record' if args.record else ''}`  ",
-            f"Commit: {commit} (this command; each row names the commit it was computed at)  ",
+            f"Commit: {commit} (the last commit of src/; every row, kept under ggconv-out/reproduce-spectral/<commit>/)  ",
             f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} ({torch.get_num_threads()} threads)  ",
             f"Date: {datetime.date.today().isoformat()}  ",
             "Definitions: ER (57) with the squared norm, EOR (56), SR = ||M - M^(Ne)||_F / n_v with "

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import record_section, run_jobs  # noqa: E402
+from _results import code_commit, record_section, run_jobs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
@@ -102,7 +102,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads per job (default: cores / jobs)")
     parser.add_argument("--json", type=Path, default=None, help="also write the raw rows here")
     parser.add_argument("--keep", type=Path, default=ROOT / "ggconv-out" / "search-denoise",
-                        help="finished runs are kept here and not rerun (default: ggconv-out/search-denoise)")
+                        help="finished runs are kept under DIR/<commit of src/>/ and not rerun (default: ggconv-out/search-denoise)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     args.threads = args.threads or max(1, (os.cpu_count() or 1) // args.jobs)
@@ -114,7 +114,7 @@ def main() -> None:
     if missing:
         sys.exit(f"error: not found: {', '.join(missing)} (the shared meshes are needed)")
     jobs = [(f, *s, args.epochs, args.threads) for s in GRIDS[args.grid] for f in folders]
-    rows = run_jobs(_one, jobs, args.jobs, args.keep,
+    rows = run_jobs(_one, jobs, args.jobs, args.keep / code_commit(),
                     key=lambda j: f"{j[0].name}-p{j[1]:g}-lam{j[2]:g}-K{j[3]}-F{j[4]}-lr{j[5]:g}-e{j[6]}")
     text = _table(rows, args)
     print(text)
