@@ -150,6 +150,17 @@ def test_cli_admm_writes_outputs(tmp_path, capsys):
     assert (out / "modes.ply").stat().st_size > 0
 
 
+def test_cli_ggnn_writes_orthonormal_modes(tmp_path, capsys):
+    out = tmp_path / "cm"
+    rc = main(["cmodes", "builtin:sphere", "--ne", "4", "--p", "0.5", "--epochs", "3", "--out", str(out),
+               "--quiet", "--no-pictures"])
+    assert rc == 0
+    modes = np.load(out / "modes.npy")
+    assert modes.shape == (642, 4)
+    np.testing.assert_allclose(modes.T @ modes, np.eye(4), atol=1e-10)   # orthonormal, as EOR reports
+    assert json.loads((out / "metrics.json").read_text())["EOR"]["mean"] < 1e-20
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--ne", "4", "--p", "0"], "--p"),
     (["--ne", "4", "--p", "1.5"], "--p"),

@@ -80,10 +80,11 @@ class SpectralConfig:
     def hidden(self) -> int:
         return self.width_factor * self.ne
 
-    def validate(self, n_vertices: int) -> None:
+    def validate(self, n_vertices: int | None = None) -> None:
+        """The options alone, and with ``n_vertices`` their fit to the mesh."""
         if self.ne < 1:
             raise GGConvError(f"--ne must be at least 1, got {self.ne}")
-        if self.ne > n_vertices:
+        if n_vertices is not None and self.ne > n_vertices:
             raise GGConvError(f"--ne {self.ne} exceeds the {n_vertices} vertices of the mesh")
         if self.epochs < 0:
             raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
