@@ -29,10 +29,6 @@ def _run_all(paths: dict[str, Path]) -> dict[str, subprocess.CompletedProcess]:
 
 
 def test_cli_refuses_bad_meshes_with_one_error_line(bad_mesh_files_session):
-    try:
-        import ggconv.cli  # noqa: F401
-    except ImportError as exc:  # pragma: no cover - the CLI is written separately
-        pytest.skip(f"ggconv.cli not importable yet: {exc}")
     failures = []
     for name, result in _run_all(bad_mesh_files_session).items():
         lines = result.stderr.splitlines()

@@ -13,9 +13,7 @@ from ggconv import _files
 from ggconv.errors import GGConvError, MeshError
 from ggconv.mesh import (
     BUILTIN_SHAPES,
-    Polygons,
     load_mesh,
-    make_blob,
     make_grid,
     make_quad_torus,
     make_sphere,

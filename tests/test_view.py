@@ -10,7 +10,6 @@ import re
 import shutil
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +17,7 @@ import pytest
 from ggconv.cli import main
 from ggconv.errors import GGConvError
 from ggconv.mesh import make_blob, make_sphere
-from ggconv.view import write_view, write_view_html
+from ggconv.view import write_view_html
 
 CHROMIUM = next((p for p in ("/usr/bin/chromium", "/usr/bin/chromium-browser") if os.path.exists(p)), None)
 CHROMEDRIVER = shutil.which("chromedriver") or ("/usr/bin/chromedriver" if os.path.exists("/usr/bin/chromedriver") else None)
