@@ -1,6 +1,6 @@
 """Issue 12's last untried G-GNN ideas, measured on the tuning set against the default G-GNN.
 
-    python benchmarks/search_ggnn_ideas.py [--jobs 1] [--epochs 2000] [--record]
+    python benchmarks/search_ggnn_ideas.py [--jobs 1] [--epochs 2000] [--ideas NAME ...] [--tag ggnn-ideas] [--record]
 
 Each idea changes one thing of ``ggconv denoise --method ggnn`` (6 non-parametric E-GGC layers,
 p 1.1, λ 100, K 3, F 8, Adam lr 1e-2, L3 only, the discrepancy stop at 1.2, at most 2000 epochs):
@@ -14,7 +14,8 @@ p 1.1, λ 100, K 3, F 8, Adam lr 1e-2, L3 only, the discrepancy stop at 1.2, at 
   the residual the stop rule aims at (σ̂ from the noisy mesh, :func:`estimate_noise_level`;
   ``--normal-weight c``);
 * ``smoothed input [N]``: Deep Mesh Prior's smoothed copy as the network's input — ``x^0`` = N
-  (10 unless named) Taubin iterations of Ṽ, the target still Ṽ (``--input-taubin N``).
+  (10 unless named) Taubin iterations of Ṽ, the target still Ṽ (``--input-taubin N``);
+* ``smoothed input 30 + bnc c 10``: the two kept options together.
 
 Nothing reads a clean mesh except to score. Rule, fixed before looking: an idea is kept (made an
 option of ``ggconv denoise``) if its tuning mean MAD is below the default G-GNN's. (c 10 was added
@@ -41,7 +42,8 @@ IDEAS = [("default", {}),
          ("bnc c 1", {"bnc": 1.0}),
          ("bnc c 10", {"bnc": 10.0}),
          ("smoothed input", {"smoothed": 10}),
-         ("smoothed input 30", {"smoothed": 30})]
+         ("smoothed input 30", {"smoothed": 30}),
+         ("smoothed input 30 + bnc c 10", {"smoothed": 30, "bnc": 10.0})]
 
 
 def _one(job) -> dict:
@@ -77,6 +79,9 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=2000, help="the cap on each run (default 2000)")
     parser.add_argument("--keep", type=Path, default=Path(__file__).resolve().parents[1] / "ggconv-out" / "ggnn-ideas",
                         help="finished rows are kept here and not rerun (default: ggconv-out/ggnn-ideas)")
+    parser.add_argument("--ideas", nargs="+", choices=[n for n, _ in IDEAS], default=None,
+                        help="a subset of the ideas (the default G-GNN is always run beside them)")
+    parser.add_argument("--tag", default="ggnn-ideas", help="RESULTS.md section to record into (default ggnn-ideas)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     import numpy as np
@@ -85,14 +90,16 @@ def main() -> None:
     if not DATA.is_dir():
         raise SystemExit(f"skipped: {DATA} is absent (the shared noisy/clean pairs)")
     commit = code_commit()
-    names = [n for n, _ in IDEAS]
+    names = [n for n, _ in IDEAS if args.ideas is None or n == "default" or n in args.ideas]
     keep = args.keep / commit
     keep.mkdir(parents=True, exist_ok=True)
     rows = run_jobs(_one, [(f, n, args.epochs) for n in names for f in TUNING], args.jobs, keep,
                     key=lambda job: f"{job[0]}-{job[1]}-e{job[2]}".replace(" ", "_").replace(",", ""))
     cell = {(r["folder"], r["idea"]): r for r in rows}
     mean = {n: float(np.mean([cell[(f, n)]["MAD"] for f in TUNING])) for n in names}
-    lines = [f"Command: `python benchmarks/search_ggnn_ideas.py --jobs {args.jobs}{f' --epochs {args.epochs}' if args.epochs != 2000 else ''}{' --record' if args.record else ''}`  \n"
+    subset = "" if args.ideas is None else " --ideas " + " ".join(f"'{n}'" for n in args.ideas)
+    tag = "" if args.tag == "ggnn-ideas" else f" --tag {args.tag}"
+    lines = [f"Command: `python benchmarks/search_ggnn_ideas.py --jobs {args.jobs}{f' --epochs {args.epochs}' if args.epochs != 2000 else ''}{subset}{tag}{' --record' if args.record else ''}`  \n"
              f"Commit: {commit} (the last commit of src/)  \n"
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
              f"({args.jobs} job(s) at 1 thread; the machine was shared, seconds are indicative)  \n"
@@ -110,7 +117,8 @@ def main() -> None:
     text = "".join(lines)
     print(text)
     if args.record:
-        record_section("ggnn-ideas", "Task E: the last G-GNN ideas (p-GGC mixed with E-GGC, DMP's tricks)", text)
+        title = "Task E: the last G-GNN ideas (p-GGC mixed with E-GGC, DMP's tricks)"
+        record_section(args.tag, title if args.tag == "ggnn-ideas" else f"{title}, {args.tag}", text)
 
 
 if __name__ == "__main__":
