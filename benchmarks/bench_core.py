@@ -133,7 +133,7 @@ def run(mesh_path: Path, channels: int, K: int, repeats: int) -> list[tuple[str,
     lap, sggc, sggc_param, pggc, eggc = _pyg_layers(op, channels, K, torch_geometric)
 
     s, sp_, pg, eg = (SGGC(channels, K=K), SGGC(channels, parametric=True, K=K),
-                      PGGC(channels, p=0.5, lam=0.05, K=K), EGGC(channels, p=1.5, K=K))
+                      PGGC(channels, p=0.5, sparsity=0.05, K=K), EGGC(channels, p=1.5, K=K))
     theta1, theta2 = (t.detach() for t in sp_.thetas())
     alpha_s = float(s.step_size(op))
     alpha_sp = float(sp_.step_size(op).detach())
@@ -141,10 +141,10 @@ def run(mesh_path: Path, channels: int, K: int, repeats: int) -> list[tuple[str,
     eps = float(eg.epsilon(x.detach(), op))
     cases = [
         ("sparse product L x", op.matmul, lap),
-        ("S-GGC", lambda x: s(x, op), lambda x: sggc(x, s.theta, alpha_s, s.lam)),
-        ("S-GGC parametric", lambda x: sp_(x, op), lambda x: sggc_param(x, theta1, theta2, alpha_sp, sp_.lam)),
-        ("p-GGC (p = 0.5)", lambda x: pg(x, op), lambda x: pggc(x, pg.theta, alpha_p, pg.lam, 0.5)),
-        ("E-GGC (p = 1.5)", lambda x: eg(x, op), lambda x: eggc(x, eg.theta, eg.lam, 1.5, eps)),
+        ("S-GGC", lambda x: s(x, op), lambda x: sggc(x, s.theta, alpha_s, s.fidelity)),
+        ("S-GGC parametric", lambda x: sp_(x, op), lambda x: sggc_param(x, theta1, theta2, alpha_sp, sp_.fidelity)),
+        ("p-GGC (p = 0.5)", lambda x: pg(x, op), lambda x: pggc(x, pg.theta, alpha_p, pg.sparsity, 0.5)),
+        ("E-GGC (p = 1.5)", lambda x: eg(x, op), lambda x: eggc(x, eg.theta, eg.fidelity, 1.5, eps)),
     ]
     rows = []
     for name, ours, theirs in cases:

@@ -62,8 +62,8 @@ def _one(job) -> dict:
     if "mixed" in idea:      # every second E-GGC layer a p-GGC layer
         p_s, lam_s = idea["mixed"]
         torch.manual_seed(config.seed)
-        model = GGNN(3, config.width, 3, [PGGC(config.width, p=p_s, K=config.K, lam=lam_s) if i % 2 else
-                                          EGGC(config.width, p=config.p, K=config.K, lam=config.lam, eps=config.eps)
+        model = GGNN(3, config.width, 3, [PGGC(config.width, p=p_s, K=config.K, sparsity=lam_s) if i % 2 else
+                                          EGGC(config.width, p=config.p, K=config.K, fidelity=config.lam, eps=config.eps)
                                           for i in range(config.layers)])
     run = dn.denoise_ggnn(mesh, build_operators(mesh), config, model=model, progress=False)
     return {"folder": folder, "idea": name, "epochs": run.epochs, "seconds": run.seconds,

@@ -21,10 +21,10 @@ def test_gradcheck_sparse_product(op):
 
 LAYERS = {
     "sggc": lambda: SGGC(3, K=3),
-    "sggc-param": lambda: SGGC(3, parametric=True, K=3, lam=0.7),
-    "pggc": lambda: PGGC(3, p=0.5, lam=0.05, K=2),
-    "pggc-p1": lambda: PGGC(3, p=1.0, lam=0.05, K=2),
-    "pggc-param": lambda: PGGC(3, p=0.5, lam=0.05, parametric=True, K=2),
+    "sggc-param": lambda: SGGC(3, parametric=True, K=3, fidelity=0.7),
+    "pggc": lambda: PGGC(3, p=0.5, sparsity=0.05, K=2),
+    "pggc-p1": lambda: PGGC(3, p=1.0, sparsity=0.05, K=2),
+    "pggc-param": lambda: PGGC(3, p=0.5, sparsity=0.05, parametric=True, K=2),
     "eggc": lambda: EGGC(3, p=1.5, K=2),
     "eggc-param": lambda: EGGC(3, p=1.2, parametric=True, K=2),
 }

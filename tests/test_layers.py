@@ -34,7 +34,7 @@ def _assert_monotone(values, rtol=1e-12):
 
 
 def test_sggc_descends_33_and_reaches_its_minimizer(op):
-    layer = SGGC(4, lam=0.5, K=1).double()
+    layer = SGGC(4, fidelity=0.5, K=1).double()
     alpha = float(layer.step_size(op))
     assert alpha == pytest.approx(1.0 / (0.5 + 2.0 * op.norm_bound))
     x0 = torch.randn(op.num_nodes, 4, dtype=torch.float64)
@@ -45,7 +45,7 @@ def test_sggc_descends_33_and_reaches_its_minimizer(op):
 
 
 def test_sggc_remark_2_is_gcn_propagation(op):
-    layer = SGGC(4, out_channels=3, lam=0.0, alpha=0.5, K=1).double()
+    layer = SGGC(4, out_channels=3, fidelity=0.0, alpha=0.5, K=1).double()
     x = torch.randn(op.num_nodes, 4, dtype=torch.float64)
     adjacency = np.eye(op.num_nodes) - op.scipy().toarray()  # A = I - L (15)
     expected = adjacency @ x.numpy() @ layer.theta.detach().numpy()
@@ -54,12 +54,12 @@ def test_sggc_remark_2_is_gcn_propagation(op):
 
 def test_sggc_rejects_a_step_beyond_the_bound(op):
     with pytest.raises(GGConvError, match="convergence bound"):
-        SGGC(4, lam=1.0, alpha=1.0).double()(torch.randn(op.num_nodes, 4, dtype=torch.float64), op)
+        SGGC(4, fidelity=1.0, alpha=1.0).double()(torch.randn(op.num_nodes, 4, dtype=torch.float64), op)
 
 
 def test_parametric_sggc_descends_38_and_solves_its_optimality_condition():
     _, op = sphere_operator(1)  # 42 vertices: a dense solve of the optimality system is cheap
-    layer = SGGC(3, parametric=True, lam=2.0, K=1).double()
+    layer = SGGC(3, parametric=True, fidelity=2.0, K=1).double()
     with torch.no_grad():  # well-conditioned θ so that 4000 plain gradient steps converge
         layer.w1.copy_(torch.eye(3) + 0.3 * torch.randn(3, 3))
         layer.w2.copy_(torch.eye(3) + 0.3 * torch.randn(3, 3))
@@ -81,27 +81,27 @@ def test_parametric_sggc_descends_38_and_solves_its_optimality_condition():
 
 
 def test_parametric_sggc_step_follows_theta(op):
-    layer = SGGC(4, parametric=True, lam=1.0, K=2).double()
+    layer = SGGC(4, parametric=True, fidelity=1.0, K=2).double()
     x = torch.randn(op.num_nodes, 4, dtype=torch.float64)
     with torch.no_grad():
         layer.w2.mul_(10.0)  # training enlarges θ2: the step shrinks and stays convergent
     alpha = float(layer.step_size(op).detach())
     t1, t2 = (np.linalg.norm(t.detach().numpy(), 2) for t in layer.thetas())
     assert alpha == pytest.approx(1.0 / (t1 + 2 * op.norm_bound * t2), rel=1e-10)
-    capped = SGGC(4, parametric=True, lam=1.0, alpha=10.0).double()
+    capped = SGGC(4, parametric=True, fidelity=1.0, alpha=10.0).double()
     assert float(capped.step_size(op).detach()) < 10.0
     assert torch.isfinite(layer(x, op)).all()
 
 
 @pytest.mark.parametrize("p", [0.1, 0.5, 1.0])
 def test_pggc_descends_44_and_reaches_its_minimizer(op, p):
-    lam = 0.02
-    layer = PGGC(4, p=p, lam=lam, K=1).double()
+    sparsity = 0.02
+    layer = PGGC(4, p=p, sparsity=sparsity, K=1).double()
     alpha = float(layer.step_size(op))
     assert alpha == pytest.approx(1.0 / (2.0 * op.norm_bound))  # docs/paper.md#step-sizes
     x0 = torch.randn(op.num_nodes, 4, dtype=torch.float64) * 0.3 + 0.2
-    step = lambda x: F.pggc(x, op, alpha, lam, p, 1, gst_iters=40)
-    energy = lambda x: F.pggc_energy(x, op, lam, p)
+    step = lambda x: F.pggc(x, op, alpha, sparsity, p, 1, gst_iters=40)
+    energy = lambda x: F.pggc_energy(x, op, sparsity, p)
     first = step(x0)
     assert (first == 0).any() and (first != 0).any()  # GST zeroes entries exactly, not all of them
     x, values = _descent(step, energy, x0, 3000)
@@ -114,16 +114,16 @@ def test_pggc_descends_44_and_reaches_its_minimizer(op, p):
 
 @pytest.mark.parametrize("p", [0.3, 1.0])
 def test_parametric_pggc_descends_47(op, p):
-    lam = 0.05
-    layer = PGGC(4, p=p, lam=lam, parametric=True, K=1).double()
+    sparsity = 0.05
+    layer = PGGC(4, p=p, sparsity=sparsity, parametric=True, K=1).double()
     with torch.no_grad():
         layer.log_w1.copy_(torch.tensor([0.0, 0.5, -0.5, 1.0]))
     w1_pow, w2 = layer.w1_pow.detach(), layer.w2.detach()
     alpha = layer.step_size(op).detach()
     assert float(alpha) == pytest.approx(1.0 / (2 * op.norm_bound * np.linalg.norm(w2.numpy(), 2) ** 2))
-    step = lambda x: F.pggc_parametric(x, op, w1_pow, w2 @ w2.T, alpha, lam, p, 1, gst_iters=40)
+    step = lambda x: F.pggc_parametric(x, op, w1_pow, w2 @ w2.T, alpha, sparsity, p, 1, gst_iters=40)
     x0 = torch.randn(op.num_nodes, 4, dtype=torch.float64) * 0.3
-    x, values = _descent(step, lambda x: F.pggc_parametric_energy(x, op, w1_pow, w2, lam, p), x0, 1500)
+    x, values = _descent(step, lambda x: F.pggc_parametric_energy(x, op, w1_pow, w2, sparsity, p), x0, 1500)
     _assert_monotone(values, rtol=1e-9)
     assert (x == 0).any()
     torch.testing.assert_close(step(x), x, atol=1e-8, rtol=0)
@@ -131,7 +131,7 @@ def test_parametric_pggc_descends_47(op, p):
 
 def test_parametric_pggc_stays_finite_where_w1_overflows(op):
     # a Task C training at p = 0.1 drove log w1 to 89, past float32's exp overflow (88.7)
-    layer = PGGC(4, p=0.1, lam=1e-5, parametric=True, K=2)
+    layer = PGGC(4, p=0.1, sparsity=1e-5, parametric=True, K=2)
     with torch.no_grad():
         layer.log_w1.fill_(200.0)
     x = torch.randn(op.num_nodes, 4)
@@ -143,19 +143,19 @@ def test_parametric_pggc_stays_finite_where_w1_overflows(op):
 @pytest.mark.parametrize("p", [1.1, 1.5, 1.8])
 @pytest.mark.parametrize("parametric", [False, True])
 def test_eggc_descends_the_smoothed_energy_and_reaches_its_minimizer(op, p, parametric):
-    layer = EGGC(3, p=p, lam=0.5, parametric=parametric, K=1).double()
+    layer = EGGC(3, p=p, fidelity=0.5, parametric=parametric, K=1).double()
     if parametric:
         with torch.no_grad():
             layer.log_theta1.copy_(torch.tensor([0.0, 0.7, -0.7]))
             layer.log_theta2.copy_(torch.tensor([0.3, 0.0, 0.2]))
-    lam = layer.feature_lam()
-    lam = lam.detach() if torch.is_tensor(lam) else lam
+    fidelity = layer.feature_fidelity()
+    fidelity = fidelity.detach() if torch.is_tensor(fidelity) else fidelity
     y = torch.randn(op.num_nodes, 3, dtype=torch.float64)
     # A guard of 5% of the mean edge length: the smoothed energy is then well conditioned
     # enough for the lagged-diffusivity iteration to reach its minimizer in a few hundred steps.
     epsilon = F.eggc_epsilon(y, op, 0.05)
-    step = lambda x: F.eggc(x, op, lam, p, 1, y, epsilon)
-    energy = lambda x: F.eggc_energy(x, op, lam, p, y, epsilon)
+    step = lambda x: F.eggc(x, op, fidelity, p, 1, y, epsilon)
+    energy = lambda x: F.eggc_energy(x, op, fidelity, p, y, epsilon)
     x, values = _descent(step, energy, y.clone(), 1500)
     _assert_monotone(values)
     assert values[-1] < values[0]
@@ -165,7 +165,7 @@ def test_eggc_descends_the_smoothed_energy_and_reaches_its_minimizer(op, p, para
 
 
 def test_eggc_has_no_nan_when_neighbours_coincide(op):
-    layer = EGGC(3, p=1.1, lam=1.0, K=5).double()
+    layer = EGGC(3, p=1.1, fidelity=1.0, K=5).double()
     x = torch.zeros(op.num_nodes, 3, dtype=torch.float64)
     x[:10] = 1.0  # most edges have coincident ends
     x.requires_grad_(True)

@@ -1,4 +1,5 @@
-"""What every GGC layer shares: operator arguments in both conventions, and the step size."""
+"""What the GGC layers share: operator arguments in both conventions; the step size of the two
+layers that take one (S-GGC: gradient descent, p-GGC: proximal gradient; E-GGC takes none)."""
 from __future__ import annotations
 
 import torch
@@ -10,22 +11,14 @@ from ..operators import GraphOperator, as_operator
 class GGCLayer(torch.nn.Module):
     """Base of the GGC layers: ``forward(x, operator)`` or ``forward(x, edge_index, edge_weight)``.
 
-    Subclasses implement ``propagate(x, operator, y)`` and ``lipschitz(operator)``, the Lipschitz
-    constant of the gradient of the smooth part of their energy (a tensor that may depend on θ).
+    Subclasses implement ``propagate(x, operator, y)``: ``K`` iterations of their scheme.
     """
 
-    #: the largest allowed step as a multiple of 1/Lipschitz (2 for gradient descent on a
-    #: quadratic, 1 for proximal gradient with a non-convex prox, docs/paper.md#step-sizes)
-    max_step_factor = 2.0
-
-    def __init__(self, K: int, alpha: float | None, parametric: bool):
+    def __init__(self, K: int, parametric: bool):
         super().__init__()
         if int(K) != K or K < 1:
             raise GGConvError(f"K (iterations per layer) must be a positive integer, got {K}")
-        if alpha is not None and not alpha > 0:
-            raise GGConvError(f"alpha must be positive, got {alpha}")
         self.K = int(K)
-        self.alpha = alpha
         self.parametric = parametric
         self._operator_cache: dict = {}
 
@@ -35,6 +28,33 @@ class GGCLayer(torch.nn.Module):
         if op.num_nodes != x.shape[0]:
             raise GGConvError(f"features have {x.shape[0]} rows for a graph of {op.num_nodes} nodes")
         return op
+
+    def forward(self, x: torch.Tensor, operator, edge_weight: torch.Tensor | None = None, *,
+                y: torch.Tensor | None = None) -> torch.Tensor:
+        """Apply the layer: ``operator`` is a GraphOperator or an ``edge_index`` (2 x E)."""
+        op = self.operator(x, operator, edge_weight)
+        return self.propagate(x, op, y)
+
+    def extra_repr(self) -> str:
+        return f"K={self.K}, parametric={self.parametric}"
+
+
+class SteppedGGCLayer(GGCLayer):
+    """A GGC layer whose iteration is a (proximal) gradient step of size ``α`` (S-GGC, p-GGC).
+
+    Subclasses implement ``lipschitz(operator)``, the Lipschitz constant of the gradient of the
+    smooth part of their energy (a tensor that may depend on θ).
+    """
+
+    #: the largest allowed step as a multiple of 1/Lipschitz (2 for gradient descent on a
+    #: quadratic, 1 for proximal gradient with a non-convex prox, docs/paper.md#step-sizes)
+    max_step_factor = 2.0
+
+    def __init__(self, K: int, alpha: float | None, parametric: bool):
+        super().__init__(K, parametric)
+        if alpha is not None and not alpha > 0:
+            raise GGConvError(f"alpha must be positive, got {alpha}")
+        self.alpha = alpha
 
     def step_size(self, operator: GraphOperator) -> torch.Tensor:
         """``α``: 1/Lipschitz by default; an explicit ``alpha`` must respect the bound.
@@ -52,12 +72,6 @@ class GGCLayer(torch.nn.Module):
             raise GGConvError(f"alpha={self.alpha} exceeds the convergence bound {float(bound):.6g} "
                               f"of {type(self).__name__} (Prop. 5.x)")
         return torch.as_tensor(self.alpha, dtype=bound.dtype, device=bound.device)
-
-    def forward(self, x: torch.Tensor, operator, edge_weight: torch.Tensor | None = None, *,
-                y: torch.Tensor | None = None) -> torch.Tensor:
-        """Apply the layer: ``operator`` is a GraphOperator or an ``edge_index`` (2 x E)."""
-        op = self.operator(x, operator, edge_weight)
-        return self.propagate(x, op, y)
 
     def extra_repr(self) -> str:
         alpha = "auto" if self.alpha is None else self.alpha

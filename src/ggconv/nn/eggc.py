@@ -30,20 +30,26 @@ class EGGC(GGCLayer):
     for which the iteration uses ``M_ij = w_ij (w_ij ||x_i - x_j||² + ε²)^((p-2)/2)``. ``ε`` is
     ``eps`` (default 1e-3) times the mean edge length of the layer input in feature space,
     fixed for the K iterations of one call.
+
+    The iteration is a Jacobi step on a quadratic majorizer: it takes no step size.
+
+    Args:
+        channels, out_channels, parametric, K: as for :class:`~ggconv.nn.SGGC`.
+        p: the exponent of the p-Laplacian, in (1, 2].
+        fidelity: λ > 0, the weight of the data term ``||x - y||²`` of (51).
+        eps: the guard ε as a fraction of the input's mean edge length.
     """
 
-    max_step_factor = 1.0  # no step size: the iteration is a Jacobi/majorization step
-
     def __init__(self, channels: int, out_channels: int | None = None, *, p: float = 1.5,
-                 parametric: bool = False, K: int = 3, lam: float = 1.0, eps: float = 1e-3):
-        super().__init__(K, None, parametric)
+                 parametric: bool = False, K: int = 3, fidelity: float = 1.0, eps: float = 1e-3):
+        super().__init__(K, parametric)
         if not 1 < p <= 2:
             raise GGConvError(f"E-GGC needs 1 < p <= 2, got p={p}")
-        if not lam > 0:
-            raise GGConvError(f"E-GGC needs lam > 0, got {lam}")
+        if not fidelity > 0:
+            raise GGConvError(f"E-GGC needs fidelity (λ) > 0, got {fidelity}")
         if not eps > 0:
             raise GGConvError(f"eps must be positive, got {eps}")
-        self.p, self.lam, self.eps, self.channels = float(p), float(lam), float(eps), channels
+        self.p, self.fidelity, self.eps, self.channels = float(p), float(fidelity), float(eps), channels
         if parametric:
             if out_channels not in (None, channels):
                 raise GGConvError("parametric E-GGC keeps the feature width (out_channels = channels)")
@@ -52,23 +58,23 @@ class EGGC(GGCLayer):
         else:
             self.theta = xavier(channels, out_channels or channels)
 
-    def feature_lam(self) -> torch.Tensor | float:
+    def feature_fidelity(self) -> torch.Tensor | float:
         """``λ`` (non-parametric) or the per-feature ``λ θ1_l / θ2_l`` (parametric)."""
         if self.parametric:
-            return self.lam * (self.log_theta1 - self.log_theta2).exp()
-        return self.lam
+            return self.fidelity * (self.log_theta1 - self.log_theta2).exp()
+        return self.fidelity
 
     def epsilon(self, x, operator: GraphOperator) -> torch.Tensor:
         """The guard ε this layer uses for the input ``x`` (the one :meth:`energy` needs)."""
         return F.eggc_epsilon(x, operator, self.eps)
 
     def propagate(self, x, operator: GraphOperator, y=None):
-        out = F.eggc(x, operator, self.feature_lam(), self.p, self.K, y, eps=self.eps)
+        out = F.eggc(x, operator, self.feature_fidelity(), self.p, self.K, y, eps=self.eps)
         return out if self.parametric else out @ self.theta
 
     def energy(self, x, operator: GraphOperator, y, epsilon) -> torch.Tensor:
         """The ε-smoothed energy (51) / docs/paper.md#layers for data ``y`` and guard ``epsilon``."""
-        return F.eggc_energy(x, operator, self.feature_lam(), self.p, y, epsilon)
+        return F.eggc_energy(x, operator, self.feature_fidelity(), self.p, y, epsilon)
 
     def extra_repr(self) -> str:
-        return f"p={self.p}, lam={self.lam}, eps={self.eps}, K={self.K}, parametric={self.parametric}"
+        return f"p={self.p}, fidelity={self.fidelity}, eps={self.eps}, " + super().extra_repr()

@@ -4,6 +4,10 @@ Every function takes node features ``x`` (n_v x n_f) and a :class:`~ggconv.opera
 and runs ``K`` iterations with an explicit step ``alpha``; the layers in :mod:`ggconv.nn` choose
 ``alpha`` from the convergence bounds. The ``*_energy`` functions return the energy each iteration
 descends, as printed or as resolved in docs/paper.md, so that users and tests can check descent.
+
+The paper's λ weighs a different term in each family, and the arguments say which: ``fidelity``
+(the data / shrinkage term of S-GGC (33), (38) and E-GGC (51)) and ``sparsity`` (``||x||_p^p`` of
+p-GGC (44), (47)).
 """
 from __future__ import annotations
 
@@ -116,83 +120,83 @@ class _SGGCChain(torch.autograd.Function):
         return None, grad, grad_a, grad_b, grad_c, None
 
 
-def sggc(x: torch.Tensor, operator: GraphOperator, alpha: float, lam: float, K: int) -> torch.Tensor:
-    """Non-parametric S-GGC iterations (32): ``x <- (I - 2αL - λα) x``, K times.
+def sggc(x: torch.Tensor, operator: GraphOperator, alpha: float, fidelity: float, K: int) -> torch.Tensor:
+    """Non-parametric S-GGC iterations (32): ``x <- (I - 2αL - λα) x``, K times (λ = ``fidelity``).
 
     Gradient descent on ``E(x) = λ/2 ||x||² + tr(xᵀ L x)`` (33); converges for
     ``0 < α < 2 / (λ + 2||L||_2)``. With ``λ = 0``, ``α = 1/2``, one iteration is ``A x`` (Remark 2).
     """
-    return _SGGCChain.apply(operator.laplacian, x, 1.0 - alpha * lam, 2.0 * alpha, None, K)
+    return _SGGCChain.apply(operator.laplacian, x, 1.0 - alpha * fidelity, 2.0 * alpha, None, K)
 
 
-def sggc_energy(x: torch.Tensor, operator: GraphOperator, lam: float) -> torch.Tensor:
+def sggc_energy(x: torch.Tensor, operator: GraphOperator, fidelity: float) -> torch.Tensor:
     """``E(x) = λ/2 ||x||_F² + tr(xᵀ L x)`` (33)."""
-    return 0.5 * lam * x.pow(2).sum() + (x * operator.matmul(x)).sum()
+    return 0.5 * fidelity * x.pow(2).sum() + (x * operator.matmul(x)).sum()
 
 
 def sggc_parametric(x: torch.Tensor, operator: GraphOperator, theta1: torch.Tensor,
-                    theta2: torch.Tensor, alpha, lam: float, K: int,
+                    theta2: torch.Tensor, alpha, fidelity: float, K: int,
                     y: torch.Tensor | None = None) -> torch.Tensor:
-    """Parametric S-GGC iterations (37): ``x <- x - α[λ (x - y) θ1 + 2 L x θ2]``.
+    """Parametric S-GGC iterations (37): ``x <- x - α[λ (x - y) θ1 + 2 L x θ2]`` (λ = ``fidelity``).
 
     Gradient descent on (38), ``λ/2 ||(x - y) W1||² + tr(W2ᵀ xᵀ L x W2)`` with ``θ = W Wᵀ``;
     converges for ``0 < α < 2 / (λ||θ1||_2 + 2||L||_2 ||θ2||_2)``. ``y = 0`` when omitted
     (Tasks A-D "neglect y", docs/paper.md#layers).
     """
     eye = torch.eye(theta1.shape[0], dtype=x.dtype, device=x.device)
-    a = eye - alpha * lam * theta1
+    a = eye - alpha * fidelity * theta1
     b = 2.0 * alpha * theta2
-    c = None if y is None else alpha * lam * (y @ theta1)
+    c = None if y is None else alpha * fidelity * (y @ theta1)
     return _SGGCChain.apply(operator.laplacian, x, a, b, c, K)
 
 
 def sggc_parametric_energy(x, operator: GraphOperator, w1: torch.Tensor, w2: torch.Tensor,
-                           lam: float, y: torch.Tensor | None = None) -> torch.Tensor:
+                           fidelity: float, y: torch.Tensor | None = None) -> torch.Tensor:
     """(38): ``λ/2 ||(x - y) W1||_F² + tr(W2ᵀ xᵀ L x W2)``."""
     residual = x if y is None else x - y
     xw2 = x @ w2
-    return 0.5 * lam * (residual @ w1).pow(2).sum() + (xw2 * operator.matmul(xw2)).sum()
+    return 0.5 * fidelity * (residual @ w1).pow(2).sum() + (xw2 * operator.matmul(xw2)).sum()
 
 
 # ----------------------------------------------------------------------------- p-GGC
-def pggc(x: torch.Tensor, operator: GraphOperator, alpha: float, lam: float, p: float, K: int,
+def pggc(x: torch.Tensor, operator: GraphOperator, alpha: float, sparsity: float, p: float, K: int,
          gst_iters: int = 8) -> torch.Tensor:
-    """Non-parametric p-GGC iterations (43): ``x <- T_p^GST((I - 2αL) x; αλ)``.
+    """Non-parametric p-GGC iterations (43): ``x <- T_p^GST((I - 2αL) x; αλ)`` (λ = ``sparsity``).
 
     Proximal gradient on ``E(x) = λ ||x||_p^p + tr(xᵀ L x)`` (44), ``0 < p <= 1``. Monotone descent
     needs ``α <= 1 / (2||L||_2)`` (docs/paper.md#step-sizes; the printed ``1/||L||_2`` is not enough).
     """
     for _ in range(K):
-        x = gst(x - 2.0 * alpha * operator.matmul(x), alpha * lam, p, gst_iters)
+        x = gst(x - 2.0 * alpha * operator.matmul(x), alpha * sparsity, p, gst_iters)
     return x
 
 
-def pggc_energy(x: torch.Tensor, operator: GraphOperator, lam: float, p: float) -> torch.Tensor:
+def pggc_energy(x: torch.Tensor, operator: GraphOperator, sparsity: float, p: float) -> torch.Tensor:
     """(44): ``λ ||x||_p^p + tr(xᵀ L x)``."""
-    return lam * _abs_pow(x, p).sum() + (x * operator.matmul(x)).sum()
+    return sparsity * _abs_pow(x, p).sum() + (x * operator.matmul(x)).sum()
 
 
 def pggc_parametric(x: torch.Tensor, operator: GraphOperator, w1_pow: torch.Tensor,
-                    theta2: torch.Tensor, alpha, lam: float, p: float, K: int,
+                    theta2: torch.Tensor, alpha, sparsity: float, p: float, K: int,
                     gst_iters: int = 8) -> torch.Tensor:
-    """Parametric p-GGC iterations (46): ``x <- T_p^GST(x - 2α L x θ2; αλ|w_l|^p)``.
+    """Parametric p-GGC iterations (46): ``x <- T_p^GST(x - 2α L x θ2; αλ|w_l|^p)`` (λ = ``sparsity``).
 
     ``w1_pow`` is ``|w_l|^p`` for the diagonal ``w`` of ``W1`` — the power, not ``w``, because
     it is all (46)-(47) use and at small p it stays finite where ``w`` itself overflows. Feature
     ``l`` is thresholded with ``β_l = αλ|w_l|^p`` (A.12), docs/paper.md#gst. Proximal gradient
     on (47), ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)``, monotone for ``α <= 1 / (2||L||_2 ||θ2||_2)``.
     """
-    beta = alpha * lam * w1_pow
+    beta = alpha * sparsity * w1_pow
     for _ in range(K):
         x = gst(x - 2.0 * alpha * operator.matmul(x @ theta2), beta, p, gst_iters)
     return x
 
 
 def pggc_parametric_energy(x, operator: GraphOperator, w1_pow: torch.Tensor, w2: torch.Tensor,
-                           lam: float, p: float) -> torch.Tensor:
+                           sparsity: float, p: float) -> torch.Tensor:
     """(47): ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)`` with ``W1 = diag(w)``, ``w1_pow = |w|^p``."""
     xw2 = x @ w2
-    return lam * (_abs_pow(x, p) * w1_pow).sum() + (xw2 * operator.matmul(xw2)).sum()
+    return sparsity * (_abs_pow(x, p) * w1_pow).sum() + (xw2 * operator.matmul(xw2)).sum()
 
 
 def _abs_pow(x: torch.Tensor, p: float) -> torch.Tensor:
@@ -327,12 +331,12 @@ class _EGGCStep(torch.autograd.Function):
     through ``s`` is a weighted Laplacian product) and one sampled dense-dense product for the
     per-edge derivative ``g_i·x_j + g_j·x_i`` (measured ~3x faster than four row gathers, and
     as fast as ``g_i·x_i + g_j·x_j - (g_i - g_j)·diff_e``). Plain autograd over gathers and
-    ``index_add`` measured about 10x slower. ``lam`` is a float or a per-feature row;
+    ``index_add`` measured about 10x slower. ``fidelity`` is a float or a per-feature row;
     ``eps_sq`` a 0-dim tensor.
     """
 
     @staticmethod
-    def forward(ctx, operator, x, y, lam, eps_sq, p, diff=None):
+    def forward(ctx, operator, x, y, fidelity, eps_sq, p, diff=None):
         st = _eggc_structures(operator)
         w = operator.edge_weight
         if diff is None:
@@ -342,20 +346,20 @@ class _EGGCStep(torch.autograd.Function):
         x1 = torch.cat([x, x.new_ones(x.shape[0], 1)], 1)
         out = st.matrix(m) @ x1
         mx, degree = out[:, :-1], out[:, -1:]
-        den = degree + lam
-        x_new = (mx + lam * y) / den
+        den = degree + fidelity
+        x_new = (mx + fidelity * y) / den
         ctx.operator, ctx.p = operator, p
-        ctx.save_for_backward(x1, y, lam if torch.is_tensor(lam) else None, s, m, den, x_new)
-        ctx.lam = lam
+        ctx.save_for_backward(x1, y, fidelity if torch.is_tensor(fidelity) else None, s, m, den, x_new)
+        ctx.fidelity = fidelity
         return x_new
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad):
-        x1, y, lam_t, s, m, den, x_new = ctx.saved_tensors
+        x1, y, fidelity_t, s, m, den, x_new = ctx.saved_tensors
         operator, p = ctx.operator, ctx.p
         st = _eggc_structures(operator)
-        lam = lam_t if lam_t is not None else ctx.lam
+        fidelity = fidelity_t if fidelity_t is not None else ctx.fidelity
         w = operator.edge_weight
         g_num = grad / den
         g_den = -(g_num * x_new)  # per feature; the degree gets the sum over features
@@ -368,21 +372,21 @@ class _EGGCStep(torch.autograd.Function):
         c = 2.0 * g_s * w  # d s / d(x_i - x_j) = 2 w (x_i - x_j): a Laplacian with edge values c
         cx = st.matrix(c) @ x1
         grad_x = grad_x + cx[:, -1:] * x1[:, :-1] - cx[:, :-1]
-        grad_y = g_num * lam if ctx.needs_input_grad[2] else None
-        grad_lam = None
+        grad_y = g_num * fidelity if ctx.needs_input_grad[2] else None
+        grad_fidelity = None
         if ctx.needs_input_grad[3]:
-            grad_lam = (g_num * y + g_den).sum(0)
-            grad_lam = grad_lam if lam_t.dim() else grad_lam.sum()
-            grad_lam = grad_lam.reshape(lam_t.shape)
+            grad_fidelity = (g_num * y + g_den).sum(0)
+            grad_fidelity = grad_fidelity if fidelity_t.dim() else grad_fidelity.sum()
+            grad_fidelity = grad_fidelity.reshape(fidelity_t.shape)
         grad_eps = g_s.sum() if ctx.needs_input_grad[4] else None
-        return None, grad_x, grad_y, grad_lam, grad_eps, None, None
+        return None, grad_x, grad_y, grad_fidelity, grad_eps, None, None
 
 
-def eggc(x: torch.Tensor, operator: GraphOperator, lam, p: float, K: int,
+def eggc(x: torch.Tensor, operator: GraphOperator, fidelity, p: float, K: int,
          y: torch.Tensor | None = None, epsilon=None, eps: float = 1e-3) -> torch.Tensor:
     """E-GGC iterations (49): ``x <- D^-1 (M x + λ y)`` with ``d_i = sum_j M_ij + λ`` (50).
 
-    ``lam`` is a scalar (Prop. 5.5) or a per-feature row ``λ θ1_l / θ2_l`` (Prop. 5.6 as
+    ``fidelity`` is a scalar (Prop. 5.5) or a per-feature row ``λ θ1_l / θ2_l`` (Prop. 5.6 as
     resolved in docs/paper.md#layers). ``y`` defaults to the input ``x``. Each iteration is a Jacobi
     step on the quadratic majorizer of the ε-smoothed energy (:func:`eggc_energy`); the majorizer's
     Hessian ``L_M + λI`` satisfies ``2 diag - H = D_M + M + λI ≻ 0``, so the energy decreases
@@ -397,12 +401,12 @@ def eggc(x: torch.Tensor, operator: GraphOperator, lam, p: float, K: int,
         epsilon = _epsilon(x, operator, eps, diff)
     eps_sq = torch.as_tensor(epsilon, dtype=x.dtype, device=x.device) ** 2
     for _ in range(K):
-        x = _EGGCStep.apply(operator, x, y, lam, eps_sq, p, diff)
+        x = _EGGCStep.apply(operator, x, y, fidelity, eps_sq, p, diff)
         diff = None
     return x
 
 
-def eggc_energy(x: torch.Tensor, operator: GraphOperator, lam, p: float, y: torch.Tensor,
+def eggc_energy(x: torch.Tensor, operator: GraphOperator, fidelity, p: float, y: torch.Tensor,
                 epsilon) -> torch.Tensor:
     """The ε-smoothed (51) (docs/paper.md#layers) that :func:`eggc` descends.
 
@@ -412,4 +416,4 @@ def eggc_energy(x: torch.Tensor, operator: GraphOperator, lam, p: float, y: torc
     i, j = operator.edges
     grad_sq = operator.edge_weight * (x[i] - x[j]).pow(2).sum(1)
     smooth = (grad_sq + epsilon**2).pow(p / 2.0).sum() / p
-    return smooth + 0.5 * (lam * (x - y).pow(2)).sum()
+    return smooth + 0.5 * (fidelity * (x - y).pow(2)).sum()

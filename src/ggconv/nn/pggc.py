@@ -6,10 +6,10 @@ import torch
 from ..errors import GGConvError
 from ..operators import GraphOperator
 from . import functional as F
-from ._base import GGCLayer, spectral_norm_sq, xavier
+from ._base import SteppedGGCLayer, spectral_norm_sq, xavier
 
 
-class PGGC(GGCLayer):
+class PGGC(SteppedGGCLayer):
     r"""Sparsity-inducing GGC layer, built on generalized soft thresholding (39)-(41).
 
     **Non-parametric** (Prop. 5.3, (42)-(44)): ``x^{l+1} = p-GGC(x^l; L) Θ``, K proximal-gradient
@@ -28,7 +28,8 @@ class PGGC(GGCLayer):
     recomputed on every call.
 
     Args:
-        channels, out_channels, parametric, K, lam, alpha: as for :class:`~ggconv.nn.SGGC`.
+        channels, out_channels, parametric, K, alpha: as for :class:`~ggconv.nn.SGGC`.
+        sparsity: λ, the weight of the sparsity term ``||x||_p^p`` of (44), (47).
         p: the exponent of the sparsity term, in (0, 1].
         gst_iters: fixed-point iterations inside GST (41).
     """
@@ -36,14 +37,14 @@ class PGGC(GGCLayer):
     max_step_factor = 1.0
 
     def __init__(self, channels: int, out_channels: int | None = None, *, p: float = 0.5,
-                 parametric: bool = False, K: int = 4, lam: float = 0.01,
+                 parametric: bool = False, K: int = 4, sparsity: float = 0.01,
                  alpha: float | None = None, gst_iters: int = 8):
         super().__init__(K, alpha, parametric)
         if not 0 < p <= 1:
             raise GGConvError(f"p-GGC needs 0 < p <= 1, got p={p}")
-        if lam < 0:
-            raise GGConvError(f"lam must be >= 0, got {lam}")
-        self.p, self.lam, self.gst_iters, self.channels = float(p), float(lam), int(gst_iters), channels
+        if not sparsity >= 0:
+            raise GGConvError(f"sparsity (λ) must be >= 0, got {sparsity}")
+        self.p, self.sparsity, self.gst_iters, self.channels = float(p), float(sparsity), int(gst_iters), channels
         if parametric:
             if out_channels not in (None, channels):
                 raise GGConvError("parametric p-GGC keeps the feature width (out_channels = channels)")
@@ -67,15 +68,15 @@ class PGGC(GGCLayer):
             raise GGConvError("p-GGC (44)/(47) has no data term y")
         alpha = self.step_size(operator)
         if self.parametric:
-            return F.pggc_parametric(x, operator, self.w1_pow, self.w2 @ self.w2.T, alpha, self.lam,
+            return F.pggc_parametric(x, operator, self.w1_pow, self.w2 @ self.w2.T, alpha, self.sparsity,
                                      self.p, self.K, self.gst_iters)
-        return F.pggc(x, operator, float(alpha), self.lam, self.p, self.K, self.gst_iters) @ self.theta
+        return F.pggc(x, operator, float(alpha), self.sparsity, self.p, self.K, self.gst_iters) @ self.theta
 
     def energy(self, x, operator: GraphOperator, y=None) -> torch.Tensor:
         """The energy the K iterations descend: (44) or (47)."""
         if self.parametric:
-            return F.pggc_parametric_energy(x, operator, self.w1_pow, self.w2, self.lam, self.p)
-        return F.pggc_energy(x, operator, self.lam, self.p)
+            return F.pggc_parametric_energy(x, operator, self.w1_pow, self.w2, self.sparsity, self.p)
+        return F.pggc_energy(x, operator, self.sparsity, self.p)
 
     def extra_repr(self) -> str:
-        return f"p={self.p}, lam={self.lam}, " + super().extra_repr()
+        return f"p={self.p}, sparsity={self.sparsity}, " + super().extra_repr()

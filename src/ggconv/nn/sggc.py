@@ -6,10 +6,10 @@ import torch
 from ..errors import GGConvError
 from ..operators import GraphOperator
 from . import functional as F
-from ._base import GGCLayer, spectral_norm_sq, xavier
+from ._base import SteppedGGCLayer, spectral_norm_sq, xavier
 
 
-class SGGC(GGCLayer):
+class SGGC(SteppedGGCLayer):
     r"""Smoothing GGC layer.
 
     **Non-parametric** (Prop. 5.1, (31)-(33)): ``x^{l+1} = S-GGC(x^l; L) Θ`` where S-GGC runs K
@@ -34,16 +34,16 @@ class SGGC(GGCLayer):
         out_channels: output width of Θ (non-parametric only; default ``channels``).
         parametric: choose Prop. 5.2 instead of 5.1.
         K: iterations per forward (the paper uses K < 10).
-        lam: λ of the fidelity / shrinkage term.
+        fidelity: λ, the weight of the fidelity / shrinkage term of (33), (38).
         alpha: step size; ``None`` = 1/Lipschitz (the bound above with margin 2).
     """
 
     def __init__(self, channels: int, out_channels: int | None = None, *, parametric: bool = False,
-                 K: int = 4, lam: float = 1.0, alpha: float | None = None):
+                 K: int = 4, fidelity: float = 1.0, alpha: float | None = None):
         super().__init__(K, alpha, parametric)
-        if lam < 0:
-            raise GGConvError(f"lam must be >= 0, got {lam}")
-        self.lam = float(lam)
+        if not fidelity >= 0:
+            raise GGConvError(f"fidelity (λ) must be >= 0, got {fidelity}")
+        self.fidelity = float(fidelity)
         self.channels = channels
         if parametric:
             if out_channels not in (None, channels):
@@ -59,20 +59,23 @@ class SGGC(GGCLayer):
 
     def lipschitz(self, operator: GraphOperator) -> torch.Tensor:
         if self.parametric:
-            return self.lam * spectral_norm_sq(self.w1) + 2.0 * operator.norm_bound * spectral_norm_sq(self.w2)
-        return torch.tensor(self.lam + 2.0 * operator.norm_bound, dtype=torch.float64)
+            return self.fidelity * spectral_norm_sq(self.w1) + 2.0 * operator.norm_bound * spectral_norm_sq(self.w2)
+        return torch.tensor(self.fidelity + 2.0 * operator.norm_bound, dtype=torch.float64)
 
     def propagate(self, x, operator: GraphOperator, y=None):
         alpha = self.step_size(operator)
         if self.parametric:
             theta1, theta2 = self.thetas()
-            return F.sggc_parametric(x, operator, theta1, theta2, alpha, self.lam, self.K, y)
+            return F.sggc_parametric(x, operator, theta1, theta2, alpha, self.fidelity, self.K, y)
         if y is not None:
             raise GGConvError("non-parametric S-GGC (33) has no data term y")
-        return F.sggc(x, operator, float(alpha), self.lam, self.K) @ self.theta
+        return F.sggc(x, operator, float(alpha), self.fidelity, self.K) @ self.theta
 
     def energy(self, x, operator: GraphOperator, y=None) -> torch.Tensor:
         """The energy the K iterations descend: (33) or (38)."""
         if self.parametric:
-            return F.sggc_parametric_energy(x, operator, self.w1, self.w2, self.lam, y)
-        return F.sggc_energy(x, operator, self.lam)
+            return F.sggc_parametric_energy(x, operator, self.w1, self.w2, self.fidelity, y)
+        return F.sggc_energy(x, operator, self.fidelity)
+
+    def extra_repr(self) -> str:
+        return f"fidelity={self.fidelity}, " + super().extra_repr()

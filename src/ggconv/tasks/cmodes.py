@@ -251,7 +251,7 @@ def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress
     try:
         run = train_spectral(
             mesh.vertices, ops, spectral,
-            lambda c: PGGC(c.hidden, p=config.p, lam=c.lam, parametric=parametric, K=c.K),
+            lambda c: PGGC(c.hidden, p=config.p, sparsity=c.lam, parametric=parametric, K=c.K),
             out_dir=out_dir, resume=resume, device=device, progress=progress,
             description=f"cmodes {config.layer}", decoder=config.decoder,
             extra_config={"task": "cmodes", "p": config.p, "layer": config.layer})

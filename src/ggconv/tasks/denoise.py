@@ -242,7 +242,7 @@ def build_model(config: DenoiseConfig):
     from ..nn import EGGC, GGNN
 
     torch.manual_seed(config.seed)
-    layers = [EGGC(config.width, p=config.p, K=config.K, lam=config.lam, eps=config.eps)
+    layers = [EGGC(config.width, p=config.p, K=config.K, fidelity=config.lam, eps=config.eps)
               for _ in range(config.layers)]
     return GGNN(3, config.width, 3, layers)
 

@@ -35,7 +35,8 @@ def sggc_layer(layer: str):
     if layer not in LAYERS:
         raise GGConvError(f"unknown layer {layer!r} for this task; choose one of {', '.join(LAYERS)}")
     parametric = LAYERS[layer]
-    return lambda c: SGGC(c.hidden, parametric=parametric, K=DEFAULT_K[layer] if c.K is None else c.K, lam=c.lam)
+    return lambda c: SGGC(c.hidden, parametric=parametric, K=DEFAULT_K[layer] if c.K is None else c.K,
+                           fidelity=c.lam)
 
 
 def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs | None = None) -> dict:
