@@ -45,3 +45,28 @@ def checker_texture(size: int = 64, squares: int = 8) -> np.ndarray:
     check = ((np.floor(x * squares) + np.floor(y * squares)) % 2)[..., None]
     rgb = np.stack([x, y, 1.0 - x], axis=-1)
     return np.rint(255.0 * (0.25 + 0.75 * check * rgb + 0.2 * (1 - check))).clip(0, 255).astype(np.uint8)
+
+
+def brute_force_prox(z, beta, p: float) -> np.ndarray:
+    """``argmin_t ½(t - z)² + β|t|^p`` per entry, independently of GST's threshold (40) and fixed
+    point (41): a dense grid on [0, z] (the minimizer lies there) refined by bounded Brent, the
+    best of that, the grid point and 0. ``beta`` broadcasts against ``z``."""
+    from scipy.optimize import minimize_scalar
+
+    z = np.asarray(z, dtype=np.float64)
+    beta = np.broadcast_to(np.asarray(beta, dtype=np.float64), z.shape)
+    out = np.empty(z.size)
+    for k, (zk, bk) in enumerate(zip(z.ravel(), beta.ravel())):
+        def h(t, zk=zk, bk=bk):
+            return 0.5 * (t - zk) ** 2 + bk * abs(t) ** p
+        grid = np.linspace(min(0.0, zk), max(0.0, zk), 2001)
+        i = int(np.argmin(0.5 * (grid - zk) ** 2 + bk * np.abs(grid) ** p))
+        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+        refined = minimize_scalar(h, bounds=(lo, hi), method="bounded", options={"xatol": 1e-13}).x
+        out[k] = min((refined, grid[i], 0.0), key=h)
+    return out.reshape(z.shape)
+
+
+def prox_objective(t, z, beta, p: float) -> np.ndarray:
+    """``½(t - z)² + β|t|^p`` elementwise."""
+    return 0.5 * (t - z) ** 2 + beta * np.abs(t) ** p

@@ -7,7 +7,7 @@ from ggconv.errors import GGConvError
 from ggconv.nn import EGGC, GGNN, PGGC, SGGC
 from ggconv.nn import functional as F
 
-from helpers import sphere_operator
+from helpers import brute_force_prox, prox_objective, sphere_operator
 
 @pytest.fixture(autouse=True)
 def _seed():
@@ -80,17 +80,144 @@ def test_parametric_sggc_descends_38_and_solves_its_optimality_condition():
     np.testing.assert_allclose(x.numpy(), exact, atol=1e-6)
 
 
-def test_parametric_sggc_step_follows_theta(op):
-    layer = SGGC(4, parametric=True, fidelity=1.0, K=2).double()
+def _dense(op):
+    return op.scipy().toarray()
+
+
+def _norm2(a):
+    return float(np.linalg.norm(a, 2))
+
+
+def test_sggc_layer_is_32_then_theta(op):
+    """Non-parametric S-GGC: ``((1 - αλ) I - 2αL)^K x Θ`` (32) with ``α = 1/(λ + 2||L||_2)``."""
+    layer = SGGC(4, out_channels=3, fidelity=0.5, K=3).double()
+    alpha = 1.0 / (0.5 + 2.0 * op.norm_bound)
+    assert float(layer.step_size(op)) == pytest.approx(alpha, rel=1e-12)
+    lap = _dense(op)
+    assert np.linalg.eigvalsh(lap).max() <= op.norm_bound * (1 + 1e-9)  # ||L||_2 is bounded above
     x = torch.randn(op.num_nodes, 4, dtype=torch.float64)
+    expected = x.numpy()
+    for _ in range(3):
+        expected = (1.0 - alpha * 0.5) * expected - 2.0 * alpha * lap @ expected
+    np.testing.assert_allclose(layer(x, op).detach().numpy(), expected @ layer.theta.detach().numpy(),
+                               rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("alpha", [None, 1e-3, 10.0])
+def test_parametric_sggc_step_is_capped_at_its_bound_and_the_layer_is_37(op, alpha):
+    """The step of Prop. 5.2: ``1/Lip`` by default, an explicit ``alpha`` capped at ``2/Lip`` with
+    ``Lip = λ||θ1||_2 + 2||L||_2||θ2||_2`` (docs/paper.md#step-sizes); the layer runs (37) with it."""
+    fidelity = 0.7
+    layer = SGGC(4, parametric=True, fidelity=fidelity, K=3, alpha=alpha).double()
     with torch.no_grad():
-        layer.w2.mul_(10.0)  # training enlarges θ2: the step shrinks and stays convergent
-    alpha = float(layer.step_size(op).detach())
-    t1, t2 = (np.linalg.norm(t.detach().numpy(), 2) for t in layer.thetas())
-    assert alpha == pytest.approx(1.0 / (t1 + 2 * op.norm_bound * t2), rel=1e-10)
-    capped = SGGC(4, parametric=True, fidelity=1.0, alpha=10.0).double()
-    assert float(capped.step_size(op).detach()) < 10.0
-    assert torch.isfinite(layer(x, op)).all()
+        layer.w2.mul_(3.0)  # training enlarges θ2: the bound moves with it
+    w1, w2 = layer.w1.detach().numpy(), layer.w2.detach().numpy()
+    theta1, theta2 = w1 @ w1.T, w2 @ w2.T
+    lip = fidelity * _norm2(theta1) + 2.0 * op.norm_bound * _norm2(theta2)
+    expected_alpha = 1.0 / lip if alpha is None else min(alpha, 2.0 / lip)
+    if alpha == 10.0:
+        assert expected_alpha < alpha  # the cap is active ...
+    if alpha == 1e-3:
+        assert expected_alpha == alpha  # ... and here it is not
+    step = float(layer.step_size(op).detach())
+    assert step == pytest.approx(expected_alpha, rel=1e-10)
+    lap = _dense(op)
+    x = torch.randn(op.num_nodes, 4, dtype=torch.float64)
+    y = torch.randn(op.num_nodes, 4, dtype=torch.float64)
+    for data in (None, y):
+        ref = x.numpy()
+        yy = 0.0 if data is None else data.numpy()
+        for _ in range(3):  # (37): x <- x - α[λ (x - y) θ1 + 2 L x θ2]
+            ref = ref - expected_alpha * (fidelity * (ref - yy) @ theta1 + 2.0 * lap @ ref @ theta2)
+        out = layer(x, op, y=data).detach().numpy()
+        np.testing.assert_allclose(out, ref, rtol=0, atol=1e-10 * np.abs(ref).max())
+        assert np.abs(out - x.numpy()).max() > 1e-3 * np.abs(x.numpy()).max()  # it did move
+
+
+def _pggc_reference(x, lap, theta2, beta, p, steps):
+    """``steps`` iterations of (43)/(46) computed independently: ``z = x - 2α L x θ2`` (α inside
+    ``lap``'s factor, see the callers), then the brute-force prox per entry with threshold row
+    ``beta``. Returns the iterate and, per step, ``(z, output)``."""
+    history = []
+    for _ in range(steps):
+        z = x - lap @ x @ theta2
+        x = brute_force_prox(z, beta, p)
+        history.append((z, x))
+    return x, history
+
+
+def _assert_prox_of(out, z, beta, p):
+    """``out`` minimizes ½(t - z)² + β|t|^p entrywise: never worse than the brute-force minimizer,
+    and equal to it away from a tie of the two local minima (p < 1, where either is correct)."""
+    brute = brute_force_prox(z, beta, p)
+    h_out, h_brute = prox_objective(out, z, beta, p), prox_objective(brute, z, beta, p)
+    assert np.all(h_out <= h_brute + 1e-12)
+    tie = (np.abs(prox_objective(0.0, z, beta, p) - h_brute) < 1e-8) & (brute != 0)
+    np.testing.assert_allclose(out[~tie], brute[~tie], rtol=0, atol=1e-7)
+    zero = out == 0
+    assert zero.any() and (~zero).any()  # the thresholds matter: some entries cut, some kept
+    return zero
+
+
+@pytest.mark.parametrize("p", [0.3, 0.5, 1.0])
+def test_pggc_step_is_the_prox_of_the_gradient_step_43(op, p):
+    """One non-parametric step is ``GST((I - 2αL) x; αλ)`` (43) with ``α = 1/(2||L||_2)``, checked
+    against an independent minimization of ½(t - z)² + αλ|t|^p per entry; the layer then applies Θ."""
+    sparsity = 0.4
+    layer = PGGC(4, p=p, sparsity=sparsity, K=1, gst_iters=60).double()
+    alpha = 1.0 / (2.0 * op.norm_bound)
+    x = torch.randn(op.num_nodes, 4, dtype=torch.float64) * 0.5
+    z = x.numpy() - 2.0 * alpha * _dense(op) @ x.numpy()
+    out = F.pggc(x, op, alpha, sparsity, p, 1, gst_iters=60).numpy()
+    _assert_prox_of(out, z, alpha * sparsity, p)
+    np.testing.assert_allclose(layer(x, op).detach().numpy(), out @ layer.theta.detach().numpy(),
+                               rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("p", [0.3, 0.5, 1.0])
+def test_parametric_pggc_step_is_the_prox_with_per_feature_thresholds_46(op, p):
+    """One parametric step is ``GST(x - 2αLxθ2; αλ|w_l|^p)`` (46), (A.12): feature l has its own
+    threshold, with ``|w_l|^p`` computed here from ``w = exp(v)``, and ``α = 1/(2||L||_2||θ2||_2)``."""
+    sparsity = 0.4
+    layer = PGGC(4, p=p, sparsity=sparsity, parametric=True, K=1, gst_iters=60).double()
+    with torch.no_grad():
+        layer.log_w1.copy_(torch.tensor([0.0, 0.9, -0.9, 1.6]))
+    w = np.exp(layer.log_w1.detach().numpy())
+    w2 = layer.w2.detach().numpy()
+    theta2 = w2 @ w2.T
+    alpha = 1.0 / (2.0 * op.norm_bound * _norm2(theta2))
+    assert float(layer.step_size(op).detach()) == pytest.approx(alpha, rel=1e-10)
+    x = torch.randn(op.num_nodes, 4, dtype=torch.float64) * 0.5
+    z = x.numpy() - 2.0 * alpha * _dense(op) @ x.numpy() @ theta2
+    beta = alpha * sparsity * np.abs(w) ** p
+    zero = _assert_prox_of(layer(x, op).detach().numpy(), z, beta, p)
+    # the features' thresholds differ, and so do the fractions they cut
+    assert len(set(np.round(zero.mean(0), 3))) > 1
+
+
+@pytest.mark.parametrize("parametric", [False, True])
+def test_pggc_k_steps_are_k_independent_prox_steps(parametric):
+    """K = 5 steps of the layer equal five independent prox-gradient steps (compounding errors in
+    the threshold or the step would show), each on an iterate that is not 0."""
+    _, op = sphere_operator(1)
+    p, sparsity, K = 0.5, 0.05, 5
+    layer = PGGC(3, p=p, sparsity=sparsity, parametric=parametric, K=K, gst_iters=60).double()
+    if parametric:
+        with torch.no_grad():
+            layer.log_w1.copy_(torch.tensor([0.5, -0.5, 0.0]))
+        w2 = layer.w2.detach().numpy()
+        theta2 = w2 @ w2.T
+        alpha = 1.0 / (2.0 * op.norm_bound * _norm2(theta2))
+        beta = alpha * sparsity * np.exp(layer.log_w1.detach().numpy()) ** p
+    else:
+        theta2, alpha, beta = np.eye(3), 1.0 / (2.0 * op.norm_bound), 1.0 / (2.0 * op.norm_bound) * sparsity
+    x = torch.randn(op.num_nodes, 3, dtype=torch.float64)
+    ref, history = _pggc_reference(x.numpy(), 2.0 * alpha * _dense(op), theta2, beta, p, K)
+    assert all(0 < np.mean(out == 0) < 0.9 for _, out in history)  # cut entries, but not all
+    out = layer(x, op).detach().numpy()
+    if not parametric:
+        ref = ref @ layer.theta.detach().numpy()
+    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-6)
 
 
 @pytest.mark.parametrize("p", [0.1, 0.5, 1.0])
@@ -107,7 +234,10 @@ def test_pggc_descends_44_and_reaches_its_minimizer(op, p):
     x, values = _descent(step, energy, x0, 3000)
     _assert_monotone(values, rtol=1e-9)
     # (44) is a sum of non-negative terms that vanish only at x = 0: its global minimizer,
-    # which the iteration reaches exactly (a fixed point of (43)).
+    # which the iteration reaches exactly (a fixed point of (43)). It is the only fixed point of
+    # (43)/(46): on its support a fixed point solves 2(Lxθ2)_il + λ|w_l|^p p|x_il|^(p-1) sign x_il = 0;
+    # times x_il and summed, 2 tr(W2ᵀxᵀLxW2) = -λp Σ|w_l|^p |x_il|^p, sides of opposite signs unless
+    # x = 0. Nonzero iterates are checked in test_pggc_k_steps_are_k_independent_prox_steps.
     assert torch.all(x == 0) and values[-1] == 0.0
     torch.testing.assert_close(step(x), x)
 
@@ -193,18 +323,75 @@ def test_layers_accept_pyg_edge_index(op):
         torch.testing.assert_close(layer(x, edge_index, weight), layer(x, rebuilt))
 
 
-def test_ggnn_architecture_and_training_step(op):
-    torch.manual_seed(0)
-    net = GGNN(3, 8, 5, [SGGC(8, parametric=True), PGGC(8), EGGC(8)]).double()
-    assert isinstance(net.encoder, torch.nn.Linear) and net.decoder.out_features == 5
+def _leaky_relu(a, slope):
+    return np.where(a > 0, a, slope * a)
+
+
+@pytest.mark.parametrize("decoder", [True, False])
+def test_ggnn_forward_is_dec_of_layers_of_leaky_relu_of_enc(op, decoder):
+    """(28) with Section 7's blocks: ``DEC(GGC_M(... GGC_1(LeakyReLU(ENC x^0, 0.01))))``, ENC and DEC
+    affine (nonzero biases here, so a dropped bias shows), no activation after the GGC layers."""
+    layers = [SGGC(8, parametric=True, K=2), PGGC(8, K=2), EGGC(8, K=2)]
+    net = GGNN(3, 8, 5 if decoder else 8, layers, decoder=decoder).double()
+    with torch.no_grad():
+        net.encoder.bias.normal_()
+        if decoder:
+            net.decoder.bias.normal_()
     x0 = torch.randn(op.num_nodes, 3, dtype=torch.float64)
+    we, be = net.encoder.weight.detach().numpy(), net.encoder.bias.detach().numpy()
+    pre = x0.numpy() @ we.T + be
+    assert (pre < 0).mean() > 0.2  # the slope of the negative part matters
+    h = torch.from_numpy(_leaky_relu(pre, 0.01))
+    with torch.no_grad():
+        for layer in layers:
+            h = layer(h, op)
+    expected = h.numpy()
+    if decoder:
+        expected = expected @ net.decoder.weight.detach().numpy().T + net.decoder.bias.detach().numpy()
     out = net(x0, op)
-    assert out.shape == (op.num_nodes, 5)
+    np.testing.assert_allclose(out.detach().numpy(), expected, rtol=0, atol=1e-12)
     out.pow(2).sum().backward()
-    grads = [p.grad for p in net.parameters()]
-    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    assert all(q.grad is not None and torch.isfinite(q.grad).all() for q in net.parameters())
     with pytest.raises(GGConvError, match="width"):
         GGNN(3, 8, 5, [SGGC(6)])
+
+
+def _assert_uniform(w: torch.Tensor, bound: float):
+    """``w`` looks drawn from U(-bound, bound): inside it, filling it, with its variance bound²/3."""
+    w = w.detach().double().flatten()
+    assert w.numel() >= 500
+    assert w.abs().max() <= bound and w.abs().max() >= 0.95 * bound
+    assert abs(float(w.mean())) < 0.1 * bound
+    assert float(w.var()) == pytest.approx(bound**2 / 3, rel=0.15)  # ~4 standard errors at n >= 500
+
+
+def test_ggnn_and_layer_initializations_are_section_7s():
+    """ENC: He-uniform for LeakyReLU(0.01), bound sqrt(6 / ((1 + 0.01²) fan_in)); DEC and the GGC
+    layers' matrices: Xavier-uniform, bound sqrt(6 / (fan_in + fan_out)); biases 0; the diagonal
+    parameters start at 1 (w of (46), θ1 and θ2 of Prop. 5.6: their logs at 0)."""
+    torch.manual_seed(0)
+    n = 200
+    layers = [SGGC(n, parametric=True), SGGC(n, out_channels=n), PGGC(n, parametric=True), PGGC(n),
+              EGGC(n, parametric=True), EGGC(n)]
+    net = GGNN(3, n, 64, layers)
+    _assert_uniform(net.encoder.weight, np.sqrt(6.0 / ((1 + 0.01**2) * 3)))
+    _assert_uniform(net.decoder.weight, np.sqrt(6.0 / (n + 64)))
+    assert torch.all(net.encoder.bias == 0) and torch.all(net.decoder.bias == 0)
+    xavier = np.sqrt(6.0 / (2 * n))
+    for w in (layers[0].w1, layers[0].w2, layers[1].theta, layers[2].w2, layers[3].theta, layers[5].theta):
+        _assert_uniform(w, xavier)
+    for v in (layers[2].log_w1, layers[4].log_theta1, layers[4].log_theta2):
+        assert torch.all(v == 0)
+
+
+def test_saved_state_holds_only_the_learned_tensors():
+    """What a saved model holds (``state_dict``): the learned tensors, none of the layers' option
+    names (``fidelity``, ``sparsity``, ``p``, ``K``), so renaming an option keeps old models loadable."""
+    assert set(SGGC(4).state_dict()) == {"theta"}
+    assert set(SGGC(4, parametric=True).state_dict()) == {"w1", "w2"}
+    assert set(PGGC(4, parametric=True).state_dict()) == {"log_w1", "w2"}
+    assert set(EGGC(4, parametric=True).state_dict()) == {"log_theta1", "log_theta2"}
+    assert not hasattr(EGGC(4), "step_size") and not hasattr(EGGC(4), "alpha")  # E-GGC takes no step
 
 
 def test_layer_option_errors():
