@@ -104,13 +104,36 @@ def test_short_pggc_run_of_the_paper_method_lowers_eor_and_loss(small):
 
 
 @pytest.mark.parametrize("layer", ["pggc", "pggc-param"])
-def test_default_training_gives_orthonormal_modes_and_lowers_the_loss(small, layer):
+def test_default_training_gives_orthonormal_modes_and_lowers_the_loss(small, layer, tmp_path):
+    import torch
+
+    from ggconv.training import CHECKPOINT_NAME
+
     mesh, ops = small
-    m = compute_cmodes(mesh, ops, CModesConfig(ne=4, p=0.5, layer=layer, sparsity=1e-2,
-                                               training={"epochs": 100, "lr": 3e-3}), progress=False).metrics
+    training = {"epochs": 100, "lr": 3e-3}
+    res = compute_cmodes(mesh, ops, CModesConfig(ne=4, p=0.5, layer=layer, sparsity=1e-2, training=training),
+                         out_dir=tmp_path, progress=False)
+    m = res.metrics
     assert m["iterations"] == 100
-    assert m["EOR"]["mean"] < 1e-12        # the orthonormal output, folded into DEC
-    assert m["history"][-1]["loss"] < 0.9 * m["history"][0]["loss"]
+    # the network trained has the layer asked for: Prop. 5.3's Θ or Prop. 5.4's (w, W2)
+    state = torch.load(tmp_path / CHECKPOINT_NAME, map_location="cpu", weights_only=False)["model"]
+    learned = {k.split(".", 2)[2] for k in state if k.startswith("layers.0.")}
+    assert learned == ({"theta"} if layer == "pggc" else {"log_w1", "w2"})
+    # orthonormal modes (the orthonormal output, folded into DEC), measured here on the modes
+    np.testing.assert_allclose(res.modes.T @ res.modes, np.eye(4), atol=1e-10)
+    # training lowered (59) and, with it, the eigen-residual ER (57) of the modes against those
+    # of the same network untrained
+    hist = m["history"]
+    assert hist[-1]["loss"] < hist[0]["loss"]
+    start = compute_cmodes(mesh, ops, CModesConfig(ne=4, p=0.5, layer=layer, sparsity=1e-2,
+                                                   training={**training, "epochs": 0}), progress=False)
+    assert _eigen_residual(ops.laplacian, res.modes) < _eigen_residual(ops.laplacian, start.modes)
+
+
+def _eigen_residual(lap, x):
+    """ER (57) of unit columns: the mean of ||L x_j - (x_jᵀ L x_j) x_j||²."""
+    lx = lap @ x
+    return float(np.mean(np.sum((lx - x * np.sum(x * lx, 0)) ** 2, 0)))
 
 
 def test_no_decoder_variant_keeps_gst_zeros(small):

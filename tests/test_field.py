@@ -118,11 +118,29 @@ def test_embeddings_are_unit_range_and_interpolated_with_the_barycentric_weights
 
 
 def test_ggnn_embedding_is_the_spectral_gnn_output_and_is_cached(tmp_path):
+    from ggconv.tasks.eigen import sggc_layer
+    from ggconv.tasks.field import ggnn_config
+    from ggconv.tasks.spectral import train_spectral
+
     vertices, triangles = _sphere()
     first = compute_embedding("ggnn", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
     assert first.vertex_features.shape == (len(vertices), 4) and "cached" not in first.info
-    assert np.allclose(first.vertex_features.max(0) - first.vertex_features.min(0), 1.0, atol=1e-5)
     assert first.info["layer"] == "sggc-param" and first.info["epochs"] == 30
+    # The same G-GNN trained by the spectral task (Ne + 1 = 5 functions, one parametric S-GGC
+    # layer): its network's output, columns by Rayleigh quotient, the lowest dropped,
+    # ψ = D^-1/2 φ, each column divided by its range (module docstring of ggconv.tasks.field).
+    ops = build_operators(mesh_from_arrays(vertices, triangles, normalize=False))
+    run = train_spectral(vertices, ops, ggnn_config("ggnn", 5, 1, 30), sggc_layer("sggc-param"),
+                         progress=False)
+    with torch.no_grad():
+        phi = run.model(torch.from_numpy(run.network_input), ops.torch(dtype=torch.float64)).numpy()
+    np.testing.assert_allclose(phi, run.basis, atol=1e-12)
+    lap = ops.laplacian.toarray()
+    quotients = np.einsum("ij,ij->j", phi, lap @ phi) / np.einsum("ij,ij->j", phi, phi)
+    psi = phi[:, np.argsort(quotients)][:, 1:] / np.sqrt(ops.degrees)[:, None]
+    np.testing.assert_allclose(first.basis, psi, rtol=0, atol=1e-10 * np.abs(psi).max())
+    scaled = psi / (psi.max(0) - psi.min(0))
+    np.testing.assert_allclose(first.vertex_features, scaled, rtol=0, atol=1e-6)
     again = compute_embedding("ggnn", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
     assert "cached" in again.info and np.array_equal(again.basis, first.basis)
     other = compute_embedding("ggnn", vertices, triangles, 4, seed=2, ggnn_epochs=30, progress=False)

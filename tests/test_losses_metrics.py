@@ -75,3 +75,63 @@ def test_bilateral_normal_consistency_vanishes_on_a_plane_and_grows_with_noise()
     x = bumped.clone().requires_grad_(True)
     bilateral_normal_consistency(x, tri, pairs).backward()
     assert torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
+
+
+def test_mass_weighted_loss_terms_against_the_dense_formulas(mesh_op):
+    """With the lumped mass B (docs/paper.md#mass, the module docstring of ggconv.losses):
+    R = xᵀLx / xᵀBx (22), L1 = Σ_j ||B^-1/2 (L x_j - R_j B x_j)||², L2 = ||xᵀBx - I||²,
+    L3 = ||x xᵀ B V - V||²_B, each computed here densely, and (59) their weighted sum."""
+    mesh, op = mesh_op
+    rng = np.random.default_rng(1)
+    n = op.num_nodes
+    b = rng.uniform(0.5, 2.0, n)
+    x = rng.standard_normal((n, 4)) / 10
+    v = mesh.vertices
+    lap = op.scipy().toarray()
+    lx = lap @ x
+    r = np.einsum("ij,ij->j", x, lx) / np.einsum("ij,ij->j", x, b[:, None] * x)
+    l1 = np.sum((lx - r * (b[:, None] * x)) ** 2 / b[:, None])
+    l2 = np.sum((x.T @ (b[:, None] * x) - np.eye(4)) ** 2)
+    l3 = np.sum(b[:, None] * (x @ (x.T @ (b[:, None] * v)) - v) ** 2)
+    xt, vt, bt = torch.from_numpy(x), torch.from_numpy(v), torch.from_numpy(b)
+    np.testing.assert_allclose(losses.rayleigh_quotients(xt, op, bt).numpy(), r, rtol=1e-12)
+    assert float(losses.eigen_residual_loss(xt, op, bt)) == pytest.approx(l1, rel=1e-12)
+    assert float(losses.orthonormality_loss(xt, bt)) == pytest.approx(l2, rel=1e-12)
+    assert float(losses.reconstruction_loss(xt, vt, mass=bt)) == pytest.approx(l3, rel=1e-12)  # projection by default
+    total, terms = losses.ggnn_loss(xt, op, vt, 2.0, 3.0, mass=bt)
+    assert terms == pytest.approx({"L1": l1, "L2": l2, "L3": l3}, rel=1e-12)
+    assert float(total) == pytest.approx(2.0 * l1 + 3.0 * l2 + l3, rel=1e-12)
+    y = rng.standard_normal((n, 3))  # Task E's L3 = ||x - V||²_B
+    assert float(losses.reconstruction_loss(torch.from_numpy(y), vt, False, bt)) == pytest.approx(
+        np.sum(b[:, None] * (y - v) ** 2), rel=1e-12)
+
+
+def _bnc_reference(v, tri, pairs, sigma):
+    """Σ_f (1 - n_fᵀ n̄_f), n̄_f the normalized Σ_g exp(-|n_f - n_g|²/2σ²) a_g n_g over the faces g
+    edge-adjacent to f (a_g: the area, up to the factor 2 that the normalization drops)."""
+    cross = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
+    area = np.linalg.norm(cross, axis=1)
+    normal = cross / area[:, None]
+    avg = np.zeros_like(normal)
+    for f, g in pairs:
+        for a, c in ((f, g), (g, f)):
+            avg[a] += np.exp(-np.sum((normal[a] - normal[c]) ** 2) / (2 * sigma**2)) * area[c] * normal[c]
+    avg /= np.linalg.norm(avg, axis=1, keepdims=True)
+    return float(np.sum(1 - np.sum(normal * avg, axis=1)))
+
+
+def test_bilateral_normal_consistency_is_its_formula():
+    from ggconv.losses import bilateral_normal_consistency
+    from ggconv.mesh import make_grid
+    from ggconv.operators import edge_adjacent_faces
+
+    grid = make_grid(10, 10)
+    rng = np.random.default_rng(2)
+    v = grid.vertices + rng.uniform(-0.02, 0.02, grid.vertices.shape) * [1, 1, 0]  # unequal areas
+    v[:, 2] += 0.04 * rng.standard_normal(len(v))  # normals ~0.3 apart: the range weights matter
+    pairs = edge_adjacent_faces(grid.triangles)
+    args = torch.from_numpy(v), torch.as_tensor(grid.triangles), torch.as_tensor(pairs)
+    assert float(bilateral_normal_consistency(*args)) == pytest.approx(
+        _bnc_reference(v, grid.triangles, pairs, 0.3), rel=1e-10)   # the default σ = 0.3
+    assert float(bilateral_normal_consistency(*args, range_sigma=0.1)) == pytest.approx(
+        _bnc_reference(v, grid.triangles, pairs, 0.1), rel=1e-10)

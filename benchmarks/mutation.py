@@ -1,0 +1,213 @@
+"""Mutation testing of the formula modules with mutmut: would the quick tests notice a wrong formula?
+
+    python benchmarks/mutation.py [--module functional|losses|metrics|operators ...]
+        [--max-mutants N] [--work DIR] [--fresh] [--record]
+
+For each module, mutmut (``pip install -e .[bench]``) rewrites one operator, constant, argument or
+condition at a time and runs the quick tests of :data:`MODULES` that reach the mutated function
+(stopping at the first failure); a mutant is *killed* when a test fails, *survives* when all
+pass. The run works in a copy of the repository under ``--work`` (default
+``ggconv-out/mutation/<module>``), so the tree is never touched; a second run there checks only
+the mutants without a result, so a long run completes over several sittings (``--fresh`` starts
+over; a copy whose sources changed is started over anyway). ``--max-mutants N`` checks at most N
+more. Prints the score and the surviving mutants with their diffs; ``--record`` writes section
+``mutation`` of RESULTS.md (the modules run so far, from their work folders).
+
+mutmut's layout needs: the installed ``ggconv`` (an editable install of another tree) must not
+shadow the mutated copy, so the tests run with ``PYTHONPATH=src`` in the copy, and mutmut is given
+the whole ``src`` with every file but the module under test in ``do_not_mutate`` (a copy of the
+module alone would be shadowed by the installed package).
+
+Survivors judged equivalent (they cannot change a result the tests or users see) are listed in
+:data:`EQUIVALENT` with the reason; the record counts them apart.
+"""
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _results import ROOT, code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+
+#: module -> (file, the quick tests that pin its formulas: files or node ids)
+MODULES = {
+    "functional": ("src/ggconv/nn/functional.py",
+                   ["tests/test_layers.py", "tests/test_gst.py", "tests/test_gradcheck.py"]),
+    "losses": ("src/ggconv/losses.py", ["tests/test_losses_metrics.py"]),
+    "metrics": ("src/ggconv/metrics.py",
+                ["tests/test_losses_metrics.py",
+                 "tests/test_denoise.py::test_mad_is_zero_against_itself_and_measures_a_tilted_face",
+                 "tests/test_denoise.py::test_sr_chamfer_hausdorff_on_hand_computed_cases",
+                 "tests/test_field.py::test_psnr_counts_the_masked_pixels_only",
+                 "tests/test_field.py::test_ssim_of_flat_images_has_its_closed_form_and_dssim_orders_degradations"]),
+    "operators": ("src/ggconv/operators.py", ["tests/test_operators.py"]),
+}
+
+#: surviving mutants (fnmatch patterns on mutmut's names) that compute the same results: why
+EQUIVALENT = {
+    "ggconv.losses.x_orthonormality_loss__mutmut_1[3-7]":
+        "torch.eye without dtype/device: float32 identity entries (0, 1) are exact and promote to "
+        "x's dtype; the CPU is the only device here",
+    "ggconv.losses.x_orthonormality_loss__mutmut_18":
+        "gram.shape[1] for gram.shape[0]: the Gram matrix is square",
+    "ggconv.losses.x_bilateral_normal_consistency__mutmut_12":
+        "(v1 - v0) x (v2 - v1) = (v1 - v0) x (v2 - v0): the same face normal",
+}
+
+STATUS_KILLED = {"killed", "timeout", "caught by type check", "segfault"}
+
+
+def _python() -> str:
+    return sys.executable
+
+
+def _mutmut(work: Path, *args: str, check: bool = False) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH="src", OMP_NUM_THREADS="1")
+    exe = shutil.which("mutmut", path=str(Path(_python()).parent)) or "mutmut"
+    return subprocess.run([exe, *args], cwd=work, env=env, capture_output=True, text=True, check=check)
+
+
+def _fingerprint(path: str) -> str:
+    h = hashlib.sha256()
+    for folder in ("src", "tests"):
+        for f in sorted((ROOT / folder).rglob("*.py")):
+            h.update(str(f.relative_to(ROOT)).encode())
+            h.update(f.read_bytes())
+    h.update(path.encode())
+    return h.hexdigest()[:16]
+
+
+def prepare(name: str, work: Path, fresh: bool) -> Path:
+    """A copy of src/, tests/ and pyproject.toml with mutmut's configuration for ``name``."""
+    path, tests = MODULES[name]
+    stamp = work / "fingerprint"
+    fingerprint = _fingerprint(path)
+    if work.exists() and (fresh or not stamp.exists() or stamp.read_text() != fingerprint):
+        shutil.rmtree(work)
+    if work.exists():
+        return work
+    work.mkdir(parents=True)
+    for folder in ("src", "tests"):
+        shutil.copytree(ROOT / folder, work / folder, ignore=shutil.ignore_patterns("__pycache__"))
+    others = sorted(str(f.relative_to(ROOT)) for f in (ROOT / "src").rglob("*.py") if str(f.relative_to(ROOT)) != path)
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    pyproject += ("\n[tool.mutmut]\nsource_paths = [\"src\"]\n"
+                  f"do_not_mutate = {json.dumps(others)}\n"
+                  f"pytest_add_cli_args_test_selection = {json.dumps(tests)}\n"
+                  "pytest_add_cli_args = [\"-p\", \"no:cacheprovider\"]\n"
+                  "also_copy = [\"tests\"]\n")
+    (work / "pyproject.toml").write_text(pyproject)
+    stamp.write_text(fingerprint)
+    return work
+
+
+def results(work: Path) -> dict[str, str]:
+    """mutant name -> status (``mutmut results --all true``)."""
+    out = _mutmut(work, "results", "--all", "true").stdout
+    rows = {}
+    for line in out.splitlines():
+        if ":" in line:
+            key, status = line.strip().rsplit(":", 1)
+            rows[key.strip()] = status.strip()
+    return rows
+
+
+def diff(work: Path, mutant: str) -> str:
+    lines = _mutmut(work, "show", mutant).stdout.splitlines()
+    changed = [ln for ln in lines if ln[:1] in "+-" and not ln.startswith(("+++", "---"))]
+    return " / ".join(ln.strip() for ln in changed[:2])
+
+
+def run_module(name: str, work: Path, max_mutants: int | None, fresh: bool) -> dict:
+    work = prepare(name, work, fresh)
+    t0 = time.perf_counter()
+    if max_mutants is None:
+        proc = _mutmut(work, "run", "--max-children", "1")
+    else:
+        if not (work / "mutants").exists():  # generate the mutants and the test map, check none
+            _mutmut(work, "run", "--max-children", "1", "__generate_only__")
+        todo = [k for k, s in results(work).items() if s == "not checked"][:max_mutants]
+        proc = _mutmut(work, "run", "--max-children", "1", *todo) if todo else None
+    if proc is not None and proc.returncode != 0:
+        print(proc.stdout[-3000:], proc.stderr[-3000:], sep="\n")
+    seconds = time.perf_counter() - t0
+    return summarize(name, work, seconds)
+
+
+def summarize(name: str, work: Path, seconds: float | None = None) -> dict:
+    rows = results(work)
+    checked = {k: s for k, s in rows.items() if s != "not checked"}
+    killed = [k for k, s in checked.items() if s in STATUS_KILLED]
+    survived = sorted(k for k, s in checked.items() if s == "survived")
+    equivalent = [k for k in survived if any(fnmatch.fnmatch(k, p) for p in EQUIVALENT)]
+    other = sorted(set(checked) - set(killed) - set(survived))
+    return {"module": name, "file": MODULES[name][0], "total": len(rows), "checked": len(checked),
+            "killed": len(killed), "survived": [(k, diff(work, k)) for k in survived],
+            "equivalent": equivalent, "other": [(k, checked[k]) for k in other], "seconds": seconds}
+
+
+def _score(row: dict) -> float:
+    """Killed over checked, the equivalent survivors left out of both."""
+    tested = row["checked"] - len(row["equivalent"]) - len(row["other"])
+    return 100.0 * row["killed"] / tested if tested else float("nan")
+
+
+def report(rows: list[dict]) -> str:
+    lines = ["| module | mutants | checked | killed | survived (equivalent) | no test / other | score |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['file']} | {r['total']} | {r['checked']} | {r['killed']} | "
+                     f"{len(r['survived'])} ({len(r['equivalent'])}) | {len(r['other'])} | {_score(r):.1f}% |")
+    lines.append("")
+    lines.append("Score: killed / (checked - equivalent - no test); the tests of each module: "
+                 + "; ".join(f"{r['module']}: {', '.join(MODULES[r['module']][1])}" for r in rows) + ".")
+    for r in rows:
+        alive = [(k, d) for k, d in r["survived"] if k not in r["equivalent"]]
+        if alive:
+            lines.append(f"\nSurvivors in {r['file']}:\n")
+            lines += [f"- `{k}`: `{d}`" for k, d in alive]
+        if r["equivalent"]:
+            lines.append(f"\nEquivalent survivors in {r['file']}:\n")
+            lines += [f"- `{k}`: {next(v for p, v in EQUIVALENT.items() if fnmatch.fnmatch(k, p))}"
+                      for k in r["equivalent"]]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--module", action="append", choices=sorted(MODULES),
+                        help="a module to mutate (repeatable; default all four)")
+    parser.add_argument("--max-mutants", type=int, default=None, help="check at most this many more per module")
+    parser.add_argument("--work", type=Path, default=ROOT / "ggconv-out" / "mutation")
+    parser.add_argument("--fresh", action="store_true", help="discard earlier results in --work")
+    parser.add_argument("--record", action="store_true")
+    args = parser.parse_args()
+    if shutil.which("mutmut", path=str(Path(_python()).parent)) is None and shutil.which("mutmut") is None:
+        sys.exit("error: mutmut is not installed (pip install -e .[bench])")
+    names = args.module or list(MODULES)
+    rows = []
+    for name in names:
+        row = run_module(name, args.work / name, args.max_mutants, args.fresh)
+        rows.append(row)
+        print(json.dumps({k: v for k, v in row.items() if k != "survived"} | {"survived": len(row["survived"])}),
+              flush=True)
+    text = report(rows)
+    print(text)
+    if args.record:
+        done = [summarize(n, args.work / n) for n in MODULES if (args.work / n / "mutants").exists()]
+        record_section("mutation", "Mutation testing: do the quick tests notice a wrong formula?",
+                       f"Commit: {code_commit()} (the last commit of src/)  \n"
+                       f"`python benchmarks/mutation.py` (mutmut, the mutants of each module against its quick "
+                       f"tests)\n\n{report(done)}\n")
+
+
+if __name__ == "__main__":
+    main()
