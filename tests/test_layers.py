@@ -294,6 +294,71 @@ def test_eggc_descends_the_smoothed_energy_and_reaches_its_minimizer(op, p, para
     assert grad.norm() < 1e-6  # the optimality condition (A.13)/(A.20), ε-smoothed
 
 
+def test_energies_are_their_formulas(op):
+    """(33), (38), (44), (47) and the ε-smoothed (51) of docs/paper.md#layers, computed densely."""
+    rng = np.random.default_rng(3)
+    n = op.num_nodes
+    x, y = rng.standard_normal((n, 3)), rng.standard_normal((n, 3))
+    w1, w2 = rng.standard_normal((3, 3)), rng.standard_normal((3, 3))
+    w1_pow = rng.uniform(0.5, 2.0, 3)
+    lap = _dense(op)
+    t = torch.from_numpy
+    quad = np.trace(x.T @ lap @ x)
+    quad2 = np.trace(w2.T @ x.T @ lap @ x @ w2)
+    assert float(F.sggc_energy(t(x), op, 0.7)) == pytest.approx(0.35 * np.sum(x**2) + quad, rel=1e-12)
+    assert float(F.sggc_parametric_energy(t(x), op, t(w1), t(w2), 0.7, t(y))) == pytest.approx(
+        0.35 * np.sum(((x - y) @ w1) ** 2) + quad2, rel=1e-12)
+    assert float(F.sggc_parametric_energy(t(x), op, t(w1), t(w2), 0.7)) == pytest.approx(
+        0.35 * np.sum((x @ w1) ** 2) + quad2, rel=1e-12)
+    xs = x.copy()
+    xs[::3] = 0.0  # zeros contribute 0 to ||x||_p^p
+    assert float(F.pggc_energy(t(xs), op, 0.3, 0.5)) == pytest.approx(
+        0.3 * np.sum(np.abs(xs) ** 0.5) + np.trace(xs.T @ lap @ xs), rel=1e-12)
+    assert float(F.pggc_parametric_energy(t(xs), op, t(w1_pow), t(w2), 0.3, 0.5)) == pytest.approx(
+        0.3 * np.sum(np.abs(xs) ** 0.5 * w1_pow) + np.trace(w2.T @ xs.T @ lap @ xs @ w2), rel=1e-12)
+    i, j = (e.numpy() for e in op.edges)
+    w = -lap[i, j]  # L = I - A: the off-diagonal entries are -w_ij (normalized)
+    fid = np.array([0.5, 1.0, 2.0])
+    for p in (1.3, 2.0):
+        smooth = np.sum((w * np.sum((x[i] - x[j]) ** 2, 1) + 0.01**2) ** (p / 2)) / p
+        expected = smooth + 0.5 * np.sum(fid * (x - y) ** 2)
+        assert float(F.eggc_energy(t(x), op, t(fid), p, t(y), 0.01)) == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("parametric", [False, True])
+def test_eggc_step_is_49_with_the_guarded_weights(op, parametric):
+    """One E-GGC step ``x' = (M x + λ y) / (M 1 + λ)`` (49)-(50) with ``M_ij = w_ij (w_ij||x_i - x_j||² +
+    ε²)^((p-2)/2)`` (docs/paper.md#layers), per-feature λ in the parametric form, computed densely;
+    ε = eps × the mean edge length of the input in feature space."""
+    p, eps = 1.4, 0.05
+    layer = EGGC(3, p=p, fidelity=0.8, parametric=parametric, K=1, eps=eps).double()
+    if parametric:
+        with torch.no_grad():
+            layer.log_theta1.copy_(torch.tensor([0.0, 0.7, -0.7]))
+            layer.log_theta2.copy_(torch.tensor([0.3, 0.0, 0.2]))
+        fid = 0.8 * np.exp(layer.log_theta1.detach().numpy() - layer.log_theta2.detach().numpy())
+    else:
+        fid = np.full(3, 0.8)
+    x = torch.randn(op.num_nodes, 3, dtype=torch.float64)
+    xn = x.numpy()
+    lap = _dense(op)
+    i, j = (e.numpy() for e in op.edges)
+    epsilon = eps * np.mean(np.linalg.norm(xn[i] - xn[j], axis=1))
+    assert float(layer.epsilon(x, op)) == pytest.approx(epsilon, rel=1e-9)
+    m = np.zeros_like(lap)
+    w = -lap[i, j]
+    m[i, j] = m[j, i] = w * (w * np.sum((xn[i] - xn[j]) ** 2, 1) + epsilon**2) ** ((p - 2) / 2)
+    expected = (m @ xn + fid * xn) / (m.sum(1, keepdims=True) + fid)  # y = the layer input
+    out = layer(x, op).detach().numpy()
+    if not parametric:
+        expected = expected @ layer.theta.detach().numpy()
+    np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-12)
+    y = torch.randn(op.num_nodes, 3, dtype=torch.float64)  # an explicit data term
+    given = F.eggc(x, op, torch.from_numpy(fid), p, 1, y, epsilon).numpy()
+    np.testing.assert_allclose(given, (m @ xn + fid * y.numpy()) / (m.sum(1, keepdims=True) + fid),
+                               rtol=1e-10, atol=1e-12)
+
+
 def test_eggc_has_no_nan_when_neighbours_coincide(op):
     layer = EGGC(3, p=1.1, fidelity=1.0, K=5).double()
     x = torch.zeros(op.num_nodes, 3, dtype=torch.float64)
