@@ -59,5 +59,12 @@ def test_gst_gradients_are_finite_at_and_around_zero(p):
 
 
 def test_gst_rejects_p_outside_0_1():
-    with pytest.raises(ValueError):
-        gst(torch.zeros(3), 0.1, 1.5)
+    for p in (1.5, 0.0, -0.5):
+        with pytest.raises(ValueError, match="0 < p <= 1"):
+            gst(torch.zeros(3), 0.1, p)
+
+
+@pytest.mark.parametrize("p", [0.5, 1.0])
+def test_gst_takes_a_float_threshold_in_the_dtype_of_z(p):
+    z = torch.linspace(-1, 1, 201, dtype=torch.float64)
+    assert torch.equal(gst(z, 0.1, p), gst(z, torch.tensor(0.1, dtype=torch.float64), p))

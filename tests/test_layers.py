@@ -359,6 +359,35 @@ def test_eggc_step_is_49_with_the_guarded_weights(op, parametric):
                                rtol=1e-10, atol=1e-12)
 
 
+def test_sparsity_energy_gradient_is_the_quadratic_ones_at_zero_entries(op):
+    """|x|^p has a zero (not NaN) gradient at 0 in (44)/(47): there only 2Lx remains."""
+    x = torch.randn(op.num_nodes, 3, dtype=torch.float64)
+    x[::2] = 0.0
+    x.requires_grad_(True)
+    (grad,) = torch.autograd.grad(F.pggc_energy(x, op, 0.3, 0.5), x)
+    assert torch.isfinite(grad).all()
+    torch.testing.assert_close(grad[::2], (2.0 * op.matmul(x.detach()))[::2])
+
+
+def test_eggc_guard_floor_graph_without_edges_and_argument_types(op):
+    """ε's floor 1e-12 where all features coincide or there are no edges; without edges the step is
+    ``λ y / λ = y``; the default ``eps`` is 1e-3; a float ε is taken in x's dtype."""
+    from ggconv.operators import GraphOperator
+
+    constant = torch.ones(op.num_nodes, 3, dtype=torch.float64)
+    assert float(EGGC(3).double().epsilon(constant, op)) == pytest.approx(1e-12, rel=1e-9)
+    empty = GraphOperator.from_edge_index(torch.zeros(2, 0, dtype=torch.long), torch.zeros(0), num_nodes=5,
+                                          dtype=torch.float64)
+    x = torch.randn(5, 3, dtype=torch.float64)
+    layer = EGGC(3, K=2).double()
+    assert float(layer.epsilon(x, empty)) == pytest.approx(1e-12, rel=1e-9)
+    torch.testing.assert_close(layer(x, empty), x @ layer.theta, rtol=0, atol=1e-15)
+    x = torch.randn(op.num_nodes, 3, dtype=torch.float64)
+    assert torch.equal(F.eggc(x, op, 0.5, 1.5, 2), F.eggc(x, op, 0.5, 1.5, 2, eps=1e-3))
+    assert torch.equal(F.eggc(x, op, 0.5, 1.5, 2, epsilon=0.01),
+                       F.eggc(x, op, 0.5, 1.5, 2, epsilon=torch.tensor(0.01, dtype=torch.float64)))
+
+
 def test_eggc_has_no_nan_when_neighbours_coincide(op):
     layer = EGGC(3, p=1.1, fidelity=1.0, K=5).double()
     x = torch.zeros(op.num_nodes, 3, dtype=torch.float64)
