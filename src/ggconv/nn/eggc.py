@@ -34,7 +34,10 @@ class EGGC(GGCLayer):
     The iteration is a Jacobi step on a quadratic majorizer: it takes no step size.
 
     Args:
-        channels, out_channels, parametric, K: as for :class:`~ggconv.nn.SGGC`.
+        channels: feature width n_f (input width).
+        out_channels: output width of Θ (non-parametric only; default ``channels``).
+        parametric: choose the parametric form (θ inside the energy).
+        K: iterations per forward.
         p: the exponent of the p-Laplacian, in (1, 2].
         fidelity: λ > 0, the weight of the data term ``||x - y||²`` of (51).
         eps: the guard ε as a fraction of the input's mean edge length.

@@ -28,7 +28,11 @@ class PGGC(SteppedGGCLayer):
     recomputed on every call.
 
     Args:
-        channels, out_channels, parametric, K, alpha: as for :class:`~ggconv.nn.SGGC`.
+        channels: feature width n_f (input width).
+        out_channels: output width of Θ (non-parametric only; default ``channels``).
+        parametric: choose the parametric form (θ inside the energy).
+        K: iterations per forward.
+        alpha: step size; ``None`` = the bound above, recomputed on every call.
         sparsity: λ, the weight of the sparsity term ``||x||_p^p`` of (44), (47).
         p: the exponent of the sparsity term, in (0, 1].
         gst_iters: fixed-point iterations inside GST (41).
