@@ -4,7 +4,7 @@
 
 Each example is the command shown in tasks.md, on a built-in shape (Task D on the shared textured
 `spot`, skipped with a note when ../shared/meshes is absent). The console output of each is printed;
-one picture per command is copied into docs/img/ at most 900 pixels wide. About 5 minutes on 2 cores.
+one picture per command is copied into docs/img/ at most 900 pixels wide. It took 50 minutes on the 2-core machine shared with other jobs.
 """
 from __future__ import annotations
 
@@ -38,11 +38,11 @@ def examples(out: Path) -> list[tuple[str, str, str | None]]:
         ("denoise", f"ggconv denoise {o}/scans/blob.obj --clean builtin:blob --out {o}/denoise --overwrite",
          "denoise/denoise.png"),
         ("denoise-ggnn", f"ggconv denoise {o}/scans/blob.obj --method ggnn --clean builtin:blob "
-         f"--out {o}/denoise-ggnn --overwrite", "denoise-ggnn/denoise.png"),
+         f"--out {o}/denoise-ggnn --overwrite", None),
         ("denoise-train", f"ggconv denoise-train builtin:sphere builtin:torus --copies 20 --levels 0.1:0.5 "
          f"--epochs 10 --model {o}/denoiser.pt", None),
         ("denoise-model", f"ggconv denoise {o}/scans/blob.obj --model {o}/denoiser.pt --clean builtin:blob "
-         f"--out {o}/denoise-model --overwrite", "denoise-model/denoise.png"),
+         f"--out {o}/denoise-model --overwrite", None),
         ("field-data", f"ggconv field-data {SPOT}/spot_triangulated.obj --texture {SPOT}/spot_texture.png "
          f"--split 20:5:5 --size 128x128 --out {o}/spot-views", None),
         ("field", f"ggconv field {o}/spot-views --embedding ggnn --ne 25 --epochs 20 --out {o}/field --overwrite",
