@@ -69,9 +69,9 @@ def _info(args) -> int:
     from .operators import build_operators  # torch loads only once the mesh is known to be good
 
     report = mesh_report(mesh)
-    ops = build_operators(mesh, args.weights, cache=not args.no_cache)
-    report["weights"] = ops.weight_stats()
-    report["laplacian_norm_bound"] = ops.norm_bound
+    mesh_ops = build_operators(mesh, args.weights, cache=not args.no_cache)
+    report["weights"] = mesh_ops.weight_stats()
+    report["laplacian_norm_bound"] = mesh_ops.norm_bound
     report["warnings"] = list(mesh.warnings)
     if args.json:
         print(json.dumps(report))
@@ -87,7 +87,7 @@ def _info(args) -> int:
         f"genus           {report['genus'] if report['genus'] is not None else 'n/a'}",
         f"weights         {w['kind']}: {w['n_negative']} negative{' clamped to 0' if w['kind'] == 'cotan-clamped' else ''}, "
         f"{w['n_zero_degree']} vertices of zero degree",
-        f"||L||_2         <= {ops.norm_bound:.6f}",
+        f"||L||_2         <= {mesh_ops.norm_bound:.6f}",
     ]
     print("\n".join(lines))
     return 0
@@ -262,18 +262,18 @@ def _spectral_setup(args, command: str, ne_of):
     _warn(mesh)
     from .operators import build_operators
 
-    ops = build_operators(mesh, args.weights)
+    mesh_ops = build_operators(mesh, args.weights)
     config = _spectral_config(args, ne_of(mesh.n_vertices))
     config.validate(mesh.n_vertices)
     out = output_dir(args.resume or args.out, command, mesh.name, resume=bool(args.resume), overwrite=args.overwrite)
-    return mesh, ops, config, out
+    return mesh, mesh_ops, config, out
 
 
 def _eigen(args) -> int:
     from .tasks.eigen import run_eigen
 
-    mesh, ops, config, out = _spectral_setup(args, "eigen", lambda n: args.ne)
-    result = run_eigen(mesh, ops, config, args.layer, out=out, resume=bool(args.resume), device=args.device,
+    mesh, mesh_ops, config, out = _spectral_setup(args, "eigen", lambda n: args.ne)
+    result = run_eigen(mesh, mesh_ops, config, args.layer, out=out, resume=bool(args.resume), device=args.device,
                        progress=not args.quiet, pictures=not args.no_pictures)
     lz = result["lanczos"]
     print(f"{mesh.name}: {mesh.n_vertices} vertices, Ne = {config.ne}, {result['epochs']} epochs in "
@@ -296,9 +296,9 @@ def _reconstruct(args) -> int:
 
     from .tasks.reconstruct import format_table, parse_ne, run_reconstruct
 
-    mesh, ops, config, out = _spectral_setup(args, "reconstruct", lambda n: max(parse_ne(args.ne, n)))
+    mesh, mesh_ops, config, out = _spectral_setup(args, "reconstruct", lambda n: max(parse_ne(args.ne, n)))
     ne_values = parse_ne(args.ne, mesh.n_vertices)
-    result = run_reconstruct(mesh, ops, replace(config, ne=1), ne_values, args.layer, out=out,
+    result = run_reconstruct(mesh, mesh_ops, replace(config, ne=1), ne_values, args.layer, out=out,
                              resume=bool(args.resume), device=args.device, progress=not args.quiet,
                              pictures=not args.no_pictures)
     print(f"{mesh.name}: {mesh.n_vertices} vertices; SR = ||M - M^(Ne)||_F / n_v")

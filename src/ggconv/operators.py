@@ -357,20 +357,20 @@ def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir
     w = sp.csr_matrix(w)
     w = 0.5 * (w + w.T)
     lap = normalized_laplacian(w)
-    ops = Operators(weights, w.tocsr(), np.asarray(w.sum(axis=1)).ravel(), lap, mass,
+    mesh_ops = Operators(weights, w.tocsr(), np.asarray(w.sum(axis=1)).ravel(), lap, mass,
                     laplacian_norm_bound(lap), n_negative)
     if path is not None:
-        _save_operators(path, ops)
-    return ops
+        _save_operators(path, mesh_ops)
+    return mesh_ops
 
 
-def _save_operators(path: Path, ops: Operators) -> None:
+def _save_operators(path: Path, mesh_ops: Operators) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        w = ops.weights.tocsr()
+        w = mesh_ops.weights.tocsr()
         np.savez(tmp, indptr=w.indptr, indices=w.indices, data=w.data, shape=np.array(w.shape),
-                 mass=ops.mass, norm_bound=ops.norm_bound, n_negative=ops.n_negative_weights)
+                 mass=mesh_ops.mass, norm_bound=mesh_ops.norm_bound, n_negative=mesh_ops.n_negative_weights)
         os.replace(tmp, path)
     except OSError:
         pass  # an unwritable cache only costs a rebuild next time

@@ -187,27 +187,27 @@ def as_operator(operator_or_edge_index, edge_weight=None, num_nodes: int | None 
     every epoch on the same graph builds it once. ``like`` sets dtype and device.
     """
     if isinstance(operator_or_edge_index, GraphOperator):
-        op = operator_or_edge_index
+        graph_op = operator_or_edge_index
     elif isinstance(operator_or_edge_index, Operators):
-        op = operator_or_edge_index.torch()
+        graph_op = operator_or_edge_index.torch()
     elif torch.is_tensor(operator_or_edge_index):
         ei = operator_or_edge_index
         key = (ei.data_ptr(), tuple(ei.shape), None if edge_weight is None else edge_weight.data_ptr(),
                num_nodes)
-        op = cache.get(key) if cache is not None else None
-        if op is None:
-            op = GraphOperator.from_edge_index(ei, edge_weight, num_nodes)
+        graph_op = cache.get(key) if cache is not None else None
+        if graph_op is None:
+            graph_op = GraphOperator.from_edge_index(ei, edge_weight, num_nodes)
             if cache is not None:
                 cache.clear()
-                cache[key] = op
+                cache[key] = graph_op
     else:
         raise TypeError("expected a GraphOperator or an edge_index tensor, got "
                         f"{type(operator_or_edge_index).__name__}")
-    if like is not None and (op.dtype != like.dtype or op.device != like.device):
-        op = op.to(device=like.device, dtype=like.dtype)
+    if like is not None and (graph_op.dtype != like.dtype or graph_op.device != like.device):
+        graph_op = graph_op.to(device=like.device, dtype=like.dtype)
         if cache is not None and torch.is_tensor(operator_or_edge_index):
-            cache[next(iter(cache))] = op
-    return op
+            cache[next(iter(cache))] = graph_op
+    return graph_op
 
 
 # ----------------------------------------------------------------------------- per-mesh bundle

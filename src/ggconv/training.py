@@ -25,11 +25,11 @@ if TYPE_CHECKING:  # torch is imported where it is used: the CLI's parser reads 
 CHECKPOINT_NAME = "checkpoint.pt"
 
 
-def resume_config(options: dict, vertices, ops) -> dict:
+def resume_config(options: dict, vertices, mesh_ops) -> dict:
     """What a resumed run must share with its checkpoint: the options except the epoch budgets (a
     resumed run may be given more) and the checkpoint interval, and the mesh — its normalized
     coordinates and Laplacian — so that ``--resume`` into another mesh's run is refused."""
-    lap = ops.laplacian
+    lap = mesh_ops.laplacian
     return {**{k: v for k, v in options.items() if k not in ("epochs", "lbfgs_iters", "checkpoint_every")},
             "mesh": array_fingerprint("ggconv-training-mesh", vertices, lap.indptr, lap.indices, lap.data)}
 

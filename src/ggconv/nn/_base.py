@@ -23,17 +23,17 @@ class GGCLayer(torch.nn.Module):
         self._operator_cache: dict = {}
 
     def operator(self, x, operator_or_edge_index, edge_weight=None) -> GraphOperator:
-        op = as_operator(operator_or_edge_index, edge_weight, num_nodes=x.shape[0],
+        graph_op = as_operator(operator_or_edge_index, edge_weight, num_nodes=x.shape[0],
                          cache=self._operator_cache, like=x)
-        if op.num_nodes != x.shape[0]:
-            raise GGConvError(f"features have {x.shape[0]} rows for a graph of {op.num_nodes} nodes")
-        return op
+        if graph_op.num_nodes != x.shape[0]:
+            raise GGConvError(f"features have {x.shape[0]} rows for a graph of {graph_op.num_nodes} nodes")
+        return graph_op
 
     def forward(self, x: torch.Tensor, operator, edge_weight: torch.Tensor | None = None, *,
                 y: torch.Tensor | None = None) -> torch.Tensor:
         """Apply the layer: ``operator`` is a GraphOperator or an ``edge_index`` (2 x E)."""
-        op = self.operator(x, operator, edge_weight)
-        return self.propagate(x, op, y)
+        graph_op = self.operator(x, operator, edge_weight)
+        return self.propagate(x, graph_op, y)
 
     def extra_repr(self) -> str:
         return f"K={self.K}, parametric={self.parametric}"

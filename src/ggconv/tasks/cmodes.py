@@ -240,7 +240,7 @@ def localize_modes(basis: np.ndarray, p: float, sparsity: float, mass: np.ndarra
 
 
 # ----------------------------------------------------------------------------- the two methods
-def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress):
+def _run_ggnn(mesh, mesh_ops, config: CModesConfig, out_dir, resume, device, progress):
     from ..nn import PGGC
     from .spectral import train_spectral
 
@@ -248,7 +248,7 @@ def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress
     parametric = config.layer == "pggc-param"
     try:
         run = train_spectral(
-            mesh.vertices, ops, spectral,
+            mesh.vertices, mesh_ops, spectral,
             lambda c: PGGC(c.hidden, p=config.p, sparsity=c.lam, parametric=parametric, K=c.K),
             out_dir=out_dir, resume=resume, device=device, progress=progress,
             description=f"cmodes {config.layer}", decoder=config.decoder,
@@ -262,7 +262,7 @@ def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress
             "training": asdict(spectral), "loss_weights": run.loss_weights}
     basis = run.basis
     if config.localizes:
-        step = localize_modes(basis, config.p, config.resolved_sparsity(), eigenproblem(ops, config.mass).mass)
+        step = localize_modes(basis, config.p, config.resolved_sparsity(), eigenproblem(mesh_ops, config.mass).mass)
         run.model.fold_output(step.rotation)
         basis = basis @ step.rotation
         info["localization"] = {"iterations": step.iterations, "converged": step.converged,
@@ -270,12 +270,12 @@ def _run_ggnn(mesh, ops, config: CModesConfig, out_dir, resume, device, progress
     return basis, info
 
 
-def _run_admm(mesh, ops, config: CModesConfig):
+def _run_admm(mesh, mesh_ops, config: CModesConfig):
     from ..baselines.admm import admm_compressed_modes
 
     sparsity = config.resolved_sparsity()
-    h = ops.stiffness if config.mass else ops.laplacian
-    res = admm_compressed_modes(h, config.ne, config.p, sparsity, mass=ops.mass if config.mass else None,
+    h = mesh_ops.stiffness if config.mass else mesh_ops.laplacian
+    res = admm_compressed_modes(h, config.ne, config.p, sparsity, mass=mesh_ops.mass if config.mass else None,
                                 max_iter=config.max_iter, seed=config.seed)
     info = {"iterations": res.iterations, "iterations_meaning": "ADMM iterations",
             "converged": res.converged,
@@ -286,22 +286,22 @@ def _run_admm(mesh, ops, config: CModesConfig):
     return res.phi, info
 
 
-def compute_cmodes(mesh, ops, config: CModesConfig, *, out_dir: Path | None = None, resume: bool = False,
+def compute_cmodes(mesh, mesh_ops, config: CModesConfig, *, out_dir: Path | None = None, resume: bool = False,
                    device: str | None = "cpu", progress: bool = True) -> CModesResult:
     """Compute the modes and their metrics (no files written besides the training checkpoint)."""
-    config.validate(ops.n_vertices)
+    config.validate(mesh_ops.n_vertices)
     t0 = time.perf_counter()
     if config.method == "ggnn":
-        modes, info = _run_ggnn(mesh, ops, config, out_dir, resume, device, progress)
+        modes, info = _run_ggnn(mesh, mesh_ops, config, out_dir, resume, device, progress)
     else:
         if resume:
             raise GGConvError("--resume applies to --method ggnn only")
-        modes, info = _run_admm(mesh, ops, config)
-    problem = eigenproblem(ops, config.mass)
+        modes, info = _run_admm(mesh, mesh_ops, config)
+    problem = eigenproblem(mesh_ops, config.mass)
     modes = sort_by_energy(modes, problem)
-    result = mode_metrics(modes, problem, mesh.vertices, ops.mass)
+    result = mode_metrics(modes, problem, mesh.vertices, mesh_ops.mass)
     result.update(info)
-    result["eigenvectors"] = eigenvector_sparsity(ops.laplacian, config.ne, ops.mass)
+    result["eigenvectors"] = eigenvector_sparsity(mesh_ops.laplacian, config.ne, mesh_ops.mass)
     result["config"] = {**asdict(config), "sparsity": config.resolved_sparsity(),
                         "layer_lam": config.resolved_layer_lam() if config.method == "ggnn" else None}
     result["mesh"] = {"name": mesh.name, "n_vertices": mesh.n_vertices}
@@ -309,7 +309,7 @@ def compute_cmodes(mesh, ops, config: CModesConfig, *, out_dir: Path | None = No
     return CModesResult(modes, result, out_dir)
 
 
-def write_outputs(mesh, ops, result: CModesResult, out_dir: Path, pictures: bool = True) -> list[Path]:
+def write_outputs(mesh, mesh_ops, result: CModesResult, out_dir: Path, pictures: bool = True) -> list[Path]:
     from ._output import save_array, write_json
 
     paths = [save_array(out_dir / "modes.npy", result.modes),
@@ -362,10 +362,10 @@ def run_cmodes(mesh_path: str, config: CModesConfig, *, out: str | Path | None =
     if mesh.is_point_cloud:
         raise GGConvError(f"{mesh_path}: cmodes needs a surface mesh, not a point cloud")
     config.validate(mesh.n_vertices)
-    ops = build_operators(mesh, weights)
+    mesh_ops = build_operators(mesh, weights)
     out_dir = output_dir(out, "cmodes", mesh.name, resume=resume, overwrite=overwrite)
-    result = compute_cmodes(mesh, ops, config, out_dir=out_dir, resume=resume, device=device,
+    result = compute_cmodes(mesh, mesh_ops, config, out_dir=out_dir, resume=resume, device=device,
                             progress=progress)
     result.out_dir = out_dir
-    write_outputs(mesh, ops, result, out_dir, pictures)
+    write_outputs(mesh, mesh_ops, result, out_dir, pictures)
     return result

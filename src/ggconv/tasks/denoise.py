@@ -256,7 +256,7 @@ def _threads():
     return torch.get_num_threads()
 
 
-def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = None,
+def denoise_ggnn(mesh, mesh_ops, config: DenoiseConfig, *, out_dir: Path | None = None,
                  resume: bool = False, progress: bool = True, model=None) -> GGNNResult:
     """Single-instance G-GNN denoising: train on ``L3 = ||x̂ - Ṽ||²`` for ``config.epochs``, or
     until the discrepancy principle stops it (``config.stop``, docs/paper.md#stopping).
@@ -272,7 +272,7 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
     from ..training import resume_config, train
 
     config.validate()
-    op = ops.torch()
+    graph_op = mesh_ops.torch()
     v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
     x0 = v
     if config.input_taubin:
@@ -296,8 +296,8 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
                                                      torch.finfo(torch.float32).tiny)
 
     def loss_fn():
-        x = model(x0, op)
-        total, terms = losses.ggnn_loss(x, op, v, 0.0, 0.0, projection=False)
+        x = model(x0, graph_op)
+        total, terms = losses.ggnn_loss(x, graph_op, v, 0.0, 0.0, projection=False)
         if beta:
             term = losses.bilateral_normal_consistency(x, tri, pairs)
             terms["BNC"] = float(term.detach())
@@ -306,10 +306,10 @@ def denoise_ggnn(mesh, ops, config: DenoiseConfig, *, out_dir: Path | None = Non
 
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, out_dir=out_dir, resume=resume,
                    description="denoise", progress=progress,
-                   config=resume_config(asdict(config), mesh.vertices, ops),
+                   config=resume_config(asdict(config), mesh.vertices, mesh_ops),
                    checkpoint_every=config.checkpoint_every if out_dir is not None else 0, stop=stop)
     with torch.no_grad():
-        x = model(x0, op).double().numpy()
+        x = model(x0, graph_op).double().numpy()
     final = result.history[-1]["loss"] if result.history else None
     return GGNNResult(x, result.seconds, result.epochs, result.interrupted, final, model,
                       result.converged, noise)
@@ -396,17 +396,17 @@ def normal_filter_rounds(vertices: np.ndarray, triangles: np.ndarray, config: No
 
     x = np.asarray(vertices, dtype=np.float64)
     pairs = edge_adjacent_faces(triangles) if range_sigma > 0 else None
-    op = None if range_sigma > 0 else GraphOperator(dual_graph_laplacian(triangles), dtype=torch.float64)
+    graph_op = None if range_sigma > 0 else GraphOperator(dual_graph_laplacian(triangles), dtype=torch.float64)
     for _ in range(count):
         start = face_normals(x, triangles)
         if range_sigma > 0:
             jump = np.sum((start[pairs[:, 0]] - start[pairs[:, 1]]) ** 2, axis=1)
             weights = np.exp(-jump / (2 * range_sigma**2))
             # the analytic bound ||L|| <= 2: a Lanczos solve per round would cost more than the round
-            op = GraphOperator(dual_graph_laplacian(triangles, weights, pairs), norm_bound=2.0, dtype=torch.float64)
+            graph_op = GraphOperator(dual_graph_laplacian(triangles, weights, pairs), norm_bound=2.0, dtype=torch.float64)
         y = torch.from_numpy(start)
         with torch.no_grad():
-            filtered = F.eggc(y, op, config.lam, config.p, config.K, y=y, eps=config.eps).numpy()
+            filtered = F.eggc(y, graph_op, config.lam, config.p, config.K, y=y, eps=config.eps).numpy()
         norm = np.linalg.norm(filtered, axis=1, keepdims=True)
         x = vertex_update(x, triangles, np.divide(filtered, norm, out=start.copy(), where=norm > 0),
                           config.vertex_iterations)
@@ -452,13 +452,13 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
     return taubin(x, triangles, iterations=iterations) if iterations else x
 
 
-def infer(model, vertices: np.ndarray, ops) -> np.ndarray:
+def infer(model, vertices: np.ndarray, mesh_ops) -> np.ndarray:
     """One forward pass of a trained model on new noisy vertices (normalized frame)."""
     import torch
 
     model.eval()
     with torch.no_grad():
-        return model(torch.as_tensor(vertices, dtype=torch.float32), ops.torch()).double().numpy()
+        return model(torch.as_tensor(vertices, dtype=torch.float32), mesh_ops.torch()).double().numpy()
 
 
 def apply_model(model, noisy, *, cache: bool = True) -> np.ndarray:
@@ -522,9 +522,9 @@ def train_multiple(meshes, config: DenoiseConfig, *, copies: int = 100, levels=(
     try:
         for _ in range(config.epochs):
             for c in order_rng.permutation(copies):
-                v, op = train_set[c]
+                v, graph_op = train_set[c]
                 optimizer.zero_grad(set_to_none=True)
-                loss = (model(v, op) - v).pow(2).sum()
+                loss = (model(v, graph_op) - v).pow(2).sum()
                 if not torch.isfinite(loss):
                     raise GGConvError("the loss became non-finite; try a smaller --lr")
                 loss.backward()
@@ -672,8 +672,8 @@ def run_denoise(noisy_source, *, method: str | None = None, config: DenoiseConfi
             result = apply_model(model, mesh)
             record.update(mode="multiple instance (inference)", model=str(model_path), epochs=0)
         else:
-            ops = build_operators(mesh)
-            run = denoise_ggnn(mesh, ops, config, out_dir=out_dir, resume=resume, progress=progress)
+            mesh_ops = build_operators(mesh)
+            run = denoise_ggnn(mesh, mesh_ops, config, out_dir=out_dir, resume=resume, progress=progress)
             result = run.vertices
             record.update(mode="single instance", epochs=run.epochs, interrupted=run.interrupted,
                           final_loss=run.final_loss, stopped_early=run.stopped_early)

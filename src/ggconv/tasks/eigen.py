@@ -87,19 +87,19 @@ def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs 
             "method": method, "n_eigenvalues_computed": int(len(spectrum))}
 
 
-def lanczos_baseline(ops: Operators, vertices: np.ndarray, ne: int, mass: bool = False) -> tuple[dict, Eigenpairs]:
+def lanczos_baseline(mesh_ops: Operators, vertices: np.ndarray, ne: int, mass: bool = False) -> tuple[dict, Eigenpairs]:
     """The first Ne eigenpairs of the same problem (L, or (D - W, B) with ``mass``), their
     reconstruction SR (26)-(27) and time."""
-    problem = eigenproblem(ops, mass)
+    problem = eigenproblem(mesh_ops, mass)
     pairs = lanczos_eigenpairs(problem.matrix, ne, mass=problem.mass)
     recon = metrics.reconstruct(pairs.vectors, vertices, problem.mass)
     return ({"eigenvalues": pairs.values, "SR": metrics.sr(vertices, recon), "seconds": pairs.seconds,
              "method": pairs.method}, pairs)
 
 
-def order_by_rayleigh(basis: np.ndarray, ops: Operators, mass: bool = False) -> np.ndarray:
+def order_by_rayleigh(basis: np.ndarray, mesh_ops: Operators, mass: bool = False) -> np.ndarray:
     """Columns sorted by Rayleigh quotient (20), so column j goes with ``eigenvalues[j]``."""
-    problem = eigenproblem(ops, mass)
+    problem = eigenproblem(mesh_ops, mass)
     quotients = metrics.rayleigh_quotients(problem.matrix, basis, problem.mass)
     return basis[:, np.argsort(quotients, kind="stable")]
 
@@ -118,13 +118,13 @@ def save_model(path: Path, run: SpectralRun, config: SpectralConfig, layer: str)
     return path
 
 
-def write_results(out: Path, mesh: Mesh, ops: Operators, run: SpectralRun, config: SpectralConfig,
+def write_results(out: Path, mesh: Mesh, mesh_ops: Operators, run: SpectralRun, config: SpectralConfig,
                   layer: str, pictures: bool = True) -> dict:
     """Everything ``ggconv eigen`` writes: metrics.json, the functions (npy, ply), figures."""
-    basis = order_by_rayleigh(run.basis, ops, config.mass)
-    found = basis_metrics(basis, ops, mesh.vertices, config.mass)
-    lanczos, lanczos_pairs = lanczos_baseline(ops, mesh.vertices, config.ne, config.mass)
-    problem = eigenproblem(ops, config.mass)
+    basis = order_by_rayleigh(run.basis, mesh_ops, config.mass)
+    found = basis_metrics(basis, mesh_ops, mesh.vertices, config.mass)
+    lanczos, lanczos_pairs = lanczos_baseline(mesh_ops, mesh.vertices, config.ne, config.mass)
+    problem = eigenproblem(mesh_ops, config.mass)
     result = {
         "mesh": mesh.name, "n_vertices": mesh.n_vertices, "ne": config.ne, "layer": layer,
         "problem": problem.description,
@@ -133,7 +133,7 @@ def write_results(out: Path, mesh: Mesh, ops: Operators, run: SpectralRun, confi
         "epochs": run.result.epochs, "seconds": run.result.seconds,
         "interrupted": run.result.interrupted, "lanczos": lanczos,
         "nearest_eigen": nearest_eigen(problem, found["eigenvalues"], lanczos_pairs),
-        "config": asdict(config), "weights": ops.weights_kind, "converged": run.result.converged,
+        "config": asdict(config), "weights": mesh_ops.weights_kind, "converged": run.result.converged,
         "history": run.result.history,
     }
     save_vertex_arrays(out, "eigenfunctions", basis, mesh)
@@ -149,12 +149,12 @@ def write_results(out: Path, mesh: Mesh, ops: Operators, run: SpectralRun, confi
     return result
 
 
-def run_eigen(mesh: Mesh, ops: Operators, config: SpectralConfig, layer: str = "sggc-param", *,
+def run_eigen(mesh: Mesh, mesh_ops: Operators, config: SpectralConfig, layer: str = "sggc-param", *,
               out: Path, resume: bool = False, device: str | None = "cpu", progress: bool = True,
               pictures: bool = True) -> dict:
     """Train, evaluate and write the results of Task A into ``out``."""
     factory = sggc_layer(layer)
-    run = train_spectral(mesh.vertices, ops, config, factory, out_dir=out, resume=resume,
+    run = train_spectral(mesh.vertices, mesh_ops, config, factory, out_dir=out, resume=resume,
                          device=device, progress=progress, description=f"eigen {mesh.name}",
-                         extra_config={"layer": layer, "weights": ops.weights_kind})
-    return write_results(out, mesh, ops, run, config, layer, pictures)
+                         extra_config={"layer": layer, "weights": mesh_ops.weights_kind})
+    return write_results(out, mesh, mesh_ops, run, config, layer, pictures)

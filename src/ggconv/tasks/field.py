@@ -173,11 +173,11 @@ def lbo_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, ne: int) -> 
     if ne + 1 > mesh.n_vertices:
         raise GGConvError(f"--ne {ne} exceeds the {mesh.n_vertices - 1} non-constant eigenfunctions "
                           f"of the {mesh.n_vertices}-vertex mesh")
-    ops = build_operators(mesh, "cotan-clamped")
-    pairs = lanczos_eigenpairs(ops.stiffness, ne + 1, mass=ops.mass)
+    mesh_ops = build_operators(mesh, "cotan-clamped")
+    pairs = lanczos_eigenpairs(mesh_ops.stiffness, ne + 1, mass=mesh_ops.mass)
     info = {"eigenvalues": pairs.values[1:], "dropped_eigenvalue": float(pairs.values[0]),
             "solver": pairs.method, "solver_seconds": pairs.seconds,
-            "negative_cotangent_weights_clamped": ops.n_negative_weights, "mass": "lumped (16)"}
+            "negative_cotangent_weights_clamped": mesh_ops.n_negative_weights, "mass": "lumped (16)"}
     return pairs.values[1:], pairs.vectors[:, 1:], info
 
 
@@ -204,19 +204,19 @@ def ggnn_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, config, *, 
     from .spectral import basis_metrics, train_spectral
 
     mesh = _computational(vertices, triangles)
-    ops = build_operators(mesh)
-    run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), out_dir=None,
+    mesh_ops = build_operators(mesh)
+    run = train_spectral(mesh.vertices, mesh_ops, config, sggc_layer("sggc-param"), out_dir=None,
                          device=device, progress=progress, description=f"G-GNN embedding (Ne {config.ne})")
-    basis = order_by_rayleigh(run.basis, ops, config.mass)
-    found = basis_metrics(basis, ops, mesh.vertices, config.mass)
-    info = {"layer": "sggc-param", "spectral_config": asdict(config), "weights": ops.weights_kind,
+    basis = order_by_rayleigh(run.basis, mesh_ops, config.mass)
+    found = basis_metrics(basis, mesh_ops, mesh.vertices, config.mass)
+    info = {"layer": "sggc-param", "spectral_config": asdict(config), "weights": mesh_ops.weights_kind,
             "ER": found["ER"], "EOR": found["EOR"], "eigenvalues": found["eigenvalues"],
             "train_seconds": run.result.seconds, "epochs": run.result.epochs,
             "interrupted": run.result.interrupted}
     if run.result.interrupted:
         raise KeyboardInterrupt
     if drop_trivial:
-        degrees = np.maximum(ops.degrees, np.finfo(float).tiny)
+        degrees = np.maximum(mesh_ops.degrees, np.finfo(float).tiny)
         basis = basis[:, 1:] / np.sqrt(degrees)[:, None]
         info.update(eigenvalues=found["eigenvalues"][1:], dropped_eigenvalue=float(found["eigenvalues"][0]),
                     functions="psi = D^-1/2 phi, the lowest learned phi dropped")

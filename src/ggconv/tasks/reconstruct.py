@@ -40,7 +40,7 @@ def parse_ne(values: list[str], n_vertices: int) -> list[int]:
 RANDOM_FIELD_TIME = 1e-2
 
 
-def heldout_signals(mesh: Mesh, ops: Operators, seed: int = 0) -> dict[str, np.ndarray]:
+def heldout_signals(mesh: Mesh, mesh_ops: Operators, seed: int = 0) -> dict[str, np.ndarray]:
     """Functions on the mesh that the loss (59) never sees, to test a basis on beyond SR:
 
     * ``mean_curvature``: ``|H| = ½ ||(B⁻¹ (D - W) V)_i||``, the magnitude of the mean-curvature
@@ -51,11 +51,11 @@ def heldout_signals(mesh: Mesh, ops: Operators, seed: int = 0) -> dict[str, np.n
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    stiffness = ops.stiffness
-    curvature = 0.5 * np.linalg.norm((stiffness @ mesh.vertices) / ops.mass[:, None], axis=1)
+    stiffness = mesh_ops.stiffness
+    curvature = 0.5 * np.linalg.norm((stiffness @ mesh.vertices) / mesh_ops.mass[:, None], axis=1)
     noise = np.random.default_rng(seed).standard_normal(mesh.n_vertices)
-    b = sp.diags(ops.mass)
-    field = spla.spsolve((b + RANDOM_FIELD_TIME * stiffness).tocsc(), ops.mass * noise)
+    b = sp.diags(mesh_ops.mass)
+    field = spla.spsolve((b + RANDOM_FIELD_TIME * stiffness).tocsc(), mesh_ops.mass * noise)
     return {"mean_curvature": curvature, "smooth_random_field": field}
 
 
@@ -68,7 +68,7 @@ def projection_error(basis: np.ndarray, signal: np.ndarray, mass: np.ndarray | N
     return float(np.sqrt(np.sum(weight * residual**2) / np.sum(weight * f**2)))
 
 
-def run_reconstruct(mesh: Mesh, ops: Operators, base: SpectralConfig, ne_values: list[int],
+def run_reconstruct(mesh: Mesh, mesh_ops: Operators, base: SpectralConfig, ne_values: list[int],
                     layer: str = "sggc-param", *, out: Path, resume: bool = False,
                     device: str | None = "cpu", progress: bool = True, pictures: bool = True) -> dict:
     """Train one G-GNN per Ne; write reconstructions (OBJ, input frame), metrics.json, a grid picture.
@@ -77,19 +77,19 @@ def run_reconstruct(mesh: Mesh, ops: Operators, base: SpectralConfig, ne_values:
     stopped.
     """
     factory = sggc_layer(layer)
-    signals = heldout_signals(mesh, ops)
+    signals = heldout_signals(mesh, mesh_ops)
     rows, shapes, captions = [], [], []
     for ne in ne_values:
         config = replace(base, ne=ne)
         sub = out / f"ne{ne}"
         sub.mkdir(exist_ok=True)
         resume_this = resume and (sub / "checkpoint.pt").exists()
-        run = train_spectral(mesh.vertices, ops, config, factory, out_dir=sub, resume=resume_this,
+        run = train_spectral(mesh.vertices, mesh_ops, config, factory, out_dir=sub, resume=resume_this,
                              device=device, progress=progress, description=f"reconstruct Ne={ne}",
-                             extra_config={"layer": layer, "weights": ops.weights_kind})
-        found = basis_metrics(run.basis, ops, mesh.vertices, config.mass)
-        lanczos, pairs = lanczos_baseline(ops, mesh.vertices, ne, config.mass)
-        mass = eigenproblem(ops, config.mass).mass
+                             extra_config={"layer": layer, "weights": mesh_ops.weights_kind})
+        found = basis_metrics(run.basis, mesh_ops, mesh.vertices, config.mass)
+        lanczos, pairs = lanczos_baseline(mesh_ops, mesh.vertices, ne, config.mass)
+        mass = eigenproblem(mesh_ops, config.mass).mass
         learned_shape = metrics.reconstruct(run.basis, mesh.vertices, mass)
         lanczos_shape = metrics.reconstruct(pairs.vectors, mesh.vertices, mass)
         write_obj(out / f"reconstruction-ggnn-ne{ne}.obj", mesh.to_input_frame(learned_shape), mesh.polygons)
@@ -108,7 +108,7 @@ def run_reconstruct(mesh: Mesh, ops: Operators, base: SpectralConfig, ne_values:
               "SR_definition": metrics.SR_DEFINITION, "config": {**asdict(base), "ne": ne_values},
               "heldout_definition": "||f - Phi Phi^T f|| / ||f|| for signals the loss never sees: the mean "
                                     "curvature magnitude and a smooth random field (heldout_signals)",
-              "weights": ops.weights_kind}
+              "weights": mesh_ops.weights_kind}
     write_json(out / "metrics.json", result)
     if pictures:
         _reconstruction_grid(out / "reconstructions.png", mesh, shapes, captions)

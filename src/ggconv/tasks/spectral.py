@@ -142,10 +142,10 @@ class Eigenproblem:
     description: str
 
 
-def eigenproblem(ops: Operators, mass: bool = False) -> Eigenproblem:
+def eigenproblem(mesh_ops: Operators, mass: bool = False) -> Eigenproblem:
     if mass:
-        return Eigenproblem(ops.stiffness, ops.mass, "(D - W) phi = lambda B phi, B the lumped mass (21)")
-    return Eigenproblem(ops.laplacian, None, "L phi = lambda phi, L the normalized Laplacian (15)")
+        return Eigenproblem(mesh_ops.stiffness, mesh_ops.mass, "(D - W) phi = lambda B phi, B the lumped mass (21)")
+    return Eigenproblem(mesh_ops.laplacian, None, "L phi = lambda phi, L the normalized Laplacian (15)")
 
 
 @dataclass
@@ -157,7 +157,7 @@ class SpectralRun:
     loss_weights: dict         # γ1, γ2 as (59) used them (see loss_weights)
 
 
-def loss_weights(vertices: np.ndarray, ops: Operators, config: SpectralConfig) -> tuple[float, float]:
+def loss_weights(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> tuple[float, float]:
     """γ1 and γ2 of (59) as the loss uses them.
 
     With ``loss_scale="mesh"`` the configured values are relative: L1 is measured against
@@ -170,7 +170,7 @@ def loss_weights(vertices: np.ndarray, ops: Operators, config: SpectralConfig) -
     """
     if config.loss_scale == "none":
         return config.gamma1, config.gamma2
-    problem = eigenproblem(ops, config.mass)
+    problem = eigenproblem(mesh_ops, config.mass)
     v = np.asarray(vertices, dtype=np.float64)
     norm_v = float(np.sum(v * v if problem.mass is None else problem.mass[:, None] * v * v))
     reference = float(np.mean(metrics.rayleigh_quotients(problem.matrix, v, problem.mass)))
@@ -178,7 +178,7 @@ def loss_weights(vertices: np.ndarray, ops: Operators, config: SpectralConfig) -
             config.gamma2 * norm_v / config.ne)
 
 
-def network_input(vertices: np.ndarray, ops: Operators, config: SpectralConfig) -> np.ndarray:
+def network_input(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> np.ndarray:
     """``x^0``: the normalized coordinates (the paper's), or weighted by ``sqrt(d / mean d)``
     (``input="degree"``; the low eigenvectors of the normalized L carry that D^1/2 factor), then
     ``input_smoothing`` steps of the non-parametric S-GGC iteration (32) with λ = 0."""
@@ -188,16 +188,16 @@ def network_input(vertices: np.ndarray, ops: Operators, config: SpectralConfig) 
 
     x = np.asarray(vertices, dtype=np.float64)
     if config.input == "degree":
-        d = ops.degrees
+        d = mesh_ops.degrees
         x = np.sqrt(d / d.mean())[:, None] * x
     if config.input_smoothing:
-        op = ops.torch(dtype=torch.float64)
+        graph_op = mesh_ops.torch(dtype=torch.float64)
         with torch.no_grad():
-            x = F.sggc(torch.from_numpy(x), op, 0.5 / op.norm_bound, 0.0, config.input_smoothing).numpy()
+            x = F.sggc(torch.from_numpy(x), graph_op, 0.5 / graph_op.norm_bound, 0.0, config.input_smoothing).numpy()
     return x
 
 
-def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
+def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConfig,
                    layer_factory: Callable[[SpectralConfig], torch.nn.Module], *,
                    out_dir: Path | None = None, resume: bool = False, device: str | None = "cpu",
                    progress: bool = True, description: str = "training",
@@ -219,34 +219,34 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
     from ..operators import GraphOperator, SymmetricOperator, locality_order
     from ..training import resolve_device, resume_config, train
 
-    config.validate(ops.n_vertices)
+    config.validate(mesh_ops.n_vertices)
     if not decoder and (config.output != "raw" or config.post_step != "none"):
         raise GGConvError("without DEC there is no linear output map to orthonormalize or fold: "
                           "use --output raw --post-step none")
-    require(training_estimate(ops.n_vertices, config.hidden),
-            f"training on {ops.n_vertices:,} vertices with n_f = {config.hidden}")
+    require(training_estimate(mesh_ops.n_vertices, config.hidden),
+            f"training on {mesh_ops.n_vertices:,} vertices with n_f = {config.hidden}")
     dtype = torch.float64 if config.dtype == "float64" else torch.float32
     torch.manual_seed(config.seed)
     dev = resolve_device(device)
-    problem = eigenproblem(ops, config.mass)
+    problem = eigenproblem(mesh_ops, config.mass)
     # The network is permutation-equivariant: train on the vertices renumbered for locality (a
     # large mesh's sparse products miss the cache in the file's order), keep the file's order
     # for everything after (finish).
-    order = locality_order(ops.laplacian)
-    op = GraphOperator(ops.laplacian[order][:, order], ops.norm_bound, dtype=dtype, device=dev)
-    target_op = op if problem.mass is None else SymmetricOperator(problem.matrix[order][:, order], dtype, dev)
+    order = locality_order(mesh_ops.laplacian)
+    graph_op = GraphOperator(mesh_ops.laplacian[order][:, order], mesh_ops.norm_bound, dtype=dtype, device=dev)
+    target_op = graph_op if problem.mass is None else SymmetricOperator(problem.matrix[order][:, order], dtype, dev)
     mass = None if problem.mass is None else torch.as_tensor(problem.mass[order], dtype=dtype, device=dev)
-    x0_np = network_input(vertices, ops, config)
+    x0_np = network_input(vertices, mesh_ops, config)
     x0 = torch.as_tensor(x0_np[order], dtype=dtype, device=dev)
     v = torch.as_tensor(np.asarray(vertices)[order], dtype=dtype, device=dev)
     model = GGNN(x0.shape[1], config.hidden, config.ne, [layer_factory(config)], decoder=decoder).to(dev, dtype)
     orthonormal = config.output == "orthonormal"
-    gamma1, gamma2 = loss_weights(vertices, ops, config)
+    gamma1, gamma2 = loss_weights(vertices, mesh_ops, config)
     if orthonormal:
         gamma2 = 0.0
 
     def output():
-        x = model(x0, op)
+        x = model(x0, graph_op)
         return polar(x, mass) if orthonormal else x
 
     def loss_fn():
@@ -260,16 +260,16 @@ def train_spectral(vertices: np.ndarray, ops: Operators, config: SpectralConfig,
                 "EOR": float(losses.orthonormality_loss(x, mass)) / config.ne}
 
     variant = {} if decoder else {"decoder": False}
-    run_config = resume_config({**asdict(config), **variant, **(extra_config or {})}, vertices, ops)
+    run_config = resume_config({**asdict(config), **variant, **(extra_config or {})}, vertices, mesh_ops)
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, optimizer=config.optimizer,
                    lbfgs_iters=config.lbfgs_iters, out_dir=out_dir, resume=resume, monitor=monitor,
                    description=description, progress=progress, config=run_config,
                    checkpoint_every=config.checkpoint_every)
-    folded, basis = finish(model, x0_np, ops, config)
+    folded, basis = finish(model, x0_np, mesh_ops, config)
     return SpectralRun(basis, result, folded, x0_np, {"gamma1": gamma1, "gamma2": gamma2})
 
 
-def finish(model: GGNN, x0: np.ndarray, ops: Operators, config: SpectralConfig) -> tuple[GGNN, np.ndarray]:
+def finish(model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> tuple[GGNN, np.ndarray]:
     """A float64 copy of the trained network with the closed-form output step folded into DEC,
     and its output: Rayleigh–Ritz (``post_step="ritz"``), Löwdin (``"lowdin"``, and always for
     the orthonormal output, whose training forward ends with it), or nothing (raw, ``"none"``)."""
@@ -278,27 +278,27 @@ def finish(model: GGNN, x0: np.ndarray, ops: Operators, config: SpectralConfig) 
     from ..linalg import orthonormalizing_map, rayleigh_ritz
 
     folded = copy.deepcopy(model).double().cpu()
-    op = ops.torch(dtype=torch.float64)
+    graph_op = mesh_ops.torch(dtype=torch.float64)
     x = torch.from_numpy(x0)
     with torch.no_grad():
-        basis = folded(x, op).numpy()
+        basis = folded(x, graph_op).numpy()
     step = "lowdin" if config.post_step == "none" and config.output == "orthonormal" else config.post_step
     if step != "none":
-        problem = eigenproblem(ops, config.mass)
+        problem = eigenproblem(mesh_ops, config.mass)
         if step == "ritz":
             coefficients = rayleigh_ritz(basis, problem.matrix, problem.mass).coefficients
         else:
             coefficients = orthonormalizing_map(basis, problem.mass)
         folded.fold_output(coefficients)
         with torch.no_grad():
-            basis = folded(x, op).numpy()
+            basis = folded(x, graph_op).numpy()
     return folded, basis
 
 
-def basis_metrics(basis: np.ndarray, ops: Operators, vertices: np.ndarray, mass: bool = False) -> dict:
+def basis_metrics(basis: np.ndarray, mesh_ops: Operators, vertices: np.ndarray, mass: bool = False) -> dict:
     """ER (57), EOR (56), SR (27) of ``M^(Ne) = x xᵀ V`` (26), and sorted Rayleigh quotients (20),
     all in float64 (with ``mass``: of the generalized problem, in B's inner product)."""
-    problem = eigenproblem(ops, mass)
+    problem = eigenproblem(mesh_ops, mass)
     lap, b = problem.matrix, problem.mass
     return {
         "ER": metrics.er(lap, basis, b),
