@@ -119,7 +119,7 @@ def main() -> None:
                 f"`python benchmarks/same_figures.py --compare A.json B.json{' --record' if args.record else ''}`  \n"
                 f"Commits: {a['commit']} (before issue 15) and {b['commit']}  \n"
                 f"Date: {datetime.date.today().isoformat()}  \n\n"
-                + __doc__.split("\n\n", 2)[1].strip() + "\n\n" + compare(a, b, (a["commit"], b["commit"])))
+                + __doc__.split("\n\n")[2].strip() + "\n\n" + compare(a, b, (a["commit"], b["commit"])))
         print(text)
         if args.record:
             record_section("same-figures", "Issue 15: the same figures before and after the reorganization", text)
