@@ -1,7 +1,7 @@
 """Mutation testing of the formula modules with mutmut: would the quick tests notice a wrong formula?
 
     python benchmarks/mutation.py [--module functional|losses|metrics|operators ...]
-        [--max-mutants N] [--work DIR] [--fresh] [--record]
+        [--max-mutants N] [--work DIR] [--fresh] [--record] [--report-only]
 
 For each module, mutmut (``pip install -e .[bench]``) rewrites one operator, constant, argument or
 condition at a time and runs the quick tests of :data:`MODULES` that reach the mutated function
@@ -60,6 +60,38 @@ EQUIVALENT = {
         "gram.shape[1] for gram.shape[0]: the Gram matrix is square",
     "ggconv.losses.x_bilateral_normal_consistency__mutmut_12":
         "(v1 - v0) x (v2 - v1) = (v1 - v0) x (v2 - v0): the same face normal",
+    # nn/functional.py
+    "ggconv.nn.functional.x_gst_threshold__mutmut_4":
+        "p == 2 for p == 1: at p = 1 the general (40) is 0^1 + β·1·0^0 = β, the p = 1 branch",
+    "ggconv.nn.functional.x_gst__mutmut_1": "9 for 8 default fixed-point iterations of (41): "
+        "a converging iteration run once more, below the accuracy the default promises (~1e-5)",
+    "ggconv.nn.functional.x_pggc__mutmut_1": "9 for 8 default GST iterations (as x_gst__mutmut_1)",
+    "ggconv.nn.functional.x_pggc_parametric__mutmut_1": "9 for 8 default GST iterations (as x_gst__mutmut_1)",
+    "ggconv.nn.functional.x_gst__mutmut_1[14]": "device=None: the CPU is the only device here",
+    "ggconv.nn.functional.x_eggc__mutmut_2[36]": "device=None: the CPU is the only device here",
+    "ggconv.nn.functional.x_sggc_parametric__mutmut_[34678]":
+        "torch.eye without dtype/device or of shape[1]: exact 0/1 entries promote to x's dtype, "
+        "the CPU is the only device, θ1 is square",
+    "ggconv.nn.functional.x__abs_pow__mutmut_18":
+        "the placeholder where |x| = 0 is discarded by the outer where, and gets no gradient",
+    "ggconv.nn.functional.x__eggc_structures__mutmut_*":
+        "the per-operator cache of the sparse structures: rebuilt on every call, the same values",
+    "ggconv.nn.functional.x_eggc__mutmut_36":
+        "the first step's edge differences not passed on: the step recomputes the same ones",
+    "ggconv.nn.functional.x_eggc__mutmut_43": "as x_eggc__mutmut_36",
+    **{f"ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_{k}":
+       "device=None / dtype=None: the CPU is the only device, torch's default integer dtype the index dtype"
+       for k in (3, 10, 11, 13, 14, 31, 33)},
+    "ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_19": "cols.to(None): no conversion, the same dtype",
+    "ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_4[67]":
+        "argsort not stable: an edge's two CSR entries may swap between pos_ij and pos_ji, and "
+        "edge_dots adds both",
+    "ggconv.nn.functional.xǁ_EGGCStructuresǁ_csr__mutmut_*":
+        "the warning filter, the invariant check and the explicit size (inferred equal on a mesh whose "
+        "last vertex has an edge): no value changes",
+    "ggconv.nn.functional.xǁ_EGGCStructuresǁ_matrices__mutmut_2[47]": "device: the CPU is the only device",
+    "ggconv.nn.functional.xǁ_EGGCStructuresǁedge_dots__mutmut_*":
+        "sampled_addmm's beta: the sampled pattern holds zeros, so beta * 0 adds nothing",
 }
 
 STATUS_KILLED = {"killed", "timeout", "caught by type check", "segfault"}
@@ -189,12 +221,17 @@ def main() -> None:
     parser.add_argument("--work", type=Path, default=ROOT / "ggconv-out" / "mutation")
     parser.add_argument("--fresh", action="store_true", help="discard earlier results in --work")
     parser.add_argument("--record", action="store_true")
+    parser.add_argument("--report-only", action="store_true",
+                        help="run nothing: report (and with --record, record) the results in --work")
     args = parser.parse_args()
     if shutil.which("mutmut", path=str(Path(_python()).parent)) is None and shutil.which("mutmut") is None:
         sys.exit("error: mutmut is not installed (pip install -e .[bench])")
     names = args.module or list(MODULES)
     rows = []
     for name in names:
+        if args.report_only:
+            rows.append(summarize(name, args.work / name))
+            continue
         row = run_module(name, args.work / name, args.max_mutants, args.fresh)
         rows.append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "survived"} | {"survived": len(row["survived"])}),
@@ -204,7 +241,8 @@ def main() -> None:
     if args.record:
         done = [summarize(n, args.work / n) for n in MODULES if (args.work / n / "mutants").exists()]
         record_section("mutation", "Mutation testing: do the quick tests notice a wrong formula?",
-                       f"Commit: {code_commit()} (the last commit of src/)  \n"
+                       f"Commit: {code_commit()} (the last commit of src/), tests at "
+                       f"{code_commit(('tests',))}  \n"
                        f"`python benchmarks/mutation.py` (mutmut, the mutants of each module against its quick "
                        f"tests)\n\n{report(done)}\n")
 
