@@ -83,6 +83,13 @@ EQUIVALENT = {
        "device=None / dtype=None: the CPU is the only device, torch's default integer dtype the index dtype"
        for k in (3, 10, 11, 13, 14, 31, 33)},
     "ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_19": "cols.to(None): no conversion, the same dtype",
+    "ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_16":
+        "one more crow entry than rows + 1: the CSR product reads crow[0..E] only (invariants unchecked)",
+    "ggconv.nn.functional.x__edge_differences__mutmut_1": "edges[1] for edges[0]: both ends have one entry per edge",
+    "ggconv.nn.functional.x__edge_differences__mutmut_8":
+        "one zero row for none on an edgeless graph: ε stays at its 1e-12 floor, and no edge reads it",
+    "ggconv.nn.functional.x_gst__mutmut_17":
+        "p == 2 for p == 1: p = 1 then takes the general path, s = max(|z|, β) - β: soft thresholding",
     "ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_4[67]":
         "argsort not stable: an edge's two CSR entries may swap between pos_ij and pos_ji, and "
         "edge_dots adds both",

@@ -382,6 +382,13 @@ def test_eggc_guard_floor_graph_without_edges_and_argument_types(op):
     layer = EGGC(3, K=2).double()
     assert float(layer.epsilon(x, empty)) == pytest.approx(1e-12, rel=1e-9)
     torch.testing.assert_close(layer(x, empty), x @ layer.theta, rtol=0, atol=1e-15)
+    one = GraphOperator.from_edge_index(torch.tensor([[0], [1]]), torch.ones(1), num_nodes=2, dtype=torch.float64)
+    x2 = torch.tensor([[0.0, 1.0, 2.0], [1.0, 1.0, 0.0]], dtype=torch.float64)
+    w = float(-one.scipy().toarray()[0, 1])  # one edge: M_01 = w (w||x_0 - x_1||² + ε²)^((p-2)/2)
+    epsilon = 1e-3 * np.sqrt(5.0)
+    m = w * (w * 5.0 + epsilon**2) ** ((1.5 - 2) / 2)
+    expected = (m * x2.flip(0) + 0.5 * x2) / (m + 0.5)
+    torch.testing.assert_close(F.eggc(x2, one, 0.5, 1.5, 1), expected, rtol=1e-10, atol=0)
     x = torch.randn(op.num_nodes, 3, dtype=torch.float64)
     assert torch.equal(F.eggc(x, op, 0.5, 1.5, 2), F.eggc(x, op, 0.5, 1.5, 2, eps=1e-3))
     assert torch.equal(F.eggc(x, op, 0.5, 1.5, 2, epsilon=0.01),
