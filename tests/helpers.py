@@ -82,3 +82,12 @@ def brute_force_prox(z, beta, p: float) -> np.ndarray:
 def prox_objective(t, z, beta, p: float) -> np.ndarray:
     """``½(t - z)² + β|t|^p`` elementwise."""
     return 0.5 * (t - z) ** 2 + beta * np.abs(t) ** p
+
+
+def sigint_default() -> None:
+    """``preexec_fn`` for a child that a test stops with Ctrl-C: a shell's background job starts
+    with SIGINT ignored, and Python then installs no KeyboardInterrupt handler, so the signal would
+    be lost (the suite run with ``&`` or nohup). The default disposition lets Python install it."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -13,6 +13,8 @@ from ggconv.errors import GGConvError
 from ggconv.mesh import load_mesh, write_obj
 from ggconv.tasks.batch import expand_inputs, output_names, read_manifest
 
+from helpers import sigint_default
+
 SHAPES = {"sphere": lambda: trimesh.creation.icosphere(3), "box": lambda: trimesh.creation.box(),
           "cylinder": lambda: trimesh.creation.cylinder(radius=0.5, height=1.0, sections=24),
           "capsule": lambda: trimesh.creation.capsule(height=1.0, radius=0.4)}
@@ -64,7 +66,7 @@ def test_an_interrupted_batch_resumes_to_the_uninterrupted_result(tmp_path):
     parts = tmp_path / "parts"
     proc = subprocess.Popen([sys.executable, "-m", "ggconv", "batch", "denoise", str(shapes), "--out", str(parts),
                              "--no-pictures"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=sigint_default)
     manifest = parts / "manifest.jsonl"
     deadline = time.time() + 120
     while not (manifest.exists() and manifest.read_text().count("\n") >= 1) and time.time() < deadline:

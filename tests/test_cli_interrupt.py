@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import sigint_default
+
 SRC = Path(__file__).resolve().parents[1] / "src"
 ENV = dict(os.environ, PYTHONPATH=str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""),
            OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
@@ -29,7 +31,7 @@ COMMANDS = {
 
 def _ggconv(*args, **kwargs):
     return subprocess.Popen([sys.executable, "-m", "ggconv", *args], env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **kwargs)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=sigint_default, **kwargs)
 
 
 def _interrupt_after_first_checkpoint(argv, out: Path, signum) -> subprocess.CompletedProcess:
