@@ -23,7 +23,9 @@ marks each row's set and gives the means of each set apart.
 ``--record`` writes the table between ``<!-- denoise:begin/end -->`` in RESULTS.md. Each
 finished folder is kept under ``--keep/<commit of src/>/`` and skipped when the command is rerun
 (the full run takes hours); rows carry that commit, and ``--record`` refuses uncommitted code or
-rows of another commit, so a table never mixes code versions.
+rows of another commit, so a table never mixes code versions. Rows finished so far are committed
+under ``benchmarks/kept/bench-denoise/<commit>/`` (a sitting's machine does not outlive it):
+``--keep benchmarks/kept/bench-denoise`` in a worktree at that commit continues them.
 ``--speed``: the speed target, ``ggconv denoise`` on ``dmp-dragon`` with its defaults (the whole
 command), timed against 60 s, and the single-instance G-GNN (2000 epochs), all the machine's
 cores, the load average beside them (``<!-- denoise-speed:begin/end -->``).
