@@ -358,7 +358,7 @@ def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir
     w = 0.5 * (w + w.T)
     lap = normalized_laplacian(w)
     mesh_ops = Operators(weights, w.tocsr(), np.asarray(w.sum(axis=1)).ravel(), lap, mass,
-                    laplacian_norm_bound(lap), n_negative)
+                         laplacian_norm_bound(lap), n_negative)
     if path is not None:
         _save_operators(path, mesh_ops)
     return mesh_ops

@@ -24,7 +24,7 @@ class GGCLayer(torch.nn.Module):
 
     def operator(self, x, operator_or_edge_index, edge_weight=None) -> GraphOperator:
         graph_op = as_operator(operator_or_edge_index, edge_weight, num_nodes=x.shape[0],
-                         cache=self._operator_cache, like=x)
+                               cache=self._operator_cache, like=x)
         if graph_op.num_nodes != x.shape[0]:
             raise GGConvError(f"features have {x.shape[0]} rows for a graph of {graph_op.num_nodes} nodes")
         return graph_op
