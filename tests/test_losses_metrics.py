@@ -153,3 +153,60 @@ def test_bilateral_normal_consistency_is_its_formula():
         _bnc_reference(v, grid.triangles, pairs, 0.3), rel=1e-10)   # the default σ = 0.3
     assert float(bilateral_normal_consistency(*args, range_sigma=0.1)) == pytest.approx(
         _bnc_reference(v, grid.triangles, pairs, 0.1), rel=1e-10)
+
+
+def test_cumulative_sr_is_the_sr_of_each_leading_block():
+    rng = np.random.default_rng(4)
+    v = rng.standard_normal((40, 3))
+    basis = np.linalg.qr(rng.standard_normal((40, 6)))[0]
+    expected = [metrics.sr(v, metrics.reconstruct(basis[:, :j + 1], v)) for j in range(6)]
+    np.testing.assert_allclose(metrics.cumulative_sr(basis, v), expected, rtol=1e-12)
+    mass = rng.uniform(0.5, 2.0, 40)
+    b_basis = basis / np.sqrt(mass)[:, None]          # B-orthonormal: ψᵀ B ψ = I
+    weighted = [metrics.sr(v, metrics.reconstruct(b_basis[:, :j + 1], v, mass)) for j in range(6)]
+    np.testing.assert_allclose(metrics.cumulative_sr(b_basis, v, mass), weighted, rtol=1e-12)
+
+
+def test_surface_samples_lie_on_the_triangles_in_proportion_to_their_areas():
+    # two triangles of areas 0.5 and 4.5 (ratio 1 : 9), in different planes
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 5], [3, 0, 5], [0, 3, 5]], dtype=np.float32)
+    t = np.array([[0, 1, 2], [3, 4, 5]])
+    s = metrics.surface_samples(v, t, 20_000, seed=3)
+    assert s.dtype == np.float64 and s.shape == (20_000, 3)
+    upper = s[:, 2] > 2.5
+    assert np.all(np.isclose(s[:, 2], 0.0) | np.isclose(s[:, 2], 5.0))  # on one of the two planes
+    assert np.all(s[:, :2] >= -1e-12)
+    assert np.all(s[~upper, 0] + s[~upper, 1] <= 1 + 1e-12) and np.all(s[upper, 0] + s[upper, 1] <= 3 + 1e-12)
+    assert abs(upper.mean() - 0.9) < 0.01                           # 3 standard deviations: 0.006
+    # uniform within a triangle: the mean is the centroid
+    np.testing.assert_allclose(s[upper, :2].mean(0), [1.0, 1.0], atol=0.03)
+    np.testing.assert_array_equal(s, metrics.surface_samples(v, t, 20_000, seed=3))
+    assert not np.array_equal(s, metrics.surface_samples(v, t, 20_000, seed=4))
+
+
+def test_chamfer_and_hausdorff_of_a_shifted_plane_are_the_shift():
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=np.float64)
+    t = np.array([[0, 1, 2], [0, 2, 3]])
+    shifted = v + [0.0, 0.0, 0.1]
+    diagonal = np.sqrt(2.0)
+    # every sample's nearest neighbour on the other square is about 0.1 away (just above: the
+    # samples do not coincide in x, y)
+    c = metrics.chamfer(shifted, t, v, n_samples=4000)
+    h = metrics.hausdorff(shifted, t, v, n_samples=4000)
+    assert 0.1 / diagonal <= c < 0.105 / diagonal
+    assert c <= h < 0.15 / diagonal
+    assert metrics.chamfer(v, t, v, n_samples=4000) == 0.0
+
+
+def test_psnr_of_a_known_error_in_both_colour_types():
+    target = np.full((4, 4, 3), 0.5)
+    prediction = target + 0.1                                       # MSE 0.01: 20 dB
+    assert metrics.psnr(prediction, target) == pytest.approx(20.0, abs=1e-9)
+    as_u8 = lambda a: np.round(a * 255).astype(np.uint8)  # noqa: E731
+    assert metrics.psnr(as_u8(prediction), as_u8(target)) == pytest.approx(
+        10 * np.log10(1 / np.mean((as_u8(prediction) / 255.0 - as_u8(target) / 255.0) ** 2)), abs=1e-9)
+    mask = np.zeros((4, 4), bool)
+    mask[0, 0] = True
+    prediction[1:, :] = 0.0                                         # outside the mask: not counted
+    assert metrics.psnr(prediction, target, mask) == pytest.approx(20.0, abs=1e-9)
+    assert metrics.psnr(target, target) == float("inf")
