@@ -210,3 +210,22 @@ def test_psnr_of_a_known_error_in_both_colour_types():
     prediction[1:, :] = 0.0                                         # outside the mask: not counted
     assert metrics.psnr(prediction, target, mask) == pytest.approx(20.0, abs=1e-9)
     assert metrics.psnr(target, target) == float("inf")
+
+
+def test_metrics_edge_cases_zero_columns_no_faces_single_pixels_and_their_errors():
+    lap = sp.csr_matrix(np.array([[1.0, -1.0], [-1.0, 1.0]]))
+    x = np.array([[1.0, 0.0], [-1.0, 0.0]])                        # the second column is zero
+    np.testing.assert_array_equal(metrics.rayleigh_quotients(lap, x), [2.0, 0.0])
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], dtype=np.float64)
+    t = np.array([[0, 1, 2], [1, 3, 2]])
+    tilted = v.copy()
+    tilted[3, 2] = 1.0                                              # tilts the second face only
+    angle = np.degrees(np.arccos(1 / np.sqrt(3)))                   # its normal becomes (-1, -1, 1)/√3
+    assert metrics.mad(tilted, v, t) == pytest.approx(angle / 2, rel=1e-12)
+    assert metrics.mad(v, v, np.zeros((0, 3), np.int64)) == 0.0
+    assert metrics.psnr(np.array([[0.5, 0.5, 0.4]]), np.array([[0.5, 0.5, 0.5]])) == pytest.approx(
+        10 * np.log10(3 / 0.01))
+    with pytest.raises(ValueError, match="no pixels"):
+        metrics.psnr(np.zeros((2, 2, 3)), np.zeros((2, 2, 3)), np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="shapes differ"):
+        metrics.psnr(np.zeros((2, 2, 3)), np.zeros((3, 2, 3)))
