@@ -229,3 +229,69 @@ def test_metrics_edge_cases_zero_columns_no_faces_single_pixels_and_their_errors
         metrics.psnr(np.zeros((2, 2, 3)), np.zeros((2, 2, 3)), np.zeros((2, 2)))
     with pytest.raises(ValueError, match="shapes differ"):
         metrics.psnr(np.zeros((2, 2, 3)), np.zeros((3, 2, 3)))
+
+
+def _reference_ssim(x: np.ndarray, y: np.ndarray, sigma=1.5, truncate=3.5, k1=0.01, k2=0.03) -> float:
+    """SSIM written out: an explicit normalized Gaussian window of radius int(truncate σ + 0.5),
+    half-sample symmetric padding, the map averaged away from the border, then over channels."""
+    radius = int(truncate * sigma + 0.5)
+    g = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    g /= g.sum()
+
+    def blur(a):
+        padded = np.pad(a, radius, mode="symmetric")
+        rows = np.stack([padded[:, i:i + a.shape[1]] for i in range(2 * radius + 1)]).T @ g
+        rows = rows.T
+        return (np.stack([rows[i:i + a.shape[0], :] for i in range(2 * radius + 1)], -1) @ g)
+
+    values = []
+    for c in range(x.shape[2]):
+        a, b = x[..., c], y[..., c]
+        ua, ub = blur(a), blur(b)
+        va, vb, vab = blur(a * a) - ua**2, blur(b * b) - ub**2, blur(a * b) - ua * ub
+        c1, c2 = k1**2, k2**2
+        s = (2 * ua * ub + c1) * (2 * vab + c2) / ((ua**2 + ub**2 + c1) * (va + vb + c2))
+        values.append(s[radius:-radius, radius:-radius].mean())
+    return float(np.mean(values))
+
+
+def test_ssim_and_dssim_against_a_written_out_gaussian_ssim():
+    rng = np.random.default_rng(8)
+    x = rng.uniform(size=(24, 20, 2))
+    y = np.clip(x + 0.1 * rng.standard_normal(x.shape), 0, 1)
+    expected = _reference_ssim(x, y)
+    assert metrics.ssim(x, y) == pytest.approx(expected, abs=1e-12)
+    assert metrics.dssim(x, y) == pytest.approx((1 - expected) / 2, abs=1e-12)
+    assert metrics.ssim(x, y, sigma=1.0) == pytest.approx(_reference_ssim(x, y, sigma=1.0), abs=1e-12)
+    with pytest.raises(ValueError, match="images of one shape"):
+        metrics.ssim(x[..., 0], y[..., 0])
+
+
+def test_spectral_metrics_take_torch_tensors_and_vectors():
+    rng = np.random.default_rng(9)
+    basis = np.linalg.qr(rng.standard_normal((30, 4)))[0]
+    basis[:, 0] *= 1.1                                                 # not quite orthonormal
+    assert metrics.eor(torch.from_numpy(basis)) == metrics.eor(basis) > 0
+    unit = basis[:, 1] / np.linalg.norm(basis[:, 1])
+    assert metrics.eor(unit) == pytest.approx(0.0, abs=1e-28)         # a vector is one column
+
+
+def test_surface_samples_of_a_zero_area_mesh_spread_over_its_faces():
+    v = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], dtype=np.float64)   # collinear
+    t = np.array([[0, 1, 2], [1, 2, 3]])
+    s = metrics.surface_samples(v, t, 4000, seed=0)
+    assert np.isfinite(s).all() and np.all(s[:, 1:] == 0)
+    # equal odds for the two faces: samples of the second reach beyond x = 2
+    assert abs((s[:, 0] > 2).mean() - 0.25) < 0.05
+
+
+def test_chamfer_uses_the_reference_triangles():
+    # the unit square as 2 triangles, and as 8 triangles on a 3 x 3 grid
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=np.float64)
+    t = np.array([[0, 1, 2], [0, 2, 3]])
+    g = np.array([[i / 2, j / 2, 0] for j in range(3) for i in range(3)], dtype=np.float64)
+    gt = np.array([[j * 3 + i, j * 3 + i + 1, (j + 1) * 3 + i + 1] for j in range(2) for i in range(2)]
+                  + [[j * 3 + i, (j + 1) * 3 + i + 1, (j + 1) * 3 + i] for j in range(2) for i in range(2)])
+    same = metrics.chamfer(v, t, g, gt, n_samples=4000)
+    assert same < 0.02                                                  # the same square
+    assert metrics.hausdorff(v, t, g, gt, n_samples=4000) < 0.05
