@@ -78,7 +78,6 @@ def main() -> None:
     commit = code_commit()   # at the start: the code the figures come from
     folders = sorted(p for p in DATA.iterdir() if (p / "noisy.obj").exists() and (p / "clean.obj").exists())
     tuning = [f for f in folders if split_of(f.name) == "tuning"]
-    evaluation = [f for f in folders if split_of(f.name) == "evaluation"]
 
     search = {}
     for folder in tuning:
