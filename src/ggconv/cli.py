@@ -10,7 +10,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import GGConvError
-from .operators import WEIGHT_KINDS
+from ._choices import WEIGHT_KINDS
 
 EXIT_BAD_INPUT = 2
 #: a run stopped by Ctrl-C or SIGTERM (after writing what it had): 128 + the signal, as shells report it

@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ._choices import WEIGHT_KINDS
 from ._files import array_fingerprint
 from ._memory import operator_estimate, require
 from .errors import GGConvError
@@ -36,7 +37,6 @@ from .mesh.geometry import face_areas
 if TYPE_CHECKING:
     from .torch_operators import GraphOperator
 
-WEIGHT_KINDS = ("robust", "cotan", "cotan-clamped", "uniform")
 _CACHE_VERSION = "2"  # 2: "cotan" became signed
 _DENSE_NORM_LIMIT = 1000  # below this many vertices ||L||_2 comes from a dense eigensolver
 _LANCZOS_NORM_LIMIT = 100_000  # above, the analytic bound 2

@@ -1,0 +1,5 @@
+"""Option values that the CLI's parser offers and the library checks: one definition, kept free of
+numpy and scipy so that building the parser (``ggconv --help``) stays a tenth of a second."""
+
+#: edge weights of the Laplacian (ggconv.operators; docs/paper.md#normalization)
+WEIGHT_KINDS = ("robust", "cotan", "cotan-clamped", "uniform")
