@@ -48,7 +48,9 @@ MODULES = {
                  "tests/test_denoise.py::test_sr_chamfer_hausdorff_on_hand_computed_cases",
                  "tests/test_field.py::test_psnr_counts_the_masked_pixels_only",
                  "tests/test_field.py::test_ssim_of_flat_images_has_its_closed_form_and_dssim_orders_degradations"]),
-    "operators": ("src/ggconv/operators.py", ["tests/test_operators.py"]),
+    "operators": ("src/ggconv/operators.py",
+                  ["tests/test_operators.py",
+                   "tests/test_memory.py::test_each_stage_is_refused_before_it_allocates_when_the_estimate_exceeds_the_limit"]),
 }
 
 #: surviving mutants (fnmatch patterns on mutmut's names) that compute the same results: why
@@ -99,6 +101,49 @@ EQUIVALENT = {
     "ggconv.nn.functional.xǁ_EGGCStructuresǁ_matrices__mutmut_2[47]": "device: the CPU is the only device",
     "ggconv.nn.functional.xǁ_EGGCStructuresǁedge_dots__mutmut_*":
         "sampled_addmm's beta: the sampled pattern holds zeros, so beta * 0 adds nothing",
+    # operators.py
+    **{f"ggconv.operators.x_{function}__mutmut_{k}":
+       "a dtype cast dropped: the callers pass float64 vertices and int64 indices already"
+       for function, ks in (("cotangent_weights", (4, 6, 9, 11)), ("edge_adjacent_faces", (3, 5)),
+                            ("lumped_mass", (3, 5)), ("robust_weights", (3, 5, 45, 47)),
+                            ("uniform_weights", (7, 9)), ("normalized_adjacency", (3, 5)))
+       for k in ks},
+    "ggconv.operators.x_cotangent_weights__mutmut_47": "upper-case einsum subscripts: the same contraction",
+    "ggconv.operators.x_cotangent_weights__mutmut_4[89]": "np.errstate's settings: warnings only, no value changes",
+    "ggconv.operators.x_cotangent_weights__mutmut_5[01]": "np.errstate's settings: warnings only, no value changes",
+    "ggconv.operators.x_cotangent_weights__mutmut_89":
+        "/ for // in halving the count of negative entries: a symmetric matrix holds an even number",
+    "ggconv.operators.x_cotangent_weights__mutmut_90":
+        "<= 0 for < 0: the explicit zeros were eliminated just before",
+    "ggconv.operators.x_dual_graph_laplacian__mutmut_3": "the pairs recomputed though given: the same pairs",
+    "ggconv.operators.x_edge_adjacent_faces__mutmut_10": "np.sort's default axis is the last one, axis 1",
+    "ggconv.operators.x_laplacian_norm_bound__mutmut_2": "shape[1] for shape[0]: the Laplacian is square",
+    "ggconv.operators.x_laplacian_norm_bound__mutmut_11":
+        ">= 0 for > 0: the off-diagonal part holds no explicit zeros (the weights' zeros are "
+        "eliminated, the subtraction drops its own)",
+    "ggconv.operators.x_laplacian_norm_bound__mutmut_2[23]":
+        "the dense/Lanczos/analytic boundaries moved by one vertex: each path bounds ||L||",
+    **{f"ggconv.operators.x_laplacian_norm_bound__mutmut_{k}":
+       "the Lanczos start vector (another seed, ARPACK's own): the same top eigenvalue within the tolerance"
+       for k in (32, 33, 39, 45)},
+    "ggconv.operators.x_laplacian_norm_bound__mutmut_44":
+        "ARPACK's default tolerance (machine precision) for 1e-8: the same bound, more accurate",
+    "ggconv.operators.x_locality_order__mutmut_*":
+        "reverse Cuthill-McKee's symmetric_mode off: it symmetrizes the pattern, already symmetric",
+    "ggconv.operators.x_normalized_adjacency__mutmut_1[23]":
+        "degrees >= 0 (or every index) where the inverse square root is taken: an isolated vertex's "
+        "row and column of W are empty, so its 1/sqrt(0) multiplies no stored entry",
+    "ggconv.operators.x_normalized_laplacian__mutmut_[689]":
+        "the identity's sparse format (converted to CSR by the subtraction) or shape[1]: square",
+    **{f"ggconv.operators.x_robust_weights__mutmut_{k}":
+       "the local numbering's fill value or dtype: unreferenced vertices' entries are never read"
+       for k in (53, 55, 56, 57, 58)},
+    "ggconv.operators.x_robust_weights__mutmut_77":
+        "<= for < before the scatter: with every vertex referenced it is the identity",
+    "ggconv.operators.x_uniform_weights__mutmut_11": "reshape(-2, 2): numpy reads any negative size as 'inferred'",
+    "ggconv.operators.xǁOperatorsǁtorch__mutmut_[26]":
+        "the norm bound not passed: GraphOperator computes it again, by the same function",
+    "ggconv.operators.xǁOperatorsǁtorch__mutmut_[48]": "device=None: the CPU is the only device here",
 }
 
 STATUS_KILLED = {"killed", "timeout", "caught by type check", "segfault"}

@@ -225,8 +225,11 @@ def test_operator_cache_round_trip(tmp_path):
 
 def test_unknown_weights_and_point_cloud_options():
     mesh = sphere_mesh(1)
-    with pytest.raises(GGConvError, match="unknown weights"):
+    with pytest.raises(GGConvError, match="unknown weights 'harmonic'; choose one of robust, cotan, "):
         build_operators(mesh, "harmonic", cache=False)
+    import ggconv.operators as operators
+    with pytest.raises(AttributeError, match="module 'ggconv.operators' has no attribute 'nope'"):
+        operators.nope
     cloud = mesh_from_arrays(np.random.default_rng(0).standard_normal((200, 3)), None)
     ops = build_operators(cloud, "robust", cache=False)
     ev = np.linalg.eigvalsh(ops.laplacian.toarray())
@@ -284,7 +287,7 @@ def test_dual_graph_laplacian_takes_one_weight_per_adjacent_pair():
     np.add.at(degree, pairs[:, 0], weights)
     np.add.at(degree, pairs[:, 1], weights)
     assert weighted[f, g] == pytest.approx(-weights[0] / np.sqrt(degree[f] * degree[g]))
-    with pytest.raises(GGConvError, match="one per adjacent face pair"):
+    with pytest.raises(GGConvError, match=rf"expected {len(pairs)} \(one per adjacent face pair\), got shape \({len(pairs) - 1},\)"):
         dual_graph_laplacian(triangles, weights[:-1])
 
 
@@ -320,7 +323,15 @@ def test_point_clouds_too_small_or_on_a_line_are_refused_in_words():
     t = np.linspace(0, 1, 40)
     with pytest.raises(GGConvError, match="one line"):
         robust_weights(np.stack([t, 2 * t, 0 * t], 1), np.zeros((0, 3), np.int64))
-    w, mass = robust_weights(np.random.default_rng(0).random((POINT_CLOUD_MIN_POINTS, 3)), np.zeros((0, 3), np.int64))
+    # off the origin and at a large scale, a line up to round-off relative to its extent is still one
+    rng = np.random.default_rng(0)
+    line = np.stack([1000 * t + 5, 2000 * t, 0 * t + 7], 1) + 1e-7 * rng.standard_normal((40, 3))
+    with pytest.raises(GGConvError, match="^the point cloud's points all lie on one line: it has no surface Laplacian$"):
+        robust_weights(line, np.zeros((0, 3), np.int64))
+    # a flat patch (a plane's sample: rank 2) has a Laplacian
+    flat = np.c_[rng.random(40), 0.3 * rng.random(40), np.zeros(40)]
+    assert robust_weights(flat, np.zeros((0, 3), np.int64))[0].shape == (40, 40)
+    w, mass = robust_weights(rng.random((POINT_CLOUD_MIN_POINTS, 3)), np.zeros((0, 3), np.int64))
     assert w.shape == (POINT_CLOUD_MIN_POINTS,) * 2 and (mass > 0).all()
 
 
@@ -343,3 +354,169 @@ def test_the_norm_bound_falls_back_to_2_when_lanczos_does_not_converge(monkeypat
     assert operators.laplacian_norm_bound(lap) < 2.0
     monkeypatch.setattr(operators, "_NORM_LANCZOS_MAXITER", 1)
     assert operators.laplacian_norm_bound(lap) == 2.0
+
+
+def _dense_normalized_laplacian(w: np.ndarray) -> np.ndarray:
+    d = w.sum(1)
+    inv = np.where(d > 0, 1 / np.sqrt(np.where(d > 0, d, 1)), 0.0)
+    return np.eye(len(w)) - inv[:, None] * w * inv[None, :]
+
+
+@pytest.mark.parametrize("weights", WEIGHT_KINDS)
+def test_build_operators_assembles_the_weights_degrees_laplacian_and_mass_of_its_formulas(weights):
+    import robust_laplacian
+
+    mesh = sphere_mesh(2, jitter=0.3)     # 48 negative cotangent weights, not intrinsic Delaunay
+    v, t = mesh.vertices, mesh.triangles
+    n = mesh.n_vertices
+    if weights == "uniform":          # (5): 1 on every edge of the polygon graph
+        expected = np.zeros((n, n))
+        expected[mesh.edges[:, 0], mesh.edges[:, 1]] = expected[mesh.edges[:, 1], mesh.edges[:, 0]] = 1.0
+    elif weights == "robust":         # robust-laplacian's stiffness, negated off the diagonal
+        stiffness, _ = robust_laplacian.mesh_laplacian(v, t)
+        expected = np.maximum(-stiffness.toarray(), 0.0)
+        np.fill_diagonal(expected, 0.0)
+    else:
+        expected = cotangent_weights(v, t, clamp=weights == "cotan-clamped")[0].toarray()
+    ops = build_operators(mesh, weights, cache=False)
+    assert ops.weights_kind == weights
+    np.testing.assert_allclose(ops.weights.toarray(), expected, rtol=1e-12, atol=1e-14)
+    assert not ops.weights.diagonal().any()
+    np.testing.assert_allclose(ops.degrees, expected.sum(1), rtol=1e-12)
+    np.testing.assert_allclose(ops.laplacian.toarray(), _dense_normalized_laplacian(expected), atol=1e-12)
+    area = 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
+    mass = np.zeros(n)
+    np.add.at(mass, t.ravel(), np.repeat(area / 3, 3))       # (16) for every kind on a mesh
+    np.testing.assert_allclose(ops.mass, mass, rtol=1e-12)
+    assert ops.n_negative_weights == (int((sp.triu(ops.weights, 1).data < 0).sum()) if weights == "cotan" else
+                                      cotangent_weights(v, t)[1] if weights == "cotan-clamped" else 0)
+    graph_op = ops.torch()
+    assert graph_op.dtype == torch.float32 and graph_op.norm_bound == ops.norm_bound
+    assert ops.torch(dtype=torch.float64).dtype == torch.float64
+
+
+def test_a_degenerate_triangle_adds_no_cotangent_weight():
+    # triangle (0, 1, 3) has zero area (vertex 3 lies on the edge 0-1): its angles have no cotangent
+    v = np.array([[0.0, 0, 0], [1.0, 0, 0], [0, 1.0, 0], [0.5, 0, 0], [0, 0, 0]])
+    w, n_negative = cotangent_weights(v, np.array([[0, 1, 2], [0, 1, 3]]))
+    assert w.shape == (5, 5) and n_negative == 0 and np.isfinite(w.data).all()
+    assert w[0, 1] == pytest.approx(0.5) and w[0, 3] == 0 and w[1, 3] == 0
+    assert not w.diagonal().any()
+
+
+def test_a_last_vertex_that_no_triangle_references_keeps_its_row():
+    from ggconv.operators import lumped_mass, robust_weights, uniform_weights
+
+    v = np.array([[0.0, 0, 0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [5.0, 5, 5]])
+    t = np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [0, 2, 3]])   # a tetrahedron; vertex 4 unused
+    w, mass = robust_weights(v, t)
+    assert w.shape == (5, 5) and mass.shape == (5,) and mass[4] == 0 and w[4].nnz == 0
+    np.testing.assert_allclose(mass[:4], lumped_mass(v, t)[:4], rtol=0.5)   # near the barycentric mass
+    assert lumped_mass(v, t).shape == (5,) and lumped_mass(v, t)[4] == 0
+    assert cotangent_weights(v, t)[0].shape == (5, 5)
+    uniform = uniform_weights(np.array([[0, 1], [1, 2], [1, 0]]), 5)   # (1, 0) repeats (0, 1)
+    np.testing.assert_array_equal(uniform.toarray()[:3, :3], [[0, 1, 0], [1, 0, 1], [0, 1, 0]])
+    assert uniform.shape == (5, 5)
+
+
+def test_the_norm_bound_of_an_empty_graph_is_0_and_lanczos_adds_its_residual(monkeypatch):
+    import ggconv.operators as operators
+
+    assert laplacian_norm_bound(sp.csr_matrix((0, 0))) == 0.0
+    lap = build_operators(make_sphere(4), cache=False).laplacian   # the Lanczos path
+    top_value, top_vector = spla_top(lap)
+    # an approximate eigenvector (as ARPACK returns at its tolerance): θ below the top, with a residual
+    vector = top_vector + 0.01 * np.random.default_rng(0).standard_normal(len(top_vector))
+    vector /= np.linalg.norm(vector)
+    theta = float(vector @ (lap @ vector))
+    residual = float(np.linalg.norm(lap @ vector - theta * vector))
+    monkeypatch.setattr(operators.spla, "eigsh", lambda *a, **k: (np.array([theta]), vector[:, None]))
+    bound = laplacian_norm_bound(lap)
+    assert theta < top_value <= bound
+    assert bound == pytest.approx(min(2.0, theta + residual + 1e-6 * max(theta, 1.0)), rel=1e-12)
+
+
+def spla_top(lap):
+    import scipy.sparse.linalg as spla
+
+    vals, vecs = spla.eigsh(lap, k=1, which="LA", tol=1e-12)
+    return float(vals[0]), vecs[:, 0]
+
+
+def test_the_cache_is_read_back_whole_and_keyed_by_vertices_triangles_and_edges(tmp_path, monkeypatch):
+    import ggconv.operators as operators
+
+    # a quad with its last vertex on its diagonal 0-1 and a tent over it (as in the polygon-side test
+    # below): the quad's fan leaves that vertex out of every triangle, so the robust weights have an
+    # empty last row
+    quads = mesh_from_arrays(np.array([[0, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0], [0.5, 0.5, 0]]),
+                             [[0, 4, 1, 2], [0, 2, 3], [2, 1, 3], [1, 0, 3]])
+    assert 4 not in quads.triangles
+    for kind in WEIGHT_KINDS:
+        built = build_operators(quads, kind, cache_dir=tmp_path)
+        with monkeypatch.context() as patch:      # a second build must read the file, not rebuild
+            for name in ("cotangent_weights", "robust_weights", "uniform_weights"):
+                patch.setattr(operators, name, lambda *a, **k: pytest.fail("rebuilt instead of read"))
+            read = build_operators(quads, kind, cache_dir=tmp_path)
+        assert read.weights_kind == kind and read.n_negative_weights == built.n_negative_weights
+        assert read.norm_bound == built.norm_bound
+        for field in ("weights", "laplacian"):
+            assert abs(getattr(read, field) - getattr(built, field)).max() == 0
+        np.testing.assert_array_equal(read.degrees, built.degrees)
+        np.testing.assert_array_equal(read.mass, built.mass)
+    assert len(list(tmp_path.glob("operators-*.npz"))) == len(WEIGHT_KINDS)
+    # the same vertices and triangles with other polygon edges (the fan's), or moved vertices: new entries
+    triangles_only = mesh_from_arrays(quads.vertices, quads.triangles, normalize=False)
+    assert (triangles_only.triangles == quads.triangles).all() and len(triangles_only.edges) != len(quads.edges)
+    build_operators(triangles_only, "uniform", cache_dir=tmp_path)
+    moved = mesh_from_arrays(quads.vertices + 0.01, quads.triangles, normalize=False)
+    build_operators(moved, "uniform", cache_dir=tmp_path)
+    flipped = mesh_from_arrays(quads.vertices, quads.triangles[:, ::-1], normalize=False)
+    build_operators(flipped, "uniform", cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("operators-*.npz"))) == len(WEIGHT_KINDS) + 3
+
+
+def test_the_cache_folder_is_the_setting_or_under_home(tmp_path, monkeypatch):
+    mesh = sphere_mesh(1)
+    monkeypatch.setenv("GGCONV_CACHE_DIR", str(tmp_path / "set"))
+    build_operators(mesh, "uniform")
+    assert len(list((tmp_path / "set").glob("operators-*.npz"))) == 1
+    monkeypatch.delenv("GGCONV_CACHE_DIR")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    build_operators(mesh, "uniform")
+    assert len(list((tmp_path / "home" / ".cache" / "ggconv").glob("operators-*.npz"))) == 1
+
+
+def test_robust_laplacians_own_errors_are_reported_with_a_hint(monkeypatch):
+    import robust_laplacian
+
+    from ggconv.operators import robust_weights
+
+    def fail(*args):
+        raise RuntimeError("non-manifold vertex 7\n  at mesh.cpp:12")
+
+    monkeypatch.setattr(robust_laplacian, "mesh_laplacian", fail)
+    monkeypatch.setattr(robust_laplacian, "point_cloud_laplacian", fail)
+    mesh = sphere_mesh(1)
+    with pytest.raises(GGConvError, match=r"^robust-laplacian could not build the weights "
+                                          r"\(non-manifold vertex 7\); try --weights uniform$"):
+        robust_weights(mesh.vertices, mesh.triangles)
+    with pytest.raises(GGConvError, match=r"^robust-laplacian could not build the weights \(non-manifold vertex 7\)$"):
+        robust_weights(mesh.vertices, np.zeros((0, 3), np.int64))
+
+
+def test_weight_stats_summarize_each_edge_once():
+    v = np.array([[-1.0, 0, 0], [1.0, 0, 0], [0, 0.1, 0], [0, -0.1, 0]])   # the kite: one negative weight
+    mesh = mesh_from_arrays(v, np.array([[0, 1, 2], [1, 0, 3]]), normalize=False)
+    ops = build_operators(mesh, "cotan", cache=False)
+    upper = sp.triu(ops.weights, 1).data
+    assert len(upper) == 5
+    assert ops.weight_stats() == {"kind": "cotan", "n_negative": 1, "n_zero_degree": 0, "min": upper.min(),
+                                  "max": upper.max(), "mean": pytest.approx(upper.mean(), rel=1e-15)}
+    assert ops.weight_stats()["min"] == pytest.approx(1 / np.tan(2 * np.arctan(10)))
+    lonely = mesh_from_arrays(np.array([[0, 0, 0], [0.5, 0.5, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0]]),
+                              [[0, 1, 2, 3], [0, 3, 4], [3, 2, 4], [2, 0, 4]])
+    stats = build_operators(lonely, "robust", cache=False).weight_stats()   # vertex 1 has no weights
+    assert stats["n_zero_degree"] == 1 and stats["n_negative"] == 0 and stats["min"] > 0
+    edgeless = mesh_from_arrays(np.random.default_rng(0).random((40, 3)), None)
+    assert set(build_operators(edgeless, "robust", cache=False).weight_stats()) >= {"min", "max", "mean"}
