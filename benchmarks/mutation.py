@@ -144,6 +144,7 @@ EQUIVALENT = {
     "ggconv.operators.xǁOperatorsǁtorch__mutmut_[26]":
         "the norm bound not passed: GraphOperator computes it again, by the same function",
     "ggconv.operators.xǁOperatorsǁtorch__mutmut_[48]": "device=None: the CPU is the only device here",
+    "ggconv.operators.xǁOperatorsǁweight_stats__mutmut_5": "triu with the diagonal: W's diagonal holds no entries",
 }
 
 STATUS_KILLED = {"killed", "timeout", "caught by type check", "segfault"}

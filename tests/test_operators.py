@@ -465,15 +465,18 @@ def test_the_cache_is_read_back_whole_and_keyed_by_vertices_triangles_and_edges(
         np.testing.assert_array_equal(read.degrees, built.degrees)
         np.testing.assert_array_equal(read.mass, built.mass)
     assert len(list(tmp_path.glob("operators-*.npz"))) == len(WEIGHT_KINDS)
-    # the same vertices and triangles with other polygon edges (the fan's), or moved vertices: new entries
-    triangles_only = mesh_from_arrays(quads.vertices, quads.triangles, normalize=False)
-    assert (triangles_only.triangles == quads.triangles).all() and len(triangles_only.edges) != len(quads.edges)
-    build_operators(triangles_only, "uniform", cache_dir=tmp_path)
+    # the same vertices and triangles with other polygon edges (a square and its fan), or moved
+    # vertices, or other triangles: new entries
+    corners = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    square, fan = (mesh_from_arrays(corners, faces, normalize=False) for faces in ([[0, 1, 2, 3]], [[0, 1, 2], [0, 2, 3]]))
+    assert (square.vertices == fan.vertices).all() and (square.triangles == fan.triangles).all()
+    for mesh in (square, fan):
+        build_operators(mesh, "uniform", cache_dir=tmp_path)
     moved = mesh_from_arrays(quads.vertices + 0.01, quads.triangles, normalize=False)
     build_operators(moved, "uniform", cache_dir=tmp_path)
     flipped = mesh_from_arrays(quads.vertices, quads.triangles[:, ::-1], normalize=False)
     build_operators(flipped, "uniform", cache_dir=tmp_path)
-    assert len(list(tmp_path.glob("operators-*.npz"))) == len(WEIGHT_KINDS) + 3
+    assert len(list(tmp_path.glob("operators-*.npz"))) == len(WEIGHT_KINDS) + 4
 
 
 def test_the_cache_folder_is_the_setting_or_under_home(tmp_path, monkeypatch):
@@ -518,5 +521,8 @@ def test_weight_stats_summarize_each_edge_once():
                               [[0, 1, 2, 3], [0, 3, 4], [3, 2, 4], [2, 0, 4]])
     stats = build_operators(lonely, "robust", cache=False).weight_stats()   # vertex 1 has no weights
     assert stats["n_zero_degree"] == 1 and stats["n_negative"] == 0 and stats["min"] > 0
+    right = mesh_from_arrays(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), [[0, 1, 2]], normalize=False)
+    right_ops = build_operators(right, "cotan", cache=False)       # degrees 1, 1/2, 1/2: none is zero
+    assert right_ops.degrees.max() <= 1 and right_ops.weight_stats()["n_zero_degree"] == 0
     edgeless = mesh_from_arrays(np.random.default_rng(0).random((40, 3)), None)
     assert set(build_operators(edgeless, "robust", cache=False).weight_stats()) >= {"min", "max", "mean"}
