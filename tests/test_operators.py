@@ -470,12 +470,11 @@ def test_the_cache_is_read_back_whole_and_keyed_by_vertices_triangles_and_edges(
     corners = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
     square, fan = (mesh_from_arrays(corners, faces, normalize=False) for faces in ([[0, 1, 2, 3]], [[0, 1, 2], [0, 2, 3]]))
     assert (square.vertices == fan.vertices).all() and (square.triangles == fan.triangles).all()
-    for mesh in (square, fan):
+    moved = mesh_from_arrays(corners + 0.01, [[0, 1, 2, 3]], normalize=False)        # the square's edges
+    flipped = mesh_from_arrays(corners, [[0, 2, 1], [0, 3, 2]], normalize=False)   # the fan's edges
+    assert (moved.edges == square.edges).all() and (flipped.edges == fan.edges).all()
+    for mesh in (square, fan, moved, flipped):
         build_operators(mesh, "uniform", cache_dir=tmp_path)
-    moved = mesh_from_arrays(quads.vertices + 0.01, quads.triangles, normalize=False)
-    build_operators(moved, "uniform", cache_dir=tmp_path)
-    flipped = mesh_from_arrays(quads.vertices, quads.triangles[:, ::-1], normalize=False)
-    build_operators(flipped, "uniform", cache_dir=tmp_path)
     assert len(list(tmp_path.glob("operators-*.npz"))) == len(WEIGHT_KINDS) + 4
 
 
