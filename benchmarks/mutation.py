@@ -101,6 +101,29 @@ EQUIVALENT = {
     "ggconv.nn.functional.xǁ_EGGCStructuresǁ_matrices__mutmut_2[47]": "device: the CPU is the only device",
     "ggconv.nn.functional.xǁ_EGGCStructuresǁedge_dots__mutmut_*":
         "sampled_addmm's beta: the sampled pattern holds zeros, so beta * 0 adds nothing",
+    # metrics.py
+    "ggconv.metrics.x__as_unit_image__mutmut_[57]": "astype(None) is astype(float64)",
+    **{f"ggconv.metrics.x_{function}__mutmut_{k}":
+       "a float64/int64 cast dropped: the mass (from build_operators), meshes and x (cast by _as_f64) "
+       "are float64 already, indices int64"
+       for function, ks in (("_weighted", (6, 8)), ("eigen_residuals", (21, 23)), ("_directed_distances", (43, 45)),
+                            ("surface_samples", (5, 7, 10, 12)))
+       for k in ks},
+    **{f"ggconv.metrics.x__directed_distances__mutmut_{k}": "the k-d tree's thread count: the same distances"
+       for k in (21, 23, 25, 29, 31, 33)},
+    "ggconv.metrics.x_mad__mutmut_4": "unit=None for unit=False: both falsy",
+    "ggconv.metrics.x_mad__mutmut_12": "unit=None for unit=False: both falsy",
+    **{f"ggconv.metrics.x_{function}__mutmut_{k}": "upper-case einsum subscripts: the same contraction"
+       for function, k in (("mad", 38), ("rayleigh_quotients", 11), ("rayleigh_quotients", 20),
+                           ("surface_samples", 84))},
+    "ggconv.metrics.x_orthonormality_errors__mutmut_15": "shape[1] for shape[0]: the Gram matrix is square",
+    "ggconv.metrics.x_psnr__mutmut_28": 'float("INF") is float("inf")',
+    "ggconv.metrics.x_ssim__mutmut_36": "gaussian_filter's default mode is 'reflect'",
+    "ggconv.metrics.x_surface_samples__mutmut_53":
+        "searchsorted's side: a random number equal to a cumulative area has probability zero",
+    "ggconv.metrics.x_surface_samples__mutmut_57":
+        "the clip at n_t + 1 for n_t - 1: only a random number at or above the rounded cumulative sum's "
+        "last value (1 up to 1e-16) reaches it",
     # operators.py
     **{f"ggconv.operators.x_{function}__mutmut_{k}":
        "a dtype cast dropped: the callers pass float64 vertices and int64 indices already"

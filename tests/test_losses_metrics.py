@@ -295,3 +295,65 @@ def test_chamfer_uses_the_reference_triangles():
     same = metrics.chamfer(v, t, g, gt, n_samples=4000)
     assert same < 0.02                                                  # the same square
     assert metrics.hausdorff(v, t, g, gt, n_samples=4000) < 0.05
+
+
+def test_metrics_compute_in_float64_from_float32_arrays_and_from_tensors_that_require_grad():
+    lap = sphere_operator(2)[1].scipy()
+    x32 = np.random.default_rng(0).standard_normal((lap.shape[0], 4)).astype(np.float32)
+    expected = metrics.rayleigh_quotients(lap, x32.astype(np.float64))
+    np.testing.assert_array_equal(metrics.rayleigh_quotients(lap, x32), expected)
+    np.testing.assert_array_equal(metrics.rayleigh_quotients(lap, torch.tensor(x32, requires_grad=True)), expected)
+    assert metrics.er(lap, torch.tensor(x32, requires_grad=True)) == metrics.er(lap, x32.astype(np.float64))
+
+
+def test_surface_samples_of_no_triangle_one_triangle_and_unequal_small_triangles():
+    v = np.array([[0.0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]])
+    np.testing.assert_array_equal(metrics.surface_samples(v, np.zeros((0, 3), np.int64)), v)   # the points
+    one = metrics.surface_samples(v, np.array([[0, 1, 2]]), 500)
+    assert one.shape == (500, 3) and (one >= -1e-15).all() and (one.sum(1) <= 0.1 + 1e-15).all()
+    # total area 0.05 (< 1): triangle (1, 3, 2) of area 0.005 and a needle-free larger one, 9 times it
+    w = np.array([[0.0, 0, 0], [0.3, 0, 0], [0, 0.3, 0], [0.1, 0.1, 0.0]])
+    t = np.array([[0, 1, 2], [1, 3, 2]])
+    areas = 0.5 * np.linalg.norm(np.cross(w[t[:, 1]] - w[t[:, 0]], w[t[:, 2]] - w[t[:, 0]]), axis=1)
+    assert areas.sum() < 1
+    samples = metrics.surface_samples(w, np.array([[0, 1, 2]]), 20_000)
+    share = samples.sum(1) <= 0.2     # inside the small corner triangle (0, (0.2, 0), (0, 0.2))
+    assert share.mean() == pytest.approx((0.2 / 0.3) ** 2, abs=0.02)
+    np.testing.assert_array_equal(metrics.surface_samples(w, t), metrics.surface_samples(w, t, 50_000, 0))
+
+
+def test_chamfer_and_hausdorff_take_their_seed_and_defaults_and_scale_by_any_diagonal():
+    from scipy.spatial import cKDTree
+
+    square = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.1, 0.1, 0], [0, 0.1, 0]])
+    t = np.array([[0, 1, 2], [0, 2, 3]])
+    lifted = square + [0, 0, 0.01]      # a translated copy: the same barycentric samples, 0.01 apart
+    diagonal = 0.1 * np.sqrt(2)         # under 1: the distances are still divided by it
+    assert metrics.chamfer(lifted, t, square) == pytest.approx(0.01 / diagonal, rel=1e-9)
+    assert metrics.hausdorff(lifted, t, square) == pytest.approx(0.01 / diagonal, rel=1e-9)
+    bumped = square + [[0, 0, 0], [0, 0, 0.02], [0, 0, 0], [0, 0, 0]]
+    for seed in (0, 1):
+        a, b = metrics.surface_samples(bumped, t, 2000, seed), metrics.surface_samples(square, t, 2000, seed)
+        d_ab, d_ba = cKDTree(b).query(a)[0], cKDTree(a).query(b)[0]
+        assert metrics.chamfer(bumped, t, square, n_samples=2000, seed=seed) == pytest.approx(
+            0.5 * (d_ab.mean() + d_ba.mean()) / diagonal, rel=1e-12)
+        assert metrics.hausdorff(bumped, t, square, n_samples=2000, seed=seed) == pytest.approx(
+            max(d_ab.max(), d_ba.max()) / diagonal, rel=1e-12)
+    for metric in (metrics.chamfer, metrics.hausdorff):
+        assert metric(bumped, t, square) == metric(bumped, t, square, n_samples=50_000, seed=0)
+    # a reference collapsed to one point has no diagonal: the distances stay as they are
+    point = np.zeros((3, 3))
+    assert metrics.hausdorff(lifted, t, point, reference_triangles=np.array([[0, 1, 2]])) == pytest.approx(
+        np.linalg.norm([0.1, 0.1, 0.01]), rel=1e-2)
+
+
+def test_dssim_passes_its_options_to_ssim_and_small_images_use_the_whole_map():
+    rng = np.random.default_rng(0)
+    a, b = rng.random((24, 24, 3)), rng.random((24, 24, 3))
+    assert metrics.dssim(a, b, sigma=0.8) == pytest.approx((1 - metrics.ssim(a, b, sigma=0.8)) / 2, rel=1e-15)
+    assert metrics.ssim(a, b, sigma=0.8) != metrics.ssim(a, b)
+    small_a, small_b = a[:6, :6], (0.5 * a + 0.5 * b)[:6, :6]      # no pixel half a window from the border
+    value = metrics.ssim(small_a, small_b)
+    assert np.isfinite(value) and 0 < value < 1 and metrics.ssim(small_a, small_a) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="^psnr: no pixels to compare$"):
+        metrics.psnr(a, b, mask=np.zeros((24, 24), bool))
