@@ -40,7 +40,8 @@ from _results import ROOT, code_commit, record_section  # noqa: E402  (benchmark
 #: module -> (file, the quick tests that pin its formulas: files or node ids)
 MODULES = {
     "functional": ("src/ggconv/nn/functional.py",
-                   ["tests/test_layers.py", "tests/test_gst.py", "tests/test_gradcheck.py"]),
+                   ["tests/test_layers.py", "tests/test_gst.py", "tests/test_gradcheck.py",
+                    "tests/test_operators.py::test_eggc_refuses_signed_weights"]),
     "losses": ("src/ggconv/losses.py", ["tests/test_losses_metrics.py"]),
     "metrics": ("src/ggconv/metrics.py",
                 ["tests/test_losses_metrics.py",
@@ -70,7 +71,7 @@ EQUIVALENT = {
     "ggconv.nn.functional.x_pggc__mutmut_1": "9 for 8 default GST iterations (as x_gst__mutmut_1)",
     "ggconv.nn.functional.x_pggc_parametric__mutmut_1": "9 for 8 default GST iterations (as x_gst__mutmut_1)",
     "ggconv.nn.functional.x_gst__mutmut_1[14]": "device=None: the CPU is the only device here",
-    "ggconv.nn.functional.x_eggc__mutmut_2[36]": "device=None: the CPU is the only device here",
+    "ggconv.nn.functional.x_eggc__mutmut_3[03]": "device=None: the CPU is the only device here",
     "ggconv.nn.functional.x_sggc_parametric__mutmut_[34678]":
         "torch.eye without dtype/device or of shape[1]: exact 0/1 entries promote to x's dtype, "
         "the CPU is the only device, θ1 is square",
@@ -78,9 +79,9 @@ EQUIVALENT = {
         "the placeholder where |x| = 0 is discarded by the outer where, and gets no gradient",
     "ggconv.nn.functional.x__eggc_structures__mutmut_*":
         "the per-operator cache of the sparse structures: rebuilt on every call, the same values",
-    "ggconv.nn.functional.x_eggc__mutmut_36":
+    "ggconv.nn.functional.x_eggc__mutmut_43":
         "the first step's edge differences not passed on: the step recomputes the same ones",
-    "ggconv.nn.functional.x_eggc__mutmut_43": "as x_eggc__mutmut_36",
+    "ggconv.nn.functional.x_eggc__mutmut_50": "as x_eggc__mutmut_43",
     **{f"ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_{k}":
        "device=None / dtype=None: the CPU is the only device, torch's default integer dtype the index dtype"
        for k in (3, 10, 11, 13, 14, 31, 33)},

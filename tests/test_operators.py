@@ -46,7 +46,8 @@ def test_eggc_refuses_signed_weights():
 
     op = build_operators(sphere_mesh(2, jitter=0.3), "cotan", cache=False).torch(dtype=torch.float64)
     assert not op.nonnegative
-    with pytest.raises(GGConvError, match="non-negative"):
+    with pytest.raises(GGConvError, match=r"^E-GGC needs non-negative edge weights \(its w_ij enter powers\); "
+                                          r"these are signed: use --weights robust or cotan-clamped$"):
         EGGC(3)(torch.randn(op.num_nodes, 3, dtype=torch.float64), op)
 
 
