@@ -311,14 +311,11 @@ def test_surface_samples_of_no_triangle_one_triangle_and_unequal_small_triangles
     np.testing.assert_array_equal(metrics.surface_samples(v, np.zeros((0, 3), np.int64)), v)   # the points
     one = metrics.surface_samples(v, np.array([[0, 1, 2]]), 500)
     assert one.shape == (500, 3) and (one >= -1e-15).all() and (one.sum(1) <= 0.1 + 1e-15).all()
-    # total area 0.05 (< 1): triangle (1, 3, 2) of area 0.005 and a needle-free larger one, 9 times it
-    w = np.array([[0.0, 0, 0], [0.3, 0, 0], [0, 0.3, 0], [0.1, 0.1, 0.0]])
-    t = np.array([[0, 1, 2], [1, 3, 2]])
-    areas = 0.5 * np.linalg.norm(np.cross(w[t[:, 1]] - w[t[:, 0]], w[t[:, 2]] - w[t[:, 0]]), axis=1)
-    assert areas.sum() < 1
-    samples = metrics.surface_samples(w, np.array([[0, 1, 2]]), 20_000)
-    share = samples.sum(1) <= 0.2     # inside the small corner triangle (0, (0.2, 0), (0, 0.2))
-    assert share.mean() == pytest.approx((0.2 / 0.3) ** 2, abs=0.02)
+    # total area 0.06 (< 1): triangle 0 (x >= 0) of area 0.045, triangle 1 (x <= 0) of area 0.015
+    w = np.array([[0.0, 0, 0], [0.3, 0, 0], [0, 0.3, 0], [-0.1, 0, 0]])
+    t = np.array([[0, 1, 2], [0, 2, 3]])
+    samples = metrics.surface_samples(w, t, 20_000)
+    assert (samples[:, 0] < 0).mean() == pytest.approx(0.015 / 0.06, abs=0.02)   # drawn by area
     np.testing.assert_array_equal(metrics.surface_samples(w, t), metrics.surface_samples(w, t, 50_000, 0))
 
 
