@@ -377,3 +377,12 @@ def test_an_ascii_stl_with_a_latin1_solid_name_loads(tmp_path):
     path.write_bytes(b"solid caf\xe9\n facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n   vertex 1 0 0\n"
                      b"   vertex 0 1 0\n  endloop\n endfacet\nendsolid\n")
     assert load_mesh(path).n_faces == 1
+
+
+def test_cross3_is_numpys_cross_bit_for_bit():
+    from ggconv.mesh.geometry import cross3
+
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal((1000, 3)) * 10.0 ** rng.integers(-200, 200, (1000, 1)), rng.standard_normal((1000, 3))
+    np.testing.assert_array_equal(cross3(a, b), np.cross(a, b))
+    np.testing.assert_array_equal(cross3(np.eye(3), np.roll(np.eye(3), -1, axis=0)), np.roll(np.eye(3), -2, axis=0))

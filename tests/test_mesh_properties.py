@@ -79,3 +79,23 @@ def test_any_corruption_of_a_valid_file_loads_or_raises_our_error(tmp_path_facto
         assert_invariants(mesh)
 
     check()
+
+
+rows_of_integers = st.integers(1, 4).flatmap(lambda k: st.lists(
+    st.lists(st.one_of(st.integers(0, 6), st.integers(-3, 2**62)), min_size=k, max_size=k), max_size=40))
+
+
+@SETTINGS
+@given(rows_of_integers, st.booleans())
+def test_unique_rows_is_numpys_unique_for_any_rows(rows, as_float):
+    from ggconv.mesh.polygons import unique_rows
+
+    width = len(rows[0]) if rows else 2
+    array = np.array(rows, dtype=np.float64 if as_float else np.int64).reshape(-1, width)
+    ours = unique_rows(array)
+    if array.shape[0] == 0:
+        assert all(part.size == 0 for part in ours)
+        return
+    expected = np.unique(array, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    for got, want in zip(ours, expected):
+        np.testing.assert_array_equal(got, np.asarray(want).reshape(got.shape))

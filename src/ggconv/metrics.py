@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .mesh.geometry import face_areas, face_normals
+from .mesh.geometry import cross3, face_areas, face_normals
 
 
 def _as_f64(x) -> np.ndarray:
@@ -99,7 +99,7 @@ def mad(vertices, reference, triangles) -> float:
     """
     a = face_normals(vertices, triangles, unit=False)
     b = face_normals(reference, triangles, unit=False)
-    angles = np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
+    angles = np.arctan2(np.linalg.norm(cross3(a, b), axis=1), np.einsum("ij,ij->i", a, b))
     return float(np.degrees(angles).mean()) if angles.size else 0.0
 
 

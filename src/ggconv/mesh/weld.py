@@ -118,6 +118,7 @@ def mesh_from_arrays(
     # 2. Degenerate faces: fewer than 3 corners or a repeated vertex.
     n_degenerate = 0
     n_duplicate = 0
+    tri_area = None
     if n_faces_given:
         sizes = np.diff(polygons.offsets)
         sorted_idx, face_id = sorted_within_faces(polygons)
@@ -174,7 +175,10 @@ def mesh_from_arrays(
     corners, _, triangles = fan_triangulate(polygons)
     tri_uv = None if uv is None else uv[corners]
     if triangles.shape[0]:
-        flat = face_areas(_unit_box(computational), triangles) <= 0.5 * _ZERO_AREA_RTOL
+        if n_degenerate or n_duplicate or n_unreferenced:
+            tri_area = face_areas(_unit_box(computational), triangles)
+        # else nothing was dropped: the same fan triangles of the same positions as in step 2
+        flat = tri_area <= 0.5 * _ZERO_AREA_RTOL
         if flat.any():
             notes.append(f"left {counted(int(flat.sum()), 'zero-area triangle')} of polygon fans out of the triangulation")
             triangles = triangles[~flat]
