@@ -74,8 +74,9 @@ def _stages(path: str) -> dict:
     laplacian_norm_bound(lap)
     out["norm_bound"] = time.perf_counter() - t
     t = time.perf_counter()
-    lanczos_eigenpairs(lap, 15)
+    pairs = lanczos_eigenpairs(lap, 15)
     out["lanczos15"] = time.perf_counter() - t
+    out["lu_per_vertex"] = pairs.solver.factor_entries / lap.shape[0]   # the fill ggconv._memory estimates
     ops = build_operators(mesh, cache=False)
     config = SpectralConfig(ne=15, epochs=ADAM_EPOCHS, optimizer="adam")
     run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
@@ -149,7 +150,8 @@ def main() -> None:
         n = rows[level]["stages"]["n_vertices"]
         return (seconds / n) / (base_seconds / n0) if base_seconds and seconds is not None else float("nan")
 
-    head = ["| level | vertices | " + " | ".join(STAGES) + " | stages peak GB |", "|---" * (len(STAGES) + 3) + "|"]
+    head = ["| level | vertices | " + " | ".join(STAGES) + " | LU entries per vertex | stages peak GB |",
+            "|---" * (len(STAGES) + 4) + "|"]
     cmds = ["| level | vertices | info s (GB) | eigen train s/epoch | eigen Lanczos s | eigen rest s | eigen GB | "
             "denoise s (GB) | render s (GB) |", "|---" * 9 + "|"]
     ratios = ["| level | " + " | ".join(STAGES) + " | info | eigen epoch | denoise | render |", "|---" * (len(STAGES) + 5) + "|"]
@@ -157,7 +159,7 @@ def main() -> None:
         st, e = row["stages"], row["eigen"]
         epoch = e["train_seconds"] / args.epochs if e["train_seconds"] is not None else None
         head.append(f"| {level} | {st['n_vertices']:,} | " + " | ".join(f"{st[s]:.2f}" for s in STAGES)
-                    + f" | {st['peak_gb']:.2f} |")
+                    + f" | {st['lu_per_vertex']:.0f} | {st['peak_gb']:.2f} |")
         lanczos = e["lanczos_seconds"] if e["lanczos_seconds"] is not None else float("nan")
         rest = e["seconds"] - e["train_seconds"] - lanczos if e["train_seconds"] is not None else float("nan")
         cmds.append(f"| {level} | {st['n_vertices']:,} | {row['info']['seconds']:.1f} ({row['info']['peak_gb']:.2f}) | "

@@ -54,3 +54,17 @@ def test_max_memory_holds_for_one_command(capsys):
     assert len(err) == 1 and err[0].startswith("error: the operators of") and "10 MiB available" in err[0]
     assert os.environ.get("GGCONV_MAX_MEMORY") == before
     assert main(["--max-memory", "lots", "info", "builtin:sphere"]) == 2
+
+
+def test_the_lanczos_factorization_is_refused_before_it_allocates(monkeypatch):
+    from ggconv.baselines.lanczos import ShiftInvert, lanczos_eigenpairs
+
+    mesh_ops = build_operators(make_sphere(5), cache=False)      # 10,242 vertices: the eigsh path
+    pairs = lanczos_eigenpairs(mesh_ops.laplacian, 4, mesh_ops.mass)
+    # the estimate bounds the fill it follows (LU nonzeros per vertex, 16 bytes each)
+    assert (_memory.factorization_estimate(10_242) - _memory.BASE_BYTES
+            >= _memory.LU_BYTES_PER_ENTRY * pairs.solver.factor_entries)
+    assert _memory.factorization_estimate(2 * 10**6) / _memory.factorization_estimate(10**6) > 2
+    monkeypatch.setenv("GGCONV_MAX_MEMORY", "100M")
+    with pytest.raises(GGConvError, match="the Lanczos baseline's factorization of 10,242 vertices: about .* needed"):
+        ShiftInvert(mesh_ops.laplacian, mesh_ops.mass)

@@ -2,7 +2,8 @@
 
 A mesh too large for the machine should end in ``error: ...: about 9.1 GiB needed (estimated), more
 than the 6.2 GiB available`` rather than in the kernel's OOM killer after minutes of work. The
-estimates are linear in the size of the input, their factors rounded up from peaks on bench_scale's
+estimates are linear in the size of the input (the sparse factorization's grows a little faster),
+their factors rounded up from peaks on bench_scale's
 556k-vertex bunny: `eigen --ne 15` 2.9 GB (RESULTS.md, section scale), and one-off ``/usr/bin/time``
 measurements that no repository command repeats (loading its binary PLY 0.75 GB, its 60 MB OBJ
 1.3 GB, the operators 2.2 GB). They are meant to catch a machine several times too small, not to
@@ -26,6 +27,13 @@ OPERATOR_BYTES_PER_VERTEX = 4_000
 #: operators (float64; eigen's 2.9 GB at Ne 15, width 30, 556k vertices, less the operators' 2.2 GB:
 #: about 42 measured)
 TRAINING_BYTES_PER_VERTEX_COLUMN = 100
+#: SuperLU's factors of ``L - σB`` for the Lanczos baseline: nonzeros per vertex grow with the size
+#: (125, 152, 198, 269 on the bunny subdivided 0-3 times, bench_scale.py's ``lu_per_vertex``; 133 on
+#: a 10k-vertex icosphere), below 135 (n / 34,834)^0.2; 14 bytes per nonzero (its value and row
+#: index, 12, and SuperLU's work space: the 2.2M-vertex factorization's 599 million took 6.4 GB
+#: above the operators' peak)
+LU_ENTRIES_PER_VERTEX, LU_REFERENCE_VERTICES, LU_GROWTH = 135, 34_834, 0.2
+LU_BYTES_PER_ENTRY = 14
 #: what the process holds before any of it (Python, numpy, scipy, torch)
 BASE_BYTES = 400 * 2**20
 
@@ -87,3 +95,10 @@ def operator_estimate(n_vertices: int) -> float:
 def training_estimate(n_vertices: int, columns: int) -> float:
     """A spectral G-GNN on ``n_vertices`` with ``columns`` feature columns (n_f), operators included."""
     return operator_estimate(n_vertices) + TRAINING_BYTES_PER_VERTEX_COLUMN * n_vertices * columns
+
+
+def factorization_estimate(n_vertices: int) -> float:
+    """The sparse LU factors of a mesh Laplacian (the Lanczos baseline's shift-invert): their fill
+    grows faster than the vertices (about n^1.2), so at 2.2 million vertices it outweighs the rest."""
+    entries = LU_ENTRIES_PER_VERTEX * n_vertices * max(n_vertices / LU_REFERENCE_VERTICES, 1.0) ** LU_GROWTH
+    return BASE_BYTES + LU_BYTES_PER_ENTRY * entries

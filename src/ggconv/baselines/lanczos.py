@@ -20,6 +20,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .._memory import factorization_estimate, require
 from ..errors import GGConvError
 
 DENSE_LIMIT = 2000
@@ -87,6 +88,7 @@ class ShiftInvert:
         self.mass = None if mass is None else sp.diags(mass).tocsc()
         self.sigma = default_shift(laplacian, mass) if sigma is None else float(sigma)
         n = self.laplacian.shape[0]
+        require(factorization_estimate(n), f"the Lanczos baseline's factorization of {n:,} vertices")
         self._diagonal = sp.identity(n, format="csc") if self.mass is None else self.mass   # I or B
         self.shift = 0.0
         for _ in range(5):
@@ -98,6 +100,11 @@ class ShiftInvert:
         else:
             raise GGConvError("eigsh failed to factor the shifted Laplacian even with a diagonal shift of 1e-4")
         self.inverse = spla.LinearOperator((n, n), matvec=self._lu.solve, dtype=np.float64)
+
+    @property
+    def factor_entries(self) -> int:
+        """Nonzeros of the LU factors (their fill, which ggconv._memory's estimate follows)."""
+        return int(self._lu.L.nnz + self._lu.U.nnz)
 
     def eigsh(self, k: int, vectors: bool = True):
         """The ``k`` eigenvalues nearest σ (the smallest), and their vectors if asked."""
