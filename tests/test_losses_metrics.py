@@ -295,3 +295,19 @@ def test_chamfer_uses_the_reference_triangles():
     same = metrics.chamfer(v, t, g, gt, n_samples=4000)
     assert same < 0.02                                                  # the same square
     assert metrics.hausdorff(v, t, g, gt, n_samples=4000) < 0.05
+
+
+@pytest.mark.parametrize("collapsed", [False, True])
+def test_chamfer_and_hausdorff_equal_brute_force_also_for_a_collapsed_surface(collapsed):
+    from ggconv.mesh import make_sphere
+
+    sphere = make_sphere(2)
+    moved = np.zeros_like(sphere.vertices) if collapsed else sphere.vertices * 1.1 + 0.01   # all on the centre
+    a = metrics.surface_samples(moved, sphere.triangles, 400)
+    b = metrics.surface_samples(sphere.vertices, sphere.triangles, 400)
+    distances = np.linalg.norm(a[:, None] - b[None], axis=2)
+    diagonal = np.linalg.norm(np.ptp(sphere.vertices, axis=0))
+    expected_chamfer = 0.5 * (distances.min(1).mean() + distances.min(0).mean()) / diagonal
+    expected_hausdorff = max(distances.min(1).max(), distances.min(0).max()) / diagonal
+    assert metrics.chamfer(moved, sphere.triangles, sphere.vertices, n_samples=400) == pytest.approx(expected_chamfer, rel=1e-12)
+    assert metrics.hausdorff(moved, sphere.triangles, sphere.vertices, n_samples=400) == pytest.approx(expected_hausdorff, rel=1e-12)

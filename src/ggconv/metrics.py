@@ -125,14 +125,23 @@ def surface_samples(vertices, triangles, n_samples: int = 50_000, seed: int = 0)
 
 
 def _directed_distances(va, ta, vb, tb, n_samples: int, seed: int):
-    from scipy.spatial import cKDTree
-
     a = surface_samples(va, ta, n_samples, seed)
     b = surface_samples(vb, tb, n_samples, seed)
-    d_ab = cKDTree(b).query(a, workers=1)[0]
-    d_ba = cKDTree(a).query(b, workers=1)[0]
+    d_ab, d_ba = _nearest_distances(a, b), _nearest_distances(b, a)
     diagonal = float(np.linalg.norm(np.ptp(np.asarray(vb, dtype=np.float64), axis=0)))
     return d_ab, d_ba, diagonal if diagonal > 0 else 1.0
+
+
+def _nearest_distances(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Each query's distance to the nearest of ``points`` (a k-d tree), over distinct queries and
+    distinct points (the same distances): a collapsed surface (a diverged network's output) puts
+    its samples on a few points, which a k-d tree cannot split (every query scans them), and a
+    query nearly equidistant from all points (the centre of a sphere) prunes nothing; 50,000 such
+    samples took 35 s, the distinct ones milliseconds."""
+    from scipy.spatial import cKDTree
+
+    distinct, inverse = np.unique(queries, axis=0, return_inverse=True)
+    return cKDTree(np.unique(points, axis=0)).query(distinct, workers=1)[0][inverse.reshape(-1)]
 
 
 def chamfer(vertices, triangles, reference, reference_triangles=None, n_samples: int = 50_000,
