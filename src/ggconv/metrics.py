@@ -136,8 +136,8 @@ def _nearest_distances(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Each query's distance to the nearest of ``points`` (a k-d tree), over distinct queries and
     distinct points (the same distances): a collapsed surface (a diverged network's output) puts
     its samples on a few points, which a k-d tree cannot split (every query scans them), and a
-    query nearly equidistant from all points (the centre of a sphere) prunes nothing; 50,000 such
-    samples took 35 s, the distinct ones milliseconds."""
+    query nearly equidistant from all points (the centre of a sphere) prunes nothing: 50,000 such
+    samples took 9 s per metric on a 642-vertex sphere collapsed to its centre, 0.2 s this way."""
     from scipy.spatial import cKDTree
 
     distinct, inverse = np.unique(queries, axis=0, return_inverse=True)

@@ -1,0 +1,149 @@
+"""Task A's training speed (issue 13): 10,000 epochs of the paper's network on the 35k-vertex
+bunny, and the same network and loss written with PyTorch Geometric's MessagePassing, in one run.
+
+    python benchmarks/bench_task_a.py [--epochs 10000] [--pyg-epochs 200] [--record]
+
+The network as printed (the ``paper`` preset: ENC → one parametric S-GGC layer with K = 1 → DEC,
+n_f = Ne = 15, float32, the raw output, Adam with lr 1e-3, γ1 = γ2 = 1) is trained by
+:func:`ggconv.tasks.spectral.train_spectral` — the ``eigen`` command's own loop, its ER/EOR monitor
+included, without the progress bar — for ``--epochs`` epochs (its training time, not loading or
+the operators). Then the same epoch — forward, loss (59), backward, Adam step — from the same
+initial weights, with the S-GGC iteration's and the loss's ``L x`` by PyG message passing (the
+framework the paper used), for ``--pyg-epochs`` epochs; the script checks that both give the same
+first loss. The ratio is PyG's seconds per epoch over ggconv's. Needs torch_geometric
+(``pip install -e .[bench]``) and ../shared/meshes. ``--record`` writes section ``task-a-speed``.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _results import ROOT, code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+
+MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
+
+
+def _pyg_epochs(mesh, mesh_ops, config, epochs: int) -> tuple[float, float]:
+    """Seconds per epoch of the PyG version, and its first loss."""
+    from torch_geometric.nn import MessagePassing
+
+    from ggconv import losses
+    from ggconv.nn import GGNN
+    from ggconv.operators import locality_order
+    from ggconv.tasks.eigen import sggc_layer
+    from ggconv.tasks.spectral import loss_weights, network_input
+
+    order = locality_order(mesh_ops.laplacian)            # as train_spectral renumbers
+    graph_op = mesh_ops.torch()
+    lap = mesh_ops.laplacian[order][:, order].tocoo()
+    off = lap.row != lap.col
+    edge_index = torch.from_numpy(np.vstack([lap.col[off], lap.row[off]]).astype(np.int64))   # source -> target
+    weight = torch.from_numpy(-lap.data[off]).float()      # A_ij = -L_ij off the diagonal
+
+    class Propagate(MessagePassing):
+        def __init__(self):
+            super().__init__(aggr="add")
+
+        def forward(self, x):
+            return self.propagate(edge_index, x=x, w=weight)
+
+        def message(self, x_j, w):
+            return w.unsqueeze(1) * x_j
+
+    propagate = Propagate()
+
+    class PyGOperator:
+        """What the loss needs of an operator: ``L x = x - A x`` by message passing."""
+
+        @staticmethod
+        def matmul(x):
+            return x - propagate(x)
+
+    x0 = torch.as_tensor(network_input(mesh.vertices, mesh_ops, config)[order], dtype=torch.float32)
+    v = torch.as_tensor(mesh.vertices[order], dtype=torch.float32)
+    torch.manual_seed(config.seed)          # the same initial weights as train_spectral's
+    model = GGNN(x0.shape[1], config.hidden, config.ne, [sggc_layer("sggc-param")(config)])
+    layer = model.layers[0]
+    gamma1, gamma2 = loss_weights(mesh.vertices, mesh_ops, config)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+
+    def forward():
+        h = model.encode(x0)
+        alpha = layer.step_size(graph_op)
+        theta1, theta2 = layer.thetas()
+        for _ in range(layer.K):           # (37): x <- x - α[λ x θ1 + 2 L x θ2]
+            h = h - alpha * (layer.fidelity * h @ theta1 + 2.0 * PyGOperator.matmul(h @ theta2))
+        return model.decoder(h)
+
+    first = None
+    t0 = time.perf_counter()
+    for _ in range(epochs):
+        optimizer.zero_grad()
+        loss, _ = losses.ggnn_loss(forward(), PyGOperator, v, gamma1, gamma2)
+        loss.backward()
+        optimizer.step()
+        first = float(loss) if first is None else first
+    return (time.perf_counter() - t0) / epochs, first
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--epochs", type=int, default=10_000)
+    parser.add_argument("--pyg-epochs", type=int, default=200)
+    parser.add_argument("--record", action="store_true")
+    args = parser.parse_args()
+    if not MESH.exists():
+        sys.exit(f"error: {MESH} is missing (../shared/meshes)")
+    from ggconv.mesh import load_mesh
+    from ggconv.operators import build_operators
+    from ggconv.tasks.eigen import sggc_layer
+    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral, with_preset
+
+    load = os.getloadavg()
+    mesh = load_mesh(MESH)
+    mesh_ops = build_operators(mesh)
+    config = replace(with_preset(SpectralConfig(ne=15), "paper"), epochs=args.epochs, checkpoint_every=0)
+    run = train_spectral(mesh.vertices, mesh_ops, config, sggc_layer("sggc-param"), progress=False)
+    ours = run.result.seconds / args.epochs
+    scores = basis_metrics(run.basis, mesh_ops, mesh.vertices)
+    theirs, pyg_first = _pyg_epochs(mesh, mesh_ops, config, args.pyg_epochs)
+    ours_first = run.result.history[0]["loss"]
+    assert abs(pyg_first - ours_first) <= 1e-3 * abs(ours_first), (pyg_first, ours_first)
+    text = "\n".join([
+        f"Command: `python benchmarks/bench_task_a.py --epochs {args.epochs} --pyg-epochs {args.pyg_epochs} --record`  ",
+        f"Commit: {code_commit()} (the last commit of src/)  ",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+        f"({torch.get_num_threads()} threads); load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
+        f"Date: {datetime.date.today().isoformat()}  ",
+        "",
+        f"{MESH.name} ({mesh.n_vertices:,} vertices), the `paper` preset (one parametric S-GGC layer, K = 1, "
+        "n_f = Ne = 15, float32, raw output, Adam lr 1e-3, γ1 = γ2 = 1); the first losses agree "
+        f"({ours_first:.6g} and {pyg_first:.6g}):",
+        "",
+        "| | epochs | seconds | ms per epoch |",
+        "|---|---|---|---|",
+        f"| ggconv (`train_spectral`, the eigen command's loop) | {args.epochs:,} | {run.result.seconds:.1f} | {1e3 * ours:.2f} |",
+        f"| the same network and loss with PyG MessagePassing | {args.pyg_epochs:,} | {theirs * args.pyg_epochs:.1f} | "
+        f"{1e3 * theirs:.2f} |",
+        "",
+        f"**{args.epochs:,} epochs in {run.result.seconds:.1f} s** (target: 10,000 in at most 120 s); "
+        f"**PyG / ggconv per epoch: {theirs / ours:.1f}x** (target: at least 15x). After training: "
+        f"ER {scores['ER']:.3g}, EOR {scores['EOR']:.3g}, SR {scores['SR']:.3g}.",
+    ])
+    print(text)
+    if args.record:
+        record_section("task-a-speed", "Task A: training speed against PyG (issue 13)", text)
+
+
+if __name__ == "__main__":
+    main()
