@@ -107,11 +107,14 @@ EQUIVALENT = {
     **{f"ggconv.metrics.x_{function}__mutmut_{k}":
        "a float64/int64 cast dropped: the mass (from build_operators), meshes and x (cast by _as_f64) "
        "are float64 already, indices int64"
-       for function, ks in (("_weighted", (6, 8)), ("eigen_residuals", (21, 23)), ("_directed_distances", (43, 45)),
+       for function, ks in (("_weighted", (6, 8)), ("eigen_residuals", (21, 23)), ("_directed_distances", (36, 38)),
                             ("surface_samples", (5, 7, 10, 12)))
        for k in ks},
-    **{f"ggconv.metrics.x__directed_distances__mutmut_{k}": "the k-d tree's thread count: the same distances"
-       for k in (21, 23, 25, 29, 31, 33)},
+    **{f"ggconv.metrics.x__nearest_distances__mutmut_{k}": "the k-d tree's thread count: the same distances"
+       for k in (11, 13, 20)},
+    "ggconv.metrics.x__nearest_distances__mutmut_2[24]":
+        "reshape(None) / reshape(-2) for reshape(-1): np.unique's inverse is 1-D already, and numpy "
+        "reads any negative size as 'inferred'",
     "ggconv.metrics.x_mad__mutmut_4": "unit=None for unit=False: both falsy",
     "ggconv.metrics.x_mad__mutmut_12": "unit=None for unit=False: both falsy",
     **{f"ggconv.metrics.x_{function}__mutmut_{k}": "upper-case einsum subscripts: the same contraction"
