@@ -29,11 +29,11 @@ OPERATOR_BYTES_PER_VERTEX = 4_000
 TRAINING_BYTES_PER_VERTEX_COLUMN = 100
 #: SuperLU's factors of ``L - σB`` for the Lanczos baseline: nonzeros per vertex grow with the size
 #: (125, 152, 198, 269 on the bunny subdivided 0-3 times, bench_scale.py's ``lu_per_vertex``; 133 on
-#: a 10k-vertex icosphere), below 135 (n / 34,834)^0.2; 14 bytes per nonzero (its value and row
-#: index, 12, and SuperLU's work space: the 2.2M-vertex factorization's 599 million took 6.4 GB
-#: above the operators' peak)
+#: a 10k-vertex icosphere), below 135 (n / 34,834)^0.2; 12 bytes per nonzero, its value and row
+#: index (the 2.2M-vertex factorization's 599 million took 6.4 GB above the operators' peak, so
+#: the fill bound's 15% margin covers SuperLU's work space: 8.1 GiB estimated there)
 LU_ENTRIES_PER_VERTEX, LU_REFERENCE_VERTICES, LU_GROWTH = 135, 34_834, 0.2
-LU_BYTES_PER_ENTRY = 14
+LU_BYTES_PER_ENTRY = 12
 #: what the process holds before any of it (Python, numpy, scipy, torch)
 BASE_BYTES = 400 * 2**20
 
