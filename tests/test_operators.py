@@ -425,7 +425,7 @@ def test_the_norm_bound_of_an_empty_graph_is_0_and_lanczos_adds_its_residual(mon
 
     assert laplacian_norm_bound(sp.csr_matrix((0, 0))) == 0.0
     lap = build_operators(make_sphere(4), cache=False).laplacian   # the Lanczos path
-    top_value, top_vector = spla_top(lap)
+    top_value, top_vector = _top_eigenpair(lap)
     # an approximate eigenvector (as ARPACK returns at its tolerance): θ below the top, with a residual
     vector = top_vector + 0.01 * np.random.default_rng(0).standard_normal(len(top_vector))
     vector /= np.linalg.norm(vector)
@@ -437,7 +437,7 @@ def test_the_norm_bound_of_an_empty_graph_is_0_and_lanczos_adds_its_residual(mon
     assert bound == pytest.approx(min(2.0, theta + residual + 1e-6 * max(theta, 1.0)), rel=1e-12)
 
 
-def spla_top(lap):
+def _top_eigenpair(lap):
     import scipy.sparse.linalg as spla
 
     vals, vecs = spla.eigsh(lap, k=1, which="LA", tol=1e-12)
