@@ -86,12 +86,14 @@ rows_of_integers = st.integers(1, 4).flatmap(lambda k: st.lists(
 
 
 @SETTINGS
-@given(rows_of_integers, st.booleans())
-def test_unique_rows_is_numpys_unique_for_any_rows(rows, as_float):
+@given(rows_of_integers, st.sampled_from(["int64", "uint64", "float64"]))
+def test_unique_rows_is_numpys_unique_for_any_rows(rows, dtype):
     from ggconv.mesh.polygons import unique_rows
 
     width = len(rows[0]) if rows else 2
-    array = np.array(rows, dtype=np.float64 if as_float else np.int64).reshape(-1, width)
+    if dtype == "uint64":
+        rows = [[abs(value) for value in row] for row in rows]
+    array = np.array(rows, dtype=dtype).reshape(-1, width)
     ours = unique_rows(array)
     if array.shape[0] == 0:
         assert all(part.size == 0 for part in ours)

@@ -97,7 +97,7 @@ def _lexicographic_key(rows: np.ndarray) -> np.ndarray | None:
     key = rows[:, 0].astype(np.int64)
     for column in range(1, rows.shape[1]):
         key *= base
-        key += rows[:, column]
+        key += rows[:, column].astype(np.int64, copy=False)   # unsigned rows too (their values < base)
     return key
 
 
