@@ -2,6 +2,7 @@
 bunny, and the same network and loss written with PyTorch Geometric's MessagePassing, in one run.
 
     python benchmarks/bench_task_a.py [--epochs 10000] [--pyg-epochs 200] [--record]
+    python benchmarks/bench_task_a.py --profile 50
 
 The network as printed (the ``paper`` preset: ENC → one parametric S-GGC layer with K = 1 → DEC,
 n_f = Ne = 15, float32, the raw output, Adam with lr 1e-3, γ1 = γ2 = 1) is trained by
@@ -12,11 +13,14 @@ initial weights, with the S-GGC iteration's and the loss's ``L x`` by PyG messag
 framework the paper used), for ``--pyg-epochs`` epochs; the script checks that both give the same
 first loss. The ratio is PyG's seconds per epoch over ggconv's. Needs torch_geometric
 (``pip install -e .[bench]``) and ../shared/meshes. ``--record`` writes section ``task-a-speed``.
+``--profile N`` instead prints torch.profiler's table of N of ggconv's epochs (after 20 unprofiled
+ones), where the epoch's time goes.
 """
 from __future__ import annotations
 
 import argparse
 import datetime
+import importlib.util
 import os
 import platform
 import sys
@@ -96,14 +100,48 @@ def _pyg_epochs(mesh, mesh_ops, config, epochs: int) -> tuple[float, float]:
     return (time.perf_counter() - t0) / epochs, first
 
 
+def _profile(mesh, mesh_ops, config, epochs: int) -> None:
+    """torch.profiler over ``epochs`` of train_spectral's own loss, by Adam as its loop steps it."""
+    import ggconv.training as training
+    from ggconv.tasks.eigen import sggc_layer
+    from ggconv.tasks.spectral import train_spectral
+
+    plain_train = training.train
+
+    def profiled_train(model, loss_fn, **kwargs):
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+
+        def epoch():
+            optimizer.zero_grad()
+            loss_fn()[0].backward()
+            optimizer.step()
+
+        for _ in range(20):
+            epoch()
+        with torch.profiler.profile() as profiler:
+            for _ in range(epochs):
+                epoch()
+        print(profiler.key_averages().table(sort_by="self_cpu_time_total", row_limit=20))
+        return plain_train(model, loss_fn, **{**kwargs, "epochs": 1})
+
+    training.train = profiled_train
+    try:
+        train_spectral(mesh.vertices, mesh_ops, config, sggc_layer("sggc-param"), progress=False)
+    finally:
+        training.train = plain_train
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--epochs", type=int, default=10_000)
     parser.add_argument("--pyg-epochs", type=int, default=200)
     parser.add_argument("--record", action="store_true")
+    parser.add_argument("--profile", type=int, default=0, metavar="N", help="profile N epochs instead")
     args = parser.parse_args()
     if not MESH.exists():
         sys.exit(f"error: {MESH} is missing (../shared/meshes)")
+    if importlib.util.find_spec("torch_geometric") is None:
+        sys.exit("error: torch_geometric is not installed (pip install -e .[bench])")
     from ggconv.mesh import load_mesh
     from ggconv.operators import build_operators
     from ggconv.tasks.eigen import sggc_layer
@@ -113,6 +151,9 @@ def main() -> None:
     mesh = load_mesh(MESH)
     mesh_ops = build_operators(mesh)
     config = replace(with_preset(SpectralConfig(ne=15), "paper"), epochs=args.epochs, checkpoint_every=0)
+    if args.profile:
+        _profile(mesh, mesh_ops, config, args.profile)
+        return
     run = train_spectral(mesh.vertices, mesh_ops, config, sggc_layer("sggc-param"), progress=False)
     ours = run.result.seconds / args.epochs
     scores = basis_metrics(run.basis, mesh_ops, mesh.vertices)

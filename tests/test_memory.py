@@ -61,7 +61,7 @@ def test_the_lanczos_factorization_is_refused_before_it_allocates(monkeypatch):
 
     mesh_ops = build_operators(make_sphere(5), cache=False)      # 10,242 vertices: the eigsh path
     pairs = lanczos_eigenpairs(mesh_ops.laplacian, 4, mesh_ops.mass)
-    # the estimate bounds the fill it follows (LU nonzeros per vertex, 16 bytes each)
+    # the estimate bounds the fill it follows (LU nonzeros per vertex at LU_BYTES_PER_ENTRY each)
     assert (_memory.factorization_estimate(10_242) - _memory.BASE_BYTES
             >= _memory.LU_BYTES_PER_ENTRY * pairs.solver.factor_entries)
     assert _memory.factorization_estimate(2 * 10**6) / _memory.factorization_estimate(10**6) > 2

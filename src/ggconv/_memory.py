@@ -30,8 +30,8 @@ TRAINING_BYTES_PER_VERTEX_COLUMN = 100
 #: SuperLU's factors of ``L - σB`` for the Lanczos baseline: nonzeros per vertex grow with the size
 #: (125, 152, 198, 269 on the bunny subdivided 0-3 times, bench_scale.py's ``lu_per_vertex``; 133 on
 #: a 10k-vertex icosphere), below 135 (n / 34,834)^0.2; 12 bytes per nonzero, its value and row
-#: index (the 2.2M-vertex factorization's 599 million took 6.4 GB above the operators' peak, so
-#: the fill bound's 15% margin covers SuperLU's work space: 8.1 GiB estimated there)
+#: index (in a one-off count, the 2.2M-vertex factorization's 599 million took 6.4 GB above the
+#: operators' peak, so the fill bound's 15% margin covers SuperLU's work space: 8.1 GiB estimated)
 LU_ENTRIES_PER_VERTEX, LU_REFERENCE_VERTICES, LU_GROWTH = 135, 34_834, 0.2
 LU_BYTES_PER_ENTRY = 12
 #: what the process holds before any of it (Python, numpy, scipy, torch)
