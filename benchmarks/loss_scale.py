@@ -8,7 +8,8 @@ subdivided twice (556k vertices, built as benchmarks/bench_scale.py builds it, u
 network is the `adam-raw` preset's (the raw output, as printed in the paper, so that EOR measures
 what the loss's L2 term achieved; one parametric S-GGC layer, K = 1, n_f = Ne = 15, float32, Adam
 with lr 0.03, γ1 = 1, γ2 = 100), trained for --epochs epochs with ``loss_scale="none"`` ((59) as
-printed) and ``"mesh"`` (γ's relative to the mesh's scales, docs/paper.md#loss-scale). Reported
+printed) and ``"mesh"`` (γ's relative to the mesh's scales and the raw output trained as
+F(x^0)/sqrt(n_v), docs/paper.md#loss-scale). Reported
 per mesh: the first epoch's loss, and the float64 EOR, ER and SR of the output after training;
 the ratio of the largest to the smallest EOR over the three sizes is the issue's measure (target:
 within 2x with the same settings). The monitor (ER and EOR in the progress bar, every 50 epochs)

@@ -38,6 +38,27 @@ def test_short_training_of_the_raw_output_lowers_er_eor_and_sr_well_below_their_
     assert losses[-1] < 1e-2 * losses[0]
 
 
+@pytest.mark.parametrize("loss_scale, low, high", [("mesh", 0.7, 1.4), ("none", 3.0, 5.0)])
+def test_the_mesh_loss_scale_starts_the_raw_output_at_the_same_column_norms_on_any_mesh(loss_scale, low, high):
+    # 642 and 10,242 vertices: F(x^0)'s columns grow like sqrt(n_v) (a ratio of 4) unless the raw
+    # output is scaled by 1/sqrt(n_v); the scale is folded into DEC, so the saved network gives the basis
+    import torch
+
+    norms = []
+    for level in (3, 5):
+        s = trimesh.creation.icosphere(level)
+        mesh = mesh_from_arrays(np.array(s.vertices) * [1.0, 0.7, 0.5], np.array(s.faces))
+        ops = build_operators(mesh, cache=False)
+        config = SpectralConfig(ne=6, epochs=0, output="raw", post_step="none", optimizer="adam",
+                                loss_scale=loss_scale)
+        run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
+        with torch.no_grad():
+            saved = run.model(torch.from_numpy(run.network_input), ops.torch(dtype=torch.float64)).numpy()
+        np.testing.assert_allclose(saved, run.basis, rtol=0, atol=1e-12)
+        norms.append(np.linalg.norm(run.basis, axis=0).mean())
+    assert low < norms[1] / norms[0] < high, norms
+
+
 def test_default_training_on_a_162_vertex_ellipsoid_reaches_eor_1e6_and_er_1e4():
     mesh = _small_mesh()
     assert mesh.n_vertices == 162

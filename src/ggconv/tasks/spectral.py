@@ -178,6 +178,22 @@ def loss_weights(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConf
             config.gamma2 * norm_v / config.ne)
 
 
+def output_scale(n_vertices: int, config: SpectralConfig, decoder: bool = True) -> float:
+    """The factor ``s`` of the raw output ``s F(x^0)`` while training: ``1/sqrt(n_v)`` with
+    ``loss_scale="mesh"``, else 1.
+
+    ``F(x^0)``'s entries start O(1) whatever the mesh, so its columns' norms grow like
+    ``sqrt(n_v)`` where (59) wants unit columns: without ``s`` the weights must end
+    ``sqrt(n_v)`` times smaller on a larger mesh, while Adam's steps stay ``lr`` in size. ``s``
+    folds into DEC after training (:meth:`~ggconv.nn.GGNN.fold_output`), so the saved network is
+    the G-GNN (28); the orthonormal output is scale-free and the no-DEC variant has nothing to
+    fold into, so both keep 1 (docs/paper.md#loss-scale).
+    """
+    if config.loss_scale == "mesh" and config.output == "raw" and decoder:
+        return 1.0 / float(np.sqrt(n_vertices))
+    return 1.0
+
+
 def network_input(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> np.ndarray:
     """``x^0``: the normalized coordinates (the paper's), or weighted by ``sqrt(d / mean d)``
     (``input="degree"``; the low eigenvectors of the normalized L carry that D^1/2 factor), then
@@ -245,9 +261,11 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
     if orthonormal:
         gamma2 = 0.0
 
+    scale = output_scale(mesh_ops.n_vertices, config, decoder)
+
     def output():
         x = model(x0, graph_op)
-        return polar(x, mass) if orthonormal else x
+        return polar(x, mass) if orthonormal else x * scale
 
     def loss_fn():
         return losses.ggnn_loss(output(), target_op, v, gamma1, gamma2, mass=mass)
@@ -265,6 +283,8 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
                    lbfgs_iters=config.lbfgs_iters, out_dir=out_dir, resume=resume, monitor=monitor,
                    description=description, progress=progress, config=run_config,
                    checkpoint_every=config.checkpoint_every)
+    if scale != 1.0:
+        model.fold_output(np.eye(config.ne) * scale)
     folded, basis = finish(model, x0_np, mesh_ops, config)
     return SpectralRun(basis, result, folded, x0_np, {"gamma1": gamma1, "gamma2": gamma2})
 
