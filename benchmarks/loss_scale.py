@@ -12,7 +12,8 @@ printed) and ``"mesh"`` (γ's relative to the mesh's scales and the raw output t
 F(x^0)/sqrt(n_v), docs/paper.md#loss-scale). Reported
 per mesh: the first epoch's loss, and the float64 EOR, ER and SR of the output after training;
 the ratio of the largest to the smallest EOR over the three sizes is the issue's measure (target:
-within 2x with the same settings). The monitor (ER and EOR in the progress bar, every 50 epochs)
+within 2x with the same settings). EOR alone cannot tell a trained basis from a collapsed one (15
+columns of norm 0 give EOR 1), so the output's singular values above 0.5 are counted too. The monitor (ER and EOR in the progress bar, every 50 epochs)
 is timed by wrapping it: its share of the training time is the issue's second measure (≤ 5%).
 ``--record`` writes section ``loss-scale``.
 """
@@ -26,6 +27,8 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import ROOT, code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
@@ -69,8 +72,10 @@ def _run(path: Path, scale: str, epochs: int) -> dict:
     finally:
         training.train = plain_train
     scores = basis_metrics(run.basis, mesh_ops, mesh.vertices)
+    singular_values = np.linalg.svd(run.basis, compute_uv=False)
     return {"n_vertices": mesh.n_vertices, "first_loss": run.result.history[0]["loss"],
-            "EOR": scores["EOR"], "ER": scores["ER"], "SR": scores["SR"], "seconds": run.result.seconds,
+            "EOR": scores["EOR"], "ER": scores["ER"], "SR": scores["SR"],
+            "live": int((singular_values > 0.5).sum()), "seconds": run.result.seconds,
             "monitor_share": monitor_seconds[0] / run.result.seconds}
 
 
@@ -88,11 +93,11 @@ def main() -> None:
             row = {"mesh": name, "scale": scale, **_run(path, scale, args.epochs)}
             print(row, flush=True)
             rows.append(row)
-    lines = ["| mesh | vertices | loss scale | first loss | EOR | ER | SR | training s | monitor share |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| mesh | vertices | loss scale | first loss | EOR | ER | SR | columns with σ > 0.5 | training s | monitor share |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['mesh']} | {r['n_vertices']:,} | {r['scale']} | {r['first_loss']:.3g} | {r['EOR']:.3g} | "
-                     f"{r['ER']:.3g} | {r['SR']:.3g} | {r['seconds']:.1f} | {100 * r['monitor_share']:.1f}% |")
+                     f"{r['ER']:.3g} | {r['SR']:.3g} | {r['live']} of 15 | {r['seconds']:.1f} | {100 * r['monitor_share']:.1f}% |")
     spread = []
     for scale in SCALES:
         eors = [r["EOR"] for r in rows if r["scale"] == scale]
