@@ -8,8 +8,9 @@ subdivided twice (556k vertices, built as benchmarks/bench_scale.py builds it, u
 network is the `adam-raw` preset's (the raw output, as printed in the paper, so that EOR measures
 what the loss's L2 term achieved; one parametric S-GGC layer, K = 1, n_f = Ne = 15, float32, Adam
 with lr 0.03, γ1 = 1, γ2 = 100), trained for --epochs epochs with ``loss_scale="none"`` ((59) as
-printed) and ``"mesh"`` (γ's relative to the mesh's scales and the raw output trained as
-F(x^0)/sqrt(n_v), docs/paper.md#loss-scale). Reported
+printed), ``"mesh"`` (γ's relative to the mesh's scales and the raw output trained as
+F(x^0)/sqrt(n_v), docs/paper.md#loss-scale) and ``"residual"`` (the same with L1 measured against
+the coordinates' eigen residual). Reported
 per mesh: the first epoch's loss, and the float64 EOR, ER and SR of the output after training;
 the ratio of the largest to the smallest EOR over the three sizes is the issue's measure (target:
 within 2x with the same settings). EOR alone cannot tell a trained basis from a collapsed one (15
@@ -34,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import ROOT, code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 COMMON = ROOT.parent / "shared" / "meshes" / "common"
-SCALES = ("none", "mesh")
+SCALES = ("none", "mesh", "residual")
 
 
 def _meshes(work: Path) -> list[tuple[str, Path]]:
@@ -49,7 +50,7 @@ def _run(path: Path, scale: str, epochs: int) -> dict:
     from ggconv.mesh import load_mesh
     from ggconv.operators import build_operators
     from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral, with_preset
+    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, loss_weights, train_spectral, with_preset
 
     mesh = load_mesh(path)
     mesh_ops = build_operators(mesh)
@@ -72,10 +73,13 @@ def _run(path: Path, scale: str, epochs: int) -> dict:
     finally:
         training.train = plain_train
     scores = basis_metrics(run.basis, mesh_ops, mesh.vertices)
+    # γ1's two scalings differ by r_ref / λ_ref²: how far the coordinates are from eigenvectors
+    roughness = (loss_weights(mesh.vertices, mesh_ops, replace(config, loss_scale="mesh"))[0]
+                 / loss_weights(mesh.vertices, mesh_ops, replace(config, loss_scale="residual"))[0])
     singular_values = np.linalg.svd(run.basis, compute_uv=False)
     return {"n_vertices": mesh.n_vertices, "first_loss": run.result.history[0]["loss"],
             "EOR": scores["EOR"], "ER": scores["ER"], "SR": scores["SR"],
-            "live": int((singular_values > 0.5).sum()), "seconds": run.result.seconds,
+            "live": int((singular_values > 0.5).sum()), "roughness": roughness, "seconds": run.result.seconds,
             "monitor_share": monitor_seconds[0] / run.result.seconds}
 
 
@@ -93,10 +97,10 @@ def main() -> None:
             row = {"mesh": name, "scale": scale, **_run(path, scale, args.epochs)}
             print(row, flush=True)
             rows.append(row)
-    lines = ["| mesh | vertices | loss scale | first loss | EOR | ER | SR | columns with σ > 0.5 | training s | monitor share |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| mesh | vertices | r_ref / λ_ref² | loss scale | first loss | EOR | ER | SR | columns with σ > 0.5 | "
+             "training s | monitor share |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['mesh']} | {r['n_vertices']:,} | {r['scale']} | {r['first_loss']:.3g} | {r['EOR']:.3g} | "
+        lines.append(f"| {r['mesh']} | {r['n_vertices']:,} | {r['roughness']:.0f} | {r['scale']} | {r['first_loss']:.3g} | {r['EOR']:.3g} | "
                      f"{r['ER']:.3g} | {r['SR']:.3g} | {r['live']} of 15 | {r['seconds']:.1f} | {100 * r['monitor_share']:.1f}% |")
     spread = []
     for scale in SCALES:
@@ -111,7 +115,8 @@ def main() -> None:
         "",
         f"The `adam-raw` network (raw output, one parametric S-GGC layer, K 1, n_f = Ne = 15, float32, Adam lr 0.03, "
         f"γ1 = 1, γ2 = 100), {args.epochs} epochs; EOR, ER, SR of the float64 output; the monitor's share of the "
-        "training time (ER and EOR every 50 epochs, the progress bar's metrics):",
+        "training time (ER and EOR every 50 epochs, the progress bar's metrics); r_ref / λ_ref²: the coordinates' "
+        "eigen residual over their squared Rayleigh quotient, the ratio of γ1 under `mesh` to γ1 under `residual`:",
         "",
         *lines,
         "",

@@ -12,7 +12,7 @@ from ggconv.mesh import make_sphere, mesh_from_arrays
 from ggconv.operators import build_operators
 from ggconv.tasks.eigen import nearest_eigen, sggc_layer
 from ggconv.tasks.reconstruct import parse_ne
-from ggconv.tasks.spectral import SpectralConfig, basis_metrics, eigenproblem, train_spectral
+from ggconv.tasks.spectral import SpectralConfig, basis_metrics, eigenproblem, loss_weights, train_spectral
 
 
 def _small_mesh():
@@ -57,6 +57,29 @@ def test_the_mesh_loss_scale_starts_the_raw_output_at_the_same_column_norms_on_a
         np.testing.assert_allclose(saved, run.basis, rtol=0, atol=1e-12)
         norms.append(np.linalg.norm(run.basis, axis=0).mean())
     assert low < norms[1] / norms[0] < high, norms
+
+
+@pytest.mark.parametrize("mass", [False, True])
+def test_loss_weights_measure_l1_against_the_coordinates_rayleigh_quotient_or_residual(mass):
+    mesh = _small_mesh()
+    ops = build_operators(mesh, cache=False)
+    problem = eigenproblem(ops, mass)
+    v = mesh.vertices
+    b = np.ones(len(v)) if problem.mass is None else problem.mass
+    norms = (b[:, None] * v * v).sum(0)
+    unit = v / np.sqrt(norms)
+    lu = problem.matrix @ unit
+    quotients = (lu * unit).sum(0)
+    residuals = (((lu - b[:, None] * unit * quotients) ** 2) / b[:, None]).sum(0)
+    references = {"mesh": quotients.mean() ** 2, "residual": residuals.mean(), "none": None}
+    for scale, reference in references.items():
+        config = SpectralConfig(ne=5, gamma1=2.0, gamma2=3.0, mass=mass, loss_scale=scale)
+        g1, g2 = loss_weights(mesh.vertices, ops, config)
+        if reference is None:
+            assert (g1, g2) == (2.0, 3.0)
+        else:
+            np.testing.assert_allclose([g1, g2], [2.0 * norms.sum() / (5 * reference), 3.0 * norms.sum() / 5],
+                                       rtol=1e-10)
 
 
 def test_default_training_on_a_162_vertex_ellipsoid_reaches_eor_1e6_and_er_1e4():
@@ -186,6 +209,7 @@ def test_reconstruct_command(tmp_path):
     ["eigen", "builtin:sphere", "--layer", "gcn"],
     ["eigen", "builtin:sphere", "--epochs", "-5"],
     ["eigen", "builtin:sphere", "--lr", "0"],
+    ["eigen", "builtin:sphere", "--loss-scale", "vertices"],
     ["reconstruct", "builtin:sphere", "--ne", "8", "200%"],
     ["reconstruct", "builtin:sphere", "--ne", "eight"],
 ])

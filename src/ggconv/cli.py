@@ -172,7 +172,7 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
     Options that a ``--preset`` sets default to None here, so that an explicit flag overrides the
     preset and the preset overrides SpectralConfig's default (:func:`_spectral_config`).
     """
-    from .tasks.spectral import DTYPES, INPUTS, OUTPUTS, POST_STEPS, PRESETS, SpectralConfig as d
+    from .tasks.spectral import DTYPES, INPUTS, LOSS_SCALES, OUTPUTS, POST_STEPS, PRESETS, SpectralConfig as d
     from .training import OPTIMIZERS
 
     parser.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME (e.g. builtin:blob)")
@@ -184,6 +184,10 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
     parser.add_argument("--gamma1", type=finite_float, default=None, help=f"weight of L1 in (59), the eigen-residual (default: {d.gamma1:g})")
     parser.add_argument("--gamma2", type=finite_float, default=None, help=f"weight of L2 in (59), orthonormality (default: {d.gamma2:g}; "
                         "no effect with --output orthonormal, where L2 vanishes)")
+    parser.add_argument("--loss-scale", choices=LOSS_SCALES, default=None,
+                        help=f"mesh / residual: γ1 and γ2 relative to the mesh's scales, L1 measured against the "
+                             f"coordinates' squared Rayleigh quotient / eigen residual (docs/paper.md#loss-scale); "
+                             f"none: (59) as printed (default: {d.loss_scale})")
     parser.add_argument("--lr", type=finite_float, default=None, help=f"Adam learning rate (default: {d.lr:g}; L-BFGS has a "
                         "line search instead)")
     parser.add_argument("--output", choices=OUTPUTS, default=None,
@@ -222,6 +226,7 @@ _TRAINING_FLAGS = {"epochs": "epochs", "iters": "K", "gamma1": "gamma1", "gamma2
                    "output": "output", "post_step": "post_step", "optimizer": "optimizer",
                    "lbfgs_iters": "lbfgs_iters", "dtype": "dtype", "mass": "mass", "input": "input",
                    "input_smoothing": "input_smoothing", "width_factor": "width_factor", "lam": "lam",
+                   "loss_scale": "loss_scale",
                    "seed": "seed", "checkpoint_every": "checkpoint_every"}
 
 

@@ -34,7 +34,7 @@ OUTPUTS = ("orthonormal", "raw")
 POST_STEPS = ("ritz", "lowdin", "none")
 DTYPES = ("float32", "float64")
 INPUTS = ("xyz", "degree")
-LOSS_SCALES = ("mesh", "none")
+LOSS_SCALES = ("mesh", "residual", "none")
 
 
 @dataclass
@@ -71,7 +71,8 @@ class SpectralConfig:
     input_smoothing: int = 0
     #: n_f = width_factor x Ne, the width of ENC and the GGC layer (1: the paper's n_f = Ne)
     width_factor: int = 2
-    #: "mesh": γ1, γ2 are relative to the mesh's scales (:func:`loss_weights`); "none": as in (59)
+    #: "mesh" / "residual": γ1, γ2 are relative to the mesh's scales (:func:`loss_weights`);
+    #: "none": as in (59)
     loss_scale: str = "mesh"
     #: epochs between checkpoints in the output folder (0: only at the end or on Ctrl-C)
     checkpoint_every: int = 500
@@ -160,27 +161,35 @@ class SpectralRun:
 def loss_weights(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> tuple[float, float]:
     """γ1 and γ2 of (59) as the loss uses them.
 
-    With ``loss_scale="mesh"`` the configured values are relative: L1 is measured against
-    ``Ne λ_ref²`` and L2 against ``Ne``, both against L3's ``||V||²``, so that
-    ``γ1 L1 + γ2 L2 + L3 ∝ γ1 L1/(Ne λ_ref²) + γ2 L2/Ne + L3/||V||²`` — the same (59) with
-    ``γ1 ||V||²/(Ne λ_ref²)`` and ``γ2 ||V||²/Ne``. ``λ_ref`` is the mean Rayleigh quotient (20) of
-    the coordinate functions: eigenvalues shrink like 1/n_v as a mesh is refined while L3 grows
-    like n_v, so fixed γ's in (59) would mean different trade-offs on every mesh
-    (docs/paper.md#loss-scale).
+    With ``loss_scale="mesh"`` or ``"residual"`` the configured values are relative: L1 is
+    measured against ``Ne r_ref`` and L2 against ``Ne``, both against L3's ``||V||²``, so that
+    ``γ1 L1 + γ2 L2 + L3 ∝ γ1 L1/(Ne r_ref) + γ2 L2/Ne + L3/||V||²`` — the same (59) with
+    ``γ1 ||V||²/(Ne r_ref)`` and ``γ2 ||V||²/Ne``. ``r_ref`` is what a unit column of the
+    coordinate functions V gives: ``"mesh"``, the square of their mean Rayleigh quotient (20),
+    ``λ_ref²``; ``"residual"``, their mean eigen residual, the terms of ER (57). Eigenvalues shrink
+    as a mesh is refined while L3 grows like n_v, so fixed γ's in (59) would mean different
+    trade-offs on every mesh; on a rough (scanned) mesh the coordinates' residual also grows
+    against ``λ_ref²`` with refinement, which only ``"residual"`` follows (docs/paper.md#loss-scale).
     """
     if config.loss_scale == "none":
         return config.gamma1, config.gamma2
     problem = eigenproblem(mesh_ops, config.mass)
     v = np.asarray(vertices, dtype=np.float64)
-    norm_v = float(np.sum(v * v if problem.mass is None else problem.mass[:, None] * v * v))
-    reference = float(np.mean(metrics.rayleigh_quotients(problem.matrix, v, problem.mass)))
-    return (config.gamma1 * norm_v / (config.ne * reference**2) if reference > 0 else config.gamma1,
+    squares = v * v if problem.mass is None else problem.mass[:, None] * v * v
+    norm_v = float(np.sum(squares))
+    if config.loss_scale == "mesh":
+        reference = float(np.mean(metrics.rayleigh_quotients(problem.matrix, v, problem.mass))) ** 2
+    else:
+        column_norms = squares.sum(0)
+        unit = v / np.sqrt(np.where(column_norms > 0, column_norms, 1.0))
+        reference = float(np.mean(metrics.eigen_residuals(problem.matrix, unit, problem.mass)))
+    return (config.gamma1 * norm_v / (config.ne * reference) if reference > 0 else config.gamma1,
             config.gamma2 * norm_v / config.ne)
 
 
 def output_scale(n_vertices: int, config: SpectralConfig, decoder: bool = True) -> float:
-    """The factor ``s`` of the raw output ``s F(x^0)`` while training: ``1/sqrt(n_v)`` with
-    ``loss_scale="mesh"``, else 1.
+    """The factor ``s`` of the raw output ``s F(x^0)`` while training: ``1/sqrt(n_v)`` when the
+    loss is scaled with the mesh (``loss_scale`` other than ``"none"``), else 1.
 
     ``F(x^0)``'s entries start O(1) whatever the mesh, so its columns' norms grow like
     ``sqrt(n_v)`` where (59) wants unit columns: without ``s`` the weights must end
@@ -189,7 +198,7 @@ def output_scale(n_vertices: int, config: SpectralConfig, decoder: bool = True) 
     the G-GNN (28); the orthonormal output is scale-free and the no-DEC variant has nothing to
     fold into, so both keep 1 (docs/paper.md#loss-scale).
     """
-    if config.loss_scale == "mesh" and config.output == "raw" and decoder:
+    if config.loss_scale != "none" and config.output == "raw" and decoder:
         return 1.0 / float(np.sqrt(n_vertices))
     return 1.0
 
