@@ -9,9 +9,10 @@ n_f = Ne = 15, float32, the raw output, Adam with lr 1e-3, γ1 = γ2 = 1) is tra
 :func:`ggconv.tasks.spectral.train_spectral` — the ``eigen`` command's own loop, its ER/EOR monitor
 included, without the progress bar — for ``--epochs`` epochs (its training time, not loading or
 the operators). Then the same epoch — forward, loss (59), backward, Adam step — from the same
-initial weights, with the S-GGC iteration's and the loss's ``L x`` by PyG message passing (the
-framework the paper used), for ``--pyg-epochs`` epochs; the script checks that both give the same
-first loss. The ratio is PyG's seconds per epoch over ggconv's. Needs torch_geometric
+initial weights, written as a PyG user writes it: the S-GGC iteration's and the loss's ``L x`` by
+PyG message passing (the framework the paper used), ENC and DEC as ``torch.nn.Linear``, (59) in
+plain torch operations and ``torch.optim.Adam``'s defaults, for ``--pyg-epochs`` epochs; the
+script checks that both give the same first loss. The ratio is PyG's seconds per epoch over ggconv's. Needs torch_geometric
 (``pip install -e .[bench]``) and ../shared/meshes. ``--record`` writes section ``task-a-speed``.
 ``--profile N`` instead prints torch.profiler's table of N of ggconv's epochs (after 20 unprofiled
 ones), where the epoch's time goes.
@@ -41,7 +42,6 @@ def _pyg_epochs(mesh, mesh_ops, config, epochs: int) -> tuple[float, float]:
     """Seconds per epoch of the PyG version, and its first loss."""
     from torch_geometric.nn import MessagePassing
 
-    from ggconv import losses
     from ggconv.nn import GGNN
     from ggconv.operators import locality_order
     from ggconv.tasks.eigen import sggc_layer
@@ -82,18 +82,28 @@ def _pyg_epochs(mesh, mesh_ops, config, epochs: int) -> tuple[float, float]:
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
 
     def forward():
-        h = model.encode(x0)
+        h = torch.nn.functional.leaky_relu(model.encoder(x0), negative_slope=0.01)
         alpha = layer.step_size(graph_op)
         theta1, theta2 = layer.thetas()
         for _ in range(layer.K):           # (37): x <- x - α[λ x θ1 + 2 L x θ2]
             h = h - alpha * (layer.fidelity * h @ theta1 + 2.0 * PyGOperator.matmul(h @ theta2))
         return model.decoder(h)
 
+    eye = torch.eye(config.ne)
+
+    def loss_59(x):                        # (59) in plain torch, as a PyG user writes it
+        lx = PyGOperator.matmul(x)
+        quotients = (lx * x).sum(0) / (x * x).sum(0)
+        l1 = (lx - x * quotients).pow(2).sum()
+        l2 = (x.T @ x - eye).pow(2).sum()
+        l3 = (x @ (x.T @ v) - v).pow(2).sum()
+        return l3 + gamma1 * l1 + gamma2 * l2
+
     first = None
     t0 = time.perf_counter()
     for _ in range(epochs):
         optimizer.zero_grad()
-        loss, _ = losses.ggnn_loss(forward(), PyGOperator, v, gamma1, gamma2)
+        loss = loss_59(forward())
         loss.backward()
         optimizer.step()
         first = float(loss) if first is None else first

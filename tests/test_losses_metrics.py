@@ -57,6 +57,42 @@ def test_loss_59_terms_and_weights(mesh_op):
     assert set(terms) == {"L3"} and float(direct) == pytest.approx(0.01 * v.numel())
 
 
+@pytest.mark.parametrize("gamma1, gamma2", [(2.0, 3.0), (0.0, 3.0), (2.0, 0.0)])
+def test_the_fused_loss_gives_the_terms_functions_values_and_gradients(mesh_op, gamma1, gamma2):
+    mesh, op = mesh_op
+    torch.manual_seed(1)
+    x = (torch.randn(op.num_nodes, 6, dtype=torch.float64) / 10).requires_grad_()
+    v = torch.from_numpy(mesh.vertices)
+    total, terms = losses.ggnn_loss(x, op, v, gamma1, gamma2)
+    (grad,) = torch.autograd.grad(total, x)
+    x_ref = x.detach().clone().requires_grad_()
+    reference = losses.reconstruction_loss(x_ref, v)
+    expected = {"L3": float(reference.detach())}
+    for name, gamma, term in (("L1", gamma1, losses.eigen_residual_loss(x_ref, op)),
+                              ("L2", gamma2, losses.orthonormality_loss(x_ref))):
+        if gamma:
+            reference = reference + gamma * term
+            expected[name] = float(term.detach())
+    (grad_ref,) = torch.autograd.grad(reference, x_ref)
+    assert terms.keys() == expected.keys()
+    for name in expected:
+        assert terms[name] == pytest.approx(expected[name], rel=1e-12)
+    assert float(total.detach()) == pytest.approx(float(reference.detach()), rel=1e-12)
+    torch.testing.assert_close(grad, grad_ref, rtol=1e-10, atol=1e-12)
+
+
+def test_the_fused_loss_passes_gradcheck_on_a_small_graph():
+    from ggconv.operators import GraphOperator
+
+    lap = sp.csr_matrix(np.array([[1.0, -0.5, -0.5, 0.0], [-0.5, 1.0, 0.0, -0.5],
+                                  [-0.5, 0.0, 1.0, -0.5], [0.0, -0.5, -0.5, 1.0]]))
+    op = GraphOperator(lap, dtype=torch.float64)
+    torch.manual_seed(2)
+    x = torch.randn(4, 2, dtype=torch.float64, requires_grad=True)
+    v = torch.randn(4, 3, dtype=torch.float64)
+    assert torch.autograd.gradcheck(lambda y: losses.ggnn_loss(y, op, v, 0.7, 1.3)[0], (x,))
+
+
 def test_the_loss_terms_are_the_metrics_twins_with_the_mass():
     """L1 = Ne·ER, L2 = Ne·EOR and the Rayleigh quotients of the generalized problem (22), torch
     against the float64 metrics (docs/paper.md#mass)."""

@@ -292,13 +292,16 @@ def test_dual_graph_laplacian_takes_one_weight_per_adjacent_pair():
         dual_graph_laplacian(triangles, weights[:-1])
 
 
-def test_tall_gram_sums_blocks_and_differentiates(monkeypatch):
-    import ggconv.operators as operators
+@pytest.mark.parametrize("rows", [10, 200, 203])
+def test_tall_gram_sums_blocks_and_differentiates(monkeypatch, rows):
+    import ggconv.torch_operators as torch_operators
 
-    monkeypatch.setattr(operators, "GRAM_BLOCK", 7)   # 50 rows: 8 blocks, the last one short
-    a = torch.randn(50, 4, dtype=torch.float64, requires_grad=True)
-    b = torch.randn(50, 3, dtype=torch.float64, requires_grad=True)
-    assert torch.allclose(tall_gram(a, b), a.T @ b, atol=1e-12)
+    # 10 rows: one product; 200: 28 batches of 7 and 4 rows left; 203: 29 batches of 7
+    monkeypatch.setattr(torch_operators, "GRAM_BATCHES", 3)
+    monkeypatch.setattr(torch_operators, "GRAM_ROWS", 7)
+    a = torch.randn(rows, 4, dtype=torch.float64, requires_grad=True)
+    b = torch.randn(rows, 6, dtype=torch.float64)[:, ::2].requires_grad_()   # a strided operand
+    torch.testing.assert_close(tall_gram(a, b), a.T @ b, rtol=0, atol=1e-12)
     assert torch.autograd.gradcheck(tall_gram, (a, b))
 
 

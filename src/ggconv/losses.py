@@ -58,10 +58,79 @@ def reconstruction_loss(x: torch.Tensor, target: torch.Tensor, projection: bool 
     return _weighted((recon - target).pow(2), mass).sum()
 
 
+def _squared_norm(x: torch.Tensor) -> torch.Tensor:
+    """``||x||_F²`` of a contiguous tensor as one BLAS dot (``x.pow(2).sum()`` is 3x slower)."""
+    flat = x.reshape(-1)
+    return torch.dot(flat, flat)
+
+
+class _SpectralTerms(torch.autograd.Function):
+    """``(L1, L2, L3)`` of (59) together (no mass, the projection L3), with a hand-written backward.
+
+    The gradients in closed form, with ``r = L x - x R`` (columnwise ``R``), ``G = xᵀx``,
+    ``P = xᵀV`` and ``E = x P - V``:
+
+        ∂L1/∂x = 2 (L r - r R)     (``r_jᵀ x_j = 0``, so R's own derivative drops out)
+        ∂L2/∂x = 4 x (G - I)
+        ∂L3/∂x = 2 (E Pᵀ + V (xᵀE)ᵀ)
+
+    so that an epoch costs one sparse product forward and one backward, a few tall-skinny
+    products, and no autograd buffers per elementwise operation (docs/paper.md#loss).
+    """
+
+    @staticmethod
+    def forward(ctx, x, operator, target, with_l1):
+        gram = tall_gram(x, x)
+        projection = tall_gram(x, target)
+        error = torch.addmm(target, x, projection, beta=-1.0)
+        terms = x.new_zeros(3)
+        terms[1] = (gram - torch.eye(gram.shape[0], dtype=x.dtype, device=x.device)).pow(2).sum()
+        terms[2] = _squared_norm(error)
+        residual = quotients = None
+        if with_l1:
+            lx = operator.matmul(x)
+            # diag(xᵀ L x) as a tall product: (lx * x).sum(0) reduces across rows, 3x slower
+            quotients = tall_gram(x, lx).diagonal() / gram.diagonal().clamp_min(torch.finfo(x.dtype).tiny)
+            residual = torch.addcmul(lx, x, quotients, value=-1.0)
+            terms[0] = _squared_norm(residual)
+        ctx.operator = operator
+        ctx.save_for_backward(x, target, gram, projection, error, residual, quotients)
+        return terms
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_terms):
+        x, target, gram, projection, error, residual, quotients = ctx.saved_tensors
+        g1, g2, g3 = (float(g) for g in grad_terms)
+        eye = torch.eye(gram.shape[0], dtype=x.dtype, device=x.device)
+        grad = x @ ((4.0 * g2) * (gram - eye))
+        grad.addmm_(error, projection.T, alpha=2.0 * g3)
+        grad.addmm_(target, tall_gram(x, error).T, alpha=2.0 * g3)
+        if residual is not None and g1:
+            grad.add_(ctx.operator.matmul(residual), alpha=2.0 * g1)
+            grad.addcmul_(residual, quotients, value=-2.0 * g1)
+        return grad, None, None, None
+
+
 def ggnn_loss(x: torch.Tensor, operator: GraphOperator, target: torch.Tensor, gamma1: float,
               gamma2: float, projection: bool = True,
               mass: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
-    """The loss (59) and its three terms (as floats, for progress bars and logs)."""
+    """The loss (59) and its three terms (as floats, for progress bars and logs).
+
+    Without a mass and with the projection L3 (Tasks A-D's usual case) the terms are computed
+    together by :class:`_SpectralTerms`; otherwise by the functions above. Both give the same
+    values and gradients (tests/test_losses_metrics.py).
+    """
+    if mass is None and projection:
+        terms = _SpectralTerms.apply(x, operator, target, bool(gamma1))
+        total = terms[2] + gamma1 * terms[0] + gamma2 * terms[1]
+        values = terms.detach().tolist()
+        named = {"L3": values[2]}
+        if gamma1:
+            named["L1"] = values[0]
+        if gamma2:
+            named["L2"] = values[1]
+        return total, named
     terms = {"L3": reconstruction_loss(x, target, projection, mass)}
     total = terms["L3"]
     if gamma1:

@@ -262,9 +262,9 @@ def locality_order(matrix: sp.spmatrix) -> np.ndarray:
     return np.asarray(reverse_cuthill_mckee(sp.csr_matrix(matrix), symmetric_mode=True), dtype=np.int64)
 
 
-#: rows per block of :func:`tall_gram`
 #: the torch operators, importable from here; loaded (with torch) on first use
-_TORCH_NAMES = frozenset({"symmetric_matmul", "SymmetricOperator", "GraphOperator", "as_operator", "tall_gram", "GRAM_BLOCK"})
+_TORCH_NAMES = frozenset({"symmetric_matmul", "sparse_matmul", "SymmetricOperator", "GraphOperator", "as_operator",
+                          "tall_gram", "tall_linear", "GRAM_ROWS", "GRAM_BATCHES"})
 
 
 def __getattr__(name):

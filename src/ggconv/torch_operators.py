@@ -18,6 +18,17 @@ from .operators import Operators, laplacian_norm_bound, normalized_laplacian
 
 
 # ----------------------------------------------------------------------------- torch operator
+def sparse_matmul(matrix: torch.Tensor, x: torch.Tensor, alpha: float = 1.0) -> torch.Tensor:
+    """``alpha (S x)`` for a sparse CSR ``S`` and dense ``x`` (n x c), not differentiated.
+
+    Written as ``addmm`` with ``beta = 0`` into a fresh output: ``S @ x`` zero-fills a buffer,
+    multiplies into it and copies the result out, which made it 1.6-2x slower (a 34,834-vertex
+    Laplacian with 15 channels: 0.58 ms against 0.36 ms in float32).
+    """
+    out = torch.empty(matrix.shape[0], x.shape[1], dtype=x.dtype, device=x.device)
+    return torch.addmm(out, matrix, x, beta=0.0, alpha=alpha, out=out)
+
+
 class _SymmetricSparseMatmul(torch.autograd.Function):
     """``y = S x`` for a symmetric sparse ``S``: the backward is one more product with ``S``.
 
@@ -28,26 +39,36 @@ class _SymmetricSparseMatmul(torch.autograd.Function):
     @staticmethod
     def forward(ctx, matrix, x):
         ctx.matrix = matrix
-        return matrix @ x
+        return sparse_matmul(matrix, x)
 
     @staticmethod
     def backward(ctx, grad):
         return None, _SymmetricSparseMatmul.apply(ctx.matrix, grad)
 
 
-GRAM_BLOCK = 16384
+#: :func:`tall_gram` splits its rows into at least GRAM_BATCHES batches of about GRAM_ROWS rows
+GRAM_ROWS = 4096
+GRAM_BATCHES = 8
+
+
+def _gram(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    n = a.shape[0]
+    if n < 32 * GRAM_BATCHES:
+        return a.T @ b
+    batches = max(GRAM_BATCHES, n // GRAM_ROWS)
+    rows = n // batches
+    head = rows * batches
+    out = torch.bmm(a[:head].reshape(batches, rows, -1).transpose(1, 2), b[:head].reshape(batches, rows, -1)).sum(0)
+    if head < n:
+        out.addmm_(a[head:].T, b[head:])
+    return out
 
 
 class _TallGram(torch.autograd.Function):
     @staticmethod
     def forward(ctx, a, b):
         ctx.save_for_backward(a, b)
-        if a.shape[0] <= GRAM_BLOCK:
-            return a.T @ b
-        out = a.new_zeros(a.shape[1], b.shape[1])
-        for start in range(0, a.shape[0], GRAM_BLOCK):
-            out.addmm_(a[start:start + GRAM_BLOCK].T, b[start:start + GRAM_BLOCK])
-        return out
+        return _gram(a, b)
 
     @staticmethod
     def backward(ctx, grad):
@@ -57,12 +78,38 @@ class _TallGram(torch.autograd.Function):
 
 
 def tall_gram(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``aᵀ b`` of two tall n x k matrices, differentiable, summed over blocks of rows.
+    """``aᵀ b`` of two tall n x k matrices, differentiable: one batched product over blocks of
+    rows, summed.
 
-    MKL's float64 product with the long dimension as the inner one was measured 4x slower than
-    the blocked sum at 139k-556k rows (and far worse per row than at 35k); float32 is unaffected.
+    MKL's product with the long dimension as the inner one runs far below its speed on the same
+    flops in other shapes: ``xᵀx`` of a 34,834 x 15 float32 ``x`` took 0.53 ms, ``x @ (15 x 15)``
+    0.10 ms, and the batched form 0.12 ms (2-4x faster than the plain product at 2.5k-556k rows
+    in both dtypes, and than the earlier sum of 16,384-row blocks).
     """
     return _TallGram.apply(a, b)
+
+
+class _TallLinear(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        ctx.save_for_backward(x, weight)
+        return torch.addmm(bias, x, weight.T)
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, weight = ctx.saved_tensors
+        return (grad @ weight if ctx.needs_input_grad[0] else None,
+                _gram(grad, x) if ctx.needs_input_grad[1] else None,
+                _gram(grad, grad.new_ones(grad.shape[0], 1)).squeeze(1) if ctx.needs_input_grad[2] else None)
+
+
+def tall_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """``x Wᵀ + b`` for a tall ``x`` (n x k), as ``torch.nn.functional.linear`` but with the
+    weight's gradient ``gᵀ x`` and the bias's ``gᵀ 1`` by :func:`tall_gram`'s batched product
+    (``g.sum(0)`` of a 34,834 x 15 float32 ``g``: 0.26 ms; ``torch.mv(g.T, 1)`` 0.24 ms; batched
+    0.16 ms).
+    """
+    return _TallLinear.apply(x, weight, bias)
 
 
 def symmetric_matmul(matrix: torch.Tensor, x: torch.Tensor) -> torch.Tensor:

@@ -16,7 +16,7 @@ import warnings
 import torch
 
 from ..errors import GGConvError
-from ..operators import GraphOperator, tall_gram
+from ..operators import GraphOperator, sparse_matmul, tall_gram
 
 _TINY_BETA = 1e-30  # keeps the powers in (40) finite where a threshold is exactly 0
 
@@ -82,14 +82,14 @@ class _SGGCChain(torch.autograd.Function):
         if ctx.scalar:
             ctx.coefficients = (a, b)
             for _ in range(K):
-                x = torch.addmm(x, laplacian, x, beta=a, alpha=-b)
+                x = sparse_matmul(laplacian, x, alpha=-b).add_(x, alpha=a)
             return x
         iterates, width = [], a.shape[1]
         ab = torch.cat([a, b], 1)   # one dense pass over x per step for both products
         for _ in range(K):
             iterates.append(x)
             xab = x @ ab
-            x = torch.addmm(xab[:, :width], laplacian, xab[:, width:], alpha=-1.0)
+            x = sparse_matmul(laplacian, xab[:, width:], alpha=-1.0).add_(xab[:, :width])
             if c is not None:
                 x = x + c
         ctx.save_for_backward(a, b, *iterates)
@@ -102,22 +102,19 @@ class _SGGCChain(torch.autograd.Function):
         if ctx.scalar:
             a, b = ctx.coefficients
             for _ in range(ctx.K):
-                grad = torch.addmm(grad, lap, grad, beta=a, alpha=-b)
+                grad = sparse_matmul(lap, grad, alpha=-b).add_(grad, alpha=a)
             return None, grad, None, None, None, None
         a, b, *iterates = ctx.saved_tensors
         grad_a, grad_b = torch.zeros_like(a), torch.zeros_like(b)
         grad_c = torch.zeros_like(grad) if ctx.has_c else None
-        width = a.shape[1]
-        back = torch.cat([a.T, -b.T], 0)
         for x in reversed(iterates):
             if grad_c is not None:
                 grad_c += grad
-            # [G | L G] side by side: one Gram product and one dense product per step
-            both = torch.cat([grad, lap @ grad], 1)
-            grads = tall_gram(x, both)
-            grad_a += grads[:, :width]
-            grad_b -= grads[:, width:]
-            grad = both @ back
+            # x' = x A - (L x) B: ∂A = xᵀ G, ∂B = -xᵀ L G (L symmetric), ∂x = G Aᵀ - L G Bᵀ
+            lap_grad = sparse_matmul(lap, grad)
+            grad_a += tall_gram(x, grad)
+            grad_b -= tall_gram(x, lap_grad)
+            grad = torch.addmm(grad @ a.T, lap_grad, b.T, alpha=-1.0)
         return None, grad, grad_a, grad_b, grad_c, None
 
 

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 import torch
 
 from ..errors import GGConvError
-from ..operators import GraphOperator
+from ..operators import GraphOperator, tall_linear
 
 
 class GGNN(torch.nn.Module):
@@ -65,7 +65,7 @@ class GGNN(torch.nn.Module):
         self.decoder = decoder
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.nn.functional.leaky_relu(self.encoder(x), negative_slope=0.01)
+        return torch.nn.functional.leaky_relu(tall_linear(x, self.encoder.weight, self.encoder.bias), negative_slope=0.01)
 
     def forward(self, x: torch.Tensor, operator, edge_weight: torch.Tensor | None = None) -> torch.Tensor:
         """``operator``: a :class:`~ggconv.operators.GraphOperator` or PyG's ``edge_index``."""
@@ -74,4 +74,4 @@ class GGNN(torch.nn.Module):
             operator = self.layers[0].operator(h, operator, edge_weight)
         for layer in self.layers:
             h = layer(h, operator)
-        return h if self.decoder is None else self.decoder(h)
+        return h if self.decoder is None else tall_linear(h, self.decoder.weight, self.decoder.bias)
