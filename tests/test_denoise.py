@@ -410,6 +410,21 @@ def test_a_ggnn_run_resumes_to_more_epochs_but_not_onto_another_mesh(tmp_path):
                         out_dir=tmp_path, resume=True, progress=False)
 
 
+def test_the_normal_term_lowers_mad_on_a_noisy_cube_from_every_seed():
+    """Unweighted by area, the term's gradient (1/a_f per face) folded this cube from seed 4
+    (42.5° against the noisy 27.8°)."""
+    from ggconv import build_operators
+
+    noisy = dn.noisy_copy(_cube(3), 0.3, seed=2)
+    clean = noisy.to_normalized_frame(_cube(3).vertices_input_frame())
+    ops = build_operators(noisy, cache=False)
+    before = metrics.mad(noisy.vertices, clean, noisy.triangles)
+    for seed in range(5):
+        config = dn.DenoiseConfig(epochs=150, stop="epochs", normal_weight=10.0, seed=seed)
+        after = metrics.mad(dn.denoise_ggnn(noisy, ops, config, progress=False).vertices, clean, noisy.triangles)
+        assert after < 0.8 * before, (seed, before, after)
+
+
 @pytest.mark.parametrize("shape", ["sphere", "cube"])
 @pytest.mark.parametrize("option", [{"input_taubin": 10}, {"normal_weight": 10.0}])
 def test_the_smoothed_input_and_the_normal_term_lower_mad(shape, option):

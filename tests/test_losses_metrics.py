@@ -161,8 +161,8 @@ def test_mass_weighted_loss_terms_against_the_dense_formulas(mesh_op):
 
 
 def _bnc_reference(v, tri, pairs, sigma):
-    """Σ_f (1 - n_fᵀ n̄_f), n̄_f the normalized Σ_g exp(-|n_f - n_g|²/2σ²) a_g n_g over the faces g
-    edge-adjacent to f (a_g: the area, up to the factor 2 that the normalization drops)."""
+    """Σ_f (a_f / mean a) (1 - n_fᵀ n̄_f), n̄_f the normalized Σ_g exp(-|n_f - n_g|²/2σ²) a_g n_g over
+    the faces g edge-adjacent to f (a_g: the area, up to the factor 2 that the ratios drop)."""
     cross = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
     area = np.linalg.norm(cross, axis=1)
     normal = cross / area[:, None]
@@ -171,7 +171,7 @@ def _bnc_reference(v, tri, pairs, sigma):
         for a, c in ((f, g), (g, f)):
             avg[a] += np.exp(-np.sum((normal[a] - normal[c]) ** 2) / (2 * sigma**2)) * area[c] * normal[c]
     avg /= np.linalg.norm(avg, axis=1, keepdims=True)
-    return float(np.sum(1 - np.sum(normal * avg, axis=1)))
+    return float(np.sum(area / area.mean() * (1 - np.sum(normal * avg, axis=1))))
 
 
 def test_bilateral_normal_consistency_is_its_formula():

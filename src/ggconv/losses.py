@@ -144,11 +144,16 @@ def ggnn_loss(x: torch.Tensor, operator: GraphOperator, target: torch.Tensor, ga
 
 def bilateral_normal_consistency(x: torch.Tensor, triangles: torch.Tensor, pairs: torch.Tensor,
                                  range_sigma: float = 0.3) -> torch.Tensor:
-    """Deep Mesh Prior's bilateral-normal consistency term ``Σ_f (1 - n_fᵀ n̄_f)`` of the mesh with
-    vertices ``x``: ``n_f`` its unit face normals, ``n̄_f`` the bilateral average of the normals of
-    the faces edge-adjacent to f (``pairs``: :func:`~ggconv.operators.edge_adjacent_faces`), weighted
-    by area and by ``exp(-|n_f - n_g|² / 2σ²)``, held fixed (no gradient through it): the output is
-    pulled towards piecewise-smooth normals (docs/paper.md#normal-filtering)."""
+    """Deep Mesh Prior's bilateral-normal consistency term ``Σ_f (a_f / ā) (1 - n_fᵀ n̄_f)`` of the
+    mesh with vertices ``x``: ``n_f`` its unit face normals, ``n̄_f`` the bilateral average of the
+    normals of the faces edge-adjacent to f (``pairs``: :func:`~ggconv.operators.edge_adjacent_faces`),
+    weighted by area and by ``exp(-|n_f - n_g|² / 2σ²)``, held fixed (no gradient through it): the
+    output is pulled towards piecewise-smooth normals (docs/paper.md#normal-filtering).
+
+    Each face counts by its area ``a_f`` over the mean ``ā``, both held fixed in the step: a unit
+    normal's gradient grows like ``1/a_f``, so unweighted the smallest faces steered the step, and
+    the G-GNN folded a noisy cube in 1 of 5 seeds (MAD 42.5° from the noisy 27.8°; area-weighted
+    15.5-21.2° in all five, tests/test_denoise.py)."""
     raw = face_normals_torch(x, triangles)
     area = raw.norm(dim=1, keepdim=True).clamp_min(torch.finfo(x.dtype).tiny)
     n = raw / area
@@ -159,4 +164,5 @@ def bilateral_normal_consistency(x: torch.Tensor, triangles: torch.Tensor, pairs
         avg.index_add_(0, f, (w[:, None] * area[g]) * n[g])
         avg.index_add_(0, g, (w[:, None] * area[f]) * n[f])
         avg = avg / avg.norm(dim=1, keepdim=True).clamp_min(torch.finfo(x.dtype).tiny)
-    return (1 - (n * avg).sum(1)).sum()
+        weight = area.squeeze(1) / area.mean()
+    return (weight * (1 - (n * avg).sum(1))).sum()
