@@ -84,12 +84,11 @@ class _SGGCChain(torch.autograd.Function):
             for _ in range(K):
                 x = sparse_matmul(laplacian, x, alpha=-b).add_(x, alpha=a)
             return x
-        iterates, width = [], a.shape[1]
-        ab = torch.cat([a, b], 1)   # one dense pass over x per step for both products
+        iterates = []
         for _ in range(K):
             iterates.append(x)
-            xab = x @ ab
-            x = sparse_matmul(laplacian, xab[:, width:], alpha=-1.0).add_(xab[:, :width])
+            # -L (x B) + x A, the second product accumulated in place (no slices, no copies)
+            x = sparse_matmul(laplacian, x @ b, alpha=-1.0).addmm_(x, a)
             if c is not None:
                 x = x + c
         ctx.save_for_backward(a, b, *iterates)
@@ -114,7 +113,7 @@ class _SGGCChain(torch.autograd.Function):
             lap_grad = sparse_matmul(lap, grad)
             grad_a += tall_gram(x, grad)
             grad_b -= tall_gram(x, lap_grad)
-            grad = torch.addmm(grad @ a.T, lap_grad, b.T, alpha=-1.0)
+            grad = (grad @ a.T).addmm_(lap_grad, b.T, alpha=-1.0)
         return None, grad, grad_a, grad_b, grad_c, None
 
 
