@@ -65,7 +65,8 @@ class GGNN(torch.nn.Module):
         self.decoder = decoder
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.nn.functional.leaky_relu(tall_linear(x, self.encoder.weight, self.encoder.bias), negative_slope=0.01)
+        h = tall_linear(x, self.encoder.weight, self.encoder.bias)
+        return torch.nn.functional.leaky_relu(h, negative_slope=0.01)
 
     def forward(self, x: torch.Tensor, operator, edge_weight: torch.Tensor | None = None) -> torch.Tensor:
         """``operator``: a :class:`~ggconv.operators.GraphOperator` or PyG's ``edge_index``."""
