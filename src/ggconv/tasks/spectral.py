@@ -274,7 +274,9 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
 
     def output():
         x = model(x0, graph_op)
-        return polar(x, mass) if orthonormal else x * scale
+        if orthonormal:
+            return polar(x, mass)
+        return x if scale == 1.0 else x * scale
 
     def loss_fn():
         return losses.ggnn_loss(output(), target_op, v, gamma1, gamma2, mass=mass)
