@@ -1,6 +1,6 @@
 """Search for the spectral training defaults (Tasks A-D) on a declared tuning set.
 
-    python benchmarks/search_spectral.py [--ne 15] [--jobs 2] [--record]
+    python benchmarks/search_spectral.py [--ne 15] [--jobs 2] [--settings NAME ...] [--tag spectral-search] [--record]
 
 The paper tunes γ1, γ2 "by a rough grid search"; this script compares named training settings of
 ``ggconv eigen`` on the **tuning set** below — meshes that are rows of no reported table (the
@@ -74,6 +74,13 @@ SETTINGS = {
     "lbfgs K3 w2 degree 700": {"K": 3, "width_factor": 2, "input": "degree", **LBFGS, "epochs": 700},
     "lbfgs K5 w3 degree 300": {"K": 5, "width_factor": 3, "input": "degree", **LBFGS, "epochs": 300},
     "orth K3 w2 degree": {"K": 3, "width_factor": 2, "input": "degree"},
+    # today's default under the residual loss scale (L1 against the coordinates' eigen residual)
+    "lbfgs K8 w2 degree 400 residual": {"K": 8, "width_factor": 2, "input": "degree", **LBFGS, "epochs": 400,
+                                        "loss_scale": "residual"},
+    "lbfgs K8 w2 degree 400 residual g100": {"K": 8, "width_factor": 2, "input": "degree", **LBFGS, "epochs": 400,
+                                             "loss_scale": "residual", "gamma1": 100.0},
+    "lbfgs K8 w2 degree 400 residual g1000": {"K": 8, "width_factor": 2, "input": "degree", **LBFGS, "epochs": 400,
+                                              "loss_scale": "residual", "gamma1": 1000.0},
 }
 #: the time limit of Task A (35k vertices, 2 cores): a setting must fit it on the timing probe
 TIME_LIMIT_S = 180.0
@@ -135,6 +142,8 @@ def main():
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--record", action="store_true")
+    parser.add_argument("--tag", default="spectral-search",
+                        help="RESULTS.md section to record into (default spectral-search, the defaults' provenance)")
     args = parser.parse_args()
     missing = [m for m in TUNING if not (MESHES / m).exists()]
     if missing:
@@ -162,7 +171,8 @@ def main():
     head = "| setting | " + " | ".join(f"{Path(m).stem} ER / SR÷SR_L" for m in TUNING) + \
            " | ER (geo. mean) | worst SR÷SR_L | worst EOR | seconds (sum) | probe s (41k vertices) |"
     lines = [f"Command: `python benchmarks/search_spectral.py --ne {args.ne} --jobs {args.jobs} --threads {args.threads}"
-             f"{' --settings ' + ' '.join(repr(s) for s in args.settings) if args.settings != list(SETTINGS) else ''} --record`  ",
+             f"{' --settings ' + ' '.join(repr(s) for s in args.settings) if args.settings != list(SETTINGS) else ''}"
+             f"{' --tag ' + args.tag if args.tag != 'spectral-search' else ''} --record`  ",
              f"Commit: {commit} (the last commit of the code these runs execute)  ",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} job(s) at {args.threads} thread(s)  ",
              f"Date: {datetime.date.today().isoformat()}  ",
@@ -184,7 +194,8 @@ def main():
     text = "\n".join(lines) + "\n"
     print(text)
     if args.record:
-        record_section("spectral-search", "Spectral training defaults: the search on the tuning set (Tasks A-D)", text)
+        title = "Spectral training defaults: the search on the tuning set (Tasks A-D)"
+        record_section(args.tag, title if args.tag == "spectral-search" else f"{title}, {args.tag}", text)
 
 
 if __name__ == "__main__":
