@@ -305,6 +305,29 @@ def test_tall_gram_sums_blocks_and_differentiates(monkeypatch, rows):
     assert torch.autograd.gradcheck(tall_gram, (a, b))
 
 
+@pytest.mark.parametrize("rows", [10, 300])
+def test_tall_linear_is_linear_and_differentiates(rows):
+    from ggconv.operators import tall_linear
+
+    torch.manual_seed(rows)
+    x = torch.randn(rows, 4, dtype=torch.float64, requires_grad=True)
+    weight = torch.randn(3, 4, dtype=torch.float64, requires_grad=True)
+    bias = torch.randn(3, dtype=torch.float64, requires_grad=True)
+    torch.testing.assert_close(tall_linear(x, weight, bias), torch.nn.functional.linear(x, weight, bias))
+    assert torch.autograd.gradcheck(tall_linear, (x, weight, bias))
+
+
+def test_sparse_matmul_scales_the_product():
+    from ggconv.operators import sparse_matmul
+
+    lap = build_operators(sphere_mesh(subdivisions=1), cache=False).laplacian
+    op = GraphOperator(lap, dtype=torch.float64)
+    x = torch.randn(lap.shape[0], 5, dtype=torch.float64)
+    expected = torch.from_numpy(lap @ x.numpy())
+    torch.testing.assert_close(sparse_matmul(op.laplacian, x), expected)
+    torch.testing.assert_close(sparse_matmul(op.laplacian, x, alpha=-0.5), -0.5 * expected)
+
+
 def test_locality_order_is_a_permutation_that_narrows_the_band():
     mesh = sphere_mesh(subdivisions=3)
     lap = build_operators(mesh, cache=False).laplacian
