@@ -61,8 +61,11 @@ EQUIVALENT = {
         "x's dtype; the CPU is the only device here",
     "ggconv.losses.x_orthonormality_loss__mutmut_18":
         "gram.shape[1] for gram.shape[0]: the Gram matrix is square",
-    "ggconv.losses.x_bilateral_normal_consistency__mutmut_12":
-        "(v1 - v0) x (v2 - v1) = (v1 - v0) x (v2 - v0): the same face normal",
+    "ggconv.losses.xǁ_SpectralTermsǁforward__mutmut_3[0134]":
+        "torch.eye without dtype/device: float32 identity entries (0, 1) are exact and promote to "
+        "x's dtype; the CPU is the only device here",
+    "ggconv.losses.xǁ_SpectralTermsǁforward__mutmut_35":
+        "gram.shape[1] for gram.shape[0]: the Gram matrix is square",
     # nn/functional.py
     "ggconv.nn.functional.x_gst_threshold__mutmut_4":
         "p == 2 for p == 1: at p = 1 the general (40) is 0^1 + β·1·0^0 = β, the p = 1 branch",
