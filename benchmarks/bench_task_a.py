@@ -119,7 +119,7 @@ def _profile(mesh, mesh_ops, config, epochs: int) -> None:
     plain_train = training.train
 
     def profiled_train(model, loss_fn, **kwargs):
-        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+        optimizer = training._make_optimizer("adam", model.parameters(), config.lr)   # the loop's own Adam
 
         def epoch():
             optimizer.zero_grad()

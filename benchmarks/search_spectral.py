@@ -74,14 +74,11 @@ SETTINGS = {
     "lbfgs K3 w2 degree 700": {"K": 3, "width_factor": 2, "input": "degree", **LBFGS, "epochs": 700},
     "lbfgs K5 w3 degree 300": {"K": 5, "width_factor": 3, "input": "degree", **LBFGS, "epochs": 300},
     "orth K3 w2 degree": {"K": 3, "width_factor": 2, "input": "degree"},
-    # today's default under the residual loss scale (L1 against the coordinates' eigen residual)
-    "lbfgs K8 w2 degree 400 residual": {"K": 8, "width_factor": 2, "input": "degree", **LBFGS, "epochs": 400,
-                                        "loss_scale": "residual"},
-    "lbfgs K8 w2 degree 400 residual g100": {"K": 8, "width_factor": 2, "input": "degree", **LBFGS, "epochs": 400,
-                                             "loss_scale": "residual", "gamma1": 100.0},
-    "lbfgs K8 w2 degree 400 residual g1000": {"K": 8, "width_factor": 2, "input": "degree", **LBFGS, "epochs": 400,
-                                              "loss_scale": "residual", "gamma1": 1000.0},
 }
+# today's default under the residual loss scale (L1 against the coordinates' eigen residual)
+for _gamma1, _suffix in ((1.0, ""), (100.0, " g100"), (1000.0, " g1000")):
+    SETTINGS[f"lbfgs K8 w2 degree 400 residual{_suffix}"] = {**SETTINGS["lbfgs K8 w2 degree 400"],
+                                                             "loss_scale": "residual", "gamma1": _gamma1}
 #: the time limit of Task A (35k vertices, 2 cores): a setting must fit it on the timing probe
 TIME_LIMIT_S = 180.0
 
