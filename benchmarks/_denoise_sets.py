@@ -22,5 +22,9 @@ SYNTHETIC_TUNING = (("common/camelhead.off", 0.3), ("common/camelhead.off", 0.6)
                     ("common/rocker-arm.obj", 0.3), ("common/rocker-arm.obj", 0.6),
                     ("common/cheburashka.obj", 0.5), ("common/fertility.off", 0.5), ("common/cow.obj", 0.3),
                     ("denoise/gnf-fandisk0.3/clean.obj", 0.2), ("denoise/gnf-fandisk0.3/clean.obj", 0.6),
-                    ("denoise/gnf-twelve0.5imp/clean.obj", 0.8))
+                    ("denoise/gnf-twelve0.5imp/clean.obj", 0.8),
+                    # low noise on the curved shapes (seventh session: the set had none below 0.3)
+                    *((f"common/{shape}", level) for shape in ("camelhead.off", "lion.off", "rocker-arm.obj",
+                                                                 "cheburashka.obj", "fertility.off", "cow.obj")
+                      for level in (0.1, 0.2)))
 SYNTHETIC_SEED = 1

@@ -189,9 +189,35 @@ def test_auto_smoothing_smooths_the_curved_shape_and_spares_the_creases(shape):
         np.testing.assert_array_equal(auto, longer)
         assert _crease_deviation(auto, clean, noisy.triangles) < _crease_deviation(alone, clean, noisy.triangles)
     else:
-        assert info["smooth_iterations"] == dn.AUTO_SMOOTH["iterations"] and info["extra_rounds"] == 0
+        level = dn.noise_level_of(noisy.vertices, noisy.triangles)
+        assert info["noise_level"] == level and info["extra_rounds"] == 0
+        assert info["smooth_iterations"] == dn.curved_smoothing_iterations(level, dn.AUTO_SMOOTH["smoothing_scale"]) > 0
         assert info["refiltered_p"] == dn.AUTO_SMOOTH["curved_p"]
     assert metrics.mad(auto, clean, noisy.triangles) < metrics.mad(alone, clean, noisy.triangles)
+
+
+def test_the_curved_finish_smooths_more_as_the_estimated_noise_grows():
+    # N = c × level², the level read from the noisy mesh: more noise, more Taubin iterations
+    mesh = _sphere(4)
+    counts = []
+    for level in (0.1, 0.3, 0.6):
+        noisy = dn.noisy_copy(mesh, level, seed=3)
+        info: dict = {}
+        dn.filter_normals_eggc(noisy.vertices, noisy.triangles, dn.NormalFilterConfig(), info)
+        assert abs(info["noise_level"] - level) < 0.25 * level
+        counts.append(info["smooth_iterations"])
+    assert counts[0] < counts[1] < counts[2]
+    assert dn.curved_smoothing_iterations(0.5, 100.0) == 25
+
+
+@pytest.mark.parametrize("estimate, level", [(0.4, 0.4), (3.0, 1.0), (float("inf"), 1.0)])
+def test_noise_level_of_reads_at_most_one(monkeypatch, estimate, level):
+    # the cap bounds the curved finish's cost where the estimate breaks down (h read as 0: inf)
+    mesh = _sphere(2)
+    monkeypatch.setattr(dn, "estimate_noise_level", lambda v, t, e: {"level": estimate})
+    assert dn.noise_level_of(mesh.vertices, mesh.triangles) == level
+    np.testing.assert_array_equal(dn.triangle_edges(np.array([[0, 1, 2], [2, 1, 3]])),
+                                  [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]])
 
 
 @pytest.mark.parametrize("method", ["ggnn", "eggc-normals", "taubin", "bilateral"])

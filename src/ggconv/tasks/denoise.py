@@ -322,11 +322,34 @@ NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "v
                    "smooth": "auto"}
 #: ``smooth="auto"``: where the filtered mesh's Gauss-map spread exceeds ``spread``, the noisy mesh
 #: filtered again at exponent ``curved_p`` for ``curved_rounds`` rounds (unless those are the
-#: config's own), then ``iterations`` Taubin iterations; elsewhere ``flat_rounds`` more filter
-#: rounds on the dual graph with range weights of width ``range_sigma``
+#: config's own), then :func:`curved_smoothing_iterations` Taubin iterations (``smoothing_scale``
+#: times the squared noise level estimated from the noisy mesh); elsewhere ``flat_rounds`` more
+#: filter rounds on the dual graph with range weights of width ``range_sigma``
 #: (docs/paper.md#normal-filtering); chosen on the extended tuning set
-AUTO_SMOOTH = {"spread": 0.166, "curved_p": 1.5, "curved_rounds": 10, "iterations": 80, "flat_rounds": 60,
-               "range_sigma": 0.3}
+AUTO_SMOOTH = {"spread": 0.166, "curved_p": 1.8, "curved_rounds": 5, "smoothing_scale": 700.0,
+               "flat_rounds": 60, "range_sigma": 0.3}
+
+
+def triangle_edges(triangles: np.ndarray) -> np.ndarray:
+    """The unique undirected edges (i < j) of a triangle list."""
+    from ..mesh.polygons import unique_rows
+
+    sides = np.sort(np.asarray(triangles, dtype=np.int64)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    return unique_rows(sides)[0]
+
+
+def noise_level_of(vertices: np.ndarray, triangles: np.ndarray) -> float:
+    """σ̂/h of :func:`estimate_noise_level` over the triangles' edges, read as at most 1."""
+    level = estimate_noise_level(vertices, triangles, triangle_edges(triangles))["level"]
+    return min(float(level), 1.0) if np.isfinite(level) else 1.0
+
+
+def curved_smoothing_iterations(level: float, scale: float) -> int:
+    """``round(scale × level²)`` Taubin iterations for the curved branch of ``auto``, ``level``
+    the noisy mesh's :func:`noise_level_of`. N iterations of Taubin's filter smooth over a length
+    of about sqrt(N) edges, so removing noise of standard deviation σ takes N ∝ (σ/h)²
+    (docs/paper.md#normal-filtering)."""
+    return int(round(scale * level**2))
 
 
 def gauss_map_spread(vertices: np.ndarray, triangles: np.ndarray, cells: int = 2000, share: float = 0.8) -> float:
@@ -428,7 +451,7 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
     smoothing removes; there the noisy mesh may first be filtered again at another p and rounds —
     and elsewhere, where the creases of a piecewise-flat shape are worth
     keeping, runs more rounds with range weights, which straighten them. ``info``, if given,
-    receives the spread, the iterations and the extra rounds used. Float64; reads the noisy mesh only.
+    receives the spread, the noise level and iterations (curved) or the extra rounds (flat) used. Float64; reads the noisy mesh only.
     """
     from ..baselines.denoise import taubin
 
@@ -438,7 +461,8 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
     if config.smooth == "auto":
         record["gauss_map_spread"] = spread = gauss_map_spread(x, triangles)
         if spread > AUTO_SMOOTH["spread"]:        # curved: refilter (at another p), then smooth
-            record["smooth_iterations"] = AUTO_SMOOTH["iterations"]
+            record["noise_level"] = level = noise_level_of(vertices, triangles)
+            record["smooth_iterations"] = curved_smoothing_iterations(level, AUTO_SMOOTH["smoothing_scale"])
             curved = (AUTO_SMOOTH["curved_p"], AUTO_SMOOTH["curved_rounds"])
             if curved != (config.p, config.rounds):
                 x = normal_filter_rounds(vertices, triangles, replace(config, p=curved[0]), curved[1])
