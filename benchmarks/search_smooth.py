@@ -7,7 +7,7 @@ false creases on curved ones; Taubin smoothing after it removes those and rounds
 Where the filtered mesh's Gauss-map spread (``tasks.denoise.gauss_map_spread``: the share of
 2,000 sphere cells that holds 80% of the area by normal) exceeds τ — a statistic of the noisy run
 alone — the rule filters the noisy mesh again at exponent p_c for R_c rounds (a curved shape may
-want less than a total variation) and smooths N = round(c × level²) Taubin iterations, with level
+want less than a total variation) and smooths N = c × level² Taubin iterations (even), with level
 the noise level σ̂/h estimated from the noisy mesh (``tasks.denoise.noise_level_of``: Taubin's N
 iterations smooth over about sqrt(N) edges, so noise σ wants N ∝ (σ/h)²); elsewhere it runs F more
 filter rounds with range weights of width σ_r on the dual graph (more rounds straighten a flat
@@ -45,7 +45,7 @@ from _results import code_commit, record_section  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes"
 DATA = MESHES / "denoise"
-#: the curved branch's Taubin count N = round(c × level²), level the noise level estimated from the noisy mesh
+#: the curved branch's Taubin count N = c × level² (even), level the noise level estimated from the noisy mesh
 SCALES = (250, 500, 700, 1000, 1400, 2000)
 #: the curved branch's filter (p, rounds), the first the filter's defaults (no rerun)
 CURVED_FILTERS = ((1.01, 10), (1.01, 5), (1.3, 10), (1.3, 5), (1.5, 10), (1.5, 5), (1.8, 10), (1.8, 5), (2.0, 10),
@@ -103,7 +103,7 @@ def _search_row(spec):
             x, done = normal_filter_rounds(x, t, replace(config, p=p), rounds - done), rounds
             filtered[p, rounds] = x
             smoothed, mads, at = x, {}, 0
-            for n in counts:          # Taubin's iterations compose: N after M is N + M
+            for n in counts:          # even counts compose: N after M is N + M (curved_smoothing_iterations)
                 smoothed, at = taubin(smoothed, t, iterations=n - at), n
                 mads[n] = metrics.mad(smoothed, clean, t)
             row.update({_curved_key(p, rounds, c): mads[count[c]] for c in SCALES})
@@ -142,7 +142,7 @@ def _evaluation_row(folder):
 
 def choose(rows):
     """(p_c, R_c, c, F, σ_r, τ, mean) of the rule: lowest mean MAD of 'where spread > τ, the filter
-    at p_c, R_c rounds then round(c × level²) Taubin iterations; else F more rounds at σ_r'; ties go
+    at p_c, R_c rounds then c × level² (even) Taubin iterations; else F more rounds at σ_r'; ties go
     to the earlier of CURVED_FILTERS, then smaller c, then fewer F, then smaller σ_r."""
     import numpy as np
 
@@ -217,7 +217,7 @@ def main() -> None:
         "",
         "`--eggc-smooth auto`: after the E-GGC normal filter (its defaults from normals-search), where the "
         "filtered mesh's Gauss-map spread exceeds τ the noisy mesh filtered again at p_c for R_c rounds, then "
-        "N = round(c × level²) Taubin iterations (λ 0.5, μ 0.53; level: the noise level σ̂/h estimated from the "
+        "N = c × level² Taubin iterations, rounded to an even count (λ 0.5, μ 0.53; level: the noise level σ̂/h estimated from the "
         "noisy mesh, `noise_level_of`); elsewhere F more filter rounds with range weights σ_r. MAD in degrees.",
         "",
         f"Search set: the tuning folders ({', '.join(TUNING)}) and noisy copies (58, seed {SYNTHETIC_SEED}) of "
@@ -225,7 +225,7 @@ def main() -> None:
         f"MAD, ties to the filter's own p and rounds, then smaller c, fewer F, smaller σ_r. Chosen: p_c {p_c:g}, "
         f"R_c {r_c}, c {n:g}, F {extra}, σ_r {sigma:g}, τ {tau:.3f} — {note}. Columns R+F σ: the filter with F more "
         "rounds at range width σ (σ0: unit weights; R+0: the filter alone, its default 10 rounds); p R ×c: the "
-        "noisy mesh filtered at p for R rounds, then round(c × level²) Taubin iterations; previous: the previous "
+        "noisy mesh filtered at p for R rounds, then c × level² Taubin iterations (even); previous: the previous "
         f"rule's curved finish (p {PREVIOUS_CURVED[0]:g}, {PREVIOUS_CURVED[1]} rounds, then a fixed "
         f"{PREVIOUS_CURVED[2]} iterations); taubin: Taubin alone at its defaults (50 iterations); rule: the chosen values.",
         "",

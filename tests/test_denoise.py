@@ -207,7 +207,8 @@ def test_the_curved_finish_smooths_more_as_the_estimated_noise_grows():
         assert abs(info["noise_level"] - level) < 0.25 * level
         counts.append(info["smooth_iterations"])
     assert counts[0] < counts[1] < counts[2]
-    assert dn.curved_smoothing_iterations(0.5, 100.0) == 25
+    assert counts[0] % 2 == counts[1] % 2 == counts[2] % 2 == 0        # whole λ|μ pairs
+    assert dn.curved_smoothing_iterations(0.5, 104.0) == 26 and dn.curved_smoothing_iterations(0.5, 100.0) == 24
 
 
 @pytest.mark.parametrize("estimate, level", [(0.4, 0.4), (3.0, 1.0), (float("inf"), 1.0)])

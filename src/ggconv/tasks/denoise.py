@@ -345,11 +345,13 @@ def noise_level_of(vertices: np.ndarray, triangles: np.ndarray) -> float:
 
 
 def curved_smoothing_iterations(level: float, scale: float) -> int:
-    """``round(scale × level²)`` Taubin iterations for the curved branch of ``auto``, ``level``
-    the noisy mesh's :func:`noise_level_of`. N iterations of Taubin's filter smooth over a length
-    of about sqrt(N) edges, so removing noise of standard deviation σ takes N ∝ (σ/h)²
-    (docs/paper.md#normal-filtering)."""
-    return int(round(scale * level**2))
+    """``scale × level²`` Taubin iterations for the curved branch of ``auto``, rounded to an even
+    count, ``level`` the noisy mesh's :func:`noise_level_of`. N iterations of Taubin's filter
+    smooth over a length of about sqrt(N) edges, so removing noise of standard deviation σ takes
+    N ∝ (σ/h)² (docs/paper.md#normal-filtering). Even: trimesh counts the λ and the μ step as one
+    iteration each, so an even count ends on μ (no leftover shrinking step), and two even counts
+    compose (N after M is N + M)."""
+    return 2 * int(round(scale * level**2 / 2))
 
 
 def gauss_map_spread(vertices: np.ndarray, triangles: np.ndarray, cells: int = 2000, share: float = 0.8) -> float:
