@@ -326,7 +326,7 @@ NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "v
 #: times the squared noise level estimated from the noisy mesh); elsewhere ``flat_rounds`` more
 #: filter rounds on the dual graph with range weights of width ``range_sigma``
 #: (docs/paper.md#normal-filtering); chosen on the extended tuning set
-AUTO_SMOOTH = {"spread": 0.166, "curved_p": 1.8, "curved_rounds": 5, "smoothing_scale": 700.0,
+AUTO_SMOOTH = {"spread": 0.166, "curved_p": 2.0, "curved_rounds": 10, "smoothing_scale": 1000.0,
                "flat_rounds": 60, "range_sigma": 0.3}
 
 
