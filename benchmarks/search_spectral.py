@@ -79,6 +79,8 @@ SETTINGS = {
 for _gamma1, _suffix in ((1.0, ""), (100.0, " g100"), (1000.0, " g1000")):
     SETTINGS[f"lbfgs K8 w2 degree 400 residual{_suffix}"] = {**SETTINGS["lbfgs K8 w2 degree 400"],
                                                              "loss_scale": "residual", "gamma1": _gamma1}
+# today's default in float32 (issue 13: the epoch at 556k vertices, benchmarks/eigen_floor.py)
+SETTINGS["lbfgs K8 w2 degree 400 float32"] = {**SETTINGS["lbfgs K8 w2 degree 400"], "dtype": "float32"}
 #: the time limit of Task A (35k vertices, 2 cores): a setting must fit it on the timing probe
 TIME_LIMIT_S = 180.0
 

@@ -1,0 +1,143 @@
+"""Issue 13's ``eigen`` epoch target (≤ 0.4 s at 556k vertices): what an epoch costs at its floor.
+
+    python benchmarks/eigen_floor.py [--levels 0 2] [--epochs 5] [--quality-epochs 400] [--record]
+
+Per mesh (stanford-bunny subdivided ``level`` times, bench_scale.py's files), in one process:
+
+* one sparse product ``L x`` with the mesh's normalized Laplacian, as the layers run it
+  (``torch_operators.sparse_matmul``, in training's reverse Cuthill–McKee order), for 15 and 30
+  columns in float32 and float64 (median of 20);
+* one Adam epoch (one forward and one backward: bench_scale.py's ``adam_epoch``) of ``eigen``'s
+  network, ``--ne 15``, for the default configuration (float64, n_f = 2 Ne = 30, K = 8) and
+  cheaper ones (float32, n_f = Ne, fewer S-GGC steps);
+* at level 0 (34,834 vertices) each configuration's ER (57) and SR (27) after ``--quality-epochs``
+  of its own training (L-BFGS, the default), against the first 15 Lanczos eigenvectors' SR.
+
+An epoch of K S-GGC steps makes 2K + 2 sparse products (K forward, K backward, and L1's ``L x̂``
+with its backward), so ``(2K + 2) × (one product)`` is a floor under its time that no dense
+kernel work can lower. ``--record`` writes section ``eigen-floor``.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import statistics
+import time
+
+from _results import code_commit, record_section  # noqa: E402
+from bench_scale import ROOT, _mesh_file  # noqa: E402
+
+WORK = ROOT / "ggconv-out" / "bench-scale"
+
+#: (label, SpectralConfig overrides): the default first
+CONFIGS = (("default (float64, n_f 30, K 8)", {}),
+           ("float32, n_f 30, K 8", {"dtype": "float32"}),
+           ("float32, n_f 15, K 8", {"dtype": "float32", "width_factor": 1}),
+           ("float32, n_f 15, K 4", {"dtype": "float32", "width_factor": 1, "K": 4}),
+           ("float32, n_f 15, K 2", {"dtype": "float32", "width_factor": 1, "K": 2}))
+
+
+def _product_ms(matrix, columns: int, dtype) -> float:
+    import torch
+
+    from ggconv.torch_operators import sparse_matmul
+
+    x = torch.randn(matrix.shape[0], columns, dtype=dtype)
+    sparse_matmul(matrix, x)
+    times = []
+    for _ in range(20):
+        t = time.perf_counter()
+        sparse_matmul(matrix, x)
+        times.append(time.perf_counter() - t)
+    return 1e3 * statistics.median(times)
+
+
+def _level(level: int, epochs: int, quality_epochs: int) -> dict:
+    import torch
+
+    from ggconv.baselines.lanczos import lanczos_eigenpairs
+    from ggconv.mesh import load_mesh
+    from ggconv.operators import GraphOperator, build_operators, locality_order
+    from ggconv import metrics
+    from ggconv.tasks.eigen import sggc_layer
+    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral
+
+    mesh = load_mesh(_mesh_file(level, WORK))
+    ops = build_operators(mesh, cache=False)
+    row = {"level": level, "n_vertices": mesh.n_vertices, "products": {}, "epochs": {}, "quality": {}}
+    order = locality_order(ops.laplacian)
+    ordered = ops.laplacian[order][:, order].tocsr()
+    for dtype in (torch.float32, torch.float64):
+        matrix = GraphOperator(ordered, ops.norm_bound, dtype=dtype).laplacian
+        for columns in (15, 30):
+            row["products"][f"{str(dtype)[6:]} x{columns}"] = _product_ms(matrix, columns, dtype)
+    for label, overrides in CONFIGS:
+        config = SpectralConfig(ne=15, epochs=epochs, optimizer="adam", **overrides)
+        run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
+        row["epochs"][label] = run.result.seconds / epochs
+        if level == 0 and quality_epochs:
+            config = SpectralConfig(ne=15, epochs=quality_epochs, **overrides)
+            run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
+            row["quality"][label] = basis_metrics(run.basis, ops, mesh.vertices)
+    if level == 0 and quality_epochs:
+        lanczos = lanczos_eigenpairs(ops.laplacian, 15).vectors
+        row["lanczos_sr"] = metrics.sr(mesh.vertices, metrics.reconstruct(lanczos, mesh.vertices))
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--levels", type=int, nargs="+", default=[0, 2])
+    parser.add_argument("--epochs", type=int, default=5, help="Adam epochs timed per configuration (default 5)")
+    parser.add_argument("--quality-epochs", type=int, default=400,
+                        help="epochs of each configuration's training for ER and SR at level 0 (0: skip)")
+    parser.add_argument("--record", action="store_true")
+    args = parser.parse_args()
+    import torch
+
+    commit = code_commit()
+    load = os.getloadavg()
+    rows = [_level(level, args.epochs, args.quality_epochs) for level in args.levels]
+    k_of = {label: overrides.get("K", 8) for label, overrides in CONFIGS}
+    width_of = {label: 15 if overrides.get("width_factor") == 1 else 30 for label, overrides in CONFIGS}
+    lines = ["| level | vertices | " + " | ".join(f"L x, {k} (ms)" for k in rows[0]["products"]) + " |",
+             "|---" * (2 + len(rows[0]["products"])) + "|"]
+    for r in rows:
+        lines.append(f"| {r['level']} | {r['n_vertices']:,} | " + " | ".join(f"{v:.1f}" for v in r["products"].values()) + " |")
+    lines += ["", "| configuration | " + " | ".join(f"epoch s at {r['n_vertices']:,} | floor (2K+2) products s"
+                                                   for r in rows) + " | ER at level 0 | SR at level 0 |",
+              "|---" * (1 + 2 * len(rows) + 2) + "|"]
+    for label, _ in CONFIGS:
+        dtype = "float32" if "float32" in label else "float64"
+        cells = []
+        for r in rows:
+            floor = (2 * k_of[label] + 2) * r["products"][f"{dtype} x{width_of[label]}"] / 1e3
+            cells.append(f"{r['epochs'][label]:.3f} | {floor:.3f}")
+        quality = next((r["quality"].get(label) for r in rows if r["quality"]), None)
+        cells.append(f"{quality['ER']:.3g} | {quality['SR']:.3g}" if quality else "– | –")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lanczos = next((r["lanczos_sr"] for r in rows if "lanczos_sr" in r), None)
+    text = "\n".join([
+        f"Command: `python benchmarks/eigen_floor.py --levels {' '.join(map(str, args.levels))} --epochs {args.epochs} "
+        f"--quality-epochs {args.quality_epochs}{' --record' if args.record else ''}`  ",
+        f"Commit: {commit} (the last commit of src/)  ",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} threads; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
+        f"Date: {datetime.date.today().isoformat()}  ",
+        "",
+        "One sparse product L x (median of 20), one Adam epoch of `eigen --ne 15`'s network (one forward and "
+        "backward), the floor (2K + 2) × that product, and at level 0 the ER and SR after "
+        f"{args.quality_epochs} epochs of each configuration's training (L-BFGS)"
+        + (f"; the first 15 Lanczos eigenvectors' SR {lanczos:.3g}" if lanczos is not None else "") + ".",
+        "",
+        *lines,
+    ])
+    print(text)
+    if args.record:
+        record_section("eigen-floor", "Scale: the eigen epoch's floor (issue 13)", text)
+
+
+if __name__ == "__main__":
+    main()
