@@ -453,7 +453,8 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
     smoothing removes; there the noisy mesh may first be filtered again at another p and rounds —
     and elsewhere, where the creases of a piecewise-flat shape are worth
     keeping, runs more rounds with range weights, which straighten them. ``info``, if given,
-    receives the spread, the noise level and iterations (curved) or the extra rounds (flat) used. Float64; reads the noisy mesh only.
+    receives the spread, then the noise level and iterations (curved) or the extra rounds (flat)
+    used. Float64; reads the noisy mesh only.
     """
     from ..baselines.denoise import taubin
 
