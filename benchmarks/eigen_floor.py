@@ -100,8 +100,13 @@ def main() -> None:
     commit = code_commit()
     load = os.getloadavg()
     rows = [_level(level, args.epochs, args.quality_epochs) for level in args.levels]
-    k_of = {label: overrides.get("K", 8) for label, overrides in CONFIGS}
-    width_of = {label: 15 if overrides.get("width_factor") == 1 else 30 for label, overrides in CONFIGS}
+    from ggconv.tasks.eigen import DEFAULT_K
+    from ggconv.tasks.spectral import SpectralConfig
+
+    shape = {}   # label -> (dtype, n_f, K) of the configuration as train_spectral runs it
+    for label, overrides in CONFIGS:
+        config = SpectralConfig(ne=15, **overrides)
+        shape[label] = (config.dtype, config.hidden, DEFAULT_K["sggc-param"] if config.K is None else config.K)
     lines = ["| level | vertices | " + " | ".join(f"L x, {k} (ms)" for k in rows[0]["products"]) + " |",
              "|---" * (2 + len(rows[0]["products"])) + "|"]
     for r in rows:
@@ -110,10 +115,10 @@ def main() -> None:
                                                    for r in rows) + " | ER at level 0 | SR at level 0 |",
               "|---" * (1 + 2 * len(rows) + 2) + "|"]
     for label, _ in CONFIGS:
-        dtype = "float32" if "float32" in label else "float64"
+        dtype, width, k = shape[label]
         cells = []
         for r in rows:
-            floor = (2 * k_of[label] + 2) * r["products"][f"{dtype} x{width_of[label]}"] / 1e3
+            floor = (2 * k + 2) * r["products"][f"{dtype} x{width}"] / 1e3
             cells.append(f"{r['epochs'][label]:.3f} | {floor:.3f}")
         quality = next((r["quality"].get(label) for r in rows if r["quality"]), None)
         cells.append(f"{quality['ER']:.3g} | {quality['SR']:.3g}" if quality else "– | –")

@@ -17,8 +17,7 @@ Search set: the three tuning folders and the noisy copies (58) of ``SYNTHETIC_TU
 (benchmarks/_denoise_sets.py: common shapes that are no evaluation shape, and the tuning folders'
 clean meshes at other levels, curved ones at 0.1 and 0.2 too; the three folders alone hold one
 curved shape). Grid: c in ``SCALES`` (250-2000); (p_c, R_c) in ``CURVED_FILTERS`` (p 1.01-2, 5
-or 10 rounds); F in {0, 10, 20, 30,
-45, 60}; σ_r in {0, 0.2, 0.3, 0.5}; τ at every midpoint between consecutive spreads of the search
+or 10 rounds); F in {0, 10, 20, 30, 45, 60}; σ_r in {0, 0.2, 0.3, 0.5}; τ at every midpoint between consecutive spreads of the search
 set (and below and above all). Rule, fixed before looking: the setting with the lowest mean MAD
 over the search set, ties to the filter's own p and rounds, then smaller c, fewer F, smaller σ_r. F stops at 60 for cost (60 rounds are 6x the filter's own): the
 grid was first {0, ..., 30} (chose 30, its edge), then up to 120, which chose F 120, σ_r 0.2 for a
@@ -50,7 +49,7 @@ SCALES = (250, 500, 700, 1000, 1400, 2000)
 #: the curved branch's filter (p, rounds), the first the filter's defaults (no rerun)
 CURVED_FILTERS = ((1.01, 10), (1.01, 5), (1.3, 10), (1.3, 5), (1.5, 10), (1.5, 5), (1.8, 10), (1.8, 5), (2.0, 10),
                   (2.0, 5))
-#: for comparison: the previous rule's curved finish (a fixed count), and Taubin alone at its defaults
+#: for comparison: the previous rule's curved finish (p, rounds, a fixed Taubin count)
 PREVIOUS_CURVED = (1.5, 10, 80)
 EXTRA_ROUNDS = (0, 10, 20, 30, 45, 60)
 RANGE_SIGMAS = (0.0, 0.2, 0.3, 0.5)

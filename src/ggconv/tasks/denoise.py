@@ -339,7 +339,8 @@ def triangle_edges(triangles: np.ndarray) -> np.ndarray:
 
 
 def noise_level_of(vertices: np.ndarray, triangles: np.ndarray) -> float:
-    """σ̂/h of :func:`estimate_noise_level` over the triangles' edges, read as at most 1."""
+    """σ̂/h of :func:`estimate_noise_level` over the triangles' edges (a quad mesh's diagonals
+    included: only the triangles reach the normal filter), read as at most 1."""
     level = estimate_noise_level(vertices, triangles, triangle_edges(triangles))["level"]
     return min(float(level), 1.0) if np.isfinite(level) else 1.0
 
