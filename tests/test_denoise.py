@@ -188,35 +188,51 @@ def test_auto_smoothing_smooths_the_curved_shape_and_spares_the_creases(shape):
                                          dn.AUTO_SMOOTH["range_sigma"])
         np.testing.assert_array_equal(auto, longer)
         assert _crease_deviation(auto, clean, noisy.triangles) < _crease_deviation(alone, clean, noisy.triangles)
-    else:
-        level = dn.noise_level_of(noisy.vertices, noisy.triangles)
-        assert info["noise_level"] == level and info["extra_rounds"] == 0
-        assert info["smooth_iterations"] == dn.curved_smoothing_iterations(level, dn.AUTO_SMOOTH["smoothing_scale"]) > 0
-        assert info["refiltered_p"] == dn.AUTO_SMOOTH["curved_p"]
+    else:                   # curved: the noisy mesh refiltered at p_c, then Taubin until the residual is white
+        assert info["extra_rounds"] == 0 and info["refiltered_p"] == dn.AUTO_SMOOTH["curved_p"]
+        refiltered = dn.normal_filter_rounds(noisy.vertices, noisy.triangles,
+                                             dn.NormalFilterConfig(p=dn.AUTO_SMOOTH["curved_p"]),
+                                             dn.AUTO_SMOOTH["curved_rounds"])
+        assert info["smooth_iterations"] > 0 and abs(info["residual_whiteness"]) < 0.05
+        np.testing.assert_array_equal(auto, taubin(refiltered, noisy.triangles, iterations=info["smooth_iterations"]))
     assert metrics.mad(auto, clean, noisy.triangles) < metrics.mad(alone, clean, noisy.triangles)
 
 
-def test_the_curved_finish_smooths_more_as_the_estimated_noise_grows():
-    # N = c × level², the level read from the noisy mesh: more noise, more Taubin iterations
+def test_whitest_taubin_stops_where_the_residual_turns_white():
+    # too little smoothing leaves the residual anticorrelated across edges, too much correlated;
+    # the count is the first even one at which ρ reaches 0 (or the one before, if closer to 0)
     mesh = _sphere(4)
+    edges = dn.triangle_edges(mesh.triangles)
     counts = []
     for level in (0.1, 0.3, 0.6):
         noisy = dn.noisy_copy(mesh, level, seed=3)
-        info: dict = {}
-        dn.filter_normals_eggc(noisy.vertices, noisy.triangles, dn.NormalFilterConfig(), info)
-        assert abs(info["noise_level"] - level) < 0.25 * level
-        counts.append(info["smooth_iterations"])
-    assert counts[0] < counts[1] < counts[2]
-    assert counts[0] % 2 == counts[1] % 2 == counts[2] % 2 == 0        # whole λ|μ pairs
-    assert dn.curved_smoothing_iterations(0.5, 104.0) == 26 and dn.curved_smoothing_iterations(0.5, 100.0) == 24
+        x, count, rho = dn.whitest_taubin(noisy.vertices, noisy.vertices, noisy.triangles)
+        assert count % 2 == 0 and 0 < count < 1000
+        np.testing.assert_array_equal(x, taubin(noisy.vertices, noisy.triangles, iterations=count))
+        assert rho == dn.residual_whiteness(noisy.vertices, x, edges)
+        before = dn.residual_whiteness(noisy.vertices, taubin(noisy.vertices, noisy.triangles, iterations=count - 2), edges)
+        after = dn.residual_whiteness(noisy.vertices, taubin(noisy.vertices, noisy.triangles, iterations=count + 2), edges)
+        assert before < 0 <= after and abs(rho) <= min(abs(before), abs(after))
+        clean = noisy.to_normalized_frame(mesh.vertices_input_frame())
+        assert metrics.mad(x, clean, noisy.triangles) < 0.5 * metrics.mad(noisy.vertices, clean, noisy.triangles)
+        counts.append(count)
+    assert counts[0] < counts[1] < counts[2]          # more noise, more smoothing
+    _, first, _ = dn.whitest_taubin(mesh.vertices, mesh.vertices, mesh.triangles)
+    assert first < counts[0]      # no noise: less smoothing than the least noise
+    _, capped, _ = dn.whitest_taubin(noisy.vertices, noisy.vertices, noisy.triangles, max_iterations=6)
+    assert capped == 6
 
 
-@pytest.mark.parametrize("estimate, level", [(0.4, 0.4), (3.0, 1.0), (float("inf"), 1.0)])
-def test_noise_level_of_reads_at_most_one(monkeypatch, estimate, level):
-    # the cap bounds the curved finish's cost where the estimate breaks down (h read as 0: inf)
-    mesh = _sphere(2)
-    monkeypatch.setattr(dn, "estimate_noise_level", lambda v, t, e: {"level": estimate})
-    assert dn.noise_level_of(mesh.vertices, mesh.triangles) == level
+def test_residual_whiteness_reads_white_noise_as_white_and_a_shape_as_correlated():
+    mesh = _sphere(4)
+    edges = dn.triangle_edges(mesh.triangles)
+    noise = np.random.default_rng(0).standard_normal(mesh.vertices.shape) * 1e-3
+    assert abs(dn.residual_whiteness(mesh.vertices + noise, mesh.vertices, edges)) < 0.05
+    assert dn.residual_whiteness(mesh.vertices, 0.5 * mesh.vertices, edges) > 0.9    # the shape itself
+    assert np.isnan(dn.residual_whiteness(mesh.vertices, mesh.vertices, edges))
+
+
+def test_triangle_edges_are_the_unique_sides():
     np.testing.assert_array_equal(dn.triangle_edges(np.array([[0, 1, 2], [2, 1, 3]])),
                                   [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]])
 

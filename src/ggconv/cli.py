@@ -528,8 +528,8 @@ def _add_denoise(sub) -> None:
     p.add_argument("--eggc-smooth", type=_auto_or_count, default=None, metavar="auto|N",
                    help=f"eggc-normals: Taubin iterations after the filter; auto: where the filtered normals' Gauss-map "
                         f"spread exceeds {AUTO_SMOOTH['spread']:g} (curved shapes), the filter again at p "
-                        f"{AUTO_SMOOTH['curved_p']:g} and {AUTO_SMOOTH['smoothing_scale']:g} x (estimated noise level)^2 "
-                        f"iterations, "
+                        f"{AUTO_SMOOTH['curved_p']:g}, then Taubin iterations until the residual against the noisy "
+                        f"mesh is white (uncorrelated across edges), "
                         f"else {AUTO_SMOOTH['flat_rounds']} more filter rounds with range weights (sigma_r "
                         f"{AUTO_SMOOTH['range_sigma']:g}) (default {n['smooth']})")
     p.add_argument("--clean", metavar="CLEAN", default=None,

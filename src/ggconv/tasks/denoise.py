@@ -322,12 +322,10 @@ NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "v
                    "smooth": "auto"}
 #: ``smooth="auto"``: where the filtered mesh's Gauss-map spread exceeds ``spread``, the noisy mesh
 #: filtered again at exponent ``curved_p`` for ``curved_rounds`` rounds (unless those are the
-#: config's own), then :func:`curved_smoothing_iterations` Taubin iterations (``smoothing_scale``
-#: times the squared noise level estimated from the noisy mesh); elsewhere ``flat_rounds`` more
-#: filter rounds on the dual graph with range weights of width ``range_sigma``
-#: (docs/paper.md#normal-filtering); chosen on the extended tuning set
-AUTO_SMOOTH = {"spread": 0.166, "curved_p": 2.0, "curved_rounds": 10, "smoothing_scale": 1000.0,
-               "flat_rounds": 60, "range_sigma": 0.3}
+#: config's own), then Taubin iterations until the residual is white (:func:`whitest_taubin`);
+#: elsewhere ``flat_rounds`` more filter rounds on the dual graph with range weights of width
+#: ``range_sigma`` (docs/paper.md#normal-filtering); chosen on the extended tuning set
+AUTO_SMOOTH = {"spread": 0.166, "curved_p": 2.0, "curved_rounds": 10, "flat_rounds": 60, "range_sigma": 0.3}
 
 
 def triangle_edges(triangles: np.ndarray) -> np.ndarray:
@@ -338,21 +336,43 @@ def triangle_edges(triangles: np.ndarray) -> np.ndarray:
     return unique_rows(sides)[0]
 
 
-def noise_level_of(vertices: np.ndarray, triangles: np.ndarray) -> float:
-    """σ̂/h of :func:`estimate_noise_level` over the triangles' edges (a quad mesh's diagonals
-    included: only the triangles reach the normal filter), read as at most 1."""
-    level = estimate_noise_level(vertices, triangles, triangle_edges(triangles))["level"]
-    return min(float(level), 1.0) if np.isfinite(level) else 1.0
+def residual_whiteness(noisy: np.ndarray, result: np.ndarray, edges: np.ndarray) -> float:
+    """The correlation across edges of the residual ``r = noisy - result`` (one 3-vector per
+    vertex, its mean removed): ``ρ = 2 Σ_(i,j) r_i·r_j / Σ_(i,j) (|r_i|² + |r_j|²)``, in [-1, 1].
+    Noise of (58) is independent per vertex, so the residual of a good denoiser is white (ρ ≈ 0);
+    too little smoothing leaves ``r`` the noise minus its own local mean (ρ < 0), too much puts
+    the shape's features into it (ρ > 0) (docs/paper.md#normal-filtering). NaN where the
+    residual is zero. Reads no clean mesh."""
+    r = np.asarray(noisy, dtype=np.float64) - np.asarray(result, dtype=np.float64)
+    r -= r.mean(axis=0)
+    i, j = edges[:, 0], edges[:, 1]
+    power = float(np.sum(r[i] ** 2) + np.sum(r[j] ** 2))
+    return 2.0 * float(np.einsum("ij,ij->", r[i], r[j])) / power if power > 0 else float("nan")
 
 
-def curved_smoothing_iterations(level: float, scale: float) -> int:
-    """``scale × level²`` Taubin iterations for the curved branch of ``auto``, rounded to an even
-    count, ``level`` the noisy mesh's :func:`noise_level_of`. N iterations of Taubin's filter
-    smooth over a length of about sqrt(N) edges, so removing noise of standard deviation σ takes
-    N ∝ (σ/h)² (docs/paper.md#normal-filtering). Even: trimesh counts the λ and the μ step as one
-    iteration each, so an even count ends on μ (no leftover shrinking step), and two even counts
-    compose (N after M is N + M)."""
-    return 2 * int(round(scale * level**2 / 2))
+def whitest_taubin(start: np.ndarray, noisy: np.ndarray, triangles: np.ndarray,
+                   max_iterations: int = 1000) -> tuple[np.ndarray, int, float]:
+    """Taubin iterations from ``start`` (λ 0.5, μ 0.53, two at a time) until the residual
+    against ``noisy`` turns white: the first even count at which :func:`residual_whiteness`
+    reaches 0, or the count before it where that is closer to 0 — the residual whiteness
+    principle (docs/paper.md#normal-filtering). Returns the positions, the count and its ρ;
+    stops at ``max_iterations``. The same positions as ``taubin(start, iterations=count)``."""
+    import trimesh
+    import trimesh.smoothing
+
+    mesh = trimesh.Trimesh(vertices=np.array(start, dtype=np.float64), faces=np.asarray(triangles), process=False)
+    operator = trimesh.smoothing.laplacian_calculation(mesh)
+    edges = triangle_edges(triangles)
+    x, count = np.asarray(mesh.vertices, dtype=np.float64).copy(), 0
+    rho = residual_whiteness(noisy, x, edges)
+    while not rho >= 0 and count < max_iterations:     # NaN: no residual yet
+        before = (x, rho)
+        mesh = trimesh.smoothing.filter_taubin(mesh, lamb=0.5, nu=0.53, iterations=2, laplacian_operator=operator)
+        x, count = np.asarray(mesh.vertices, dtype=np.float64).copy(), count + 2
+        rho = residual_whiteness(noisy, x, edges)
+        if rho >= 0 and -before[1] < rho:
+            return before[0], count - 2, before[1]
+    return x, count, rho
 
 
 def gauss_map_spread(vertices: np.ndarray, triangles: np.ndarray, cells: int = 2000, share: float = 0.8) -> float:
@@ -451,33 +471,33 @@ def filter_normals_eggc(vertices: np.ndarray, triangles: np.ndarray, config: Nor
     from the normals of the updated vertices (:func:`normal_filter_rounds`). Then ``smooth``
     Taubin iterations; "auto" smooths (:data:`AUTO_SMOOTH`) only where :func:`gauss_map_spread`
     of the filtered mesh is large — a TV flow leaves false creases on curved surfaces, which the
-    smoothing removes; there the noisy mesh may first be filtered again at another p and rounds —
-    and elsewhere, where the creases of a piecewise-flat shape are worth
-    keeping, runs more rounds with range weights, which straighten them. ``info``, if given,
-    receives the spread, then the noise level and iterations (curved) or the extra rounds (flat)
-    used. Float64; reads the noisy mesh only.
+    smoothing removes; there the noisy mesh may first be filtered again at another p and rounds,
+    then smoothed until its residual is white (:func:`whitest_taubin`) — and elsewhere, where the
+    creases of a piecewise-flat shape are worth keeping, runs more rounds with range weights,
+    which straighten them. ``info``, if given, receives the spread, then the iterations and the
+    residual's whiteness (curved) or the extra rounds (flat) used. Float64; reads the noisy mesh only.
     """
     from ..baselines.denoise import taubin
 
     config.validate()
     x = normal_filter_rounds(vertices, triangles, config, config.rounds)
     record = {"smooth_iterations": config.smooth, "extra_rounds": 0}
-    if config.smooth == "auto":
+    if config.smooth != "auto":
+        x = taubin(x, triangles, iterations=config.smooth) if config.smooth else x
+    else:
         record["gauss_map_spread"] = spread = gauss_map_spread(x, triangles)
-        if spread > AUTO_SMOOTH["spread"]:        # curved: refilter (at another p), then smooth
-            record["noise_level"] = level = noise_level_of(vertices, triangles)
-            record["smooth_iterations"] = curved_smoothing_iterations(level, AUTO_SMOOTH["smoothing_scale"])
+        if spread > AUTO_SMOOTH["spread"]:        # curved: refilter (at another p), then smooth until white
             curved = (AUTO_SMOOTH["curved_p"], AUTO_SMOOTH["curved_rounds"])
             if curved != (config.p, config.rounds):
                 x = normal_filter_rounds(vertices, triangles, replace(config, p=curved[0]), curved[1])
                 record.update(refiltered_p=curved[0], refiltered_rounds=curved[1])
+            x, record["smooth_iterations"], record["residual_whiteness"] = whitest_taubin(x, vertices, triangles)
         else:                                     # flat: more rounds with range weights
             record.update(smooth_iterations=0, extra_rounds=AUTO_SMOOTH["flat_rounds"])
             x = normal_filter_rounds(x, triangles, config, AUTO_SMOOTH["flat_rounds"], AUTO_SMOOTH["range_sigma"])
     if info is not None:
         info.update(record)
-    iterations = record["smooth_iterations"]
-    return taubin(x, triangles, iterations=iterations) if iterations else x
+    return x
 
 
 def infer(model, vertices: np.ndarray, mesh_ops) -> np.ndarray:
