@@ -1,6 +1,7 @@
 """Issue 13's ``eigen`` epoch target (≤ 0.4 s at 556k vertices): what an epoch costs at its floor.
 
-    python benchmarks/eigen_floor.py [--levels 0 2] [--epochs 5] [--quality-epochs 400] [--record]
+    python benchmarks/eigen_floor.py [--levels 0 2] [--epochs 5] [--quality-epochs 400] [--quality-level 0]
+                                     [--configs 0 1 ...] [--record]
 
 Per mesh (stanford-bunny subdivided ``level`` times, bench_scale.py's files), in one process:
 
@@ -10,12 +11,16 @@ Per mesh (stanford-bunny subdivided ``level`` times, bench_scale.py's files), in
 * one Adam epoch (one forward and one backward: bench_scale.py's ``adam_epoch``) of ``eigen``'s
   network, ``--ne 15``, for the default configuration (float64, n_f = 2 Ne = 30, K = 8) and
   cheaper ones (float32, n_f = Ne, fewer S-GGC steps);
-* at level 0 (34,834 vertices) each configuration's ER (57) and SR (27) after ``--quality-epochs``
-  of its own training (L-BFGS, the default), against the first 15 Lanczos eigenvectors' SR.
+* at ``--quality-level`` (default 0: 34,834 vertices) each configuration's ER (57) and SR (27)
+  after ``--quality-epochs`` of its own training (L-BFGS, the default), against the first 15
+  Lanczos eigenvectors' SR.
+
+``--configs`` picks configurations of ``CONFIGS`` by index (default all).
 
 An epoch of K S-GGC steps makes 2K + 2 sparse products (K forward, K backward, and L1's ``L x̂``
 with its backward), so ``(2K + 2) × (one product)`` is a floor under its time that no dense
-kernel work can lower. ``--record`` writes section ``eigen-floor``.
+kernel work can lower. ``--record`` writes section ``eigen-floor`` (``eigen-floor-levelN`` with
+``--quality-level N`` > 0).
 """
 from __future__ import annotations
 
@@ -31,8 +36,8 @@ from bench_scale import ROOT, _mesh_file  # noqa: E402
 
 WORK = ROOT / "ggconv-out" / "bench-scale"
 
-#: (label, SpectralConfig overrides): the default first
-CONFIGS = (("default (float64, n_f 30, K 8)", {}),
+#: (label, SpectralConfig overrides): the default network first
+CONFIGS = (("float64, n_f 30, K 8", {"dtype": "float64"}),
            ("float32, n_f 30, K 8", {"dtype": "float32"}),
            ("float32, n_f 15, K 8", {"dtype": "float32", "width_factor": 1}),
            ("float32, n_f 15, K 4", {"dtype": "float32", "width_factor": 1, "K": 4}),
@@ -54,7 +59,7 @@ def _product_ms(matrix, columns: int, dtype) -> float:
     return 1e3 * statistics.median(times)
 
 
-def _level(level: int, epochs: int, quality_epochs: int) -> dict:
+def _level(level: int, epochs: int, quality_epochs: int, quality_level: int, configs) -> dict:
     import torch
 
     from ggconv.baselines.lanczos import lanczos_eigenpairs
@@ -73,15 +78,16 @@ def _level(level: int, epochs: int, quality_epochs: int) -> dict:
         matrix = GraphOperator(ordered, ops.norm_bound, dtype=dtype).laplacian
         for columns in (15, 30):
             row["products"][f"{str(dtype)[6:]} x{columns}"] = _product_ms(matrix, columns, dtype)
-    for label, overrides in CONFIGS:
+    measure_quality = level == quality_level and quality_epochs
+    for label, overrides in configs:
         config = SpectralConfig(ne=15, epochs=epochs, optimizer="adam", **overrides)
         run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
         row["epochs"][label] = run.result.seconds / epochs
-        if level == 0 and quality_epochs:
+        if measure_quality:
             config = SpectralConfig(ne=15, epochs=quality_epochs, **overrides)
             run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
             row["quality"][label] = basis_metrics(run.basis, ops, mesh.vertices)
-    if level == 0 and quality_epochs:
+    if measure_quality:
         lanczos = lanczos_eigenpairs(ops.laplacian, 15).vectors
         row["lanczos_sr"] = metrics.sr(mesh.vertices, metrics.reconstruct(lanczos, mesh.vertices))
     return row
@@ -92,19 +98,24 @@ def main() -> None:
     parser.add_argument("--levels", type=int, nargs="+", default=[0, 2])
     parser.add_argument("--epochs", type=int, default=5, help="Adam epochs timed per configuration (default 5)")
     parser.add_argument("--quality-epochs", type=int, default=400,
-                        help="epochs of each configuration's training for ER and SR at level 0 (0: skip)")
+                        help="epochs of each configuration's training for ER and SR (0: skip)")
+    parser.add_argument("--quality-level", type=int, default=0, help="the level ER and SR are measured at (default 0)")
+    parser.add_argument("--configs", type=int, nargs="+", default=None,
+                        help=f"indices into CONFIGS (default all {len(CONFIGS)}: " + "; ".join(
+                            f"{i} {label}" for i, (label, _) in enumerate(CONFIGS)) + ")")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     import torch
 
     commit = code_commit()
     load = os.getloadavg()
-    rows = [_level(level, args.epochs, args.quality_epochs) for level in args.levels]
+    configs = CONFIGS if args.configs is None else [CONFIGS[i] for i in args.configs]
+    rows = [_level(level, args.epochs, args.quality_epochs, args.quality_level, configs) for level in args.levels]
     from ggconv.tasks.eigen import DEFAULT_K
     from ggconv.tasks.spectral import SpectralConfig
 
     shape = {}   # label -> (dtype, n_f, K) of the configuration as train_spectral runs it
-    for label, overrides in CONFIGS:
+    for label, overrides in configs:
         config = SpectralConfig(ne=15, **overrides)
         shape[label] = (config.dtype, config.hidden, DEFAULT_K["sggc-param"] if config.K is None else config.K)
     lines = ["| level | vertices | " + " | ".join(f"L x, {k} (ms)" for k in rows[0]["products"]) + " |",
@@ -112,9 +123,10 @@ def main() -> None:
     for r in rows:
         lines.append(f"| {r['level']} | {r['n_vertices']:,} | " + " | ".join(f"{v:.1f}" for v in r["products"].values()) + " |")
     lines += ["", "| configuration | " + " | ".join(f"epoch s at {r['n_vertices']:,} | floor (2K+2) products s"
-                                                   for r in rows) + " | ER at level 0 | SR at level 0 |",
+                                                   for r in rows)
+              + f" | ER at level {args.quality_level} | SR at level {args.quality_level} |",
               "|---" * (1 + 2 * len(rows) + 2) + "|"]
-    for label, _ in CONFIGS:
+    for label, _ in configs:
         dtype, width, k = shape[label]
         cells = []
         for r in rows:
@@ -126,14 +138,16 @@ def main() -> None:
     lanczos = next((r["lanczos_sr"] for r in rows if "lanczos_sr" in r), None)
     text = "\n".join([
         f"Command: `python benchmarks/eigen_floor.py --levels {' '.join(map(str, args.levels))} --epochs {args.epochs} "
-        f"--quality-epochs {args.quality_epochs}{' --record' if args.record else ''}`  ",
+        f"--quality-epochs {args.quality_epochs} --quality-level {args.quality_level}"
+        + (f" --configs {' '.join(map(str, args.configs))}" if args.configs else "")
+        + f"{' --record' if args.record else ''}`  ",
         f"Commit: {commit} (the last commit of src/)  ",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
         f"{torch.get_num_threads()} threads; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",
         "One sparse product L x (median of 20), one Adam epoch of `eigen --ne 15`'s network (one forward and "
-        "backward), the floor (2K + 2) × that product, and at level 0 the ER and SR after "
+        f"backward), the floor (2K + 2) × that product, and at level {args.quality_level} the ER and SR after "
         f"{args.quality_epochs} epochs of each configuration's training (L-BFGS)"
         + (f"; the first 15 Lanczos eigenvectors' SR {lanczos:.3g}" if lanczos is not None else "") + ".",
         "",
@@ -141,7 +155,8 @@ def main() -> None:
     ])
     print(text)
     if args.record:
-        record_section("eigen-floor", "Scale: the eigen epoch's floor (issue 13)", text)
+        section = "eigen-floor" if args.quality_level == 0 else f"eigen-floor-level{args.quality_level}"
+        record_section(section, "Scale: the eigen epoch's floor (issue 13)", text)
 
 
 if __name__ == "__main__":
