@@ -218,3 +218,19 @@ def test_bad_options_give_one_error_line(args, tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith("error:") and proc.stderr.count("\n") == 1
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("threshold, expected", [(10**9, "float64"), (10, "float32")])
+def test_auto_dtype_trains_as_float64_below_the_size_and_float32_from_it(monkeypatch, threshold, expected):
+    from ggconv.tasks import spectral
+
+    assert spectral.training_dtype("auto", 99_999) == "float64" and spectral.training_dtype("auto", 100_000) == "float32"
+    assert spectral.training_dtype("float64", 10**7) == "float64" and spectral.training_dtype("float32", 10) == "float32"
+    mesh = _small_mesh()
+    ops = build_operators(mesh, cache=False)
+    monkeypatch.setattr(spectral, "FLOAT32_FROM_VERTICES", threshold)
+    other = "float32" if expected == "float64" else "float64"
+    runs = {dtype: train_spectral(mesh.vertices, ops, SpectralConfig(ne=6, epochs=5, dtype=dtype),
+                                  sggc_layer("sggc-param"), progress=False).basis for dtype in ("auto", expected, other)}
+    np.testing.assert_array_equal(runs["auto"], runs[expected])      # auto ran the expected precision's training
+    assert not np.array_equal(runs["auto"], runs[other])

@@ -172,7 +172,8 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
     Options that a ``--preset`` sets default to None here, so that an explicit flag overrides the
     preset and the preset overrides SpectralConfig's default (:func:`_spectral_config`).
     """
-    from .tasks.spectral import DTYPES, INPUTS, LOSS_SCALES, OUTPUTS, POST_STEPS, PRESETS, SpectralConfig as d
+    from .tasks.spectral import (DTYPES, FLOAT32_FROM_VERTICES, INPUTS, LOSS_SCALES, OUTPUTS, POST_STEPS, PRESETS,
+                                 SpectralConfig as d)
     from .training import OPTIMIZERS
 
     parser.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME (e.g. builtin:blob)")
@@ -200,8 +201,9 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
                         help=f"adam, lbfgs (strong-Wolfe line search; --epochs counts its iterations) or adam+lbfgs "
                              f"(--epochs of Adam, then --lbfgs-iters) (default: {d.optimizer})")
     parser.add_argument("--lbfgs-iters", type=int, default=None, help="L-BFGS iterations after Adam (adam+lbfgs)")
-    parser.add_argument("--dtype", choices=DTYPES, default=None, help=f"training precision (default: {d.dtype}; "
-                        "metrics are always float64)")
+    parser.add_argument("--dtype", choices=DTYPES, default=None,
+                        help=f"training precision; auto: float64 below {FLOAT32_FROM_VERTICES:,} vertices, float32 from "
+                             f"there on (default: {d.dtype}; metrics are always float64)")
     parser.add_argument("--mass", action="store_true", default=None,
                         help="B-orthonormal Laplace-Beltrami eigenfunctions, (D - W) phi = lambda B phi with the lumped "
                              "mass B, instead of the normalized L's")

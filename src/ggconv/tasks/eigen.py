@@ -18,7 +18,8 @@ from ..mesh import Mesh, save_vertex_arrays
 from ..nn import SGGC
 from ..operators import Operators
 from ._output import write_json
-from .spectral import Eigenproblem, SpectralConfig, SpectralRun, basis_metrics, eigenproblem, train_spectral
+from .spectral import (Eigenproblem, SpectralConfig, SpectralRun, basis_metrics, eigenproblem, train_spectral,
+                       training_dtype)
 
 LAYERS = {"sggc": False, "sggc-param": True}
 #: K of each layer when none is given: 8 for the parametric S-GGC (benchmarks/search_spectral.py);
@@ -133,7 +134,8 @@ def write_results(out: Path, mesh: Mesh, mesh_ops: Operators, run: SpectralRun, 
         "epochs": run.result.epochs, "seconds": run.result.seconds,
         "interrupted": run.result.interrupted, "lanczos": lanczos,
         "nearest_eigen": nearest_eigen(problem, found["eigenvalues"], lanczos_pairs),
-        "config": asdict(config), "weights": mesh_ops.weights_kind, "converged": run.result.converged,
+        "config": asdict(config), "training_dtype": training_dtype(config.dtype, mesh.n_vertices),
+        "weights": mesh_ops.weights_kind, "converged": run.result.converged,
         "history": run.result.history,
     }
     save_vertex_arrays(out, "eigenfunctions", basis, mesh)

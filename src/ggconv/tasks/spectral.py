@@ -32,7 +32,12 @@ if TYPE_CHECKING:  # torch is imported where it is used: the CLI reads SpectralC
 
 OUTPUTS = ("orthonormal", "raw")
 POST_STEPS = ("ritz", "lowdin", "none")
-DTYPES = ("float32", "float64")
+DTYPES = ("auto", "float32", "float64")
+#: ``dtype="auto"`` trains in float64 below this many vertices — the spectral search's choice on
+#: its tuning set, where float32 gave the same ER (RESULTS.md, "spectral-float32") — and in float32
+#: from it on, where float64's epoch costs 2.5x float32's (at 556k vertices, "eigen-floor") for the
+#: same ER and SR (at 139k, "eigen-floor-level1")
+FLOAT32_FROM_VERTICES = 100_000
 INPUTS = ("xyz", "degree")
 LOSS_SCALES = ("mesh", "residual", "none")
 
@@ -62,7 +67,8 @@ class SpectralConfig:
     optimizer: str = "lbfgs"
     #: L-BFGS iterations after the Adam epochs (optimizer "adam+lbfgs")
     lbfgs_iters: int = 0
-    dtype: str = "float64"
+    #: training precision: "float32", "float64", or "auto" (by the mesh's size: :func:`training_dtype`)
+    dtype: str = "auto"
     #: B-orthonormal basis of the Laplace–Beltrami problem (D - W) φ = λ B φ instead of L's
     mass: bool = False
     #: ENC input: the coordinates, or the coordinates weighted by sqrt(degree / mean degree)
@@ -110,6 +116,14 @@ class SpectralConfig:
             raise GGConvError(f"--input-smoothing must be >= 0, got {self.input_smoothing}")
         if self.width_factor < 1:
             raise GGConvError(f"--width-factor must be >= 1, got {self.width_factor}")
+
+
+def training_dtype(dtype: str, n_vertices: int) -> str:
+    """The precision a run trains in: ``dtype`` itself, or for "auto" float32 on meshes of at least
+    :data:`FLOAT32_FROM_VERTICES` vertices and float64 below. Metrics are float64 either way."""
+    if dtype != "auto":
+        return dtype
+    return "float32" if n_vertices >= FLOAT32_FROM_VERTICES else "float64"
 
 
 #: Named settings (``--preset``). ``paper``: the paper's method as printed — the raw output, Adam
@@ -250,7 +264,7 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
                           "use --output raw --post-step none")
     require(training_estimate(mesh_ops.n_vertices, config.hidden),
             f"training on {mesh_ops.n_vertices:,} vertices with n_f = {config.hidden}")
-    dtype = torch.float64 if config.dtype == "float64" else torch.float32
+    dtype = getattr(torch, training_dtype(config.dtype, mesh_ops.n_vertices))
     torch.manual_seed(config.seed)
     dev = resolve_device(device)
     problem = eigenproblem(mesh_ops, config.mass)
