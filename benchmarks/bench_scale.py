@@ -108,15 +108,17 @@ def _level(path: Path, epochs: int, work: Path) -> dict:
                                        text=True, check=True, env=env).stdout.splitlines()[-1])
     row = {"stages": stages}
     row["info"] = _timed([*ggconv, "info", str(path), "--json", "--no-cache"], env, work)
+    # --overwrite: the previous run's outputs are this benchmark's own
     eigen = _timed([*ggconv, "eigen", str(path), "--ne", "15", "--epochs", str(epochs), "--no-pictures", "--quiet",
-                    "--out", str(work / f"eigen-{path.stem}")], env, work)
+                    "--out", str(work / f"eigen-{path.stem}"), "--overwrite"], env, work)
     match = re.search(r"(\d+) epochs in ([0-9.]+) s", eigen["stdout"])
     eigen["train_seconds"] = float(match.group(2)) if match else None
     metrics_file = work / f"eigen-{path.stem}" / "metrics.json"
     eigen["lanczos_seconds"] = (json.loads(metrics_file.read_text())["lanczos"]["seconds"]
                                 if eigen["rc"] == 0 and metrics_file.exists() else None)
     row["eigen"] = eigen
-    row["denoise"] = _timed([*ggconv, "denoise", str(path), "--no-pictures", "--out", str(work / f"dn-{path.stem}")], env, work)
+    row["denoise"] = _timed([*ggconv, "denoise", str(path), "--no-pictures", "--out", str(work / f"dn-{path.stem}"),
+                             "--overwrite"], env, work)
     row["render"] = _timed([*ggconv, "render", str(path), "--out", str(work / f"{path.stem}.png")], env, work)
     return row
 
@@ -199,6 +201,10 @@ def main() -> None:
         *ratios,
     ])
     print(text)
+    failed = [f"level {level} {c}" for level, row in rows.items() for c in ("info", "eigen", "denoise", "render")
+              if row[c]["rc"]]
+    if args.record and failed:
+        raise SystemExit(f"not recorded: {', '.join(failed)} failed (see the table above)")
     if args.record:
         record_section("scale", "Scale: stages and commands on subdivided bunnies (issue 13)", text)
 
