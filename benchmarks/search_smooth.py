@@ -102,7 +102,7 @@ def _case(spec):
     return name, noisy, mesh.triangles, mesh.vertices
 
 
-def _search_row(spec):
+def _search_row(job):
     import numpy as np
     import torch
 
@@ -111,8 +111,9 @@ def _search_row(spec):
     from ggconv.tasks.denoise import NormalFilterConfig, gauss_map_spread, normal_filter_rounds, whitest_taubin
 
     torch.set_num_threads(1)
+    spec, weights = job
     name, v, t, clean = _case(spec)
-    config = NormalFilterConfig(smooth=0)
+    config = NormalFilterConfig(smooth=0, dual_weights=weights)
     level = noise_level_of(v, t)
     count = {c: curved_smoothing_iterations(level, c) for c in SCALES if c != "white"}
     white, white_count, _ = whitest_taubin(v, v, t)
@@ -196,20 +197,26 @@ def main() -> None:
     import numpy as np
     import torch
 
-    from ggconv.tasks.denoise import AUTO_SMOOTH
+    from ggconv.tasks.denoise import AUTO_SMOOTH, DUAL_WEIGHTS, NORMAL_DEFAULTS
 
     if not DATA.is_dir():
         raise SystemExit(f"skipped: {DATA} is absent (the shared noisy/clean pairs)")
     commit = code_commit()   # at the start: the code the figures come from
     folders = sorted(p.name for p in DATA.iterdir() if (p / "noisy.obj").exists() and (p / "clean.obj").exists())
     with ProcessPoolExecutor(args.jobs) as pool:
-        search = list(pool.map(_search_row, [*TUNING, *SYNTHETIC_TUNING]))
-        for r in search:
+        specs = [*TUNING, *SYNTHETIC_TUNING]
+        rows = list(pool.map(_search_row, [(spec, w) for w in DUAL_WEIGHTS for spec in specs]))
+        for r in rows:
             print(r, flush=True)
-        p_c, r_c, n, extra, sigma, tau, mean = choose(search)
+        by_weights = {w: rows[i * len(specs):(i + 1) * len(specs)] for i, w in enumerate(DUAL_WEIGHTS)}
+        choices = {w: choose(group) for w, group in by_weights.items()}
+        weights = min(DUAL_WEIGHTS, key=lambda w: round(choices[w][-1], 9))      # ties: the earlier (unit)
+        search = by_weights[weights]
+        p_c, r_c, n, extra, sigma, tau, mean = choices[weights]
         # the code's curved count is the whiteness rule (tasks.denoise.whitest_taubin)
-        chosen = (p_c, r_c, n, extra, sigma, round(tau, 3)) == (*(AUTO_SMOOTH[k] for k in (
-            "curved_p", "curved_rounds")), "white", *(AUTO_SMOOTH[k] for k in ("flat_rounds", "range_sigma", "spread")))
+        chosen = (weights, p_c, r_c, n, extra, sigma, round(tau, 3)) == (NORMAL_DEFAULTS["dual_weights"], *(
+            AUTO_SMOOTH[k] for k in ("curved_p", "curved_rounds")), "white", *(
+            AUTO_SMOOTH[k] for k in ("flat_rounds", "range_sigma", "spread")))
         evaluation = list(pool.map(_evaluation_row, [f for f in folders if split_of(f) == "evaluation"]))
     columns = (["R+0"] + [_flat_key(k, g) for g in RANGE_SIGMAS for k in EXTRA_ROUNDS[1:]]
                + [_curved_key(q, rounds, n) for q, rounds in CURVED_FILTERS]
@@ -235,7 +242,10 @@ def main() -> None:
              for key, label in (("filter", "filter alone"), ("auto", "--eggc-smooth auto"))
              for wins in [sum(r[key] < min(r["taubin"], r["bilateral"]) for r in evaluation)]]
     note = ("the code's AUTO_SMOOTH is this choice" if chosen else
-            f"**the code's AUTO_SMOOTH {AUTO_SMOOTH} differs from this choice: update it**")
+            f"**the code's AUTO_SMOOTH {AUTO_SMOOTH} and dual weights {NORMAL_DEFAULTS['dual_weights']!r} differ "
+            "from this choice: update them**")
+    others = "; ".join(f"{w}: mean {c[-1]:.2f}° (p_c {c[0]:g}, R_c {c[1]}, c {c[2]}, F {c[3]}, σ_r {c[4]:g}, τ {c[5]:.3f})"
+                       for w, c in choices.items())
     text = "\n".join([
         "Command: `python benchmarks/search_smooth.py --record`  ",
         f"Commit: {commit} (the last commit of src/)  ",
@@ -251,7 +261,9 @@ def main() -> None:
         "",
         f"Search set: the tuning folders ({', '.join(TUNING)}) and noisy copies (58, seed {SYNTHETIC_SEED}) of "
         "clean meshes no evaluation folder holds (`SYNTHETIC_TUNING`, named shape@level). Rule: lowest mean "
-        f"MAD, ties to the filter's own p and rounds, then smaller c (white last), fewer F, smaller σ_r. Chosen: p_c {p_c:g}, "
+        f"MAD, ties to the filter's own p and rounds, then smaller c (white last), fewer F, smaller σ_r, over each "
+        f"weighting of the dual graph (`--eggc-weights`: unit, or by the shared edge's length), ties to unit. Best per "
+        f"weighting: {others}. Chosen: weights {weights}, p_c {p_c:g}, "
         f"R_c {r_c}, c {n if n == 'white' else format(n, 'g')}, F {extra}, σ_r {sigma:g}, τ {tau:.3f} — {note}. Columns R+F σ: the filter with F more "
         "rounds at range width σ (σ0: unit weights; R+0: the filter alone, its default 10 rounds); p R ×c: the "
         "noisy mesh filtered at p for R rounds, then c × level² Taubin iterations (even) or (white) Taubin until the "

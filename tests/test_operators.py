@@ -552,3 +552,20 @@ def test_weight_stats_summarize_each_edge_once():
     assert right_ops.degrees.max() <= 1 and right_ops.weight_stats()["n_zero_degree"] == 0
     edgeless = mesh_from_arrays(np.random.default_rng(0).random((40, 3)), None)
     assert set(build_operators(edgeless, "robust", cache=False).weight_stats()) >= {"min", "max", "mean"}
+
+
+def test_shared_edge_lengths_measure_the_edge_each_face_pair_shares():
+    import trimesh
+
+    from ggconv.operators import edge_adjacent_faces, shared_edge_lengths
+
+    vertices = np.array([[0.0, 0, 0], [2, 0, 0], [0, 3, 0], [2, 3, 0]])
+    triangles = np.array([[0, 1, 2], [2, 1, 3]])        # they share the diagonal 1-2
+    pairs = edge_adjacent_faces(triangles)
+    np.testing.assert_allclose(shared_edge_lengths(vertices, triangles, pairs), [np.sqrt(13.0)])
+    box = trimesh.creation.box(extents=(1.0, 2.0, 4.0))
+    pairs = edge_adjacent_faces(np.asarray(box.faces))
+    lengths = shared_edge_lengths(np.asarray(box.vertices), np.asarray(box.faces), pairs)
+    # each box edge and each face diagonal once: 4 edges of each extent, 6 diagonals
+    expected = sorted([1.0] * 4 + [2.0] * 4 + [4.0] * 4 + [np.sqrt(5.0)] * 2 + [np.sqrt(17.0)] * 2 + [np.sqrt(20.0)] * 2)
+    np.testing.assert_allclose(sorted(lengths), expected)

@@ -455,16 +455,18 @@ def _denoise(args) -> int:
     if method != "bilateral" and any(v is not None for v in (args.sigma_s, args.normal_iters)):
         raise GGConvError("--sigma-s and --normal-iters apply to --method bilateral only")
     if method != "eggc-normals" and any(v is not None for v in (args.eggc_p, args.eggc_lam, args.eggc_iters,
-                                                                    args.eggc_rounds, args.eggc_eps, args.eggc_smooth)):
-        raise GGConvError("--eggc-p, --eggc-lam, --eggc-iters, --eggc-rounds, --eggc-eps and --eggc-smooth apply "
-                          "to --method eggc-normals only")
+                                                                    args.eggc_rounds, args.eggc_eps, args.eggc_smooth,
+                                                                    args.eggc_weights)):
+        raise GGConvError("--eggc-p, --eggc-lam, --eggc-iters, --eggc-rounds, --eggc-eps, --eggc-smooth and "
+                          "--eggc-weights apply to --method eggc-normals only")
     if method not in ("bilateral", "eggc-normals") and args.vertex_iters is not None:
         raise GGConvError("--vertex-iters applies to --method bilateral or eggc-normals only")
     config = _denoise_config(args, 2000) if method == "ggnn" else None
     params = {"lamb": args.taubin_lambda, "nu": args.taubin_mu, "iterations": args.taubin_iters,
               "sigma_s": args.sigma_s, "normal_iterations": args.normal_iters,
               "vertex_iterations": args.vertex_iters, "p": args.eggc_p, "lam": args.eggc_lam,
-              "K": args.eggc_iters, "rounds": args.eggc_rounds, "eps": args.eggc_eps, "smooth": args.eggc_smooth}
+              "K": args.eggc_iters, "rounds": args.eggc_rounds, "eps": args.eggc_eps, "smooth": args.eggc_smooth,
+              "dual_weights": args.eggc_weights}
     out, record = run_denoise(args.noisy, method=method, config=config, model_path=args.model,
                               clean=args.clean, out=args.resume or args.out, params=params,
                               pictures=not args.no_pictures, progress=not args.quiet,
@@ -494,7 +496,7 @@ def _auto_or_count(text: str):
 
 
 def _add_denoise(sub) -> None:
-    from .tasks.denoise import AUTO_SMOOTH, METHODS, NORMAL_DEFAULTS, STOP_RULES, DenoiseConfig
+    from .tasks.denoise import AUTO_SMOOTH, DUAL_WEIGHTS, METHODS, NORMAL_DEFAULTS, STOP_RULES, DenoiseConfig
 
     p = sub.add_parser("denoise", help="Task E: denoise a mesh (G-GNN of E-GGC layers, Taubin, bilateral)")
     p.add_argument("noisy", metavar="NOISY", help="noisy mesh file (OBJ/PLY/OFF/STL/GLB)")
@@ -527,6 +529,9 @@ def _add_denoise(sub) -> None:
     p.add_argument("--eggc-rounds", type=int, default=None,
                    help=f"eggc-normals: filter-then-update rounds (default {n['rounds']})")
     p.add_argument("--eggc-eps", type=finite_float, default=None, help=f"eggc-normals: E-GGC guard factor (default {n['eps']:g})")
+    p.add_argument("--eggc-weights", choices=DUAL_WEIGHTS, default=None,
+                   help="eggc-normals: weights of the dual graph, unit or by the length of the edge two faces share "
+                        f"(the discrete total variation on the surface) (default {n['dual_weights']})")
     p.add_argument("--eggc-smooth", type=_auto_or_count, default=None, metavar="auto|N",
                    help=f"eggc-normals: Taubin iterations after the filter; auto: where the filtered normals' Gauss-map "
                         f"spread exceeds {AUTO_SMOOTH['spread']:g} (curved shapes), the filter again at p "

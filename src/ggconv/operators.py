@@ -192,6 +192,17 @@ def edge_adjacent_faces(triangles: np.ndarray) -> np.ndarray:
     return np.stack([face[:-1][same], face[1:][same]], axis=1)
 
 
+def shared_edge_lengths(vertices: np.ndarray, triangles: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """The length of the edge that each pair (f, g) of :func:`edge_adjacent_faces` shares."""
+    t = np.asarray(triangles, dtype=np.int64)
+    first, second = t[pairs[:, 0]], t[pairs[:, 1]]
+    shared = (first[:, :, None] == second[:, None, :]).any(axis=2)      # f's corners on g
+    corners = np.argsort(~shared, axis=1, kind="stable")[:, :2]
+    ends = np.take_along_axis(first, corners, axis=1)
+    v = np.asarray(vertices, dtype=np.float64)
+    return np.linalg.norm(v[ends[:, 0]] - v[ends[:, 1]], axis=1)
+
+
 def dual_graph_laplacian(triangles: np.ndarray, weights: np.ndarray | None = None,
                          pairs: np.ndarray | None = None) -> sp.csr_matrix:
     """The normalized Laplacian (15) of the dual graph: one node per triangle, an edge between

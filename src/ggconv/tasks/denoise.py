@@ -319,7 +319,8 @@ def denoise_ggnn(mesh, mesh_ops, config: DenoiseConfig, *, out_dir: Path | None 
 #: chosen by benchmarks/search_normals.py on the tuning set (RESULTS.md, "normals-search");
 #: ``smooth`` "auto": :data:`AUTO_SMOOTH` (benchmarks/search_smooth.py, "smooth-search")
 NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "vertex_iterations": 20,
-                   "smooth": "auto"}
+                   "smooth": "auto", "dual_weights": "length"}
+DUAL_WEIGHTS = ("unit", "length")
 #: ``smooth="auto"``: where the filtered mesh's Gauss-map spread exceeds ``spread``, the noisy mesh
 #: filtered again at exponent ``curved_p`` for ``curved_rounds`` rounds (unless those are the
 #: config's own), then Taubin iterations until the residual is white (:func:`whitest_taubin`);
@@ -410,6 +411,9 @@ class NormalFilterConfig:
     vertex_iterations: int = NORMAL_DEFAULTS["vertex_iterations"]
     #: Taubin iterations after the last round, or "auto" (:data:`AUTO_SMOOTH`)
     smooth: int | str = NORMAL_DEFAULTS["smooth"]
+    #: the dual graph's weights: "unit", or "length" (each pair of faces by the length of the
+    #: edge they share, the discrete total variation on the surface: docs/paper.md#normal-filtering)
+    dual_weights: str = NORMAL_DEFAULTS["dual_weights"]
 
     def validate(self) -> None:
         if not 1 < self.p <= 2:
@@ -426,28 +430,39 @@ class NormalFilterConfig:
             raise GGConvError(f"--vertex-iters must be >= 0, got {self.vertex_iterations}")
         if self.smooth != "auto" and not (isinstance(self.smooth, int) and self.smooth >= 0):
             raise GGConvError(f"--eggc-smooth must be 'auto' or an integer >= 0, got {self.smooth!r}")
+        if self.dual_weights not in DUAL_WEIGHTS:
+            raise GGConvError(f"unknown --eggc-weights {self.dual_weights!r}; choose one of {', '.join(DUAL_WEIGHTS)}")
 
 
 def normal_filter_rounds(vertices: np.ndarray, triangles: np.ndarray, config: NormalFilterConfig, count: int,
                          range_sigma: float = 0.0) -> np.ndarray:
     """``count`` rounds of eggc-normals from ``vertices``: the E-GGC layer (49) on the dual graph
-    acting on the face normals, renormalized, then the vertex update. ``range_sigma`` > 0 weights
-    the dual edge between faces f, g by ``exp(-|n_f - n_g|² / 2σ²)`` of the round's starting
-    normals (bilateral filtering's range weight), so the flow no longer mixes across creases."""
+    acting on the face normals, renormalized, then the vertex update. ``config.dual_weights``
+    "length" weights the dual edge between faces f, g by the length of their shared edge in the
+    round's starting mesh (over the mean); ``range_sigma`` > 0 multiplies in ``exp(-|n_f - n_g|² /
+    2σ²)`` of the round's starting normals (bilateral filtering's range weight), so the flow no
+    longer mixes across creases."""
     import torch
 
     from ..baselines.denoise import vertex_update
     from ..nn import functional as F
-    from ..operators import GraphOperator, dual_graph_laplacian, edge_adjacent_faces
+    from ..operators import GraphOperator, dual_graph_laplacian, edge_adjacent_faces, shared_edge_lengths
 
     x = np.asarray(vertices, dtype=np.float64)
-    pairs = edge_adjacent_faces(triangles) if range_sigma > 0 else None
-    graph_op = None if range_sigma > 0 else GraphOperator(dual_graph_laplacian(triangles), dtype=torch.float64)
+    by_length = config.dual_weights == "length"
+    fixed = range_sigma == 0 and not by_length          # one operator for every round
+    pairs = None if fixed else edge_adjacent_faces(triangles)
+    graph_op = GraphOperator(dual_graph_laplacian(triangles), dtype=torch.float64) if fixed else None
     for _ in range(count):
         start = face_normals(x, triangles)
-        if range_sigma > 0:
-            jump = np.sum((start[pairs[:, 0]] - start[pairs[:, 1]]) ** 2, axis=1)
-            weights = np.exp(-jump / (2 * range_sigma**2))
+        if not fixed:
+            weights = np.ones(len(pairs))
+            if by_length:
+                length = shared_edge_lengths(x, triangles, pairs)
+                weights = length / length.mean()
+            if range_sigma > 0:
+                weights = weights * np.exp(-np.sum((start[pairs[:, 0]] - start[pairs[:, 1]]) ** 2, axis=1)
+                                           / (2 * range_sigma**2))
             # the analytic bound ||L|| <= 2: a Lanczos solve per round would cost more than the round
             graph_op = GraphOperator(dual_graph_laplacian(triangles, weights, pairs), norm_bound=2.0, dtype=torch.float64)
         y = torch.from_numpy(start)
