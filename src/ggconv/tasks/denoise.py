@@ -326,7 +326,7 @@ DUAL_WEIGHTS = ("unit", "length")
 #: config's own), then Taubin iterations until the residual is white (:func:`whitest_taubin`);
 #: elsewhere ``flat_rounds`` more filter rounds on the dual graph with range weights of width
 #: ``range_sigma`` (docs/paper.md#normal-filtering); chosen on the extended tuning set
-AUTO_SMOOTH = {"spread": 0.166, "curved_p": 2.0, "curved_rounds": 10, "flat_rounds": 60, "range_sigma": 0.3}
+AUTO_SMOOTH = {"spread": 0.166, "curved_p": 1.8, "curved_rounds": 5, "flat_rounds": 60, "range_sigma": 0.2}
 
 
 def triangle_edges(triangles: np.ndarray) -> np.ndarray:
