@@ -13,23 +13,26 @@ across edges (``tasks.denoise.whitest_taubin``) — or N = c × level² (even), 
 level σ̂/h estimated from the noisy mesh (:func:`noise_level_of`: Taubin's N iterations smooth over
 about sqrt(N) edges, so noise σ wants N ∝ (σ/h)²); elsewhere it runs F more filter rounds with
 range weights of width σ_r on the dual graph (more rounds straighten a flat shape's creases and
-flatten curved ones into facets; σ_r = 0: unit weights).
+flatten curved ones into facets; σ_r = 0: no range weight).
 
 Search set: the three tuning folders and the noisy copies (58) of ``SYNTHETIC_TUNING``
 (benchmarks/_denoise_sets.py: common shapes that are no evaluation shape, and the tuning folders'
 clean meshes at other levels, curved ones at 0.1 and 0.2 too; the three folders alone hold one
-curved shape). Grid: the count in ``SCALES`` (c 250-2000, or white); (p_c, R_c) in
+curved shape). Grid: the dual graph's weights (``tasks.denoise.DUAL_WEIGHTS``: unit, or each pair of
+faces by the length of the edge they share; every filter round of the row uses them); the count
+in ``SCALES`` (c 250-2000, or white); (p_c, R_c) in
 ``CURVED_FILTERS`` (p 1.01-2, 5 or 10 rounds); F in {0, 10, 20, 30, 45, 60}; σ_r in {0, 0.2, 0.3,
 0.5}; τ at every midpoint between consecutive spreads of the search set (and below and above
 all). Rule, fixed before looking: the setting with the lowest mean MAD over the search set, ties
-to the filter's own p and rounds, then smaller c (white last), fewer F, smaller σ_r. F stops at
+to unit weights, then the filter's own p and rounds, then smaller c (white last), fewer F,
+smaller σ_r. F stops at
 60 for cost (60 rounds are 6x the filter's own): the grid was first {0, ..., 30} (chose 30, its
 edge), then up to 120, which chose F 120, σ_r 0.2 for a mean of 6.99° against 7.01° at F 60 — one
 mesh (gnf-twelve0.5imp) gaining, the others flat or worse — not worth twice the time. The curved
 branch's count was first a fixed N in {10, ..., 160} (chose 80 after p 1.5; section smooth-search
 before 2026-12-18's seventh session), which oversmoothed low noise and undersmoothed heavy noise;
-then c × level² (c 1000 chosen, section smooth-search at d0a5e4e); the whiteness count was added
-in the eighth session. The evaluation folders are then denoised once with the filter alone (the
+then c × level² (c 1000 chosen, section smooth-search at d0a5e4e); the whiteness count and the
+length weights were added in the eighth session. The evaluation folders are then denoised once with the filter alone (the
 previous default), with the rule, with Taubin and with bilateral filtering at their defaults;
 their clean meshes are read only to score. ``--record`` writes the section ``smooth-search``.
 """
@@ -265,7 +268,7 @@ def main() -> None:
         f"weighting of the dual graph (`--eggc-weights`: unit, or by the shared edge's length), ties to unit. Best per "
         f"weighting: {others}. Chosen: weights {weights}, p_c {p_c:g}, "
         f"R_c {r_c}, c {n if n == 'white' else format(n, 'g')}, F {extra}, σ_r {sigma:g}, τ {tau:.3f} — {note}. Columns R+F σ: the filter with F more "
-        "rounds at range width σ (σ0: unit weights; R+0: the filter alone, its default 10 rounds); p R ×c: the "
+        "rounds at range width σ (σ0: no range weight; R+0: the filter alone, its default 10 rounds); p R ×c: the "
         "noisy mesh filtered at p for R rounds, then c × level² Taubin iterations (even) or (white) Taubin until the "
         "residual is white; previous: an earlier rule's curved finish "
         f"(p {PREVIOUS_CURVED[0]:g}, {PREVIOUS_CURVED[1]} rounds, then a fixed {PREVIOUS_CURVED[2]} iterations); "

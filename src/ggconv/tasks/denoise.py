@@ -316,8 +316,9 @@ def denoise_ggnn(mesh, mesh_ops, config: DenoiseConfig, *, out_dir: Path | None 
 
 
 # ----------------------------------------------------------------------------- E-GGC on face normals
-#: chosen by benchmarks/search_normals.py on the tuning set (RESULTS.md, "normals-search");
-#: ``smooth`` "auto": :data:`AUTO_SMOOTH` (benchmarks/search_smooth.py, "smooth-search")
+#: chosen by benchmarks/search_normals.py on the tuning set (RESULTS.md, "normals-search", with
+#: unit weights); ``smooth`` "auto" (:data:`AUTO_SMOOTH`) and the length weights by
+#: benchmarks/search_smooth.py ("smooth-search")
 NORMAL_DEFAULTS = {"p": 1.01, "lam": 3.0, "K": 10, "rounds": 10, "eps": 1e-3, "vertex_iterations": 20,
                    "smooth": "auto", "dual_weights": "length"}
 DUAL_WEIGHTS = ("unit", "length")
