@@ -9,8 +9,9 @@ welding), the robust weights, L, the ‖L‖ bound, the Lanczos baseline (first 
 commands as a user runs them — ``ggconv info --json``, ``ggconv eigen --ne 15 --epochs E (10)
 --no-pictures`` (its training time per epoch, and the rest of the command: metrics and outputs),
 ``ggconv denoise --no-pictures`` (the default method), ``ggconv render`` 800x800 — each timed
-with its own peak memory. Per-vertex times are divided by level 0's from the same run: the issue's
-target is within 1.5x. ``--record`` writes the section ``scale``.
+with its own peak memory, under ``GGCONV_MAX_MEMORY=16G`` (the issue's budget at 2.2M vertices).
+Per-vertex times are divided by level 0's from the same run: the issue's target is within 1.5x.
+``--record`` writes the section ``scale``.
 """
 from __future__ import annotations
 
@@ -101,7 +102,10 @@ def _timed(cmd: list[str], env: dict, work: Path) -> dict:
 def _level(path: Path, epochs: int, work: Path) -> dict:
     from ggconv._allocator import huge_page_environment
 
-    env = {**os.environ, "GGCONV_CACHE_DIR": str(work / "cache-off")}
+    # every command and the stage process held to the issue's 16 GiB, whatever the machine has
+    # free (the stage process keeps what its earlier stages freed, which the system's free memory,
+    # the default limit, then lacks)
+    env = {**os.environ, "GGCONV_CACHE_DIR": str(work / "cache-off"), "GGCONV_MAX_MEMORY": "16G"}
     env = huge_page_environment(env) or env   # the stage process starts as the command does
     ggconv = [sys.executable, "-m", "ggconv"]
     stages = json.loads(subprocess.run([sys.executable, __file__, "--stages", str(path)], capture_output=True,

@@ -43,6 +43,9 @@ def test_each_stage_is_refused_before_it_allocates_when_the_estimate_exceeds_the
     assert build_operators(mesh, cache=False).n_vertices == 642
     # the training estimate grows with the vertices and the feature width
     assert _memory.training_estimate(10**6, 30) > _memory.training_estimate(10**6, 10) > _memory.operator_estimate(10**6)
+    # float32 halves the training's share, not the operators'
+    ops = _memory.operator_estimate(10**6)
+    assert _memory.training_estimate(10**6, 30, 4) - ops == pytest.approx((_memory.training_estimate(10**6, 30) - ops) / 2)
 
 
 def test_max_memory_holds_for_one_command(capsys):

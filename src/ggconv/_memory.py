@@ -92,9 +92,10 @@ def operator_estimate(n_vertices: int) -> float:
     return BASE_BYTES + OPERATOR_BYTES_PER_VERTEX * n_vertices
 
 
-def training_estimate(n_vertices: int, columns: int) -> float:
-    """A spectral G-GNN on ``n_vertices`` with ``columns`` feature columns (n_f), operators included."""
-    return operator_estimate(n_vertices) + TRAINING_BYTES_PER_VERTEX_COLUMN * n_vertices * columns
+def training_estimate(n_vertices: int, columns: int, value_bytes: int = 8) -> float:
+    """A spectral G-GNN on ``n_vertices`` with ``columns`` feature columns (n_f), operators included,
+    training in values of ``value_bytes`` (8: float64, 4: float32, half the training's share)."""
+    return operator_estimate(n_vertices) + TRAINING_BYTES_PER_VERTEX_COLUMN * value_bytes / 8 * n_vertices * columns
 
 
 def factorization_estimate(n_vertices: int) -> float:

@@ -262,9 +262,9 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
     if not decoder and (config.output != "raw" or config.post_step != "none"):
         raise GGConvError("without DEC there is no linear output map to orthonormalize or fold: "
                           "use --output raw --post-step none")
-    require(training_estimate(mesh_ops.n_vertices, config.hidden),
-            f"training on {mesh_ops.n_vertices:,} vertices with n_f = {config.hidden}")
     dtype = getattr(torch, training_dtype(config.dtype, mesh_ops.n_vertices))
+    require(training_estimate(mesh_ops.n_vertices, config.hidden, dtype.itemsize),
+            f"training on {mesh_ops.n_vertices:,} vertices with n_f = {config.hidden} in {dtype}")
     torch.manual_seed(config.seed)
     dev = resolve_device(device)
     problem = eigenproblem(mesh_ops, config.mass)
