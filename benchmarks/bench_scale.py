@@ -32,6 +32,8 @@ from _results import code_commit, record_section  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 BUNNY = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
 STAGES = ("load", "weights", "laplacian", "norm_bound", "lanczos15", "adam_epoch")
+#: the commands each level runs as a user would
+COMMANDS = ("info", "eigen", "denoise", "render")
 ADAM_EPOCHS = 5
 
 
@@ -172,8 +174,8 @@ def main() -> None:
                     f"{epoch if epoch is not None else float('nan'):.3f} | {lanczos:.1f} | {rest:.1f} | {e['peak_gb']:.2f} | "
                     f"{row['denoise']['seconds']:.1f} ({row['denoise']['peak_gb']:.2f}) | "
                     f"{row['render']['seconds']:.1f} ({row['render']['peak_gb']:.2f}) |"
-                    + ("" if all(row[c]["rc"] == 0 for c in ("info", "eigen", "denoise", "render")) else
-                       " failed: " + "; ".join(f"{c}: {row[c]['stderr']}" for c in ("info", "eigen", "denoise", "render")
+                    + ("" if all(row[c]["rc"] == 0 for c in COMMANDS) else
+                       " failed: " + "; ".join(f"{c}: {row[c]['stderr']}" for c in COMMANDS
                                                if row[c]["rc"])))
         b_epoch = base["eigen"]["train_seconds"] / args.epochs if base["eigen"]["train_seconds"] else None
         ratios.append(f"| {level} | " + " | ".join(f"{per_vertex(level, st[s], base['stages'][s]):.2f}" for s in STAGES)
@@ -205,8 +207,7 @@ def main() -> None:
         *ratios,
     ])
     print(text)
-    failed = [f"level {level} {c}" for level, row in rows.items() for c in ("info", "eigen", "denoise", "render")
-              if row[c]["rc"]]
+    failed = [f"level {level} {c}" for level, row in rows.items() for c in COMMANDS if row[c]["rc"]]
     if args.record and failed:
         raise SystemExit(f"not recorded: {', '.join(failed)} failed (see the table above)")
     if args.record:

@@ -9,8 +9,9 @@ Per mesh (stanford-bunny subdivided ``level`` times, bench_scale.py's files), in
   (``torch_operators.sparse_matmul``, in training's reverse Cuthill–McKee order), for 15 and 30
   columns in float32 and float64 (median of 20);
 * one Adam epoch (one forward and one backward: bench_scale.py's ``adam_epoch``) of ``eigen``'s
-  network, ``--ne 15``, for the default configuration (float64, n_f = 2 Ne = 30, K = 8) and
-  cheaper ones (float32, n_f = Ne, fewer S-GGC steps);
+  network, ``--ne 15``, for the default network (n_f = 2 Ne = 30, K = 8) in float64 (the
+  default below 100,000 vertices) and float32 (the default from there on), and cheaper ones
+  (n_f = Ne, fewer S-GGC steps);
 * at ``--quality-level`` (default 0: 34,834 vertices) each configuration's ER (57) and SR (27)
   after ``--quality-epochs`` of its own training (L-BFGS, the default), against the first 15
   Lanczos eigenvectors' SR.
