@@ -2,7 +2,10 @@
 from __future__ import annotations
 
 import json
+import os
+import platform
 import subprocess
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -25,6 +28,28 @@ def code_commit(paths=("src",)) -> str:
     commit = git("log", "-1", "--format=%h", "--", *paths).stdout.strip() or "unknown"
     dirty = git("status", "--porcelain", "--", *paths).stdout.strip()
     return commit + ("+dirty" if dirty else "")
+
+
+def machine() -> str:
+    """``"x86_64 (AMD EPYC), 2 cores"``: the processor's model too, since dense kernels' speed
+    differs between vendors (MKL's products ran at about half their Intel speed on AMD EPYC)."""
+    model = ""
+    try:
+        model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                      if line.startswith("model name")), "")
+    except OSError:
+        pass
+    return f"{platform.machine()}{f' ({model})' if model else ''}, {os.cpu_count()} cores"
+
+
+def restart_with_huge_pages() -> None:
+    """Start this script again, once, with glibc's huge pages, as the ``ggconv`` command starts
+    itself (ggconv/_allocator.py), so that its large temporaries cost what they cost there."""
+    from ggconv._allocator import huge_page_environment
+
+    environ = huge_page_environment(dict(os.environ))
+    if environ is not None:
+        os.execve(sys.executable, [sys.executable, *sys.argv], environ)
 
 
 def record_section(tag: str, title: str, text: str) -> None:

@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
-import platform
 import statistics
 import sys
 import time
@@ -24,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
@@ -198,7 +196,7 @@ def output_steps(mesh_path: Path, ne: int, repeats: int) -> list[tuple[str, floa
 def _table(rows, args, n_vertices) -> str:
     head = (f"Command: `python benchmarks/bench_core.py --channels {args.channels} --K {args.K} "
             f"--repeats {args.repeats}{' --record' if args.record else ''}`  \n"
-            f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+            f"Machine: {machine()}, "
             f"torch {torch.__version__} ({torch.get_num_threads()} threads)  \n"
             f"Date: {datetime.date.today().isoformat()}  \n"
             f"Mesh: {args.mesh.name} ({n_vertices} vertices), {args.channels} channels, K = {args.K}, "

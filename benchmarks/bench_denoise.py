@@ -36,14 +36,13 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 from _denoise_sets import split_of  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, record_section, run_jobs  # noqa: E402
+from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
@@ -131,7 +130,7 @@ def _speed(args) -> str:
     budget = f" --epochs {args.epochs}" if args.epochs != 2000 else ""
     return (f"Command: `python benchmarks/bench_denoise.py --speed{budget}{' --record' if args.record else ''}`  \n"
             f"Commit: {code_commit()} (the last commit of src/)  \n"
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+            f"Machine: {machine()}, torch {torch.__version__} "
             f"({torch.get_num_threads()} threads); load average before {load_before[0]:.2f}, after "
             f"{os.getloadavg()[0]:.2f}  \nDate: {datetime.date.today().isoformat()}  \n"
             f"dmp-dragon ({mesh.n_vertices:,} vertices), `ggconv denoise NOISY` with its defaults "
@@ -154,7 +153,7 @@ def _table(rows, args, commit: str) -> str:
                   ("taubin", "Taubin"), ("bilateral", "bilateral")])
     head = (f"Command: `{cmd}`  \n"
             f"Commit: {commit} (every row)  \n"
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} job(s) at {args.threads} "
+            f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} "
             f"thread(s) each  \n"
             f"Date: {datetime.date.today().isoformat()}  \n"
             f"G-GNN: 6 non-parametric E-GGC layers, L3 only, {args.epochs} epochs (single instance); defaults "

@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
@@ -80,7 +80,7 @@ def _table(rows, args, n_vertices, size) -> str:
         embree = "embreex absent"
     head = (f"Command: `python benchmarks/bench_render.py --size {size[0]}x{size[1]} --repeats {args.repeats}"
             f"{' --record' if args.record else ''}`  \n"
-            f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared with other "
+            f"Machine: {machine()} (shared with other "
             f"jobs), Python {platform.python_version()}, numpy {numpy.__version__}, trimesh {trimesh.__version__}, "
             f"{embree}  \n"
             f"Date: {datetime.date.today().isoformat()}  \n"

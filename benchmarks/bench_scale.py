@@ -19,7 +19,6 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import re
 import resource
 import subprocess
@@ -27,7 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-from _results import code_commit, record_section  # noqa: E402
+from _results import code_commit, machine, record_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BUNNY = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
@@ -47,6 +46,7 @@ def _mesh_file(level: int, work: Path) -> Path:
         v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
         for _ in range(level):
             v, f = trimesh.remesh.subdivide(v, f)
+        path.parent.mkdir(parents=True, exist_ok=True)
         trimesh.Trimesh(v, f, process=False).export(path)
     return path
 
@@ -186,7 +186,7 @@ def main() -> None:
     text = "\n".join([
         f"Command: `python benchmarks/bench_scale.py --levels {' '.join(map(str, args.levels))} --epochs {args.epochs} --record`  ",
         f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores; load average at the start "
+        f"Machine: {machine()}; load average at the start "
         f"{load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",

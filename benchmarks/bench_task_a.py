@@ -23,7 +23,6 @@ import argparse
 import datetime
 import importlib.util
 import os
-import platform
 import sys
 import time
 from dataclasses import replace
@@ -33,7 +32,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _results import ROOT, code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import ROOT, code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
 
@@ -173,7 +172,7 @@ def main() -> None:
     text = "\n".join([
         f"Command: `python benchmarks/bench_task_a.py --epochs {args.epochs} --pyg-epochs {args.pyg_epochs} --record`  ",
         f"Commit: {code_commit()} (the last commit of src/)  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+        f"Machine: {machine()}, torch {torch.__version__} "
         f"({torch.get_num_threads()} threads); load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",

@@ -13,12 +13,10 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
-import platform
 from pathlib import Path
 
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, record_section  # noqa: E402
+from _results import code_commit, machine, record_section  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "denoise"
 
@@ -85,7 +83,7 @@ def main() -> None:
     text = "\n".join([
         f"Command: `python benchmarks/denoise_residual.py --every {args.every} --record`  ",
         f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} (1 thread)  ",
+        f"Machine: {machine()}, torch {torch.__version__} (1 thread)  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",
         "The default `ggconv denoise` G-GNN on the tuning set; ratio = ||x̂ - Ṽ||² / (n_v σ̂²), "

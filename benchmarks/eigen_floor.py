@@ -20,7 +20,9 @@ Per mesh (stanford-bunny subdivided ``level`` times, bench_scale.py's files), in
 
 An epoch of K S-GGC steps makes 2K + 2 sparse products (K forward, K backward, and L1's ``L x̂``
 with its backward), so ``(2K + 2) × (one product)`` is a floor under its time that no dense
-kernel work can lower. ``--record`` writes section ``eigen-floor`` (``eigen-floor-levelN`` with
+kernel work can lower; the dense products' floor is their flops at the machine's best dense
+rate. The process restarts itself once with glibc's huge pages, as the ``ggconv`` command does.
+``--record`` writes section ``eigen-floor`` (``eigen-floor-levelN`` with
 ``--quality-level N`` > 0).
 """
 from __future__ import annotations
@@ -28,11 +30,10 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
 import statistics
 import time
 
-from _results import code_commit, record_section  # noqa: E402
+from _results import code_commit, machine, record_section, restart_with_huge_pages  # noqa: E402
 from bench_scale import ROOT, _mesh_file  # noqa: E402
 
 WORK = ROOT / "ggconv-out" / "bench-scale"
@@ -60,6 +61,43 @@ def _product_ms(matrix, columns: int, dtype) -> float:
     return 1e3 * statistics.median(times)
 
 
+def _gemm_rate(dtype) -> float:
+    """The machine's best dense rate in GFLOP/s: a 2048 x 2048 product (best of 5)."""
+    import torch
+
+    a = torch.randn(2048, 2048, dtype=dtype)
+    a @ a
+    best = min(_seconds(lambda: a @ a) for _ in range(5))
+    return 2 * 2048**3 / best / 1e9
+
+
+def _seconds(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
+def _dense_gflop(train) -> float:
+    """The dense products' GFLOP in ``train()``: every ``mm``, ``addmm(_)`` and ``bmm`` whose
+    operands are both dense (the sparse ``L x`` is counted apart, in the floor of products)."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class DenseFlops(TorchDispatchMode):
+        flops = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            name = func.overloadpacket.__name__
+            if name in ("mm", "addmm", "addmm_", "bmm", "baddbmm", "baddbmm_"):
+                a, b = args[:2] if name in ("mm", "bmm") else args[1:3]
+                if not (a.is_sparse_csr or b.is_sparse_csr):
+                    self.flops += 2 * a.numel() * b.shape[-1]      # 2 m k n, batched or not
+            return func(*args, **(kwargs or {}))
+
+    with DenseFlops() as counter:
+        train()
+    return counter.flops / 1e9
+
+
 def _level(level: int, epochs: int, quality_epochs: int, quality_level: int, configs) -> dict:
     import torch
 
@@ -72,7 +110,7 @@ def _level(level: int, epochs: int, quality_epochs: int, quality_level: int, con
 
     mesh = load_mesh(_mesh_file(level, WORK))
     ops = build_operators(mesh, cache=False)
-    row = {"level": level, "n_vertices": mesh.n_vertices, "products": {}, "epochs": {}, "quality": {}}
+    row = {"level": level, "n_vertices": mesh.n_vertices, "products": {}, "epochs": {}, "gflop": {}, "quality": {}}
     order = locality_order(ops.laplacian)
     ordered = ops.laplacian[order][:, order].tocsr()
     for dtype in (torch.float32, torch.float64):
@@ -84,6 +122,12 @@ def _level(level: int, epochs: int, quality_epochs: int, quality_level: int, con
         config = SpectralConfig(ne=15, epochs=epochs, optimizer="adam", **overrides)
         run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
         row["epochs"][label] = run.result.seconds / epochs
+
+        def train(n):
+            config = SpectralConfig(ne=15, epochs=n, optimizer="adam", checkpoint_every=0, **overrides)
+            train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
+
+        row["gflop"][label] = _dense_gflop(lambda: train(2)) - _dense_gflop(lambda: train(1))   # one epoch
         if measure_quality:
             config = SpectralConfig(ne=15, epochs=quality_epochs, **overrides)
             run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
@@ -95,6 +139,7 @@ def _level(level: int, epochs: int, quality_epochs: int, quality_level: int, con
 
 
 def main() -> None:
+    restart_with_huge_pages()
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--levels", type=int, nargs="+", default=[0, 2])
     parser.add_argument("--epochs", type=int, default=5, help="Adam epochs timed per configuration (default 5)")
@@ -112,6 +157,7 @@ def main() -> None:
     load = os.getloadavg()
     configs = CONFIGS if args.configs is None else [CONFIGS[i] for i in args.configs]
     rows = [_level(level, args.epochs, args.quality_epochs, args.quality_level, configs) for level in args.levels]
+    rates = {str(dtype)[6:]: _gemm_rate(dtype) for dtype in (torch.float32, torch.float64)}
     from ggconv.tasks.eigen import DEFAULT_K
     from ggconv.tasks.spectral import SpectralConfig
 
@@ -123,16 +169,18 @@ def main() -> None:
              "|---" * (2 + len(rows[0]["products"])) + "|"]
     for r in rows:
         lines.append(f"| {r['level']} | {r['n_vertices']:,} | " + " | ".join(f"{v:.1f}" for v in r["products"].values()) + " |")
-    lines += ["", "| configuration | " + " | ".join(f"epoch s at {r['n_vertices']:,} | floor (2K+2) products s"
-                                                   for r in rows)
+    lines += ["", "| configuration | " + " | ".join(
+        f"epoch s at {r['n_vertices']:,} | floor (2K+2) products s | dense GFLOP | dense floor s | floor s" for r in rows)
               + f" | ER at level {args.quality_level} | SR at level {args.quality_level} |",
-              "|---" * (1 + 2 * len(rows) + 2) + "|"]
+              "|---" * (1 + 5 * len(rows) + 2) + "|"]
     for label, _ in configs:
         dtype, width, k = shape[label]
         cells = []
         for r in rows:
-            floor = (2 * k + 2) * r["products"][f"{dtype} x{width}"] / 1e3
-            cells.append(f"{r['epochs'][label]:.3f} | {floor:.3f}")
+            products = (2 * k + 2) * r["products"][f"{dtype} x{width}"] / 1e3
+            dense = r["gflop"][label] / rates[dtype]
+            cells.append(f"{r['epochs'][label]:.3f} | {products:.3f} | {r['gflop'][label]:.2f} | {dense:.3f} | "
+                         f"{products + dense:.3f}")
         quality = next((r["quality"].get(label) for r in rows if r["quality"]), None)
         cells.append(f"{quality['ER']:.3g} | {quality['SR']:.3g}" if quality else "– | –")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
@@ -143,12 +191,15 @@ def main() -> None:
         + (f" --configs {' '.join(map(str, args.configs))}" if args.configs else "")
         + f"{' --record' if args.record else ''}`  ",
         f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+        f"Machine: {machine()}, torch {torch.__version__}, "
         f"{torch.get_num_threads()} threads; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",
         "One sparse product L x (median of 20), one Adam epoch of `eigen --ne 15`'s network (one forward and "
-        f"backward), the floor (2K + 2) × that product, and at level {args.quality_level} the ER and SR after "
+        "backward), the floor (2K + 2) × that product, the epoch's dense products in GFLOP (counted: every "
+        "dense `mm`/`addmm`/`bmm`) and their floor at the machine's best dense rate (a 2048 x 2048 product: "
+        f"{rates['float32']:.0f} GFLOP/s in float32, {rates['float64']:.0f} in float64), the two floors' sum, "
+        f"and at level {args.quality_level} the ER and SR after "
         f"{args.quality_epochs} epochs of each configuration's training (L-BFGS)"
         + (f"; the first 15 Lanczos eigenvectors' SR {lanczos:.3g}" if lanczos is not None else "") + ".",
         "",

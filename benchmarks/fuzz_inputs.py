@@ -33,7 +33,6 @@ import datetime
 import io
 import json
 import os
-import platform
 import random
 import re
 import shutil
@@ -43,7 +42,7 @@ import sys
 import time
 from pathlib import Path
 
-from _results import code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -354,7 +353,7 @@ def main() -> None:
     text = (f"Command: `python benchmarks/fuzz_inputs.py --count {args.count} --seed {args.seed}"
             f"{' --record' if args.record else ''}`  \n"
             f"Commit: {commit} (the last commit of src/)  \n"
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores; one file at a time, `ggconv info FILE --json "
+            f"Machine: {machine()}; one file at a time, `ggconv info FILE --json "
             f"--no-cache` in a forked child, {args.timeout:g} s and {args.memory_gib:g} GiB limits  \n"
             f"Date: {datetime.date.today().isoformat()}  \n\n"
             f"{len(rows)} files from {len(_seeds())} seeds (the seeds themselves: {'all ok' if seeds_ok else 'NOT all ok'}), "

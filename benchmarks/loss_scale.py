@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
 import sys
 import time
 from dataclasses import replace
@@ -32,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _results import ROOT, code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import ROOT, code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 COMMON = ROOT.parent / "shared" / "meshes" / "common"
 SCALES = ("none", "mesh", "residual")
@@ -109,7 +108,7 @@ def main() -> None:
     text = "\n".join([
         f"Command: `python benchmarks/loss_scale.py --epochs {args.epochs} --record`  ",
         f"Commit: {code_commit()} (the last commit of src/)  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores; load average at the start "
+        f"Machine: {machine()}; load average at the start "
         f"{load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",

@@ -15,13 +15,11 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
-import platform
 import tempfile
 from pathlib import Path
 
 from _denoise_sets import SYNTHETIC_TUNING, TUNING, split_of  # noqa: E402
-from _results import code_commit, record_section  # noqa: E402
+from _results import code_commit, machine, record_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes"
@@ -81,7 +79,7 @@ def main() -> None:
     text = "\n".join([
         f"Command: `python benchmarks/mi_many.py --copies {args.copies} --epochs {args.epochs} --record`  ",
         f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+        f"Machine: {machine()}, torch {torch.__version__} "
         f"({torch.get_num_threads()} threads)  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",

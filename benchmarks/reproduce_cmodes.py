@@ -25,12 +25,11 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 
-from _results import code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -86,7 +85,7 @@ def _speed(args) -> str:
                      f"{m['sparsity']['mean']:.3f} |")
     cmd = (f"python benchmarks/reproduce_cmodes.py --speed --epochs {args.epochs} --admm-iters {args.admm_iters} "
            f"--threads {args.threads}{' --record' if args.record else ''}")
-    return (f"Command: `{cmd}`  \nMachine: {platform.machine()}, {os.cpu_count()} cores, torch "
+    return (f"Command: `{cmd}`  \nMachine: {machine()}, torch "
             f"{torch.__version__} ({torch.get_num_threads()} threads); load average before {load_before[0]:.2f}, "
             f"after {os.getloadavg()[0]:.2f}  \nDate: {datetime.date.today().isoformat()}  \n"
             f"{name} ({mesh.n_vertices:,} vertices), p = {p}, Ne = {args.ne}, default --sparsity of each method. "
@@ -189,7 +188,7 @@ def main():
     if args.record:
         cmd = (f"python benchmarks/reproduce_cmodes.py{f' --epochs {args.epochs}' if args.epochs else ''} "
                f"--admm-iters {args.admm_iters} --record")
-        text = (f"Command: `{cmd}`  \nCommit: {code_commit()}  \nMachine: {platform.machine()}, {os.cpu_count()} cores "
+        text = (f"Command: `{cmd}`  \nCommit: {code_commit()}  \nMachine: {machine()} "
                 f"(shared with other jobs), torch {torch.__version__} ({args.threads} thread{'s' if args.threads > 1 else ''})  \n"
                 f"Date: {datetime.date.today()}  \n"
                 f"Ne = {args.ne}; G-GNN = GGNN(3, Ne, Ne, [p-GGC]) (28) trained with the loss (59), "

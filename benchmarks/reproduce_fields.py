@@ -32,12 +32,11 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 
-from _results import code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 SPOT = ROOT.parent / "shared" / "meshes" / "spot"
@@ -148,7 +147,7 @@ def _speed(args) -> None:
     lines = [
         f"Command: `python benchmarks/reproduce_fields.py --speed{' --epochs ' + str(args.epochs) if args.epochs != FieldConfig.epochs else ''}"
         f"{' --threads ' + str(args.threads) if args.threads else ''} --record`  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+        f"Machine: {machine()}, torch {torch.__version__} "
         f"({torch.get_num_threads()} threads); before: {before}; after: {after}  ",
         f"Date: {datetime.date.today()}  ",
         "",
@@ -310,7 +309,7 @@ def main():
     text = "\n".join([
         f"Command: `{cmd}`  ",
         f"Commit: {code_commit()} (the last commit of src/; every run of the table, kept under --out/<commit>/)  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores (shared with other jobs), torch {torch.__version__} "
+        f"Machine: {machine()} (shared with other jobs), torch {torch.__version__} "
         f"({torch.get_num_threads()} threads)  ",
         f"Date: {datetime.date.today()}  ",
         "",

@@ -21,14 +21,12 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import os
-import platform
 import resource
 import sys
 from dataclasses import replace
 from pathlib import Path
 
-from _results import code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -198,7 +196,7 @@ def main():
             f"{' --no-candidates' if args.no_candidates else ''}{f' --threads {args.threads}' if args.threads else ''}"
             f"{' --record' if args.record else ''}`  ",
             f"Commit: {commit} (the last commit of src/; every row, kept under ggconv-out/reproduce-spectral/<commit>/)  ",
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} ({torch.get_num_threads()} threads)  ",
+            f"Machine: {machine()}, torch {torch.__version__} ({torch.get_num_threads()} threads)  ",
             f"Date: {datetime.date.today().isoformat()}  ",
             "Definitions: ER (57) with the squared norm, EOR (56), SR = ||M - M^(Ne)||_F / n_v with "
             "M^(Ne) = x xᵀ V (26), (27) first form (docs/paper.md#metrics); all in the normalized frame, float64. "

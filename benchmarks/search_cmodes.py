@@ -30,12 +30,10 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
-import platform
 import sys
 from pathlib import Path
 
-from _results import CMODES_CODE, code_commit, record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import CMODES_CODE, code_commit, machine, record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -143,7 +141,7 @@ def main():
              f"{f' --epochs {args.epochs}' if args.epochs else ''}"
              f"{' --record' if args.record else ''}`  ",
              f"Commit: {commit}  ",
-             f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} job(s) at 1 thread  ",
+             f"Machine: {machine()}, {args.jobs} job(s) at 1 thread  ",
              f"Date: {datetime.date.today().isoformat()}  ",
              f"Tuning set (no Task C evaluation mesh): {', '.join(f'{n} (p = {p})' for n, p in TUNING)}; Ne = {args.ne}. "
              "ADMM capped at the iterations given; the G-GNN with ggconv's default training. sparsity = mean fraction "

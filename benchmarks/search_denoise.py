@@ -18,13 +18,12 @@ import datetime
 import itertools
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, record_section, run_jobs  # noqa: E402
+from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
@@ -66,7 +65,7 @@ def _table(rows, args) -> str:
     cmd = (f"python benchmarks/search_denoise.py --meshes {' '.join(meshes)} --epochs {args.epochs} "
            f"--grid {args.grid} --jobs {args.jobs}{' --record' if args.record else ''}")
     head = (f"Command: `{cmd}`  \n"
-            f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} job(s) at {args.threads} "
+            f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} "
             f"thread(s) each (the machine was shared; seconds are indicative only)  \n"
             f"Date: {datetime.date.today().isoformat()}  \n"
             "Single-instance G-GNN: 6 non-parametric E-GGC layers, L3 only, Adam, seed 0; "

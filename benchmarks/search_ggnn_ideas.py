@@ -26,12 +26,10 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
-import platform
 from pathlib import Path
 
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, record_section, run_jobs  # noqa: E402
+from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "denoise"
 IDEAS = [("default", {}),
@@ -101,7 +99,7 @@ def main() -> None:
     tag = "" if args.tag == "ggnn-ideas" else f" --tag {args.tag}"
     lines = [f"Command: `python benchmarks/search_ggnn_ideas.py --jobs {args.jobs}{f' --epochs {args.epochs}' if args.epochs != 2000 else ''}{subset}{tag}{' --record' if args.record else ''}`  \n"
              f"Commit: {commit} (the last commit of src/)  \n"
-             f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+             f"Machine: {machine()}, torch {torch.__version__} "
              f"({args.jobs} job(s) at 1 thread; the machine was shared, seconds are indicative)  \n"
              f"Date: {datetime.date.today().isoformat()}  \n\n"
              + __doc__.split("\n\n", 2)[2].split("Nothing reads")[0].strip() + "\n\n"

@@ -20,13 +20,11 @@ from __future__ import annotations
 import argparse
 import datetime
 import itertools
-import os
-import platform
 import time
 from pathlib import Path
 
 from _denoise_sets import TUNING, split_of  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, record_section  # noqa: E402
+from _results import code_commit, machine, record_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
@@ -126,7 +124,7 @@ def main() -> None:
     text = "\n".join([
         "Command: `python benchmarks/search_normals.py --record`  ",
         f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} (1 thread)  ",
+        f"Machine: {machine()}, torch {torch.__version__} (1 thread)  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",
         "`--method eggc-normals`: the non-parametric E-GGC layer (49) on the dual graph of faces "

@@ -40,14 +40,12 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
-import platform
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
 from _denoise_sets import SYNTHETIC_SEED, SYNTHETIC_TUNING, TUNING, split_of  # noqa: E402
-from _results import code_commit, record_section  # noqa: E402
+from _results import code_commit, machine, record_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes"
@@ -252,7 +250,7 @@ def main() -> None:
     text = "\n".join([
         "Command: `python benchmarks/search_smooth.py --record`  ",
         f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} ({args.jobs} jobs at 1 thread)  ",
+        f"Machine: {machine()}, torch {torch.__version__} ({args.jobs} jobs at 1 thread)  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",
         "`--eggc-smooth auto`: after the E-GGC normal filter (its defaults from normals-search), where the "

@@ -26,12 +26,10 @@ from __future__ import annotations
 import argparse
 import datetime
 import math
-import os
-import platform
 import sys
 from pathlib import Path
 
-from _results import SPECTRAL_CODE, code_commit, record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import SPECTRAL_CODE, code_commit, machine, record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -173,7 +171,7 @@ def main():
              f"{' --settings ' + ' '.join(repr(s) for s in args.settings) if args.settings != list(SETTINGS) else ''}"
              f"{' --tag ' + args.tag if args.tag != 'spectral-search' else ''} --record`  ",
              f"Commit: {commit} (the last commit of the code these runs execute)  ",
-             f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} job(s) at {args.threads} thread(s)  ",
+             f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} thread(s)  ",
              f"Date: {datetime.date.today().isoformat()}  ",
              f"Tuning set (no evaluation mesh): {', '.join(TUNING)}; Ne = {args.ne}; one parametric S-GGC layer. "
              "SR÷SR_L = SR of the learned basis over SR of the first Ne Lanczos eigenvectors (< 1: the learned "

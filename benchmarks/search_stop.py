@@ -12,12 +12,10 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
-import platform
 from pathlib import Path
 
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, record_section, run_jobs  # noqa: E402
+from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "denoise"
 FACTORS = [1.05, 1.1, 1.2, 1.3, 1.5]
@@ -69,7 +67,7 @@ def main() -> None:
     text = "\n".join([
         f"Command: `python benchmarks/search_stop.py --jobs {args.jobs}{' --record' if args.record else ''}`  ",
         f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, {args.jobs} job(s) at 1 thread  ",
+        f"Machine: {machine()}, {args.jobs} job(s) at 1 thread  ",
         f"Date: {datetime.date.today().isoformat()}  ",
         "",
         "The default single-instance G-GNN (`--method ggnn`) on the tuning set, MAD in degrees against "

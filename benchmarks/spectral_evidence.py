@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
-import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -31,7 +29,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from _results import record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -168,7 +166,7 @@ def main():
                 ("4. The ER scale of Task A", mixture_check())]
     lines = [f"Command: `python benchmarks/spectral_evidence.py --epochs {args.epochs}{' --record' if args.record else ''}`  ",
              f"Commit: {_commit()}  ",
-             f"Machine: {platform.machine()}, {os.cpu_count()} cores  ",
+             f"Machine: {machine()}  ",
              f"Date: {datetime.date.today().isoformat()}  ",
              "All figures float64; ER (57) with the squared norm, EOR (56), SR (27) first form.", ""]
     for title, body in sections:
