@@ -38,7 +38,7 @@ from _results import (ROOT, SPECTRAL_CODE, code_commit, machine, record_section,
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 WORK = ROOT / "ggconv-out" / "eigen-budget"
 #: (label, SpectralConfig overrides): the default network first (all train in float32 here)
-CONFIGS = (("default (n_f 30, K 8)", {}),
+CONFIGS = (("n_f 30, K 8 (the default)", {"width_factor": 2, "K": 8}),
            ("n_f 30, K 4", {"K": 4}),
            ("n_f 15, K 8", {"width_factor": 1}),
            ("n_f 15, K 4", {"width_factor": 1, "K": 4}))
