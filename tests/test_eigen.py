@@ -5,6 +5,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 from ggconv import metrics
@@ -234,3 +235,29 @@ def test_auto_dtype_trains_as_float64_below_the_size_and_float32_from_it(monkeyp
                                   sggc_layer("sggc-param"), progress=False).basis for dtype in ("auto", expected, other)}
     np.testing.assert_array_equal(runs["auto"], runs[expected])      # auto ran the expected precision's training
     assert not np.array_equal(runs["auto"], runs[other])
+
+
+def test_auto_dtype_goes_on_in_float64_where_float32_lbfgs_stalls(monkeypatch):
+    """``--dtype auto``'s float32 run, told that its line search found no step at epoch 3, trains
+    on in float64 and says so (``float64_from``); an explicit float32 run is left as asked."""
+    import ggconv.training as training
+    from ggconv.tasks import spectral
+
+    monkeypatch.setattr(spectral, "FLOAT32_FROM_VERTICES", 10)
+    plain, seen = training.train, {}
+
+    def stalling_train(model, loss_fn, **kwargs):
+        seen["switched"] = kwargs["on_stall"](3)
+        seen["dtype"] = next(model.parameters()).dtype
+        seen["loss"] = loss_fn()[0].dtype           # the loss's tensors moved with the model
+        return plain(model, loss_fn, **kwargs)
+
+    monkeypatch.setattr(training, "train", stalling_train)
+    mesh = _small_mesh()
+    ops = build_operators(mesh, cache=False)
+    run = train_spectral(mesh.vertices, ops, SpectralConfig(ne=6, epochs=5), sggc_layer("sggc-param"), progress=False)
+    assert seen == {"switched": True, "dtype": torch.float64, "loss": torch.float64}
+    assert (run.dtype, run.float64_from) == ("float32", 3) and np.isfinite(run.basis).all()
+    run = train_spectral(mesh.vertices, ops, SpectralConfig(ne=6, epochs=5, dtype="float32"), sggc_layer("sggc-param"),
+                         progress=False)
+    assert seen["switched"] is False and seen["dtype"] == torch.float32 and run.float64_from is None

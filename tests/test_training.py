@@ -110,3 +110,34 @@ def test_an_unknown_optimizer_is_an_error():
     model, _, _, loss = _least_squares()
     with pytest.raises(GGConvError, match="--optimizer"):
         train(model, loss, epochs=3, lr=1e-2, optimizer="sgd", progress=False)
+
+
+class _Offset(torch.nn.Module):
+    """``1e8 + 10⁻³ |p - 100|²`` from p = 0: float32's spacing near 1e8 is 8, so its line search
+    soon sees no change of the loss and finds no step; float64 finds the minimum p = 100."""
+
+    def __init__(self):
+        super().__init__()
+        self.p = torch.nn.Parameter(torch.zeros(2))
+
+    def forward(self):
+        return 1e8 + 1e-3 * ((self.p - 100) ** 2).sum()
+
+
+def test_a_stalled_lbfgs_ends_unless_on_stall_changes_the_run():
+    model = _Offset()
+    result = train(model, lambda: (model(), {}), epochs=50, lr=1.0, optimizer="lbfgs", progress=False)
+    assert result.converged and result.epochs < 50 and (model.p < 50).all()    # stopped short, in float32
+
+    model, calls = _Offset(), []
+
+    def to_float64(epoch):
+        calls.append(epoch)
+        if model.p.dtype == torch.float64:
+            return False
+        model.double()
+        return True
+
+    train(model, lambda: (model(), {}), epochs=50, lr=1.0, optimizer="lbfgs", progress=False, on_stall=to_float64)
+    assert calls and model.p.dtype == torch.float64
+    torch.testing.assert_close(model.p.detach(), torch.full((2,), 100.0, dtype=torch.float64))

@@ -93,7 +93,8 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
           resume: bool = False, checkpoint_every: int = 500,
           monitor: Callable[[], dict] | None = None, monitor_every: int = 50,
           description: str = "training", progress: bool = True,
-          config: dict | None = None, stop: Callable[[float, dict], bool] | None = None) -> TrainResult:
+          config: dict | None = None, stop: Callable[[float, dict], bool] | None = None,
+          on_stall: Callable[[int], bool] | None = None) -> TrainResult:
     """Minimize ``loss_fn()`` over ``model``'s parameters by the phases of
     :func:`optimizer_schedule` (Adam with default betas; L-BFGS with a strong-Wolfe line search).
 
@@ -104,6 +105,10 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
     checkpoint; resuming with a different config is refused, since the result would mix two setups.
     ``stop`` (Adam phases) is called with each step's loss and terms before the step is taken; when
     it returns True the run ends with the parameters that gave that loss (``converged``).
+    ``on_stall`` (L-BFGS phases) is called with the epoch where L-BFGS ends before the requested
+    epochs — its tolerances are far below float32's round-off, so in float32 that is a stall
+    rather than a minimum: when it returns True (it has, say, moved the model to float64) the run
+    goes on with a fresh L-BFGS.
     """
     import torch
 
@@ -218,6 +223,9 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
                     done = state["n_iter"] - before[0]
                     converged = done < chunk and state["func_evals"] - before[1] < 10 * chunk
                     epoch += done
+                    if converged and on_stall is not None and on_stall(epoch):
+                        converged = False
+                        opt = _make_optimizer("lbfgs", params, lr)
                     bar.update(done)
                     with torch.no_grad():
                         loss, terms = evaluate()

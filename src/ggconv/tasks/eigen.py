@@ -18,8 +18,7 @@ from ..mesh import Mesh, save_vertex_arrays
 from ..nn import SGGC
 from ..operators import Operators
 from ._output import write_json
-from .spectral import (Eigenproblem, SpectralConfig, SpectralRun, basis_metrics, eigenproblem, train_spectral,
-                       training_dtype)
+from .spectral import Eigenproblem, SpectralConfig, SpectralRun, basis_metrics, eigenproblem, train_spectral
 
 LAYERS = {"sggc": False, "sggc-param": True}
 #: K of each layer when none is given: 8 for the parametric S-GGC (benchmarks/search_spectral.py);
@@ -134,7 +133,8 @@ def write_results(out: Path, mesh: Mesh, mesh_ops: Operators, run: SpectralRun, 
         "epochs": run.result.epochs, "seconds": run.result.seconds,
         "interrupted": run.result.interrupted, "lanczos": lanczos,
         "nearest_eigen": nearest_eigen(problem, found["eigenvalues"], lanczos_pairs),
-        "config": asdict(config), "training_dtype": training_dtype(config.dtype, mesh.n_vertices),
+        "config": asdict(config), "training_dtype": run.dtype,
+        "float64_from_epoch": run.float64_from,
         "weights": mesh_ops.weights_kind, "converged": run.result.converged,
         "history": run.result.history,
     }

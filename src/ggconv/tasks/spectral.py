@@ -170,6 +170,9 @@ class SpectralRun:
     model: GGNN                # float64, the post-step folded into DEC
     network_input: np.ndarray  # x^0 (n_v x d)
     loss_weights: dict         # γ1, γ2 as (59) used them (see loss_weights)
+    dtype: str = "float64"     # the precision training started in
+    #: the epoch from which a float32 run went on in float64 (its L-BFGS had stalled), or None
+    float64_from: int | None = None
 
 
 def loss_weights(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> tuple[float, float]:
@@ -272,12 +275,17 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
     # large mesh's sparse products miss the cache in the file's order), keep the file's order
     # for everything after (finish).
     order = locality_order(mesh_ops.laplacian)
-    graph_op = GraphOperator(mesh_ops.laplacian[order][:, order], mesh_ops.norm_bound, dtype=dtype, device=dev)
-    target_op = graph_op if problem.mass is None else SymmetricOperator(problem.matrix[order][:, order], dtype, dev)
-    mass = None if problem.mass is None else torch.as_tensor(problem.mass[order], dtype=dtype, device=dev)
     x0_np = network_input(vertices, mesh_ops, config)
-    x0 = torch.as_tensor(x0_np[order], dtype=dtype, device=dev)
-    v = torch.as_tensor(np.asarray(vertices)[order], dtype=dtype, device=dev)
+
+    def tensors(dtype):
+        """The operators, mass, input and target of the loss in ``dtype``."""
+        graph_op = GraphOperator(mesh_ops.laplacian[order][:, order], mesh_ops.norm_bound, dtype=dtype, device=dev)
+        target_op = graph_op if problem.mass is None else SymmetricOperator(problem.matrix[order][:, order], dtype, dev)
+        mass = None if problem.mass is None else torch.as_tensor(problem.mass[order], dtype=dtype, device=dev)
+        return (graph_op, target_op, mass, torch.as_tensor(x0_np[order], dtype=dtype, device=dev),
+                torch.as_tensor(np.asarray(vertices)[order], dtype=dtype, device=dev))
+
+    graph_op, target_op, mass, x0, v = tensors(dtype)
     model = GGNN(x0.shape[1], config.hidden, config.ne, [layer_factory(config)], decoder=decoder).to(dev, dtype)
     orthonormal = config.output == "orthonormal"
     gamma1, gamma2 = loss_weights(vertices, mesh_ops, config)
@@ -302,16 +310,33 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
         return {"ER": float(losses.eigen_residual_loss(x, target_op, mass)) / config.ne,
                 "EOR": float(losses.orthonormality_loss(x, mass)) / config.ne}
 
+    float64_from = None
+
+    def to_float64(epoch: int) -> bool:
+        # a float32 L-BFGS that ends early has stalled: the useful step is below float32's
+        # resolution (docs/paper.md#precision); "auto" then goes on in float64, where it fits
+        nonlocal graph_op, target_op, mass, x0, v, float64_from
+        if config.dtype != "auto" or x0.dtype == torch.float64:
+            return False
+        try:
+            require(training_estimate(mesh_ops.n_vertices, config.hidden, 8), "float64 training")
+        except GGConvError:
+            return False
+        model.to(torch.float64)
+        graph_op, target_op, mass, x0, v = tensors(torch.float64)
+        float64_from = epoch
+        return True
+
     variant = {} if decoder else {"decoder": False}
     run_config = resume_config({**asdict(config), **variant, **(extra_config or {})}, vertices, mesh_ops)
     result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, optimizer=config.optimizer,
                    lbfgs_iters=config.lbfgs_iters, out_dir=out_dir, resume=resume, monitor=monitor,
                    description=description, progress=progress, config=run_config,
-                   checkpoint_every=config.checkpoint_every)
+                   checkpoint_every=config.checkpoint_every, on_stall=to_float64)
     if scale != 1.0:
         model.fold_output(np.eye(config.ne) * scale)
     folded, basis = finish(model, x0_np, mesh_ops, config)
-    return SpectralRun(basis, result, folded, x0_np, {"gamma1": gamma1, "gamma2": gamma2})
+    return SpectralRun(basis, result, folded, x0_np, {"gamma1": gamma1, "gamma2": gamma2}, str(dtype)[6:], float64_from)
 
 
 def finish(model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> tuple[GGNN, np.ndarray]:
