@@ -91,8 +91,8 @@ def _mesh_rows(name: str, level: int, epochs: int, configs) -> dict:
         run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
         scores = basis_metrics(run.basis, ops, mesh.vertices)
         out["rows"].append({"config": label, "adam_epoch": epoch, "epochs": given, "done": run.result.epochs,
-                            "seconds": run.result.seconds, "ER": scores["ER"], "EOR": scores["EOR"],
-                            "SR": scores["SR"]})
+                            "float64_from": run.float64_from, "seconds": run.result.seconds,
+                            "ER": scores["ER"], "EOR": scores["EOR"], "SR": scores["SR"]})
         print(out["rows"][-1], flush=True)
     return out
 
@@ -119,14 +119,15 @@ def main() -> None:
     commit = code_commit(SPECTRAL_CODE)
     load = os.getloadavg()
     results = [_mesh_rows(m, args.level, args.epochs, configs) for m in args.meshes]
-    lines = ["| mesh | vertices | configuration | Adam epoch s | epochs (same time) | training s | ER | EOR | SR | SR÷SR_L |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| mesh | vertices | configuration | Adam epoch s | epochs (same time) | float64 from epoch | training s "
+             "| ER | EOR | SR | SR÷SR_L |", "|---" * 11 + "|"]
     for r in results:
         for row in r["rows"]:
             done = f"{row['epochs']:,}" + (f" ({row['done']:,} done)" if row["done"] != row["epochs"] else "")
+            switch = "–" if row["float64_from"] is None else row["float64_from"]
             lines.append(f"| {r['mesh']} x{args.level} | {r['n_vertices']:,} | {row['config']} | {row['adam_epoch']:.3f} | "
-                         f"{done} | {row['seconds']:.0f} | {row['ER']:.3g} | {row['EOR']:.2g} | {row['SR']:.3g} | "
-                         f"{row['SR'] / r['lanczos_sr']:.2f} |")
+                         f"{done} | {switch} | {row['seconds']:.0f} | {row['ER']:.3g} | {row['EOR']:.2g} | "
+                         f"{row['SR']:.3g} | {row['SR'] / r['lanczos_sr']:.2f} |")
     text = "\n".join([
         f"Command: `python benchmarks/eigen_budget.py --meshes {' '.join(args.meshes)} --level {args.level} "
         f"--epochs {args.epochs}" + (f" --configs {' '.join(map(str, args.configs))}" if args.configs else "")
@@ -138,7 +139,8 @@ def main() -> None:
         "",
         f"Tuning meshes subdivided {args.level} times, trained in {results[0]['dtype']} (`--dtype auto`), "
         f"L-BFGS; each configuration gets the default's {args.epochs} epochs' time (the ratio of Adam epochs). "
-        "SR÷SR_L: SR over the first 15 Lanczos eigenvectors' (< 1: better).",
+        "float64 from epoch: where a float32 L-BFGS stalled and `--dtype auto` went on in float64 "
+        "(docs/paper.md#precision). SR÷SR_L: SR over the first 15 Lanczos eigenvectors' (< 1: better).",
         "",
         *lines,
     ])
