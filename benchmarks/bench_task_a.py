@@ -15,7 +15,8 @@ plain torch operations and ``torch.optim.Adam``'s defaults, for ``--pyg-epochs``
 script checks that both give the same first loss. The ratio is PyG's seconds per epoch over ggconv's. Needs torch_geometric
 (``pip install -e .[bench]``) and ../shared/meshes. ``--record`` writes section ``task-a-speed``.
 ``--profile N`` instead prints torch.profiler's table of N of ggconv's epochs (after 20 unprofiled
-ones), where the epoch's time goes.
+ones), where the epoch's time goes. The record also gives the milliseconds of ggconv's epoch spent
+in dense products, which both versions share: PyG's epoch over them bounds the ratio.
 """
 from __future__ import annotations
 
@@ -109,13 +110,15 @@ def _pyg_epochs(mesh, mesh_ops, config, epochs: int) -> tuple[float, float]:
     return (time.perf_counter() - t0) / epochs, first
 
 
-def _profile(mesh, mesh_ops, config, epochs: int) -> None:
-    """torch.profiler over ``epochs`` of train_spectral's own loss, by Adam as its loop steps it."""
+def _profiled(mesh, mesh_ops, config, epochs: int, **profiler_options):
+    """torch.profiler over ``epochs`` of train_spectral's own loss, by Adam as its loop steps it
+    (after 20 unprofiled ones): the profiler, and the seconds per epoch under it."""
     import ggconv.training as training
     from ggconv.tasks.eigen import sggc_layer
     from ggconv.tasks.spectral import train_spectral
 
     plain_train = training.train
+    profiled = {}
 
     def profiled_train(model, loss_fn, **kwargs):
         optimizer = training._make_optimizer("adam", model.parameters(), config.lr)   # the loop's own Adam
@@ -127,10 +130,12 @@ def _profile(mesh, mesh_ops, config, epochs: int) -> None:
 
         for _ in range(20):
             epoch()
-        with torch.profiler.profile() as profiler:
+        with torch.profiler.profile(**profiler_options) as profiler:
+            t = time.perf_counter()
             for _ in range(epochs):
                 epoch()
-        print(profiler.key_averages().table(sort_by="self_cpu_time_total", row_limit=20))
+            profiled["seconds"] = (time.perf_counter() - t) / epochs
+        profiled["profiler"] = profiler
         return plain_train(model, loss_fn, **{**kwargs, "epochs": 1})
 
     training.train = profiled_train
@@ -138,6 +143,21 @@ def _profile(mesh, mesh_ops, config, epochs: int) -> None:
         train_spectral(mesh.vertices, mesh_ops, config, sggc_layer("sggc-param"), progress=False)
     finally:
         training.train = plain_train
+    return profiled["profiler"], profiled["seconds"]
+
+
+def _dense_share(mesh, mesh_ops, config, epochs: int = 50) -> float:
+    """Milliseconds per epoch in dense products (``mm``, ``addmm(_)``, ``bmm`` without an n x n
+    sparse operand), by the profiler's self times: work the PyG version does too, in the same
+    kernels (its ENC, DEC, ``x θ`` and the loss's products), so that PyG's epoch over it bounds
+    the ratio however fast our sparse products and the rest become."""
+    profiler, _ = _profiled(mesh, mesh_ops, config, epochs, record_shapes=True)
+    n = mesh.n_vertices
+    dense = 0.0
+    for event in profiler.key_averages(group_by_input_shape=True):
+        if event.key in ("aten::mm", "aten::addmm", "aten::addmm_", "aten::bmm") and [n, n] not in event.input_shapes:
+            dense += event.self_cpu_time_total
+    return dense / epochs / 1e3
 
 
 def main() -> None:
@@ -161,7 +181,8 @@ def main() -> None:
     mesh_ops = build_operators(mesh)
     config = replace(with_preset(SpectralConfig(ne=15), "paper"), epochs=args.epochs, checkpoint_every=0)
     if args.profile:
-        _profile(mesh, mesh_ops, config, args.profile)
+        profiler, _ = _profiled(mesh, mesh_ops, config, args.profile)
+        print(profiler.key_averages().table(sort_by="self_cpu_time_total", row_limit=20))
         return
     run = train_spectral(mesh.vertices, mesh_ops, config, sggc_layer("sggc-param"), progress=False)
     ours = run.result.seconds / args.epochs
@@ -169,6 +190,7 @@ def main() -> None:
     theirs, pyg_first = _pyg_epochs(mesh, mesh_ops, config, args.pyg_epochs)
     ours_first = run.result.history[0]["loss"]
     assert abs(pyg_first - ours_first) <= 1e-3 * abs(ours_first), (pyg_first, ours_first)
+    dense_ms = _dense_share(mesh, mesh_ops, config)
     text = "\n".join([
         f"Command: `python benchmarks/bench_task_a.py --epochs {args.epochs} --pyg-epochs {args.pyg_epochs} --record`  ",
         f"Commit: {code_commit()} (the last commit of src/)  ",
@@ -189,6 +211,10 @@ def main() -> None:
         f"**{args.epochs:,} epochs in {run.result.seconds:.1f} s** (target: 10,000 in at most 120 s); "
         f"**PyG / ggconv per epoch: {theirs / ours:.1f}x** (target: at least 15x). After training: "
         f"ER {scores['ER']:.3g}, EOR {scores['EOR']:.3g}, SR {scores['SR']:.3g}.",
+        "",
+        f"Of ggconv's epoch, {dense_ms:.2f} ms (under the profiler, 50 epochs) are dense products — ENC, DEC, "
+        "`x θ1`, `x θ2` and the loss's Gram products — that the PyG version computes too, by the same kernels; "
+        f"so however fast the rest, the ratio stays below PyG's epoch over them: **{1e3 * theirs / dense_ms:.1f}x**.",
     ])
     print(text)
     if args.record:
