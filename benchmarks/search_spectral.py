@@ -79,6 +79,9 @@ for _gamma1, _suffix in ((1.0, ""), (100.0, " g100"), (1000.0, " g1000")):
                                                              "loss_scale": "residual", "gamma1": _gamma1}
 # today's default in float32 (issue 13: the epoch at 556k vertices, benchmarks/eigen_floor.py)
 SETTINGS["lbfgs K8 w2 degree 400 float32"] = {**SETTINGS["lbfgs K8 w2 degree 400"], "dtype": "float32"}
+# the raw output under the two relative loss scales (issue 13: the same γ's at every size, loss_scale.py)
+for _scale in ("mesh", "residual"):
+    SETTINGS[f"adam-raw {_scale}"] = {**SETTINGS["adam-raw"], "loss_scale": _scale}
 #: the time limit of Task A (35k vertices, 2 cores): a setting must fit it on the timing probe
 TIME_LIMIT_S = 180.0
 

@@ -203,7 +203,8 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
     parser.add_argument("--lbfgs-iters", type=int, default=None, help="L-BFGS iterations after Adam (adam+lbfgs)")
     parser.add_argument("--dtype", choices=DTYPES, default=None,
                         help=f"training precision; auto: float64 below {FLOAT32_FROM_VERTICES:,} vertices, float32 from "
-                             f"there on (default: {d.dtype}; metrics are always float64)")
+                             f"there on, going on in float64 where float32's L-BFGS stalls (default: {d.dtype}; metrics are "
+                             "always float64)")
     parser.add_argument("--mass", action="store_true", default=None,
                         help="B-orthonormal Laplace-Beltrami eigenfunctions, (D - W) phi = lambda B phi with the lumped "
                              "mass B, instead of the normalized L's")
