@@ -32,7 +32,8 @@ def code_commit(paths=("src",)) -> str:
 
 def machine() -> str:
     """``"x86_64 (AMD EPYC), 2 cores"``: the processor's model too, since dense kernels' speed
-    differs between vendors (MKL's products ran at about half their Intel speed on AMD EPYC)."""
+    differs between processors (MKL's tall-skinny products ran several times slower on an AMD
+    EPYC than on an earlier machine of the same size)."""
     model = ""
     try:
         model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()

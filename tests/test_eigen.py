@@ -238,8 +238,8 @@ def test_auto_dtype_trains_as_float64_below_the_size_and_float32_from_it(monkeyp
 
 
 def test_auto_dtype_goes_on_in_float64_where_float32_lbfgs_stalls(monkeypatch):
-    """``--dtype auto``'s float32 run, told that its line search found no step at epoch 3, trains
-    on in float64 and says so (``float64_from``); an explicit float32 run is left as asked."""
+    """``--dtype auto``'s float32 run, told that its L-BFGS stalled at epoch 3, trains on in
+    float64 and says so (``float64_from``); an explicit float32 run is left as asked."""
     import ggconv.training as training
     from ggconv.tasks import spectral
 

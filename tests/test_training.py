@@ -113,8 +113,8 @@ def test_an_unknown_optimizer_is_an_error():
 
 
 class _Offset(torch.nn.Module):
-    """``1e8 + 10⁻³ |p - 100|²`` from p = 0: float32's spacing near 1e8 is 8, so its line search
-    soon sees no change of the loss and finds no step; float64 finds the minimum p = 100."""
+    """``1e8 + 10⁻³ |p - 100|²`` from p = 0: float32's spacing near 1e8 is 8, so its L-BFGS soon
+    sees no change of the loss and stops; float64 finds the minimum p = 100."""
 
     def __init__(self):
         super().__init__()

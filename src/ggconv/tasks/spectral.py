@@ -170,9 +170,9 @@ class SpectralRun:
     model: GGNN                # float64, the post-step folded into DEC
     network_input: np.ndarray  # x^0 (n_v x d)
     loss_weights: dict         # γ1, γ2 as (59) used them (see loss_weights)
-    dtype: str = "float64"     # the precision training started in
+    dtype: str                 # the precision training started in
     #: the epoch from which a float32 run went on in float64 (its L-BFGS had stalled), or None
-    float64_from: int | None = None
+    float64_from: int | None
 
 
 def loss_weights(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> tuple[float, float]:
@@ -265,7 +265,8 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
     if not decoder and (config.output != "raw" or config.post_step != "none"):
         raise GGConvError("without DEC there is no linear output map to orthonormalize or fold: "
                           "use --output raw --post-step none")
-    dtype = getattr(torch, training_dtype(config.dtype, mesh_ops.n_vertices))
+    dtype_name = training_dtype(config.dtype, mesh_ops.n_vertices)
+    dtype = getattr(torch, dtype_name)
     require(training_estimate(mesh_ops.n_vertices, config.hidden, dtype.itemsize),
             f"training on {mesh_ops.n_vertices:,} vertices with n_f = {config.hidden} in {dtype}")
     torch.manual_seed(config.seed)
@@ -336,7 +337,7 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
     if scale != 1.0:
         model.fold_output(np.eye(config.ne) * scale)
     folded, basis = finish(model, x0_np, mesh_ops, config)
-    return SpectralRun(basis, result, folded, x0_np, {"gamma1": gamma1, "gamma2": gamma2}, str(dtype)[6:], float64_from)
+    return SpectralRun(basis, result, folded, x0_np, {"gamma1": gamma1, "gamma2": gamma2}, dtype_name, float64_from)
 
 
 def finish(model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> tuple[GGNN, np.ndarray]:
