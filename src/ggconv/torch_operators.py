@@ -18,14 +18,17 @@ from .operators import Operators, laplacian_norm_bound, normalized_laplacian
 
 
 # ----------------------------------------------------------------------------- torch operator
-def sparse_matmul(matrix: torch.Tensor, x: torch.Tensor, alpha: float = 1.0) -> torch.Tensor:
-    """``alpha (S x)`` for a sparse CSR ``S`` and dense ``x`` (n x c), not differentiated.
+def sparse_matmul(matrix: torch.Tensor, x: torch.Tensor, alpha: float = 1.0,
+                  out: torch.Tensor | None = None) -> torch.Tensor:
+    """``alpha (S x)`` for a sparse CSR ``S`` and dense ``x`` (n x c), not differentiated, into
+    ``out`` (a contiguous n x c buffer, reused) or a fresh output.
 
-    Written as ``addmm`` with ``beta = 0`` into a fresh output: ``S @ x`` zero-fills a buffer,
-    multiplies into it and copies the result out, which made it 1.6-2x slower (a 34,834-vertex
-    Laplacian with 15 channels: 0.58 ms against 0.36 ms in float32).
+    Written as ``addmm`` with ``beta = 0``: ``S @ x`` zero-fills a buffer, multiplies into it and
+    copies the result out, which made it 1.6-2x slower (a 34,834-vertex Laplacian with 15
+    channels: 0.58 ms against 0.36 ms in float32).
     """
-    out = torch.empty(matrix.shape[0], x.shape[1], dtype=x.dtype, device=x.device)
+    if out is None:
+        out = torch.empty(matrix.shape[0], x.shape[1], dtype=x.dtype, device=x.device)
     return torch.addmm(out, matrix, x, beta=0.0, alpha=alpha, out=out)
 
 

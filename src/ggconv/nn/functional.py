@@ -84,11 +84,13 @@ class _SGGCChain(torch.autograd.Function):
             for _ in range(K):
                 x = sparse_matmul(laplacian, x, alpha=-b).add_(x, alpha=a)
             return x
-        iterates = []
+        iterates, xb = [], None
         for _ in range(K):
             iterates.append(x)
-            # -L (x B) + x A, the second product accumulated in place (no slices, no copies)
-            x = sparse_matmul(laplacian, x @ b, alpha=-1.0).addmm_(x, a)
+            # -L (x B) + x A, the second product accumulated in place (no slices, no copies);
+            # x B in one reused buffer (a fresh large one costs its pages on every step)
+            xb = torch.mm(x, b, out=xb) if xb is not None else x @ b
+            x = sparse_matmul(laplacian, xb, alpha=-1.0).addmm_(x, a)
             if c is not None:
                 x = x + c
         ctx.save_for_backward(a, b, *iterates)
@@ -106,14 +108,18 @@ class _SGGCChain(torch.autograd.Function):
         a, b, *iterates = ctx.saved_tensors
         grad_a, grad_b = torch.zeros_like(a), torch.zeros_like(b)
         grad_c = torch.zeros_like(grad) if ctx.has_c else None
+        # L G in one buffer and G in two, reused from step to step (a fresh large buffer costs
+        # its pages every time); the incoming G is autograd's, never written
+        incoming, lap_grad, spare = grad, None, None
         for x in reversed(iterates):
             if grad_c is not None:
                 grad_c += grad
             # x' = x A - (L x) B: ∂A = xᵀ G, ∂B = -xᵀ L G (L symmetric), ∂x = G Aᵀ - L G Bᵀ
-            lap_grad = sparse_matmul(lap, grad)
+            lap_grad = sparse_matmul(lap, grad, out=lap_grad)
             grad_a += tall_gram(x, grad)
             grad_b -= tall_gram(x, lap_grad)
-            grad = (grad @ a.T).addmm_(lap_grad, b.T, alpha=-1.0)
+            step = torch.mm(grad, a.T, out=spare) if spare is not None else grad @ a.T
+            spare, grad = (grad if grad is not incoming else None), step.addmm_(lap_grad, b.T, alpha=-1.0)
         return None, grad, grad_a, grad_b, grad_c, None
 
 
