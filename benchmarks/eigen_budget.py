@@ -14,7 +14,7 @@ Per mesh of the spectral tuning set (search_spectral.py's: no evaluation mesh), 
 ``--level`` times (``trimesh.remesh.subdivide``: rocker-arm twice is 160k vertices, above the
 float32 threshold, so every configuration trains in float32 as ``--dtype auto`` does there):
 
-* each configuration's Adam epoch (one forward and backward, the mean of 3 after one unmeasured)
+* each configuration's Adam epoch (one forward and backward, the mean of 10 after one unmeasured)
   in this process;
 * the default network trained by ``eigen``'s defaults (L-BFGS) for ``--epochs`` epochs, every other
   configuration for ``--epochs × (the default's epoch / its epoch)`` epochs — the same training
@@ -69,7 +69,7 @@ def _adam_epoch(mesh, ops, overrides) -> float:
         config = SpectralConfig(ne=15, epochs=epochs, optimizer="adam", checkpoint_every=0, **overrides)
         return train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False).result.seconds
 
-    return (seconds(4) - seconds(1)) / 3     # the first epoch (allocations, the heap's growth) left out
+    return (seconds(11) - seconds(1)) / 10    # the first epoch (allocations, the heap's growth) left out
 
 
 def _mesh_rows(name: str, level: int, epochs: int, configs) -> dict:
