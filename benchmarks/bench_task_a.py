@@ -150,12 +150,16 @@ def _dense_share(mesh, mesh_ops, config, epochs: int = 50) -> float:
     """Milliseconds per epoch in dense products (``mm``, ``addmm(_)``, ``bmm`` without an n x n
     sparse operand), by the profiler's self times: work the PyG version does too, in the same
     kernels (its ENC, DEC, ``x θ`` and the loss's products), so that PyG's epoch over it bounds
-    the ratio however fast our sparse products and the rest become."""
+    the ratio however fast our sparse products and the rest become. The bias gradients ``gᵀ1``
+    (a ``bmm`` with one column), which the PyG version sums instead, are left out."""
     profiler, _ = _profiled(mesh, mesh_ops, config, epochs, record_shapes=True)
     n = mesh.n_vertices
     dense = 0.0
     for event in profiler.key_averages(group_by_input_shape=True):
-        if event.key in ("aten::mm", "aten::addmm", "aten::addmm_", "aten::bmm") and [n, n] not in event.input_shapes:
+        shapes = event.input_shapes
+        bias_gradient = event.key == "aten::bmm" and shapes[1][-1] == 1
+        if event.key in ("aten::mm", "aten::addmm", "aten::addmm_", "aten::bmm") and [n, n] not in shapes \
+                and not bias_gradient:
             dense += event.self_cpu_time_total
     return dense / epochs / 1e3
 
