@@ -40,8 +40,8 @@ def examples(out: Path) -> list[tuple[str, str, str | None]]:
         ("denoise-ggnn", f"ggconv denoise {o}/scans/blob.obj --method ggnn --clean builtin:blob "
          f"--out {o}/denoise-ggnn --overwrite", None),
         ("denoise-train", f"ggconv denoise-train builtin:sphere builtin:torus --copies 20 --levels 0.1:0.5 "
-         f"--epochs 10 --model {o}/denoiser.pt", None),
-        ("denoise-model", f"ggconv denoise {o}/scans/blob.obj --model {o}/denoiser.pt --clean builtin:blob "
+         f"--epochs 10 --model {o}/denoiser.safetensors", None),
+        ("denoise-model", f"ggconv denoise {o}/scans/blob.obj --model {o}/denoiser.safetensors --clean builtin:blob "
          f"--out {o}/denoise-model --overwrite", None),
         ("field-data", f"ggconv field-data {SPOT}/spot_triangulated.obj --texture {SPOT}/spot_texture.png "
          f"--split 20:5:5 --size 128x128 --out {o}/spot-views", None),

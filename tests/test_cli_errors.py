@@ -48,7 +48,7 @@ def test_cli_refuses_bad_meshes_with_one_error_line(bad_mesh_files_session):
     ["render", "builtin:sphere", "--out", "{file}/picture.png"],
     ["render", "builtin:sphere", "--out", "{folder}"],
     ["noise", "builtin:sphere", "--level", "0.2", "--out", "{file}/noisy.obj"],
-    ["denoise-train", "builtin:sphere", "--model", "{file}/model.pt"],
+    ["denoise-train", "builtin:sphere", "--model", "{file}/model.safetensors"],
     ["batch", "eigen", "builtin:sphere", "--out", "{file}"],
     ["eigen", "builtin:sphere", "--resume", "{folder}/no-such-run"],
 ])
@@ -75,9 +75,9 @@ def test_a_folder_with_an_earlier_run_needs_overwrite_or_resume(tmp_path, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "--overwrite" in err[0]
     assert (out / "metrics.json").read_bytes() == before
-    (out / "checkpoint.pt").write_bytes(b"an earlier run's checkpoint")
+    (out / "checkpoint.safetensors").write_bytes(b"an earlier run's checkpoint")
     assert main(argv + ["--overwrite"]) == 0
-    assert not (out / "checkpoint.pt").exists()    # a later --resume cannot continue the replaced run
+    assert not (out / "checkpoint.safetensors").exists()    # a later --resume cannot continue the replaced run
 
 
 @pytest.mark.parametrize("flag, value", [("--lr", "inf"), ("--gamma1", "nan"), ("--lam", "-inf"), ("--lr", "fast")])

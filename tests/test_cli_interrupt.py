@@ -37,7 +37,7 @@ def _ggconv(*args, **kwargs):
 def _interrupt_after_first_checkpoint(argv, out: Path, signum) -> subprocess.CompletedProcess:
     proc = _ggconv(*argv, "--out", str(out))
     deadline = time.monotonic() + 300
-    while not (out / "checkpoint.pt").exists() and proc.poll() is None and time.monotonic() < deadline:
+    while not (out / "checkpoint.safetensors").exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     proc.send_signal(signum)
     stdout, stderr = proc.communicate(timeout=300)

@@ -105,9 +105,7 @@ def test_short_pggc_run_of_the_paper_method_lowers_eor_and_loss(small):
 
 @pytest.mark.parametrize("layer", ["pggc", "pggc-param"])
 def test_default_training_gives_orthonormal_modes_and_lowers_the_loss(small, layer, tmp_path):
-    import torch
-
-    from ggconv.training import CHECKPOINT_NAME
+    from ggconv.training import read_checkpoint
 
     mesh, ops = small
     training = {"epochs": 100, "lr": 3e-3}
@@ -116,7 +114,7 @@ def test_default_training_gives_orthonormal_modes_and_lowers_the_loss(small, lay
     m = res.metrics
     assert m["iterations"] == 100
     # the network trained has the layer asked for: Prop. 5.3's Θ or Prop. 5.4's (w, W2)
-    state = torch.load(tmp_path / CHECKPOINT_NAME, map_location="cpu", weights_only=False)["model"]
+    state = read_checkpoint(tmp_path)["model"]
     learned = {k.split(".", 2)[2] for k in state if k.startswith("layers.0.")}
     assert learned == ({"theta"} if layer == "pggc" else {"log_w1", "w2"})
     # orthonormal modes (the orthonormal output, folded into DEC), measured here on the modes

@@ -305,7 +305,7 @@ def test_discrepancy_stop_reads_only_the_noisy_mesh_and_stops_at_the_noise_energ
 
 def test_multiple_instance_training_and_inference(sphere_files, tmp_path, capsys):
     folder, clean, noisy = sphere_files
-    model = tmp_path / "model.pt"
+    model = tmp_path / "model.safetensors"
     assert main(["denoise-train", str(clean), "--copies", "3", "--epochs", "30", "--test-copies", "2",
                  "--model", str(model), "--quiet"]) == 0
     record = json.loads(model.with_suffix(".json").read_text())
@@ -333,7 +333,7 @@ def test_denoise_train_over_a_folder_of_meshes_gives_a_model_for_any_mesh(sphere
     for name, mesh in (("sphere", _sphere(2)), ("cube", _cube(3))):
         write_obj(shapes / f"{name}.obj", mesh.vertices_input_frame(), mesh.polygons)
     (shapes / "notes.txt").write_text("not a mesh")
-    model = tmp_path / "many.pt"
+    model = tmp_path / "many.safetensors"
     assert main(["denoise-train", str(shapes), "--copies", "4", "--epochs", "2", "--test-copies", "2",
                  "--model", str(model), "--quiet"]) == 0
     record = json.loads(model.with_suffix(".json").read_text())
@@ -344,7 +344,7 @@ def test_denoise_train_over_a_folder_of_meshes_gives_a_model_for_any_mesh(sphere
     assert json.loads((tmp_path / "inf" / "metrics.json").read_text())["mode"].startswith("multiple")
     empty = tmp_path / "empty"
     empty.mkdir()
-    assert main(["denoise-train", str(empty), "--model", str(tmp_path / "e.pt"), "--quiet"]) == 2
+    assert main(["denoise-train", str(empty), "--model", str(tmp_path / "e.safetensors"), "--quiet"]) == 2
 
 
 def test_model_inference_is_the_users_path(sphere_files, tmp_path):
@@ -354,7 +354,7 @@ def test_model_inference_is_the_users_path(sphere_files, tmp_path):
     from ggconv.tasks.denoise import apply_model, load_model
 
     folder, clean, noisy = sphere_files
-    model_path = tmp_path / "model.pt"
+    model_path = tmp_path / "model.safetensors"
     assert main(["denoise-train", str(clean), "--copies", "2", "--epochs", "3", "--test-copies", "0",
                  "--model", str(model_path), "--quiet"]) == 0
     assert main(["denoise", str(noisy), "--model", str(model_path), "--out", str(tmp_path / "inf"),
@@ -403,9 +403,9 @@ def test_bad_options_end_with_one_error_line(sphere_files, tmp_path):
         "vertex count": ["denoise", noisy, "--clean", other, "--epochs", "1"],
         "faces": ["denoise", noisy, "--clean", flipped, "--method", "taubin"],
         "p <= 1": ["denoise", noisy, "--p", "1.0"],
-        "p of train": ["denoise-train", clean, "--p", "0.9", "--model", tmp_path / "m.pt"],
+        "p of train": ["denoise-train", clean, "--p", "0.9", "--model", tmp_path / "m.safetensors"],
         "negative level": ["noise", clean, "--level", "-0.1", "--out", tmp_path / "n.obj"],
-        "bad levels": ["denoise-train", clean, "--levels", "0.5:0.1", "--model", tmp_path / "m.pt"],
+        "bad levels": ["denoise-train", clean, "--levels", "0.5:0.1", "--model", tmp_path / "m.safetensors"],
         "ggnn flag for taubin": ["denoise", noisy, "--method", "taubin", "--lam", "3"],
         "stop for taubin": ["denoise", noisy, "--method", "taubin", "--stop", "discrepancy"],
         "stop factor": ["denoise", noisy, "--stop", "discrepancy", "--stop-factor", "0"],

@@ -240,23 +240,6 @@ def _cli(*args):
     return subprocess.run([sys.executable, "-m", "ggconv", *args], capture_output=True, text=True, timeout=300)
 
 
-@pytest.fixture(scope="module")
-def tiny_data(tmp_path_factory):
-    """A real field-data folder: a UV-mapped sphere with a two-colour texture, 32 x 32, 6:2:2."""
-    from ggconv.tasks.field_data import make_field_data
-
-    sphere = make_sphere(2, normalize=False)
-    v, t = sphere.vertices, sphere.triangles
-    uv = np.stack([0.5 + 0.5 * np.arctan2(v[:, 2], v[:, 0]) / np.pi, 0.5 + 0.5 * v[:, 1]], axis=1)
-    mesh = mesh_from_arrays(v, t, corner_uvs=uv[t], name="uvsphere")
-    texture = np.zeros((16, 16, 3), np.uint8)
-    texture[:, :8] = (230, 40, 30)
-    texture[:, 8:] = (20, 60, 220)
-    out = tmp_path_factory.mktemp("field") / "data"
-    make_field_data(mesh, texture, out, split=(6, 2, 2), size=(32, 32), progress=False)
-    return out
-
-
 def test_field_command_writes_metrics_and_pictures(tiny_data, tmp_path):
     out = tmp_path / "run"
     proc = _cli("field", str(tiny_data), "--embedding", "lbo", "--ne", "5", "--epochs", "3", "--quiet",

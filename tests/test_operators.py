@@ -224,6 +224,40 @@ def test_operator_cache_round_trip(tmp_path):
     assert abs(build_operators(mesh, "cotan", cache_dir=tmp_path).laplacian - first.laplacian).max() == 0
 
 
+def test_cache_files_are_user_only_and_signed_so_a_planted_entry_is_rebuilt(tmp_path, monkeypatch):
+    """An entry planted with the right structure (and a plain checksum would be right too) but
+    wrong values fails its HMAC, whose key only this user can read, and is rebuilt."""
+    import stat
+
+    from ggconv import _cache, operators
+
+    mesh = sphere_mesh(2, jitter=0.1)
+    first = build_operators(mesh, "cotan", cache_dir=tmp_path)
+    (entry,) = tmp_path.glob("operators-*.npz")
+    assert stat.S_IMODE(entry.stat().st_mode) == 0o600 and stat.S_IMODE((tmp_path / "key").stat().st_mode) == 0o600
+    arrays = _cache.load(entry.name, tmp_path)
+    assert arrays is not None
+    planted = {**arrays, "data": 2 * arrays["data"]}
+    with open(entry, "wb") as fh:   # the same layout, a MAC of another key
+        np.savez(fh, **planted, ggconv_mac=np.array(_cache._mac(b"k" * 32, entry.name, planted)))
+    entry.chmod(0o600)
+    assert _cache.load(entry.name, tmp_path) is None
+    again = build_operators(mesh, "cotan", cache_dir=tmp_path)
+    assert abs(again.weights - first.weights).max() == 0
+    assert _cache.load(entry.name, tmp_path) is not None          # rebuilt and signed again
+    # an entry renamed onto another mesh's name is refused (the MAC binds the name)
+    other = tmp_path / "operators-0123.npz"
+    other.write_bytes(entry.read_bytes())
+    other.chmod(0o600)
+    assert _cache.load(other.name, tmp_path) is None
+    # a key file others can read is not trusted: the cache is then neither read nor written
+    (tmp_path / "key").chmod(0o644)
+    with monkeypatch.context() as patch:
+        patch.setattr(operators, "_operators_from", lambda *a: pytest.fail("read an untrusted cache"))
+        build_operators(mesh, "cotan", cache_dir=tmp_path)
+    assert _cache.save("x.npz", {"a": np.ones(2)}, tmp_path) is None
+
+
 def test_unknown_weights_and_point_cloud_options():
     mesh = sphere_mesh(1)
     with pytest.raises(GGConvError, match="unknown weights 'harmonic'; choose one of robust, cotan, "):

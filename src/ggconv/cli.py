@@ -514,7 +514,7 @@ def _add_denoise(sub) -> None:
                         "mesh, --epochs being a cap; epochs: train all of them")
     p.add_argument("--stop-factor", type=finite_float, default=None,
                    help="discrepancy: stop at stop-factor x n sigma^2 (default 1.2, from benchmarks/search_stop.py)")
-    p.add_argument("--model", metavar="MODEL.pt", default=None,
+    p.add_argument("--model", metavar="MODEL.safetensors", default=None,
                    help="infer with a model from 'ggconv denoise-train' instead of training")
     p.add_argument("--taubin-lambda", type=finite_float, default=None, help="Taubin lambda (default 0.5)")
     p.add_argument("--taubin-mu", type=finite_float, default=None, help="Taubin mu, positive (default 0.53)")
@@ -583,7 +583,8 @@ def _add_denoise_train(sub) -> None:
     p.add_argument("--test-copies", type=int, default=20, help="further noisy draws to measure MAD on (default 20)")
     p.add_argument("--epochs", type=int, default=None, help="passes over the copies (default 50)")
     _add_ggnn_flags(p)
-    p.add_argument("--model", required=True, metavar="MODEL.pt", help="where to write the model (MODEL.json beside it)")
+    p.add_argument("--model", required=True, metavar="MODEL.safetensors",
+                   help="where to write the model (MODEL.json beside it)")
     p.set_defaults(run=_denoise_train)
 
 
@@ -633,7 +634,7 @@ def _field(args) -> int:
     print(f"{args.embedding}, N = {args.ne} (input width {m['input_dim']}): {m['epochs']} epochs (best {m['best_epoch']}), "
           f"{m['n_train_rays']} training rays, {m['seconds']:.1f} s ({m['rays_per_second'] or 0:.0f} rays/s)")
     print(f"test views: PSNR {m['psnr']['mean']:.2f} dB (object pixels)  DSSIM {m['dssim']['mean']:.4f}  SR {sr}")
-    print(f"wrote {out}/ (metrics.json, model.pt, test_grid.png)")
+    print(f"wrote {out}/ (metrics.json, model.safetensors, test_grid.png)")
     return _exit_status(m["interrupted"], out)
 
 

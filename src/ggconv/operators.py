@@ -19,15 +19,15 @@ Operators are built once per mesh and cached on disk (``$GGCONV_CACHE_DIR`` or
 """
 from __future__ import annotations
 
-import os
+import contextlib
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from . import _cache
 from ._choices import WEIGHT_KINDS
 from ._files import array_fingerprint
 from ._memory import operator_estimate, require
@@ -326,13 +326,6 @@ class Operators:
         return stats
 
 
-def _cache_dir(cache_dir) -> Path:
-    if cache_dir is not None:
-        return Path(cache_dir)
-    env = os.environ.get("GGCONV_CACHE_DIR")
-    return Path(env) if env else Path.home() / ".cache" / "ggconv"
-
-
 def _cache_key(mesh, weights: str) -> str:
     return array_fingerprint(f"ggconv-operators-{_CACHE_VERSION}-{weights}", mesh.vertices, mesh.triangles, mesh.edges)
 
@@ -341,18 +334,18 @@ def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir
     """Build (or load from the disk cache) the operators of a :class:`~ggconv.mesh.Mesh`.
 
     The cache key hashes the computational vertices, triangles, polygon edges and the options, so
-    an edited mesh never reuses a stale operator. ``cache=False`` neither reads nor writes it.
+    an edited mesh never reuses a stale operator; each entry is signed (:mod:`ggconv._cache`), so
+    a damaged or planted one is rebuilt. ``cache=False`` neither reads nor writes it.
     """
     if weights not in WEIGHT_KINDS:
         raise GGConvError(f"unknown weights {weights!r}; choose one of {', '.join(WEIGHT_KINDS)}")
     if mesh.is_point_cloud and weights != "robust":
         raise GGConvError(f"{weights!r} weights need faces; a point cloud supports only 'robust'")
-    path = _cache_dir(cache_dir) / f"operators-{_cache_key(mesh, weights)}.npz" if cache else None
-    if path is not None and path.exists():
-        try:
-            return _load_operators(path, weights)
-        except Exception:  # a damaged cache file is rebuilt, never trusted
-            pass
+    name = f"operators-{_cache_key(mesh, weights)}.npz" if cache else None
+    cached = _cache.load(name, cache_dir) if name is not None else None
+    if cached is not None:
+        with contextlib.suppress(Exception):   # a signed entry of another layout is rebuilt
+            return _operators_from(cached, weights, mesh.n_vertices)
     require(operator_estimate(mesh.n_vertices), f"the operators of {mesh.n_vertices:,} vertices")
     n_negative = 0
     if weights == "robust":
@@ -370,26 +363,18 @@ def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir
     lap = normalized_laplacian(w)
     mesh_ops = Operators(weights, w.tocsr(), np.asarray(w.sum(axis=1)).ravel(), lap, mass,
                          laplacian_norm_bound(lap), n_negative)
-    if path is not None:
-        _save_operators(path, mesh_ops)
+    if name is not None:
+        w = mesh_ops.weights.tocsr()
+        _cache.save(name, {"indptr": w.indptr, "indices": w.indices, "data": w.data, "shape": np.array(w.shape),
+                           "mass": mesh_ops.mass, "norm_bound": mesh_ops.norm_bound,
+                           "n_negative": mesh_ops.n_negative_weights}, cache_dir)
     return mesh_ops
 
 
-def _save_operators(path: Path, mesh_ops: Operators) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        w = mesh_ops.weights.tocsr()
-        np.savez(tmp, indptr=w.indptr, indices=w.indices, data=w.data, shape=np.array(w.shape),
-                 mass=mesh_ops.mass, norm_bound=mesh_ops.norm_bound, n_negative=mesh_ops.n_negative_weights)
-        os.replace(tmp, path)
-    except OSError:
-        pass  # an unwritable cache only costs a rebuild next time
-
-
-def _load_operators(path: Path, weights: str) -> Operators:
-    with np.load(path) as z:
-        w = sp.csr_matrix((z["data"], z["indices"], z["indptr"]), shape=tuple(z["shape"]))
-        lap = normalized_laplacian(w)
-        return Operators(weights, w, np.asarray(w.sum(axis=1)).ravel(), lap, z["mass"],
-                         float(z["norm_bound"]), int(z["n_negative"]))
+def _operators_from(z: dict, weights: str, n_vertices: int) -> Operators:
+    w = sp.csr_matrix((z["data"], z["indices"], z["indptr"]), shape=tuple(z["shape"]))
+    if w.shape != (n_vertices, n_vertices):
+        raise ValueError(f"a cached operator of shape {w.shape}")
+    lap = normalized_laplacian(w)
+    return Operators(weights, w, np.asarray(w.sum(axis=1)).ravel(), lap, z["mass"],
+                     float(z["norm_bound"]), int(z["n_negative"]))

@@ -1,7 +1,8 @@
 """Training loop shared by the task commands: Adam and/or L-BFGS, progress bar, checkpoints,
 resume, Ctrl-C.
 
-A run keeps ``checkpoint.pt`` in its output folder every ``checkpoint_every`` epochs (and when it
+A run keeps ``checkpoint.safetensors`` (:mod:`ggconv.serialization`: data only, checksummed) in its
+output folder every ``checkpoint_every`` epochs (and when it
 is interrupted); ``resume=True`` continues from it to the requested number of epochs. Ctrl-C
 stops cleanly after the current epoch: the caller still gets the model as trained so far and
 writes its results (``TrainResult.interrupted`` says so).
@@ -16,13 +17,103 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ._files import array_fingerprint, atomic_write
+from ._files import array_fingerprint
 from .errors import GGConvError
 
 if TYPE_CHECKING:  # torch is imported where it is used: the CLI's parser reads OPTIMIZERS, and
     import torch   # `ggconv render` / `info` / `--help` should not wait two seconds for torch
 
-CHECKPOINT_NAME = "checkpoint.pt"
+CHECKPOINT_NAME = "checkpoint.safetensors"
+#: checkpoints of ggconv before 0.2 (pickles, which are never loaded: they can run code)
+LEGACY_CHECKPOINTS = ("checkpoint.pt", "field-checkpoint.pt")
+
+
+def read_checkpoint(out_dir: Path, name: str = CHECKPOINT_NAME, kind: str = "checkpoint") -> dict:
+    """The checkpoint ``name`` in the run folder ``out_dir``, as :func:`write_checkpoint` wrote it.
+
+    Args:
+        out_dir: the run folder given to ``--resume``.
+        name: the checkpoint's file name.
+        kind: its :mod:`ggconv.serialization` kind.
+
+    Returns:
+        The saved state (a dict).
+
+    Raises:
+        GGConvError: there is no checkpoint, only an earlier version's pickle, or it is damaged.
+    """
+    from .serialization import load_state
+
+    path = Path(out_dir) / name
+    if not path.exists():
+        legacy = next((n for n in LEGACY_CHECKPOINTS if (Path(out_dir) / n).exists()), None)
+        if legacy is not None:
+            raise GGConvError(f"cannot resume {out_dir}: its {legacy} was written by ggconv before 0.2 as a pickle, "
+                              "which ggconv no longer loads (loading a pickle can run any code it holds); "
+                              "start the run again with --overwrite")
+        raise GGConvError(f"nothing to resume: no {name} in {out_dir}")
+    state = load_state(path, kind, what="a ggconv checkpoint", remedy="start the run again with --overwrite")
+    if not isinstance(state, dict):
+        raise GGConvError(f"{path}: not a ggconv checkpoint")
+    return state
+
+
+def write_checkpoint(path: Path, state: dict, kind: str = "checkpoint") -> None:
+    """Write ``state`` as the checkpoint ``path`` (atomically; see :func:`read_checkpoint`)."""
+    from .serialization import save_state
+
+    save_state(path, state, kind)
+
+
+def check_resume_config(out_dir: Path, saved: dict | None, config: dict) -> None:
+    """Refuse to resume ``out_dir`` when its checkpoint's configuration ``saved`` is not ``config``:
+    the result would mix two setups.
+
+    Raises:
+        GGConvError: naming the options that differ (and saying so where the mesh is one of them).
+    """
+    saved = saved if isinstance(saved, dict) else {}
+    if saved == config:
+        return
+    changed = sorted(k for k in set(config) | set(saved) if config.get(k) != saved.get(k))
+    if "mesh" in changed:
+        raise GGConvError(f"cannot resume {out_dir}: its checkpoint was trained on another mesh "
+                          f"(options differ from the checkpoint's: {', '.join(changed)})")
+    raise GGConvError(f"cannot resume {out_dir}: options differ from the checkpoint's ({', '.join(changed)})")
+
+
+def restore(out_dir: Path, name: str, restore_fn: Callable[[], None]) -> None:
+    """Run ``restore_fn`` (which loads a checkpoint's values into a model and its optimizer),
+    turning a checkpoint that does not fit the run into an error that names the file.
+
+    Raises:
+        GGConvError: ``restore_fn`` failed on the checkpoint's contents.
+    """
+    try:
+        restore_fn()
+    except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
+        raise GGConvError(f"{Path(out_dir) / name}: does not fit this run ({reason[:200]}); "
+                          "start the run again with --overwrite") from None
+
+
+def check_optimizer_state(saved: dict, params: list) -> None:
+    """Raise ``ValueError`` unless the optimizer state ``saved`` belongs to ``params``: each tensor
+    of a parameter's state is a scalar, of that parameter's shape (Adam's moments) or of all the
+    parameters' size (L-BFGS's flat vectors). ``load_state_dict`` checks none of this, and a wrong
+    shape would fail mid-training instead of at the start."""
+    import torch
+
+    total = sum(p.numel() for p in params)
+    for index, entry in saved.get("state", {}).items():
+        if not isinstance(index, int) or not 0 <= index < len(params) or not isinstance(entry, dict):
+            raise ValueError(f"the optimizer state names parameter {index!r} of {len(params)}")
+        values = [v for value in entry.values() for v in (value if isinstance(value, list) else [value])]
+        for value in values:
+            if isinstance(value, torch.Tensor) and value.dim() and value.shape != params[index].shape \
+                    and value.numel() != total:
+                raise ValueError(f"the optimizer state holds a {tuple(value.shape)} tensor for a "
+                                 f"{tuple(params[index].shape)} parameter")
 
 
 def resume_config(options: dict, vertices, mesh_ops) -> dict:
@@ -121,36 +212,35 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
     start, seconds, history, converged, saved_optimizer = 0, 0.0, [], False, None
     checkpoint = out_dir / CHECKPOINT_NAME if out_dir is not None else None
     if resume:
-        if checkpoint is None or not checkpoint.exists():
-            raise GGConvError(f"nothing to resume: no {CHECKPOINT_NAME} in {out_dir}")
-        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
-        if config is not None and state.get("config") != config:
-            changed = sorted(k for k in set(config) | set(state.get("config", {}))
-                             if config.get(k) != state.get("config", {}).get(k))
-            if "mesh" in changed:
-                raise GGConvError(f"cannot resume {out_dir}: its checkpoint was trained on another mesh "
-                                  f"(options differ from the checkpoint's: {', '.join(changed)})")
-            raise GGConvError(f"cannot resume {out_dir}: options differ from the checkpoint's ({', '.join(changed)})")
-        model.load_state_dict(state["model"])
-        start, seconds, history = state["epoch"], state["seconds"], state["history"]
-        # a converged L-BFGS run asked for no more iterations stays finished
-        converged = state.get("converged", False) and start >= total
-        saved_optimizer = (state.get("phase", 0), state["optimizer"])
-        torch.set_rng_state(state["rng"])
+        if out_dir is None:
+            raise GGConvError("nothing to resume: no output folder")
+        state = read_checkpoint(out_dir)
+        if config is not None:
+            check_resume_config(out_dir, state.get("config"), config)
+
+        def load() -> None:
+            nonlocal start, seconds, history, converged, saved_optimizer
+            model.load_state_dict(state["model"])
+            start, seconds, history = int(state["epoch"]), float(state["seconds"]), list(state["history"])
+            # a converged L-BFGS run asked for no more iterations stays finished
+            converged = bool(state.get("converged", False)) and start >= total
+            saved_optimizer = (state.get("phase", 0), state["optimizer"])
+            check_optimizer_state(saved_optimizer[1], params)
+            torch.set_rng_state(state["rng"])
+
+        restore(out_dir, CHECKPOINT_NAME, load)
 
     phase = next((i for i, end in enumerate(ends) if start < end), len(phases) - 1)
     opt = _make_optimizer(phases[phase][0], params, lr)
     if saved_optimizer is not None and saved_optimizer[0] == phase and phases[phase][1] > 0:
-        opt.load_state_dict(saved_optimizer[1])
+        restore(out_dir, CHECKPOINT_NAME, lambda: opt.load_state_dict(saved_optimizer[1]))
 
     def save(epoch: int, elapsed: float) -> None:
         if checkpoint is None:
             return
-        state = {"model": model.state_dict(), "optimizer": opt.state_dict(), "phase": phase,
-                 "epoch": epoch, "seconds": elapsed, "history": history, "rng": torch.get_rng_state(),
-                 "config": config, "converged": converged}
-        with atomic_write(checkpoint, "wb") as fh:
-            torch.save(state, fh)
+        write_checkpoint(checkpoint, {"model": model.state_dict(), "optimizer": opt.state_dict(), "phase": phase,
+                                      "epoch": epoch, "seconds": elapsed, "history": history,
+                                      "rng": torch.get_rng_state(), "config": config, "converged": converged})
 
     def evaluate() -> tuple[torch.Tensor, dict]:
         try:

@@ -11,8 +11,8 @@ from .._files import atomic_write, ensure_writable_dir
 from ..errors import GGConvError
 
 
-#: files that mark a folder as holding a run's outputs
-RUN_MARKERS = ("metrics.json", "checkpoint.pt")
+#: files that mark a folder as holding a run's outputs (an earlier version's checkpoint among them)
+RUN_MARKERS = ("metrics.json", "checkpoint.safetensors", "checkpoint.pt")
 
 
 def output_dir(out: str | Path | None, command: str, mesh_name: str, *, resume: bool = False,
@@ -30,7 +30,8 @@ def output_dir(out: str | Path | None, command: str, mesh_name: str, *, resume: 
         if not overwrite:
             raise GGConvError(f"{folder} holds the outputs of an earlier run: pass --overwrite to replace them, "
                               f"--resume {folder} to continue it, or choose another --out")
-        (folder / "checkpoint.pt").unlink(missing_ok=True)
+        for name in RUN_MARKERS[1:]:
+            (folder / name).unlink(missing_ok=True)
     return ensure_writable_dir(folder)
 
 

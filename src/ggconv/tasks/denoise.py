@@ -620,11 +620,15 @@ def train_multiple(meshes, config: DenoiseConfig, *, copies: int = 100, levels=(
 
 
 # ----------------------------------------------------------------------------- model files
-def save_model(path: Path, model, config: DenoiseConfig, meshes, extra: dict) -> Path:
-    """MODEL.pt of a denoiser trained on ``meshes`` (one mesh or a list)."""
-    import torch
+MODEL_KIND = "denoise-model"
+_MODEL_FILE = "a model written by 'ggconv denoise-train'"
+_RETRAIN = "train one with 'ggconv denoise-train CLEAN... --model MODEL.safetensors'"
 
-    from .._files import atomic_write
+
+def save_model(path: Path, model, config: DenoiseConfig, meshes, extra: dict) -> Path:
+    """MODEL (a :mod:`ggconv.serialization` file: data only) of a denoiser trained on ``meshes``
+    (one mesh or a list)."""
+    from ..serialization import save_state
 
     meshes = list(meshes) if isinstance(meshes, (list, tuple)) else [meshes]
     # a model of one mesh keeps that mesh's connectivity (the paper's setting, checked at
@@ -632,33 +636,49 @@ def save_model(path: Path, model, config: DenoiseConfig, meshes, extra: dict) ->
     single = meshes[0] if len(meshes) == 1 else None
     state = {"state_dict": model.state_dict(), "config": asdict(config),
              "n_vertices": single.n_vertices if single else None,
-             "triangles": single.triangles if single else None, "meshes": [m.name for m in meshes],
-             "format": "ggconv-denoise-1", **extra}
-    with atomic_write(path, "wb") as fh:
-        torch.save(state, fh)
-    return path
+             "triangles": np.asarray(single.triangles) if single else None, "meshes": [m.name for m in meshes],
+             **extra}
+    return save_state(path, state, MODEL_KIND)
 
 
 def load_model(path, mesh):
+    """The denoiser of the model file ``path`` and its configuration, for ``mesh``.
+
+    The file is data only (:func:`ggconv.serialization.load_state`); its configuration is checked
+    as the command line's would be, and the network it describes is compared with the weights in
+    the file before any of it is allocated (a file cannot make ggconv build a network larger
+    than the weights it holds).
+
+    Raises:
+        GGConvError: the file is missing, foreign, damaged or inconsistent, or was trained on a
+            mesh with other connectivity than ``mesh``.
+    """
     import torch
+
+    from ..serialization import load_state
 
     path = Path(path)
     if not path.is_file():
         raise GGConvError(f"{path}: no such model file")
+    state = load_state(path, MODEL_KIND, what=_MODEL_FILE, remedy=_RETRAIN)
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is the user's input
-        raise GGConvError(f"{path}: not a model written by 'ggconv denoise-train' ({exc.__class__.__name__})")
-    if not isinstance(state, dict) or state.get("format") != "ggconv-denoise-1":
-        raise GGConvError(f"{path}: not a model written by 'ggconv denoise-train'")
-    if state["n_vertices"] is not None and (state["n_vertices"] != mesh.n_vertices
-                                            or not np.array_equal(state["triangles"], mesh.triangles)):
+        config = DenoiseConfig(**state["config"])
+        config.validate()
+        with torch.device("meta"):   # shapes only, nothing allocated
+            expected = {k: tuple(v.shape) for k, v in build_model(config).state_dict().items()}
+        weights = state["state_dict"]
+        if {k: tuple(v.shape) for k, v in weights.items()} != expected:
+            raise ValueError("its weights are not those of the network its configuration describes")
+        n_vertices, triangles = state["n_vertices"], state["triangles"]
+    except (KeyError, TypeError, ValueError, AttributeError, GGConvError) as exc:
+        raise GGConvError(f"{path}: not {_MODEL_FILE} ({exc})") from None
+    if n_vertices is not None and (n_vertices != mesh.n_vertices
+                                   or not np.array_equal(triangles, mesh.triangles)):
         raise GGConvError(f"{path} was trained on a mesh with other vertices or faces "
-                          f"({state['n_vertices']} vertices; this one has {mesh.n_vertices}); a model "
+                          f"({n_vertices} vertices; this one has {mesh.n_vertices}); a model "
                           f"trained on several meshes applies to any")
-    config = DenoiseConfig(**state["config"])
     model = build_model(config)
-    model.load_state_dict(state["state_dict"])
+    model.load_state_dict(weights)
     return model, config
 
 
@@ -817,15 +837,16 @@ def run_denoise_train(clean_source, *, model_path, copies: int = 100, levels=(0.
                       config: DenoiseConfig | None = None, test_copies: int = 20, seed: int = 0,
                       progress: bool = True) -> tuple[Path, dict]:
     """``ggconv denoise-train``: multiple-instance training on one clean mesh or several
-    (:func:`clean_sources`: files and folders); writes MODEL.pt and MODEL.json."""
+    (:func:`clean_sources`: files and folders); writes MODEL and MODEL.json."""
     from ..mesh import load_mesh
     from ._output import write_json
 
     config = config or DenoiseConfig(epochs=50)
     _check_multiple_options(config, copies, levels, test_copies)   # before any mesh is read
     model_path = Path(model_path)
-    if model_path.suffix != ".pt":
-        raise GGConvError(f"--model must end in .pt, got {model_path}")
+    if model_path.suffix != ".safetensors":
+        raise GGConvError(f"--model must end in .safetensors (a model file holds data only, not a pickle), "
+                          f"got {model_path}")
     sources = clean_sources(clean_source)
     meshes = []
     for source in sources:

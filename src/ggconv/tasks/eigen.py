@@ -105,17 +105,14 @@ def order_by_rayleigh(basis: np.ndarray, mesh_ops: Operators, mass: bool = False
 
 
 def save_model(path: Path, run: SpectralRun, config: SpectralConfig, layer: str) -> Path:
-    """``model.pt``: the trained G-GNN (float64, the post-step folded into DEC: the paper's plain
-    network (28)) with what rebuilds it — ``GGNN(d, Ne, Ne, [the layer])`` — and its input x^0."""
-    import torch
-
-    from .._files import atomic_write
+    """``model.safetensors``: the trained G-GNN (float64, the post-step folded into DEC: the paper's
+    plain network (28)) with what rebuilds it — ``GGNN(d, Ne, Ne, [the layer])`` — and its input
+    x^0 (:mod:`ggconv.serialization`: data only)."""
+    from ..serialization import save_state
 
     state = {"state_dict": run.model.state_dict(), "layer": layer, "config": asdict(config),
              "network_input": run.network_input}
-    with atomic_write(path, "wb") as fh:
-        torch.save(state, fh)
-    return path
+    return save_state(path, state, "eigen-model")
 
 
 def write_results(out: Path, mesh: Mesh, mesh_ops: Operators, run: SpectralRun, config: SpectralConfig,
@@ -139,7 +136,7 @@ def write_results(out: Path, mesh: Mesh, mesh_ops: Operators, run: SpectralRun, 
         "history": run.result.history,
     }
     save_vertex_arrays(out, "eigenfunctions", basis, mesh)
-    save_model(out / "model.pt", run, config, layer)
+    save_model(out / "model.safetensors", run, config, layer)
     mesh.write(out / "eigenfunctions.ply", {f"phi_{j:02d}": basis[:, j] for j in range(config.ne)})
     write_json(out / "metrics.json", result)
     if pictures:

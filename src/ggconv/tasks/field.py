@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import metrics
+from .. import _cache, metrics
 from .._files import array_fingerprint
 from ..errors import GGConvError
 
@@ -55,7 +55,9 @@ EMBEDDINGS = ("ggnn", "lbo", "rff", "xyz", "ggnn-paper")
 LEARNED = {"ggnn": None, "ggnn-paper": "paper"}
 #: INF's tf_rff configs: embed_std 8 for coordinates in a unit-size frame
 RFF_SCALE = 8.0
-CHECKPOINT_NAME = "field-checkpoint.pt"
+CHECKPOINT_NAME = "field-checkpoint.safetensors"
+#: the trained MLP (the best validation epoch), with its configuration (ggconv.serialization)
+MODEL_NAME = "model.safetensors"
 _EMBEDDING_CACHE_VERSION = "3"
 SR_DEFINITION = ("SR = ||M - M^(K)||_F / n_v (27) with M^(K) = Φ Φᵀ M (26); ggnn-paper: Φ = the raw "
                  "G-GNN output, as in Tasks A/B; ggnn and lbo: an orthonormal (QR) basis of the span of the N "
@@ -242,7 +244,6 @@ def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne
     ``~/.cache/ggconv``), keyed by the mesh, N, the seed and the G-GNN's settings, so reruns do
     not retrain the G-GNN.
     """
-    from ..operators import _cache_dir
 
     if kind not in EMBEDDINGS:
         raise GGConvError(f"unknown embedding {kind!r}; choose one of {', '.join(EMBEDDINGS)}")
@@ -263,19 +264,13 @@ def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne
         drop_trivial = kind == "ggnn"   # ggnn-paper stays the paper's N raw outputs
         spectral = ggnn_config(kind, ne + drop_trivial, seed, ggnn_epochs)
         extra = {**asdict(spectral), "layer": "sggc-param", "weights": "robust"}
-    path = (_cache_dir(cache_dir) / f"field-embedding-{_embedding_key(kind, vertices, triangles, ne, seed, extra)}.npz"
-            if cache else None)
-    if path is not None and path.exists():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                basis = z["basis"]
-                info = {"eigenvalues": z["eigenvalues"], **{k: float(z[k]) for k in ("ER", "EOR") if k in z}}
-            info["cached"] = str(path)
-            if basis.shape == (n_v, ne):
-                return Embedding(kind, unit_range(basis).astype(np.float32), basis=basis,
-                                 info={"dim": ne, **info})
-        except Exception:  # a damaged cache file is recomputed, never trusted
-            pass
+    name = f"field-embedding-{_embedding_key(kind, vertices, triangles, ne, seed, extra)}.npz" if cache else None
+    cached = _cache.load(name, cache_dir) if name is not None else None
+    if cached is not None and cached.get("basis", np.empty(0)).shape == (n_v, ne) and "eigenvalues" in cached:
+        basis = cached["basis"]
+        info = {"eigenvalues": cached["eigenvalues"], **{k: float(cached[k]) for k in ("ER", "EOR") if k in cached},
+                "cached": str(_cache.cache_dir(cache_dir) / name)}
+        return Embedding(kind, unit_range(basis).astype(np.float32), basis=basis, info={"dim": ne, **info})
     t0 = time.perf_counter()
     if kind == "lbo":
         values, basis, info = lbo_eigenfunctions(vertices, triangles, ne)
@@ -284,16 +279,9 @@ def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne
                                           drop_trivial=drop_trivial)
         values = info["eigenvalues"]
     info["seconds"] = time.perf_counter() - t0
-    if path is not None:
-        try:
-            from .._files import atomic_write
-
-            arrays = {"basis": basis, "eigenvalues": np.asarray(values)}
-            arrays.update({k: np.asarray(info[k]) for k in ("ER", "EOR") if k in info})
-            with atomic_write(path, "wb") as fh:
-                np.savez(fh, **arrays)
-        except OSError:  # an unwritable cache only costs time
-            pass
+    if name is not None:
+        arrays = {"basis": basis, "eigenvalues": np.asarray(values)}
+        _cache.save(name, {**arrays, **{k: np.asarray(info[k]) for k in ("ER", "EOR") if k in info}}, cache_dir)
     return Embedding(kind, unit_range(basis).astype(np.float32), basis=basis, info={"dim": ne, **info})
 
 
@@ -368,7 +356,7 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
                 resume: bool = False, device: str | None = "cpu", pictures: bool = True,
                 cache: bool = True) -> dict:
     """Fit an INF to ``data`` (a :class:`~ggconv.tasks.field_data.FieldData`) and write into
-    ``out_dir``: ``metrics.json``, ``model.pt`` (the best epoch), ``embedding.npy`` (the
+    ``out_dir``: ``metrics.json``, ``model.safetensors`` (the best epoch), ``embedding.npy`` (the
     per-vertex features the MLP saw, n_v x d0), ``test_XX.png`` and ``test_grid.png``
     (ground truth above, prediction below). Returns the metrics dict.
 
@@ -378,7 +366,9 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
 
     from ..nn.field import IntrinsicField
     from ..render import save_png
-    from ..training import resolve_device
+    from ..serialization import save_state
+    from ..training import (check_optimizer_state, check_resume_config, read_checkpoint, resolve_device, restore,
+                            write_checkpoint)
     from ._output import save_array, write_json
 
     config.validate(len(data.vertices))
@@ -388,13 +378,8 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
     run_config = {k: v for k, v in asdict(config).items() if k != "epochs"}
     state = None
     if resume:
-        if not checkpoint.exists():
-            raise GGConvError(f"nothing to resume: no {CHECKPOINT_NAME} in {out_dir}")
-        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
-        if state.get("config") != run_config:
-            changed = sorted(k for k in set(run_config) | set(state.get("config", {}))
-                             if run_config.get(k) != state.get("config", {}).get(k))
-            raise GGConvError(f"cannot resume {out_dir}: options differ from the checkpoint's ({', '.join(changed)})")
+        state = read_checkpoint(out_dir, CHECKPOINT_NAME, "field-checkpoint")
+        check_resume_config(out_dir, state.get("config"), run_config)
     dev = resolve_device(device)
     t_start = time.perf_counter()
     triangles = np.asarray(data.triangles, dtype=np.int64)
@@ -413,19 +398,23 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
     epoch, train_seconds, history = 0, 0.0, []
     best = {"epoch": 0, "val_loss": math.inf, "state": copy.deepcopy(model.state_dict())}
     if state is not None:
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        generator.set_state(state["generator"])
-        epoch, train_seconds, history, best = state["epoch"], state["seconds"], state["history"], state["best"]
+        def load() -> None:
+            nonlocal epoch, train_seconds, history, best
+            model.load_state_dict(state["model"])
+            check_optimizer_state(state["optimizer"], list(model.parameters()))
+            optimizer.load_state_dict(state["optimizer"])
+            generator.set_state(state["generator"])
+            epoch, train_seconds, history = int(state["epoch"]), float(state["seconds"]), list(state["history"])
+            saved = state["best"]
+            copy.deepcopy(model).load_state_dict(saved["state"])   # the best epoch's weights fit too
+            best = {**saved, "epoch": int(saved["epoch"]), "val_loss": float(saved["val_loss"])}
+
+        restore(out_dir, CHECKPOINT_NAME, load)
 
     def save_checkpoint() -> None:
-        from .._files import atomic_write
-
-        snapshot = {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "epoch": epoch,
-                    "seconds": train_seconds, "history": history, "best": best,
-                    "generator": generator.get_state(), "config": run_config}
-        with atomic_write(checkpoint, "wb") as fh:
-            torch.save(snapshot, fh)
+        write_checkpoint(checkpoint, {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "epoch": epoch,
+                                      "seconds": train_seconds, "history": history, "best": best,
+                                      "generator": generator.get_state(), "config": run_config}, "field-checkpoint")
 
     def validate() -> tuple[float, float]:
         pred = _predict(model, x_val)
@@ -512,10 +501,8 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
         "interrupted": interrupted, "config": asdict(config), "embedding_info": embedding.info,
         "torch_threads": torch.get_num_threads(), "device": str(dev), "history": history,
     }
-    from .._files import atomic_write
-
-    with atomic_write(out_dir / "model.pt", "wb") as fh:
-        torch.save({"state_dict": best["state"], "in_features": embedding.dim, "config": asdict(config)}, fh)
+    save_state(out_dir / MODEL_NAME, {"state_dict": best["state"], "in_features": embedding.dim,
+                                      "config": asdict(config)}, "field-model")
     save_array(out_dir / "embedding.npy", embedding.vertex_features)
     if embedding.frequencies is not None:
         save_array(out_dir / "rff_frequencies.npy", embedding.frequencies)

@@ -16,6 +16,7 @@ from .. import metrics
 from ..errors import GGConvError
 from ..mesh import Mesh, write_obj
 from ..operators import Operators
+from ..training import CHECKPOINT_NAME, LEGACY_CHECKPOINTS
 from ._output import write_json
 from .eigen import lanczos_baseline, sggc_layer
 from .spectral import SpectralConfig, basis_metrics, eigenproblem, train_spectral
@@ -83,7 +84,7 @@ def run_reconstruct(mesh: Mesh, mesh_ops: Operators, base: SpectralConfig, ne_va
         config = replace(base, ne=ne)
         sub = out / f"ne{ne}"
         sub.mkdir(exist_ok=True)
-        resume_this = resume and (sub / "checkpoint.pt").exists()
+        resume_this = resume and any((sub / name).exists() for name in (CHECKPOINT_NAME, *LEGACY_CHECKPOINTS))
         run = train_spectral(mesh.vertices, mesh_ops, config, factory, out_dir=sub, resume=resume_this,
                              device=device, progress=progress, description=f"reconstruct Ne={ne}",
                              extra_config={"layer": layer, "weights": mesh_ops.weights_kind})
