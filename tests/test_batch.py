@@ -127,3 +127,32 @@ def test_the_dask_path_gives_the_local_paths_results(tmp_path):
         else:
             assert b[source]["error"] == row["error"]
     assert main(["batch", "denoise", str(shapes), "--out", str(tmp_path / "x"), "--scheduler", "tcp://127.0.0.1:1"]) == 2
+
+
+def _dies_on_bad(command, source, target, flags, threads, capture=True):
+    """A stand-in for one mesh's run (inherited by the forked pool workers): the mesh named
+    ``bad`` kills its worker process, as the kernel's OOM killer would; the others are rows."""
+    if source == "bad":
+        os.kill(os.getpid(), signal.SIGKILL)
+    return {"input": source, "out": target, "seconds": 0.0, "status": "ok"}
+
+
+def test_a_mesh_that_kills_its_worker_is_an_error_row_and_costs_the_others_nothing(monkeypatch):
+    from ggconv.tasks import batch
+
+    monkeypatch.setattr(batch, "_run_one", _dies_on_bad)
+    tasks = [("eigen", name, f"out/{name}", []) for name in ("a", "b", "bad", "c", "d")]
+    rows = list(batch._local_rows(tasks, jobs=2, threads=1))
+    assert sorted(r["input"] for r in rows) == ["a", "b", "bad", "c", "d"]     # each mesh exactly once
+    assert all(r["status"] == "ok" for r in rows if r["input"] != "bad")
+    (bad,) = [r for r in rows if r["input"] == "bad"]
+    assert bad["status"] == "error" and f"died while running it, {batch.WORKER_ATTEMPTS} times" in bad["error"]
+
+
+def test_a_torn_manifest_line_does_not_swallow_the_next_row(tmp_path):
+    shapes = _shapes(tmp_path / "shapes", corrupt=False)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "manifest.jsonl").write_text('{"input": "x", "status": "ok"}\n{"input": "torn by a ki')
+    assert main(["batch", "render", str(shapes / "box.obj"), "--out", str(out)]) == 0
+    assert read_manifest(out)[str(shapes / "box.obj")]["status"] == "ok"

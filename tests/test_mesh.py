@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import struct
 
 import meshio
@@ -307,6 +308,56 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path):
             fh.write("new")
             raise RuntimeError("boom")
     assert target.read_text() == "old"  # the previous result survives a failed rewrite
+
+
+def test_atomic_write_names_the_file_when_the_disk_is_full(tmp_path, monkeypatch):
+    import errno
+
+    target = tmp_path / "out.bin"
+    target.write_bytes(b"old")
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(_files.os, "fsync", full)
+    with pytest.raises(GGConvError) as info:
+        with _files.atomic_write(target) as fh:
+            fh.write(b"new")
+    assert str(info.value) == f"cannot write {target}: no space left on the device"
+    assert target.read_bytes() == b"old" and sorted(tmp_path.iterdir()) == [target]
+
+
+def test_a_folder_lock_refuses_a_second_holder_and_dies_with_its_process(tmp_path):
+    import subprocess
+    import sys
+
+    folder = tmp_path / "run"
+    (folder / "sub").mkdir(parents=True)
+    stale = [folder / ".result.npy.x1.tmp", folder / "sub" / ".checkpoint.safetensors.x2.tmp"]
+    for path in stale:
+        path.write_bytes(b"half")
+    (folder / "kept.tmp").write_bytes(b"not ours")
+    with _files.FolderLock(folder):
+        assert not any(p.exists() for p in stale) and (folder / "kept.tmp").exists()   # a killed writer's litter
+        assert f"pid {os.getpid()} " in (folder / _files.LOCK_NAME).read_text()
+        with pytest.raises(GGConvError, match=r"in use by another ggconv run \(pid \d+"):
+            _files.FolderLock(folder).acquire()                   # another holder, even in this process
+        with _files.lock_scope():
+            with pytest.raises(GGConvError, match="in use"):
+                _files.hold_folder(folder)
+    assert not (folder / _files.LOCK_NAME).exists()
+    with _files.lock_scope():
+        _files.hold_folder(folder)
+        _files.hold_folder(folder)                                 # the run's own folder again: fine
+        assert (folder / _files.LOCK_NAME).exists()
+    assert not (folder / _files.LOCK_NAME).exists()
+    # a process that dies holding the lock (no release, no clean-up) leaves its file, not its lock
+    code = ("import os, sys; from ggconv import _files; _files.FolderLock(sys.argv[1]).acquire(); "
+            "os.kill(os.getpid(), 9)")
+    subprocess.run([sys.executable, "-c", code, str(folder)])
+    assert (folder / _files.LOCK_NAME).exists()
+    with _files.FolderLock(folder):
+        pass
 
 
 # ----------------------------------------------------------------------------- bad input

@@ -147,6 +147,9 @@ def test_a_state_comes_back_value_for_value(tmp_path):
     path = save_state(tmp_path / "s.safetensors", state, "test")
     assert _equal(state, load_state(path, "test", what="a test file", remedy="none"))
     assert not _equal(state, {**state, "levels": [0.1, 0.5]})   # the comparison tells a tuple from a list
+    # the same state gives the same bytes (a model file's checksum identifies its contents)
+    again = [save_state(tmp_path / f"again{i}.safetensors", state, "test").read_bytes() for i in range(8)]
+    assert all(data == path.read_bytes() for data in again)
 
 
 def test_values_that_would_not_come_back_are_refused_when_saving(tmp_path):
@@ -173,16 +176,18 @@ def test_damaged_foreign_and_other_kinds_of_file_are_refused_in_words(tmp_path):
     path = save_state(tmp_path / "s.safetensors", _state(), "test")
     data = path.read_bytes()
     header, n = _header(data)
-    meta = header["__metadata__"]
+    ours = json.loads(header["__metadata__"]["ggconv"])
+
+    def rewritten(**changes) -> bytes:
+        return _with_header(data, {**header, "__metadata__": {"ggconv": json.dumps({**ours, **changes})}})
+
     cases = {
         "truncated": (data[:len(data) // 2], "damaged"),
         "a flipped bit in a tensor": (data[:-3] + bytes([data[-3] ^ 0x10]) + data[-2:], "damaged"),
-        "a changed value in the JSON": (_with_header(data, {**header, "__metadata__": {
-            **meta, "ggconv-state": meta["ggconv-state"].replace('"epoch":1', '"epoch":2')}}), "damaged"),
+        "a changed value in the JSON": (rewritten(state=ours["state"].replace('"epoch":1', '"epoch":2')), "damaged"),
         "a huge declared shape": (_with_header(data, {**header, "0": {**header["0"], "shape": [10**12, 10**6]}}),
                                   "damaged"),
-        "another kind": (_with_header(data, {**header, "__metadata__": {**meta, "ggconv-kind": "denoise-model"}}),
-                         "ggconv denoise-model file"),
+        "another kind": (rewritten(kind="denoise-model"), "ggconv denoise-model file"),
         "foreign safetensors": (safetensors.torch.save({"w": torch.ones(2)}), "not a test file"),
         "empty": (b"", "not a test file"),
         "text": (b"hello world, this is not a model\n" * 10, "not a test file"),

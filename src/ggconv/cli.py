@@ -781,9 +781,19 @@ def main(argv: list[str] | None = None) -> int:
             parse_size(args.max_memory)
             os.environ["GGCONV_MAX_MEMORY"] = args.max_memory   # read by every stage, batch workers too
         _check_outputs(args)
-        return args.run(args)
+        from ._files import lock_scope
+
+        with lock_scope():   # the output folders a command locks are held until it returns
+            return args.run(args)
     except GGConvError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:   # a file the command's own checks could not foresee: a full disk, say
+        from ._files import NO_SPACE, write_failure
+
+        where = exc.filename if exc.filename is not None else "a file"
+        message = write_failure(where, exc) if exc.errno in NO_SPACE else f"{where}: {exc.strerror or exc}"
+        print(f"error: {message}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)

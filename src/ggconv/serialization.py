@@ -26,8 +26,9 @@ from ._files import atomic_write
 from ._memory import BASE_BYTES, require
 from .errors import GGConvError
 
-#: metadata keys of the safetensors header
-KIND_KEY, TREE_KEY, DIGEST_KEY = "ggconv-kind", "ggconv-state", "ggconv-sha256"
+#: the one key of the safetensors header's metadata (one, since the library writes several keys
+#: in no fixed order): a JSON object of the file's kind, the state's JSON and the digest
+METADATA_KEY = "ggconv"
 #: the safetensors library's own limit on the header (where the JSON of the state lives)
 MAX_HEADER_BYTES = 100_000_000
 #: peak bytes per byte of the file while loading it (the file's bytes, then the tensors made from them)
@@ -60,8 +61,8 @@ def save_state(path: str | Path, state, kind: str) -> Path:
 
     tensors: dict = {}
     tree = json.dumps(_encode(state, tensors, set()), separators=(",", ":"))
-    metadata = {KIND_KEY: kind, TREE_KEY: tree, DIGEST_KEY: _digest(kind, tree, tensors)}
-    data = safetensors.torch.save(tensors, metadata=metadata)
+    header = {"kind": kind, "state": tree, "sha256": _digest(kind, tree, tensors)}
+    data = safetensors.torch.save(tensors, metadata={METADATA_KEY: json.dumps(header, sort_keys=True)})
     path = Path(path)
     with atomic_write(path, "wb") as fh:
         fh.write(data)
@@ -100,11 +101,11 @@ def load_state(path: str | Path, kind: str, *, what: str, remedy: str):
     if pickled:
         raise StateFileError(f"{path}: {pickled}, which ggconv does not load, since loading a pickle can "
                              f"run any code it holds (files of ggconv before 0.2 were pickles); {remedy}")
-    metadata = _metadata(data)
-    if metadata is None:
+    header = _header(data)
+    if header is None:
         raise StateFileError(f"{path}: not {what} (not a safetensors file of ggconv); {remedy}")
-    if metadata.get(KIND_KEY) != kind:
-        found = metadata.get(KIND_KEY)
+    found = header.get("kind")
+    if found != kind:
         raise StateFileError(f"{path}: not {what}" + (f" (it is a ggconv {found} file)" if isinstance(found, str)
                                                      else " (a safetensors file, but not one of ggconv)"))
     damaged = f"{path}: damaged (truncated or altered: it does not match its checksum); {remedy}"
@@ -113,8 +114,8 @@ def load_state(path: str | Path, kind: str, *, what: str, remedy: str):
     except Exception:  # noqa: BLE001 - the library's own error for an inconsistent file
         raise StateFileError(damaged) from None
     del data
-    tree = metadata.get(TREE_KEY)
-    if not isinstance(tree, str) or metadata.get(DIGEST_KEY) != _digest(kind, tree, tensors):
+    tree = header.get("state")
+    if not isinstance(tree, str) or header.get("sha256") != _digest(kind, tree, tensors):
         raise StateFileError(damaged)
     try:
         return _decode(json.loads(tree), tensors)
@@ -139,8 +140,9 @@ def _pickle_kind(data: bytes) -> str | None:
     return None
 
 
-def _metadata(data: bytes) -> dict | None:
-    """The ``__metadata__`` of a safetensors file's header, or None where ``data`` is not one."""
+def _header(data: bytes) -> dict | None:
+    """ggconv's header in the metadata of a safetensors file (``{}`` for another program's
+    safetensors file), or None where ``data`` is not a safetensors file."""
     if len(data) < 8:
         return None
     (length,) = struct.unpack("<Q", data[:8])
@@ -148,10 +150,10 @@ def _metadata(data: bytes) -> dict | None:
         return None
     try:
         header = json.loads(data[8:8 + length])
-    except (ValueError, RecursionError):
+        ours = json.loads(header.get("__metadata__", {}).get(METADATA_KEY, "{}"))
+    except (ValueError, RecursionError, AttributeError, TypeError):
         return None
-    metadata = header.get("__metadata__") if isinstance(header, dict) else None
-    return metadata if isinstance(metadata, dict) else None
+    return ours if isinstance(ours, dict) else {}
 
 
 def _digest(kind: str, tree: str, tensors: dict) -> str:

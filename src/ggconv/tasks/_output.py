@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import atomic_write, ensure_writable_dir
+from .._files import atomic_write, ensure_writable_dir, hold_folder
 from ..errors import GGConvError
 
 
@@ -21,18 +21,26 @@ def output_dir(out: str | Path | None, command: str, mesh_name: str, *, resume: 
 
     A folder that holds an earlier run's outputs (:data:`RUN_MARKERS`) is refused unless the run
     resumes it or ``overwrite`` is given; overwriting drops the earlier run's checkpoint, so that
-    a later ``--resume`` cannot continue a run whose outputs are gone."""
+    a later ``--resume`` cannot continue a run whose outputs are gone. The folder is locked for the
+    run (:func:`ggconv._files.hold_folder`): a second run into it is refused while the first goes on.
+
+    Raises:
+        GGConvError: the folder holds an earlier run, is in use by another run, or is not writable.
+    """
     if out is None:
         safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", mesh_name).strip("_") or "mesh"
         out = Path("ggconv-out") / f"{command}-{safe}"
     folder = Path(out)
-    if not resume and any((folder / name).is_file() for name in RUN_MARKERS):
-        if not overwrite:
-            raise GGConvError(f"{folder} holds the outputs of an earlier run: pass --overwrite to replace them, "
-                              f"--resume {folder} to continue it, or choose another --out")
+    earlier = not resume and any((folder / name).is_file() for name in RUN_MARKERS)
+    if earlier and not overwrite:
+        raise GGConvError(f"{folder} holds the outputs of an earlier run: pass --overwrite to replace them, "
+                          f"--resume {folder} to continue it, or choose another --out")
+    ensure_writable_dir(folder)
+    hold_folder(folder)
+    if earlier:
         for name in RUN_MARKERS[1:]:
             (folder / name).unlink(missing_ok=True)
-    return ensure_writable_dir(folder)
+    return folder
 
 
 def _plain(value):

@@ -10,6 +10,7 @@ batch.
 """
 from __future__ import annotations
 
+import contextlib
 import glob
 import io
 import json
@@ -18,6 +19,7 @@ import time
 from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
+from .._files import FolderLock
 from ..errors import GGConvError
 
 #: commands that take one mesh and write an output (folder, or the file for render)
@@ -93,6 +95,7 @@ def _run_one(command: str, source: str, target: str, flags: list[str], threads: 
     import torch
 
     from .. import cli
+    from .._files import lock_scope
 
     torch.set_num_threads(threads)
     t0 = time.perf_counter()
@@ -101,10 +104,8 @@ def _run_one(command: str, source: str, target: str, flags: list[str], threads: 
         args = cli.build_parser().parse_args([command, source, *flags, "--out", target])
         if hasattr(args, "overwrite"):   # the batch's own folders: a mesh that failed before is rerun into its own
             args.overwrite = True
-        if capture:
-            with redirect_stderr(sink), redirect_stdout(sink):
-                code = args.run(args)
-        else:
+        with lock_scope(), (redirect_stderr(sink) if capture else contextlib.nullcontext()), \
+                (redirect_stdout(sink) if capture else contextlib.nullcontext()):
             code = args.run(args)
         message = None if code == 0 else f"exit status {code}"
     except GGConvError as exc:
@@ -122,26 +123,74 @@ def _run_one(command: str, source: str, target: str, flags: list[str], threads: 
     return row
 
 
+#: how often a mesh is run alone after its worker process died under it (killed, out of memory)
+#: before it is given up as an ``error`` row
+WORKER_ATTEMPTS = 3
+
+
+def _died(task, attempts: int, where: str) -> dict:
+    command, source, target, _ = task
+    return {"input": source, "out": target, "seconds": 0.0, "status": "error",
+            "error": f"{where} died while running it, {attempts} time{'s' if attempts > 1 else ''} "
+                     "(killed, or out of memory?)"}
+
+
 def _local_rows(tasks, jobs: int, threads: int):
-    """Rows as the meshes finish, ``jobs`` worker processes."""
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    """Rows as the meshes finish, on ``jobs`` worker processes.
+
+    At most ``jobs`` meshes are handed to the pool at once, so when a worker process dies (the
+    pool then fails every mesh in it) the meshes it failed are the ones that were running. Each
+    of them is run again alone, up to :data:`WORKER_ATTEMPTS` times: a mesh that kills its worker
+    becomes an ``error`` row, the others finish as if nothing had happened.
+    """
+    todo = list(reversed(tasks))
+    while todo:
+        broken = yield from _pool_rows(todo, jobs, threads)
+        for task in broken:
+            for _ in range(WORKER_ATTEMPTS):
+                if not (yield from _pool_rows([task], 1, threads)):
+                    break
+            else:
+                yield _died(task, WORKER_ATTEMPTS, "its worker process")
+
+
+def _pool_rows(todo: list, jobs: int, threads: int):
+    """Run the tasks of ``todo`` (taken from its end) on a pool of ``jobs`` processes, yielding
+    rows; returns the tasks in flight when a worker died (the pool is then given up). ``_run_one``
+    turns every error into a row, so a task that raises is one whose worker died."""
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     pool = ProcessPoolExecutor(jobs, initializer=_ignore_interrupts)
+    running: dict = {}
     try:
-        futures = [pool.submit(_run_one, *task, threads) for task in tasks]
-        for future in as_completed(futures):
-            yield future.result()
+        while todo or running:
+            while todo and len(running) < jobs:
+                task = todo.pop()
+                running[pool.submit(_run_one, *task, threads)] = task
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            if any(future.exception() is not None for future in done):
+                pool.shutdown(wait=True, cancel_futures=True)
+                finished = [f for f in running if f.done() and not f.cancelled() and f.exception() is None]
+                for future in finished:
+                    yield future.result()
+                return [task for future, task in running.items() if future not in finished]
+            for future in done:
+                running.pop(future)
+                yield future.result()
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown()
+    return []
 
 
 def _dask_rows(tasks, scheduler: str):
     """Rows as the meshes finish on the Dask cluster at ``scheduler`` (one thread per task; the
-    inputs and DIR must be paths the workers see)."""
+    inputs and DIR must be paths the workers see). A worker that dies takes its task to another
+    (Dask's own rescheduling); a task whose workers keep dying becomes an ``error`` row."""
     try:
         from distributed import Client, as_completed
+        from distributed.scheduler import KilledWorker
     except ImportError:
         raise GGConvError("--scheduler needs dask.distributed: pip install distributed") from None
     try:
@@ -149,12 +198,15 @@ def _dask_rows(tasks, scheduler: str):
     except (OSError, TimeoutError) as exc:
         raise GGConvError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     try:
-        futures = [client.submit(_run_one, *task, 1, False, pure=False) for task in tasks]
+        futures = {client.submit(_run_one, *task, 1, False, pure=False): task for task in tasks}
         try:
             for future in as_completed(futures):
-                yield future.result()
+                try:
+                    yield future.result()
+                except KilledWorker as exc:
+                    yield _died(futures[future], getattr(exc, "allowed_failures", 0) + 1, "its Dask worker")
         except BaseException:
-            client.cancel(futures)
+            client.cancel(list(futures))
             raise
     finally:
         client.close()
@@ -166,9 +218,8 @@ def run_batch(command: str, inputs, out, flags: list[str] | None = None, jobs: i
     on ``jobs`` processes or on the Dask cluster at ``scheduler``.
 
     Returns ``{"rows": [...], "skipped": n, "ok": n, "error": n, "seconds": s}``, the rows of this
-    run in input order; the manifest holds every run's rows."""
-    from tqdm.auto import tqdm
-
+    run in input order; the manifest holds every run's rows. ``out`` is locked for the batch
+    (:class:`ggconv._files.FolderLock`): a second batch into it is refused while this one runs."""
     if command not in COMMANDS:
         raise GGConvError(f"batch runs one of {', '.join(COMMANDS)}, not {command!r}")
     if jobs < 1:
@@ -177,8 +228,19 @@ def run_batch(command: str, inputs, out, flags: list[str] | None = None, jobs: i
     if "--out" in flags:
         raise GGConvError("--out is batch's own (each mesh gets DIR/<name>/); give it once, for the batch")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     paths = expand_inputs(inputs)
+    with FolderLock(out, tidy=False):   # its meshes' folders are locked by their own runs
+        ordered, skipped, seconds = _run_all(command, paths, out, flags, jobs, scheduler, progress)
+    return {"rows": ordered, "skipped": skipped, "ok": sum(r["status"] == "ok" for r in ordered),
+            "error": sum(r["status"] == "error" for r in ordered), "seconds": seconds}
+
+
+def _run_all(command: str, paths: list[Path], out: Path, flags: list[str], jobs: int, scheduler: str | None,
+             progress: bool) -> tuple[list[dict], int, float]:
+    """The meshes of ``paths`` not yet ``ok`` in the manifest, run and recorded there: their rows
+    in input order, how many were skipped, and the seconds taken."""
+    from tqdm.auto import tqdm
+
     done = {source for source, row in read_manifest(out).items() if row["status"] == "ok"}
     targets = {str(p): out / name for p, name in zip(paths, output_names(paths))}
     if COMMANDS[command] != "folder":
@@ -192,19 +254,20 @@ def run_batch(command: str, inputs, out, flags: list[str] | None = None, jobs: i
     else:
         produced = _local_rows(tasks, jobs, max(1, (os.cpu_count() or 1) // min(jobs, max(len(todo), 1))))
     t0 = time.perf_counter()
-    rows: dict[str, dict] = {}
+    status: dict[str, dict] = {}
     bar = tqdm(total=len(todo), desc=f"batch {command}", unit="mesh", disable=not progress)
+    path = out / MANIFEST
     try:
-        with open(out / MANIFEST, "a") as manifest:
+        torn = path.is_file() and path.stat().st_size and not path.read_bytes().endswith(b"\n")
+        with open(path, "a") as manifest:
+            if torn:   # the last row of a killed batch: end it, so that the next row stands alone
+                manifest.write("\n")
             for row in produced:
                 manifest.write(json.dumps(row) + "\n")
                 manifest.flush()     # a row per finished mesh: an interrupted batch resumes from here
-                rows[row["input"]] = row
+                status[row["input"]] = row
                 bar.update(1)
-                bar.set_postfix(errors=sum(r["status"] == "error" for r in rows.values()), refresh=False)
+                bar.set_postfix(errors=sum(r["status"] == "error" for r in status.values()), refresh=False)
     finally:
         bar.close()
-    ordered = [rows[source] for source in todo]
-    return {"rows": ordered, "skipped": len(targets) - len(todo),
-            "ok": sum(r["status"] == "ok" for r in ordered), "error": sum(r["status"] == "error" for r in ordered),
-            "seconds": time.perf_counter() - t0}
+    return [status[source] for source in todo], len(targets) - len(todo), time.perf_counter() - t0
