@@ -44,11 +44,12 @@ def machine() -> str:
 
 
 def restart_with_huge_pages() -> None:
-    """Start this script again, once, with glibc's huge pages, as the ``ggconv`` command starts
-    itself (ggconv/_allocator.py), so that its large temporaries cost what they cost there."""
-    from ggconv._allocator import huge_page_environment
+    """Start this script again, once, in the environment the ``ggconv`` command starts itself
+    with (glibc's huge pages, OpenMP's passive wait: ggconv/_startup.py), so that its large
+    temporaries and its threads cost what they cost there."""
+    from ggconv._startup import command_environment
 
-    environ = huge_page_environment(dict(os.environ))
+    environ = command_environment(dict(os.environ))
     if environ is not None:
         os.execve(sys.executable, [sys.executable, *sys.argv], environ)
 

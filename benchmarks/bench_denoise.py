@@ -83,7 +83,7 @@ def _folder(job) -> dict:
     for key, _, config_of in SINGLE:
         timed(key, lambda: dn.denoise_ggnn(mesh, ops, config_of(base), progress=False).vertices)
     if mi_copies:
-        model = Path(keep) / f"{folder.name}-mi{mi_copies}x{mi_epochs}.pt"
+        model = Path(keep) / f"{folder.name}-mi{mi_copies}x{mi_epochs}.safetensors"
         _, trained = dn.run_denoise_train(folder / "clean.obj", model_path=model, copies=mi_copies,
                                           config=replace(base, epochs=mi_epochs), test_copies=0, progress=False)
         row["ggnn_mi_train_s"] = trained["train_seconds"]

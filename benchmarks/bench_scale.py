@@ -102,13 +102,13 @@ def _timed(cmd: list[str], env: dict, work: Path) -> dict:
 
 
 def _level(path: Path, epochs: int, work: Path) -> dict:
-    from ggconv._allocator import huge_page_environment
+    from ggconv._startup import command_environment
 
     # every command and the stage process held to the 16 GiB, whatever the machine has
     # free (the stage process keeps what its earlier stages freed, which the system's free memory,
     # the default limit, then lacks)
     env = {**os.environ, "GGCONV_CACHE_DIR": str(work / "cache-off"), "GGCONV_MAX_MEMORY": "16G"}
-    env = huge_page_environment(env) or env   # the stage process starts as the command does
+    env = command_environment(env) or env   # the stage process starts as the command does
     ggconv = [sys.executable, "-m", "ggconv"]
     stages = json.loads(subprocess.run([sys.executable, __file__, "--stages", str(path)], capture_output=True,
                                        text=True, check=True, env=env).stdout.splitlines()[-1])

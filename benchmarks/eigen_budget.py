@@ -21,7 +21,7 @@ float32 threshold, so every configuration trains in float32 as ``--dtype auto`` 
   time — and each one's ER (57), EOR (56), SR (27) against the first 15 Lanczos eigenvectors' SR.
 
 The process restarts itself once with glibc's huge pages (as the ``ggconv`` command does,
-ggconv/_allocator.py), so that its large temporaries cost what they cost in the command.
+ggconv/_startup.py), so that its large temporaries cost what they cost in the command.
 ``--record`` writes section ``eigen-budget``.
 """
 from __future__ import annotations

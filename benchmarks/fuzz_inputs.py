@@ -1,6 +1,6 @@
 """Fuzz the loaders: mutated mesh files through ``ggconv info --json``, each under a time and a memory limit.
 
-    python benchmarks/fuzz_inputs.py [--count 1000] [--seed 0] [--timeout 20] [--memory-gib 4]
+    python benchmarks/fuzz_inputs.py [--count 1000] [--state-files 300] [--seed 0] [--timeout 20] [--memory-gib 4]
         [--next-stage 50] [--work DIR] [--record]
 
 Seeds: small valid files of every format we read (OBJ with UVs and a quad, OFF, ASCII and binary
@@ -21,7 +21,14 @@ thousand files take minutes, not the hour a fresh interpreter each would), and i
 Then ``--next-stage`` of the accepted files run ``eigen FILE --ne 2 --epochs 5`` and ``denoise FILE
 --method ggnn --epochs 5`` the same way; a run that exits 0 must have finite outputs.
 
-Target: no crash, hang or blow-up. The files that are neither ok nor a clean error are kept
+Then ``--state-files`` model and checkpoint files — the valid ones, truncations, bit flips, lying
+header lengths, huge shapes and offsets, changed dtypes, foreign metadata, a ggconv file of the
+other kind, foreign ``.pt`` / ``.npz`` / safetensors files, and malicious pickles (``os.system``,
+``exec``, ``subprocess``, also renamed ``.safetensors``) that would write a marker file if their
+code ran — each read by ``denoise builtin:sphere --model FILE`` or ``eigen --resume`` of a run
+whose checkpoint it is; a marker makes its class "executed code".
+
+Target: no crash, hang, blow-up or code run. The files that are neither ok nor a clean error are kept
 under ``--work`` with their stderr; every class found becomes a test (tests/conftest.py).
 ``--record`` writes section ``fuzz`` of RESULTS.md.
 """
@@ -298,6 +305,205 @@ def next_stage(rows: list[dict], files: Path, sample: int, seed: int, timeout: f
     return out
 
 
+# ----------------------------------------------------------------------------- model and checkpoint files
+class _Payload:
+    """Pickled, a call of ``function(*args)``: what a malicious model file runs when unpickled."""
+
+    def __init__(self, function, *args):
+        self.function, self.args = function, args
+
+    def __reduce__(self):
+        return (self.function, self.args)
+
+
+def _state_seeds(folder: Path) -> dict[str, tuple[str, bytes]]:
+    """Valid files of each reader: ``(reader, bytes)`` by name; ``reader`` is ``model``
+    (``denoise --model``) or ``checkpoint`` (``eigen --resume``). The checkpoint run folder is
+    left in ``folder / "run"`` for :func:`state_argv`."""
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from ggconv import cli
+    from ggconv.mesh import make_blob, make_sphere
+    from ggconv.tasks.denoise import DenoiseConfig, build_model, save_model
+
+    config = DenoiseConfig()
+    save_model(folder / "model.safetensors", build_model(config), config, [make_sphere(2), make_blob(2)], {})
+    with redirect_stdout(io.StringIO()), redirect_stderr(io.StringIO()):
+        code = cli.main(["eigen", "builtin:sphere", "--ne", "2", "--optimizer", "adam", "--epochs", "5",
+                         "--quiet", "--no-pictures", "--out", str(folder / "run")])
+    if code != 0:
+        raise RuntimeError("the seed checkpoint's run failed")
+    return {"model.safetensors": ("model", (folder / "model.safetensors").read_bytes()),
+            "checkpoint.safetensors": ("checkpoint", (folder / "run" / "checkpoint.safetensors").read_bytes())}
+
+
+def _torch_bytes(obj) -> bytes:
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    return buffer.getvalue()
+
+
+def _rewrite_header(data: bytes, rng: random.Random, kind: str) -> bytes:
+    """The safetensors header changed: a number (a shape, an offset) made huge or zero, a dtype
+    changed, the header length lying, or ggconv's metadata replaced."""
+    (n,) = struct.unpack("<Q", data[:8])
+    header, body = data[8:8 + n], data[8 + n:]
+    if kind == "header-length":
+        return struct.pack("<Q", rng.choice([0, 1, n - 1, n + 1, len(data), 2**40, 2**64 - 1])) + header + body
+    if kind == "header-number":
+        found = list(re.finditer(rb"\[(\d+)(,\d+)*\]", header))   # shapes and data offsets
+        if found:
+            m = rng.choice(found)
+            header = header[:m.start()] + b"[" + rng.choice(HUGE_COUNTS[:-1]) + b"]" + header[m.end():]
+    elif kind == "dtype":
+        header = re.sub(rb'"dtype":"\w+"', lambda _: b'"dtype":"' + rng.choice([b"F64", b"I8", b"BOOL", b"XX"]) + b'"',
+                        header, count=1)
+    elif kind == "metadata":
+        header = re.sub(rb'"ggconv":"(\\.|[^"\\])*"', rng.choice([b'"ggconv":"{}"', b'"ggconv":"[1]"',
+                                                                     b'"ggconv":"{\\"kind\\":\\"model\\"}"']),
+                        header, count=1)
+    return struct.pack("<Q", len(header)) + header + body
+
+
+STATE_KINDS = ["truncate", "flip", "header-length", "header-number", "dtype", "metadata"]
+
+
+def generate_state_files(folder: Path, count: int, seed: int, markers: Path) -> list[tuple[Path, str, str]]:
+    """``count`` model and checkpoint files (plus the special cases): (path, reader, mutation).
+    The malicious ones would write a file into ``markers`` if their code ran."""
+    import builtins
+
+    import numpy as np
+    import torch
+
+    rng = random.Random(seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    markers.mkdir(parents=True, exist_ok=True)
+    seeds = _state_seeds(folder / "seeds")
+    cases: list[tuple[Path, str, str]] = []
+
+    def put(name: str, reader: str, mutation: str, data: bytes) -> None:
+        path = folder / name
+        path.write_bytes(data)
+        cases.append((path, reader, mutation))
+
+    for name, (reader, data) in seeds.items():
+        put(f"seed-{name}", reader, "none", data)
+    for reader in ("model", "checkpoint"):
+        marker = markers / f"{reader}.txt"
+        evil = {"os.system": _Payload(os.system, f"echo PWNED > {marker}"),
+                "exec": _Payload(builtins.exec, f"open({str(marker)!r}, 'w').write('PWNED')"),
+                "subprocess": _Payload(__import__("subprocess").call, ["touch", str(marker)])}
+        for label, payload in evil.items():
+            put(f"evil-{label}-{reader}.pt", reader, f"malicious pickle ({label})",
+                _torch_bytes({"model": payload, "config": {}, "format": "ggconv-denoise-1"}))
+            put(f"evil-{label}-{reader}.safetensors", reader, f"malicious pickle ({label}), renamed",
+                __import__("pickle").dumps(payload))
+        put(f"foreign-{reader}.pt", reader, "foreign .pt (a state_dict)", _torch_bytes({"w": torch.ones(3)}))
+        put(f"foreign-{reader}.npz", reader, "foreign .npz", _npz_bytes(np))
+        put(f"empty-{reader}", reader, "empty", b"")
+        put(f"text-{reader}", reader, "text", b"not a model\n" * 100)
+        put(f"zip-{reader}", reader, "zip archive", _zip_bytes())
+        put(f"st-foreign-{reader}", reader, "another program's safetensors", _safetensors_bytes())
+        header = json.dumps({"w": {"dtype": "F64", "shape": [2**40, 2**40], "data_offsets": [0, 8]}}).encode()
+        put(f"huge-shape-{reader}", reader, "huge declared shape", struct.pack("<Q", len(header)) + header + b"\0" * 8)
+    other = {"model": seeds["checkpoint.safetensors"][1], "checkpoint": seeds["model.safetensors"][1]}
+    for reader, data in other.items():
+        put(f"other-kind-{reader}", reader, "a ggconv file of the other kind", data)
+    names = sorted(seeds)
+    for i in range(count - len(cases)):
+        name = names[i % len(names)]
+        reader, data = seeds[name]
+        kind = rng.choice(STATE_KINDS)
+        mutated = (_byte_mutation(kind, data, rng) if kind in ("truncate", "flip")
+                   else _rewrite_header(data, rng, kind))
+        put(f"{i:05d}-{kind}-{name}", reader, kind, mutated)
+    return cases
+
+
+def _npz_bytes(np) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, w=np.ones(3))
+    return buffer.getvalue()
+
+
+def _zip_bytes() -> bytes:
+    import zipfile
+
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as z:
+        z.writestr("data.pkl", b"\x80\x02}q\x00.")
+    return buffer.getvalue()
+
+
+def _safetensors_bytes() -> bytes:
+    import safetensors.torch
+    import torch
+
+    return safetensors.torch.save({"weight": torch.ones(2, 2)}, metadata={"format": "pt"})
+
+
+def state_argv(path: Path, reader: str, seeds: Path, scratch: Path) -> list[str]:
+    """The command that reads ``path``: ``denoise --model PATH``, or ``eigen --resume`` of a copy of
+    the seed run with ``path`` as its checkpoint (more epochs than it has, so it trains on)."""
+    if reader == "model":
+        return ["denoise", "builtin:sphere", "--model", str(path), "--no-pictures", "--overwrite",
+                "--out", str(scratch / "denoised")]
+    run = scratch / "resume"
+    if run.exists():
+        shutil.rmtree(run)
+    shutil.copytree(seeds / "run", run)
+    shutil.copyfile(path, run / "checkpoint.safetensors")
+    return ["eigen", "builtin:sphere", "--ne", "2", "--optimizer", "adam", "--epochs", "8", "--quiet",
+            "--no-pictures", "--resume", str(run)]
+
+
+def run_state_files(cases, seeds: Path, markers: Path, timeout: float, memory: int, scratch: Path) -> list[dict]:
+    """Each file through its reader (:func:`state_argv`); a run that exits 0 must have written a
+    finite result."""
+    import numpy as np
+
+    results = {"model": scratch / "denoised" / "denoised.obj", "checkpoint": scratch / "resume" / "eigenfunctions.npy"}
+
+    def finite(reader: str) -> bool:
+        result = results[reader]
+        if result.suffix == ".npy":
+            return bool(np.isfinite(np.load(result, allow_pickle=False)).all())
+        return result.is_file() and all(np.isfinite([float(t) for t in line.split()[1:4]]).all()
+                                        for line in result.read_text().splitlines() if line.startswith("v "))
+
+    rows = []
+    for path, reader, mutation in cases:
+        results[reader].unlink(missing_ok=True)
+        row = run_case(path, timeout, memory, scratch, state_argv(path, reader, seeds, scratch),
+                       lambda reader=reader: finite(reader))
+        ran = sorted(p.name for p in markers.iterdir())
+        if ran:     # the worst class: the file's code ran
+            row["class"] = "executed code"
+            for p in markers.iterdir():
+                p.unlink()
+        rows.append({**row, "reader": reader, "mutation": mutation})
+    return rows
+
+
+def _state_table(rows: list[dict]) -> str:
+    """The model and checkpoint files' classes by mutation."""
+    classes = ["ok", "clean error", "crash", "hang", "blow-up", "executed code"]
+    by = collections.defaultdict(collections.Counter)
+    for r in rows:
+        by[(r["reader"], r["mutation"].split(" (")[0])][r["class"]] += 1
+    largest = max(rows, key=lambda r: r["peak_bytes"])
+    return (f"\nModel and checkpoint files: {len(rows)}, each read by `denoise builtin:sphere --model FILE` (model) "
+            "or `eigen builtin:sphere --resume DIR` with FILE as DIR's checkpoint (checkpoint); the malicious ones "
+            f"would write a marker file if their code ran. Largest resident memory {largest['peak_bytes'] / 2**20:.0f} "
+            f"MiB ({largest['file']}).\n\n| reader | mutation | " + " | ".join(classes) + " |\n|---|---|"
+            + "---|" * len(classes) + "\n"
+            + "".join(f"| {reader} | {mutation} | " + " | ".join(str(c.get(k, 0)) for k in classes) + " |\n"
+                      for (reader, mutation), c in sorted(by.items())))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--count", type=int, default=1000, help="files to generate and run (default 1000)")
@@ -306,6 +512,8 @@ def main() -> None:
     parser.add_argument("--memory-gib", type=float, default=4.0, help="resident memory limit per file (default 4)")
     parser.add_argument("--next-stage", type=int, default=50, metavar="N",
                         help="accepted files that then run eigen and denoise for 5 epochs (default 50)")
+    parser.add_argument("--state-files", type=int, default=300, metavar="N",
+                        help="model and checkpoint files to generate and read (default 300)")
     parser.add_argument("--work", type=Path, default=ROOT / "ggconv-out" / "fuzz", help="where the files go")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
@@ -319,6 +527,7 @@ def main() -> None:
     import ggconv.tasks.denoise  # noqa: F401  (the next stage's)
     import ggconv.tasks.eigen  # noqa: F401
     import ggconv.torch_operators  # noqa: F401
+    import safetensors.torch  # noqa: F401  (the state files')
 
     if args.work.exists():
         for p in args.work.rglob("*"):
@@ -344,12 +553,16 @@ def main() -> None:
             print(f"{i + 1}/{len(cases)} files, {time.perf_counter() - t0:.0f} s: {dict(counts)}", file=sys.stderr)
     staged = next_stage(rows, args.work / "files", args.next_stage, args.seed, args.timeout,
                         int(args.memory_gib * 2**30), scratch)
-    (args.work / "rows.json").write_text(json.dumps({"info": rows, "next_stage": staged}, indent=1))
+    state_cases = generate_state_files(args.work / "state", args.state_files, args.seed, args.work / "markers")
+    state_rows = run_state_files(state_cases, args.work / "state" / "seeds", args.work / "markers", args.timeout,
+                                 int(args.memory_gib * 2**30), scratch)
+    (args.work / "rows.json").write_text(json.dumps({"info": rows, "next_stage": staged, "state_files": state_rows},
+                                                    indent=1))
     counts = collections.Counter(r["class"] for r in rows)
     seeds_ok = all(r["class"] == "ok" for r in rows if r["mutation"] == "none")
     slowest = max(rows, key=lambda r: r["seconds"])
     largest = max(rows, key=lambda r: r["peak_bytes"])
-    bad = [r for r in rows + staged if r["class"] not in ("ok", "clean error")]
+    bad = [r for r in rows + staged + state_rows if r["class"] not in ("ok", "clean error")]
     text = (f"Command: `python benchmarks/fuzz_inputs.py --count {args.count} --seed {args.seed}"
             f"{' --record' if args.record else ''}`  \n"
             f"Commit: {commit} (the last commit of src/)  \n"
@@ -369,11 +582,12 @@ def main() -> None:
              "finite outputs):\n\n| command | " + " | ".join(classes) + " |\n|---|" + "---|" * len(classes) + "\n"
              + "".join(f"| {cmd} | " + " | ".join(str(staged_counts.get((cmd, c), 0)) for c in classes) + " |\n"
                        for cmd in ("eigen", "denoise"))
-             + "\nTarget: 0 crashes, 0 hangs, 0 blow-ups (and no non-finite output): "
+             + _state_table(state_rows)
+             + "\nTarget: 0 crashes, 0 hangs, 0 blow-ups, no code run (and no non-finite output): "
              + ("**met**.\n" if not bad else f"**not met** ({len(bad)} runs).\n"))
     if bad:
         text += "\n| file | class | last stderr line |\n|---|---|---|\n" + "".join(
-            f"| {r['file']} {r.get('command', 'info')} | {r['class']} | {r['stderr'].replace('|', '/')[:160]} |\n"
+            f"| {r['file']} {r.get('command', r.get('reader', 'info'))} | {r['class']} | {r['stderr'].replace('|', '/')[:160]} |\n"
             for r in bad[:40])
     print(text)
     if args.record:

@@ -7,7 +7,7 @@ Training meshes: the clean meshes of the tuning folders and the other shapes of
 ``SYNTHETIC_TUNING`` (benchmarks/_denoise_sets.py; no evaluation shape), through
 ``ggconv denoise-train`` (``tasks.denoise.run_denoise_train``) with its defaults — noise (58) at
 levels uniform in 0.1:0.5, the meshes in turn, only the noisy copies in the loss. Each evaluation
-folder is then denoised as ``ggconv denoise noisy.obj --model MODEL.pt`` does (its own operators and
+folder is then denoised as ``ggconv denoise noisy.obj --model MODEL.safetensors`` does (its own operators and
 frame), beside the default method's figure from the same run, Taubin and bilateral; clean meshes of
 the evaluation folders are read only to score. ``--record`` writes the section ``mi-many``.
 """
@@ -47,7 +47,7 @@ def main() -> None:
     sources = [DATA / f / "clean.obj" for f in TUNING] + sorted(
         {MESHES / path for path, _ in SYNTHETIC_TUNING if path.startswith("common/")})
     args.out.mkdir(parents=True, exist_ok=True)
-    model = args.out / f"many-{args.copies}x{args.epochs}.pt"
+    model = args.out / f"many-{args.copies}x{args.epochs}.safetensors"
     _, trained = dn.run_denoise_train(sources, model_path=model, copies=args.copies,
                                       config=dn.DenoiseConfig(epochs=args.epochs), progress=True)
     print(f"trained in {trained['train_seconds']:.0f} s; test copies MAD {trained['MAD_noisy_test_mean']:.2f} -> "
@@ -88,7 +88,7 @@ def main() -> None:
         f"meshes, in turn: {', '.join(p.parent.name if p.name == 'clean.obj' else p.stem for p in sources)}; "
         f"{args.epochs} epochs in {trained['train_seconds']:.0f} s; its own test copies: MAD "
         f"{trained['MAD_noisy_test_mean']:.2f}° → {trained['MAD_test_mean']:.2f}°. Then each evaluation folder "
-        "(never seen) as `ggconv denoise noisy.obj --model MODEL.pt` runs it. MAD in degrees.",
+        "(never seen) as `ggconv denoise noisy.obj --model MODEL.safetensors` runs it. MAD in degrees.",
         "",
         *table,
         "",

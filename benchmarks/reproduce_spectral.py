@@ -89,6 +89,7 @@ def _eigen_folder(out: Path, mesh_name: str, ne: int, layer: str, setting: str) 
 def eigen_run(out: Path, mesh_name: str, ne: int, layer: str, setting: str, epochs: int | None,
               options: dict | None = None) -> dict:
     from ggconv.tasks.eigen import run_eigen
+    from ggconv.training import CHECKPOINT_NAME
 
     folder = _eigen_folder(out, mesh_name, ne, layer, setting)
     result = _done(folder)
@@ -96,7 +97,7 @@ def eigen_run(out: Path, mesh_name: str, ne: int, layer: str, setting: str, epoc
         mesh, ops = _setup(mesh_name)
         folder.mkdir(parents=True, exist_ok=True)
         result = run_eigen(mesh, ops, _config(ne, setting, epochs, options), layer, out=folder,
-                           resume=(folder / "checkpoint.pt").exists(), progress=False)
+                           resume=(folder / CHECKPOINT_NAME).exists(), progress=False)
         result["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         result = _stamp(folder, result)
     return result

@@ -3,6 +3,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,20 +130,12 @@ def test_the_dask_path_gives_the_local_paths_results(tmp_path):
     assert main(["batch", "denoise", str(shapes), "--out", str(tmp_path / "x"), "--scheduler", "tcp://127.0.0.1:1"]) == 2
 
 
-def _dies_on_bad(command, source, target, flags, threads, capture=True):
-    """A stand-in for one mesh's run (inherited by the forked pool workers): the mesh named
-    ``bad`` kills its worker process, as the kernel's OOM killer would; the others are rows."""
-    if source == "bad":
-        os.kill(os.getpid(), signal.SIGKILL)
-    return {"input": source, "out": target, "seconds": 0.0, "status": "ok"}
-
-
-def test_a_mesh_that_kills_its_worker_is_an_error_row_and_costs_the_others_nothing(monkeypatch):
+def test_a_mesh_that_kills_its_worker_is_an_error_row_and_costs_the_others_nothing():
     from ggconv.tasks import batch
+    from worker_stub import dies_on_bad
 
-    monkeypatch.setattr(batch, "_run_one", _dies_on_bad)
     tasks = [("eigen", name, f"out/{name}", []) for name in ("a", "b", "bad", "c", "d")]
-    rows = list(batch._local_rows(tasks, jobs=2, threads=1))
+    rows = list(batch._local_rows(tasks, jobs=2, threads=1, run=dies_on_bad))
     assert sorted(r["input"] for r in rows) == ["a", "b", "bad", "c", "d"]     # each mesh exactly once
     assert all(r["status"] == "ok" for r in rows if r["input"] != "bad")
     (bad,) = [r for r in rows if r["input"] == "bad"]
@@ -156,3 +149,19 @@ def test_a_torn_manifest_line_does_not_swallow_the_next_row(tmp_path):
     (out / "manifest.jsonl").write_text('{"input": "x", "status": "ok"}\n{"input": "torn by a ki')
     assert main(["batch", "render", str(shapes / "box.obj"), "--out", str(out)]) == 0
     assert read_manifest(out)[str(shapes / "box.obj")]["status"] == "ok"
+
+
+def test_a_session_that_has_run_torch_can_still_run_a_batch(tmp_path):
+    """Pool workers forked from a process that has run torch (here: docs/api.md's examples)
+    deadlocked in their first parallel region (as a notebook that trained a model and then calls
+    the batch would); the pool starts them fresh instead."""
+    shapes = _shapes(tmp_path / "shapes", corrupt=False, subdivide=1)   # large enough for parallel regions
+    code = ("import re, sys; from pathlib import Path; from ggconv.cli import main; "
+            "blocks = re.findall(r'^```python\\n(.*?)^```', Path(sys.argv[1]).read_text(), flags=re.S | re.M); "
+            "ns = {}; [exec(block, ns) for block in blocks[:3]]; "
+            "sys.exit(main(['batch', 'denoise', sys.argv[2], '--out', sys.argv[3], '--no-pictures']))")
+    docs = Path(__file__).resolve().parents[1] / "docs" / "api.md"
+    proc = subprocess.run([sys.executable, "-c", code, str(docs), str(shapes), str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr
+    assert sum(row["status"] == "ok" for row in read_manifest(tmp_path / "out").values()) == len(SHAPES)

@@ -622,12 +622,6 @@ def _field(args) -> int:
 
     config = FieldConfig(embedding=args.embedding, ne=args.ne, epochs=args.epochs, lr=args.lr, seed=args.seed,
                          ggnn_epochs=args.ggnn_epochs)
-    if args.threads is not None:
-        if args.threads < 1:
-            raise GGConvError(f"--threads must be >= 1, got {args.threads}")
-        import torch
-
-        torch.set_num_threads(args.threads)
     out, m = run_field(args.data, config, out=args.resume or args.out, resume=bool(args.resume), overwrite=args.overwrite,
                        progress=not args.quiet, device=args.device, pictures=not args.no_pictures)
     sr = "n/a" if m["sr"] is None else f"{m['sr']:.3e}"
@@ -652,7 +646,8 @@ def _add_field(sub) -> None:
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the MLP, the batches and the embedding (default {d.seed})")
     p.add_argument("--ggnn-epochs", type=int, default=None, help="epochs of the G-GNN behind --embedding ggnn "
                    "(default: ggconv eigen's)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--threads", type=int, default=argparse.SUPPRESS, metavar="N",
+                   help="torch CPU threads (the same as 'ggconv --threads N field ...')")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)")
     p.add_argument("--out", metavar="DIR", help="output folder (default: ggconv-out/field-<data>-<embedding>-<N>/)")
     p.add_argument("--resume", metavar="DIR", help="continue the run whose checkpoint is in DIR (same options)")
@@ -687,7 +682,8 @@ def _batch(args) -> int:
     if out is None:
         raise GGConvError("batch needs --out DIR (each mesh gets DIR/<name>/, and DIR/manifest.jsonl)")
     ensure_writable_dir(out, create=False)
-    result = run_batch(args.batch_command, args.inputs, out, flags, jobs=jobs, scheduler=scheduler)
+    result = run_batch(args.batch_command, args.inputs, out, flags, jobs=jobs, scheduler=scheduler,
+                       threads=args.threads)
     rows = result["rows"]
     print(f"batch {args.batch_command}: {len(rows)} run, {result['ok']} ok, {result['error']} failed, "
           f"{result['skipped']} already done (skipped); {result['seconds']:.1f} s")
@@ -728,6 +724,9 @@ _COMMANDS = [_add_info, _add_eigen, _add_reconstruct, _add_cmodes, _add_render, 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="ggconv", description="Generalized graph convolutions and G-GNNs on 3D meshes.")
     parser.add_argument("--version", action="version", version=f"ggconv {__version__}")
+    parser.add_argument("--threads", type=int, default=None, metavar="N",
+                        help="torch CPU threads of the command (of each mesh's run, for batch) (default: one per "
+                             "core; on a machine shared with other jobs, fewer keep each from slowing the others)")
     parser.add_argument("--max-memory", metavar="SIZE", default=None,
                         help="refuse (before allocating) any stage estimated to need more, e.g. 8G (default: the "
                              "memory the system reports available)")
@@ -760,6 +759,15 @@ def _check_outputs(args) -> None:
             ensure_writable_dir(Path(path).parent if kind == "parent" else path, create=False)
 
 
+def _use_threads(n: int) -> int:
+    """Run torch on ``n`` threads; returns the count it had."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    return before
+
+
 def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
@@ -770,6 +778,7 @@ def main(argv: list[str] | None = None) -> int:
     in_main_thread = threading.current_thread() is threading.main_thread()  # where handlers can be set
     previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
     memory_limit = os.environ.get("GGCONV_MAX_MEMORY")
+    threads = None
     try:
         args = parser.parse_args(argv)
         if not getattr(args, "command", None):
@@ -780,6 +789,11 @@ def main(argv: list[str] | None = None) -> int:
 
             parse_size(args.max_memory)
             os.environ["GGCONV_MAX_MEMORY"] = args.max_memory   # read by every stage, batch workers too
+        if args.threads is not None:
+            if args.threads < 1:
+                raise GGConvError(f"--threads must be >= 1, got {args.threads}")
+            if args.command != "batch":   # batch's go to its meshes' runs
+                threads = _use_threads(args.threads)
         _check_outputs(args)
         from ._files import lock_scope
 
@@ -799,6 +813,10 @@ def main(argv: list[str] | None = None) -> int:
         print("error: interrupted", file=sys.stderr)
         return EXIT_TERMINATED if _terminated else EXIT_INTERRUPTED
     finally:
+        if threads is not None:   # --threads holds for this command only
+            import torch
+
+            torch.set_num_threads(threads)
         if in_main_thread:
             signal.signal(signal.SIGTERM, previous)
         if memory_limit is None:       # --max-memory holds for this command only
@@ -809,10 +827,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def run() -> None:
     """The ``ggconv`` command: :func:`main` on the command line's arguments, in a process whose
-    large allocations use huge pages (:mod:`ggconv._allocator`)."""
-    from ._allocator import exec_with_huge_pages
+    large allocations use huge pages and whose OpenMP threads wait passively (:mod:`ggconv._startup`)."""
+    from ._startup import exec_as_command
 
-    exec_with_huge_pages(sys.argv[1:])
+    exec_as_command(sys.argv[1:])
     raise SystemExit(main())
 
 

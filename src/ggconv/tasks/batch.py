@@ -68,7 +68,7 @@ def output_names(paths: list[Path]) -> list[str]:
 
 
 def read_manifest(out: Path) -> dict[str, dict]:
-    """The last row per input of ``out/manifest.jsonl`` (a torn last line, from a kill, is ignored)."""
+    """The last row per input of ``out/manifest.jsonl`` (a torn line, from a kill, is ignored)."""
     rows: dict[str, dict] = {}
     path = out / MANIFEST
     if path.is_file():
@@ -77,7 +77,8 @@ def read_manifest(out: Path) -> dict[str, dict]:
                 row = json.loads(line)
             except json.JSONDecodeError:
                 continue
-            rows[row["input"]] = row
+            if isinstance(row, dict) and isinstance(row.get("input"), str) and "status" in row:
+                rows[row["input"]] = row
     return rows
 
 
@@ -135,38 +136,47 @@ def _died(task, attempts: int, where: str) -> dict:
                      "(killed, or out of memory?)"}
 
 
-def _local_rows(tasks, jobs: int, threads: int):
-    """Rows as the meshes finish, on ``jobs`` worker processes.
+def _local_rows(tasks, jobs: int, threads: int, run=None):
+    """Rows as the meshes finish, on ``jobs`` worker processes (``run``: the function that runs
+    one mesh, :func:`_run_one` by default).
 
     At most ``jobs`` meshes are handed to the pool at once, so when a worker process dies (the
     pool then fails every mesh in it) the meshes it failed are the ones that were running. Each
     of them is run again alone, up to :data:`WORKER_ATTEMPTS` times: a mesh that kills its worker
     becomes an ``error`` row, the others finish as if nothing had happened.
     """
+    run = run or _run_one
     todo = list(reversed(tasks))
     while todo:
-        broken = yield from _pool_rows(todo, jobs, threads)
+        broken = yield from _pool_rows(todo, jobs, threads, run)
         for task in broken:
             for _ in range(WORKER_ATTEMPTS):
-                if not (yield from _pool_rows([task], 1, threads)):
+                if not (yield from _pool_rows([task], 1, threads, run)):
                     break
             else:
                 yield _died(task, WORKER_ATTEMPTS, "its worker process")
 
 
-def _pool_rows(todo: list, jobs: int, threads: int):
+def _pool_rows(todo: list, jobs: int, threads: int, run):
     """Run the tasks of ``todo`` (taken from its end) on a pool of ``jobs`` processes, yielding
-    rows; returns the tasks in flight when a worker died (the pool is then given up). ``_run_one``
-    turns every error into a row, so a task that raises is one whose worker died."""
+    rows; returns the tasks in flight when a worker died (the pool is then given up). ``run``
+    turns every error into a row, so a task that raises is one whose worker died.
+
+    The workers start from a fresh server process (``forkserver``; ``spawn`` where there is
+    none), never forked from this one: a process that has run torch's OpenMP threads cannot be
+    forked safely (the child deadlocks in its first parallel region), and a Python session that
+    trained a model and then calls :func:`run_batch` is such a process."""
+    import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    pool = ProcessPoolExecutor(jobs, initializer=_ignore_interrupts)
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context(method), initializer=_ignore_interrupts)
     running: dict = {}
     try:
         while todo or running:
             while todo and len(running) < jobs:
                 task = todo.pop()
-                running[pool.submit(_run_one, *task, threads)] = task
+                running[pool.submit(run, *task, threads)] = task
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             if any(future.exception() is not None for future in done):
                 pool.shutdown(wait=True, cancel_futures=True)
@@ -184,8 +194,8 @@ def _pool_rows(todo: list, jobs: int, threads: int):
     return []
 
 
-def _dask_rows(tasks, scheduler: str):
-    """Rows as the meshes finish on the Dask cluster at ``scheduler`` (one thread per task; the
+def _dask_rows(tasks, scheduler: str, threads: int):
+    """Rows as the meshes finish on the Dask cluster at ``scheduler`` (``threads`` per task; the
     inputs and DIR must be paths the workers see). A worker that dies takes its task to another
     (Dask's own rescheduling); a task whose workers keep dying becomes an ``error`` row."""
     try:
@@ -198,7 +208,7 @@ def _dask_rows(tasks, scheduler: str):
     except (OSError, TimeoutError) as exc:
         raise GGConvError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     try:
-        futures = {client.submit(_run_one, *task, 1, False, pure=False): task for task in tasks}
+        futures = {client.submit(_run_one, *task, threads, False, pure=False): task for task in tasks}
         try:
             for future in as_completed(futures):
                 try:
@@ -213,9 +223,10 @@ def _dask_rows(tasks, scheduler: str):
 
 
 def run_batch(command: str, inputs, out, flags: list[str] | None = None, jobs: int = 1,
-              scheduler: str | None = None, progress: bool = True) -> dict:
+              scheduler: str | None = None, progress: bool = True, threads: int | None = None) -> dict:
     """Run ``command`` on every mesh of ``inputs`` (:func:`expand_inputs`) into ``out``, locally
-    on ``jobs`` processes or on the Dask cluster at ``scheduler``.
+    on ``jobs`` processes or on the Dask cluster at ``scheduler``, each mesh on ``threads`` torch
+    threads (default: the cores split between the local processes; one on Dask).
 
     Returns ``{"rows": [...], "skipped": n, "ok": n, "error": n, "seconds": s}``, the rows of this
     run in input order; the manifest holds every run's rows. ``out`` is locked for the batch
@@ -230,13 +241,13 @@ def run_batch(command: str, inputs, out, flags: list[str] | None = None, jobs: i
     out = Path(out)
     paths = expand_inputs(inputs)
     with FolderLock(out, tidy=False):   # its meshes' folders are locked by their own runs
-        ordered, skipped, seconds = _run_all(command, paths, out, flags, jobs, scheduler, progress)
+        ordered, skipped, seconds = _run_all(command, paths, out, flags, jobs, scheduler, progress, threads)
     return {"rows": ordered, "skipped": skipped, "ok": sum(r["status"] == "ok" for r in ordered),
             "error": sum(r["status"] == "error" for r in ordered), "seconds": seconds}
 
 
 def _run_all(command: str, paths: list[Path], out: Path, flags: list[str], jobs: int, scheduler: str | None,
-             progress: bool) -> tuple[list[dict], int, float]:
+             progress: bool, threads: int | None) -> tuple[list[dict], int, float]:
     """The meshes of ``paths`` not yet ``ok`` in the manifest, run and recorded there: their rows
     in input order, how many were skipped, and the seconds taken."""
     from tqdm.auto import tqdm
@@ -250,9 +261,9 @@ def _run_all(command: str, paths: list[Path], out: Path, flags: list[str], jobs:
         targets[source].parent.mkdir(parents=True, exist_ok=True)
     tasks = [(command, source, str(targets[source]), flags) for source in todo]
     if scheduler:
-        produced = _dask_rows(tasks, scheduler)
+        produced = _dask_rows(tasks, scheduler, threads or 1)
     else:
-        produced = _local_rows(tasks, jobs, max(1, (os.cpu_count() or 1) // min(jobs, max(len(todo), 1))))
+        produced = _local_rows(tasks, jobs, threads or max(1, (os.cpu_count() or 1) // min(jobs, max(len(todo), 1))))
     t0 = time.perf_counter()
     status: dict[str, dict] = {}
     bar = tqdm(total=len(todo), desc=f"batch {command}", unit="mesh", disable=not progress)
