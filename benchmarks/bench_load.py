@@ -1,14 +1,21 @@
 """Load: two training commands at once, and one batch of many small meshes.
 
-    python benchmarks/bench_load.py [--mesh PATH] [--variants default spin] [--meshes 200] [--record]
+    python benchmarks/bench_load.py [--mesh PATH] [--variants default spin one-thread] [--epochs E]
+        [--repeats 3] [--meshes 200] [--record]
 
-Two at once: ``ggconv eigen MESH --no-pictures`` (stanford-bunny by default) alone, then two copies
-started together; each copy's wall time over the alone time (the issue's target: within 2.5x),
-for each variant of the environment the commands run under:
+Two at once: ``ggconv eigen MESH --no-pictures`` (stanford-bunny by default; ``--epochs E`` where
+given) alone, then two copies started together; each copy's wall time over the alone time (the
+issue's target: within 2.5x). A cycle runs every variant in turn, alone and then two at once, and
+``--repeats`` cycles give each figure as the median of its repeats: this machine's speed drifts
+by more than the effects measured over the half hour a run takes (in one run, ``--threads 1``
+alone took 232 s and its two copies at once 203 and 211 s right after), so the variants are
+interleaved rather than run one after another. The variants are the environment the
+commands run under:
 
 * ``default`` — as a user starts them;
-* ``spin`` — ``OMP_WAIT_POLICY=ACTIVE``: OpenMP threads spin while they wait for work, as torch's
-  did before ggconv set the passive policy (``ggconv._startup``);
+* ``spin`` — ``OMP_WAIT_POLICY=ACTIVE``: OpenMP threads spin while they wait for work (before
+  ggconv set the passive policy, ``ggconv._startup``, they spun for libgomp's default 300,000
+  iterations, which no setting restores once the command sets its policy);
 * ``one-thread`` — ``ggconv --threads 1``.
 
 A batch: ``ggconv batch eigen FOLDER --epochs 50 --no-pictures`` over ``--meshes`` built-in shapes
@@ -35,9 +42,7 @@ from _results import code_commit, machine, record_section  # noqa: E402  (benchm
 
 ROOT = Path(__file__).resolve().parents[1]
 BUNNY = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
-VARIANTS = {"default": ({}, []), "passive": ({"OMP_WAIT_POLICY": "PASSIVE"}, []),
-            "spin": ({"OMP_WAIT_POLICY": "ACTIVE"}, []), "spin-10k": ({"GOMP_SPINCOUNT": "10000"}, []),
-            "omp-1": ({"OMP_NUM_THREADS": "1"}, []), "one-thread": ({}, ["--threads", "1"])}
+VARIANTS = {"default": ({}, []), "spin": ({"OMP_WAIT_POLICY": "ACTIVE"}, []), "one-thread": ({}, ["--threads", "1"])}
 
 
 def _env(extra: dict) -> dict:
@@ -45,10 +50,11 @@ def _env(extra: dict) -> dict:
     return {**env, "PYTHONPATH": str(ROOT / "src") + os.pathsep + env.get("PYTHONPATH", ""), **extra}
 
 
-def _eigen(mesh: Path, out: Path, variant: str) -> subprocess.Popen:
+def _eigen(mesh: Path, out: Path, variant: str, epochs: int | None) -> subprocess.Popen:
     extra, flags = VARIANTS[variant]
-    return subprocess.Popen([sys.executable, "-m", "ggconv", *flags, "eigen", str(mesh), "--no-pictures", "--quiet",
-                             "--overwrite", "--out", str(out)], env=_env(extra), stdout=subprocess.DEVNULL,
+    more = ["--epochs", str(epochs)] if epochs else []
+    return subprocess.Popen([sys.executable, "-m", "ggconv", *flags, "eigen", str(mesh), *more, "--no-pictures",
+                             "--quiet", "--overwrite", "--out", str(out)], env=_env(extra), stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
 
 
@@ -64,14 +70,22 @@ def _timed(procs: list[subprocess.Popen]) -> list[float]:
     return [ended[i] for i in range(len(procs))]
 
 
-def two_at_once(mesh: Path, variants: list[str], work: Path) -> list[dict]:
+def two_at_once(mesh: Path, variants: list[str], work: Path, epochs: int | None, repeats: int) -> list[dict]:
+    """Per variant: the median alone time, the median of each cycle's slower copy, their ratio."""
+    import statistics
+
+    runs: dict[str, dict[str, list]] = {v: {"alone": [], "together": []} for v in variants}
+    for cycle in range(repeats):
+        for variant in variants:
+            (alone,) = _timed([_eigen(mesh, work / f"{variant}-alone", variant, epochs)])
+            together = _timed([_eigen(mesh, work / f"{variant}-{i}", variant, epochs) for i in range(2)])
+            runs[variant]["alone"].append(alone)
+            runs[variant]["together"].append(together)
+            print(json.dumps({"cycle": cycle, "variant": variant, "alone_s": alone, "together_s": together}), flush=True)
     rows = []
-    for variant in variants:
-        (alone,) = _timed([_eigen(mesh, work / f"{variant}-alone", variant)])
-        together = _timed([_eigen(mesh, work / f"{variant}-{i}", variant) for i in range(2)])
-        rows.append({"variant": variant, "alone_s": alone, "together_s": together,
-                     "ratio": max(together) / alone})
-        print(json.dumps(rows[-1]), flush=True)
+    for variant, r in runs.items():
+        alone, slower = statistics.median(r["alone"]), statistics.median(max(t) for t in r["together"])
+        rows.append({"variant": variant, "alone_s": alone, "together_s": slower, "ratio": slower / alone, **r})
     return rows
 
 
@@ -135,26 +149,32 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mesh", type=Path, default=BUNNY)
     parser.add_argument("--variants", nargs="*", choices=tuple(VARIANTS), default=["default", "spin", "one-thread"])
+    parser.add_argument("--epochs", type=int, default=None, help="eigen's --epochs (default: eigen's own)")
+    parser.add_argument("--repeats", type=int, default=3, help="cycles over the variants (default 3)")
     parser.add_argument("--meshes", type=int, default=200, help="meshes in the batch (default 200; 0: no batch)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     commit = code_commit()
     with tempfile.TemporaryDirectory(prefix="ggconv-load-") as tmp:
         work = Path(tmp)
-        pairs = two_at_once(args.mesh, args.variants, work) if args.variants else []
+        pairs = two_at_once(args.mesh, args.variants, work, args.epochs, args.repeats) if args.variants else []
         runs = batches(args.meshes, work) if args.meshes else []
     variants = " ".join(args.variants)
-    text = (f"Command: `python benchmarks/bench_load.py --mesh {args.mesh.name} --variants {variants} "
-            f"--meshes {args.meshes}{' --record' if args.record else ''}`  \n"
+    epochs = f" --epochs {args.epochs}" if args.epochs else ""
+    text = (f"Command: `python benchmarks/bench_load.py --mesh {args.mesh.name} --variants {variants}{epochs} "
+            f"--repeats {args.repeats} --meshes {args.meshes}{' --record' if args.record else ''}`  \n"
             f"Commit: {commit} (the last commit of src/)  \nMachine: {machine()}  \n"
             f"Date: {datetime.date.today().isoformat()}  \n\n")
     if pairs:
-        text += (f"Two `ggconv eigen {args.mesh.name} --no-pictures` started together, against one alone "
-                 "(target: each within 2.5x):\n\n| variant | alone (s) | together (s) | worst ratio | target |\n"
-                 "|---|---|---|---|---|\n"
-                 + "".join(f"| {r['variant']} | {r['alone_s']:.1f} | "
-                           f"{' / '.join(f'{t:.1f}' for t in r['together_s'])} | {r['ratio']:.2f}x | "
-                           f"{'met' if r['ratio'] <= 2.5 else 'not met'} |\n" for r in pairs) + "\n")
+        text += (f"Two `ggconv eigen {args.mesh.name}{epochs} --no-pictures` started together, against one alone "
+                 f"(medians of {args.repeats} interleaved cycles; target: each within 2.5x):\n\n"
+                 "| variant | alone (s) | two at once, the slower (s) | ratio | target | every run: alone; together |\n"
+                 "|---|---|---|---|---|---|\n"
+                 + "".join(f"| {r['variant']} | {r['alone_s']:.1f} | {r['together_s']:.1f} | {r['ratio']:.2f}x | "
+                           f"{'met' if r['ratio'] <= 2.5 else 'not met'} | "
+                           f"{', '.join(f'{a:.0f}' for a in r['alone'])}; "
+                           f"{', '.join('/'.join(f'{t:.0f}' for t in pair) for pair in r['together'])} |\n"
+                           for r in pairs) + "\n")
     if runs:
         text += ("`ggconv batch eigen FOLDER --epochs 50 --no-pictures` over the built-in shapes at several sizes "
                  "(the batch parent's peak resident memory after a quarter of the meshes and after all):\n\n"

@@ -45,7 +45,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGE = 4096
+PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096   # tmpfs counts whole pages
 #: the commands faulted: deterministic (one thread), a few seconds each, a checkpoint every 20 epochs
 COMMANDS = {
     "eigen": ["--ne", "4", "--epochs", "200", "--checkpoint-every", "20", "--quiet", "--no-pictures"],
@@ -402,7 +402,7 @@ def sigkills(work: Path, runs: int = 20, seed: int = 0, commands=tuple(COMMANDS)
              after_checkpoint: bool = False) -> dict:
     """``runs`` commands (those of ``commands`` in turn) SIGKILLed at a random time over the
     fault-free run's length, then resumed. ``after_checkpoint``: the random time counts from the
-    first checkpoint instead (a kill that certainly has one to resume from)."""
+    first checkpoint instead, over 0.2 s (a kill that certainly has one to resume from)."""
     runner = Runner(work)
     rng = random.Random(seed)
     references, lengths = {}, {}
@@ -418,20 +418,22 @@ def sigkills(work: Path, runs: int = 20, seed: int = 0, commands=tuple(COMMANDS)
         command = commands[i % len(commands)]
         argv = [command, "builtin:sphere", *COMMANDS[command]]
         out = work / f"killed-{i:02d}-{command}"
-        delay = rng.uniform(0.0, 1.0 if after_checkpoint else lengths[command])
+        delay = rng.uniform(0.0, 0.2 if after_checkpoint else lengths[command])
         proc = runner.start(*argv, "--out", out)
         if after_checkpoint:
             wait_for(lambda: (out / "checkpoint.safetensors").exists(), 300, proc)
         try:
             proc.wait(timeout=delay)
+            killed = False
             finished_first += 1
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+            killed = True
         resumed = runner.run(*argv, "--resume", out)
         if resumed.returncode == 0:
             same = (out / RESULT[command]).read_bytes() == (references[command] / RESULT[command]).read_bytes()
-            exact += same
+            exact += same and killed
             bad += not same
             outcome = "bit for bit" if same else "DIFFERS"
         elif clean_error(resumed) and "nothing to resume" in resumed.stderr:
@@ -439,10 +441,10 @@ def sigkills(work: Path, runs: int = 20, seed: int = 0, commands=tuple(COMMANDS)
             outcome = "refused: no checkpoint yet"
         else:
             bad += 1
-            outcome = f"FAILED: {resumed.stderr.strip().splitlines()[-1:] }"
-        cases.append({"command": command, "delay": round(delay, 2), "outcome": outcome})
-    return {"fault": f"SIGKILL at a random time, then --resume ({runs} runs of eigen and denoise --method ggnn)",
-            "injected": runs - finished_first, "runs": runs, "completed": exact + refused, "lost": bad,
+            outcome = f"FAILED: {resumed.stderr.strip().splitlines()[-1:]}"
+        cases.append({"command": command, "delay": round(delay, 2), "killed": killed, "outcome": outcome})
+    return {"fault": f"SIGKILL at a random time, then --resume ({runs} runs of {' and '.join(commands)})",
+            "injected": runs - finished_first, "runs": runs, "completed": runs - bad, "lost": bad,
             "corrupted": sum(c["outcome"] == "DIFFERS" for c in cases), "exact": exact, "refused": refused,
             "finished_before_the_kill": finished_first, "cases": cases}
 
@@ -478,9 +480,10 @@ def main() -> None:
             + "".join(f"| {r['fault']} | {r['injected']} | {r['runs']} | {r['completed']} | {r['lost']} | "
                       f"{r['corrupted']} |\n" for r in rows))
     sig = rows[-1]
-    text += (f"\nSIGKILL: {sig['exact']} resumed runs ended bit for bit where the fault-free run ends, "
-             f"{sig['refused']} were refused in words (killed before their first checkpoint), "
-             f"{sig['finished_before_the_kill']} finished before their kill time came. "
+    text += (f"\nSIGKILL: of the {sig['injected']} runs killed, {sig['exact']} resumed and ended bit for bit where "
+             f"the fault-free run ends and {sig['refused']} were refused in words (killed before their first "
+             f"checkpoint); {sig['finished_before_the_kill']} finished before its kill time came (its --resume "
+             "ended where it had). "
              "Disk full: the error lines were "
              + "; ".join(f"`{r['message']}`" for r in rows if r["fault"].startswith("disk full")) + ".\n")
     print(text)

@@ -416,9 +416,11 @@ def generate_state_files(folder: Path, count: int, seed: int, markers: Path) -> 
     for i in range(count - len(cases)):
         name = names[i % len(names)]
         reader, data = seeds[name]
-        kind = rng.choice(STATE_KINDS)
-        mutated = (_byte_mutation(kind, data, rng) if kind in ("truncate", "flip")
-                   else _rewrite_header(data, rng, kind))
+        mutated = data
+        while mutated == data:   # a mutation that happens to change nothing (F64 for F64) is drawn again
+            kind = rng.choice(STATE_KINDS)
+            mutated = (_byte_mutation(kind, data, rng) if kind in ("truncate", "flip")
+                       else _rewrite_header(data, rng, kind))
         put(f"{i:05d}-{kind}-{name}", reader, kind, mutated)
     return cases
 
@@ -563,7 +565,8 @@ def main() -> None:
     slowest = max(rows, key=lambda r: r["seconds"])
     largest = max(rows, key=lambda r: r["peak_bytes"])
     bad = [r for r in rows + staged + state_rows if r["class"] not in ("ok", "clean error")]
-    text = (f"Command: `python benchmarks/fuzz_inputs.py --count {args.count} --seed {args.seed}"
+    text = (f"Command: `python benchmarks/fuzz_inputs.py --count {args.count} --state-files {args.state_files} "
+            f"--seed {args.seed}"
             f"{' --record' if args.record else ''}`  \n"
             f"Commit: {commit} (the last commit of src/)  \n"
             f"Machine: {machine()}; one file at a time, `ggconv info FILE --json "

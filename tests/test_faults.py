@@ -82,7 +82,7 @@ def test_a_sigkilled_run_resumes_bit_for_bit(tmp_path):
 def test_twenty_sigkilled_runs_resume_bit_for_bit_or_are_refused_in_words(tmp_path):
     row = faults.sigkills(tmp_path, runs=20, seed=0)
     _no_loss(row)
-    assert row["exact"] + row["refused"] == 20
+    assert row["exact"] + row["refused"] + row["finished_before_the_kill"] == 20
 
 
 @pytest.mark.slow
