@@ -16,6 +16,8 @@ commands run under:
 * ``spin`` — ``OMP_WAIT_POLICY=ACTIVE``: OpenMP threads spin while they wait for work (before
   ggconv set the passive policy, ``ggconv._startup``, they spun for libgomp's default 300,000
   iterations, which no setting restores once the command sets its policy);
+* ``spin-10k``, ``spin-100k`` — a spin of 10,000 or 100,000 iterations, then a sleep
+  (``GOMP_SPINCOUNT``);
 * ``one-thread`` — ``ggconv --threads 1``.
 
 A batch: ``ggconv batch eigen FOLDER --epochs 50 --no-pictures`` over ``--meshes`` built-in shapes
@@ -42,7 +44,10 @@ from _results import code_commit, machine, record_section  # noqa: E402  (benchm
 
 ROOT = Path(__file__).resolve().parents[1]
 BUNNY = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
-VARIANTS = {"default": ({}, []), "spin": ({"OMP_WAIT_POLICY": "ACTIVE"}, []), "one-thread": ({}, ["--threads", "1"])}
+VARIANTS = {"default": ({}, []), "spin": ({"OMP_WAIT_POLICY": "ACTIVE"}, []),
+            "spin-10k": ({"OMP_WAIT_POLICY": "ACTIVE", "GOMP_SPINCOUNT": "10000"}, []),
+            "spin-100k": ({"OMP_WAIT_POLICY": "ACTIVE", "GOMP_SPINCOUNT": "100000"}, []),
+            "one-thread": ({}, ["--threads", "1"])}
 
 
 def _env(extra: dict) -> dict:
