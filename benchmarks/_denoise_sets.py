@@ -6,6 +6,7 @@ else. The tuning set is the three folders the defaults were first searched on (s
 be evaluation rows any more). The fandisk shape recurs in the evaluation set under other noise
 (gnf-fandisk0.7, tgv-fandisk, gcnd-fandisk-n6): the split is by folder, not by shape.
 """
+
 TUNING = ("gnf-fandisk0.3", "dmp-bumpy", "gnf-twelve0.5imp")
 
 
@@ -18,13 +19,30 @@ def split_of(folder_name: str) -> str:
 #: that need more shapes than three folders (search_smooth.py): (path under ../shared/meshes,
 #: noise level). Noise seed 1. The bunny, fandisk.obj, dragon and the rest of the evaluation
 #: shapes are left out.
-SYNTHETIC_TUNING = (("common/camelhead.off", 0.3), ("common/camelhead.off", 0.6), ("common/lion.off", 0.3),
-                    ("common/rocker-arm.obj", 0.3), ("common/rocker-arm.obj", 0.6),
-                    ("common/cheburashka.obj", 0.5), ("common/fertility.off", 0.5), ("common/cow.obj", 0.3),
-                    ("denoise/gnf-fandisk0.3/clean.obj", 0.2), ("denoise/gnf-fandisk0.3/clean.obj", 0.6),
-                    ("denoise/gnf-twelve0.5imp/clean.obj", 0.8),
-                    # low noise on the curved shapes (seventh session: the set had none below 0.3)
-                    *((f"common/{shape}", level) for shape in ("camelhead.off", "lion.off", "rocker-arm.obj",
-                                                                 "cheburashka.obj", "fertility.off", "cow.obj")
-                      for level in (0.1, 0.2)))
+SYNTHETIC_TUNING = (
+    ("common/camelhead.off", 0.3),
+    ("common/camelhead.off", 0.6),
+    ("common/lion.off", 0.3),
+    ("common/rocker-arm.obj", 0.3),
+    ("common/rocker-arm.obj", 0.6),
+    ("common/cheburashka.obj", 0.5),
+    ("common/fertility.off", 0.5),
+    ("common/cow.obj", 0.3),
+    ("denoise/gnf-fandisk0.3/clean.obj", 0.2),
+    ("denoise/gnf-fandisk0.3/clean.obj", 0.6),
+    ("denoise/gnf-twelve0.5imp/clean.obj", 0.8),
+    # low noise on the curved shapes (seventh session: the set had none below 0.3)
+    *(
+        (f"common/{shape}", level)
+        for shape in (
+            "camelhead.off",
+            "lion.off",
+            "rocker-arm.obj",
+            "cheburashka.obj",
+            "fertility.off",
+            "cow.obj",
+        )
+        for level in (0.1, 0.2)
+    ),
+)
 SYNTHETIC_SEED = 1

@@ -11,6 +11,7 @@ training epoch of ``ggconv eigen`` (both cost O(n_v Ne²) and must stay a small 
 ``--record`` rewrites the "Core" section of benchmarks/RESULTS.md. Needs torch_geometric
 (``pip install -e .[bench]``) and ../shared/meshes.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,7 +22,6 @@ import time
 from pathlib import Path
 
 import torch
-
 from _results import machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -121,17 +121,21 @@ def run(mesh_path: Path, channels: int, K: int, repeats: int) -> list[tuple[str,
         import torch_geometric
     except ImportError:
         sys.exit("error: torch_geometric is not installed (pip install -e .[bench])")
-    from ggconv import build_operators, load_mesh
+    from ggconv import GraphOperator, build_operators, load_mesh
     from ggconv.nn import EGGC, PGGC, SGGC
 
     mesh = load_mesh(mesh_path)
-    op = build_operators(mesh).torch()
+    op = GraphOperator.from_operators(build_operators(mesh))
     torch.manual_seed(0)
     x = torch.randn(mesh.n_vertices, channels, requires_grad=True)
     lap, sggc, sggc_param, pggc, eggc = _pyg_layers(op, channels, K, torch_geometric)
 
-    s, sp_, pg, eg = (SGGC(channels, K=K), SGGC(channels, parametric=True, K=K),
-                      PGGC(channels, p=0.5, sparsity=0.05, K=K), EGGC(channels, p=1.5, K=K))
+    s, sp_, pg, eg = (
+        SGGC(channels, K=K),
+        SGGC(channels, parametric=True, K=K),
+        PGGC(channels, p=0.5, sparsity=0.05, K=K),
+        EGGC(channels, p=1.5, K=K),
+    )
     theta1, theta2 = (t.detach() for t in sp_.thetas())
     alpha_s = float(s.step_size(op))
     alpha_sp = float(sp_.step_size(op).detach())
@@ -140,7 +144,11 @@ def run(mesh_path: Path, channels: int, K: int, repeats: int) -> list[tuple[str,
     cases = [
         ("sparse product L x", op.matmul, lap),
         ("S-GGC", lambda x: s(x, op), lambda x: sggc(x, s.theta, alpha_s, s.fidelity)),
-        ("S-GGC parametric", lambda x: sp_(x, op), lambda x: sggc_param(x, theta1, theta2, alpha_sp, sp_.fidelity)),
+        (
+            "S-GGC parametric",
+            lambda x: sp_(x, op),
+            lambda x: sggc_param(x, theta1, theta2, alpha_sp, sp_.fidelity),
+        ),
         ("p-GGC (p = 0.5)", lambda x: pg(x, op), lambda x: pggc(x, pg.theta, alpha_p, pg.sparsity, 0.5)),
         ("E-GGC (p = 1.5)", lambda x: eg(x, op), lambda x: eggc(x, eg.theta, eg.fidelity, 1.5, eps)),
     ]
@@ -159,7 +167,7 @@ def output_steps(mesh_path: Path, ne: int, repeats: int) -> list[tuple[str, floa
     every epoch) and the closed-form Rayleigh–Ritz post-step (float64, once per run)."""
     from dataclasses import replace
 
-    from ggconv import build_operators, load_mesh, losses
+    from ggconv import GraphOperator, build_operators, load_mesh, losses
     from ggconv.linalg import rayleigh_ritz
     from ggconv.nn import GGNN, polar
     from ggconv.tasks.eigen import DEFAULT_K, sggc_layer
@@ -167,7 +175,7 @@ def output_steps(mesh_path: Path, ne: int, repeats: int) -> list[tuple[str, floa
 
     mesh = load_mesh(mesh_path)
     ops = build_operators(mesh)
-    op = ops.torch()
+    op = GraphOperator.from_operators(ops)
     config = replace(SpectralConfig(ne=ne), dtype="float32")
     x0 = torch.as_tensor(network_input(mesh.vertices, ops, config), dtype=torch.float32)
     v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
@@ -187,25 +195,38 @@ def output_steps(mesh_path: Path, ne: int, repeats: int) -> list[tuple[str, floa
     upstream = torch.randn_like(out)
     with torch.no_grad():
         basis = net(x0, op).double().numpy()
-    return [(f"one training epoch (forward + backward, K = {DEFAULT_K['sggc-param']}, n_f = {config.hidden})", timed(epoch)),
-            (f"polar factor of the {mesh.n_vertices} x {ne} output (forward + backward)",
-             timed(lambda: polar(out).backward(upstream))),
-            ("Rayleigh–Ritz post-step (float64, once per run)", timed(lambda: rayleigh_ritz(basis, ops.laplacian)))]
+    return [
+        (
+            f"one training epoch (forward + backward, K = {DEFAULT_K['sggc-param']}, n_f = {config.hidden})",
+            timed(epoch),
+        ),
+        (
+            f"polar factor of the {mesh.n_vertices} x {ne} output (forward + backward)",
+            timed(lambda: polar(out).backward(upstream)),
+        ),
+        (
+            "Rayleigh–Ritz post-step (float64, once per run)",
+            timed(lambda: rayleigh_ritz(basis, ops.laplacian)),
+        ),
+    ]
 
 
 def _table(rows, args, n_vertices) -> str:
-    head = (f"Command: `python benchmarks/bench_core.py --channels {args.channels} --K {args.K} "
-            f"--repeats {args.repeats}{' --record' if args.record else ''}`  \n"
-            f"Machine: {machine()}, "
-            f"torch {torch.__version__} ({torch.get_num_threads()} threads)  \n"
-            f"Date: {datetime.date.today().isoformat()}  \n"
-            f"Mesh: {args.mesh.name} ({n_vertices} vertices), {args.channels} channels, K = {args.K}, "
-            f"float32, median of {args.repeats} forward+backward passes (backward from a fixed upstream gradient)\n\n"
-            "| computation | ggconv (ms) | PyG MessagePassing (ms) | speed-up |\n|---|---|---|---|\n")
-    body = "".join(f"| {name} | {ours * 1e3:.2f} | {theirs * 1e3:.2f} | {theirs / ours:.1f}x |\n"
-                   for name, ours, theirs in rows)
+    head = (
+        f"Command: `python benchmarks/bench_core.py --channels {args.channels} --K {args.K} "
+        f"--repeats {args.repeats}{' --record' if args.record else ''}`  \n"
+        f"Machine: {machine()}, "
+        f"torch {torch.__version__} ({torch.get_num_threads()} threads)  \n"
+        f"Date: {datetime.date.today().isoformat()}  \n"
+        f"Mesh: {args.mesh.name} ({n_vertices} vertices), {args.channels} channels, K = {args.K}, "
+        f"float32, median of {args.repeats} forward+backward passes (backward from a fixed upstream gradient)\n\n"
+        "| computation | ggconv (ms) | PyG MessagePassing (ms) | speed-up |\n|---|---|---|---|\n"
+    )
+    body = "".join(
+        f"| {name} | {ours * 1e3:.2f} | {theirs * 1e3:.2f} | {theirs / ours:.1f}x |\n"
+        for name, ours, theirs in rows
+    )
     return head + body
-
 
 
 def main():
@@ -224,10 +245,12 @@ def main():
     text = _table(rows, args, load_mesh(args.mesh).n_vertices)
     steps = output_steps(args.mesh, args.channels, args.repeats)
     epoch_ms = steps[0][1]
-    text += ("\nThe orthonormal output's steps (docs/paper.md#orthonormal-output) beside one epoch of `ggconv eigen` "
-             f"with its defaults, Ne = {args.channels}, median of {args.repeats}:\n\n"
-             "| step | ms | share of an epoch |\n|---|---|---|\n"
-             + "".join(f"| {name} | {ms:.2f} | {ms / epoch_ms:.0%} |\n" for name, ms in steps))
+    text += (
+        "\nThe orthonormal output's steps (docs/paper.md#orthonormal-output) beside one epoch of `ggconv eigen` "
+        f"with its defaults, Ne = {args.channels}, median of {args.repeats}:\n\n"
+        "| step | ms | share of an epoch |\n|---|---|---|\n"
+        + "".join(f"| {name} | {ms:.2f} | {ms / epoch_ms:.0%} |\n" for name, ms in steps)
+    )
     print(text)
     if args.record:
         record_section("core", "Core: sparse product and GGC layers against PyTorch Geometric", text)

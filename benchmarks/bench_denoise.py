@@ -30,6 +30,7 @@ under ``benchmarks/kept/bench-denoise/<commit>/`` (a sitting's machine does not 
 command), timed against 60 s, and the single-instance G-GNN (2000 epochs), all the machine's
 cores, the load average beside them (``<!-- denoise-speed:begin/end -->``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,13 +47,18 @@ from _results import code_commit, machine, record_section, run_jobs  # noqa: E40
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
-PUBLISHED = {("tgv-fandisk", "tgv"): 2.07, ("tgv-block", "tgv"): 2.85,
-             ("gcnd-fandisk-n6", "gcn-denoiser"): 3.95}
+PUBLISHED = {
+    ("tgv-fandisk", "tgv"): 2.07,
+    ("tgv-block", "tgv"): 2.85,
+    ("gcnd-fandisk-n6", "gcn-denoiser"): 3.95,
+}
 
 
 #: the single-instance columns: (row key, header, DenoiseConfig of the run)
-SINGLE = [("ggnn", "`--method ggnn` (defaults, p = 1.1)", lambda c: c),
-          ("ggnn_paper", "`--preset paper`", lambda c: c.paper(epochs=c.epochs))]
+SINGLE = [
+    ("ggnn", "`--method ggnn` (defaults, p = 1.1)", lambda c: c),
+    ("ggnn_paper", "`--preset paper`", lambda c: c.paper(epochs=c.epochs)),
+]
 
 
 def _folder(job) -> dict:
@@ -63,15 +69,21 @@ def _folder(job) -> dict:
 
     torch.set_num_threads(threads)
     from ggconv import build_operators, load_mesh, metrics
+    from ggconv import denoise as dn
     from ggconv.baselines.denoise import bilateral, taubin
-    from ggconv.tasks import denoise as dn
+    from ggconv.tasks import denoise as tasks_denoise
 
     mesh = load_mesh(folder / "noisy.obj")
-    clean, _ = dn.load_reference(mesh, folder / "clean.obj")
+    clean, _ = tasks_denoise.load_reference(mesh, folder / "clean.obj")
     tri = mesh.triangles
     ops = build_operators(mesh)
-    row = {"mesh": folder.name, "set": split_of(folder.name), "commit": commit, "n_vertices": mesh.n_vertices,
-           "noisy": metrics.mad(mesh.vertices, clean, tri)}
+    row = {
+        "mesh": folder.name,
+        "set": split_of(folder.name),
+        "commit": commit,
+        "n_vertices": mesh.n_vertices,
+        "noisy": metrics.mad(mesh.vertices, clean, tri),
+    }
 
     def timed(name, fn):
         t0 = time.perf_counter()
@@ -84,12 +96,24 @@ def _folder(job) -> dict:
         timed(key, lambda: dn.denoise_ggnn(mesh, ops, config_of(base), progress=False).vertices)
     if mi_copies:
         model = Path(keep) / f"{folder.name}-mi{mi_copies}x{mi_epochs}.safetensors"
-        _, trained = dn.run_denoise_train(folder / "clean.obj", model_path=model, copies=mi_copies,
-                                          config=replace(base, epochs=mi_epochs), test_copies=0, progress=False)
+        _, trained = tasks_denoise.run_denoise_train(
+            folder / "clean.obj",
+            model_path=model,
+            copies=mi_copies,
+            config=replace(base, epochs=mi_epochs),
+            test_copies=0,
+            progress=False,
+        )
         row["ggnn_mi_train_s"] = trained["train_seconds"]
-        with tempfile.TemporaryDirectory() as out:   # what `ggconv denoise noisy.obj --model` runs
-            _, record = dn.run_denoise(folder / "noisy.obj", model_path=model, clean=folder / "clean.obj",
-                                       out=out, pictures=False, progress=False)
+        with tempfile.TemporaryDirectory() as out:  # what `ggconv denoise noisy.obj --model` runs
+            _, record = tasks_denoise.run_denoise(
+                folder / "noisy.obj",
+                model_path=model,
+                clean=folder / "clean.obj",
+                out=out,
+                pictures=False,
+                progress=False,
+            )
         row["ggnn_mi"], row["ggnn_mi_s"] = record["MAD"], record["seconds"]
     timed("eggc_normals", lambda: dn.filter_normals_eggc(mesh.vertices, tri, dn.NormalFilterConfig()))
     timed("eggc_filter", lambda: dn.filter_normals_eggc(mesh.vertices, tri, dn.NormalFilterConfig(smooth=0)))
@@ -111,78 +135,117 @@ def _speed(args) -> str:
     import torch
 
     from ggconv import build_operators, load_mesh, metrics
-    from ggconv.tasks import denoise as dn
+    from ggconv import denoise as dn
+    from ggconv.tasks import denoise as tasks_denoise
 
     folder = DATA / "dmp-dragon"
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        _, record = dn.run_denoise(folder / "noisy.obj", clean=folder / "clean.obj", out=out, progress=False)
+        _, record = tasks_denoise.run_denoise(
+            folder / "noisy.obj", clean=folder / "clean.obj", out=out, progress=False
+        )
         command_seconds = time.perf_counter() - t0
     mesh = load_mesh(folder / "noisy.obj")
     ops = build_operators(mesh)
     t0 = time.perf_counter()
     run = dn.denoise_ggnn(mesh, ops, dn.DenoiseConfig(epochs=args.epochs), progress=False)
     seconds = time.perf_counter() - t0
-    clean, _ = dn.load_reference(mesh, folder / "clean.obj")
-    mad, mad_noisy = metrics.mad(run.vertices, clean, mesh.triangles), metrics.mad(mesh.vertices, clean, mesh.triangles)
+    clean, _ = tasks_denoise.load_reference(mesh, folder / "clean.obj")
+    mad, mad_noisy = (
+        metrics.mad(run.vertices, clean, mesh.triangles),
+        metrics.mad(mesh.vertices, clean, mesh.triangles),
+    )
     verdict = "met" if command_seconds <= 60 else f"NOT met ({command_seconds / 60 - 1:.0%} over)"
     budget = f" --epochs {args.epochs}" if args.epochs != 2000 else ""
-    return (f"Command: `python benchmarks/bench_denoise.py --speed{budget}{' --record' if args.record else ''}`  \n"
-            f"Commit: {code_commit()} (the last commit of src/)  \n"
-            f"Machine: {machine()}, torch {torch.__version__} "
-            f"({torch.get_num_threads()} threads); load average before {load_before[0]:.2f}, after "
-            f"{os.getloadavg()[0]:.2f}  \nDate: {datetime.date.today().isoformat()}  \n"
-            f"dmp-dragon ({mesh.n_vertices:,} vertices), `ggconv denoise NOISY` with its defaults "
-            f"({record['method']}, the whole command with a picture): **{command_seconds:.1f} s** (target 60 s: "
-            f"{verdict}); MAD {record['MAD_noisy']:.2f}° → {record['MAD']:.2f}°.  \n"
-            f"The single-instance G-GNN (`--method ggnn`) with its defaults, {run.epochs} epochs: {seconds:.1f} s "
-            f"({seconds / max(run.epochs, 1) * 1e3:.1f} ms/epoch); MAD {mad_noisy:.2f}° → {mad:.2f}°.\n")
+    return (
+        f"Command: `python benchmarks/bench_denoise.py --speed{budget}{' --record' if args.record else ''}`  \n"
+        f"Commit: {code_commit()} (the last commit of src/)  \n"
+        f"Machine: {machine()}, torch {torch.__version__} "
+        f"({torch.get_num_threads()} threads); load average before {load_before[0]:.2f}, after "
+        f"{os.getloadavg()[0]:.2f}  \nDate: {datetime.date.today().isoformat()}  \n"
+        f"dmp-dragon ({mesh.n_vertices:,} vertices), `ggconv denoise NOISY` with its defaults "
+        f"({record['method']}, the whole command with a picture): **{command_seconds:.1f} s** (target 60 s: "
+        f"{verdict}); MAD {record['MAD_noisy']:.2f}° → {record['MAD']:.2f}°.  \n"
+        f"The single-instance G-GNN (`--method ggnn`) with its defaults, {run.epochs} epochs: {seconds:.1f} s "
+        f"({seconds / max(run.epochs, 1) * 1e3:.1f} ms/epoch); MAD {mad_noisy:.2f}° → {mad:.2f}°.\n"
+    )
 
 
 def _table(rows, args, commit: str) -> str:
-    cmd = (f"python benchmarks/bench_denoise.py --epochs {args.epochs} "
-           + (f"--mi-copies {args.mi_copies} --mi-epochs {args.mi_epochs} " if args.mi_copies else "--no-mi ")
-           + f"--jobs {args.jobs} --threads {args.threads}" + (f" --meshes {' '.join(args.meshes)}" if args.meshes else "")
-           + (" --record" if args.record else ""))
-    from ggconv.tasks.denoise import DEFAULTS, PAPER
+    cmd = (
+        f"python benchmarks/bench_denoise.py --epochs {args.epochs} "
+        + (f"--mi-copies {args.mi_copies} --mi-epochs {args.mi_epochs} " if args.mi_copies else "--no-mi ")
+        + f"--jobs {args.jobs} --threads {args.threads}"
+        + (f" --meshes {' '.join(args.meshes)}" if args.meshes else "")
+        + (" --record" if args.record else "")
+    )
+    from ggconv.denoise import DEFAULTS, PAPER
 
-    methods = ([("eggc_normals", "`ggconv denoise` (defaults: eggc-normals, `--eggc-smooth auto`)"),
-                ("eggc_filter", "`--eggc-smooth 0` (the filter alone)")] + [(k, h) for k, h, _ in SINGLE]
-               + [("ggnn_mi", "multiple instance (`denoise-train`, `--model`)"),
-                  ("taubin", "Taubin"), ("bilateral", "bilateral")])
-    head = (f"Command: `{cmd}`  \n"
-            f"Commit: {commit} (every row)  \n"
-            f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} "
-            f"thread(s) each  \n"
-            f"Date: {datetime.date.today().isoformat()}  \n"
-            f"G-GNN: 6 non-parametric E-GGC layers, L3 only, {args.epochs} epochs (single instance); defaults "
-            f"{DEFAULTS}, `--preset paper` {PAPER}; multiple instance: the defaults, {args.mi_copies} copies, "
-            f"{args.mi_epochs} epochs, inference on noisy.obj with its own operators and frame. MAD in degrees "
-            "(mean angle between corresponding face normals, against clean.obj); time in seconds "
-            "(MI: inference; its training time in brackets). Set: the folder's side of the one "
-            "tuning/evaluation split (benchmarks/_denoise_sets.py)\n\n"
-            "| mesh | set | n_v | noisy | " + " | ".join(h for _, h in methods) + " | peers (ours / published) |\n"
-            "|---|---|---|---|" + "---|" * len(methods) + "---|\n")
+    methods = (
+        [
+            ("eggc_normals", "`ggconv denoise` (defaults: eggc-normals, `--eggc-smooth auto`)"),
+            ("eggc_filter", "`--eggc-smooth 0` (the filter alone)"),
+        ]
+        + [(k, h) for k, h, _ in SINGLE]
+        + [
+            ("ggnn_mi", "multiple instance (`denoise-train`, `--model`)"),
+            ("taubin", "Taubin"),
+            ("bilateral", "bilateral"),
+        ]
+    )
+    head = (
+        f"Command: `{cmd}`  \n"
+        f"Commit: {commit} (every row)  \n"
+        f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} "
+        f"thread(s) each  \n"
+        f"Date: {datetime.date.today().isoformat()}  \n"
+        f"G-GNN: 6 non-parametric E-GGC layers, L3 only, {args.epochs} epochs (single instance); defaults "
+        f"{DEFAULTS}, `--preset paper` {PAPER}; multiple instance: the defaults, {args.mi_copies} copies, "
+        f"{args.mi_epochs} epochs, inference on noisy.obj with its own operators and frame. MAD in degrees "
+        "(mean angle between corresponding face normals, against clean.obj); time in seconds "
+        "(MI: inference; its training time in brackets). Set: the folder's side of the one "
+        "tuning/evaluation split (benchmarks/_denoise_sets.py)\n\n"
+        "| mesh | set | n_v | noisy | "
+        + " | ".join(h for _, h in methods)
+        + " | peers (ours / published) |\n"
+        "|---|---|---|---|" + "---|" * len(methods) + "---|\n"
+    )
     lines = []
     for r in rows:
+
         def cell(k):
             if k == "ggnn_mi":
-                return (f"{r[k]:.2f} ({r[k + '_s']:.2f} s) [{r['ggnn_mi_train_s']:.0f} s]" if k in r else "–")
+                return f"{r[k]:.2f} ({r[k + '_s']:.2f} s) [{r['ggnn_mi_train_s']:.0f} s]" if k in r else "–"
             return f"{r[k]:.2f} ({r[k + '_s']:.1f} s)" if k in r else "–"
-        peers = ", ".join(f"{k} {v:.2f}" + (f" / {PUBLISHED[(r['mesh'], k)]:.2f}" if (r["mesh"], k) in PUBLISHED else "")
-                          for k, v in r["peers"].items()) or "–"
-        lines.append(f"| {r['mesh']} | {r['set']} | {r['n_vertices']} | {r['noisy']:.2f} | "
-                     + " | ".join(cell(k) for k, _ in methods) + f" | {peers} |\n")
+
+        peers = (
+            ", ".join(
+                f"{k} {v:.2f}"
+                + (f" / {PUBLISHED[(r['mesh'], k)]:.2f}" if (r["mesh"], k) in PUBLISHED else "")
+                for k, v in r["peers"].items()
+            )
+            or "–"
+        )
+        lines.append(
+            f"| {r['mesh']} | {r['set']} | {r['n_vertices']} | {r['noisy']:.2f} | "
+            + " | ".join(cell(k) for k, _ in methods)
+            + f" | {peers} |\n"
+        )
     for split in ("evaluation", "tuning"):
         part = [r for r in rows if r["set"] == split]
         if not part:
             continue
+
         def mean(k):
             values = [r[k] for r in part if k in r]
             return f"{sum(values) / len(values):.2f}" if values else "–"
-        lines.append(f"| **mean, {split} set ({len(part)})** | | | {mean('noisy')} | "
-                     + " | ".join(mean(k) for k, _ in methods) + " | |\n")
+
+        lines.append(
+            f"| **mean, {split} set ({len(part)})** | | | {mean('noisy')} | "
+            + " | ".join(mean(k) for k, _ in methods)
+            + " | |\n"
+        )
     return head + "".join(lines)
 
 
@@ -194,10 +257,16 @@ def main() -> None:
     parser.add_argument("--mi-epochs", type=int, default=50)
     parser.add_argument("--no-mi", action="store_true", help="skip the multiple-instance G-GNN")
     parser.add_argument("--jobs", type=int, default=1)
-    parser.add_argument("--threads", type=int, default=None, help="torch threads per job (default: cores / jobs)")
+    parser.add_argument(
+        "--threads", type=int, default=None, help="torch threads per job (default: cores / jobs)"
+    )
     parser.add_argument("--json", type=Path, default=None, help="also write the raw rows here")
-    parser.add_argument("--keep", type=Path, default=ROOT / "ggconv-out" / "bench-denoise",
-                        help="finished folders are kept here and not rerun (default: ggconv-out/bench-denoise)")
+    parser.add_argument(
+        "--keep",
+        type=Path,
+        default=ROOT / "ggconv-out" / "bench-denoise",
+        help="finished folders are kept here and not rerun (default: ggconv-out/bench-denoise)",
+    )
     parser.add_argument("--speed", action="store_true", help="time the dmp-dragon speed target instead")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
@@ -212,13 +281,17 @@ def main() -> None:
     args.threads = args.threads or max(1, (os.cpu_count() or 1) // args.jobs)
     if not DATA.is_dir():
         sys.exit(f"error: {DATA} not found (the shared meshes are needed)")
-    folders = [DATA / m for m in args.meshes] if args.meshes else sorted(p for p in DATA.iterdir() if p.is_dir())
+    folders = (
+        [DATA / m for m in args.meshes] if args.meshes else sorted(p for p in DATA.iterdir() if p.is_dir())
+    )
     commit = code_commit()
     if args.record and commit.endswith("+dirty"):
         sys.exit("error: src/ has uncommitted changes; commit them before --record (rows name their commit)")
     keep = args.keep / commit
     keep.mkdir(parents=True, exist_ok=True)
-    jobs = [(f, args.epochs, args.mi_copies, args.mi_epochs, args.threads, str(keep), commit) for f in folders]
+    jobs = [
+        (f, args.epochs, args.mi_copies, args.mi_epochs, args.threads, str(keep), commit) for f in folders
+    ]
     # a kept row is reused only for the same code, folder and budget
     rows = run_jobs(_folder, jobs, args.jobs, keep, key=lambda j: f"{j[0].name}-e{j[1]}-mi{j[2]}x{j[3]}")
     others = sorted({r.get("commit") for r in rows} - {commit})

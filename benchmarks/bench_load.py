@@ -27,6 +27,7 @@ at several sizes (written to a temporary folder), with ``--jobs 2`` and then on 
 the time of a rerun that skips every mesh (the command line, from its start). ``--record`` writes
 section ``load``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,23 +45,47 @@ from _results import code_commit, machine, record_section  # noqa: E402  (benchm
 
 ROOT = Path(__file__).resolve().parents[1]
 BUNNY = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
-VARIANTS = {"default": ({}, []), "spin": ({"OMP_WAIT_POLICY": "ACTIVE"}, []),
-            "spin-10k": ({"OMP_WAIT_POLICY": "ACTIVE", "GOMP_SPINCOUNT": "10000"}, []),
-            "spin-100k": ({"OMP_WAIT_POLICY": "ACTIVE", "GOMP_SPINCOUNT": "100000"}, []),
-            "one-thread": ({}, ["--threads", "1"])}
+VARIANTS = {
+    "default": ({}, []),
+    "spin": ({"OMP_WAIT_POLICY": "ACTIVE"}, []),
+    "spin-10k": ({"OMP_WAIT_POLICY": "ACTIVE", "GOMP_SPINCOUNT": "10000"}, []),
+    "spin-100k": ({"OMP_WAIT_POLICY": "ACTIVE", "GOMP_SPINCOUNT": "100000"}, []),
+    "one-thread": ({}, ["--threads", "1"]),
+}
 
 
 def _env(extra: dict) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("OMP_WAIT_POLICY", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    }
     return {**env, "PYTHONPATH": str(ROOT / "src") + os.pathsep + env.get("PYTHONPATH", ""), **extra}
 
 
 def _eigen(mesh: Path, out: Path, variant: str, epochs: int | None) -> subprocess.Popen:
     extra, flags = VARIANTS[variant]
     more = ["--epochs", str(epochs)] if epochs else []
-    return subprocess.Popen([sys.executable, "-m", "ggconv", *flags, "eigen", str(mesh), *more, "--no-pictures",
-                             "--quiet", "--overwrite", "--out", str(out)], env=_env(extra), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "ggconv",
+            *flags,
+            "eigen",
+            str(mesh),
+            *more,
+            "--no-pictures",
+            "--quiet",
+            "--overwrite",
+            "--out",
+            str(out),
+        ],
+        env=_env(extra),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _timed(procs: list[subprocess.Popen]) -> list[float]:
@@ -86,11 +111,16 @@ def two_at_once(mesh: Path, variants: list[str], work: Path, epochs: int | None,
             together = _timed([_eigen(mesh, work / f"{variant}-{i}", variant, epochs) for i in range(2)])
             runs[variant]["alone"].append(alone)
             runs[variant]["together"].append(together)
-            print(json.dumps({"cycle": cycle, "variant": variant, "alone_s": alone, "together_s": together}), flush=True)
+            print(
+                json.dumps({"cycle": cycle, "variant": variant, "alone_s": alone, "together_s": together}),
+                flush=True,
+            )
     rows = []
     for variant, r in runs.items():
         alone, slower = statistics.median(r["alone"]), statistics.median(max(t) for t in r["together"])
-        rows.append({"variant": variant, "alone_s": alone, "together_s": slower, "ratio": slower / alone, **r})
+        rows.append(
+            {"variant": variant, "alone_s": alone, "together_s": slower, "ratio": slower / alone, **r}
+        )
     return rows
 
 
@@ -98,8 +128,12 @@ def write_meshes(folder: Path, count: int) -> Path:
     """``count`` built-in shapes at several sizes (42 to 2,562 vertices) as OBJ files."""
     from ggconv.mesh import make_blob, make_grid, make_sphere, make_torus, write_obj
 
-    makers = [lambda i: make_sphere(1 + i % 3), lambda i: make_torus(12 + 2 * (i % 5), 6 + i % 4),
-              lambda i: make_grid(6 + i % 7, 6 + i % 5), lambda i: make_blob(1 + i % 3)]
+    makers = [
+        lambda i: make_sphere(1 + i % 3),
+        lambda i: make_torus(12 + 2 * (i % 5), 6 + i % 4),
+        lambda i: make_grid(6 + i % 7, 6 + i % 5),
+        lambda i: make_blob(1 + i % 3),
+    ]
     folder.mkdir(parents=True, exist_ok=True)
     for i in range(count):
         mesh = makers[i % len(makers)](i)
@@ -114,12 +148,12 @@ def _peak_mib() -> float:
 def one_batch(folder: Path, out: Path, where: dict, count: int) -> dict:
     """The batch in this process (a quarter of the meshes, then all): rows, peak memory, times;
     then the command line's rerun, which skips them all."""
-    from ggconv.tasks.batch import read_manifest, run_batch
+    from ggconv.cli.batch import read_manifest, run_batch
 
     flags = ["--epochs", "50", "--no-pictures", "--quiet"]
     meshes = sorted(folder.glob("*.obj"))
     t0 = time.perf_counter()
-    first = run_batch("eigen", meshes[:count // 4], out, flags, progress=False, **where)
+    first = run_batch("eigen", meshes[: count // 4], out, flags, progress=False, **where)
     quarter = _peak_mib()
     rest = run_batch("eigen", meshes, out, flags, progress=False, **where)
     seconds = time.perf_counter() - t0
@@ -131,10 +165,19 @@ def one_batch(folder: Path, out: Path, where: dict, count: int) -> dict:
     rerun = subprocess.run(argv, env=_env({}), capture_output=True, text=True)
     rerun_s = time.perf_counter() - t1
     manifest = read_manifest(out)
-    return {"meshes": count, "ok": first["ok"] + rest["ok"], "errors": first["error"] + rest["error"],
-            "manifest_rows": len(manifest), "manifest_ok": sum(r["status"] == "ok" for r in manifest.values()),
-            "seconds": seconds, "peak_mib_quarter": quarter, "peak_mib_all": whole,
-            "rerun_s": rerun_s, "rerun_skipped": f"{count} already done" in rerun.stdout, "rerun_exit": rerun.returncode}
+    return {
+        "meshes": count,
+        "ok": first["ok"] + rest["ok"],
+        "errors": first["error"] + rest["error"],
+        "manifest_rows": len(manifest),
+        "manifest_ok": sum(r["status"] == "ok" for r in manifest.values()),
+        "seconds": seconds,
+        "peak_mib_quarter": quarter,
+        "peak_mib_all": whole,
+        "rerun_s": rerun_s,
+        "rerun_skipped": f"{count} already done" in rerun.stdout,
+        "rerun_exit": rerun.returncode,
+    }
 
 
 def batches(count: int, work: Path) -> list[dict]:
@@ -144,8 +187,12 @@ def batches(count: int, work: Path) -> list[dict]:
     from distributed import LocalCluster
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        rows.append({"where": "Dask LocalCluster (2 workers)",
-                     **one_batch(folder, work / "dask", {"scheduler": cluster.scheduler_address}, count)})
+        rows.append(
+            {
+                "where": "Dask LocalCluster (2 workers)",
+                **one_batch(folder, work / "dask", {"scheduler": cluster.scheduler_address}, count),
+            }
+        )
     print(json.dumps(rows[-1]), flush=True)
     return rows
 
@@ -153,44 +200,64 @@ def batches(count: int, work: Path) -> list[dict]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mesh", type=Path, default=BUNNY)
-    parser.add_argument("--variants", nargs="*", choices=tuple(VARIANTS), default=["default", "spin", "one-thread"])
+    parser.add_argument(
+        "--variants", nargs="*", choices=tuple(VARIANTS), default=["default", "spin", "one-thread"]
+    )
     parser.add_argument("--epochs", type=int, default=None, help="eigen's --epochs (default: eigen's own)")
     parser.add_argument("--repeats", type=int, default=3, help="cycles over the variants (default 3)")
-    parser.add_argument("--meshes", type=int, default=200, help="meshes in the batch (default 200; 0: no batch)")
+    parser.add_argument(
+        "--meshes", type=int, default=200, help="meshes in the batch (default 200; 0: no batch)"
+    )
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     commit = code_commit()
     with tempfile.TemporaryDirectory(prefix="ggconv-load-") as tmp:
         work = Path(tmp)
-        pairs = two_at_once(args.mesh, args.variants, work, args.epochs, args.repeats) if args.variants else []
+        pairs = (
+            two_at_once(args.mesh, args.variants, work, args.epochs, args.repeats) if args.variants else []
+        )
         runs = batches(args.meshes, work) if args.meshes else []
     variants = " ".join(args.variants)
     epochs = f" --epochs {args.epochs}" if args.epochs else ""
-    text = (f"Command: `python benchmarks/bench_load.py --mesh {args.mesh.name} --variants {variants}{epochs} "
-            f"--repeats {args.repeats} --meshes {args.meshes}{' --record' if args.record else ''}`  \n"
-            f"Commit: {commit} (the last commit of src/)  \nMachine: {machine()}  \n"
-            f"Date: {datetime.date.today().isoformat()}  \n\n")
+    text = (
+        f"Command: `python benchmarks/bench_load.py --mesh {args.mesh.name} --variants {variants}{epochs} "
+        f"--repeats {args.repeats} --meshes {args.meshes}{' --record' if args.record else ''}`  \n"
+        f"Commit: {commit} (the last commit of src/)  \nMachine: {machine()}  \n"
+        f"Date: {datetime.date.today().isoformat()}  \n\n"
+    )
     if pairs:
-        text += (f"Two `ggconv eigen {args.mesh.name}{epochs} --no-pictures` started together, against one alone "
-                 f"(medians of {args.repeats} interleaved cycles; target: each within 2.5x):\n\n"
-                 "| variant | alone (s) | two at once, the slower (s) | ratio | target | every run: alone; together |\n"
-                 "|---|---|---|---|---|---|\n"
-                 + "".join(f"| {r['variant']} | {r['alone_s']:.1f} | {r['together_s']:.1f} | {r['ratio']:.2f}x | "
-                           f"{'met' if r['ratio'] <= 2.5 else 'not met'} | "
-                           f"{', '.join(f'{a:.0f}' for a in r['alone'])}; "
-                           f"{', '.join('/'.join(f'{t:.0f}' for t in pair) for pair in r['together'])} |\n"
-                           for r in pairs) + "\n")
+        text += (
+            f"Two `ggconv eigen {args.mesh.name}{epochs} --no-pictures` started together, against one alone "
+            f"(medians of {args.repeats} interleaved cycles; target: each within 2.5x):\n\n"
+            "| variant | alone (s) | two at once, the slower (s) | ratio | target | every run: alone; together |\n"
+            "|---|---|---|---|---|---|\n"
+            + "".join(
+                f"| {r['variant']} | {r['alone_s']:.1f} | {r['together_s']:.1f} | {r['ratio']:.2f}x | "
+                f"{'met' if r['ratio'] <= 2.5 else 'not met'} | "
+                f"{', '.join(f'{a:.0f}' for a in r['alone'])}; "
+                f"{', '.join('/'.join(f'{t:.0f}' for t in pair) for pair in r['together'])} |\n"
+                for r in pairs
+            )
+            + "\n"
+        )
     if runs:
-        text += ("`ggconv batch eigen FOLDER --epochs 50 --no-pictures` over the built-in shapes at several sizes "
-                 "(the batch parent's peak resident memory after a quarter of the meshes and after all):\n\n"
-                 "| where | meshes | ok | manifest rows | seconds | parent peak, 1/4 (MiB) | parent peak, all (MiB) | "
-                 "rerun skipping all (s) |\n|---|---|---|---|---|---|---|---|\n"
-                 + "".join(f"| {r['where']} | {r['meshes']} | {r['ok']} | {r['manifest_rows']} | {r['seconds']:.0f} | "
-                           f"{r['peak_mib_quarter']:.0f} | {r['peak_mib_all']:.0f} | {r['rerun_s']:.1f}"
-                           f"{'' if r['rerun_skipped'] else ' (did not skip)'} |\n" for r in runs))
+        text += (
+            "`ggconv batch eigen FOLDER --epochs 50 --no-pictures` over the built-in shapes at several sizes "
+            "(the batch parent's peak resident memory after a quarter of the meshes and after all):\n\n"
+            "| where | meshes | ok | manifest rows | seconds | parent peak, 1/4 (MiB) | parent peak, all (MiB) | "
+            "rerun skipping all (s) |\n|---|---|---|---|---|---|---|---|\n"
+            + "".join(
+                f"| {r['where']} | {r['meshes']} | {r['ok']} | {r['manifest_rows']} | {r['seconds']:.0f} | "
+                f"{r['peak_mib_quarter']:.0f} | {r['peak_mib_all']:.0f} | {r['rerun_s']:.1f}"
+                f"{'' if r['rerun_skipped'] else ' (did not skip)'} |\n"
+                for r in runs
+            )
+        )
     print(text)
     if args.record:
-        record_section("load", "Load: two training commands at once, and a batch of many meshes (issue 29)", text)
+        record_section(
+            "load", "Load: two training commands at once, and a batch of many meshes (issue 29)", text
+        )
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ plus ``save_png``; and, once per repeat, the whole command ``ggconv render MESH 
 in a fresh process (Python start-up, imports, reading the OBJ, rendering, writing the PNG).
 ``--record`` rewrites the "Rendering" section of benchmarks/RESULTS.md.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,21 +52,42 @@ def run(mesh_path: Path, size: tuple[int, int], repeats: int) -> tuple[list[tupl
     with tempfile.TemporaryDirectory() as tmp:
         png = Path(tmp) / "bench.png"
         for backend in backends:
-            rows.append((f"render_fields, plain mesh ({backend})",
-                         _median_time(lambda: render_fields(mesh, size=size, backend=backend), repeats)))
-            rows.append((f"render_fields, one diverging field ({backend})",
-                         _median_time(lambda: render_fields(mesh, field, size=size, backend=backend), repeats)))
+            rows.append(
+                (
+                    f"render_fields, plain mesh ({backend})",
+                    _median_time(lambda: render_fields(mesh, size=size, backend=backend), repeats),
+                )
+            )
+            rows.append(
+                (
+                    f"render_fields, one diverging field ({backend})",
+                    _median_time(lambda: render_fields(mesh, field, size=size, backend=backend), repeats),
+                )
+            )
         image = render_fields(mesh, field, size=size)
         rows.append(("save_png", _median_time(lambda: save_png(png, image), repeats)))
-        cli = [sys.executable, "-m", "ggconv", "render", str(mesh_path), "--size", f"{size[0]}x{size[1]}",
-               "--out", str(png)]
+        cli = [
+            sys.executable,
+            "-m",
+            "ggconv",
+            "render",
+            str(mesh_path),
+            "--size",
+            f"{size[0]}x{size[1]}",
+            "--out",
+            str(png),
+        ]
         env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
         def whole_command():
             subprocess.run(cli, check=True, capture_output=True, env=env)
 
-        rows.append((f"`ggconv render` end to end ({'embree' if embree_available() else 'numpy'}, fresh process)",
-                     _median_time(whole_command, repeats)))
+        rows.append(
+            (
+                f"`ggconv render` end to end ({'embree' if embree_available() else 'numpy'}, fresh process)",
+                _median_time(whole_command, repeats),
+            )
+        )
     return rows, mesh.n_vertices
 
 
@@ -75,21 +97,23 @@ def _table(rows, args, n_vertices, size) -> str:
 
     try:
         import embreex
+
         embree = f"embreex {getattr(embreex, '__version__', '?')}"
     except ImportError:
         embree = "embreex absent"
-    head = (f"Command: `python benchmarks/bench_render.py --size {size[0]}x{size[1]} --repeats {args.repeats}"
-            f"{' --record' if args.record else ''}`  \n"
-            f"Machine: {machine()} (shared with other "
-            f"jobs), Python {platform.python_version()}, numpy {numpy.__version__}, trimesh {trimesh.__version__}, "
-            f"{embree}  \n"
-            f"Date: {datetime.date.today().isoformat()}  \n"
-            f"Mesh: {args.mesh.name} ({n_vertices} vertices), one {size[0]}x{size[1]} view, median of "
-            f"{args.repeats} runs after a warm-up\n\n"
-            "| step | seconds | target (2 s) |\n|---|---|---|\n")
+    head = (
+        f"Command: `python benchmarks/bench_render.py --size {size[0]}x{size[1]} --repeats {args.repeats}"
+        f"{' --record' if args.record else ''}`  \n"
+        f"Machine: {machine()} (shared with other "
+        f"jobs), Python {platform.python_version()}, numpy {numpy.__version__}, trimesh {trimesh.__version__}, "
+        f"{embree}  \n"
+        f"Date: {datetime.date.today().isoformat()}  \n"
+        f"Mesh: {args.mesh.name} ({n_vertices} vertices), one {size[0]}x{size[1]} view, median of "
+        f"{args.repeats} runs after a warm-up\n\n"
+        "| step | seconds | target (2 s) |\n|---|---|---|\n"
+    )
     body = "".join(f"| {name} | {t:.3f} | {'met' if t <= TARGET_S else 'missed'} |\n" for name, t in rows)
     return head + body
-
 
 
 def main():

@@ -13,6 +13,7 @@ with its own peak memory, under ``GGCONV_MAX_MEMORY=16G`` (the issue's budget at
 Per-vertex times are divided by level 0's from the same run: the issue's target is within 1.5x.
 ``--record`` writes the section ``scale``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -62,7 +63,6 @@ def _stages(path: str) -> dict:
     from ggconv.tasks.eigen import sggc_layer
     from ggconv.tasks.spectral import SpectralConfig, train_spectral
 
-
     out = {}
     t = time.perf_counter()
     mesh = load_mesh(path)
@@ -79,7 +79,7 @@ def _stages(path: str) -> dict:
     t = time.perf_counter()
     pairs = lanczos_eigenpairs(lap, 15)
     out["lanczos15"] = time.perf_counter() - t
-    out["lu_per_vertex"] = pairs.solver.factor_entries / lap.shape[0]   # the fill ggconv._memory estimates
+    out["lu_per_vertex"] = pairs.solver.factor_entries / lap.shape[0]  # the fill ggconv._memory estimates
     ops = build_operators(mesh, cache=False)
     config = SpectralConfig(ne=15, epochs=ADAM_EPOCHS, optimizer="adam")
     run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
@@ -93,12 +93,18 @@ def _timed(cmd: list[str], env: dict, work: Path) -> dict:
     """A command in a child process: wall time, its own peak memory (GB, GNU time's %M), stdout."""
     peak_file = work / "peak.txt"
     t = time.perf_counter()
-    proc = subprocess.run(["/usr/bin/time", "-f", "%M", "-o", str(peak_file), *cmd], capture_output=True, text=True,
-                          env=env)
+    proc = subprocess.run(
+        ["/usr/bin/time", "-f", "%M", "-o", str(peak_file), *cmd], capture_output=True, text=True, env=env
+    )
     seconds = time.perf_counter() - t
     peak_kb = float(peak_file.read_text().split()[-1])
-    return {"seconds": seconds, "peak_gb": peak_kb / 2**20, "rc": proc.returncode,
-            "stdout": proc.stdout, "stderr": proc.stderr.strip().splitlines()[-1:] if proc.returncode else []}
+    return {
+        "seconds": seconds,
+        "peak_gb": peak_kb / 2**20,
+        "rc": proc.returncode,
+        "stdout": proc.stdout,
+        "stderr": proc.stderr.strip().splitlines()[-1:] if proc.returncode else [],
+    }
 
 
 def _level(path: Path, epochs: int, work: Path) -> dict:
@@ -108,33 +114,72 @@ def _level(path: Path, epochs: int, work: Path) -> dict:
     # free (the stage process keeps what its earlier stages freed, which the system's free memory,
     # the default limit, then lacks)
     env = {**os.environ, "GGCONV_CACHE_DIR": str(work / "cache-off"), "GGCONV_MAX_MEMORY": "16G"}
-    env = command_environment(env) or env   # the stage process starts as the command does
+    env = command_environment(env) or env  # the stage process starts as the command does
     ggconv = [sys.executable, "-m", "ggconv"]
-    stages = json.loads(subprocess.run([sys.executable, __file__, "--stages", str(path)], capture_output=True,
-                                       text=True, check=True, env=env).stdout.splitlines()[-1])
+    stages = json.loads(
+        subprocess.run(
+            [sys.executable, __file__, "--stages", str(path)],
+            capture_output=True,
+            text=True,
+            check=True,
+            env=env,
+        ).stdout.splitlines()[-1]
+    )
     row = {"stages": stages}
     row["info"] = _timed([*ggconv, "info", str(path), "--json", "--no-cache"], env, work)
     # --overwrite: the previous run's outputs are this benchmark's own
-    eigen = _timed([*ggconv, "eigen", str(path), "--ne", "15", "--epochs", str(epochs), "--no-pictures", "--quiet",
-                    "--out", str(work / f"eigen-{path.stem}"), "--overwrite"], env, work)
+    eigen = _timed(
+        [
+            *ggconv,
+            "eigen",
+            str(path),
+            "--ne",
+            "15",
+            "--epochs",
+            str(epochs),
+            "--no-pictures",
+            "--quiet",
+            "--out",
+            str(work / f"eigen-{path.stem}"),
+            "--overwrite",
+        ],
+        env,
+        work,
+    )
     match = re.search(r"(\d+) epochs in ([0-9.]+) s", eigen["stdout"])
     eigen["train_seconds"] = float(match.group(2)) if match else None
     metrics_file = work / f"eigen-{path.stem}" / "metrics.json"
-    eigen["lanczos_seconds"] = (json.loads(metrics_file.read_text())["lanczos"]["seconds"]
-                                if eigen["rc"] == 0 and metrics_file.exists() else None)
+    eigen["lanczos_seconds"] = (
+        json.loads(metrics_file.read_text())["lanczos"]["seconds"]
+        if eigen["rc"] == 0 and metrics_file.exists()
+        else None
+    )
     row["eigen"] = eigen
-    row["denoise"] = _timed([*ggconv, "denoise", str(path), "--no-pictures", "--out", str(work / f"dn-{path.stem}"),
-                             "--overwrite"], env, work)
+    row["denoise"] = _timed(
+        [
+            *ggconv,
+            "denoise",
+            str(path),
+            "--no-pictures",
+            "--out",
+            str(work / f"dn-{path.stem}"),
+            "--overwrite",
+        ],
+        env,
+        work,
+    )
     row["render"] = _timed([*ggconv, "render", str(path), "--out", str(work / f"{path.stem}.png")], env, work)
     return row
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--epochs", type=int, default=10, help="eigen training epochs per level (default 10)")
     parser.add_argument("--work", type=Path, default=Path("ggconv-out") / "bench-scale")
-    parser.add_argument("--stages", metavar="MESH", help=argparse.SUPPRESS)   # the child process's entry
+    parser.add_argument("--stages", metavar="MESH", help=argparse.SUPPRESS)  # the child process's entry
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     if args.stages:
@@ -149,8 +194,16 @@ def main() -> None:
     for level in args.levels:
         path = _mesh_file(level, args.work)
         rows[level] = _level(path, args.epochs, args.work)
-        print(level, json.dumps({k: (v if k == "stages" else {kk: vv for kk, vv in v.items() if kk != "stdout"})
-                                 for k, v in rows[level].items()}), flush=True)
+        print(
+            level,
+            json.dumps(
+                {
+                    k: (v if k == "stages" else {kk: vv for kk, vv in v.items() if kk != "stdout"})
+                    for k, v in rows[level].items()
+                }
+            ),
+            flush=True,
+        )
     base = rows[min(rows)]
     n0 = base["stages"]["n_vertices"]
 
@@ -158,54 +211,73 @@ def main() -> None:
         n = rows[level]["stages"]["n_vertices"]
         return (seconds / n) / (base_seconds / n0) if base_seconds and seconds is not None else float("nan")
 
-    head = ["| level | vertices | " + " | ".join(STAGES) + " | LU entries per vertex | stages peak GB |",
-            "|---" * (len(STAGES) + 4) + "|"]
-    cmds = ["| level | vertices | info s (GB) | eigen train s/epoch | eigen Lanczos s | eigen rest s | eigen GB | "
-            "denoise s (GB) | render s (GB) |", "|---" * 9 + "|"]
-    ratios = ["| level | " + " | ".join(STAGES) + " | info | eigen epoch | denoise | render |", "|---" * (len(STAGES) + 5) + "|"]
+    head = [
+        "| level | vertices | " + " | ".join(STAGES) + " | LU entries per vertex | stages peak GB |",
+        "|---" * (len(STAGES) + 4) + "|",
+    ]
+    cmds = [
+        "| level | vertices | info s (GB) | eigen train s/epoch | eigen Lanczos s | eigen rest s | eigen GB | "
+        "denoise s (GB) | render s (GB) |",
+        "|---" * 9 + "|",
+    ]
+    ratios = [
+        "| level | " + " | ".join(STAGES) + " | info | eigen epoch | denoise | render |",
+        "|---" * (len(STAGES) + 5) + "|",
+    ]
     for level, row in rows.items():
         st, e = row["stages"], row["eigen"]
         epoch = e["train_seconds"] / args.epochs if e["train_seconds"] is not None else None
-        head.append(f"| {level} | {st['n_vertices']:,} | " + " | ".join(f"{st[s]:.2f}" for s in STAGES)
-                    + f" | {st['lu_per_vertex']:.0f} | {st['peak_gb']:.2f} |")
+        head.append(
+            f"| {level} | {st['n_vertices']:,} | "
+            + " | ".join(f"{st[s]:.2f}" for s in STAGES)
+            + f" | {st['lu_per_vertex']:.0f} | {st['peak_gb']:.2f} |"
+        )
         lanczos = e["lanczos_seconds"] if e["lanczos_seconds"] is not None else float("nan")
         rest = e["seconds"] - e["train_seconds"] - lanczos if e["train_seconds"] is not None else float("nan")
-        cmds.append(f"| {level} | {st['n_vertices']:,} | {row['info']['seconds']:.1f} ({row['info']['peak_gb']:.2f}) | "
-                    f"{epoch if epoch is not None else float('nan'):.3f} | {lanczos:.1f} | {rest:.1f} | {e['peak_gb']:.2f} | "
-                    f"{row['denoise']['seconds']:.1f} ({row['denoise']['peak_gb']:.2f}) | "
-                    f"{row['render']['seconds']:.1f} ({row['render']['peak_gb']:.2f}) |"
-                    + ("" if all(row[c]["rc"] == 0 for c in COMMANDS) else
-                       " failed: " + "; ".join(f"{c}: {row[c]['stderr']}" for c in COMMANDS
-                                               if row[c]["rc"])))
+        cmds.append(
+            f"| {level} | {st['n_vertices']:,} | {row['info']['seconds']:.1f} ({row['info']['peak_gb']:.2f}) | "
+            f"{epoch if epoch is not None else float('nan'):.3f} | {lanczos:.1f} | {rest:.1f} | {e['peak_gb']:.2f} | "
+            f"{row['denoise']['seconds']:.1f} ({row['denoise']['peak_gb']:.2f}) | "
+            f"{row['render']['seconds']:.1f} ({row['render']['peak_gb']:.2f}) |"
+            + (
+                ""
+                if all(row[c]["rc"] == 0 for c in COMMANDS)
+                else " failed: " + "; ".join(f"{c}: {row[c]['stderr']}" for c in COMMANDS if row[c]["rc"])
+            )
+        )
         b_epoch = base["eigen"]["train_seconds"] / args.epochs if base["eigen"]["train_seconds"] else None
-        ratios.append(f"| {level} | " + " | ".join(f"{per_vertex(level, st[s], base['stages'][s]):.2f}" for s in STAGES)
-                      + f" | {per_vertex(level, row['info']['seconds'], base['info']['seconds']):.2f} | "
-                      f"{per_vertex(level, epoch, b_epoch):.2f} | "
-                      f"{per_vertex(level, row['denoise']['seconds'], base['denoise']['seconds']):.2f} | "
-                      f"{per_vertex(level, row['render']['seconds'], base['render']['seconds']):.2f} |")
-    text = "\n".join([
-        f"Command: `python benchmarks/bench_scale.py --levels {' '.join(map(str, args.levels))} --epochs {args.epochs} --record`  ",
-        f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {machine()}; load average at the start "
-        f"{load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
-        "",
-        "stanford-bunny subdivided `level` times (trimesh.remesh.subdivide). Operator stages in seconds, in one "
-        "fresh process per level (its peak memory):",
-        "",
-        *head,
-        "",
-        "The commands as a user runs them (wall seconds, peak GB of the child; no operator cache; eigen with "
-        f"--ne 15 --epochs {args.epochs} --no-pictures, its training time (L-BFGS) divided by the epochs, its Lanczos "
-        "baseline's seconds (metrics.json), 'rest' = the command minus both: start-up, loading, operators, metrics, "
-        "files; denoise with its defaults; render 800x800):",
-        "",
-        *cmds,
-        "",
-        "Time per vertex relative to level 0 (the issue's target: within 1.5x at 556k):",
-        "",
-        *ratios,
-    ])
+        ratios.append(
+            f"| {level} | "
+            + " | ".join(f"{per_vertex(level, st[s], base['stages'][s]):.2f}" for s in STAGES)
+            + f" | {per_vertex(level, row['info']['seconds'], base['info']['seconds']):.2f} | "
+            f"{per_vertex(level, epoch, b_epoch):.2f} | "
+            f"{per_vertex(level, row['denoise']['seconds'], base['denoise']['seconds']):.2f} | "
+            f"{per_vertex(level, row['render']['seconds'], base['render']['seconds']):.2f} |"
+        )
+    text = "\n".join(
+        [
+            f"Command: `python benchmarks/bench_scale.py --levels {' '.join(map(str, args.levels))} --epochs {args.epochs} --record`  ",
+            f"Commit: {commit} (the last commit of src/)  ",
+            f"Machine: {machine()}; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
+            f"Date: {datetime.date.today().isoformat()}  ",
+            "",
+            "stanford-bunny subdivided `level` times (trimesh.remesh.subdivide). Operator stages in seconds, in one "
+            "fresh process per level (its peak memory):",
+            "",
+            *head,
+            "",
+            "The commands as a user runs them (wall seconds, peak GB of the child; no operator cache; eigen with "
+            f"--ne 15 --epochs {args.epochs} --no-pictures, its training time (L-BFGS) divided by the epochs, its Lanczos "
+            "baseline's seconds (metrics.json), 'rest' = the command minus both: start-up, loading, operators, metrics, "
+            "files; denoise with its defaults; render 800x800):",
+            "",
+            *cmds,
+            "",
+            "Time per vertex relative to level 0 (the issue's target: within 1.5x at 556k):",
+            "",
+            *ratios,
+        ]
+    )
     print(text)
     failed = [f"level {level} {c}" for level, row in rows.items() for c in COMMANDS if row[c]["rc"]]
     if args.record and failed:

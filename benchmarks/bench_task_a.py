@@ -18,6 +18,7 @@ script checks that both give the same first loss. The ratio is PyG's seconds per
 ones), where the epoch's time goes. The record also gives the milliseconds of ggconv's epoch spent
 in dense products, which both versions share: PyG's epoch over them bounds the ratio.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,13 +47,16 @@ def _pyg_epochs(mesh, mesh_ops, config, epochs: int) -> tuple[float, float]:
     from ggconv.operators import locality_order
     from ggconv.tasks.eigen import sggc_layer
     from ggconv.tasks.spectral import loss_weights, network_input
+    from ggconv.torch_operators import GraphOperator
 
-    order = locality_order(mesh_ops.laplacian)            # as train_spectral renumbers
-    graph_op = mesh_ops.torch()
+    order = locality_order(mesh_ops.laplacian)  # as train_spectral renumbers
+    graph_op = GraphOperator.from_operators(mesh_ops)
     lap = mesh_ops.laplacian[order][:, order].tocoo()
     off = lap.row != lap.col
-    edge_index = torch.from_numpy(np.vstack([lap.col[off], lap.row[off]]).astype(np.int64))   # source -> target
-    weight = torch.from_numpy(-lap.data[off]).float()      # A_ij = -L_ij off the diagonal
+    edge_index = torch.from_numpy(
+        np.vstack([lap.col[off], lap.row[off]]).astype(np.int64)
+    )  # source -> target
+    weight = torch.from_numpy(-lap.data[off]).float()  # A_ij = -L_ij off the diagonal
 
     class Propagate(MessagePassing):
         def __init__(self):
@@ -75,7 +79,7 @@ def _pyg_epochs(mesh, mesh_ops, config, epochs: int) -> tuple[float, float]:
 
     x0 = torch.as_tensor(network_input(mesh.vertices, mesh_ops, config)[order], dtype=torch.float32)
     v = torch.as_tensor(mesh.vertices[order], dtype=torch.float32)
-    torch.manual_seed(config.seed)          # the same initial weights as train_spectral's
+    torch.manual_seed(config.seed)  # the same initial weights as train_spectral's
     model = GGNN(x0.shape[1], config.hidden, config.ne, [sggc_layer("sggc-param")(config)])
     layer = model.layers[0]
     gamma1, gamma2 = loss_weights(mesh.vertices, mesh_ops, config)
@@ -85,13 +89,13 @@ def _pyg_epochs(mesh, mesh_ops, config, epochs: int) -> tuple[float, float]:
         h = torch.nn.functional.leaky_relu(model.encoder(x0), negative_slope=0.01)
         alpha = layer.step_size(graph_op)
         theta1, theta2 = layer.thetas()
-        for _ in range(layer.K):           # (37): x <- x - α[λ x θ1 + 2 L x θ2]
+        for _ in range(layer.K):  # (37): x <- x - α[λ x θ1 + 2 L x θ2]
             h = h - alpha * (layer.fidelity * h @ theta1 + 2.0 * PyGOperator.matmul(h @ theta2))
         return model.decoder(h)
 
     eye = torch.eye(config.ne)
 
-    def loss_59(x):                        # (59) in plain torch, as a PyG user writes it
+    def loss_59(x):  # (59) in plain torch, as a PyG user writes it
         lx = PyGOperator.matmul(x)
         quotients = (lx * x).sum(0) / (x * x).sum(0)
         l1 = (lx - x * quotients).pow(2).sum()
@@ -121,7 +125,7 @@ def _profiled(mesh, mesh_ops, config, epochs: int, **profiler_options):
     profiled = {}
 
     def profiled_train(model, loss_fn, **kwargs):
-        optimizer = training._make_optimizer("adam", model.parameters(), config.lr)   # the loop's own Adam
+        optimizer = training._make_optimizer("adam", model.parameters(), config.lr)  # the loop's own Adam
 
         def epoch():
             optimizer.zero_grad()
@@ -158,14 +162,19 @@ def _dense_share(mesh, mesh_ops, config, epochs: int = 50) -> float:
     for event in profiler.key_averages(group_by_input_shape=True):
         shapes = event.input_shapes
         bias_gradient = event.key == "aten::bmm" and shapes[1][-1] == 1
-        if event.key in ("aten::mm", "aten::addmm", "aten::addmm_", "aten::bmm") and [n, n] not in shapes \
-                and not bias_gradient:
+        if (
+            event.key in ("aten::mm", "aten::addmm", "aten::addmm_", "aten::bmm")
+            and [n, n] not in shapes
+            and not bias_gradient
+        ):
             dense += event.self_cpu_time_total
     return dense / epochs / 1e3
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--epochs", type=int, default=10_000)
     parser.add_argument("--pyg-epochs", type=int, default=200)
     parser.add_argument("--record", action="store_true")
@@ -195,31 +204,33 @@ def main() -> None:
     ours_first = run.result.history[0]["loss"]
     assert abs(pyg_first - ours_first) <= 1e-3 * abs(ours_first), (pyg_first, ours_first)
     dense_ms = _dense_share(mesh, mesh_ops, config)
-    text = "\n".join([
-        f"Command: `python benchmarks/bench_task_a.py --epochs {args.epochs} --pyg-epochs {args.pyg_epochs} --record`  ",
-        f"Commit: {code_commit()} (the last commit of src/)  ",
-        f"Machine: {machine()}, torch {torch.__version__} "
-        f"({torch.get_num_threads()} threads); load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
-        "",
-        f"{MESH.name} ({mesh.n_vertices:,} vertices), the `paper` preset (one parametric S-GGC layer, K = 1, "
-        "n_f = Ne = 15, float32, raw output, Adam lr 1e-3, γ1 = γ2 = 1); the first losses agree "
-        f"({ours_first:.6g} and {pyg_first:.6g}):",
-        "",
-        "| | epochs | seconds | ms per epoch |",
-        "|---|---|---|---|",
-        f"| ggconv (`train_spectral`, the eigen command's loop) | {args.epochs:,} | {run.result.seconds:.1f} | {1e3 * ours:.2f} |",
-        f"| the same network and loss with PyG MessagePassing | {args.pyg_epochs:,} | {theirs * args.pyg_epochs:.1f} | "
-        f"{1e3 * theirs:.2f} |",
-        "",
-        f"**{args.epochs:,} epochs in {run.result.seconds:.1f} s** (target: 10,000 in at most 120 s); "
-        f"**PyG / ggconv per epoch: {theirs / ours:.1f}x** (target: at least 15x). After training: "
-        f"ER {scores['ER']:.3g}, EOR {scores['EOR']:.3g}, SR {scores['SR']:.3g}.",
-        "",
-        f"Of ggconv's epoch, {dense_ms:.2f} ms (under the profiler, 50 epochs) are dense products — ENC, DEC, "
-        "`x θ1`, `x θ2` and the loss's Gram products — that the PyG version computes too, by the same kernels; "
-        f"so however fast the rest, the ratio stays below PyG's epoch over them: **{1e3 * theirs / dense_ms:.1f}x**.",
-    ])
+    text = "\n".join(
+        [
+            f"Command: `python benchmarks/bench_task_a.py --epochs {args.epochs} --pyg-epochs {args.pyg_epochs} --record`  ",
+            f"Commit: {code_commit()} (the last commit of src/)  ",
+            f"Machine: {machine()}, torch {torch.__version__} "
+            f"({torch.get_num_threads()} threads); load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
+            f"Date: {datetime.date.today().isoformat()}  ",
+            "",
+            f"{MESH.name} ({mesh.n_vertices:,} vertices), the `paper` preset (one parametric S-GGC layer, K = 1, "
+            "n_f = Ne = 15, float32, raw output, Adam lr 1e-3, γ1 = γ2 = 1); the first losses agree "
+            f"({ours_first:.6g} and {pyg_first:.6g}):",
+            "",
+            "| | epochs | seconds | ms per epoch |",
+            "|---|---|---|---|",
+            f"| ggconv (`train_spectral`, the eigen command's loop) | {args.epochs:,} | {run.result.seconds:.1f} | {1e3 * ours:.2f} |",
+            f"| the same network and loss with PyG MessagePassing | {args.pyg_epochs:,} | {theirs * args.pyg_epochs:.1f} | "
+            f"{1e3 * theirs:.2f} |",
+            "",
+            f"**{args.epochs:,} epochs in {run.result.seconds:.1f} s** (target: 10,000 in at most 120 s); "
+            f"**PyG / ggconv per epoch: {theirs / ours:.1f}x** (target: at least 15x). After training: "
+            f"ER {scores['ER']:.3g}, EOR {scores['EOR']:.3g}, SR {scores['SR']:.3g}.",
+            "",
+            f"Of ggconv's epoch, {dense_ms:.2f} ms (under the profiler, 50 epochs) are dense products — ENC, DEC, "
+            "`x θ1`, `x θ2` and the loss's Gram products — that the PyG version computes too, by the same kernels; "
+            f"so however fast the rest, the ratio stays below PyG's epoch over them: **{1e3 * theirs / dense_ms:.1f}x**.",
+        ]
+    )
     print(text)
     if args.record:
         record_section("task-a-speed", "Task A: training speed against PyG (issue 13)", text)

@@ -24,6 +24,7 @@ The process restarts itself once with glibc's huge pages (as the ``ggconv`` comm
 ggconv/_startup.py), so that its large temporaries cost what they cost in the command.
 ``--record`` writes section ``eigen-budget``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,16 +33,24 @@ import os
 import sys
 from pathlib import Path
 
-from _results import (ROOT, SPECTRAL_CODE, code_commit, machine, record_section,  # noqa: E402
-                      restart_with_huge_pages)
+from _results import (
+    ROOT,
+    SPECTRAL_CODE,
+    code_commit,
+    machine,
+    record_section,  # noqa: E402
+    restart_with_huge_pages,
+)
 
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 WORK = ROOT / "ggconv-out" / "eigen-budget"
 #: (label, SpectralConfig overrides): the default network first (all train in float32 here)
-CONFIGS = (("n_f 30, K 8 (the default)", {"width_factor": 2, "K": 8}),
-           ("n_f 30, K 4", {"K": 4}),
-           ("n_f 15, K 8", {"width_factor": 1}),
-           ("n_f 15, K 4", {"width_factor": 1, "K": 4}))
+CONFIGS = (
+    ("n_f 30, K 8 (the default)", {"width_factor": 2, "K": 8}),
+    ("n_f 30, K 4", {"K": 4}),
+    ("n_f 15, K 8", {"width_factor": 1}),
+    ("n_f 15, K 4", {"width_factor": 1, "K": 4}),
+)
 
 
 def _subdivided(name: str, level: int):
@@ -67,9 +76,11 @@ def _adam_epoch(mesh, ops, overrides) -> float:
 
     def seconds(epochs):
         config = SpectralConfig(ne=15, epochs=epochs, optimizer="adam", checkpoint_every=0, **overrides)
-        return train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False).result.seconds
+        return train_spectral(
+            mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False
+        ).result.seconds
 
-    return (seconds(11) - seconds(1)) / 10    # the first epoch (allocations, the heap's growth) left out
+    return (seconds(11) - seconds(1)) / 10  # the first epoch (allocations, the heap's growth) left out
 
 
 def _mesh_rows(name: str, level: int, epochs: int, configs) -> dict:
@@ -82,30 +93,55 @@ def _mesh_rows(name: str, level: int, epochs: int, configs) -> dict:
     mesh = _subdivided(name, level)
     ops = build_operators(mesh, cache=False)
     lanczos = lanczos_eigenpairs(ops.laplacian, 15).vectors
-    out = {"mesh": name, "n_vertices": mesh.n_vertices, "dtype": training_dtype("auto", mesh.n_vertices),
-           "lanczos_sr": metrics.sr(mesh.vertices, metrics.reconstruct(lanczos, mesh.vertices)), "rows": []}
+    out = {
+        "mesh": name,
+        "n_vertices": mesh.n_vertices,
+        "dtype": training_dtype("auto", mesh.n_vertices),
+        "lanczos_sr": metrics.sr(mesh.vertices, metrics.reconstruct(lanczos, mesh.vertices)),
+        "rows": [],
+    }
     epoch_seconds = [_adam_epoch(mesh, ops, overrides) for _, overrides in configs]
     for (label, overrides), epoch in zip(configs, epoch_seconds):
         given = max(1, round(epochs * epoch_seconds[0] / epoch))
         config = SpectralConfig(ne=15, epochs=given, checkpoint_every=0, **overrides)
         run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
         scores = basis_metrics(run.basis, ops, mesh.vertices)
-        out["rows"].append({"config": label, "adam_epoch": epoch, "epochs": given, "done": run.result.epochs,
-                            "float64_from": run.float64_from, "seconds": run.result.seconds,
-                            "ER": scores["ER"], "EOR": scores["EOR"], "SR": scores["SR"]})
+        out["rows"].append(
+            {
+                "config": label,
+                "adam_epoch": epoch,
+                "epochs": given,
+                "done": run.result.epochs,
+                "float64_from": run.float64_from,
+                "seconds": run.result.seconds,
+                "ER": scores["ER"],
+                "EOR": scores["EOR"],
+                "SR": scores["SR"],
+            }
+        )
         print(out["rows"][-1], flush=True)
     return out
 
 
 def main() -> None:
     restart_with_huge_pages()
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--meshes", nargs="+", default=["rocker-arm.obj"])
     parser.add_argument("--level", type=int, default=2, help="subdivisions of each mesh (default 2)")
-    parser.add_argument("--epochs", type=int, default=400, help="the default network's L-BFGS epochs (default 400)")
-    parser.add_argument("--configs", type=int, nargs="+", default=None,
-                        help=f"indices into CONFIGS, 0 first (default all {len(CONFIGS)}: " + "; ".join(
-                            f"{i} {label}" for i, (label, _) in enumerate(CONFIGS)) + ")")
+    parser.add_argument(
+        "--epochs", type=int, default=400, help="the default network's L-BFGS epochs (default 400)"
+    )
+    parser.add_argument(
+        "--configs",
+        type=int,
+        nargs="+",
+        default=None,
+        help=f"indices into CONFIGS, 0 first (default all {len(CONFIGS)}: "
+        + "; ".join(f"{i} {label}" for i, (label, _) in enumerate(CONFIGS))
+        + ")",
+    )
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     missing = [m for m in args.meshes if not (MESHES / m).exists()]
@@ -119,31 +155,39 @@ def main() -> None:
     commit = code_commit(SPECTRAL_CODE)
     load = os.getloadavg()
     results = [_mesh_rows(m, args.level, args.epochs, configs) for m in args.meshes]
-    lines = ["| mesh | vertices | configuration | Adam epoch s | epochs (same time) | float64 from epoch | training s "
-             "| ER | EOR | SR | SR÷SR_L |", "|---" * 11 + "|"]
+    lines = [
+        "| mesh | vertices | configuration | Adam epoch s | epochs (same time) | float64 from epoch | training s "
+        "| ER | EOR | SR | SR÷SR_L |",
+        "|---" * 11 + "|",
+    ]
     for r in results:
         for row in r["rows"]:
             done = f"{row['epochs']:,}" + (f" ({row['done']:,} done)" if row["done"] != row["epochs"] else "")
             switch = "–" if row["float64_from"] is None else row["float64_from"]
-            lines.append(f"| {r['mesh']} x{args.level} | {r['n_vertices']:,} | {row['config']} | {row['adam_epoch']:.3f} | "
-                         f"{done} | {switch} | {row['seconds']:.0f} | {row['ER']:.3g} | {row['EOR']:.2g} | "
-                         f"{row['SR']:.3g} | {row['SR'] / r['lanczos_sr']:.2f} |")
-    text = "\n".join([
-        f"Command: `python benchmarks/eigen_budget.py --meshes {' '.join(args.meshes)} --level {args.level} "
-        f"--epochs {args.epochs}" + (f" --configs {' '.join(map(str, args.configs))}" if args.configs else "")
-        + f"{' --record' if args.record else ''}`  ",
-        f"Commit: {commit} (the last commit of the code these runs execute)  ",
-        f"Machine: {machine()}, torch {torch.__version__}, "
-        f"{torch.get_num_threads()} threads; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
-        "",
-        f"Tuning meshes subdivided {args.level} times, trained in {results[0]['dtype']} (`--dtype auto`), "
-        f"L-BFGS; each configuration gets the default's {args.epochs} epochs' time (the ratio of Adam epochs). "
-        "float64 from epoch: where a float32 L-BFGS stalled and `--dtype auto` went on in float64 "
-        "(docs/paper.md#precision). SR÷SR_L: SR over the first 15 Lanczos eigenvectors' (< 1: better).",
-        "",
-        *lines,
-    ])
+            lines.append(
+                f"| {r['mesh']} x{args.level} | {r['n_vertices']:,} | {row['config']} | {row['adam_epoch']:.3f} | "
+                f"{done} | {switch} | {row['seconds']:.0f} | {row['ER']:.3g} | {row['EOR']:.2g} | "
+                f"{row['SR']:.3g} | {row['SR'] / r['lanczos_sr']:.2f} |"
+            )
+    text = "\n".join(
+        [
+            f"Command: `python benchmarks/eigen_budget.py --meshes {' '.join(args.meshes)} --level {args.level} "
+            f"--epochs {args.epochs}"
+            + (f" --configs {' '.join(map(str, args.configs))}" if args.configs else "")
+            + f"{' --record' if args.record else ''}`  ",
+            f"Commit: {commit} (the last commit of the code these runs execute)  ",
+            f"Machine: {machine()}, torch {torch.__version__}, "
+            f"{torch.get_num_threads()} threads; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
+            f"Date: {datetime.date.today().isoformat()}  ",
+            "",
+            f"Tuning meshes subdivided {args.level} times, trained in {results[0]['dtype']} (`--dtype auto`), "
+            f"L-BFGS; each configuration gets the default's {args.epochs} epochs' time (the ratio of Adam epochs). "
+            "float64 from epoch: where a float32 L-BFGS stalled and `--dtype auto` went on in float64 "
+            "(docs/paper.md#precision). SR÷SR_L: SR over the first 15 Lanczos eigenvectors' (< 1: better).",
+            "",
+            *lines,
+        ]
+    )
     print(text)
     if args.record:
         record_section("eigen-budget", "Scale: a smaller network for the same training time (issue 13)", text)

@@ -27,6 +27,7 @@ injects its fault and counts what came of it against a fault-free run of the sam
 ``--record`` writes section ``faults`` of RESULTS.md. tests/test_faults.py runs one quick case of
 each (and the 20 SIGKILLs in the slow set).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,26 +46,53 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096   # tmpfs counts whole pages
+PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096  # tmpfs counts whole pages
 #: the commands faulted: deterministic (one thread), a few seconds each, a checkpoint every 20 epochs
 COMMANDS = {
     "eigen": ["--ne", "4", "--epochs", "200", "--checkpoint-every", "20", "--quiet", "--no-pictures"],
-    "denoise": ["--method", "ggnn", "--stop", "epochs", "--epochs", "200", "--checkpoint-every", "20",
-                "--quiet", "--no-pictures"],
+    "denoise": [
+        "--method",
+        "ggnn",
+        "--stop",
+        "epochs",
+        "--epochs",
+        "200",
+        "--checkpoint-every",
+        "20",
+        "--quiet",
+        "--no-pictures",
+    ],
 }
 RESULT = {"eigen": "eigenfunctions.npy", "denoise": "denoised.obj"}
 #: eigen with Adam alone, whose checkpoint (14 KB; L-BFGS's history makes it 190 KB) is smaller
 #: than its largest result: a disk can then hold the checkpoints but not the results
-EIGEN_ADAM = ["eigen", "builtin:sphere", "--ne", "4", "--optimizer", "adam", "--epochs", "200",
-              "--checkpoint-every", "20", "--quiet", "--no-pictures"]
+EIGEN_ADAM = [
+    "eigen",
+    "builtin:sphere",
+    "--ne",
+    "4",
+    "--optimizer",
+    "adam",
+    "--epochs",
+    "200",
+    "--checkpoint-every",
+    "20",
+    "--quiet",
+    "--no-pictures",
+]
 BATCH_FLAGS = ["--ne", "4", "--optimizer", "adam", "--epochs", "400", "--quiet", "--no-pictures"]
 #: files whose bytes hold timings (the rest of a run's outputs must be bit-identical)
 TIMED = ("metrics.json", "checkpoint.safetensors")
 
 
 def environment(cache: Path) -> dict:
-    return dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""),
-                OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", GGCONV_CACHE_DIR=str(cache))
+    return dict(
+        os.environ,
+        PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        OMP_NUM_THREADS="1",
+        MKL_NUM_THREADS="1",
+        GGCONV_CACHE_DIR=str(cache),
+    )
 
 
 class Runner:
@@ -75,8 +103,14 @@ class Runner:
         self.env = environment(self.work / "cache")
 
     def start(self, *args, preexec_fn=None) -> subprocess.Popen:
-        return subprocess.Popen([sys.executable, "-m", "ggconv", *map(str, args)], env=self.env,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=preexec_fn)
+        return subprocess.Popen(
+            [sys.executable, "-m", "ggconv", *map(str, args)],
+            env=self.env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            preexec_fn=preexec_fn,
+        )
 
     def run(self, *args, preexec_fn=None, timeout: float = 600) -> subprocess.CompletedProcess:
         return finish(self.start(*args, preexec_fn=preexec_fn), timeout)
@@ -90,7 +124,12 @@ def finish(proc: subprocess.Popen, timeout: float = 600) -> subprocess.Completed
 def clean_error(done: subprocess.CompletedProcess) -> bool:
     """Exit 2, one ``error:`` line last on stderr, no traceback."""
     lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
-    return done.returncode == 2 and bool(lines) and lines[-1].startswith("error: ") and "Traceback" not in done.stderr
+    return (
+        done.returncode == 2
+        and bool(lines)
+        and lines[-1].startswith("error: ")
+        and "Traceback" not in done.stderr
+    )
 
 
 def lock_holder(folder: Path) -> int | None:
@@ -121,8 +160,11 @@ def same_run(a: Path, b: Path) -> bool:
     """The same files, and the same bytes in every one that holds no timing."""
     if listing(a) != listing(b):
         return False
-    return all((a / name).read_bytes() == (b / name).read_bytes() for name in listing(a)
-               if (a / name).is_file() and Path(name).name not in TIMED)
+    return all(
+        (a / name).read_bytes() == (b / name).read_bytes()
+        for name in listing(a)
+        if (a / name).is_file() and Path(name).name not in TIMED
+    )
 
 
 def write_shapes(folder: Path, count: int = 4) -> Path:
@@ -130,8 +172,12 @@ def write_shapes(folder: Path, count: int = 4) -> Path:
     from ggconv.mesh import make_blob, make_sphere, make_torus, write_obj
 
     folder.mkdir(parents=True, exist_ok=True)
-    shapes = (("sphere3", make_sphere(3)), ("torus", make_torus(20, 10)), ("sphere2", make_sphere(2)),
-              ("blob", make_blob(2)))
+    shapes = (
+        ("sphere3", make_sphere(3)),
+        ("torus", make_torus(20, 10)),
+        ("sphere2", make_sphere(2)),
+        ("blob", make_blob(2)),
+    )
     for name, mesh in shapes[:count]:
         write_obj(folder / f"{name}.obj", mesh.vertices_input_frame(), mesh.polygons)
     return folder
@@ -162,7 +208,9 @@ def batch_reference(runner: Runner, shapes: Path, out: Path, where: list[str]) -
     return out
 
 
-def worker_kills(runner: Runner, shapes: Path, reference: Path, out: Path, where: list[str], kills: int) -> dict:
+def worker_kills(
+    runner: Runner, shapes: Path, reference: Path, out: Path, where: list[str], kills: int
+) -> dict:
     """Run the batch, SIGKILL the holder of ``kills`` meshes' locks (one mesh each), count."""
     proc = runner.start("batch", "eigen", shapes, "--out", out, *where, *BATCH_FLAGS)
     killed: dict[str, int] = {}
@@ -183,19 +231,31 @@ def worker_kills(runner: Runner, shapes: Path, reference: Path, out: Path, where
     counts = {source: sum(r["input"] == source for r in rows) for source in expected}
     ok = {r["input"] for r in rows if r["status"] == "ok"}
     completed = sum(counts[s] == 1 and s in ok for s in expected)
-    corrupted = sum(not same_run(reference / Path(s).stem, out / Path(s).stem) for s in expected
-                    if (out / Path(s).stem).is_dir())
-    return {"injected": len(killed), "runs": len(expected), "completed": completed, "lost": len(expected) - completed,
-            "corrupted": corrupted, "exit": done.returncode, "killed": sorted(killed),
-            "stderr": done.stderr.strip().splitlines()[-1:] if done.returncode else []}
+    corrupted = sum(
+        not same_run(reference / Path(s).stem, out / Path(s).stem)
+        for s in expected
+        if (out / Path(s).stem).is_dir()
+    )
+    return {
+        "injected": len(killed),
+        "runs": len(expected),
+        "completed": completed,
+        "lost": len(expected) - completed,
+        "corrupted": corrupted,
+        "exit": done.returncode,
+        "killed": sorted(killed),
+        "stderr": done.stderr.strip().splitlines()[-1:] if done.returncode else [],
+    }
 
 
 def local_worker(work: Path, kills: int = 1, meshes: int = 4) -> dict:
     runner = Runner(work)
     shapes = write_shapes(work / "shapes", meshes)
     reference = batch_reference(runner, shapes, work / "reference", ["--jobs", "2"])
-    return {"fault": "a `--jobs 2` worker process SIGKILLed mid-mesh",
-            **worker_kills(runner, shapes, reference, work / "faulty", ["--jobs", "2"], kills)}
+    return {
+        "fault": "a `--jobs 2` worker process SIGKILLed mid-mesh",
+        **worker_kills(runner, shapes, reference, work / "faulty", ["--jobs", "2"], kills),
+    }
 
 
 def dask_worker(work: Path, kills: int = 1, meshes: int = 4) -> dict:
@@ -203,8 +263,13 @@ def dask_worker(work: Path, kills: int = 1, meshes: int = 4) -> dict:
 
     runner = Runner(work)
     shapes = write_shapes(work / "shapes", meshes)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                      env={"OMP_NUM_THREADS": "1", "GGCONV_CACHE_DIR": runner.env["GGCONV_CACHE_DIR"]}) as cluster:
+    with LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        env={"OMP_NUM_THREADS": "1", "GGCONV_CACHE_DIR": runner.env["GGCONV_CACHE_DIR"]},
+    ) as cluster:
         where = ["--scheduler", cluster.scheduler_address]
         reference = batch_reference(runner, shapes, work / "reference", where)
         row = worker_kills(runner, shapes, reference, work / "faulty", where, kills)
@@ -216,8 +281,11 @@ def dask_worker(work: Path, kills: int = 1, meshes: int = 4) -> dict:
 def small_disk(folder: Path, size: int):
     """A tmpfs of ``size`` bytes at ``folder``; raises OSError where it cannot be mounted."""
     folder.mkdir(parents=True, exist_ok=True)
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size},mode=0755", "tmpfs", str(folder)],
-                          capture_output=True, text=True)
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size},mode=0755", "tmpfs", str(folder)],
+        capture_output=True,
+        text=True,
+    )
     if done.returncode != 0:
         raise OSError(f"cannot mount a tmpfs at {folder}: {done.stderr.strip() or done.returncode}")
     try:
@@ -254,14 +322,26 @@ def _disk_outcome(done, out: Path, reference: Path, expect_in_message: str) -> d
 
     message = done.stderr.strip().splitlines()[-1] if done.stderr.strip() else ""
     temporaries = [p.name for p in out.rglob("*.tmp")]
-    half = [p.name for p in out.iterdir() if p.is_file() and p.name not in TIMED and p.name != ".ggconv.lock"
-            and (reference / p.name).is_file() and p.read_bytes() != (reference / p.name).read_bytes()]
+    half = [
+        p.name
+        for p in out.iterdir()
+        if p.is_file()
+        and p.name not in TIMED
+        and p.name != ".ggconv.lock"
+        and (reference / p.name).is_file()
+        and p.read_bytes() != (reference / p.name).read_bytes()
+    ]
     try:
         epoch = load_state(out / "checkpoint.safetensors", "checkpoint", what="", remedy="")["epoch"]
     except Exception:  # noqa: BLE001 - a missing or damaged checkpoint is what this measures
         epoch = None
-    return {"clean": clean_error(done) and "no space" in message and expect_in_message in message,
-            "message": message, "temporaries": temporaries, "half_written": half, "checkpoint_epoch": epoch}
+    return {
+        "clean": clean_error(done) and "no space" in message and expect_in_message in message,
+        "message": message,
+        "temporaries": temporaries,
+        "half_written": half,
+        "checkpoint_epoch": epoch,
+    }
 
 
 DISK_CASES = ("tmpfs-final", "tmpfs-checkpoint", "rlimit-final")
@@ -280,23 +360,39 @@ def disk_full(work: Path, cases=DISK_CASES, reference: Path | None = None) -> li
     reference = reference or eigen_reference(runner, work / "reference")
     checkpoint = (reference / "checkpoint.safetensors").stat().st_size
     last_epoch = load_state(reference / "checkpoint.safetensors", "checkpoint", what="", remedy="")["epoch"]
-    outputs = sorted((p.stat().st_size for p in reference.iterdir() if p.is_file() and p.name not in TIMED),
-                     reverse=True)
+    outputs = sorted(
+        (p.stat().st_size for p in reference.iterdir() if p.is_file() and p.name not in TIMED), reverse=True
+    )
     rows = []
     plans = {
         # the lock's page, a checkpoint and its replacement, two pages to spare: not the results
-        "tmpfs-final": ("tmpfs: full during the final writes", "tmpfs", (3 + 2 * _pages(checkpoint)) * PAGE,
-                        last_epoch),
+        "tmpfs-final": (
+            "tmpfs: full during the final writes",
+            "tmpfs",
+            (3 + 2 * _pages(checkpoint)) * PAGE,
+            last_epoch,
+        ),
         # the lock's page, one checkpoint and one page: the second checkpoint cannot be written
-        "tmpfs-checkpoint": ("tmpfs: full at the second checkpoint", "tmpfs", (2 + _pages(checkpoint)) * PAGE, 20),
+        "tmpfs-checkpoint": (
+            "tmpfs: full at the second checkpoint",
+            "tmpfs",
+            (2 + _pages(checkpoint)) * PAGE,
+            20,
+        ),
         # a file-size limit above the checkpoint, below the largest result
-        "rlimit-final": ("RLIMIT_FSIZE: a result past the limit", "rlimit",
-                         (max(checkpoint, outputs[1]) + outputs[0]) // 2, last_epoch),
+        "rlimit-final": (
+            "RLIMIT_FSIZE: a result past the limit",
+            "rlimit",
+            (max(checkpoint, outputs[1]) + outputs[0]) // 2,
+            last_epoch,
+        ),
     }
     mountable = any(plans[c][1] == "tmpfs" for c in cases) and can_mount(work)
     for name, mode, room, epoch_kept in (plans[c] for c in cases if mountable or plans[c][1] != "tmpfs"):
         case = work / re.sub(r"\W+", "-", name)
-        with (small_disk(case / "disk", 256 * PAGE) if mode == "tmpfs" else contextlib.nullcontext(case)) as disk:
+        with (
+            small_disk(case / "disk", 256 * PAGE) if mode == "tmpfs" else contextlib.nullcontext(case)
+        ) as disk:
             out = disk / "run"
             preexec = None
             if mode == "tmpfs":
@@ -306,17 +402,26 @@ def disk_full(work: Path, cases=DISK_CASES, reference: Path | None = None) -> li
 
                 def preexec(limit=room):
                     resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
             done = runner.run(*argv, "--out", out, preexec_fn=preexec)
             outcome = _disk_outcome(done, out, reference, str(out))
             if mode == "tmpfs":
                 filler.unlink()
             resumed = runner.run(*argv, "--resume", out)
-            rows.append({"fault": f"disk full ({name})", "injected": 1, "runs": 1, "mode": mode,
-                         "completed": int(resumed.returncode == 0 and same_run(reference, out)),
-                         "lost": int(resumed.returncode != 0),
-                         "corrupted": int(bool(outcome["half_written"] or outcome["temporaries"])),
-                         "clean_error": outcome["clean"], "checkpoint_kept": outcome["checkpoint_epoch"] == epoch_kept,
-                         **outcome})
+            rows.append(
+                {
+                    "fault": f"disk full ({name})",
+                    "injected": 1,
+                    "runs": 1,
+                    "mode": mode,
+                    "completed": int(resumed.returncode == 0 and same_run(reference, out)),
+                    "lost": int(resumed.returncode != 0),
+                    "corrupted": int(bool(outcome["half_written"] or outcome["temporaries"])),
+                    "clean_error": outcome["clean"],
+                    "checkpoint_kept": outcome["checkpoint_epoch"] == epoch_kept,
+                    **outcome,
+                }
+            )
     return rows
 
 
@@ -329,23 +434,46 @@ def two_writers(work: Path, batch: bool = True) -> dict:
     results = []
     pairs = [("eigen", lambda: argv + ["--out", work / "one"])]
     if batch:
-        pairs.append(("batch", lambda: ["batch", "eigen", write_shapes(work / "shapes", 2), "--out", work / "batch",
-                                        *BATCH_FLAGS]))
+        pairs.append(
+            (
+                "batch",
+                lambda: [
+                    "batch",
+                    "eigen",
+                    write_shapes(work / "shapes", 2),
+                    "--out",
+                    work / "batch",
+                    *BATCH_FLAGS,
+                ],
+            )
+        )
     for label, make in pairs:
         args = make()
         t0 = time.monotonic()
         procs = [runner.start(*args), runner.start(*args)]
         ended: dict[int, float] = {}
-        while len(ended) < len(procs):   # when each ends: the refused one should be done at once
-            ended.update({i: time.monotonic() - t0 for i, p in enumerate(procs) if i not in ended and p.poll() is not None})
+        while len(ended) < len(procs):  # when each ends: the refused one should be done at once
+            ended.update(
+                {
+                    i: time.monotonic() - t0
+                    for i, p in enumerate(procs)
+                    if i not in ended and p.poll() is not None
+                }
+            )
             time.sleep(0.01)
         ends = [(finish(p), ended[i]) for i, p in enumerate(procs)]
         refused = [(d, s) for d, s in ends if clean_error(d) and "in use" in d.stderr]
         ran = [(d, s) for d, s in ends if d.returncode == 0]
-        results.append({"case": label, "one_ran": len(ran) == 1, "one_refused": len(refused) == 1,
-                        "refused_after_s": round(refused[0][1], 2) if refused else None,
-                        "ran_for_s": round(ran[0][1], 2) if ran else None,
-                        "refusal": refused[0][0].stderr.strip().splitlines()[-1] if refused else None})
+        results.append(
+            {
+                "case": label,
+                "one_ran": len(ran) == 1,
+                "one_refused": len(refused) == 1,
+                "refused_after_s": round(refused[0][1], 2) if refused else None,
+                "ran_for_s": round(ran[0][1], 2) if ran else None,
+                "refusal": refused[0][0].stderr.strip().splitlines()[-1] if refused else None,
+            }
+        )
     # a stale lock: its holder killed, the folder is free
     out = work / "stale"
     proc = runner.start(*argv, "--out", out)
@@ -353,12 +481,24 @@ def two_writers(work: Path, batch: bool = True) -> dict:
     proc.kill()
     proc.wait()
     after = runner.run(*argv, "--out", out, "--overwrite")
-    results.append({"case": "stale lock", "one_ran": held and after.returncode == 0, "one_refused": True,
-                    "refusal": None})
+    results.append(
+        {
+            "case": "stale lock",
+            "one_ran": held and after.returncode == 0,
+            "one_refused": True,
+            "refusal": None,
+        }
+    )
     good = sum(r["one_ran"] and r["one_refused"] for r in results)
-    return {"fault": "two runs into one folder (eigen, batch) and a lock left by a SIGKILLed run",
-            "injected": len(results), "runs": len(results), "completed": good, "lost": len(results) - good,
-            "corrupted": 0, "cases": results}
+    return {
+        "fault": "two runs into one folder (eigen, batch) and a lock left by a SIGKILLed run",
+        "injected": len(results),
+        "runs": len(results),
+        "completed": good,
+        "lost": len(results) - good,
+        "corrupted": 0,
+        "cases": results,
+    }
 
 
 # ----------------------------------------------------------------------------- damaged checkpoints
@@ -374,7 +514,7 @@ def damaged_checkpoints(work: Path, count: int = 10, seed: int = 0, reference: P
     reference = reference or eigen_reference(runner, work / "reference")
     data = (reference / "checkpoint.safetensors").read_bytes()
     rng = random.Random(seed)
-    damaged = [data[:rng.randrange(len(data))] for _ in range(count)]
+    damaged = [data[: rng.randrange(len(data))] for _ in range(count)]
     for _ in range(count):
         flipped = bytearray(data)
         flipped[rng.randrange(len(data))] ^= 1 << rng.randrange(8)
@@ -389,17 +529,28 @@ def damaged_checkpoints(work: Path, count: int = 10, seed: int = 0, reference: P
         with redirect_stderr(err), redirect_stdout(io.StringIO()):
             code = main([*argv, "--epochs", "300", "--resume", str(run)])
         lines = err.getvalue().strip().splitlines()
-        clean += code == 2 and len(lines) == 1 and lines[0].startswith("error: ") and "checkpoint.safetensors" in lines[0]
+        clean += (
+            code == 2
+            and len(lines) == 1
+            and lines[0].startswith("error: ")
+            and "checkpoint.safetensors" in lines[0]
+        )
         untouched += (run / "metrics.json").read_bytes() == (reference / "metrics.json").read_bytes()
         shutil.rmtree(run)
-    return {"fault": f"a damaged checkpoint under --resume ({count} truncated, {count} bit-flipped)",
-            "injected": len(damaged), "runs": len(damaged), "completed": clean, "lost": len(damaged) - clean,
-            "corrupted": len(damaged) - untouched}
+    return {
+        "fault": f"a damaged checkpoint under --resume ({count} truncated, {count} bit-flipped)",
+        "injected": len(damaged),
+        "runs": len(damaged),
+        "completed": clean,
+        "lost": len(damaged) - clean,
+        "corrupted": len(damaged) - untouched,
+    }
 
 
 # ----------------------------------------------------------------------------- SIGKILL
-def sigkills(work: Path, runs: int = 20, seed: int = 0, commands=tuple(COMMANDS),
-             after_checkpoint: bool = False) -> dict:
+def sigkills(
+    work: Path, runs: int = 20, seed: int = 0, commands=tuple(COMMANDS), after_checkpoint: bool = False
+) -> dict:
     """``runs`` commands (those of ``commands`` in turn) SIGKILLed at a random time over the
     fault-free run's length, then resumed. ``after_checkpoint``: the random time counts from the
     first checkpoint instead, over 0.2 s (a kill that certainly has one to resume from)."""
@@ -432,7 +583,9 @@ def sigkills(work: Path, runs: int = 20, seed: int = 0, commands=tuple(COMMANDS)
             killed = True
         resumed = runner.run(*argv, "--resume", out)
         if resumed.returncode == 0:
-            same = (out / RESULT[command]).read_bytes() == (references[command] / RESULT[command]).read_bytes()
+            same = (out / RESULT[command]).read_bytes() == (
+                references[command] / RESULT[command]
+            ).read_bytes()
             exact += same and killed
             bad += not same
             outcome = "bit for bit" if same else "DIFFERS"
@@ -443,10 +596,18 @@ def sigkills(work: Path, runs: int = 20, seed: int = 0, commands=tuple(COMMANDS)
             bad += 1
             outcome = f"FAILED: {resumed.stderr.strip().splitlines()[-1:]}"
         cases.append({"command": command, "delay": round(delay, 2), "killed": killed, "outcome": outcome})
-    return {"fault": f"SIGKILL at a random time, then --resume ({runs} runs of {' and '.join(commands)})",
-            "injected": runs - finished_first, "runs": runs, "completed": runs - bad, "lost": bad,
-            "corrupted": sum(c["outcome"] == "DIFFERS" for c in cases), "exact": exact, "refused": refused,
-            "finished_before_the_kill": finished_first, "cases": cases}
+    return {
+        "fault": f"SIGKILL at a random time, then --resume ({runs} runs of {' and '.join(commands)})",
+        "injected": runs - finished_first,
+        "runs": runs,
+        "completed": runs - bad,
+        "lost": bad,
+        "corrupted": sum(c["outcome"] == "DIFFERS" for c in cases),
+        "exact": exact,
+        "refused": refused,
+        "finished_before_the_kill": finished_first,
+        "cases": cases,
+    }
 
 
 # ----------------------------------------------------------------------------- the record
@@ -464,28 +625,40 @@ def main() -> None:
         shutil.rmtree(args.work)
     t0 = time.perf_counter()
     reference = eigen_reference(Runner(args.work), args.work / "reference")
-    rows = [local_worker(args.work / "local", args.kills), dask_worker(args.work / "dask", args.kills),
-            *disk_full(args.work / "disk", reference=reference), two_writers(args.work / "writers"),
-            damaged_checkpoints(args.work / "checkpoint", seed=args.seed, reference=reference),
-            sigkills(args.work / "sigkill", args.sigkills, args.seed)]
+    rows = [
+        local_worker(args.work / "local", args.kills),
+        dask_worker(args.work / "dask", args.kills),
+        *disk_full(args.work / "disk", reference=reference),
+        two_writers(args.work / "writers"),
+        damaged_checkpoints(args.work / "checkpoint", seed=args.seed, reference=reference),
+        sigkills(args.work / "sigkill", args.sigkills, args.seed),
+    ]
     for row in rows:
         print(json.dumps(row), flush=True)
-    text = (f"Command: `python benchmarks/faults.py --kills {args.kills} --sigkills {args.sigkills} --seed {args.seed}"
-            f"{' --record' if args.record else ''}`  \n"
-            f"Commit: {code_commit()} (the last commit of src/)  \n"
-            f"Machine: {machine()}; every command one thread (OMP_NUM_THREADS=1)  \n"
-            f"Date: {datetime.date.today().isoformat()}; {time.perf_counter() - t0:.0f} s in all  \n\n"
-            "| fault | faults injected | runs | runs completed | meshes/runs lost | outputs corrupted |\n"
-            "|---|---|---|---|---|---|\n"
-            + "".join(f"| {r['fault']} | {r['injected']} | {r['runs']} | {r['completed']} | {r['lost']} | "
-                      f"{r['corrupted']} |\n" for r in rows))
+    text = (
+        f"Command: `python benchmarks/faults.py --kills {args.kills} --sigkills {args.sigkills} --seed {args.seed}"
+        f"{' --record' if args.record else ''}`  \n"
+        f"Commit: {code_commit()} (the last commit of src/)  \n"
+        f"Machine: {machine()}; every command one thread (OMP_NUM_THREADS=1)  \n"
+        f"Date: {datetime.date.today().isoformat()}; {time.perf_counter() - t0:.0f} s in all  \n\n"
+        "| fault | faults injected | runs | runs completed | meshes/runs lost | outputs corrupted |\n"
+        "|---|---|---|---|---|---|\n"
+        + "".join(
+            f"| {r['fault']} | {r['injected']} | {r['runs']} | {r['completed']} | {r['lost']} | "
+            f"{r['corrupted']} |\n"
+            for r in rows
+        )
+    )
     sig = rows[-1]
-    text += (f"\nSIGKILL: of the {sig['injected']} runs killed, {sig['exact']} resumed and ended bit for bit where "
-             f"the fault-free run ends and {sig['refused']} were refused in words (killed before their first "
-             f"checkpoint); {sig['finished_before_the_kill']} finished before its kill time came (its --resume "
-             "ended where it had). "
-             "Disk full: the error lines were "
-             + "; ".join(f"`{r['message']}`" for r in rows if r["fault"].startswith("disk full")) + ".\n")
+    text += (
+        f"\nSIGKILL: of the {sig['injected']} runs killed, {sig['exact']} resumed and ended bit for bit where "
+        f"the fault-free run ends and {sig['refused']} were refused in words (killed before their first "
+        f"checkpoint); {sig['finished_before_the_kill']} finished before its kill time came (its --resume "
+        "ended where it had). "
+        "Disk full: the error lines were "
+        + "; ".join(f"`{r['message']}`" for r in rows if r["fault"].startswith("disk full"))
+        + ".\n"
+    )
     print(text)
     if args.record:
         record_section("faults", "Faults: injected and counted (issue 29)", text)

@@ -18,6 +18,7 @@ columns of norm 0 give EOR 1), so the output's singular values above 0.5 are cou
 is timed by wrapping it: its share of the training time is the issue's second measure (≤ 5%).
 ``--record`` writes section ``loss-scale``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,8 +41,11 @@ SCALES = ("none", "mesh", "residual")
 def _meshes(work: Path) -> list[tuple[str, Path]]:
     from bench_scale import _mesh_file
 
-    return [("bunny2503", COMMON / "bunny2503.obj"), ("stanford-bunny", COMMON / "stanford-bunny.obj"),
-            ("stanford-bunny x2 subdivided", _mesh_file(2, work))]
+    return [
+        ("bunny2503", COMMON / "bunny2503.obj"),
+        ("stanford-bunny", COMMON / "stanford-bunny.obj"),
+        ("stanford-bunny x2 subdivided", _mesh_file(2, work)),
+    ]
 
 
 def _run(path: Path, scale: str, epochs: int) -> dict:
@@ -64,6 +68,7 @@ def _run(path: Path, scale: str, epochs: int) -> dict:
                 return monitor()
             finally:
                 monitor_seconds[0] += time.perf_counter() - t
+
         return plain_train(*args, monitor=timed_monitor, **kwargs)
 
     training.train = timed_train
@@ -73,17 +78,28 @@ def _run(path: Path, scale: str, epochs: int) -> dict:
         training.train = plain_train
     scores = basis_metrics(run.basis, mesh_ops, mesh.vertices)
     # γ1's two scalings differ by r_ref / λ_ref²: how far the coordinates are from eigenvectors
-    roughness = (loss_weights(mesh.vertices, mesh_ops, replace(config, loss_scale="mesh"))[0]
-                 / loss_weights(mesh.vertices, mesh_ops, replace(config, loss_scale="residual"))[0])
+    roughness = (
+        loss_weights(mesh.vertices, mesh_ops, replace(config, loss_scale="mesh"))[0]
+        / loss_weights(mesh.vertices, mesh_ops, replace(config, loss_scale="residual"))[0]
+    )
     singular_values = np.linalg.svd(run.basis, compute_uv=False)
-    return {"n_vertices": mesh.n_vertices, "first_loss": run.result.history[0]["loss"],
-            "EOR": scores["EOR"], "ER": scores["ER"], "SR": scores["SR"],
-            "live": int((singular_values > 0.5).sum()), "roughness": roughness, "seconds": run.result.seconds,
-            "monitor_share": monitor_seconds[0] / run.result.seconds}
+    return {
+        "n_vertices": mesh.n_vertices,
+        "first_loss": run.result.history[0]["loss"],
+        "EOR": scores["EOR"],
+        "ER": scores["ER"],
+        "SR": scores["SR"],
+        "live": int((singular_values > 0.5).sum()),
+        "roughness": roughness,
+        "seconds": run.result.seconds,
+        "monitor_share": monitor_seconds[0] / run.result.seconds,
+    }
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--epochs", type=int, default=100)
     parser.add_argument("--work", type=Path, default=ROOT / "ggconv-out" / "scale")
     parser.add_argument("--record", action="store_true")
@@ -96,31 +112,39 @@ def main() -> None:
             row = {"mesh": name, "scale": scale, **_run(path, scale, args.epochs)}
             print(row, flush=True)
             rows.append(row)
-    lines = ["| mesh | vertices | r_ref / λ_ref² | loss scale | first loss | EOR | ER | SR | columns with σ > 0.5 | "
-             "training s | monitor share |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| mesh | vertices | r_ref / λ_ref² | loss scale | first loss | EOR | ER | SR | columns with σ > 0.5 | "
+        "training s | monitor share |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['mesh']} | {r['n_vertices']:,} | {r['roughness']:.0f} | {r['scale']} | {r['first_loss']:.3g} | {r['EOR']:.3g} | "
-                     f"{r['ER']:.3g} | {r['SR']:.3g} | {r['live']} of 15 | {r['seconds']:.1f} | {100 * r['monitor_share']:.1f}% |")
+        lines.append(
+            f"| {r['mesh']} | {r['n_vertices']:,} | {r['roughness']:.0f} | {r['scale']} | {r['first_loss']:.3g} | {r['EOR']:.3g} | "
+            f"{r['ER']:.3g} | {r['SR']:.3g} | {r['live']} of 15 | {r['seconds']:.1f} | {100 * r['monitor_share']:.1f}% |"
+        )
     spread = []
     for scale in SCALES:
         eors = [r["EOR"] for r in rows if r["scale"] == scale]
-        spread.append(f"loss scale `{scale}`: largest / smallest EOR over the sizes **{max(eors) / min(eors):.3g}x**")
-    text = "\n".join([
-        f"Command: `python benchmarks/loss_scale.py --epochs {args.epochs} --record`  ",
-        f"Commit: {code_commit()} (the last commit of src/)  ",
-        f"Machine: {machine()}; load average at the start "
-        f"{load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
-        "",
-        f"The `adam-raw` network (raw output, one parametric S-GGC layer, K 1, n_f = Ne = 15, float32, Adam lr 0.03, "
-        f"γ1 = 1, γ2 = 100), {args.epochs} epochs; EOR, ER, SR of the float64 output; the monitor's share of the "
-        "training time (ER and EOR every 50 epochs, the progress bar's metrics); r_ref / λ_ref²: the coordinates' "
-        "eigen residual over their squared Rayleigh quotient, the ratio of γ1 under `mesh` to γ1 under `residual`:",
-        "",
-        *lines,
-        "",
-        "; ".join(spread) + " (the issue's target: within 2x with the same settings).",
-    ])
+        spread.append(
+            f"loss scale `{scale}`: largest / smallest EOR over the sizes **{max(eors) / min(eors):.3g}x**"
+        )
+    text = "\n".join(
+        [
+            f"Command: `python benchmarks/loss_scale.py --epochs {args.epochs} --record`  ",
+            f"Commit: {code_commit()} (the last commit of src/)  ",
+            f"Machine: {machine()}; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
+            f"Date: {datetime.date.today().isoformat()}  ",
+            "",
+            f"The `adam-raw` network (raw output, one parametric S-GGC layer, K 1, n_f = Ne = 15, float32, Adam lr 0.03, "
+            f"γ1 = 1, γ2 = 100), {args.epochs} epochs; EOR, ER, SR of the float64 output; the monitor's share of the "
+            "training time (ER and EOR every 50 epochs, the progress bar's metrics); r_ref / λ_ref²: the coordinates' "
+            "eigen residual over their squared Rayleigh quotient, the ratio of γ1 under `mesh` to γ1 under `residual`:",
+            "",
+            *lines,
+            "",
+            "; ".join(spread) + " (the issue's target: within 2x with the same settings).",
+        ]
+    )
     print(text)
     if args.record:
         record_section("loss-scale", "Scale: the loss across mesh sizes (issue 13)", text)

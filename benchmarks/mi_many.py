@@ -11,6 +11,7 @@ folder is then denoised as ``ggconv denoise noisy.obj --model MODEL.safetensors`
 frame), beside the default method's figure from the same run, Taubin and bilateral; clean meshes of
 the evaluation folders are read only to score. ``--record`` writes the section ``mi-many``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,78 +28,118 @@ DATA = MESHES / "denoise"
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--copies", type=int, default=100, help="noisy training copies over all meshes (default 100)")
-    parser.add_argument("--epochs", type=int, default=50, help="passes over the copies (default 50, denoise-train's)")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--copies", type=int, default=100, help="noisy training copies over all meshes (default 100)"
+    )
+    parser.add_argument(
+        "--epochs", type=int, default=50, help="passes over the copies (default 50, denoise-train's)"
+    )
     parser.add_argument("--out", type=Path, default=Path("ggconv-out") / "mi-many")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     import numpy as np
     import torch
 
+    from ggconv import denoise as dn
     from ggconv.baselines.denoise import bilateral, taubin
     from ggconv.mesh import load_mesh
     from ggconv.metrics import mad
-    from ggconv.tasks import denoise as dn
+    from ggconv.tasks import denoise as tasks_denoise
 
     if not DATA.is_dir():
         raise SystemExit(f"skipped: {DATA} is absent (the shared noisy/clean pairs)")
     commit = code_commit()
     sources = [DATA / f / "clean.obj" for f in TUNING] + sorted(
-        {MESHES / path for path, _ in SYNTHETIC_TUNING if path.startswith("common/")})
+        {MESHES / path for path, _ in SYNTHETIC_TUNING if path.startswith("common/")}
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     model = args.out / f"many-{args.copies}x{args.epochs}.safetensors"
-    _, trained = dn.run_denoise_train(sources, model_path=model, copies=args.copies,
-                                      config=dn.DenoiseConfig(epochs=args.epochs), progress=True)
-    print(f"trained in {trained['train_seconds']:.0f} s; test copies MAD {trained['MAD_noisy_test_mean']:.2f} -> "
-          f"{trained['MAD_test_mean']:.2f}", flush=True)
+    _, trained = tasks_denoise.run_denoise_train(
+        sources,
+        model_path=model,
+        copies=args.copies,
+        config=dn.DenoiseConfig(epochs=args.epochs),
+        progress=True,
+    )
+    print(
+        f"trained in {trained['train_seconds']:.0f} s; test copies MAD {trained['MAD_noisy_test_mean']:.2f} -> "
+        f"{trained['MAD_test_mean']:.2f}",
+        flush=True,
+    )
     rows = []
     for folder in sorted(p for p in DATA.iterdir() if split_of(p.name) == "evaluation"):
         with tempfile.TemporaryDirectory() as out:
-            _, record = dn.run_denoise(folder / "noisy.obj", model_path=model, clean=folder / "clean.obj",
-                                       out=out, pictures=False, progress=False)
-            _, default = dn.run_denoise(folder / "noisy.obj", clean=folder / "clean.obj", out=out,
-                                        pictures=False, progress=False)
+            _, record = tasks_denoise.run_denoise(
+                folder / "noisy.obj",
+                model_path=model,
+                clean=folder / "clean.obj",
+                out=out,
+                pictures=False,
+                progress=False,
+            )
+            _, default = tasks_denoise.run_denoise(
+                folder / "noisy.obj", clean=folder / "clean.obj", out=out, pictures=False, progress=False
+            )
         mesh = load_mesh(folder / "noisy.obj")
-        clean = dn.load_reference(mesh, folder / "clean.obj")[0]
+        clean = tasks_denoise.load_reference(mesh, folder / "clean.obj")[0]
         v, t = mesh.vertices, mesh.triangles
-        rows.append({"folder": folder.name, "noisy": record["MAD_noisy"], "mi": record["MAD"],
-                     "mi_s": record["seconds"], "default": default["MAD"],
-                     "taubin": mad(taubin(v, t), clean, t), "bilateral": mad(bilateral(v, t), clean, t)})
+        rows.append(
+            {
+                "folder": folder.name,
+                "noisy": record["MAD_noisy"],
+                "mi": record["MAD"],
+                "mi_s": record["seconds"],
+                "default": default["MAD"],
+                "taubin": mad(taubin(v, t), clean, t),
+                "bilateral": mad(bilateral(v, t), clean, t),
+            }
+        )
         print(rows[-1], flush=True)
     keys = ("noisy", "mi", "default", "taubin", "bilateral")
-    table = ["| folder | noisy | G-GNN, many-mesh model | s | eggc-normals (default) | Taubin | bilateral |",
-             "|---" * 7 + "|"]
+    table = [
+        "| folder | noisy | G-GNN, many-mesh model | s | eggc-normals (default) | Taubin | bilateral |",
+        "|---" * 7 + "|",
+    ]
     for r in rows:
-        table.append(f"| {r['folder']} | {r['noisy']:.2f} | {r['mi']:.2f} | {r['mi_s']:.2f} | {r['default']:.2f} | "
-                     f"{r['taubin']:.2f} | {r['bilateral']:.2f} |")
+        table.append(
+            f"| {r['folder']} | {r['noisy']:.2f} | {r['mi']:.2f} | {r['mi_s']:.2f} | {r['default']:.2f} | "
+            f"{r['taubin']:.2f} | {r['bilateral']:.2f} |"
+        )
     means = {k: float(np.mean([r[k] for r in rows])) for k in keys}
-    table.append(f"| **mean ({len(rows)})** | {means['noisy']:.2f} | **{means['mi']:.2f}** | | {means['default']:.2f} | "
-                 f"{means['taubin']:.2f} | {means['bilateral']:.2f} |")
+    table.append(
+        f"| **mean ({len(rows)})** | {means['noisy']:.2f} | **{means['mi']:.2f}** | | {means['default']:.2f} | "
+        f"{means['taubin']:.2f} | {means['bilateral']:.2f} |"
+    )
     wins = sum(r["mi"] < min(r["taubin"], r["bilateral"]) for r in rows)
-    text = "\n".join([
-        f"Command: `python benchmarks/mi_many.py --copies {args.copies} --epochs {args.epochs} --record`  ",
-        f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {machine()}, torch {torch.__version__} "
-        f"({torch.get_num_threads()} threads)  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
-        "",
-        f"One G-GNN (`ggconv denoise-train`, its defaults: {dn.DenoiseConfig().layers} E-GGC layers, p "
-        f"{dn.DenoiseConfig().p:g}) trained on {args.copies} noisy copies (levels 0.1:0.5) of {len(sources)} clean "
-        f"meshes, in turn: {', '.join(p.parent.name if p.name == 'clean.obj' else p.stem for p in sources)}; "
-        f"{args.epochs} epochs in {trained['train_seconds']:.0f} s; its own test copies: MAD "
-        f"{trained['MAD_noisy_test_mean']:.2f}° → {trained['MAD_test_mean']:.2f}°. Then each evaluation folder "
-        "(never seen) as `ggconv denoise noisy.obj --model MODEL.safetensors` runs it. MAD in degrees.",
-        "",
-        *table,
-        "",
-        f"- the many-mesh model below both Taubin and bilateral on {wins} of {len(rows)} folders; mean MAD "
-        f"{means['mi']:.2f}° (default method {means['default']:.2f}°, Taubin {means['taubin']:.2f}°, bilateral "
-        f"{means['bilateral']:.2f}°)",
-    ])
+    text = "\n".join(
+        [
+            f"Command: `python benchmarks/mi_many.py --copies {args.copies} --epochs {args.epochs} --record`  ",
+            f"Commit: {commit} (the last commit of src/)  ",
+            f"Machine: {machine()}, torch {torch.__version__} ({torch.get_num_threads()} threads)  ",
+            f"Date: {datetime.date.today().isoformat()}  ",
+            "",
+            f"One G-GNN (`ggconv denoise-train`, its defaults: {dn.DenoiseConfig().layers} E-GGC layers, p "
+            f"{dn.DenoiseConfig().p:g}) trained on {args.copies} noisy copies (levels 0.1:0.5) of {len(sources)} clean "
+            f"meshes, in turn: {', '.join(p.parent.name if p.name == 'clean.obj' else p.stem for p in sources)}; "
+            f"{args.epochs} epochs in {trained['train_seconds']:.0f} s; its own test copies: MAD "
+            f"{trained['MAD_noisy_test_mean']:.2f}° → {trained['MAD_test_mean']:.2f}°. Then each evaluation folder "
+            "(never seen) as `ggconv denoise noisy.obj --model MODEL.safetensors` runs it. MAD in degrees.",
+            "",
+            *table,
+            "",
+            f"- the many-mesh model below both Taubin and bilateral on {wins} of {len(rows)} folders; mean MAD "
+            f"{means['mi']:.2f}° (default method {means['default']:.2f}°, Taubin {means['taubin']:.2f}°, bilateral "
+            f"{means['bilateral']:.2f}°)",
+        ]
+    )
     print(text)
     if args.record:
-        record_section("mi-many", "Task E: one G-GNN for many meshes (multiple instance, unseen meshes)", text)
+        record_section(
+            "mi-many", "Task E: one G-GNN for many meshes (multiple instance, unseen meshes)", text
+        )
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ module alone would be shadowed by the installed package).
 Survivors judged equivalent (they cannot change a result the tests or users see) are listed in
 :data:`EQUIVALENT` with the reason; the record counts them apart.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,140 +40,148 @@ from _results import ROOT, code_commit, record_section  # noqa: E402  (benchmark
 
 #: module -> (file, the quick tests that pin its formulas: files or node ids)
 MODULES = {
-    "functional": ("src/ggconv/nn/functional.py",
-                   ["tests/test_layers.py", "tests/test_gst.py", "tests/test_gradcheck.py",
-                    "tests/test_operators.py::test_eggc_refuses_signed_weights"]),
+    "functional": (
+        "src/ggconv/nn/functional.py",
+        [
+            "tests/test_layers.py",
+            "tests/test_gst.py",
+            "tests/test_gradcheck.py",
+            "tests/test_operators.py::test_eggc_refuses_signed_weights",
+        ],
+    ),
     "losses": ("src/ggconv/losses.py", ["tests/test_losses_metrics.py"]),
-    "metrics": ("src/ggconv/metrics.py",
-                ["tests/test_losses_metrics.py",
-                 "tests/test_denoise.py::test_mad_is_zero_against_itself_and_measures_a_tilted_face",
-                 "tests/test_denoise.py::test_sr_chamfer_hausdorff_on_hand_computed_cases",
-                 "tests/test_field.py::test_psnr_counts_the_masked_pixels_only",
-                 "tests/test_field.py::test_ssim_of_flat_images_has_its_closed_form_and_dssim_orders_degradations"]),
-    "operators": ("src/ggconv/operators.py",
-                  ["tests/test_operators.py",
-                   "tests/test_memory.py::test_each_stage_is_refused_before_it_allocates_when_the_estimate_exceeds_the_limit"]),
+    "metrics": (
+        "src/ggconv/metrics.py",
+        [
+            "tests/test_losses_metrics.py",
+            "tests/test_denoise.py::test_mad_is_zero_against_itself_and_measures_a_tilted_face",
+            "tests/test_denoise.py::test_sr_chamfer_hausdorff_on_hand_computed_cases",
+            "tests/test_field.py::test_psnr_counts_the_masked_pixels_only",
+            "tests/test_field.py::test_ssim_of_flat_images_has_its_closed_form_and_dssim_orders_degradations",
+        ],
+    ),
+    "operators": (
+        "src/ggconv/operators.py",
+        [
+            "tests/test_operators.py",
+            "tests/test_memory.py::test_each_stage_is_refused_before_it_allocates_when_the_estimate_exceeds_the_limit",
+        ],
+    ),
 }
 
 #: surviving mutants (fnmatch patterns on mutmut's names) that compute the same results: why
 EQUIVALENT = {
-    "ggconv.losses.x_orthonormality_loss__mutmut_1[3-7]":
-        "torch.eye without dtype/device: float32 identity entries (0, 1) are exact and promote to "
-        "x's dtype; the CPU is the only device here",
-    "ggconv.losses.x_orthonormality_loss__mutmut_18":
-        "gram.shape[1] for gram.shape[0]: the Gram matrix is square",
-    "ggconv.losses.xǁ_SpectralTermsǁforward__mutmut_3[0134]":
-        "torch.eye without dtype/device: float32 identity entries (0, 1) are exact and promote to "
-        "x's dtype; the CPU is the only device here",
-    "ggconv.losses.xǁ_SpectralTermsǁforward__mutmut_35":
-        "gram.shape[1] for gram.shape[0]: the Gram matrix is square",
+    "ggconv.losses.x_orthonormality_loss__mutmut_1[3-7]": "torch.eye without dtype/device: float32 identity entries (0, 1) are exact and promote to "
+    "x's dtype; the CPU is the only device here",
+    "ggconv.losses.x_orthonormality_loss__mutmut_18": "gram.shape[1] for gram.shape[0]: the Gram matrix is square",
+    "ggconv.losses.xǁ_SpectralTermsǁforward__mutmut_3[0134]": "torch.eye without dtype/device: float32 identity entries (0, 1) are exact and promote to "
+    "x's dtype; the CPU is the only device here",
+    "ggconv.losses.xǁ_SpectralTermsǁforward__mutmut_35": "gram.shape[1] for gram.shape[0]: the Gram matrix is square",
     # nn/functional.py
-    "ggconv.nn.functional.x_gst_threshold__mutmut_4":
-        "p == 2 for p == 1: at p = 1 the general (40) is 0^1 + β·1·0^0 = β, the p = 1 branch",
+    "ggconv.nn.functional.x_gst_threshold__mutmut_4": "p == 2 for p == 1: at p = 1 the general (40) is 0^1 + β·1·0^0 = β, the p = 1 branch",
     "ggconv.nn.functional.x_gst__mutmut_1": "9 for 8 default fixed-point iterations of (41): "
-        "a converging iteration run once more, below the accuracy the default promises (~1e-5)",
+    "a converging iteration run once more, below the accuracy the default promises (~1e-5)",
     "ggconv.nn.functional.x_pggc__mutmut_1": "9 for 8 default GST iterations (as x_gst__mutmut_1)",
     "ggconv.nn.functional.x_pggc_parametric__mutmut_1": "9 for 8 default GST iterations (as x_gst__mutmut_1)",
     "ggconv.nn.functional.x_gst__mutmut_1[14]": "device=None: the CPU is the only device here",
     "ggconv.nn.functional.x_eggc__mutmut_3[03]": "device=None: the CPU is the only device here",
-    "ggconv.nn.functional.x_sggc_parametric__mutmut_[34678]":
-        "torch.eye without dtype/device or of shape[1]: exact 0/1 entries promote to x's dtype, "
-        "the CPU is the only device, θ1 is square",
-    "ggconv.nn.functional.x__abs_pow__mutmut_18":
-        "the placeholder where |x| = 0 is discarded by the outer where, and gets no gradient",
-    "ggconv.nn.functional.x__eggc_structures__mutmut_*":
-        "the per-operator cache of the sparse structures: rebuilt on every call, the same values",
-    "ggconv.nn.functional.x_eggc__mutmut_43":
-        "the first step's edge differences not passed on: the step recomputes the same ones",
+    "ggconv.nn.functional.x_sggc_parametric__mutmut_[34678]": "torch.eye without dtype/device or of shape[1]: exact 0/1 entries promote to x's dtype, "
+    "the CPU is the only device, θ1 is square",
+    "ggconv.nn.functional.x__abs_pow__mutmut_18": "the placeholder where |x| = 0 is discarded by the outer where, and gets no gradient",
+    "ggconv.nn.functional.x__eggc_structures__mutmut_*": "the per-operator cache of the sparse structures: rebuilt on every call, the same values",
+    "ggconv.nn.functional.x_eggc__mutmut_43": "the first step's edge differences not passed on: the step recomputes the same ones",
     "ggconv.nn.functional.x_eggc__mutmut_50": "as x_eggc__mutmut_43",
-    **{f"ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_{k}":
-       "device=None / dtype=None: the CPU is the only device, torch's default integer dtype the index dtype"
-       for k in (3, 10, 11, 13, 14, 31, 33)},
+    **{
+        f"ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_{k}": "device=None / dtype=None: the CPU is the only device, torch's default integer dtype the index dtype"
+        for k in (3, 10, 11, 13, 14, 31, 33)
+    },
     "ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_19": "cols.to(None): no conversion, the same dtype",
-    "ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_16":
-        "one more crow entry than rows + 1: the CSR product reads crow[0..E] only (invariants unchecked)",
+    "ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_16": "one more crow entry than rows + 1: the CSR product reads crow[0..E] only (invariants unchecked)",
     "ggconv.nn.functional.x__edge_differences__mutmut_1": "edges[1] for edges[0]: both ends have one entry per edge",
-    "ggconv.nn.functional.x__edge_differences__mutmut_8":
-        "one zero row for none on an edgeless graph: ε stays at its 1e-12 floor, and no edge reads it",
-    "ggconv.nn.functional.x_gst__mutmut_17":
-        "p == 2 for p == 1: p = 1 then takes the general path, s = max(|z|, β) - β: soft thresholding",
-    "ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_4[67]":
-        "argsort not stable: an edge's two CSR entries may swap between pos_ij and pos_ji, and "
-        "edge_dots adds both",
-    "ggconv.nn.functional.xǁ_EGGCStructuresǁ_csr__mutmut_*":
-        "the warning filter, the invariant check and the explicit size (inferred equal on a mesh whose "
-        "last vertex has an edge): no value changes",
+    "ggconv.nn.functional.x__edge_differences__mutmut_8": "one zero row for none on an edgeless graph: ε stays at its 1e-12 floor, and no edge reads it",
+    "ggconv.nn.functional.x_gst__mutmut_17": "p == 2 for p == 1: p = 1 then takes the general path, s = max(|z|, β) - β: soft thresholding",
+    "ggconv.nn.functional.xǁ_EGGCStructuresǁ__init____mutmut_4[67]": "argsort not stable: an edge's two CSR entries may swap between pos_ij and pos_ji, and "
+    "edge_dots adds both",
+    "ggconv.nn.functional.xǁ_EGGCStructuresǁ_csr__mutmut_*": "the warning filter, the invariant check and the explicit size (inferred equal on a mesh whose "
+    "last vertex has an edge): no value changes",
     "ggconv.nn.functional.xǁ_EGGCStructuresǁ_matrices__mutmut_2[47]": "device: the CPU is the only device",
-    "ggconv.nn.functional.xǁ_EGGCStructuresǁedge_dots__mutmut_*":
-        "sampled_addmm's beta: the sampled pattern holds zeros, so beta * 0 adds nothing",
+    "ggconv.nn.functional.xǁ_EGGCStructuresǁedge_dots__mutmut_*": "sampled_addmm's beta: the sampled pattern holds zeros, so beta * 0 adds nothing",
     # metrics.py
     "ggconv.metrics.x__as_unit_image__mutmut_[57]": "astype(None) is astype(float64)",
-    **{f"ggconv.metrics.x_{function}__mutmut_{k}":
-       "a float64/int64 cast dropped: the mass (from build_operators), meshes and x (cast by _as_f64) "
-       "are float64 already, indices int64"
-       for function, ks in (("_weighted", (6, 8)), ("eigen_residuals", (21, 23)), ("_directed_distances", (36, 38)),
-                            ("surface_samples", (5, 7, 10, 12)))
-       for k in ks},
-    **{f"ggconv.metrics.x__nearest_distances__mutmut_{k}": "the k-d tree's thread count: the same distances"
-       for k in (11, 13, 20)},
-    "ggconv.metrics.x__nearest_distances__mutmut_2[24]":
-        "reshape(None) / reshape(-2) for reshape(-1): np.unique's inverse is 1-D already, and numpy "
-        "reads any negative size as 'inferred'",
+    **{
+        f"ggconv.metrics.x_{function}__mutmut_{k}": "a float64/int64 cast dropped: the mass (from build_operators), meshes and x (cast by _as_f64) "
+        "are float64 already, indices int64"
+        for function, ks in (
+            ("_weighted", (6, 8)),
+            ("eigen_residuals", (21, 23)),
+            ("_directed_distances", (36, 38)),
+            ("surface_samples", (5, 7, 10, 12)),
+        )
+        for k in ks
+    },
+    **{
+        f"ggconv.metrics.x__nearest_distances__mutmut_{k}": "the k-d tree's thread count: the same distances"
+        for k in (11, 13, 20)
+    },
+    "ggconv.metrics.x__nearest_distances__mutmut_2[24]": "reshape(None) / reshape(-2) for reshape(-1): np.unique's inverse is 1-D already, and numpy "
+    "reads any negative size as 'inferred'",
     "ggconv.metrics.x_mad__mutmut_4": "unit=None for unit=False: both falsy",
     "ggconv.metrics.x_mad__mutmut_12": "unit=None for unit=False: both falsy",
-    **{f"ggconv.metrics.x_{function}__mutmut_{k}": "upper-case einsum subscripts: the same contraction"
-       for function, k in (("mad", 38), ("rayleigh_quotients", 11), ("rayleigh_quotients", 20),
-                           ("surface_samples", 84))},
+    **{
+        f"ggconv.metrics.x_{function}__mutmut_{k}": "upper-case einsum subscripts: the same contraction"
+        for function, k in (
+            ("mad", 38),
+            ("rayleigh_quotients", 11),
+            ("rayleigh_quotients", 20),
+            ("surface_samples", 84),
+        )
+    },
     "ggconv.metrics.x_orthonormality_errors__mutmut_15": "shape[1] for shape[0]: the Gram matrix is square",
     "ggconv.metrics.x_psnr__mutmut_28": 'float("INF") is float("inf")',
     "ggconv.metrics.x_ssim__mutmut_36": "gaussian_filter's default mode is 'reflect'",
-    "ggconv.metrics.x_surface_samples__mutmut_53":
-        "searchsorted's side: a random number equal to a cumulative area has probability zero",
-    "ggconv.metrics.x_surface_samples__mutmut_57":
-        "the clip at n_t + 1 for n_t - 1: only a random number at or above the rounded cumulative sum's "
-        "last value (1 up to 1e-16) reaches it",
+    "ggconv.metrics.x_surface_samples__mutmut_53": "searchsorted's side: a random number equal to a cumulative area has probability zero",
+    "ggconv.metrics.x_surface_samples__mutmut_57": "the clip at n_t + 1 for n_t - 1: only a random number at or above the rounded cumulative sum's "
+    "last value (1 up to 1e-16) reaches it",
     # operators.py
-    **{f"ggconv.operators.x_{function}__mutmut_{k}":
-       "a dtype cast dropped: the callers pass float64 vertices and int64 indices already"
-       for function, ks in (("cotangent_weights", (4, 6, 9, 11)), ("edge_adjacent_faces", (3, 5)),
-                            ("lumped_mass", (3, 5)), ("robust_weights", (3, 5, 45, 47)),
-                            ("uniform_weights", (7, 9)), ("normalized_adjacency", (3, 5)))
-       for k in ks},
+    **{
+        f"ggconv.operators.x_{function}__mutmut_{k}": "a dtype cast dropped: the callers pass float64 vertices and int64 indices already"
+        for function, ks in (
+            ("cotangent_weights", (4, 6, 9, 11)),
+            ("edge_adjacent_faces", (3, 5)),
+            ("lumped_mass", (3, 5)),
+            ("robust_weights", (3, 5, 45, 47)),
+            ("uniform_weights", (7, 9)),
+            ("normalized_adjacency", (3, 5)),
+        )
+        for k in ks
+    },
     "ggconv.operators.x_cotangent_weights__mutmut_47": "upper-case einsum subscripts: the same contraction",
     "ggconv.operators.x_cotangent_weights__mutmut_4[89]": "np.errstate's settings: warnings only, no value changes",
     "ggconv.operators.x_cotangent_weights__mutmut_5[01]": "np.errstate's settings: warnings only, no value changes",
-    "ggconv.operators.x_cotangent_weights__mutmut_89":
-        "/ for // in halving the count of negative entries: a symmetric matrix holds an even number",
-    "ggconv.operators.x_cotangent_weights__mutmut_90":
-        "<= 0 for < 0: the explicit zeros were eliminated just before",
+    "ggconv.operators.x_cotangent_weights__mutmut_89": "/ for // in halving the count of negative entries: a symmetric matrix holds an even number",
+    "ggconv.operators.x_cotangent_weights__mutmut_90": "<= 0 for < 0: the explicit zeros were eliminated just before",
     "ggconv.operators.x_dual_graph_laplacian__mutmut_3": "the pairs recomputed though given: the same pairs",
     "ggconv.operators.x_edge_adjacent_faces__mutmut_10": "np.sort's default axis is the last one, axis 1",
     "ggconv.operators.x_laplacian_norm_bound__mutmut_2": "shape[1] for shape[0]: the Laplacian is square",
-    "ggconv.operators.x_laplacian_norm_bound__mutmut_11":
-        ">= 0 for > 0: the off-diagonal part holds no explicit zeros (the weights' zeros are "
-        "eliminated, the subtraction drops its own)",
-    "ggconv.operators.x_laplacian_norm_bound__mutmut_2[23]":
-        "the dense/Lanczos/analytic boundaries moved by one vertex: each path bounds ||L||",
-    **{f"ggconv.operators.x_laplacian_norm_bound__mutmut_{k}":
-       "the Lanczos start vector (another seed, ARPACK's own): the same top eigenvalue within the tolerance"
-       for k in (32, 33, 39, 45)},
-    "ggconv.operators.x_laplacian_norm_bound__mutmut_44":
-        "ARPACK's default tolerance (machine precision) for 1e-8: the same bound, more accurate",
-    "ggconv.operators.x_locality_order__mutmut_*":
-        "reverse Cuthill-McKee's symmetric_mode off: it symmetrizes the pattern, already symmetric",
-    "ggconv.operators.x_normalized_adjacency__mutmut_1[23]":
-        "degrees >= 0 (or every index) where the inverse square root is taken: an isolated vertex's "
-        "row and column of W are empty, so its 1/sqrt(0) multiplies no stored entry",
-    "ggconv.operators.x_normalized_laplacian__mutmut_[689]":
-        "the identity's sparse format (converted to CSR by the subtraction) or shape[1]: square",
-    **{f"ggconv.operators.x_robust_weights__mutmut_{k}":
-       "the local numbering's fill value or dtype: unreferenced vertices' entries are never read"
-       for k in (53, 55, 56, 57, 58)},
-    "ggconv.operators.x_robust_weights__mutmut_77":
-        "<= for < before the scatter: with every vertex referenced it is the identity",
+    "ggconv.operators.x_laplacian_norm_bound__mutmut_11": ">= 0 for > 0: the off-diagonal part holds no explicit zeros (the weights' zeros are "
+    "eliminated, the subtraction drops its own)",
+    "ggconv.operators.x_laplacian_norm_bound__mutmut_2[23]": "the dense/Lanczos/analytic boundaries moved by one vertex: each path bounds ||L||",
+    **{
+        f"ggconv.operators.x_laplacian_norm_bound__mutmut_{k}": "the Lanczos start vector (another seed, ARPACK's own): the same top eigenvalue within the tolerance"
+        for k in (32, 33, 39, 45)
+    },
+    "ggconv.operators.x_laplacian_norm_bound__mutmut_44": "ARPACK's default tolerance (machine precision) for 1e-8: the same bound, more accurate",
+    "ggconv.operators.x_locality_order__mutmut_*": "reverse Cuthill-McKee's symmetric_mode off: it symmetrizes the pattern, already symmetric",
+    "ggconv.operators.x_normalized_adjacency__mutmut_1[23]": "degrees >= 0 (or every index) where the inverse square root is taken: an isolated vertex's "
+    "row and column of W are empty, so its 1/sqrt(0) multiplies no stored entry",
+    "ggconv.operators.x_normalized_laplacian__mutmut_[689]": "the identity's sparse format (converted to CSR by the subtraction) or shape[1]: square",
+    **{
+        f"ggconv.operators.x_robust_weights__mutmut_{k}": "the local numbering's fill value or dtype: unreferenced vertices' entries are never read"
+        for k in (53, 55, 56, 57, 58)
+    },
+    "ggconv.operators.x_robust_weights__mutmut_77": "<= for < before the scatter: with every vertex referenced it is the identity",
     "ggconv.operators.x_uniform_weights__mutmut_11": "reshape(-2, 2): numpy reads any negative size as 'inferred'",
-    "ggconv.operators.xǁOperatorsǁtorch__mutmut_[26]":
-        "the norm bound not passed: GraphOperator computes it again, by the same function",
+    "ggconv.operators.xǁOperatorsǁtorch__mutmut_[26]": "the norm bound not passed: GraphOperator computes it again, by the same function",
     "ggconv.operators.xǁOperatorsǁtorch__mutmut_[48]": "device=None: the CPU is the only device here",
     "ggconv.operators.xǁOperatorsǁweight_stats__mutmut_5": "triu with the diagonal: W's diagonal holds no entries",
 }
@@ -212,13 +221,17 @@ def prepare(name: str, work: Path, fresh: bool) -> Path:
     work.mkdir(parents=True)
     for folder in ("src", "tests"):
         shutil.copytree(ROOT / folder, work / folder, ignore=shutil.ignore_patterns("__pycache__"))
-    others = sorted(str(f.relative_to(ROOT)) for f in (ROOT / "src").rglob("*.py") if str(f.relative_to(ROOT)) != path)
+    others = sorted(
+        str(f.relative_to(ROOT)) for f in (ROOT / "src").rglob("*.py") if str(f.relative_to(ROOT)) != path
+    )
     pyproject = (ROOT / "pyproject.toml").read_text()
-    pyproject += ("\n[tool.mutmut]\nsource_paths = [\"src\"]\n"
-                  f"do_not_mutate = {json.dumps(others)}\n"
-                  f"pytest_add_cli_args_test_selection = {json.dumps(tests)}\n"
-                  "pytest_add_cli_args = [\"-p\", \"no:cacheprovider\"]\n"
-                  "also_copy = [\"tests\"]\n")
+    pyproject += (
+        '\n[tool.mutmut]\nsource_paths = ["src"]\n'
+        f"do_not_mutate = {json.dumps(others)}\n"
+        f"pytest_add_cli_args_test_selection = {json.dumps(tests)}\n"
+        'pytest_add_cli_args = ["-p", "no:cacheprovider"]\n'
+        'also_copy = ["tests"]\n'
+    )
     (work / "pyproject.toml").write_text(pyproject)
     stamp.write_text(fingerprint)
     return work
@@ -264,9 +277,17 @@ def summarize(name: str, work: Path, seconds: float | None = None) -> dict:
     survived = sorted(k for k, s in checked.items() if s == "survived")
     equivalent = [k for k in survived if any(fnmatch.fnmatch(k, p) for p in EQUIVALENT)]
     other = sorted(set(checked) - set(killed) - set(survived))
-    return {"module": name, "file": MODULES[name][0], "total": len(rows), "checked": len(checked),
-            "killed": len(killed), "survived": [(k, diff(work, k)) for k in survived],
-            "equivalent": equivalent, "other": [(k, checked[k]) for k in other], "seconds": seconds}
+    return {
+        "module": name,
+        "file": MODULES[name][0],
+        "total": len(rows),
+        "checked": len(checked),
+        "killed": len(killed),
+        "survived": [(k, diff(work, k)) for k in survived],
+        "equivalent": equivalent,
+        "other": [(k, checked[k]) for k in other],
+        "seconds": seconds,
+    }
 
 
 def _score(row: dict) -> float:
@@ -276,14 +297,21 @@ def _score(row: dict) -> float:
 
 
 def report(rows: list[dict]) -> str:
-    lines = ["| module | mutants | checked | killed | survived (equivalent) | no test / other | score |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| module | mutants | checked | killed | survived (equivalent) | no test / other | score |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['file']} | {r['total']} | {r['checked']} | {r['killed']} | "
-                     f"{len(r['survived'])} ({len(r['equivalent'])}) | {len(r['other'])} | {_score(r):.1f}% |")
+        lines.append(
+            f"| {r['file']} | {r['total']} | {r['checked']} | {r['killed']} | "
+            f"{len(r['survived'])} ({len(r['equivalent'])}) | {len(r['other'])} | {_score(r):.1f}% |"
+        )
     lines.append("")
-    lines.append("Score: killed / (checked - equivalent - no test); the tests of each module: "
-                 + "; ".join(f"{r['module']}: {', '.join(MODULES[r['module']][1])}" for r in rows) + ".")
+    lines.append(
+        "Score: killed / (checked - equivalent - no test); the tests of each module: "
+        + "; ".join(f"{r['module']}: {', '.join(MODULES[r['module']][1])}" for r in rows)
+        + "."
+    )
     for r in rows:
         alive = [(k, d) for k, d in r["survived"] if k not in r["equivalent"]]
         if alive:
@@ -291,21 +319,34 @@ def report(rows: list[dict]) -> str:
             lines += [f"- `{k}`: `{d}`" for k, d in alive]
         if r["equivalent"]:
             lines.append(f"\nEquivalent survivors in {r['file']}:\n")
-            lines += [f"- `{k}`: {next(v for p, v in EQUIVALENT.items() if fnmatch.fnmatch(k, p))}"
-                      for k in r["equivalent"]]
+            lines += [
+                f"- `{k}`: {next(v for p, v in EQUIVALENT.items() if fnmatch.fnmatch(k, p))}"
+                for k in r["equivalent"]
+            ]
     return "\n".join(lines)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--module", action="append", choices=sorted(MODULES),
-                        help="a module to mutate (repeatable; default all four)")
-    parser.add_argument("--max-mutants", type=int, default=None, help="check at most this many more per module")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--module",
+        action="append",
+        choices=sorted(MODULES),
+        help="a module to mutate (repeatable; default all four)",
+    )
+    parser.add_argument(
+        "--max-mutants", type=int, default=None, help="check at most this many more per module"
+    )
     parser.add_argument("--work", type=Path, default=ROOT / "ggconv-out" / "mutation")
     parser.add_argument("--fresh", action="store_true", help="discard earlier results in --work")
     parser.add_argument("--record", action="store_true")
-    parser.add_argument("--report-only", action="store_true",
-                        help="run nothing: report (and with --record, record) the results in --work")
+    parser.add_argument(
+        "--report-only",
+        action="store_true",
+        help="run nothing: report (and with --record, record) the results in --work",
+    )
     args = parser.parse_args()
     if shutil.which("mutmut", path=str(Path(_python()).parent)) is None and shutil.which("mutmut") is None:
         sys.exit("error: mutmut is not installed (pip install -e .[bench])")
@@ -317,17 +358,24 @@ def main() -> None:
             continue
         row = run_module(name, args.work / name, args.max_mutants, args.fresh)
         rows.append(row)
-        print(json.dumps({k: v for k, v in row.items() if k != "survived"} | {"survived": len(row["survived"])}),
-              flush=True)
+        print(
+            json.dumps(
+                {k: v for k, v in row.items() if k != "survived"} | {"survived": len(row["survived"])}
+            ),
+            flush=True,
+        )
     text = report(rows)
     print(text)
     if args.record:
         done = [summarize(n, args.work / n) for n in MODULES if (args.work / n / "mutants").exists()]
-        record_section("mutation", "Mutation testing: do the quick tests notice a wrong formula?",
-                       f"Commit: {code_commit()} (the last commit of src/), tests at "
-                       f"{code_commit(('tests',))}  \n"
-                       f"`python benchmarks/mutation.py` (mutmut, the mutants of each module against its quick "
-                       f"tests)\n\n{report(done)}\n")
+        record_section(
+            "mutation",
+            "Mutation testing: do the quick tests notice a wrong formula?",
+            f"Commit: {code_commit()} (the last commit of src/), tests at "
+            f"{code_commit(('tests',))}  \n"
+            f"`python benchmarks/mutation.py` (mutmut, the mutants of each module against its quick "
+            f"tests)\n\n{report(done)}\n",
+        )
 
 
 if __name__ == "__main__":

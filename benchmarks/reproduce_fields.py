@@ -26,6 +26,7 @@ instead); runs with other than the full settings are labelled as such.
 timed against the 10-minute target, rays per second and the machine's load recorded
 (``<!-- fields-speed:begin -->``).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,16 +41,28 @@ from _results import code_commit, machine, record_section  # noqa: E402  (benchm
 
 ROOT = Path(__file__).resolve().parents[1]
 SPOT = ROOT.parent / "shared" / "meshes" / "spot"
-FULL = {"ne": [5, 15, 25, 35], "embeddings": ["ggnn", "lbo", "rff"], "seeds": [0, 1, 2],
-        "size": "256x256", "split": "40:5:20"}
-LABELS = {"ggnn": "G-GNN (learned, ggconv default)", "lbo": "LBO first N (INF)", "rff": "RFF of xyz", "xyz": "xyz",
-          "ggnn-paper": "G-GNN (learned, the paper's training)"}
+FULL = {
+    "ne": [5, 15, 25, 35],
+    "embeddings": ["ggnn", "lbo", "rff"],
+    "seeds": [0, 1, 2],
+    "size": "256x256",
+    "split": "40:5:20",
+}
+LABELS = {
+    "ggnn": "G-GNN (learned, ggconv default)",
+    "lbo": "LBO first N (INF)",
+    "rff": "RFF of xyz",
+    "xyz": "xyz",
+    "ggnn-paper": "G-GNN (learned, the paper's training)",
+}
 SPEED_TARGET_S = 600.0
 
 
 def _load() -> str:
     try:
-        return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg()) + f" on {os.cpu_count()} cores"
+        return (
+            "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg()) + f" on {os.cpu_count()} cores"
+        )
     except OSError:
         return "load average unavailable"
 
@@ -62,8 +75,15 @@ def _data(args):
     if (folder / "field_data.json").exists():
         return load_field_data(folder), name
     print(f"rendering the field data into {folder} ...", flush=True)
-    return make_field_data(SPOT / "spot_triangulated.obj", SPOT / "spot_texture.png", folder,
-                           split=args.split, size=args.size, seed=args.data_seed, progress=False), name
+    return make_field_data(
+        SPOT / "spot_triangulated.obj",
+        SPOT / "spot_texture.png",
+        folder,
+        split=args.split,
+        size=args.size,
+        seed=args.data_seed,
+        progress=False,
+    ), name
 
 
 def _run_name(emb: str, ne: int, seed: int, args) -> str:
@@ -122,8 +142,11 @@ def _grid(results: dict, data, args, path: Path, view: int = 0):
             if m is None or not png.exists():
                 cells.append(cell(np.full_like(truth, 230), f"{emb}: not run"))
                 continue
-            cells.append(cell(np.asarray(Image.open(png).convert("RGB")),
-                              f"{emb} {m['psnr']['per_view'][view]:.2f} dB"))
+            cells.append(
+                cell(
+                    np.asarray(Image.open(png).convert("RGB")), f"{emb} {m['psnr']['per_view'][view]:.2f} dB"
+                )
+            )
         rows.append(np.concatenate(cells, axis=1))
     return save_png(path, np.concatenate(rows, axis=0))
 
@@ -181,7 +204,9 @@ def main():
     parser.add_argument("--embeddings", nargs="+", default=FULL["embeddings"], choices=tuple(LABELS))
     parser.add_argument("--seeds", type=int, nargs="+", default=FULL["seeds"])
     parser.add_argument("--epochs", type=int, default=FieldConfig.epochs)
-    parser.add_argument("--ggnn-epochs", type=int, default=None, help="G-GNN epochs (default: ggconv eigen's)")
+    parser.add_argument(
+        "--ggnn-epochs", type=int, default=None, help="G-GNN epochs (default: ggconv eigen's)"
+    )
     parser.add_argument("--size", default=FULL["size"])
     parser.add_argument("--split", default=FULL["split"])
     parser.add_argument("--data-seed", type=int, default=0)
@@ -190,10 +215,14 @@ def main():
     parser.add_argument("--speed", action="store_true", help="time one N = 35 ggnn run instead of the sweep")
     parser.add_argument("--quiet", action="store_true")
     parser.add_argument("--record", action="store_true")
-    parser.add_argument("--tag", default="fields", help="RESULTS.md section to record into (default fields; "
-                        "another tag keeps a partial sweep beside the main table)")
+    parser.add_argument(
+        "--tag",
+        default="fields",
+        help="RESULTS.md section to record into (default fields; "
+        "another tag keeps a partial sweep beside the main table)",
+    )
     args = parser.parse_args()
-    args.out = args.out / code_commit()   # runs of one commit of src/ only: a table never mixes code versions
+    args.out = args.out / code_commit()  # runs of one commit of src/ only: a table never mixes code versions
     if not (SPOT / "spot_triangulated.obj").exists():
         sys.exit(f"error: {SPOT} not found (the shared meshes are needed)")
     if args.speed:
@@ -214,9 +243,13 @@ def main():
                 done = _finished(folder, args.epochs)
                 if done is None and not stopped:
                     resume = (folder / CHECKPOINT_NAME).exists()
-                    print(f"{emb} N={ne} seed {seed}: {'resuming' if resume else 'running'} ({_load()}) ...", flush=True)
-                    config = FieldConfig(embedding=emb, ne=ne, epochs=args.epochs, seed=seed,
-                                         ggnn_epochs=args.ggnn_epochs)
+                    print(
+                        f"{emb} N={ne} seed {seed}: {'resuming' if resume else 'running'} ({_load()}) ...",
+                        flush=True,
+                    )
+                    config = FieldConfig(
+                        embedding=emb, ne=ne, epochs=args.epochs, seed=seed, ggnn_epochs=args.ggnn_epochs
+                    )
                     try:
                         done = train_field(data, config, folder, progress=not args.quiet, resume=resume)
                     except KeyboardInterrupt:  # during the G-GNN embedding: nothing of this run kept
@@ -230,12 +263,19 @@ def main():
                         continue
                 if done is not None:
                     results[(emb, ne, seed)] = done
-                    print(f"  {emb:5s} N={ne:2d} seed {seed}: PSNR {done['psnr']['mean']:.2f} dB  DSSIM "
-                          f"{done['dssim']['mean']:.4f}  SR {done['sr'] if done['sr'] is None else format(done['sr'], '.3e')}  "
-                          f"best epoch {done['best_epoch']}/{done['epochs']}  {done['seconds']:.0f} s", flush=True)
+                    print(
+                        f"  {emb:5s} N={ne:2d} seed {seed}: PSNR {done['psnr']['mean']:.2f} dB  DSSIM "
+                        f"{done['dssim']['mean']:.4f}  SR {done['sr'] if done['sr'] is None else format(done['sr'], '.3e')}  "
+                        f"best epoch {done['best_epoch']}/{done['epochs']}  {done['seconds']:.0f} s",
+                        flush=True,
+                    )
 
     # ------------------------------------------------------------------ the table
-    header = "| N | " + " | ".join(f"{LABELS[e]} PSNR (dB) | DSSIM" for e in args.embeddings) + " | SR ggnn / lbo |"
+    header = (
+        "| N | "
+        + " | ".join(f"{LABELS[e]} PSNR (dB) | DSSIM" for e in args.embeddings)
+        + " | SR ggnn / lbo |"
+    )
     rows = [header, "|---|" + "---|---|" * len(args.embeddings) + "---|"]
     checks, summary = [], {}
     for ne in args.ne:
@@ -259,18 +299,27 @@ def main():
             if pg[0] is None or pl[0] is None:
                 checks.append(f"- N = {ne}: not all runs done")
                 continue
-            paired = [(results[("ggnn", ne, s)]["psnr"]["mean"], results[("lbo", ne, s)]["psnr"]["mean"])
-                      for s in args.seeds if ("ggnn", ne, s) in results and ("lbo", ne, s) in results]
-            wins = sum(g > l for g, l in paired)
-            checks.append(f"- N = {ne}: ggnn {pg[0]:.2f} vs lbo {pl[0]:.2f} dB (difference "
-                          f"{pg[0] - pl[0]:+.2f} dB; ggnn higher in {wins} of {len(paired)} seeds) — "
-                          f"{'ggnn higher' if pg[0] > pl[0] else 'ggnn NOT higher'}")
+            paired = [
+                (results[("ggnn", ne, s)]["psnr"]["mean"], results[("lbo", ne, s)]["psnr"]["mean"])
+                for s in args.seeds
+                if ("ggnn", ne, s) in results and ("lbo", ne, s) in results
+            ]
+            wins = sum(g > other for g, other in paired)
+            checks.append(
+                f"- N = {ne}: ggnn {pg[0]:.2f} vs lbo {pl[0]:.2f} dB (difference "
+                f"{pg[0] - pl[0]:+.2f} dB; ggnn higher in {wins} of {len(paired)} seeds) — "
+                f"{'ggnn higher' if pg[0] > pl[0] else 'ggnn NOT higher'}"
+            )
     claim = None
     if checks and all("ggnn higher" in c and "NOT" not in c for c in checks):
         claim = "holds here: ggnn's mean PSNR is above lbo's at every N"
     elif checks:
         claim = "does NOT hold here at every N (see the lines above)"
-    grid = _grid(results, data, args, args.out / args.data_name / f"table6_grid-e{args.epochs}.png") if results else None
+    grid = (
+        _grid(results, data, args, args.out / args.data_name / f"table6_grid-e{args.epochs}.png")
+        if results
+        else None
+    )
     for line in rows + checks:
         print(line)
     if claim:
@@ -279,87 +328,129 @@ def main():
         print(f"grid: {grid}")
     if not args.record:
         return
-    full = (sorted(args.ne) == FULL["ne"] and set(args.embeddings) >= set(FULL["embeddings"])
-            and len(args.seeds) >= 3 and args.size == FULL["size"] and args.split == FULL["split"]
-            and args.epochs >= FieldConfig.epochs and args.ggnn_epochs is None)
-    cmd = ("python benchmarks/reproduce_fields.py" + f" --ne {' '.join(map(str, args.ne))}"
-           f" --embeddings {' '.join(args.embeddings)} --seeds {' '.join(map(str, args.seeds))}"
-           f" --epochs {args.epochs} --size {args.size} --split {args.split}"
-           + (f" --ggnn-epochs {args.ggnn_epochs}" if args.ggnn_epochs is not None else "")
-           + (f" --threads {args.threads}" if args.threads else "")
-           + (f" --tag {args.tag}" if args.tag != "fields" else "") + " --record")
+    full = (
+        sorted(args.ne) == FULL["ne"]
+        and set(args.embeddings) >= set(FULL["embeddings"])
+        and len(args.seeds) >= 3
+        and args.size == FULL["size"]
+        and args.split == FULL["split"]
+        and args.epochs >= FieldConfig.epochs
+        and args.ggnn_epochs is None
+    )
+    cmd = (
+        "python benchmarks/reproduce_fields.py" + f" --ne {' '.join(map(str, args.ne))}"
+        f" --embeddings {' '.join(args.embeddings)} --seeds {' '.join(map(str, args.seeds))}"
+        f" --epochs {args.epochs} --size {args.size} --split {args.split}"
+        + (f" --ggnn-epochs {args.ggnn_epochs}" if args.ggnn_epochs is not None else "")
+        + (f" --threads {args.threads}" if args.threads else "")
+        + (f" --tag {args.tag}" if args.tag != "fields" else "")
+        + " --record"
+    )
     m0 = next(iter(results.values())) if results else None
-    short = [what for what, cut in (
-        (f"{args.epochs} epochs instead of {FieldConfig.epochs}", args.epochs < FieldConfig.epochs),
-        (f"N in {{{', '.join(map(str, args.ne))}}} instead of {{5, 15, 25, 35}}", sorted(args.ne) != FULL["ne"]),
-        (f"embeddings {', '.join(args.embeddings)}", not set(args.embeddings) >= set(FULL["embeddings"])),
-        (f"{len(args.seeds)} seed(s) instead of 3", len(args.seeds) < 3),
-        (f"views of {args.size} instead of {FULL['size']}", args.size != FULL["size"]),
-        (f"split {args.split} instead of {FULL['split']}", args.split != FULL["split"]),
-        (f"{args.ggnn_epochs} G-GNN epochs instead of ggconv eigen's", args.ggnn_epochs is not None)) if cut]
-    label = ("Full settings." if full else
-             "**SHORT SETTINGS — a first part of the sweep, not the reproduction**: "
-             + "; ".join(short) + ". Run the script without options for the full sweep.")
+    short = [
+        what
+        for what, cut in (
+            (f"{args.epochs} epochs instead of {FieldConfig.epochs}", args.epochs < FieldConfig.epochs),
+            (
+                f"N in {{{', '.join(map(str, args.ne))}}} instead of {{5, 15, 25, 35}}",
+                sorted(args.ne) != FULL["ne"],
+            ),
+            (f"embeddings {', '.join(args.embeddings)}", not set(args.embeddings) >= set(FULL["embeddings"])),
+            (f"{len(args.seeds)} seed(s) instead of 3", len(args.seeds) < 3),
+            (f"views of {args.size} instead of {FULL['size']}", args.size != FULL["size"]),
+            (f"split {args.split} instead of {FULL['split']}", args.split != FULL["split"]),
+            (f"{args.ggnn_epochs} G-GNN epochs instead of ggconv eigen's", args.ggnn_epochs is not None),
+        )
+        if cut
+    ]
+    label = (
+        "Full settings."
+        if full
+        else "**SHORT SETTINGS — a first part of the sweep, not the reproduction**: "
+        + "; ".join(short)
+        + ". Run the script without options for the full sweep."
+    )
     still = sum(r["best_epoch"] == r["epochs"] for r in results.values())
-    eor = {ne: [results[("ggnn", ne, s)]["embedding_info"].get("EOR") for s in args.seeds
-                if ("ggnn", ne, s) in results] for ne in args.ne}
-    means = {ne: float(np.mean([e for e in v if e is not None])) for ne, v in eor.items() if any(e is not None for e in v)}
+    eor = {
+        ne: [
+            results[("ggnn", ne, s)]["embedding_info"].get("EOR")
+            for s in args.seeds
+            if ("ggnn", ne, s) in results
+        ]
+        for ne in args.ne
+    }
+    means = {
+        ne: float(np.mean([e for e in v if e is not None]))
+        for ne, v in eor.items()
+        if any(e is not None for e in v)
+    }
     eor_text = ", ".join(f"N = {ne}: {m:.2g}" for ne, m in means.items())
     worst_eor = max(means.values(), default=0.0)
-    text = "\n".join([
-        f"Command: `{cmd}`  ",
-        f"Commit: {code_commit()} (the last commit of src/; every run of the table, kept under --out/<commit>/)  ",
-        f"Machine: {machine()} (shared with other jobs), torch {torch.__version__} "
-        f"({torch.get_num_threads()} threads)  ",
-        f"Date: {datetime.date.today()}  ",
-        "",
-        label,
-        "",
-        f"spot (2,930 computational vertices), `ggconv field-data --split {args.split} --size {args.size}` "
-        f"(pinhole cameras on a Fibonacci sphere, test views between the training views), then "
-        f"`ggconv field --embedding EMB --ne N --seed S --epochs {args.epochs}` for every cell: the INF MLP "
-        f"(6 x 128, ReLU, input re-injected at layer 3, sigmoid), L1 loss, Adam lr "
-        f"{FieldConfig.lr:g}, batch 4096, the epoch with the best validation loss kept; the same MLP, "
-        f"budget and seeds ({', '.join(map(str, args.seeds))}) for every embedding. ggnn: one parametric "
-        f"S-GGC layer trained with (59) as `ggconv eigen` does "
-        f"({'its default epochs' if args.ggnn_epochs is None else f'{args.ggnn_epochs} epochs'}); "
-        "lbo: first N eigenfunctions of the cotangent stiffness with the lumped mass, constant dropped; both "
-        "divided by their range. rff: 2k + 3 = N features [cos 2πxB, sin 2πxB, x], B ~ N(0, 8²). "
-        "PSNR over the object pixels of each test view, DSSIM = (1 - SSIM)/2 over the whole image; "
-        "mean ± standard deviation over the seeds of the per-run means over the test views. "
-        "SR = ‖M - M^(K)‖_F / n_v (27): ggnn with the raw output x xᵀ M (26), lbo with the projection "
-        "onto the span of its N functions.",
-        "",
-        *rows,
-        "",
-        "Checks (the paper: the learned embedding gives higher PSNR than the first N eigenfunctions at every N):",
-        *checks,
-        f"- paper's claim: {claim or 'not checked (ggnn and lbo both needed)'}",
-        f"- convergence: the best validation epoch is the last one in {still} of {len(results)} runs "
-        "(still improving when the budget ended)",
-        *([f"- the learned φ's EOR (56) (before ψ = D^-1/2 φ) averages {eor_text}"
-           + (" — far from orthonormal, so its N columns span fewer independent directions"
-              if worst_eor > 1e-3 else "")] if eor_text else []),
-        "",
-        "The paper's Table 6 prints its PSNR values under the pictures, which the text of the paper "
-        "available here does not contain; only its claim (above) can be compared. Its setup: the "
-        "35,290-vertex cat, 200 novel test views.",
-        "",
-        "Where this setup differs from INF (Koestler et al. 2022) and the paper:",
-        f"- mesh spot (2,930 vertices) for their cat; {m0['n_views']['train'] if m0 else '?'} training / "
-        f"{m0['n_views']['val'] if m0 else '?'} validation / {m0['n_views']['test'] if m0 else '?'} test views of "
-        f"{args.size} rendered here, unlit texture colours, one ray per pixel (INF: 512x512 views of their "
-        "data sets; the paper: 200 test views);",
-        f"- {args.epochs} epochs with Adam lr {FieldConfig.lr:g} (INF: 1000 epochs at lr 1e-4; our budget is "
-        "set by the 10-minute target on 2 CPU cores, and 1e-4 was measured to be far from converged within it);",
-        "- N in {5, 15, 25, 35} functions (INF: 1,023 hand-picked of 4,096); lbo with our clamped cotangent "
-        "weights and the lumped mass (INF: libigl's cotangent matrix, Voronoi mass);",
-        "- SSIM with the Gaussian 11x11 window (INF: scikit-image's 7x7 uniform default); no LPIPS (no network weights here).",
-        "",
-        f"Grid: `{grid}` (rows: N; columns: ground truth, then {', '.join(args.embeddings)}, seed "
-        f"{args.seeds[0]}, test view 0, its PSNR in the caption). Run time of the {len(results)} runs "
-        f"(their metrics.json `seconds`, summed): {sum(r['seconds'] for r in results.values()) / 60:.0f} min.",
-    ])
+    text = "\n".join(
+        [
+            f"Command: `{cmd}`  ",
+            f"Commit: {code_commit()} (the last commit of src/; every run of the table, kept under --out/<commit>/)  ",
+            f"Machine: {machine()} (shared with other jobs), torch {torch.__version__} "
+            f"({torch.get_num_threads()} threads)  ",
+            f"Date: {datetime.date.today()}  ",
+            "",
+            label,
+            "",
+            f"spot (2,930 computational vertices), `ggconv field-data --split {args.split} --size {args.size}` "
+            f"(pinhole cameras on a Fibonacci sphere, test views between the training views), then "
+            f"`ggconv field --embedding EMB --ne N --seed S --epochs {args.epochs}` for every cell: the INF MLP "
+            f"(6 x 128, ReLU, input re-injected at layer 3, sigmoid), L1 loss, Adam lr "
+            f"{FieldConfig.lr:g}, batch 4096, the epoch with the best validation loss kept; the same MLP, "
+            f"budget and seeds ({', '.join(map(str, args.seeds))}) for every embedding. ggnn: one parametric "
+            f"S-GGC layer trained with (59) as `ggconv eigen` does "
+            f"({'its default epochs' if args.ggnn_epochs is None else f'{args.ggnn_epochs} epochs'}); "
+            "lbo: first N eigenfunctions of the cotangent stiffness with the lumped mass, constant dropped; both "
+            "divided by their range. rff: 2k + 3 = N features [cos 2πxB, sin 2πxB, x], B ~ N(0, 8²). "
+            "PSNR over the object pixels of each test view, DSSIM = (1 - SSIM)/2 over the whole image; "
+            "mean ± standard deviation over the seeds of the per-run means over the test views. "
+            "SR = ‖M - M^(K)‖_F / n_v (27): ggnn with the raw output x xᵀ M (26), lbo with the projection "
+            "onto the span of its N functions.",
+            "",
+            *rows,
+            "",
+            "Checks (the paper: the learned embedding gives higher PSNR than the first N eigenfunctions at every N):",
+            *checks,
+            f"- paper's claim: {claim or 'not checked (ggnn and lbo both needed)'}",
+            f"- convergence: the best validation epoch is the last one in {still} of {len(results)} runs "
+            "(still improving when the budget ended)",
+            *(
+                [
+                    f"- the learned φ's EOR (56) (before ψ = D^-1/2 φ) averages {eor_text}"
+                    + (
+                        " — far from orthonormal, so its N columns span fewer independent directions"
+                        if worst_eor > 1e-3
+                        else ""
+                    )
+                ]
+                if eor_text
+                else []
+            ),
+            "",
+            "The paper's Table 6 prints its PSNR values under the pictures, which the text of the paper "
+            "available here does not contain; only its claim (above) can be compared. Its setup: the "
+            "35,290-vertex cat, 200 novel test views.",
+            "",
+            "Where this setup differs from INF (Koestler et al. 2022) and the paper:",
+            f"- mesh spot (2,930 vertices) for their cat; {m0['n_views']['train'] if m0 else '?'} training / "
+            f"{m0['n_views']['val'] if m0 else '?'} validation / {m0['n_views']['test'] if m0 else '?'} test views of "
+            f"{args.size} rendered here, unlit texture colours, one ray per pixel (INF: 512x512 views of their "
+            "data sets; the paper: 200 test views);",
+            f"- {args.epochs} epochs with Adam lr {FieldConfig.lr:g} (INF: 1000 epochs at lr 1e-4; our budget is "
+            "set by the 10-minute target on 2 CPU cores, and 1e-4 was measured to be far from converged within it);",
+            "- N in {5, 15, 25, 35} functions (INF: 1,023 hand-picked of 4,096); lbo with our clamped cotangent "
+            "weights and the lumped mass (INF: libigl's cotangent matrix, Voronoi mass);",
+            "- SSIM with the Gaussian 11x11 window (INF: scikit-image's 7x7 uniform default); no LPIPS (no network weights here).",
+            "",
+            f"Grid: `{grid}` (rows: N; columns: ground truth, then {', '.join(args.embeddings)}, seed "
+            f"{args.seeds[0]}, test view 0, its PSNR in the caption). Run time of the {len(results)} runs "
+            f"(their metrics.json `seconds`, summed): {sum(r['seconds'] for r in results.values()) / 60:.0f} min.",
+        ]
+    )
     title = "Task D: intrinsic neural fields (Section 8.4, Table 6)"
     record_section(args.tag, title if args.tag == "fields" else f"{title}, {args.tag}", text)
 

@@ -16,6 +16,7 @@ commit; a change to src/ starts a fresh table (every row records its commit, the
 doubles as the speed benchmark (ms per epoch, peak memory): run it alone on the machine.
 ``--record`` writes the tables, the paper's figures beside ours, into benchmarks/RESULTS.md.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,10 +33,15 @@ ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 
 PAPER_A = {"ER": 3.27e-7, "EOR": 2.83e-5}
-PAPER_TABLE3 = {"sggc": {"SR": 9.84e-5, "ER": 1.94e-3, "EOR": 6.57e-3},
-                "sggc-param": {"SR": 1.11e-4, "ER": 2.20e-3, "EOR": 9.46e-5}}
-TABLE4 = [("bunny152.obj", ["8", "15", "50%", "100%"]), ("decimated-knight.off", ["8", "15", "50%", "100%"]),
-          ("horse_quad.obj", ["8", "15"])]
+PAPER_TABLE3 = {
+    "sggc": {"SR": 9.84e-5, "ER": 1.94e-3, "EOR": 6.57e-3},
+    "sggc-param": {"SR": 1.11e-4, "ER": 2.20e-3, "EOR": 9.46e-5},
+}
+TABLE4 = [
+    ("bunny152.obj", ["8", "15", "50%", "100%"]),
+    ("decimated-knight.off", ["8", "15", "50%", "100%"]),
+    ("horse_quad.obj", ["8", "15"]),
+]
 #: epochs of the presets (the paper: 10,000 for the 35k-vertex cat, 3,000-6,000 below 10k vertices)
 PRESET_EPOCHS = {"A": 10000, "table3": 6000, "table4": 6000}
 #: settings tried for Task A's ER target besides the default (SpectralConfig fields)
@@ -57,7 +63,9 @@ def _config(ne: int, setting: str, epochs: int | None, options: dict | None = No
 
     config = with_preset(SpectralConfig(ne=ne), setting if setting in ("paper", "adam-raw") else None)
     config = replace(config, **(options or {}))
-    return replace(config, epochs=epochs) if epochs is not None and setting in ("paper", "adam-raw") else config
+    return (
+        replace(config, epochs=epochs) if epochs is not None and setting in ("paper", "adam-raw") else config
+    )
 
 
 def _done(folder: Path) -> dict | None:
@@ -86,8 +94,15 @@ def _eigen_folder(out: Path, mesh_name: str, ne: int, layer: str, setting: str) 
     return out / f"eigen-{Path(mesh_name).stem}-{layer}-ne{ne}-{_slug(setting)}"
 
 
-def eigen_run(out: Path, mesh_name: str, ne: int, layer: str, setting: str, epochs: int | None,
-              options: dict | None = None) -> dict:
+def eigen_run(
+    out: Path,
+    mesh_name: str,
+    ne: int,
+    layer: str,
+    setting: str,
+    epochs: int | None,
+    options: dict | None = None,
+) -> dict:
     from ggconv.tasks.eigen import run_eigen
     from ggconv.training import CHECKPOINT_NAME
 
@@ -96,8 +111,15 @@ def eigen_run(out: Path, mesh_name: str, ne: int, layer: str, setting: str, epoc
     if result is None:
         mesh, ops = _setup(mesh_name)
         folder.mkdir(parents=True, exist_ok=True)
-        result = run_eigen(mesh, ops, _config(ne, setting, epochs, options), layer, out=folder,
-                           resume=(folder / CHECKPOINT_NAME).exists(), progress=False)
+        result = run_eigen(
+            mesh,
+            ops,
+            _config(ne, setting, epochs, options),
+            layer,
+            out=folder,
+            resume=(folder / CHECKPOINT_NAME).exists(),
+            progress=False,
+        )
         result["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         result = _stamp(folder, result)
     return result
@@ -111,8 +133,16 @@ def reconstruct_run(out: Path, mesh_name: str, ne: list[str], setting: str, epoc
     if result is None:
         mesh, ops = _setup(mesh_name)
         folder.mkdir(parents=True, exist_ok=True)
-        result = run_reconstruct(mesh, ops, _config(1, setting, epochs), parse_ne(ne, mesh.n_vertices),
-                                 "sggc-param", out=folder, resume=True, progress=False)
+        result = run_reconstruct(
+            mesh,
+            ops,
+            _config(1, setting, epochs),
+            parse_ne(ne, mesh.n_vertices),
+            "sggc-param",
+            out=folder,
+            resume=True,
+            progress=False,
+        )
         result = _stamp(folder, result)
     return result
 
@@ -122,66 +152,101 @@ def _verdict(ours: float, paper: float) -> str:
 
 
 def _a_row(label: str, r: dict) -> str:
-    return (f"| {label} | {r['ER']:.3g} | {r['EOR']:.3g} | {r['SR']:.3g} | {r['lanczos']['SR']:.3g} | "
-            f"{r['epochs']} | {r['seconds']:.0f} s | {1e3 * r['seconds'] / max(r['epochs'], 1):.1f} | "
-            f"{r.get('peak_memory_mb', float('nan')):.0f} MB | {r.get('commit', '?')} |")
+    return (
+        f"| {label} | {r['ER']:.3g} | {r['EOR']:.3g} | {r['SR']:.3g} | {r['lanczos']['SR']:.3g} | "
+        f"{r['epochs']} | {r['seconds']:.0f} s | {1e3 * r['seconds'] / max(r['epochs'], 1):.1f} | "
+        f"{r.get('peak_memory_mb', float('nan')):.0f} MB | {r.get('commit', '?')} |"
+    )
 
 
 def task_a_text(rows: dict) -> list[str]:
     default = rows["default"]
     best_label, best = min(rows.items(), key=lambda kv: kv[1]["ER"])
-    lines = ["### Task A: stanford-bunny (34,834 vertices, for the 35k cat), Ne = 15, one parametric S-GGC layer", "",
-             "| setting | ER | EOR | SR | Lanczos SR (first 15) | epochs | time | ms/epoch | peak memory | commit |",
-             "|---|---|---|---|---|---|---|---|---|---|",
-             f"| paper (cat, V100) | {PAPER_A['ER']:.3g} | {PAPER_A['EOR']:.3g} | | | 10,000 | < 45 min | | | |"]
+    lines = [
+        "### Task A: stanford-bunny (34,834 vertices, for the 35k cat), Ne = 15, one parametric S-GGC layer",
+        "",
+        "| setting | ER | EOR | SR | Lanczos SR (first 15) | epochs | time | ms/epoch | peak memory | commit |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        f"| paper (cat, V100) | {PAPER_A['ER']:.3g} | {PAPER_A['EOR']:.3g} | | | 10,000 | < 45 min | | | |",
+    ]
     lines += [_a_row(label, r) for label, r in rows.items()]
-    lines += ["", f"ggconv default — ER: {_verdict(default['ER'], PAPER_A['ER'])}; EOR: {_verdict(default['EOR'], PAPER_A['EOR'])}; "
-                  f"time {default['seconds']:.0f} s (target 3 minutes: {'met' if default['seconds'] <= 180 else 'not met'}).",
-              f"Lowest ER of the rows: {best['ER']:.3g} ({best_label}), {best['ER'] / PAPER_A['ER']:.3g}x the paper's.", ""]
+    lines += [
+        "",
+        f"ggconv default — ER: {_verdict(default['ER'], PAPER_A['ER'])}; EOR: {_verdict(default['EOR'], PAPER_A['EOR'])}; "
+        f"time {default['seconds']:.0f} s (target 3 minutes: {'met' if default['seconds'] <= 180 else 'not met'}).",
+        f"Lowest ER of the rows: {best['ER']:.3g} ({best_label}), {best['ER'] / PAPER_A['ER']:.3g}x the paper's.",
+        "",
+    ]
     for label in dict.fromkeys(["default", best_label]):
         r = rows[label]
         near = r["nearest_eigen"]
-        lines += [f"{label}: learned Rayleigh quotients {', '.join(f'{v:.3g}' for v in r['eigenvalues'])}  ",
-                  f"nearest true eigenvalue index of each: {near.get('indices') or near.get('reason')}  "]
-    lines += [f"First 15 Lanczos eigenvalues: {', '.join(f'{v:.3g}' for v in default['lanczos']['eigenvalues'])}", ""]
+        lines += [
+            f"{label}: learned Rayleigh quotients {', '.join(f'{v:.3g}' for v in r['eigenvalues'])}  ",
+            f"nearest true eigenvalue index of each: {near.get('indices') or near.get('reason')}  ",
+        ]
+    lines += [
+        f"First 15 Lanczos eigenvalues: {', '.join(f'{v:.3g}' for v in default['lanczos']['eigenvalues'])}",
+        "",
+    ]
     return lines
 
 
 def table3_text(rows: dict) -> list[str]:
-    lines = ["### Table 3: bunny152, Ne = n_v = 152", "",
-             "| layer | setting | SR | ER | EOR | paper SR | paper ER | paper EOR | all three at or below the paper's | commit |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "### Table 3: bunny152, Ne = n_v = 152",
+        "",
+        "| layer | setting | SR | ER | EOR | paper SR | paper ER | paper EOR | all three at or below the paper's | commit |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for (layer, setting), r in rows.items():
         p = PAPER_TABLE3[layer]
         ok = all(r[k] <= p[k] for k in ("SR", "ER", "EOR"))
-        lines.append(f"| {layer} | {setting} ({r['epochs']} epochs) | {r['SR']:.3g} | {r['ER']:.3g} | {r['EOR']:.3g} | "
-                     f"{p['SR']:.3g} | {p['ER']:.3g} | {p['EOR']:.3g} | {'yes' if ok else 'no'} | {r.get('commit', '?')} |")
-    lines += ["", "At Ne = n_v the output spans the whole space: SR and EOR then test the linear algebra of the "
-                  "output step (see the evidence section), and ER that of the Ritz solve.", ""]
+        lines.append(
+            f"| {layer} | {setting} ({r['epochs']} epochs) | {r['SR']:.3g} | {r['ER']:.3g} | {r['EOR']:.3g} | "
+            f"{p['SR']:.3g} | {p['ER']:.3g} | {p['EOR']:.3g} | {'yes' if ok else 'no'} | {r.get('commit', '?')} |"
+        )
+    lines += [
+        "",
+        "At Ne = n_v the output spans the whole space: SR and EOR then test the linear algebra of the "
+        "output step (see the evidence section), and ER that of the Ritz solve.",
+        "",
+    ]
     return lines
 
 
 def table4_text(rows: dict) -> list[str]:
-    lines = ["### Table 4: the learned basis against the first Ne Lanczos eigenvectors, with held-out signals", "",
-             "SR (27) of the coordinates; ER (57) of the basis (the eigenvectors' is 0); and the relative projection "
-             "error ||f - ΦΦᵀf|| / ||f|| of two signals the loss never sees: |H| (mean-curvature magnitude) and a "
-             "smooth random field (diffused white noise). Lower is better everywhere; ‘learned lower’ compares SR.", "",
-             "| mesh | setting | Ne | SR G-GNN | SR Lanczos | learned lower | ER G-GNN | EOR G-GNN | |H| G-GNN / Lanczos | random field G-GNN / Lanczos | commit |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "### Table 4: the learned basis against the first Ne Lanczos eigenvectors, with held-out signals",
+        "",
+        "SR (27) of the coordinates; ER (57) of the basis (the eigenvectors' is 0); and the relative projection "
+        "error ||f - ΦΦᵀf|| / ||f|| of two signals the loss never sees: |H| (mean-curvature magnitude) and a "
+        "smooth random field (diffused white noise). Lower is better everywhere; ‘learned lower’ compares SR.",
+        "",
+        "| mesh | setting | Ne | SR G-GNN | SR Lanczos | learned lower | ER G-GNN | EOR G-GNN | |H| G-GNN / Lanczos | random field G-GNN / Lanczos | commit |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for (name, setting), r in rows.items():
         for row in r["rows"]:
             h, f = row["heldout"]["mean_curvature"], row["heldout"]["smooth_random_field"]
-            lines.append(f"| {name} | {setting} | {row['ne']} | {row['SR_ggnn']:.3g} | {row['SR_lanczos']:.3g} | "
-                         f"{'yes' if row['SR_ggnn'] < row['SR_lanczos'] else 'no'} | {row['ER']:.3g} | {row['EOR']:.2g} | "
-                         f"{h['ggnn']:.3f} / {h['lanczos']:.3f} | {f['ggnn']:.3f} / {f['lanczos']:.3f} | {r.get('commit', '?')} |")
+            lines.append(
+                f"| {name} | {setting} | {row['ne']} | {row['SR_ggnn']:.3g} | {row['SR_lanczos']:.3g} | "
+                f"{'yes' if row['SR_ggnn'] < row['SR_lanczos'] else 'no'} | {row['ER']:.3g} | {row['EOR']:.2g} | "
+                f"{h['ggnn']:.3f} / {h['lanczos']:.3f} | {f['ggnn']:.3f} / {f['lanczos']:.3f} | {r.get('commit', '?')} |"
+            )
     lines.append("")
     return lines
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--only", choices=("A", "table3", "table4"), nargs="+", default=["A", "table3", "table4"])
-    parser.add_argument("--no-candidates", action="store_true", help="Task A: compute only the preset and default rows (finished candidate rows are still shown)")
+    parser.add_argument(
+        "--only", choices=("A", "table3", "table4"), nargs="+", default=["A", "table3", "table4"]
+    )
+    parser.add_argument(
+        "--no-candidates",
+        action="store_true",
+        help="Task A: compute only the preset and default rows (finished candidate rows are still shown)",
+    )
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
@@ -192,39 +257,54 @@ def main():
     if args.threads:
         torch.set_num_threads(args.threads)
     commit = code_commit()
-    out = ROOT / "ggconv-out" / "reproduce-spectral" / commit   # one commit of src/ per table
-    text = [f"Command: `python benchmarks/reproduce_spectral.py --only {' '.join(args.only)}"
-            f"{' --no-candidates' if args.no_candidates else ''}{f' --threads {args.threads}' if args.threads else ''}"
-            f"{' --record' if args.record else ''}`  ",
-            f"Commit: {commit} (the last commit of src/; every row, kept under ggconv-out/reproduce-spectral/<commit>/)  ",
-            f"Machine: {machine()}, torch {torch.__version__} ({torch.get_num_threads()} threads)  ",
-            f"Date: {datetime.date.today().isoformat()}  ",
-            "Definitions: ER (57) with the squared norm, EOR (56), SR = ||M - M^(Ne)||_F / n_v with "
-            "M^(Ne) = x xᵀ V (26), (27) first form (docs/paper.md#metrics); all in the normalized frame, float64. "
-            "Settings: `paper` = `--preset paper`, `adam-raw` = `--preset adam-raw` (both the raw output), "
-            "`default` = ggconv's defaults (the orthonormal output with Rayleigh-Ritz folded into DEC).", ""]
+    out = ROOT / "ggconv-out" / "reproduce-spectral" / commit  # one commit of src/ per table
+    text = [
+        f"Command: `python benchmarks/reproduce_spectral.py --only {' '.join(args.only)}"
+        f"{' --no-candidates' if args.no_candidates else ''}{f' --threads {args.threads}' if args.threads else ''}"
+        f"{' --record' if args.record else ''}`  ",
+        f"Commit: {commit} (the last commit of src/; every row, kept under ggconv-out/reproduce-spectral/<commit>/)  ",
+        f"Machine: {machine()}, torch {torch.__version__} ({torch.get_num_threads()} threads)  ",
+        f"Date: {datetime.date.today().isoformat()}  ",
+        "Definitions: ER (57) with the squared norm, EOR (56), SR = ||M - M^(Ne)||_F / n_v with "
+        "M^(Ne) = x xᵀ V (26), (27) first form (docs/paper.md#metrics); all in the normalized frame, float64. "
+        "Settings: `paper` = `--preset paper`, `adam-raw` = `--preset adam-raw` (both the raw output), "
+        "`default` = ggconv's defaults (the orthonormal output with Rayleigh-Ritz folded into DEC).",
+        "",
+    ]
     if "A" in args.only:
-        rows = {s: eigen_run(out, "stanford-bunny.obj", 15, "sggc-param", s, PRESET_EPOCHS["A"])
-                for s in ("paper", "adam-raw", "default")}
+        rows = {
+            s: eigen_run(out, "stanford-bunny.obj", 15, "sggc-param", s, PRESET_EPOCHS["A"])
+            for s in ("paper", "adam-raw", "default")
+        }
         for label, options in TASK_A_CANDIDATES.items():
-            if not args.no_candidates or _done(_eigen_folder(out, "stanford-bunny.obj", 15, "sggc-param", label)):
+            if not args.no_candidates or _done(
+                _eigen_folder(out, "stanford-bunny.obj", 15, "sggc-param", label)
+            ):
                 rows[label] = eigen_run(out, "stanford-bunny.obj", 15, "sggc-param", label, None, options)
         text += task_a_text(rows)
     if "table3" in args.only:
-        rows = {(layer, s): eigen_run(out, "bunny152.obj", 152, layer, s, PRESET_EPOCHS["table3"])
-                for layer in ("sggc", "sggc-param") for s in ("paper", "default")}
+        rows = {
+            (layer, s): eigen_run(out, "bunny152.obj", 152, layer, s, PRESET_EPOCHS["table3"])
+            for layer in ("sggc", "sggc-param")
+            for s in ("paper", "default")
+        }
         text += table3_text(rows)
     if "table4" in args.only:
         rows = {}
         for name, ne in TABLE4:
             rows[(name, "default")] = reconstruct_run(out, name, ne, "default", None)
-            rows[(name, "paper")] = reconstruct_run(out, name, [n for n in ne if not n.endswith("%")], "paper",
-                                                    PRESET_EPOCHS["table4"])
+            rows[(name, "paper")] = reconstruct_run(
+                out, name, [n for n in ne if not n.endswith("%")], "paper", PRESET_EPOCHS["table4"]
+            )
         text += table4_text(rows)
     text = "\n".join(text)
     print(text)
     if args.record:
-        record_section("spectral", "Tasks A and B: learned eigenfunctions and reconstruction (paper's figures beside ours)", text)
+        record_section(
+            "spectral",
+            "Tasks A and B: learned eigenfunctions and reconstruction (paper's figures beside ours)",
+            text,
+        )
 
 
 if __name__ == "__main__":

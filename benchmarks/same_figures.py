@@ -14,6 +14,7 @@ denoised OBJ, the eigenfunctions and modes, the PNG, the arrays) beside its head
 ``--compare`` puts two such files side by side; ``--record`` writes the comparison into
 RESULTS.md (section same-figures).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,14 +38,19 @@ def _sha(path: Path) -> str:
 
 
 def _ggconv(src: Path, *args: str) -> None:
-    env = dict(os.environ, PYTHONPATH=str(src), OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
-               GGCONV_CACHE_DIR=tempfile.mkdtemp())
+    env = dict(
+        os.environ,
+        PYTHONPATH=str(src),
+        OMP_NUM_THREADS="1",
+        MKL_NUM_THREADS="1",
+        GGCONV_CACHE_DIR=tempfile.mkdtemp(),
+    )
     proc = subprocess.run([sys.executable, "-m", "ggconv", *args], env=env, capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"error: ggconv {' '.join(args)} failed: {proc.stderr.strip()}")
 
 
-_PYTHON_PART = r'''
+_PYTHON_PART = r"""
 import hashlib, json, sys
 import numpy as np
 from ggconv import build_operators, load_mesh
@@ -62,7 +68,7 @@ spot = load_mesh(shared + "/spot/spot_triangulated.obj")
 values, vectors, _ = lbo_eigenfunctions(spot.vertices, spot.triangles, 25)
 out["Task D lbo embedding (spot, 25)"] = {"sha": sha(values) + sha(vectors), "figure": f"lambda_25 {values[-1]:.6g}"}
 print(json.dumps(out))
-'''
+"""
 
 
 def fingerprints(src: Path) -> dict:
@@ -71,24 +77,61 @@ def fingerprints(src: Path) -> dict:
         tmp = Path(tmp)
         for folder in sorted(p for p in (SHARED / "denoise").iterdir() if (p / "noisy.obj").exists()):
             out = tmp / f"denoise-{folder.name}"
-            _ggconv(src, "denoise", str(folder / "noisy.obj"), "--clean", str(folder / "clean.obj"),
-                    "--out", str(out), "--no-pictures", "--quiet")
+            _ggconv(
+                src,
+                "denoise",
+                str(folder / "noisy.obj"),
+                "--clean",
+                str(folder / "clean.obj"),
+                "--out",
+                str(out),
+                "--no-pictures",
+                "--quiet",
+            )
             mad = json.loads((out / "metrics.json").read_text())["MAD"]
             rows[f"denoise {folder.name}"] = {"sha": _sha(out / "denoised.obj"), "figure": f"MAD {mad:.4f}"}
-        _ggconv(src, "eigen", "builtin:blob", "--epochs", "30", "--out", str(tmp / "eigen"), "--no-pictures", "--quiet")
+        _ggconv(
+            src,
+            "eigen",
+            "builtin:blob",
+            "--epochs",
+            "30",
+            "--out",
+            str(tmp / "eigen"),
+            "--no-pictures",
+            "--quiet",
+        )
         m = json.loads((tmp / "eigen" / "metrics.json").read_text())
-        rows["eigen blob, 30 iterations"] = {"sha": _sha(tmp / "eigen" / "eigenfunctions.npy"),
-                                             "figure": f"ER {m['ER']:.4e}"}
-        _ggconv(src, "cmodes", "builtin:blob", "--ne", "8", "--p", "0.5", "--epochs", "30",
-                "--out", str(tmp / "cmodes"), "--no-pictures", "--quiet")
+        rows["eigen blob, 30 iterations"] = {
+            "sha": _sha(tmp / "eigen" / "eigenfunctions.npy"),
+            "figure": f"ER {m['ER']:.4e}",
+        }
+        _ggconv(
+            src,
+            "cmodes",
+            "builtin:blob",
+            "--ne",
+            "8",
+            "--p",
+            "0.5",
+            "--epochs",
+            "30",
+            "--out",
+            str(tmp / "cmodes"),
+            "--no-pictures",
+            "--quiet",
+        )
         m = json.loads((tmp / "cmodes" / "metrics.json").read_text())
-        rows["cmodes blob p 0.5, 30 epochs"] = {"sha": _sha(tmp / "cmodes" / "modes.npy"),
-                                               "figure": f"SR {m['SR']['mean']:.4e}"}
+        rows["cmodes blob p 0.5, 30 epochs"] = {
+            "sha": _sha(tmp / "cmodes" / "modes.npy"),
+            "figure": f"SR {m['SR']['mean']:.4e}",
+        }
         _ggconv(src, "render", "builtin:blob", "--out", str(tmp / "blob.png"))
         rows["render blob"] = {"sha": _sha(tmp / "blob.png"), "figure": ""}
     env = dict(os.environ, PYTHONPATH=str(src), OMP_NUM_THREADS="1", GGCONV_CACHE_DIR=tempfile.mkdtemp())
-    proc = subprocess.run([sys.executable, "-c", _PYTHON_PART, str(SHARED)], env=env, capture_output=True,
-                          text=True, check=True)
+    proc = subprocess.run(
+        [sys.executable, "-c", _PYTHON_PART, str(SHARED)], env=env, capture_output=True, text=True, check=True
+    )
     rows.update(json.loads(proc.stdout))
     return rows
 
@@ -100,8 +143,10 @@ def compare(a: dict, b: dict, names: tuple[str, str]) -> str:
         ra, rb = a["rows"][key], b["rows"].get(key, {})
         equal = ra.get("sha") == rb.get("sha")
         same += equal
-        lines.append(f"| {key} | {ra['figure']} `{ra['sha']}` | {rb.get('figure', '–')} `{rb.get('sha', '–')}` | "
-                     f"{'yes' if equal else '**no**'} |")
+        lines.append(
+            f"| {key} | {ra['figure']} `{ra['sha']}` | {rb.get('figure', '–')} `{rb.get('sha', '–')}` | "
+            f"{'yes' if equal else '**no**'} |"
+        )
     lines.append(f"\n{same} of {len(a['rows'])} outputs identical byte for byte.")
     return "\n".join(lines)
 
@@ -115,20 +160,30 @@ def main() -> None:
     args = parser.parse_args()
     if args.compare:
         a, b = (json.loads(p.read_text()) for p in args.compare)
-        text = (f"Command: `python benchmarks/same_figures.py --src SRC --json X.json` at each commit, then "
-                f"`python benchmarks/same_figures.py --compare A.json B.json{' --record' if args.record else ''}`  \n"
-                f"Commits: {a['commit']} (before issue 15) and {b['commit']}  \n"
-                f"Date: {datetime.date.today().isoformat()}  \n\n"
-                + __doc__.split("\n\n")[2].strip() + "\n\n" + compare(a, b, (a["commit"], b["commit"])))
+        text = (
+            f"Command: `python benchmarks/same_figures.py --src SRC --json X.json` at each commit, then "
+            f"`python benchmarks/same_figures.py --compare A.json B.json{' --record' if args.record else ''}`  \n"
+            f"Commits: {a['commit']} (before issue 15) and {b['commit']}  \n"
+            f"Date: {datetime.date.today().isoformat()}  \n\n"
+            + __doc__.split("\n\n")[2].strip()
+            + "\n\n"
+            + compare(a, b, (a["commit"], b["commit"]))
+        )
         print(text)
         if args.record:
-            record_section("same-figures", "Issue 15: the same figures before and after the reorganization", text)
+            record_section(
+                "same-figures", "Issue 15: the same figures before and after the reorganization", text
+            )
         return
     if not SHARED.is_dir():
         raise SystemExit(f"skipped: {SHARED} is absent (the shared meshes)")
     src = args.src.resolve()
-    commit = subprocess.run(["git", "log", "-1", "--format=%h", "--", "."], cwd=src, capture_output=True,
-                            text=True).stdout.strip() or code_commit()
+    commit = (
+        subprocess.run(
+            ["git", "log", "-1", "--format=%h", "--", "."], cwd=src, capture_output=True, text=True
+        ).stdout.strip()
+        or code_commit()
+    )
     result = {"commit": commit, "rows": fingerprints(src)}
     for key, row in result["rows"].items():
         print(f"{key:40s} {row['figure']:24s} {row['sha']}")

@@ -26,6 +26,7 @@ sparsity = mean fraction of a mode's entries above 1e-3 of its max |ψ|. Finishe
 under ggconv-out/search-cmodes/<commit>/ and skipped when rerun. ``--record`` writes the table
 and the choice into benchmarks/RESULTS.md.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,9 +48,14 @@ LOCALIZE_GRID = [1e-4, 1e-3, 1e-2]
 def _summary(m: dict, ne: int) -> dict:
     import numpy as np
 
-    return {"EOR": m["EOR"]["mean"], "ER": m["ER"]["mean"], "SR": m["SR"]["mean"],
-            "sparsity": m["sparsity"]["mean"], "zero": m["zero_modes"],
-            "rel": m.get("phi_minus_q", float("nan")) / np.sqrt(ne)}
+    return {
+        "EOR": m["EOR"]["mean"],
+        "ER": m["ER"]["mean"],
+        "SR": m["SR"]["mean"],
+        "sparsity": m["sparsity"]["mean"],
+        "zero": m["zero_modes"],
+        "rel": m.get("phi_minus_q", float("nan")) / np.sqrt(ne),
+    }
 
 
 def _job(job: dict) -> dict:
@@ -58,33 +64,63 @@ def _job(job: dict) -> dict:
 
     from ggconv import build_operators, load_mesh
     from ggconv.errors import GGConvError
-    from ggconv.tasks.cmodes import (CModesConfig, compute_cmodes, eigenproblem, localize_modes, mode_metrics,
-                                     sort_by_energy)
+    from ggconv.tasks.cmodes import (
+        CModesConfig,
+        compute_cmodes,
+        eigenproblem,
+        localize_modes,
+        mode_metrics,
+        sort_by_energy,
+    )
 
     torch.set_num_threads(1)
     mesh = load_mesh(MESHES / job["mesh"])
     ops = build_operators(mesh)
     if job["method"] == "admm":
-        cfg = CModesConfig(ne=job["ne"], p=job["p"], method="admm", sparsity=job["S"], max_iter=job["admm_iters"])
+        cfg = CModesConfig(
+            ne=job["ne"], p=job["p"], method="admm", sparsity=job["S"], max_iter=job["admm_iters"]
+        )
         m = compute_cmodes(mesh, ops, cfg, progress=False).metrics
-        return {**job, **_summary(m, job["ne"]), "iterations": m["iterations"], "converged": bool(m["converged"]),
-                "seconds": m["seconds"], "eigenvectors": m["eigenvectors"]["sparsity"]}
-    cfg = CModesConfig(ne=job["ne"], p=job["p"], layer_lam=job["lam"], localize=False,
-                       training={"epochs": job["epochs"]} if job["epochs"] else {})
+        return {
+            **job,
+            **_summary(m, job["ne"]),
+            "iterations": m["iterations"],
+            "converged": bool(m["converged"]),
+            "seconds": m["seconds"],
+            "eigenvectors": m["eigenvectors"]["sparsity"],
+        }
+    cfg = CModesConfig(
+        ne=job["ne"],
+        p=job["p"],
+        layer_lam=job["lam"],
+        localize=False,
+        training={"epochs": job["epochs"]} if job["epochs"] else {},
+    )
     try:
         dense = compute_cmodes(mesh, ops, cfg, progress=False)
-    except GGConvError as exc:   # the trained output lost rank: a failed row, never a choice
+    except GGConvError as exc:  # the trained output lost rank: a failed row, never a choice
         return {**job, "failed": str(exc), "localized": {}}
     problem = eigenproblem(ops, False)
     localized = {}
     for s in LOCALIZE_GRID:
         step = localize_modes(dense.modes, job["p"], s)
-        m = mode_metrics(sort_by_energy(dense.modes @ step.rotation, problem), problem, mesh.vertices, ops.mass)
-        localized[str(s)] = {**_summary({**m, "phi_minus_q": step.phi_minus_q}, job["ne"]),
-                             "iterations": step.iterations, "converged": step.converged, "seconds": step.seconds}
-    return {**job, "epochs": dense.metrics["iterations"], "training_seconds": dense.metrics["seconds"],
-            "dense": _summary(dense.metrics, job["ne"]), "localized": localized,
-            "eigenvectors": dense.metrics["eigenvectors"]["sparsity"]}
+        m = mode_metrics(
+            sort_by_energy(dense.modes @ step.rotation, problem), problem, mesh.vertices, ops.mass
+        )
+        localized[str(s)] = {
+            **_summary({**m, "phi_minus_q": step.phi_minus_q}, job["ne"]),
+            "iterations": step.iterations,
+            "converged": step.converged,
+            "seconds": step.seconds,
+        }
+    return {
+        **job,
+        "epochs": dense.metrics["iterations"],
+        "training_seconds": dense.metrics["seconds"],
+        "dense": _summary(dense.metrics, job["ne"]),
+        "localized": localized,
+        "eigenvectors": dense.metrics["eigenvectors"]["sparsity"],
+    }
 
 
 def main():
@@ -113,10 +149,21 @@ def main():
 
     runs = run_jobs(_job, jobs, args.jobs, keep=KEEP / commit, key=key)
     rows = [r for r in runs if r["method"] == "admm"]
-    for r in runs:   # a G-GNN training gives one row per localization weight (or one failed row)
+    for r in runs:  # a G-GNN training gives one row per localization weight (or one failed row)
         if r["method"] == "ggnn":
-            rows += ([{**r, **r["localized"][str(s)], "S": s, "seconds": r["training_seconds"] + r["localized"][str(s)]["seconds"]}
-                      for s in LOCALIZE_GRID] if "failed" not in r else [{**r, "S": None}])
+            rows += (
+                [
+                    {
+                        **r,
+                        **r["localized"][str(s)],
+                        "S": s,
+                        "seconds": r["training_seconds"] + r["localized"][str(s)]["seconds"],
+                    }
+                    for s in LOCALIZE_GRID
+                ]
+                if "failed" not in r
+                else [{**r, "S": None}]
+            )
 
     def grouped(method, keys):
         out = {}
@@ -129,43 +176,64 @@ def main():
         return float(np.mean([r["sparsity"] for r in per_mesh.values()]))
 
     admm = grouped("admm", ("S",))
-    ok = [k for k, v in admm.items() if len(v) == len(TUNING) and all(r["converged"] and r["rel"] <= 0.1 for r in v.values())]
+    ok = [
+        k
+        for k, v in admm.items()
+        if len(v) == len(TUNING) and all(r["converged"] and r["rel"] <= 0.1 for r in v.values())
+    ]
     choice = {"admm": min(ok, key=lambda k: mean_sparsity(admm[k])) if ok else None, "ggnn": None}
     ggnn = grouped("ggnn", ("lam", "S"))
     if choice["admm"] is not None:
         reference = admm[choice["admm"]]
-        ok = [k for k, v in ggnn.items() if len(v) == len(TUNING) and all(v[m]["SR"] < reference[m]["SR"] for m in v)]
+        ok = [
+            k
+            for k, v in ggnn.items()
+            if len(v) == len(TUNING) and all(v[m]["SR"] < reference[m]["SR"] for m in v)
+        ]
         choice["ggnn"] = min(ok, key=lambda k: mean_sparsity(ggnn[k])) if ok else None
 
-    lines = [f"Command: `python benchmarks/search_cmodes.py --admm-iters {args.admm_iters} --jobs {args.jobs}"
-             f"{f' --epochs {args.epochs}' if args.epochs else ''}"
-             f"{' --record' if args.record else ''}`  ",
-             f"Commit: {commit}  ",
-             f"Machine: {machine()}, {args.jobs} job(s) at 1 thread  ",
-             f"Date: {datetime.date.today().isoformat()}  ",
-             f"Tuning set (no Task C evaluation mesh): {', '.join(f'{n} (p = {p})' for n, p in TUNING)}; Ne = {args.ne}. "
-             "ADMM capped at the iterations given; the G-GNN with ggconv's default training. sparsity = mean fraction "
-             "of entries above 1e-3 of their mode's max |ψ| (the first Ne eigenvectors: "
-             + ", ".join(f"{r['eigenvectors']:.3f} ({r['mesh']})" for r in rows[:1] + [x for x in rows if x['mesh'] != rows[0]['mesh']][:1])
-             + "); `rel` = ‖Φ - Q‖_F / ‖Φ‖_F (ADMM); SR = ‖M - M^(K)‖_F / n_v.", "",
-             "| mesh | p | method | λ (p-GGC) | S | iterations | converged | EOR | ER | SR | sparsity | zero modes | rel | s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Command: `python benchmarks/search_cmodes.py --admm-iters {args.admm_iters} --jobs {args.jobs}"
+        f"{f' --epochs {args.epochs}' if args.epochs else ''}"
+        f"{' --record' if args.record else ''}`  ",
+        f"Commit: {commit}  ",
+        f"Machine: {machine()}, {args.jobs} job(s) at 1 thread  ",
+        f"Date: {datetime.date.today().isoformat()}  ",
+        f"Tuning set (no Task C evaluation mesh): {', '.join(f'{n} (p = {p})' for n, p in TUNING)}; Ne = {args.ne}. "
+        "ADMM capped at the iterations given; the G-GNN with ggconv's default training. sparsity = mean fraction "
+        "of entries above 1e-3 of their mode's max |ψ| (the first Ne eigenvectors: "
+        + ", ".join(
+            f"{r['eigenvectors']:.3f} ({r['mesh']})"
+            for r in rows[:1] + [x for x in rows if x["mesh"] != rows[0]["mesh"]][:1]
+        )
+        + "); `rel` = ‖Φ - Q‖_F / ‖Φ‖_F (ADMM); SR = ‖M - M^(K)‖_F / n_v.",
+        "",
+        "| mesh | p | method | λ (p-GGC) | S | iterations | converged | EOR | ER | SR | sparsity | zero modes | rel | s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         lam = "" if r.get("lam") is None else f"{r['lam']:g}"
         if "failed" in r:
-            lines.append(f"| {r['mesh']} | {r['p']} | {r['method']} | {lam} | – | {r['failed']} | | | | | | | | |")
+            lines.append(
+                f"| {r['mesh']} | {r['p']} | {r['method']} | {lam} | – | {r['failed']} | | | | | | | | |"
+            )
             continue
         s = "" if r.get("S") is None else f"{r['S']:g}"
         rel = f"{r['rel']:.3f}" if r["method"] == "admm" else ""
         its = f"{r['iterations']}" if r["method"] == "admm" else f"{r['epochs']} epochs + {r['iterations']}"
-        lines.append(f"| {r['mesh']} | {r['p']} | {r['method']} | {lam} | {s} | {its} | "
-                     f"{'yes' if r['converged'] else 'no'} | {r['EOR']:.1e} | {r['ER']:.2e} | {r['SR']:.2e} | "
-                     f"{r['sparsity']:.3f} | {r['zero']} | {rel} | {r['seconds']:.0f} |")
-    lines += ["", "Rules (the script's docstring): ADMM — the sparsest S that converged with rel <= 0.1 on both meshes; "
-                  "G-GNN — the sparsest (λ, S) whose SR is below ADMM's on both (the G-GNN's iterations: training "
-                  "epochs + localization iterations, converged = the localization's).  ",
-              f"Chosen: ADMM S = {choice['admm']}, G-GNN (λ, S) = {choice['ggnn']} "
-              "(DEFAULT_SPARSITY and DEFAULT_LAYER_LAM in src/ggconv/tasks/cmodes.py)."]
+        lines.append(
+            f"| {r['mesh']} | {r['p']} | {r['method']} | {lam} | {s} | {its} | "
+            f"{'yes' if r['converged'] else 'no'} | {r['EOR']:.1e} | {r['ER']:.2e} | {r['SR']:.2e} | "
+            f"{r['sparsity']:.3f} | {r['zero']} | {rel} | {r['seconds']:.0f} |"
+        )
+    lines += [
+        "",
+        "Rules (the script's docstring): ADMM — the sparsest S that converged with rel <= 0.1 on both meshes; "
+        "G-GNN — the sparsest (λ, S) whose SR is below ADMM's on both (the G-GNN's iterations: training "
+        "epochs + localization iterations, converged = the localization's).  ",
+        f"Chosen: ADMM S = {choice['admm']}, G-GNN (λ, S) = {choice['ggnn']} "
+        "(DEFAULT_SPARSITY and DEFAULT_LAYER_LAM in src/ggconv/tasks/cmodes.py).",
+    ]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.record:

@@ -8,9 +8,10 @@ grid on every mesh of the tuning set (benchmarks/_denoise_sets.py; evaluation fo
 refused), and reports MAD against the folder's clean mesh. This is choosing defaults on
 development data (docs/paper.md#defaults): each run still trains blind for its full number of epochs —
 no run is stopped, selected or tuned by its own ground truth. The setting with the lowest mean
-MAD (ties: faster) becomes ``ggconv.tasks.denoise.DEFAULTS`` (with the Adam learning rate) (set by hand from the table).
+MAD (ties: faster) becomes ``ggconv.denoise.DEFAULTS`` (with the Adam learning rate) (set by hand from the table).
 ``--record`` writes the table between ``<!-- denoise-search:begin/end -->`` in RESULTS.md.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,10 +30,19 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
 GRIDS = {
     # p, lam, K, width, Adam learning rate
-    "default": list(itertools.product([1.1, 1.5, 1.8], [1.0, 10.0, 30.0, 100.0, 300.0], [3], [8], [1e-3, 1e-2])),
-    "small": [(1.1, 100.0, 3, 8, 1e-3), (1.1, 100.0, 3, 8, 1e-2), (1.1, 30.0, 3, 8, 1e-2),
-              (1.1, 300.0, 3, 8, 1e-2), (1.5, 1.0, 3, 8, 1e-2), (1.8, 1.0, 3, 8, 1e-2),
-              (1.8, 100.0, 3, 8, 1e-2), (1.1, 100.0, 3, 16, 1e-2)],
+    "default": list(
+        itertools.product([1.1, 1.5, 1.8], [1.0, 10.0, 30.0, 100.0, 300.0], [3], [8], [1e-3, 1e-2])
+    ),
+    "small": [
+        (1.1, 100.0, 3, 8, 1e-3),
+        (1.1, 100.0, 3, 8, 1e-2),
+        (1.1, 30.0, 3, 8, 1e-2),
+        (1.1, 300.0, 3, 8, 1e-2),
+        (1.5, 1.0, 3, 8, 1e-2),
+        (1.8, 1.0, 3, 8, 1e-2),
+        (1.8, 100.0, 3, 8, 1e-2),
+        (1.1, 100.0, 3, 16, 1e-2),
+    ],
 }
 
 
@@ -42,7 +52,8 @@ def _one(job) -> dict:
 
     torch.set_num_threads(threads)
     from ggconv import build_operators, load_mesh, metrics
-    from ggconv.tasks.denoise import DenoiseConfig, denoise_ggnn, load_reference
+    from ggconv.denoise import DenoiseConfig, denoise_ggnn
+    from ggconv.tasks.denoise import load_reference
 
     mesh = load_mesh(folder / "noisy.obj")
     reference, _ = load_reference(mesh, folder / "clean.obj")
@@ -51,10 +62,18 @@ def _one(job) -> dict:
     config = DenoiseConfig(lam=lam, p=p, K=K, width=width, epochs=epochs, lr=lr, stop="epochs")
     t0 = time.perf_counter()
     run = denoise_ggnn(mesh, build_operators(mesh), config, progress=False)
-    return {"mesh": folder.name, "p": p, "lam": lam, "K": K, "width": width, "lr": lr, "epochs": epochs,
-            "MAD": metrics.mad(run.vertices, reference, mesh.triangles),
-            "MAD_noisy": metrics.mad(mesh.vertices, reference, mesh.triangles),
-            "seconds": time.perf_counter() - t0}
+    return {
+        "mesh": folder.name,
+        "p": p,
+        "lam": lam,
+        "K": K,
+        "width": width,
+        "lr": lr,
+        "epochs": epochs,
+        "MAD": metrics.mad(run.vertices, reference, mesh.triangles),
+        "MAD_noisy": metrics.mad(mesh.vertices, reference, mesh.triangles),
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def _table(rows, args) -> str:
@@ -62,18 +81,22 @@ def _table(rows, args) -> str:
     settings = list(dict.fromkeys((r["p"], r["lam"], r["K"], r["width"], r["lr"]) for r in rows))
     by = {(r["mesh"], r["p"], r["lam"], r["K"], r["width"], r["lr"]): r for r in rows}
     noisy = {r["mesh"]: r["MAD_noisy"] for r in rows}
-    cmd = (f"python benchmarks/search_denoise.py --meshes {' '.join(meshes)} --epochs {args.epochs} "
-           f"--grid {args.grid} --jobs {args.jobs}{' --record' if args.record else ''}")
-    head = (f"Command: `{cmd}`  \n"
-            f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} "
-            f"thread(s) each (the machine was shared; seconds are indicative only)  \n"
-            f"Date: {datetime.date.today().isoformat()}  \n"
-            "Single-instance G-GNN: 6 non-parametric E-GGC layers, L3 only, Adam, seed 0; "
-            "MAD (degrees) against clean.obj after the last epoch (never the best epoch)\n\n"
-            "| p | λ | K | F | lr | " + " | ".join(meshes) + " | mean MAD | mean s |\n"
-            "|---|---|---|---|---|" + "---|" * (len(meshes) + 2) + "\n"
-            "| (noisy) | | | | | " + " | ".join(f"{noisy[m]:.2f}" for m in meshes) + " | "
-            f"{sum(noisy.values()) / len(noisy):.2f} | |\n")
+    cmd = (
+        f"python benchmarks/search_denoise.py --meshes {' '.join(meshes)} --epochs {args.epochs} "
+        f"--grid {args.grid} --jobs {args.jobs}{' --record' if args.record else ''}"
+    )
+    head = (
+        f"Command: `{cmd}`  \n"
+        f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} "
+        f"thread(s) each (the machine was shared; seconds are indicative only)  \n"
+        f"Date: {datetime.date.today().isoformat()}  \n"
+        "Single-instance G-GNN: 6 non-parametric E-GGC layers, L3 only, Adam, seed 0; "
+        "MAD (degrees) against clean.obj after the last epoch (never the best epoch)\n\n"
+        "| p | λ | K | F | lr | " + " | ".join(meshes) + " | mean MAD | mean s |\n"
+        "|---|---|---|---|---|" + "---|" * (len(meshes) + 2) + "\n"
+        "| (noisy) | | | | | " + " | ".join(f"{noisy[m]:.2f}" for m in meshes) + " | "
+        f"{sum(noisy.values()) / len(noisy):.2f} | |\n"
+    )
     lines = []
     scored = []
     for s in settings:
@@ -83,38 +106,59 @@ def _table(rows, args) -> str:
         mean = sum(c["MAD"] for c in cells) / len(cells)
         secs = sum(c["seconds"] for c in cells) / len(cells)
         scored.append((mean, secs, s))
-        lines.append(f"| {s[0]:g} | {s[1]:g} | {s[2]} | {s[3]} | {s[4]:g} | " + " | ".join(f"{c['MAD']:.2f}" for c in cells)
-                     + f" | {mean:.2f} | {secs:.0f} |\n")
+        lines.append(
+            f"| {s[0]:g} | {s[1]:g} | {s[2]} | {s[3]} | {s[4]:g} | "
+            + " | ".join(f"{c['MAD']:.2f}" for c in cells)
+            + f" | {mean:.2f} | {secs:.0f} |\n"
+        )
     best = min(scored) if scored else None
-    tail = (f"\nLowest mean MAD: p = {best[2][0]:g}, λ = {best[2][1]:g}, K = {best[2][2]}, F = {best[2][3]} "
-            f"lr = {best[2][4]:g} ({best[0]:.2f}°)\n" if best else "")
+    tail = (
+        f"\nLowest mean MAD: p = {best[2][0]:g}, λ = {best[2][1]:g}, K = {best[2][2]}, F = {best[2][3]} "
+        f"lr = {best[2][4]:g} ({best[0]:.2f}°)\n"
+        if best
+        else ""
+    )
     return head + "".join(lines) + tail
-
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--meshes", nargs="+", default=list(TUNING), help="tuning-set folders (default: all of it)")
+    parser.add_argument(
+        "--meshes", nargs="+", default=list(TUNING), help="tuning-set folders (default: all of it)"
+    )
     parser.add_argument("--epochs", type=int, default=2000)
     parser.add_argument("--grid", choices=sorted(GRIDS), default="default")
     parser.add_argument("--jobs", type=int, default=1)
-    parser.add_argument("--threads", type=int, default=None, help="torch threads per job (default: cores / jobs)")
+    parser.add_argument(
+        "--threads", type=int, default=None, help="torch threads per job (default: cores / jobs)"
+    )
     parser.add_argument("--json", type=Path, default=None, help="also write the raw rows here")
-    parser.add_argument("--keep", type=Path, default=ROOT / "ggconv-out" / "search-denoise",
-                        help="finished runs are kept under DIR/<commit of src/>/ and not rerun (default: ggconv-out/search-denoise)")
+    parser.add_argument(
+        "--keep",
+        type=Path,
+        default=ROOT / "ggconv-out" / "search-denoise",
+        help="finished runs are kept under DIR/<commit of src/>/ and not rerun (default: ggconv-out/search-denoise)",
+    )
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
     args.threads = args.threads or max(1, (os.cpu_count() or 1) // args.jobs)
     outside = [m for m in args.meshes if m not in TUNING]
     if outside:
-        sys.exit(f"error: {', '.join(outside)} not in the tuning set ({', '.join(TUNING)}; benchmarks/_denoise_sets.py)")
+        sys.exit(
+            f"error: {', '.join(outside)} not in the tuning set ({', '.join(TUNING)}; benchmarks/_denoise_sets.py)"
+        )
     folders = [DATA / m for m in args.meshes]
     missing = [str(f) for f in folders if not (f / "noisy.obj").exists()]
     if missing:
         sys.exit(f"error: not found: {', '.join(missing)} (the shared meshes are needed)")
     jobs = [(f, *s, args.epochs, args.threads) for s in GRIDS[args.grid] for f in folders]
-    rows = run_jobs(_one, jobs, args.jobs, args.keep / code_commit(),
-                    key=lambda j: f"{j[0].name}-p{j[1]:g}-lam{j[2]:g}-K{j[3]}-F{j[4]}-lr{j[5]:g}-e{j[6]}")
+    rows = run_jobs(
+        _one,
+        jobs,
+        args.jobs,
+        args.keep / code_commit(),
+        key=lambda j: f"{j[0].name}-p{j[1]:g}-lam{j[2]:g}-K{j[3]}-F{j[4]}-lr{j[5]:g}-e{j[6]}",
+    )
     text = _table(rows, args)
     print(text)
     if args.json:

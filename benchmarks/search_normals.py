@@ -15,6 +15,7 @@ with Taubin and bilateral filtering at their defaults — their clean meshes are
 The method is deterministic, so one run per cell. ``--record`` writes the section
 ``normals-search`` of RESULTS.md.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,9 +30,11 @@ from _results import code_commit, machine, record_section  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
 #: (p, λ, K, rounds) of each grid tried, in order; ``--grid`` reruns an earlier one
-GRIDS = {"first": list(itertools.product([1.01, 1.1], [0.1, 0.3, 1.0], [100, 300, 1000], [1])),
-         "second": list(itertools.product([1.01], [0.3, 1.0, 3.0], [30, 100, 300], [1, 3, 10])),
-         "final": list(itertools.product([1.01], [0.3, 1.0, 3.0, 10.0], [10, 30, 100, 300], [1, 3, 10, 30]))}
+GRIDS = {
+    "first": list(itertools.product([1.01, 1.1], [0.1, 0.3, 1.0], [100, 300, 1000], [1])),
+    "second": list(itertools.product([1.01], [0.3, 1.0, 3.0], [30, 100, 300], [1, 3, 10])),
+    "final": list(itertools.product([1.01], [0.3, 1.0, 3.0, 10.0], [10, 30, 100, 300], [1, 3, 10, 30])),
+}
 
 
 def _load(folder):
@@ -43,10 +46,12 @@ def _load(folder):
 
 
 def _config(setting):
-    from ggconv.tasks.denoise import NormalFilterConfig
+    from ggconv.denoise import NormalFilterConfig
 
     p, lam, K, rounds = setting
-    return NormalFilterConfig(p=p, lam=lam, K=K, rounds=rounds, smooth=0)   # the filter alone (search_smooth.py adds the rest)
+    return NormalFilterConfig(
+        p=p, lam=lam, K=K, rounds=rounds, smooth=0
+    )  # the filter alone (search_smooth.py adds the rest)
 
 
 def _timed(fn):
@@ -56,8 +61,12 @@ def _timed(fn):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--grid", choices=tuple(GRIDS), default="final", help="the grid to search (default final)")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--grid", choices=tuple(GRIDS), default="final", help="the grid to search (default final)"
+    )
     parser.add_argument("--record", action="store_true", help="write the tables into benchmarks/RESULTS.md")
     args = parser.parse_args()
     if args.record and args.grid != "final":
@@ -68,12 +77,12 @@ def main() -> None:
 
     from ggconv import metrics
     from ggconv.baselines.denoise import bilateral, taubin
-    from ggconv.tasks.denoise import NORMAL_DEFAULTS, filter_normals_eggc
+    from ggconv.denoise import NORMAL_DEFAULTS, filter_normals_eggc
 
     if not DATA.is_dir():
         raise SystemExit(f"skipped: {DATA} is absent (the shared noisy/clean pairs)")
     torch.set_num_threads(1)
-    commit = code_commit()   # at the start: the code the figures come from
+    commit = code_commit()  # at the start: the code the figures come from
     folders = sorted(p for p in DATA.iterdir() if (p / "noisy.obj").exists() and (p / "clean.obj").exists())
     tuning = [f for f in folders if split_of(f.name) == "tuning"]
 
@@ -94,56 +103,83 @@ def main() -> None:
         v, t = mesh.vertices, mesh.triangles
         chosen = _config(best)
         (ours, seconds) = _timed(lambda: filter_normals_eggc(v, t, chosen))
-        row = {"folder": folder.name, "split": split_of(folder.name), "n_v": mesh.n_vertices,
-               "noisy": metrics.mad(v, clean, t), "eggc": metrics.mad(ours, clean, t), "eggc_s": seconds,
-               "taubin": metrics.mad(taubin(v, t), clean, t), "bilateral": metrics.mad(bilateral(v, t), clean, t)}
+        row = {
+            "folder": folder.name,
+            "split": split_of(folder.name),
+            "n_v": mesh.n_vertices,
+            "noisy": metrics.mad(v, clean, t),
+            "eggc": metrics.mad(ours, clean, t),
+            "eggc_s": seconds,
+            "taubin": metrics.mad(taubin(v, t), clean, t),
+            "bilateral": metrics.mad(bilateral(v, t), clean, t),
+        }
         rows.append(row)
         print(row, flush=True)
 
-    head = ["| p | λ | K | rounds | " + " | ".join(f.name for f in tuning) + " | mean |", "|---" * (len(tuning) + 5) + "|"]
+    head = [
+        "| p | λ | K | rounds | " + " | ".join(f.name for f in tuning) + " | mean |",
+        "|---" * (len(tuning) + 5) + "|",
+    ]
     for setting in grid:
         mark = "**%.2f**" if setting == best else "%.2f"
-        head.append(f"| {setting[0]:g} | {setting[1]:g} | {setting[2]} | {setting[3]} | "
-                    + " | ".join(f"{search[(f.name, *setting)]:.2f}" for f in tuning) + f" | {mark % means[setting]} |")
-    table = ["| folder | split | vertices | noisy | eggc-normals | s | Taubin | bilateral |", "|---" * 8 + "|"]
+        head.append(
+            f"| {setting[0]:g} | {setting[1]:g} | {setting[2]} | {setting[3]} | "
+            + " | ".join(f"{search[(f.name, *setting)]:.2f}" for f in tuning)
+            + f" | {mark % means[setting]} |"
+        )
+    table = [
+        "| folder | split | vertices | noisy | eggc-normals | s | Taubin | bilateral |",
+        "|---" * 8 + "|",
+    ]
     for r in rows:
-        table.append(f"| {r['folder']} | {r['split']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['eggc']:.2f} | "
-                     f"{r['eggc_s']:.1f} | {r['taubin']:.2f} | {r['bilateral']:.2f} |")
+        table.append(
+            f"| {r['folder']} | {r['split']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['eggc']:.2f} | "
+            f"{r['eggc_s']:.1f} | {r['taubin']:.2f} | {r['bilateral']:.2f} |"
+        )
     lines = []
     for split in ("tuning", "evaluation"):
         part = [r for r in rows if r["split"] == split]
         mean = {k: float(np.mean([r[k] for r in part])) for k in ("noisy", "eggc", "taubin", "bilateral")}
         wins = sum(r["eggc"] < min(r["taubin"], r["bilateral"]) for r in part)
-        table.append(f"| **mean, {split} ({len(part)})** | | | {mean['noisy']:.2f} | **{mean['eggc']:.2f}** | | "
-                     f"{mean['taubin']:.2f} | {mean['bilateral']:.2f} |")
-        lines.append(f"- {split} set: eggc-normals below both Taubin and bilateral on {wins} of {len(part)} "
-                     f"folders ({wins / len(part):.0%}); mean MAD {mean['eggc']:.2f}° vs Taubin "
-                     f"{mean['taubin']:.2f}°, bilateral {mean['bilateral']:.2f}°")
-    note = ("the defaults in the code are this choice" if best == defaults else
-            f"**the code's NORMAL_DEFAULTS {defaults} differ from this choice: update them**")
-    text = "\n".join([
-        "Command: `python benchmarks/search_normals.py --record`  ",
-        f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {machine()}, torch {torch.__version__} (1 thread)  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
-        "",
-        "`--method eggc-normals`: the non-parametric E-GGC layer (49) on the dual graph of faces "
-        "(unit weights between edge-adjacent faces, the normalized Laplacian (15)), acting on the unit face "
-        "normals with fidelity λ to the noisy ones, ε factor 1e-3; the normals renormalized, then 20 "
-        "iterations of the vertex update (Sun et al. 2007); R rounds, each from the updated mesh's normals. MAD in degrees against clean.obj.",
-        "",
-        f"Search on the tuning set ({', '.join(TUNING)}); rule: lowest mean MAD, ties fewer iterations. "
-        f"Chosen: p {best[0]:g}, λ {best[1]:g}, K {best[2]}, R {best[3]} — {note}.",
-        "",
-        *head,
-        "",
-        "Every folder with the chosen setting (evaluation folders never enter the search); Taubin and "
-        "bilateral at their defaults (λ 0.5, μ 0.53, 50 iterations; σ_s 0.35, 20 + 20 iterations):",
-        "",
-        *table,
-        "",
-        *lines,
-    ])
+        table.append(
+            f"| **mean, {split} ({len(part)})** | | | {mean['noisy']:.2f} | **{mean['eggc']:.2f}** | | "
+            f"{mean['taubin']:.2f} | {mean['bilateral']:.2f} |"
+        )
+        lines.append(
+            f"- {split} set: eggc-normals below both Taubin and bilateral on {wins} of {len(part)} "
+            f"folders ({wins / len(part):.0%}); mean MAD {mean['eggc']:.2f}° vs Taubin "
+            f"{mean['taubin']:.2f}°, bilateral {mean['bilateral']:.2f}°"
+        )
+    note = (
+        "the defaults in the code are this choice"
+        if best == defaults
+        else f"**the code's NORMAL_DEFAULTS {defaults} differ from this choice: update them**"
+    )
+    text = "\n".join(
+        [
+            "Command: `python benchmarks/search_normals.py --record`  ",
+            f"Commit: {commit} (the last commit of src/)  ",
+            f"Machine: {machine()}, torch {torch.__version__} (1 thread)  ",
+            f"Date: {datetime.date.today().isoformat()}  ",
+            "",
+            "`--method eggc-normals`: the non-parametric E-GGC layer (49) on the dual graph of faces "
+            "(unit weights between edge-adjacent faces, the normalized Laplacian (15)), acting on the unit face "
+            "normals with fidelity λ to the noisy ones, ε factor 1e-3; the normals renormalized, then 20 "
+            "iterations of the vertex update (Sun et al. 2007); R rounds, each from the updated mesh's normals. MAD in degrees against clean.obj.",
+            "",
+            f"Search on the tuning set ({', '.join(TUNING)}); rule: lowest mean MAD, ties fewer iterations. "
+            f"Chosen: p {best[0]:g}, λ {best[1]:g}, K {best[2]}, R {best[3]} — {note}.",
+            "",
+            *head,
+            "",
+            "Every folder with the chosen setting (evaluation folders never enter the search); Taubin and "
+            "bilateral at their defaults (λ 0.5, μ 0.53, 50 iterations; σ_s 0.35, 20 + 20 iterations):",
+            "",
+            *table,
+            "",
+            *lines,
+        ]
+    )
     print(text)
     if args.record:
         record_section("normals-search", "Task E: E-GGC on face normals (eggc-normals)", text)

@@ -4,12 +4,12 @@
 
 The TV flow of ``eggc-normals`` (p 1.01) keeps the creases of piecewise-flat shapes and leaves
 false creases on curved ones; Taubin smoothing after it removes those and rounds the real ones.
-Where the filtered mesh's Gauss-map spread (``tasks.denoise.gauss_map_spread``: the share of
+Where the filtered mesh's Gauss-map spread (``ggconv.denoise.gauss_map_spread``: the share of
 2,000 sphere cells that holds 80% of the area by normal) exceeds τ — a statistic of the noisy run
 alone — the rule filters the noisy mesh again at exponent p_c for R_c rounds (a curved shape may
 want less than a total variation) and smooths it by Taubin iterations, their count either
 "white" — the first even count at which the residual against the noisy mesh is uncorrelated
-across edges (``tasks.denoise.whitest_taubin``) — or N = c × level² (even), with level the noise
+across edges (``ggconv.denoise.whitest_taubin``) — or N = c × level² (even), with level the noise
 level σ̂/h estimated from the noisy mesh (:func:`noise_level_of`: Taubin's N iterations smooth over
 about sqrt(N) edges, so noise σ wants N ∝ (σ/h)²); elsewhere it runs F more filter rounds with
 range weights of width σ_r on the dual graph (more rounds straighten a flat shape's creases and
@@ -18,7 +18,7 @@ flatten curved ones into facets; σ_r = 0: no range weight).
 Search set: the three tuning folders and the noisy copies (58) of ``SYNTHETIC_TUNING``
 (benchmarks/_denoise_sets.py: common shapes that are no evaluation shape, and the tuning folders'
 clean meshes at other levels, curved ones at 0.1 and 0.2 too; the three folders alone hold one
-curved shape). Grid: the dual graph's weights (``tasks.denoise.DUAL_WEIGHTS``: unit, or each pair of
+curved shape). Grid: the dual graph's weights (``ggconv.denoise.DUAL_WEIGHTS``: unit, or each pair of
 faces by the length of the edge they share; every filter round of the row uses them); the count
 in ``SCALES`` (c 250-2000, or white); (p_c, R_c) in
 ``CURVED_FILTERS`` (p 1.01-2, 5 or 10 rounds); F in {0, 10, 20, 30, 45, 60}; σ_r in {0, 0.2, 0.3,
@@ -36,6 +36,7 @@ length weights were added in the eighth session. The evaluation folders are then
 previous default), with the rule, with Taubin and with bilateral filtering at their defaults;
 their clean meshes are read only to score. ``--record`` writes the section ``smooth-search``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,11 +52,21 @@ ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes"
 DATA = MESHES / "denoise"
 #: the curved branch's Taubin count: N = c × level² (even), level the noise level estimated from the noisy
-#: mesh; or "white": the first even count whose residual is white (``tasks.denoise.whitest_taubin``)
+#: mesh; or "white": the first even count whose residual is white (``ggconv.denoise.whitest_taubin``)
 SCALES = (250, 500, 700, 1000, 1400, 2000, "white")
 #: the curved branch's filter (p, rounds), the first the filter's defaults (no rerun)
-CURVED_FILTERS = ((1.01, 10), (1.01, 5), (1.3, 10), (1.3, 5), (1.5, 10), (1.5, 5), (1.8, 10), (1.8, 5), (2.0, 10),
-                  (2.0, 5))
+CURVED_FILTERS = (
+    (1.01, 10),
+    (1.01, 5),
+    (1.3, 10),
+    (1.3, 5),
+    (1.5, 10),
+    (1.5, 5),
+    (1.8, 10),
+    (1.8, 5),
+    (2.0, 10),
+    (2.0, 5),
+)
 #: for comparison: the previous rule's curved finish (p, rounds, a fixed Taubin count)
 PREVIOUS_CURVED = (1.5, 10, 80)
 EXTRA_ROUNDS = (0, 10, 20, 30, 45, 60)
@@ -63,10 +74,10 @@ RANGE_SIGMAS = (0.0, 0.2, 0.3, 0.5)
 
 
 def noise_level_of(vertices, triangles) -> float:
-    """σ̂/h of ``tasks.denoise.estimate_noise_level`` over the triangles' edges, read as at most 1."""
+    """σ̂/h of ``ggconv.denoise.estimate_noise_level`` over the triangles' edges, read as at most 1."""
     import numpy as np
 
-    from ggconv.tasks.denoise import estimate_noise_level, triangle_edges
+    from ggconv.denoise import estimate_noise_level, triangle_edges
 
     level = estimate_noise_level(vertices, triangles, triangle_edges(triangles))["level"]
     return min(float(level), 1.0) if np.isfinite(level) else 1.0
@@ -91,7 +102,8 @@ def _curved_key(p, rounds, scale):
 def _case(spec):
     """(name, noisy vertices, triangles, clean vertices) of a folder name or a synthetic spec."""
     from ggconv import load_mesh
-    from ggconv.tasks.denoise import add_noise, load_reference
+    from ggconv.denoise import add_noise
+    from ggconv.tasks.denoise import load_reference
 
     if isinstance(spec, str):
         mesh = load_mesh(DATA / spec / "noisy.obj")
@@ -109,7 +121,12 @@ def _search_row(job):
 
     from ggconv import metrics
     from ggconv.baselines.denoise import taubin
-    from ggconv.tasks.denoise import NormalFilterConfig, gauss_map_spread, normal_filter_rounds, whitest_taubin
+    from ggconv.denoise import (
+        NormalFilterConfig,
+        gauss_map_spread,
+        normal_filter_rounds,
+        whitest_taubin,
+    )
 
     torch.set_num_threads(1)
     spec, weights = job
@@ -118,18 +135,24 @@ def _search_row(job):
     level = noise_level_of(v, t)
     count = {c: curved_smoothing_iterations(level, c) for c in SCALES if c != "white"}
     white, white_count, _ = whitest_taubin(v, v, t)
-    row = {"case": name, "n_v": len(v), "noisy": metrics.mad(v, clean, t), "level": level,
-           "taubin": metrics.mad(taubin(v, t), clean, t), "taubin white": metrics.mad(white, clean, t),
-           "white counts": {"taubin": white_count}}
+    row = {
+        "case": name,
+        "n_v": len(v),
+        "noisy": metrics.mad(v, clean, t),
+        "level": level,
+        "taubin": metrics.mad(taubin(v, t), clean, t),
+        "taubin white": metrics.mad(white, clean, t),
+        "white counts": {"taubin": white_count},
+    }
     counts = sorted({*count.values(), PREVIOUS_CURVED[2]})
-    filtered = {}     # (p, rounds) -> the noisy mesh filtered; the filter's own is CURVED_FILTERS[0]
+    filtered = {}  # (p, rounds) -> the noisy mesh filtered; the filter's own is CURVED_FILTERS[0]
     for p in sorted({p for p, _ in CURVED_FILTERS}):
         x, done = np.asarray(v, dtype=np.float64), 0
         for rounds in sorted(r for q, r in CURVED_FILTERS if q == p):
             x, done = normal_filter_rounds(x, t, replace(config, p=p), rounds - done), rounds
             filtered[p, rounds] = x
             smoothed, mads, at = x, {}, 0
-            for n in counts:          # even counts compose: N after M is N + M (curved_smoothing_iterations)
+            for n in counts:  # even counts compose: N after M is N + M (curved_smoothing_iterations)
                 smoothed, at = taubin(smoothed, t, iterations=n - at), n
                 mads[n] = metrics.mad(smoothed, clean, t)
             row.update({_curved_key(p, rounds, c): mads[count[c]] for c in count})
@@ -153,19 +176,29 @@ def _evaluation_row(folder):
 
     from ggconv import metrics
     from ggconv.baselines.denoise import bilateral, taubin
-    from ggconv.tasks.denoise import NormalFilterConfig, filter_normals_eggc
+    from ggconv.denoise import NormalFilterConfig, filter_normals_eggc
 
     torch.set_num_threads(1)
     name, v, t, clean = _case(folder)
     info: dict = {}
     auto = filter_normals_eggc(v, t, NormalFilterConfig(), info)
-    return {"case": name, "split": split_of(name), "n_v": len(v), "noisy": metrics.mad(v, clean, t),
-            "filter": metrics.mad(filter_normals_eggc(v, t, NormalFilterConfig(smooth=0)), clean, t),
-            "auto": metrics.mad(auto, clean, t), "spread": info["gauss_map_spread"],
-            "finish": (f"p {info.get('refiltered_p', NormalFilterConfig.p):g}, Taubin {info['smooth_iterations']} "
-                       f"(ρ {info['residual_whiteness']:+.3f})" if "residual_whiteness" in info
-                       else f"{info['extra_rounds']} more rounds"), "taubin": metrics.mad(taubin(v, t), clean, t),
-            "bilateral": metrics.mad(bilateral(v, t), clean, t)}
+    return {
+        "case": name,
+        "split": split_of(name),
+        "n_v": len(v),
+        "noisy": metrics.mad(v, clean, t),
+        "filter": metrics.mad(filter_normals_eggc(v, t, NormalFilterConfig(smooth=0)), clean, t),
+        "auto": metrics.mad(auto, clean, t),
+        "spread": info["gauss_map_spread"],
+        "finish": (
+            f"p {info.get('refiltered_p', NormalFilterConfig.p):g}, Taubin {info['smooth_iterations']} "
+            f"(ρ {info['residual_whiteness']:+.3f})"
+            if "residual_whiteness" in info
+            else f"{info['extra_rounds']} more rounds"
+        ),
+        "taubin": metrics.mad(taubin(v, t), clean, t),
+        "bilateral": metrics.mad(bilateral(v, t), clean, t),
+    }
 
 
 def choose(rows):
@@ -191,96 +224,133 @@ def choose(rows):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--jobs", type=int, default=2, help="worker processes, one thread each (default 2)")
     parser.add_argument("--record", action="store_true", help="write the tables into benchmarks/RESULTS.md")
     args = parser.parse_args()
     import numpy as np
     import torch
 
-    from ggconv.tasks.denoise import AUTO_SMOOTH, DUAL_WEIGHTS, NORMAL_DEFAULTS
+    from ggconv.denoise import AUTO_SMOOTH, DUAL_WEIGHTS, NORMAL_DEFAULTS
 
     if not DATA.is_dir():
         raise SystemExit(f"skipped: {DATA} is absent (the shared noisy/clean pairs)")
-    commit = code_commit()   # at the start: the code the figures come from
-    folders = sorted(p.name for p in DATA.iterdir() if (p / "noisy.obj").exists() and (p / "clean.obj").exists())
+    commit = code_commit()  # at the start: the code the figures come from
+    folders = sorted(
+        p.name for p in DATA.iterdir() if (p / "noisy.obj").exists() and (p / "clean.obj").exists()
+    )
     with ProcessPoolExecutor(args.jobs) as pool:
         specs = [*TUNING, *SYNTHETIC_TUNING]
         rows = list(pool.map(_search_row, [(spec, w) for w in DUAL_WEIGHTS for spec in specs]))
         for r in rows:
             print(r, flush=True)
-        by_weights = {w: rows[i * len(specs):(i + 1) * len(specs)] for i, w in enumerate(DUAL_WEIGHTS)}
+        by_weights = {w: rows[i * len(specs) : (i + 1) * len(specs)] for i, w in enumerate(DUAL_WEIGHTS)}
         choices = {w: choose(group) for w, group in by_weights.items()}
-        weights = min(DUAL_WEIGHTS, key=lambda w: round(choices[w][-1], 9))      # ties: the earlier (unit)
+        weights = min(DUAL_WEIGHTS, key=lambda w: round(choices[w][-1], 9))  # ties: the earlier (unit)
         search = by_weights[weights]
         p_c, r_c, n, extra, sigma, tau, mean = choices[weights]
-        # the code's curved count is the whiteness rule (tasks.denoise.whitest_taubin)
-        chosen = (weights, p_c, r_c, n, extra, sigma, round(tau, 3)) == (NORMAL_DEFAULTS["dual_weights"], *(
-            AUTO_SMOOTH[k] for k in ("curved_p", "curved_rounds")), "white", *(
-            AUTO_SMOOTH[k] for k in ("flat_rounds", "range_sigma", "spread")))
+        # the code's curved count is the whiteness rule (ggconv.denoise.whitest_taubin)
+        chosen = (weights, p_c, r_c, n, extra, sigma, round(tau, 3)) == (
+            NORMAL_DEFAULTS["dual_weights"],
+            *(AUTO_SMOOTH[k] for k in ("curved_p", "curved_rounds")),
+            "white",
+            *(AUTO_SMOOTH[k] for k in ("flat_rounds", "range_sigma", "spread")),
+        )
         evaluation = list(pool.map(_evaluation_row, [f for f in folders if split_of(f) == "evaluation"]))
-    columns = (["R+0"] + [_flat_key(k, g) for g in RANGE_SIGMAS for k in EXTRA_ROUNDS[1:]]
-               + [_curved_key(q, rounds, n) for q, rounds in CURVED_FILTERS]
-               + [_curved_key(p_c, r_c, k) for k in SCALES if k != n] + ["previous", "taubin", "taubin white"])
-    head = ["| case | vertices | noisy | level | spread | " + " | ".join(columns) + " | white N | rule |",
-            "|---" * (len(columns) + 7) + "|"]
+    columns = (
+        ["R+0"]
+        + [_flat_key(k, g) for g in RANGE_SIGMAS for k in EXTRA_ROUNDS[1:]]
+        + [_curved_key(q, rounds, n) for q, rounds in CURVED_FILTERS]
+        + [_curved_key(p_c, r_c, k) for k in SCALES if k != n]
+        + ["previous", "taubin", "taubin white"]
+    )
+    head = [
+        "| case | vertices | noisy | level | spread | " + " | ".join(columns) + " | white N | rule |",
+        "|---" * (len(columns) + 7) + "|",
+    ]
     for r in sorted(search, key=lambda r: r["spread"]):
         rule = r[_curved_key(p_c, r_c, n)] if r["spread"] > tau else r[_flat_key(extra, sigma)]
-        head.append(f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['level']:.3f} | {r['spread']:.3f} | "
-                    + " | ".join(f"{r[k]:.2f}" for k in columns) + f" | {r['white counts'][p_c, r_c]} | {rule:.2f} |")
-    head.append(f"| **mean ({len(search)})** | | {np.mean([r['noisy'] for r in search]):.2f} | | | "
-                + " | ".join(f"{np.mean([r[k] for r in search]):.2f}" for k in columns) + f" | | **{mean:.2f}** |")
-    table = ["| folder | vertices | noisy | spread | auto's finish | eggc-normals, filter alone | eggc-normals, --eggc-smooth auto | Taubin | bilateral |",
-             "|---" * 9 + "|"]
+        head.append(
+            f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['level']:.3f} | {r['spread']:.3f} | "
+            + " | ".join(f"{r[k]:.2f}" for k in columns)
+            + f" | {r['white counts'][p_c, r_c]} | {rule:.2f} |"
+        )
+    head.append(
+        f"| **mean ({len(search)})** | | {np.mean([r['noisy'] for r in search]):.2f} | | | "
+        + " | ".join(f"{np.mean([r[k] for r in search]):.2f}" for k in columns)
+        + f" | | **{mean:.2f}** |"
+    )
+    table = [
+        "| folder | vertices | noisy | spread | auto's finish | eggc-normals, filter alone | eggc-normals, --eggc-smooth auto | Taubin | bilateral |",
+        "|---" * 9 + "|",
+    ]
     for r in evaluation:
-        table.append(f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['spread']:.3f} | {r['finish']} | "
-                     f"{r['filter']:.2f} | {r['auto']:.2f} | {r['taubin']:.2f} | {r['bilateral']:.2f} |")
-    means = {k: float(np.mean([r[k] for r in evaluation])) for k in ("noisy", "filter", "auto", "taubin", "bilateral")}
-    table.append(f"| **mean ({len(evaluation)})** | | {means['noisy']:.2f} | | | {means['filter']:.2f} | "
-                 f"**{means['auto']:.2f}** | {means['taubin']:.2f} | {means['bilateral']:.2f} |")
-    lines = [f"- {label}: below both Taubin and bilateral on {wins} of {len(evaluation)} folders "
-             f"({wins / len(evaluation):.0%}); mean MAD {means[key]:.2f}°"
-             for key, label in (("filter", "filter alone"), ("auto", "--eggc-smooth auto"))
-             for wins in [sum(r[key] < min(r["taubin"], r["bilateral"]) for r in evaluation)]]
-    note = ("the code's AUTO_SMOOTH is this choice" if chosen else
-            f"**the code's AUTO_SMOOTH {AUTO_SMOOTH} and dual weights {NORMAL_DEFAULTS['dual_weights']!r} differ "
-            "from this choice: update them**")
-    others = "; ".join(f"{w}: mean {c[-1]:.2f}° (p_c {c[0]:g}, R_c {c[1]}, c {c[2]}, F {c[3]}, σ_r {c[4]:g}, τ {c[5]:.3f})"
-                       for w, c in choices.items())
-    text = "\n".join([
-        "Command: `python benchmarks/search_smooth.py --record`  ",
-        f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {machine()}, torch {torch.__version__} ({args.jobs} jobs at 1 thread)  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
-        "",
-        "`--eggc-smooth auto`: after the E-GGC normal filter (its defaults from normals-search), where the "
-        "filtered mesh's Gauss-map spread exceeds τ the noisy mesh filtered again at p_c for R_c rounds, then "
-        "Taubin iterations (λ 0.5, μ 0.53): c = white, until the residual against the noisy mesh is white (the first even "
-        "count whose correlation across edges ρ reaches 0, `whitest_taubin`), or N = c × level², rounded to an even count "
-        "(level: the noise level σ̂/h estimated from the noisy mesh); elsewhere F more filter rounds with range weights σ_r. "
-        "MAD in degrees.",
-        "",
-        f"Search set: the tuning folders ({', '.join(TUNING)}) and noisy copies (58, seed {SYNTHETIC_SEED}) of "
-        "clean meshes no evaluation folder holds (`SYNTHETIC_TUNING`, named shape@level). Rule: lowest mean "
-        f"MAD, ties to the filter's own p and rounds, then smaller c (white last), fewer F, smaller σ_r, over each "
-        f"weighting of the dual graph (`--eggc-weights`: unit, or by the shared edge's length), ties to unit. Best per "
-        f"weighting: {others}. Chosen: weights {weights}, p_c {p_c:g}, "
-        f"R_c {r_c}, c {n if n == 'white' else format(n, 'g')}, F {extra}, σ_r {sigma:g}, τ {tau:.3f} — {note}. Columns R+F σ: the filter with F more "
-        "rounds at range width σ (σ0: no range weight; R+0: the filter alone, its default 10 rounds); p R ×c: the "
-        "noisy mesh filtered at p for R rounds, then c × level² Taubin iterations (even) or (white) Taubin until the "
-        "residual is white; previous: an earlier rule's curved finish "
-        f"(p {PREVIOUS_CURVED[0]:g}, {PREVIOUS_CURVED[1]} rounds, then a fixed {PREVIOUS_CURVED[2]} iterations); "
-        "taubin: Taubin alone at its defaults (50 iterations); taubin white: Taubin alone until the residual is white; "
-        "white N: the count of the chosen filter's white column; rule: the chosen values.",
-        "",
-        *head,
-        "",
-        "The evaluation folders (never in the search), once each:",
-        "",
-        *table,
-        "",
-        *lines,
-    ])
+        table.append(
+            f"| {r['case']} | {r['n_v']:,} | {r['noisy']:.2f} | {r['spread']:.3f} | {r['finish']} | "
+            f"{r['filter']:.2f} | {r['auto']:.2f} | {r['taubin']:.2f} | {r['bilateral']:.2f} |"
+        )
+    means = {
+        k: float(np.mean([r[k] for r in evaluation]))
+        for k in ("noisy", "filter", "auto", "taubin", "bilateral")
+    }
+    table.append(
+        f"| **mean ({len(evaluation)})** | | {means['noisy']:.2f} | | | {means['filter']:.2f} | "
+        f"**{means['auto']:.2f}** | {means['taubin']:.2f} | {means['bilateral']:.2f} |"
+    )
+    lines = [
+        f"- {label}: below both Taubin and bilateral on {wins} of {len(evaluation)} folders "
+        f"({wins / len(evaluation):.0%}); mean MAD {means[key]:.2f}°"
+        for key, label in (("filter", "filter alone"), ("auto", "--eggc-smooth auto"))
+        for wins in [sum(r[key] < min(r["taubin"], r["bilateral"]) for r in evaluation)]
+    ]
+    note = (
+        "the code's AUTO_SMOOTH is this choice"
+        if chosen
+        else f"**the code's AUTO_SMOOTH {AUTO_SMOOTH} and dual weights {NORMAL_DEFAULTS['dual_weights']!r} differ "
+        "from this choice: update them**"
+    )
+    others = "; ".join(
+        f"{w}: mean {c[-1]:.2f}° (p_c {c[0]:g}, R_c {c[1]}, c {c[2]}, F {c[3]}, σ_r {c[4]:g}, τ {c[5]:.3f})"
+        for w, c in choices.items()
+    )
+    text = "\n".join(
+        [
+            "Command: `python benchmarks/search_smooth.py --record`  ",
+            f"Commit: {commit} (the last commit of src/)  ",
+            f"Machine: {machine()}, torch {torch.__version__} ({args.jobs} jobs at 1 thread)  ",
+            f"Date: {datetime.date.today().isoformat()}  ",
+            "",
+            "`--eggc-smooth auto`: after the E-GGC normal filter (its defaults from normals-search), where the "
+            "filtered mesh's Gauss-map spread exceeds τ the noisy mesh filtered again at p_c for R_c rounds, then "
+            "Taubin iterations (λ 0.5, μ 0.53): c = white, until the residual against the noisy mesh is white (the first even "
+            "count whose correlation across edges ρ reaches 0, `whitest_taubin`), or N = c × level², rounded to an even count "
+            "(level: the noise level σ̂/h estimated from the noisy mesh); elsewhere F more filter rounds with range weights σ_r. "
+            "MAD in degrees.",
+            "",
+            f"Search set: the tuning folders ({', '.join(TUNING)}) and noisy copies (58, seed {SYNTHETIC_SEED}) of "
+            "clean meshes no evaluation folder holds (`SYNTHETIC_TUNING`, named shape@level). Rule: lowest mean "
+            f"MAD, ties to the filter's own p and rounds, then smaller c (white last), fewer F, smaller σ_r, over each "
+            f"weighting of the dual graph (`--eggc-weights`: unit, or by the shared edge's length), ties to unit. Best per "
+            f"weighting: {others}. Chosen: weights {weights}, p_c {p_c:g}, "
+            f"R_c {r_c}, c {n if n == 'white' else format(n, 'g')}, F {extra}, σ_r {sigma:g}, τ {tau:.3f} — {note}. Columns R+F σ: the filter with F more "
+            "rounds at range width σ (σ0: no range weight; R+0: the filter alone, its default 10 rounds); p R ×c: the "
+            "noisy mesh filtered at p for R rounds, then c × level² Taubin iterations (even) or (white) Taubin until the "
+            "residual is white; previous: an earlier rule's curved finish "
+            f"(p {PREVIOUS_CURVED[0]:g}, {PREVIOUS_CURVED[1]} rounds, then a fixed {PREVIOUS_CURVED[2]} iterations); "
+            "taubin: Taubin alone at its defaults (50 iterations); taubin white: Taubin alone until the residual is white; "
+            "white N: the count of the chosen filter's white column; rule: the chosen values.",
+            "",
+            *head,
+            "",
+            "The evaluation folders (never in the search), once each:",
+            "",
+            *table,
+            "",
+            *lines,
+        ]
+    )
     print(text)
     if args.record:
         record_section("smooth-search", "Task E: smoothing after the normal filter (--eggc-smooth)", text)

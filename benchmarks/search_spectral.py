@@ -21,6 +21,7 @@ Rule: among the settings with SR ratio < 1 on every tuning mesh and a probe time
 (src/ggconv/tasks/spectral.py). Finished runs are kept under ggconv-out/search-spectral/ and
 skipped when rerun. ``--record`` writes the table into benchmarks/RESULTS.md.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,9 +39,24 @@ TUNING = ["woody.obj", "bumpy.off", "fertility.off", "cheburashka.obj", "rocker-
 
 # Named settings: SpectralConfig fields over BASE (the defaults these settings were searched from,
 # spelled out so that a rerun at a later commit trains the same networks).
-BASE = {"epochs": 3000, "K": 1, "lam": 1.0, "gamma1": 1.0, "gamma2": 100.0, "lr": 3e-2, "output": "orthonormal",
-        "post_step": "ritz", "optimizer": "adam", "lbfgs_iters": 0, "dtype": "float32", "mass": False,
-        "input": "xyz", "input_smoothing": 0, "width_factor": 1, "loss_scale": "mesh"}
+BASE = {
+    "epochs": 3000,
+    "K": 1,
+    "lam": 1.0,
+    "gamma1": 1.0,
+    "gamma2": 100.0,
+    "lr": 3e-2,
+    "output": "orthonormal",
+    "post_step": "ritz",
+    "optimizer": "adam",
+    "lbfgs_iters": 0,
+    "dtype": "float32",
+    "mass": False,
+    "input": "xyz",
+    "input_smoothing": 0,
+    "width_factor": 1,
+    "loss_scale": "mesh",
+}
 RAW = {"output": "raw", "post_step": "none", "loss_scale": "none"}
 LBFGS = {"optimizer": "lbfgs", "dtype": "float64", "epochs": 1000}
 SETTINGS = {
@@ -75,8 +91,11 @@ SETTINGS = {
 }
 # today's default under the residual loss scale (L1 against the coordinates' eigen residual)
 for _gamma1, _suffix in ((1.0, ""), (100.0, " g100"), (1000.0, " g1000")):
-    SETTINGS[f"lbfgs K8 w2 degree 400 residual{_suffix}"] = {**SETTINGS["lbfgs K8 w2 degree 400"],
-                                                             "loss_scale": "residual", "gamma1": _gamma1}
+    SETTINGS[f"lbfgs K8 w2 degree 400 residual{_suffix}"] = {
+        **SETTINGS["lbfgs K8 w2 degree 400"],
+        "loss_scale": "residual",
+        "gamma1": _gamma1,
+    }
 # today's default in float32 (issue 13: the epoch at 556k vertices, benchmarks/eigen_floor.py)
 SETTINGS["lbfgs K8 w2 degree 400 float32"] = {**SETTINGS["lbfgs K8 w2 degree 400"], "dtype": "float32"}
 # the raw output under the two relative loss scales (issue 13: the same γ's at every size, loss_scale.py)
@@ -104,8 +123,16 @@ def _job(job: dict) -> dict:
     seconds = time.perf_counter() - t0
     m = basis_metrics(run.basis, ops, mesh.vertices)
     lanczos, _ = lanczos_baseline(ops, mesh.vertices, job["ne"])
-    return {**job, "ER": m["ER"], "EOR": m["EOR"], "SR": m["SR"], "SR_lanczos": lanczos["SR"],
-            "seconds": seconds, "epochs": run.result.epochs, "n_vertices": mesh.n_vertices}
+    return {
+        **job,
+        "ER": m["ER"],
+        "EOR": m["EOR"],
+        "SR": m["SR"],
+        "SR_lanczos": lanczos["SR"],
+        "seconds": seconds,
+        "epochs": run.result.epochs,
+        "n_vertices": mesh.n_vertices,
+    }
 
 
 def probe_seconds(setting: str, ne: int, epochs: int = 10) -> float:
@@ -126,7 +153,9 @@ def probe_seconds(setting: str, ne: int, epochs: int = 10) -> float:
     config = SpectralConfig(ne=ne, **{**BASE, **SETTINGS[setting]})
     train_spectral(mesh.vertices, ops, replace(config, epochs=2), sggc_layer("sggc-param"), progress=False)
     t0 = time.perf_counter()
-    run = train_spectral(mesh.vertices, ops, replace(config, epochs=epochs), sggc_layer("sggc-param"), progress=False)
+    run = train_spectral(
+        mesh.vertices, ops, replace(config, epochs=epochs), sggc_layer("sggc-param"), progress=False
+    )
     per_epoch = run.result.seconds / max(run.result.epochs, 1)
     return per_epoch * config.epochs + (time.perf_counter() - t0 - run.result.seconds)
 
@@ -142,55 +171,92 @@ def main():
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--record", action="store_true")
-    parser.add_argument("--tag", default="spectral-search",
-                        help="RESULTS.md section to record into (default spectral-search, the defaults' provenance)")
+    parser.add_argument(
+        "--tag",
+        default="spectral-search",
+        help="RESULTS.md section to record into (default spectral-search, the defaults' provenance)",
+    )
     args = parser.parse_args()
     missing = [m for m in TUNING if not (MESHES / m).exists()]
     if missing:
         sys.exit(f"error: tuning meshes not found in {MESHES}: {', '.join(missing)}")
     commit = code_commit(SPECTRAL_CODE)
-    jobs = [{"mesh": m, "setting": s, "ne": args.ne, "threads": args.threads, "commit": commit}
-            for s in args.settings for m in TUNING]
-    rows = run_jobs(_job, jobs, args.jobs, keep=KEEP / commit,
-                    key=lambda j: f"{Path(j['mesh']).stem}-{j['setting'].replace(' ', '_')}-ne{j['ne']}")
+    jobs = [
+        {"mesh": m, "setting": s, "ne": args.ne, "threads": args.threads, "commit": commit}
+        for s in args.settings
+        for m in TUNING
+    ]
+    rows = run_jobs(
+        _job,
+        jobs,
+        args.jobs,
+        keep=KEEP / commit,
+        key=lambda j: f"{Path(j['mesh']).stem}-{j['setting'].replace(' ', '_')}-ne{j['ne']}",
+    )
     table = {}
     for r in rows:
         table.setdefault(r["setting"], {})[r["mesh"]] = r
-    timing = run_jobs(_probe_job, [{"setting": s, "ne": args.ne} for s in args.settings], 1,
-                      keep=KEEP / commit / "probe", key=lambda j: j["setting"].replace(" ", "_"))
+    timing = run_jobs(
+        _probe_job,
+        [{"setting": s, "ne": args.ne} for s in args.settings],
+        1,
+        keep=KEEP / commit / "probe",
+        key=lambda j: j["setting"].replace(" ", "_"),
+    )
     probe = {t["setting"]: t["seconds"] for t in timing}
     summary = []
     for setting, per_mesh in table.items():
         ers = [per_mesh[m]["ER"] for m in TUNING]
         ratios = [per_mesh[m]["SR"] / per_mesh[m]["SR_lanczos"] for m in TUNING]
-        summary.append((setting, math.exp(sum(math.log(e) for e in ers) / len(ers)), max(ratios),
-                        max(per_mesh[m]["EOR"] for m in TUNING), sum(per_mesh[m]["seconds"] for m in TUNING),
-                        probe[setting]))
+        summary.append(
+            (
+                setting,
+                math.exp(sum(math.log(e) for e in ers) / len(ers)),
+                max(ratios),
+                max(per_mesh[m]["EOR"] for m in TUNING),
+                sum(per_mesh[m]["seconds"] for m in TUNING),
+                probe[setting],
+            )
+        )
     eligible = [s for s in summary if s[2] < 1.0 and s[5] <= TIME_LIMIT_S]
     chosen = min(eligible, key=lambda s: s[1])[0] if eligible else None
-    head = "| setting | " + " | ".join(f"{Path(m).stem} ER / SR÷SR_L" for m in TUNING) + \
-           " | ER (geo. mean) | worst SR÷SR_L | worst EOR | seconds (sum) | probe s (41k vertices) |"
-    lines = [f"Command: `python benchmarks/search_spectral.py --ne {args.ne} --jobs {args.jobs} --threads {args.threads}"
-             f"{' --settings ' + ' '.join(repr(s) for s in args.settings) if args.settings != list(SETTINGS) else ''}"
-             f"{' --tag ' + args.tag if args.tag != 'spectral-search' else ''} --record`  ",
-             f"Commit: {commit} (the last commit of the code these runs execute)  ",
-             f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} thread(s)  ",
-             f"Date: {datetime.date.today().isoformat()}  ",
-             f"Tuning set (no evaluation mesh): {', '.join(TUNING)}; Ne = {args.ne}; one parametric S-GGC layer. "
-             "SR÷SR_L = SR of the learned basis over SR of the first Ne Lanczos eigenvectors (< 1: the learned "
-             "basis reconstructs the shape better). Settings are SpectralConfig fields over `BASE` in the "
-             "script; `paper`/`adam-raw` = the raw output as printed / with the earlier Adam setting; `orth` = the "
-             "orthonormal output with the Rayleigh-Ritz post-step, γ's relative (docs/paper.md#loss-scale); "
-             "`w2`/`w4` = n_f = 2 Ne / 4 Ne; `degree` = sqrt(degree)-weighted input; `smooth` = 100 S-GGC "
-             "smoothing steps of it; `lbfgs` = L-BFGS in float64, 1000 iterations unless a count follows (Adam: 3000 epochs).", "",
-             head, "|" + "---|" * (len(TUNING) + 6)]
+    head = (
+        "| setting | "
+        + " | ".join(f"{Path(m).stem} ER / SR÷SR_L" for m in TUNING)
+        + " | ER (geo. mean) | worst SR÷SR_L | worst EOR | seconds (sum) | probe s (41k vertices) |"
+    )
+    lines = [
+        f"Command: `python benchmarks/search_spectral.py --ne {args.ne} --jobs {args.jobs} --threads {args.threads}"
+        f"{' --settings ' + ' '.join(repr(s) for s in args.settings) if args.settings != list(SETTINGS) else ''}"
+        f"{' --tag ' + args.tag if args.tag != 'spectral-search' else ''} --record`  ",
+        f"Commit: {commit} (the last commit of the code these runs execute)  ",
+        f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} thread(s)  ",
+        f"Date: {datetime.date.today().isoformat()}  ",
+        f"Tuning set (no evaluation mesh): {', '.join(TUNING)}; Ne = {args.ne}; one parametric S-GGC layer. "
+        "SR÷SR_L = SR of the learned basis over SR of the first Ne Lanczos eigenvectors (< 1: the learned "
+        "basis reconstructs the shape better). Settings are SpectralConfig fields over `BASE` in the "
+        "script; `paper`/`adam-raw` = the raw output as printed / with the earlier Adam setting; `orth` = the "
+        "orthonormal output with the Rayleigh-Ritz post-step, γ's relative (docs/paper.md#loss-scale); "
+        "`w2`/`w4` = n_f = 2 Ne / 4 Ne; `degree` = sqrt(degree)-weighted input; `smooth` = 100 S-GGC "
+        "smoothing steps of it; `lbfgs` = L-BFGS in float64, 1000 iterations unless a count follows (Adam: 3000 epochs).",
+        "",
+        head,
+        "|" + "---|" * (len(TUNING) + 6),
+    ]
     for setting, er, worst, eor, sec, probe_s in summary:
-        cells = " | ".join(f"{table[setting][m]['ER']:.2e} / {table[setting][m]['SR'] / table[setting][m]['SR_lanczos']:.2f}"
-                           for m in TUNING)
-        lines.append(f"| {setting} | {cells} | {er:.2e} | {worst:.2f} | {eor:.1e} | {sec:.0f} | {probe_s:.0f} |")
-    lines += ["", f"Rule: the lowest geometric-mean ER among the settings with SR÷SR_L < 1 on every tuning mesh and a "
-                  f"probe time within {TIME_LIMIT_S:.0f} s. "
-                  f"Chosen: **{chosen}**" + (f" ({SETTINGS[chosen]})" if chosen else " (none eligible)") + "."]
+        cells = " | ".join(
+            f"{table[setting][m]['ER']:.2e} / {table[setting][m]['SR'] / table[setting][m]['SR_lanczos']:.2f}"
+            for m in TUNING
+        )
+        lines.append(
+            f"| {setting} | {cells} | {er:.2e} | {worst:.2f} | {eor:.1e} | {sec:.0f} | {probe_s:.0f} |"
+        )
+    lines += [
+        "",
+        f"Rule: the lowest geometric-mean ER among the settings with SR÷SR_L < 1 on every tuning mesh and a "
+        f"probe time within {TIME_LIMIT_S:.0f} s. "
+        f"Chosen: **{chosen}**" + (f" ({SETTINGS[chosen]})" if chosen else " (none eligible)") + ".",
+    ]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.record:

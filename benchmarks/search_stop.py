@@ -8,6 +8,7 @@ For each tuning folder (benchmarks/_denoise_sets.py) the default single-instance
 the noisy mesh). Rule, fixed before looking: the setting with the lowest mean MAD over the tuning
 set (ties: fewer mean epochs). ``--record`` writes section ``stop-search``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,20 +27,31 @@ def _one(job) -> dict:
 
     torch.set_num_threads(1)
     from ggconv import build_operators, load_mesh, metrics
-    from ggconv.tasks import denoise as dn
+    from ggconv import denoise as dn
+    from ggconv.tasks import denoise as tasks_denoise
 
     folder, factor = job
     mesh = load_mesh(DATA / folder / "noisy.obj")
-    clean, _ = dn.load_reference(mesh, DATA / folder / "clean.obj")
-    config = dn.DenoiseConfig(stop="epochs") if factor is None else \
-        dn.DenoiseConfig(stop="discrepancy", stop_factor=factor)
+    clean, _ = tasks_denoise.load_reference(mesh, DATA / folder / "clean.obj")
+    config = (
+        dn.DenoiseConfig(stop="epochs")
+        if factor is None
+        else dn.DenoiseConfig(stop="discrepancy", stop_factor=factor)
+    )
     run = dn.denoise_ggnn(mesh, build_operators(mesh), config, progress=False)
-    return {"folder": folder, "factor": factor, "epochs": run.epochs, "seconds": run.seconds,
-            "MAD": metrics.mad(run.vertices, clean, mesh.triangles)}
+    return {
+        "folder": folder,
+        "factor": factor,
+        "epochs": run.epochs,
+        "seconds": run.seconds,
+        "MAD": metrics.mad(run.vertices, clean, mesh.triangles),
+    }
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--record", action="store_true")
     args = parser.parse_args()
@@ -58,25 +70,32 @@ def main() -> None:
     def name(c):
         return "`--stop epochs` (2000)" if c is None else f"`--stop discrepancy --stop-factor {c:g}`"
 
-    lines = ["| setting | " + " | ".join(f"{f} MAD (epochs)" for f in TUNING) + " | mean MAD | mean epochs |",
-             "|---" * (len(TUNING) + 3) + "|"]
+    lines = [
+        "| setting | " + " | ".join(f"{f} MAD (epochs)" for f in TUNING) + " | mean MAD | mean epochs |",
+        "|---" * (len(TUNING) + 3) + "|",
+    ]
     for c in settings:
         mark = "**%.2f**" if c == best else "%.2f"
-        lines.append(f"| {name(c)} | " + " | ".join(f"{cell[(f, c)]['MAD']:.2f} ({cell[(f, c)]['epochs']})" for f in TUNING)
-                     + f" | {mark % mean[c]} | {epochs[c]:.0f} |")
-    text = "\n".join([
-        f"Command: `python benchmarks/search_stop.py --jobs {args.jobs}{' --record' if args.record else ''}`  ",
-        f"Commit: {commit} (the last commit of src/)  ",
-        f"Machine: {machine()}, {args.jobs} job(s) at 1 thread  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
-        "",
-        "The default single-instance G-GNN (`--method ggnn`) on the tuning set, MAD in degrees against "
-        "clean.obj (read only to score). Rule: lowest mean MAD, ties fewer epochs.",
-        "",
-        *lines,
-        "",
-        f"Chosen: {name(best)}.",
-    ])
+        lines.append(
+            f"| {name(c)} | "
+            + " | ".join(f"{cell[(f, c)]['MAD']:.2f} ({cell[(f, c)]['epochs']})" for f in TUNING)
+            + f" | {mark % mean[c]} | {epochs[c]:.0f} |"
+        )
+    text = "\n".join(
+        [
+            f"Command: `python benchmarks/search_stop.py --jobs {args.jobs}{' --record' if args.record else ''}`  ",
+            f"Commit: {commit} (the last commit of src/)  ",
+            f"Machine: {machine()}, {args.jobs} job(s) at 1 thread  ",
+            f"Date: {datetime.date.today().isoformat()}  ",
+            "",
+            "The default single-instance G-GNN (`--method ggnn`) on the tuning set, MAD in degrees against "
+            "clean.obj (read only to score). Rule: lowest mean MAD, ties fewer epochs.",
+            "",
+            *lines,
+            "",
+            f"Chosen: {name(best)}.",
+        ]
+    )
     print(text)
     if args.record:
         record_section("stop-search", "Task E: the G-GNN's stop rule, chosen on the tuning set", text)

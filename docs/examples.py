@@ -4,8 +4,10 @@
 
 Each example is the command shown in tasks.md, on a built-in shape (Task D on the shared textured
 `spot`, skipped with a note when ../shared/meshes is absent). The console output of each is printed;
-one picture per command is copied into docs/img/ at most 900 pixels wide. It took 50 minutes on the 2-core machine shared with other jobs.
+one picture per command is copied into docs/img/ at most 900 pixels wide. It took 50 minutes on the
+2-core machine shared with other jobs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,27 +28,62 @@ def examples(out: Path) -> list[tuple[str, str, str | None]]:
     return [
         ("info", "ggconv info builtin:blob", None),
         ("render", f"ggconv render builtin:blob --views 2 --out {o}/render.png", "render.png"),
-        ("eigen", f"ggconv eigen builtin:blob --epochs 200 --out {o}/eigen --overwrite",
-         "eigen/eigenfunctions.png"),
-        ("render-field", f"ggconv render builtin:blob --field {o}/eigen/eigenfunctions.npy --columns 1 2 3 "
-         f"--colorbar --out {o}/render-field.png", "render-field.png"),
-        ("reconstruct", f"ggconv reconstruct builtin:blob --ne 8 50 --epochs 200 --out {o}/reconstruct --overwrite",
-         "reconstruct/reconstructions.png"),
-        ("cmodes", f"ggconv cmodes builtin:blob --ne 8 --p 0.5 --epochs 300 --out {o}/cmodes --overwrite",
-         "cmodes/modes.png"),
+        (
+            "eigen",
+            f"ggconv eigen builtin:blob --epochs 200 --out {o}/eigen --overwrite",
+            "eigen/eigenfunctions.png",
+        ),
+        (
+            "render-field",
+            f"ggconv render builtin:blob --field {o}/eigen/eigenfunctions.npy --columns 1 2 3 "
+            f"--colorbar --out {o}/render-field.png",
+            "render-field.png",
+        ),
+        (
+            "reconstruct",
+            f"ggconv reconstruct builtin:blob --ne 8 50 --epochs 200 --out {o}/reconstruct --overwrite",
+            "reconstruct/reconstructions.png",
+        ),
+        (
+            "cmodes",
+            f"ggconv cmodes builtin:blob --ne 8 --p 0.5 --epochs 300 --out {o}/cmodes --overwrite",
+            "cmodes/modes.png",
+        ),
         ("noise", f"ggconv noise builtin:blob --level 0.3 --seed 1 --out {o}/scans/blob.obj", None),
-        ("denoise", f"ggconv denoise {o}/scans/blob.obj --clean builtin:blob --out {o}/denoise --overwrite",
-         "denoise/denoise.png"),
-        ("denoise-ggnn", f"ggconv denoise {o}/scans/blob.obj --method ggnn --clean builtin:blob "
-         f"--out {o}/denoise-ggnn --overwrite", None),
-        ("denoise-train", f"ggconv denoise-train builtin:sphere builtin:torus --copies 20 --levels 0.1:0.5 "
-         f"--epochs 10 --model {o}/denoiser.safetensors", None),
-        ("denoise-model", f"ggconv denoise {o}/scans/blob.obj --model {o}/denoiser.safetensors --clean builtin:blob "
-         f"--out {o}/denoise-model --overwrite", None),
-        ("field-data", f"ggconv field-data {SPOT}/spot_triangulated.obj --texture {SPOT}/spot_texture.png "
-         f"--split 20:5:5 --size 128x128 --out {o}/spot-views", None),
-        ("field", f"ggconv field {o}/spot-views --embedding ggnn --ne 25 --epochs 20 --out {o}/field --overwrite",
-         "field/test_grid.png"),
+        (
+            "denoise",
+            f"ggconv denoise {o}/scans/blob.obj --clean builtin:blob --out {o}/denoise --overwrite",
+            "denoise/denoise.png",
+        ),
+        (
+            "denoise-ggnn",
+            f"ggconv denoise {o}/scans/blob.obj --method ggnn --clean builtin:blob "
+            f"--out {o}/denoise-ggnn --overwrite",
+            None,
+        ),
+        (
+            "denoise-train",
+            f"ggconv denoise-train builtin:sphere builtin:torus --copies 20 --levels 0.1:0.5 "
+            f"--epochs 10 --model {o}/denoiser.safetensors",
+            None,
+        ),
+        (
+            "denoise-model",
+            f"ggconv denoise {o}/scans/blob.obj --model {o}/denoiser.safetensors --clean builtin:blob "
+            f"--out {o}/denoise-model --overwrite",
+            None,
+        ),
+        (
+            "field-data",
+            f"ggconv field-data {SPOT}/spot_triangulated.obj --texture {SPOT}/spot_texture.png "
+            f"--split 20:5:5 --size 128x128 --out {o}/spot-views",
+            None,
+        ),
+        (
+            "field",
+            f"ggconv field {o}/spot-views --embedding ggnn --ne 25 --epochs 20 --out {o}/field --overwrite",
+            "field/test_grid.png",
+        ),
         ("noise-torus", f"ggconv noise builtin:torus --level 0.3 --seed 2 --out {o}/scans/torus.obj", None),
         ("batch", f"ggconv batch denoise {o}/scans --out {o}/batch", None),
         ("view", f"ggconv view {o}/eigen --out {o}/eigen.html", None),

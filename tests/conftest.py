@@ -1,4 +1,5 @@
 """Shared fixtures: the public test meshes and a set of bad mesh files built on the fly."""
+
 from __future__ import annotations
 
 import struct
@@ -71,11 +72,13 @@ def build_bad_operator_files(folder: Path) -> dict[str, Path]:
     """Files that load but have no operators (the fuzzer's finds): ``info`` must refuse them with
     one error line, not robust-laplacian's RuntimeError."""
     folder.mkdir(parents=True, exist_ok=True)
-    files = {"two_points.obj": "v 0 0 0\nv 1 0 0\n",
-             "four_points.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n",
-             "no_faces.off": "OFF\n3 0 0\n0 0 0\n1 0 0\n0 1 0\n",
-             "collinear_points.obj": "".join(f"v {i} {2 * i} 0\n" for i in range(40)),
-             "box_beyond_float64.obj": "v -1e308 0 0\nv 1e308 0 0\nv 0 1 0\nf 1 2 3\n"}
+    files = {
+        "two_points.obj": "v 0 0 0\nv 1 0 0\n",
+        "four_points.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n",
+        "no_faces.off": "OFF\n3 0 0\n0 0 0\n1 0 0\n0 1 0\n",
+        "collinear_points.obj": "".join(f"v {i} {2 * i} 0\n" for i in range(40)),
+        "box_beyond_float64.obj": "v -1e308 0 0\nv 1e308 0 0\nv 0 1 0\nf 1 2 3\n",
+    }
     for name, text in files.items():
         (folder / name).write_text(text)
     return {name: folder / name for name in files}

@@ -1,4 +1,5 @@
 """Small generated meshes and operators shared by the unit tests (no files needed)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -7,6 +8,7 @@ import trimesh
 
 from ggconv.mesh import mesh_from_arrays
 from ggconv.operators import build_operators
+from ggconv.torch_operators import GraphOperator
 
 
 def sphere_mesh(subdivisions: int = 2, jitter: float = 0.0, seed: int = 0):
@@ -19,7 +21,7 @@ def sphere_mesh(subdivisions: int = 2, jitter: float = 0.0, seed: int = 0):
 
 def sphere_operator(subdivisions: int = 2, dtype=torch.float64, weights: str = "robust", jitter: float = 0.1):
     mesh = sphere_mesh(subdivisions, jitter)
-    return mesh, build_operators(mesh, weights, cache=False).torch(dtype=dtype)
+    return mesh, GraphOperator.from_operators(build_operators(mesh, weights, cache=False), dtype=dtype)
 
 
 def textured_sphere(subdivisions: int = 2, soup: bool = True):
@@ -28,14 +30,15 @@ def textured_sphere(subdivisions: int = 2, soup: bool = True):
     file vertices, so that loading welds them all (as UV seams are welded)."""
     s = trimesh.creation.icosphere(subdivisions)
     v, f = np.array(s.vertices), np.array(s.faces)
-    p = v[f]                                                    # (m, 3, 3) corner positions
+    p = v[f]  # (m, 3, 3) corner positions
     u = np.arctan2(p[..., 2], p[..., 0]) / (2.0 * np.pi) + 0.5
-    u = np.where(u.max(axis=1, keepdims=True) - u > 0.5, u + 1.0, u)    # no triangle spans the seam
+    u = np.where(u.max(axis=1, keepdims=True) - u > 0.5, u + 1.0, u)  # no triangle spans the seam
     t = 1.0 - np.arccos(np.clip(p[..., 1], -1.0, 1.0)) / np.pi
     uvs = np.stack([u, t], axis=-1)
     if soup:
-        return mesh_from_arrays(p.reshape(-1, 3), np.arange(3 * len(f)).reshape(-1, 3), corner_uvs=uvs,
-                                name="textured_sphere")
+        return mesh_from_arrays(
+            p.reshape(-1, 3), np.arange(3 * len(f)).reshape(-1, 3), corner_uvs=uvs, name="textured_sphere"
+        )
     return mesh_from_arrays(v, f, corner_uvs=uvs, name="textured_sphere")
 
 
@@ -69,8 +72,10 @@ def brute_force_prox(z, beta, p: float) -> np.ndarray:
     beta = np.broadcast_to(np.asarray(beta, dtype=np.float64), z.shape)
     out = np.empty(z.size)
     for k, (zk, bk) in enumerate(zip(z.ravel(), beta.ravel())):
+
         def h(t, zk=zk, bk=bk):
             return 0.5 * (t - zk) ** 2 + bk * abs(t) ** p
+
         grid = np.linspace(min(0.0, zk), max(0.0, zk), 2001)
         i = int(np.argmin(0.5 * (grid - zk) ** 2 + bk * np.abs(grid) ** p))
         lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]

@@ -1,7 +1,9 @@
 """Bad mesh files through the CLI: exit status 2 and exactly one ``error:`` line, no traceback.
 
-Each case runs ``python -m ggconv info FILE`` in its own process (in parallel, one per CPU); the files come from ``build_bad_mesh_files`` in conftest.py.
+Each case runs ``python -m ggconv info FILE`` in its own process (in parallel, one per CPU); the files
+come from ``build_bad_mesh_files`` in conftest.py.
 """
+
 from __future__ import annotations
 
 import os
@@ -17,8 +19,13 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 
 def _run_one(path: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-m", "ggconv", "info", str(path)], capture_output=True,
-                          text=True, env=env, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "ggconv", "info", str(path)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
 
 
 def _run_all(paths: dict[str, Path]) -> dict[str, subprocess.CompletedProcess]:
@@ -39,19 +46,22 @@ def test_cli_refuses_bad_meshes_with_one_error_line(bad_mesh_files_session):
     assert not failures, "\n".join(failures)
 
 
-@pytest.mark.parametrize("argv", [
-    ["eigen", "builtin:sphere", "--epochs", "5", "--out", "{file}"],
-    ["eigen", "builtin:sphere", "--epochs", "5", "--out", "{file}/sub"],
-    ["reconstruct", "builtin:sphere", "--epochs", "5", "--out", "{file}"],
-    ["cmodes", "builtin:sphere", "--ne", "4", "--p", "1", "--out", "{file}"],
-    ["denoise", "builtin:sphere", "--out", "{file}"],
-    ["render", "builtin:sphere", "--out", "{file}/picture.png"],
-    ["render", "builtin:sphere", "--out", "{folder}"],
-    ["noise", "builtin:sphere", "--level", "0.2", "--out", "{file}/noisy.obj"],
-    ["denoise-train", "builtin:sphere", "--model", "{file}/model.safetensors"],
-    ["batch", "eigen", "builtin:sphere", "--out", "{file}"],
-    ["eigen", "builtin:sphere", "--resume", "{folder}/no-such-run"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["eigen", "builtin:sphere", "--epochs", "5", "--out", "{file}"],
+        ["eigen", "builtin:sphere", "--epochs", "5", "--out", "{file}/sub"],
+        ["reconstruct", "builtin:sphere", "--epochs", "5", "--out", "{file}"],
+        ["cmodes", "builtin:sphere", "--ne", "4", "--p", "1", "--out", "{file}"],
+        ["denoise", "builtin:sphere", "--out", "{file}"],
+        ["render", "builtin:sphere", "--out", "{file}/picture.png"],
+        ["render", "builtin:sphere", "--out", "{folder}"],
+        ["noise", "builtin:sphere", "--level", "0.2", "--out", "{file}/noisy.obj"],
+        ["denoise-train", "builtin:sphere", "--model", "{file}/model.safetensors"],
+        ["batch", "eigen", "builtin:sphere", "--out", "{file}"],
+        ["eigen", "builtin:sphere", "--resume", "{folder}/no-such-run"],
+    ],
+)
 def test_an_output_that_cannot_be_written_fails_before_any_work(tmp_path, capsys, argv):
     from ggconv.cli import main
 
@@ -59,7 +69,11 @@ def test_an_output_that_cannot_be_written_fails_before_any_work(tmp_path, capsys
     argv = [a.format(file=tmp_path / "a-file", folder=tmp_path) for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err.splitlines()
-    assert len(err) == 1 and err[0].startswith("error: ") and ("cannot write to" in err[0] or "nothing to resume" in err[0])
+    assert (
+        len(err) == 1
+        and err[0].startswith("error: ")
+        and ("cannot write to" in err[0] or "nothing to resume" in err[0])
+    )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
 
 
@@ -77,10 +91,12 @@ def test_a_folder_with_an_earlier_run_needs_overwrite_or_resume(tmp_path, capsys
     assert (out / "metrics.json").read_bytes() == before
     (out / "checkpoint.safetensors").write_bytes(b"an earlier run's checkpoint")
     assert main(argv + ["--overwrite"]) == 0
-    assert not (out / "checkpoint.safetensors").exists()    # a later --resume cannot continue the replaced run
+    assert not (out / "checkpoint.safetensors").exists()  # a later --resume cannot continue the replaced run
 
 
-@pytest.mark.parametrize("flag, value", [("--lr", "inf"), ("--gamma1", "nan"), ("--lam", "-inf"), ("--lr", "fast")])
+@pytest.mark.parametrize(
+    "flag, value", [("--lr", "inf"), ("--gamma1", "nan"), ("--lam", "-inf"), ("--lr", "fast")]
+)
 def test_real_valued_options_must_be_finite_numbers(capsys, flag, value):
     from ggconv.cli import main
 

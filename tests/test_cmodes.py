@@ -1,4 +1,5 @@
 """Task C: the ADMM baseline for Lp compressed modes, the p-GGC G-GNN and ``ggconv cmodes``."""
+
 from __future__ import annotations
 
 import json
@@ -6,14 +7,14 @@ import json
 import numpy as np
 import pytest
 import torch
+from helpers import sphere_mesh
 
-from ggconv.baselines.admm import admm_compressed_modes, gst as gst_np, initial_modes, objective
+from ggconv.baselines.admm import admm_compressed_modes, initial_modes, objective
+from ggconv.baselines.admm import gst as gst_np
 from ggconv.cli import main
 from ggconv.nn.functional import gst, gst_threshold
 from ggconv.operators import build_operators
 from ggconv.tasks.cmodes import CModesConfig, compute_cmodes, support_mask
-
-from helpers import sphere_mesh
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +75,7 @@ def test_gst_really_zeroes(p):
     out = gst(z, beta, p)
     below = z.abs() <= tau
     assert below.any() and (~below).any()
-    assert torch.all(out[below] == 0)          # exactly zero, not shrunk
+    assert torch.all(out[below] == 0)  # exactly zero, not shrunk
     assert torch.all(out[~below] != 0)
     assert torch.all(out[~below].abs() < z[~below].abs())
     # the numpy prox of the ADMM Q-step agrees with the torch GST of the layers
@@ -90,8 +91,9 @@ def test_short_pggc_run_of_the_paper_method_lowers_eor_and_loss(small):
     mesh, ops = small
     raw = {"output": "raw", "post_step": "none", "lr": 3e-3}
     cfg = CModesConfig(ne=6, p=0.5, sparsity=1e-2, training={**raw, "epochs": 150})
-    start = compute_cmodes(mesh, ops, CModesConfig(ne=6, p=0.5, sparsity=1e-2, training={**raw, "epochs": 0}),
-                           progress=False).metrics
+    start = compute_cmodes(
+        mesh, ops, CModesConfig(ne=6, p=0.5, sparsity=1e-2, training={**raw, "epochs": 0}), progress=False
+    ).metrics
     res = compute_cmodes(mesh, ops, cfg, progress=False)
     m = res.metrics
     assert m["EOR"]["mean"] < 0.5 * start["EOR"]["mean"]
@@ -109,8 +111,13 @@ def test_default_training_gives_orthonormal_modes_and_lowers_the_loss(small, lay
 
     mesh, ops = small
     training = {"epochs": 100, "lr": 3e-3}
-    res = compute_cmodes(mesh, ops, CModesConfig(ne=4, p=0.5, layer=layer, sparsity=1e-2, training=training),
-                         out_dir=tmp_path, progress=False)
+    res = compute_cmodes(
+        mesh,
+        ops,
+        CModesConfig(ne=4, p=0.5, layer=layer, sparsity=1e-2, training=training),
+        out_dir=tmp_path,
+        progress=False,
+    )
     m = res.metrics
     assert m["iterations"] == 100
     # the network trained has the layer asked for: Prop. 5.3's Θ or Prop. 5.4's (w, W2)
@@ -123,8 +130,12 @@ def test_default_training_gives_orthonormal_modes_and_lowers_the_loss(small, lay
     # of the same network untrained
     hist = m["history"]
     assert hist[-1]["loss"] < hist[0]["loss"]
-    start = compute_cmodes(mesh, ops, CModesConfig(ne=4, p=0.5, layer=layer, sparsity=1e-2,
-                                                   training={**training, "epochs": 0}), progress=False)
+    start = compute_cmodes(
+        mesh,
+        ops,
+        CModesConfig(ne=4, p=0.5, layer=layer, sparsity=1e-2, training={**training, "epochs": 0}),
+        progress=False,
+    )
     assert _eigen_residual(ops.laplacian, res.modes) < _eigen_residual(ops.laplacian, start.modes)
 
 
@@ -158,8 +169,26 @@ def test_ggnn_without_decoder_needs_equal_widths():
 
 def test_cli_admm_writes_outputs(tmp_path, capsys):
     out = tmp_path / "cm"
-    rc = main(["cmodes", "builtin:blob", "--ne", "6", "--p", "1", "--method", "admm", "--max-iter", "300",
-               "--sparsity", "1e-2", "--out", str(out), "--quiet", "--no-pictures"])
+    rc = main(
+        [
+            "cmodes",
+            "builtin:blob",
+            "--ne",
+            "6",
+            "--p",
+            "1",
+            "--method",
+            "admm",
+            "--max-iter",
+            "300",
+            "--sparsity",
+            "1e-2",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-pictures",
+        ]
+    )
     assert rc == 0
     assert str(out) in capsys.readouterr().out
     modes = np.load(out / "modes.npy")
@@ -173,25 +202,42 @@ def test_cli_admm_writes_outputs(tmp_path, capsys):
 
 def test_cli_ggnn_writes_orthonormal_modes(tmp_path, capsys):
     out = tmp_path / "cm"
-    rc = main(["cmodes", "builtin:sphere", "--ne", "4", "--p", "0.5", "--epochs", "3", "--out", str(out),
-               "--quiet", "--no-pictures"])
+    rc = main(
+        [
+            "cmodes",
+            "builtin:sphere",
+            "--ne",
+            "4",
+            "--p",
+            "0.5",
+            "--epochs",
+            "3",
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-pictures",
+        ]
+    )
     assert rc == 0
     modes = np.load(out / "modes.npy")
     assert modes.shape == (642, 4)
-    np.testing.assert_allclose(modes.T @ modes, np.eye(4), atol=1e-10)   # orthonormal, as EOR reports
+    np.testing.assert_allclose(modes.T @ modes, np.eye(4), atol=1e-10)  # orthonormal, as EOR reports
     assert json.loads((out / "metrics.json").read_text())["EOR"]["mean"] < 1e-20
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["--ne", "4", "--p", "0"], "--p"),
-    (["--ne", "4", "--p", "1.5"], "--p"),
-    (["--ne", "4", "--p", "-0.5", "--method", "admm"], "--p"),
-    (["--ne", "100000", "--p", "0.5"], "exceeds"),
-    (["--ne", "100000", "--p", "0.5", "--method", "admm"], "exceeds"),
-    (["--ne", "0", "--p", "0.5"], "--ne"),
-    (["--ne", "4", "--p", "0.5", "--sparsity", "-1"], "--sparsity"),
-    (["--ne", "4", "--p", "0.5", "--method", "admm", "--no-decoder"], "--no-decoder"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--ne", "4", "--p", "0"], "--p"),
+        (["--ne", "4", "--p", "1.5"], "--p"),
+        (["--ne", "4", "--p", "-0.5", "--method", "admm"], "--p"),
+        (["--ne", "100000", "--p", "0.5"], "exceeds"),
+        (["--ne", "100000", "--p", "0.5", "--method", "admm"], "exceeds"),
+        (["--ne", "0", "--p", "0.5"], "--ne"),
+        (["--ne", "4", "--p", "0.5", "--sparsity", "-1"], "--sparsity"),
+        (["--ne", "4", "--p", "0.5", "--method", "admm", "--no-decoder"], "--no-decoder"),
+    ],
+)
 def test_cli_bad_options(argv, needle, tmp_path, capsys):
     rc = main(["cmodes", "builtin:blob", *argv, "--out", str(tmp_path / "o"), "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
@@ -217,11 +263,16 @@ def test_localization_keeps_span_and_orthonormality_and_sparsifies(small):
 
 def test_default_ggnn_modes_are_localized_orthonormal_and_folded(small):
     mesh, ops = small
-    res = compute_cmodes(mesh, ops, CModesConfig(ne=6, p=0.5, training={"epochs": 100, "lr": 3e-3}),
-                         progress=False)
-    dense = compute_cmodes(mesh, ops, CModesConfig(ne=6, p=0.5, localize=False, training={"epochs": 100, "lr": 3e-3}),
-                           progress=False)
+    res = compute_cmodes(
+        mesh, ops, CModesConfig(ne=6, p=0.5, training={"epochs": 100, "lr": 3e-3}), progress=False
+    )
+    dense = compute_cmodes(
+        mesh,
+        ops,
+        CModesConfig(ne=6, p=0.5, localize=False, training={"epochs": 100, "lr": 3e-3}),
+        progress=False,
+    )
     m = res.metrics
     assert m["EOR"]["mean"] < 1e-12 and "localization" in m
-    assert m["SR"]["mean"] == pytest.approx(dense.metrics["SR"]["mean"], rel=1e-6)   # the span is kept
+    assert m["SR"]["mean"] == pytest.approx(dense.metrics["SR"]["mean"], rel=1e-6)  # the span is kept
     assert m["sparsity"]["mean"] < dense.metrics["sparsity"]["mean"]

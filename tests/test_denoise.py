@@ -6,6 +6,7 @@ coincident neighbours are tested in tests/test_layers.py
 ``test_eggc_has_no_nan_when_neighbours_coincide``); the fast path's backward in
 tests/test_gradcheck.py.
 """
+
 from __future__ import annotations
 
 import json
@@ -18,12 +19,13 @@ import numpy as np
 import pytest
 import trimesh
 
+from ggconv import denoise as dn
 from ggconv import metrics
 from ggconv.baselines.denoise import bilateral, taubin
 from ggconv.cli import main
 from ggconv.mesh import load_mesh, mesh_from_arrays, write_obj
 from ggconv.mesh.geometry import vertex_normals
-from ggconv.tasks import denoise as dn
+from ggconv.tasks import denoise as tasks_denoise
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -55,7 +57,7 @@ def test_noise_has_the_requested_deviation_along_the_normals():
     # along the normals: no tangential part
     np.testing.assert_allclose(displacement, along[:, None] * normals, atol=1e-12)
     sigma = level * dn.mean_edge_length(mesh.vertices, mesh.edges)
-    assert abs(along.std() / sigma - 1) < 0.05       # 2562 draws: ~1.4% standard error
+    assert abs(along.std() / sigma - 1) < 0.05  # 2562 draws: ~1.4% standard error
     assert abs(along.mean()) < 0.1 * sigma
     # the same seed gives the same copy, another seed another
     np.testing.assert_array_equal(noisy, dn.noise_mesh(mesh, level, seed=3))
@@ -75,7 +77,7 @@ def _cube(subdivisions=5):
 def test_noise_level_estimate_recovers_the_level_from_the_noisy_mesh(shape):
     mesh = _sphere(4) if shape == "sphere" else _cube()
     clean = dn.estimate_noise_level(mesh.vertices, mesh.triangles, mesh.edges)["level"]
-    assert clean < 0.03   # no noise reads as (nearly) none
+    assert clean < 0.03  # no noise reads as (nearly) none
     for level in (0.1, 0.3, 0.5):
         noisy = dn.noise_mesh(mesh, level, seed=3)
         estimate = dn.estimate_noise_level(noisy, mesh.triangles, mesh.edges)["level"]
@@ -130,9 +132,11 @@ def test_classical_denoisers_halve_mad_on_a_noisy_sphere(method):
 
 def _crease_deviation(vertices, clean_vertices, triangles) -> float:
     """Median |dihedral - 90°| over the edges that are 90° creases of the clean cube."""
+
     def angles(v):
         t = trimesh.Trimesh(v, triangles, process=False)
         return np.degrees(t.face_adjacency_angles)
+
     crease = angles(clean_vertices) > 45
     return float(np.median(np.abs(angles(vertices)[crease] - 90)))
 
@@ -150,8 +154,11 @@ def test_eggc_normal_filter_lowers_mad_and_straightens_the_cube_creases(shape):
         noisy_deviation = _crease_deviation(noisy.vertices, clean, noisy.triangles)
         taubin_deviation = _crease_deviation(taubin(noisy.vertices, noisy.triangles), clean, noisy.triangles)
         deviation = _crease_deviation(out, clean, noisy.triangles)
-        assert deviation < 0.75 * noisy_deviation and deviation < 0.5 * taubin_deviation, \
-            (deviation, noisy_deviation, taubin_deviation)
+        assert deviation < 0.75 * noisy_deviation and deviation < 0.5 * taubin_deviation, (
+            deviation,
+            noisy_deviation,
+            taubin_deviation,
+        )
 
 
 def test_eggc_normals_keeps_the_cube_creases_within_10_degrees():
@@ -170,8 +177,8 @@ def test_eggc_normals_keeps_the_cube_creases_within_10_degrees():
 
 def test_gauss_map_spread_separates_flat_from_curved_shapes():
     cube, sphere = _cube(4), _sphere(4)
-    assert dn.gauss_map_spread(cube.vertices, cube.triangles) < 0.01       # six normals: six cells
-    assert dn.gauss_map_spread(sphere.vertices, sphere.triangles) > 0.5    # normals everywhere
+    assert dn.gauss_map_spread(cube.vertices, cube.triangles) < 0.01  # six normals: six cells
+    assert dn.gauss_map_spread(sphere.vertices, sphere.triangles) > 0.5  # normals everywhere
 
 
 @pytest.mark.parametrize("shape", ["sphere", "cube"])
@@ -182,19 +189,31 @@ def test_auto_smoothing_smooths_the_curved_shape_and_spares_the_creases(shape):
     info: dict = {}
     auto = dn.filter_normals_eggc(noisy.vertices, noisy.triangles, dn.NormalFilterConfig(), info)
     alone = dn.filter_normals_eggc(noisy.vertices, noisy.triangles, dn.NormalFilterConfig(smooth=0))
-    if shape == "cube":     # flat: no smoothing, more rounds with range weights, which straighten the creases
+    if shape == "cube":  # flat: no smoothing, more rounds with range weights, which straighten the creases
         assert info["smooth_iterations"] == 0 and info["gauss_map_spread"] <= dn.AUTO_SMOOTH["spread"]
-        longer = dn.normal_filter_rounds(alone, noisy.triangles, dn.NormalFilterConfig(), dn.AUTO_SMOOTH["flat_rounds"],
-                                         dn.AUTO_SMOOTH["range_sigma"])
+        longer = dn.normal_filter_rounds(
+            alone,
+            noisy.triangles,
+            dn.NormalFilterConfig(),
+            dn.AUTO_SMOOTH["flat_rounds"],
+            dn.AUTO_SMOOTH["range_sigma"],
+        )
         np.testing.assert_array_equal(auto, longer)
-        assert _crease_deviation(auto, clean, noisy.triangles) < _crease_deviation(alone, clean, noisy.triangles)
-    else:                   # curved: the noisy mesh refiltered at p_c, then Taubin until the residual is white
+        assert _crease_deviation(auto, clean, noisy.triangles) < _crease_deviation(
+            alone, clean, noisy.triangles
+        )
+    else:  # curved: the noisy mesh refiltered at p_c, then Taubin until the residual is white
         assert info["extra_rounds"] == 0 and info["refiltered_p"] == dn.AUTO_SMOOTH["curved_p"]
-        refiltered = dn.normal_filter_rounds(noisy.vertices, noisy.triangles,
-                                             dn.NormalFilterConfig(p=dn.AUTO_SMOOTH["curved_p"]),
-                                             dn.AUTO_SMOOTH["curved_rounds"])
+        refiltered = dn.normal_filter_rounds(
+            noisy.vertices,
+            noisy.triangles,
+            dn.NormalFilterConfig(p=dn.AUTO_SMOOTH["curved_p"]),
+            dn.AUTO_SMOOTH["curved_rounds"],
+        )
         assert info["smooth_iterations"] > 0 and abs(info["residual_whiteness"]) < 0.05
-        np.testing.assert_array_equal(auto, taubin(refiltered, noisy.triangles, iterations=info["smooth_iterations"]))
+        np.testing.assert_array_equal(
+            auto, taubin(refiltered, noisy.triangles, iterations=info["smooth_iterations"])
+        )
     assert metrics.mad(auto, clean, noisy.triangles) < metrics.mad(alone, clean, noisy.triangles)
 
 
@@ -210,15 +229,21 @@ def test_whitest_taubin_stops_where_the_residual_turns_white():
         assert count % 2 == 0 and 0 < count < 1000
         np.testing.assert_array_equal(x, taubin(noisy.vertices, noisy.triangles, iterations=count))
         assert rho == dn.residual_whiteness(noisy.vertices, x, edges)
-        before = dn.residual_whiteness(noisy.vertices, taubin(noisy.vertices, noisy.triangles, iterations=count - 2), edges)
-        after = dn.residual_whiteness(noisy.vertices, taubin(noisy.vertices, noisy.triangles, iterations=count + 2), edges)
+        before = dn.residual_whiteness(
+            noisy.vertices, taubin(noisy.vertices, noisy.triangles, iterations=count - 2), edges
+        )
+        after = dn.residual_whiteness(
+            noisy.vertices, taubin(noisy.vertices, noisy.triangles, iterations=count + 2), edges
+        )
         assert before < 0 <= after and abs(rho) <= min(abs(before), abs(after))
         clean = noisy.to_normalized_frame(mesh.vertices_input_frame())
-        assert metrics.mad(x, clean, noisy.triangles) < 0.5 * metrics.mad(noisy.vertices, clean, noisy.triangles)
+        assert metrics.mad(x, clean, noisy.triangles) < 0.5 * metrics.mad(
+            noisy.vertices, clean, noisy.triangles
+        )
         counts.append(count)
-    assert counts[0] < counts[1] < counts[2]          # more noise, more smoothing
+    assert counts[0] < counts[1] < counts[2]  # more noise, more smoothing
     _, first, _ = dn.whitest_taubin(mesh.vertices, mesh.vertices, mesh.triangles)
-    assert first < counts[0]      # no noise: less smoothing than the least noise
+    assert first < counts[0]  # no noise: less smoothing than the least noise
     _, capped, _ = dn.whitest_taubin(noisy.vertices, noisy.vertices, noisy.triangles, max_iterations=6)
     assert capped == 6
 
@@ -228,13 +253,14 @@ def test_residual_whiteness_reads_white_noise_as_white_and_a_shape_as_correlated
     edges = dn.triangle_edges(mesh.triangles)
     noise = np.random.default_rng(0).standard_normal(mesh.vertices.shape) * 1e-3
     assert abs(dn.residual_whiteness(mesh.vertices + noise, mesh.vertices, edges)) < 0.05
-    assert dn.residual_whiteness(mesh.vertices, 0.5 * mesh.vertices, edges) > 0.9    # the shape itself
+    assert dn.residual_whiteness(mesh.vertices, 0.5 * mesh.vertices, edges) > 0.9  # the shape itself
     assert np.isnan(dn.residual_whiteness(mesh.vertices, mesh.vertices, edges))
 
 
 def test_triangle_edges_are_the_unique_sides():
-    np.testing.assert_array_equal(dn.triangle_edges(np.array([[0, 1, 2], [2, 1, 3]])),
-                                  [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]])
+    np.testing.assert_array_equal(
+        dn.triangle_edges(np.array([[0, 1, 2], [2, 1, 3]])), [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]]
+    )
 
 
 @pytest.mark.parametrize("method", ["ggnn", "eggc-normals", "taubin", "bilateral"])
@@ -245,8 +271,24 @@ def test_denoise_command_halves_mad_and_keeps_order_and_faces(sphere_files, tmp_
     # halve MAD on this coarse sphere (17 of 32 deg, with more epochs too): it is held to less in
     # test_discrepancy_stop_reads_only_the_noisy_mesh_and_stops_at_the_noise_energy
     extra = ["--epochs", "150", "--input-taubin", "10"] if method == "ggnn" else []
-    assert main(["denoise", str(noisy), "--method", method, "--clean", str(clean), "--out", str(out),
-                 "--no-pictures", "--quiet", *extra]) == 0
+    assert (
+        main(
+            [
+                "denoise",
+                str(noisy),
+                "--method",
+                method,
+                "--clean",
+                str(clean),
+                "--out",
+                str(out),
+                "--no-pictures",
+                "--quiet",
+                *extra,
+            ]
+        )
+        == 0
+    )
     record = json.loads((out / "metrics.json").read_text())
     # The bar is the name's, not a measured ratio: for small noise the angle of a face normal grows
     # linearly with the noise, and one average over a vertex's ring (~7 independent displacements)
@@ -286,7 +328,16 @@ def test_the_default_method_is_eggc_normals_and_a_ggnn_option_selects_the_ggnn(s
 def test_discrepancy_stop_reads_only_the_noisy_mesh_and_stops_at_the_noise_energy(sphere_files, tmp_path):
     folder, clean, noisy = sphere_files
     a, b = tmp_path / "a", tmp_path / "b"
-    common = ["denoise", str(noisy), "--stop", "discrepancy", "--stop-factor", "1.5", "--no-pictures", "--quiet"]
+    common = [
+        "denoise",
+        str(noisy),
+        "--stop",
+        "discrepancy",
+        "--stop-factor",
+        "1.5",
+        "--no-pictures",
+        "--quiet",
+    ]
     assert main([*common, "--out", str(a)]) == 0
     assert main([*common, "--out", str(b), "--clean", str(clean)]) == 0
     # the clean mesh, given, changes nothing: the rule's inputs are the noisy file and the options
@@ -297,7 +348,7 @@ def test_discrepancy_stop_reads_only_the_noisy_mesh_and_stops_at_the_noise_energ
     result = mesh.to_normalized_frame(load_mesh(b / "denoised.obj", normalize=False).vertices)
     residual = float(((result - mesh.vertices) ** 2).sum())
     target = 1.5 * mesh.n_vertices * record["noise_estimate"]["sigma"] ** 2
-    assert residual <= 1.001 * target   # float32 training, float64 here
+    assert residual <= 1.001 * target  # float32 training, float64 here
     # stopped at the noise energy, the paper's G-GNN has denoised: below the noisy input's MAD
     # (a network that had fit the noise would be at it, one stopped far too early far above it)
     assert record["MAD"] < record["MAD_noisy"], record
@@ -306,15 +357,45 @@ def test_discrepancy_stop_reads_only_the_noisy_mesh_and_stops_at_the_noise_energ
 def test_multiple_instance_training_and_inference(sphere_files, tmp_path, capsys):
     folder, clean, noisy = sphere_files
     model = tmp_path / "model.safetensors"
-    assert main(["denoise-train", str(clean), "--copies", "3", "--epochs", "30", "--test-copies", "2",
-                 "--model", str(model), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "denoise-train",
+                str(clean),
+                "--copies",
+                "3",
+                "--epochs",
+                "30",
+                "--test-copies",
+                "2",
+                "--model",
+                str(model),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     record = json.loads(model.with_suffix(".json").read_text())
     assert len(record["test"]) == 2 and record["epochs"] == 30
     # the trained model denoises copies it never saw (the untrained network is at ~77 deg, the
     # noise at ~20: the bar is the noisy copy itself), and the file it wrote does the same
     assert all(t["MAD"] < t["MAD_noisy"] for t in record["test"]), record["test"]
-    assert main(["denoise", str(noisy), "--model", str(model), "--clean", str(clean),
-                 "--out", str(tmp_path / "inf"), "--no-pictures"]) == 0
+    assert (
+        main(
+            [
+                "denoise",
+                str(noisy),
+                "--model",
+                str(model),
+                "--clean",
+                str(clean),
+                "--out",
+                str(tmp_path / "inf"),
+                "--no-pictures",
+            ]
+        )
+        == 0
+    )
     inf = json.loads((tmp_path / "inf" / "metrics.json").read_text())
     assert inf["epochs"] == 0 and inf["mode"].startswith("multiple")
     assert inf["MAD"] < inf["MAD_noisy"], inf
@@ -334,13 +415,32 @@ def test_denoise_train_over_a_folder_of_meshes_gives_a_model_for_any_mesh(sphere
         write_obj(shapes / f"{name}.obj", mesh.vertices_input_frame(), mesh.polygons)
     (shapes / "notes.txt").write_text("not a mesh")
     model = tmp_path / "many.safetensors"
-    assert main(["denoise-train", str(shapes), "--copies", "4", "--epochs", "2", "--test-copies", "2",
-                 "--model", str(model), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "denoise-train",
+                str(shapes),
+                "--copies",
+                "4",
+                "--epochs",
+                "2",
+                "--test-copies",
+                "2",
+                "--model",
+                str(model),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     record = json.loads(model.with_suffix(".json").read_text())
     assert record["clean"] == [str(shapes / "cube.obj"), str(shapes / "sphere.obj")]
     assert [t["mesh"] for t in record["test"]] == ["cube", "sphere"]
     # a mesh none of the training meshes has: the model of several meshes applies to it
-    assert main(["denoise", str(noisy), "--model", str(model), "--out", str(tmp_path / "inf"), "--no-pictures"]) == 0
+    assert (
+        main(["denoise", str(noisy), "--model", str(model), "--out", str(tmp_path / "inf"), "--no-pictures"])
+        == 0
+    )
     assert json.loads((tmp_path / "inf" / "metrics.json").read_text())["mode"].startswith("multiple")
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -351,14 +451,42 @@ def test_model_inference_is_the_users_path(sphere_files, tmp_path):
     """``ggconv denoise NOISY --model M`` = :func:`dn.apply_model` on the loaded noisy file (its
     own operators and frame), which is also the path of the training's test copies and of the
     benchmark; a noisy copy made in memory is the mesh a user would load from its file."""
-    from ggconv.tasks.denoise import apply_model, load_model
+    from ggconv.denoise import apply_model, load_model
 
     folder, clean, noisy = sphere_files
     model_path = tmp_path / "model.safetensors"
-    assert main(["denoise-train", str(clean), "--copies", "2", "--epochs", "3", "--test-copies", "0",
-                 "--model", str(model_path), "--quiet"]) == 0
-    assert main(["denoise", str(noisy), "--model", str(model_path), "--out", str(tmp_path / "inf"),
-                 "--no-pictures"]) == 0
+    assert (
+        main(
+            [
+                "denoise-train",
+                str(clean),
+                "--copies",
+                "2",
+                "--epochs",
+                "3",
+                "--test-copies",
+                "0",
+                "--model",
+                str(model_path),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "denoise",
+                str(noisy),
+                "--model",
+                str(model_path),
+                "--out",
+                str(tmp_path / "inf"),
+                "--no-pictures",
+            ]
+        )
+        == 0
+    )
     noisy_mesh = load_mesh(noisy)
     model, _ = load_model(model_path, noisy_mesh)
     expected = noisy_mesh.to_input_frame(apply_model(model, noisy_mesh, cache=False))
@@ -372,13 +500,15 @@ def test_model_inference_is_the_users_path(sphere_files, tmp_path):
     loaded = load_mesh(path)
     assert np.allclose(loaded.vertices, copy.vertices, atol=1e-6)
     assert np.allclose(loaded.center, copy.center, atol=1e-6) and loaded.scale == pytest.approx(copy.scale)
-    assert np.allclose(apply_model(model, loaded, cache=False), apply_model(model, copy, cache=False), atol=1e-4)
+    assert np.allclose(
+        apply_model(model, loaded, cache=False), apply_model(model, copy, cache=False), atol=1e-4
+    )
 
 
 def test_dmp_dragon_clean_is_translated_onto_the_noisy_one(shared_meshes):
     folder = shared_meshes / "denoise" / "dmp-dragon"
     mesh = load_mesh(folder / "noisy.obj")
-    reference, info = dn.load_reference(mesh, folder / "clean.obj")
+    reference, info = tasks_denoise.load_reference(mesh, folder / "clean.obj")
     assert info["clean_translated"] and abs(info["clean_offset"][2]) > 5
     assert np.abs(reference.mean(0) - mesh.vertices.mean(0)).max() < 1e-9
     assert metrics.mad(mesh.vertices, reference, mesh.triangles) == pytest.approx(43.33, abs=0.01)
@@ -387,8 +517,13 @@ def test_dmp_dragon_clean_is_translated_onto_the_noisy_one(shared_meshes):
 # ----------------------------------------------------------------------------- bad options
 def _cli(*args):
     env = dict(os.environ, PYTHONPATH=str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-m", "ggconv", *map(str, args)], capture_output=True, text=True,
-                          env=env, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "ggconv", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
 
 
 def test_bad_options_end_with_one_error_line(sphere_files, tmp_path):
@@ -444,13 +579,20 @@ def test_a_ggnn_run_resumes_to_more_epochs_but_not_onto_another_mesh(tmp_path):
     ops = build_operators(mesh, cache=False)
     config = dn.DenoiseConfig(epochs=10, stop="epochs")
     dn.denoise_ggnn(mesh, ops, config, out_dir=tmp_path, progress=False)
-    more = dn.denoise_ggnn(mesh, ops, dn.DenoiseConfig(epochs=20, stop="epochs"), out_dir=tmp_path, resume=True,
-                           progress=False)
-    assert more.epochs == 20               # like eigen: a resumed run may be given more epochs
+    more = dn.denoise_ggnn(
+        mesh, ops, dn.DenoiseConfig(epochs=20, stop="epochs"), out_dir=tmp_path, resume=True, progress=False
+    )
+    assert more.epochs == 20  # like eigen: a resumed run may be given more epochs
     torus = make_torus(8, 6)
     with pytest.raises(GGConvError, match="another mesh"):
-        dn.denoise_ggnn(torus, build_operators(torus, cache=False), dn.DenoiseConfig(epochs=30, stop="epochs"),
-                        out_dir=tmp_path, resume=True, progress=False)
+        dn.denoise_ggnn(
+            torus,
+            build_operators(torus, cache=False),
+            dn.DenoiseConfig(epochs=30, stop="epochs"),
+            out_dir=tmp_path,
+            resume=True,
+            progress=False,
+        )
 
 
 def test_the_normal_term_lowers_mad_on_a_noisy_cube_from_every_seed():
@@ -464,7 +606,9 @@ def test_the_normal_term_lowers_mad_on_a_noisy_cube_from_every_seed():
     before = metrics.mad(noisy.vertices, clean, noisy.triangles)
     for seed in range(5):
         config = dn.DenoiseConfig(epochs=150, stop="epochs", normal_weight=10.0, seed=seed)
-        after = metrics.mad(dn.denoise_ggnn(noisy, ops, config, progress=False).vertices, clean, noisy.triangles)
+        after = metrics.mad(
+            dn.denoise_ggnn(noisy, ops, config, progress=False).vertices, clean, noisy.triangles
+        )
         assert after < 0.8 * before, (seed, before, after)
 
 

@@ -1,4 +1,5 @@
 """The documentation's code runs: every ```python block of docs/api.md, in order, in one namespace."""
+
 import re
 from pathlib import Path
 

@@ -1,4 +1,5 @@
 """Tasks A and B: the eigen and reconstruct commands and what they write."""
+
 import json
 import subprocess
 import sys
@@ -14,6 +15,7 @@ from ggconv.operators import build_operators
 from ggconv.tasks.eigen import nearest_eigen, sggc_layer
 from ggconv.tasks.reconstruct import parse_ne
 from ggconv.tasks.spectral import SpectralConfig, basis_metrics, eigenproblem, loss_weights, train_spectral
+from ggconv.torch_operators import GraphOperator
 
 
 def _small_mesh():
@@ -25,10 +27,22 @@ def _small_mesh():
 def test_short_training_of_the_raw_output_lowers_er_eor_and_sr_well_below_their_initial_values():
     mesh = _small_mesh()
     ops = build_operators(mesh, cache=False)
-    config = SpectralConfig(ne=6, epochs=0, lr=1e-2, gamma1=100.0, gamma2=100.0, seed=0, output="raw",
-                            post_step="none", loss_scale="none")
-    start = basis_metrics(train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"),
-                                         progress=False).basis, ops, mesh.vertices)
+    config = SpectralConfig(
+        ne=6,
+        epochs=0,
+        lr=1e-2,
+        gamma1=100.0,
+        gamma2=100.0,
+        seed=0,
+        output="raw",
+        post_step="none",
+        loss_scale="none",
+    )
+    start = basis_metrics(
+        train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False).basis,
+        ops,
+        mesh.vertices,
+    )
     config.epochs = 600
     run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
     end = basis_metrics(run.basis, ops, mesh.vertices)
@@ -40,7 +54,9 @@ def test_short_training_of_the_raw_output_lowers_er_eor_and_sr_well_below_their_
 
 
 @pytest.mark.parametrize("loss_scale, low, high", [("mesh", 0.7, 1.4), ("none", 3.0, 5.0)])
-def test_the_mesh_loss_scale_starts_the_raw_output_at_the_same_column_norms_on_any_mesh(loss_scale, low, high):
+def test_the_mesh_loss_scale_starts_the_raw_output_at_the_same_column_norms_on_any_mesh(
+    loss_scale, low, high
+):
     # 642 and 10,242 vertices: F(x^0)'s columns grow like sqrt(n_v) (a ratio of 4) unless the raw
     # output is scaled by 1/sqrt(n_v); the scale is folded into DEC, so the saved network gives the basis
     import torch
@@ -50,11 +66,14 @@ def test_the_mesh_loss_scale_starts_the_raw_output_at_the_same_column_norms_on_a
         s = trimesh.creation.icosphere(level)
         mesh = mesh_from_arrays(np.array(s.vertices) * [1.0, 0.7, 0.5], np.array(s.faces))
         ops = build_operators(mesh, cache=False)
-        config = SpectralConfig(ne=6, epochs=0, output="raw", post_step="none", optimizer="adam",
-                                loss_scale=loss_scale)
+        config = SpectralConfig(
+            ne=6, epochs=0, output="raw", post_step="none", optimizer="adam", loss_scale=loss_scale
+        )
         run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
         with torch.no_grad():
-            saved = run.model(torch.from_numpy(run.network_input), ops.torch(dtype=torch.float64)).numpy()
+            saved = run.model(
+                torch.from_numpy(run.network_input), GraphOperator.from_operators(ops, dtype=torch.float64)
+            ).numpy()
         np.testing.assert_allclose(saved, run.basis, rtol=0, atol=1e-12)
         norms.append(np.linalg.norm(run.basis, axis=0).mean())
     assert low < norms[1] / norms[0] < high, norms
@@ -79,8 +98,9 @@ def test_loss_weights_measure_l1_against_the_coordinates_rayleigh_quotient_or_re
         if reference is None:
             assert (g1, g2) == (2.0, 3.0)
         else:
-            np.testing.assert_allclose([g1, g2], [2.0 * norms.sum() / (5 * reference), 3.0 * norms.sum() / 5],
-                                       rtol=1e-10)
+            np.testing.assert_allclose(
+                [g1, g2], [2.0 * norms.sum() / (5 * reference), 3.0 * norms.sum() / 5], rtol=1e-10
+            )
 
 
 def test_default_training_on_a_162_vertex_ellipsoid_reaches_eor_1e6_and_er_1e4():
@@ -99,8 +119,9 @@ def test_non_parametric_layer_default_keeps_full_rank_at_ne_equal_n_v(shared_mes
 
     mesh = load_mesh(shared_meshes / "common" / "bunny152.obj")
     ops = build_operators(mesh, cache=False)
-    run = train_spectral(mesh.vertices, ops, SpectralConfig(ne=mesh.n_vertices, epochs=20), sggc_layer("sggc"),
-                         progress=False)
+    run = train_spectral(
+        mesh.vertices, ops, SpectralConfig(ne=mesh.n_vertices, epochs=20), sggc_layer("sggc"), progress=False
+    )
     m = basis_metrics(run.basis, ops, mesh.vertices)
     assert m["EOR"] < 1e-8 and m["SR"] < 1e-6, m
 
@@ -137,7 +158,7 @@ def test_nearest_eigen_beyond_the_dense_limit(monkeypatch):
     known = lanczos_eigenpairs(ops.laplacian, 8, method="eigsh")
     inside = nearest_eigen(eigenproblem(ops), spectrum[[1, 6]] + 1e-9, known)
     assert inside["indices"] == [1, 6] and inside["method"] == "the Lanczos baseline's"
-    beyond = nearest_eigen(eigenproblem(ops), spectrum[[2, 30]] + 1e-9, known)   # on the baseline's factor
+    beyond = nearest_eigen(eigenproblem(ops), spectrum[[2, 30]] + 1e-9, known)  # on the baseline's factor
     assert beyond["indices"] == [2, 30] and beyond["method"] == "eigsh"
     monkeypatch.setattr(eigen, "NEAREST_EIGSH_LIMIT", 10)
     refused = nearest_eigen(eigenproblem(ops), spectrum[[2, 30]] + 1e-9, known)
@@ -158,8 +179,18 @@ def test_eigen_command_writes_its_outputs(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert str(out) in proc.stdout
     result = json.loads((out / "metrics.json").read_text())
-    for key in ("n_vertices", "ne", "ER", "EOR", "SR", "eigenvalues", "epochs", "seconds", "lanczos",
-                "nearest_eigen"):
+    for key in (
+        "n_vertices",
+        "ne",
+        "ER",
+        "EOR",
+        "SR",
+        "eigenvalues",
+        "epochs",
+        "seconds",
+        "lanczos",
+        "nearest_eigen",
+    ):
         assert key in result
     assert set(result["lanczos"]) >= {"eigenvalues", "SR", "seconds"}
     assert result["eigenvalues"] == sorted(result["eigenvalues"]) and len(result["eigenvalues"]) == 5
@@ -176,26 +207,72 @@ def test_eigen_command_writes_its_outputs(tmp_path):
 
 def test_eigen_resume_continues_to_more_epochs(tmp_path):
     out = tmp_path / "run"
-    assert _cli("eigen", "builtin:sphere", "--ne", "4", "--epochs", "20", "--quiet", "--no-pictures",
-                "--out", str(out)).returncode == 0
-    proc = _cli("eigen", "builtin:sphere", "--ne", "4", "--epochs", "35", "--quiet", "--no-pictures",
-                "--resume", str(out))
+    assert (
+        _cli(
+            "eigen",
+            "builtin:sphere",
+            "--ne",
+            "4",
+            "--epochs",
+            "20",
+            "--quiet",
+            "--no-pictures",
+            "--out",
+            str(out),
+        ).returncode
+        == 0
+    )
+    proc = _cli(
+        "eigen",
+        "builtin:sphere",
+        "--ne",
+        "4",
+        "--epochs",
+        "35",
+        "--quiet",
+        "--no-pictures",
+        "--resume",
+        str(out),
+    )
     assert proc.returncode == 0, proc.stderr
     assert json.loads((out / "metrics.json").read_text())["epochs"] == 35
     proc = _cli("eigen", "builtin:sphere", "--ne", "5", "--epochs", "40", "--quiet", "--resume", str(out))
     assert proc.returncode == 2 and proc.stderr.startswith("error:") and "ne" in proc.stderr
     # another mesh with the same options: refused, and the folder's results are left as they were
     before = (out / "metrics.json").read_bytes()
-    proc = _cli("eigen", "builtin:torus", "--ne", "4", "--epochs", "40", "--quiet", "--no-pictures",
-                "--resume", str(out))
+    proc = _cli(
+        "eigen",
+        "builtin:torus",
+        "--ne",
+        "4",
+        "--epochs",
+        "40",
+        "--quiet",
+        "--no-pictures",
+        "--resume",
+        str(out),
+    )
     assert proc.returncode == 2 and proc.stderr.startswith("error:") and "another mesh" in proc.stderr
     assert (out / "metrics.json").read_bytes() == before
 
 
 def test_reconstruct_command(tmp_path):
     out = tmp_path / "rec"
-    proc = _cli("reconstruct", "builtin:sphere", "--ne", "4", "10%", "--epochs", "20", "--optimizer", "adam", "--quiet",
-                "--no-pictures", "--out", str(out))
+    proc = _cli(
+        "reconstruct",
+        "builtin:sphere",
+        "--ne",
+        "4",
+        "10%",
+        "--epochs",
+        "20",
+        "--optimizer",
+        "adam",
+        "--quiet",
+        "--no-pictures",
+        "--out",
+        str(out),
+    )
     assert proc.returncode == 0, proc.stderr
     rows = json.loads((out / "metrics.json").read_text())["rows"]
     assert [r["ne"] for r in rows] == [4, 64]
@@ -204,16 +281,19 @@ def test_reconstruct_command(tmp_path):
         assert len(trimesh.load(out / name, process=False).vertices) == 642
 
 
-@pytest.mark.parametrize("args", [
-    ["eigen", "builtin:sphere", "--ne", "0"],
-    ["eigen", "builtin:sphere", "--ne", "100000"],
-    ["eigen", "builtin:sphere", "--layer", "gcn"],
-    ["eigen", "builtin:sphere", "--epochs", "-5"],
-    ["eigen", "builtin:sphere", "--lr", "0"],
-    ["eigen", "builtin:sphere", "--loss-scale", "vertices"],
-    ["reconstruct", "builtin:sphere", "--ne", "8", "200%"],
-    ["reconstruct", "builtin:sphere", "--ne", "eight"],
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["eigen", "builtin:sphere", "--ne", "0"],
+        ["eigen", "builtin:sphere", "--ne", "100000"],
+        ["eigen", "builtin:sphere", "--layer", "gcn"],
+        ["eigen", "builtin:sphere", "--epochs", "-5"],
+        ["eigen", "builtin:sphere", "--lr", "0"],
+        ["eigen", "builtin:sphere", "--loss-scale", "vertices"],
+        ["reconstruct", "builtin:sphere", "--ne", "8", "200%"],
+        ["reconstruct", "builtin:sphere", "--ne", "eight"],
+    ],
+)
 def test_bad_options_give_one_error_line(args, tmp_path):
     proc = _cli(*args, "--out", str(tmp_path / "x"))
     assert proc.returncode == 2
@@ -225,15 +305,29 @@ def test_bad_options_give_one_error_line(args, tmp_path):
 def test_auto_dtype_trains_as_float64_below_the_size_and_float32_from_it(monkeypatch, threshold, expected):
     from ggconv.tasks import spectral
 
-    assert spectral.training_dtype("auto", 99_999) == "float64" and spectral.training_dtype("auto", 100_000) == "float32"
-    assert spectral.training_dtype("float64", 10**7) == "float64" and spectral.training_dtype("float32", 10) == "float32"
+    assert (
+        spectral.training_dtype("auto", 99_999) == "float64"
+        and spectral.training_dtype("auto", 100_000) == "float32"
+    )
+    assert (
+        spectral.training_dtype("float64", 10**7) == "float64"
+        and spectral.training_dtype("float32", 10) == "float32"
+    )
     mesh = _small_mesh()
     ops = build_operators(mesh, cache=False)
     monkeypatch.setattr(spectral, "FLOAT32_FROM_VERTICES", threshold)
     other = "float32" if expected == "float64" else "float64"
-    runs = {dtype: train_spectral(mesh.vertices, ops, SpectralConfig(ne=6, epochs=5, dtype=dtype),
-                                  sggc_layer("sggc-param"), progress=False).basis for dtype in ("auto", expected, other)}
-    np.testing.assert_array_equal(runs["auto"], runs[expected])      # auto ran the expected precision's training
+    runs = {
+        dtype: train_spectral(
+            mesh.vertices,
+            ops,
+            SpectralConfig(ne=6, epochs=5, dtype=dtype),
+            sggc_layer("sggc-param"),
+            progress=False,
+        ).basis
+        for dtype in ("auto", expected, other)
+    }
+    np.testing.assert_array_equal(runs["auto"], runs[expected])  # auto ran the expected precision's training
     assert not np.array_equal(runs["auto"], runs[other])
 
 
@@ -249,15 +343,22 @@ def test_auto_dtype_goes_on_in_float64_where_float32_lbfgs_stalls(monkeypatch):
     def stalling_train(model, loss_fn, **kwargs):
         seen["switched"] = kwargs["on_stall"](3)
         seen["dtype"] = next(model.parameters()).dtype
-        seen["loss"] = loss_fn()[0].dtype           # the loss's tensors moved with the model
+        seen["loss"] = loss_fn()[0].dtype  # the loss's tensors moved with the model
         return plain(model, loss_fn, **kwargs)
 
     monkeypatch.setattr(training, "train", stalling_train)
     mesh = _small_mesh()
     ops = build_operators(mesh, cache=False)
-    run = train_spectral(mesh.vertices, ops, SpectralConfig(ne=6, epochs=5), sggc_layer("sggc-param"), progress=False)
+    run = train_spectral(
+        mesh.vertices, ops, SpectralConfig(ne=6, epochs=5), sggc_layer("sggc-param"), progress=False
+    )
     assert seen == {"switched": True, "dtype": torch.float64, "loss": torch.float64}
     assert (run.dtype, run.float64_from) == ("float32", 3) and np.isfinite(run.basis).all()
-    run = train_spectral(mesh.vertices, ops, SpectralConfig(ne=6, epochs=5, dtype="float32"), sggc_layer("sggc-param"),
-                         progress=False)
+    run = train_spectral(
+        mesh.vertices,
+        ops,
+        SpectralConfig(ne=6, epochs=5, dtype="float32"),
+        sggc_layer("sggc-param"),
+        progress=False,
+    )
     assert seen["switched"] is False and seen["dtype"] == torch.float32 and run.float64_from is None

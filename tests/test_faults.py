@@ -1,5 +1,6 @@
 """Faults injected into real command lines (benchmarks/faults.py's scenarios): one quick case of
 each here, the long runs in the slow set (``python -m pytest -m slow tests/test_faults.py``)."""
+
 from __future__ import annotations
 
 import sys
@@ -36,10 +37,10 @@ def test_a_batch_survives_a_killed_dask_worker(tmp_path):
 
 
 def _disk_checks(row: dict) -> None:
-    assert row["clean_error"], row["message"]          # exit 2, one error: line naming the file, "no space"
-    assert row["checkpoint_kept"], row                 # the last checkpoint is whole
+    assert row["clean_error"], row["message"]  # exit 2, one error: line naming the file, "no space"
+    assert row["checkpoint_kept"], row  # the last checkpoint is whole
     assert not row["temporaries"] and not row["half_written"], row
-    _no_loss(row)                                      # --resume with room again ends where a fault-free run does
+    _no_loss(row)  # --resume with room again ends where a fault-free run does
 
 
 def test_a_full_disk_is_one_error_line_and_resume_continues(tmp_path, eigen_reference):
@@ -63,7 +64,9 @@ def test_two_runs_into_one_folder_one_runs_and_a_dead_runs_lock_blocks_nothing(t
     row = faults.two_writers(tmp_path, batch=False)
     assert all(case["one_ran"] and case["one_refused"] for case in row["cases"]), row
     eigen = row["cases"][0]
-    assert "in use by another ggconv run" in eigen["refusal"] and eigen["refused_after_s"] < eigen["ran_for_s"]
+    assert (
+        "in use by another ggconv run" in eigen["refusal"] and eigen["refused_after_s"] < eigen["ran_for_s"]
+    )
 
 
 @pytest.mark.slow

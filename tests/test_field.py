@@ -1,4 +1,5 @@
 """Task D: intrinsic neural fields (the INF MLP, the embeddings, training, PSNR/DSSIM, the CLI)."""
+
 from __future__ import annotations
 
 import json
@@ -15,9 +16,16 @@ from ggconv.errors import GGConvError
 from ggconv.mesh import make_sphere, mesh_from_arrays
 from ggconv.nn.field import IntrinsicField
 from ggconv.operators import build_operators
-from ggconv.tasks.field import (FieldConfig, compute_embedding, embedding_sr, lbo_eigenfunctions,
-                                train_field, unit_range)
+from ggconv.tasks.field import (
+    FieldConfig,
+    compute_embedding,
+    embedding_sr,
+    lbo_eigenfunctions,
+    train_field,
+    unit_range,
+)
 from ggconv.tasks.field_data import FieldData, FieldView
+from ggconv.torch_operators import GraphOperator
 
 SIZE = 40  # synthetic views are SIZE x SIZE
 
@@ -50,8 +58,9 @@ def _synthetic_data(color_of_point, n_views=(6, 2, 2), rays=900, seed=0) -> Fiel
             image = np.full((SIZE, SIZE, 3), 255, np.uint8)
             image[mask] = np.rint(np.clip(color_of_point(points), 0, 1) * 255).astype(np.uint8)
             views.append(FieldView(split, image, mask, face, b, {}))
-    return FieldData(Path("synthetic"), vertices, triangles, np.zeros((len(triangles), 3, 2)),
-                     (SIZE, SIZE), views, {})
+    return FieldData(
+        Path("synthetic"), vertices, triangles, np.zeros((len(triangles), 3, 2)), (SIZE, SIZE), views, {}
+    )
 
 
 def _best_constant_psnr(data: FieldData) -> float:
@@ -87,7 +96,7 @@ def test_lbo_columns_are_mass_orthonormal_and_nonconstant_before_scaling():
     mass = build_operators(mesh_from_arrays(vertices, triangles, normalize=False), "cotan").mass
     gram = vectors.T @ (mass[:, None] * vectors)
     assert np.abs(gram - np.eye(8)).max() < 1e-8
-    assert np.abs(mass @ vectors).max() < 1e-8        # B-orthogonal to the dropped constant
+    assert np.abs(mass @ vectors).max() < 1e-8  # B-orthogonal to the dropped constant
     assert abs(info["dropped_eigenvalue"]) < 1e-8 and values.min() > 1e-3
     # On a sphere the first three non-constant eigenfunctions are the coordinates: same eigenvalue.
     assert values[2] - values[0] < 0.05 * values[0] and values[3] > 1.5 * values[2]
@@ -113,7 +122,9 @@ def test_embeddings_are_unit_range_and_interpolated_with_the_barycentric_weights
     rf = rff.ray_features(corners, bary).numpy()
     assert np.allclose(rf[:, -3:], np.einsum("mk,mkd->md", bary, vertices[corners]), atol=1e-6)
     assert np.abs(rf[:, :-3]).max() <= 1.0 + 1e-6
-    assert np.array_equal(rff.frequencies, compute_embedding("rff", vertices, triangles, 35, seed=3).frequencies)
+    assert np.array_equal(
+        rff.frequencies, compute_embedding("rff", vertices, triangles, 35, seed=3).frequencies
+    )
     assert embedding_sr(rff, vertices) is None and embedding_sr(lbo, vertices) > 0
 
 
@@ -130,10 +141,13 @@ def test_ggnn_embedding_is_the_spectral_gnn_output_and_is_cached(tmp_path):
     # layer): its network's output, columns by Rayleigh quotient, the lowest dropped,
     # ψ = D^-1/2 φ, each column divided by its range (module docstring of ggconv.tasks.field).
     ops = build_operators(mesh_from_arrays(vertices, triangles, normalize=False))
-    run = train_spectral(vertices, ops, ggnn_config("ggnn", 5, 1, 30), sggc_layer("sggc-param"),
-                         progress=False)
+    run = train_spectral(
+        vertices, ops, ggnn_config("ggnn", 5, 1, 30), sggc_layer("sggc-param"), progress=False
+    )
     with torch.no_grad():
-        phi = run.model(torch.from_numpy(run.network_input), ops.torch(dtype=torch.float64)).numpy()
+        phi = run.model(
+            torch.from_numpy(run.network_input), GraphOperator.from_operators(ops, dtype=torch.float64)
+        ).numpy()
     np.testing.assert_allclose(phi, run.basis, atol=1e-12)
     lap = ops.laplacian.toarray()
     quotients = np.einsum("ij,ij->j", phi, lap @ phi) / np.einsum("ij,ij->j", phi, phi)
@@ -147,7 +161,9 @@ def test_ggnn_embedding_is_the_spectral_gnn_output_and_is_cached(tmp_path):
     assert "cached" not in other.info and not np.allclose(other.basis, first.basis)
 
 
-def test_default_ggnn_embedding_drops_the_trivial_function_and_the_paper_one_has_its_own_cache_entry(tmp_path):
+def test_default_ggnn_embedding_drops_the_trivial_function_and_the_paper_one_has_its_own_cache_entry(
+    tmp_path,
+):
     vertices, triangles = _sphere()
     default = compute_embedding("ggnn", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
     paper = compute_embedding("ggnn-paper", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)
@@ -195,8 +211,9 @@ def test_resume_continues_from_the_checkpoint(tmp_path):
     assert [h["epoch"] for h in second["history"]] == [1, 2, 3, 4]
     assert second["history"][:2] == first["history"]
     with pytest.raises(GGConvError, match="options differ"):
-        train_field(data, FieldConfig(embedding="xyz", ne=3, epochs=5, lr=0.5), out, progress=False,
-                    resume=True)
+        train_field(
+            data, FieldConfig(embedding="xyz", ne=3, epochs=5, lr=0.5), out, progress=False, resume=True
+        )
 
 
 def test_config_refuses_bad_options():
@@ -237,13 +254,26 @@ def test_ssim_of_flat_images_has_its_closed_form_and_dssim_orders_degradations()
 
 # ----------------------------------------------------------------------------- command line
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "ggconv", *args], capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "ggconv", *args], capture_output=True, text=True, timeout=300
+    )
 
 
 def test_field_command_writes_metrics_and_pictures(tiny_data, tmp_path):
     out = tmp_path / "run"
-    proc = _cli("field", str(tiny_data), "--embedding", "lbo", "--ne", "5", "--epochs", "3", "--quiet",
-                "--out", str(out))
+    proc = _cli(
+        "field",
+        str(tiny_data),
+        "--embedding",
+        "lbo",
+        "--ne",
+        "5",
+        "--epochs",
+        "3",
+        "--quiet",
+        "--out",
+        str(out),
+    )
     assert proc.returncode == 0, proc.stderr
     m = json.loads((out / "metrics.json").read_text())
     for key in ("psnr", "dssim", "seconds", "sr", "rays_per_second", "best_epoch", "history"):
@@ -270,9 +300,28 @@ def test_field_command_refuses_n_above_the_vertex_count(tiny_data, tmp_path):
 @pytest.mark.slow
 def test_reproduce_fields_tiny_sweep_runs_and_skips_finished_runs(shared_meshes, tmp_path):
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "reproduce_fields.py"
-    args = [sys.executable, str(script), "--ne", "5", "--embeddings", "ggnn", "lbo", "--seeds", "0",
-            "--epochs", "2", "--ggnn-epochs", "30", "--size", "32x32", "--split", "6:2:2", "--quiet",
-            "--out", str(tmp_path)]
+    args = [
+        sys.executable,
+        str(script),
+        "--ne",
+        "5",
+        "--embeddings",
+        "ggnn",
+        "lbo",
+        "--seeds",
+        "0",
+        "--epochs",
+        "2",
+        "--ggnn-epochs",
+        "30",
+        "--size",
+        "32x32",
+        "--split",
+        "6:2:2",
+        "--quiet",
+        "--out",
+        str(tmp_path),
+    ]
     first = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr
     assert "| 5 |" in first.stdout and "paper's claim" in first.stdout

@@ -1,11 +1,13 @@
 """``ggconv field-data`` (issue 7, Task D, the data): rendered views whose stored faces and
 barycentrics reproduce the images exactly, cameras, splits, the folder format and bad input."""
+
 from __future__ import annotations
 
 import json
 
 import numpy as np
 import pytest
+from helpers import checker_texture, textured_sphere
 from PIL import Image
 
 from ggconv.cli import main
@@ -14,8 +16,6 @@ from ggconv.mesh import load_mesh
 from ggconv.render import embree_available
 from ggconv.tasks import field_data as fd
 from ggconv.tasks.field_data import load_field_data, make_field_data, texture_colors
-
-from helpers import checker_texture, textured_sphere
 
 BACKENDS = ["numpy"] + (["embree"] if embree_available() else [])
 SIZE = (48, 40)
@@ -36,8 +36,9 @@ def _bilinear(tex_u8: np.ndarray, uv: np.ndarray) -> np.ndarray:
     fx, fy = (x - x0)[:, None], (y - y0)[:, None]
     x0, y0 = x0.astype(np.int64) % tw, y0.astype(np.int64) % th
     x1, y1 = (x0 + 1) % tw, (y0 + 1) % th
-    return ((tex[y0, x0] * (1 - fx) + tex[y0, x1] * fx) * (1 - fy)
-            + (tex[y1, x0] * (1 - fx) + tex[y1, x1] * fx) * fy)
+    return (tex[y0, x0] * (1 - fx) + tex[y0, x1] * fx) * (1 - fy) + (
+        tex[y1, x0] * (1 - fx) + tex[y1, x1] * fx
+    ) * fy
 
 
 def _reconstruct(view, corner_uvs, tex_u8) -> np.ndarray:
@@ -74,9 +75,11 @@ def _check_hits_on_rays(data, tol=1e-3):
     for view in data.views:
         assert view.bary.dtype == np.float32 and np.allclose(view.bary.sum(axis=1), 1.0, atol=1e-5)
         assert view.bary.min() > -1e-5
-        points = np.einsum("mk,mkd->md", view.bary.astype(np.float64), data.vertices[data.triangles[view.face]])
+        points = np.einsum(
+            "mk,mkd->md", view.bary.astype(np.float64), data.vertices[data.triangles[view.face]]
+        )
         col, row, z = _project(view, points)
-        rows, cols = np.nonzero(view.mask)         # row-major, as np.flatnonzero(mask)
+        rows, cols = np.nonzero(view.mask)  # row-major, as np.flatnonzero(mask)
         assert np.all(z > 0)
         assert np.abs(col - cols).max() < tol and np.abs(row - rows).max() < tol
 
@@ -125,11 +128,13 @@ def test_spot_cameras_on_a_sphere_looking_at_the_centre(spot):
         assert np.allclose(cam["world_to_camera"][:3, :3] @ cam["eye"] + cam["world_to_camera"][:3, 3], 0)
         R = cam["world_to_camera"][:3, :3]
         assert np.allclose(R @ R.T, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
-        assert np.allclose(R[1], -cam["up"])                       # image rows run down
+        assert np.allclose(R[1], -cam["up"])  # image rows run down
         f = cam["intrinsics"][1, 1]
         assert np.isclose(2 * np.degrees(np.arctan(SIZE[1] / 2 / f)), 40.0)
         # The whole bounding sphere fits in the picture: nothing touches the border.
-        assert not (view.mask[0].any() or view.mask[-1].any() or view.mask[:, 0].any() or view.mask[:, -1].any())
+        assert not (
+            view.mask[0].any() or view.mask[-1].any() or view.mask[:, 0].any() or view.mask[:, -1].any()
+        )
 
 
 def test_spot_splits_interleaved(spot):
@@ -180,22 +185,30 @@ def sphere():
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_sphere_both_backends_exact_and_perspective_correct(sphere, tmp_path, backend):
     tex = checker_texture(64)
-    data = make_field_data(sphere, tex, tmp_path / "d", split=(3, 1, 2), size=SIZE, progress=False, backend=backend)
+    data = make_field_data(
+        sphere, tex, tmp_path / "d", split=(3, 1, 2), size=SIZE, progress=False, backend=backend
+    )
     assert data.meta["backend"] == backend and data.meta["texture"] is None
-    assert data.vertices.shape[0] == sphere.n_vertices      # the welded mesh, not the soup
+    assert data.vertices.shape[0] == sphere.n_vertices  # the welded mesh, not the soup
     _check_exact(data, tex)
     _check_hits_on_rays(data)
 
 
-@pytest.mark.skipif(not embree_available(), reason="embreex is not installed: nothing to compare the fallback with")
+@pytest.mark.skipif(
+    not embree_available(), reason="embreex is not installed: nothing to compare the fallback with"
+)
 def test_numpy_rasterizer_matches_embree(sphere, tmp_path):
     tex = checker_texture(64)
-    a = make_field_data(sphere, tex, tmp_path / "a", split=(2, 1, 1), size=SIZE, progress=False, backend="embree")
-    b = make_field_data(sphere, tex, tmp_path / "b", split=(2, 1, 1), size=SIZE, progress=False, backend="numpy")
+    a = make_field_data(
+        sphere, tex, tmp_path / "a", split=(2, 1, 1), size=SIZE, progress=False, backend="embree"
+    )
+    b = make_field_data(
+        sphere, tex, tmp_path / "b", split=(2, 1, 1), size=SIZE, progress=False, backend="numpy"
+    )
     for va, vb in zip(a.views, b.views):
         assert (va.mask != vb.mask).mean() < 0.01
         both = va.mask & vb.mask
-        same = (va.face[both[va.mask]] == vb.face[both[vb.mask]])
+        same = va.face[both[va.mask]] == vb.face[both[vb.mask]]
         assert same.mean() > 0.97
         assert np.abs(va.bary[both[va.mask]][same] - vb.bary[both[vb.mask]][same]).max() < 1e-3
 
@@ -219,7 +232,9 @@ def test_interleaved_splits_default_counts():
     held_out = [i for i, s in enumerate(labels) if s != "train"]
     train = [i for i, s in enumerate(labels) if s == "train"]
     assert train[0] < min(held_out) and max(held_out) < train[-1]
-    assert all(labels[i] == "train" or labels[i + 1] == "train" for i in range(64)), "no two held-out views in a row"
+    assert all(labels[i] == "train" or labels[i + 1] == "train" for i in range(64)), (
+        "no two held-out views in a row"
+    )
 
 
 def test_folder_is_written_atomically(sphere, tmp_path, monkeypatch):
@@ -239,11 +254,11 @@ def test_folder_is_written_atomically(sphere, tmp_path, monkeypatch):
     monkeypatch.setattr(fd, "_save_png", failing)
     with pytest.raises(RuntimeError):
         make_field_data(sphere, tex, out, seed=1, **kwargs)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["DATA"]           # no temporary left over
-    kept = load_field_data(out)                                              # the old folder, intact
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["DATA"]  # no temporary left over
+    kept = load_field_data(out)  # the old folder, intact
     assert np.array_equal(kept.views[0].camera["eye"], first.views[0].camera["eye"])
     monkeypatch.setattr(fd, "_save_png", real)
-    second = make_field_data(sphere, tex, out, seed=1, **kwargs)             # replaces a field-data folder
+    second = make_field_data(sphere, tex, out, seed=1, **kwargs)  # replaces a field-data folder
     assert sorted(p.name for p in tmp_path.iterdir()) == ["DATA"]
     assert np.array_equal(load_field_data(out).views[0].camera["eye"], second.views[0].camera["eye"])
 
@@ -292,11 +307,32 @@ def test_cli_writes_a_folder(tmp_path, texture_png, capsys):
     m = textured_sphere(1, soup=False)
     uv = m.corner_uvs.reshape(-1, 2)
     lines = [f"v {x} {y} {z}" for x, y, z in m.vertices] + [f"vt {u} {v}" for u, v in uv]
-    lines += [f"f {a + 1}/{3 * i + 1} {b + 1}/{3 * i + 2} {c + 1}/{3 * i + 3}" for i, (a, b, c) in enumerate(m.triangles)]
+    lines += [
+        f"f {a + 1}/{3 * i + 1} {b + 1}/{3 * i + 2} {c + 1}/{3 * i + 3}"
+        for i, (a, b, c) in enumerate(m.triangles)
+    ]
     obj.write_text("\n".join(lines) + "\n")
     out = tmp_path / "DATA"
-    assert main(["field-data", str(obj), "--texture", str(texture_png), "--split", "2:1:1", "--size", "16x12",
-                 "--seed", "2", "--quiet", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "field-data",
+                str(obj),
+                "--texture",
+                str(texture_png),
+                "--split",
+                "2:1:1",
+                "--size",
+                "16x12",
+                "--seed",
+                "2",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert f"wrote {out}/" in capsys.readouterr().out
     data = load_field_data(out)
     assert data.size == (16, 12) and len(data.views) == 4 and data.meta["seed"] == 2
@@ -304,8 +340,20 @@ def test_cli_writes_a_folder(tmp_path, texture_png, capsys):
     assert data.meta["mesh"] == str(obj) and data.meta["texture"] == str(texture_png)
 
 
-@pytest.mark.parametrize("case", ["no_uvs", "unreadable_texture", "missing_texture", "bad_split",
-                                  "two_counts", "zero_count", "bad_size", "out_is_file", "out_not_ours"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "no_uvs",
+        "unreadable_texture",
+        "missing_texture",
+        "bad_split",
+        "two_counts",
+        "zero_count",
+        "bad_size",
+        "out_is_file",
+        "out_not_ours",
+    ],
+)
 def test_cli_errors(case, tmp_path, texture_png, capsys):
     out = tmp_path / "DATA"
     mesh, texture, split, size = "builtin:sphere", str(texture_png), "2:1:1", "16x16"
@@ -332,8 +380,22 @@ def test_cli_errors(case, tmp_path, texture_png, capsys):
         out.mkdir()
         (out / "precious.txt").write_text("keep me")
     before = sorted(p.name for p in tmp_path.iterdir())
-    line = _run_error(capsys, ["field-data", mesh, "--texture", texture, "--split", split, "--size", size,
-                               "--quiet", "--out", str(out)])
+    line = _run_error(
+        capsys,
+        [
+            "field-data",
+            mesh,
+            "--texture",
+            texture,
+            "--split",
+            split,
+            "--size",
+            size,
+            "--quiet",
+            "--out",
+            str(out),
+        ],
+    )
     if case == "no_uvs":
         assert "UVs" in line
     assert sorted(p.name for p in tmp_path.iterdir()) == before, "nothing may be left behind"

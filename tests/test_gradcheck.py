@@ -1,11 +1,11 @@
 """torch.autograd.gradcheck in float64 for the sparse product and every layer."""
+
 import pytest
 import torch
+from helpers import sphere_operator
 from torch.func import functional_call
 
 from ggconv.nn import EGGC, GGNN, PGGC, SGGC
-
-from helpers import sphere_operator
 
 
 @pytest.fixture(scope="module")

@@ -45,8 +45,11 @@ def test_gst_at_p_1_is_soft_thresholding():
 def test_gst_gradients_are_finite_at_and_around_zero(p):
     beta = torch.tensor(0.2, dtype=torch.float64, requires_grad=True)
     tau = float(gst_threshold(beta.detach(), p))
-    z = torch.tensor([0.0, 1e-12, -1e-12, tau * 0.999, tau * 1.001, -tau * 1.001, 2.0],
-                     dtype=torch.float64, requires_grad=True)
+    z = torch.tensor(
+        [0.0, 1e-12, -1e-12, tau * 0.999, tau * 1.001, -tau * 1.001, 2.0],
+        dtype=torch.float64,
+        requires_grad=True,
+    )
     out = gst(z, beta, p)
     out.sum().backward()
     assert torch.isfinite(z.grad).all() and torch.isfinite(beta.grad).all()

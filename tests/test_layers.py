@@ -1,13 +1,14 @@
 """Each GGC layer descends its energy at every iteration and reaches the energy's minimizer."""
+
 import numpy as np
 import pytest
 import torch
+from helpers import brute_force_prox, prox_objective, sphere_operator
 
 from ggconv.errors import GGConvError
 from ggconv.nn import EGGC, GGNN, PGGC, SGGC
 from ggconv.nn import functional as F
 
-from helpers import brute_force_prox, prox_objective, sphere_operator
 
 @pytest.fixture(autouse=True)
 def _seed():
@@ -68,8 +69,12 @@ def test_parametric_sggc_descends_38_and_solves_its_optimality_condition():
     y = torch.randn(op.num_nodes, 3, dtype=torch.float64)
     x0 = torch.randn(op.num_nodes, 3, dtype=torch.float64)
     w1, w2 = layer.w1.detach(), layer.w2.detach()
-    x, values = _descent(lambda x: F.sggc_parametric(x, op, theta1, theta2, alpha, 2.0, 1, y),
-                         lambda x: F.sggc_parametric_energy(x, op, w1, w2, 2.0, y), x0, 4000)
+    x, values = _descent(
+        lambda x: F.sggc_parametric(x, op, theta1, theta2, alpha, 2.0, 1, y),
+        lambda x: F.sggc_parametric_energy(x, op, w1, w2, 2.0, y),
+        x0,
+        4000,
+    )
     _assert_monotone(values)
     # Minimizer of (38): λ (x - y) θ1 + 2 L x θ2 = 0, i.e. (λ θ1ᵀ⊗I + 2 θ2ᵀ⊗L) vec x = λ (θ1ᵀ⊗I) vec y.
     lap = op.scipy().toarray()
@@ -99,8 +104,9 @@ def test_sggc_layer_is_32_then_theta(op):
     expected = x.numpy()
     for _ in range(3):
         expected = (1.0 - alpha * 0.5) * expected - 2.0 * alpha * lap @ expected
-    np.testing.assert_allclose(layer(x, op).detach().numpy(), expected @ layer.theta.detach().numpy(),
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        layer(x, op).detach().numpy(), expected @ layer.theta.detach().numpy(), rtol=0, atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("alpha", [None, 1e-3, 10.0])
@@ -170,8 +176,9 @@ def test_pggc_step_is_the_prox_of_the_gradient_step_43(op, p):
     z = x.numpy() - 2.0 * alpha * _dense(op) @ x.numpy()
     out = F.pggc(x, op, alpha, sparsity, p, 1, gst_iters=60).numpy()
     _assert_prox_of(out, z, alpha * sparsity, p)
-    np.testing.assert_allclose(layer(x, op).detach().numpy(), out @ layer.theta.detach().numpy(),
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        layer(x, op).detach().numpy(), out @ layer.theta.detach().numpy(), rtol=0, atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("p", [0.3, 0.5, 1.0])
@@ -307,15 +314,19 @@ def test_energies_are_their_formulas(op):
     quad2 = np.trace(w2.T @ x.T @ lap @ x @ w2)
     assert float(F.sggc_energy(t(x), op, 0.7)) == pytest.approx(0.35 * np.sum(x**2) + quad, rel=1e-12)
     assert float(F.sggc_parametric_energy(t(x), op, t(w1), t(w2), 0.7, t(y))) == pytest.approx(
-        0.35 * np.sum(((x - y) @ w1) ** 2) + quad2, rel=1e-12)
+        0.35 * np.sum(((x - y) @ w1) ** 2) + quad2, rel=1e-12
+    )
     assert float(F.sggc_parametric_energy(t(x), op, t(w1), t(w2), 0.7)) == pytest.approx(
-        0.35 * np.sum((x @ w1) ** 2) + quad2, rel=1e-12)
+        0.35 * np.sum((x @ w1) ** 2) + quad2, rel=1e-12
+    )
     xs = x.copy()
     xs[::3] = 0.0  # zeros contribute 0 to ||x||_p^p
     assert float(F.pggc_energy(t(xs), op, 0.3, 0.5)) == pytest.approx(
-        0.3 * np.sum(np.abs(xs) ** 0.5) + np.trace(xs.T @ lap @ xs), rel=1e-12)
+        0.3 * np.sum(np.abs(xs) ** 0.5) + np.trace(xs.T @ lap @ xs), rel=1e-12
+    )
     assert float(F.pggc_parametric_energy(t(xs), op, t(w1_pow), t(w2), 0.3, 0.5)) == pytest.approx(
-        0.3 * np.sum(np.abs(xs) ** 0.5 * w1_pow) + np.trace(w2.T @ xs.T @ lap @ xs @ w2), rel=1e-12)
+        0.3 * np.sum(np.abs(xs) ** 0.5 * w1_pow) + np.trace(w2.T @ xs.T @ lap @ xs @ w2), rel=1e-12
+    )
     i, j = (e.numpy() for e in op.edges)
     w = -lap[i, j]  # L = I - A: the off-diagonal entries are -w_ij (normalized)
     fid = np.array([0.5, 1.0, 2.0])
@@ -355,8 +366,9 @@ def test_eggc_step_is_49_with_the_guarded_weights(op, parametric):
     np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-12)
     y = torch.randn(op.num_nodes, 3, dtype=torch.float64)  # an explicit data term
     given = F.eggc(x, op, torch.from_numpy(fid), p, 1, y, epsilon).numpy()
-    np.testing.assert_allclose(given, (m @ xn + fid * y.numpy()) / (m.sum(1, keepdims=True) + fid),
-                               rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(
+        given, (m @ xn + fid * y.numpy()) / (m.sum(1, keepdims=True) + fid), rtol=1e-10, atol=1e-12
+    )
 
 
 def test_sparsity_energy_gradient_is_the_quadratic_ones_at_zero_entries(op):
@@ -372,17 +384,20 @@ def test_sparsity_energy_gradient_is_the_quadratic_ones_at_zero_entries(op):
 def test_eggc_guard_floor_graph_without_edges_and_argument_types(op):
     """ε's floor 1e-12 where all features coincide or there are no edges; without edges the step is
     ``λ y / λ = y``; the default ``eps`` is 1e-3; a float ε is taken in x's dtype."""
-    from ggconv.operators import GraphOperator
+    from ggconv.torch_operators import GraphOperator
 
     constant = torch.ones(op.num_nodes, 3, dtype=torch.float64)
     assert float(EGGC(3).double().epsilon(constant, op)) == pytest.approx(1e-12, rel=1e-9)
-    empty = GraphOperator.from_edge_index(torch.zeros(2, 0, dtype=torch.long), torch.zeros(0), num_nodes=5,
-                                          dtype=torch.float64)
+    empty = GraphOperator.from_edge_index(
+        torch.zeros(2, 0, dtype=torch.long), torch.zeros(0), num_nodes=5, dtype=torch.float64
+    )
     x = torch.randn(5, 3, dtype=torch.float64)
     layer = EGGC(3, K=2).double()
     assert float(layer.epsilon(x, empty)) == pytest.approx(1e-12, rel=1e-9)
     torch.testing.assert_close(layer(x, empty), x @ layer.theta, rtol=0, atol=1e-15)
-    one = GraphOperator.from_edge_index(torch.tensor([[0], [1]]), torch.ones(1), num_nodes=2, dtype=torch.float64)
+    one = GraphOperator.from_edge_index(
+        torch.tensor([[0], [1]]), torch.ones(1), num_nodes=2, dtype=torch.float64
+    )
     x2 = torch.tensor([[0.0, 1.0, 2.0], [1.0, 1.0, 0.0]], dtype=torch.float64)
     w = float(-one.scipy().toarray()[0, 1])  # one edge: M_01 = w (w||x_0 - x_1||² + ε²)^((p-2)/2)
     epsilon = 1e-3 * np.sqrt(5.0)
@@ -391,8 +406,10 @@ def test_eggc_guard_floor_graph_without_edges_and_argument_types(op):
     torch.testing.assert_close(F.eggc(x2, one, 0.5, 1.5, 1), expected, rtol=1e-10, atol=0)
     x = torch.randn(op.num_nodes, 3, dtype=torch.float64)
     assert torch.equal(F.eggc(x, op, 0.5, 1.5, 2), F.eggc(x, op, 0.5, 1.5, 2, eps=1e-3))
-    assert torch.equal(F.eggc(x, op, 0.5, 1.5, 2, epsilon=0.01),
-                       F.eggc(x, op, 0.5, 1.5, 2, epsilon=torch.tensor(0.01, dtype=torch.float64)))
+    assert torch.equal(
+        F.eggc(x, op, 0.5, 1.5, 2, epsilon=0.01),
+        F.eggc(x, op, 0.5, 1.5, 2, epsilon=torch.tensor(0.01, dtype=torch.float64)),
+    )
 
 
 def test_eggc_has_no_nan_when_neighbours_coincide(op):
@@ -415,7 +432,8 @@ def test_layers_accept_pyg_edge_index(op):
     edge_index = torch.from_numpy(np.vstack([coo.row[off], coo.col[off]]))
     # Weights that normalize to the same L: recover W from A = I - L (W = A works: its degrees give
     # a different normalization, so compare against the operator rebuilt from the same edges).
-    from ggconv.operators import GraphOperator
+    from ggconv.torch_operators import GraphOperator
+
     weight = torch.from_numpy(-coo.data[off])
     rebuilt = GraphOperator.from_edge_index(edge_index, weight, dtype=torch.float64)
     x = torch.randn(op.num_nodes, 4, dtype=torch.float64)
@@ -472,8 +490,14 @@ def test_ggnn_and_layer_initializations_are_section_7s():
     parameters start at 1 (w of (46), θ1 and θ2 of Prop. 5.6: their logs at 0)."""
     torch.manual_seed(0)
     n = 200
-    layers = [SGGC(n, parametric=True), SGGC(n, out_channels=n), PGGC(n, parametric=True), PGGC(n),
-              EGGC(n, parametric=True), EGGC(n)]
+    layers = [
+        SGGC(n, parametric=True),
+        SGGC(n, out_channels=n),
+        PGGC(n, parametric=True),
+        PGGC(n),
+        EGGC(n, parametric=True),
+        EGGC(n),
+    ]
     net = GGNN(3, n, 64, layers)
     _assert_uniform(net.encoder.weight, np.sqrt(6.0 / ((1 + 0.01**2) * 3)))
     _assert_uniform(net.decoder.weight, np.sqrt(6.0 / (n + 64)))

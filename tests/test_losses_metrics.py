@@ -2,10 +2,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import torch
+from helpers import sphere_operator
 
 from ggconv import losses, metrics
-
-from helpers import sphere_operator
 
 
 @pytest.fixture(scope="module")
@@ -68,8 +67,10 @@ def test_the_fused_loss_gives_the_terms_functions_values_and_gradients(mesh_op, 
     x_ref = x.detach().clone().requires_grad_()
     reference = losses.reconstruction_loss(x_ref, v)
     expected = {"L3": float(reference.detach())}
-    for name, gamma, term in (("L1", gamma1, losses.eigen_residual_loss(x_ref, op)),
-                              ("L2", gamma2, losses.orthonormality_loss(x_ref))):
+    for name, gamma, term in (
+        ("L1", gamma1, losses.eigen_residual_loss(x_ref, op)),
+        ("L2", gamma2, losses.orthonormality_loss(x_ref)),
+    ):
         if gamma:
             reference = reference + gamma * term
             expected[name] = float(term.detach())
@@ -82,10 +83,13 @@ def test_the_fused_loss_gives_the_terms_functions_values_and_gradients(mesh_op, 
 
 
 def test_the_fused_loss_passes_gradcheck_on_a_small_graph():
-    from ggconv.operators import GraphOperator
+    from ggconv.torch_operators import GraphOperator
 
-    lap = sp.csr_matrix(np.array([[1.0, -0.5, -0.5, 0.0], [-0.5, 1.0, 0.0, -0.5],
-                                  [-0.5, 0.0, 1.0, -0.5], [0.0, -0.5, -0.5, 1.0]]))
+    lap = sp.csr_matrix(
+        np.array(
+            [[1.0, -0.5, -0.5, 0.0], [-0.5, 1.0, 0.0, -0.5], [-0.5, 0.0, 1.0, -0.5], [0.0, -0.5, -0.5, 1.0]]
+        )
+    )
     op = GraphOperator(lap, dtype=torch.float64)
     torch.manual_seed(2)
     x = torch.randn(4, 2, dtype=torch.float64, requires_grad=True)
@@ -98,17 +102,23 @@ def test_the_loss_terms_are_the_metrics_twins_with_the_mass():
     against the float64 metrics (docs/paper.md#mass)."""
     from helpers import sphere_mesh
 
-    from ggconv.operators import SymmetricOperator, build_operators
+    from ggconv.operators import build_operators
+    from ggconv.torch_operators import SymmetricOperator
 
     mesh = sphere_mesh(2, jitter=0.1)
     ops = build_operators(mesh, "cotan", cache=False)
     x = np.random.default_rng(0).standard_normal((mesh.n_vertices, 4)) / 10
     stiffness, mass = ops.stiffness, ops.mass
     op, b, xt = SymmetricOperator(stiffness, torch.float64), torch.from_numpy(mass), torch.from_numpy(x)
-    assert float(losses.eigen_residual_loss(xt, op, b)) == pytest.approx(4 * metrics.er(stiffness, x, mass), rel=1e-12)
+    assert float(losses.eigen_residual_loss(xt, op, b)) == pytest.approx(
+        4 * metrics.er(stiffness, x, mass), rel=1e-12
+    )
     assert float(losses.orthonormality_loss(xt, b)) == pytest.approx(4 * metrics.eor(x, mass), rel=1e-12)
-    np.testing.assert_allclose(losses.rayleigh_quotients(xt, op, b).numpy(),
-                               metrics.rayleigh_quotients(stiffness, x, mass), rtol=1e-12)
+    np.testing.assert_allclose(
+        losses.rayleigh_quotients(xt, op, b).numpy(),
+        metrics.rayleigh_quotients(stiffness, x, mass),
+        rtol=1e-12,
+    )
 
 
 def test_bilateral_normal_consistency_vanishes_on_a_plane_and_grows_with_noise():
@@ -123,7 +133,9 @@ def test_bilateral_normal_consistency_vanishes_on_a_plane_and_grows_with_noise()
     assert float(bilateral_normal_consistency(flat, tri, pairs)) == pytest.approx(0.0, abs=1e-12)
     bumped = flat.clone()
     bumped[:, 2] += 0.02 * torch.as_tensor(np.random.default_rng(0).standard_normal(len(flat)))
-    small, large = (float(bilateral_normal_consistency(flat + s * (bumped - flat), tri, pairs)) for s in (0.5, 1.0))
+    small, large = (
+        float(bilateral_normal_consistency(flat + s * (bumped - flat), tri, pairs)) for s in (0.5, 1.0)
+    )
     assert 0 < small < large
     # the average is held fixed: the gradient is that of sum(1 - n_f . n̄_f) with n̄ constant
     x = bumped.clone().requires_grad_(True)
@@ -151,13 +163,16 @@ def test_mass_weighted_loss_terms_against_the_dense_formulas(mesh_op):
     np.testing.assert_allclose(losses.rayleigh_quotients(xt, op, bt).numpy(), r, rtol=1e-12)
     assert float(losses.eigen_residual_loss(xt, op, bt)) == pytest.approx(l1, rel=1e-12)
     assert float(losses.orthonormality_loss(xt, bt)) == pytest.approx(l2, rel=1e-12)
-    assert float(losses.reconstruction_loss(xt, vt, mass=bt)) == pytest.approx(l3, rel=1e-12)  # projection by default
+    assert float(losses.reconstruction_loss(xt, vt, mass=bt)) == pytest.approx(
+        l3, rel=1e-12
+    )  # projection by default
     total, terms = losses.ggnn_loss(xt, op, vt, 2.0, 3.0, mass=bt)
     assert terms == pytest.approx({"L1": l1, "L2": l2, "L3": l3}, rel=1e-12)
     assert float(total) == pytest.approx(2.0 * l1 + 3.0 * l2 + l3, rel=1e-12)
     y = rng.standard_normal((n, 3))  # Task E's L3 = ||x - V||²_B
     assert float(losses.reconstruction_loss(torch.from_numpy(y), vt, False, bt)) == pytest.approx(
-        np.sum(b[:, None] * (y - v) ** 2), rel=1e-12)
+        np.sum(b[:, None] * (y - v) ** 2), rel=1e-12
+    )
 
 
 def _bnc_reference(v, tri, pairs, sigma):
@@ -186,20 +201,22 @@ def test_bilateral_normal_consistency_is_its_formula():
     pairs = edge_adjacent_faces(grid.triangles)
     args = torch.from_numpy(v), torch.as_tensor(grid.triangles), torch.as_tensor(pairs)
     assert float(bilateral_normal_consistency(*args)) == pytest.approx(
-        _bnc_reference(v, grid.triangles, pairs, 0.3), rel=1e-10)   # the default σ = 0.3
+        _bnc_reference(v, grid.triangles, pairs, 0.3), rel=1e-10
+    )  # the default σ = 0.3
     assert float(bilateral_normal_consistency(*args, range_sigma=0.1)) == pytest.approx(
-        _bnc_reference(v, grid.triangles, pairs, 0.1), rel=1e-10)
+        _bnc_reference(v, grid.triangles, pairs, 0.1), rel=1e-10
+    )
 
 
 def test_cumulative_sr_is_the_sr_of_each_leading_block():
     rng = np.random.default_rng(4)
     v = rng.standard_normal((40, 3))
     basis = np.linalg.qr(rng.standard_normal((40, 6)))[0]
-    expected = [metrics.sr(v, metrics.reconstruct(basis[:, :j + 1], v)) for j in range(6)]
+    expected = [metrics.sr(v, metrics.reconstruct(basis[:, : j + 1], v)) for j in range(6)]
     np.testing.assert_allclose(metrics.cumulative_sr(basis, v), expected, rtol=1e-12)
     mass = rng.uniform(0.5, 2.0, 40)
-    b_basis = basis / np.sqrt(mass)[:, None]          # B-orthonormal: ψᵀ B ψ = I
-    weighted = [metrics.sr(v, metrics.reconstruct(b_basis[:, :j + 1], v, mass)) for j in range(6)]
+    b_basis = basis / np.sqrt(mass)[:, None]  # B-orthonormal: ψᵀ B ψ = I
+    weighted = [metrics.sr(v, metrics.reconstruct(b_basis[:, : j + 1], v, mass)) for j in range(6)]
     np.testing.assert_allclose(metrics.cumulative_sr(b_basis, v, mass), weighted, rtol=1e-12)
 
 
@@ -213,7 +230,7 @@ def test_surface_samples_lie_on_the_triangles_in_proportion_to_their_areas():
     assert np.all(np.isclose(s[:, 2], 0.0) | np.isclose(s[:, 2], 5.0))  # on one of the two planes
     assert np.all(s[:, :2] >= -1e-12)
     assert np.all(s[~upper, 0] + s[~upper, 1] <= 1 + 1e-12) and np.all(s[upper, 0] + s[upper, 1] <= 3 + 1e-12)
-    assert abs(upper.mean() - 0.9) < 0.01                           # 3 standard deviations: 0.006
+    assert abs(upper.mean() - 0.9) < 0.01  # 3 standard deviations: 0.006
     # uniform within a triangle: the mean is the centroid
     np.testing.assert_allclose(s[upper, :2].mean(0), [1.0, 1.0], atol=0.03)
     np.testing.assert_array_equal(s, metrics.surface_samples(v, t, 20_000, seed=3))
@@ -236,31 +253,33 @@ def test_chamfer_and_hausdorff_of_a_shifted_plane_are_the_shift():
 
 def test_psnr_of_a_known_error_in_both_colour_types():
     target = np.full((4, 4, 3), 0.5)
-    prediction = target + 0.1                                       # MSE 0.01: 20 dB
+    prediction = target + 0.1  # MSE 0.01: 20 dB
     assert metrics.psnr(prediction, target) == pytest.approx(20.0, abs=1e-9)
     as_u8 = lambda a: np.round(a * 255).astype(np.uint8)  # noqa: E731
     assert metrics.psnr(as_u8(prediction), as_u8(target)) == pytest.approx(
-        10 * np.log10(1 / np.mean((as_u8(prediction) / 255.0 - as_u8(target) / 255.0) ** 2)), abs=1e-9)
+        10 * np.log10(1 / np.mean((as_u8(prediction) / 255.0 - as_u8(target) / 255.0) ** 2)), abs=1e-9
+    )
     mask = np.zeros((4, 4), bool)
     mask[0, 0] = True
-    prediction[1:, :] = 0.0                                         # outside the mask: not counted
+    prediction[1:, :] = 0.0  # outside the mask: not counted
     assert metrics.psnr(prediction, target, mask) == pytest.approx(20.0, abs=1e-9)
     assert metrics.psnr(target, target) == float("inf")
 
 
 def test_metrics_edge_cases_zero_columns_no_faces_single_pixels_and_their_errors():
     lap = sp.csr_matrix(np.array([[1.0, -1.0], [-1.0, 1.0]]))
-    x = np.array([[1.0, 0.0], [-1.0, 0.0]])                        # the second column is zero
+    x = np.array([[1.0, 0.0], [-1.0, 0.0]])  # the second column is zero
     np.testing.assert_array_equal(metrics.rayleigh_quotients(lap, x), [2.0, 0.0])
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], dtype=np.float64)
     t = np.array([[0, 1, 2], [1, 3, 2]])
     tilted = v.copy()
-    tilted[3, 2] = 1.0                                              # tilts the second face only
-    angle = np.degrees(np.arccos(1 / np.sqrt(3)))                   # its normal becomes (-1, -1, 1)/√3
+    tilted[3, 2] = 1.0  # tilts the second face only
+    angle = np.degrees(np.arccos(1 / np.sqrt(3)))  # its normal becomes (-1, -1, 1)/√3
     assert metrics.mad(tilted, v, t) == pytest.approx(angle / 2, rel=1e-12)
     assert metrics.mad(v, v, np.zeros((0, 3), np.int64)) == 0.0
     assert metrics.psnr(np.array([[0.5, 0.5, 0.4]]), np.array([[0.5, 0.5, 0.5]])) == pytest.approx(
-        10 * np.log10(3 / 0.01))
+        10 * np.log10(3 / 0.01)
+    )
     with pytest.raises(ValueError, match="no pixels"):
         metrics.psnr(np.zeros((2, 2, 3)), np.zeros((2, 2, 3)), np.zeros((2, 2)))
     with pytest.raises(ValueError, match="shapes differ"):
@@ -276,9 +295,9 @@ def _reference_ssim(x: np.ndarray, y: np.ndarray, sigma=1.5, truncate=3.5, k1=0.
 
     def blur(a):
         padded = np.pad(a, radius, mode="symmetric")
-        rows = np.stack([padded[:, i:i + a.shape[1]] for i in range(2 * radius + 1)]).T @ g
+        rows = np.stack([padded[:, i : i + a.shape[1]] for i in range(2 * radius + 1)]).T @ g
         rows = rows.T
-        return (np.stack([rows[i:i + a.shape[0], :] for i in range(2 * radius + 1)], -1) @ g)
+        return np.stack([rows[i : i + a.shape[0], :] for i in range(2 * radius + 1)], -1) @ g
 
     values = []
     for c in range(x.shape[2]):
@@ -306,14 +325,14 @@ def test_ssim_and_dssim_against_a_written_out_gaussian_ssim():
 def test_spectral_metrics_take_torch_tensors_and_vectors():
     rng = np.random.default_rng(9)
     basis = np.linalg.qr(rng.standard_normal((30, 4)))[0]
-    basis[:, 0] *= 1.1                                                 # not quite orthonormal
+    basis[:, 0] *= 1.1  # not quite orthonormal
     assert metrics.eor(torch.from_numpy(basis)) == metrics.eor(basis) > 0
     unit = basis[:, 1] / np.linalg.norm(basis[:, 1])
-    assert metrics.eor(unit) == pytest.approx(0.0, abs=1e-28)         # a vector is one column
+    assert metrics.eor(unit) == pytest.approx(0.0, abs=1e-28)  # a vector is one column
 
 
 def test_surface_samples_of_a_zero_area_mesh_spread_over_its_faces():
-    v = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], dtype=np.float64)   # collinear
+    v = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], dtype=np.float64)  # collinear
     t = np.array([[0, 1, 2], [1, 2, 3]])
     s = metrics.surface_samples(v, t, 4000, seed=0)
     assert np.isfinite(s).all() and np.all(s[:, 1:] == 0)
@@ -326,10 +345,12 @@ def test_chamfer_uses_the_reference_triangles():
     v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=np.float64)
     t = np.array([[0, 1, 2], [0, 2, 3]])
     g = np.array([[i / 2, j / 2, 0] for j in range(3) for i in range(3)], dtype=np.float64)
-    gt = np.array([[j * 3 + i, j * 3 + i + 1, (j + 1) * 3 + i + 1] for j in range(2) for i in range(2)]
-                  + [[j * 3 + i, (j + 1) * 3 + i + 1, (j + 1) * 3 + i] for j in range(2) for i in range(2)])
+    gt = np.array(
+        [[j * 3 + i, j * 3 + i + 1, (j + 1) * 3 + i + 1] for j in range(2) for i in range(2)]
+        + [[j * 3 + i, (j + 1) * 3 + i + 1, (j + 1) * 3 + i] for j in range(2) for i in range(2)]
+    )
     same = metrics.chamfer(v, t, g, gt, n_samples=4000)
-    assert same < 0.02                                                  # the same square
+    assert same < 0.02  # the same square
     assert metrics.hausdorff(v, t, g, gt, n_samples=4000) < 0.05
 
 
@@ -338,34 +359,42 @@ def test_chamfer_and_hausdorff_equal_brute_force_also_for_a_collapsed_surface(co
     from ggconv.mesh import make_sphere
 
     sphere = make_sphere(2)
-    moved = np.zeros_like(sphere.vertices) if collapsed else sphere.vertices * 1.1 + 0.01   # all on the centre
+    moved = np.zeros_like(sphere.vertices) if collapsed else sphere.vertices * 1.1 + 0.01  # all on the centre
     a = metrics.surface_samples(moved, sphere.triangles, 400)
     b = metrics.surface_samples(sphere.vertices, sphere.triangles, 400)
     distances = np.linalg.norm(a[:, None] - b[None], axis=2)
     diagonal = np.linalg.norm(np.ptp(sphere.vertices, axis=0))
     expected_chamfer = 0.5 * (distances.min(1).mean() + distances.min(0).mean()) / diagonal
     expected_hausdorff = max(distances.min(1).max(), distances.min(0).max()) / diagonal
-    assert metrics.chamfer(moved, sphere.triangles, sphere.vertices, n_samples=400) == pytest.approx(expected_chamfer, rel=1e-12)
-    assert metrics.hausdorff(moved, sphere.triangles, sphere.vertices, n_samples=400) == pytest.approx(expected_hausdorff, rel=1e-12)
+    assert metrics.chamfer(moved, sphere.triangles, sphere.vertices, n_samples=400) == pytest.approx(
+        expected_chamfer, rel=1e-12
+    )
+    assert metrics.hausdorff(moved, sphere.triangles, sphere.vertices, n_samples=400) == pytest.approx(
+        expected_hausdorff, rel=1e-12
+    )
+
+
 def test_metrics_compute_in_float64_from_float32_arrays_and_from_tensors_that_require_grad():
     lap = sphere_operator(2)[1].scipy()
     x32 = np.random.default_rng(0).standard_normal((lap.shape[0], 4)).astype(np.float32)
     expected = metrics.rayleigh_quotients(lap, x32.astype(np.float64))
     np.testing.assert_array_equal(metrics.rayleigh_quotients(lap, x32), expected)
-    np.testing.assert_array_equal(metrics.rayleigh_quotients(lap, torch.tensor(x32, requires_grad=True)), expected)
+    np.testing.assert_array_equal(
+        metrics.rayleigh_quotients(lap, torch.tensor(x32, requires_grad=True)), expected
+    )
     assert metrics.er(lap, torch.tensor(x32, requires_grad=True)) == metrics.er(lap, x32.astype(np.float64))
 
 
 def test_surface_samples_of_no_triangle_one_triangle_and_unequal_small_triangles():
     v = np.array([[0.0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]])
-    np.testing.assert_array_equal(metrics.surface_samples(v, np.zeros((0, 3), np.int64)), v)   # the points
+    np.testing.assert_array_equal(metrics.surface_samples(v, np.zeros((0, 3), np.int64)), v)  # the points
     one = metrics.surface_samples(v, np.array([[0, 1, 2]]), 500)
     assert one.shape == (500, 3) and (one >= -1e-15).all() and (one.sum(1) <= 0.1 + 1e-15).all()
     # total area 0.06 (< 1): triangle 0 (x >= 0) of area 0.045, triangle 1 (x <= 0) of area 0.015
     w = np.array([[0.0, 0, 0], [0.3, 0, 0], [0, 0.3, 0], [-0.1, 0, 0]])
     t = np.array([[0, 1, 2], [0, 2, 3]])
     samples = metrics.surface_samples(w, t, 20_000)
-    assert (samples[:, 0] < 0).mean() == pytest.approx(0.015 / 0.06, abs=0.02)   # drawn by area
+    assert (samples[:, 0] < 0).mean() == pytest.approx(0.015 / 0.06, abs=0.02)  # drawn by area
     np.testing.assert_array_equal(metrics.surface_samples(w, t), metrics.surface_samples(w, t, 50_000, 0))
 
 
@@ -374,8 +403,8 @@ def test_chamfer_and_hausdorff_take_their_seed_and_defaults_and_scale_by_any_dia
 
     square = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.1, 0.1, 0], [0, 0.1, 0]])
     t = np.array([[0, 1, 2], [0, 2, 3]])
-    lifted = square + [0, 0, 0.01]      # a translated copy: the same barycentric samples, 0.01 apart
-    diagonal = 0.1 * np.sqrt(2)         # under 1: the distances are still divided by it
+    lifted = square + [0, 0, 0.01]  # a translated copy: the same barycentric samples, 0.01 apart
+    diagonal = 0.1 * np.sqrt(2)  # under 1: the distances are still divided by it
     assert metrics.chamfer(lifted, t, square) == pytest.approx(0.01 / diagonal, rel=1e-9)
     assert metrics.hausdorff(lifted, t, square) == pytest.approx(0.01 / diagonal, rel=1e-9)
     bumped = square + [[0, 0, 0], [0, 0, 0.02], [0, 0, 0], [0, 0, 0]]
@@ -383,15 +412,18 @@ def test_chamfer_and_hausdorff_take_their_seed_and_defaults_and_scale_by_any_dia
         a, b = metrics.surface_samples(bumped, t, 2000, seed), metrics.surface_samples(square, t, 2000, seed)
         d_ab, d_ba = cKDTree(b).query(a)[0], cKDTree(a).query(b)[0]
         assert metrics.chamfer(bumped, t, square, n_samples=2000, seed=seed) == pytest.approx(
-            0.5 * (d_ab.mean() + d_ba.mean()) / diagonal, rel=1e-12)
+            0.5 * (d_ab.mean() + d_ba.mean()) / diagonal, rel=1e-12
+        )
         assert metrics.hausdorff(bumped, t, square, n_samples=2000, seed=seed) == pytest.approx(
-            max(d_ab.max(), d_ba.max()) / diagonal, rel=1e-12)
+            max(d_ab.max(), d_ba.max()) / diagonal, rel=1e-12
+        )
     for metric in (metrics.chamfer, metrics.hausdorff):
         assert metric(bumped, t, square) == metric(bumped, t, square, n_samples=50_000, seed=0)
     # a reference collapsed to one point has no diagonal: the distances stay as they are
     point = np.zeros((3, 3))
     assert metrics.hausdorff(lifted, t, point, reference_triangles=np.array([[0, 1, 2]])) == pytest.approx(
-        np.linalg.norm([0.1, 0.1, 0.01]), rel=1e-2)
+        np.linalg.norm([0.1, 0.1, 0.01]), rel=1e-2
+    )
 
 
 def test_dssim_passes_its_options_to_ssim_and_small_images_use_the_whole_map():
@@ -399,7 +431,7 @@ def test_dssim_passes_its_options_to_ssim_and_small_images_use_the_whole_map():
     a, b = rng.random((24, 24, 3)), rng.random((24, 24, 3))
     assert metrics.dssim(a, b, sigma=0.8) == pytest.approx((1 - metrics.ssim(a, b, sigma=0.8)) / 2, rel=1e-15)
     assert metrics.ssim(a, b, sigma=0.8) != metrics.ssim(a, b)
-    small_a, small_b = a[:6, :6], (0.5 * a + 0.5 * b)[:6, :6]      # no pixel half a window from the border
+    small_a, small_b = a[:6, :6], (0.5 * a + 0.5 * b)[:6, :6]  # no pixel half a window from the border
     value = metrics.ssim(small_a, small_b)
     assert np.isfinite(value) and 0 < value < 1 and metrics.ssim(small_a, small_a) == pytest.approx(1.0)
     with pytest.raises(ValueError, match="^psnr: no pixels to compare$"):

@@ -1,4 +1,6 @@
-"""Loading, the computational mesh (docs/paper.md#computational-mesh, docs/paper.md#frame), reports, built-ins, writers."""
+"""Loading, the computational mesh (docs/paper.md#computational-mesh, docs/paper.md#frame), reports,
+built-ins, writers."""
+
 from __future__ import annotations
 
 import json
@@ -26,7 +28,7 @@ from ggconv.mesh import (
     write_ply,
 )
 
-# ---------------------------------------------------------------- public meshes (docs/paper.md#computational-mesh)
+# ---------------------------------------------- public meshes (docs/paper.md#computational-mesh)
 
 
 def test_spot_welds_to_computational_mesh_with_uvs(shared_meshes):
@@ -59,7 +61,12 @@ def test_stanford_bunny_vertex_map(shared_meshes):
 def test_horse_quad_keeps_quads_and_their_edges(shared_meshes):
     mesh = load_mesh(shared_meshes / "common" / "horse_quad.obj")
     report = mesh_report(mesh)
-    assert (report["n_vertices"], report["n_faces"], report["n_triangles"], report["n_edges"]) == (2400, 2398, 4796, 4796)
+    assert (report["n_vertices"], report["n_faces"], report["n_triangles"], report["n_edges"]) == (
+        2400,
+        2398,
+        4796,
+        4796,
+    )
     assert np.all(mesh.polygon_sizes == 4)
     assert report["n_vertices"] - report["n_edges"] + report["n_faces"] == 2
     # Every polygon side is an edge; no triangle diagonal is.
@@ -91,7 +98,10 @@ def test_normalization_and_round_trip():
     lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
     assert np.allclose((lo + hi) / 2, 0)
     assert np.isclose(np.max(hi - lo), 1.0)
-    assert np.allclose(mesh.to_input_frame(mesh.vertices), vertices[mesh.vertex_map >= 0][np.argsort(mesh.vertex_map[mesh.vertex_map >= 0])])
+    assert np.allclose(
+        mesh.to_input_frame(mesh.vertices),
+        vertices[mesh.vertex_map >= 0][np.argsort(mesh.vertex_map[mesh.vertex_map >= 0])],
+    )
     assert np.allclose(mesh.to_normalized_frame(mesh.to_input_frame(mesh.vertices)), mesh.vertices)
     raw = mesh_from_arrays(vertices, faces, normalize=False)
     assert raw.scale == 1.0 and np.all(raw.center == 0)
@@ -138,8 +148,21 @@ def test_degenerate_and_duplicate_faces_are_dropped_with_warnings():
 
 def test_polygons_point_clouds_and_odd_input():
     # A quad and a pentagon sharing an edge, plus a second component (a triangle).
-    vertices = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0], [2, 1, 0], [1.5, 1.5, 0],
-                         [5, 5, 5], [6, 5, 5], [5, 6, 5]], float)
+    vertices = np.array(
+        [
+            [0, 0, 0],
+            [1, 0, 0],
+            [1, 1, 0],
+            [0, 1, 0],
+            [2, 0, 0],
+            [2, 1, 0],
+            [1.5, 1.5, 0],
+            [5, 5, 5],
+            [6, 5, 5],
+            [5, 6, 5],
+        ],
+        float,
+    )
     faces = [[0, 1, 2, 3], [1, 4, 5, 6, 2], [7, 8, 9]]
     mesh = mesh_from_arrays(vertices, faces)
     report = mesh_report(mesh)
@@ -152,8 +175,10 @@ def test_polygons_point_clouds_and_odd_input():
     rep = mesh_report(cloud)
     assert rep["n_components"] == len(vertices) and rep["genus"] is None
     # Non-manifold: three triangles on one edge.
-    nm = mesh_from_arrays(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]], float),
-                          [[0, 1, 2], [0, 1, 3], [0, 1, 4]])
+    nm = mesh_from_arrays(
+        np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]], float),
+        [[0, 1, 2], [0, 1, 3], [0, 1, 4]],
+    )
     assert mesh_report(nm)["n_nonmanifold_edges"] == 1
 
 
@@ -190,14 +215,18 @@ def test_other_formats_load(tmp_path):
     ascii_stl.write_bytes(trimesh.exchange.stl.export_stl_ascii(tm).encode())
     assert load_mesh(ascii_stl).n_vertices == torus.n_vertices
     off = tmp_path / "poly.off"
-    off.write_text("COFF\n# a comment\n5 2 0\n0 0 0 1 1 1\n1 0 0 1 1 1\n1 1 0 1 1 1\n0 1 0 1 1 1\n2 0.5 0 1 1 1\n"
-                   "4 0 1 2 3\n3 1 4 2 255 0 0\n")
+    off.write_text(
+        "COFF\n# a comment\n5 2 0\n0 0 0 1 1 1\n1 0 0 1 1 1\n1 1 0 1 1 1\n0 1 0 1 1 1\n2 0.5 0 1 1 1\n"
+        "4 0 1 2 3\n3 1 4 2 255 0 0\n"
+    )
     poly = load_mesh(off)
     assert poly.n_faces == 2 and poly.n_triangles == 3 and poly.n_edges == 6
     ply = tmp_path / "ascii.ply"
-    ply.write_text("ply\nformat ascii 1.0\ncomment hi\nelement vertex 4\nproperty float x\nproperty float y\n"
-                   "property float z\nelement face 2\nproperty list uchar int vertex_indices\nend_header\n"
-                   "0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n3 0 2 3\n")
+    ply.write_text(
+        "ply\nformat ascii 1.0\ncomment hi\nelement vertex 4\nproperty float x\nproperty float y\n"
+        "property float z\nelement face 2\nproperty list uchar int vertex_indices\nend_header\n"
+        "0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n3 0 2 3\n"
+    )
     # The triangle [0, 2, 3] repeats vertices of the quad but is a different vertex set.
     assert load_mesh(ply).n_faces == 2
     cloud_ply = tmp_path / "cloud.ply"
@@ -221,7 +250,9 @@ def test_builtins_have_expected_topology():
     assert qt["genus"] == 1 and qt["n_edges"] == 2 * qt["n_faces"]
     blob = load_mesh("builtin:blob")
     assert 1000 <= blob.n_vertices <= 2600 and mesh_report(blob)["genus"] == 0
-    assert not np.allclose(np.linalg.norm(blob.vertices, axis=1), np.linalg.norm(blob.vertices, axis=1).mean())
+    assert not np.allclose(
+        np.linalg.norm(blob.vertices, axis=1), np.linalg.norm(blob.vertices, axis=1).mean()
+    )
     for name in BUILTIN_SHAPES:
         assert load_mesh(f"builtin:{name}").n_vertices > 0
     with pytest.raises(MeshError, match="builtin:blob"):
@@ -230,10 +261,25 @@ def test_builtins_have_expected_topology():
 
 def test_report_keys_and_json():
     report = mesh_report(make_grid(4, 3))
-    for key in ("n_vertices", "n_vertices_input", "n_faces", "n_faces_input", "n_triangles", "n_edges",
-                "n_components", "n_boundary_loops", "n_nonmanifold_edges", "genus",
-                "n_unreferenced_vertices_dropped", "n_welded_vertices", "n_degenerate_faces_dropped",
-                "n_duplicate_faces_dropped", "surface_area", "bbox_input", "scale"):
+    for key in (
+        "n_vertices",
+        "n_vertices_input",
+        "n_faces",
+        "n_faces_input",
+        "n_triangles",
+        "n_edges",
+        "n_components",
+        "n_boundary_loops",
+        "n_nonmanifold_edges",
+        "genus",
+        "n_unreferenced_vertices_dropped",
+        "n_welded_vertices",
+        "n_degenerate_faces_dropped",
+        "n_duplicate_faces_dropped",
+        "surface_area",
+        "bbox_input",
+        "scale",
+    ):
         assert key in report
     json.dumps(report)
     assert report["n_vertices"] == 12 and report["n_triangles"] == 12
@@ -257,7 +303,9 @@ def test_write_ply_round_trips_with_fields(tmp_path):
     tm = trimesh.load(path, process=False)
     assert len(tm.vertices) == mesh.n_vertices
     again = load_mesh(path, normalize=False)
-    assert np.allclose(again.vertices, mesh.vertices) and np.array_equal(again.polygon_indices, mesh.polygon_indices)
+    assert np.allclose(again.vertices, mesh.vertices) and np.array_equal(
+        again.polygon_indices, mesh.polygon_indices
+    )
     # Mixed polygon sizes exercise the row-by-row binary path.
     mixed = tmp_path / "mixed.ply"
     verts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0]], float)
@@ -338,22 +386,26 @@ def test_a_folder_lock_refuses_a_second_holder_and_dies_with_its_process(tmp_pat
         path.write_bytes(b"half")
     (folder / "kept.tmp").write_bytes(b"not ours")
     with _files.FolderLock(folder):
-        assert not any(p.exists() for p in stale) and (folder / "kept.tmp").exists()   # a killed writer's litter
+        assert (
+            not any(p.exists() for p in stale) and (folder / "kept.tmp").exists()
+        )  # a killed writer's litter
         assert f"pid {os.getpid()} " in (folder / _files.LOCK_NAME).read_text()
         with pytest.raises(GGConvError, match=r"in use by another ggconv run \(pid \d+"):
-            _files.FolderLock(folder).acquire()                   # another holder, even in this process
+            _files.FolderLock(folder).acquire()  # another holder, even in this process
         with _files.lock_scope():
             with pytest.raises(GGConvError, match="in use"):
                 _files.hold_folder(folder)
     assert not (folder / _files.LOCK_NAME).exists()
     with _files.lock_scope():
         _files.hold_folder(folder)
-        _files.hold_folder(folder)                                 # the run's own folder again: fine
+        _files.hold_folder(folder)  # the run's own folder again: fine
         assert (folder / _files.LOCK_NAME).exists()
     assert not (folder / _files.LOCK_NAME).exists()
     # a process that dies holding the lock (no release, no clean-up) leaves its file, not its lock
-    code = ("import os, sys; from ggconv import _files; _files.FolderLock(sys.argv[1]).acquire(); "
-            "os.kill(os.getpid(), 9)")
+    code = (
+        "import os, sys; from ggconv import _files; _files.FolderLock(sys.argv[1]).acquire(); "
+        "os.kill(os.getpid(), 9)"
+    )
     subprocess.run([sys.executable, "-c", code, str(folder)])
     assert (folder / _files.LOCK_NAME).exists()
     with _files.FolderLock(folder):
@@ -406,11 +458,16 @@ def test_a_bounding_box_beyond_float64_is_named_as_such():
 def test_data_past_the_header_counts_is_reported_not_silently_dropped(tmp_path):
     off = tmp_path / "extra.off"
     off.write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 2 1\n")
-    header = (b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
-              b"property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n")
+    header = (
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+        b"property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+    )
     ply = tmp_path / "extra.ply"
     ply.write_bytes(header + np.eye(3, dtype="<f4").tobytes() + struct.pack("<B3i", 3, 0, 1, 2) + b"junk")
-    for path, what in ((off, "1 data line after the 3 vertices and 1 faces"), (ply, "4 bytes after the elements")):
+    for path, what in (
+        (off, "1 data line after the 3 vertices and 1 faces"),
+        (ply, "4 bytes after the elements"),
+    ):
         mesh = load_mesh(path)
         assert mesh.n_faces == 1 and any(what in note for note in mesh.warnings), mesh.warnings
 
@@ -425,8 +482,10 @@ def test_an_stl_welds_its_repeated_corners_and_says_why(tmp_path):
 
 def test_an_ascii_stl_with_a_latin1_solid_name_loads(tmp_path):
     path = tmp_path / "latin1.stl"
-    path.write_bytes(b"solid caf\xe9\n facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n   vertex 1 0 0\n"
-                     b"   vertex 0 1 0\n  endloop\n endfacet\nendsolid\n")
+    path.write_bytes(
+        b"solid caf\xe9\n facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n   vertex 1 0 0\n"
+        b"   vertex 0 1 0\n  endloop\n endfacet\nendsolid\n"
+    )
     assert load_mesh(path).n_faces == 1
 
 
@@ -434,6 +493,11 @@ def test_cross3_is_numpys_cross_bit_for_bit():
     from ggconv.mesh.geometry import cross3
 
     rng = np.random.default_rng(0)
-    a, b = rng.standard_normal((1000, 3)) * 10.0 ** rng.integers(-200, 200, (1000, 1)), rng.standard_normal((1000, 3))
+    a, b = (
+        rng.standard_normal((1000, 3)) * 10.0 ** rng.integers(-200, 200, (1000, 1)),
+        rng.standard_normal((1000, 3)),
+    )
     np.testing.assert_array_equal(cross3(a, b), np.cross(a, b))
-    np.testing.assert_array_equal(cross3(np.eye(3), np.roll(np.eye(3), -1, axis=0)), np.roll(np.eye(3), -2, axis=0))
+    np.testing.assert_array_equal(
+        cross3(np.eye(3), np.roll(np.eye(3), -1, axis=0)), np.roll(np.eye(3), -2, axis=0)
+    )

@@ -1,17 +1,24 @@
 """Property-based tests of the loader (hypothesis): any small mesh, or any corruption of a valid
 file, either loads to a computational mesh whose invariants hold or raises our error type."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from ggconv.errors import GGConvError
 from ggconv.mesh import load_mesh, mesh_from_arrays
 
 # derandomized: the same examples on every run, so a red CI names a commit, not a draw
-SETTINGS = settings(max_examples=150, deadline=None, derandomize=True, database=None,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+SETTINGS = settings(
+    max_examples=150,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 
 coordinate = st.one_of(st.integers(-3, 3).map(float), st.floats(allow_nan=True, allow_infinity=True))
 faces = st.lists(st.lists(st.integers(-2, 9), min_size=0, max_size=6), max_size=12)
@@ -42,14 +49,20 @@ def test_any_small_mesh_loads_with_its_invariants_or_raises_our_error(points, po
 
 
 SEEDS = {
-    "obj": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n",
+    "obj": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 0 1\n"
+    b"f 1/1 2/2 3/3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n",
     "off": b"OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 1 3\n3 0 2 3\n4 1 2 3 0\n",
-    "ply": (b"ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
-            b"element face 3\nproperty list uchar int vertex_indices\nend_header\n"
-            b"0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 1 3\n3 1 2 3\n"),
+    "ply": (
+        b"ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+        b"element face 3\nproperty list uchar int vertex_indices\nend_header\n"
+        b"0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 1 3\n3 1 2 3\n"
+    ),
 }
-edit = st.tuples(st.sampled_from(["flip", "insert", "delete", "truncate"]), st.integers(0, 10**6),
-                 st.binary(min_size=1, max_size=4))
+edit = st.tuples(
+    st.sampled_from(["flip", "insert", "delete", "truncate"]),
+    st.integers(0, 10**6),
+    st.binary(min_size=1, max_size=4),
+)
 
 
 @pytest.mark.parametrize("fmt", sorted(SEEDS))
@@ -67,7 +80,7 @@ def test_any_corruption_of_a_valid_file_loads_or_raises_our_error(tmp_path_facto
             elif kind == "insert":
                 data[at:at] = payload
             elif kind == "delete":
-                del data[at:at + len(payload)]
+                del data[at : at + len(payload)]
             else:
                 del data[at:]
         path = folder / f"mesh.{fmt}"
@@ -81,8 +94,11 @@ def test_any_corruption_of_a_valid_file_loads_or_raises_our_error(tmp_path_facto
     check()
 
 
-rows_of_integers = st.integers(1, 4).flatmap(lambda k: st.lists(
-    st.lists(st.one_of(st.integers(0, 6), st.integers(-3, 2**62)), min_size=k, max_size=k), max_size=40))
+rows_of_integers = st.integers(1, 4).flatmap(
+    lambda k: st.lists(
+        st.lists(st.one_of(st.integers(0, 6), st.integers(-3, 2**62)), min_size=k, max_size=k), max_size=40
+    )
+)
 
 
 @SETTINGS

@@ -3,15 +3,20 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import torch
+from helpers import reference_p_laplacian, sphere_mesh
 
 from ggconv.errors import GGConvError
 from ggconv.mesh import load_mesh, make_sphere, mesh_from_arrays
-from ggconv.operators import (WEIGHT_KINDS, GraphOperator, build_operators, cotangent_weights, dual_graph_laplacian,
-                              edge_adjacent_faces,
-                              laplacian_norm_bound,
-                              locality_order, symmetric_matmul, tall_gram)
-
-from helpers import reference_p_laplacian, sphere_mesh
+from ggconv.operators import (
+    WEIGHT_KINDS,
+    build_operators,
+    cotangent_weights,
+    dual_graph_laplacian,
+    edge_adjacent_faces,
+    laplacian_norm_bound,
+    locality_order,
+)
+from ggconv.torch_operators import GraphOperator, symmetric_matmul, tall_gram
 
 
 @pytest.mark.parametrize("weights", WEIGHT_KINDS)
@@ -24,7 +29,7 @@ def test_laplacian_is_symmetric_psd_with_its_spectrum_under_the_norm_bound(weigh
     assert ev.min() > -1e-12
     assert np.abs(lap @ np.sqrt(ops.degrees)).max() < 1e-12  # D^1/2 1 spans the null space
     assert ev.max() <= ops.norm_bound and ops.norm_bound - ev.max() < 1e-3
-    if ops.weights.data.min() >= 0:          # non-negative weights: the spectrum lies in [0, 2]
+    if ops.weights.data.min() >= 0:  # non-negative weights: the spectrum lies in [0, 2]
         assert ops.norm_bound <= 2.0
 
 
@@ -37,17 +42,22 @@ def test_signed_cotangent_spectrum_beyond_2_is_bounded_by_gershgorin(monkeypatch
     lap = build_operators(mesh, "cotan", cache=False).laplacian
     top = np.linalg.eigvalsh(lap.toarray())[-1]
     assert top > 2.0
-    monkeypatch.setattr(operators, "_LANCZOS_NORM_LIMIT", 2)     # the analytic path
+    monkeypatch.setattr(operators, "_LANCZOS_NORM_LIMIT", 2)  # the analytic path
     assert top <= laplacian_norm_bound(lap) == pytest.approx(np.abs(lap.toarray()).sum(1).max())
 
 
 def test_eggc_refuses_signed_weights():
     from ggconv.nn import EGGC
 
-    op = build_operators(sphere_mesh(2, jitter=0.3), "cotan", cache=False).torch(dtype=torch.float64)
+    op = GraphOperator.from_operators(
+        build_operators(sphere_mesh(2, jitter=0.3), "cotan", cache=False), dtype=torch.float64
+    )
     assert not op.nonnegative
-    with pytest.raises(GGConvError, match=r"^E-GGC needs non-negative edge weights \(its w_ij enter powers\); "
-                                          r"these are signed: use --weights robust or cotan-clamped$"):
+    with pytest.raises(
+        GGConvError,
+        match=r"^E-GGC needs non-negative edge weights \(its w_ij enter powers\); "
+        r"these are signed: use --weights robust or cotan-clamped$",
+    ):
         EGGC(3)(torch.randn(op.num_nodes, 3, dtype=torch.float64), op)
 
 
@@ -162,7 +172,7 @@ def test_from_edge_index_rejects_bad_input():
 def test_sparse_product_and_its_backward_are_products_with_L():
     mesh = sphere_mesh(2, jitter=0.1)
     ops = build_operators(mesh, cache=False)
-    op = ops.torch(dtype=torch.float64)
+    op = GraphOperator.from_operators(ops, dtype=torch.float64)
     x = torch.randn(mesh.n_vertices, 4, dtype=torch.float64, requires_grad=True)
     y = op.matmul(x)
     np.testing.assert_allclose(y.detach().numpy(), ops.laplacian @ x.detach().numpy(), atol=1e-13)
@@ -170,11 +180,15 @@ def test_sparse_product_and_its_backward_are_products_with_L():
     (grad,) = torch.autograd.grad(y, x, g)
     np.testing.assert_allclose(grad.numpy(), ops.laplacian @ g.numpy(), atol=1e-13)
     v = torch.randn(mesh.n_vertices, dtype=torch.float64)
-    np.testing.assert_allclose(symmetric_matmul(op.laplacian, v).numpy(), ops.laplacian @ v.numpy(), atol=1e-13)
+    np.testing.assert_allclose(
+        symmetric_matmul(op.laplacian, v).numpy(), ops.laplacian @ v.numpy(), atol=1e-13
+    )
 
 
 def test_p_laplacian_at_p_2_is_the_laplacian_of_A():
-    op = build_operators(sphere_mesh(2, jitter=0.1), cache=False).torch(dtype=torch.float64)
+    op = GraphOperator.from_operators(
+        build_operators(sphere_mesh(2, jitter=0.1), cache=False), dtype=torch.float64
+    )
     x = torch.randn(op.num_nodes, 3, dtype=torch.float64)
     # (11) with w = A_ij: sum_j w_ij (x_i - x_j) = (diag(A 1) - A) x. It is L x = (I - A) x only
     # where the rows of A sum to 1, which the symmetric normalization does not promise.
@@ -186,7 +200,9 @@ def test_p_laplacian_at_p_2_is_the_laplacian_of_A():
 def test_p_laplacian_is_the_gradient_of_the_smoothed_eggc_energy():
     from ggconv.nn import functional as F
 
-    op = build_operators(sphere_mesh(1, jitter=0.1), cache=False).torch(dtype=torch.float64)
+    op = GraphOperator.from_operators(
+        build_operators(sphere_mesh(1, jitter=0.1), cache=False), dtype=torch.float64
+    )
     x = torch.randn(op.num_nodes, 3, dtype=torch.float64, requires_grad=True)
     p, eps = 1.4, 1e-2
     # the fidelity term vanishes at y = x, so the gradient is the smooth part's alone
@@ -200,14 +216,16 @@ def test_eggc_converges_to_the_solution_of_its_euler_lagrange_equation():
     with the p-Laplacian computed independently."""
     from ggconv.nn import functional as F
 
-    op = build_operators(sphere_mesh(1, jitter=0.1), cache=False).torch(dtype=torch.float64)
+    op = GraphOperator.from_operators(
+        build_operators(sphere_mesh(1, jitter=0.1), cache=False), dtype=torch.float64
+    )
     y = torch.randn(op.num_nodes, 2, dtype=torch.float64)
     p, lam = 1.5, 0.7
     epsilon = F.eggc_epsilon(y, op, 1e-1)
     x = F.eggc(y, op, lam, p, K=3000, y=y, epsilon=epsilon)
     residual = reference_p_laplacian(x, op, p, float(epsilon)) + lam * (x - y)
     assert float(residual.abs().max()) < 1e-9 * float(y.abs().max())
-    assert float((x - y).abs().max()) > 0.1      # a non-trivial minimizer, not the input
+    assert float((x - y).abs().max()) > 0.1  # a non-trivial minimizer, not the input
 
 
 def test_operator_cache_round_trip(tmp_path):
@@ -234,17 +252,20 @@ def test_cache_files_are_user_only_and_signed_so_a_planted_entry_is_rebuilt(tmp_
     mesh = sphere_mesh(2, jitter=0.1)
     first = build_operators(mesh, "cotan", cache_dir=tmp_path)
     (entry,) = tmp_path.glob("operators-*.npz")
-    assert stat.S_IMODE(entry.stat().st_mode) == 0o600 and stat.S_IMODE((tmp_path / "key").stat().st_mode) == 0o600
+    assert (
+        stat.S_IMODE(entry.stat().st_mode) == 0o600
+        and stat.S_IMODE((tmp_path / "key").stat().st_mode) == 0o600
+    )
     arrays = _cache.load(entry.name, tmp_path)
     assert arrays is not None
     planted = {**arrays, "data": 2 * arrays["data"]}
-    with open(entry, "wb") as fh:   # the same layout, a MAC of another key
+    with open(entry, "wb") as fh:  # the same layout, a MAC of another key
         np.savez(fh, **planted, ggconv_mac=np.array(_cache._mac(b"k" * 32, entry.name, planted)))
     entry.chmod(0o600)
     assert _cache.load(entry.name, tmp_path) is None
     again = build_operators(mesh, "cotan", cache_dir=tmp_path)
     assert abs(again.weights - first.weights).max() == 0
-    assert _cache.load(entry.name, tmp_path) is not None          # rebuilt and signed again
+    assert _cache.load(entry.name, tmp_path) is not None  # rebuilt and signed again
     # an entry renamed onto another mesh's name is refused (the MAC binds the name)
     other = tmp_path / "operators-0123.npz"
     other.write_bytes(entry.read_bytes())
@@ -262,9 +283,6 @@ def test_unknown_weights_and_point_cloud_options():
     mesh = sphere_mesh(1)
     with pytest.raises(GGConvError, match="unknown weights 'harmonic'; choose one of robust, cotan, "):
         build_operators(mesh, "harmonic", cache=False)
-    import ggconv.operators as operators
-    with pytest.raises(AttributeError, match="module 'ggconv.operators' has no attribute 'nope'"):
-        operators.nope
     cloud = mesh_from_arrays(np.random.default_rng(0).standard_normal((200, 3)), None)
     ops = build_operators(cloud, "robust", cache=False)
     ev = np.linalg.eigvalsh(ops.laplacian.toarray())
@@ -303,7 +321,7 @@ def test_dual_graph_links_faces_that_share_an_edge():
     strip = np.array([[0, 1, 2], [2, 1, 3], [3, 4, 5]])
     np.testing.assert_array_equal(edge_adjacent_faces(strip), [[0, 1]])
     lap = dual_graph_laplacian(strip).toarray()
-    assert lap[0, 1] == pytest.approx(-1.0) and not lap[2, :2].any()   # the third face: no neighbour
+    assert lap[0, 1] == pytest.approx(-1.0) and not lap[2, :2].any()  # the third face: no neighbour
 
 
 def test_dual_graph_laplacian_takes_one_weight_per_adjacent_pair():
@@ -314,7 +332,9 @@ def test_dual_graph_laplacian_takes_one_weight_per_adjacent_pair():
     triangles = np.asarray(trimesh.creation.box().faces)
     pairs = edge_adjacent_faces(triangles)
     unit = dual_graph_laplacian(triangles)
-    np.testing.assert_allclose(dual_graph_laplacian(triangles, np.full(len(pairs), 3.0)).toarray(), unit.toarray())
+    np.testing.assert_allclose(
+        dual_graph_laplacian(triangles, np.full(len(pairs), 3.0)).toarray(), unit.toarray()
+    )
     weights = np.linspace(0.1, 1.0, len(pairs))
     weighted = dual_graph_laplacian(triangles, weights).toarray()
     f, g = pairs[0]
@@ -322,7 +342,10 @@ def test_dual_graph_laplacian_takes_one_weight_per_adjacent_pair():
     np.add.at(degree, pairs[:, 0], weights)
     np.add.at(degree, pairs[:, 1], weights)
     assert weighted[f, g] == pytest.approx(-weights[0] / np.sqrt(degree[f] * degree[g]))
-    with pytest.raises(GGConvError, match=rf"expected {len(pairs)} \(one per adjacent face pair\), got shape \({len(pairs) - 1},\)"):
+    with pytest.raises(
+        GGConvError,
+        match=rf"expected {len(pairs)} \(one per adjacent face pair\), got shape \({len(pairs) - 1},\)",
+    ):
         dual_graph_laplacian(triangles, weights[:-1])
 
 
@@ -334,14 +357,14 @@ def test_tall_gram_sums_blocks_and_differentiates(monkeypatch, rows):
     monkeypatch.setattr(torch_operators, "GRAM_BATCHES", 3)
     monkeypatch.setattr(torch_operators, "GRAM_ROWS", 7)
     a = torch.randn(rows, 4, dtype=torch.float64, requires_grad=True)
-    b = torch.randn(rows, 6, dtype=torch.float64)[:, ::2].requires_grad_()   # a strided operand
+    b = torch.randn(rows, 6, dtype=torch.float64)[:, ::2].requires_grad_()  # a strided operand
     torch.testing.assert_close(tall_gram(a, b), a.T @ b, rtol=0, atol=1e-12)
     assert torch.autograd.gradcheck(tall_gram, (a, b))
 
 
 @pytest.mark.parametrize("rows", [10, 300])
 def test_tall_linear_is_linear_and_differentiates(rows):
-    from ggconv.operators import tall_linear
+    from ggconv.torch_operators import tall_linear
 
     torch.manual_seed(rows)
     x = torch.randn(rows, 4, dtype=torch.float64, requires_grad=True)
@@ -352,7 +375,7 @@ def test_tall_linear_is_linear_and_differentiates(rows):
 
 
 def test_sparse_matmul_scales_the_product():
-    from ggconv.operators import sparse_matmul
+    from ggconv.torch_operators import sparse_matmul
 
     lap = build_operators(sphere_mesh(subdivisions=1), cache=False).laplacian
     op = GraphOperator(lap, dtype=torch.float64)
@@ -387,7 +410,9 @@ def test_point_clouds_too_small_or_on_a_line_are_refused_in_words():
     # off the origin and at a large scale, a line up to round-off relative to its extent is still one
     rng = np.random.default_rng(0)
     line = np.stack([1000 * t + 5, 2000 * t, 0 * t + 7], 1) + 1e-7 * rng.standard_normal((40, 3))
-    with pytest.raises(GGConvError, match="^the point cloud's points all lie on one line: it has no surface Laplacian$"):
+    with pytest.raises(
+        GGConvError, match="^the point cloud's points all lie on one line: it has no surface Laplacian$"
+    ):
         robust_weights(line, np.zeros((0, 3), np.int64))
     # a flat patch (a plane's sample: rank 2) has a Laplacian
     flat = np.c_[rng.random(40), 0.3 * rng.random(40), np.zeros(40)]
@@ -399,8 +424,10 @@ def test_point_clouds_too_small_or_on_a_line_are_refused_in_words():
 def test_a_vertex_on_a_polygon_side_gets_no_weights_instead_of_a_crash():
     # the fan of the quad (0, 1, 2, 3) from corner 0 has the zero-area triangle (0, 1, 2): vertex 1
     # lies on the diagonal 0-2, so no triangle of the computational mesh references it
-    mesh = mesh_from_arrays(np.array([[0, 0, 0], [0.5, 0.5, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0]]),
-                            [[0, 1, 2, 3], [0, 3, 4], [3, 2, 4], [2, 0, 4]])
+    mesh = mesh_from_arrays(
+        np.array([[0, 0, 0], [0.5, 0.5, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0]]),
+        [[0, 1, 2, 3], [0, 3, 4], [3, 2, 4], [2, 0, 4]],
+    )
     assert 1 not in mesh.triangles
     ops = build_operators(mesh, cache=False)
     assert ops.mass[1] == 0 and ops.degrees[1] == 0 and (np.delete(ops.mass, 1) > 0).all()
@@ -410,7 +437,7 @@ def test_a_vertex_on_a_polygon_side_gets_no_weights_instead_of_a_crash():
 def test_the_norm_bound_falls_back_to_2_when_lanczos_does_not_converge(monkeypatch):
     import ggconv.operators as operators
 
-    lap = build_operators(make_sphere(4), cache=False).laplacian   # 2,562 vertices: the Lanczos path
+    lap = build_operators(make_sphere(4), cache=False).laplacian  # 2,562 vertices: the Lanczos path
     assert lap.shape[0] > operators._DENSE_NORM_LIMIT
     assert operators.laplacian_norm_bound(lap) < 2.0
     monkeypatch.setattr(operators, "_NORM_LANCZOS_MAXITER", 1)
@@ -427,13 +454,13 @@ def _dense_normalized_laplacian(w: np.ndarray) -> np.ndarray:
 def test_build_operators_assembles_the_weights_degrees_laplacian_and_mass_of_its_formulas(weights):
     import robust_laplacian
 
-    mesh = sphere_mesh(2, jitter=0.3)     # 48 negative cotangent weights, not intrinsic Delaunay
+    mesh = sphere_mesh(2, jitter=0.3)  # 48 negative cotangent weights, not intrinsic Delaunay
     v, t = mesh.vertices, mesh.triangles
     n = mesh.n_vertices
-    if weights == "uniform":          # (5): 1 on every edge of the polygon graph
+    if weights == "uniform":  # (5): 1 on every edge of the polygon graph
         expected = np.zeros((n, n))
         expected[mesh.edges[:, 0], mesh.edges[:, 1]] = expected[mesh.edges[:, 1], mesh.edges[:, 0]] = 1.0
-    elif weights == "robust":         # robust-laplacian's stiffness, negated off the diagonal
+    elif weights == "robust":  # robust-laplacian's stiffness, negated off the diagonal
         stiffness, _ = robust_laplacian.mesh_laplacian(v, t)
         expected = np.maximum(-stiffness.toarray(), 0.0)
         np.fill_diagonal(expected, 0.0)
@@ -447,13 +474,18 @@ def test_build_operators_assembles_the_weights_degrees_laplacian_and_mass_of_its
     np.testing.assert_allclose(ops.laplacian.toarray(), _dense_normalized_laplacian(expected), atol=1e-12)
     area = 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
     mass = np.zeros(n)
-    np.add.at(mass, t.ravel(), np.repeat(area / 3, 3))       # (16) for every kind on a mesh
+    np.add.at(mass, t.ravel(), np.repeat(area / 3, 3))  # (16) for every kind on a mesh
     np.testing.assert_allclose(ops.mass, mass, rtol=1e-12)
-    assert ops.n_negative_weights == (int((sp.triu(ops.weights, 1).data < 0).sum()) if weights == "cotan" else
-                                      cotangent_weights(v, t)[1] if weights == "cotan-clamped" else 0)
-    graph_op = ops.torch()
+    assert ops.n_negative_weights == (
+        int((sp.triu(ops.weights, 1).data < 0).sum())
+        if weights == "cotan"
+        else cotangent_weights(v, t)[1]
+        if weights == "cotan-clamped"
+        else 0
+    )
+    graph_op = GraphOperator.from_operators(ops)
     assert graph_op.dtype == torch.float32 and graph_op.norm_bound == ops.norm_bound
-    assert ops.torch(dtype=torch.float64).dtype == torch.float64
+    assert GraphOperator.from_operators(ops, dtype=torch.float64).dtype == torch.float64
 
 
 def test_a_degenerate_triangle_adds_no_cotangent_weight():
@@ -469,13 +501,13 @@ def test_a_last_vertex_that_no_triangle_references_keeps_its_row():
     from ggconv.operators import lumped_mass, robust_weights, uniform_weights
 
     v = np.array([[0.0, 0, 0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [5.0, 5, 5]])
-    t = np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [0, 2, 3]])   # a tetrahedron; vertex 4 unused
+    t = np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [0, 2, 3]])  # a tetrahedron; vertex 4 unused
     w, mass = robust_weights(v, t)
     assert w.shape == (5, 5) and mass.shape == (5,) and mass[4] == 0 and w[4].nnz == 0
-    np.testing.assert_allclose(mass[:4], lumped_mass(v, t)[:4], rtol=0.5)   # near the barycentric mass
+    np.testing.assert_allclose(mass[:4], lumped_mass(v, t)[:4], rtol=0.5)  # near the barycentric mass
     assert lumped_mass(v, t).shape == (5,) and lumped_mass(v, t)[4] == 0
     assert cotangent_weights(v, t)[0].shape == (5, 5)
-    uniform = uniform_weights(np.array([[0, 1], [1, 2], [1, 0]]), 5)   # (1, 0) repeats (0, 1)
+    uniform = uniform_weights(np.array([[0, 1], [1, 2], [1, 0]]), 5)  # (1, 0) repeats (0, 1)
     np.testing.assert_array_equal(uniform.toarray()[:3, :3], [[0, 1, 0], [1, 0, 1], [0, 1, 0]])
     assert uniform.shape == (5, 5)
 
@@ -484,7 +516,7 @@ def test_the_norm_bound_of_an_empty_graph_is_0_and_lanczos_adds_its_residual(mon
     import ggconv.operators as operators
 
     assert laplacian_norm_bound(sp.csr_matrix((0, 0))) == 0.0
-    lap = build_operators(make_sphere(4), cache=False).laplacian   # the Lanczos path
+    lap = build_operators(make_sphere(4), cache=False).laplacian  # the Lanczos path
     top_value, top_vector = _top_eigenpair(lap)
     # an approximate eigenvector (as ARPACK returns at its tolerance): θ below the top, with a residual
     vector = top_vector + 0.01 * np.random.default_rng(0).standard_normal(len(top_vector))
@@ -510,12 +542,14 @@ def test_the_cache_is_read_back_whole_and_keyed_by_vertices_triangles_and_edges(
     # a quad with its last vertex on its diagonal 0-1 and a tent over it (as in the polygon-side test
     # below): the quad's fan leaves that vertex out of every triangle, so the robust weights have an
     # empty last row
-    quads = mesh_from_arrays(np.array([[0, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0], [0.5, 0.5, 0]]),
-                             [[0, 4, 1, 2], [0, 2, 3], [2, 1, 3], [1, 0, 3]])
+    quads = mesh_from_arrays(
+        np.array([[0, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0], [0.5, 0.5, 0]]),
+        [[0, 4, 1, 2], [0, 2, 3], [2, 1, 3], [1, 0, 3]],
+    )
     assert 4 not in quads.triangles
     for kind in WEIGHT_KINDS:
         built = build_operators(quads, kind, cache_dir=tmp_path)
-        with monkeypatch.context() as patch:      # a second build must read the file, not rebuild
+        with monkeypatch.context() as patch:  # a second build must read the file, not rebuild
             for name in ("cotangent_weights", "robust_weights", "uniform_weights"):
                 patch.setattr(operators, name, lambda *a, **k: pytest.fail("rebuilt instead of read"))
             read = build_operators(quads, kind, cache_dir=tmp_path)
@@ -529,10 +563,13 @@ def test_the_cache_is_read_back_whole_and_keyed_by_vertices_triangles_and_edges(
     # the same vertices and triangles with other polygon edges (a square and its fan), or moved
     # vertices, or other triangles: new entries
     corners = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
-    square, fan = (mesh_from_arrays(corners, faces, normalize=False) for faces in ([[0, 1, 2, 3]], [[0, 1, 2], [0, 2, 3]]))
+    square, fan = (
+        mesh_from_arrays(corners, faces, normalize=False)
+        for faces in ([[0, 1, 2, 3]], [[0, 1, 2], [0, 2, 3]])
+    )
     assert (square.vertices == fan.vertices).all() and (square.triangles == fan.triangles).all()
-    moved = mesh_from_arrays(corners + 0.01, [[0, 1, 2, 3]], normalize=False)        # the square's edges
-    flipped = mesh_from_arrays(corners, [[0, 2, 1], [0, 3, 2]], normalize=False)   # the fan's edges
+    moved = mesh_from_arrays(corners + 0.01, [[0, 1, 2, 3]], normalize=False)  # the square's edges
+    flipped = mesh_from_arrays(corners, [[0, 2, 1], [0, 3, 2]], normalize=False)  # the fan's edges
     assert (moved.edges == square.edges).all() and (flipped.edges == fan.edges).all()
     for mesh in (square, fan, moved, flipped):
         build_operators(mesh, "uniform", cache_dir=tmp_path)
@@ -561,28 +598,41 @@ def test_robust_laplacians_own_errors_are_reported_with_a_hint(monkeypatch):
     monkeypatch.setattr(robust_laplacian, "mesh_laplacian", fail)
     monkeypatch.setattr(robust_laplacian, "point_cloud_laplacian", fail)
     mesh = sphere_mesh(1)
-    with pytest.raises(GGConvError, match=r"^robust-laplacian could not build the weights "
-                                          r"\(non-manifold vertex 7\); try --weights uniform$"):
+    with pytest.raises(
+        GGConvError,
+        match=r"^robust-laplacian could not build the weights "
+        r"\(non-manifold vertex 7\); try --weights uniform$",
+    ):
         robust_weights(mesh.vertices, mesh.triangles)
-    with pytest.raises(GGConvError, match=r"^robust-laplacian could not build the weights \(non-manifold vertex 7\)$"):
+    with pytest.raises(
+        GGConvError, match=r"^robust-laplacian could not build the weights \(non-manifold vertex 7\)$"
+    ):
         robust_weights(mesh.vertices, np.zeros((0, 3), np.int64))
 
 
 def test_weight_stats_summarize_each_edge_once():
-    v = np.array([[-1.0, 0, 0], [1.0, 0, 0], [0, 0.1, 0], [0, -0.1, 0]])   # the kite: one negative weight
+    v = np.array([[-1.0, 0, 0], [1.0, 0, 0], [0, 0.1, 0], [0, -0.1, 0]])  # the kite: one negative weight
     mesh = mesh_from_arrays(v, np.array([[0, 1, 2], [1, 0, 3]]), normalize=False)
     ops = build_operators(mesh, "cotan", cache=False)
     upper = sp.triu(ops.weights, 1).data
     assert len(upper) == 5
-    assert ops.weight_stats() == {"kind": "cotan", "n_negative": 1, "n_zero_degree": 0, "min": upper.min(),
-                                  "max": upper.max(), "mean": pytest.approx(upper.mean(), rel=1e-15)}
+    assert ops.weight_stats() == {
+        "kind": "cotan",
+        "n_negative": 1,
+        "n_zero_degree": 0,
+        "min": upper.min(),
+        "max": upper.max(),
+        "mean": pytest.approx(upper.mean(), rel=1e-15),
+    }
     assert ops.weight_stats()["min"] == pytest.approx(1 / np.tan(2 * np.arctan(10)))
-    lonely = mesh_from_arrays(np.array([[0, 0, 0], [0.5, 0.5, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0]]),
-                              [[0, 1, 2, 3], [0, 3, 4], [3, 2, 4], [2, 0, 4]])
-    stats = build_operators(lonely, "robust", cache=False).weight_stats()   # vertex 1 has no weights
+    lonely = mesh_from_arrays(
+        np.array([[0, 0, 0], [0.5, 0.5, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0]]),
+        [[0, 1, 2, 3], [0, 3, 4], [3, 2, 4], [2, 0, 4]],
+    )
+    stats = build_operators(lonely, "robust", cache=False).weight_stats()  # vertex 1 has no weights
     assert stats["n_zero_degree"] == 1 and stats["n_negative"] == 0 and stats["min"] > 0
     right = mesh_from_arrays(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), [[0, 1, 2]], normalize=False)
-    right_ops = build_operators(right, "cotan", cache=False)       # degrees 1, 1/2, 1/2: none is zero
+    right_ops = build_operators(right, "cotan", cache=False)  # degrees 1, 1/2, 1/2: none is zero
     assert right_ops.degrees.max() <= 1 and right_ops.weight_stats()["n_zero_degree"] == 0
     edgeless = mesh_from_arrays(np.random.default_rng(0).random((40, 3)), None)
     assert set(build_operators(edgeless, "robust", cache=False).weight_stats()) >= {"min", "max", "mean"}
@@ -594,12 +644,14 @@ def test_shared_edge_lengths_measure_the_edge_each_face_pair_shares():
     from ggconv.operators import edge_adjacent_faces, shared_edge_lengths
 
     vertices = np.array([[0.0, 0, 0], [2, 0, 0], [0, 3, 0], [2, 3, 0]])
-    triangles = np.array([[0, 1, 2], [2, 1, 3]])        # they share the diagonal 1-2
+    triangles = np.array([[0, 1, 2], [2, 1, 3]])  # they share the diagonal 1-2
     pairs = edge_adjacent_faces(triangles)
     np.testing.assert_allclose(shared_edge_lengths(vertices, triangles, pairs), [np.sqrt(13.0)])
     box = trimesh.creation.box(extents=(1.0, 2.0, 4.0))
     pairs = edge_adjacent_faces(np.asarray(box.faces))
     lengths = shared_edge_lengths(np.asarray(box.vertices), np.asarray(box.faces), pairs)
     # each box edge and each face diagonal once: 4 edges of each extent, 6 diagonals
-    expected = sorted([1.0] * 4 + [2.0] * 4 + [4.0] * 4 + [np.sqrt(5.0)] * 2 + [np.sqrt(17.0)] * 2 + [np.sqrt(20.0)] * 2)
+    expected = sorted(
+        [1.0] * 4 + [2.0] * 4 + [4.0] * 4 + [np.sqrt(5.0)] * 2 + [np.sqrt(17.0)] * 2 + [np.sqrt(20.0)] * 2
+    )
     np.testing.assert_allclose(sorted(lengths), expected)

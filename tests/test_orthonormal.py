@@ -1,14 +1,14 @@
 """The orthonormal output (polar factor), its fold into DEC, and Rayleigh–Ritz."""
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 import torch
+from helpers import sphere_operator
 
 from ggconv.errors import GGConvError
 from ggconv.linalg import orthonormalizing_map, polar_factor, rayleigh_ritz
 from ggconv.nn import GGNN, SGGC, polar
-
-from helpers import sphere_operator
 
 
 def _tall(n=40, k=6, seed=0, condition=1e3):
@@ -35,8 +35,10 @@ def test_polar_is_orthonormal_to_1e10_for_any_full_rank_input(with_mass):
 def test_polar_gradcheck_including_repeated_singular_values():
     x = torch.tensor(_tall(20, 4, condition=10.0), requires_grad=True)
     assert torch.autograd.gradcheck(polar, (x,))
-    q = torch.tensor(np.linalg.qr(np.random.default_rng(2).standard_normal((20, 4)))[0] * 3.0, requires_grad=True)
-    assert torch.autograd.gradcheck(polar, (q,))   # all singular values equal: the σi - σj case
+    q = torch.tensor(
+        np.linalg.qr(np.random.default_rng(2).standard_normal((20, 4)))[0] * 3.0, requires_grad=True
+    )
+    assert torch.autograd.gradcheck(polar, (q,))  # all singular values equal: the σi - σj case
     mass = torch.rand(20, dtype=torch.float64) + 0.5
     assert torch.autograd.gradcheck(lambda a: polar(a, mass), (x,))
 

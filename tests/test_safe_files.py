@@ -4,6 +4,7 @@ Each reader (``denoise --model``, ``--resume`` of the training commands, the fie
 handed a pickle whose loading would run a shell command that writes a marker file: the command
 must exit 2 with one ``error:`` line, and the marker must not exist.
 """
+
 from __future__ import annotations
 
 import json
@@ -68,7 +69,18 @@ def test_resume_from_a_pickled_checkpoint_is_refused_without_running_it(tmp_path
     run = tmp_path / "run"
     run.mkdir()
     _evil_file(run / name, marker)
-    argv = ["eigen", "builtin:sphere", "--ne", "4", "--epochs", "5", "--quiet", "--no-pictures", "--resume", str(run)]
+    argv = [
+        "eigen",
+        "builtin:sphere",
+        "--ne",
+        "4",
+        "--epochs",
+        "5",
+        "--quiet",
+        "--no-pictures",
+        "--resume",
+        str(run),
+    ]
     assert main(argv) == 2
     message = _one_error(capsys)
     assert name in message and "pickle" in message and "--overwrite" in message
@@ -89,29 +101,54 @@ def test_field_resume_from_a_pickled_checkpoint_is_refused_without_running_it(tm
 
 
 #: code that would unpickle or evaluate what it reads; ``torch.load`` is gone altogether
-FORBIDDEN = [r"weights_only\s*=\s*False", r"\bpickle\.loads?\b", r"\bimport pickle\b", r"allow_pickle\s*=\s*True",
-             r"(?<![.\w])eval\(", r"(?<![.\w])exec\(", r"(?<![.\w])torch\.load\(", r"\bmarshal\.", r"\bshelve\.",
-             r"\byaml\.load\(", r"\bjoblib\.load\("]
+FORBIDDEN = [
+    r"weights_only\s*=\s*False",
+    r"\bpickle\.loads?\b",
+    r"\bimport pickle\b",
+    r"allow_pickle\s*=\s*True",
+    r"(?<![.\w])eval\(",
+    r"(?<![.\w])exec\(",
+    r"(?<![.\w])torch\.load\(",
+    r"\bmarshal\.",
+    r"\bshelve\.",
+    r"\byaml\.load\(",
+    r"\bjoblib\.load\(",
+]
 
 
 def test_no_source_file_unpickles_or_evaluates_what_it_reads():
     found = []
     for path in sorted(SRC.rglob("*.py")):
         for number, line in enumerate(path.read_text().splitlines(), 1):
-            found += [f"{path.relative_to(SRC)}:{number}: {line.strip()}" for rule in FORBIDDEN if re.search(rule, line)]
+            found += [
+                f"{path.relative_to(SRC)}:{number}: {line.strip()}"
+                for rule in FORBIDDEN
+                if re.search(rule, line)
+            ]
     assert not found, "\n".join(found)
     # the rules do match what they forbid
-    assert all(any(re.search(rule, text) for rule in FORBIDDEN)
-               for text in ("torch.load(f, weights_only=False)", "pickle.load(f)", "np.load(f, allow_pickle=True)",
-                            "eval(text)", "exec(code)"))
+    assert all(
+        any(re.search(rule, text) for rule in FORBIDDEN)
+        for text in (
+            "torch.load(f, weights_only=False)",
+            "pickle.load(f)",
+            "np.load(f, allow_pickle=True)",
+            "eval(text)",
+            "exec(code)",
+        )
+    )
     assert not any(re.search(rule, "model.eval()") for rule in FORBIDDEN)
 
 
 def test_np_load_everywhere_refuses_pickles():
     """``np.load`` reads arrays; it may unpickle object arrays only with ``allow_pickle=True``,
     and each call says ``allow_pickle=False`` so that no numpy default decides."""
-    calls = [(path, line) for path in SRC.rglob("*.py") for line in path.read_text().splitlines()
-             if re.search(r"\bnp\.load\(", line)]
+    calls = [
+        (path, line)
+        for path in SRC.rglob("*.py")
+        for line in path.read_text().splitlines()
+        if re.search(r"\bnp\.load\(", line)
+    ]
     assert calls and all("allow_pickle=False" in line for _, line in calls), calls
 
 
@@ -121,11 +158,20 @@ def _state():
     opt = torch.optim.Adam(m.parameters())
     m(torch.ones(4, 3)).sum().backward()
     opt.step()
-    return {"model": m.state_dict(), "optimizer": opt.state_dict(), "rng": torch.get_rng_state(),
-            "triangles": np.arange(12, dtype=np.int64).reshape(4, 3), "levels": (0.1, 0.5), "none": None,
-            "history": [{"epoch": 1, "loss": 1 / 3, "ER": float("inf")}], "nan": float("nan"),
-            "$key": True, "ints": {3: "three", (1, 2): [np.float32(0.5)]}, "empty": torch.empty(0, 3),
-            "half": torch.arange(4, dtype=torch.bfloat16)}
+    return {
+        "model": m.state_dict(),
+        "optimizer": opt.state_dict(),
+        "rng": torch.get_rng_state(),
+        "triangles": np.arange(12, dtype=np.int64).reshape(4, 3),
+        "levels": (0.1, 0.5),
+        "none": None,
+        "history": [{"epoch": 1, "loss": 1 / 3, "ER": float("inf")}],
+        "nan": float("nan"),
+        "$key": True,
+        "ints": {3: "three", (1, 2): [np.float32(0.5)]},
+        "empty": torch.empty(0, 3),
+        "half": torch.arange(4, dtype=torch.bfloat16),
+    }
 
 
 def _equal(a, b) -> bool:
@@ -146,7 +192,7 @@ def test_a_state_comes_back_value_for_value(tmp_path):
     state = _state()
     path = save_state(tmp_path / "s.safetensors", state, "test")
     assert _equal(state, load_state(path, "test", what="a test file", remedy="none"))
-    assert not _equal(state, {**state, "levels": [0.1, 0.5]})   # the comparison tells a tuple from a list
+    assert not _equal(state, {**state, "levels": [0.1, 0.5]})  # the comparison tells a tuple from a list
     # the same state gives the same bytes (a model file's checksum identifies its contents)
     again = [save_state(tmp_path / f"again{i}.safetensors", state, "test").read_bytes() for i in range(8)]
     assert all(data == path.read_bytes() for data in again)
@@ -161,13 +207,13 @@ def test_values_that_would_not_come_back_are_refused_when_saving(tmp_path):
 
 def _header(data: bytes) -> tuple[dict, int]:
     (n,) = struct.unpack("<Q", data[:8])
-    return json.loads(data[8:8 + n]), n
+    return json.loads(data[8 : 8 + n]), n
 
 
 def _with_header(data: bytes, header: dict) -> bytes:
     _, n = _header(data)
     text = json.dumps(header).encode()
-    return struct.pack("<Q", len(text)) + text + data[8 + n:]
+    return struct.pack("<Q", len(text)) + text + data[8 + n :]
 
 
 def test_damaged_foreign_and_other_kinds_of_file_are_refused_in_words(tmp_path):
@@ -182,11 +228,16 @@ def test_damaged_foreign_and_other_kinds_of_file_are_refused_in_words(tmp_path):
         return _with_header(data, {**header, "__metadata__": {"ggconv": json.dumps({**ours, **changes})}})
 
     cases = {
-        "truncated": (data[:len(data) // 2], "damaged"),
+        "truncated": (data[: len(data) // 2], "damaged"),
         "a flipped bit in a tensor": (data[:-3] + bytes([data[-3] ^ 0x10]) + data[-2:], "damaged"),
-        "a changed value in the JSON": (rewritten(state=ours["state"].replace('"epoch":1', '"epoch":2')), "damaged"),
-        "a huge declared shape": (_with_header(data, {**header, "0": {**header["0"], "shape": [10**12, 10**6]}}),
-                                  "damaged"),
+        "a changed value in the JSON": (
+            rewritten(state=ours["state"].replace('"epoch":1', '"epoch":2')),
+            "damaged",
+        ),
+        "a huge declared shape": (
+            _with_header(data, {**header, "0": {**header["0"], "shape": [10**12, 10**6]}}),
+            "damaged",
+        ),
         "another kind": (rewritten(kind="denoise-model"), "ggconv denoise-model file"),
         "foreign safetensors": (safetensors.torch.save({"w": torch.ones(2)}), "not a test file"),
         "empty": (b"", "not a test file"),
@@ -223,16 +274,28 @@ def _torch_file(tmp_path: Path) -> bytes:
 
 
 def test_a_file_larger_than_the_memory_limit_is_refused_before_it_is_read(tmp_path, monkeypatch):
-    path = save_state(tmp_path / "big.safetensors", {"w": torch.zeros(5_000_000)}, "test")   # 20 MB
-    monkeypatch.setenv("GGCONV_MAX_MEMORY", "450M")   # the process (400M) + 3 x 20 MB
+    path = save_state(tmp_path / "big.safetensors", {"w": torch.zeros(5_000_000)}, "test")  # 20 MB
+    monkeypatch.setenv("GGCONV_MAX_MEMORY", "450M")  # the process (400M) + 3 x 20 MB
     with pytest.raises(Exception, match="needed") as info:
         load_state(path, "test", what="a test file", remedy="none")
     assert "StateFileError" not in type(info.value).__name__ and "reading" in str(info.value)
 
 
 # ----------------------------------------------------------------------------- checkpoints under --resume
-EIGEN = ["eigen", "builtin:sphere", "--ne", "4", "--optimizer", "adam", "--epochs", "30",
-         "--checkpoint-every", "10", "--quiet", "--no-pictures"]
+EIGEN = [
+    "eigen",
+    "builtin:sphere",
+    "--ne",
+    "4",
+    "--optimizer",
+    "adam",
+    "--epochs",
+    "30",
+    "--checkpoint-every",
+    "10",
+    "--quiet",
+    "--no-pictures",
+]
 
 
 @pytest.fixture(scope="module")
@@ -251,7 +314,7 @@ def test_a_damaged_checkpoint_is_refused_naming_the_file(eigen_run, tmp_path, ca
     checkpoint = run / "checkpoint.safetensors"
     data = checkpoint.read_bytes()
     if damage == "truncated":
-        checkpoint.write_bytes(data[:len(data) - 100])
+        checkpoint.write_bytes(data[: len(data) - 100])
     elif damage == "bit-flipped":
         checkpoint.write_bytes(data[:-50] + bytes([data[-50] ^ 1]) + data[-49:])
     elif damage == "empty":
@@ -264,7 +327,7 @@ def test_a_damaged_checkpoint_is_refused_naming_the_file(eigen_run, tmp_path, ca
     assert main([*EIGEN, "--epochs", "40", "--resume", str(run)]) == 2
     message = _one_error(capsys)
     assert str(checkpoint) in message, message
-    assert (run / "metrics.json").read_bytes() == before    # nothing restarted from epoch 0
+    assert (run / "metrics.json").read_bytes() == before  # nothing restarted from epoch 0
 
 
 def test_a_checkpoint_of_another_network_is_refused_in_words(eigen_run, tmp_path, capsys):
@@ -289,20 +352,47 @@ def test_a_checkpoint_of_another_network_is_refused_in_words(eigen_run, tmp_path
 
 
 def test_a_model_whose_configuration_asks_for_a_huge_network_is_refused_before_building_it(tmp_path, capsys):
-    from ggconv.tasks.denoise import DenoiseConfig, MODEL_KIND, build_model
+    from ggconv.denoise import MODEL_KIND, DenoiseConfig, build_model
 
     config = DenoiseConfig()
     weights = build_model(config).state_dict()
     from dataclasses import asdict
 
-    state = {"state_dict": weights, "config": {**asdict(config), "width": 10**7, "layers": 10**4},
-             "n_vertices": None, "triangles": None, "meshes": ["x"]}
+    state = {
+        "state_dict": weights,
+        "config": {**asdict(config), "width": 10**7, "layers": 10**4},
+        "n_vertices": None,
+        "triangles": None,
+        "meshes": ["x"],
+    }
     save_state(tmp_path / "huge.safetensors", state, MODEL_KIND)
-    assert main(["denoise", "builtin:blob", "--model", str(tmp_path / "huge.safetensors"),
-                 "--out", str(tmp_path / "o")]) == 2
+    assert (
+        main(
+            [
+                "denoise",
+                "builtin:blob",
+                "--model",
+                str(tmp_path / "huge.safetensors"),
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 2
+    )
     assert "not those of the network" in _one_error(capsys)
     state["config"] = {**asdict(config), "p": 7.0}
     save_state(tmp_path / "bad.safetensors", state, MODEL_KIND)
-    assert main(["denoise", "builtin:blob", "--model", str(tmp_path / "bad.safetensors"),
-                 "--out", str(tmp_path / "o")]) == 2
+    assert (
+        main(
+            [
+                "denoise",
+                "builtin:blob",
+                "--model",
+                str(tmp_path / "bad.safetensors"),
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 2
+    )
     assert "--p" in _one_error(capsys)

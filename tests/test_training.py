@@ -22,13 +22,30 @@ def test_ctrl_c_stops_cleanly_and_resume_continues(tmp_path):
             raise KeyboardInterrupt
         return loss()
 
-    result = train(model, interrupted_loss, epochs=20, lr=1e-2, out_dir=tmp_path, progress=False,
-                   monitor_every=1, config={"a": 1})
+    result = train(
+        model,
+        interrupted_loss,
+        epochs=20,
+        lr=1e-2,
+        out_dir=tmp_path,
+        progress=False,
+        monitor_every=1,
+        config={"a": 1},
+    )
     assert result.interrupted and result.epochs == 7
     assert (tmp_path / CHECKPOINT_NAME).exists()
     resumed_model, resumed_loss = _problem()
-    result = train(resumed_model, resumed_loss, epochs=20, lr=1e-2, out_dir=tmp_path, resume=True,
-                   progress=False, monitor_every=1, config={"a": 1})
+    result = train(
+        resumed_model,
+        resumed_loss,
+        epochs=20,
+        lr=1e-2,
+        out_dir=tmp_path,
+        resume=True,
+        progress=False,
+        monitor_every=1,
+        config={"a": 1},
+    )
     assert not result.interrupted and result.epochs == 20
     assert [h["epoch"] for h in result.history] == list(range(1, 21))
     # The same 20 epochs without an interruption give the same parameters.
@@ -57,7 +74,7 @@ def test_non_finite_parameters_are_an_error_not_a_linalg_traceback():
     model = torch.nn.Linear(2, 2)
 
     def loss():  # the SVD raises once a step has left the weights non-finite
-        return torch.linalg.svdvals(model.weight).sum() * 0 + (model.weight ** 2).sum(), {}
+        return torch.linalg.svdvals(model.weight).sum() * 0 + (model.weight**2).sum(), {}
 
     with torch.no_grad():
         model.weight.fill_(float("nan"))
@@ -68,11 +85,13 @@ def test_non_finite_parameters_are_an_error_not_a_linalg_traceback():
 def test_a_stop_rule_ends_the_run_with_the_parameters_that_met_it():
     straight, straight_loss = _problem()
     history = train(straight, straight_loss, epochs=200, lr=5e-2, progress=False, monitor_every=1).history
-    values = [h["loss"] for h in history]   # values[k]: the loss after k steps
+    values = [h["loss"] for h in history]  # values[k]: the loss after k steps
     threshold = 1.05 * min(values)
     first = next(k for k, v in enumerate(values) if v <= threshold)
     model, loss = _problem()
-    result = train(model, loss, epochs=200, lr=5e-2, progress=False, stop=lambda value, terms: value <= threshold)
+    result = train(
+        model, loss, epochs=200, lr=5e-2, progress=False, stop=lambda value, terms: value <= threshold
+    )
     assert result.converged and 0 < result.epochs == first < 199
     assert float(loss()[0].detach()) == pytest.approx(values[first], rel=1e-6)
 
@@ -96,12 +115,31 @@ def test_lbfgs_reaches_the_least_squares_solution_and_stops_when_converged():
 
 def test_adam_then_lbfgs_runs_both_phases_and_resumes_into_the_second(tmp_path):
     model, _, _, loss = _least_squares()
-    first = train(model, loss, epochs=10, lr=1e-2, optimizer="adam+lbfgs", lbfgs_iters=0,
-                  out_dir=tmp_path, progress=False, config={"a": 1})
+    first = train(
+        model,
+        loss,
+        epochs=10,
+        lr=1e-2,
+        optimizer="adam+lbfgs",
+        lbfgs_iters=0,
+        out_dir=tmp_path,
+        progress=False,
+        config={"a": 1},
+    )
     assert first.epochs == 10 and not first.converged
     model2, _, _, loss2 = _least_squares()
-    resumed = train(model2, loss2, epochs=10, lr=1e-2, optimizer="adam+lbfgs", lbfgs_iters=100,
-                    out_dir=tmp_path, resume=True, progress=False, config={"a": 1})
+    resumed = train(
+        model2,
+        loss2,
+        epochs=10,
+        lr=1e-2,
+        optimizer="adam+lbfgs",
+        lbfgs_iters=100,
+        out_dir=tmp_path,
+        resume=True,
+        progress=False,
+        config={"a": 1},
+    )
     assert 10 < resumed.epochs <= 110 and resumed.converged
     assert resumed.history[-1]["loss"] < first.history[-1]["loss"]
 
@@ -127,7 +165,7 @@ class _Offset(torch.nn.Module):
 def test_a_stalled_lbfgs_ends_unless_on_stall_changes_the_run():
     model = _Offset()
     result = train(model, lambda: (model(), {}), epochs=50, lr=1.0, optimizer="lbfgs", progress=False)
-    assert result.converged and result.epochs < 50 and (model.p < 50).all()    # stopped short, in float32
+    assert result.converged and result.epochs < 50 and (model.p < 50).all()  # stopped short, in float32
 
     model, calls = _Offset(), []
 
@@ -138,6 +176,14 @@ def test_a_stalled_lbfgs_ends_unless_on_stall_changes_the_run():
         model.double()
         return True
 
-    train(model, lambda: (model(), {}), epochs=50, lr=1.0, optimizer="lbfgs", progress=False, on_stall=to_float64)
+    train(
+        model,
+        lambda: (model(), {}),
+        epochs=50,
+        lr=1.0,
+        optimizer="lbfgs",
+        progress=False,
+        on_stall=to_float64,
+    )
     assert calls and model.p.dtype == torch.float64
     torch.testing.assert_close(model.p.detach(), torch.full((2,), 100.0, dtype=torch.float64))

@@ -1,6 +1,7 @@
 """The HTML viewer (ggconv.view and ``ggconv view``): a self-contained page, and in headless
 Chromium (Debian's chromium + chromium-driver; skipped with a reason where absent) it runs
 without JavaScript errors and shows the mesh."""
+
 from __future__ import annotations
 
 import io
@@ -20,20 +21,23 @@ from ggconv.mesh import make_blob, make_sphere
 from ggconv.view import write_view_html
 
 CHROMIUM = next((p for p in ("/usr/bin/chromium", "/usr/bin/chromium-browser") if os.path.exists(p)), None)
-CHROMEDRIVER = shutil.which("chromedriver") or ("/usr/bin/chromedriver" if os.path.exists("/usr/bin/chromedriver") else None)
+CHROMEDRIVER = shutil.which("chromedriver") or (
+    "/usr/bin/chromedriver" if os.path.exists("/usr/bin/chromedriver") else None
+)
 
 
 def _assert_self_contained(page: str) -> None:
-    assert len(page) > 1_000_000                        # plotly.js is inlined
-    assert not re.search(r"<script[^>]+src=", page)      # no external script
+    assert len(page) > 1_000_000  # plotly.js is inlined
+    assert not re.search(r"<script[^>]+src=", page)  # no external script
     assert "<link" not in page and "<iframe" not in page
     # (plotly.js itself mentions URLs, e.g. map tiles; a Mesh3d page never fetches them)
 
 
 def test_write_view_html_self_contained(tmp_path):
     mesh = make_sphere(2)
-    path = write_view_html(tmp_path / "page.html", mesh, {"height": mesh.vertices[:, 2],
-                                                          "pair": mesh.vertices[:, :2]})
+    path = write_view_html(
+        tmp_path / "page.html", mesh, {"height": mesh.vertices[:, 2], "pair": mesh.vertices[:, :2]}
+    )
     page = path.read_text(encoding="utf-8")
     _assert_self_contained(page)
     for label in ("height", "pair[0]", "pair[1]"):
@@ -72,16 +76,31 @@ def test_view_refuses_bad_output_name(tmp_path, capsys):
 
 def _browser():
     if CHROMIUM is None or CHROMEDRIVER is None:
-        pytest.skip("headless Chromium not installed (Debian packages chromium and chromium-driver; .ci/run installs them)")
-    webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed (pip install -e '.[test]')")
+        pytest.skip(
+            "headless Chromium not installed "
+            "(Debian packages chromium and chromium-driver; .ci/run installs them)"
+        )
+    webdriver = pytest.importorskip(
+        "selenium.webdriver", reason="selenium is not installed (pip install -e '.[test]')"
+    )
     from selenium.webdriver.chrome.service import Service
 
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
     profile = tempfile.mkdtemp(prefix="ggconv-chromium-")
-    for flag in ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-                 "--disable-dev-shm-usage", "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--no-first-run", "--window-size=800,600", f"--user-data-dir={profile}"):
+    for flag in (
+        "--headless=new",
+        "--no-sandbox",
+        "--use-angle=swiftshader",
+        "--enable-unsafe-swiftshader",
+        "--disable-dev-shm-usage",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        "--window-size=800,600",
+        f"--user-data-dir={profile}",
+    ):
         options.add_argument(flag)
     options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     try:
@@ -104,7 +123,8 @@ def test_page_in_headless_chromium(tmp_path):
         while time.time() < deadline:
             ready = driver.execute_script(
                 "var g = document.querySelector('.js-plotly-plot');"
-                "return !!(g && g._fullLayout && g.querySelector('canvas'));")
+                "return !!(g && g._fullLayout && g.querySelector('canvas'));"
+            )
             if ready:
                 break
             time.sleep(0.1)
@@ -112,10 +132,13 @@ def test_page_in_headless_chromium(tmp_path):
         # Choose the second field from the list, as a user would (the button's own restyle).
         driver.execute_script(
             "var g = document.querySelector('.js-plotly-plot');"
-            "var b = g.layout.updatemenus[0].buttons[1]; return Plotly.restyle(g, b.args[0]);")
+            "var b = g.layout.updatemenus[0].buttons[1]; return Plotly.restyle(g, b.args[0]);"
+        )
         time.sleep(1.5)  # let the WebGL scene draw
-        chosen = driver.execute_script("var g = document.querySelector('.js-plotly-plot');"
-                                       "return [g.data[0].cmax, g.data[0].intensity.length];")
+        chosen = driver.execute_script(
+            "var g = document.querySelector('.js-plotly-plot');"
+            "return [g.data[0].cmax, g.data[0].intensity.length];"
+        )
         assert chosen[1] == mesh.n_vertices
         assert abs(chosen[0] - np.abs(mesh.vertices[:, 2]).max()) < 1e-4
         logs = driver.get_log("browser")
@@ -127,7 +150,7 @@ def test_page_in_headless_chromium(tmp_path):
     assert not severe, json.dumps(severe, indent=1)[:2000]
     shot = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
     h, w = shot.shape[:2]
-    centre = shot[h // 4: 3 * h // 4, w // 4: 3 * w // 4]
+    centre = shot[h // 4 : 3 * h // 4, w // 4 : 3 * w // 4]
     not_background = (np.abs(centre - 255).sum(axis=2) > 30).mean()
     assert not_background > 0.1, f"the screenshot's centre is blank ({not_background:.3f} non-white)"
     # The mesh is coloured (the field), not only gray.

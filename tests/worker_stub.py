@@ -1,5 +1,6 @@
 """Stand-ins for a batch's per-mesh run, in a module with no heavy imports: the batch's worker
 processes start fresh (forkserver) and import the function they run by name."""
+
 import os
 import signal
 

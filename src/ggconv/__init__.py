@@ -4,6 +4,7 @@ Implements Lazzaro, Morigi and Zuzolo, "Learning intrinsic shape representations
 convolutions": the S-GGC, p-GGC and E-GGC layers (non-parametric and parametric), the G-GNN, the
 loss (59) and the metrics EOR, ER, SR.
 """
+
 from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
 
@@ -15,8 +16,14 @@ except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0"
 
 # Imported on first use, so that `ggconv --help` or a bad file answers without loading torch.
-_LAZY = {"Mesh": "mesh", "load_mesh": "mesh", "mesh_from_arrays": "mesh", "build_operators": "operators",
-         "Operators": "operators", "GraphOperator": "operators"}
+_LAZY = {
+    "Mesh": "mesh",
+    "load_mesh": "mesh",
+    "mesh_from_arrays": "mesh",
+    "build_operators": "operators",
+    "Operators": "operators",
+    "GraphOperator": "torch_operators",
+}
 
 __all__ = [*_LAZY, "GGConvError", "MeshError", "__version__"]
 

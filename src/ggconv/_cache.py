@@ -8,6 +8,7 @@ arrays, stored in the entry (an ``.npz`` of plain arrays, 0600). A plain checksu
 would not do: whoever plants a file can compute it. A key file that is not a regular file of this
 user's, readable by no one else, is not trusted: the cache is then neither read nor written.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -55,7 +56,7 @@ def _key(folder: Path, create: bool) -> bytes | None:
             fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o600)
             with os.fdopen(fd, "wb") as fh:
                 fh.write(secrets.token_bytes(_KEY_BYTES))
-        except FileExistsError:   # another process made it first
+        except FileExistsError:  # another process made it first
             pass
         except OSError:
             return None
@@ -126,9 +127,9 @@ def save(name: str, arrays: dict, folder=None) -> Path | None:
     arrays = {field: np.asarray(value) for field, value in arrays.items()}
     tmp = None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)   # 0600
+        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)  # 0600
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays, **{_MAC: np.array(_mac(key, name, arrays))})
+            np.savez(fh, **arrays, **{_MAC: np.array(_mac(key, name, arrays))})  # type: ignore[arg-type]
         os.replace(tmp, folder / name)
     except OSError:
         if tmp is not None:

@@ -1,4 +1,5 @@
 """Small file helpers: atomic replacement of output files, fingerprints of the data a file is keyed by."""
+
 from __future__ import annotations
 
 import contextlib
@@ -9,8 +10,9 @@ import os
 import socket
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO
 
 # mkstemp creates files readable by the owner only; outputs should get the usual permissions.
 # Reading the umask means setting it, so do it once, at import time.
@@ -61,7 +63,9 @@ def ensure_writable_file(path: str | os.PathLike) -> Path:
     from .errors import GGConvError
 
     target = Path(path)
-    reason = "it is a folder (a file name is needed)" if target.is_dir() else _unwritable(target.parent, False)
+    reason = (
+        "it is a folder (a file name is needed)" if target.is_dir() else _unwritable(target.parent, False)
+    )
     if reason is not None:
         raise GGConvError(f"cannot write to {target}: {reason}")
     return target
@@ -88,8 +92,11 @@ NO_SPACE = {errno.ENOSPC, _EDQUOT, errno.EFBIG}
 def write_failure(path: str | os.PathLike, exc: OSError) -> str:
     """The words for ``exc``, raised while writing ``path``: ``cannot write PATH: no space left on
     the device``, or the system's reason."""
-    reasons = {errno.ENOSPC: "no space left on the device", _EDQUOT: "no space left (disk quota exceeded)",
-               errno.EFBIG: "no space for it (larger than the file-size limit)"}
+    reasons = {
+        errno.ENOSPC: "no space left on the device",
+        _EDQUOT: "no space left (disk quota exceeded)",
+        errno.EFBIG: "no space for it (larger than the file-size limit)",
+    }
     return f"cannot write {path}: {reasons.get(exc.errno) or exc.strerror or exc}"
 
 
@@ -122,6 +129,7 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
         raise GGConvError(write_failure(target, exc)) from None
     try:
         os.chmod(tmp_name, 0o666 & ~_UMASK)
+        handle: IO
         if mode == "wb":
             handle = os.fdopen(fd, "wb")
         else:
@@ -166,7 +174,8 @@ class FolderLock:
     """
 
     def __init__(self, folder: str | os.PathLike, tidy: bool = True):
-        self.folder, self.tidy, self._fd = Path(folder), tidy, None
+        self.folder, self.tidy = Path(folder), tidy
+        self._fd: int | None = None
 
     def acquire(self) -> FolderLock:
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -187,9 +196,11 @@ class FolderLock:
                     raise
                 owner = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
                 os.close(fd)
-                raise GGConvError(f"{self.folder} is in use by another ggconv run ({owner}): wait for it to "
-                                  "end, or choose another --out") from None
-            try:    # the last holder may have removed the file between our open and our lock
+                raise GGConvError(
+                    f"{self.folder} is in use by another ggconv run ({owner}): wait for it to "
+                    "end, or choose another --out"
+                ) from None
+            try:  # the last holder may have removed the file between our open and our lock
                 same = os.stat(path).st_ino == os.fstat(fd).st_ino
             except FileNotFoundError:
                 same = False
@@ -197,8 +208,12 @@ class FolderLock:
                 break
             os.close(fd)
         os.ftruncate(fd, 0)
-        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}, since {time.strftime('%Y-%m-%d %H:%M:%S')}\n"
-                  .encode(), 0)
+        os.pwrite(
+            fd,
+            f"pid {os.getpid()} on {socket.gethostname()}, "
+            f"since {time.strftime('%Y-%m-%d %H:%M:%S')}\n".encode(),
+            0,
+        )
         self._fd = fd
         if self.tidy:
             for stale in self.folder.rglob(".*.tmp"):
@@ -243,7 +258,7 @@ def hold_folder(folder: str | os.PathLike) -> None:
     """
     held = _held.get()
     if held is not None and any(lock.folder.resolve() == Path(folder).resolve() for lock in held):
-        return   # already this run's
+        return  # already this run's
     lock = FolderLock(folder).acquire()
     if held is None:
         lock.release()

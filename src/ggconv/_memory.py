@@ -11,6 +11,7 @@ be exact. The limit is the memory the system
 reports available (``MemAvailable``, or the cgroup's limit where lower), or ``--max-memory``
 (``GGCONV_MAX_MEMORY``) where given.
 """
+
 from __future__ import annotations
 
 import os
@@ -37,8 +38,22 @@ LU_BYTES_PER_ENTRY = 12
 #: what the process holds before any of it (Python, numpy, scipy, torch)
 BASE_BYTES = 400 * 2**20
 
-_UNITS = {"": 1, "B": 1, "K": 2**10, "KB": 2**10, "KIB": 2**10, "M": 2**20, "MB": 2**20, "MIB": 2**20,
-          "G": 2**30, "GB": 2**30, "GIB": 2**30, "T": 2**40, "TB": 2**40, "TIB": 2**40}
+_UNITS = {
+    "": 1,
+    "B": 1,
+    "K": 2**10,
+    "KB": 2**10,
+    "KIB": 2**10,
+    "M": 2**20,
+    "MB": 2**20,
+    "MIB": 2**20,
+    "G": 2**30,
+    "GB": 2**30,
+    "GIB": 2**30,
+    "T": 2**40,
+    "TB": 2**40,
+    "TIB": 2**40,
+}
 
 
 def parse_size(text: str) -> int:
@@ -58,8 +73,10 @@ def available_bytes() -> int | None:
     found = []
     try:
         meminfo = Path("/proc/meminfo").read_text()
-        found.append(int(re.search(r"^MemAvailable:\s+(\d+) kB", meminfo, re.M).group(1)) * 1024)
-    except (OSError, AttributeError):
+        available = re.search(r"^MemAvailable:\s+(\d+) kB", meminfo, re.M)
+        if available:
+            found.append(int(available.group(1)) * 1024)
+    except OSError:
         pass
     try:
         cgroup = Path("/sys/fs/cgroup/memory.max").read_text().strip()
@@ -78,8 +95,10 @@ def require(estimate: float, what: str) -> None:
     """Refuse, before allocating, a stage whose estimated peak exceeds :func:`available_bytes`."""
     limit = available_bytes()
     if limit is not None and estimate > limit:
-        raise GGConvError(f"{what}: about {_size(estimate)} needed (estimated), more than the {_size(limit)} "
-                          "available; use a machine with more memory, a coarser mesh, or --max-memory to set the limit")
+        raise GGConvError(
+            f"{what}: about {_size(estimate)} needed (estimated), more than the {_size(limit)} "
+            "available; use a machine with more memory, a coarser mesh, or --max-memory to set the limit"
+        )
 
 
 def load_estimate(suffix: str, size: int) -> float:
@@ -95,7 +114,10 @@ def operator_estimate(n_vertices: int) -> float:
 def training_estimate(n_vertices: int, columns: int, value_bytes: int = 8) -> float:
     """A spectral G-GNN on ``n_vertices`` with ``columns`` feature columns (n_f), operators included,
     training in values of ``value_bytes`` (8: float64, 4: float32, half the training's share)."""
-    return operator_estimate(n_vertices) + TRAINING_BYTES_PER_VERTEX_COLUMN * value_bytes / 8 * n_vertices * columns
+    return (
+        operator_estimate(n_vertices)
+        + TRAINING_BYTES_PER_VERTEX_COLUMN * value_bytes / 8 * n_vertices * columns
+    )
 
 
 def factorization_estimate(n_vertices: int) -> float:

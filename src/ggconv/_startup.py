@@ -18,8 +18,9 @@ the same training. Elsewhere (another C library, huge pages off) nothing changes
 **A passive wait.** torch's and MKL's OpenMP threads spin for a while after each parallel region,
 waiting for the next. Alone on a machine that is a little faster, but two training commands on
 one machine then spend their cores spinning against each other; with ``OMP_WAIT_POLICY=PASSIVE``
-they sleep instead (benchmarks/RESULTS.md, section load, measures both).
+they sleep instead (benchmarks/results/load.md measures both).
 """
+
 from __future__ import annotations
 
 import os

@@ -3,6 +3,7 @@ basis and Rayleigh–Ritz, both by the SVD, never through the Gram matrix (which
 condition number). Used by the G-GNN's closed-form output steps (:mod:`ggconv.nn.orthonormal`)
 and by the ADMM baseline's polar step. See docs/paper.md#orthonormal-output.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -28,8 +29,10 @@ def _svd(x: np.ndarray):
     u, s, vh = np.linalg.svd(x, full_matrices=False)
     if s.size == 0 or not s[-1] > RANK_TOLERANCE * s[0]:
         rank = int(np.sum(s > RANK_TOLERANCE * s[0])) if s.size else 0
-        raise RankDeficientError(f"the output has rank {rank} < {x.shape[1]}: its columns cannot be "
-                          "orthonormalized (a column is zero or repeats others)")
+        raise RankDeficientError(
+            f"the output has rank {rank} < {x.shape[1]}: its columns cannot be "
+            "orthonormalized (a column is zero or repeats others)"
+        )
     return u, s, vh
 
 
@@ -52,7 +55,7 @@ def orthonormalizing_map(x: np.ndarray, mass: np.ndarray | None = None) -> np.nd
 
 @dataclass
 class RitzPairs:
-    values: np.ndarray        # (k,) ascending Ritz values
+    values: np.ndarray  # (k,) ascending Ritz values
     coefficients: np.ndarray  # (k, k): x @ coefficients are the Ritz vectors
 
 
@@ -66,7 +69,7 @@ def rayleigh_ritz(x: np.ndarray, laplacian: sp.spmatrix, mass: np.ndarray | None
     """
     scaled, root = _scaled(x, mass)
     u, s, vh = _svd(scaled)
-    basis = u if root is None else u / root          # B^-1/2 U, B-orthonormal
+    basis = u if root is None else u / root  # B^-1/2 U, B-orthonormal
     projected = basis.T @ (laplacian @ basis)
     values, y = np.linalg.eigh(0.5 * (projected + projected.T))
     return RitzPairs(values, (vh.T / s) @ y)

@@ -12,19 +12,22 @@ L1, L2 and the Rayleigh quotients are the differentiable twins of :func:`ggconv.
 tensors, in the training dtype and with gradients, where the metrics convert to float64 numpy for
 reporting. tests/test_losses_metrics.py holds them equal.
 """
+
 from __future__ import annotations
 
 import torch
 
 from .mesh.geometry import face_normals_torch
-from .operators import GraphOperator, tall_gram
+from .torch_operators import GraphOperator, tall_gram
 
 
 def _weighted(x: torch.Tensor, mass: torch.Tensor | None) -> torch.Tensor:
     return x if mass is None else mass.unsqueeze(1) * x
 
 
-def rayleigh_quotients(x: torch.Tensor, operator: GraphOperator, mass: torch.Tensor | None = None) -> torch.Tensor:
+def rayleigh_quotients(
+    x: torch.Tensor, operator: GraphOperator, mass: torch.Tensor | None = None
+) -> torch.Tensor:
     """``R(L, x^j) = <L x^j, x^j> / <x^j, x^j>_B`` ((20), (22)) for every column of ``x``."""
     return _rayleigh(operator.matmul(x), x, mass)
 
@@ -33,7 +36,9 @@ def _rayleigh(lx, x, mass):
     return (lx * x).sum(0) / (_weighted(x, mass) * x).sum(0).clamp_min(torch.finfo(x.dtype).tiny)
 
 
-def eigen_residual_loss(x: torch.Tensor, operator: GraphOperator, mass: torch.Tensor | None = None) -> torch.Tensor:
+def eigen_residual_loss(
+    x: torch.Tensor, operator: GraphOperator, mass: torch.Tensor | None = None
+) -> torch.Tensor:
     """L1 = ``sum_j ||L x^j - R(L, x^j) x^j||²`` (59) with the sign fixed (docs/paper.md#loss);
     with ``mass``, ``sum_j ||B^-1/2 (L x^j - R_j B x^j)||²``."""
     lx = operator.matmul(x)
@@ -47,8 +52,9 @@ def orthonormality_loss(x: torch.Tensor, mass: torch.Tensor | None = None) -> to
     return (gram - torch.eye(gram.shape[0], dtype=x.dtype, device=x.device)).pow(2).sum()
 
 
-def reconstruction_loss(x: torch.Tensor, target: torch.Tensor, projection: bool = True,
-                        mass: torch.Tensor | None = None) -> torch.Tensor:
+def reconstruction_loss(
+    x: torch.Tensor, target: torch.Tensor, projection: bool = True, mass: torch.Tensor | None = None
+) -> torch.Tensor:
     """L3 (59): ``||x xᵀ V - V||_F²`` (Tasks A-D, the projection (26)) or ``||x - V||_F²`` (Task E);
     with ``mass`` the B-orthogonal projection ``x xᵀ B V`` and the B-norm.
 
@@ -112,9 +118,15 @@ class _SpectralTerms(torch.autograd.Function):
         return grad, None, None, None
 
 
-def ggnn_loss(x: torch.Tensor, operator: GraphOperator, target: torch.Tensor, gamma1: float,
-              gamma2: float, projection: bool = True,
-              mass: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+def ggnn_loss(
+    x: torch.Tensor,
+    operator: GraphOperator,
+    target: torch.Tensor,
+    gamma1: float,
+    gamma2: float,
+    projection: bool = True,
+    mass: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, dict[str, float]]:
     """The loss (59) and its three terms (as floats, for progress bars and logs).
 
     Without a mass and with the projection L3 (Tasks A-D's usual case) the terms are computed
@@ -142,8 +154,9 @@ def ggnn_loss(x: torch.Tensor, operator: GraphOperator, target: torch.Tensor, ga
     return total, {k: float(v.detach()) for k, v in terms.items()}
 
 
-def bilateral_normal_consistency(x: torch.Tensor, triangles: torch.Tensor, pairs: torch.Tensor,
-                                 range_sigma: float = 0.3) -> torch.Tensor:
+def bilateral_normal_consistency(
+    x: torch.Tensor, triangles: torch.Tensor, pairs: torch.Tensor, range_sigma: float = 0.3
+) -> torch.Tensor:
     """Deep Mesh Prior's bilateral-normal consistency term ``Σ_f (a_f / ā) (1 - n_fᵀ n̄_f)`` of the
     mesh with vertices ``x``: ``n_f`` its unit face normals, ``n̄_f`` the bilateral average of the
     normals of the faces edge-adjacent to f (``pairs``: :func:`~ggconv.operators.edge_adjacent_faces`),

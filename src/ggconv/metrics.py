@@ -3,6 +3,7 @@
 
 The loss (59) computes L1 = Ne·ER and L2 = Ne·EOR on torch tensors: :mod:`ggconv.losses` holds
 their differentiable twins, in the training dtype; everything reported comes from here."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -82,8 +83,8 @@ def cumulative_sr(basis, coordinates, mass=None) -> np.ndarray:
     (B-orthogonal with ``mass``): how the shape recovery improves mode by mode."""
     x = _as_f64(basis)
     v = _as_f64(coordinates)
-    coeff = x.T @ _weighted(v, mass)                                   # (Ne, 3)
-    partial = np.cumsum(x[:, :, None] * coeff[None, :, :], axis=1)     # (n_v, Ne, 3): M^(1), ..., M^(Ne)
+    coeff = x.T @ _weighted(v, mass)  # (Ne, 3)
+    partial = np.cumsum(x[:, :, None] * coeff[None, :, :], axis=1)  # (n_v, Ne, 3): M^(1), ..., M^(Ne)
     return np.linalg.norm(v[:, None, :] - partial, axis=(0, 2)) / v.shape[0]
 
 
@@ -144,8 +145,9 @@ def _nearest_distances(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
     return cKDTree(np.unique(points, axis=0)).query(distinct, workers=1)[0][inverse.reshape(-1)]
 
 
-def chamfer(vertices, triangles, reference, reference_triangles=None, n_samples: int = 50_000,
-            seed: int = 0) -> float:
+def chamfer(
+    vertices, triangles, reference, reference_triangles=None, n_samples: int = 50_000, seed: int = 0
+) -> float:
     """Chamfer distance between two surfaces, not squared: the mean of the two directions' mean
     closest-point distances between ``n_samples`` surface samples of each, divided by the
     bounding-box diagonal of ``reference`` (the clean mesh)."""
@@ -154,8 +156,9 @@ def chamfer(vertices, triangles, reference, reference_triangles=None, n_samples:
     return float(0.5 * (d_ab.mean() + d_ba.mean()) / diagonal)
 
 
-def hausdorff(vertices, triangles, reference, reference_triangles=None, n_samples: int = 50_000,
-              seed: int = 0) -> float:
+def hausdorff(
+    vertices, triangles, reference, reference_triangles=None, n_samples: int = 50_000, seed: int = 0
+) -> float:
     """Symmetric Hausdorff distance between surface samples (the larger of the two directions'
     maxima), divided by the bounding-box diagonal of ``reference``."""
     ref_t = triangles if reference_triangles is None else reference_triangles
@@ -191,8 +194,9 @@ def psnr(prediction, target, mask=None) -> float:
     return float("inf") if mse == 0 else float(10.0 * np.log10(1.0 / mse))
 
 
-def ssim(prediction, target, sigma: float = 1.5, k1: float = 0.01, k2: float = 0.03,
-         truncate: float = 3.5) -> float:
+def ssim(
+    prediction, target, sigma: float = 1.5, k1: float = 0.01, k2: float = 0.03, truncate: float = 3.5
+) -> float:
     """Structural similarity (Wang et al. 2004) of two (H, W, 3) images in [0, 1] (or uint8).
 
     The standard Gaussian-window form: local means, variances and covariance by a Gaussian of
@@ -223,7 +227,7 @@ def ssim(prediction, target, sigma: float = 1.5, k1: float = 0.01, k2: float = 0
         vy = cov_norm * (blur(y * y) - uy * uy)
         vxy = cov_norm * (blur(x * y) - ux * uy)
         s = ((2 * ux * uy + c1) * (2 * vxy + c2)) / ((ux**2 + uy**2 + c1) * (vx + vy + c2))
-        inner = s[radius:s.shape[0] - radius, radius:s.shape[1] - radius]
+        inner = s[radius : s.shape[0] - radius, radius : s.shape[1] - radius]
         values.append(float((inner if inner.size else s).mean()))
     return float(np.mean(values))
 

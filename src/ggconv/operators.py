@@ -2,8 +2,9 @@
 :mod:`ggconv.torch_operators`, imported on first use, the torch operators).
 
 The normalized Laplacian is ``L = I - D^-1/2 W D^-1/2`` ((7), (15)) with the *symmetric*
-normalization (docs/paper.md#normalization): it is symmetric positive semidefinite with spectrum in [0, 2]
-and ``D^1/2 1`` in its null space. Edge weights are non-negative by construction (docs/paper.md#normalization):
+normalization (docs/paper.md#normalization): it is symmetric positive semidefinite with spectrum in
+[0, 2] and ``D^1/2 1`` in its null space. Edge weights are non-negative by construction
+(docs/paper.md#normalization):
 
 * ``robust`` (default): intrinsic-Delaunay cotangent weights (Sharp & Crane 2020, the
   ``robust-laplacian`` package); also the only choice for point clouds;
@@ -12,16 +13,17 @@ and ``D^1/2 1`` in its null space. Edge weights are non-negative by construction
   same (a triangle adds ``(cot β + cot γ)/2 = sin α / (2 sin β sin γ) > 0`` to the degree of its
   vertex at α), so ``D^-1/2`` exists; E-GGC refuses it (its weights enter powers);
 * ``cotan-clamped``: the same with negative weights clamped to 0 (and counted);
-* ``uniform``: 1 on every edge of the polygon graph (quads keep their four edges, docs/paper.md#computational-mesh).
+* ``uniform``: 1 on every edge of the polygon graph (quads keep their four edges,
+  docs/paper.md#computational-mesh).
 
 Operators are built once per mesh and cached on disk (``$GGCONV_CACHE_DIR`` or
 ``~/.cache/ggconv``), keyed by a hash of the computational mesh and the options.
 """
+
 from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -34,9 +36,6 @@ from ._memory import operator_estimate, require
 from .errors import GGConvError
 from .mesh.geometry import face_areas
 
-if TYPE_CHECKING:
-    from .torch_operators import GraphOperator
-
 _CACHE_VERSION = "2"  # 2: "cotan" became signed
 _DENSE_NORM_LIMIT = 1000  # below this many vertices ||L||_2 comes from a dense eigensolver
 _LANCZOS_NORM_LIMIT = 100_000  # above, the analytic bound 2
@@ -44,7 +43,9 @@ _NORM_LANCZOS_MAXITER = 200  # ARPACK restarts for ||L||_2 (meshes need 5-10); p
 
 
 # ----------------------------------------------------------------------------- weights
-def cotangent_weights(vertices: np.ndarray, triangles: np.ndarray, clamp: bool = False) -> tuple[sp.csr_matrix, int]:
+def cotangent_weights(
+    vertices: np.ndarray, triangles: np.ndarray, clamp: bool = False
+) -> tuple[sp.csr_matrix, int]:
     """Cotangent weights (6): ``w_ij = (cot a_ij + cot b_ij) / 2``, negative where the two opposite
     angles sum to more than π; ``clamp=True`` sets those to 0.
 
@@ -67,8 +68,9 @@ def cotangent_weights(vertices: np.ndarray, triangles: np.ndarray, clamp: bool =
         rows += [j, k]
         cols += [k, j]
         vals += [0.5 * cot, 0.5 * cot]
-    w = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(n, n)).tocsr()  # duplicates (the two triangles of an edge) summed
+    w = sp.coo_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
+    ).tocsr()  # duplicates (the two triangles of an edge) summed
     w.setdiag(0.0)
     w.eliminate_zeros()
     n_negative = int((w.data < 0).sum() // 2)
@@ -96,8 +98,10 @@ def robust_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.csr_
     n = v.shape[0]
     if len(triangles) == 0:
         if n < POINT_CLOUD_MIN_POINTS:
-            raise GGConvError(f"a point cloud needs at least {POINT_CLOUD_MIN_POINTS} points for its Laplacian "
-                              f"(each is joined to its 30 nearest neighbours); this one has {n}")
+            raise GGConvError(
+                f"a point cloud needs at least {POINT_CLOUD_MIN_POINTS} points for its Laplacian "
+                f"(each is joined to its 30 nearest neighbours); this one has {n}"
+            )
         if np.linalg.matrix_rank(v - v.mean(0), tol=1e-9 * float(np.ptp(v, axis=0).max())) < 2:
             raise GGConvError("the point cloud's points all lie on one line: it has no surface Laplacian")
         stiffness, mass = _robust_call("", robust_laplacian.point_cloud_laplacian, v)
@@ -107,11 +111,14 @@ def robust_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.csr_
         used = np.unique(t)
         local = np.full(n, -1, np.int64)
         local[used] = np.arange(used.size)
-        stiffness, mass = _robust_call("; try --weights uniform", robust_laplacian.mesh_laplacian,
-                                       np.ascontiguousarray(v[used]),
-                                       np.ascontiguousarray(local[t]))
+        stiffness, mass = _robust_call(
+            "; try --weights uniform",
+            robust_laplacian.mesh_laplacian,
+            np.ascontiguousarray(v[used]),
+            np.ascontiguousarray(local[t]),
+        )
     w = -sp.csr_matrix(stiffness)
-    if used.size < n:        # scatter back to the full vertex numbering
+    if used.size < n:  # scatter back to the full vertex numbering
         w = w.tocoo()
         w = sp.csr_matrix((w.data, (used[w.row], used[w.col])), shape=(n, n))
     w.setdiag(0.0)
@@ -129,15 +136,18 @@ def _robust_call(hint: str, fn, *args):
     try:
         return fn(*args)
     except RuntimeError as exc:
-        raise GGConvError(f"robust-laplacian could not build the weights ({str(exc).splitlines()[0]}){hint}") from exc
+        raise GGConvError(
+            f"robust-laplacian could not build the weights ({str(exc).splitlines()[0]}){hint}"
+        ) from exc
 
 
 def uniform_weights(edges: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     """Graph weights: 1 on each undirected edge of the polygon graph."""
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     ones = np.ones(2 * len(e))
-    w = sp.coo_matrix((ones, (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
-                      shape=(n_vertices, n_vertices)).tocsr()
+    w = sp.coo_matrix(
+        (ones, (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n_vertices, n_vertices)
+    ).tocsr()
     w.data[:] = 1.0  # an edge listed twice is still one edge
     return w
 
@@ -196,15 +206,16 @@ def shared_edge_lengths(vertices: np.ndarray, triangles: np.ndarray, pairs: np.n
     """The length of the edge that each pair (f, g) of :func:`edge_adjacent_faces` shares."""
     t = np.asarray(triangles, dtype=np.int64)
     first, second = t[pairs[:, 0]], t[pairs[:, 1]]
-    shared = (first[:, :, None] == second[:, None, :]).any(axis=2)      # f's corners on g
+    shared = (first[:, :, None] == second[:, None, :]).any(axis=2)  # f's corners on g
     corners = np.argsort(~shared, axis=1, kind="stable")[:, :2]
     ends = np.take_along_axis(first, corners, axis=1)
     v = np.asarray(vertices, dtype=np.float64)
     return np.linalg.norm(v[ends[:, 0]] - v[ends[:, 1]], axis=1)
 
 
-def dual_graph_laplacian(triangles: np.ndarray, weights: np.ndarray | None = None,
-                         pairs: np.ndarray | None = None) -> sp.csr_matrix:
+def dual_graph_laplacian(
+    triangles: np.ndarray, weights: np.ndarray | None = None, pairs: np.ndarray | None = None
+) -> sp.csr_matrix:
     """The normalized Laplacian (15) of the dual graph: one node per triangle, an edge between
     triangles that share an edge, with unit weights or ``weights`` (one per pair of
     :func:`edge_adjacent_faces`, in its order; ``pairs``: those pairs, where the caller has them).
@@ -214,8 +225,10 @@ def dual_graph_laplacian(triangles: np.ndarray, weights: np.ndarray | None = Non
     if weights is None:
         weights = np.ones(len(pairs))
     elif np.shape(weights) != (len(pairs),):
-        raise GGConvError(f"dual graph weights: expected {len(pairs)} (one per adjacent face pair), "
-                          f"got shape {np.shape(weights)}")
+        raise GGConvError(
+            f"dual graph weights: expected {len(pairs)} (one per adjacent face pair), "
+            f"got shape {np.shape(weights)}"
+        )
     w = sp.coo_matrix((weights, (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     return normalized_laplacian((w + w.T).tocsr())
 
@@ -236,7 +249,7 @@ def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
     if n == 0:
         return 0.0
     off_diagonal = sp.csr_matrix(laplacian - sp.diags(laplacian.diagonal()))
-    if off_diagonal.nnz and off_diagonal.data.max() > 0:     # a negative weight: L_ij = -A_ij > 0
+    if off_diagonal.nnz and off_diagonal.data.max() > 0:  # a negative weight: L_ij = -A_ij > 0
         analytic = float(np.asarray(abs(sp.csr_matrix(laplacian)).sum(axis=1)).max())
     else:
         analytic = 2.0
@@ -247,9 +260,10 @@ def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
         residual = 0.0
     else:
         rng = np.random.default_rng(0)
-        try:   # a clustered top spectrum (a 10,000-gon's fan) can take 10^5 iterations: cap them
-            vals, vecs = spla.eigsh(laplacian, k=1, which="LA", tol=1e-8, v0=rng.standard_normal(n),
-                                    maxiter=_NORM_LANCZOS_MAXITER)
+        try:  # a clustered top spectrum (a 10,000-gon's fan) can take 10^5 iterations: cap them
+            vals, vecs = spla.eigsh(
+                laplacian, k=1, which="LA", tol=1e-8, v0=rng.standard_normal(n), maxiter=_NORM_LANCZOS_MAXITER
+            )
         except spla.ArpackNoConvergence:
             return analytic
         theta = float(vals[0])
@@ -273,19 +287,6 @@ def locality_order(matrix: sp.spmatrix) -> np.ndarray:
     return np.asarray(reverse_cuthill_mckee(sp.csr_matrix(matrix), symmetric_mode=True), dtype=np.int64)
 
 
-#: the torch operators, importable from here; loaded (with torch) on first use
-_TORCH_NAMES = frozenset({"symmetric_matmul", "sparse_matmul", "SymmetricOperator", "GraphOperator", "as_operator",
-                          "tall_gram", "tall_linear", "GRAM_ROWS", "GRAM_BATCHES"})
-
-
-def __getattr__(name):
-    if name in _TORCH_NAMES:
-        from . import torch_operators
-
-        return getattr(torch_operators, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 @dataclass
 class Operators:
     """Everything built once per mesh: weights ``W``, degrees, ``L`` (15), mass ``B`` (16)."""
@@ -302,14 +303,6 @@ class Operators:
     def n_vertices(self) -> int:
         return int(self.laplacian.shape[0])
 
-    def torch(self, device=None, dtype=None) -> GraphOperator:
-        """The torch operator for the layers (float32 for training by default)."""
-        import torch
-
-        from .torch_operators import GraphOperator
-
-        return GraphOperator(self.laplacian, self.norm_bound, dtype=dtype or torch.float32, device=device)
-
     @property
     def stiffness(self) -> sp.csr_matrix:
         """The unnormalized Laplacian ``D - W`` (14) of the same weights: with the mass ``B`` the
@@ -319,15 +312,20 @@ class Operators:
     def weight_stats(self) -> dict:
         """Summary of the edge weights, as ``ggconv info`` prints it."""
         data = sp.triu(self.weights, k=1).data
-        stats = {"kind": self.weights_kind, "n_negative": self.n_negative_weights,
-                 "n_zero_degree": int((self.degrees <= 0).sum())}
+        stats = {
+            "kind": self.weights_kind,
+            "n_negative": self.n_negative_weights,
+            "n_zero_degree": int((self.degrees <= 0).sum()),
+        }
         if data.size:
             stats.update(min=float(data.min()), max=float(data.max()), mean=float(data.mean()))
         return stats
 
 
 def _cache_key(mesh, weights: str) -> str:
-    return array_fingerprint(f"ggconv-operators-{_CACHE_VERSION}-{weights}", mesh.vertices, mesh.triangles, mesh.edges)
+    return array_fingerprint(
+        f"ggconv-operators-{_CACHE_VERSION}-{weights}", mesh.vertices, mesh.triangles, mesh.edges
+    )
 
 
 def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir=None) -> Operators:
@@ -344,7 +342,7 @@ def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir
     name = f"operators-{_cache_key(mesh, weights)}.npz" if cache else None
     cached = _cache.load(name, cache_dir) if name is not None else None
     if cached is not None:
-        with contextlib.suppress(Exception):   # a signed entry of another layout is rebuilt
+        with contextlib.suppress(Exception):  # a signed entry of another layout is rebuilt
             return _operators_from(cached, weights, mesh.n_vertices)
     require(operator_estimate(mesh.n_vertices), f"the operators of {mesh.n_vertices:,} vertices")
     n_negative = 0
@@ -361,13 +359,30 @@ def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir
     w = sp.csr_matrix(w)
     w = 0.5 * (w + w.T)
     lap = normalized_laplacian(w)
-    mesh_ops = Operators(weights, w.tocsr(), np.asarray(w.sum(axis=1)).ravel(), lap, mass,
-                         laplacian_norm_bound(lap), n_negative)
+    mesh_ops = Operators(
+        weights,
+        w.tocsr(),
+        np.asarray(w.sum(axis=1)).ravel(),
+        lap,
+        mass,
+        laplacian_norm_bound(lap),
+        n_negative,
+    )
     if name is not None:
         w = mesh_ops.weights.tocsr()
-        _cache.save(name, {"indptr": w.indptr, "indices": w.indices, "data": w.data, "shape": np.array(w.shape),
-                           "mass": mesh_ops.mass, "norm_bound": mesh_ops.norm_bound,
-                           "n_negative": mesh_ops.n_negative_weights}, cache_dir)
+        _cache.save(
+            name,
+            {
+                "indptr": w.indptr,
+                "indices": w.indices,
+                "data": w.data,
+                "shape": np.array(w.shape),
+                "mass": mesh_ops.mass,
+                "norm_bound": mesh_ops.norm_bound,
+                "n_negative": mesh_ops.n_negative_weights,
+            },
+            cache_dir,
+        )
     return mesh_ops
 
 
@@ -376,5 +391,12 @@ def _operators_from(z: dict, weights: str, n_vertices: int) -> Operators:
     if w.shape != (n_vertices, n_vertices):
         raise ValueError(f"a cached operator of shape {w.shape}")
     lap = normalized_laplacian(w)
-    return Operators(weights, w, np.asarray(w.sum(axis=1)).ravel(), lap, z["mass"],
-                     float(z["norm_bound"]), int(z["n_negative"]))
+    return Operators(
+        weights,
+        w,
+        np.asarray(w.sum(axis=1)).ravel(),
+        lap,
+        z["mass"],
+        float(z["norm_bound"]),
+        int(z["n_negative"]),
+    )

@@ -15,6 +15,7 @@ nested structure of dicts, lists, tuples, numbers, strings, tensors and numpy ar
   header, so that a truncated or bit-flipped file is reported as damaged rather than loaded with
   wrong values.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -99,15 +100,23 @@ def load_state(path: str | Path, kind: str, *, what: str, remedy: str):
         raise StateFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     pickled = _pickle_kind(data)
     if pickled:
-        raise StateFileError(f"{path}: {pickled}, which ggconv does not load, since loading a pickle can "
-                             f"run any code it holds (files of ggconv before 0.2 were pickles); {remedy}")
+        raise StateFileError(
+            f"{path}: {pickled}, which ggconv does not load, since loading a pickle can "
+            f"run any code it holds (files of ggconv before 0.2 were pickles); {remedy}"
+        )
     header = _header(data)
     if header is None:
         raise StateFileError(f"{path}: not {what} (not a safetensors file of ggconv); {remedy}")
     found = header.get("kind")
     if found != kind:
-        raise StateFileError(f"{path}: not {what}" + (f" (it is a ggconv {found} file)" if isinstance(found, str)
-                                                     else " (a safetensors file, but not one of ggconv)"))
+        raise StateFileError(
+            f"{path}: not {what}"
+            + (
+                f" (it is a ggconv {found} file)"
+                if isinstance(found, str)
+                else " (a safetensors file, but not one of ggconv)"
+            )
+        )
     damaged = f"{path}: damaged (truncated or altered: it does not match its checksum); {remedy}"
     try:
         tensors = safetensors.torch.load(data)
@@ -134,7 +143,9 @@ def _pickle_kind(data: bytes) -> str | None:
             names = zipfile.ZipFile(io.BytesIO(data)).namelist()
         except (zipfile.BadZipFile, ValueError, OSError):
             return "a zip archive"
-        return "a PyTorch pickle (torch.save)" if any(n.endswith("data.pkl") for n in names) else "a zip archive"
+        return (
+            "a PyTorch pickle (torch.save)" if any(n.endswith("data.pkl") for n in names) else "a zip archive"
+        )
     if data[:1] == b"\x80" and data[1:2] in (b"\x02", b"\x03", b"\x04", b"\x05"):
         return "a Python pickle"
     return None
@@ -149,7 +160,7 @@ def _header(data: bytes) -> dict | None:
     if length > min(len(data) - 8, MAX_HEADER_BYTES):
         return None
     try:
-        header = json.loads(data[8:8 + length])
+        header = json.loads(data[8 : 8 + length])
         ours = json.loads(header.get("__metadata__", {}).get(METADATA_KEY, "{}"))
     except (ValueError, RecursionError, AttributeError, TypeError):
         return None
@@ -181,7 +192,7 @@ def _encode(value, tensors: dict, storages: set):
         return value.item()
     if isinstance(value, (torch.Tensor, np.ndarray)):
         is_array = isinstance(value, np.ndarray)
-        if is_array:
+        if isinstance(value, np.ndarray):
             if value.dtype.kind not in "biuf":
                 raise TypeError(f"cannot store a numpy array of dtype {value.dtype} in a state file")
             value = torch.from_numpy(np.ascontiguousarray(value))
@@ -190,7 +201,7 @@ def _encode(value, tensors: dict, storages: set):
         tensor = value.detach().cpu().contiguous()
         pointer = tensor.untyped_storage().data_ptr()
         if pointer in storages or tensor.untyped_storage().nbytes() != tensor.nbytes:
-            tensor = tensor.clone()   # safetensors refuses tensors that share memory
+            tensor = tensor.clone()  # safetensors refuses tensors that share memory
         storages.add(tensor.untyped_storage().data_ptr())
         name = str(len(tensors))
         tensors[name] = tensor
@@ -202,7 +213,11 @@ def _encode(value, tensors: dict, storages: set):
     if isinstance(value, dict):
         if all(isinstance(k, str) and not k.startswith("$") for k in value):
             return {k: _encode(v, tensors, storages) for k, v in value.items()}
-        return {"$items": [[_encode(k, tensors, storages), _encode(v, tensors, storages)] for k, v in value.items()]}
+        return {
+            "$items": [
+                [_encode(k, tensors, storages), _encode(v, tensors, storages)] for k, v in value.items()
+            ]
+        }
     raise TypeError(f"cannot store a {type(value).__name__} in a state file")
 
 
@@ -212,7 +227,7 @@ def _decode(node, tensors: dict):
     if not isinstance(node, dict):
         return node
     if len(node) == 1 and next(iter(node)) in _SPECIAL:
-        (tag, body), = node.items()
+        ((tag, body),) = node.items()
         if tag == "$tensor":
             return tensors[body]
         if tag == "$array":
@@ -221,4 +236,3 @@ def _decode(node, tensors: dict):
             return tuple(_decode(v, tensors) for v in body)
         return {_decode(k, tensors): _decode(v, tensors) for k, v in body}
     return {k: _decode(v, tensors) for k, v in node.items()}
-

@@ -5,6 +5,7 @@ Split from :mod:`ggconv.operators` so that what needs only the numpy/scipy side 
 the operator cache, the baselines) does not pay torch's import; every name here is importable from
 ``ggconv.operators`` too.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -18,8 +19,9 @@ from .operators import Operators, laplacian_norm_bound, normalized_laplacian
 
 
 # ----------------------------------------------------------------------------- torch operator
-def sparse_matmul(matrix: torch.Tensor, x: torch.Tensor, alpha: float = 1.0,
-                  out: torch.Tensor | None = None) -> torch.Tensor:
+def sparse_matmul(
+    matrix: torch.Tensor, x: torch.Tensor, alpha: float = 1.0, out: torch.Tensor | None = None
+) -> torch.Tensor:
     """``alpha (S x)`` for a sparse CSR ``S`` and dense ``x`` (n x c), not differentiated, into
     ``out`` (a contiguous n x c buffer, reused) or a fresh output.
 
@@ -61,7 +63,9 @@ def _gram(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     batches = max(GRAM_BATCHES, n // GRAM_ROWS)
     rows = n // batches
     head = rows * batches
-    out = torch.bmm(a[:head].reshape(batches, rows, -1).transpose(1, 2), b[:head].reshape(batches, rows, -1)).sum(0)
+    out = torch.bmm(
+        a[:head].reshape(batches, rows, -1).transpose(1, 2), b[:head].reshape(batches, rows, -1)
+    ).sum(0)
     if head < n:
         out.addmm_(a[head:].T, b[head:])
     return out
@@ -76,8 +80,10 @@ class _TallGram(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad):
         a, b = ctx.saved_tensors
-        return (b @ grad.T if ctx.needs_input_grad[0] else None,
-                a @ grad if ctx.needs_input_grad[1] else None)
+        return (
+            b @ grad.T if ctx.needs_input_grad[0] else None,
+            a @ grad if ctx.needs_input_grad[1] else None,
+        )
 
 
 def tall_gram(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -101,9 +107,11 @@ class _TallLinear(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad):
         x, weight = ctx.saved_tensors
-        return (grad @ weight if ctx.needs_input_grad[0] else None,
-                _gram(grad, x) if ctx.needs_input_grad[1] else None,
-                _gram(grad, grad.new_ones(grad.shape[0], 1)).squeeze(1) if ctx.needs_input_grad[2] else None)
+        return (
+            grad @ weight if ctx.needs_input_grad[0] else None,
+            _gram(grad, x) if ctx.needs_input_grad[1] else None,
+            _gram(grad, grad.new_ones(grad.shape[0], 1)).squeeze(1) if ctx.needs_input_grad[2] else None,
+        )
 
 
 def tall_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
@@ -143,7 +151,10 @@ def _csr_tensor(matrix: sp.csr_matrix, dtype, device) -> torch.Tensor:
             torch.from_numpy(matrix.indptr.astype(index)),
             torch.from_numpy(matrix.indices.astype(index)),
             torch.from_numpy(matrix.data).to(dtype),
-            size=matrix.shape, device=device, check_invariants=False)
+            size=matrix.shape,
+            device=device,
+            check_invariants=False,
+        )
 
 
 class GraphOperator:
@@ -154,8 +165,29 @@ class GraphOperator:
     ``norm_bound`` (an upper bound on ``||L||_2``).
     """
 
-    def __init__(self, laplacian: sp.csr_matrix, norm_bound: float | None = None,
-                 dtype: torch.dtype = torch.float32, device: str | torch.device | None = None):
+    @classmethod
+    def from_operators(
+        cls, ops: Operators, dtype: torch.dtype | None = None, device: str | torch.device | None = None
+    ) -> GraphOperator:
+        """The torch operator of a mesh's :class:`~ggconv.operators.Operators` for the layers.
+
+        Args:
+            ops: what :func:`~ggconv.operators.build_operators` returned for the mesh.
+            dtype: the tensors' dtype (default float32, for training).
+            device: where the tensors live (default: the CPU).
+
+        Returns:
+            The operator of ``ops.laplacian`` with its norm bound ``ops.norm_bound``.
+        """
+        return cls(ops.laplacian, ops.norm_bound, dtype=dtype or torch.float32, device=device)
+
+    def __init__(
+        self,
+        laplacian: sp.csr_matrix,
+        norm_bound: float | None = None,
+        dtype: torch.dtype = torch.float32,
+        device: str | torch.device | None = None,
+    ):
         laplacian = sp.csr_matrix(laplacian, dtype=np.float64)
         self.num_nodes = int(laplacian.shape[0])
         self.norm_bound = float(laplacian_norm_bound(laplacian) if norm_bound is None else norm_bound)
@@ -170,13 +202,17 @@ class GraphOperator:
         # that a symmetric matrix with per-edge values (E-GGC's M) is one gather away.
         n_edges = upper.nnz
         ids = np.arange(1, n_edges + 1, dtype=np.float64)
-        pattern = sp.coo_matrix((np.r_[ids, ids], (np.r_[upper.row, upper.col], np.r_[upper.col, upper.row])),
-                                shape=laplacian.shape).tocsr()
+        pattern = sp.coo_matrix(
+            (np.r_[ids, ids], (np.r_[upper.row, upper.col], np.r_[upper.col, upper.row])),
+            shape=laplacian.shape,
+        ).tocsr()
         pattern.sort_indices()
         index = np.int32 if pattern.nnz < 2**31 - 1 else np.int64
-        self._pattern = (torch.from_numpy(pattern.indptr.astype(index)).to(device),
-                         torch.from_numpy(pattern.indices.astype(index)).to(device),
-                         torch.from_numpy(pattern.data.astype(np.int64) - 1).to(device))
+        self._pattern = (
+            torch.from_numpy(pattern.indptr.astype(index)).to(device),
+            torch.from_numpy(pattern.indices.astype(index)).to(device),
+            torch.from_numpy(pattern.data.astype(np.int64) - 1).to(device),
+        )
 
     @property
     def dtype(self) -> torch.dtype:
@@ -186,10 +222,14 @@ class GraphOperator:
     def device(self) -> torch.device:
         return self.edge_weight.device
 
-    def to(self, device=None, dtype=None) -> "GraphOperator":
+    def to(self, device=None, dtype=None) -> GraphOperator:
         """A copy on another device and/or with another floating dtype."""
-        return GraphOperator(self._scipy, self.norm_bound, dtype=dtype or self.dtype,
-                             device=device if device is not None else self.device)
+        return GraphOperator(
+            self._scipy,
+            self.norm_bound,
+            dtype=dtype or self.dtype,
+            device=device if device is not None else self.device,
+        )
 
     def matmul(self, x: torch.Tensor) -> torch.Tensor:
         """``L @ x`` with the one-product backward (``L`` is symmetric)."""
@@ -202,8 +242,13 @@ class GraphOperator:
         return self._scipy
 
     @classmethod
-    def from_edge_index(cls, edge_index: torch.Tensor, edge_weight: torch.Tensor | None = None,
-                        num_nodes: int | None = None, **kwargs) -> "GraphOperator":
+    def from_edge_index(
+        cls,
+        edge_index: torch.Tensor,
+        edge_weight: torch.Tensor | None = None,
+        num_nodes: int | None = None,
+        **kwargs,
+    ) -> GraphOperator:
         """Build from PyTorch Geometric's ``(edge_index, edge_weight)`` for any graph.
 
         The graph is taken as undirected (``W = max(W, W^T)``, self-loops dropped) and normalized
@@ -215,8 +260,11 @@ class GraphOperator:
         n = int(num_nodes if num_nodes is not None else (ei.max() + 1 if ei.size else 0))
         if ei.size and (ei.min() < 0 or ei.max() >= n):
             raise GGConvError(f"edge_index refers to nodes outside 0..{n - 1}")
-        w = (np.ones(ei.shape[1]) if edge_weight is None
-             else edge_weight.detach().cpu().numpy().astype(np.float64).ravel())
+        w = (
+            np.ones(ei.shape[1])
+            if edge_weight is None
+            else edge_weight.detach().cpu().numpy().astype(np.float64).ravel()
+        )
         if w.shape[0] != ei.shape[1]:
             raise GGConvError(f"edge_weight has {w.shape[0]} entries for {ei.shape[1]} edges")
         if not np.all(np.isfinite(w)) or np.any(w < 0):
@@ -229,21 +277,31 @@ class GraphOperator:
         return cls(normalized_laplacian(mat), device=device, **kwargs)
 
 
-def as_operator(operator_or_edge_index, edge_weight=None, num_nodes: int | None = None,
-                cache: dict | None = None, like: torch.Tensor | None = None) -> GraphOperator:
+def as_operator(
+    operator_or_edge_index,
+    edge_weight=None,
+    num_nodes: int | None = None,
+    cache: dict | None = None,
+    like: torch.Tensor | None = None,
+) -> GraphOperator:
     """Accept a :class:`GraphOperator` or PyG's ``(edge_index, edge_weight)``.
 
     ``cache`` (a layer's dict) keeps the operator built from an ``edge_index`` so a layer called
     every epoch on the same graph builds it once. ``like`` sets dtype and device.
     """
+    graph_op: GraphOperator | None
     if isinstance(operator_or_edge_index, GraphOperator):
         graph_op = operator_or_edge_index
     elif isinstance(operator_or_edge_index, Operators):
-        graph_op = operator_or_edge_index.torch()
+        graph_op = GraphOperator.from_operators(operator_or_edge_index)
     elif torch.is_tensor(operator_or_edge_index):
         ei = operator_or_edge_index
-        key = (ei.data_ptr(), tuple(ei.shape), None if edge_weight is None else edge_weight.data_ptr(),
-               num_nodes)
+        key = (
+            ei.data_ptr(),
+            tuple(ei.shape),
+            None if edge_weight is None else edge_weight.data_ptr(),
+            num_nodes,
+        )
         graph_op = cache.get(key) if cache is not None else None
         if graph_op is None:
             graph_op = GraphOperator.from_edge_index(ei, edge_weight, num_nodes)
@@ -251,8 +309,9 @@ def as_operator(operator_or_edge_index, edge_weight=None, num_nodes: int | None 
                 cache.clear()
                 cache[key] = graph_op
     else:
-        raise TypeError("expected a GraphOperator or an edge_index tensor, got "
-                        f"{type(operator_or_edge_index).__name__}")
+        raise TypeError(
+            f"expected a GraphOperator or an edge_index tensor, got {type(operator_or_edge_index).__name__}"
+        )
     if like is not None and (graph_op.dtype != like.dtype or graph_op.device != like.device):
         graph_op = graph_op.to(device=like.device, dtype=like.dtype)
         if cache is not None and torch.is_tensor(operator_or_edge_index):

@@ -7,6 +7,7 @@ is interrupted); ``resume=True`` continues from it to the requested number of ep
 stops cleanly after the current epoch: the caller still gets the model as trained so far and
 writes its results (``TrainResult.interrupted`` says so).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -21,7 +22,7 @@ from ._files import array_fingerprint
 from .errors import GGConvError
 
 if TYPE_CHECKING:  # torch is imported where it is used: the CLI's parser reads OPTIMIZERS, and
-    import torch   # `ggconv render` / `info` / `--help` should not wait two seconds for torch
+    import torch  # `ggconv render` / `info` / `--help` should not wait two seconds for torch
 
 CHECKPOINT_NAME = "checkpoint.safetensors"
 #: checkpoints of ggconv before 0.2 (pickles, which are never loaded: they can run code)
@@ -48,9 +49,11 @@ def read_checkpoint(out_dir: Path, name: str = CHECKPOINT_NAME, kind: str = "che
     if not path.exists():
         legacy = next((n for n in LEGACY_CHECKPOINTS if (Path(out_dir) / n).exists()), None)
         if legacy is not None:
-            raise GGConvError(f"cannot resume {out_dir}: its {legacy} was written by ggconv before 0.2 as a pickle, "
-                              "which ggconv no longer loads (loading a pickle can run any code it holds); "
-                              "start the run again with --overwrite")
+            raise GGConvError(
+                f"cannot resume {out_dir}: its {legacy} was written by ggconv before 0.2 as a pickle, "
+                "which ggconv no longer loads (loading a pickle can run any code it holds); "
+                "start the run again with --overwrite"
+            )
         raise GGConvError(f"nothing to resume: no {name} in {out_dir}")
     state = load_state(path, kind, what="a ggconv checkpoint", remedy="start the run again with --overwrite")
     if not isinstance(state, dict):
@@ -77,8 +80,10 @@ def check_resume_config(out_dir: Path, saved: dict | None, config: dict) -> None
         return
     changed = sorted(k for k in set(config) | set(saved) if config.get(k) != saved.get(k))
     if "mesh" in changed:
-        raise GGConvError(f"cannot resume {out_dir}: its checkpoint was trained on another mesh "
-                          f"(options differ from the checkpoint's: {', '.join(changed)})")
+        raise GGConvError(
+            f"cannot resume {out_dir}: its checkpoint was trained on another mesh "
+            f"(options differ from the checkpoint's: {', '.join(changed)})"
+        )
     raise GGConvError(f"cannot resume {out_dir}: options differ from the checkpoint's ({', '.join(changed)})")
 
 
@@ -93,8 +98,10 @@ def restore(out_dir: Path, name: str, restore_fn: Callable[[], None]) -> None:
         restore_fn()
     except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
-        raise GGConvError(f"{Path(out_dir) / name}: does not fit this run ({reason[:200]}); "
-                          "start the run again with --overwrite") from None
+        raise GGConvError(
+            f"{Path(out_dir) / name}: does not fit this run ({reason[:200]}); "
+            "start the run again with --overwrite"
+        ) from None
 
 
 def check_optimizer_state(saved: dict, params: list) -> None:
@@ -110,10 +117,16 @@ def check_optimizer_state(saved: dict, params: list) -> None:
             raise ValueError(f"the optimizer state names parameter {index!r} of {len(params)}")
         values = [v for value in entry.values() for v in (value if isinstance(value, list) else [value])]
         for value in values:
-            if isinstance(value, torch.Tensor) and value.dim() and value.shape != params[index].shape \
-                    and value.numel() != total:
-                raise ValueError(f"the optimizer state holds a {tuple(value.shape)} tensor for a "
-                                 f"{tuple(params[index].shape)} parameter")
+            if (
+                isinstance(value, torch.Tensor)
+                and value.dim()
+                and value.shape != params[index].shape
+                and value.numel() != total
+            ):
+                raise ValueError(
+                    f"the optimizer state holds a {tuple(value.shape)} tensor for a "
+                    f"{tuple(params[index].shape)} parameter"
+                )
 
 
 def resume_config(options: dict, vertices, mesh_ops) -> dict:
@@ -121,14 +134,16 @@ def resume_config(options: dict, vertices, mesh_ops) -> dict:
     resumed run may be given more) and the checkpoint interval, and the mesh — its normalized
     coordinates and Laplacian — so that ``--resume`` into another mesh's run is refused."""
     lap = mesh_ops.laplacian
-    return {**{k: v for k, v in options.items() if k not in ("epochs", "lbfgs_iters", "checkpoint_every")},
-            "mesh": array_fingerprint("ggconv-training-mesh", vertices, lap.indptr, lap.indices, lap.data)}
+    return {
+        **{k: v for k, v in options.items() if k not in ("epochs", "lbfgs_iters", "checkpoint_every")},
+        "mesh": array_fingerprint("ggconv-training-mesh", vertices, lap.indptr, lap.indices, lap.data),
+    }
 
 
 @dataclass
 class TrainResult:
-    epochs: int                       # epochs done in total (including resumed ones)
-    seconds: float                    # wall time of the training itself (all sittings)
+    epochs: int  # epochs done in total (including resumed ones)
+    seconds: float  # wall time of the training itself (all sittings)
     interrupted: bool
     history: list[dict] = field(default_factory=list)  # {"epoch", "loss", terms..., monitors...}
     #: the run ended before the requested epochs: L-BFGS met its tolerances, or ``stop`` said so
@@ -174,18 +189,37 @@ def _make_optimizer(kind: str, params, lr: float) -> torch.optim.Optimizer:
     # Strong-Wolfe line search: each iteration's step is accepted only with sufficient decrease,
     # so the learning rate plays no role. Tolerances far below float32 round-off: a run stops
     # early only where float64 progress has really ended.
-    return torch.optim.LBFGS(params, lr=1.0, max_iter=LBFGS_CHUNK, max_eval=10 * LBFGS_CHUNK,
-                             history_size=50, tolerance_grad=1e-14, tolerance_change=1e-16,
-                             line_search_fn="strong_wolfe")
+    return torch.optim.LBFGS(
+        params,
+        lr=1.0,
+        max_iter=LBFGS_CHUNK,
+        max_eval=10 * LBFGS_CHUNK,
+        history_size=50,
+        tolerance_grad=1e-14,
+        tolerance_change=1e-16,
+        line_search_fn="strong_wolfe",
+    )
 
 
-def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict]], *, epochs: int,
-          lr: float, optimizer: str = "adam", lbfgs_iters: int = 0, out_dir: Path | None = None,
-          resume: bool = False, checkpoint_every: int = 500,
-          monitor: Callable[[], dict] | None = None, monitor_every: int = 50,
-          description: str = "training", progress: bool = True,
-          config: dict | None = None, stop: Callable[[float, dict], bool] | None = None,
-          on_stall: Callable[[int], bool] | None = None) -> TrainResult:
+def train(
+    model: torch.nn.Module,
+    loss_fn: Callable[[], tuple[torch.Tensor, dict]],
+    *,
+    epochs: int,
+    lr: float,
+    optimizer: str = "adam",
+    lbfgs_iters: int = 0,
+    out_dir: Path | None = None,
+    resume: bool = False,
+    checkpoint_every: int = 500,
+    monitor: Callable[[], dict] | None = None,
+    monitor_every: int = 50,
+    description: str = "training",
+    progress: bool = True,
+    config: dict | None = None,
+    stop: Callable[[float, dict], bool] | None = None,
+    on_stall: Callable[[int], bool] | None = None,
+) -> TrainResult:
     """Minimize ``loss_fn()`` over ``model``'s parameters by the phases of
     :func:`optimizer_schedule` (Adam with default betas; L-BFGS with a strong-Wolfe line search).
 
@@ -206,7 +240,7 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
     phases = optimizer_schedule(optimizer, epochs, lbfgs_iters)
     if not lr > 0:
         raise GGConvError(f"the learning rate must be positive, got {lr}")
-    ends = [sum(n for _, n in phases[:i + 1]) for i in range(len(phases))]
+    ends = [sum(n for _, n in phases[: i + 1]) for i in range(len(phases))]
     total = ends[-1]
     params = [p for p in model.parameters() if p.requires_grad]
     start, seconds, history, converged, saved_optimizer = 0, 0.0, [], False, None
@@ -232,27 +266,45 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
 
     phase = next((i for i, end in enumerate(ends) if start < end), len(phases) - 1)
     opt = _make_optimizer(phases[phase][0], params, lr)
-    if saved_optimizer is not None and saved_optimizer[0] == phase and phases[phase][1] > 0:
+    if (
+        out_dir is not None
+        and saved_optimizer is not None
+        and saved_optimizer[0] == phase
+        and phases[phase][1] > 0
+    ):
         restore(out_dir, CHECKPOINT_NAME, lambda: opt.load_state_dict(saved_optimizer[1]))
 
     def save(epoch: int, elapsed: float) -> None:
         if checkpoint is None:
             return
-        write_checkpoint(checkpoint, {"model": model.state_dict(), "optimizer": opt.state_dict(), "phase": phase,
-                                      "epoch": epoch, "seconds": elapsed, "history": history,
-                                      "rng": torch.get_rng_state(), "config": config, "converged": converged})
+        write_checkpoint(
+            checkpoint,
+            {
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "phase": phase,
+                "epoch": epoch,
+                "seconds": elapsed,
+                "history": history,
+                "rng": torch.get_rng_state(),
+                "config": config,
+                "converged": converged,
+            },
+        )
 
     def evaluate() -> tuple[torch.Tensor, dict]:
         try:
             loss, terms = loss_fn()
-        except RuntimeError:   # e.g. an SVD of a non-finite output: say why, not where
+        except RuntimeError:  # e.g. an SVD of a non-finite output: say why, not where
             if all(bool(torch.isfinite(p).all()) for p in params):
                 raise
-            raise GGConvError(f"the parameters became non-finite at epoch {epoch + 1}; "
-                              "try a smaller learning rate") from None
+            raise GGConvError(
+                f"the parameters became non-finite at epoch {epoch + 1}; try a smaller learning rate"
+            ) from None
         if not torch.isfinite(loss):
-            raise GGConvError(f"the loss became {float(loss.detach())} at epoch {epoch + 1}; "
-                              "try a smaller learning rate")
+            raise GGConvError(
+                f"the loss became {float(loss.detach())} at epoch {epoch + 1}; try a smaller learning rate"
+            )
         return loss, terms
 
     def closure():
@@ -285,7 +337,7 @@ def train(model: torch.nn.Module, loss_fn: Callable[[], tuple[torch.Tensor, dict
                         converged = True
                         log(float(loss.detach()), terms)
                         break
-                    with guard.step():   # a step is whole or not taken: a resumed run stays exact
+                    with guard.step():  # a step is whole or not taken: a resumed run stays exact
                         loss.backward()
                         opt.step()
                         epoch += 1
@@ -391,5 +443,13 @@ class _StepGuard:
 def _progress(start: int, total: int, description: str, enabled: bool):
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, initial=start, desc=description, unit="epoch", disable=not enabled,
-                dynamic_ncols=True, mininterval=0.5, leave=False)
+    return tqdm(
+        total=total,
+        initial=start,
+        desc=description,
+        unit="epoch",
+        disable=not enabled,
+        dynamic_ncols=True,
+        mininterval=0.5,
+        leave=False,
+    )

@@ -7,12 +7,14 @@ visible trace (``intensity``, range and colour scale), so k fields over one mesh
 once. Colours follow :mod:`ggconv.render`: signed fields in blue-white-red on a symmetric range,
 non-negative fields in viridis.
 """
+
 from __future__ import annotations
 
 import html
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,8 +41,10 @@ def _colorscale(name: str, n: int = 11) -> list:
 
     lut = colormap_lut(name)
     idx = np.rint(np.linspace(0, 255, n)).astype(int)
-    return [[float(i / (n - 1)), "rgb({},{},{})".format(*(int(round(c * 255)) for c in lut[j]))]
-            for i, j in enumerate(idx)]
+    return [
+        [float(i / (n - 1)), "rgb({},{},{})".format(*(int(round(c * 255)) for c in lut[j]))]
+        for i, j in enumerate(idx)
+    ]
 
 
 def _compact(values: np.ndarray) -> list:
@@ -95,15 +99,24 @@ def _figure(geometries: list[_Geometry], title: str):
     if n_entries > _MAX_FIELDS:
         raise GGConvError(f"{n_entries} fields: the viewer shows at most {_MAX_FIELDS}")
     fig = go.Figure()
-    entries = []  # (label, trace index, values or None)
+    entries: list[tuple[str, int, np.ndarray | None]] = []  # (label, trace index, values or None)
     for t, g in enumerate(geometries):
         first = g.fields[0][1] if g.fields else None
-        trace = dict(x=g.vertices[:, 0], y=g.vertices[:, 1], z=g.vertices[:, 2],
-                     i=g.triangles[:, 0].astype(np.int32), j=g.triangles[:, 1].astype(np.int32),
-                     k=g.triangles[:, 2].astype(np.int32), name=g.name, visible=(t == 0),
-                     color=_PLAIN_COLOR, flatshading=False, hoverinfo="skip",
-                     lighting=dict(ambient=0.45, diffuse=0.6, specular=0.05, roughness=0.9),
-                     lightposition=dict(x=1000, y=2000, z=3000))
+        trace = dict(
+            x=g.vertices[:, 0],
+            y=g.vertices[:, 1],
+            z=g.vertices[:, 2],
+            i=g.triangles[:, 0].astype(np.int32),
+            j=g.triangles[:, 1].astype(np.int32),
+            k=g.triangles[:, 2].astype(np.int32),
+            name=g.name,
+            visible=(t == 0),
+            color=_PLAIN_COLOR,
+            flatshading=False,
+            hoverinfo="skip",
+            lighting=dict(ambient=0.45, diffuse=0.6, specular=0.05, roughness=0.9),
+            lightposition=dict(x=1000, y=2000, z=3000),
+        )
         if first is not None:
             trace.update(intensity=_compact(first), showscale=(t == 0), **_style(first))
         fig.add_trace(go.Mesh3d(**trace))
@@ -115,8 +128,10 @@ def _figure(geometries: list[_Geometry], title: str):
     n = len(geometries)
     buttons = []
     for label, t, values in entries:
-        update = {"visible": [i == t for i in range(n)],
-                  "showscale": [i == t and values is not None for i in range(n)]}
+        update: dict[str, Any] = {
+            "visible": [i == t for i in range(n)],
+            "showscale": [i == t and values is not None for i in range(n)],
+        }
         if values is not None:
             style = _style(values)
             update["intensity"] = [_compact(values) if i == t else None for i in range(n)]
@@ -128,27 +143,51 @@ def _figure(geometries: list[_Geometry], title: str):
         buttons.append(dict(label=label, method="restyle", args=[update]))
     axis = dict(visible=False, showbackground=False)
     fig.update_layout(
-        title=dict(text=html.escape(title), x=0.5), template="none",
-        paper_bgcolor="white", margin=dict(l=0, r=0, t=40, b=0),
-        scene=dict(xaxis=axis, yaxis=axis, zaxis=axis, aspectmode="data",
-                   camera=dict(up=dict(x=0, y=1, z=0), eye=dict(x=0, y=0, z=1.8))),
-        updatemenus=[dict(buttons=buttons, direction="down", x=0.01, y=0.99, xanchor="left",
-                          yanchor="top", showactive=True)] if len(buttons) > 1 else [],
+        title=dict(text=html.escape(title), x=0.5),
+        template="none",
+        paper_bgcolor="white",
+        margin=dict(l=0, r=0, t=40, b=0),
+        scene=dict(
+            xaxis=axis,
+            yaxis=axis,
+            zaxis=axis,
+            aspectmode="data",
+            camera=dict(up=dict(x=0, y=1, z=0), eye=dict(x=0, y=0, z=1.8)),
+        ),
+        updatemenus=[
+            dict(
+                buttons=buttons,
+                direction="down",
+                x=0.01,
+                y=0.99,
+                xanchor="left",
+                yanchor="top",
+                showactive=True,
+            )
+        ]
+        if len(buttons) > 1
+        else [],
     )
     return fig
 
 
 def _write_figure(path: Path, fig, title: str) -> Path:
-    page = fig.to_html(include_plotlyjs=True, full_html=True, config={"displaylogo": False, "responsive": True},
-                       default_width="100%", default_height="100vh")
+    page = fig.to_html(
+        include_plotlyjs=True,
+        full_html=True,
+        config={"displaylogo": False, "responsive": True},
+        default_width="100%",
+        default_height="100vh",
+    )
     page = page.replace("<head>", f"<head><title>{html.escape(title)}</title>", 1)
     with atomic_write(path, "w") as fh:
         fh.write(page)
     return path
 
 
-def write_view_html(path: str | os.PathLike, mesh, fields: dict[str, np.ndarray] | None = None,
-                    *, title: str | None = None) -> Path:
+def write_view_html(
+    path: str | os.PathLike, mesh, fields: dict[str, np.ndarray] | None = None, *, title: str | None = None
+) -> Path:
     """Write the viewer page for ``mesh`` with each of ``fields`` in the drop-down list.
 
     ``fields`` maps a name to (n_v,) or (n_v, k) values over the computational vertices or
@@ -157,8 +196,12 @@ def write_view_html(path: str | os.PathLike, mesh, fields: dict[str, np.ndarray]
     """
     if mesh.is_point_cloud:
         raise GGConvError("the viewer shows meshes with faces, not point clouds")
-    geometry = _Geometry(getattr(mesh, "name", "mesh"), np.asarray(mesh.vertices, np.float64),
-                         np.asarray(mesh.triangles, np.int64), _expand_fields(mesh, fields))
+    geometry = _Geometry(
+        getattr(mesh, "name", "mesh"),
+        np.asarray(mesh.vertices, np.float64),
+        np.asarray(mesh.triangles, np.int64),
+        _expand_fields(mesh, fields),
+    )
     title = title or geometry.name
     return _write_figure(Path(path), _figure([geometry], title), title)
 
@@ -170,14 +213,17 @@ def view_entries_from_dir(directory: str | os.PathLike) -> list[_Geometry]:
     from .mesh.ply import read_ply_fields
 
     directory = Path(directory)
-    files = sorted(p for p in directory.iterdir() if p.is_file() and p.suffix.lower() in _MESH_EXTENSIONS
-                   and not p.name.startswith("."))
+    files = sorted(
+        p
+        for p in directory.iterdir()
+        if p.is_file() and p.suffix.lower() in _MESH_EXTENSIONS and not p.name.startswith(".")
+    )
     geometries = []
     for path in files:
         mesh = load_mesh(path)
         if mesh.is_point_cloud:
             continue
-        fields = {}
+        fields: dict[str, np.ndarray] = {}
         if path.suffix.lower() == ".ply":
             _, fields = read_ply_fields(path)
         geometries.append(_Geometry(path.name, mesh.vertices, mesh.triangles, _expand_fields(mesh, fields)))
@@ -212,5 +258,5 @@ def write_view(source: str | os.PathLike, out: str | os.PathLike | None = None) 
     if str(source).lower().endswith(".ply"):
         from .mesh.ply import read_ply_fields
 
-        fields = {**read_ply_fields(source)[1], **fields}   # a PLY's own fields first
+        fields = {**read_ply_fields(source)[1], **fields}  # a PLY's own fields first
     return write_view_html(path, mesh, fields, title=name)

@@ -38,6 +38,7 @@ with ρ unbounded, ρ times it measures ρ, not stationarity) are both below the
 ``mass=True``, the cotangent stiffness ``diag(d) - W`` with ``D = B^{1/2}`` (B the lumped mass), so
 the modes are B-orthonormal (the generalized problem (21)).
 """
+
 from __future__ import annotations
 
 import time
@@ -49,7 +50,6 @@ import scipy.sparse.linalg as spla
 
 from ..errors import GGConvError
 
-
 #: p < 1: when the primal residual has not halved within this many iterations (since the last
 #: halving or change of ρ), the iteration is cycling between supports, and ρ doubles
 STAGNATION_WINDOW = 100
@@ -57,16 +57,16 @@ STAGNATION_WINDOW = 100
 
 @dataclass
 class ADMMResult:
-    phi: np.ndarray            # n_v x Ne, orthonormal (B-orthonormal with mass=True): the modes
-    q: np.ndarray              # n_v x Ne, the sparse copy
+    phi: np.ndarray  # n_v x Ne, orthonormal (B-orthonormal with mass=True): the modes
+    q: np.ndarray  # n_v x Ne, the sparse copy
     iterations: int
-    converged: bool            # stopped on the residuals (False: stopped by max_iter)
+    converged: bool  # stopped on the residuals (False: stopped by max_iter)
     seconds: float
-    rho: float                 # the final penalty
-    objective_start: float     # tr(ΦᵀHΦ) + S‖Φ‖_p^p of the initial Φ
-    objective: float           # the same of the final Q (the sparse copy)
-    objective_phi: float       # the same of the final Φ
-    phi_minus_q: float         # ‖Φ - Q‖_F
+    rho: float  # the final penalty
+    objective_start: float  # tr(ΦᵀHΦ) + S‖Φ‖_p^p of the initial Φ
+    objective: float  # the same of the final Q (the sparse copy)
+    objective_phi: float  # the same of the final Φ
+    phi_minus_q: float  # ‖Φ - Q‖_F
     history: list[dict] = field(default_factory=list)  # every check: iteration, r, s, rho, objective
 
 
@@ -179,11 +179,24 @@ def initial_modes(h: sp.spmatrix, ne: int, d: np.ndarray, init: str = "eigen", s
     return _orthonormalize(vecs, d)  # exact (B-)orthonormality for the Φ-step's start
 
 
-def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: float, *,
-                          mass: np.ndarray | None = None, rho: float = 1.0, max_iter: int = 10000,
-                          eps_abs: float = 1e-8, eps_rel: float = 1e-6, check_every: int = 10,
-                          init: str | np.ndarray = "eigen", seed: int = 0, gst_iters: int = 8,
-                          adapt_rho: bool = True, callback=None) -> ADMMResult:
+def admm_compressed_modes(
+    laplacian: sp.spmatrix,
+    ne: int,
+    p: float,
+    sparsity: float,
+    *,
+    mass: np.ndarray | None = None,
+    rho: float = 1.0,
+    max_iter: int = 10000,
+    eps_abs: float = 1e-8,
+    eps_rel: float = 1e-6,
+    check_every: int = 10,
+    init: str | np.ndarray = "eigen",
+    seed: int = 0,
+    gst_iters: int = 8,
+    adapt_rho: bool = True,
+    callback=None,
+) -> ADMMResult:
     """Lp compressed modes by ADMM (module docstring). ``laplacian`` is ``H``; ``mass`` (the lumped
     vertex areas) switches on B-orthonormality ``ΦᵀBΦ = I`` (then pass the stiffness as ``H``).
 
@@ -222,15 +235,19 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
     def factor(r):
         # symmetric positive definite: a symmetric ordering and no pivoting (half the fill of the
         # default COLAMD, a several times faster solve of the Ne right-hand sides)
-        return spla.splu((h2 + r * identity).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                         options={"SymmetricMode": True})
+        return spla.splu(
+            (h2 + r * identity).tocsc(),
+            permc_spec="MMD_AT_PLUS_A",
+            diag_pivot_thresh=0.0,
+            options={"SymmetricMode": True},
+        )
 
     objective_start = objective(h, phi, sparsity, p)
     q, pp = phi.copy(), phi.copy()
     u0, u1 = np.zeros_like(phi), np.zeros_like(phi)
     lu = factor(rho)
     converged, history, it = False, [], 0
-    r_reference, reference_it = np.inf, 0   # p < 1: the residual a window started from, and when
+    r_reference, reference_it = np.inf, 0  # p < 1: the residual a window started from, and when
     for it in range(1, max_iter + 1):
         a = q - u0 + pp - u1
         phi = _polar(d[:, None] * a) / d[:, None]
@@ -243,11 +260,17 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
             continue
         r = np.sqrt(np.sum((phi - q) ** 2) + np.sum((phi - pp) ** 2))
         s = rho * np.sqrt(np.sum((q - q_old) ** 2) + np.sum((pp - p_old) ** 2))
-        eps_pri = np.sqrt(2 * ne) * eps_abs + eps_rel * max(np.linalg.norm(phi),
-                                                            np.sqrt(np.sum(q**2) + np.sum(pp**2)))
+        eps_pri = np.sqrt(2 * ne) * eps_abs + eps_rel * max(
+            np.linalg.norm(phi), np.sqrt(np.sum(q**2) + np.sum(pp**2))
+        )
         eps_dual = np.sqrt(ne) * eps_abs + eps_rel * rho * np.sqrt(np.sum(u0**2) + np.sum(u1**2))
-        record = {"iteration": it, "r": float(r), "s": float(s), "rho": rho,
-                  "objective": objective(h, q, sparsity, p)}
+        record = {
+            "iteration": it,
+            "r": float(r),
+            "s": float(s),
+            "rho": rho,
+            "objective": objective(h, q, sparsity, p),
+        }
         history.append(record)
         if callback is not None:
             callback(record)
@@ -263,7 +286,7 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
             elif s > 5 * r and p == 1:
                 factor_change = 0.5
             elif p < 1:
-                if r <= 0.5 * r_reference:      # progress: a new window starts here
+                if r <= 0.5 * r_reference:  # progress: a new window starts here
                     r_reference, reference_it = r, it
                 elif it - reference_it >= STAGNATION_WINDOW:
                     factor_change = 2.0
@@ -274,7 +297,16 @@ def admm_compressed_modes(laplacian: sp.spmatrix, ne: int, p: float, sparsity: f
             u1 /= factor_change
             lu = factor(rho)
     seconds = time.perf_counter() - t0
-    return ADMMResult(phi=phi, q=q, iterations=it, converged=converged, seconds=seconds, rho=rho,
-                      objective_start=objective_start, objective=objective(h, q, sparsity, p),
-                      objective_phi=objective(h, phi, sparsity, p),
-                      phi_minus_q=float(np.linalg.norm(phi - q)), history=history)
+    return ADMMResult(
+        phi=phi,
+        q=q,
+        iterations=it,
+        converged=converged,
+        seconds=seconds,
+        rho=rho,
+        objective_start=objective_start,
+        objective=objective(h, q, sparsity, p),
+        objective_phi=objective(h, phi, sparsity, p),
+        phi_minus_q=float(np.linalg.norm(phi - q)),
+        history=history,
+    )

@@ -13,6 +13,7 @@
 Both work on (n_v, 3) float64 positions and (n_t, 3) triangles, keep the vertex order and the
 faces, and are vectorized with sparse matrices.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,8 +27,9 @@ TAUBIN_DEFAULTS = {"lamb": 0.5, "nu": 0.53, "iterations": 50}
 BILATERAL_DEFAULTS = {"sigma_s": 0.35, "normal_iterations": 20, "vertex_iterations": 20}
 
 
-def taubin(vertices: np.ndarray, triangles: np.ndarray, lamb: float = 0.5, nu: float = 0.53,
-           iterations: int = 50) -> np.ndarray:
+def taubin(
+    vertices: np.ndarray, triangles: np.ndarray, lamb: float = 0.5, nu: float = 0.53, iterations: int = 50
+) -> np.ndarray:
     """Taubin λ|μ smoothing (trimesh's ``filter_taubin``, umbrella weights); returns new positions."""
     import trimesh
     import trimesh.smoothing
@@ -36,8 +38,9 @@ def taubin(vertices: np.ndarray, triangles: np.ndarray, lamb: float = 0.5, nu: f
         raise GGConvError(f"Taubin needs 0 < lambda, nu < 1, got lambda={lamb}, nu={nu}")
     if iterations < 0:
         raise GGConvError(f"Taubin iterations must be >= 0, got {iterations}")
-    mesh = trimesh.Trimesh(vertices=np.array(vertices, dtype=np.float64), faces=np.asarray(triangles),
-                           process=False)
+    mesh = trimesh.Trimesh(
+        vertices=np.array(vertices, dtype=np.float64), faces=np.asarray(triangles), process=False
+    )
     trimesh.smoothing.filter_taubin(mesh, lamb=lamb, nu=nu, iterations=int(iterations))
     return np.asarray(mesh.vertices, dtype=np.float64)
 
@@ -49,8 +52,9 @@ def _vertex_face_incidence(triangles: np.ndarray, n_vertices: int) -> sp.csr_mat
     return sp.csr_matrix((np.ones(3 * n_t), (rows, triangles.ravel())), shape=(n_t, n_vertices))
 
 
-def vertex_update(vertices: np.ndarray, triangles: np.ndarray, normals: np.ndarray,
-                  iterations: int = 20) -> np.ndarray:
+def vertex_update(
+    vertices: np.ndarray, triangles: np.ndarray, normals: np.ndarray, iterations: int = 20
+) -> np.ndarray:
     """Sun et al. (2007): move vertices so that faces become orthogonal to the target ``normals``.
 
     ``p_v <- p_v + (1/|F(v)|) Σ_{f∋v} n_f <n_f, c_f - p_v>``, with the centroids ``c_f``
@@ -58,9 +62,9 @@ def vertex_update(vertices: np.ndarray, triangles: np.ndarray, normals: np.ndarr
     """
     x = np.array(vertices, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
-    incidence = _vertex_face_incidence(triangles, x.shape[0])   # F (n_t x n_v)
-    gather = (incidence / 3.0).tocsr()                          # centroids c = F x / 3
-    scatter = incidence.T.tocsr()                               # sums over the faces of each vertex
+    incidence = _vertex_face_incidence(triangles, x.shape[0])  # F (n_t x n_v)
+    gather = (incidence / 3.0).tocsr()  # centroids c = F x / 3
+    scatter = incidence.T.tocsr()  # sums over the faces of each vertex
     count = np.maximum(np.asarray(incidence.sum(axis=0)).ravel(), 1.0)
     # Σ_{f∋v} n_f <n_f, c_f - p_v> = Fᵀ(<n_f, c_f> n_f) - M_v p_v with M_v = Σ_{f∋v} n_f n_fᵀ:
     # sparse products instead of gathers per (face, vertex) pair (4x faster on 139k vertices)
@@ -73,9 +77,14 @@ def vertex_update(vertices: np.ndarray, triangles: np.ndarray, normals: np.ndarr
     return x
 
 
-def bilateral(vertices: np.ndarray, triangles: np.ndarray, sigma_s: float = 0.35,
-              normal_iterations: int = 20, vertex_iterations: int = 20,
-              sigma_c: float | None = None) -> np.ndarray:
+def bilateral(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    sigma_s: float = 0.35,
+    normal_iterations: int = 20,
+    vertex_iterations: int = 20,
+    sigma_c: float | None = None,
+) -> np.ndarray:
     """Bilateral normal filtering (Zheng et al. 2011) + vertex update (Sun et al. 2007).
 
     ``sigma_c`` defaults to the mean distance between centroids of edge-adjacent faces.
@@ -91,12 +100,15 @@ def bilateral(vertices: np.ndarray, triangles: np.ndarray, sigma_s: float = 0.35
     centroids = v[t].mean(axis=1)
     if sigma_c is None:
         pairs = edge_adjacent_faces(t)
-        sigma_c = float(np.linalg.norm(centroids[pairs[:, 0]] - centroids[pairs[:, 1]], axis=1).mean()) \
-            if len(pairs) else 1.0
+        sigma_c = (
+            float(np.linalg.norm(centroids[pairs[:, 0]] - centroids[pairs[:, 1]], axis=1).mean())
+            if len(pairs)
+            else 1.0
+        )
     if not sigma_c > 0:
         raise GGConvError(f"bilateral sigma_c must be positive, got {sigma_c}")
     incidence = _vertex_face_incidence(t, v.shape[0])
-    share = (incidence @ incidence.T).tocoo()        # faces sharing a vertex (self included)
+    share = (incidence @ incidence.T).tocoo()  # faces sharing a vertex (self included)
     fi, fj = share.row, share.col
     spatial = area[fj] * np.exp(-np.sum((centroids[fi] - centroids[fj]) ** 2, axis=1) / (2 * sigma_c**2))
     n_t = t.shape[0]

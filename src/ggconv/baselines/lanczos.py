@@ -4,12 +4,14 @@ Shift-invert ``eigsh`` with a small negative shift σ (the normalized L is singu
 would factor a singular matrix). σ is relative to the spectrum's scale, ``-1e-6 tr(L) / tr(B)``:
 shift-invert converges by the ratios ``(λ_j - σ) / (λ_k - σ)``, and a fixed σ = -1e-3 sat far
 below the low eigenvalues of a large mesh (they shrink like 1/n_v), which cost 262 solves on 556k
-vertices against 65 (a one-off count; benchmarks/bench_scale.py times the baseline). Where the factorization fails, a diagonal shift
-growing 10x from 1e-8 is added, up to 4 times (as DiffusionNet does). The factorization is kept
+vertices against 65 (a one-off count; benchmarks/bench_scale.py times the baseline). Where the
+factorization fails, a diagonal shift growing 10x from 1e-8 is added, up to 4 times (as DiffusionNet
+does). The factorization is kept
 (:class:`ShiftInvert`) so later eigenvalue queries on the same operator reuse it. Dense ``eigh``
 where ``eigsh`` cannot return what is asked (``k >= n - 1``) or the mesh is small (n <= 2,000),
 where it is also faster.
 """
+
 from __future__ import annotations
 
 import time
@@ -28,11 +30,11 @@ DENSE_LIMIT = 2000
 
 @dataclass
 class Eigenpairs:
-    values: np.ndarray   # (k,) ascending
+    values: np.ndarray  # (k,) ascending
     vectors: np.ndarray  # (n, k): orthonormal (B-orthonormal for the generalized problem)
     seconds: float
-    method: str          # "dense" or "eigsh"
-    solver: "ShiftInvert | None" = None   # the factorization eigsh used (None for dense)
+    method: str  # "dense" or "eigsh"
+    solver: ShiftInvert | None = None  # the factorization eigsh used (None for dense)
 
 
 def _fix_signs(vectors: np.ndarray) -> np.ndarray:
@@ -43,8 +45,13 @@ def _fix_signs(vectors: np.ndarray) -> np.ndarray:
     return vectors * signs
 
 
-def lanczos_eigenpairs(laplacian: sp.spmatrix, k: int, mass: np.ndarray | None = None,
-                       sigma: float | None = None, method: str = "auto") -> Eigenpairs:
+def lanczos_eigenpairs(
+    laplacian: sp.spmatrix,
+    k: int,
+    mass: np.ndarray | None = None,
+    sigma: float | None = None,
+    method: str = "auto",
+) -> Eigenpairs:
     """The ``k`` smallest eigenpairs of ``L`` (``mass=None``) or of ``L φ = λ B φ``.
 
     ``method``: ``auto`` (dense for ``k >= n - 1`` or ``n <= 2000``, else eigsh), ``dense`` or
@@ -89,7 +96,7 @@ class ShiftInvert:
         self.sigma = default_shift(laplacian, mass) if sigma is None else float(sigma)
         n = self.laplacian.shape[0]
         require(factorization_estimate(n), f"the Lanczos baseline's factorization of {n:,} vertices")
-        self._diagonal = sp.identity(n, format="csc") if self.mass is None else self.mass   # I or B
+        self._diagonal = sp.identity(n, format="csc") if self.mass is None else self.mass  # I or B
         self.shift = 0.0
         for _ in range(5):
             try:
@@ -98,7 +105,9 @@ class ShiftInvert:
             except RuntimeError:  # the factorization of L - σB failed: shift the diagonal
                 self.shift = 1e-8 if self.shift == 0 else self.shift * 10
         else:
-            raise GGConvError("eigsh failed to factor the shifted Laplacian even with a diagonal shift of 1e-4")
+            raise GGConvError(
+                "eigsh failed to factor the shifted Laplacian even with a diagonal shift of 1e-4"
+            )
         self.inverse = spla.LinearOperator((n, n), matvec=self._lu.solve, dtype=np.float64)
 
     @property
@@ -110,8 +119,16 @@ class ShiftInvert:
         """The ``k`` eigenvalues nearest σ (the smallest), and their vectors if asked."""
         matrix = self.laplacian if self.shift == 0 else self.laplacian + self.shift * self._diagonal
         v0 = np.random.default_rng(0).standard_normal(matrix.shape[0])  # deterministic start
-        result = spla.eigsh(matrix, k=k, M=self.mass, sigma=self.sigma, which="LM", OPinv=self.inverse,
-                            v0=v0, return_eigenvectors=vectors)
+        result = spla.eigsh(
+            matrix,
+            k=k,
+            M=self.mass,
+            sigma=self.sigma,
+            which="LM",
+            OPinv=self.inverse,
+            v0=v0,
+            return_eigenvectors=vectors,
+        )
         if vectors:
             return result[0] - self.shift, result[1]
         return np.sort(result) - self.shift

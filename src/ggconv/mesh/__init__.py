@@ -16,13 +16,22 @@ Modules: ``model`` (:class:`Mesh`, the normalization), ``polygons`` (polygon fac
 STL, glTF and ``trimesh.Trimesh`` objects) with ``text_parsing`` shared by the text formats,
 ``shapes`` (the built-ins), ``report`` (:func:`mesh_report`) and ``write`` (the writers).
 """
+
 from .load import SUPPORTED_EXTENSIONS, load_mesh
-from .model import Mesh
+from .model import Mesh, save_vertex_arrays
 from .polygons import Polygons
 from .report import mesh_report
-from .shapes import BUILTIN_SHAPES, DEFAULT_BUILTIN, make_blob, make_grid, make_quad_torus, make_sphere, make_torus
+from .shapes import (
+    BUILTIN_SHAPES,
+    DEFAULT_BUILTIN,
+    make_blob,
+    make_grid,
+    make_quad_torus,
+    make_sphere,
+    make_torus,
+)
 from .weld import mesh_from_arrays
-from .write import save_vertex_arrays, write_obj, write_ply
+from .write import write_obj, write_ply
 
 __all__ = [
     "Mesh",

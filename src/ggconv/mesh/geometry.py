@@ -5,6 +5,7 @@ operators (the lumped mass (16), docs/paper.md#mass), the metrics, the renderer 
 all measure a triangle the same way: by the cross product ``(v1 - v0) x (v2 - v0)``, whose length
 is twice the area (stable for needle triangles, where Heron's formula loses digits).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -50,8 +51,9 @@ def vertex_normals(vertices, triangles, unit: bool = True) -> np.ndarray:
     raw = face_normals(vertices, t, unit=False)
     n_v = np.shape(vertices)[0]
     corners = t.T.reshape(-1)
-    n = np.stack([np.bincount(corners, weights=np.tile(raw[:, axis], 3), minlength=n_v) for axis in range(3)],
-                 axis=1)
+    n = np.stack(
+        [np.bincount(corners, weights=np.tile(raw[:, axis], 3), minlength=n_v) for axis in range(3)], axis=1
+    )
     if unit:
         norm = np.linalg.norm(n, axis=1, keepdims=True)
         n = np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
@@ -64,4 +66,6 @@ def face_normals_torch(x, triangles):
     docs/paper.md#normal-filtering) needs the gradient through the normals, which numpy cannot give."""
     import torch
 
-    return torch.linalg.cross(x[triangles[:, 1]] - x[triangles[:, 0]], x[triangles[:, 2]] - x[triangles[:, 0]])
+    return torch.linalg.cross(
+        x[triangles[:, 1]] - x[triangles[:, 0]], x[triangles[:, 2]] - x[triangles[:, 0]]
+    )

@@ -1,4 +1,5 @@
 """``load_mesh``: one entry point for files, ``trimesh.Trimesh`` objects and built-in shapes."""
+
 from __future__ import annotations
 
 import os
@@ -17,8 +18,14 @@ from .trimesh_io import mesh_from_trimesh, read_gltf, read_stl
 
 SUPPORTED_EXTENSIONS = (".obj", ".off", ".ply", ".stl", ".glb", ".gltf")
 
-_READERS = {".obj": read_obj, ".off": read_off, ".ply": read_ply, ".stl": read_stl,
-            ".glb": read_gltf, ".gltf": read_gltf}
+_READERS = {
+    ".obj": read_obj,
+    ".off": read_off,
+    ".ply": read_ply,
+    ".stl": read_stl,
+    ".glb": read_gltf,
+    ".gltf": read_gltf,
+}
 
 
 def load_mesh(source: Any, *, normalize: bool = True, name: str | None = None) -> Mesh:
@@ -38,16 +45,20 @@ def load_mesh(source: Any, *, normalize: bool = True, name: str | None = None) -
     if isinstance(source, Mesh):
         raise MeshError("load_mesh got a Mesh already; pass the file path or use it directly")
     if isinstance(source, str) and source.startswith("builtin:"):
-        shape = source[len("builtin:"):]
+        shape = source[len("builtin:") :]
         if shape not in BUILTIN_SHAPES:
-            raise MeshError(f"unknown built-in shape {shape!r}; choose one of: "
-                            + ", ".join(f"builtin:{k}" for k in BUILTIN_SHAPES))
+            raise MeshError(
+                f"unknown built-in shape {shape!r}; choose one of: "
+                + ", ".join(f"builtin:{k}" for k in BUILTIN_SHAPES)
+            )
         mesh = BUILTIN_SHAPES[shape](normalize=normalize)
         mesh.name = name or shape
         return mesh
     if not isinstance(source, (str, os.PathLike)):
-        raise MeshError(f"cannot load a mesh from a {type(source).__name__}; give a file path, "
-                        "a trimesh.Trimesh or 'builtin:NAME'")
+        raise MeshError(
+            f"cannot load a mesh from a {type(source).__name__}; give a file path, "
+            "a trimesh.Trimesh or 'builtin:NAME'"
+        )
     path = Path(source)
     if not path.exists():
         raise MeshError(f"{path}: no such file")
@@ -55,8 +66,10 @@ def load_mesh(source: Any, *, normalize: bool = True, name: str | None = None) -
         raise MeshError(f"{path}: is a directory, not a mesh file")
     ext = path.suffix.lower()
     if ext not in _READERS:
-        raise MeshError(f"{path}: unsupported file type {ext or '(no extension)'!r}; "
-                        f"supported: {', '.join(SUPPORTED_EXTENSIONS)}")
+        raise MeshError(
+            f"{path}: unsupported file type {ext or '(no extension)'!r}; "
+            f"supported: {', '.join(SUPPORTED_EXTENSIONS)}"
+        )
     try:
         size = path.stat().st_size
     except OSError as exc:
@@ -74,5 +87,7 @@ def load_mesh(source: Any, *, normalize: bool = True, name: str | None = None) -
     except (OSError, MemoryError) as exc:
         raise MeshError(f"{path}: could not read the file ({type(exc).__name__}: {exc})") from None
     except Exception as exc:  # a reader bug must still reach the user as one line
-        raise MeshError(f"{path}: could not read the file ({type(exc).__name__}: "
-                        f"{str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
+        raise MeshError(
+            f"{path}: could not read the file ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0][:120] if str(exc) else ''})"
+        ) from None

@@ -1,5 +1,6 @@
-"""The computational mesh (docs/paper.md#computational-mesh) as a dataclass, and the normalization
-of docs/paper.md#frame."""
+"""The computational mesh (docs/paper.md#computational-mesh) as a dataclass, the normalization of
+docs/paper.md#frame, and ``.npy`` arrays over its vertices written with the map back to the file."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -9,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._files import atomic_write
 from ..errors import MeshError
 from .geometry import face_areas
 from .polygons import Polygons
@@ -110,18 +112,25 @@ class Mesh:
     def vertices_input_frame(self) -> np.ndarray:
         return self.to_input_frame(self.vertices)
 
-    def with_positions(self, positions: np.ndarray) -> "Mesh":
+    def with_positions(self, positions: np.ndarray) -> Mesh:
         """The same mesh (faces, vertex order, texture) at other vertex positions, given in the
         file's frame and normalized in their own frame — what :func:`load_mesh` returns for a file
         with these positions (a noisy copy, a deformed pose)."""
         positions = np.asarray(positions, dtype=np.float64)
         if positions.shape != self.vertices.shape:
-            raise MeshError(f"expected {self.vertices.shape[0]} positions of 3 coordinates, got shape {positions.shape}")
+            raise MeshError(
+                f"expected {self.vertices.shape[0]} positions of 3 coordinates, got shape {positions.shape}"
+            )
         if not np.all(np.isfinite(positions)):
             raise MeshError("vertex positions must be finite")
         center, scale = normalization(positions)
-        return dataclasses.replace(self, vertices=(positions - center) / scale, center=center, scale=scale,
-                                   warnings=list(self.warnings))
+        return dataclasses.replace(
+            self,
+            vertices=(positions - center) / scale,
+            center=center,
+            scale=scale,
+            warnings=list(self.warnings),
+        )
 
     def triangle_areas(self) -> np.ndarray:
         return face_areas(self.vertices, self.triangles)
@@ -158,3 +167,26 @@ def normalization(positions: np.ndarray) -> tuple[np.ndarray, float]:
     lo, hi = positions.min(axis=0), positions.max(axis=0)
     longest = float(np.max(hi - lo))
     return 0.5 * (lo + hi), (longest if longest > 0 else 1.0)
+
+
+def save_vertex_arrays(
+    directory: str | os.PathLike, stem: str, array: np.ndarray, mesh: Mesh
+) -> tuple[Path, Path]:
+    """Write ``stem.npy`` (an array over the computational vertices) and ``vertex_map.npy``
+    beside it (docs/paper.md#computational-mesh: the way back to the file's vertex order; -1 = dropped).
+
+    ``array[mesh.vertex_map[i]]`` is the value of file vertex ``i`` where the map is >= 0.
+    """
+    directory = Path(directory)
+    array = np.asarray(array)
+    if array.ndim == 0 or array.shape[0] != mesh.n_vertices:
+        raise ValueError(
+            f"array has {array.shape[0] if array.ndim else 0} rows, the mesh {mesh.n_vertices} vertices"
+        )
+    out = directory / f"{stem}.npy"
+    map_path = directory / "vertex_map.npy"
+    with atomic_write(out, "wb") as fh:
+        np.save(fh, array)
+    with atomic_write(map_path, "wb") as fh:
+        np.save(fh, mesh.vertex_map)
+    return out, map_path

@@ -1,4 +1,5 @@
 """OBJ: our own reader (``v``, ``vt`` and ``f`` lines; polygons and face-varying UVs kept)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -89,10 +90,11 @@ def read_obj(path: Path, normalize: bool, name: str) -> Mesh:
     else:  # a//c or a mixture: per token
         if np.any(slashes > 2):
             raise MeshError(f"{path}: malformed face token {tokens[int(np.argmax(slashes > 2))]!r}")
-        parts = [t.split("/") for t in tokens]
-        v_idx = parse_ints(" ".join(p[0] for p in parts), "face indices", path)
-        vt_idx = parse_ints(" ".join((p[1] if len(p) > 1 and p[1] else "0") for p in parts),
-                            "texture indices", path)
+        token_parts = [t.split("/") for t in tokens]
+        v_idx = parse_ints(" ".join(p[0] for p in token_parts), "face indices", path)
+        vt_idx = parse_ints(
+            " ".join((p[1] if len(p) > 1 and p[1] else "0") for p in token_parts), "texture indices", path
+        )
         if v_idx.size != n_tok:
             raise MeshError(f"{path}: malformed face tokens")
 
@@ -121,5 +123,12 @@ def read_obj(path: Path, normalize: bool, name: str) -> Mesh:
         else:
             corner_uvs = uvs[vt_idx]
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    return mesh_from_arrays(vertices, Polygons(v_idx, offsets), corner_uvs=corner_uvs, name=name,
-                            normalize=normalize, n_faces_input=n_f, warnings=notes)
+    return mesh_from_arrays(
+        vertices,
+        Polygons(v_idx, offsets),
+        corner_uvs=corner_uvs,
+        name=name,
+        normalize=normalize,
+        n_faces_input=n_f,
+        warnings=notes,
+    )

@@ -1,4 +1,5 @@
 """OFF: our own reader of ASCII OFF and its variants (COFF, NOFF, CNOFF, STOFF)."""
+
 from __future__ import annotations
 
 import re
@@ -49,14 +50,21 @@ def read_off(path: Path, normalize: bool, name: str) -> Mesh:
             f"{path}: header claims {n_v:,} vertices and {n_f:,} faces but the file holds only "
             f"{available:,} data lines"
         )
-    vertex_lines = lines[body_start:body_start + n_v]
+    vertex_lines = lines[body_start : body_start + n_v]
     vertices = first_columns(vertex_lines, 3, 3, "vertex", path)
-    polygons = parse_counted_rows(lines[body_start + n_v:body_start + n_v + n_f], path, "faces")
+    polygons = parse_counted_rows(lines[body_start + n_v : body_start + n_v + n_f], path, "faces")
     if polygons.indices.size and (polygons.indices.min() < 0 or polygons.indices.max() >= n_v):
         bad = int(polygons.indices.max() if polygons.indices.max() >= n_v else polygons.indices.min())
         raise MeshError(f"{path}: face index {bad} is out of range for {n_v:,} vertices")
     extra = available - n_v - n_f
-    notes = [f"{counted(extra, 'data line')} after the {n_v:,} vertices and {n_f:,} faces the header "
-             "declares; ignored"] if extra > 0 else []
-    return mesh_from_arrays(vertices, polygons if n_f else None, name=name, normalize=normalize,
-                            n_faces_input=n_f, warnings=notes)
+    notes = (
+        [
+            f"{counted(extra, 'data line')} after the {n_v:,} vertices and {n_f:,} faces the header "
+            "declares; ignored"
+        ]
+        if extra > 0
+        else []
+    )
+    return mesh_from_arrays(
+        vertices, polygons if n_f else None, name=name, normalize=normalize, n_faces_input=n_f, warnings=notes
+    )

@@ -1,5 +1,6 @@
 """PLY (ASCII, binary little/big endian): the one PLY reader, for meshes (:func:`read_ply`) and for
 the per-vertex fields of a PLY file (:func:`read_ply_fields`)."""
+
 from __future__ import annotations
 
 import os
@@ -17,10 +18,22 @@ from .text_parsing import parse_counted_rows, parse_floats
 from .weld import counted, mesh_from_arrays
 
 _PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
 }
 
 
@@ -33,9 +46,9 @@ class PlyElement:
 
 
 class PlyHeader(NamedTuple):
-    format: str                  # "ascii", "binary_little_endian" or "binary_big_endian"
+    format: str  # "ascii", "binary_little_endian" or "binary_big_endian"
     elements: list[PlyElement]
-    body_offset: int             # where the data after ``end_header`` begins
+    body_offset: int  # where the data after ``end_header`` begins
 
 
 @dataclass
@@ -60,7 +73,7 @@ def parse_ply_header(path: Path, data: bytes) -> PlyHeader:
     """
     if not data.startswith(b"ply"):
         raise MeshError(f"{path}: not a PLY file (missing 'ply' magic)")
-    end = re.search(rb"end_header[ \t]*\r?\n", data[:1 << 20])
+    end = re.search(rb"end_header[ \t]*\r?\n", data[: 1 << 20])
     if end is None:
         if data.rstrip().endswith(b"end_header"):
             end_offset = len(data)
@@ -91,6 +104,7 @@ def parse_ply_header(path: Path, data: bytes) -> PlyHeader:
             if not elements:
                 raise MeshError(f"{path}: PLY property before any element")
             try:
+                prop: tuple
                 if words[1] == "list":
                     prop = (words[4], np.dtype(_PLY_TYPES[words[2]]), np.dtype(_PLY_TYPES[words[3]]))
                 else:
@@ -107,7 +121,9 @@ def parse_ply_header(path: Path, data: bytes) -> PlyHeader:
         n_lines = remaining.count(b"\n") + (0 if remaining.endswith(b"\n") or not remaining else 1)
         claimed = sum(e.count for e in elements)
         if claimed > n_lines:
-            raise MeshError(f"{path}: header claims {claimed:,} rows but the file holds only {n_lines:,} lines")
+            raise MeshError(
+                f"{path}: header claims {claimed:,} rows but the file holds only {n_lines:,} lines"
+            )
     else:
         available = len(data) - end_offset
         needed = 0
@@ -116,15 +132,21 @@ def parse_ply_header(path: Path, data: bytes) -> PlyHeader:
             needed += e.count * row
         if needed > available:
             counts = ", ".join(f"element {e.name} {e.count:,}" for e in elements)
-            raise MeshError(f"{path}: header claims {counts} (at least {needed:,} bytes) but only "
-                            f"{available:,} bytes follow the header")
+            raise MeshError(
+                f"{path}: header claims {counts} (at least {needed:,} bytes) but only "
+                f"{available:,} bytes follow the header"
+            )
     return PlyHeader(fmt, elements, end_offset)
 
 
 def _read_ply_binary_element(data: bytes, pos: int, e: PlyElement, endian: str, path: Path):
     """One binary element: a structured array for scalars, and the list columns as Polygons."""
-    props = [(p[0], p[1].newbyteorder(endian)) if len(p) == 2 else (p[0], p[1].newbyteorder(endian),
-             p[2].newbyteorder(endian)) for p in e.properties]
+    props = [
+        (p[0], p[1].newbyteorder(endian))
+        if len(p) == 2
+        else (p[0], p[1].newbyteorder(endian), p[2].newbyteorder(endian))
+        for p in e.properties
+    ]
     if all(len(p) == 2 for p in props):
         dtype = np.dtype([(p[0], p[1]) for p in props])
         table = np.frombuffer(data, dtype=dtype, count=e.count, offset=pos)
@@ -134,7 +156,8 @@ def _read_ply_binary_element(data: bytes, pos: int, e: PlyElement, endian: str, 
         return {}, {p[0]: empty for p in props if len(p) == 3}, pos
     # With list properties, try the usual case first: every row has the same list lengths
     # (all triangles, all quads), so the element is a fixed-size record.
-    fields, cursor = [], pos
+    fields: list[tuple] = []
+    cursor = pos
     for p in props:
         if len(p) == 2:
             fields.append((p[0], p[1]))
@@ -151,13 +174,18 @@ def _read_ply_binary_element(data: bytes, pos: int, e: PlyElement, endian: str, 
         table = np.frombuffer(data, dtype=dtype, count=e.count, offset=pos)
         uniform = all(np.all(table[p[0] + "__count"] == table[p[0]].shape[1]) for p in props if len(p) == 3)
         if uniform:
-            lists = {p[0]: Polygons(table[p[0]].reshape(-1).astype(np.int64),
-                                    np.arange(e.count + 1, dtype=np.int64) * (table[p[0]].shape[1] if e.count else 0))
-                     for p in props if len(p) == 3}
+            lists = {
+                p[0]: Polygons(
+                    table[p[0]].reshape(-1).astype(np.int64),
+                    np.arange(e.count + 1, dtype=np.int64) * (table[p[0]].shape[1] if e.count else 0),
+                )
+                for p in props
+                if len(p) == 3
+            }
             return table, lists, pos + e.count * dtype.itemsize
     # Mixed list lengths: row by row (slow, but only for mixed polygon files).
-    scalars = {p[0]: [] for p in props if len(p) == 2}
-    list_values = {p[0]: ([], [0]) for p in props if len(p) == 3}
+    scalars: dict[str, list] = {p[0]: [] for p in props if len(p) == 2}
+    list_values: dict[str, tuple[list, list[int]]] = {p[0]: ([], [0]) for p in props if len(p) == 3}
     for _ in range(e.count):
         for p in props:
             size = p[1].itemsize
@@ -175,10 +203,15 @@ def _read_ply_binary_element(data: bytes, pos: int, e: PlyElement, endian: str, 
                 items.append(np.frombuffer(data, dtype=p[2], count=k, offset=pos))
                 offs.append(offs[-1] + k)
                 pos += k * p[2].itemsize
-    table = {name: np.asarray(vals) for name, vals in scalars.items()}
-    lists = {name: Polygons(np.concatenate(items).astype(np.int64) if items else np.zeros(0, np.int64),
-                            np.asarray(offs, np.int64)) for name, (items, offs) in list_values.items()}
-    return table, lists, pos
+    columns = {name: np.asarray(vals) for name, vals in scalars.items()}
+    lists = {
+        name: Polygons(
+            np.concatenate(items).astype(np.int64) if items else np.zeros(0, np.int64),
+            np.asarray(offs, np.int64),
+        )
+        for name, (items, offs) in list_values.items()
+    }
+    return columns, lists, pos
 
 
 def _read_ply_ascii_element(rows: list[str], e: PlyElement, path: Path) -> tuple[dict, dict]:
@@ -203,10 +236,10 @@ def read_ply_body(path: Path, data: bytes, header: PlyHeader, last: str | None =
     scalars: dict[str, Any] = {}
     lists: dict[str, dict[str, Polygons]] = {}
     if header.format == "ascii":
-        body = data[header.body_offset:].decode("latin-1").splitlines()
+        body = data[header.body_offset :].decode("latin-1").splitlines()
         row = 0
         for e in header.elements:
-            scalars[e.name], lists[e.name] = _read_ply_ascii_element(body[row:row + e.count], e, path)
+            scalars[e.name], lists[e.name] = _read_ply_ascii_element(body[row : row + e.count], e, path)
             row += e.count
             if e.name == last:
                 return PlyBody(scalars, lists, None)
@@ -234,7 +267,11 @@ def read_ply(path: Path, normalize: bool, name: str) -> Mesh:
     elements = header.elements
     body = read_ply_body(path, data, header)
     counts = ", ".join(f"{e.count:,} {e.name}" for e in elements)
-    notes = [f"{body.trailing} after the elements the header declares ({counts}); ignored"] if body.trailing else []
+    notes = (
+        [f"{body.trailing} after the elements the header declares ({counts}); ignored"]
+        if body.trailing
+        else []
+    )
     if "vertex" not in body.scalars:
         raise MeshError(f"{path}: PLY file has no vertex element")
     vt = body.scalars["vertex"]
@@ -250,17 +287,46 @@ def read_ply(path: Path, normalize: bool, name: str) -> Mesh:
     corner_uvs = None
     for u_name, v_name in (("s", "t"), ("u", "v"), ("texture_u", "texture_v")):
         if polygons is not None and u_name in names and v_name in names:
-            per_vertex = np.stack([np.asarray(vt[u_name], np.float64), np.asarray(vt[v_name], np.float64)], axis=1)
-            if polygons.indices.size and 0 <= polygons.indices.min() and polygons.indices.max() < len(per_vertex):
+            per_vertex = np.stack(
+                [np.asarray(vt[u_name], np.float64), np.asarray(vt[v_name], np.float64)], axis=1
+            )
+            if (
+                polygons.indices.size
+                and 0 <= polygons.indices.min()
+                and polygons.indices.max() < len(per_vertex)
+            ):
                 corner_uvs = per_vertex[polygons.indices]
             break
-    return mesh_from_arrays(vertices, polygons if n_f else None, corner_uvs=corner_uvs, name=name,
-                            normalize=normalize, n_faces_input=n_f, warnings=notes)
+    return mesh_from_arrays(
+        vertices,
+        polygons if n_f else None,
+        corner_uvs=corner_uvs,
+        name=name,
+        normalize=normalize,
+        n_faces_input=n_f,
+        warnings=notes,
+    )
 
 
 # Vertex properties that are geometry or appearance, not fields.
-_NON_FIELD_PROPERTIES = {"x", "y", "z", "nx", "ny", "nz", "red", "green", "blue", "alpha", "s", "t",
-                         "u", "v", "texture_u", "texture_v"}
+_NON_FIELD_PROPERTIES = {
+    "x",
+    "y",
+    "z",
+    "nx",
+    "ny",
+    "nz",
+    "red",
+    "green",
+    "blue",
+    "alpha",
+    "s",
+    "t",
+    "u",
+    "v",
+    "texture_u",
+    "texture_v",
+}
 
 
 def read_ply_fields(path: str | os.PathLike) -> tuple[int, dict[str, np.ndarray]]:

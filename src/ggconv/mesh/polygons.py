@@ -1,6 +1,7 @@
 """Polygon faces in CSR form and the array operations on them that welding, the report and the
 writers share (docs/paper.md#computational-mesh): parsing faces given in any form, fan
 triangulation, polygon sides, per-face sorting and selection, and a fast ``unique`` of rows."""
+
 from __future__ import annotations
 
 from typing import Any, NamedTuple
@@ -24,7 +25,12 @@ def polygons_from_faces(faces: Any) -> Polygons:
     if isinstance(faces, Polygons):
         indices = np.asarray(faces.indices).reshape(-1)
         offsets = np.asarray(faces.offsets, dtype=np.int64).reshape(-1)
-        if offsets.size == 0 or offsets[0] != 0 or offsets[-1] != indices.size or np.any(np.diff(offsets) < 0):
+        if (
+            offsets.size == 0
+            or offsets[0] != 0
+            or offsets[-1] != indices.size
+            or np.any(np.diff(offsets) < 0)
+        ):
             raise MeshError("polygon offsets do not describe the polygon indices")
         return Polygons(_as_index_array(indices), offsets)
     if isinstance(faces, np.ndarray) and faces.dtype != object:
@@ -69,7 +75,7 @@ def unique_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     key = _lexicographic_key(rows)
     new_group = np.ones(n, bool)
     if key is not None:
-        order = np.argsort(key)   # not stable (a SIMD sort, 3x faster): the first occurrence is the minimum
+        order = np.argsort(key)  # not stable (a SIMD sort, 3x faster): the first occurrence is the minimum
         ordered_key = key[order]
         np.not_equal(ordered_key[1:], ordered_key[:-1], out=new_group[1:])
     else:
@@ -97,7 +103,7 @@ def _lexicographic_key(rows: np.ndarray) -> np.ndarray | None:
     key = rows[:, 0].astype(np.int64)
     for column in range(1, rows.shape[1]):
         key *= base
-        key += rows[:, column].astype(np.int64, copy=False)   # unsigned rows too (their values < base)
+        key += rows[:, column].astype(np.int64, copy=False)  # unsigned rows too (their values < base)
     return key
 
 
@@ -109,13 +115,15 @@ def fan_triangulate(polygons: Polygons) -> tuple[np.ndarray, np.ndarray, np.ndar
     each triangle came from, plus the triangles as vertex indices.
     """
     sizes = np.diff(polygons.offsets)
-    if sizes.size and (sizes == 3).all():   # a triangle mesh: each face is its own fan
+    if sizes.size and (sizes == 3).all():  # a triangle mesh: each face is its own fan
         corners = np.arange(polygons.indices.size, dtype=np.int64).reshape(-1, 3)
         return corners, np.arange(sizes.size), polygons.indices.reshape(-1, 3)
     n_tri_per_face = np.maximum(sizes - 2, 0)
     triangle_face = np.repeat(np.arange(sizes.size), n_tri_per_face)
     # Position of each triangle within its fan: 0 .. k-3.
-    first_triangle = np.concatenate([[0], np.cumsum(n_tri_per_face)[:-1]]) if sizes.size else np.zeros(0, np.int64)
+    first_triangle = (
+        np.concatenate([[0], np.cumsum(n_tri_per_face)[:-1]]) if sizes.size else np.zeros(0, np.int64)
+    )
     local = np.arange(triangle_face.size) - np.repeat(first_triangle, n_tri_per_face)
     start = polygons.offsets[:-1][triangle_face]
     corners = np.stack([start, start + local + 1, start + local + 2], axis=1).astype(np.int64)

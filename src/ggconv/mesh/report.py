@@ -1,4 +1,5 @@
 """The topology report of ``ggconv info``: counts, components, boundary loops, genus."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -31,8 +32,9 @@ def mesh_report(mesh: Mesh) -> dict:
         boundary = mesh.edges[uses == 1]
         n_nonmanifold = int((uses > 2).sum())
         if boundary.shape[0]:
-            bgraph = sp.coo_matrix((np.ones(boundary.shape[0]), (boundary[:, 0], boundary[:, 1])),
-                                   shape=(n_v, n_v)).tocsr()
+            bgraph = sp.coo_matrix(
+                (np.ones(boundary.shape[0]), (boundary[:, 0], boundary[:, 1])), shape=(n_v, n_v)
+            ).tocsr()
             n_bcomp = csgraph.connected_components(bgraph, directed=False)[0]
             on_boundary = np.zeros(n_v, bool)
             on_boundary[boundary.reshape(-1)] = True
@@ -64,7 +66,10 @@ def mesh_report(mesh: Mesh) -> dict:
         "all_triangles": bool(mesh.is_all_triangles) if n_f else None,
         "has_uvs": mesh.corner_uvs is not None,
         "surface_area": float(mesh.triangle_areas().sum()),
-        "bbox_input": {"min": [float(x) for x in vin.min(axis=0)], "max": [float(x) for x in vin.max(axis=0)]},
+        "bbox_input": {
+            "min": [float(x) for x in vin.min(axis=0)],
+            "max": [float(x) for x in vin.max(axis=0)],
+        },
         "center": [float(x) for x in mesh.center],
         "scale": float(mesh.scale),
     }

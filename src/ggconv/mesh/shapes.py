@@ -1,5 +1,8 @@
 """Built-in shapes (generated in code: tests and demos need no download), ``builtin:NAME``."""
+
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 
@@ -13,7 +16,7 @@ def _grid_quads(n_u: int, n_v: int, wrap_u: bool, wrap_v: bool) -> np.ndarray:
     iu = np.arange(n_u if wrap_u else n_u - 1)
     iv = np.arange(n_v if wrap_v else n_v - 1)
     i, j = np.meshgrid(iu, iv, indexing="ij")
-    i, j = i.reshape(-1), j.reshape(-1)
+    i, j = i.reshape(-1), j.reshape(-1)  # type: ignore[assignment]  # (n,) index arrays
     i1, j1 = (i + 1) % n_u, (j + 1) % n_v
     return np.stack([i * n_v + j, i1 * n_v + j, i1 * n_v + j1, i * n_v + j1], axis=1)
 
@@ -43,16 +46,21 @@ def make_torus(n_major: int = 32, n_minor: int = 16, *, normalize: bool = True) 
     if n_major < 3 or n_minor < 3:
         raise MeshError("a torus needs n_major, n_minor >= 3")
     quads = _grid_quads(n_major, n_minor, True, True)
-    return mesh_from_arrays(_torus_vertices(n_major, n_minor), _split_quads(quads), name="torus",
-                            normalize=normalize)
+    return mesh_from_arrays(
+        _torus_vertices(n_major, n_minor), _split_quads(quads), name="torus", normalize=normalize
+    )
 
 
 def make_quad_torus(n_major: int = 24, n_minor: int = 12, *, normalize: bool = True) -> Mesh:
     """All-quad torus: genus 1; its polygon edges have no diagonals (docs/paper.md#computational-mesh)."""
     if n_major < 3 or n_minor < 3:
         raise MeshError("a torus needs n_major, n_minor >= 3")
-    return mesh_from_arrays(_torus_vertices(n_major, n_minor), _grid_quads(n_major, n_minor, True, True),
-                            name="quad_torus", normalize=normalize)
+    return mesh_from_arrays(
+        _torus_vertices(n_major, n_minor),
+        _grid_quads(n_major, n_minor, True, True),
+        name="quad_torus",
+        normalize=normalize,
+    )
 
 
 def make_grid(n: int = 16, m: int = 16, *, normalize: bool = True) -> Mesh:
@@ -61,8 +69,9 @@ def make_grid(n: int = 16, m: int = 16, *, normalize: bool = True) -> Mesh:
         raise MeshError("a grid needs n, m >= 2")
     x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, m), indexing="ij")
     vertices = np.stack([x.reshape(-1), y.reshape(-1), np.zeros(n * m)], axis=1)
-    return mesh_from_arrays(vertices, _split_quads(_grid_quads(n, m, False, False)), name="grid",
-                            normalize=normalize)
+    return mesh_from_arrays(
+        vertices, _split_quads(_grid_quads(n, m, False, False)), name="grid", normalize=normalize
+    )
 
 
 def make_blob(subdivisions: int = 4, *, normalize: bool = True) -> Mesh:
@@ -86,7 +95,7 @@ def make_blob(subdivisions: int = 4, *, normalize: bool = True) -> Mesh:
     return mesh_from_arrays(vertices, ico.faces, name="blob", normalize=normalize)
 
 
-BUILTIN_SHAPES = {
+BUILTIN_SHAPES: dict[str, Callable[..., Mesh]] = {
     "blob": make_blob,
     "sphere": make_sphere,
     "torus": make_torus,

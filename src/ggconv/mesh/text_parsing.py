@@ -1,5 +1,6 @@
 """Number parsing shared by the text readers (OBJ, OFF, ASCII PLY): whole blocks of lines at once,
 with one-line errors naming the file."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -61,7 +62,7 @@ def parse_counted_rows(lines: list[str], path: Path, what: str) -> Polygons:
         k = values[:, 0]
         if np.all(k == k[0]) and 0 <= k[0] <= widths[0] - 1:
             k0 = int(k[0])
-            return Polygons(values[:, 1:1 + k0].reshape(-1), np.arange(n + 1, dtype=np.int64) * k0)
+            return Polygons(values[:, 1 : 1 + k0].reshape(-1), np.arange(n + 1, dtype=np.int64) * k0)
     try:
         counts = np.array([r[0] for r in rows if r] if all(rows) else [], dtype=np.int64)
     except ValueError:
@@ -70,6 +71,8 @@ def parse_counted_rows(lines: list[str], path: Path, what: str) -> Polygons:
         raise MeshError(f"{path}: empty {what[:-1]} line")
     if np.any(counts < 0) or np.any(counts > widths - 1):
         bad = int(np.argmax((counts < 0) | (counts > widths - 1)))
-        raise MeshError(f"{path}: {what[:-1]} {bad + 1} lists fewer indices than its count {int(counts[bad])}")
-    flat = parse_ints(" ".join(" ".join(r[1:1 + c]) for r, c in zip(rows, counts.tolist())), what, path)
+        raise MeshError(
+            f"{path}: {what[:-1]} {bad + 1} lists fewer indices than its count {int(counts[bad])}"
+        )
+    flat = parse_ints(" ".join(" ".join(r[1 : 1 + c]) for r, c in zip(rows, counts.tolist())), what, path)
     return Polygons(flat, np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))

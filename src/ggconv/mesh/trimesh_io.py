@@ -1,5 +1,6 @@
 """Everything read through trimesh: STL (after our own size check), glTF / GLB, and
 ``trimesh.Trimesh`` objects. trimesh is imported only when one of these is read (a 1-3 s import)."""
+
 from __future__ import annotations
 
 import contextlib
@@ -46,8 +47,13 @@ def mesh_from_trimesh(tm, normalize: bool, name: str, where: str = "trimesh obje
     faces = np.asarray(tm.faces, dtype=np.int64).reshape(-1, 3)
     if vertices.shape[0] == 0:
         raise MeshError(f"{where}: the mesh has no vertices")
-    return mesh_from_arrays(vertices, faces if faces.size else None, corner_uvs=_uvs_of_trimesh(tm),
-                            name=name, normalize=normalize)
+    return mesh_from_arrays(
+        vertices,
+        faces if faces.size else None,
+        corner_uvs=_uvs_of_trimesh(tm),
+        name=name,
+        normalize=normalize,
+    )
 
 
 def read_stl(path: Path, normalize: bool, name: str) -> Mesh:
@@ -66,8 +72,10 @@ def read_stl(path: Path, normalize: bool, name: str) -> Mesh:
         (n_tri,) = struct.unpack("<I", head[80:84])
         is_binary = 84 + 50 * n_tri == size
         if not is_binary and not head.lstrip().lower().startswith(b"solid"):
-            raise MeshError(f"{path}: binary STL header claims {n_tri:,} triangles "
-                            f"({84 + 50 * n_tri:,} bytes) but the file has {size:,} bytes")
+            raise MeshError(
+                f"{path}: binary STL header claims {n_tri:,} triangles "
+                f"({84 + 50 * n_tri:,} bytes) but the file has {size:,} bytes"
+            )
     elif not head.lstrip().lower().startswith(b"solid"):
         raise MeshError(f"{path}: too short for a binary STL and not an ASCII STL")
     if not is_binary:
@@ -77,8 +85,10 @@ def read_stl(path: Path, normalize: bool, name: str) -> Mesh:
     tm = _trimesh_load(path, file_type="stl")
     mesh = mesh_from_trimesh(tm, normalize, name, where=str(path))
     # STL has no shared vertices: every triangle lists its own three corners
-    mesh.warnings = [note.replace("(e.g. UV seams)", "(STL stores each triangle's corners apart)")
-                     for note in mesh.warnings]
+    mesh.warnings = [
+        note.replace("(e.g. UV seams)", "(STL stores each triangle's corners apart)")
+        for note in mesh.warnings
+    ]
     return mesh
 
 

@@ -1,17 +1,26 @@
 """Building the computational mesh from file arrays (docs/paper.md#computational-mesh): welding,
 dropping degenerate and duplicate faces and unreferenced vertices, fan triangulation, and the
 normalization of docs/paper.md#frame. Every reader ends in :func:`mesh_from_arrays`."""
+
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from ..errors import MeshError
 from .geometry import face_areas
 from .model import Mesh, normalization
-from .polygons import Polygons, fan_triangulate, polygon_edge_pairs, polygons_from_faces, select_faces, \
-    sorted_within_faces, unique_rows
+from .polygons import (
+    Polygons,
+    fan_triangulate,
+    polygon_edge_pairs,
+    polygons_from_faces,
+    select_faces,
+    sorted_within_faces,
+    unique_rows,
+)
 
 # Relative tolerance for "zero area": a triangle whose doubled area is below this times the
 # squared longest bounding-box side is collinear up to round-off (the cross product of two
@@ -61,8 +70,9 @@ def mesh_from_arrays(
 
     Steps: weld vertices with exactly equal positions (UV-seam duplicates), drop degenerate
     faces (a repeated vertex after welding, fewer than 3 vertices, or zero area) and duplicate
-    faces (same vertex set), drop vertices no face references, fan-triangulate (docs/paper.md#computational-mesh),
-    normalize (docs/paper.md#frame). Each repair is recorded in ``mesh.warnings``.
+    faces (same vertex set), drop vertices no face references, fan-triangulate
+    (docs/paper.md#computational-mesh), normalize (docs/paper.md#frame). Each repair is recorded in
+    ``mesh.warnings``.
     """
     notes = list(warnings)
     vertices = np.asarray(vertices)
@@ -81,8 +91,10 @@ def mesh_from_arrays(
     with np.errstate(over="ignore"):
         span = np.ptp(vertices, axis=0)
     if not np.isfinite(span).all():
-        raise MeshError(f"the coordinates are too large: the bounding box spans more than float64 holds "
-                        f"(largest |coordinate| {np.abs(vertices).max():.3g}); rescale the file")
+        raise MeshError(
+            f"the coordinates are too large: the bounding box spans more than float64 holds "
+            f"(largest |coordinate| {np.abs(vertices).max():.3g}); rescale the file"
+        )
     polygons = polygons_from_faces(faces)
     n_faces_given = polygons.offsets.size - 1
     if n_faces_input is None:
@@ -111,14 +123,16 @@ def mesh_from_arrays(
     welded_positions = vertices[np.sort(first_index)]
     n_welded = n_input - first_index.size
     if n_welded:
-        notes.append(f"welded {counted(n_welded, 'duplicate vertex', 'duplicate vertices')} "
-                     "with exactly equal positions (e.g. UV seams)")
+        notes.append(
+            f"welded {counted(n_welded, 'duplicate vertex', 'duplicate vertices')} "
+            "with exactly equal positions (e.g. UV seams)"
+        )
     polygons = Polygons(welded_of_input[polygons.indices], polygons.offsets)
 
     # 2. Degenerate faces: fewer than 3 corners or a repeated vertex.
     n_degenerate = 0
     n_duplicate = 0
-    tri_area = None
+    tri_area: np.ndarray | None = None
     if n_faces_given:
         sizes = np.diff(polygons.offsets)
         sorted_idx, face_id = sorted_within_faces(polygons)
@@ -144,10 +158,14 @@ def mesh_from_arrays(
             duplicate[faces_k[is_dup]] = True
         n_duplicate = int(duplicate.sum())
         if n_degenerate:
-            notes.append(f"dropped {counted(n_degenerate, 'degenerate face')} "
-                         "(repeated vertex, fewer than 3 vertices or zero area)")
+            notes.append(
+                f"dropped {counted(n_degenerate, 'degenerate face')} "
+                "(repeated vertex, fewer than 3 vertices or zero area)"
+            )
         if n_duplicate:
-            notes.append(f"dropped {counted(n_duplicate, 'duplicate face')} (same vertex set as an earlier face)")
+            notes.append(
+                f"dropped {counted(n_duplicate, 'duplicate face')} (same vertex set as an earlier face)"
+            )
         polygons, uv = select_faces(polygons, ~degenerate & ~duplicate, uv)
         if polygons.offsets.size == 1:
             raise MeshError(
@@ -178,12 +196,18 @@ def mesh_from_arrays(
         if n_degenerate or n_duplicate or n_unreferenced:
             tri_area = face_areas(_unit_box(computational), triangles)
         # else nothing was dropped: the same fan triangles of the same positions as in step 2
+        assert tri_area is not None
         flat = tri_area <= 0.5 * _ZERO_AREA_RTOL
         if flat.any():
-            notes.append(f"left {counted(int(flat.sum()), 'zero-area triangle')} of polygon fans out of the triangulation")
+            notes.append(
+                f"left {counted(int(flat.sum()), 'zero-area triangle')} "
+                "of polygon fans out of the triangulation"
+            )
             triangles = triangles[~flat]
             tri_uv = None if tri_uv is None else tri_uv[~flat]
-    edges = unique_rows(polygon_edge_pairs(polygons))[0] if polygons.indices.size else np.zeros((0, 2), np.int64)
+    edges = (
+        unique_rows(polygon_edge_pairs(polygons))[0] if polygons.indices.size else np.zeros((0, 2), np.int64)
+    )
 
     # 6. Normalize (docs/paper.md#frame): bounding-box centre to the origin, longest side 1.
     center, scale = normalization(computational) if normalize else (np.zeros(3), 1.0)

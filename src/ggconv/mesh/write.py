@@ -1,19 +1,16 @@
-"""Writers (atomic: a failure never leaves a partial file): OBJ, binary PLY with per-vertex fields,
-and ``.npy`` arrays over the computational vertices with the map back to the file."""
+"""Writers (atomic: a failure never leaves a partial file): OBJ, and binary PLY with per-vertex fields."""
+
 from __future__ import annotations
 
 import os
 import re
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from .._files import atomic_write
 from .polygons import polygons_from_faces
-
-if TYPE_CHECKING:
-    from .model import Mesh
 
 
 def write_obj(path: str | os.PathLike, vertices: np.ndarray, faces: Any) -> Path:
@@ -49,8 +46,12 @@ def _sanitize_field_names(names: list[str]) -> list[str]:
     return out
 
 
-def write_ply(path: str | os.PathLike, vertices: np.ndarray, faces: Any = None,
-              fields: dict[str, np.ndarray] | None = None) -> Path:
+def write_ply(
+    path: str | os.PathLike,
+    vertices: np.ndarray,
+    faces: Any = None,
+    fields: dict[str, np.ndarray] | None = None,
+) -> Path:
     """Binary little-endian PLY: ``double x, y, z``, one ``float NAME`` per scalar field
     (names sanitized to ``[A-Za-z0-9_]``; an (n_v, k) field becomes NAME_0 .. NAME_k-1), and a
     ``list uchar int vertex_indices`` face element (polygons kept). Opens in trimesh, meshio,
@@ -85,8 +86,15 @@ def write_ply(path: str | os.PathLike, vertices: np.ndarray, faces: Any = None,
     corner_face = np.repeat(np.arange(n_f), sizes)
     starts = 4 * np.arange(n_c) + corner_face + 1
     face_bytes[(starts[:, None] + np.arange(4)).reshape(-1)] = polygons.indices.astype("<i4").view(np.uint8)
-    header = ["ply", "format binary_little_endian 1.0", "comment written by ggconv",
-              f"element vertex {n_v}", "property double x", "property double y", "property double z"]
+    header = [
+        "ply",
+        "format binary_little_endian 1.0",
+        "comment written by ggconv",
+        f"element vertex {n_v}",
+        "property double x",
+        "property double y",
+        "property double z",
+    ]
     header += [f"property float {nm}" for nm in names]
     header += [f"element face {n_f}", "property list uchar int vertex_indices", "end_header"]
     with atomic_write(path, "wb") as fh:
@@ -94,22 +102,3 @@ def write_ply(path: str | os.PathLike, vertices: np.ndarray, faces: Any = None,
         fh.write(table.tobytes())
         fh.write(face_bytes.tobytes())
     return path
-
-
-def save_vertex_arrays(directory: str | os.PathLike, stem: str, array: np.ndarray, mesh: Mesh) -> tuple[Path, Path]:
-    """Write ``stem.npy`` (an array over the computational vertices) and ``vertex_map.npy``
-    beside it (docs/paper.md#computational-mesh: the way back to the file's vertex order; -1 = dropped).
-
-    ``array[mesh.vertex_map[i]]`` is the value of file vertex ``i`` where the map is >= 0.
-    """
-    directory = Path(directory)
-    array = np.asarray(array)
-    if array.ndim == 0 or array.shape[0] != mesh.n_vertices:
-        raise ValueError(f"array has {array.shape[0] if array.ndim else 0} rows, the mesh {mesh.n_vertices} vertices")
-    out = directory / f"{stem}.npy"
-    map_path = directory / "vertex_map.npy"
-    with atomic_write(out, "wb") as fh:
-        np.save(fh, array)
-    with atomic_write(map_path, "wb") as fh:
-        np.save(fh, mesh.vertex_map)
-    return out, map_path

@@ -1,4 +1,5 @@
 """Generalized graph convolution layers (Section 5) and the G-GNN (28)."""
+
 from . import functional
 from .eggc import EGGC
 from .ggnn import GGNN

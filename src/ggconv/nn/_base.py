@@ -1,11 +1,12 @@
 """What the GGC layers share: operator arguments in both conventions; the step size of the two
 layers that take one (S-GGC: gradient descent, p-GGC: proximal gradient; E-GGC takes none)."""
+
 from __future__ import annotations
 
 import torch
 
 from ..errors import GGConvError
-from ..operators import GraphOperator, as_operator
+from ..torch_operators import GraphOperator, as_operator
 
 
 class GGCLayer(torch.nn.Module):
@@ -23,17 +24,30 @@ class GGCLayer(torch.nn.Module):
         self._operator_cache: dict = {}
 
     def operator(self, x, operator_or_edge_index, edge_weight=None) -> GraphOperator:
-        graph_op = as_operator(operator_or_edge_index, edge_weight, num_nodes=x.shape[0],
-                               cache=self._operator_cache, like=x)
+        graph_op = as_operator(
+            operator_or_edge_index, edge_weight, num_nodes=x.shape[0], cache=self._operator_cache, like=x
+        )
         if graph_op.num_nodes != x.shape[0]:
             raise GGConvError(f"features have {x.shape[0]} rows for a graph of {graph_op.num_nodes} nodes")
         return graph_op
 
-    def forward(self, x: torch.Tensor, operator, edge_weight: torch.Tensor | None = None, *,
-                y: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self,
+        x: torch.Tensor,
+        operator,
+        edge_weight: torch.Tensor | None = None,
+        *,
+        y: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Apply the layer: ``operator`` is a GraphOperator or an ``edge_index`` (2 x E)."""
         graph_op = self.operator(x, operator, edge_weight)
         return self.propagate(x, graph_op, y)
+
+    def propagate(
+        self, x: torch.Tensor, operator: GraphOperator, y: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``K`` iterations of the layer's scheme from ``x`` (data term ``y``, default ``x``)."""
+        raise NotImplementedError
 
     def extra_repr(self) -> str:
         return f"K={self.K}, parametric={self.parametric}"
@@ -56,6 +70,10 @@ class SteppedGGCLayer(GGCLayer):
             raise GGConvError(f"alpha must be positive, got {alpha}")
         self.alpha = alpha
 
+    def lipschitz(self, operator: GraphOperator) -> torch.Tensor:
+        """The Lipschitz constant of the gradient of the smooth part of the layer's energy."""
+        raise NotImplementedError
+
     def step_size(self, operator: GraphOperator) -> torch.Tensor:
         """``α``: 1/Lipschitz by default; an explicit ``alpha`` must respect the bound.
 
@@ -69,8 +87,10 @@ class SteppedGGCLayer(GGCLayer):
         if self.parametric:
             return torch.minimum(torch.as_tensor(self.alpha, dtype=bound.dtype, device=bound.device), bound)
         if self.alpha > float(bound) * (1 + 1e-9):
-            raise GGConvError(f"alpha={self.alpha} exceeds the convergence bound {float(bound):.6g} "
-                              f"of {type(self).__name__} (Prop. 5.x)")
+            raise GGConvError(
+                f"alpha={self.alpha} exceeds the convergence bound {float(bound):.6g} "
+                f"of {type(self).__name__} (Prop. 5.x)"
+            )
         return torch.as_tensor(self.alpha, dtype=bound.dtype, device=bound.device)
 
     def extra_repr(self) -> str:

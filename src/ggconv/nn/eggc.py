@@ -1,10 +1,11 @@
 """E-GGC, the enhancing generalized graph convolution (Propositions 5.5 and 5.6)."""
+
 from __future__ import annotations
 
 import torch
 
 from ..errors import GGConvError
-from ..operators import GraphOperator
+from ..torch_operators import GraphOperator
 from . import functional as F
 from ._base import GGCLayer, xavier
 
@@ -43,8 +44,17 @@ class EGGC(GGCLayer):
         eps: the guard ε as a fraction of the input's mean edge length.
     """
 
-    def __init__(self, channels: int, out_channels: int | None = None, *, p: float = 1.5,
-                 parametric: bool = False, K: int = 3, fidelity: float = 1.0, eps: float = 1e-3):
+    def __init__(
+        self,
+        channels: int,
+        out_channels: int | None = None,
+        *,
+        p: float = 1.5,
+        parametric: bool = False,
+        K: int = 3,
+        fidelity: float = 1.0,
+        eps: float = 1e-3,
+    ):
         super().__init__(K, parametric)
         if not 1 < p <= 2:
             raise GGConvError(f"E-GGC needs 1 < p <= 2, got p={p}")

@@ -4,6 +4,7 @@
 embedding of a surface point (Laplace-Beltrami eigenfunctions, the G-GNN's learned ones, random
 Fourier features or xyz), built in :mod:`ggconv.tasks.field`.
 """
+
 from __future__ import annotations
 
 import torch
@@ -23,20 +24,26 @@ class IntrinsicField(torch.nn.Module):
     With the defaults (6 layers of 128, skip 3) and ``in_features = 35`` it has 75,651 parameters.
     """
 
-    def __init__(self, in_features: int, hidden: int = 128, layers: int = 6, skip: int = 3,
-                 out_features: int = 3):
+    def __init__(
+        self, in_features: int, hidden: int = 128, layers: int = 6, skip: int = 3, out_features: int = 3
+    ):
         super().__init__()
         if in_features < 1 or hidden < 1 or out_features < 1:
-            raise GGConvError(f"IntrinsicField needs positive widths, got in {in_features}, "
-                              f"hidden {hidden}, out {out_features}")
+            raise GGConvError(
+                f"IntrinsicField needs positive widths, got in {in_features}, "
+                f"hidden {hidden}, out {out_features}"
+            )
         if layers < 3 or not 0 < skip < layers - 1:
-            raise GGConvError(f"IntrinsicField needs layers >= 3 and 0 < skip < layers - 1, got "
-                              f"layers {layers}, skip {skip}")
+            raise GGConvError(
+                f"IntrinsicField needs layers >= 3 and 0 < skip < layers - 1, got "
+                f"layers {layers}, skip {skip}"
+            )
         self.in_features, self.skip = in_features, skip
         self.linears = torch.nn.ModuleList(
             [torch.nn.Linear(in_features, hidden)]
             + [torch.nn.Linear(hidden, hidden) for _ in range(layers - 2)]
-            + [torch.nn.Linear(hidden, out_features)])
+            + [torch.nn.Linear(hidden, out_features)]
+        )
         self.inject = torch.nn.Linear(in_features, hidden)
         for m in [*self.linears, self.inject]:
             torch.nn.init.xavier_uniform_(m.weight)

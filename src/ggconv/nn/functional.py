@@ -1,6 +1,6 @@
 """Functional forms of the GGC iterations (Propositions 5.1-5.6), their energies, and GST.
 
-Every function takes node features ``x`` (n_v x n_f) and a :class:`~ggconv.operators.GraphOperator`
+Every function takes node features ``x`` (n_v x n_f) and a :class:`~ggconv.torch_operators.GraphOperator`
 and runs ``K`` iterations with an explicit step ``alpha``; the layers in :mod:`ggconv.nn` choose
 ``alpha`` from the convergence bounds. The ``*_energy`` functions return the energy each iteration
 descends, as printed or as resolved in docs/paper.md, so that users and tests can check descent.
@@ -9,6 +9,7 @@ The paper's λ weighs a different term in each family, and the arguments say whi
 (the data / shrinkage term of S-GGC (33), (38) and E-GGC (51)) and ``sparsity`` (``||x||_p^p`` of
 p-GGC (44), (47)).
 """
+
 from __future__ import annotations
 
 import warnings
@@ -16,7 +17,7 @@ import warnings
 import torch
 
 from ..errors import GGConvError
-from ..operators import GraphOperator, sparse_matmul, tall_gram
+from ..torch_operators import GraphOperator, sparse_matmul, tall_gram
 
 _TINY_BETA = 1e-30  # keeps the powers in (40) finite where a threshold is exactly 0
 
@@ -137,9 +138,16 @@ def sggc_energy(x: torch.Tensor, operator: GraphOperator, fidelity: float) -> to
     return 0.5 * fidelity * x.pow(2).sum() + (x * operator.matmul(x)).sum()
 
 
-def sggc_parametric(x: torch.Tensor, operator: GraphOperator, theta1: torch.Tensor,
-                    theta2: torch.Tensor, alpha, fidelity: float, K: int,
-                    y: torch.Tensor | None = None) -> torch.Tensor:
+def sggc_parametric(
+    x: torch.Tensor,
+    operator: GraphOperator,
+    theta1: torch.Tensor,
+    theta2: torch.Tensor,
+    alpha,
+    fidelity: float,
+    K: int,
+    y: torch.Tensor | None = None,
+) -> torch.Tensor:
     """Parametric S-GGC iterations (37): ``x <- x - α[λ (x - y) θ1 + 2 L x θ2]`` (λ = ``fidelity``).
 
     Gradient descent on (38), ``λ/2 ||(x - y) W1||² + tr(W2ᵀ xᵀ L x W2)`` with ``θ = W Wᵀ``;
@@ -153,8 +161,14 @@ def sggc_parametric(x: torch.Tensor, operator: GraphOperator, theta1: torch.Tens
     return _SGGCChain.apply(operator.laplacian, x, a, b, c, K)
 
 
-def sggc_parametric_energy(x, operator: GraphOperator, w1: torch.Tensor, w2: torch.Tensor,
-                           fidelity: float, y: torch.Tensor | None = None) -> torch.Tensor:
+def sggc_parametric_energy(
+    x,
+    operator: GraphOperator,
+    w1: torch.Tensor,
+    w2: torch.Tensor,
+    fidelity: float,
+    y: torch.Tensor | None = None,
+) -> torch.Tensor:
     """(38): ``λ/2 ||(x - y) W1||_F² + tr(W2ᵀ xᵀ L x W2)``."""
     residual = x if y is None else x - y
     xw2 = x @ w2
@@ -162,8 +176,15 @@ def sggc_parametric_energy(x, operator: GraphOperator, w1: torch.Tensor, w2: tor
 
 
 # ----------------------------------------------------------------------------- p-GGC
-def pggc(x: torch.Tensor, operator: GraphOperator, alpha: float, sparsity: float, p: float, K: int,
-         gst_iters: int = 8) -> torch.Tensor:
+def pggc(
+    x: torch.Tensor,
+    operator: GraphOperator,
+    alpha: float,
+    sparsity: float,
+    p: float,
+    K: int,
+    gst_iters: int = 8,
+) -> torch.Tensor:
     """Non-parametric p-GGC iterations (43): ``x <- T_p^GST((I - 2αL) x; αλ)`` (λ = ``sparsity``).
 
     Proximal gradient on ``E(x) = λ ||x||_p^p + tr(xᵀ L x)`` (44), ``0 < p <= 1``. Monotone descent
@@ -179,9 +200,17 @@ def pggc_energy(x: torch.Tensor, operator: GraphOperator, sparsity: float, p: fl
     return sparsity * _abs_pow(x, p).sum() + (x * operator.matmul(x)).sum()
 
 
-def pggc_parametric(x: torch.Tensor, operator: GraphOperator, w1_pow: torch.Tensor,
-                    theta2: torch.Tensor, alpha, sparsity: float, p: float, K: int,
-                    gst_iters: int = 8) -> torch.Tensor:
+def pggc_parametric(
+    x: torch.Tensor,
+    operator: GraphOperator,
+    w1_pow: torch.Tensor,
+    theta2: torch.Tensor,
+    alpha,
+    sparsity: float,
+    p: float,
+    K: int,
+    gst_iters: int = 8,
+) -> torch.Tensor:
     """Parametric p-GGC iterations (46): ``x <- T_p^GST(x - 2α L x θ2; αλ|w_l|^p)`` (λ = ``sparsity``).
 
     ``w1_pow`` is ``|w_l|^p`` for the diagonal ``w`` of ``W1`` — the power, not ``w``, because
@@ -195,8 +224,9 @@ def pggc_parametric(x: torch.Tensor, operator: GraphOperator, w1_pow: torch.Tens
     return x
 
 
-def pggc_parametric_energy(x, operator: GraphOperator, w1_pow: torch.Tensor, w2: torch.Tensor,
-                           sparsity: float, p: float) -> torch.Tensor:
+def pggc_parametric_energy(
+    x, operator: GraphOperator, w1_pow: torch.Tensor, w2: torch.Tensor, sparsity: float, p: float
+) -> torch.Tensor:
     """(47): ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)`` with ``W1 = diag(w)``, ``w1_pow = |w|^p``."""
     xw2 = x @ w2
     return sparsity * (_abs_pow(x, p) * w1_pow).sum() + (xw2 * operator.matmul(xw2)).sum()
@@ -250,8 +280,12 @@ class _EGGCStructures:
         if dtype not in self._by_dtype:
             rows, cols, signs, size = self._incidence_parts
             incidence = self._csr(rows, cols, signs.to(dtype), size)
-            pattern = self._csr(self.crow, self.col, torch.zeros(self.col.numel(), dtype=dtype,
-                                                                  device=signs.device), self.size)
+            pattern = self._csr(
+                self.crow,
+                self.col,
+                torch.zeros(self.col.numel(), dtype=dtype, device=signs.device),
+                self.size,
+            )
             self._by_dtype[dtype] = (incidence, pattern, incidence.t().to_sparse_csr())
         return self._by_dtype[dtype]
 
@@ -277,7 +311,7 @@ def _eggc_structures(operator: GraphOperator) -> _EGGCStructures:
     cached = getattr(operator, "_eggc_structures", None)
     if cached is None:
         cached = _EGGCStructures(operator)
-        operator._eggc_structures = cached
+        operator._eggc_structures = cached  # type: ignore[attr-defined]  # cached on the operator
     return cached
 
 
@@ -385,8 +419,16 @@ class _EGGCStep(torch.autograd.Function):
         return None, grad_x, grad_y, grad_fidelity, grad_eps, None, None
 
 
-def eggc(x: torch.Tensor, operator: GraphOperator, fidelity, p: float, K: int,
-         y: torch.Tensor | None = None, epsilon=None, eps: float = 1e-3) -> torch.Tensor:
+def eggc(
+    x: torch.Tensor,
+    operator: GraphOperator,
+    fidelity,
+    p: float,
+    K: int,
+    y: torch.Tensor | None = None,
+    epsilon=None,
+    eps: float = 1e-3,
+) -> torch.Tensor:
     """E-GGC iterations (49): ``x <- D^-1 (M x + λ y)`` with ``d_i = sum_j M_ij + λ`` (50).
 
     ``fidelity`` is a scalar (Prop. 5.5) or a per-feature row ``λ θ1_l / θ2_l`` (Prop. 5.6 as
@@ -398,8 +440,10 @@ def eggc(x: torch.Tensor, operator: GraphOperator, fidelity, p: float, K: int,
     (docs/paper.md#layers). ``epsilon`` defaults to :func:`eggc_epsilon` of ``x`` with factor ``eps``.
     """
     if not operator.nonnegative:
-        raise GGConvError("E-GGC needs non-negative edge weights (its w_ij enter powers); these are signed: "
-                          "use --weights robust or cotan-clamped")
+        raise GGConvError(
+            "E-GGC needs non-negative edge weights (its w_ij enter powers); these are signed: "
+            "use --weights robust or cotan-clamped"
+        )
     if y is None:
         y = x
     diff = _edge_differences(x, operator)
@@ -408,12 +452,13 @@ def eggc(x: torch.Tensor, operator: GraphOperator, fidelity, p: float, K: int,
     eps_sq = torch.as_tensor(epsilon, dtype=x.dtype, device=x.device) ** 2
     for _ in range(K):
         x = _EGGCStep.apply(operator, x, y, fidelity, eps_sq, p, diff)
-        diff = None
+        diff = None  # type: ignore[assignment]  # the later steps compute their own
     return x
 
 
-def eggc_energy(x: torch.Tensor, operator: GraphOperator, fidelity, p: float, y: torch.Tensor,
-                epsilon) -> torch.Tensor:
+def eggc_energy(
+    x: torch.Tensor, operator: GraphOperator, fidelity, p: float, y: torch.Tensor, epsilon
+) -> torch.Tensor:
     """The ε-smoothed (51) (docs/paper.md#layers) that :func:`eggc` descends.
 
     ``(1/p) sum_{edges} (||(∇x)_ij||² + ε²)^(p/2) + sum_l (λ_l / 2) ||x_l - y_l||²`` with

@@ -1,12 +1,15 @@
 """G-GNN (28): ENC -> GGC layers -> DEC, built for one fixed mesh or graph."""
+
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 
 from ..errors import GGConvError
-from ..operators import GraphOperator, tall_linear
+from ..torch_operators import GraphOperator, tall_linear
+from ._base import GGCLayer
 
 
 class GGNN(torch.nn.Module):
@@ -26,8 +29,15 @@ class GGNN(torch.nn.Module):
             ``out_channels == hidden_channels``.
     """
 
-    def __init__(self, in_channels: int, hidden_channels: int, out_channels: int,
-                 layers: Sequence[torch.nn.Module] | torch.nn.Module, *, decoder: bool = True):
+    def __init__(
+        self,
+        in_channels: int,
+        hidden_channels: int,
+        out_channels: int,
+        layers: Sequence[torch.nn.Module] | torch.nn.Module,
+        *,
+        decoder: bool = True,
+    ):
         super().__init__()
         if not decoder and out_channels != hidden_channels:
             raise GGConvError(f"without DEC the output width is n_f = {hidden_channels}, not {out_channels}")
@@ -42,7 +52,7 @@ class GGNN(torch.nn.Module):
         self.decoder = torch.nn.Linear(hidden_channels, out_channels) if decoder else None
         torch.nn.init.kaiming_uniform_(self.encoder.weight, a=0.01, nonlinearity="leaky_relu")
         torch.nn.init.zeros_(self.encoder.bias)
-        if decoder:
+        if self.decoder is not None:
             torch.nn.init.xavier_uniform_(self.decoder.weight)
             torch.nn.init.zeros_(self.decoder.bias)
 
@@ -55,11 +65,14 @@ class GGNN(torch.nn.Module):
             raise GGConvError("a G-GNN without DEC has no linear output map to fold into")
         c = torch.as_tensor(coefficients, dtype=torch.float64)
         if c.dim() != 2 or c.shape[0] != self.decoder.out_features:
-            raise GGConvError(f"fold_output needs an {self.decoder.out_features} x k matrix, got {tuple(c.shape)}")
+            raise GGConvError(
+                f"fold_output needs an {self.decoder.out_features} x k matrix, got {tuple(c.shape)}"
+            )
         weight = (c.T @ self.decoder.weight.double()).to(self.decoder.weight.dtype)
         bias = (c.T @ self.decoder.bias.double()).to(self.decoder.bias.dtype)
-        decoder = torch.nn.Linear(self.decoder.in_features, c.shape[1], dtype=weight.dtype,
-                                  device=weight.device)
+        decoder = torch.nn.Linear(
+            self.decoder.in_features, c.shape[1], dtype=weight.dtype, device=weight.device
+        )
         decoder.weight.copy_(weight)
         decoder.bias.copy_(bias)
         self.decoder = decoder
@@ -69,10 +82,10 @@ class GGNN(torch.nn.Module):
         return torch.nn.functional.leaky_relu(h, negative_slope=0.01)
 
     def forward(self, x: torch.Tensor, operator, edge_weight: torch.Tensor | None = None) -> torch.Tensor:
-        """``operator``: a :class:`~ggconv.operators.GraphOperator` or PyG's ``edge_index``."""
+        """``operator``: a :class:`~ggconv.torch_operators.GraphOperator` or PyG's ``edge_index``."""
         h = self.encode(x)
         if self.layers and not isinstance(operator, GraphOperator):
-            operator = self.layers[0].operator(h, operator, edge_weight)
+            operator = cast(GGCLayer, self.layers[0]).operator(h, operator, edge_weight)
         for layer in self.layers:
             h = layer(h, operator)
         return h if self.decoder is None else tall_linear(h, self.decoder.weight, self.decoder.bias)

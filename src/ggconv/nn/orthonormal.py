@@ -21,13 +21,14 @@ G-GNN again.
 
 See ``docs/paper.md#orthonormal-output``.
 """
+
 from __future__ import annotations
 
 import torch
 
 from ..errors import GGConvError
 from ..linalg import RANK_TOLERANCE
-from ..operators import tall_gram
+from ..torch_operators import tall_gram
 
 
 class _Polar(torch.autograd.Function):
@@ -50,10 +51,10 @@ class _Polar(torch.autograd.Function):
     def backward(ctx, grad):
         u, s, vh = ctx.saved_tensors
         v = vh.mT
-        ug = tall_gram(u, grad)                # Uᵀ G   (k x k)
-        g_hat = ug @ v                         # Uᵀ G V
+        ug = tall_gram(u, grad)  # Uᵀ G   (k x k)
+        g_hat = ug @ v  # Uᵀ G V
         inner = (g_hat - g_hat.mT) / (s.unsqueeze(-1) + s.unsqueeze(-2))
-        h_inv = (v / s.unsqueeze(-2)) @ vh     # V Σ⁻¹ Vᵀ
+        h_inv = (v / s.unsqueeze(-2)) @ vh  # V Σ⁻¹ Vᵀ
         return u @ (inner @ vh) + (grad - u @ ug) @ h_inv
 
 

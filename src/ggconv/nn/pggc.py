@@ -1,10 +1,11 @@
 """p-GGC, the sparsity-inducing generalized graph convolution (Propositions 5.3 and 5.4)."""
+
 from __future__ import annotations
 
 import torch
 
 from ..errors import GGConvError
-from ..operators import GraphOperator
+from ..torch_operators import GraphOperator
 from . import functional as F
 from ._base import SteppedGGCLayer, spectral_norm_sq, xavier
 
@@ -40,15 +41,29 @@ class PGGC(SteppedGGCLayer):
 
     max_step_factor = 1.0
 
-    def __init__(self, channels: int, out_channels: int | None = None, *, p: float = 0.5,
-                 parametric: bool = False, K: int = 4, sparsity: float = 0.01,
-                 alpha: float | None = None, gst_iters: int = 8):
+    def __init__(
+        self,
+        channels: int,
+        out_channels: int | None = None,
+        *,
+        p: float = 0.5,
+        parametric: bool = False,
+        K: int = 4,
+        sparsity: float = 0.01,
+        alpha: float | None = None,
+        gst_iters: int = 8,
+    ):
         super().__init__(K, alpha, parametric)
         if not 0 < p <= 1:
             raise GGConvError(f"p-GGC needs 0 < p <= 1, got p={p}")
         if not sparsity >= 0:
             raise GGConvError(f"sparsity (λ) must be >= 0, got {sparsity}")
-        self.p, self.sparsity, self.gst_iters, self.channels = float(p), float(sparsity), int(gst_iters), channels
+        self.p, self.sparsity, self.gst_iters, self.channels = (
+            float(p),
+            float(sparsity),
+            int(gst_iters),
+            channels,
+        )
         if parametric:
             if out_channels not in (None, channels):
                 raise GGConvError("parametric p-GGC keeps the feature width (out_channels = channels)")
@@ -72,8 +87,17 @@ class PGGC(SteppedGGCLayer):
             raise GGConvError("p-GGC (44)/(47) has no data term y")
         alpha = self.step_size(operator)
         if self.parametric:
-            return F.pggc_parametric(x, operator, self.w1_pow, self.w2 @ self.w2.T, alpha, self.sparsity,
-                                     self.p, self.K, self.gst_iters)
+            return F.pggc_parametric(
+                x,
+                operator,
+                self.w1_pow,
+                self.w2 @ self.w2.T,
+                alpha,
+                self.sparsity,
+                self.p,
+                self.K,
+                self.gst_iters,
+            )
         return F.pggc(x, operator, float(alpha), self.sparsity, self.p, self.K, self.gst_iters) @ self.theta
 
     def energy(self, x, operator: GraphOperator, y=None) -> torch.Tensor:

@@ -1,10 +1,11 @@
 """S-GGC, the smoothing generalized graph convolution (Propositions 5.1 and 5.2)."""
+
 from __future__ import annotations
 
 import torch
 
 from ..errors import GGConvError
-from ..operators import GraphOperator
+from ..torch_operators import GraphOperator
 from . import functional as F
 from ._base import SteppedGGCLayer, spectral_norm_sq, xavier
 
@@ -23,7 +24,8 @@ class SGGC(SteppedGGCLayer):
     **Parametric** (Prop. 5.2, (36)-(38)): K steps of ``x <- x - α[λ(x - y)θ1 + 2 L x θ2]`` (37),
     gradient descent on
 
-    .. math:: E_\Theta(x) = \tfrac{\lambda}{2}\|(x - y)W_1\|_F^2 + \operatorname{tr}(W_2^T x^T L x W_2)  \quad (38)
+    .. math::
+        E_\Theta(x) = \tfrac{\lambda}{2}\|(x - y)W_1\|_F^2 + \operatorname{tr}(W_2^T x^T L x W_2)  \quad (38)
 
     with learned ``θ_i = W_i W_iᵀ`` (n_f x n_f, positive semidefinite) and ``y = 0`` unless given
     (Tasks A-D, docs/paper.md#layers). The step is recomputed from ``||θ1||_2, ||θ2||_2`` on every call,
@@ -38,8 +40,16 @@ class SGGC(SteppedGGCLayer):
         alpha: step size; ``None`` = 1/Lipschitz (the bound above with margin 2).
     """
 
-    def __init__(self, channels: int, out_channels: int | None = None, *, parametric: bool = False,
-                 K: int = 4, fidelity: float = 1.0, alpha: float | None = None):
+    def __init__(
+        self,
+        channels: int,
+        out_channels: int | None = None,
+        *,
+        parametric: bool = False,
+        K: int = 4,
+        fidelity: float = 1.0,
+        alpha: float | None = None,
+    ):
         super().__init__(K, alpha, parametric)
         if not fidelity >= 0:
             raise GGConvError(f"fidelity (λ) must be >= 0, got {fidelity}")
@@ -59,7 +69,9 @@ class SGGC(SteppedGGCLayer):
 
     def lipschitz(self, operator: GraphOperator) -> torch.Tensor:
         if self.parametric:
-            return self.fidelity * spectral_norm_sq(self.w1) + 2.0 * operator.norm_bound * spectral_norm_sq(self.w2)
+            return self.fidelity * spectral_norm_sq(self.w1) + 2.0 * operator.norm_bound * spectral_norm_sq(
+                self.w2
+            )
         return torch.tensor(self.fidelity + 2.0 * operator.norm_bound, dtype=torch.float64)
 
     def propagate(self, x, operator: GraphOperator, y=None):

@@ -43,6 +43,7 @@ the backend), ``raster`` (the numpy z-buffer), ``shade``, ``colormap``, ``textur
 entry points below). PLY field files are read by :func:`ggconv.mesh.ply.read_ply_fields`, the
 reader of PLY meshes.
 """
+
 from ..mesh.ply import read_ply_fields
 from .colormap import COLORMAPS
 from .fields import load_field
@@ -50,5 +51,14 @@ from .layout import parse_size
 from .pictures import render_fields, render_meshes, render_to_file, save_png
 from .raycast import embree_available
 
-__all__ = ["render_fields", "render_meshes", "save_png", "load_field", "read_ply_fields", "COLORMAPS",
-           "parse_size", "embree_available", "render_to_file"]
+__all__ = [
+    "render_fields",
+    "render_meshes",
+    "save_png",
+    "load_field",
+    "read_ply_fields",
+    "COLORMAPS",
+    "parse_size",
+    "embree_available",
+    "render_to_file",
+]

@@ -2,6 +2,7 @@
 up axis, and the pinhole camera of ``ggconv field-data``. Both give one ray per pixel centre
 (``rays``, for Embree) and the projection of points to pixel coordinates (``project``, for the
 numpy rasterizer)."""
+
 from __future__ import annotations
 
 import math
@@ -12,7 +13,7 @@ import numpy as np
 
 from ..errors import GGConvError
 
-_FILL = 0.95          # the framed extent covers this share of the image
+_FILL = 0.95  # the framed extent covers this share of the image
 
 _AXES = {"x": np.array([1.0, 0, 0]), "y": np.array([0, 1.0, 0]), "z": np.array([0, 0, 1.0])}
 # For each up axis: the direction from the object towards the eye in the default (front) view.
@@ -26,12 +27,12 @@ class OrthographicCamera:
 
     center: np.ndarray
     radius: float
-    eye: np.ndarray    # unit vector from the centre towards the viewer
+    eye: np.ndarray  # unit vector from the centre towards the viewer
     up: np.ndarray
     right: np.ndarray
     width: int
     height: int
-    half_width: float    # half the extent to fit, across and along the up axis
+    half_width: float  # half the extent to fit, across and along the up axis
     half_height: float
 
     @property
@@ -51,8 +52,11 @@ class OrthographicCamera:
         s = self.pixels_per_unit
         x = (np.arange(self.width) + 0.5 - self.width / 2.0) / s
         y = (self.height / 2.0 - (np.arange(self.height) + 0.5)) / s
-        origins = (self.center + 3.0 * self.radius * self.eye)[None, None, :] \
-            + x[None, :, None] * self.right + y[:, None, None] * self.up
+        origins = (
+            (self.center + 3.0 * self.radius * self.eye)[None, None, :]
+            + x[None, :, None] * self.right
+            + y[:, None, None] * self.up
+        )
         directions = np.broadcast_to(-self.eye, origins.shape)
         return origins.reshape(-1, 3), directions.reshape(-1, 3)
 
@@ -77,8 +81,8 @@ class PinholeCamera:
     height: int
     fov_degrees: float
     perspective: ClassVar[bool] = True
-    rotation: np.ndarray = field(init=False, repr=False)   # rows: camera x, y, z in world
-    near: float = field(init=False, repr=False)            # nearest drawable depth
+    rotation: np.ndarray = field(init=False, repr=False)  # rows: camera x, y, z in world
+    near: float = field(init=False, repr=False)  # nearest drawable depth
 
     def __post_init__(self) -> None:
         self.eye = np.asarray(self.eye, dtype=np.float64)
@@ -105,7 +109,9 @@ class PinholeCamera:
     @property
     def intrinsics(self) -> np.ndarray:
         f = self.focal
-        return np.array([[f, 0.0, (self.width - 1) / 2.0], [0.0, f, (self.height - 1) / 2.0], [0.0, 0.0, 1.0]])
+        return np.array(
+            [[f, 0.0, (self.width - 1) / 2.0], [0.0, f, (self.height - 1) / 2.0], [0.0, 0.0, 1.0]]
+        )
 
     @property
     def world_to_camera(self) -> np.ndarray:
@@ -118,7 +124,7 @@ class PinholeCamera:
         """Pixel coordinates (column, row; pixel centres at integers) and depth (camera z)."""
         c = (np.asarray(points, dtype=np.float64) - self.eye) @ self.rotation.T
         z = c[:, 2]
-        safe = np.where(z > self.near, z, np.inf)    # behind the camera: the rasterizer drops it
+        safe = np.where(z > self.near, z, np.inf)  # behind the camera: the rasterizer drops it
         f = self.focal
         return f * c[:, 0] / safe + (self.width - 1) / 2.0, f * c[:, 1] / safe + (self.height - 1) / 2.0, z
 
@@ -147,8 +153,9 @@ def _parse_up(up: str) -> tuple[np.ndarray, np.ndarray]:
     return sign * _AXES[key], _FRONT[key]
 
 
-def orbit_cameras(points: np.ndarray, size: tuple[int, int], views: int, up: str, azimuth: float,
-                  elevation: float) -> list[OrthographicCamera]:
+def orbit_cameras(
+    points: np.ndarray, size: tuple[int, int], views: int, up: str, azimuth: float, elevation: float
+) -> list[OrthographicCamera]:
     lo, hi = points.min(axis=0), points.max(axis=0)
     center = (lo + hi) / 2.0
     radius = float(np.sqrt(((points - center) ** 2).sum(axis=1).max()))
@@ -177,6 +184,7 @@ def orbit_cameras(points: np.ndarray, size: tuple[int, int], views: int, up: str
         right = np.cross(up_vec, eye)
         right /= np.linalg.norm(right)
         cam_up = np.cross(eye, right)
-        cams.append(OrthographicCamera(center, radius, eye, cam_up, right, int(size[0]), int(size[1]), half_w, half_h))
+        cams.append(
+            OrthographicCamera(center, radius, eye, cam_up, right, int(size[0]), int(size[1]), half_w, half_h)
+        )
     return cams
-

@@ -1,5 +1,6 @@
 """Colours of field values: the diverging (``bwr``), thresholded and sequential (viridis) colormaps,
 as 256-entry tables of matplotlib's colormaps."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -10,7 +11,7 @@ from .raster import Hits
 
 COLORMAPS = ("diverging", "thresholded", "sequential")
 
-_ZERO_GRAY = np.array([0.55, 0.55, 0.55])   # thresholded: |value| < threshold
+_ZERO_GRAY = np.array([0.55, 0.55, 0.55])  # thresholded: |value| < threshold
 _NAN_GRAY = np.array([0.25, 0.25, 0.25])
 _RELATIVE_THRESHOLD = 1e-3
 
@@ -54,8 +55,9 @@ def column_style(values: np.ndarray, colormap: str, threshold: float | None) -> 
     return ColumnStyle(-m, m, thr)
 
 
-def field_colors(hits: Hits, triangles: np.ndarray, values: np.ndarray, colormap: str,
-                 style: ColumnStyle) -> np.ndarray:
+def field_colors(
+    hits: Hits, triangles: np.ndarray, values: np.ndarray, colormap: str, style: ColumnStyle
+) -> np.ndarray:
     corners = triangles[hits.triangle]
     vals = np.einsum("mk,mk->m", hits.weights, values[corners])
     if colormap == "sequential":

@@ -1,10 +1,12 @@
 """Per-vertex fields: field files (``.npy``, the vertex properties of a ``.ply``) and their columns
 over the computational vertices."""
+
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -25,8 +27,9 @@ def to_computational(mesh, values: np.ndarray, what: str = "field") -> np.ndarra
         out[targets] = values[kept[first]]
         return out
     expected = f"{n_v}" if n_v == n_in else f"{n_v} (computational) or {n_in} (file)"
-    raise GGConvError(f"the {what} has {values.shape[0]} values per column but the mesh has "
-                      f"{expected} vertices")
+    raise GGConvError(
+        f"the {what} has {values.shape[0]} values per column but the mesh has {expected} vertices"
+    )
 
 
 def as_field_matrix(mesh, fields: Any, columns: Sequence[int] | None) -> tuple[np.ndarray, list[int]]:
@@ -65,7 +68,9 @@ def load_field(path: str | os.PathLike) -> tuple[np.ndarray, list[str] | None]:
         try:
             values = np.load(path, allow_pickle=False)
         except (ValueError, OSError) as exc:
-            raise GGConvError(f"{path}: not a readable .npy array ({str(exc).splitlines()[0][:100]})") from None
+            raise GGConvError(
+                f"{path}: not a readable .npy array ({str(exc).splitlines()[0][:100]})"
+            ) from None
         if values.dtype.kind not in "fiub":
             raise GGConvError(f"{path}: the array is not numeric ({values.dtype})")
         if values.ndim == 1:

@@ -1,5 +1,6 @@
 """Layout of the pictures: image sizes, captions (PIL's built-in font, nothing downloaded), colour
 bars, panels and the grid of panels."""
+
 from __future__ import annotations
 
 import math
@@ -31,8 +32,9 @@ def parse_size(size: Any) -> tuple[int, int]:
     except (TypeError, ValueError):
         raise GGConvError(f"bad size {size!r}; give (width, height)") from None
     if w < 8 or h < 8 or w * h > _MAX_PIXELS:
-        raise GGConvError(f"image size {w}x{h} out of range (each side at least 8, at most "
-                          f"{_MAX_PIXELS:,} pixels)")
+        raise GGConvError(
+            f"image size {w}x{h} out of range (each side at least 8, at most {_MAX_PIXELS:,} pixels)"
+        )
     return w, h
 
 
@@ -40,7 +42,7 @@ def _font(size: int):
     from PIL import ImageFont
 
     try:
-        return ImageFont.load_default(size=size)   # Pillow >= 10.1 with FreeType: scalable
+        return ImageFont.load_default(size=size)  # Pillow >= 10.1 with FreeType: scalable
     except (TypeError, OSError, ImportError):
         return ImageFont.load_default()
 
@@ -79,12 +81,14 @@ def colorbar_strip(width: int, height: int, colormap: str, style: ColumnStyle) -
     colors = np.rint(apply_lut(lut, t) * 255).astype(np.uint8)
     bar_h = max(4, height // 2)
     y0 = (height - bar_h) // 2
-    strip[y0:y0 + bar_h, x0:x0 + bar_w] = colors[None]
+    strip[y0 : y0 + bar_h, x0 : x0 + bar_w] = colors[None]
     img = Image.fromarray(strip)
     draw = ImageDraw.Draw(img)
     font = _font(max(9, height - 8))
-    for text, anchor_x, align in ((_format_value(style.lo), x0 - 4, "right"),
-                                  (_format_value(style.hi), x0 + bar_w + 4, "left")):
+    for text, anchor_x, align in (
+        (_format_value(style.lo), x0 - 4, "right"),
+        (_format_value(style.hi), x0 + bar_w + 4, "left"),
+    ):
         box = draw.textbbox((0, 0), text, font=font)
         w, h = box[2] - box[0], box[3] - box[1]
         x = anchor_x - w if align == "right" else anchor_x
@@ -98,7 +102,7 @@ def grid(panels: list[np.ndarray], ncols: int) -> np.ndarray:
     out = np.full((nrows * ph, ncols * pw, 3), 255, np.uint8)
     for i, p in enumerate(panels):
         r, c = divmod(i, ncols)
-        out[r * ph:(r + 1) * ph, c * pw:(c + 1) * pw] = p
+        out[r * ph : (r + 1) * ph, c * pw : (c + 1) * pw] = p
     return out
 
 
@@ -109,8 +113,9 @@ def grid_columns(k: int) -> int:
     return math.ceil(k / rows)
 
 
-def panel(views: list[np.ndarray], caption: str | None, size: tuple[int, int],
-          colorbar: np.ndarray | None = None) -> np.ndarray:
+def panel(
+    views: list[np.ndarray], caption: str | None, size: tuple[int, int], colorbar: np.ndarray | None = None
+) -> np.ndarray:
     body = np.concatenate(views, axis=1)
     parts = [body]
     if caption is not None:

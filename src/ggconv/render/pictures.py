@@ -1,10 +1,12 @@
 """The pictures: :func:`render_fields` (fields or a texture on one mesh), :func:`render_meshes`
 (several meshes side by side), :func:`save_png` and ``ggconv render`` (:func:`render_to_file`)."""
+
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +23,7 @@ from .raycast import Scene
 from .shade import compose_image, lambert_intensity
 from .texture import load_texture, texture_colors
 
-_BASE_GRAY = np.array([0.80, 0.80, 0.82])   # plain mesh
+_BASE_GRAY = np.array([0.80, 0.80, 0.82])  # plain mesh
 
 
 def _check_mesh_geometry(vertices: np.ndarray, triangles: np.ndarray) -> None:
@@ -31,11 +33,24 @@ def _check_mesh_geometry(vertices: np.ndarray, triangles: np.ndarray) -> None:
         raise GGConvError("cannot render vertices with NaN or infinite coordinates")
 
 
-def render_fields(mesh, fields=None, *, captions=None, colormap: str = "diverging",
-                  size=(400, 400), views: int = 1, texture=None, threshold: float | None = None,
-                  columns: Sequence[int] | None = None, up: str = "y", azimuth: float = 0.0,
-                  elevation: float = 0.0, shading: str = "smooth", colorbar: bool = False,
-                  backend: str | None = None) -> np.ndarray:
+def render_fields(
+    mesh,
+    fields=None,
+    *,
+    captions=None,
+    colormap: str = "diverging",
+    size=(400, 400),
+    views: int = 1,
+    texture=None,
+    threshold: float | None = None,
+    columns: Sequence[int] | None = None,
+    up: str = "y",
+    azimuth: float = 0.0,
+    elevation: float = 0.0,
+    shading: str = "smooth",
+    colorbar: bool = False,
+    backend: str | None = None,
+) -> np.ndarray:
     """Render a mesh, coloured by per-vertex field columns or a texture; returns (H, W, 3) uint8.
 
     Parameters
@@ -123,7 +138,7 @@ def render_fields(mesh, fields=None, *, captions=None, colormap: str = "divergin
         if values is not None:
             style = column_style(values[:, j], colormap, threshold)
         for cam, hits, shade in cast:
-            if values is not None:
+            if values is not None and style is not None:
                 rgb = field_colors(hits, triangles, values[:, j], colormap, style)
             elif tex is not None:
                 rgb = texture_colors(hits, np.asarray(mesh.corner_uvs, np.float64), tex)
@@ -147,12 +162,24 @@ def _mesh_color(color: Any, n_v: int, n_hit: int, hits: Hits, triangles: np.ndar
         return np.broadcast_to(np.clip(c, 0, 1), (n_hit, 3))
     if c.shape == (n_v, 3):
         return np.clip(np.einsum("mk,mkd->md", hits.weights, c[triangles[hits.triangle]]), 0, 1)
-    raise GGConvError(f"a mesh colour must be an RGB triple or ({n_v}, 3) per-vertex colours, got shape {c.shape}")
+    raise GGConvError(
+        f"a mesh colour must be an RGB triple or ({n_v}, 3) per-vertex colours, got shape {c.shape}"
+    )
 
 
-def render_meshes(vertex_sets, triangles, *, captions=None, size=(400, 400), colors=None,
-                  up: str = "y", azimuth: float = 0.0, elevation: float = 0.0, shading: str = "flat",
-                  backend: str | None = None) -> np.ndarray:
+def render_meshes(
+    vertex_sets,
+    triangles,
+    *,
+    captions=None,
+    size=(400, 400),
+    colors=None,
+    up: str = "y",
+    azimuth: float = 0.0,
+    elevation: float = 0.0,
+    shading: str = "flat",
+    backend: str | None = None,
+) -> np.ndarray:
     """Several meshes with the same connectivity side by side, one camera for all of them.
 
     ``vertex_sets``: a sequence of (n_v, 3) arrays (e.g. noisy, denoised, clean, in one frame);
@@ -170,7 +197,11 @@ def render_meshes(vertex_sets, triangles, *, captions=None, size=(400, 400), col
     for v in sets:
         if v.ndim != 2 or v.shape != (n_v, 3):
             raise GGConvError(f"all vertex sets must be ({n_v}, 3) arrays, got {v.shape}")
-    if triangles.ndim != 2 or triangles.shape[1] != 3 or (triangles.size and (triangles.min() < 0 or triangles.max() >= n_v)):
+    if (
+        triangles.ndim != 2
+        or triangles.shape[1] != 3
+        or (triangles.size and (triangles.min() < 0 or triangles.max() >= n_v))
+    ):
         raise GGConvError("triangles must be an (n_t, 3) array of indices into the vertices")
     for v in sets:
         _check_mesh_geometry(v, triangles)
@@ -191,7 +222,9 @@ def render_meshes(vertex_sets, triangles, *, captions=None, size=(400, 400), col
         vert_n = vertex_normals(v, triangles, unit=False) if shading == "smooth" else None
         shade = lambert_intensity(hits, cam, face_n, vert_n, triangles)
         rgb = _mesh_color(None if colors is None else colors[i], n_v, hits.pixel.size, hits, triangles)
-        panels.append(panel([compose_image(hits, cam, rgb, shade)], None if captions is None else captions[i], size))
+        panels.append(
+            panel([compose_image(hits, cam, rgb, shade)], None if captions is None else captions[i], size)
+        )
     return np.concatenate(panels, axis=1)
 
 
@@ -208,9 +241,21 @@ def save_png(path: str | os.PathLike, image: np.ndarray) -> Path:
     return path
 
 
-def render_to_file(mesh_source, out, *, field=None, columns=None, colormap: str = "diverging",
-                   texture=None, views: int = 1, size="800x800", threshold=None, up: str = "y",
-                   shading: str = "smooth", colorbar: bool = False) -> tuple[Path, Any]:
+def render_to_file(
+    mesh_source,
+    out,
+    *,
+    field=None,
+    columns=None,
+    colormap: str = "diverging",
+    texture=None,
+    views: int = 1,
+    size="800x800",
+    threshold=None,
+    up: str = "y",
+    shading: str = "smooth",
+    colorbar: bool = False,
+) -> tuple[Path, Any]:
     """``ggconv render``: load ``mesh_source``, an optional field file, render, save a PNG.
 
     Returns ``(path written, mesh)``. Every check (colormap, size, texture file, field length)
@@ -236,7 +281,18 @@ def render_to_file(mesh_source, out, *, field=None, columns=None, colormap: str 
             if bad:
                 raise GGConvError(f"column {bad[0]} out of range: the field has {k} columns")
             captions = [captions[int(c)] for c in columns]
-    image = render_fields(mesh, values, captions=captions, colormap=colormap, size=size, views=views,
-                          texture=texture, threshold=threshold, columns=columns, up=up, shading=shading,
-                          colorbar=colorbar)
+    image = render_fields(
+        mesh,
+        values,
+        captions=captions,
+        colormap=colormap,
+        size=size,
+        views=views,
+        texture=texture,
+        threshold=threshold,
+        columns=columns,
+        up=up,
+        shading=shading,
+        colorbar=colorbar,
+    )
     return save_png(out, image), mesh

@@ -1,5 +1,6 @@
 """Visibility without Embree: a vectorized numpy z-buffer, and :class:`Hits`, the per-pixel
 visibility both backends return."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -14,14 +15,13 @@ class Hits:
     """Per-pixel visibility: the triangle seen (-1 = background) and the barycentric weights of
     the hit point with respect to the triangle's three corners (rows of hit pixels only)."""
 
-    pixel: np.ndarray      # (m,) flat pixel index of each hit
-    triangle: np.ndarray   # (m,) int64
-    weights: np.ndarray    # (m, 3) float64
+    pixel: np.ndarray  # (m,) flat pixel index of each hit
+    triangle: np.ndarray  # (m,) int64
+    weights: np.ndarray  # (m, 3) float64
     n_pixels: int
 
 
-def rasterize(vertices: np.ndarray, triangles: np.ndarray, cam: Camera,
-              chunk: int = 2_000_000) -> Hits:
+def rasterize(vertices: np.ndarray, triangles: np.ndarray, cam: Camera, chunk: int = 2_000_000) -> Hits:
     """Pure-numpy z-buffer: every (triangle, pixel-centre-in-its-bounding-box) pair is tested
     with edge functions, the nearest covering triangle wins each pixel (ties: lowest index).
 
@@ -33,12 +33,12 @@ def rasterize(vertices: np.ndarray, triangles: np.ndarray, cam: Camera,
     W, H = cam.width, cam.height
     perspective = bool(getattr(cam, "perspective", False))
     col, row, depth = cam.project(vertices)
-    tc, tr, td = col[triangles], row[triangles], depth[triangles]        # (n_t, 3)
+    tc, tr, td = col[triangles], row[triangles], depth[triangles]  # (n_t, 3)
     if perspective:
-        visible = (td > cam.near).all(axis=1)
+        visible = (td > cam.near).all(axis=1)  # type: ignore[union-attr]  # a perspective camera
         tc, tr = np.where(visible[:, None], tc, -1.0), np.where(visible[:, None], tr, -1.0)
         inv_depth = 1.0 / np.where(visible[:, None], td, 1.0)
-        td = -inv_depth          # affine in screen space; smaller is nearer, as for depth
+        td = -inv_depth  # affine in screen space; smaller is nearer, as for depth
     x0 = np.clip(np.ceil(tc.min(axis=1)), 0, W).astype(np.int64)
     x1 = np.clip(np.floor(tc.max(axis=1)), -1, W - 1).astype(np.int64)
     y0 = np.clip(np.ceil(tr.min(axis=1)), 0, H).astype(np.int64)

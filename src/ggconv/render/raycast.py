@@ -1,6 +1,9 @@
 """Visibility by Embree ray casting (``embreex``, the ray engine trimesh uses) when it imports,
 else by the numpy rasterizer: :class:`Scene` prepares the geometry once for several cameras."""
+
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -31,7 +34,7 @@ class Scene:
         elif backend == "embree" and not embree_available():
             raise GGConvError("the embree backend needs the embreex package")
         self.backend = backend
-        self._embree = None
+        self._embree: Any = None
         if backend == "embree":
             from embreex import rtcore_scene
             from embreex.mesh_construction import TriangleMesh
@@ -39,8 +42,11 @@ class Scene:
             # Embree works in float32: shift to the bounding-box centre first.
             self._shift = (self.vertices.min(axis=0) + self.vertices.max(axis=0)) / 2.0
             self._embree = rtcore_scene.EmbreeScene()
-            TriangleMesh(scene=self._embree, vertices=(self.vertices - self._shift).astype(np.float32),
-                         indices=self.triangles.astype(np.int32))
+            TriangleMesh(
+                scene=self._embree,
+                vertices=(self.vertices - self._shift).astype(np.float32),
+                indices=self.triangles.astype(np.int32),
+            )
 
     def cast(self, cam: Camera) -> Hits:
         if self.backend == "embree":
@@ -50,8 +56,11 @@ class Scene:
     def _cast_embree(self, cam: Camera) -> Hits:
         origins, directions = cam.rays()
         n = origins.shape[0]
-        out = self._embree.run((origins - self._shift).astype(np.float32),
-                               np.ascontiguousarray(directions, dtype=np.float32), output=1)
+        out = self._embree.run(
+            (origins - self._shift).astype(np.float32),
+            np.ascontiguousarray(directions, dtype=np.float32),
+            output=1,
+        )
         tri = out["primID"].astype(np.int64)
         pixel = np.flatnonzero(tri >= 0)
         u = out["u"][pixel].astype(np.float64)

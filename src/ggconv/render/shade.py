@@ -1,5 +1,6 @@
 """Shading: Lambert + ambient, two-sided, on interpolated vertex normals or face normals; and the
 image of a view (shaded colours on the white background)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -12,8 +13,9 @@ _AMBIENT = 0.3
 _DIFFUSE = 0.7
 
 
-def lambert_intensity(hits: Hits, cam: OrthographicCamera, face_n: np.ndarray, vert_n: np.ndarray | None,
-                      triangles: np.ndarray) -> np.ndarray:
+def lambert_intensity(
+    hits: Hits, cam: OrthographicCamera, face_n: np.ndarray, vert_n: np.ndarray | None, triangles: np.ndarray
+) -> np.ndarray:
     """Light per hit pixel. ``face_n`` and ``vert_n`` are area-weighted, not unit, normals
     (:mod:`ggconv.mesh.geometry` with ``unit=False``): the vertex normals are interpolated with the
     hit's barycentric weights, then normalized; ``vert_n=None`` shades flat."""
@@ -29,7 +31,7 @@ def lambert_intensity(hits: Hits, cam: OrthographicCamera, face_n: np.ndarray, v
     norm = np.linalg.norm(n, axis=1, keepdims=True)
     n /= np.where(norm > 0, norm, 1.0)
     facing = n @ cam.eye
-    n[facing < 0] *= -1.0   # two-sided lighting
+    n[facing < 0] *= -1.0  # two-sided lighting
     light = cam.eye + 0.45 * cam.up - 0.3 * cam.right
     light /= np.linalg.norm(light)
     return _AMBIENT + _DIFFUSE * np.clip(n @ light, 0.0, 1.0)

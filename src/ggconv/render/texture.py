@@ -1,4 +1,5 @@
 """Textures: an image (path or array) sampled bilinearly, wrapping, at the UVs of the hit points."""
+
 from __future__ import annotations
 
 import os
@@ -45,5 +46,6 @@ def texture_colors(hits: Hits, corner_uvs: np.ndarray, tex: np.ndarray) -> np.nd
     x0 = x0.astype(np.int64) % tw
     y0 = y0.astype(np.int64) % th
     x1, y1 = (x0 + 1) % tw, (y0 + 1) % th
-    return ((tex[y0, x0] * (1 - fx) + tex[y0, x1] * fx) * (1 - fy)
-            + (tex[y1, x0] * (1 - fx) + tex[y1, x1] * fx) * fy)
+    return (tex[y0, x0] * (1 - fx) + tex[y0, x1] * fx) * (1 - fy) + (
+        tex[y1, x0] * (1 - fx) + tex[y1, x1] * fx
+    ) * fy

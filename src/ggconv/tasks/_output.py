@@ -1,4 +1,5 @@
 """Output folders and result files shared by the task commands (atomic writes, JSON)."""
+
 from __future__ import annotations
 
 import json
@@ -10,13 +11,13 @@ import numpy as np
 from .._files import atomic_write, ensure_writable_dir, hold_folder
 from ..errors import GGConvError
 
-
 #: files that mark a folder as holding a run's outputs (an earlier version's checkpoint among them)
 RUN_MARKERS = ("metrics.json", "checkpoint.safetensors", "checkpoint.pt")
 
 
-def output_dir(out: str | Path | None, command: str, mesh_name: str, *, resume: bool = False,
-               overwrite: bool = False) -> Path:
+def output_dir(
+    out: str | Path | None, command: str, mesh_name: str, *, resume: bool = False, overwrite: bool = False
+) -> Path:
     """``out`` or ``ggconv-out/<command>-<mesh name>/``, created, and checked to be writable.
 
     A folder that holds an earlier run's outputs (:data:`RUN_MARKERS`) is refused unless the run
@@ -33,8 +34,10 @@ def output_dir(out: str | Path | None, command: str, mesh_name: str, *, resume: 
     folder = Path(out)
     earlier = not resume and any((folder / name).is_file() for name in RUN_MARKERS)
     if earlier and not overwrite:
-        raise GGConvError(f"{folder} holds the outputs of an earlier run: pass --overwrite to replace them, "
-                          f"--resume {folder} to continue it, or choose another --out")
+        raise GGConvError(
+            f"{folder} holds the outputs of an earlier run: pass --overwrite to replace them, "
+            f"--resume {folder} to continue it, or choose another --out"
+        )
     ensure_writable_dir(folder)
     hold_folder(folder)
     if earlier:

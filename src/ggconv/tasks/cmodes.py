@@ -23,11 +23,13 @@ Sparsity of a mode ψ_l: the fraction of its entries with ``|ψ_il| > 1e-3 max_i
 support area: the fraction of the surface area (lumped mass) on those vertices. A mode that is
 zero everywhere counts in ``zero_modes`` (its sparsity is 0, which is no merit).
 """
+
 from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,14 +41,21 @@ METHODS = ("ggnn", "admm")
 LAYERS = ("pggc-param", "pggc")
 SUPPORT_THRESHOLD = 1e-3  # relative to each mode's max |ψ|
 
-# Defaults chosen by benchmarks/search_cmodes.py on its tuning set (RESULTS.md, "cmodes-search"):
+# Defaults chosen by benchmarks/search_cmodes.py on its tuning set (benchmarks/results/cmodes-search.md):
 # S, the weight of ||ψ||_p^p in (24), for ADMM and for the G-GNN's localization step; and λ of the
 # p-GGC layer (the no-DEC variant keeps GST's zeros, so its λ is its sparsity).
 DEFAULT_SPARSITY = {"admm": 1e-2, "ggnn": 1e-4}
 DEFAULT_LAYER_LAM = {"ggnn": 1e-6, "ggnn-no-decoder": 1e-3}
 #: the G-GNN training of Task C, over SpectralConfig's defaults: Adam in float32 — GST makes the
 #: loss piecewise discontinuous, where L-BFGS's line search stops at once
-TRAINING = {"optimizer": "adam", "dtype": "float32", "epochs": 3000, "K": 1, "width_factor": 1, "input": "xyz"}
+TRAINING: dict[str, Any] = {
+    "optimizer": "adam",
+    "dtype": "float32",
+    "epochs": 3000,
+    "K": 1,
+    "width_factor": 1,
+    "input": "xyz",
+}
 
 
 @dataclass
@@ -63,11 +72,11 @@ class CModesConfig:
     #: G-GNN with DEC: rotate the learned modes within their span to the sparsest basis
     localize: bool = True
     seed: int = 0
-    max_iter: int = 10000           # ADMM iteration cap
+    max_iter: int = 10000  # ADMM iteration cap
     #: B-orthonormal modes of (D - W) with the lumped mass (ADMM's Φᵀ B Φ = I; the G-GNN's
     #: SpectralConfig.mass)
     mass: bool = False
-    decoder: bool = True            # False: the no-DEC variant (G-GNN only)
+    decoder: bool = True  # False: the no-DEC variant (G-GNN only)
     #: the G-GNN's training options: SpectralConfig fields over TRAINING (ne, seed, mass and λ are
     #: set from this config)
     training: dict = field(default_factory=dict)
@@ -97,7 +106,9 @@ class CModesConfig:
         if unknown:
             raise GGConvError(f"unknown G-GNN training options: {', '.join(sorted(unknown))}")
         options = {k: v for k, v in self.training.items() if k not in ("ne", "seed", "mass", "lam")}
-        return replace(base, **options, ne=self.ne, seed=self.seed, mass=self.mass, lam=self.resolved_layer_lam())
+        return replace(
+            base, **options, ne=self.ne, seed=self.seed, mass=self.mass, lam=self.resolved_layer_lam()
+        )
 
     def validate(self, n_vertices: int | None = None) -> None:
         """The options alone, and with ``n_vertices`` their fit to the mesh."""
@@ -125,7 +136,7 @@ class CModesConfig:
 
 @dataclass
 class CModesResult:
-    modes: np.ndarray      # n_v x Ne, sorted by Rayleigh quotient
+    modes: np.ndarray  # n_v x Ne, sorted by Rayleigh quotient
     metrics: dict
     out_dir: Path | None
 
@@ -159,9 +170,12 @@ def mode_metrics(modes: np.ndarray, problem: Eigenproblem, vertices: np.ndarray,
     return {
         "EOR": _summary(metrics.orthonormality_errors(x, b)),
         "ER": _summary(metrics.eigen_residuals(problem.matrix, x, b)),
-        "SR": {"mean": float(sr_cum[-1]) if sr_cum.size else float("nan"), "per_mode": sr_cum,
-               "definition": metrics.SR_DEFINITION,
-               "per_mode_meaning": "SR of the projection (26) onto modes 0..j"},
+        "SR": {
+            "mean": float(sr_cum[-1]) if sr_cum.size else float("nan"),
+            "per_mode": sr_cum,
+            "definition": metrics.SR_DEFINITION,
+            "per_mode_meaning": "SR of the projection (26) onto modes 0..j",
+        },
         "sparsity": _summary(mask.mean(axis=0)),
         "support_area": _summary((area[:, None] * mask).sum(axis=0) / area.sum()),
         "zero_modes": int(np.sum(~mask.any(axis=0))),
@@ -187,21 +201,32 @@ def eigenvector_sparsity(laplacian, ne: int, mass: np.ndarray) -> dict:
     vecs = initial_modes(laplacian, ne, np.ones(laplacian.shape[0]))
     mask = support_mask(vecs)
     area = np.asarray(mass, dtype=np.float64)
-    return {"sparsity": float(mask.mean()),
-            "support_area": float(((area[:, None] * mask).sum(axis=0) / area.sum()).mean())}
+    return {
+        "sparsity": float(mask.mean()),
+        "support_area": float(((area[:, None] * mask).sum(axis=0) / area.sum()).mean()),
+    }
 
 
 @dataclass
 class Localization:
-    rotation: np.ndarray      # Ne x Ne orthogonal: the localized modes are basis @ rotation
+    rotation: np.ndarray  # Ne x Ne orthogonal: the localized modes are basis @ rotation
     iterations: int
     converged: bool
-    phi_minus_q: float        # ‖Φ - Q‖_F at the end (Q: the exactly sparse copy)
+    phi_minus_q: float  # ‖Φ - Q‖_F at the end (Q: the exactly sparse copy)
     seconds: float
 
 
-def localize_modes(basis: np.ndarray, p: float, sparsity: float, mass: np.ndarray | None = None, *,
-                   max_iter: int = 5000, rho: float = 1.0, growth: float = 1.005, tol: float = 1e-6) -> Localization:
+def localize_modes(
+    basis: np.ndarray,
+    p: float,
+    sparsity: float,
+    mass: np.ndarray | None = None,
+    *,
+    max_iter: int = 5000,
+    rho: float = 1.0,
+    growth: float = 1.005,
+    tol: float = 1e-6,
+) -> Localization:
     """The sparsest orthonormal basis of ``span(basis)``: (24) restricted to the span.
 
     For ``Ψ = X R`` with ``X`` (B-)orthonormal and ``R`` orthogonal, ``tr(ΨᵀLΨ) = tr(XᵀLX)`` does not
@@ -223,15 +248,17 @@ def localize_modes(basis: np.ndarray, p: float, sparsity: float, mass: np.ndarra
     rotation = np.eye(x.shape[1])
     phi, q, u = x.copy(), x.copy(), np.zeros_like(x)
     converged, it = False, 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         previous = rotation
         rotation = polar_factor(x.T @ (b[:, None] * (q - u)))
         phi = x @ rotation
         z = phi + u
         q = soft_threshold(z, sparsity / rho) if p == 1 else gst(z, sparsity / rho, p)
         u += phi - q
-        if (np.linalg.norm(phi - q) <= tol * np.linalg.norm(phi)
-                and np.linalg.norm(rotation - previous) <= tol):
+        if (
+            np.linalg.norm(phi - q) <= tol * np.linalg.norm(phi)
+            and np.linalg.norm(rotation - previous) <= tol
+        ):
             converged = True
             break
         rho *= growth
@@ -248,25 +275,46 @@ def _run_ggnn(mesh, mesh_ops, config: CModesConfig, out_dir, resume, device, pro
     parametric = config.layer == "pggc-param"
     try:
         run = train_spectral(
-            mesh.vertices, mesh_ops, spectral,
-            lambda c: PGGC(c.hidden, p=config.p, sparsity=c.lam, parametric=parametric, K=c.K),
-            out_dir=out_dir, resume=resume, device=device, progress=progress,
-            description=f"cmodes {config.layer}", decoder=config.decoder,
-            extra_config={"task": "cmodes", "p": config.p, "layer": config.layer})
+            mesh.vertices,
+            mesh_ops,
+            spectral,
+            lambda c: PGGC(c.hidden, p=config.p, sparsity=c.lam, parametric=parametric, K=c.K),  # type: ignore[arg-type]  # TRAINING sets K
+            out_dir=out_dir,
+            resume=resume,
+            device=device,
+            progress=progress,
+            description=f"cmodes {config.layer}",
+            decoder=config.decoder,
+            extra_config={"task": "cmodes", "p": config.p, "layer": config.layer},
+        )
     except RankDeficientError as exc:
-        raise GGConvError(f"{exc}: GST in the p-GGC layer zeroed whole channels; try a smaller --layer-lam "
-                          f"(now {config.resolved_layer_lam():g})") from None
-    info = {"iterations": run.result.epochs, "iterations_meaning": "epochs",
-            "seconds": run.result.seconds, "interrupted": run.result.interrupted,
-            "converged": run.result.converged, "history": run.result.history,
-            "training": asdict(spectral), "loss_weights": run.loss_weights}
+        raise GGConvError(
+            f"{exc}: GST in the p-GGC layer zeroed whole channels; try a smaller --layer-lam "
+            f"(now {config.resolved_layer_lam():g})"
+        ) from None
+    info = {
+        "iterations": run.result.epochs,
+        "iterations_meaning": "epochs",
+        "seconds": run.result.seconds,
+        "interrupted": run.result.interrupted,
+        "converged": run.result.converged,
+        "history": run.result.history,
+        "training": asdict(spectral),
+        "loss_weights": run.loss_weights,
+    }
     basis = run.basis
     if config.localizes:
-        step = localize_modes(basis, config.p, config.resolved_sparsity(), eigenproblem(mesh_ops, config.mass).mass)
+        step = localize_modes(
+            basis, config.p, config.resolved_sparsity(), eigenproblem(mesh_ops, config.mass).mass
+        )
         run.model.fold_output(step.rotation)
         basis = basis @ step.rotation
-        info["localization"] = {"iterations": step.iterations, "converged": step.converged,
-                                "phi_minus_q": step.phi_minus_q, "seconds": step.seconds}
+        info["localization"] = {
+            "iterations": step.iterations,
+            "converged": step.converged,
+            "phi_minus_q": step.phi_minus_q,
+            "seconds": step.seconds,
+        }
     return basis, info
 
 
@@ -275,19 +323,41 @@ def _run_admm(mesh, mesh_ops, config: CModesConfig):
 
     sparsity = config.resolved_sparsity()
     h = mesh_ops.stiffness if config.mass else mesh_ops.laplacian
-    res = admm_compressed_modes(h, config.ne, config.p, sparsity, mass=mesh_ops.mass if config.mass else None,
-                                max_iter=config.max_iter, seed=config.seed)
-    info = {"iterations": res.iterations, "iterations_meaning": "ADMM iterations",
-            "converged": res.converged,
-            "stopped_by": "residuals" if res.converged else f"iteration cap ({config.max_iter})",
-            "seconds": res.seconds, "phi_minus_q": res.phi_minus_q, "rho_final": res.rho,
-            "objective_start": res.objective_start, "objective_q": res.objective,
-            "objective_phi": res.objective_phi, "history": res.history}
+    res = admm_compressed_modes(
+        h,
+        config.ne,
+        config.p,
+        sparsity,
+        mass=mesh_ops.mass if config.mass else None,
+        max_iter=config.max_iter,
+        seed=config.seed,
+    )
+    info = {
+        "iterations": res.iterations,
+        "iterations_meaning": "ADMM iterations",
+        "converged": res.converged,
+        "stopped_by": "residuals" if res.converged else f"iteration cap ({config.max_iter})",
+        "seconds": res.seconds,
+        "phi_minus_q": res.phi_minus_q,
+        "rho_final": res.rho,
+        "objective_start": res.objective_start,
+        "objective_q": res.objective,
+        "objective_phi": res.objective_phi,
+        "history": res.history,
+    }
     return res.phi, info
 
 
-def compute_cmodes(mesh, mesh_ops, config: CModesConfig, *, out_dir: Path | None = None, resume: bool = False,
-                   device: str | None = "cpu", progress: bool = True) -> CModesResult:
+def compute_cmodes(
+    mesh,
+    mesh_ops,
+    config: CModesConfig,
+    *,
+    out_dir: Path | None = None,
+    resume: bool = False,
+    device: str | None = "cpu",
+    progress: bool = True,
+) -> CModesResult:
     """Compute the modes and their metrics (no files written besides the training checkpoint)."""
     config.validate(mesh_ops.n_vertices)
     t0 = time.perf_counter()
@@ -302,8 +372,11 @@ def compute_cmodes(mesh, mesh_ops, config: CModesConfig, *, out_dir: Path | None
     result = mode_metrics(modes, problem, mesh.vertices, mesh_ops.mass)
     result.update(info)
     result["eigenvectors"] = eigenvector_sparsity(mesh_ops.laplacian, config.ne, mesh_ops.mass)
-    result["config"] = {**asdict(config), "sparsity": config.resolved_sparsity(),
-                        "layer_lam": config.resolved_layer_lam() if config.method == "ggnn" else None}
+    result["config"] = {
+        **asdict(config),
+        "sparsity": config.resolved_sparsity(),
+        "layer_lam": config.resolved_layer_lam() if config.method == "ggnn" else None,
+    }
     result["mesh"] = {"name": mesh.name, "n_vertices": mesh.n_vertices}
     result["wall_seconds"] = time.perf_counter() - t0
     return CModesResult(modes, result, out_dir)
@@ -312,8 +385,10 @@ def compute_cmodes(mesh, mesh_ops, config: CModesConfig, *, out_dir: Path | None
 def write_outputs(mesh, mesh_ops, result: CModesResult, out_dir: Path, pictures: bool = True) -> list[Path]:
     from ._output import save_array, write_json
 
-    paths = [save_array(out_dir / "modes.npy", result.modes),
-             mesh.write(out_dir / "modes.ply", {"mode": result.modes})]
+    paths = [
+        save_array(out_dir / "modes.npy", result.modes),
+        mesh.write(out_dir / "modes.ply", {"mode": result.modes}),
+    ]
     result.metrics["pictures"] = _pictures(mesh, result, out_dir) if pictures else "off (--no-pictures)"
     if isinstance(result.metrics["pictures"], Path):
         paths.append(result.metrics["pictures"])
@@ -332,10 +407,15 @@ def _pictures(mesh, result: CModesResult, out_dir: Path):
         picks = np.unique(np.linspace(0, modes.shape[1] - 1, min(4, modes.shape[1])).round().astype(int))
         recon = metrics.reconstruct(modes, mesh.vertices)
         size = (300, 300)
-        recon_img = render_meshes([mesh.vertices, recon], mesh.triangles, size=size,
-                                  captions=["original", f"M^({modes.shape[1]}) (26)"])
-        fields_img = render_fields(mesh, modes[:, picks], captions=[f"mode {j}" for j in picks],
-                                   colormap="thresholded", size=size)
+        recon_img = render_meshes(
+            [mesh.vertices, recon],
+            mesh.triangles,
+            size=size,
+            captions=["original", f"M^({modes.shape[1]}) (26)"],
+        )
+        fields_img = render_fields(
+            mesh, modes[:, picks], captions=[f"mode {j}" for j in picks], colormap="thresholded", size=size
+        )
         h = max(recon_img.shape[0], fields_img.shape[0])
 
         def pad(img):
@@ -350,9 +430,18 @@ def _pictures(mesh, result: CModesResult, out_dir: Path):
         return f"skipped: rendering failed ({type(exc).__name__}: {exc})"
 
 
-def run_cmodes(mesh_path: str, config: CModesConfig, *, out: str | Path | None = None,
-               weights: str = "robust", resume: bool = False, device: str | None = "cpu",
-               progress: bool = True, pictures: bool = True, overwrite: bool = False) -> CModesResult:
+def run_cmodes(
+    mesh_path: str,
+    config: CModesConfig,
+    *,
+    out: str | Path | None = None,
+    weights: str = "robust",
+    resume: bool = False,
+    device: str | None = "cpu",
+    progress: bool = True,
+    pictures: bool = True,
+    overwrite: bool = False,
+) -> CModesResult:
     """``ggconv cmodes``: load, compute, write; returns the result (``out_dir`` set)."""
     from ..mesh import load_mesh
     from ..operators import build_operators
@@ -364,8 +453,9 @@ def run_cmodes(mesh_path: str, config: CModesConfig, *, out: str | Path | None =
     config.validate(mesh.n_vertices)
     mesh_ops = build_operators(mesh, weights)
     out_dir = output_dir(out, "cmodes", mesh.name, resume=resume, overwrite=overwrite)
-    result = compute_cmodes(mesh, mesh_ops, config, out_dir=out_dir, resume=resume, device=device,
-                            progress=progress)
+    result = compute_cmodes(
+        mesh, mesh_ops, config, out_dir=out_dir, resume=resume, device=device, progress=progress
+    )
     result.out_dir = out_dir
     write_outputs(mesh, mesh_ops, result, out_dir, pictures)
     return result

@@ -4,6 +4,7 @@
 vertex coordinates, trained on this one mesh with the loss (59); compared with the first Ne
 Lanczos eigenpairs of the same L.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict
@@ -35,8 +36,9 @@ def sggc_layer(layer: str):
     if layer not in LAYERS:
         raise GGConvError(f"unknown layer {layer!r} for this task; choose one of {', '.join(LAYERS)}")
     parametric = LAYERS[layer]
-    return lambda c: SGGC(c.hidden, parametric=parametric, K=DEFAULT_K[layer] if c.K is None else c.K,
-                           fidelity=c.lam)
+    return lambda c: SGGC(
+        c.hidden, parametric=parametric, K=DEFAULT_K[layer] if c.K is None else c.K, fidelity=c.lam
+    )
 
 
 def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs | None = None) -> dict:
@@ -62,10 +64,17 @@ def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs 
     elif known is not None and known.values[-1] >= top:
         spectrum, method = known.values, "the Lanczos baseline's"
     elif n > NEAREST_EIGSH_LIMIT:
-        below = "" if known is None else f" above the first {len(known.values)} eigenvalues (up to {known.values[-1]:.4g})"
-        return {"indices": None, "distances": None,
-                "reason": f"the largest learned Rayleigh quotient {top:.4g} lies{below}; more eigenvalues "
-                          f"are not computed above {NEAREST_EIGSH_LIMIT:,} vertices"}
+        below = (
+            ""
+            if known is None
+            else f" above the first {len(known.values)} eigenvalues (up to {known.values[-1]:.4g})"
+        )
+        return {
+            "indices": None,
+            "distances": None,
+            "reason": f"the largest learned Rayleigh quotient {top:.4g} lies{below}; more eigenvalues "
+            f"are not computed above {NEAREST_EIGSH_LIMIT:,} vertices",
+        }
     else:
         solver = known.solver if known is not None and known.solver is not None else ShiftInvert(lap, mass)
         method, k = "eigsh", 2 * len(learned) + 2
@@ -77,24 +86,40 @@ def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs 
             if values[-1] >= top:
                 spectrum = values
             elif k >= min(NEAREST_MAX_PAIRS, n - 2):
-                return {"indices": None, "distances": None,
-                        "reason": f"more than {k} eigenvalues lie below the largest learned Rayleigh "
-                                  f"quotient {top:.4g} (the {k}th is {values[-1]:.4g})"}
+                return {
+                    "indices": None,
+                    "distances": None,
+                    "reason": f"more than {k} eigenvalues lie below the largest learned Rayleigh "
+                    f"quotient {top:.4g} (the {k}th is {values[-1]:.4g})",
+                }
             else:
                 k *= 2
     index = np.abs(spectrum[None, :] - learned[:, None]).argmin(axis=1)
-    return {"indices": index.tolist(), "distances": np.abs(spectrum[index] - learned).tolist(),
-            "method": method, "n_eigenvalues_computed": int(len(spectrum))}
+    return {
+        "indices": index.tolist(),
+        "distances": np.abs(spectrum[index] - learned).tolist(),
+        "method": method,
+        "n_eigenvalues_computed": int(len(spectrum)),
+    }
 
 
-def lanczos_baseline(mesh_ops: Operators, vertices: np.ndarray, ne: int, mass: bool = False) -> tuple[dict, Eigenpairs]:
+def lanczos_baseline(
+    mesh_ops: Operators, vertices: np.ndarray, ne: int, mass: bool = False
+) -> tuple[dict, Eigenpairs]:
     """The first Ne eigenpairs of the same problem (L, or (D - W, B) with ``mass``), their
     reconstruction SR (26)-(27) and time."""
     problem = eigenproblem(mesh_ops, mass)
     pairs = lanczos_eigenpairs(problem.matrix, ne, mass=problem.mass)
     recon = metrics.reconstruct(pairs.vectors, vertices, problem.mass)
-    return ({"eigenvalues": pairs.values, "SR": metrics.sr(vertices, recon), "seconds": pairs.seconds,
-             "method": pairs.method}, pairs)
+    return (
+        {
+            "eigenvalues": pairs.values,
+            "SR": metrics.sr(vertices, recon),
+            "seconds": pairs.seconds,
+            "method": pairs.method,
+        },
+        pairs,
+    )
 
 
 def order_by_rayleigh(basis: np.ndarray, mesh_ops: Operators, mass: bool = False) -> np.ndarray:
@@ -110,29 +135,50 @@ def save_model(path: Path, run: SpectralRun, config: SpectralConfig, layer: str)
     x^0 (:mod:`ggconv.serialization`: data only)."""
     from ..serialization import save_state
 
-    state = {"state_dict": run.model.state_dict(), "layer": layer, "config": asdict(config),
-             "network_input": run.network_input}
+    state = {
+        "state_dict": run.model.state_dict(),
+        "layer": layer,
+        "config": asdict(config),
+        "network_input": run.network_input,
+    }
     return save_state(path, state, "eigen-model")
 
 
-def write_results(out: Path, mesh: Mesh, mesh_ops: Operators, run: SpectralRun, config: SpectralConfig,
-                  layer: str, pictures: bool = True) -> dict:
+def write_results(
+    out: Path,
+    mesh: Mesh,
+    mesh_ops: Operators,
+    run: SpectralRun,
+    config: SpectralConfig,
+    layer: str,
+    pictures: bool = True,
+) -> dict:
     """Everything ``ggconv eigen`` writes: metrics.json, the functions (npy, ply), figures."""
     basis = order_by_rayleigh(run.basis, mesh_ops, config.mass)
     found = basis_metrics(basis, mesh_ops, mesh.vertices, config.mass)
     lanczos, lanczos_pairs = lanczos_baseline(mesh_ops, mesh.vertices, config.ne, config.mass)
     problem = eigenproblem(mesh_ops, config.mass)
     result = {
-        "mesh": mesh.name, "n_vertices": mesh.n_vertices, "ne": config.ne, "layer": layer,
+        "mesh": mesh.name,
+        "n_vertices": mesh.n_vertices,
+        "ne": config.ne,
+        "layer": layer,
         "problem": problem.description,
-        "ER": found["ER"], "EOR": found["EOR"], "SR": found["SR"],
-        "SR_definition": metrics.SR_DEFINITION, "eigenvalues": found["eigenvalues"],
-        "epochs": run.result.epochs, "seconds": run.result.seconds,
-        "interrupted": run.result.interrupted, "lanczos": lanczos,
+        "ER": found["ER"],
+        "EOR": found["EOR"],
+        "SR": found["SR"],
+        "SR_definition": metrics.SR_DEFINITION,
+        "eigenvalues": found["eigenvalues"],
+        "epochs": run.result.epochs,
+        "seconds": run.result.seconds,
+        "interrupted": run.result.interrupted,
+        "lanczos": lanczos,
         "nearest_eigen": nearest_eigen(problem, found["eigenvalues"], lanczos_pairs),
-        "config": asdict(config), "training_dtype": run.dtype,
+        "config": asdict(config),
+        "training_dtype": run.dtype,
         "float64_from_epoch": run.float64_from,
-        "weights": mesh_ops.weights_kind, "converged": run.result.converged,
+        "weights": mesh_ops.weights_kind,
+        "converged": run.result.converged,
         "history": run.result.history,
     }
     save_vertex_arrays(out, "eigenfunctions", basis, mesh)
@@ -148,12 +194,30 @@ def write_results(out: Path, mesh: Mesh, mesh_ops: Operators, run: SpectralRun, 
     return result
 
 
-def run_eigen(mesh: Mesh, mesh_ops: Operators, config: SpectralConfig, layer: str = "sggc-param", *,
-              out: Path, resume: bool = False, device: str | None = "cpu", progress: bool = True,
-              pictures: bool = True) -> dict:
+def run_eigen(
+    mesh: Mesh,
+    mesh_ops: Operators,
+    config: SpectralConfig,
+    layer: str = "sggc-param",
+    *,
+    out: Path,
+    resume: bool = False,
+    device: str | None = "cpu",
+    progress: bool = True,
+    pictures: bool = True,
+) -> dict:
     """Train, evaluate and write the results of Task A into ``out``."""
     factory = sggc_layer(layer)
-    run = train_spectral(mesh.vertices, mesh_ops, config, factory, out_dir=out, resume=resume,
-                         device=device, progress=progress, description=f"eigen {mesh.name}",
-                         extra_config={"layer": layer, "weights": mesh_ops.weights_kind})
+    run = train_spectral(
+        mesh.vertices,
+        mesh_ops,
+        config,
+        factory,
+        out_dir=out,
+        resume=resume,
+        device=device,
+        progress=progress,
+        description=f"eigen {mesh.name}",
+        extra_config={"layer": layer, "weights": mesh_ops.weights_kind},
+    )
     return write_results(out, mesh, mesh_ops, run, config, layer, pictures)

@@ -36,6 +36,7 @@ compared with the ground truth: PSNR over the object pixels, DSSIM = (1 - SSIM)/
 whole image (:mod:`ggconv.metrics`). A checkpoint is written after every epoch; Ctrl-C stops
 after the current batch and the results so far are written; ``resume=True`` continues.
 """
+
 from __future__ import annotations
 
 import copy
@@ -43,6 +44,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -59,10 +61,12 @@ CHECKPOINT_NAME = "field-checkpoint.safetensors"
 #: the trained MLP (the best validation epoch), with its configuration (ggconv.serialization)
 MODEL_NAME = "model.safetensors"
 _EMBEDDING_CACHE_VERSION = "3"
-SR_DEFINITION = ("SR = ||M - M^(K)||_F / n_v (27) with M^(K) = Φ Φᵀ M (26); ggnn-paper: Φ = the raw "
-                 "G-GNN output, as in Tasks A/B; ggnn and lbo: an orthonormal (QR) basis of the span of the N "
-                 "functions, since they are not orthonormal (ψ = D^-1/2 φ; B-orthonormal); rff/xyz: none. "
-                 "sr_span: the projection onto the span (QR) for all")
+SR_DEFINITION = (
+    "SR = ||M - M^(K)||_F / n_v (27) with M^(K) = Φ Φᵀ M (26); ggnn-paper: Φ = the raw "
+    "G-GNN output, as in Tasks A/B; ggnn and lbo: an orthonormal (QR) basis of the span of the N "
+    "functions, since they are not orthonormal (ψ = D^-1/2 φ; B-orthonormal); rff/xyz: none. "
+    "sr_span: the projection onto the span (QR) for all"
+)
 
 
 @dataclass
@@ -72,10 +76,10 @@ class FieldConfig:
     embedding: str = "ggnn"
     ne: int = 35
     #: passes over the training rays; chosen so that one N = 35 run on 40 views of 256 x 256
-    #: fits in 10 minutes on a 2-core machine (benchmarks/reproduce_fields.py --speed, RESULTS.md)
+    #: fits in 10 minutes on a 2-core machine (benchmarks/results/fields-speed.md)
     epochs: int = 80
-    #: INF uses 1e-4 over 1000 epochs; within our budget 1e-3 learns far faster (spot, 256², lbo
-    #: N = 35, 8 epochs: test PSNR 26.0 dB at 1e-3, 24.8 at 3e-3, 18.9 at 1e-4)
+    #: INF uses 1e-4 over 1000 epochs; within our budget 1e-3 learns far faster than 1e-4 or 3e-3
+    #: (a one-off comparison on spot, lbo N = 35, 8 epochs; no recorded section)
     lr: float = 1e-3
     batch_size: int = 4096
     hidden: int = 128
@@ -88,14 +92,19 @@ class FieldConfig:
 
     def validate(self, n_vertices: int | None = None) -> None:
         if self.embedding not in EMBEDDINGS:
-            raise GGConvError(f"unknown --embedding {self.embedding!r}; choose one of {', '.join(EMBEDDINGS)}")
+            raise GGConvError(
+                f"unknown --embedding {self.embedding!r}; choose one of {', '.join(EMBEDDINGS)}"
+            )
         if self.ne < 1:
             raise GGConvError(f"--ne must be at least 1, got {self.ne}")
         if n_vertices is not None:
             limit = n_vertices - 1 if self.embedding == "lbo" else n_vertices
             if self.ne > limit:
-                why = (f" less one: lbo drops the constant eigenfunction, so N <= {limit}"
-                       if self.embedding == "lbo" else "")
+                why = (
+                    f" less one: lbo drops the constant eigenfunction, so N <= {limit}"
+                    if self.embedding == "lbo"
+                    else ""
+                )
                 raise GGConvError(f"--ne {self.ne} exceeds the {n_vertices} vertices of the mesh{why}")
         if self.epochs < 0:
             raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
@@ -156,15 +165,23 @@ def unit_range(columns: np.ndarray) -> np.ndarray:
 def _computational(vertices: np.ndarray, triangles: np.ndarray):
     from ..mesh import mesh_from_arrays
 
-    mesh = mesh_from_arrays(np.asarray(vertices, dtype=np.float64), np.asarray(triangles, dtype=np.int64),
-                            name="field", normalize=False)
+    mesh = mesh_from_arrays(
+        np.asarray(vertices, dtype=np.float64),
+        np.asarray(triangles, dtype=np.int64),
+        name="field",
+        normalize=False,
+    )
     if mesh.n_vertices != len(vertices) or not np.array_equal(mesh.vertex_map, np.arange(len(vertices))):
-        raise GGConvError(f"the field data's mesh is not a computational mesh: {len(vertices)} vertices "
-                          f"become {mesh.n_vertices} (or move) once welded (regenerate it with 'ggconv field-data')")
+        raise GGConvError(
+            f"the field data's mesh is not a computational mesh: {len(vertices)} vertices "
+            f"become {mesh.n_vertices} (or move) once welded (regenerate it with 'ggconv field-data')"
+        )
     return mesh
 
 
-def lbo_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, ne: int) -> tuple[np.ndarray, np.ndarray, dict]:
+def lbo_eigenfunctions(
+    vertices: np.ndarray, triangles: np.ndarray, ne: int
+) -> tuple[np.ndarray, np.ndarray, dict]:
     """The first ``ne`` non-constant eigenpairs of ``S φ = λ B φ`` (cotangent stiffness, lumped
     mass), INF's embedding before its rescaling: ``(values (ne,), vectors (n_v, ne), info)``,
     with ``vectorsᵀ B vectors = I``."""
@@ -173,13 +190,20 @@ def lbo_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, ne: int) -> 
 
     mesh = _computational(vertices, triangles)
     if ne + 1 > mesh.n_vertices:
-        raise GGConvError(f"--ne {ne} exceeds the {mesh.n_vertices - 1} non-constant eigenfunctions "
-                          f"of the {mesh.n_vertices}-vertex mesh")
+        raise GGConvError(
+            f"--ne {ne} exceeds the {mesh.n_vertices - 1} non-constant eigenfunctions "
+            f"of the {mesh.n_vertices}-vertex mesh"
+        )
     mesh_ops = build_operators(mesh, "cotan-clamped")
     pairs = lanczos_eigenpairs(mesh_ops.stiffness, ne + 1, mass=mesh_ops.mass)
-    info = {"eigenvalues": pairs.values[1:], "dropped_eigenvalue": float(pairs.values[0]),
-            "solver": pairs.method, "solver_seconds": pairs.seconds,
-            "negative_cotangent_weights_clamped": mesh_ops.n_negative_weights, "mass": "lumped (16)"}
+    info = {
+        "eigenvalues": pairs.values[1:],
+        "dropped_eigenvalue": float(pairs.values[0]),
+        "solver": pairs.method,
+        "solver_seconds": pairs.seconds,
+        "negative_cotangent_weights_clamped": mesh_ops.n_negative_weights,
+        "mass": "lumped (16)",
+    }
     return pairs.values[1:], pairs.vectors[:, 1:], info
 
 
@@ -193,8 +217,15 @@ def ggnn_config(kind: str, ne: int, seed: int, epochs: int | None = None):
     return config if epochs is None else replace(config, epochs=epochs)
 
 
-def ggnn_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, config, *, progress: bool = True,
-                        device: str | None = "cpu", drop_trivial: bool = False) -> tuple[np.ndarray, dict]:
+def ggnn_eigenfunctions(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    config,
+    *,
+    progress: bool = True,
+    device: str | None = "cpu",
+    drop_trivial: bool = False,
+) -> tuple[np.ndarray, dict]:
     """Ne learned eigenfunctions: ``ggconv eigen``'s G-GNN (one parametric S-GGC layer, the loss
     (59), trained as ``config`` says) on the normalized Laplacian (robust weights), columns sorted
     by Rayleigh quotient. ``drop_trivial``: the lowest column (≈ the null vector D^1/2 1) is
@@ -207,21 +238,39 @@ def ggnn_eigenfunctions(vertices: np.ndarray, triangles: np.ndarray, config, *, 
 
     mesh = _computational(vertices, triangles)
     mesh_ops = build_operators(mesh)
-    run = train_spectral(mesh.vertices, mesh_ops, config, sggc_layer("sggc-param"), out_dir=None,
-                         device=device, progress=progress, description=f"G-GNN embedding (Ne {config.ne})")
+    run = train_spectral(
+        mesh.vertices,
+        mesh_ops,
+        config,
+        sggc_layer("sggc-param"),
+        out_dir=None,
+        device=device,
+        progress=progress,
+        description=f"G-GNN embedding (Ne {config.ne})",
+    )
     basis = order_by_rayleigh(run.basis, mesh_ops, config.mass)
     found = basis_metrics(basis, mesh_ops, mesh.vertices, config.mass)
-    info = {"layer": "sggc-param", "spectral_config": asdict(config), "weights": mesh_ops.weights_kind,
-            "ER": found["ER"], "EOR": found["EOR"], "eigenvalues": found["eigenvalues"],
-            "train_seconds": run.result.seconds, "epochs": run.result.epochs,
-            "interrupted": run.result.interrupted}
+    info = {
+        "layer": "sggc-param",
+        "spectral_config": asdict(config),
+        "weights": mesh_ops.weights_kind,
+        "ER": found["ER"],
+        "EOR": found["EOR"],
+        "eigenvalues": found["eigenvalues"],
+        "train_seconds": run.result.seconds,
+        "epochs": run.result.epochs,
+        "interrupted": run.result.interrupted,
+    }
     if run.result.interrupted:
         raise KeyboardInterrupt
     if drop_trivial:
         degrees = np.maximum(mesh_ops.degrees, np.finfo(float).tiny)
         basis = basis[:, 1:] / np.sqrt(degrees)[:, None]
-        info.update(eigenvalues=found["eigenvalues"][1:], dropped_eigenvalue=float(found["eigenvalues"][0]),
-                    functions="psi = D^-1/2 phi, the lowest learned phi dropped")
+        info.update(
+            eigenvalues=found["eigenvalues"][1:],
+            dropped_eigenvalue=float(found["eigenvalues"][0]),
+            functions="psi = D^-1/2 phi, the lowest learned phi dropped",
+        )
     return basis, info
 
 
@@ -231,13 +280,27 @@ def rff_frequencies(k: int, scale: float, seed: int) -> np.ndarray:
 
 
 def _embedding_key(kind: str, vertices, triangles, ne: int, seed: int, extra: dict) -> str:
-    return array_fingerprint(f"ggconv-field-embedding-{_EMBEDDING_CACHE_VERSION}-{kind}-{ne}-{seed}-{sorted(extra.items())}",
-                             np.asarray(vertices, dtype=np.float64), np.asarray(triangles, dtype=np.int64))
+    return array_fingerprint(
+        f"ggconv-field-embedding-{_EMBEDDING_CACHE_VERSION}-{kind}-{ne}-{seed}-{sorted(extra.items())}",
+        np.asarray(vertices, dtype=np.float64),
+        np.asarray(triangles, dtype=np.int64),
+    )
 
 
-def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne: int, seed: int = 0, *,
-                      rff_scale: float = RFF_SCALE, ggnn_epochs: int | None = None, cache: bool = True,
-                      cache_dir=None, progress: bool = True, device: str | None = "cpu") -> Embedding:
+def compute_embedding(
+    kind: str,
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    ne: int,
+    seed: int = 0,
+    *,
+    rff_scale: float = RFF_SCALE,
+    ggnn_epochs: int | None = None,
+    cache: bool = True,
+    cache_dir=None,
+    progress: bool = True,
+    device: str | None = "cpu",
+) -> Embedding:
     """The ``kind`` embedding of a mesh (see the module docstring).
 
     ``lbo`` and ``ggnn`` are cached on disk beside the operators (``$GGCONV_CACHE_DIR`` or
@@ -255,33 +318,50 @@ def compute_embedding(kind: str, vertices: np.ndarray, triangles: np.ndarray, ne
     if kind == "rff":
         k = max(1, (ne - 3) // 2)
         freq = rff_frequencies(k, rff_scale, seed)
-        return Embedding(kind, vertices.astype(np.float32), frequencies=freq,
-                         info={"dim": 2 * k + 3, "frequencies": k, "scale": rff_scale, "seed": seed})
+        return Embedding(
+            kind,
+            vertices.astype(np.float32),
+            frequencies=freq,
+            info={"dim": 2 * k + 3, "frequencies": k, "scale": rff_scale, "seed": seed},
+        )
     if ne > n_v or (kind in ("lbo", "ggnn") and ne + 1 > n_v):
         raise GGConvError(f"--ne {ne} is too large for the {n_v}-vertex mesh")
-    extra = {}
+    extra: dict[str, Any] = {}
     if kind in LEARNED:  # every setting of the G-GNN, so a changed default never reuses a stale basis
-        drop_trivial = kind == "ggnn"   # ggnn-paper stays the paper's N raw outputs
+        drop_trivial = kind == "ggnn"  # ggnn-paper stays the paper's N raw outputs
         spectral = ggnn_config(kind, ne + drop_trivial, seed, ggnn_epochs)
         extra = {**asdict(spectral), "layer": "sggc-param", "weights": "robust"}
-    name = f"field-embedding-{_embedding_key(kind, vertices, triangles, ne, seed, extra)}.npz" if cache else None
+    name: str | None = (
+        f"field-embedding-{_embedding_key(kind, vertices, triangles, ne, seed, extra)}.npz" if cache else None
+    )
     cached = _cache.load(name, cache_dir) if name is not None else None
-    if cached is not None and cached.get("basis", np.empty(0)).shape == (n_v, ne) and "eigenvalues" in cached:
+    if (
+        name is not None
+        and cached is not None
+        and cached.get("basis", np.empty(0)).shape == (n_v, ne)
+        and "eigenvalues" in cached
+    ):
         basis = cached["basis"]
-        info = {"eigenvalues": cached["eigenvalues"], **{k: float(cached[k]) for k in ("ER", "EOR") if k in cached},
-                "cached": str(_cache.cache_dir(cache_dir) / name)}
+        info: dict[str, Any] = {
+            "eigenvalues": cached["eigenvalues"],
+            **{k: float(cached[k]) for k in ("ER", "EOR") if k in cached},
+            "cached": str(_cache.cache_dir(cache_dir) / name),
+        }
         return Embedding(kind, unit_range(basis).astype(np.float32), basis=basis, info={"dim": ne, **info})
     t0 = time.perf_counter()
     if kind == "lbo":
         values, basis, info = lbo_eigenfunctions(vertices, triangles, ne)
     else:
-        basis, info = ggnn_eigenfunctions(vertices, triangles, spectral, progress=progress, device=device,
-                                          drop_trivial=drop_trivial)
+        basis, info = ggnn_eigenfunctions(
+            vertices, triangles, spectral, progress=progress, device=device, drop_trivial=drop_trivial
+        )
         values = info["eigenvalues"]
     info["seconds"] = time.perf_counter() - t0
     if name is not None:
         arrays = {"basis": basis, "eigenvalues": np.asarray(values)}
-        _cache.save(name, {**arrays, **{k: np.asarray(info[k]) for k in ("ER", "EOR") if k in info}}, cache_dir)
+        _cache.save(
+            name, {**arrays, **{k: np.asarray(info[k]) for k in ("ER", "EOR") if k in info}}, cache_dir
+        )
     return Embedding(kind, unit_range(basis).astype(np.float32), basis=basis, info={"dim": ne, **info})
 
 
@@ -318,7 +398,11 @@ def _predict(model, x, chunk: int = 65536):
     import torch
 
     with torch.no_grad():
-        return torch.cat([model(x[i:i + chunk]) for i in range(0, len(x), chunk)]) if len(x) else x.new_zeros((0, 3))
+        return (
+            torch.cat([model(x[i : i + chunk]) for i in range(0, len(x), chunk)])
+            if len(x)
+            else x.new_zeros((0, 3))
+        )
 
 
 def render_view(model, embedding: Embedding, triangles: np.ndarray, view) -> np.ndarray:
@@ -344,17 +428,27 @@ def _check_data(data) -> None:
     for view in data.views:
         face = np.asarray(view.face)
         if face.size and (face.min() < 0 or face.max() >= len(data.triangles)):
-            raise GGConvError(f"{data.path}: a view hits triangle {int(face.max())}, outside the mesh's "
-                              f"{len(data.triangles)} triangles")
+            raise GGConvError(
+                f"{data.path}: a view hits triangle {int(face.max())}, outside the mesh's "
+                f"{len(data.triangles)} triangles"
+            )
         if len(face) != int(np.count_nonzero(view.mask)) or np.asarray(view.bary).shape != (len(face), 3):
             raise GGConvError(f"{data.path}: a {view.split} view's hits do not match its mask")
     if np.asarray(data.triangles).size and np.asarray(data.triangles).max() >= n_v:
         raise GGConvError(f"{data.path}: a triangle indexes past the {n_v} vertices")
 
 
-def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: bool = True,
-                resume: bool = False, device: str | None = "cpu", pictures: bool = True,
-                cache: bool = True) -> dict:
+def train_field(
+    data,
+    config: FieldConfig,
+    out_dir: str | Path,
+    *,
+    progress: bool = True,
+    resume: bool = False,
+    device: str | None = "cpu",
+    pictures: bool = True,
+    cache: bool = True,
+) -> dict:
     """Fit an INF to ``data`` (a :class:`~ggconv.tasks.field_data.FieldData`) and write into
     ``out_dir``: ``metrics.json``, ``model.safetensors`` (the best epoch), ``embedding.npy`` (the
     per-vertex features the MLP saw, n_v x d0), ``test_XX.png`` and ``test_grid.png``
@@ -367,8 +461,14 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
     from ..nn.field import IntrinsicField
     from ..render import save_png
     from ..serialization import save_state
-    from ..training import (check_optimizer_state, check_resume_config, read_checkpoint, resolve_device, restore,
-                            write_checkpoint)
+    from ..training import (
+        check_optimizer_state,
+        check_resume_config,
+        read_checkpoint,
+        resolve_device,
+        restore,
+        write_checkpoint,
+    )
     from ._output import save_array, write_json
 
     config.validate(len(data.vertices))
@@ -383,9 +483,18 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
     dev = resolve_device(device)
     t_start = time.perf_counter()
     triangles = np.asarray(data.triangles, dtype=np.int64)
-    embedding = compute_embedding(config.embedding, data.vertices, triangles, config.ne, config.seed,
-                                  rff_scale=config.rff_scale, ggnn_epochs=config.ggnn_epochs, cache=cache,
-                                  progress=progress, device=device)
+    embedding = compute_embedding(
+        config.embedding,
+        data.vertices,
+        triangles,
+        config.ne,
+        config.seed,
+        rff_scale=config.rff_scale,
+        ggnn_epochs=config.ggnn_epochs,
+        cache=cache,
+        progress=progress,
+        device=device,
+    )
     embedding_seconds = time.perf_counter() - t_start
     x_train, y_train = split_rays(embedding, triangles, data.split("train"))
     x_val, y_val = split_rays(embedding, triangles, data.split("val"))
@@ -396,25 +505,41 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     generator = torch.Generator().manual_seed(config.seed)
     epoch, train_seconds, history = 0, 0.0, []
-    best = {"epoch": 0, "val_loss": math.inf, "state": copy.deepcopy(model.state_dict())}
+    best: dict[str, Any] = {"epoch": 0, "val_loss": math.inf, "state": copy.deepcopy(model.state_dict())}
     if state is not None:
+
         def load() -> None:
             nonlocal epoch, train_seconds, history, best
             model.load_state_dict(state["model"])
             check_optimizer_state(state["optimizer"], list(model.parameters()))
             optimizer.load_state_dict(state["optimizer"])
             generator.set_state(state["generator"])
-            epoch, train_seconds, history = int(state["epoch"]), float(state["seconds"]), list(state["history"])
+            epoch, train_seconds, history = (
+                int(state["epoch"]),
+                float(state["seconds"]),
+                list(state["history"]),
+            )
             saved = state["best"]
-            copy.deepcopy(model).load_state_dict(saved["state"])   # the best epoch's weights fit too
+            copy.deepcopy(model).load_state_dict(saved["state"])  # the best epoch's weights fit too
             best = {**saved, "epoch": int(saved["epoch"]), "val_loss": float(saved["val_loss"])}
 
         restore(out_dir, CHECKPOINT_NAME, load)
 
     def save_checkpoint() -> None:
-        write_checkpoint(checkpoint, {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "epoch": epoch,
-                                      "seconds": train_seconds, "history": history, "best": best,
-                                      "generator": generator.get_state(), "config": run_config}, "field-checkpoint")
+        write_checkpoint(
+            checkpoint,
+            {
+                "model": model.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "epoch": epoch,
+                "seconds": train_seconds,
+                "history": history,
+                "best": best,
+                "generator": generator.get_state(),
+                "config": run_config,
+            },
+            "field-checkpoint",
+        )
 
     def validate() -> tuple[float, float]:
         pred = _predict(model, x_val)
@@ -425,8 +550,16 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
     from tqdm.auto import tqdm
 
     n_rays = len(x_train)
-    bar = tqdm(total=config.epochs, initial=min(epoch, config.epochs), desc=f"field {config.embedding} N={config.ne}",
-               unit="epoch", disable=not progress, dynamic_ncols=True, mininterval=0.5, leave=False)
+    bar = tqdm(
+        total=config.epochs,
+        initial=min(epoch, config.epochs),
+        desc=f"field {config.embedding} N={config.ne}",
+        unit="epoch",
+        disable=not progress,
+        dynamic_ncols=True,
+        mininterval=0.5,
+        leave=False,
+    )
     interrupted, rays_done = False, 0
     t0 = t_loop = time.perf_counter()
     try:
@@ -435,7 +568,7 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
             perm = torch.randperm(n_rays, generator=generator).to(dev)
             total, batches = 0.0, 0
             for i in range(0, n_rays, config.batch_size):
-                idx = perm[i:i + config.batch_size]
+                idx = perm[i : i + config.batch_size]
                 optimizer.zero_grad(set_to_none=True)
                 loss = (model(x_train[idx]) - y_train[idx]).abs().mean()
                 loss.backward()
@@ -447,12 +580,25 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
             model.eval()
             val_loss, val_psnr = validate()
             if val_loss < best["val_loss"]:
-                best = {"epoch": epoch, "val_loss": val_loss, "val_psnr": val_psnr,
-                        "state": copy.deepcopy(model.state_dict())}
+                best = {
+                    "epoch": epoch,
+                    "val_loss": val_loss,
+                    "val_psnr": val_psnr,
+                    "state": copy.deepcopy(model.state_dict()),
+                }
             elapsed = train_seconds + time.perf_counter() - t0
-            history.append({"epoch": epoch, "loss": total / max(batches, 1), "val_loss": val_loss,
-                            "val_psnr": val_psnr, "seconds": elapsed})
-            bar.set_postfix({"loss": f"{total / max(batches, 1):.4f}", "val PSNR": f"{val_psnr:.2f}"}, refresh=False)
+            history.append(
+                {
+                    "epoch": epoch,
+                    "loss": total / max(batches, 1),
+                    "val_loss": val_loss,
+                    "val_psnr": val_psnr,
+                    "seconds": elapsed,
+                }
+            )
+            bar.set_postfix(
+                {"loss": f"{total / max(batches, 1):.4f}", "val PSNR": f"{val_psnr:.2f}"}, refresh=False
+            )
             bar.update(1)
             t_now = time.perf_counter()
             train_seconds += t_now - t0
@@ -482,27 +628,50 @@ def train_field(data, config: FieldConfig, out_dir: str | Path, *, progress: boo
     render_seconds = time.perf_counter() - t_render
     seconds_total = time.perf_counter() - t_start
     result = {
-        "data": str(data.path), "embedding": config.embedding, "ne": config.ne, "input_dim": embedding.dim,
-        "psnr": {"mean": float(np.mean(per_psnr)), "per_view": per_psnr,
-                 "definition": "10 log10(1 / MSE) over the object pixels of each test view, colours in [0, 1]"},
-        "dssim": {"mean": float(np.mean(per_dssim)), "per_view": per_dssim,
-                  "definition": "(1 - SSIM) / 2 over the whole image (white background), Gaussian SSIM "
-                                "sigma 1.5, K1 0.01, K2 0.03"},
-        "sr": embedding_sr(embedding, data.vertices), "sr_definition": SR_DEFINITION,
+        "data": str(data.path),
+        "embedding": config.embedding,
+        "ne": config.ne,
+        "input_dim": embedding.dim,
+        "psnr": {
+            "mean": float(np.mean(per_psnr)),
+            "per_view": per_psnr,
+            "definition": "10 log10(1 / MSE) over the object pixels of each test view, colours in [0, 1]",
+        },
+        "dssim": {
+            "mean": float(np.mean(per_dssim)),
+            "per_view": per_dssim,
+            "definition": "(1 - SSIM) / 2 over the whole image (white background), Gaussian SSIM "
+            "sigma 1.5, K1 0.01, K2 0.03",
+        },
+        "sr": embedding_sr(embedding, data.vertices),
+        "sr_definition": SR_DEFINITION,
         "sr_span": embedding_sr(embedding, data.vertices, span=True),
-        "seconds": seconds_total, "embedding_seconds": embedding_seconds, "train_seconds": train_seconds,
+        "seconds": seconds_total,
+        "embedding_seconds": embedding_seconds,
+        "train_seconds": train_seconds,
         "render_seconds": render_seconds,
         # training throughput of this sitting: the whole epoch loop (steps, validation, checkpoints)
         "rays_per_second": (rays_done / loop_seconds if rays_done and loop_seconds > 0 else None),
-        "n_train_rays": n_rays, "n_val_rays": len(x_val),
+        "n_train_rays": n_rays,
+        "n_val_rays": len(x_val),
         "n_views": {s: len(data.split(s)) for s in ("train", "val", "test")},
-        "image_size": list(data.size), "epochs": epoch, "best_epoch": best["epoch"],
-        "best_val_loss": best["val_loss"], "best_val_psnr": best.get("val_psnr"),
-        "interrupted": interrupted, "config": asdict(config), "embedding_info": embedding.info,
-        "torch_threads": torch.get_num_threads(), "device": str(dev), "history": history,
+        "image_size": list(data.size),
+        "epochs": epoch,
+        "best_epoch": best["epoch"],
+        "best_val_loss": best["val_loss"],
+        "best_val_psnr": best.get("val_psnr"),
+        "interrupted": interrupted,
+        "config": asdict(config),
+        "embedding_info": embedding.info,
+        "torch_threads": torch.get_num_threads(),
+        "device": str(dev),
+        "history": history,
     }
-    save_state(out_dir / MODEL_NAME, {"state_dict": best["state"], "in_features": embedding.dim,
-                                      "config": asdict(config)}, "field-model")
+    save_state(
+        out_dir / MODEL_NAME,
+        {"state_dict": best["state"], "in_features": embedding.dim, "config": asdict(config)},
+        "field-model",
+    )
     save_array(out_dir / "embedding.npy", embedding.vertex_features)
     if embedding.frequencies is not None:
         save_array(out_dir / "rff_frequencies.npy", embedding.frequencies)
@@ -522,8 +691,17 @@ def view_grid(pairs: list[tuple[np.ndarray, np.ndarray]], max_views: int = 8) ->
     return np.concatenate([top, bottom], axis=0)
 
 
-def run_field(data_path, config: FieldConfig, *, out=None, resume: bool = False, progress: bool = True,
-              device: str | None = "cpu", pictures: bool = True, overwrite: bool = False) -> tuple[Path, dict]:
+def run_field(
+    data_path,
+    config: FieldConfig,
+    *,
+    out=None,
+    resume: bool = False,
+    progress: bool = True,
+    device: str | None = "cpu",
+    pictures: bool = True,
+    overwrite: bool = False,
+) -> tuple[Path, dict]:
     """``ggconv field``: load the data, validate, train, write; returns ``(out_dir, metrics)``."""
     from ._output import output_dir
     from .field_data import load_field_data
@@ -534,5 +712,6 @@ def run_field(data_path, config: FieldConfig, *, out=None, resume: bool = False,
     _check_data(data)
     name = f"{Path(str(data.path)).name}-{config.embedding}-{config.ne}"
     out_dir = output_dir(out, "field", name, resume=resume, overwrite=overwrite)
-    return out_dir, train_field(data, config, out_dir, progress=progress, resume=resume, device=device,
-                                pictures=pictures)
+    return out_dir, train_field(
+        data, config, out_dir, progress=progress, resume=resume, device=device, pictures=pictures
+    )

@@ -38,6 +38,7 @@ an interrupted run never leaves a half-written ``DATA``::
                         world_to_camera, width, height   (NNN: the view's number in the sequence)
     images/<split>_NNN.png   the images, to look at (NNN: the index within the split)
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -56,13 +57,23 @@ import numpy as np
 from .._files import _UMASK
 from ..errors import GGConvError
 
-__all__ = ["FieldView", "FieldData", "make_field_data", "load_field_data", "parse_split",
-           "texture_colors", "fibonacci_directions", "interleaved_splits", "FORMAT", "VERSION"]
+__all__ = [
+    "FieldView",
+    "FieldData",
+    "make_field_data",
+    "load_field_data",
+    "parse_split",
+    "texture_colors",
+    "fibonacci_directions",
+    "interleaved_splits",
+    "FORMAT",
+    "VERSION",
+]
 
 FORMAT = "ggconv-field-data"
 VERSION = 1
 SPLITS = ("train", "val", "test")
-_FILL = 0.95                  # the bounding sphere covers this share of the narrower field of view
+_FILL = 0.95  # the bounding sphere covers this share of the narrower field of view
 _MAX_VIEWS = 10_000
 _CAMERA_KEYS = ("eye", "target", "up", "fov_degrees", "intrinsics", "world_to_camera", "width", "height")
 _VIEW_KEYS = ("image", "mask", "face", "bary") + _CAMERA_KEYS
@@ -72,12 +83,12 @@ _VIEW_KEYS = ("image", "mask", "face", "bary") + _CAMERA_KEYS
 class FieldView:
     """One rendered view: the picture, which pixels show the object, and where they hit it."""
 
-    split: str                 # "train" | "val" | "test"
-    image: np.ndarray          # (H, W, 3) uint8, white background
-    mask: np.ndarray           # (H, W) bool, object pixels
-    face: np.ndarray           # (m,) int64: hit triangle of each mask pixel (row-major order)
-    bary: np.ndarray           # (m, 3) float32: barycentric weights of its 3 corners (sum 1)
-    camera: dict               # eye, target, up, fov_degrees, intrinsics, world_to_camera, width, height
+    split: str  # "train" | "val" | "test"
+    image: np.ndarray  # (H, W, 3) uint8, white background
+    mask: np.ndarray  # (H, W) bool, object pixels
+    face: np.ndarray  # (m,) int64: hit triangle of each mask pixel (row-major order)
+    bary: np.ndarray  # (m, 3) float32: barycentric weights of its 3 corners (sum 1)
+    camera: dict  # eye, target, up, fov_degrees, intrinsics, world_to_camera, width, height
 
     @property
     def colors(self) -> np.ndarray:
@@ -95,12 +106,12 @@ class FieldData:
     """A ``field-data`` folder, loaded: the mesh the field lives on and the rendered views."""
 
     path: Path
-    vertices: np.ndarray       # (n_v, 3) float64, welded computational mesh, normalized frame
-    triangles: np.ndarray      # (n_t, 3) int64
-    corner_uvs: np.ndarray     # (n_t, 3, 2) float64
-    size: tuple[int, int]      # (width, height)
+    vertices: np.ndarray  # (n_v, 3) float64, welded computational mesh, normalized frame
+    triangles: np.ndarray  # (n_t, 3) int64
+    corner_uvs: np.ndarray  # (n_t, 3, 2) float64
+    size: tuple[int, int]  # (width, height)
     views: list[FieldView]
-    meta: dict                 # the contents of field_data.json
+    meta: dict  # the contents of field_data.json
 
     def split(self, name: str) -> list[FieldView]:
         """The views of one split, in sequence order."""
@@ -176,7 +187,7 @@ def fibonacci_directions(n: int, seed: int = 0) -> np.ndarray:
     z = 1.0 - (2.0 * i + 1.0) / n
     rho = np.sqrt(np.maximum(1.0 - z * z, 0.0))
     phi = i * math.pi * (3.0 - math.sqrt(5.0))
-    points = np.column_stack([rho * np.cos(phi), z, rho * np.sin(phi)])   # poles along y
+    points = np.column_stack([rho * np.cos(phi), z, rho * np.sin(phi)])  # poles along y
     return points @ _random_rotation(seed).T
 
 
@@ -221,9 +232,16 @@ def _cameras(vertices: np.ndarray, n: int, size: tuple[int, int], fov: float, se
 
 
 def _camera_record(cam) -> dict:
-    return {"eye": cam.eye.copy(), "target": cam.target.copy(), "up": np.asarray(cam.up, np.float64),
-            "fov_degrees": float(cam.fov_degrees), "intrinsics": cam.intrinsics,
-            "world_to_camera": cam.world_to_camera, "width": int(cam.width), "height": int(cam.height)}
+    return {
+        "eye": cam.eye.copy(),
+        "target": cam.target.copy(),
+        "up": np.asarray(cam.up, np.float64),
+        "fov_degrees": float(cam.fov_degrees),
+        "intrinsics": cam.intrinsics,
+        "world_to_camera": cam.world_to_camera,
+        "width": int(cam.width),
+        "height": int(cam.height),
+    }
 
 
 # --------------------------------------------------------------------------------------------
@@ -250,7 +268,7 @@ def _sample(tex: np.ndarray, corner_uvs: np.ndarray, face: np.ndarray, bary: np.
     from ..render.texture import texture_colors
 
     face = np.asarray(face, dtype=np.int64)
-    weights = np.asarray(bary, dtype=np.float32).astype(np.float64)   # the stored precision
+    weights = np.asarray(bary, dtype=np.float32).astype(np.float64)  # the stored precision
     hits = Hits(np.arange(face.size), face, weights, face.size)
     return np.clip(texture_colors(hits, corner_uvs, tex), 0.0, 1.0)
 
@@ -303,8 +321,18 @@ def _save_png(path: Path, image: np.ndarray) -> None:
     Image.fromarray(image).save(path, format="PNG")
 
 
-def make_field_data(mesh, texture, out, *, split=(40, 5, 20), size=(256, 256), seed: int = 0,
-                    fov_degrees: float = 40.0, progress: bool = True, backend: str | None = None) -> FieldData:
+def make_field_data(
+    mesh,
+    texture,
+    out,
+    *,
+    split=(40, 5, 20),
+    size=(256, 256),
+    seed: int = 0,
+    fov_degrees: float = 40.0,
+    progress: bool = True,
+    backend: str | None = None,
+) -> FieldData:
     """Render the textured mesh from ``sum(split)`` cameras and write the folder ``out``.
 
     Parameters
@@ -348,7 +376,7 @@ def make_field_data(mesh, texture, out, *, split=(40, 5, 20), size=(256, 256), s
         raise GGConvError(f"{source}: nothing to render: the mesh has no faces")
     tex = load_texture(texture)
     tex_u8 = _to_uint8(tex)
-    tex = tex_u8.astype(np.float64) / 255.0     # exactly what texture.png holds
+    tex = tex_u8.astype(np.float64) / 255.0  # exactly what texture.png holds
     texture_source = str(texture) if isinstance(texture, (str, os.PathLike)) else None
 
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
@@ -369,9 +397,18 @@ def make_field_data(mesh, texture, out, *, split=(40, 5, 20), size=(256, 256), s
     with _atomic_folder(out) as tmp:
         (tmp / "views").mkdir()
         (tmp / "images").mkdir()
-        for i, (cam, label) in enumerate(tqdm(list(zip(cams, labels)), desc="field-data", unit="view",
-                                              disable=not progress, file=sys.stderr, dynamic_ncols=True,
-                                              mininterval=0.5, leave=False)):
+        for i, (cam, label) in enumerate(
+            tqdm(
+                list(zip(cams, labels)),
+                desc="field-data",
+                unit="view",
+                disable=not progress,
+                file=sys.stderr,
+                dynamic_ncols=True,
+                mininterval=0.5,
+                leave=False,
+            )
+        ):
             hits = scene.cast(cam)
             face = hits.triangle.astype(np.int64)
             bary = hits.weights.astype(np.float32)
@@ -389,19 +426,34 @@ def make_field_data(mesh, texture, out, *, split=(40, 5, 20), size=(256, 256), s
             _savez(tmp / view_file, image=image, mask=mask, face=face, bary=bary, **camera)
             _save_png(tmp / image_file, image)
             views.append(FieldView(label, image, mask, face, bary, camera))
-            records.append({"file": view_file, "image": image_file, "split": label, "index": index, "view": i})
-        _savez(tmp / "mesh.npz", vertices=vertices, triangles=triangles, corner_uvs=corner_uvs,
-               center=np.asarray(mesh.center, dtype=np.float64), scale=np.float64(mesh.scale))
+            records.append(
+                {"file": view_file, "image": image_file, "split": label, "index": index, "view": i}
+            )
+        _savez(
+            tmp / "mesh.npz",
+            vertices=vertices,
+            triangles=triangles,
+            corner_uvs=corner_uvs,
+            center=np.asarray(mesh.center, dtype=np.float64),
+            scale=np.float64(mesh.scale),
+        )
         _save_png(tmp / "texture.png", tex_u8)
         meta = {
-            "format": FORMAT, "version": VERSION,
-            "mesh": source, "mesh_name": mesh.name,
-            "texture": texture_source, "texture_file": "texture.png",
-            "size": [w, h], "split": dict(zip(SPLITS, counts)), "seed": seed, "fov_degrees": fov,
+            "format": FORMAT,
+            "version": VERSION,
+            "mesh": source,
+            "mesh_name": mesh.name,
+            "texture": texture_source,
+            "texture_file": "texture.png",
+            "size": [w, h],
+            "split": dict(zip(SPLITS, counts)),
+            "seed": seed,
+            "fov_degrees": fov,
             "camera_convention": "OpenCV: camera x right, y down, z forward; pixel centres at integer "
-                                 "coordinates; world_to_camera maps the mesh's normalized frame",
+            "coordinates; world_to_camera maps the mesh's normalized frame",
             "backend": scene.backend,
-            "n_vertices": int(vertices.shape[0]), "n_triangles": int(triangles.shape[0]),
+            "n_vertices": int(vertices.shape[0]),
+            "n_triangles": int(triangles.shape[0]),
             "warnings": list(mesh.warnings),
             "views": records,
         }
@@ -430,8 +482,10 @@ def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
     except GGConvError:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise GGConvError(f"{path}: corrupt field-data file ({type(exc).__name__}: "
-                          f"{str(exc).splitlines()[0][:100] if str(exc) else ''})") from None
+        raise GGConvError(
+            f"{path}: corrupt field-data file ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0][:100] if str(exc) else ''})"
+        ) from None
 
 
 def load_field_data(path) -> FieldData:
@@ -462,9 +516,14 @@ def load_field_data(path) -> FieldData:
     triangles = m["triangles"].astype(np.int64)
     corner_uvs = m["corner_uvs"].astype(np.float64)
     n_t = triangles.shape[0] if triangles.ndim == 2 else -1
-    if (vertices.ndim != 2 or vertices.shape[1] != 3 or triangles.ndim != 2 or triangles.shape[1] != 3
-            or corner_uvs.shape != (n_t, 3, 2)
-            or (triangles.size and (triangles.min() < 0 or triangles.max() >= vertices.shape[0]))):
+    if (
+        vertices.ndim != 2
+        or vertices.shape[1] != 3
+        or triangles.ndim != 2
+        or triangles.shape[1] != 3
+        or corner_uvs.shape != (n_t, 3, 2)
+        or (triangles.size and (triangles.min() < 0 or triangles.max() >= vertices.shape[0]))
+    ):
         raise GGConvError(f"{path / 'mesh.npz'}: corrupt (inconsistent shapes or indices)")
 
     views = []
@@ -473,11 +532,17 @@ def load_field_data(path) -> FieldData:
             raise GGConvError(f"{meta_path}: corrupt view entry {file!r} ({split!r})")
         z = _load_npz(path / file, _VIEW_KEYS)
         image, mask, face, bary = z["image"], z["mask"], z["face"].astype(np.int64), z["bary"]
-        if (image.shape != (h, w, 3) or image.dtype != np.uint8 or mask.shape != (h, w) or mask.dtype != bool
-                or face.shape != (int(mask.sum()),) or bary.shape != (face.size, 3)
-                or (face.size and (face.min() < 0 or face.max() >= n_t))):
+        if (
+            image.shape != (h, w, 3)
+            or image.dtype != np.uint8
+            or mask.shape != (h, w)
+            or mask.dtype != bool
+            or face.shape != (int(mask.sum()),)
+            or bary.shape != (face.size, 3)
+            or (face.size and (face.min() < 0 or face.max() >= n_t))
+        ):
             raise GGConvError(f"{path / file}: corrupt (shapes do not match the folder's {w}x{h} views)")
-        camera = {k: z[k] for k in _CAMERA_KEYS}
+        camera: dict[str, Any] = {k: z[k] for k in _CAMERA_KEYS}
         camera["fov_degrees"] = float(camera["fov_degrees"])
         camera["width"], camera["height"] = int(camera["width"]), int(camera["height"])
         views.append(FieldView(split, image, mask, face, bary.astype(np.float32), camera))

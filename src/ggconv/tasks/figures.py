@@ -1,4 +1,5 @@
 """The paper's figures as the task commands write them (PNG files in the output folder)."""
+
 from __future__ import annotations
 
 from pathlib import Path

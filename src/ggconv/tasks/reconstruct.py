@@ -4,6 +4,7 @@ For each Ne a G-GNN with one S-GGC layer (n_f = Ne) is trained as in Task A; the
 rebuilt as ``M^(Ne) = x xᵀ V`` (26) from the learned basis and from the first Ne Lanczos
 eigenvectors, and compared by SR (27).
 """
+
 from __future__ import annotations
 
 import re
@@ -30,7 +31,9 @@ def parse_ne(values: list[str], n_vertices: int) -> list[int]:
         try:
             ne = max(1, round(float(match.group(1)) / 100 * n_vertices)) if match else int(value)
         except ValueError:
-            raise GGConvError(f"--ne takes counts or percentages of the vertices (8, 15, 50%), got {value!r}")
+            raise GGConvError(
+                f"--ne takes counts or percentages of the vertices (8, 15, 50%), got {value!r}"
+            ) from None
         if not 1 <= ne <= n_vertices:
             raise GGConvError(f"--ne {value} gives {ne}; it must lie in 1..{n_vertices} (the vertex count)")
         result.append(ne)
@@ -69,9 +72,19 @@ def projection_error(basis: np.ndarray, signal: np.ndarray, mass: np.ndarray | N
     return float(np.sqrt(np.sum(weight * residual**2) / np.sum(weight * f**2)))
 
 
-def run_reconstruct(mesh: Mesh, mesh_ops: Operators, base: SpectralConfig, ne_values: list[int],
-                    layer: str = "sggc-param", *, out: Path, resume: bool = False,
-                    device: str | None = "cpu", progress: bool = True, pictures: bool = True) -> dict:
+def run_reconstruct(
+    mesh: Mesh,
+    mesh_ops: Operators,
+    base: SpectralConfig,
+    ne_values: list[int],
+    layer: str = "sggc-param",
+    *,
+    out: Path,
+    resume: bool = False,
+    device: str | None = "cpu",
+    progress: bool = True,
+    pictures: bool = True,
+) -> dict:
     """Train one G-GNN per Ne; write reconstructions (OBJ, input frame), metrics.json, a grid picture.
 
     Each Ne keeps its own checkpoint folder ``ne<N>/`` so an interrupted sweep resumes where it
@@ -85,31 +98,63 @@ def run_reconstruct(mesh: Mesh, mesh_ops: Operators, base: SpectralConfig, ne_va
         sub = out / f"ne{ne}"
         sub.mkdir(exist_ok=True)
         resume_this = resume and any((sub / name).exists() for name in (CHECKPOINT_NAME, *LEGACY_CHECKPOINTS))
-        run = train_spectral(mesh.vertices, mesh_ops, config, factory, out_dir=sub, resume=resume_this,
-                             device=device, progress=progress, description=f"reconstruct Ne={ne}",
-                             extra_config={"layer": layer, "weights": mesh_ops.weights_kind})
+        run = train_spectral(
+            mesh.vertices,
+            mesh_ops,
+            config,
+            factory,
+            out_dir=sub,
+            resume=resume_this,
+            device=device,
+            progress=progress,
+            description=f"reconstruct Ne={ne}",
+            extra_config={"layer": layer, "weights": mesh_ops.weights_kind},
+        )
         found = basis_metrics(run.basis, mesh_ops, mesh.vertices, config.mass)
         lanczos, pairs = lanczos_baseline(mesh_ops, mesh.vertices, ne, config.mass)
         mass = eigenproblem(mesh_ops, config.mass).mass
         learned_shape = metrics.reconstruct(run.basis, mesh.vertices, mass)
         lanczos_shape = metrics.reconstruct(pairs.vectors, mesh.vertices, mass)
         write_obj(out / f"reconstruction-ggnn-ne{ne}.obj", mesh.to_input_frame(learned_shape), mesh.polygons)
-        write_obj(out / f"reconstruction-lanczos-ne{ne}.obj", mesh.to_input_frame(lanczos_shape), mesh.polygons)
-        heldout = {name: {"ggnn": projection_error(run.basis, f, mass), "lanczos": projection_error(pairs.vectors, f, mass)}
-                   for name, f in signals.items()}
-        rows.append({"ne": ne, "SR_ggnn": found["SR"], "SR_lanczos": lanczos["SR"], "ER": found["ER"],
-                     "EOR": found["EOR"], "heldout": heldout, "epochs": run.result.epochs,
-                     "seconds": run.result.seconds, "lanczos_seconds": lanczos["seconds"],
-                     "interrupted": run.result.interrupted})
+        write_obj(
+            out / f"reconstruction-lanczos-ne{ne}.obj", mesh.to_input_frame(lanczos_shape), mesh.polygons
+        )
+        heldout = {
+            name: {
+                "ggnn": projection_error(run.basis, f, mass),
+                "lanczos": projection_error(pairs.vectors, f, mass),
+            }
+            for name, f in signals.items()
+        }
+        rows.append(
+            {
+                "ne": ne,
+                "SR_ggnn": found["SR"],
+                "SR_lanczos": lanczos["SR"],
+                "ER": found["ER"],
+                "EOR": found["EOR"],
+                "heldout": heldout,
+                "epochs": run.result.epochs,
+                "seconds": run.result.seconds,
+                "lanczos_seconds": lanczos["seconds"],
+                "interrupted": run.result.interrupted,
+            }
+        )
         shapes += [learned_shape, lanczos_shape]
         captions += [f"G-GNN Ne={ne} SR={found['SR']:.2e}", f"Lanczos Ne={ne} SR={lanczos['SR']:.2e}"]
         if run.result.interrupted:
             break
-    result = {"mesh": mesh.name, "n_vertices": mesh.n_vertices, "layer": layer, "rows": rows,
-              "SR_definition": metrics.SR_DEFINITION, "config": {**asdict(base), "ne": ne_values},
-              "heldout_definition": "||f - Phi Phi^T f|| / ||f|| for signals the loss never sees: the mean "
-                                    "curvature magnitude and a smooth random field (heldout_signals)",
-              "weights": mesh_ops.weights_kind}
+    result = {
+        "mesh": mesh.name,
+        "n_vertices": mesh.n_vertices,
+        "layer": layer,
+        "rows": rows,
+        "SR_definition": metrics.SR_DEFINITION,
+        "config": {**asdict(base), "ne": ne_values},
+        "heldout_definition": "||f - Phi Phi^T f|| / ||f|| for signals the loss never sees: the mean "
+        "curvature magnitude and a smooth random field (heldout_signals)",
+        "weights": mesh_ops.weights_kind,
+    }
     write_json(out / "metrics.json", result)
     if pictures:
         _reconstruction_grid(out / "reconstructions.png", mesh, shapes, captions)
@@ -127,10 +172,14 @@ def _reconstruction_grid(path: Path, mesh: Mesh, shapes: list[np.ndarray], capti
 
 
 def format_table(result: dict) -> str:
-    lines = [f"{'Ne':>6} {'SR G-GNN':>11} {'SR Lanczos':>11} {'ER':>10} {'EOR':>10} "
-             f"{'|H| G-GNN':>10} {'|H| Lanczos':>11}"]
+    lines = [
+        f"{'Ne':>6} {'SR G-GNN':>11} {'SR Lanczos':>11} {'ER':>10} {'EOR':>10} "
+        f"{'|H| G-GNN':>10} {'|H| Lanczos':>11}"
+    ]
     for row in result["rows"]:
         h = row["heldout"]["mean_curvature"]
-        lines.append(f"{row['ne']:>6} {row['SR_ggnn']:>11.3e} {row['SR_lanczos']:>11.3e} "
-                     f"{row['ER']:>10.3e} {row['EOR']:>10.3e} {h['ggnn']:>10.3f} {h['lanczos']:>11.3f}")
+        lines.append(
+            f"{row['ne']:>6} {row['SR_ggnn']:>11.3e} {row['SR_lanczos']:>11.3e} "
+            f"{row['ER']:>10.3e} {row['EOR']:>10.3e} {h['ggnn']:>10.3f} {h['lanczos']:>11.3f}"
+        )
     return "\n".join(lines)

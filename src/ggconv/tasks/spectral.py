@@ -8,14 +8,14 @@ ggconv's default trains through the orthonormal factor of the output (:func:`ggc
 then folds the closed-form post-step (Rayleigh–Ritz or Löwdin, :mod:`ggconv.linalg`) into DEC, so
 the saved model is still the paper's G-GNN (28) — see docs/paper.md#orthonormal-output.
 """
+
 from __future__ import annotations
 
 import copy
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,9 +34,9 @@ OUTPUTS = ("orthonormal", "raw")
 POST_STEPS = ("ritz", "lowdin", "none")
 DTYPES = ("auto", "float32", "float64")
 #: ``dtype="auto"`` trains in float64 below this many vertices — the spectral search's choice on
-#: its tuning set, where float32 gave the same ER (RESULTS.md, "spectral-float32") — and in float32
-#: from it on, where float64's epoch costs 2.5x float32's (at 556k vertices, "eigen-floor") for the
-#: same ER and SR (at 139k, "eigen-floor-level1")
+#: its tuning set, where float32 gave the same ER (benchmarks/results/spectral-float32.md) — and in
+#: float32 from it on, where float64's epoch costs more for the same ER and SR (eigen-floor.md,
+#: eigen-floor-level1.md)
 FLOAT32_FROM_VERTICES = 100_000
 INPUTS = ("xyz", "degree")
 LOSS_SCALES = ("mesh", "residual", "none")
@@ -47,7 +47,7 @@ class SpectralConfig:
     """Options of a spectral G-GNN run (the eigen/reconstruct/cmodes flags)."""
 
     ne: int
-    # Defaults from benchmarks/search_spectral.py on its tuning set (RESULTS.md, "spectral-search"):
+    # Defaults from benchmarks/search_spectral.py on its tuning set (benchmarks/results/spectral-search.md):
     # the lowest ER among the settings that reconstruct the shape better than the first Ne
     # eigenvectors on every tuning mesh and fit Task A's 3 minutes on a 41k-vertex mesh.
     #: Adam epochs or L-BFGS iterations
@@ -104,11 +104,15 @@ class SpectralConfig:
         for flag, value in (("--gamma1", self.gamma1), ("--gamma2", self.gamma2), ("--lam", self.lam)):
             if not value >= 0:  # also refuses NaN
                 raise GGConvError(f"{flag} must be >= 0, got {value}")
-        for flag, value, choices in (("--output", self.output, OUTPUTS), ("--post-step", self.post_step, POST_STEPS),
-                                     ("--dtype", self.dtype, DTYPES), ("--input", self.input, INPUTS),
-                                     ("--loss-scale", self.loss_scale, LOSS_SCALES)):
-            if value not in choices:
-                raise GGConvError(f"unknown {flag} {value!r}; choose one of {', '.join(choices)}")
+        for flag, choice, choices in (
+            ("--output", self.output, OUTPUTS),
+            ("--post-step", self.post_step, POST_STEPS),
+            ("--dtype", self.dtype, DTYPES),
+            ("--input", self.input, INPUTS),
+            ("--loss-scale", self.loss_scale, LOSS_SCALES),
+        ):
+            if choice not in choices:
+                raise GGConvError(f"unknown {flag} {choice!r}; choose one of {', '.join(choices)}")
         from ..training import optimizer_schedule
 
         optimizer_schedule(self.optimizer, self.epochs, self.lbfgs_iters)
@@ -130,13 +134,39 @@ def training_dtype(dtype: str, n_vertices: int) -> str:
 #: with its default rate, one S-GGC iteration, and γ1 = γ2 = 1 (Section 7 gives no values: "tuned
 #: by a rough grid search"). ``adam-raw``: the raw output with ggconv's earlier searched Adam
 #: setting (lr 0.03, γ2 = 100), kept as a comparison row.
-PRESETS = {
-    "paper": {"output": "raw", "post_step": "none", "optimizer": "adam", "lr": 1e-3, "K": 1,
-              "gamma1": 1.0, "gamma2": 1.0, "dtype": "float32", "mass": False, "input": "xyz",
-              "input_smoothing": 0, "width_factor": 1, "loss_scale": "none", "epochs": 3000},
-    "adam-raw": {"output": "raw", "post_step": "none", "optimizer": "adam", "lr": 3e-2, "K": 1,
-                 "gamma1": 1.0, "gamma2": 100.0, "dtype": "float32", "mass": False, "input": "xyz",
-                 "input_smoothing": 0, "width_factor": 1, "loss_scale": "none", "epochs": 3000},
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {
+        "output": "raw",
+        "post_step": "none",
+        "optimizer": "adam",
+        "lr": 1e-3,
+        "K": 1,
+        "gamma1": 1.0,
+        "gamma2": 1.0,
+        "dtype": "float32",
+        "mass": False,
+        "input": "xyz",
+        "input_smoothing": 0,
+        "width_factor": 1,
+        "loss_scale": "none",
+        "epochs": 3000,
+    },
+    "adam-raw": {
+        "output": "raw",
+        "post_step": "none",
+        "optimizer": "adam",
+        "lr": 3e-2,
+        "K": 1,
+        "gamma1": 1.0,
+        "gamma2": 100.0,
+        "dtype": "float32",
+        "mass": False,
+        "input": "xyz",
+        "input_smoothing": 0,
+        "width_factor": 1,
+        "loss_scale": "none",
+        "epochs": 3000,
+    },
 }
 
 
@@ -159,18 +189,20 @@ class Eigenproblem:
 
 def eigenproblem(mesh_ops: Operators, mass: bool = False) -> Eigenproblem:
     if mass:
-        return Eigenproblem(mesh_ops.stiffness, mesh_ops.mass, "(D - W) phi = lambda B phi, B the lumped mass (21)")
+        return Eigenproblem(
+            mesh_ops.stiffness, mesh_ops.mass, "(D - W) phi = lambda B phi, B the lumped mass (21)"
+        )
     return Eigenproblem(mesh_ops.laplacian, None, "L phi = lambda phi, L the normalized Laplacian (15)")
 
 
 @dataclass
 class SpectralRun:
-    basis: np.ndarray          # n_v x Ne, float64: the output of the (folded) network
+    basis: np.ndarray  # n_v x Ne, float64: the output of the (folded) network
     result: TrainResult
-    model: GGNN                # float64, the post-step folded into DEC
+    model: GGNN  # float64, the post-step folded into DEC
     network_input: np.ndarray  # x^0 (n_v x d)
-    loss_weights: dict         # γ1, γ2 as (59) used them (see loss_weights)
-    dtype: str                 # the precision training started in
+    loss_weights: dict  # γ1, γ2 as (59) used them (see loss_weights)
+    dtype: str  # the precision training started in
     #: the epoch from which a float32 run went on in float64 (its L-BFGS had stalled), or None
     float64_from: int | None
 
@@ -200,8 +232,10 @@ def loss_weights(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConf
         column_norms = squares.sum(0)
         unit = v / np.sqrt(np.where(column_norms > 0, column_norms, 1.0))
         reference = float(np.mean(metrics.eigen_residuals(problem.matrix, unit, problem.mass)))
-    return (config.gamma1 * norm_v / (config.ne * reference) if reference > 0 else config.gamma1,
-            config.gamma2 * norm_v / config.ne)
+    return (
+        config.gamma1 * norm_v / (config.ne * reference) if reference > 0 else config.gamma1,
+        config.gamma2 * norm_v / config.ne,
+    )
 
 
 def output_scale(n_vertices: int, config: SpectralConfig, decoder: bool = True) -> float:
@@ -227,23 +261,35 @@ def network_input(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCon
     import torch
 
     from ..nn import functional as F
+    from ..torch_operators import GraphOperator
 
     x = np.asarray(vertices, dtype=np.float64)
     if config.input == "degree":
         d = mesh_ops.degrees
         x = np.sqrt(d / d.mean())[:, None] * x
     if config.input_smoothing:
-        graph_op = mesh_ops.torch(dtype=torch.float64)
+        graph_op = GraphOperator.from_operators(mesh_ops, dtype=torch.float64)
         with torch.no_grad():
-            x = F.sggc(torch.from_numpy(x), graph_op, 0.5 / graph_op.norm_bound, 0.0, config.input_smoothing).numpy()
+            x = F.sggc(
+                torch.from_numpy(x), graph_op, 0.5 / graph_op.norm_bound, 0.0, config.input_smoothing
+            ).numpy()
     return x
 
 
-def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConfig,
-                   layer_factory: Callable[[SpectralConfig], torch.nn.Module], *,
-                   out_dir: Path | None = None, resume: bool = False, device: str | None = "cpu",
-                   progress: bool = True, description: str = "training",
-                   extra_config: dict | None = None, decoder: bool = True) -> SpectralRun:
+def train_spectral(
+    vertices: np.ndarray,
+    mesh_ops: Operators,
+    config: SpectralConfig,
+    layer_factory: Callable[[SpectralConfig], torch.nn.Module],
+    *,
+    out_dir: Path | None = None,
+    resume: bool = False,
+    device: str | None = "cpu",
+    progress: bool = True,
+    description: str = "training",
+    extra_config: dict | None = None,
+    decoder: bool = True,
+) -> SpectralRun:
     """Train ``GGNN(d, Ne, Ne, [layer])`` on one mesh with (59): ``γ1 L1 + γ2 L2 + L3``.
 
     ``decoder=False``: the variant without DEC (the basis is the layer's output itself; needs
@@ -256,19 +302,24 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
     import torch
 
     from .. import losses
-    from ..nn import GGNN, polar
     from .._memory import require, training_estimate
-    from ..operators import GraphOperator, SymmetricOperator, locality_order
+    from ..nn import GGNN, polar
+    from ..operators import locality_order
+    from ..torch_operators import GraphOperator, SymmetricOperator
     from ..training import resolve_device, resume_config, train
 
     config.validate(mesh_ops.n_vertices)
     if not decoder and (config.output != "raw" or config.post_step != "none"):
-        raise GGConvError("without DEC there is no linear output map to orthonormalize or fold: "
-                          "use --output raw --post-step none")
+        raise GGConvError(
+            "without DEC there is no linear output map to orthonormalize or fold: "
+            "use --output raw --post-step none"
+        )
     dtype_name = training_dtype(config.dtype, mesh_ops.n_vertices)
     dtype = getattr(torch, dtype_name)
-    require(training_estimate(mesh_ops.n_vertices, config.hidden, dtype.itemsize),
-            f"training on {mesh_ops.n_vertices:,} vertices with n_f = {config.hidden} in {dtype}")
+    require(
+        training_estimate(mesh_ops.n_vertices, config.hidden, dtype.itemsize),
+        f"training on {mesh_ops.n_vertices:,} vertices with n_f = {config.hidden} in {dtype}",
+    )
     torch.manual_seed(config.seed)
     dev = resolve_device(device)
     problem = eigenproblem(mesh_ops, config.mass)
@@ -280,14 +331,27 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
 
     def tensors(dtype):
         """The operators, mass, input and target of the loss in ``dtype``."""
-        graph_op = GraphOperator(mesh_ops.laplacian[order][:, order], mesh_ops.norm_bound, dtype=dtype, device=dev)
-        target_op = graph_op if problem.mass is None else SymmetricOperator(problem.matrix[order][:, order], dtype, dev)
+        graph_op = GraphOperator(
+            mesh_ops.laplacian[order][:, order], mesh_ops.norm_bound, dtype=dtype, device=dev
+        )
+        target_op = (
+            graph_op
+            if problem.mass is None
+            else SymmetricOperator(problem.matrix[order][:, order], dtype, dev)
+        )
         mass = None if problem.mass is None else torch.as_tensor(problem.mass[order], dtype=dtype, device=dev)
-        return (graph_op, target_op, mass, torch.as_tensor(x0_np[order], dtype=dtype, device=dev),
-                torch.as_tensor(np.asarray(vertices)[order], dtype=dtype, device=dev))
+        return (
+            graph_op,
+            target_op,
+            mass,
+            torch.as_tensor(x0_np[order], dtype=dtype, device=dev),
+            torch.as_tensor(np.asarray(vertices)[order], dtype=dtype, device=dev),
+        )
 
     graph_op, target_op, mass, x0, v = tensors(dtype)
-    model = GGNN(x0.shape[1], config.hidden, config.ne, [layer_factory(config)], decoder=decoder).to(dev, dtype)
+    model = GGNN(x0.shape[1], config.hidden, config.ne, [layer_factory(config)], decoder=decoder).to(
+        dev, dtype
+    )
     orthonormal = config.output == "orthonormal"
     gamma1, gamma2 = loss_weights(vertices, mesh_ops, config)
     if orthonormal:
@@ -308,8 +372,10 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
         # ER and EOR while training, from the loss's twins in the training dtype (basis_metrics
         # reports the float64 ones)
         x = output()
-        return {"ER": float(losses.eigen_residual_loss(x, target_op, mass)) / config.ne,
-                "EOR": float(losses.orthonormality_loss(x, mass)) / config.ne}
+        return {
+            "ER": float(losses.eigen_residual_loss(x, target_op, mass)) / config.ne,
+            "EOR": float(losses.orthonormality_loss(x, mass)) / config.ne,
+        }
 
     float64_from = None
 
@@ -330,26 +396,43 @@ def train_spectral(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCo
 
     variant = {} if decoder else {"decoder": False}
     run_config = resume_config({**asdict(config), **variant, **(extra_config or {})}, vertices, mesh_ops)
-    result = train(model, loss_fn, epochs=config.epochs, lr=config.lr, optimizer=config.optimizer,
-                   lbfgs_iters=config.lbfgs_iters, out_dir=out_dir, resume=resume, monitor=monitor,
-                   description=description, progress=progress, config=run_config,
-                   checkpoint_every=config.checkpoint_every, on_stall=to_float64)
+    result = train(
+        model,
+        loss_fn,
+        epochs=config.epochs,
+        lr=config.lr,
+        optimizer=config.optimizer,
+        lbfgs_iters=config.lbfgs_iters,
+        out_dir=out_dir,
+        resume=resume,
+        monitor=monitor,
+        description=description,
+        progress=progress,
+        config=run_config,
+        checkpoint_every=config.checkpoint_every,
+        on_stall=to_float64,
+    )
     if scale != 1.0:
         model.fold_output(np.eye(config.ne) * scale)
     folded, basis = finish(model, x0_np, mesh_ops, config)
-    return SpectralRun(basis, result, folded, x0_np, {"gamma1": gamma1, "gamma2": gamma2}, dtype_name, float64_from)
+    return SpectralRun(
+        basis, result, folded, x0_np, {"gamma1": gamma1, "gamma2": gamma2}, dtype_name, float64_from
+    )
 
 
-def finish(model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> tuple[GGNN, np.ndarray]:
+def finish(
+    model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: SpectralConfig
+) -> tuple[GGNN, np.ndarray]:
     """A float64 copy of the trained network with the closed-form output step folded into DEC,
     and its output: Rayleigh–Ritz (``post_step="ritz"``), Löwdin (``"lowdin"``, and always for
     the orthonormal output, whose training forward ends with it), or nothing (raw, ``"none"``)."""
     import torch
 
     from ..linalg import orthonormalizing_map, rayleigh_ritz
+    from ..torch_operators import GraphOperator
 
     folded = copy.deepcopy(model).double().cpu()
-    graph_op = mesh_ops.torch(dtype=torch.float64)
+    graph_op = GraphOperator.from_operators(mesh_ops, dtype=torch.float64)
     x = torch.from_numpy(x0)
     with torch.no_grad():
         basis = folded(x, graph_op).numpy()

@@ -8,23 +8,33 @@ seconds and the metrics the command wrote — so a batch stopped at any point re
 a rerun skips the inputs with an ``ok`` row. One bad mesh is an ``error`` row; it never stops the
 batch.
 """
+
 from __future__ import annotations
 
+import argparse
 import contextlib
 import glob
 import io
 import json
 import os
+import sys
 import time
 from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
-from .._files import FolderLock
+from .._files import FolderLock, ensure_writable_dir, lock_scope
 from ..errors import GGConvError
+from ._common import EXIT_BAD_INPUT
+from .commands import command_parser
 
 #: commands that take one mesh and write an output (folder, or the file for render)
-COMMANDS = {"eigen": "folder", "reconstruct": "folder", "cmodes": "folder", "denoise": "folder",
-            "render": "render.png"}
+COMMANDS = {
+    "eigen": "folder",
+    "reconstruct": "folder",
+    "cmodes": "folder",
+    "denoise": "folder",
+    "render": "render.png",
+}
 MANIFEST = "manifest.jsonl"
 
 
@@ -42,10 +52,15 @@ def expand_inputs(inputs) -> list[Path]:
                 raise GGConvError(f"{item}: the pattern matches no file")
             found.extend(p for p in matches if p.is_file())
         elif Path(item).is_dir():
-            found.extend(sorted(p for p in Path(item).rglob("*")
-                                if p.is_file() and p.suffix.lower() in SUPPORTED_EXTENSIONS))
+            found.extend(
+                sorted(
+                    p
+                    for p in Path(item).rglob("*")
+                    if p.is_file() and p.suffix.lower() in SUPPORTED_EXTENSIONS
+                )
+            )
         else:
-            found.append(Path(item))   # a missing file becomes that mesh's error row
+            found.append(Path(item))  # a missing file becomes that mesh's error row
     unique = list(dict.fromkeys(found))
     if not unique:
         raise GGConvError("no meshes among the inputs")
@@ -59,7 +74,7 @@ def output_names(paths: list[Path]) -> list[str]:
 
     stems = Counter(p.stem for p in paths)
     names = [f"{p.parent.name}-{p.stem}" if stems[p.stem] > 1 else p.stem for p in paths]
-    counts, seen = Counter(names), Counter()
+    counts, seen = Counter(names), Counter[str]()
     unique = []
     for name in names:
         seen[name] += 1
@@ -89,24 +104,28 @@ def _ignore_interrupts() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _run_one(command: str, source: str, target: str, flags: list[str], threads: int, capture: bool = True) -> dict:
+def _run_one(
+    command: str, source: str, target: str, flags: list[str], threads: int, capture: bool = True
+) -> dict:
     """One mesh: what ``ggconv COMMAND SOURCE FLAGS --out TARGET`` runs, its error as the row's
     message. ``capture`` silences its printing (one task per process: the local pool; Dask worker
     threads share ``sys.stdout``, so they leave it alone)."""
     import torch
 
-    from .. import cli
-    from .._files import lock_scope
-
     torch.set_num_threads(threads)
     t0 = time.perf_counter()
     sink = io.StringIO()
     try:
-        args = cli.build_parser().parse_args([command, source, *flags, "--out", target])
-        if hasattr(args, "overwrite"):   # the batch's own folders: a mesh that failed before is rerun into its own
+        args = command_parser().parse_args([command, source, *flags, "--out", target])
+        if hasattr(
+            args, "overwrite"
+        ):  # the batch's own folders: a mesh that failed before is rerun into its own
             args.overwrite = True
-        with lock_scope(), (redirect_stderr(sink) if capture else contextlib.nullcontext()), \
-                (redirect_stdout(sink) if capture else contextlib.nullcontext()):
+        with (
+            lock_scope(),
+            redirect_stderr(sink) if capture else contextlib.nullcontext(),
+            redirect_stdout(sink) if capture else contextlib.nullcontext(),
+        ):
             code = args.run(args)
         message = None if code == 0 else f"exit status {code}"
     except GGConvError as exc:
@@ -131,9 +150,14 @@ WORKER_ATTEMPTS = 3
 
 def _died(task, attempts: int, where: str) -> dict:
     command, source, target, _ = task
-    return {"input": source, "out": target, "seconds": 0.0, "status": "error",
-            "error": f"{where} died while running it, {attempts} time{'s' if attempts > 1 else ''} "
-                     "(killed, or out of memory?)"}
+    return {
+        "input": source,
+        "out": target,
+        "seconds": 0.0,
+        "status": "error",
+        "error": f"{where} died while running it, {attempts} time{'s' if attempts > 1 else ''} "
+        "(killed, or out of memory?)",
+    }
 
 
 def _local_rows(tasks, jobs: int, threads: int, run=None):
@@ -170,7 +194,9 @@ def _pool_rows(todo: list, jobs: int, threads: int, run):
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context(method), initializer=_ignore_interrupts)
+    pool = ProcessPoolExecutor(
+        jobs, mp_context=multiprocessing.get_context(method), initializer=_ignore_interrupts
+    )
     running: dict = {}
     try:
         while todo or running:
@@ -222,8 +248,16 @@ def _dask_rows(tasks, scheduler: str, threads: int):
         client.close()
 
 
-def run_batch(command: str, inputs, out, flags: list[str] | None = None, jobs: int = 1,
-              scheduler: str | None = None, progress: bool = True, threads: int | None = None) -> dict:
+def run_batch(
+    command: str,
+    inputs,
+    out,
+    flags: list[str] | None = None,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    progress: bool = True,
+    threads: int | None = None,
+) -> dict:
     """Run ``command`` on every mesh of ``inputs`` (:func:`expand_inputs`) into ``out``, locally
     on ``jobs`` processes or on the Dask cluster at ``scheduler``, each mesh on ``threads`` torch
     threads (default: the cores split between the local processes; one on Dask).
@@ -240,14 +274,27 @@ def run_batch(command: str, inputs, out, flags: list[str] | None = None, jobs: i
         raise GGConvError("--out is batch's own (each mesh gets DIR/<name>/); give it once, for the batch")
     out = Path(out)
     paths = expand_inputs(inputs)
-    with FolderLock(out, tidy=False):   # its meshes' folders are locked by their own runs
+    with FolderLock(out, tidy=False):  # its meshes' folders are locked by their own runs
         ordered, skipped, seconds = _run_all(command, paths, out, flags, jobs, scheduler, progress, threads)
-    return {"rows": ordered, "skipped": skipped, "ok": sum(r["status"] == "ok" for r in ordered),
-            "error": sum(r["status"] == "error" for r in ordered), "seconds": seconds}
+    return {
+        "rows": ordered,
+        "skipped": skipped,
+        "ok": sum(r["status"] == "ok" for r in ordered),
+        "error": sum(r["status"] == "error" for r in ordered),
+        "seconds": seconds,
+    }
 
 
-def _run_all(command: str, paths: list[Path], out: Path, flags: list[str], jobs: int, scheduler: str | None,
-             progress: bool, threads: int | None) -> tuple[list[dict], int, float]:
+def _run_all(
+    command: str,
+    paths: list[Path],
+    out: Path,
+    flags: list[str],
+    jobs: int,
+    scheduler: str | None,
+    progress: bool,
+    threads: int | None,
+) -> tuple[list[dict], int, float]:
     """The meshes of ``paths`` not yet ``ok`` in the manifest, run and recorded there: their rows
     in input order, how many were skipped, and the seconds taken."""
     from tqdm.auto import tqdm
@@ -263,7 +310,9 @@ def _run_all(command: str, paths: list[Path], out: Path, flags: list[str], jobs:
     if scheduler:
         produced = _dask_rows(tasks, scheduler, threads or 1)
     else:
-        produced = _local_rows(tasks, jobs, threads or max(1, (os.cpu_count() or 1) // min(jobs, max(len(todo), 1))))
+        produced = _local_rows(
+            tasks, jobs, threads or max(1, (os.cpu_count() or 1) // min(jobs, max(len(todo), 1)))
+        )
     t0 = time.perf_counter()
     status: dict[str, dict] = {}
     bar = tqdm(total=len(todo), desc=f"batch {command}", unit="mesh", disable=not progress)
@@ -271,14 +320,85 @@ def _run_all(command: str, paths: list[Path], out: Path, flags: list[str], jobs:
     try:
         torn = path.is_file() and path.stat().st_size and not path.read_bytes().endswith(b"\n")
         with open(path, "a") as manifest:
-            if torn:   # the last row of a killed batch: end it, so that the next row stands alone
+            if torn:  # the last row of a killed batch: end it, so that the next row stands alone
                 manifest.write("\n")
             for row in produced:
                 manifest.write(json.dumps(row) + "\n")
-                manifest.flush()     # a row per finished mesh: an interrupted batch resumes from here
+                manifest.flush()  # a row per finished mesh: an interrupted batch resumes from here
                 status[row["input"]] = row
                 bar.update(1)
                 bar.set_postfix(errors=sum(r["status"] == "error" for r in status.values()), refresh=False)
     finally:
         bar.close()
     return [status[source] for source in todo], len(targets) - len(todo), time.perf_counter() - t0
+
+
+# ----------------------------------------------------------------------------- the command
+def _batch(args) -> int:
+    """``ggconv batch COMMAND INPUTS... --out DIR [--jobs N | --scheduler ADDRESS] [flags]``."""
+    flags, out, jobs, scheduler = [], None, 1, None
+    rest = iter(args.flags)
+    for token in rest:  # --out, --jobs and --scheduler are batch's; every other flag goes to the command
+        if token in ("--out", "--jobs", "--scheduler"):
+            value = next(rest, None)
+            if value is None:
+                raise GGConvError(f"{token} needs a value")
+            if token == "--out":
+                out = value
+            elif token == "--scheduler":
+                scheduler = value
+            else:
+                try:
+                    jobs = int(value)
+                except ValueError:
+                    raise GGConvError(f"--jobs must be an integer, got {value!r}") from None
+        else:
+            flags.append(token)
+    if out is None:
+        raise GGConvError("batch needs --out DIR (each mesh gets DIR/<name>/, and DIR/manifest.jsonl)")
+    ensure_writable_dir(out, create=False)
+    result = run_batch(
+        args.batch_command, args.inputs, out, flags, jobs=jobs, scheduler=scheduler, threads=args.threads
+    )
+    rows = result["rows"]
+    print(
+        f"batch {args.batch_command}: {len(rows)} run, {result['ok']} ok, {result['error']} failed, "
+        f"{result['skipped']} already done (skipped); {result['seconds']:.1f} s"
+    )
+    for row in rows:
+        if row["status"] == "error":
+            message = row["error"]
+            print(
+                f"  failed: {message if message.startswith(row['input']) else row['input'] + ': ' + message}"
+            )
+    print(f"manifest: {Path(out) / 'manifest.jsonl'}")
+    if rows and result["ok"] == 0 and result["skipped"] == 0:
+        print(f"error: every mesh failed ({len(rows)})", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if result["error"]:
+        print(f"warning: {result['error']} of {len(rows)} meshes failed (see the manifest)", file=sys.stderr)
+    return 0
+
+
+def add_batch(sub) -> None:
+    """Add ``batch`` to ``sub`` (an argparse subparsers object)."""
+    p = sub.add_parser(
+        "batch",
+        help="run one command over many meshes (resumable; a manifest of results)",
+        description="ggconv batch COMMAND INPUTS... --out DIR [--jobs N | --scheduler ADDRESS] "
+        "[the command's flags]: "
+        "INPUTS are files, folders (their mesh files, recursively) or glob patterns, "
+        "and come right after COMMAND. Each mesh gets DIR/<name>/; DIR/manifest.jsonl "
+        "has a row per mesh (status, seconds, metrics); a rerun skips the meshes done.",
+    )
+    p.add_argument(
+        "batch_command", metavar="COMMAND", choices=tuple(COMMANDS), help=f"one of {', '.join(COMMANDS)}"
+    )
+    p.add_argument("inputs", metavar="INPUTS", nargs="+", help="mesh files, folders or glob patterns")
+    p.add_argument(
+        "flags",
+        nargs=argparse.REMAINDER,
+        help="--out DIR (required), --jobs N (meshes at once, default 1) or --scheduler ADDRESS (a Dask "
+        "distributed scheduler; paths must be visible to its workers), then the command's own flags",
+    )
+    p.set_defaults(run=_batch)

@@ -1,0 +1,422 @@
+"""Task E's G-GNN denoiser (Section 8.5): a G-GNN of non-parametric E-GGC layers.
+
+* :func:`denoise_ggnn` — **single instance**: ``GGNN(3, F, 3, [EGGC(F, p, K, λ)] × M)`` with
+  ``x^0 = Ṽ`` (the noisy coordinates, normalized frame), trained for E epochs on
+  ``L3 = ||x̂ - Ṽ||²`` only (γ1 = γ2 = 0); the output ``x̂`` is the denoised mesh. The network
+  cannot reproduce Ṽ exactly through the E-GGC layers (each is a p-Laplacian flow whose
+  smoothing is set by λ and p, with ``y`` = the layer input, docs/paper.md#layers): what it returns
+  is the noisy shape as seen through that smoothing. Nothing looks at a clean mesh while it runs.
+* :func:`train_multiple` — **multiple instance**: the same network trained on noisy copies of
+  one mesh (58), levels uniform in [LO, HI], each copy its own input and target of L3 (the
+  paper: "trained on noisy data, without explicit correspondence"); the clean mesh only makes
+  the copies; every copy has its own frame and operators, as a noisy file would.
+* :func:`apply_model` — inference on a new noisy mesh with the same connectivity: one forward
+  pass with the noisy mesh's own operators (what ``ggconv denoise NOISY --model M`` runs).
+* :func:`save_model` / :func:`load_model` — model files of data only (:mod:`ggconv.serialization`).
+
+The defaults of λ, p, K and F come from ``benchmarks/search_denoise.py`` (benchmarks/results/
+denoise-search.md; docs/paper.md#defaults); ``preset="paper"`` is the literal λ = 100, p = 1.8.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import metrics
+from ..errors import GGConvError
+from .noise import estimate_noise_level, noisy_copy
+
+#: the defaults chosen by benchmarks/search_denoise.py (benchmarks/results/denoise-search.md)
+DEFAULTS: dict[str, Any] = {"lam": 100.0, "p": 1.1, "K": 3, "width": 8, "lr": 1e-2}
+#: Section 8.5 as printed: λ = 100, p = 1.8 (p = 1.1 is reported too), Adam with its default lr
+PAPER = {"lam": 100.0, "p": 1.8, "lr": 1e-3, "stop": "epochs"}
+STOP_RULES = ("epochs", "discrepancy")
+
+
+@dataclass
+class DenoiseConfig:
+    """Options of the G-GNN denoiser (the ``ggconv denoise --method ggnn`` flags)."""
+
+    lam: float = DEFAULTS["lam"]
+    p: float = DEFAULTS["p"]
+    layers: int = 6
+    K: int = DEFAULTS["K"]
+    width: int = DEFAULTS["width"]
+    epochs: int = 2000
+    lr: float = DEFAULTS["lr"]
+    eps: float = 1e-3
+    seed: int = 0
+    #: when to stop: ``epochs`` (all of them) or ``discrepancy`` — Morozov's discrepancy principle,
+    #: the first epoch whose residual ``||x̂ - Ṽ||²`` is at most ``stop_factor · n_v σ̂²``, σ̂ the
+    #: noise estimated from the noisy mesh itself (:func:`estimate_noise_level`); ``epochs`` is then
+    #: a cap. The default, discrepancy at 1.2, from benchmarks/search_stop.py on the tuning set
+    #: (benchmarks/results/stop-search.md)
+    stop: str = "discrepancy"
+    stop_factor: float = 1.2
+    #: epochs between checkpoints in the output folder (0: only at the end or on Ctrl-C)
+    checkpoint_every: int = 500
+    #: single instance: the network's input x^0 is this many Taubin iterations of the noisy mesh
+    #: (Deep Mesh Prior's smoothed input; the target of L3 stays Ṽ); 0: x^0 = Ṽ, the paper's.
+    #: benchmarks/search_ggnn_ideas.py (benchmarks/results/ggnn-ideas.md) measures other counts
+    input_taubin: int = 0
+    #: single instance: weight c of Deep Mesh Prior's bilateral-normal consistency term in the loss,
+    #: ``L3 + β BNC(x̂)`` with ``β = c n_v σ̂² / BNC(Ṽ)`` (the term starts at c times the residual the
+    #: stop rule aims at); 0: L3 alone, the paper's (benchmarks/results/ggnn-ideas.md measures others)
+    normal_weight: float = 0.0
+
+    def validate(self) -> None:
+        if not 1 < self.p <= 2:
+            raise GGConvError(f"--p must satisfy 1 < p <= 2 (E-GGC, Prop. 5.5), got {self.p}")
+        if not self.lam > 0:
+            raise GGConvError(f"--lam must be positive, got {self.lam}")
+        if self.layers < 1:
+            raise GGConvError(f"--layers must be >= 1, got {self.layers}")
+        if self.K < 1:
+            raise GGConvError(f"--iters must be >= 1, got {self.K}")
+        if self.width < 1:
+            raise GGConvError(f"--width must be >= 1, got {self.width}")
+        if self.epochs < 0:
+            raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
+        if not self.lr > 0:
+            raise GGConvError(f"--lr must be positive, got {self.lr}")
+        if self.stop not in STOP_RULES:
+            raise GGConvError(f"unknown --stop {self.stop!r}; choose {' or '.join(STOP_RULES)}")
+        if not self.stop_factor > 0:
+            raise GGConvError(f"--stop-factor must be positive, got {self.stop_factor}")
+        if self.checkpoint_every < 0:
+            raise GGConvError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
+        if self.input_taubin < 0:
+            raise GGConvError(f"--input-taubin must be >= 0, got {self.input_taubin}")
+        if not self.normal_weight >= 0:
+            raise GGConvError(f"--normal-weight must be >= 0, got {self.normal_weight}")
+
+    @classmethod
+    def paper(cls, **overrides) -> DenoiseConfig:
+        return replace(cls(), **{**PAPER, **overrides})
+
+
+def build_model(config: DenoiseConfig):
+    """``GGNN(3, F, 3, [EGGC(F, p, K, λ)] × M)``: ENC 3 -> F, M non-parametric E-GGC layers, DEC F -> 3."""
+    import torch
+
+    from ..nn import EGGC, GGNN
+
+    torch.manual_seed(config.seed)
+    layers = [
+        EGGC(config.width, p=config.p, K=config.K, fidelity=config.lam, eps=config.eps)
+        for _ in range(config.layers)
+    ]
+    return GGNN(3, config.width, 3, layers)
+
+
+@dataclass
+class GGNNResult:
+    vertices: np.ndarray  # float64, normalized frame
+    seconds: float
+    epochs: int
+    interrupted: bool
+    final_loss: float | None
+    model: object
+    stopped_early: bool = False  # the stop rule ended the run before config.epochs
+    noise: dict | None = None  # estimate_noise_level's output, where the stop rule or BNC used it
+
+
+def denoise_ggnn(
+    mesh,
+    mesh_ops,
+    config: DenoiseConfig,
+    *,
+    out_dir: Path | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    model=None,
+) -> GGNNResult:
+    """Single-instance G-GNN denoising: train on ``L3 = ||x̂ - Ṽ||²`` for ``config.epochs``, or
+    until the discrepancy principle stops it (``config.stop``, docs/paper.md#stopping).
+
+    The noisy ``mesh``'s vertices (normalized frame) are both ``x^0`` and the target (with
+    ``config.input_taubin``, x^0 is their Taubin-smoothed copy); nothing else is read. Float32 on
+    the CPU. ``model``: the network to train instead of :func:`build_model`'s (other layers, 3
+    channels in and out).
+    """
+    import torch
+
+    from .. import losses
+    from ..torch_operators import GraphOperator
+    from ..training import resume_config, train
+
+    config.validate()
+    graph_op = GraphOperator.from_operators(mesh_ops)
+    v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
+    x0 = v
+    if config.input_taubin:
+        from ..baselines.denoise import taubin
+
+        x0 = torch.as_tensor(
+            taubin(mesh.vertices, mesh.triangles, iterations=config.input_taubin), dtype=torch.float32
+        )
+    model = build_model(config) if model is None else model
+    stop, noise, beta = None, None, 0.0
+    if config.stop == "discrepancy" or config.normal_weight:
+        noise = estimate_noise_level(mesh.vertices, mesh.triangles, mesh.edges)
+        residual = mesh.n_vertices * noise["sigma"] ** 2
+    if config.stop == "discrepancy":
+        stop = lambda loss, terms: terms["L3"] <= config.stop_factor * residual  # noqa: E731
+    if config.normal_weight:
+        from ..operators import edge_adjacent_faces
+
+        tri = torch.as_tensor(mesh.triangles, dtype=torch.long)
+        pairs = torch.as_tensor(edge_adjacent_faces(mesh.triangles), dtype=torch.long)
+        beta = (
+            config.normal_weight
+            * residual
+            / max(float(losses.bilateral_normal_consistency(v, tri, pairs)), torch.finfo(torch.float32).tiny)
+        )
+
+    def loss_fn():
+        x = model(x0, graph_op)
+        total, terms = losses.ggnn_loss(x, graph_op, v, 0.0, 0.0, projection=False)
+        if beta:
+            term = losses.bilateral_normal_consistency(x, tri, pairs)
+            terms["BNC"] = float(term.detach())
+            total = total + beta * term
+        return total, terms
+
+    result = train(
+        model,
+        loss_fn,
+        epochs=config.epochs,
+        lr=config.lr,
+        out_dir=out_dir,
+        resume=resume,
+        description="denoise",
+        progress=progress,
+        config=resume_config(asdict(config), mesh.vertices, mesh_ops),
+        checkpoint_every=config.checkpoint_every if out_dir is not None else 0,
+        stop=stop,
+    )
+    with torch.no_grad():
+        x = model(x0, graph_op).double().numpy()
+    final = result.history[-1]["loss"] if result.history else None
+    return GGNNResult(
+        x, result.seconds, result.epochs, result.interrupted, final, model, result.converged, noise
+    )
+
+
+def infer(model, vertices: np.ndarray, mesh_ops) -> np.ndarray:
+    """One forward pass of a trained model on new noisy vertices (normalized frame)."""
+    import torch
+
+    from ..torch_operators import GraphOperator
+
+    model.eval()
+    with torch.no_grad():
+        return (
+            model(torch.as_tensor(vertices, dtype=torch.float32), GraphOperator.from_operators(mesh_ops))
+            .double()
+            .numpy()
+        )
+
+
+def apply_model(model, noisy, *, cache: bool = True) -> np.ndarray:
+    """Multiple-instance inference as a user gets it: the operators and the frame are the noisy
+    mesh's own (nothing from a clean mesh). Returns the denoised vertices in ``noisy``'s
+    normalized frame. ``ggconv denoise NOISY --model M``, the test copies of
+    :func:`train_multiple` and the benchmark all go through here."""
+    from ..operators import build_operators
+
+    return infer(model, noisy.vertices, build_operators(noisy, cache=cache))
+
+
+def check_multiple_options(config: DenoiseConfig, copies: int, levels, test_copies: int) -> None:
+    config.validate()
+    if config.input_taubin:
+        raise GGConvError(
+            "--input-taubin applies to the single-instance G-GNN ('ggconv denoise'), not to denoise-train"
+        )
+    if config.normal_weight:
+        raise GGConvError(
+            "--normal-weight applies to the single-instance G-GNN ('ggconv denoise'), not to denoise-train"
+        )
+    lo, hi = levels
+    if not 0 <= lo <= hi:
+        raise GGConvError(f"--levels must be LO:HI with 0 <= LO <= HI, got {lo}:{hi}")
+    if copies < 1 or test_copies < 0:
+        raise GGConvError(f"--copies must be >= 1 (and --test-copies >= 0), got {copies} ({test_copies})")
+
+
+def train_multiple(
+    meshes,
+    config: DenoiseConfig,
+    *,
+    copies: int = 100,
+    levels=(0.1, 0.5),
+    test_copies: int = 20,
+    seed: int = 0,
+    progress: bool = True,
+) -> dict:
+    """Multiple-instance training (Section 8.5) on noisy copies (58) of ``meshes`` (one mesh or a list).
+
+    ``copies`` noisy copies with levels uniform in ``levels``, the meshes taken in turn; one
+    epoch is one Adam step per copy (in a shuffled order), each on ``L3 = ||x̂(Ṽ_c) - Ṽ_c||²`` —
+    only the noisy copies enter the loss. Each copy is what a user would load
+    (:func:`noisy_copy`): its own frame and its own operators, as at inference. The GGC layers
+    take the operator as an argument, so one network serves every mesh. Then MAD on
+    ``test_copies`` further draws (another random stream, the meshes in turn), denoised by
+    :func:`apply_model`. Returns ``{"model", "train_seconds", "test": [...], ...}``.
+    """
+    import torch
+
+    from ..operators import build_operators
+    from ..torch_operators import GraphOperator
+
+    check_multiple_options(config, copies, levels, test_copies)
+    lo, hi = levels
+    meshes = list(meshes) if isinstance(meshes, (list, tuple)) else [meshes]
+    rng = np.random.default_rng(seed)
+    train_levels = rng.uniform(lo, hi, copies)
+    train_set = []
+    for c, lv in enumerate(train_levels):
+        copy = noisy_copy(meshes[c % len(meshes)], lv, rng)
+        train_set.append(
+            (
+                torch.as_tensor(copy.vertices, dtype=torch.float32),
+                GraphOperator.from_operators(build_operators(copy, cache=False)),
+            )
+        )
+    model = build_model(config)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    from tqdm.auto import tqdm
+
+    order_rng = np.random.default_rng(seed + 1)
+    t0 = time.perf_counter()
+    bar = tqdm(
+        total=config.epochs * copies,
+        desc="denoise-train",
+        unit="step",
+        disable=not progress,
+        leave=False,
+        mininterval=0.5,
+    )
+    interrupted, epochs_done, last = False, 0, None
+    try:
+        for _ in range(config.epochs):
+            for c in order_rng.permutation(copies):
+                v, graph_op = train_set[c]
+                optimizer.zero_grad(set_to_none=True)
+                loss = (model(v, graph_op) - v).pow(2).sum()
+                if not torch.isfinite(loss):
+                    raise GGConvError("the loss became non-finite; try a smaller --lr")
+                loss.backward()
+                optimizer.step()
+                last = float(loss.detach())
+                bar.update(1)
+            epochs_done += 1
+            bar.set_postfix(L3=f"{last:.3g}", refresh=False)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+    train_seconds = time.perf_counter() - t0
+    test_rng = np.random.default_rng(seed + 2)
+    tests = []
+    for c, lv in enumerate(test_rng.uniform(lo, hi, test_copies)):
+        mesh = meshes[c % len(meshes)]
+        noisy = noisy_copy(mesh, lv, test_rng)
+        clean = noisy.to_normalized_frame(mesh.vertices_input_frame())  # for scoring only
+        t = time.perf_counter()
+        out = apply_model(model, noisy, cache=False)
+        seconds = time.perf_counter() - t
+        tests.append(
+            {
+                "mesh": mesh.name,
+                "level": float(lv),
+                "MAD_noisy": metrics.mad(noisy.vertices, clean, mesh.triangles),
+                "MAD": metrics.mad(out, clean, mesh.triangles),
+                "seconds": seconds,
+            }
+        )
+    return {
+        "model": model,
+        "train_seconds": train_seconds,
+        "epochs": epochs_done,
+        "interrupted": interrupted,
+        "final_loss": last,
+        "train_levels": train_levels.tolist(),
+        "test": tests,
+    }
+
+
+# ----------------------------------------------------------------------------- model files
+MODEL_KIND = "denoise-model"
+_MODEL_FILE = "a model written by 'ggconv denoise-train'"
+_RETRAIN = "train one with 'ggconv denoise-train CLEAN... --model MODEL.safetensors'"
+
+
+def save_model(path: Path, model, config: DenoiseConfig, meshes, extra: dict) -> Path:
+    """MODEL (a :mod:`ggconv.serialization` file: data only) of a denoiser trained on ``meshes``
+    (one mesh or a list)."""
+    from ..serialization import save_state
+
+    meshes = list(meshes) if isinstance(meshes, (list, tuple)) else [meshes]
+    # a model of one mesh keeps that mesh's connectivity (the paper's setting, checked at
+    # inference); a model of several is meant for any mesh
+    single = meshes[0] if len(meshes) == 1 else None
+    state = {
+        "state_dict": model.state_dict(),
+        "config": asdict(config),
+        "n_vertices": single.n_vertices if single else None,
+        "triangles": np.asarray(single.triangles) if single else None,
+        "meshes": [m.name for m in meshes],
+        **extra,
+    }
+    return save_state(path, state, MODEL_KIND)
+
+
+def load_model(path, mesh):
+    """The denoiser of the model file ``path`` and its configuration, for ``mesh``.
+
+    The file is data only (:func:`ggconv.serialization.load_state`); its configuration is checked
+    as the command line's would be, and the network it describes is compared with the weights in
+    the file before any of it is allocated (a file cannot make ggconv build a network larger
+    than the weights it holds).
+
+    Raises:
+        GGConvError: the file is missing, foreign, damaged or inconsistent, or was trained on a
+            mesh with other connectivity than ``mesh``.
+    """
+    import torch
+
+    from ..serialization import load_state
+
+    path = Path(path)
+    if not path.is_file():
+        raise GGConvError(f"{path}: no such model file")
+    state = load_state(path, MODEL_KIND, what=_MODEL_FILE, remedy=_RETRAIN)
+    try:
+        config = DenoiseConfig(**state["config"])
+        config.validate()
+        with torch.device("meta"):  # shapes only, nothing allocated
+            expected = {k: tuple(v.shape) for k, v in build_model(config).state_dict().items()}
+        weights = state["state_dict"]
+        if {k: tuple(v.shape) for k, v in weights.items()} != expected:
+            raise ValueError("its weights are not those of the network its configuration describes")
+        n_vertices, triangles = state["n_vertices"], state["triangles"]
+    except (KeyError, TypeError, ValueError, AttributeError, GGConvError) as exc:
+        raise GGConvError(f"{path}: not {_MODEL_FILE} ({exc})") from None
+    if n_vertices is not None and (
+        n_vertices != mesh.n_vertices or not np.array_equal(triangles, mesh.triangles)
+    ):
+        raise GGConvError(
+            f"{path} was trained on a mesh with other vertices or faces "
+            f"({n_vertices} vertices; this one has {mesh.n_vertices}); a model "
+            f"trained on several meshes applies to any"
+        )
+    model = build_model(config)
+    model.load_state_dict(weights)
+    return model, config

@@ -1,0 +1,93 @@
+"""The degradation model (58) and the noise level estimated from a noisy mesh alone.
+
+* :func:`add_noise` — ``Ṽ = V + ν n`` with ``n`` the unit vertex normals and ``ν ~ N(0, σ²)`` one
+  scalar per vertex, ``σ = level × mean edge length`` (docs/paper.md#noise).
+* :func:`estimate_noise_level` — σ̂ from the noisy mesh (docs/paper.md#stopping).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import GGConvError
+from ..mesh.geometry import vertex_normals
+
+
+def mean_edge_length(vertices: np.ndarray, edges: np.ndarray) -> float:
+    if len(edges) == 0:
+        return 0.0
+    return float(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1).mean())
+
+
+def add_noise(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    edges: np.ndarray,
+    level: float,
+    rng: np.random.Generator | int | None = 0,
+) -> np.ndarray:
+    """The degradation model (58): ``Ṽ = V + ν n``, ``ν_i ~ N(0, (level × mean edge)²)``.
+
+    One Gaussian scalar per vertex along its unit (area-weighted) normal, as in the denoising
+    literature (BASELINES.md). Same vertex order; the faces are untouched.
+    """
+    if not level >= 0:
+        raise GGConvError(f"the noise level must be >= 0, got {level}")
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    v = np.asarray(vertices, dtype=np.float64)
+    sigma = level * mean_edge_length(v, edges)
+    return v + np.asarray(rng.standard_normal(v.shape[0]))[:, None] * sigma * vertex_normals(v, triangles)
+
+
+def noise_mesh(mesh, level: float, seed: int = 0) -> np.ndarray:
+    """Noisy positions of a loaded mesh, in its normalized frame (σ relative to its edges)."""
+    if mesh.is_point_cloud:
+        raise GGConvError("noise along normals needs a mesh with faces, not a point cloud")
+    return add_noise(mesh.vertices, mesh.triangles, mesh.edges, level, seed)
+
+
+def noisy_copy(mesh, level: float, seed=0):
+    """A noisy copy (58) of ``mesh`` as a user would load it from a file: same faces, normalized
+    in its own frame (so its operators, built by :func:`apply_model`, are the noisy mesh's)."""
+    return mesh.with_positions(mesh.to_input_frame(noise_mesh(mesh, level, seed)))
+
+
+def estimate_noise_level(
+    vertices: np.ndarray, triangles: np.ndarray, edges: np.ndarray, seed: int = 0
+) -> dict:
+    """The noise of (58) estimated from the noisy mesh alone (no clean mesh): ``σ`` and the level
+    ``σ / h`` (h the clean mean edge length).
+
+    The normal component of the umbrella vector, ``r_i = n_iᵀ(v_i - mean_{j~i} v_j)``, is
+    ``ν_i - mean_j ν_j`` plus a curvature term; the second difference ``q = r - mean_{j~i} r_j``
+    cancels a curvature that varies smoothly, and the noise part of ``q`` is a fixed linear map of
+    ν. So ``σ = MAD(q) / MAD(q of unit white noise on the same graph)`` (the MAD, 1.4826 × the
+    median absolute deviation, ignores the few vertices at sharp features). Noise lengthens the
+    edges (``E|e|² = h² + 2σ²`` across an edge), which is undone before dividing. Within 20% of
+    the true level at 0.1-0.5 on a sphere and a cube of 6k vertices (tests/test_denoise.py); where
+    many vertices lie on sharp edges or the mesh is coarse and curved, low levels read high.
+    """
+    import scipy.sparse as sp
+
+    v = np.asarray(vertices, dtype=np.float64)
+    n = v.shape[0]
+    i = np.concatenate([edges[:, 0], edges[:, 1]])
+    j = np.concatenate([edges[:, 1], edges[:, 0]])
+    adjacency = sp.csr_matrix((np.ones(i.size), (i, j)), shape=(n, n))
+    count = np.maximum(np.asarray(adjacency.sum(axis=1)).ravel(), 1.0)
+
+    def second_difference(r):
+        r = r - (adjacency @ r) / count
+        return r - (adjacency @ r) / count
+
+    def mad(x):
+        return 1.4826 * float(np.median(np.abs(x - np.median(x))))
+
+    r = np.einsum("ij,ij->i", vertex_normals(v, triangles), v - (adjacency @ v) / count[:, None])
+    r = r - (adjacency @ r) / count
+    white = np.random.default_rng(seed).standard_normal(n)
+    sigma = mad(r) / mad(second_difference(white))
+    lengths_sq = np.sum((v[edges[:, 0]] - v[edges[:, 1]]) ** 2, axis=1)
+    lengths = np.sqrt(lengths_sq)
+    h = np.sqrt(max(lengths_sq.mean() - 2 * sigma**2, 0.0)) * lengths.mean() / np.sqrt(lengths_sq.mean())
+    return {"sigma": sigma, "level": sigma / h if h > 0 else float("inf"), "mean_edge_clean": h}
