@@ -5,6 +5,7 @@ strict: true
 nav:
   - The mathematics: paper.md
   - Commands, worked examples: tasks.md
+  - Command-line reference: cli.md
   - The layers in your model: api.md
   - API reference: reference.md
 plugins:

@@ -1,4 +1,8 @@
-"""Writing a benchmark's section of benchmarks/RESULTS.md (shared by the scripts here)."""
+"""Writing a benchmark's section, benchmarks/results/<tag>.md (shared by the scripts here).
+
+benchmarks/RESULTS.md is the hand-written front page that links to the sections; a ``--record``
+run overwrites its section's file whole (history is git's)."""
+
 from __future__ import annotations
 
 import json
@@ -9,12 +13,21 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
-ROOT = RESULTS.parents[1]
+SECTIONS = Path(__file__).resolve().parent / "results"
+ROOT = SECTIONS.parents[1]
 #: the code of the spectral G-GNN runs (what their figures depend on)
-SPECTRAL_CODE = ("src/ggconv/tasks/spectral.py", "src/ggconv/tasks/eigen.py", "src/ggconv/training.py",
-                 "src/ggconv/nn", "src/ggconv/losses.py", "src/ggconv/operators.py", "src/ggconv/linalg.py",
-                 "src/ggconv/metrics.py", "src/ggconv/baselines/lanczos.py", "src/ggconv/mesh")
+SPECTRAL_CODE = (
+    "src/ggconv/tasks/spectral.py",
+    "src/ggconv/tasks/eigen.py",
+    "src/ggconv/training.py",
+    "src/ggconv/nn",
+    "src/ggconv/losses.py",
+    "src/ggconv/operators.py",
+    "src/ggconv/linalg.py",
+    "src/ggconv/metrics.py",
+    "src/ggconv/baselines/lanczos.py",
+    "src/ggconv/mesh",
+)
 CMODES_CODE = (*SPECTRAL_CODE, "src/ggconv/tasks/cmodes.py", "src/ggconv/baselines/admm.py")
 
 
@@ -22,6 +35,7 @@ def code_commit(paths=("src",)) -> str:
     """The last commit that changed ``paths`` — the code a benchmark's figures depend on — with
     ``+dirty`` when they hold uncommitted changes. Kept rows are filed under it, so rows computed
     by different code are never mixed in one table."""
+
     def git(*args):
         return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True)
 
@@ -36,8 +50,14 @@ def machine() -> str:
     EPYC than on an earlier machine of the same size)."""
     model = ""
     try:
-        model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                      if line.startswith("model name")), "")
+        model = next(
+            (
+                line.split(":", 1)[1].strip()
+                for line in Path("/proc/cpuinfo").read_text().splitlines()
+                if line.startswith("model name")
+            ),
+            "",
+        )
     except OSError:
         pass
     return f"{platform.machine()}{f' ({model})' if model else ''}, {os.cpu_count()} cores"
@@ -54,21 +74,19 @@ def restart_with_huge_pages() -> None:
         os.execve(sys.executable, [sys.executable, *sys.argv], environ)
 
 
-def record_section(tag: str, title: str, text: str) -> None:
-    """Replace what stands between ``<!-- tag:begin -->`` and ``<!-- tag:end -->`` with ``text``;
-    a section seen for the first time is appended under the heading ``title``. A text that names no
-    commit gets a ``Commit:`` line with the last commit of src/ (the code its figures come from)."""
-    begin, end = f"<!-- {tag}:begin -->", f"<!-- {tag}:end -->"
+def record_section(tag: str, title: str, text: str) -> Path:
+    """Write ``benchmarks/results/<tag>.md``: the heading ``title``, then ``text`` (replacing what
+    the file held). A text that names no commit gets a ``Commit:`` line with the last commit of
+    src/ (the code its figures come from). Returns the file's path."""
     if "Commit:" not in text:
         text = f"Commit: {code_commit()} (the last commit of src/)  \n{text}"
-    content = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
-    section = f"{begin}\n{text.rstrip()}\n{end}"
-    if begin in content:
-        before, rest = content.split(begin, 1)
-        content = before + section + rest.split(end, 1)[1]
-    else:
-        content += f"\n## {title}\n\n{section}\n"
-    RESULTS.write_text(content)
+    SECTIONS.mkdir(exist_ok=True)
+    path = SECTIONS / f"{tag}.md"
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(f"# {title}\n\n{text.rstrip()}\n")
+    tmp.replace(path)
+    print(f"recorded: {path.relative_to(ROOT)}")
+    return path
 
 
 def run_jobs(fn, jobs: list, n_processes: int, keep: Path | None = None, key=None) -> list[dict]:
