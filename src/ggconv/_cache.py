@@ -129,7 +129,7 @@ def save(name: str, arrays: dict, folder=None) -> Path | None:
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)  # 0600
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays, **{_MAC: np.array(_mac(key, name, arrays))})  # type: ignore[arg-type]
+            np.savez(fh, **arrays, **{_MAC: np.array(_mac(key, name, arrays))})  # type: ignore[arg-type]  # the stub reads ** as its own flags
         os.replace(tmp, folder / name)
     except OSError:
         if tmp is not None:
