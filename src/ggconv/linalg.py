@@ -37,8 +37,22 @@ def _svd(x: np.ndarray):
 
 
 def polar_factor(x: np.ndarray, mass: np.ndarray | None = None) -> np.ndarray:
-    """``x (xᵀx)^-1/2`` (``x (xᵀBx)^-1/2`` with ``mass``): ``U Vᵀ`` from the SVD of ``x``
-    (``B^-1/2 U Vᵀ`` from that of ``B^1/2 x``)."""
+    """``x (xᵀx)^-1/2`` (``x (xᵀBx)^-1/2`` with ``mass``), in float64.
+
+    ``U Vᵀ`` from the SVD of ``x`` (``B^-1/2 U Vᵀ`` from that of ``B^1/2 x``); see
+    docs/paper.md#orthonormal-output (docs/paper.md#mass with ``mass``).
+
+    Args:
+        x: the basis (n x k, n >= k).
+        mass: the diagonal of B (n); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        The polar factor (n x k, float64), orthonormal (B-orthonormal with ``mass``).
+
+    Raises:
+        RankDeficientError: ``x`` (``B^1/2 x``) has no columns or rows, or its smallest singular
+            value is at most ``RANK_TOLERANCE`` times its largest: the columns are not independent.
+    """
     scaled, root = _scaled(x, mass)
     u, _, vh = _svd(scaled)
     p = u @ vh
@@ -46,8 +60,22 @@ def polar_factor(x: np.ndarray, mass: np.ndarray | None = None) -> np.ndarray:
 
 
 def orthonormalizing_map(x: np.ndarray, mass: np.ndarray | None = None) -> np.ndarray:
-    """``S = (xᵀx)^-1/2`` (or ``(xᵀBx)^-1/2``) in float64 by the SVD of ``x`` (of ``B^1/2 x``):
-    ``S = V Σ⁻¹ Vᵀ``, so that ``x S`` is the polar factor."""
+    """``S = (xᵀx)^-1/2`` (or ``(xᵀBx)^-1/2``) in float64 by the SVD of ``x`` (of ``B^1/2 x``).
+
+    ``S = V Σ⁻¹ Vᵀ``, so that ``x S`` is the polar factor; the G-GNN folds it into DEC
+    (:meth:`ggconv.nn.GGNN.fold_output`, docs/paper.md#orthonormal-output).
+
+    Args:
+        x: the basis (n x k, n >= k).
+        mass: the diagonal of B (n); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        ``S`` (k x k, float64, symmetric).
+
+    Raises:
+        RankDeficientError: ``x`` (``B^1/2 x``) has no columns or rows, or its smallest singular
+            value is at most ``RANK_TOLERANCE`` times its largest: the columns are not independent.
+    """
     scaled, _ = _scaled(x, mass)
     _, s, vh = _svd(scaled)
     return (vh.T / s) @ vh
@@ -55,6 +83,14 @@ def orthonormalizing_map(x: np.ndarray, mass: np.ndarray | None = None) -> np.nd
 
 @dataclass
 class RitzPairs:
+    """The result of :func:`rayleigh_ritz`.
+
+    Args:
+        values: the k Ritz values ``θ``, ascending.
+        coefficients: the k x k matrix ``C = V Σ⁻¹ Y``: ``x @ coefficients`` are the Ritz vectors,
+            in the order of ``values`` (docs/paper.md#orthonormal-output).
+    """
+
     values: np.ndarray  # (k,) ascending Ritz values
     coefficients: np.ndarray  # (k, k): x @ coefficients are the Ritz vectors
 
@@ -65,7 +101,20 @@ def rayleigh_ritz(x: np.ndarray, laplacian: sp.spmatrix, mass: np.ndarray | None
     With the SVD ``B^1/2 x = U Σ Vᵀ`` (``B = I`` without mass), the projected matrix
     ``T = Uᵀ B^-1/2 L B^-1/2 U`` has eigenpairs ``(θ, Y)``; the Ritz vectors are
     ``X = B^-1/2 U Y = x V Σ⁻¹ Y`` with ``Xᵀ B X = I`` and ``Xᵀ L X = diag(θ)``. If the span holds
-    exact eigenvectors, they are returned exactly (up to round-off).
+    exact eigenvectors, they are returned exactly (up to round-off). See
+    docs/paper.md#orthonormal-output (docs/paper.md#mass with ``mass``).
+
+    Args:
+        x: the basis (n x k, n >= k) whose span is searched.
+        laplacian: ``L`` (with ``mass``, the stiffness of (21)), n x n.
+        mass: the diagonal of B (n); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        The Ritz values and the coefficients ``C = V Σ⁻¹ Y`` with ``X = x C``.
+
+    Raises:
+        RankDeficientError: ``x`` (``B^1/2 x``) has no columns or rows, or its smallest singular
+            value is at most ``RANK_TOLERANCE`` times its largest: the columns are not independent.
     """
     scaled, root = _scaled(x, mass)
     u, s, vh = _svd(scaled)

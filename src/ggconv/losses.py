@@ -28,7 +28,19 @@ def _weighted(x: torch.Tensor, mass: torch.Tensor | None) -> torch.Tensor:
 def rayleigh_quotients(
     x: torch.Tensor, operator: GraphOperator, mass: torch.Tensor | None = None
 ) -> torch.Tensor:
-    """``R(L, x^j) = <L x^j, x^j> / <x^j, x^j>_B`` ((20), (22)) for every column of ``x``."""
+    """``R(L, x^j) = <L x^j, x^j> / <x^j, x^j>_B`` ((20), (22)) for every column of ``x``.
+
+    See docs/paper.md#loss (docs/paper.md#mass with ``mass``).
+
+    Args:
+        x: the output (n_v x Ne).
+        operator: ``L``, anything with a ``matmul`` (with ``mass``, the stiffness of (21)).
+        mass: the diagonal of B (n_v); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        The Ne quotients, differentiable in ``x``; the denominator is clamped at the dtype's
+        smallest positive normal number, so a zero column gives 0.
+    """
     return _rayleigh(operator.matmul(x), x, mass)
 
 
@@ -39,15 +51,35 @@ def _rayleigh(lx, x, mass):
 def eigen_residual_loss(
     x: torch.Tensor, operator: GraphOperator, mass: torch.Tensor | None = None
 ) -> torch.Tensor:
-    """L1 = ``sum_j ||L x^j - R(L, x^j) x^j||²`` (59) with the sign fixed (docs/paper.md#loss);
-    with ``mass``, ``sum_j ||B^-1/2 (L x^j - R_j B x^j)||²``."""
+    """L1 = ``sum_j ||L x^j - R(L, x^j) x^j||²`` (59) with the sign fixed (docs/paper.md#loss).
+
+    With ``mass``, ``sum_j ||B^-1/2 (L x^j - R_j B x^j)||²`` (docs/paper.md#mass).
+
+    Args:
+        x: the output (n_v x Ne).
+        operator: ``L``, anything with a ``matmul`` (with ``mass``, the stiffness of (21)).
+        mass: the diagonal of B (n_v); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        L1, a 0-dim tensor differentiable in ``x``.
+    """
     lx = operator.matmul(x)
     residual = lx - _weighted(x, mass) * _rayleigh(lx, x, mass)
     return residual.pow(2).sum() if mass is None else (residual.pow(2) / mass.unsqueeze(1)).sum()
 
 
 def orthonormality_loss(x: torch.Tensor, mass: torch.Tensor | None = None) -> torch.Tensor:
-    """L2 = ``||xᵀ x - I||_F²`` (59) (``xᵀBx`` with ``mass``)."""
+    """L2 = ``||xᵀ x - I||_F²`` (59) (``xᵀBx`` with ``mass``).
+
+    See docs/paper.md#loss (docs/paper.md#mass with ``mass``).
+
+    Args:
+        x: the output (n_v x Ne).
+        mass: the diagonal of B (n_v); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        L2, a 0-dim tensor differentiable in ``x``.
+    """
     gram = tall_gram(x, _weighted(x, mass))
     return (gram - torch.eye(gram.shape[0], dtype=x.dtype, device=x.device)).pow(2).sum()
 
@@ -59,6 +91,17 @@ def reconstruction_loss(
     with ``mass`` the B-orthogonal projection ``x xᵀ B V`` and the B-norm.
 
     ``x (xᵀ V)`` is evaluated right to left, so the cost is O(n_v · n_e · 3), never n_v².
+    See docs/paper.md#loss (docs/paper.md#mass with ``mass``).
+
+    Args:
+        x: the output (n_v x Ne; n_v x 3 for Task E).
+        target: the coordinates ``V`` (``Ṽ`` for Task E), n_v x 3.
+        projection: True (the default) for the projection form ``||x xᵀ V - V||²``, False for
+            ``||x - V||²``.
+        mass: the diagonal of B (n_v); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        L3, a 0-dim tensor differentiable in ``x``.
     """
     recon = x @ tall_gram(x, _weighted(target, mass)) if projection else x
     return _weighted((recon - target).pow(2), mass).sum()
@@ -131,7 +174,22 @@ def ggnn_loss(
 
     Without a mass and with the projection L3 (Tasks A-D's usual case) the terms are computed
     together by :class:`_SpectralTerms`; otherwise by the functions above. Both give the same
-    values and gradients (tests/test_losses_metrics.py).
+    values and gradients (tests/test_losses_metrics.py). The gradients in closed form are in
+    docs/paper.md#loss. A term whose weight is 0 is left out (L1 not even computed).
+
+    Args:
+        x: the output (n_v x Ne).
+        operator: ``L``, anything with a ``matmul`` (with ``mass``, the stiffness of (21)).
+        target: the coordinates ``V`` (n_v x 3).
+        gamma1: ``γ1``, the weight of L1.
+        gamma2: ``γ2``, the weight of L2.
+        projection: True (the default) for the projection L3 of Tasks A-D, False for Task E's
+            ``||x - V||²``.
+        mass: the diagonal of B (n_v); ``None`` (the default) for ``B = I`` (docs/paper.md#mass).
+
+    Returns:
+        The loss ``γ1 L1 + γ2 L2 + L3`` (a 0-dim tensor differentiable in ``x``) and the terms as
+        floats, by name: ``"L3"`` always, ``"L1"`` and ``"L2"`` where their weight is non-zero.
     """
     if mass is None and projection:
         terms = _SpectralTerms.apply(x, operator, target, bool(gamma1))
@@ -166,7 +224,17 @@ def bilateral_normal_consistency(
     Each face counts by its area ``a_f`` over the mean ``ā``, both held fixed in the step: a unit
     normal's gradient grows like ``1/a_f``, so unweighted the smallest faces steered the step, and
     the G-GNN folded a noisy cube in 1 of 5 seeds (MAD 42.5° from the noisy 27.8°; area-weighted
-    15.5-21.2° in all five, tests/test_denoise.py)."""
+    15.5-21.2° in all five, tests/test_denoise.py).
+
+    Args:
+        x: the vertex positions (n_v x 3).
+        triangles: the faces (F x 3 vertex indices).
+        pairs: the pairs ``(f, g)`` of edge-adjacent faces (P x 2 face indices).
+        range_sigma: ``σ``, the width of the range weight (default 0.3).
+
+    Returns:
+        The term, a 0-dim tensor differentiable in ``x`` through the normals ``n_f`` only.
+    """
     raw = face_normals_torch(x, triangles)
     area = raw.norm(dim=1, keepdim=True).clamp_min(torch.finfo(x.dtype).tiny)
     n = raw / area

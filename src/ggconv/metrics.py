@@ -24,8 +24,20 @@ def _weighted(x: np.ndarray, mass) -> np.ndarray:
 
 
 def rayleigh_quotients(laplacian: sp.spmatrix, x, mass=None) -> np.ndarray:
-    """``R(L, x^j) = <L x^j, x^j> / <x^j, x^j>`` (20) per column (0 for a zero column); with
-    ``mass`` (diag B) the generalized quotient ``<L x^j, x^j> / <B x^j, x^j>`` (22)."""
+    """``R(L, x^j) = <L x^j, x^j> / <x^j, x^j>`` (20) per column (0 for a zero column), in float64.
+
+    With ``mass`` (diag B) the generalized quotient ``<L x^j, x^j> / <B x^j, x^j>`` (22)
+    (docs/paper.md#mass).
+
+    Args:
+        laplacian: ``L`` (with ``mass``, the stiffness of (21)), n_v x n_v.
+        x (numpy.ndarray | torch.Tensor): the basis (n_v x Ne, or one function of n_v values);
+            a torch tensor is detached and copied to the CPU.
+        mass (numpy.ndarray | None): the diagonal of B (n_v); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        The Ne quotients (float64).
+    """
     x = _as_f64(x)
     num = np.einsum("ij,ij->j", laplacian @ x, x)
     den = np.einsum("ij,ij->j", _weighted(x, mass), x)
@@ -33,21 +45,53 @@ def rayleigh_quotients(laplacian: sp.spmatrix, x, mass=None) -> np.ndarray:
 
 
 def orthonormality_errors(x, mass=None) -> np.ndarray:
-    """Per column l, ``||(xᵀx - I)_l||²`` (``xᵀBx`` with ``mass``): the terms of EOR (56)."""
+    """Per column l, ``||(xᵀx - I)_l||²`` (``xᵀBx`` with ``mass``): the terms of EOR (56).
+
+    See docs/paper.md#metrics.
+
+    Args:
+        x (numpy.ndarray | torch.Tensor): the basis (n_v x Ne, or one function of n_v values),
+            taken in float64.
+        mass (numpy.ndarray | None): the diagonal of B (n_v); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        The Ne terms (float64).
+    """
     x = _as_f64(x)
     gram = x.T @ _weighted(x, mass)
     return np.sum((gram - np.eye(gram.shape[0])) ** 2, axis=1)
 
 
 def eor(x, mass=None) -> float:
-    """Eigenfunctions Orthogonality Recovery error (56): ``(1/Ne) ||xᵀx - I||_F²`` (``xᵀBx`` with
-    ``mass``)."""
+    """Eigenfunctions Orthogonality Recovery error (56): ``(1/Ne) ||xᵀx - I||_F²`` (``xᵀBx`` with ``mass``).
+
+    See docs/paper.md#metrics.
+
+    Args:
+        x (numpy.ndarray | torch.Tensor): the basis (n_v x Ne), taken in float64.
+        mass (numpy.ndarray | None): the diagonal of B (n_v); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        EOR.
+    """
     return float(np.mean(orthonormality_errors(x, mass)))
 
 
 def eigen_residuals(laplacian: sp.spmatrix, x, mass=None) -> np.ndarray:
-    """Per column j, ``||L x^j - R(L, x^j) x^j||²`` (with ``mass``: ``||B^-1/2 (L x^j - R_j B x^j)||²``),
-    the terms of ER (57)."""
+    """Per column j, ``||L x^j - R(L, x^j) x^j||²``, the terms of ER (57).
+
+    With ``mass``: ``||B^-1/2 (L x^j - R_j B x^j)||²`` (docs/paper.md#mass). See
+    docs/paper.md#metrics.
+
+    Args:
+        laplacian: ``L`` (with ``mass``, the stiffness of (21)), n_v x n_v.
+        x (numpy.ndarray | torch.Tensor): the basis (n_v x Ne, or one function of n_v values),
+            taken in float64.
+        mass (numpy.ndarray | None): the diagonal of B (n_v); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        The Ne squared residuals (float64).
+    """
     x = _as_f64(x)
     residual = laplacian @ x - _weighted(x, mass) * rayleigh_quotients(laplacian, x, mass)
     if mass is not None:
@@ -60,27 +104,67 @@ def er(laplacian: sp.spmatrix, x, mass=None) -> float:
 
     ``ER = (1/Ne) sum_j ||L x^j - R(L, x^j) x^j||²``; with ``mass``, the generalized residual in
     the B^-1 norm, ``(1/Ne) sum_j ||B^-1/2 (L x^j - R_j B x^j)||²``.
+
+    Args:
+        laplacian: ``L`` (with ``mass``, the stiffness of (21)), n_v x n_v.
+        x (numpy.ndarray | torch.Tensor): the basis (n_v x Ne), taken in float64.
+        mass (numpy.ndarray | None): the diagonal of B (n_v); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        ER.
     """
     return float(np.mean(eigen_residuals(laplacian, x, mass)))
 
 
 def reconstruct(basis, coordinates, mass=None) -> np.ndarray:
-    """``M^(K) = Φ Φᵀ M`` (26): the projection of the coordinates onto the basis' span (``Φ Φᵀ B M``,
-    the B-orthogonal one, for a B-orthonormal basis with ``mass``)."""
+    """``M^(K) = Φ Φᵀ M`` (26): the projection of the coordinates onto the basis' span, in float64.
+
+    With ``mass``, ``Φ Φᵀ B M``, the B-orthogonal one, for a B-orthonormal basis. See
+    docs/paper.md#metrics.
+
+    Args:
+        basis (numpy.ndarray | torch.Tensor): ``Φ`` (n_v x Ne), orthonormal (B-orthonormal with
+            ``mass``); the projection formula assumes it.
+        coordinates (numpy.ndarray | torch.Tensor): ``M`` (n_v x 3).
+        mass (numpy.ndarray | None): the diagonal of B (n_v); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        ``M^(K)`` (n_v x 3, float64).
+    """
     basis = _as_f64(basis)
     coordinates = _as_f64(coordinates)
     return basis @ (basis.T @ _weighted(coordinates, mass))
 
 
 def sr(coordinates, reconstruction) -> float:
-    """Shape Recovery error (27), first form (docs/paper.md#metrics): ``||M - M^(K)||_F / n_v``."""
+    """Shape Recovery error (27), first form (docs/paper.md#metrics): ``||M - M^(K)||_F / n_v``.
+
+    Args:
+        coordinates (numpy.ndarray | torch.Tensor): ``M`` (n_v x 3).
+        reconstruction (numpy.ndarray | torch.Tensor): ``M^(K)`` (n_v x 3), e.g. :func:`reconstruct`.
+
+    Returns:
+        SR.
+    """
     m = _as_f64(coordinates)
     return float(np.linalg.norm(m - _as_f64(reconstruction)) / m.shape[0])
 
 
 def cumulative_sr(basis, coordinates, mass=None) -> np.ndarray:
-    """SR (27) of the projection (26) onto the first ``j + 1`` columns of ``basis``, for every j
-    (B-orthogonal with ``mass``): how the shape recovery improves mode by mode."""
+    """SR (27) of the projection (26) onto the first ``j + 1`` columns of ``basis``, for every j.
+
+    B-orthogonal with ``mass``: how the shape recovery improves mode by mode
+    (docs/paper.md#metrics).
+
+    Args:
+        basis (numpy.ndarray | torch.Tensor): ``Φ`` (n_v x Ne), orthonormal (B-orthonormal with
+            ``mass``).
+        coordinates (numpy.ndarray | torch.Tensor): ``M`` (n_v x 3).
+        mass (numpy.ndarray | None): the diagonal of B (n_v); ``None`` (the default) for ``B = I``.
+
+    Returns:
+        The Ne values of SR (float64), entry j with the first ``j + 1`` columns.
+    """
     x = _as_f64(basis)
     v = _as_f64(coordinates)
     coeff = x.T @ _weighted(v, mass)  # (Ne, 3)
@@ -96,7 +180,16 @@ def mad(vertices, reference, triangles) -> float:
     """Mean angular difference (degrees): the mean over faces of the angle between the normal of
     a face of ``vertices`` and that of the same face of ``reference`` (same connectivity).
 
-    The angle is ``atan2(|n_a x n_b|, n_a · n_b)``, accurate near 0 (unlike ``acos``).
+    The angle is ``atan2(|n_a x n_b|, n_a · n_b)``, accurate near 0 (unlike ``acos``). MAD is the
+    error docs/paper.md#normal-filtering reports.
+
+    Args:
+        vertices (numpy.ndarray): the result's positions (n_v x 3).
+        reference (numpy.ndarray): the reference's positions (n_v x 3), e.g. the clean mesh.
+        triangles (numpy.ndarray): the faces both share (F x 3).
+
+    Returns:
+        MAD in degrees (0.0 for a mesh without faces).
     """
     a = face_normals(vertices, triangles, unit=False)
     b = face_normals(reference, triangles, unit=False)
@@ -108,7 +201,17 @@ def surface_samples(vertices, triangles, n_samples: int = 50_000, seed: int = 0)
     """``n_samples`` points on the surface, area-weighted, deterministic for a given ``seed``.
 
     The triangle of each sample is drawn from the triangle *areas*; two meshes with the same
-    connectivity and areas (e.g. a translated copy) get the same barycentric samples.
+    connectivity and areas (e.g. a translated copy) get the same barycentric samples. Where every
+    area is 0, the triangles are drawn uniformly.
+
+    Args:
+        vertices (numpy.ndarray): the positions (n_v x 3).
+        triangles (numpy.ndarray): the faces (F x 3).
+        n_samples: the number of points (default 50,000).
+        seed: the seed of the random generator (default 0).
+
+    Returns:
+        The points (n_samples x 3, float64); without faces, a copy of ``vertices`` instead.
     """
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
@@ -148,9 +251,24 @@ def _nearest_distances(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
 def chamfer(
     vertices, triangles, reference, reference_triangles=None, n_samples: int = 50_000, seed: int = 0
 ) -> float:
-    """Chamfer distance between two surfaces, not squared: the mean of the two directions' mean
-    closest-point distances between ``n_samples`` surface samples of each, divided by the
-    bounding-box diagonal of ``reference`` (the clean mesh)."""
+    """Chamfer distance between two surfaces, not squared, relative to the reference's size.
+
+    The mean of the two directions' mean closest-point distances between ``n_samples`` surface
+    samples of each (:func:`surface_samples`), divided by the bounding-box diagonal of
+    ``reference`` (the clean mesh; 1 where it is 0).
+
+    Args:
+        vertices (numpy.ndarray): the result's positions (n_v x 3).
+        triangles (numpy.ndarray): its faces (F x 3).
+        reference (numpy.ndarray): the reference's positions.
+        reference_triangles (numpy.ndarray | None): the reference's faces; ``None`` (the default)
+            for ``triangles``.
+        n_samples: the samples per surface (default 50,000).
+        seed: the sampling seed, the same for both surfaces (default 0).
+
+    Returns:
+        The Chamfer distance over the diagonal.
+    """
     ref_t = triangles if reference_triangles is None else reference_triangles
     d_ab, d_ba, diagonal = _directed_distances(vertices, triangles, reference, ref_t, n_samples, seed)
     return float(0.5 * (d_ab.mean() + d_ba.mean()) / diagonal)
@@ -159,8 +277,24 @@ def chamfer(
 def hausdorff(
     vertices, triangles, reference, reference_triangles=None, n_samples: int = 50_000, seed: int = 0
 ) -> float:
-    """Symmetric Hausdorff distance between surface samples (the larger of the two directions'
-    maxima), divided by the bounding-box diagonal of ``reference``."""
+    """Symmetric Hausdorff distance between surface samples, relative to the reference's size.
+
+    The larger of the two directions' maxima of the closest-point distances between
+    ``n_samples`` surface samples of each (:func:`surface_samples`), divided by the bounding-box
+    diagonal of ``reference`` (1 where it is 0).
+
+    Args:
+        vertices (numpy.ndarray): the result's positions (n_v x 3).
+        triangles (numpy.ndarray): its faces (F x 3).
+        reference (numpy.ndarray): the reference's positions.
+        reference_triangles (numpy.ndarray | None): the reference's faces; ``None`` (the default)
+            for ``triangles``.
+        n_samples: the samples per surface (default 50,000).
+        seed: the sampling seed, the same for both surfaces (default 0).
+
+    Returns:
+        The Hausdorff distance over the diagonal.
+    """
     ref_t = triangles if reference_triangles is None else reference_triangles
     d_ab, d_ba, diagonal = _directed_distances(vertices, triangles, reference, ref_t, n_samples, seed)
     return float(max(d_ab.max(), d_ba.max()) / diagonal)
@@ -181,6 +315,17 @@ def psnr(prediction, target, mask=None) -> float:
     255) or float in [0, 1]; ``mask`` (H, W) bool keeps the object pixels only, as INF reports it
     (background pixels are not counted). The MSE is over every kept pixel and channel; a perfect
     match gives ``inf``.
+
+    Args:
+        prediction (numpy.ndarray): the rendered image or colours.
+        target (numpy.ndarray): the reference, of the same shape.
+        mask (numpy.ndarray | None): the (H, W) pixels to keep; ``None`` (the default) keeps all.
+
+    Returns:
+        PSNR in dB.
+
+    Raises:
+        ValueError: the shapes differ, or no pixel is left to compare.
     """
     p, t = _as_unit_image(prediction), _as_unit_image(target)
     if p.shape != t.shape:
@@ -205,7 +350,22 @@ def ssim(
     Wang et al., the SSIM map averaged over the pixels at least half a window (5 px) from the
     border, then over channels (scikit-image's ``gaussian_weights=True,
     use_sample_covariance=False``). (INF called
-    scikit-image's default, a 7 x 7 uniform window; the values differ slightly.)
+    scikit-image's default, a 7 x 7 uniform window; the values differ slightly.) Where no pixel
+    is that far from the border, the whole map is averaged.
+
+    Args:
+        prediction (numpy.ndarray): the rendered image (H, W, C).
+        target (numpy.ndarray): the reference image, of the same shape.
+        sigma: the Gaussian's standard deviation in pixels (default 1.5).
+        k1: the constant of ``C1 = (k1)^2`` (default 0.01).
+        k2: the constant of ``C2 = (k2)^2`` (default 0.03).
+        truncate: the window's half-width in sigmas (default 3.5).
+
+    Returns:
+        The mean SSIM (1 for identical images).
+
+    Raises:
+        ValueError: the images are not 3-D or differ in shape.
     """
     from scipy.ndimage import gaussian_filter
 
@@ -233,6 +393,19 @@ def ssim(
 
 
 def dssim(prediction, target, **kwargs) -> float:
-    """Structural dissimilarity ``(1 - SSIM) / 2`` on the whole image (background included), as
-    INF reports it; 0 for identical images. ``kwargs`` go to :func:`ssim`."""
+    """Structural dissimilarity ``(1 - SSIM) / 2`` on the whole image (background included).
+
+    As INF reports it; 0 for identical images.
+
+    Args:
+        prediction (numpy.ndarray): the rendered image (H, W, C).
+        target (numpy.ndarray): the reference image, of the same shape.
+        **kwargs (float): passed to :func:`ssim` (``sigma``, ``k1``, ``k2``, ``truncate``).
+
+    Returns:
+        DSSIM.
+
+    Raises:
+        ValueError: as :func:`ssim`: the images are not 3-D or differ in shape.
+    """
     return float((1.0 - ssim(prediction, target, **kwargs)) / 2.0)

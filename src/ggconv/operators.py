@@ -46,11 +46,21 @@ _NORM_LANCZOS_MAXITER = 200  # ARPACK restarts for ||L||_2 (meshes need 5-10); p
 def cotangent_weights(
     vertices: np.ndarray, triangles: np.ndarray, clamp: bool = False
 ) -> tuple[sp.csr_matrix, int]:
-    """Cotangent weights (6): ``w_ij = (cot a_ij + cot b_ij) / 2``, negative where the two opposite
-    angles sum to more than π; ``clamp=True`` sets those to 0.
+    """Cotangent weights (6), ``w_ij = (cot a_ij + cot b_ij) / 2``, signed or clamped to 0.
 
-    Returns the symmetric weight matrix (zero diagonal) and the number of edges whose weight is
-    negative (before clamping; docs/paper.md#normalization).
+    The weight of an edge is negative where the two angles opposite it sum to more than π
+    (docs/paper.md#normalization); ``clamp=True`` sets those to 0. Each cotangent comes from its
+    corner's own edges, ``e1·e2 / |e1 x e2|``; a degenerate corner (zero cross product) adds 0.
+
+    Args:
+        vertices: (n_v, 3) vertex positions (taken as float64).
+        triangles: (n_t, 3) vertex indices of the triangles.
+        clamp: set the negative weights to 0 (the ``cotan-clamped`` weights); by default (False)
+            they are kept, signed (the ``cotan`` weights).
+
+    Returns:
+        ``(W, n_negative)``: the symmetric (n_v, n_v) CSR weight matrix (zero diagonal, explicit
+            zeros dropped) and the number of edges whose weight is negative, counted before clamping.
     """
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
@@ -87,10 +97,24 @@ POINT_CLOUD_MIN_POINTS = 31
 def robust_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
     """Intrinsic-Delaunay cotangent weights (non-negative) and the matching lumped mass.
 
-    With no triangles, robust-laplacian's point-cloud Laplacian (local tufted triangulations),
-    which needs :data:`POINT_CLOUD_MIN_POINTS` points not all on one line. A vertex that no
-    triangle references (it lies on a side of its polygon, whose fan left that zero-area triangle
-    out) gets no weights and no mass: robust-laplacian asserts that every vertex is referenced.
+    The weights of robust-laplacian (Sharp & Crane 2020; docs/paper.md#normalization). With no
+    triangles, robust-laplacian's point-cloud Laplacian (local tufted triangulations), which needs
+    :data:`POINT_CLOUD_MIN_POINTS` points not all on one line. A vertex that no triangle references
+    (it lies on a side of its polygon, whose fan left that zero-area triangle out) gets no weights
+    and no mass: robust-laplacian asserts that every vertex is referenced. The intrinsic Delaunay
+    weights are >= 0 up to round-off, which is clamped to 0.
+
+    Args:
+        vertices: (n_v, 3) vertex positions (taken as float64).
+        triangles: (n_t, 3) vertex indices of the triangles; empty for a point cloud.
+
+    Returns:
+        ``(W, mass)``: the symmetric (n_v, n_v) CSR weight matrix (zero diagonal) and robust-laplacian's
+            (n_v,) vertex masses (0 for a vertex no triangle references).
+
+    Raises:
+        GGConvError: a point cloud has fewer than :data:`POINT_CLOUD_MIN_POINTS` points or all its
+            points lie on one line, or robust-laplacian could not build the weights.
     """
     import robust_laplacian
 
@@ -142,7 +166,18 @@ def _robust_call(hint: str, fn, *args):
 
 
 def uniform_weights(edges: np.ndarray, n_vertices: int) -> sp.csr_matrix:
-    """Graph weights: 1 on each undirected edge of the polygon graph."""
+    """Graph weights: 1 on each undirected edge of the polygon graph.
+
+    Quads and polygons keep their own edges (docs/paper.md#computational-mesh); an edge listed twice
+    (in either direction) is still one edge of weight 1.
+
+    Args:
+        edges: the (E, 2) vertex index pairs of the edges (anything that reshapes to it).
+        n_vertices: the number of vertices n_v, the size of the matrix.
+
+    Returns:
+        The symmetric (n_v, n_v) CSR weight matrix, 1 on every edge.
+    """
     e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     ones = np.ones(2 * len(e))
     w = sp.coo_matrix(
@@ -157,7 +192,14 @@ def lumped_mass(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 
     Triangle areas come from the cross product (:func:`~ggconv.mesh.geometry.face_areas`), which
     equals Heron's formula in (16) and is stable for needle triangles. The masses sum to the
-    surface area.
+    surface area (docs/paper.md#mass).
+
+    Args:
+        vertices: (n_v, 3) vertex positions.
+        triangles: (n_t, 3) vertex indices of the triangles.
+
+    Returns:
+        The (n_v,) float64 vertex masses, the diagonal of ``B``; 0 for a vertex that no triangle holds.
     """
     t = np.asarray(triangles, dtype=np.int64)
     area = face_areas(vertices, t)
@@ -168,8 +210,15 @@ def lumped_mass(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 def normalized_adjacency(weights: sp.spmatrix) -> tuple[sp.csr_matrix, np.ndarray]:
     """``A = D^-1/2 W D^-1/2`` (7) with the symmetric normalization (docs/paper.md#normalization).
 
-    Returns ``A`` and the degrees ``d_i = sum_j w_ij`` (5). Isolated vertices (``d_i = 0``) get an
-    empty row instead of a division by zero.
+    Isolated vertices (``d_i = 0``) get an empty row instead of a division by zero. ``A`` is
+    symmetrized, ``(A + Aᵀ) / 2``, so that it is exactly symmetric despite round-off.
+
+    Args:
+        weights: the symmetric (n, n) edge weights ``W``, any scipy sparse format (taken as float64).
+
+    Returns:
+        ``(A, degrees)``: ``A`` as an (n, n) CSR matrix with sorted indices, and the (n,) degrees
+            ``d_i = sum_j w_ij`` (5).
     """
     w = sp.csr_matrix(weights, dtype=np.float64)
     degrees = np.asarray(w.sum(axis=1)).ravel()
@@ -184,7 +233,18 @@ def normalized_adjacency(weights: sp.spmatrix) -> tuple[sp.csr_matrix, np.ndarra
 
 
 def normalized_laplacian(weights: sp.spmatrix) -> sp.csr_matrix:
-    """``L = I - D^-1/2 W D^-1/2`` (15): symmetric, positive semidefinite, spectrum in [0, 2]."""
+    """``L = I - D^-1/2 W D^-1/2`` (15): symmetric, positive semidefinite, spectrum in [0, 2].
+
+    The spectrum stays in [0, 2] for non-negative weights; with signed (cotangent) weights ``L`` is
+    still positive semidefinite, but its spectrum may pass 2 (docs/paper.md#normalization). An
+    isolated vertex (``d_i = 0``) keeps the row of ``I`` (:func:`normalized_adjacency`).
+
+    Args:
+        weights: the symmetric (n, n) edge weights ``W``, any scipy sparse format.
+
+    Returns:
+        ``L`` as an (n, n) CSR matrix with sorted indices.
+    """
     a, _ = normalized_adjacency(weights)
     lap = (sp.identity(a.shape[0], format="csr") - a).tocsr()
     lap.sort_indices()
@@ -192,7 +252,17 @@ def normalized_laplacian(weights: sp.spmatrix) -> sp.csr_matrix:
 
 
 def edge_adjacent_faces(triangles: np.ndarray) -> np.ndarray:
-    """Pairs (f, g), f < g, of triangles sharing an edge (each pair once)."""
+    """Pairs (f, g), f < g, of triangles sharing an edge (each pair once).
+
+    At an edge with more than two triangles, each of them is paired with the next one by index.
+
+    Args:
+        triangles: (n_t, 3) vertex indices of the triangles.
+
+    Returns:
+        An (n_pairs, 2) integer array of face indices, ``f < g`` in each row, in the order of the
+            shared edges' sorted vertex indices.
+    """
     t = np.asarray(triangles, dtype=np.int64)
     edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
     face = np.tile(np.arange(t.shape[0]), 3)
@@ -203,7 +273,19 @@ def edge_adjacent_faces(triangles: np.ndarray) -> np.ndarray:
 
 
 def shared_edge_lengths(vertices: np.ndarray, triangles: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """The length of the edge that each pair (f, g) of :func:`edge_adjacent_faces` shares."""
+    """The length of the edge that each pair (f, g) of :func:`edge_adjacent_faces` shares.
+
+    The dual graph's length weights (docs/paper.md#normal-filtering) are these lengths over their mean.
+
+    Args:
+        vertices: (n_v, 3) vertex positions (taken as float64).
+        triangles: (n_t, 3) vertex indices of the triangles.
+        pairs: (n_pairs, 2) indices of faces that share an edge, as :func:`edge_adjacent_faces`
+            returns them.
+
+    Returns:
+        The (n_pairs,) float64 edge lengths, in the order of ``pairs``.
+    """
     t = np.asarray(triangles, dtype=np.int64)
     first, second = t[pairs[:, 0]], t[pairs[:, 1]]
     shared = (first[:, :, None] == second[:, None, :]).any(axis=2)  # f's corners on g
@@ -216,10 +298,25 @@ def shared_edge_lengths(vertices: np.ndarray, triangles: np.ndarray, pairs: np.n
 def dual_graph_laplacian(
     triangles: np.ndarray, weights: np.ndarray | None = None, pairs: np.ndarray | None = None
 ) -> sp.csr_matrix:
-    """The normalized Laplacian (15) of the dual graph: one node per triangle, an edge between
-    triangles that share an edge, with unit weights or ``weights`` (one per pair of
-    :func:`edge_adjacent_faces`, in its order; ``pairs``: those pairs, where the caller has them).
-    E-GGC on it filters per-face signals such as the face normals (docs/paper.md#normal-filtering)."""
+    """The normalized Laplacian (15) of the dual graph: one node per triangle.
+
+    Two triangles that share an edge are joined by a dual edge, with unit weight or its entry of
+    ``weights``. E-GGC on it filters per-face signals such as the face normals
+    (docs/paper.md#normal-filtering).
+
+    Args:
+        triangles: (n_t, 3) vertex indices of the triangles.
+        weights: one weight per pair of :func:`edge_adjacent_faces`, in its order (default None:
+            1 on every dual edge).
+        pairs: those pairs, where the caller has them already (default None: computed by
+            :func:`edge_adjacent_faces`).
+
+    Returns:
+        The (n_t, n_t) CSR normalized Laplacian of the dual graph (:func:`normalized_laplacian`).
+
+    Raises:
+        GGConvError: ``weights`` is not of shape ``(len(pairs),)``.
+    """
     pairs = edge_adjacent_faces(triangles) if pairs is None else pairs
     n = int(np.asarray(triangles).shape[0])
     if weights is None:
@@ -234,16 +331,24 @@ def dual_graph_laplacian(
 
 
 def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
-    """An upper bound on ``||L||_2`` (docs/paper.md#step-sizes), at most the analytic bound: 2 for
-    non-negative weights, Gershgorin's largest absolute row sum where some are negative (signed
-    cotangent weights can push the spectrum beyond 2).
+    """An upper bound on ``||L||_2`` (docs/paper.md#step-sizes), at most the analytic bound.
 
-    Lanczos (or a dense solver for small graphs) gives the largest eigenvalue ``θ`` with its
+    The analytic bound is 2 for non-negative weights, Gershgorin's largest absolute row sum where
+    some are negative (signed cotangent weights can push the spectrum beyond 2).
+
+    Lanczos (or, up to 1,000 nodes, a dense solver) gives the largest eigenvalue ``θ`` with its
     residual ``r``; a symmetric matrix has an eigenvalue within ``||r||`` of ``θ``, so ``θ + ||r||``
-    (plus a relative margin for round-off) bounds it. Above 100,000 nodes the analytic 2: there
-    the top of a mesh's spectrum crowds against 2 (1.9960 on 556k vertices, 1.9853 on 35k), so
-    Lanczos converges ever more slowly (7 s on 556k vertices, more than the weights) for a step
-    size 0.2% larger.
+    (plus a relative margin for round-off) bounds it. Where Lanczos does not converge within its
+    restarts, the analytic bound. Above 100,000 nodes the analytic bound: there the top of a mesh's
+    spectrum crowds against 2 (1.9960 on 556k vertices, 1.9853 on 35k), so Lanczos converges ever
+    more slowly (7 s on 556k vertices, more than the weights) for a step size 0.2% larger.
+
+    Args:
+        laplacian: the symmetric (n, n) sparse normalized Laplacian ``L``.
+
+    Returns:
+        The bound, the smaller of ``θ + ||r||`` (plus the margin) and the analytic bound; 0.0 for an
+            empty graph.
     """
     n = laplacian.shape[0]
     if n == 0:
@@ -272,15 +377,20 @@ def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
 
 
 def locality_order(matrix: sp.spmatrix) -> np.ndarray:
-    """A renumbering of the nodes of a sparse symmetric matrix's graph that keeps neighbours
-    close in memory (reverse Cuthill–McKee): new node ``k`` is old node ``order[k]``.
+    """A renumbering of a sparse symmetric matrix's nodes that keeps neighbours close in memory.
 
-    A sparse product gathers the rows of every node's neighbours; in a mesh file's order those
-    lie anywhere (a subdivided mesh appends its new vertices at the end), so on a large mesh most
-    gathers miss the cache. Training renumbers its arrays by this order and maps the result back
-    (:func:`ggconv.tasks.spectral.train_spectral`); on 556k vertices ``addmm`` with 30 columns
-    took 29 ms in this order against 62 ms in the file's (a one-off measurement;
-    benchmarks/bench_scale.py records the training epoch).
+    The reverse Cuthill–McKee order of the matrix's graph. A sparse product gathers the rows of every
+    node's neighbours; in a mesh file's order those lie anywhere (a subdivided mesh appends its new
+    vertices at the end), so on a large mesh most gathers miss the cache. Training renumbers its
+    arrays by this order and maps the result back (:func:`ggconv.tasks.spectral.train_spectral`); on
+    556k vertices ``addmm`` with 30 columns took 29 ms in this order against 62 ms in the file's (a
+    one-off measurement; benchmarks/bench_scale.py records the training epoch).
+
+    Args:
+        matrix: a sparse symmetric (n, n) matrix, e.g. ``L``; only its sparsity pattern counts.
+
+    Returns:
+        The (n,) int64 ``order``: new node ``k`` is old node ``order[k]``.
     """
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 
@@ -289,7 +399,22 @@ def locality_order(matrix: sp.spmatrix) -> np.ndarray:
 
 @dataclass
 class Operators:
-    """Everything built once per mesh: weights ``W``, degrees, ``L`` (15), mass ``B`` (16)."""
+    """Everything built once per mesh: weights ``W``, degrees, ``L`` (15), mass ``B`` (16).
+
+    What :func:`build_operators` returns (docs/paper.md#normalization).
+
+    Attributes:
+        weights_kind: the weights' kind: ``robust``, ``cotan``, ``cotan-clamped`` or ``uniform``.
+        weights: the symmetric (n_v, n_v) CSR edge weights ``W`` (zero diagonal).
+        degrees: the (n_v,) degrees ``d_i = sum_j w_ij`` (5).
+        laplacian: the (n_v, n_v) CSR normalized Laplacian ``L = I - D^-1/2 W D^-1/2`` (15).
+        mass: the (n_v,) diagonal of the mass ``B``: the lumped mass (16) of the triangles
+            (robust-laplacian's for a point cloud).
+        norm_bound: an upper bound on ``||L||_2`` (:func:`laplacian_norm_bound`,
+            docs/paper.md#step-sizes).
+        n_negative_weights: the number of edges whose cotangent weight is negative (counted before
+            clamping; 0 for ``robust`` and ``uniform``).
+    """
 
     weights_kind: str
     weights: sp.csr_matrix
@@ -301,16 +426,26 @@ class Operators:
 
     @property
     def n_vertices(self) -> int:
+        """The number of vertices n_v (the size of ``L``)."""
         return int(self.laplacian.shape[0])
 
     @property
     def stiffness(self) -> sp.csr_matrix:
-        """The unnormalized Laplacian ``D - W`` (14) of the same weights: with the mass ``B`` the
-        Laplace–Beltrami problem ``(D - W) φ = λ B φ`` (21) (the FEM one for cotangent weights)."""
+        """The unnormalized Laplacian ``D - W`` (14) of the same weights, as a CSR matrix.
+
+        With the mass ``B`` it gives the Laplace–Beltrami problem ``(D - W) φ = λ B φ`` (21) (the FEM one
+        for cotangent weights; docs/paper.md#mass).
+        """
         return (sp.diags(self.degrees) - self.weights).tocsr()
 
     def weight_stats(self) -> dict:
-        """Summary of the edge weights, as ``ggconv info`` prints it."""
+        """Summary of the edge weights, as ``ggconv info`` prints it.
+
+        Returns:
+            A dict with ``kind`` (:attr:`weights_kind`), ``n_negative`` (:attr:`n_negative_weights`),
+                ``n_zero_degree`` (the vertices of degree <= 0) and, where there is an edge, the ``min``,
+                ``max`` and ``mean`` of the weights over the undirected edges (each once).
+        """
         data = sp.triu(self.weights, k=1).data
         stats = {
             "kind": self.weights_kind,
@@ -331,9 +466,29 @@ def _cache_key(mesh, weights: str) -> str:
 def build_operators(mesh, weights: str = "robust", cache: bool = True, cache_dir=None) -> Operators:
     """Build (or load from the disk cache) the operators of a :class:`~ggconv.mesh.Mesh`.
 
-    The cache key hashes the computational vertices, triangles, polygon edges and the options, so
-    an edited mesh never reuses a stale operator; each entry is signed (:mod:`ggconv._cache`), so
-    a damaged or planted one is rebuilt. ``cache=False`` neither reads nor writes it.
+    The weights are symmetrized, ``(W + Wᵀ) / 2``; the mass is the lumped mass (16) of the triangles
+    (robust-laplacian's for a point cloud). The cache key hashes the computational vertices,
+    triangles, polygon edges and the options, so an edited mesh never reuses a stale operator; each
+    entry is signed (:mod:`ggconv._cache`), so a damaged or planted one is rebuilt.
+
+    Args:
+        mesh (ggconv.mesh.Mesh): the computational mesh (docs/paper.md#computational-mesh).
+        weights: the edge weights (docs/paper.md#normalization): ``robust`` (the default,
+            intrinsic-Delaunay cotangent weights, :func:`robust_weights`), ``cotan`` (signed) or
+            ``cotan-clamped`` (:func:`cotangent_weights`), or ``uniform`` (:func:`uniform_weights`).
+            A point cloud takes ``robust`` only.
+        cache: read and write the disk cache (default True); ``cache=False`` neither reads nor
+            writes it.
+        cache_dir (str | pathlib.Path | None): the cache folder (default None: ``$GGCONV_CACHE_DIR``
+            or ``~/.cache/ggconv``).
+
+    Returns:
+        The mesh's :class:`Operators`.
+
+    Raises:
+        GGConvError: ``weights`` is unknown, a point cloud is given weights other than ``robust``,
+            the operators need more memory than is available (estimated before building them), or
+            robust-laplacian cannot build the weights.
     """
     if weights not in WEIGHT_KINDS:
         raise GGConvError(f"unknown weights {weights!r}; choose one of {', '.join(WEIGHT_KINDS)}")

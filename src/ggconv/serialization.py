@@ -38,17 +38,24 @@ _SPECIAL = ("$tensor", "$array", "$tuple", "$items")
 
 
 class StateFileError(GGConvError):
-    """A model or checkpoint file that is missing, foreign, of another kind, or damaged."""
+    """A model or checkpoint file that is missing, foreign, of another kind, or damaged.
+
+    Raised by :func:`load_state`; a :class:`~ggconv.errors.GGConvError`, so the command line reports
+    it in one line.
+    """
 
 
 def save_state(path: str | Path, state, kind: str) -> Path:
     """Write ``state`` to ``path`` (atomically) as a safetensors file of ``kind``.
 
+    The tensors and arrays go into the file's tensors, everything else into the JSON of its header,
+    with the SHA-256 digest that :func:`load_state` checks (module docstring).
+
     Args:
         path: the file to write (any name; ggconv's own end in ``.safetensors``).
-        state: dicts (any keys of the types below), lists, tuples, ``str``, ``int``, ``float``,
-            ``bool``, ``None``, torch tensors (dense, any device: stored from the CPU) and numpy
-            arrays of numeric dtypes.
+        state (object): dicts (any keys of the types below), lists, tuples, ``str``, ``int``,
+            ``float``, ``bool``, ``None``, torch tensors (dense, any device: stored from the CPU) and
+            numpy arrays of numeric dtypes.
         kind: what the file is (``"checkpoint"``, ``"denoise-model"``, ...); :func:`load_state`
             refuses a file of another kind.
 
@@ -56,7 +63,8 @@ def save_state(path: str | Path, state, kind: str) -> Path:
         ``path``.
 
     Raises:
-        TypeError: ``state`` holds a value of another type (it would not come back as it was).
+        TypeError: ``state`` holds a value of another type (it would not come back as it was): a
+            numpy array of a non-numeric dtype, a sparse tensor, or an object of another class.
     """
     import safetensors.torch
 
@@ -80,11 +88,11 @@ def load_state(path: str | Path, kind: str, *, what: str, remedy: str):
         remedy: what the user can do about a file that cannot be used ("re-train it with ...").
 
     Returns:
-        The state as it was saved (numpy arrays as numpy arrays, tensors on the CPU).
+        (object): The state as it was saved (numpy arrays as numpy arrays, tensors on the CPU).
 
     Raises:
-        StateFileError: the file is missing, is a pickle, is not a safetensors file, is of another
-            kind, or is damaged (its digest does not match).
+        StateFileError: the file is missing or cannot be read, is a pickle, is not a safetensors file,
+            is of another kind, or is damaged (its digest does not match).
         GGConvError: it is larger than the memory available to load it.
     """
     import safetensors.torch

@@ -22,12 +22,21 @@ from .operators import Operators, laplacian_norm_bound, normalized_laplacian
 def sparse_matmul(
     matrix: torch.Tensor, x: torch.Tensor, alpha: float = 1.0, out: torch.Tensor | None = None
 ) -> torch.Tensor:
-    """``alpha (S x)`` for a sparse CSR ``S`` and dense ``x`` (n x c), not differentiated, into
-    ``out`` (a contiguous n x c buffer, reused) or a fresh output.
+    """``alpha (S x)`` for a sparse CSR ``S`` and a dense ``x`` (n x c), not differentiated.
 
     Written as ``addmm`` with ``beta = 0``: ``S @ x`` zero-fills a buffer, multiplies into it and
     copies the result out, which made it 1.6-2x slower (a 34,834-vertex Laplacian with 15
     channels: 0.58 ms against 0.36 ms in float32).
+
+    Args:
+        matrix: the sparse CSR tensor ``S`` (m x n).
+        x: the dense (n, c) tensor.
+        alpha: the factor of the product (default 1.0).
+        out: a contiguous (m, c) buffer to write into, reused from call to call (default None: a
+            fresh tensor of ``x``'s dtype and device).
+
+    Returns:
+        The (m, c) tensor ``alpha S x``: ``out`` itself where it is given.
     """
     if out is None:
         out = torch.empty(matrix.shape[0], x.shape[1], dtype=x.dtype, device=x.device)
@@ -87,13 +96,21 @@ class _TallGram(torch.autograd.Function):
 
 
 def tall_gram(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``aᵀ b`` of two tall n x k matrices, differentiable: one batched product over blocks of
-    rows, summed.
+    """``aᵀ b`` of two tall matrices, differentiable: one batched product over blocks of rows, summed.
 
     MKL's product with the long dimension as the inner one runs far below its speed on the same
     flops in other shapes: ``xᵀx`` of a 34,834 x 15 float32 ``x`` took 0.53 ms, ``x @ (15 x 15)``
     0.10 ms, and the batched form 0.12 ms (2-4x faster than the plain product at 2.5k-556k rows
-    in both dtypes, and than the earlier sum of 16,384-row blocks).
+    in both dtypes, and than the earlier sum of 16,384-row blocks). The rows are split into at
+    least :data:`GRAM_BATCHES` batches of about :data:`GRAM_ROWS` rows (the rows left over are added
+    by one more product); below ``32 * GRAM_BATCHES`` rows it is the plain ``a.T @ b``.
+
+    Args:
+        a: a tall (n, k) tensor.
+        b: a tall (n, m) tensor with the same rows.
+
+    Returns:
+        The (k, m) tensor ``aᵀ b``; the backward gives ``b gᵀ`` to ``a`` and ``a g`` to ``b``.
     """
     return _TallGram.apply(a, b)
 
@@ -115,29 +132,68 @@ class _TallLinear(torch.autograd.Function):
 
 
 def tall_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-    """``x Wᵀ + b`` for a tall ``x`` (n x k), as ``torch.nn.functional.linear`` but with the
-    weight's gradient ``gᵀ x`` and the bias's ``gᵀ 1`` by :func:`tall_gram`'s batched product
-    (``g.sum(0)`` of a 34,834 x 15 float32 ``g``: 0.26 ms; ``torch.mv(g.T, 1)`` 0.24 ms; batched
-    0.16 ms).
+    """``x Wᵀ + b`` for a tall ``x`` (n x k), as ``torch.nn.functional.linear``, with a faster backward.
+
+    The weight's gradient ``gᵀ x`` and the bias's ``gᵀ 1`` come from :func:`tall_gram`'s batched
+    product (``g.sum(0)`` of a 34,834 x 15 float32 ``g``: 0.26 ms; ``torch.mv(g.T, 1)`` 0.24 ms;
+    batched 0.16 ms).
+
+    Args:
+        x: the tall (n, k) input.
+        weight: the (m, k) weight ``W`` (``torch.nn.Linear``'s layout).
+        bias: the (m,) bias ``b``.
+
+    Returns:
+        The (n, m) tensor ``x Wᵀ + b``, differentiable in all three arguments.
     """
     return _TallLinear.apply(x, weight, bias)
 
 
 def symmetric_matmul(matrix: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-    """Differentiable product of a symmetric sparse (CSR) tensor with dense ``x`` (n or n x c)."""
+    """Differentiable product of a symmetric sparse (CSR) tensor with dense ``x`` (n or n x c).
+
+    The backward of ``S x`` is one more product with ``S``, since ``S`` is symmetric (a plain CSR
+    product under autograd was measured about 30x slower); it is differentiable again (double
+    backward). ``S`` itself is not differentiated.
+
+    Args:
+        matrix: the symmetric sparse CSR tensor ``S`` (n x n).
+        x: a dense (n,) or (n, c) tensor.
+
+    Returns:
+        ``S x``, of the shape of ``x``.
+    """
     if x.dim() == 1:
         return _SymmetricSparseMatmul.apply(matrix, x.unsqueeze(1)).squeeze(1)
     return _SymmetricSparseMatmul.apply(matrix, x)
 
 
 class SymmetricOperator:
-    """Any symmetric sparse matrix (e.g. the stiffness ``D - W``) as a torch CSR tensor whose
-    ``matmul`` has the one-product backward; what the losses need of an operator."""
+    """Any symmetric sparse matrix as a torch CSR tensor whose ``matmul`` has the one-product backward.
+
+    What the losses need of an operator, e.g. for the stiffness ``D - W`` (docs/paper.md#mass).
+
+    Args:
+        matrix: the symmetric scipy sparse matrix (converted through float64 CSR).
+        dtype: the tensor's dtype (default float32).
+        device (str | torch.device | None): where the tensor lives (default None: the CPU).
+
+    Attributes:
+        matrix (torch.Tensor): the sparse CSR tensor.
+    """
 
     def __init__(self, matrix: sp.spmatrix, dtype: torch.dtype = torch.float32, device=None):
         self.matrix = _csr_tensor(sp.csr_matrix(matrix, dtype=np.float64), dtype, device)
 
     def matmul(self, x: torch.Tensor) -> torch.Tensor:
+        """``S @ x`` with the one-product backward (:func:`symmetric_matmul`).
+
+        Args:
+            x: a dense (n,) or (n, c) tensor of the operator's dtype and device.
+
+        Returns:
+            ``S x``, of the shape of ``x``.
+        """
         return symmetric_matmul(self.matrix, x)
 
 
@@ -160,9 +216,25 @@ def _csr_tensor(matrix: sp.csr_matrix, dtype, device) -> torch.Tensor:
 class GraphOperator:
     """The normalized Laplacian of one graph as torch tensors, the argument every GGC layer takes.
 
-    Attributes: ``laplacian`` (sparse CSR ``L``), ``edges`` (2 x E, each undirected edge once,
-    ``i < j``), ``edge_weight`` (E, the normalized weights ``w_ij = A_ij``), ``num_nodes``,
-    ``norm_bound`` (an upper bound on ``||L||_2``).
+    Build it from a mesh's operators with :meth:`from_operators`, from PyTorch Geometric's
+    ``(edge_index, edge_weight)`` with :meth:`from_edge_index`, or from any normalized Laplacian
+    (15) (docs/paper.md#normalization).
+
+    Args:
+        laplacian: the (n, n) normalized Laplacian ``L`` (any scipy sparse format; kept as float64
+            CSR for :meth:`scipy` and :meth:`to`).
+        norm_bound: an upper bound on ``||L||_2`` (default None: computed by
+            :func:`~ggconv.operators.laplacian_norm_bound`; docs/paper.md#step-sizes).
+        dtype: the tensors' floating dtype (default float32).
+        device: where the tensors live (default None: the CPU).
+
+    Attributes:
+        laplacian (torch.Tensor): the sparse CSR ``L``.
+        edges (torch.Tensor): (2, E) int64, each undirected edge once, ``i < j``.
+        edge_weight (torch.Tensor): (E,) the normalized weights ``w_ij = A_ij``.
+        num_nodes (int): the number of nodes n.
+        norm_bound (float): an upper bound on ``||L||_2``.
+        nonnegative (bool): False for signed (cotangent) weights, which E-GGC's ``w^(p/2)`` cannot take.
     """
 
     @classmethod
@@ -216,14 +288,24 @@ class GraphOperator:
 
     @property
     def dtype(self) -> torch.dtype:
+        """The floating dtype of the operator's tensors."""
         return self.edge_weight.dtype
 
     @property
     def device(self) -> torch.device:
+        """The device the operator's tensors live on."""
         return self.edge_weight.device
 
     def to(self, device=None, dtype=None) -> GraphOperator:
-        """A copy on another device and/or with another floating dtype."""
+        """A copy on another device and/or with another floating dtype.
+
+        Args:
+            device (str | torch.device | None): the copy's device (default None: this operator's).
+            dtype (torch.dtype | None): the copy's floating dtype (default None: this operator's).
+
+        Returns:
+            A new :class:`GraphOperator`, built again from the same float64 ``L`` and norm bound.
+        """
         return GraphOperator(
             self._scipy,
             self.norm_bound,
@@ -232,13 +314,24 @@ class GraphOperator:
         )
 
     def matmul(self, x: torch.Tensor) -> torch.Tensor:
-        """``L @ x`` with the one-product backward (``L`` is symmetric)."""
+        """``L @ x`` with the one-product backward (``L`` is symmetric).
+
+        Args:
+            x: a dense (n,) or (n, c) tensor of the operator's dtype and device.
+
+        Returns:
+            ``L x``, of the shape of ``x``.
+        """
         return symmetric_matmul(self.laplacian, x)
 
     __matmul__ = matmul
 
     def scipy(self) -> sp.csr_matrix:
-        """``L`` as a float64 scipy CSR matrix (for metrics and eigensolvers)."""
+        """``L`` as a float64 scipy CSR matrix (for metrics and eigensolvers).
+
+        Returns:
+            The float64 CSR matrix the operator was built from (not a copy).
+        """
         return self._scipy
 
     @classmethod
@@ -252,7 +345,23 @@ class GraphOperator:
         """Build from PyTorch Geometric's ``(edge_index, edge_weight)`` for any graph.
 
         The graph is taken as undirected (``W = max(W, W^T)``, self-loops dropped) and normalized
-        as in (7), (15). Edge weights must be non-negative; they are not differentiated.
+        as in (7), (15) (docs/paper.md#normalization). Edge weights must be non-negative; they are not
+        differentiated.
+
+        Args:
+            edge_index: the (2, E) integer tensor of the edges' node pairs.
+            edge_weight: the (E,) edge weights (default None: 1 on every edge).
+            num_nodes: the number of nodes n (default None: one more than the largest index of
+                ``edge_index``, 0 for no edges).
+            **kwargs (Any): passed on to the constructor (``norm_bound``, ``dtype``, ``device``);
+                ``device`` defaults to ``edge_index``'s.
+
+        Returns:
+            The operator of the graph's normalized Laplacian.
+
+        Raises:
+            GGConvError: ``edge_index`` is not of shape (2, E) or refers to nodes outside ``0..n-1``,
+                ``edge_weight`` has not one entry per edge, or a weight is negative or not finite.
         """
         ei = edge_index.detach().cpu().numpy().astype(np.int64)
         if ei.ndim != 2 or ei.shape[0] != 2:
@@ -286,8 +395,28 @@ def as_operator(
 ) -> GraphOperator:
     """Accept a :class:`GraphOperator` or PyG's ``(edge_index, edge_weight)``.
 
-    ``cache`` (a layer's dict) keeps the operator built from an ``edge_index`` so a layer called
-    every epoch on the same graph builds it once. ``like`` sets dtype and device.
+    A mesh's :class:`~ggconv.operators.Operators` is accepted too (converted by
+    :meth:`GraphOperator.from_operators`, float32 on the CPU).
+
+    Args:
+        operator_or_edge_index (GraphOperator | ggconv.operators.Operators | torch.Tensor): the
+            operator as it is, a mesh's operators, or a (2, E) ``edge_index`` tensor
+            (:meth:`GraphOperator.from_edge_index`).
+        edge_weight (torch.Tensor | None): with an ``edge_index``, its (E,) weights (default None:
+            1 on every edge).
+        num_nodes: with an ``edge_index``, the number of nodes (default None: from ``edge_index``).
+        cache: a layer's dict that keeps the operator built from an ``edge_index`` (one entry, keyed
+            by the tensors' data pointers, the shape and ``num_nodes``), so a layer called every epoch
+            on the same graph builds it once (default None: built on every call).
+        like: a tensor whose dtype and device the operator is given (default None: as it is); the
+            converted operator replaces the cached one.
+
+    Returns:
+        The :class:`GraphOperator`.
+
+    Raises:
+        TypeError: ``operator_or_edge_index`` is of another type.
+        GGConvError: the ``edge_index`` or its weights are invalid (:meth:`GraphOperator.from_edge_index`).
     """
     graph_op: GraphOperator | None
     if isinstance(operator_or_edge_index, GraphOperator):

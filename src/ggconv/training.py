@@ -34,14 +34,16 @@ def read_checkpoint(out_dir: Path, name: str = CHECKPOINT_NAME, kind: str = "che
 
     Args:
         out_dir: the run folder given to ``--resume``.
-        name: the checkpoint's file name.
-        kind: its :mod:`ggconv.serialization` kind.
+        name: the checkpoint's file name (default :data:`CHECKPOINT_NAME`).
+        kind: its :mod:`ggconv.serialization` kind (default ``"checkpoint"``).
 
     Returns:
         The saved state (a dict).
 
     Raises:
-        GGConvError: there is no checkpoint, only an earlier version's pickle, or it is damaged.
+        GGConvError: there is no checkpoint, only an earlier version's pickle
+            (:data:`LEGACY_CHECKPOINTS`), or it is damaged, of another kind, not a dict, or larger than
+            the memory available to load it (:func:`ggconv.serialization.load_state`).
     """
     from .serialization import load_state
 
@@ -62,15 +64,32 @@ def read_checkpoint(out_dir: Path, name: str = CHECKPOINT_NAME, kind: str = "che
 
 
 def write_checkpoint(path: Path, state: dict, kind: str = "checkpoint") -> None:
-    """Write ``state`` as the checkpoint ``path`` (atomically; see :func:`read_checkpoint`)."""
+    """Write ``state`` as the checkpoint ``path`` (atomically; see :func:`read_checkpoint`).
+
+    Args:
+        path: the checkpoint file.
+        state: what :func:`ggconv.serialization.save_state` stores: dicts, lists, tuples, numbers,
+            strings, tensors and numpy arrays.
+        kind: its :mod:`ggconv.serialization` kind (default ``"checkpoint"``).
+
+    Raises:
+        TypeError: ``state`` holds a value of a type a state file cannot store.
+    """
     from .serialization import save_state
 
     save_state(path, state, kind)
 
 
 def check_resume_config(out_dir: Path, saved: dict | None, config: dict) -> None:
-    """Refuse to resume ``out_dir`` when its checkpoint's configuration ``saved`` is not ``config``:
-    the result would mix two setups.
+    """Refuse to resume ``out_dir`` when its checkpoint's configuration ``saved`` is not ``config``.
+
+    The result would mix two setups.
+
+    Args:
+        out_dir: the run folder (named in the error).
+        saved: the configuration stored in the checkpoint (None, or anything but a dict, counts as
+            an empty one).
+        config: this run's configuration (:func:`resume_config`).
 
     Raises:
         GGConvError: naming the options that differ (and saying so where the mesh is one of them).
@@ -88,11 +107,18 @@ def check_resume_config(out_dir: Path, saved: dict | None, config: dict) -> None
 
 
 def restore(out_dir: Path, name: str, restore_fn: Callable[[], None]) -> None:
-    """Run ``restore_fn`` (which loads a checkpoint's values into a model and its optimizer),
-    turning a checkpoint that does not fit the run into an error that names the file.
+    """Run ``restore_fn``, turning a checkpoint that does not fit the run into an error that names the file.
+
+    Args:
+        out_dir: the run folder.
+        name: the checkpoint's file name in ``out_dir``.
+        restore_fn: loads a checkpoint's values into a model and its optimizer; called with no
+            arguments.
 
     Raises:
-        GGConvError: ``restore_fn`` failed on the checkpoint's contents.
+        GGConvError: ``restore_fn`` failed on the checkpoint's contents (raised ``KeyError``,
+            ``TypeError``, ``ValueError``, ``RuntimeError`` or ``IndexError``, whose first line, up to
+            200 characters, the message quotes).
     """
     try:
         restore_fn()
@@ -105,10 +131,21 @@ def restore(out_dir: Path, name: str, restore_fn: Callable[[], None]) -> None:
 
 
 def check_optimizer_state(saved: dict, params: list) -> None:
-    """Raise ``ValueError`` unless the optimizer state ``saved`` belongs to ``params``: each tensor
-    of a parameter's state is a scalar, of that parameter's shape (Adam's moments) or of all the
-    parameters' size (L-BFGS's flat vectors). ``load_state_dict`` checks none of this, and a wrong
-    shape would fail mid-training instead of at the start."""
+    """Raise ``ValueError`` unless the optimizer state ``saved`` belongs to ``params``.
+
+    Each tensor of a parameter's state must be a scalar, of that parameter's shape (Adam's moments) or
+    of all the parameters' size (L-BFGS's flat vectors). ``load_state_dict`` checks none of this, and
+    a wrong shape would fail mid-training instead of at the start.
+
+    Args:
+        saved: an optimizer's ``state_dict()``; its ``"state"`` maps parameter indices to dicts of
+            values (tensors, or lists of them).
+        params: the parameters the optimizer is built on, in order.
+
+    Raises:
+        ValueError: the state names a parameter that is not an index into ``params`` (or its entry
+            is not a dict), or holds a tensor of another shape.
+    """
     import torch
 
     total = sum(p.numel() for p in params)
@@ -130,9 +167,21 @@ def check_optimizer_state(saved: dict, params: list) -> None:
 
 
 def resume_config(options: dict, vertices, mesh_ops) -> dict:
-    """What a resumed run must share with its checkpoint: the options except the epoch budgets (a
-    resumed run may be given more) and the checkpoint interval, and the mesh — its normalized
-    coordinates and Laplacian — so that ``--resume`` into another mesh's run is refused."""
+    """What a resumed run must share with its checkpoint: the options and the mesh.
+
+    The options except the epoch budgets (a resumed run may be given more) and the checkpoint
+    interval, and the mesh — its normalized coordinates and Laplacian — so that ``--resume`` into
+    another mesh's run is refused (:func:`check_resume_config`).
+
+    Args:
+        options: the run's options.
+        vertices (np.ndarray): the mesh's normalized coordinates (docs/paper.md#frame).
+        mesh_ops (ggconv.operators.Operators): the mesh's operators (its ``laplacian`` is hashed).
+
+    Returns:
+        ``options`` without ``epochs``, ``lbfgs_iters`` and ``checkpoint_every``, with ``"mesh"``: a
+            fingerprint of the coordinates and of ``L``.
+    """
     lap = mesh_ops.laplacian
     return {
         **{k: v for k, v in options.items() if k not in ("epochs", "lbfgs_iters", "checkpoint_every")},
@@ -142,6 +191,18 @@ def resume_config(options: dict, vertices, mesh_ops) -> dict:
 
 @dataclass
 class TrainResult:
+    """What :func:`train` returns.
+
+    Attributes:
+        epochs: epochs done in total (including resumed ones).
+        seconds: wall time of the training itself (all sittings).
+        interrupted: Ctrl-C stopped the run (the model is as trained so far).
+        history: the records logged during the run (:func:`train`): ``{"epoch", "loss", terms...,
+            monitors...}``.
+        converged: the run ended before the requested epochs: L-BFGS met its tolerances, or ``stop``
+            said so.
+    """
+
     epochs: int  # epochs done in total (including resumed ones)
     seconds: float  # wall time of the training itself (all sittings)
     interrupted: bool
@@ -151,7 +212,17 @@ class TrainResult:
 
 
 def resolve_device(name: str | None) -> torch.device:
-    """``cpu``, ``cuda`` or None (cuda where available)."""
+    """The torch device of ``--device``: ``cpu``, ``cuda`` or None (cuda where available).
+
+    Args:
+        name: ``"cpu"``, ``"cuda"``, or None or ``"auto"``: CUDA where torch sees a device, else the CPU.
+
+    Returns:
+        The ``torch.device``.
+
+    Raises:
+        GGConvError: ``cuda`` is asked for but torch sees no CUDA device, or ``name`` is unknown.
+    """
     import torch
 
     if name in (None, "auto"):
@@ -169,8 +240,23 @@ LBFGS_CHUNK = 25
 
 
 def optimizer_schedule(optimizer: str, epochs: int, lbfgs_iters: int = 0) -> list[tuple[str, int]]:
-    """The phases of a run: ``adam`` for ``epochs`` steps, ``lbfgs`` for ``epochs`` iterations, or
-    ``adam+lbfgs``: ``epochs`` Adam steps, then ``lbfgs_iters`` L-BFGS iterations."""
+    """The phases of a run, as ``(optimizer, epochs)`` pairs.
+
+    ``adam`` for ``epochs`` steps, ``lbfgs`` for ``epochs`` iterations, or ``adam+lbfgs``:
+    ``epochs`` Adam steps, then ``lbfgs_iters`` L-BFGS iterations.
+
+    Args:
+        optimizer: one of :data:`OPTIMIZERS`: ``"adam"``, ``"lbfgs"`` or ``"adam+lbfgs"``.
+        epochs: the Adam steps, or the L-BFGS iterations of ``lbfgs``.
+        lbfgs_iters: the L-BFGS iterations after Adam of ``adam+lbfgs`` (default 0; the other
+            optimizers only check that it is >= 0).
+
+    Returns:
+        ``[("adam", epochs)]``, ``[("lbfgs", epochs)]`` or ``[("adam", epochs), ("lbfgs", lbfgs_iters)]``.
+
+    Raises:
+        GGConvError: ``optimizer`` is unknown, or ``epochs`` or ``lbfgs_iters`` is negative.
+    """
     if optimizer not in OPTIMIZERS:
         raise GGConvError(f"unknown --optimizer {optimizer!r}; choose one of {', '.join(OPTIMIZERS)}")
     if epochs < 0 or lbfgs_iters < 0:
@@ -220,20 +306,52 @@ def train(
     stop: Callable[[float, dict], bool] | None = None,
     on_stall: Callable[[int], bool] | None = None,
 ) -> TrainResult:
-    """Minimize ``loss_fn()`` over ``model``'s parameters by the phases of
-    :func:`optimizer_schedule` (Adam with default betas; L-BFGS with a strong-Wolfe line search).
+    """Minimize ``loss_fn()`` over ``model``'s parameters by the phases of :func:`optimizer_schedule`.
 
-    ``loss_fn`` returns the loss and a dict of floats (its terms); ``monitor`` (optional) returns
-    more floats (ER, EOR, ...) every ``monitor_every`` epochs, shown in the progress bar and kept
-    in the history. An "epoch" is one Adam step or one L-BFGS iteration. L-BFGS ends the run early
-    when it meets its tolerances (``TrainResult.converged``). ``config`` is stored in the
-    checkpoint; resuming with a different config is refused, since the result would mix two setups.
-    ``stop`` (Adam phases) is called with each step's loss and terms before the step is taken; when
-    it returns True the run ends with the parameters that gave that loss (``converged``).
-    ``on_stall`` (L-BFGS phases) is called with the epoch where L-BFGS ends before the requested
-    epochs — its tolerances are far below float32's round-off, so in float32 that is a stall
-    rather than a minimum: when it returns True (it has, say, moved the model to float64) the run
-    goes on with a fresh L-BFGS.
+    Adam (default betas) or L-BFGS with a strong-Wolfe line search, whose tolerances are far below
+    float32's round-off (so the learning rate plays no role there). An "epoch" is one Adam step or
+    one L-BFGS iteration; L-BFGS runs in chunks of at most :data:`LBFGS_CHUNK` iterations that end
+    at the monitor and checkpoint points. L-BFGS ends the run early when it meets its tolerances
+    (``TrainResult.converged``). Ctrl-C stops cleanly after the current epoch (a step is taken whole
+    or not at all; an L-BFGS chunk goes back to its start), and with ``out_dir`` the checkpoint is
+    written on the way out (docs/paper.md#precision for the float32 stall ``on_stall`` handles).
+
+    Args:
+        model: the network; its parameters that require gradients are trained.
+        loss_fn: returns the loss and a dict of floats (its terms).
+        epochs: the Adam steps or L-BFGS iterations (the Adam steps of ``adam+lbfgs``).
+        lr: Adam's learning rate, > 0.
+        optimizer: ``"adam"`` (default), ``"lbfgs"`` or ``"adam+lbfgs"``.
+        lbfgs_iters: the L-BFGS iterations after Adam of ``adam+lbfgs`` (default 0).
+        out_dir: the run folder for :data:`CHECKPOINT_NAME` (default None: no checkpoints).
+        resume: continue from the checkpoint in ``out_dir`` to the requested number of epochs
+            (default False).
+        checkpoint_every: epochs between checkpoints (default 500; 0: only at the end or on Ctrl-C).
+        monitor: returns more floats (ER, EOR, ...), computed without gradients every
+            ``monitor_every`` epochs, shown in the progress bar and kept in the history (default
+            None: none).
+        monitor_every: epochs between history records (default 50); Adam phases also record the
+            first epoch of a sitting and the last one.
+        description: the progress bar's label (default ``"training"``).
+        progress: show the progress bar (default True).
+        config: stored in the checkpoint; resuming with a different config is refused, since the
+            result would mix two setups (default None: not checked).
+        stop: (Adam phases) called with each step's loss and terms before the step is taken; when it
+            returns True the run ends with the parameters that gave that loss (``converged``). Default
+            None: no early stop.
+        on_stall: (L-BFGS phases) called with the epoch where L-BFGS ends before the requested
+            epochs — its tolerances are far below float32's round-off, so in float32 that is a stall
+            rather than a minimum: when it returns True (it has, say, moved the model to float64) the
+            run goes on with a fresh L-BFGS. Default None: the run ends there.
+
+    Returns:
+        The :class:`TrainResult`: epochs done in total, seconds, whether Ctrl-C interrupted it, the
+            history and whether it converged.
+
+    Raises:
+        GGConvError: the optimizer or an epoch count is invalid, ``lr`` is not positive, the run
+            cannot be resumed (no ``out_dir``, no checkpoint, other options, or a checkpoint that does
+            not fit the model), or the loss or the parameters became non-finite.
     """
     import torch
 

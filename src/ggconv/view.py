@@ -190,9 +190,24 @@ def write_view_html(
 ) -> Path:
     """Write the viewer page for ``mesh`` with each of ``fields`` in the drop-down list.
 
-    ``fields`` maps a name to (n_v,) or (n_v, k) values over the computational vertices or
-    over the file's vertices (mapped with ``mesh.vertex_map``); an (n_v, k) array gives the
-    entries ``name[0]`` .. ``name[k-1]``. No fields: the mesh alone, in gray.
+    The page is one self-contained HTML file (plotly.js inlined), written atomically. Signed
+    fields are drawn blue-white-red on a symmetric range, non-negative ones in viridis.
+
+    Args:
+        path: the ``.html`` file to write.
+        mesh (ggconv.mesh.Mesh): the mesh (its computational vertices and triangles are shown).
+        fields: maps a name to (n_v,) or (n_v, k) values over the computational vertices or
+            over the file's vertices (mapped with ``mesh.vertex_map``); an (n_v, k) array gives the
+            entries ``name[0]`` .. ``name[k-1]``. No fields (None, the default): the mesh alone,
+            in gray.
+        title: the page's title; by default the mesh's name.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        GGConvError: the mesh is a point cloud, a field is not numeric, not (n_v,) or (n_v, k),
+            or does not fit the mesh, or there are more than 200 entries.
     """
     if mesh.is_point_cloud:
         raise GGConvError("the viewer shows meshes with faces, not point clouds")
@@ -207,8 +222,23 @@ def write_view_html(
 
 
 def view_entries_from_dir(directory: str | os.PathLike) -> list[_Geometry]:
-    """The meshes of an output folder: each PLY (its vertex scalar properties are the fields,
-    e.g. ``eigenfunctions.ply``, ``modes.ply``) and each other mesh file (shown plain)."""
+    """The meshes of an output folder: each PLY with its fields, and each other mesh file (shown plain).
+
+    A PLY's vertex scalar properties are its fields (e.g. ``eigenfunctions.ply``, ``modes.ply``).
+    Hidden files and point clouds are skipped; the meshes with fields come first (the page
+    opens on the first field), each group in file-name order.
+
+    Args:
+        directory: the folder (its files directly inside, not its subfolders).
+
+    Returns:
+        One geometry per mesh file: its file name, its computational vertices and triangles, and
+        its fields.
+
+    Raises:
+        GGConvError: the folder holds no mesh file with faces, or a field does not fit its mesh.
+        MeshError: a mesh file cannot be loaded.
+    """
     from .mesh import load_mesh
     from .mesh.ply import read_ply_fields
 
@@ -235,9 +265,25 @@ def view_entries_from_dir(directory: str | os.PathLike) -> list[_Geometry]:
 
 
 def write_view(source: str | os.PathLike, out: str | os.PathLike | None = None) -> Path:
-    """``ggconv view``: a page for an output folder (all its meshes and fields) or a mesh file
-    (the mesh with its x, y, z coordinates as fields, after a PLY's own vertex fields). Returns
-    the path written."""
+    """``ggconv view``: a page for an output folder (all its meshes and fields) or a mesh file.
+
+    A mesh file is shown with its x, y, z coordinates (normalized frame) as fields, after a PLY's
+    own vertex fields.
+
+    Args:
+        source: an output folder, a mesh file or ``"builtin:NAME"``.
+        out: the ``.html`` (or ``.htm``) page to write; by default ``view.html`` inside the folder,
+            or ``<name>-view.html`` in the current folder for a mesh (``name``: the file's stem or
+            the built-in shape's name).
+
+    Returns:
+        The path written.
+
+    Raises:
+        GGConvError: ``out`` is not an ``.html`` file, the mesh is a point cloud, the folder holds
+            no mesh with faces, or there are more than 200 entries.
+        MeshError: a mesh cannot be loaded.
+    """
     from .mesh import load_mesh
 
     src = Path(source)

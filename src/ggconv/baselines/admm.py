@@ -57,6 +57,22 @@ STAGNATION_WINDOW = 100
 
 @dataclass
 class ADMMResult:
+    """What :func:`admm_compressed_modes` returns.
+
+    Attributes:
+        phi: n_v x Ne, orthonormal (B-orthonormal with ``mass``): the modes Φ.
+        q: n_v x Ne, the sparse copy Q.
+        iterations: the iterations run.
+        converged: stopped on the residuals (False: stopped by ``max_iter``).
+        seconds: wall time of the run.
+        rho: the final penalty ρ.
+        objective_start: ``tr(ΦᵀHΦ) + S‖Φ‖_p^p`` of the initial Φ.
+        objective: the same of the final Q (the sparse copy).
+        objective_phi: the same of the final Φ.
+        phi_minus_q: ``‖Φ - Q‖_F``.
+        history: every check: ``{"iteration", "r", "s", "rho", "objective"}`` (the objective of Q).
+    """
+
     phi: np.ndarray  # n_v x Ne, orthonormal (B-orthonormal with mass=True): the modes
     q: np.ndarray  # n_v x Ne, the sparse copy
     iterations: int
@@ -71,12 +87,30 @@ class ADMMResult:
 
 
 def soft_threshold(z: np.ndarray, beta: float) -> np.ndarray:
-    """The prox of ``β|.|``: ``sign(z) max(|z| - β, 0)``."""
+    """The prox of ``β|.|``: ``sign(z) max(|z| - β, 0)``.
+
+    Args:
+        z: the array to threshold.
+        beta: the threshold β.
+
+    Returns:
+        The thresholded array, of the shape of ``z``.
+    """
     return np.sign(z) * np.maximum(np.abs(z) - beta, 0.0)
 
 
 def gst_threshold(beta: float, p: float) -> float:
-    """``τ(β)`` of (40): GST returns 0 for ``|z| <= τ`` (``τ = β`` at p = 1)."""
+    """``τ(β)`` of (40): GST returns 0 for ``|z| <= τ`` (``τ = β`` at p = 1).
+
+    For p < 1, ``τ = (2β(1-p))^(1/(2-p)) + βp (2β(1-p))^((p-1)/(2-p))`` (docs/paper.md#gst).
+
+    Args:
+        beta: the weight β of ``β|.|^p``.
+        p: the exponent, in (0, 1].
+
+    Returns:
+        The threshold τ.
+    """
     if p == 1:
         return float(beta)
     base = 2.0 * beta * (1.0 - p)
@@ -88,6 +122,18 @@ def gst(z: np.ndarray, beta: float, p: float, iters: int = 8) -> np.ndarray:
 
     0 where ``|z| <= τ(β)``; elsewhere ``sign(z) s`` with ``s`` the fixed point of
     ``s <- |z| - βp s^(p-1)`` started at ``|z|`` (docs/paper.md#gst). Soft thresholding at p = 1.
+
+    Args:
+        z: the array to threshold.
+        beta: the weight β; for p < 1, ``β <= 0`` returns a copy of ``z``.
+        p: the exponent, 0 < p <= 1.
+        iters: the fixed-point iterations (default 8).
+
+    Returns:
+        The thresholded array, of the shape of ``z``.
+
+    Raises:
+        GGConvError: ``p`` is not in (0, 1].
     """
     if not 0 < p <= 1:
         raise GGConvError(f"GST needs 0 < p <= 1, got p={p}")
@@ -107,14 +153,26 @@ def gst(z: np.ndarray, beta: float, p: float, iters: int = 8) -> np.ndarray:
 
 
 def gst_local(z: np.ndarray, beta: float, p: float, previous: np.ndarray, iters: int = 8) -> np.ndarray:
-    """GST with hysteresis: the local minimizer of ``½(s - z)² + β|s|^p`` on the side of 0 that
-    ``previous`` is on, wherever that side has one.
+    """GST with hysteresis: the local minimizer of ``½(s - z)² + β|s|^p`` on the side of 0 of ``previous``.
 
-    For ``z_min <= |z| <= τ(β)`` the scalar problem has two local minimizers, 0 and ``s* > 0``
+    It takes the side of 0 that ``previous`` is on wherever that side has a local minimizer. For
+    ``z_min <= |z| <= τ(β)`` the scalar problem has two local minimizers, 0 and ``s* > 0``
     (``z_min = s₀ + βp s₀^(p-1)``, ``s₀ = (βp(1-p))^(1/(2-p))``, where ``s*`` appears); GST takes
     the global one, so an entry near the threshold flips between 0 and ``s* ≥ (2β(1-p))^(1/(2-p))``
     from one iteration to the next. Keeping the previous side there stops the flipping; both
-    answers are minimizers, and the global GST is kept wherever only one exists.
+    answers are minimizers, and the global GST is kept wherever only one exists
+    (docs/paper.md#gst).
+
+    Args:
+        z: the array to threshold.
+        beta: the weight β; ``β <= 0`` is :func:`gst`'s case.
+        p: the exponent, 0 < p <= 1; at p = 1 this is :func:`gst` (soft thresholding).
+        previous: the previous iterate, of the shape of ``z``: where it is nonzero an entry stays
+            nonzero down to ``z_min``, elsewhere the threshold is GST's τ.
+        iters: the fixed-point iterations, ``s`` kept at or above ``s₀`` (default 8).
+
+    Returns:
+        The thresholded array, of the shape of ``z``.
     """
     if p == 1 or beta <= 0:
         return gst(z, beta, p, iters)
@@ -132,13 +190,31 @@ def gst_local(z: np.ndarray, beta: float, p: float, previous: np.ndarray, iters:
 
 
 def lp_norm_p(x: np.ndarray, p: float) -> float:
-    """``Σ |x_ij|^p`` (``0^p = 0``)."""
+    """``Σ |x_ij|^p`` (``0^p = 0``).
+
+    Args:
+        x: the array.
+        p: the exponent.
+
+    Returns:
+        The sum.
+    """
     a = np.abs(x)
     return float(np.sum(a[a > 0] ** p))
 
 
 def objective(h: sp.spmatrix, x: np.ndarray, sparsity: float, p: float) -> float:
-    """``tr(xᵀHx) + S Σ|x|^p``, the functional of (24)."""
+    """``tr(xᵀHx) + S Σ|x|^p``, the functional of (24).
+
+    Args:
+        h: the sparse (n, n) matrix ``H``.
+        x: the (n, Ne) modes.
+        sparsity: the weight ``S`` (the paper's ``1/μ``).
+        p: the exponent p.
+
+    Returns:
+        The value of the functional.
+    """
     return float(np.sum(x * (h @ x)) + sparsity * lp_norm_p(x, p))
 
 
@@ -157,8 +233,25 @@ def _orthonormalize(x: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 
 def initial_modes(h: sp.spmatrix, ne: int, d: np.ndarray, init: str = "eigen", seed: int = 0) -> np.ndarray:
-    """The starting Φ: the first ``ne`` eigenvectors of ``(H, D²)`` (``init="eigen"``) or an
-    orthonormalized Gaussian matrix (``init="random"``)."""
+    """The starting Φ: the first ``ne`` eigenvectors of ``(H, D²)``, or a random orthonormal matrix.
+
+    ``init="eigen"`` solves densely up to 2,000 vertices (or for ``ne >= n - 1``), elsewhere by
+    shift-invert ``eigsh`` (then orthonormalized exactly); ``init="random"`` orthonormalizes a
+    Gaussian matrix. Either way ``ΦᵀD²Φ = I``.
+
+    Args:
+        h: the sparse (n, n) matrix ``H``.
+        ne: the number of modes Ne.
+        d: the (n,) diagonal of ``D`` (ones, or the square roots of the lumped mass).
+        init: ``"eigen"`` (default) or ``"random"``.
+        seed: the seed of the Gaussian matrix (``random``) or of ``eigsh``'s start vector (default 0).
+
+    Returns:
+        The (n, Ne) modes Φ.
+
+    Raises:
+        GGConvError: ``init`` is neither ``"eigen"`` nor ``"random"``.
+    """
     n = h.shape[0]
     if init == "random":
         rng = np.random.default_rng(seed)
@@ -197,11 +290,42 @@ def admm_compressed_modes(
     adapt_rho: bool = True,
     callback=None,
 ) -> ADMMResult:
-    """Lp compressed modes by ADMM (module docstring). ``laplacian`` is ``H``; ``mass`` (the lumped
-    vertex areas) switches on B-orthonormality ``ΦᵀBΦ = I`` (then pass the stiffness as ``H``).
+    """Lp compressed modes by ADMM: the iteration, penalty updates and stopping rule of the module docstring.
 
-    ``sparsity`` is ``S`` (the paper's ``1/μ`` in (24)). Returns the orthonormal Φ and its sparse
-    copy Q; ``converged`` is False when ``max_iter`` ended the run.
+    ``laplacian`` is ``H``; ``mass`` (the lumped vertex areas) switches on B-orthonormality
+    ``ΦᵀBΦ = I`` (then pass the stiffness as ``H``). ``sparsity`` is ``S`` (the paper's ``1/μ`` in
+    (24)). Returns the orthonormal Φ and its sparse copy Q; ``converged`` is False when ``max_iter``
+    ended the run.
+
+    Args:
+        laplacian: ``H``, the (n, n) normalized Laplacian ``L`` or, with ``mass``, the stiffness
+            ``diag(d) - W`` (any scipy sparse format; taken as float64).
+        ne: the number of modes Ne, 1 <= Ne <= n.
+        p: the exponent, 0 < p <= 1 (soft thresholding at p = 1, :func:`gst_local` below).
+        sparsity: ``S`` >= 0, the weight of ``Σ|ψ|^p``.
+        mass: one positive lumped mass per vertex: ``D = B^{1/2}`` (default None: ``D = I``, the
+            paper's setting).
+        rho: the initial penalty ρ > 0 (default 1.0).
+        max_iter: the most iterations (default 10000).
+        eps_abs: the absolute tolerance ``ε_abs`` of the stopping rule (default 1e-8).
+        eps_rel: the relative tolerance ``ε_rel`` of the stopping rule (default 1e-6).
+        check_every: iterations between the residual checks (and changes of ρ), >= 1 (default 10);
+            the last iteration is checked too.
+        init: the starting Φ: ``"eigen"`` (default) or ``"random"`` (:func:`initial_modes`), or an
+            (n, Ne) array, (B-)orthonormalized first.
+        seed: the seed of :func:`initial_modes` (default 0).
+        gst_iters: the fixed-point iterations of GST for p < 1 (default 8).
+        adapt_rho: change ρ by the residual balancing (p = 1) or the stagnation doubling (p < 1,
+            :data:`STAGNATION_WINDOW`) of the module docstring (default True; False keeps ρ fixed).
+        callback (Callable[[dict], object] | None): called with each check's record, the entry of
+            ``history`` (default None).
+
+    Returns:
+        The :class:`ADMMResult`.
+
+    Raises:
+        GGConvError: ``p``, ``ne``, ``sparsity``, ``rho``, ``max_iter``, ``check_every`` or ``mass``
+            is out of range, or ``init`` is unknown.
     """
     h = sp.csr_matrix(laplacian, dtype=np.float64)
     n = h.shape[0]

@@ -30,7 +30,24 @@ BILATERAL_DEFAULTS = {"sigma_s": 0.35, "normal_iterations": 20, "vertex_iteratio
 def taubin(
     vertices: np.ndarray, triangles: np.ndarray, lamb: float = 0.5, nu: float = 0.53, iterations: int = 50
 ) -> np.ndarray:
-    """Taubin λ|μ smoothing (trimesh's ``filter_taubin``, umbrella weights); returns new positions."""
+    """Taubin λ|μ smoothing (trimesh's ``filter_taubin``, umbrella weights); returns new positions.
+
+    Published defaults ``λ = 0.5``, ``μ = 0.53``, 50 iterations (:data:`TAUBIN_DEFAULTS`); the
+    E-GGC normal filter's finish uses the same λ|μ (docs/paper.md#normal-filtering).
+
+    Args:
+        vertices: (n_v, 3) vertex positions (copied; not changed).
+        triangles: (n_t, 3) vertex indices of the triangles.
+        lamb: the smoothing factor λ, 0 < λ < 1 (default 0.5).
+        nu: the positive μ of the inflating step, 0 < μ < 1 (default 0.53).
+        iterations: the λ|μ iterations, >= 0 (default 50).
+
+    Returns:
+        The (n_v, 3) float64 smoothed positions, in the same vertex order.
+
+    Raises:
+        GGConvError: ``lamb`` or ``nu`` is not in (0, 1), or ``iterations`` is negative.
+    """
     import trimesh
     import trimesh.smoothing
 
@@ -58,7 +75,16 @@ def vertex_update(
     """Sun et al. (2007): move vertices so that faces become orthogonal to the target ``normals``.
 
     ``p_v <- p_v + (1/|F(v)|) Σ_{f∋v} n_f <n_f, c_f - p_v>``, with the centroids ``c_f``
-    recomputed every iteration.
+    recomputed every iteration (docs/paper.md#normal-filtering). A vertex in no face stays where it is.
+
+    Args:
+        vertices: (n_v, 3) starting vertex positions (copied; not changed).
+        triangles: (n_t, 3) vertex indices of the triangles.
+        normals: the (n_t, 3) target unit face normals.
+        iterations: the update's iterations (default 20).
+
+    Returns:
+        The (n_v, 3) float64 moved positions.
     """
     x = np.array(vertices, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
@@ -87,7 +113,24 @@ def bilateral(
 ) -> np.ndarray:
     """Bilateral normal filtering (Zheng et al. 2011) + vertex update (Sun et al. 2007).
 
-    ``sigma_c`` defaults to the mean distance between centroids of edge-adjacent faces.
+    The local scheme: the neighbours of face i are the faces sharing a vertex with it (i included),
+    ``n_i <- normalize(Σ_j A_j exp(-|c_i - c_j|²/2σ_c²) exp(-|n_i - n_j|²/2σ_s²) n_j)`` with the
+    centroids fixed, then :func:`vertex_update` to the filtered normals.
+
+    Args:
+        vertices: (n_v, 3) vertex positions.
+        triangles: (n_t, 3) vertex indices of the triangles.
+        sigma_s: the range width σ_s > 0 of the normals (default 0.35).
+        normal_iterations: the normal filtering iterations, >= 0 (default 20).
+        vertex_iterations: the vertex update's iterations, >= 0 (default 20).
+        sigma_c: the spatial width σ_c > 0 (default None: the mean distance between centroids of
+            edge-adjacent faces, 1.0 where no faces are adjacent).
+
+    Returns:
+        The (n_v, 3) float64 denoised positions, in the same vertex order.
+
+    Raises:
+        GGConvError: ``sigma_s`` or ``sigma_c`` is not positive, or an iteration count is negative.
     """
     if not sigma_s > 0:
         raise GGConvError(f"bilateral sigma_s must be positive, got {sigma_s}")

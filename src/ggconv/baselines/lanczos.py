@@ -30,6 +30,17 @@ DENSE_LIMIT = 2000
 
 @dataclass
 class Eigenpairs:
+    """What :func:`lanczos_eigenpairs` returns.
+
+    Attributes:
+        values: (k,) ascending eigenvalues.
+        vectors: (n, k) eigenvectors, orthonormal (B-orthonormal for the generalized problem), each
+            with its largest-magnitude entry positive.
+        seconds: wall time of the solve.
+        method: ``"dense"`` or ``"eigsh"``.
+        solver: the factorization eigsh used (None for dense), for later queries on the same operator.
+    """
+
     values: np.ndarray  # (k,) ascending
     vectors: np.ndarray  # (n, k): orthonormal (B-orthonormal for the generalized problem)
     seconds: float
@@ -54,9 +65,25 @@ def lanczos_eigenpairs(
 ) -> Eigenpairs:
     """The ``k`` smallest eigenpairs of ``L`` (``mass=None``) or of ``L φ = λ B φ``.
 
-    ``method``: ``auto`` (dense for ``k >= n - 1`` or ``n <= 2000``, else eigsh), ``dense`` or
-    ``eigsh``. Vectors are orthonormal (``ΦᵀBΦ = I`` for the generalized problem), signs fixed.
-    ``sigma``: the shift (default :func:`default_shift`).
+    Vectors are orthonormal (``ΦᵀBΦ = I`` for the generalized problem, docs/paper.md#mass), signs
+    fixed (each vector's largest-magnitude entry positive).
+
+    Args:
+        laplacian: the symmetric (n, n) sparse operator ``L`` (or the stiffness, with ``mass``).
+        k: the number of eigenpairs, 1 <= k <= n.
+        mass: the (n,) diagonal of ``B`` (default None: the standard problem).
+        sigma: the shift of shift-invert ``eigsh`` (default None: :func:`default_shift`); the dense
+            solver ignores it.
+        method: ``auto`` (the default: dense for ``k >= n - 1`` or ``n <= 2000``, else eigsh),
+            ``dense`` or ``eigsh``.
+
+    Returns:
+        The :class:`Eigenpairs`, in ascending order.
+
+    Raises:
+        GGConvError: ``k`` is out of range, ``eigsh`` is asked for ``k >= n - 1`` pairs, ``method`` is
+            unknown, or (eigsh) the factorization needs more memory than is available or fails
+            (:class:`ShiftInvert`).
     """
     n = laplacian.shape[0]
     if not 1 <= k <= n:
@@ -80,15 +107,45 @@ def lanczos_eigenpairs(
 
 
 def default_shift(laplacian: sp.spmatrix, mass: np.ndarray | None = None) -> float:
-    """``-1e-6 tr(L) / tr(B)`` (``tr(B) = n`` without a mass): below the spectrum by a millionth
-    of its mean, whatever the mesh's size and the operator's scaling."""
+    """``-1e-6 tr(L) / tr(B)`` (``tr(B) = n`` without a mass).
+
+    Below the spectrum by a millionth of its mean, whatever the mesh's size and the operator's scaling.
+
+    Args:
+        laplacian: the (n, n) sparse operator ``L``.
+        mass: the (n,) diagonal of ``B`` (default None: ``B = I``).
+
+    Returns:
+        The (negative) shift σ; ``-1e-6`` where ``tr(L) / tr(B)`` is not positive.
+    """
     n = laplacian.shape[0]
     scale = float(laplacian.diagonal().sum()) / (n if mass is None else float(np.sum(mass)))
     return -1e-6 * (scale if scale > 0 else 1.0)
 
 
 class ShiftInvert:
-    """``(L - σB)^-1`` factored once (SuperLU), for any number of ``eigsh`` calls on ``(L, B)``."""
+    """``(L - σB)^-1`` factored once (SuperLU), for any number of ``eigsh`` calls on ``(L, B)``.
+
+    Where the factorization fails, a diagonal shift ``shift · I`` (``shift · B`` with a mass; 1e-8,
+    then 10x larger, up to 4 times) is added to ``L`` and later subtracted from the eigenvalues
+    (module docstring).
+
+    Args:
+        laplacian: the symmetric (n, n) sparse operator ``L``.
+        mass: the (n,) diagonal of ``B`` (default None: ``B = I``).
+        sigma: the shift σ (default None: :func:`default_shift`).
+
+    Attributes:
+        laplacian (scipy.sparse.csc_matrix): ``L``.
+        mass (scipy.sparse.csc_matrix | None): ``B`` as a sparse diagonal matrix, or None.
+        sigma (float): the shift σ.
+        shift (float): the diagonal shift that made the factorization succeed (0.0: none).
+        inverse (scipy.sparse.linalg.LinearOperator): applies the factored inverse.
+
+    Raises:
+        GGConvError: the factorization needs more memory than is available, or fails with every
+            diagonal shift tried.
+    """
 
     def __init__(self, laplacian: sp.spmatrix, mass: np.ndarray | None = None, sigma: float | None = None):
         self.laplacian = sp.csc_matrix(laplacian)
@@ -116,7 +173,17 @@ class ShiftInvert:
         return int(self._lu.L.nnz + self._lu.U.nnz)
 
     def eigsh(self, k: int, vectors: bool = True):
-        """The ``k`` eigenvalues nearest σ (the smallest), and their vectors if asked."""
+        """The ``k`` eigenvalues nearest σ (the smallest), and their vectors if asked.
+
+        Args:
+            k: the number of eigenpairs.
+            vectors: return the eigenvectors too (default True).
+
+        Returns:
+            (tuple | np.ndarray): With ``vectors``, ``(values, vectors)``: the (k,) eigenvalues (the
+                diagonal shift subtracted) in eigsh's order and the (n, k) eigenvectors; without, the
+                (k,) eigenvalues in ascending order.
+        """
         matrix = self.laplacian if self.shift == 0 else self.laplacian + self.shift * self._diagonal
         v0 = np.random.default_rng(0).standard_normal(matrix.shape[0])  # deterministic start
         result = spla.eigsh(

@@ -40,7 +40,42 @@ STOP_RULES = ("epochs", "discrepancy")
 
 @dataclass
 class DenoiseConfig:
-    """Options of the G-GNN denoiser (the ``ggconv denoise --method ggnn`` flags)."""
+    """Options of the G-GNN denoiser (the ``ggconv denoise --method ggnn`` flags).
+
+    The defaults of λ, p, K, F and the learning rate are :data:`DEFAULTS`, chosen on the tuning set
+    (docs/paper.md#defaults); :meth:`paper` gives Section 8.5's literal setting. :meth:`validate`
+    checks the values.
+
+    Args:
+        lam: the fidelity λ > 0 of the E-GGC layers (``--lam``).
+        p: the E-GGC exponent, 1 < p <= 2 (``--p``).
+        layers: the number M of E-GGC layers, >= 1 (``--layers``).
+        K: the E-GGC iterations per layer, >= 1 (``--iters``).
+        width: the feature width F (n_f) of the G-GNN, >= 1 (``--width``).
+        epochs: the Adam epochs, >= 0 (``--epochs``); a cap under the discrepancy rule.
+        lr: Adam's learning rate, > 0 (``--lr``).
+        eps: the E-GGC guard ε as a fraction of the features' mean edge length
+            (docs/paper.md#layers).
+        seed: the seed of the network's initialization (:func:`build_model`).
+        stop: when to stop: ``epochs`` (all of them) or ``discrepancy`` — Morozov's discrepancy
+            principle, the first epoch whose residual ``||x̂ - Ṽ||²`` is at most
+            ``stop_factor · n_v σ̂²``, σ̂ the noise estimated from the noisy mesh itself
+            (:func:`estimate_noise_level`); ``epochs`` is then a cap. The default, discrepancy at 1.2,
+            from benchmarks/search_stop.py on the tuning set (benchmarks/results/stop-search.md;
+            docs/paper.md#stopping).
+        stop_factor: the factor c > 0 of the discrepancy rule (``--stop-factor``).
+        checkpoint_every: epochs between checkpoints in the output folder (0: only at the end or on
+            Ctrl-C), >= 0 (``--checkpoint-every``).
+        input_taubin: single instance: the network's input x^0 is this many Taubin iterations of the
+            noisy mesh (Deep Mesh Prior's smoothed input; the target of L3 stays Ṽ); 0: x^0 = Ṽ, the
+            paper's. benchmarks/search_ggnn_ideas.py (benchmarks/results/ggnn-ideas.md) measures
+            other counts (``--input-taubin``, >= 0).
+        normal_weight: single instance: weight c of Deep Mesh Prior's bilateral-normal consistency
+            term in the loss, ``L3 + β BNC(x̂)`` with ``β = c n_v σ̂² / BNC(Ṽ)`` (the term starts at c
+            times the residual the stop rule aims at); 0: L3 alone, the paper's
+            (benchmarks/results/ggnn-ideas.md measures others; ``--normal-weight``, >= 0;
+            docs/paper.md#normal-filtering).
+    """
 
     lam: float = DEFAULTS["lam"]
     p: float = DEFAULTS["p"]
@@ -70,6 +105,12 @@ class DenoiseConfig:
     normal_weight: float = 0.0
 
     def validate(self) -> None:
+        """Check every option against its range.
+
+        Raises:
+            GGConvError: naming the flag of the first option out of range (``p`` must satisfy
+                1 < p <= 2 for E-GGC, Prop. 5.5).
+        """
         if not 1 < self.p <= 2:
             raise GGConvError(f"--p must satisfy 1 < p <= 2 (E-GGC, Prop. 5.5), got {self.p}")
         if not self.lam > 0:
@@ -97,11 +138,32 @@ class DenoiseConfig:
 
     @classmethod
     def paper(cls, **overrides) -> DenoiseConfig:
+        """Section 8.5's setting as printed (:data:`PAPER`: λ = 100, p = 1.8, lr 1e-3, all epochs).
+
+        Args:
+            **overrides (Any): field values that replace the defaults and the paper's.
+
+        Returns:
+            The configuration.
+
+        Raises:
+            TypeError: an override names no field.
+        """
         return replace(cls(), **{**PAPER, **overrides})
 
 
 def build_model(config: DenoiseConfig):
-    """``GGNN(3, F, 3, [EGGC(F, p, K, λ)] × M)``: ENC 3 -> F, M non-parametric E-GGC layers, DEC F -> 3."""
+    """``GGNN(3, F, 3, [EGGC(F, p, K, λ)] × M)``: ENC 3 -> F, M non-parametric E-GGC layers, DEC F -> 3.
+
+    The G-GNN (28) of docs/paper.md#ggnn; torch's global generator is seeded with ``config.seed``
+    first, so the initialization is reproducible.
+
+    Args:
+        config: λ, p, K, ε, F (``width``), M (``layers``) and the seed.
+
+    Returns:
+        (ggconv.nn.GGNN): The untrained network.
+    """
     import torch
 
     from ..nn import EGGC, GGNN
@@ -116,6 +178,19 @@ def build_model(config: DenoiseConfig):
 
 @dataclass
 class GGNNResult:
+    """What :func:`denoise_ggnn` returns.
+
+    Attributes:
+        vertices: the (n_v, 3) float64 denoised vertices, in the normalized frame.
+        seconds: wall time of the training.
+        epochs: epochs done in total (including resumed ones).
+        interrupted: Ctrl-C stopped the training.
+        final_loss: the loss of the last history record (None without one).
+        model: the trained network.
+        stopped_early: the stop rule ended the run before ``config.epochs``.
+        noise: :func:`estimate_noise_level`'s output, where the stop rule or BNC used it (else None).
+    """
+
     vertices: np.ndarray  # float64, normalized frame
     seconds: float
     epochs: int
@@ -136,13 +211,30 @@ def denoise_ggnn(
     progress: bool = True,
     model=None,
 ) -> GGNNResult:
-    """Single-instance G-GNN denoising: train on ``L3 = ||x̂ - Ṽ||²`` for ``config.epochs``, or
-    until the discrepancy principle stops it (``config.stop``, docs/paper.md#stopping).
+    """Single-instance G-GNN denoising: train on ``L3 = ||x̂ - Ṽ||²``, then return the output ``x̂``.
 
-    The noisy ``mesh``'s vertices (normalized frame) are both ``x^0`` and the target (with
-    ``config.input_taubin``, x^0 is their Taubin-smoothed copy); nothing else is read. Float32 on
-    the CPU. ``model``: the network to train instead of :func:`build_model`'s (other layers, 3
-    channels in and out).
+    Trains for ``config.epochs``, or until the discrepancy principle stops it (``config.stop``,
+    docs/paper.md#stopping). The noisy ``mesh``'s vertices (normalized frame) are both ``x^0`` and
+    the target (with ``config.input_taubin``, x^0 is their Taubin-smoothed copy); nothing else is
+    read. With ``config.normal_weight`` c > 0 the loss adds ``β BNC(x̂)``, ``β = c n_v σ̂² / BNC(Ṽ)``
+    (docs/paper.md#normal-filtering). Float32 on the CPU.
+
+    Args:
+        mesh (ggconv.mesh.Mesh): the noisy mesh.
+        mesh_ops (ggconv.operators.Operators): its operators (:func:`~ggconv.operators.build_operators`).
+        config: the options (validated first).
+        out_dir: the run folder for checkpoints (default None: no checkpoints).
+        resume: continue from the checkpoint in ``out_dir`` (default False; :func:`ggconv.training.train`).
+        progress: show the progress bar (default True).
+        model (torch.nn.Module | None): the network to train instead of :func:`build_model`'s (other
+            layers, 3 channels in and out; default None).
+
+    Returns:
+        The :class:`GGNNResult`.
+
+    Raises:
+        GGConvError: an option is out of range, the run cannot be resumed, or the loss or the
+            parameters became non-finite.
     """
     import torch
 
@@ -209,7 +301,18 @@ def denoise_ggnn(
 
 
 def infer(model, vertices: np.ndarray, mesh_ops) -> np.ndarray:
-    """One forward pass of a trained model on new noisy vertices (normalized frame)."""
+    """One forward pass of a trained model on new noisy vertices (normalized frame).
+
+    In float32 on the CPU, without gradients; the model is put in eval mode.
+
+    Args:
+        model (torch.nn.Module): the trained network.
+        vertices: the (n_v, 3) noisy vertices, in their normalized frame.
+        mesh_ops (ggconv.operators.Operators): the operators of the mesh of ``vertices``.
+
+    Returns:
+        The network's output as a float64 array: (n_v, 3), the denoised vertices, for a denoiser.
+    """
     import torch
 
     from ..torch_operators import GraphOperator
@@ -224,16 +327,41 @@ def infer(model, vertices: np.ndarray, mesh_ops) -> np.ndarray:
 
 
 def apply_model(model, noisy, *, cache: bool = True) -> np.ndarray:
-    """Multiple-instance inference as a user gets it: the operators and the frame are the noisy
-    mesh's own (nothing from a clean mesh). Returns the denoised vertices in ``noisy``'s
-    normalized frame. ``ggconv denoise NOISY --model M``, the test copies of
-    :func:`train_multiple` and the benchmark all go through here."""
+    """Multiple-instance inference as a user gets it: the operators and the frame are the noisy mesh's own.
+
+    Nothing comes from a clean mesh. ``ggconv denoise NOISY --model M``, the test copies of
+    :func:`train_multiple` and the benchmark all go through here.
+
+    Args:
+        model (torch.nn.Module): the trained network (:func:`load_model`).
+        noisy (ggconv.mesh.Mesh): the noisy mesh, as loaded from its file.
+        cache: use the operators' disk cache (default True; :func:`~ggconv.operators.build_operators`).
+
+    Returns:
+        The (n_v, 3) float64 denoised vertices, in ``noisy``'s normalized frame.
+
+    Raises:
+        GGConvError: the noisy mesh's operators cannot be built (:func:`~ggconv.operators.build_operators`).
+    """
     from ..operators import build_operators
 
     return infer(model, noisy.vertices, build_operators(noisy, cache=cache))
 
 
 def check_multiple_options(config: DenoiseConfig, copies: int, levels, test_copies: int) -> None:
+    """Check the options of multiple-instance training (``ggconv denoise-train``) before any work.
+
+    Args:
+        config: the network's and the training's options.
+        copies: the number of noisy training copies.
+        levels (tuple[float, float]): ``(LO, HI)``, the range of the noise levels.
+        test_copies: the number of test copies.
+
+    Raises:
+        GGConvError: an option of ``config`` is out of range, ``input_taubin`` or ``normal_weight``
+            is set (they apply to the single-instance G-GNN only), ``levels`` is not
+            ``0 <= LO <= HI``, ``copies < 1`` or ``test_copies < 0``.
+    """
     config.validate()
     if config.input_taubin:
         raise GGConvError(
@@ -268,7 +396,30 @@ def train_multiple(
     (:func:`noisy_copy`): its own frame and its own operators, as at inference. The GGC layers
     take the operator as an argument, so one network serves every mesh. Then MAD on
     ``test_copies`` further draws (another random stream, the meshes in turn), denoised by
-    :func:`apply_model`. Returns ``{"model", "train_seconds", "test": [...], ...}``.
+    :func:`apply_model`. Ctrl-C ends the training early; the test copies are still scored.
+
+    Args:
+        meshes (ggconv.mesh.Mesh | list[ggconv.mesh.Mesh]): the clean mesh or meshes (a list or a
+            tuple); they only make the copies and score the test copies.
+        config: the network's options, ``config.epochs`` and ``config.lr`` (the stop rule and the
+            checkpoints are not used here).
+        copies: the number of noisy training copies (default 100).
+        levels (tuple[float, float]): ``(LO, HI)``, the range of the uniform noise levels (default
+            ``(0.1, 0.5)``).
+        test_copies: the number of test copies (default 20).
+        seed: the seed of the training copies (``seed``), of their order in each epoch
+            (``seed + 1``) and of the test copies (``seed + 2``) (default 0).
+        progress: show the progress bar (default True).
+
+    Returns:
+        ``{"model", "train_seconds", "epochs", "interrupted", "final_loss", "train_levels", "test"}``:
+            the network, the training's wall time, the epochs done, whether Ctrl-C stopped it, the
+            last step's L3 (None without one), the copies' levels, and per test copy a dict of its
+            ``mesh`` name, ``level``, ``MAD_noisy``, ``MAD`` (against the clean mesh) and ``seconds``.
+
+    Raises:
+        GGConvError: an option is out of range (:func:`check_multiple_options`), or the loss became
+            non-finite.
     """
     import torch
 
@@ -359,8 +510,27 @@ _RETRAIN = "train one with 'ggconv denoise-train CLEAN... --model MODEL.safetens
 
 
 def save_model(path: Path, model, config: DenoiseConfig, meshes, extra: dict) -> Path:
-    """MODEL (a :mod:`ggconv.serialization` file: data only) of a denoiser trained on ``meshes``
-    (one mesh or a list)."""
+    """Write MODEL, a :mod:`ggconv.serialization` file (data only), of a denoiser trained on ``meshes``.
+
+    ``meshes`` is one mesh or a list. A model of one mesh keeps that mesh's vertex count and
+    triangles, which :func:`load_model` checks (the paper's setting); a model of several is meant
+    for any mesh.
+
+    Args:
+        path: the file to write.
+        model (torch.nn.Module): the trained network (its ``state_dict``).
+        config: its configuration.
+        meshes (ggconv.mesh.Mesh | list[ggconv.mesh.Mesh]): the mesh or meshes it was trained on (a
+            list or a tuple); their names are stored.
+        extra: more entries of the file's state (values :func:`ggconv.serialization.save_state` can
+            store).
+
+    Returns:
+        ``path``.
+
+    Raises:
+        TypeError: ``extra`` holds a value that a state file cannot store.
+    """
     from ..serialization import save_state
 
     meshes = list(meshes) if isinstance(meshes, (list, tuple)) else [meshes]
@@ -385,6 +555,14 @@ def load_model(path, mesh):
     as the command line's would be, and the network it describes is compared with the weights in
     the file before any of it is allocated (a file cannot make ggconv build a network larger
     than the weights it holds).
+
+    Args:
+        path (str | pathlib.Path): the model file (:func:`save_model`).
+        mesh (ggconv.mesh.Mesh): the mesh to denoise.
+
+    Returns:
+        (tuple): ``(model, config)``: the network with the file's weights and its
+            :class:`DenoiseConfig`.
 
     Raises:
         GGConvError: the file is missing, foreign, damaged or inconsistent, or was trained on a

@@ -14,6 +14,15 @@ from ..mesh.geometry import vertex_normals
 
 
 def mean_edge_length(vertices: np.ndarray, edges: np.ndarray) -> float:
+    """The mean length of ``edges``, the ``h`` of the noise model (docs/paper.md#noise).
+
+    Args:
+        vertices: (n_v, 3) vertex positions.
+        edges: (E, 2) vertex index pairs of the edges.
+
+    Returns:
+        The mean edge length; 0.0 where there is no edge.
+    """
     if len(edges) == 0:
         return 0.0
     return float(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1).mean())
@@ -29,7 +38,21 @@ def add_noise(
     """The degradation model (58): ``Ṽ = V + ν n``, ``ν_i ~ N(0, (level × mean edge)²)``.
 
     One Gaussian scalar per vertex along its unit (area-weighted) normal, as in the denoising
-    literature (BASELINES.md). Same vertex order; the faces are untouched.
+    literature (BASELINES.md); ``σ = level × h`` with ``h`` the mean length of ``edges``
+    (docs/paper.md#noise). Same vertex order; the faces are untouched.
+
+    Args:
+        vertices: (n_v, 3) clean vertex positions (normalized frame).
+        triangles: (n_t, 3) vertex indices of the triangles (for the vertex normals).
+        edges: (E, 2) vertex index pairs of the edges (for ``h``).
+        level: the noise level G >= 0.
+        rng: a generator, used as it is, or the seed of a new one (default 0).
+
+    Returns:
+        The (n_v, 3) float64 noisy positions ``Ṽ``.
+
+    Raises:
+        GGConvError: ``level`` is negative (or NaN).
     """
     if not level >= 0:
         raise GGConvError(f"the noise level must be >= 0, got {level}")
@@ -40,32 +63,68 @@ def add_noise(
 
 
 def noise_mesh(mesh, level: float, seed: int = 0) -> np.ndarray:
-    """Noisy positions of a loaded mesh, in its normalized frame (σ relative to its edges)."""
+    """Noisy positions of a loaded mesh, in its normalized frame (σ relative to its edges).
+
+    Args:
+        mesh (ggconv.mesh.Mesh): the clean mesh, with faces.
+        level: the noise level G >= 0 (:func:`add_noise`).
+        seed: the seed of the noise (default 0); a ``numpy.random.Generator`` is used as it is.
+
+    Returns:
+        The (n_v, 3) float64 noisy positions, in ``mesh``'s normalized frame (docs/paper.md#frame).
+
+    Raises:
+        GGConvError: ``mesh`` is a point cloud, or ``level`` is negative.
+    """
     if mesh.is_point_cloud:
         raise GGConvError("noise along normals needs a mesh with faces, not a point cloud")
     return add_noise(mesh.vertices, mesh.triangles, mesh.edges, level, seed)
 
 
 def noisy_copy(mesh, level: float, seed=0):
-    """A noisy copy (58) of ``mesh`` as a user would load it from a file: same faces, normalized
-    in its own frame (so its operators, built by :func:`apply_model`, are the noisy mesh's)."""
+    """A noisy copy (58) of ``mesh`` as a user would load it from a file.
+
+    Same faces, normalized in its own frame (so its operators, built by :func:`apply_model`, are
+    the noisy mesh's; docs/paper.md#frame).
+
+    Args:
+        mesh (ggconv.mesh.Mesh): the clean mesh, with faces.
+        level: the noise level G >= 0 (:func:`add_noise`).
+        seed (int | numpy.random.Generator): the seed of the noise, or a generator used as it is
+            (default 0).
+
+    Returns:
+        (ggconv.mesh.Mesh): The noisy mesh.
+
+    Raises:
+        GGConvError: ``mesh`` is a point cloud, or ``level`` is negative.
+    """
     return mesh.with_positions(mesh.to_input_frame(noise_mesh(mesh, level, seed)))
 
 
 def estimate_noise_level(
     vertices: np.ndarray, triangles: np.ndarray, edges: np.ndarray, seed: int = 0
 ) -> dict:
-    """The noise of (58) estimated from the noisy mesh alone (no clean mesh): ``σ`` and the level
-    ``σ / h`` (h the clean mean edge length).
+    """The noise of (58) estimated from the noisy mesh alone (no clean mesh).
 
-    The normal component of the umbrella vector, ``r_i = n_iᵀ(v_i - mean_{j~i} v_j)``, is
-    ``ν_i - mean_j ν_j`` plus a curvature term; the second difference ``q = r - mean_{j~i} r_j``
-    cancels a curvature that varies smoothly, and the noise part of ``q`` is a fixed linear map of
-    ν. So ``σ = MAD(q) / MAD(q of unit white noise on the same graph)`` (the MAD, 1.4826 × the
-    median absolute deviation, ignores the few vertices at sharp features). Noise lengthens the
-    edges (``E|e|² = h² + 2σ²`` across an edge), which is undone before dividing. Within 20% of
-    the true level at 0.1-0.5 on a sphere and a cube of 6k vertices (tests/test_denoise.py); where
-    many vertices lie on sharp edges or the mesh is coarse and curved, low levels read high.
+    ``σ`` and the level ``σ / h`` (h the clean mean edge length; docs/paper.md#stopping). The normal
+    component of the umbrella vector, ``r_i = n_iᵀ(v_i - mean_{j~i} v_j)``, is ``ν_i - mean_j ν_j``
+    plus a curvature term; the second difference ``q = r - mean_{j~i} r_j`` cancels a curvature that
+    varies smoothly, and the noise part of ``q`` is a fixed linear map of ν. So
+    ``σ = MAD(q) / MAD(q of unit white noise on the same graph)`` (the MAD, 1.4826 × the median
+    absolute deviation, ignores the few vertices at sharp features). Noise lengthens the edges
+    (``E|e|² = h² + 2σ²`` across an edge), which is undone before dividing. Within 20% of the true
+    level at 0.1-0.5 on a sphere and a cube of 6k vertices (tests/test_denoise.py); where many
+    vertices lie on sharp edges or the mesh is coarse and curved, low levels read high.
+
+    Args:
+        vertices: (n_v, 3) noisy vertex positions.
+        triangles: (n_t, 3) vertex indices of the triangles (for the vertex normals).
+        edges: (E, 2) vertex index pairs of the edges, the graph of the means.
+        seed: the seed of the unit white noise (default 0).
+
+    Returns:
+        ``{"sigma": σ, "level": σ / h, "mean_edge_clean": h}``; the level is ``inf`` where ``h`` is 0.
     """
     import scipy.sparse as sp
 

@@ -45,7 +45,14 @@ AUTO_SMOOTH: dict[str, Any] = {
 
 
 def triangle_edges(triangles: np.ndarray) -> np.ndarray:
-    """The unique undirected edges (i < j) of a triangle list."""
+    """The unique undirected edges (i < j) of a triangle list.
+
+    Args:
+        triangles: (n_t, 3) vertex indices of the triangles.
+
+    Returns:
+        An (E, 2) int64 array, ``i < j`` in each row, the rows in lexicographic order.
+    """
     from ..mesh.polygons import unique_rows
 
     sides = np.sort(np.asarray(triangles, dtype=np.int64)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
@@ -53,12 +60,21 @@ def triangle_edges(triangles: np.ndarray) -> np.ndarray:
 
 
 def residual_whiteness(noisy: np.ndarray, result: np.ndarray, edges: np.ndarray) -> float:
-    """The correlation across edges of the residual ``r = noisy - result`` (one 3-vector per
-    vertex, its mean removed): ``ρ = 2 Σ_(i,j) r_i·r_j / Σ_(i,j) (|r_i|² + |r_j|²)``, in [-1, 1].
+    """The correlation across edges of the residual ``r = noisy - result``, in [-1, 1].
+
+    One 3-vector per vertex, its mean removed: ``ρ = 2 Σ_(i,j) r_i·r_j / Σ_(i,j) (|r_i|² + |r_j|²)``.
     Noise of (58) is independent per vertex, so the residual of a good denoiser is white (ρ ≈ 0);
     too little smoothing leaves ``r`` the noise minus its own local mean (ρ < 0), too much puts
-    the shape's features into it (ρ > 0) (docs/paper.md#normal-filtering). NaN where the
-    residual is zero. Reads no clean mesh."""
+    the shape's features into it (ρ > 0) (docs/paper.md#normal-filtering). Reads no clean mesh.
+
+    Args:
+        noisy: (n_v, 3) noisy vertex positions.
+        result: (n_v, 3) denoised vertex positions, in the same order.
+        edges: (E, 2) vertex index pairs of the edges (e.g. :func:`triangle_edges`).
+
+    Returns:
+        ρ; NaN where the residual is zero.
+    """
     r = np.asarray(noisy, dtype=np.float64) - np.asarray(result, dtype=np.float64)
     r -= r.mean(axis=0)
     i, j = edges[:, 0], edges[:, 1]
@@ -69,11 +85,23 @@ def residual_whiteness(noisy: np.ndarray, result: np.ndarray, edges: np.ndarray)
 def whitest_taubin(
     start: np.ndarray, noisy: np.ndarray, triangles: np.ndarray, max_iterations: int = 1000
 ) -> tuple[np.ndarray, int, float]:
-    """Taubin iterations from ``start`` (λ 0.5, μ 0.53, two at a time) until the residual
-    against ``noisy`` turns white: the first even count at which :func:`residual_whiteness`
+    """Taubin iterations from ``start`` until the residual against ``noisy`` turns white.
+
+    λ 0.5, μ 0.53, two at a time: the first even count at which :func:`residual_whiteness`
     reaches 0, or the count before it where that is closer to 0 — the residual whiteness
-    principle (docs/paper.md#normal-filtering). Returns the positions, the count and its ρ;
-    stops at ``max_iterations``. The same positions as ``taubin(start, iterations=count)``."""
+    principle (docs/paper.md#normal-filtering). The same positions as
+    ``taubin(start, iterations=count)``.
+
+    Args:
+        start: (n_v, 3) positions to smooth (the filtered mesh).
+        noisy: (n_v, 3) noisy positions the residual is taken against.
+        triangles: (n_t, 3) vertex indices of the triangles.
+        max_iterations: the most Taubin iterations (default 1000); the run stops there.
+
+    Returns:
+        ``(positions, count, ρ)``: the (n_v, 3) float64 positions, the iterations run and the
+            residual's whiteness there.
+    """
     import trimesh
     import trimesh.smoothing
 
@@ -99,10 +127,23 @@ def whitest_taubin(
 def gauss_map_spread(
     vertices: np.ndarray, triangles: np.ndarray, cells: int = 2000, share: float = 0.8
 ) -> float:
-    """The fraction of ``cells`` equal cells of the unit sphere (a Fibonacci point set, each face
-    in the cell of its nearest point) needed to hold ``share`` of the surface area, by the unit
-    face normals: small where a few planes and cylinders carry the area (CAD shapes), large where
-    the normals cover the sphere (organic shapes, and heavy leftover noise). Reads only ``vertices``."""
+    """The fraction of the Gauss map's cells needed to hold ``share`` of the surface area.
+
+    ``cells`` equal cells of the unit sphere (a Fibonacci point set, each face in the cell of its
+    nearest point), by the unit face normals: small where a few planes and cylinders carry the area
+    (CAD shapes), large where the normals cover the sphere (organic shapes, and heavy leftover
+    noise; docs/paper.md#normal-filtering). Reads only ``vertices``.
+
+    Args:
+        vertices: (n_v, 3) vertex positions.
+        triangles: (n_t, 3) vertex indices of the triangles.
+        cells: the number of cells of the sphere (default 2000).
+        share: the share of the area to hold (default 0.8).
+
+    Returns:
+        The spread, the number of cells (the largest first) that hold ``share`` of the area over
+            ``cells``; 0.0 where the area is zero.
+    """
     area = face_areas(vertices, triangles)
     normals = face_normals(vertices, triangles)
     i = np.arange(cells) + 0.5
@@ -122,7 +163,27 @@ def gauss_map_spread(
 
 @dataclass
 class NormalFilterConfig:
-    """Options of ``--method eggc-normals`` (docs/paper.md#normal-filtering)."""
+    """Options of ``--method eggc-normals`` (docs/paper.md#normal-filtering).
+
+    The defaults are :data:`NORMAL_DEFAULTS`, chosen on the tuning set (docs/paper.md#defaults);
+    :meth:`validate` checks the values.
+
+    Args:
+        p: the E-GGC exponent, 1 < p <= 2 (``--eggc-p``).
+        lam: the fidelity λ > 0 to the noisy normals (``--eggc-lam``).
+        K: the E-GGC iterations per round, >= 1 (``--eggc-iters``).
+        rounds: filter-then-update rounds, each from the normals of the previous round's vertices
+            (``--eggc-rounds``, >= 1).
+        eps: the E-GGC guard ε > 0, as a fraction of the mean edge length of the normals over the
+            dual graph (``--eggc-eps``; docs/paper.md#layers).
+        vertex_iterations: iterations of the vertex update per round, >= 0
+            (``--vertex-iters``).
+        smooth: Taubin iterations after the last round (>= 0), or "auto" (the default,
+            :data:`AUTO_SMOOTH`; ``--eggc-smooth``).
+        dual_weights: the dual graph's weights: "unit", or "length" (each pair of faces by the
+            length of the edge they share, the discrete total variation on the surface; the default;
+            ``--eggc-weights``).
+    """
 
     p: float = NORMAL_DEFAULTS["p"]
     lam: float = NORMAL_DEFAULTS["lam"]
@@ -138,6 +199,11 @@ class NormalFilterConfig:
     dual_weights: str = NORMAL_DEFAULTS["dual_weights"]
 
     def validate(self) -> None:
+        """Check every option against its range.
+
+        Raises:
+            GGConvError: naming the flag of the first option out of range.
+        """
         if not 1 < self.p <= 2:
             raise GGConvError(f"--eggc-p must satisfy 1 < p <= 2 (E-GGC), got {self.p}")
         if not self.lam > 0:
@@ -165,12 +231,25 @@ def normal_filter_rounds(
     count: int,
     range_sigma: float = 0.0,
 ) -> np.ndarray:
-    """``count`` rounds of eggc-normals from ``vertices``: the E-GGC layer (49) on the dual graph
-    acting on the face normals, renormalized, then the vertex update. ``config.dual_weights``
-    "length" weights the dual edge between faces f, g by the length of their shared edge in the
-    round's starting mesh (over the mean); ``range_sigma`` > 0 multiplies in ``exp(-|n_f - n_g|² /
-    2σ²)`` of the round's starting normals (bilateral filtering's range weight), so the flow no
-    longer mixes across creases."""
+    """``count`` rounds of eggc-normals from ``vertices``: filter the face normals, then move the vertices.
+
+    Each round runs the E-GGC layer (49) on the dual graph acting on the face normals, renormalizes
+    them, then runs the vertex update. ``config.dual_weights`` "length" weights the dual edge between
+    faces f, g by the length of their shared edge in the round's starting mesh (over the mean);
+    ``range_sigma`` > 0 multiplies in ``exp(-|n_f - n_g|² / 2σ²)`` of the round's starting normals
+    (bilateral filtering's range weight), so the flow no longer mixes across creases
+    (docs/paper.md#normal-filtering). Float64; ``config`` is not validated here.
+
+    Args:
+        vertices: (n_v, 3) starting vertex positions.
+        triangles: (n_t, 3) vertex indices of the triangles.
+        config: the filter's options (p, λ, K, ε, the vertex iterations, the dual weights).
+        count: the number of rounds.
+        range_sigma: the range weight's σ (default 0.0: no range weight).
+
+    Returns:
+        The (n_v, 3) float64 positions after the last round.
+    """
     import torch
 
     from ..baselines.denoise import vertex_update
@@ -228,8 +307,23 @@ def filter_normals_eggc(
     smoothing removes; there the noisy mesh may first be filtered again at another p and rounds,
     then smoothed until its residual is white (:func:`whitest_taubin`) — and elsewhere, where the
     creases of a piecewise-flat shape are worth keeping, runs more rounds with range weights,
-    which straighten them. ``info``, if given, receives the spread, then the iterations and the
-    residual's whiteness (curved) or the extra rounds (flat) used. Float64; reads the noisy mesh only.
+    which straighten them (docs/paper.md#normal-filtering). Float64; reads the noisy mesh only.
+
+    Args:
+        vertices: (n_v, 3) noisy vertex positions.
+        triangles: (n_t, 3) vertex indices of the triangles.
+        config: the filter's options (validated first).
+        info: a dict that, if given, receives the spread, then the iterations and the residual's
+            whiteness (curved) or the extra rounds (flat) used: ``smooth_iterations`` and
+            ``extra_rounds`` always; with "auto" also ``gauss_map_spread``, and for a curved shape
+            ``residual_whiteness`` (and ``refiltered_p``, ``refiltered_rounds`` where it was filtered
+            again). Default None.
+
+    Returns:
+        The (n_v, 3) float64 denoised positions, in the same vertex order.
+
+    Raises:
+        GGConvError: an option of ``config`` is out of range.
     """
     from ..baselines.denoise import taubin
 

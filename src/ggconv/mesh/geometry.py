@@ -12,9 +12,18 @@ import numpy as np
 
 
 def face_normals(vertices, triangles, unit: bool = True) -> np.ndarray:
-    """Per-triangle normals (float64): ``(v1 - v0) x (v2 - v0)``, unit length where ``unit``
-    (a zero-area face keeps a zero normal); otherwise their length is twice the area, so that
-    summing them weights by area."""
+    """Per-triangle normals (float64) from the cross products ``(v1 - v0) x (v2 - v0)``.
+
+    Args:
+        vertices (np.ndarray): (n_v, 3) positions (converted to float64).
+        triangles (np.ndarray): (n_t, 3) vertex indices of the triangles (converted to int64).
+        unit: scale each normal to unit length (a zero-area face keeps a zero normal); ``False``
+            keeps the raw cross products, whose length is twice the area, so that summing them
+            weights by area.
+
+    Returns:
+        The (n_t, 3) float64 normals, unit or area-weighted as ``unit`` says.
+    """
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
     n = cross3(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
@@ -25,8 +34,18 @@ def face_normals(vertices, triangles, unit: bool = True) -> np.ndarray:
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of two (n, 3) arrays: ``np.cross``'s values bit for bit, 6x faster
-    on a million rows (``np.cross`` moves axes and allocates per component)."""
+    """Row-wise cross products of two (n, 3) arrays: ``np.cross``'s values bit for bit.
+
+    6x faster than ``np.cross`` on a million rows (``np.cross`` moves axes and allocates per
+    component).
+
+    Args:
+        a: (n, 3) array of first factors.
+        b: (n, 3) array of second factors (broadcast against ``a``).
+
+    Returns:
+        The (n, 3) float64 array of the rows' cross products ``a x b``.
+    """
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     np.subtract(a[:, 1] * b[:, 2], a[:, 2] * b[:, 1], out=out[:, 0])
     np.subtract(a[:, 2] * b[:, 0], a[:, 0] * b[:, 2], out=out[:, 1])
@@ -35,17 +54,32 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def face_areas(vertices, triangles) -> np.ndarray:
-    """Per-triangle areas: half the length of :func:`face_normals` (``unit=False``)."""
+    """Per-triangle areas: half the length of :func:`face_normals` (``unit=False``).
+
+    Args:
+        vertices (np.ndarray): (n_v, 3) positions.
+        triangles (np.ndarray): (n_t, 3) vertex indices of the triangles.
+
+    Returns:
+        The (n_t,) float64 areas.
+    """
     return 0.5 * np.linalg.norm(face_normals(vertices, triangles, unit=False), axis=1)
 
 
 def vertex_normals(vertices, triangles, unit: bool = True) -> np.ndarray:
-    """Area-weighted vertex normals: the sum of the incident faces' cross products, unit length
-    where ``unit`` (zero where they cancel), otherwise the raw sums (the renderer interpolates
-    those and normalizes per pixel).
+    """Area-weighted vertex normals: the sum of the incident faces' cross products.
 
     The sums run over the corners in order (every triangle's first corner, then the second, the
     third), one ``bincount`` per axis.
+
+    Args:
+        vertices (np.ndarray): (n_v, 3) positions.
+        triangles (np.ndarray): (n_t, 3) vertex indices of the triangles (converted to int64).
+        unit: scale each sum to unit length (zero where the faces' normals cancel); ``False``
+            keeps the raw sums (the renderer interpolates those and normalizes per pixel).
+
+    Returns:
+        The (n_v, 3) float64 vertex normals; a vertex no triangle references gets a zero row.
     """
     t = np.asarray(triangles, dtype=np.int64)
     raw = face_normals(vertices, t, unit=False)
@@ -61,9 +95,19 @@ def vertex_normals(vertices, triangles, unit: bool = True) -> np.ndarray:
 
 
 def face_normals_torch(x, triangles):
-    """The differentiable twin of :func:`face_normals` (``unit=False``) for a torch tensor of
-    positions: a training loss on the network's output (the bilateral-normal consistency term,
-    docs/paper.md#normal-filtering) needs the gradient through the normals, which numpy cannot give."""
+    """The differentiable twin of :func:`face_normals` (``unit=False``) for a torch tensor of positions.
+
+    A training loss on the network's output (the bilateral-normal consistency term,
+    docs/paper.md#normal-filtering) needs the gradient through the normals, which numpy cannot give.
+
+    Args:
+        x (torch.Tensor): (n_v, 3) positions, e.g. the network's output.
+        triangles (torch.Tensor): (n_t, 3) integer vertex indices of the triangles.
+
+    Returns:
+        (torch.Tensor): The (n_t, 3) cross products ``(v1 - v0) x (v2 - v0)`` (length twice the area),
+            differentiable with respect to ``x``.
+    """
     import torch
 
     return torch.linalg.cross(

@@ -31,13 +31,28 @@ _READERS = {
 def load_mesh(source: Any, *, normalize: bool = True, name: str | None = None) -> Mesh:
     """Load a mesh as the computational mesh of docs/paper.md#computational-mesh.
 
-    ``source`` is a path (``.obj``, ``.off``, ``.ply``, ``.stl``, ``.glb``, ``.gltf``), a
-    ``trimesh.Trimesh``, or ``"builtin:NAME"`` for a shape generated in code (see
-    :data:`BUILTIN_SHAPES`; ``builtin:blob`` is the default demo shape).
-
     Every problem the user can cause (missing file, a folder, unsupported extension, corrupt
     or truncated data, no vertices, NaN/inf coordinates, face indices out of range, zero total
     area) raises :class:`MeshError` with one line naming the file and the problem.
+
+    Args:
+        source: a path (``.obj``, ``.off``, ``.ply``, ``.stl``, ``.glb``, ``.gltf``; the extension in
+            any case), a ``trimesh.Trimesh``, or ``"builtin:NAME"`` for a shape generated in code
+            (see :data:`BUILTIN_SHAPES`; ``builtin:blob`` is the default demo shape).
+        normalize: move and scale the mesh into the normalized frame of docs/paper.md#frame (the
+            default); ``False`` keeps the file's coordinates (``center = 0``, ``scale = 1``).
+        name: the mesh's name; by default the file's stem, the built-in shape's name, or
+            ``"trimesh"`` for a ``trimesh.Trimesh``.
+
+    Returns:
+        The computational :class:`Mesh`, its repairs noted in ``mesh.warnings``.
+
+    Raises:
+        MeshError: any problem with the source (the list above; also an unknown built-in shape, a
+            :class:`Mesh` or an object of another type passed as ``source``, an empty file, and any
+            failure of a reader, reported in one line).
+        GGConvError: the estimated memory for parsing the file exceeds what is available
+            (:mod:`ggconv._memory`).
     """
     trimesh = sys.modules.get("trimesh")  # a Trimesh object means trimesh is imported (a 1-3 s import)
     if trimesh is not None and isinstance(source, trimesh.Trimesh):

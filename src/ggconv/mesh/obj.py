@@ -18,7 +18,24 @@ def read_obj(path: Path, normalize: bool, name: str) -> Mesh:
 
     Face tokens may be ``a``, ``a/b``, ``a/b/c`` or ``a//c``; negative indices count back
     from the last ``v`` (or ``vt``) line read so far; polygons of any size are kept. UVs are
-    face-varying (per corner), as the file stores them, so UV seams survive welding.
+    face-varying (per corner), as the file stores them, so UV seams survive welding. A file
+    without ``f`` lines is a point cloud. Texture indices out of range, or given for only some
+    corners, leave the mesh without UVs (with a warning).
+
+    Args:
+        path: the file to read.
+        normalize: apply the normalization of docs/paper.md#frame (as :func:`~ggconv.mesh.load_mesh`
+            passes it); ``False`` keeps the file's coordinates.
+        name: the name the mesh gets.
+
+    Returns:
+        The computational mesh (:func:`~ggconv.mesh.mesh_from_arrays`), with notes on what the
+        reader skipped or ignored prepended to its warnings.
+
+    Raises:
+        MeshError: the file holds binary data, has no ``v`` lines, a ``v`` line with fewer than 3
+            numbers, numbers or face tokens that do not parse, a face index 0, a negative index
+            pointing before the first vertex, or a face index past the last vertex.
     """
     text = read_text(path, "OBJ")
     v_bodies: list[str] = []

@@ -16,7 +16,23 @@ def read_off(path: Path, normalize: bool, name: str) -> Mesh:
 
     The counts in the header are checked against the lines actually present before anything
     is allocated, so a header claiming 10^9 faces in a tiny file is an error, not a huge
-    allocation.
+    allocation. Comments (``#`` to the end of the line) and blank lines are skipped; data lines
+    after the declared vertices and faces are ignored with a warning; no faces: a point cloud.
+
+    Args:
+        path: the file to read.
+        normalize: apply the normalization of docs/paper.md#frame (as :func:`~ggconv.mesh.load_mesh`
+            passes it); ``False`` keeps the file's coordinates.
+        name: the name the mesh gets.
+
+    Returns:
+        The computational mesh (:func:`~ggconv.mesh.mesh_from_arrays`), with notes on what the
+        reader skipped or ignored prepended to its warnings.
+
+    Raises:
+        MeshError: the file is empty, binary, not OFF, binary OFF, of non-3D vertices (``4OFF``,
+            ``nOFF``), its counts are missing, negative or more than the lines present, a line does
+            not parse, or a face index is out of range.
     """
     text = read_text(path, "OFF")
     # Comments run from '#' to the end of the line; blank lines carry nothing.

@@ -39,6 +39,15 @@ _PLY_TYPES = {
 
 @dataclass
 class PlyElement:
+    """One element declared in a PLY header (``element NAME COUNT`` and its property lines).
+
+    Attributes:
+        name: the element's name (``vertex``, ``face``, ...).
+        count: its number of rows.
+        properties: its properties in file order: ``(name, dtype)`` for scalars,
+            ``(name, count dtype, item dtype)`` for lists.
+    """
+
     name: str
     count: int
     # (name, dtype) for scalars, (name, count dtype, item dtype) for lists
@@ -46,6 +55,14 @@ class PlyElement:
 
 
 class PlyHeader(NamedTuple):
+    """A validated PLY header (:func:`parse_ply_header`).
+
+    Attributes:
+        format: ``"ascii"``, ``"binary_little_endian"`` or ``"binary_big_endian"``.
+        elements: the declared elements, in file order.
+        body_offset: the byte offset where the data after ``end_header`` begins.
+    """
+
     format: str  # "ascii", "binary_little_endian" or "binary_big_endian"
     elements: list[PlyElement]
     body_offset: int  # where the data after ``end_header`` begins
@@ -53,8 +70,15 @@ class PlyHeader(NamedTuple):
 
 @dataclass
 class PlyBody:
-    """The elements read, by name: each one's scalar properties (a structured array, or a dict of
-    columns for ASCII) and its list properties (as :class:`Polygons`)."""
+    """The elements read, by name: each one's scalar and list properties (:func:`read_ply_body`).
+
+    Attributes:
+        scalars: per element name, its scalar properties: a structured array (binary with only
+            scalars), or a dict of columns by property name (ASCII, or binary with lists).
+        lists: per element name, its list properties by property name, as :class:`Polygons`.
+        trailing: what follows the declared elements (``"12 data lines"``, ``"3 bytes"``, or ``""``
+            for nothing); None when the reading stopped at an earlier element.
+    """
 
     scalars: dict[str, Any]
     lists: dict[str, dict[str, Polygons]]
@@ -70,6 +94,20 @@ def parse_ply_header(path: Path, data: bytes) -> PlyHeader:
     size must fit in the bytes after the header; for ASCII the lines after the header must be
     at least as many as the rows claimed. A header claiming 10^9 vertices in a tiny file is
     therefore an error found without allocating anything.
+
+    Args:
+        path: the file's path, for the error messages.
+        data: the file's bytes (the ``end_header`` line is looked for in the first MiB).
+
+    Returns:
+        The :class:`PlyHeader`: the format, the elements with their properties, and where the body
+        begins.
+
+    Raises:
+        MeshError: the ``ply`` magic, the ``end_header`` line or the format line is missing, a
+            format, element or property line is malformed (or an unknown property type), a
+            property comes before any element, a line is of an unknown kind, an element count is
+            negative, or the counts claim more rows than the body can hold.
     """
     if not data.startswith(b"ply"):
         raise MeshError(f"{path}: not a PLY file (missing 'ply' magic)")
@@ -231,8 +269,26 @@ def _read_ply_ascii_element(rows: list[str], e: PlyElement, path: Path) -> tuple
 
 
 def read_ply_body(path: Path, data: bytes, header: PlyHeader, last: str | None = None) -> PlyBody:
-    """The elements of a PLY file in file order, up to and including the one named ``last`` (all
-    of them by default: only then is :attr:`PlyBody.trailing` known)."""
+    """The elements of a PLY file in file order, up to and including the one named ``last``.
+
+    In an ASCII file an element whose first property is a list keeps that list only (the usual
+    face element; scalars after it are ignored), and an element that mixes scalars and lists
+    otherwise is skipped.
+
+    Args:
+        path: the file's path, for the error messages.
+        data: the file's bytes.
+        header: its header, from :func:`parse_ply_header`.
+        last: the name of the last element to read; None (the default) reads them all: only then
+            is :attr:`PlyBody.trailing` known.
+
+    Returns:
+        The :class:`PlyBody` of the elements read.
+
+    Raises:
+        MeshError: a binary element is truncated, or ASCII rows do not parse or do not hold the
+            element's values.
+    """
     scalars: dict[str, Any] = {}
     lists: dict[str, dict[str, Polygons]] = {}
     if header.format == "ascii":
@@ -261,6 +317,21 @@ def read_ply(path: Path, normalize: bool, name: str) -> Mesh:
     taken as per-vertex UVs (spread to the face corners); the face list is
     ``vertex_indices`` (or ``vertex_index``); other elements and properties are skipped.
     A PLY with vertices only is a point cloud.
+
+    Args:
+        path: the file to read.
+        normalize: apply the normalization of docs/paper.md#frame (as :func:`~ggconv.mesh.load_mesh`
+            passes it); ``False`` keeps the file's coordinates.
+        name: the name the mesh gets.
+
+    Returns:
+        The computational mesh (:func:`~ggconv.mesh.mesh_from_arrays`), with a note on data after
+        the declared elements prepended to its warnings.
+
+    Raises:
+        MeshError: the header or the body is invalid (:func:`parse_ply_header`,
+            :func:`read_ply_body`), there is no vertex element or it lacks ``x, y, z``, or it has
+            no rows.
     """
     data = path.read_bytes()
     header = parse_ply_header(path, data)
@@ -330,9 +401,24 @@ _NON_FIELD_PROPERTIES = {
 
 
 def read_ply_fields(path: str | os.PathLike) -> tuple[int, dict[str, np.ndarray]]:
-    """The vertex count of a PLY file and its per-vertex scalar properties other than position,
-    normal, colour and UV (in file order), e.g. those written by :meth:`Mesh.write`. The elements
-    after the vertex element are not read."""
+    """The vertex count of a PLY file and its per-vertex scalar fields.
+
+    The fields are the vertex element's scalar properties other than position, normal, colour and
+    UV (in file order), e.g. those written by :meth:`Mesh.write`. The elements after the vertex
+    element are not read.
+
+    Args:
+        path: the PLY file.
+
+    Returns:
+        The number of rows of the vertex element, and the fields by property name, each a
+        float64 array with one value per file vertex.
+
+    Raises:
+        GGConvError: ``path`` is not a file.
+        MeshError: the header or the body is invalid, there is no vertex element, or the vertex
+            element of an ASCII file has list properties.
+    """
     path = Path(path)
     if not path.is_file():
         raise GGConvError(f"{path}: no such file")

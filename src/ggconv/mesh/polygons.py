@@ -12,14 +12,33 @@ from ..errors import MeshError
 
 
 class Polygons(NamedTuple):
-    """Polygon faces in CSR form: face ``f`` is ``indices[offsets[f]:offsets[f + 1]]``."""
+    """Polygon faces in CSR form: face ``f`` is ``indices[offsets[f]:offsets[f + 1]]``.
+
+    Attributes:
+        indices: the faces' vertex indices, face after face (int64 where ggconv builds it).
+        offsets: (n_faces + 1,) int64 start of each face in ``indices``, from 0 to
+            ``indices.size``.
+    """
 
     indices: np.ndarray
     offsets: np.ndarray
 
 
 def polygons_from_faces(faces: Any) -> Polygons:
-    """Faces as an (m, k) integer array, a list of index sequences or :class:`Polygons`."""
+    """Polygons from faces given as an (m, k) integer array, a list of index sequences or :class:`Polygons`.
+
+    Args:
+        faces: an (m, k) integer array (or float array of integral values), a sequence of index
+            sequences (polygons of any size), :class:`Polygons` (checked), or None (no faces).
+
+    Returns:
+        The faces as :class:`Polygons` with int64 indices and offsets; None or empty input gives
+        no faces.
+
+    Raises:
+        MeshError: the offsets of :class:`Polygons` do not describe its indices, an array is not
+            two-dimensional, or an index is not an integer.
+    """
     if faces is None:
         return Polygons(np.zeros(0, np.int64), np.zeros(1, np.int64))
     if isinstance(faces, Polygons):
@@ -68,6 +87,14 @@ def unique_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     Rows of non-negative integers (indices) whose mixed-radix key fits in int64 are sorted by that
     key (one 1-D sort: 0.16 s for the 3.3 million face sides of a 1.1-million-triangle mesh, where
     the lexsort took 0.31 s and its row comparisons as long again); others by lexsort.
+
+    Args:
+        rows: an (n, k) array.
+
+    Returns:
+        The unique rows (lexicographic order), ``first`` (the index of each one's first
+        occurrence in ``rows``), ``inverse`` (the unique row of each row: ``unique[inverse]`` is
+        ``rows``) and ``counts`` (how often each occurs).
     """
     n = rows.shape[0]
     if n == 0:
@@ -110,9 +137,15 @@ def _lexicographic_key(rows: np.ndarray) -> np.ndarray | None:
 def fan_triangulate(polygons: Polygons) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fan triangulation of each polygon from its first corner (docs/paper.md#computational-mesh).
 
-    Returns ``(triangle_corners, triangle_face)``: the (n_t, 3) *corner positions* into
-    ``polygons.indices`` (so face-varying data such as UVs can be gathered too) and the polygon
-    each triangle came from, plus the triangles as vertex indices.
+    A polygon of k corners gives k - 2 triangles (none for fewer than 3 corners).
+
+    Args:
+        polygons: the faces.
+
+    Returns:
+        ``triangle_corners``, the (n_t, 3) *corner positions* into ``polygons.indices`` (so
+        face-varying data such as UVs can be gathered too); ``triangle_face``, the polygon each
+        triangle came from; and the (n_t, 3) triangles as vertex indices.
     """
     sizes = np.diff(polygons.offsets)
     if sizes.size and (sizes == 3).all():  # a triangle mesh: each face is its own fan
@@ -131,7 +164,17 @@ def fan_triangulate(polygons: Polygons) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 def polygon_edge_pairs(polygons: Polygons) -> np.ndarray:
-    """Every polygon side as a sorted (i, j) pair, one row per face corner (with repeats)."""
+    """Every polygon side as a sorted (i, j) pair, one row per face corner (with repeats).
+
+    The last corner of each polygon pairs with its first; polygons of fewer than 2 corners have
+    no sides.
+
+    Args:
+        polygons: the faces.
+
+    Returns:
+        An (n_sides, 2) array with ``i <= j`` in each row, in corner order.
+    """
     idx = polygons.indices
     if idx.size == 0:
         return np.zeros((0, 2), np.int64)
@@ -145,7 +188,15 @@ def polygon_edge_pairs(polygons: Polygons) -> np.ndarray:
 
 
 def sorted_within_faces(polygons: Polygons) -> tuple[np.ndarray, np.ndarray]:
-    """Each polygon's indices sorted (faces stay contiguous), and the face id of each entry."""
+    """Each polygon's indices sorted (faces stay contiguous), and the face id of each entry.
+
+    Args:
+        polygons: the faces.
+
+    Returns:
+        The indices with each face's entries sorted (laid out as ``polygons.indices``), and the
+        face id of each entry.
+    """
     sizes = np.diff(polygons.offsets)
     face_id = np.repeat(np.arange(sizes.size), sizes)
     if sizes.size and np.all(sizes == sizes[0]) and sizes[0] > 0:  # the common case, no lexsort
@@ -155,6 +206,17 @@ def sorted_within_faces(polygons: Polygons) -> tuple[np.ndarray, np.ndarray]:
 
 
 def select_faces(polygons: Polygons, keep: np.ndarray, corner_data: np.ndarray | None):
+    """The faces where ``keep`` is True, with their per-corner data.
+
+    Args:
+        polygons: the faces.
+        keep: (n_faces,) bool, which faces to keep.
+        corner_data: per-corner rows (one per entry of ``polygons.indices``, e.g. UVs), or None.
+
+    Returns:
+        (tuple[Polygons, np.ndarray | None]): The kept faces (in their order), and the rows of
+            ``corner_data`` of their corners (None where ``corner_data`` is None).
+    """
     sizes = np.diff(polygons.offsets)
     keep_corner = np.repeat(keep, sizes)
     new_offsets = np.concatenate([[0], np.cumsum(sizes[keep])]).astype(np.int64)

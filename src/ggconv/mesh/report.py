@@ -17,6 +17,17 @@ def mesh_report(mesh: Mesh) -> dict:
     ``V - E + F = 2C - 2g - B`` (F counts polygons, E polygon edges, B boundary loops); it is
     None for point clouds or when that formula gives no non-negative integer (non-manifold
     meshes).
+
+    Args:
+        mesh: the mesh to describe.
+
+    Returns:
+        The report of ``ggconv info``: the name; the vertex, face, triangle and edge counts (and
+        the file's); ``n_components``, ``n_boundary_loops``, ``n_nonmanifold_edges`` (used by more
+        than two faces) and ``genus``; the repair counts; ``is_point_cloud``, ``all_triangles``
+        (None without faces), ``has_uvs``; ``surface_area`` (normalized frame); ``bbox_input``
+        (the file frame's ``min`` and ``max``), ``center`` and ``scale``. A point cloud (or a
+        mesh without edges) counts each vertex as a component.
     """
     n_v = mesh.n_vertices
     n_e = mesh.n_edges

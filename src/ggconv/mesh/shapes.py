@@ -34,7 +34,16 @@ def _torus_vertices(n_major: int, n_minor: int, major: float = 1.0, minor: float
 
 
 def make_sphere(subdivisions: int = 3, *, normalize: bool = True) -> Mesh:
-    """Icosphere (trimesh.creation): genus 0, no boundary; 642 vertices at 3 subdivisions."""
+    """Icosphere (trimesh.creation): genus 0, no boundary; 642 vertices at 3 subdivisions.
+
+    Args:
+        subdivisions: subdivisions of the icosahedron (default 3).
+        normalize: apply the normalization of docs/paper.md#frame (the default); ``False``
+            keeps the generated coordinates.
+
+    Returns:
+        The mesh, named ``"sphere"``.
+    """
     import trimesh
 
     ico = trimesh.creation.icosphere(subdivisions=subdivisions)
@@ -42,7 +51,20 @@ def make_sphere(subdivisions: int = 3, *, normalize: bool = True) -> Mesh:
 
 
 def make_torus(n_major: int = 32, n_minor: int = 16, *, normalize: bool = True) -> Mesh:
-    """Triangulated torus (radii 1 and 0.4): genus 1, no boundary, n_major * n_minor vertices."""
+    """Triangulated torus (radii 1 and 0.4): genus 1, no boundary, n_major * n_minor vertices.
+
+    Args:
+        n_major: vertices around the central circle (default 32, at least 3).
+        n_minor: vertices around the tube (default 16, at least 3).
+        normalize: apply the normalization of docs/paper.md#frame (the default); ``False``
+            keeps the generated coordinates.
+
+    Returns:
+        The mesh, named ``"torus"``: each quad of the grid split into two triangles.
+
+    Raises:
+        MeshError: ``n_major`` or ``n_minor`` is below 3.
+    """
     if n_major < 3 or n_minor < 3:
         raise MeshError("a torus needs n_major, n_minor >= 3")
     quads = _grid_quads(n_major, n_minor, True, True)
@@ -52,7 +74,22 @@ def make_torus(n_major: int = 32, n_minor: int = 16, *, normalize: bool = True) 
 
 
 def make_quad_torus(n_major: int = 24, n_minor: int = 12, *, normalize: bool = True) -> Mesh:
-    """All-quad torus: genus 1; its polygon edges have no diagonals (docs/paper.md#computational-mesh)."""
+    """All-quad torus: genus 1; its polygon edges have no diagonals (docs/paper.md#computational-mesh).
+
+    The same radii (1 and 0.4) as :func:`make_torus`, n_major * n_minor vertices.
+
+    Args:
+        n_major: vertices around the central circle (default 24, at least 3).
+        n_minor: vertices around the tube (default 12, at least 3).
+        normalize: apply the normalization of docs/paper.md#frame (the default); ``False``
+            keeps the generated coordinates.
+
+    Returns:
+        The mesh, named ``"quad_torus"``, whose faces are quads.
+
+    Raises:
+        MeshError: ``n_major`` or ``n_minor`` is below 3.
+    """
     if n_major < 3 or n_minor < 3:
         raise MeshError("a torus needs n_major, n_minor >= 3")
     return mesh_from_arrays(
@@ -64,7 +101,20 @@ def make_quad_torus(n_major: int = 24, n_minor: int = 12, *, normalize: bool = T
 
 
 def make_grid(n: int = 16, m: int = 16, *, normalize: bool = True) -> Mesh:
-    """Flat triangulated unit square with ``n x m`` vertices: a disc (one boundary loop)."""
+    """Flat triangulated unit square with ``n x m`` vertices: a disc (one boundary loop).
+
+    Args:
+        n: vertices along x (default 16, at least 2).
+        m: vertices along y (default 16, at least 2).
+        normalize: apply the normalization of docs/paper.md#frame (the default); ``False``
+            keeps the generated coordinates.
+
+    Returns:
+        The mesh, named ``"grid"``, in the plane z = 0.
+
+    Raises:
+        MeshError: ``n`` or ``m`` is below 2.
+    """
     if n < 2 or m < 2:
         raise MeshError("a grid needs n, m >= 2")
     x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, m), indexing="ij")
@@ -80,6 +130,15 @@ def make_blob(subdivisions: int = 4, *, normalize: bool = True) -> Mesh:
     An icosphere has icosahedral symmetry and hence many repeated Laplacian eigenvalues, which
     makes eigenvector comparisons ill-posed; stretching it into an ellipsoid with unequal axes
     and adding a few smooth Gaussian bumps at asymmetric places gives a simple spectrum.
+
+    Args:
+        subdivisions: subdivisions of the icosphere it is made from (default 4: the 2,562
+            vertices).
+        normalize: apply the normalization of docs/paper.md#frame (the default); ``False``
+            keeps the generated coordinates.
+
+    Returns:
+        The mesh, named ``"blob"``.
     """
     import trimesh
 

@@ -12,6 +12,19 @@ from .polygons import Polygons
 
 
 def parse_floats(text: str, what: str, path: Path) -> np.ndarray:
+    """The whitespace-separated numbers of ``text`` as float64, in one call.
+
+    Args:
+        text: the numbers, separated by any whitespace.
+        what: what the values are, for the error message.
+        path: the file, for the error message.
+
+    Returns:
+        A flat float64 array of the numbers.
+
+    Raises:
+        MeshError: a token is not a number.
+    """
     try:
         return np.array(text.split(), dtype=np.float64)
     except ValueError:
@@ -19,6 +32,19 @@ def parse_floats(text: str, what: str, path: Path) -> np.ndarray:
 
 
 def parse_ints(text: str, what: str, path: Path) -> np.ndarray:
+    """The whitespace-separated integers of ``text`` as int64, in one call.
+
+    Args:
+        text: the integers, separated by any whitespace.
+        what: what the values are, for the error message.
+        path: the file, for the error message.
+
+    Returns:
+        A flat int64 array of the integers.
+
+    Raises:
+        MeshError: a token is not an integer, or does not fit in int64.
+    """
     try:
         return np.array(text.split(), dtype=np.int64)
     except (ValueError, OverflowError):
@@ -26,7 +52,23 @@ def parse_ints(text: str, what: str, path: Path) -> np.ndarray:
 
 
 def first_columns(bodies: list[str], ncols: int, minimum: int, what: str, path: Path) -> np.ndarray:
-    """The first ``ncols`` numbers of each line (lines may carry extra values, e.g. colours)."""
+    """The first ``ncols`` numbers of each line (lines may carry extra values, e.g. colours).
+
+    Lines with fewer than ``ncols`` (but at least ``minimum``) numbers are padded with zeros.
+
+    Args:
+        bodies: the lines, without their keyword.
+        ncols: how many numbers to keep per line.
+        minimum: the fewest numbers a line may hold.
+        what: what the values are, for the error message.
+        path: the file, for the error message.
+
+    Returns:
+        A (len(bodies), ncols) float64 array; (0, ncols) for no lines.
+
+    Raises:
+        MeshError: a number does not parse, or a line holds fewer than ``minimum`` numbers.
+    """
     if not bodies:
         return np.zeros((0, ncols))
     values = parse_floats(" ".join(bodies), what, path)
@@ -43,6 +85,18 @@ def first_columns(bodies: list[str], ncols: int, minimum: int, what: str, path: 
 
 
 def read_text(path: Path, kind: str) -> str:
+    """The text of a text mesh file, decoded as latin-1 (which never fails).
+
+    Args:
+        path: the file.
+        kind: the format's name, for the error message (``"OBJ"``, ``"OFF"``).
+
+    Returns:
+        The whole file as a string.
+
+    Raises:
+        MeshError: the first 64 KiB hold a NUL byte (binary data, not a text file).
+    """
     data = path.read_bytes()
     if b"\x00" in data[:65536]:
         raise MeshError(f"{path}: binary data, not a text {kind} file")
@@ -51,7 +105,20 @@ def read_text(path: Path, kind: str) -> str:
 
 
 def parse_counted_rows(lines: list[str], path: Path, what: str) -> Polygons:
-    """Rows ``k i_1 ... i_k [extra values]`` (OFF faces, ASCII PLY face lists) to polygons."""
+    """Rows ``k i_1 ... i_k [extra values]`` (OFF faces, ASCII PLY face lists) to polygons.
+
+    Args:
+        lines: the rows, one polygon each.
+        path: the file, for the error messages.
+        what: the plural of what a row is, for the error messages (``"faces"``).
+
+    Returns:
+        The polygons, one per row (no faces for no rows).
+
+    Raises:
+        MeshError: a row is empty, its count or an index does not parse, or a row lists fewer
+            indices than its count (or a negative count).
+    """
     if not lines:
         return Polygons(np.zeros(0, np.int64), np.zeros(1, np.int64))
     n = len(lines)

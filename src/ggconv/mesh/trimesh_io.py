@@ -43,6 +43,24 @@ def _uvs_of_trimesh(tm) -> np.ndarray | None:
 
 
 def mesh_from_trimesh(tm, normalize: bool, name: str, where: str = "trimesh object") -> Mesh:
+    """The computational mesh of a ``trimesh.Trimesh``: its vertices, faces and per-vertex UVs.
+
+    The UVs (``tm.visual.uv``, where it has one per vertex) are spread to the face corners.
+
+    Args:
+        tm (trimesh.Trimesh): the mesh object (read, not changed).
+        normalize: apply the normalization of docs/paper.md#frame; ``False`` keeps its coordinates.
+        name: the name the mesh gets.
+        where: how error messages name the source (default ``"trimesh object"``; the readers pass
+            the file's path).
+
+    Returns:
+        The computational mesh (:func:`~ggconv.mesh.mesh_from_arrays`); no faces: a point cloud.
+
+    Raises:
+        MeshError: the object has no vertices, or :func:`~ggconv.mesh.mesh_from_arrays` refuses
+            its arrays.
+    """
     vertices = np.asarray(tm.vertices, dtype=np.float64).reshape(-1, 3)
     faces = np.asarray(tm.faces, dtype=np.int64).reshape(-1, 3)
     if vertices.shape[0] == 0:
@@ -60,7 +78,22 @@ def read_stl(path: Path, normalize: bool, name: str) -> Mesh:
     """STL through trimesh (``process=False``), after checking a binary STL's size.
 
     A binary STL is 84 + 50 n bytes for the n triangles its header claims; a header claiming
-    more than the file holds is an error found before anything is allocated.
+    more than the file holds is an error found before anything is allocated. STL stores each
+    triangle's corners apart, so the welding warning says so.
+
+    Args:
+        path: the file to read.
+        normalize: apply the normalization of docs/paper.md#frame (as :func:`~ggconv.mesh.load_mesh`
+            passes it); ``False`` keeps the file's coordinates.
+        name: the name the mesh gets.
+
+    Returns:
+        The computational mesh (:func:`~ggconv.mesh.mesh_from_arrays`), its repairs in its warnings.
+
+    Raises:
+        MeshError: the file is empty, its size does not match a binary STL's header and it does not
+            start as an ASCII STL (``solid``), it is not a valid ASCII STL (no facets), trimesh
+            cannot read it or finds no triangle mesh in it, or it has no vertices.
     """
     size = path.stat().st_size
     with path.open("rb") as fh:
@@ -109,6 +142,20 @@ def _trimesh_load(path: Path, **kwargs):
 
 
 def read_gltf(path: Path, normalize: bool, name: str) -> Mesh:
-    """glTF / GLB through trimesh (``force='mesh'``, ``process=False``), UVs from ``visual.uv``."""
+    """glTF / GLB through trimesh (``force='mesh'``, ``process=False``), UVs from ``visual.uv``.
+
+    Args:
+        path: the file to read.
+        normalize: apply the normalization of docs/paper.md#frame (as :func:`~ggconv.mesh.load_mesh`
+            passes it); ``False`` keeps the file's coordinates.
+        name: the name the mesh gets.
+
+    Returns:
+        The computational mesh (:func:`~ggconv.mesh.mesh_from_arrays`), its repairs in its warnings.
+
+    Raises:
+        MeshError: trimesh cannot read the file or finds no triangle mesh in it, or the mesh has no
+            vertices.
+    """
     tm = _trimesh_load(path)
     return mesh_from_trimesh(tm, normalize, name, where=str(path))

@@ -36,7 +36,16 @@ def _unit_box(positions: np.ndarray) -> np.ndarray:
 
 
 def counted(n: int, word: str, plural: str | None = None) -> str:
-    """``"1 face"``, ``"1,024 faces"``: a count and its noun, for the notes of every reader."""
+    """``"1 face"``, ``"1,024 faces"``: a count and its noun, for the notes of every reader.
+
+    Args:
+        n: the count.
+        word: the noun in the singular.
+        plural: the noun's plural; by default ``word + "s"``.
+
+    Returns:
+        The count with thousands separators, a space and the noun (singular for 1 only).
+    """
     return f"{n:,} " + (word if n == 1 else (plural or word + "s"))
 
 
@@ -52,27 +61,36 @@ def mesh_from_arrays(
 ) -> Mesh:
     """Build the computational mesh (docs/paper.md#computational-mesh) from file vertices and polygon faces.
 
-    Parameters
-    ----------
-    vertices : (n, 3) array
-        File vertices, in the file's frame.
-    faces : (m, k) int array, list of index sequences, :class:`Polygons` or None
-        Polygon faces over the file vertices (0-based). None or empty: a point cloud.
-    corner_uvs : optional
-        Face-varying texture coordinates, one (u, v) per polygon corner: an (m, k, 2) array for
-        (m, k) faces or an (n_corners, 2) array in corner order.
-    normalize : bool
-        Apply docs/paper.md#frame (bounding-box centre to the origin, longest side 1); otherwise
-        ``center = 0`` and ``scale = 1``.
-    n_faces_input, warnings
-        For readers: the face count of the file (defaults to the number of faces given) and
-        notes to prepend to the repair warnings.
-
     Steps: weld vertices with exactly equal positions (UV-seam duplicates), drop degenerate
     faces (a repeated vertex after welding, fewer than 3 vertices, or zero area) and duplicate
     faces (same vertex set), drop vertices no face references, fan-triangulate
     (docs/paper.md#computational-mesh), normalize (docs/paper.md#frame). Each repair is recorded in
-    ``mesh.warnings``.
+    ``mesh.warnings``. A zero-area fan triangle of a valid polygon (a vertex lying on a side) is
+    left out of the triangulation while the polygon stays.
+
+    Args:
+        vertices: (n, 3) numeric array of the file vertices, in the file's frame.
+        faces: polygon faces over the file vertices (0-based): an (m, k) int array, a list of
+            index sequences or :class:`Polygons`. None (the default) or empty: a point cloud.
+        corner_uvs: face-varying texture coordinates, one (u, v) per polygon corner: an (m, k, 2)
+            array for (m, k) faces or an (n_corners, 2) array in corner order. None (the
+            default): no UVs; UVs with NaN or inf are ignored with a warning.
+        name: the mesh's name (default ``"mesh"``).
+        normalize: apply docs/paper.md#frame (bounding-box centre to the origin, longest side 1);
+            otherwise ``center = 0`` and ``scale = 1``.
+        n_faces_input: for readers: the face count of the file (defaults to the number of faces
+            given).
+        warnings: for readers: notes to prepend to the repair warnings (default none).
+
+    Returns:
+        The computational :class:`Mesh`.
+
+    Raises:
+        MeshError: ``vertices`` is not an (n, 3) numeric array or has no rows, a coordinate is NaN
+            or infinite, the bounding box overflows float64, a face index is not an integer or is
+            out of range, the faces are malformed (see :func:`polygons_from_faces`), the corner UVs
+            do not match the face corners in number, or every face is degenerate (zero total
+            area).
     """
     notes = list(warnings)
     vertices = np.asarray(vertices)

@@ -14,8 +14,22 @@ from .polygons import polygons_from_faces
 
 
 def write_obj(path: str | os.PathLike, vertices: np.ndarray, faces: Any) -> Path:
-    """Write an OBJ with ``v`` and ``f`` lines (1-based); faces as an (m, k) array, a list of
-    index sequences or the mesh's :class:`Polygons` (quads stay quads). Vertices as given."""
+    """Write an OBJ with ``v`` and ``f`` lines (1-based), atomically.
+
+    Faces of one size go out together, so the face order changes only for mixed-size meshes.
+
+    Args:
+        path: the file to write.
+        vertices: (n_v, 3) positions, written as given (17 significant digits).
+        faces: an (m, k) array, a list of index sequences or the mesh's :class:`Polygons` (quads
+            stay quads); None writes the vertices alone.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        MeshError: ``faces`` cannot be read as polygons (:func:`polygons_from_faces`).
+    """
     path = Path(path)
     vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     polygons = polygons_from_faces(faces)
@@ -52,10 +66,27 @@ def write_ply(
     faces: Any = None,
     fields: dict[str, np.ndarray] | None = None,
 ) -> Path:
-    """Binary little-endian PLY: ``double x, y, z``, one ``float NAME`` per scalar field
-    (names sanitized to ``[A-Za-z0-9_]``; an (n_v, k) field becomes NAME_0 .. NAME_k-1), and a
-    ``list uchar int vertex_indices`` face element (polygons kept). Opens in trimesh, meshio,
-    MeshLab."""
+    """Binary little-endian PLY with per-vertex scalar fields, written atomically.
+
+    The vertex element holds ``double x, y, z`` and one ``float NAME`` per scalar field (names
+    sanitized to ``[A-Za-z0-9_]``, made unique, prefixed ``f_`` where they start with a digit; an
+    (n_v, k) field becomes NAME_0 .. NAME_k-1); the face element is a ``list uchar int
+    vertex_indices`` (polygons kept). Opens in trimesh, meshio, MeshLab.
+
+    Args:
+        path: the file to write.
+        vertices: (n_v, 3) positions, written as given.
+        faces: an (m, k) array, a list of index sequences or :class:`Polygons`; None (the
+            default) writes an empty face element.
+        fields: per-vertex values by name, each (n_v,) or (n_v, k); None (the default): none.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        ValueError: a field is not (n_v,) or (n_v, k), or a face has more than 255 corners.
+        MeshError: ``faces`` cannot be read as polygons (:func:`polygons_from_faces`).
+    """
     path = Path(path)
     vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     n_v = vertices.shape[0]

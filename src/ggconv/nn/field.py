@@ -22,6 +22,18 @@ class IntrinsicField(torch.nn.Module):
     initialized, biases keep PyTorch's default (INF's ``init_weights``).
 
     With the defaults (6 layers of 128, skip 3) and ``in_features = 35`` it has 75,651 parameters.
+    Its input ``γ(v)`` may be the G-GNN's learned embedding (docs/paper.md#degree-factor).
+
+    Args:
+        in_features: the width of the feature embedding ``γ(v)``.
+        hidden: the width of the hidden layers (default 128).
+        layers: the number of linear layers, at least 3 (default 6).
+        skip: the layer at which the input is re-injected, ``0 < skip < layers - 1`` (default 3).
+        out_features: the output width (default 3, RGB).
+
+    Raises:
+        GGConvError: a width is not positive, ``layers < 3``, or ``skip`` is outside
+            ``0 < skip < layers - 1``.
     """
 
     def __init__(
@@ -49,7 +61,14 @@ class IntrinsicField(torch.nn.Module):
             torch.nn.init.xavier_uniform_(m.weight)
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
-        """``(B, in_features)`` -> ``(B, out_features)`` colours in (0, 1)."""
+        """``(B, in_features)`` -> ``(B, out_features)`` colours in (0, 1).
+
+        Args:
+            features: the embeddings ``γ(v)`` of B surface points (B x in_features).
+
+        Returns:
+            The colours ``F(v)`` (B x out_features), each in (0, 1) (sigmoid output).
+        """
         h = features
         last = len(self.linears) - 1
         for i, linear in enumerate(self.linears):

@@ -28,6 +28,14 @@ def gst_threshold(beta: torch.Tensor, p: float) -> torch.Tensor:
 
     ``τ = (2β(1-p))^(1/(2-p)) + βp (2β(1-p))^((p-1)/(2-p))``: the ``|z|`` at which the non-zero
     local minimum of (A.9) ties with 0 (docs/paper.md#gst: ``τ = β`` only at ``p = 1``).
+
+    Args:
+        beta: the threshold parameter ``β >= 0``, any shape (a float is converted to a tensor);
+            for ``p < 1`` values below 1e-30 are raised to 1e-30, which keeps the powers finite.
+        p: the exponent, in (0, 1].
+
+    Returns:
+        ``τ(β)``, of the shape of ``beta`` (``beta`` itself at ``p = 1``).
     """
     beta = torch.as_tensor(beta)
     if p == 1:
@@ -48,6 +56,19 @@ def gst(z: torch.Tensor, beta, p: float, iters: int = 8) -> torch.Tensor:
 
     Differentiable almost everywhere: the powers are evaluated only on the support (off it the
     base is replaced by τ), so gradients are finite at and around 0.
+
+    Args:
+        z: the input, any shape.
+        beta (float | torch.Tensor): ``β >= 0``, broadcasting against ``z``; taken in ``z``'s dtype
+            and device.
+        p: the exponent, in (0, 1].
+        iters: the fixed-point iterations of (41) (default 8; unused at ``p = 1``).
+
+    Returns:
+        ``T_p^GST(z; β)``, of the shape of ``z``.
+
+    Raises:
+        ValueError: ``p`` is not in (0, 1].
     """
     if not 0.0 < p <= 1.0:
         raise ValueError(f"GST needs 0 < p <= 1, got p={p}")
@@ -129,12 +150,35 @@ def sggc(x: torch.Tensor, operator: GraphOperator, alpha: float, fidelity: float
 
     Gradient descent on ``E(x) = λ/2 ||x||² + tr(xᵀ L x)`` (33); converges for
     ``0 < α < 2 / (λ + 2||L||_2)``. With ``λ = 0``, ``α = 1/2``, one iteration is ``A x`` (Remark 2).
+    The K steps run as one fused sparse chain with a hand-written backward (docs/paper.md#updates).
+
+    Args:
+        x: the features (n_v x n_f).
+        operator: the graph's operator (its ``L``).
+        alpha: the step ``α`` (not checked against the bound here; :class:`~ggconv.nn.SGGC` does).
+        fidelity: ``λ``.
+        K: the number of iterations.
+
+    Returns:
+        The iterate after K steps (n_v x n_f), differentiable in ``x`` (``α`` and ``λ`` are floats
+        and are not differentiated).
     """
     return _SGGCChain.apply(operator.laplacian, x, 1.0 - alpha * fidelity, 2.0 * alpha, None, K)
 
 
 def sggc_energy(x: torch.Tensor, operator: GraphOperator, fidelity: float) -> torch.Tensor:
-    """``E(x) = λ/2 ||x||_F² + tr(xᵀ L x)`` (33)."""
+    """``E(x) = λ/2 ||x||_F² + tr(xᵀ L x)`` (33), the energy :func:`sggc` descends.
+
+    See docs/paper.md#updates.
+
+    Args:
+        x: the features (n_v x n_f).
+        operator: the graph's operator.
+        fidelity: ``λ``.
+
+    Returns:
+        The energy, a 0-dim tensor.
+    """
     return 0.5 * fidelity * x.pow(2).sum() + (x * operator.matmul(x)).sum()
 
 
@@ -152,7 +196,23 @@ def sggc_parametric(
 
     Gradient descent on (38), ``λ/2 ||(x - y) W1||² + tr(W2ᵀ xᵀ L x W2)`` with ``θ = W Wᵀ``;
     converges for ``0 < α < 2 / (λ||θ1||_2 + 2||L||_2 ||θ2||_2)``. ``y = 0`` when omitted
-    (Tasks A-D "neglect y", docs/paper.md#layers).
+    (Tasks A-D "neglect y", docs/paper.md#layers). The K steps run as one fused sparse chain with a
+    hand-written backward (docs/paper.md#updates).
+
+    Args:
+        x: the features (n_v x n_f).
+        operator: the graph's operator.
+        theta1: ``θ1 = W1 W1ᵀ`` (n_f x n_f).
+        theta2: ``θ2 = W2 W2ᵀ`` (n_f x n_f).
+        alpha (float | torch.Tensor): the step ``α`` (not checked against the bound here), e.g. the
+            0-dim tensor of :meth:`~ggconv.nn.SGGC.step_size`.
+        fidelity: ``λ``.
+        K: the number of iterations.
+        y: the data term (n_v x n_f); ``None`` (the default) for ``y = 0``.
+
+    Returns:
+        The iterate after K steps (n_v x n_f), differentiable in ``x``, ``θ1``, ``θ2``, ``y`` and
+        a tensor ``α``.
     """
     eye = torch.eye(theta1.shape[0], dtype=x.dtype, device=x.device)
     a = eye - alpha * fidelity * theta1
@@ -169,7 +229,21 @@ def sggc_parametric_energy(
     fidelity: float,
     y: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """(38): ``λ/2 ||(x - y) W1||_F² + tr(W2ᵀ xᵀ L x W2)``."""
+    """(38): ``λ/2 ||(x - y) W1||_F² + tr(W2ᵀ xᵀ L x W2)``, the energy :func:`sggc_parametric` descends.
+
+    See docs/paper.md#updates.
+
+    Args:
+        x (torch.Tensor): the features (n_v x n_f).
+        operator: the graph's operator.
+        w1: ``W1`` (n_f x n_f), with ``θ1 = W1 W1ᵀ``.
+        w2: ``W2`` (n_f x n_f), with ``θ2 = W2 W2ᵀ``.
+        fidelity: ``λ``.
+        y: the data term (n_v x n_f); ``None`` (the default) for ``y = 0``.
+
+    Returns:
+        The energy, a 0-dim tensor.
+    """
     residual = x if y is None else x - y
     xw2 = x @ w2
     return 0.5 * fidelity * (residual @ w1).pow(2).sum() + (xw2 * operator.matmul(xw2)).sum()
@@ -189,6 +263,22 @@ def pggc(
 
     Proximal gradient on ``E(x) = λ ||x||_p^p + tr(xᵀ L x)`` (44), ``0 < p <= 1``. Monotone descent
     needs ``α <= 1 / (2||L||_2)`` (docs/paper.md#step-sizes; the printed ``1/||L||_2`` is not enough).
+    GST: docs/paper.md#gst.
+
+    Args:
+        x: the features (n_v x n_f).
+        operator: the graph's operator.
+        alpha: the step ``α`` (not checked against the bound here; :class:`~ggconv.nn.PGGC` does).
+        sparsity: ``λ``; each step thresholds with ``β = αλ``.
+        p: the exponent, in (0, 1].
+        K: the number of iterations.
+        gst_iters: the fixed-point iterations inside each GST (default 8).
+
+    Returns:
+        The iterate after K steps (n_v x n_f), differentiable in ``x`` almost everywhere.
+
+    Raises:
+        ValueError: ``p`` is not in (0, 1] (raised by :func:`gst`).
     """
     for _ in range(K):
         x = gst(x - 2.0 * alpha * operator.matmul(x), alpha * sparsity, p, gst_iters)
@@ -196,7 +286,19 @@ def pggc(
 
 
 def pggc_energy(x: torch.Tensor, operator: GraphOperator, sparsity: float, p: float) -> torch.Tensor:
-    """(44): ``λ ||x||_p^p + tr(xᵀ L x)``."""
+    """(44): ``λ ||x||_p^p + tr(xᵀ L x)``, the energy :func:`pggc` descends.
+
+    ``|x|^p`` has a zero (not NaN) gradient at 0. See docs/paper.md#updates.
+
+    Args:
+        x: the features (n_v x n_f).
+        operator: the graph's operator.
+        sparsity: ``λ``.
+        p: the exponent, in (0, 1].
+
+    Returns:
+        The energy, a 0-dim tensor.
+    """
     return sparsity * _abs_pow(x, p).sum() + (x * operator.matmul(x)).sum()
 
 
@@ -216,7 +318,27 @@ def pggc_parametric(
     ``w1_pow`` is ``|w_l|^p`` for the diagonal ``w`` of ``W1`` — the power, not ``w``, because
     it is all (46)-(47) use and at small p it stays finite where ``w`` itself overflows. Feature
     ``l`` is thresholded with ``β_l = αλ|w_l|^p`` (A.12), docs/paper.md#gst. Proximal gradient
-    on (47), ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)``, monotone for ``α <= 1 / (2||L||_2 ||θ2||_2)``.
+    on (47), ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)``, monotone for ``α <= 1 / (2||L||_2 ||θ2||_2)``
+    (docs/paper.md#step-sizes).
+
+    Args:
+        x: the features (n_v x n_f).
+        operator: the graph's operator.
+        w1_pow: ``|w_l|^p`` (n_f), e.g. :attr:`~ggconv.nn.PGGC.w1_pow`.
+        theta2: ``θ2 = W2 W2ᵀ`` (n_f x n_f).
+        alpha (float | torch.Tensor): the step ``α`` (not checked against the bound here), e.g. the
+            0-dim tensor of :meth:`~ggconv.nn.PGGC.step_size`.
+        sparsity: ``λ``.
+        p: the exponent, in (0, 1].
+        K: the number of iterations.
+        gst_iters: the fixed-point iterations inside each GST (default 8).
+
+    Returns:
+        The iterate after K steps (n_v x n_f), differentiable almost everywhere in ``x``,
+        ``w1_pow``, ``θ2`` and a tensor ``α``.
+
+    Raises:
+        ValueError: ``p`` is not in (0, 1] (raised by :func:`gst`).
     """
     beta = alpha * sparsity * w1_pow
     for _ in range(K):
@@ -227,7 +349,21 @@ def pggc_parametric(
 def pggc_parametric_energy(
     x, operator: GraphOperator, w1_pow: torch.Tensor, w2: torch.Tensor, sparsity: float, p: float
 ) -> torch.Tensor:
-    """(47): ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)`` with ``W1 = diag(w)``, ``w1_pow = |w|^p``."""
+    """(47): ``λ ||x W1||_p^p + tr(W2ᵀ xᵀ L x W2)`` with ``W1 = diag(w)``, ``w1_pow = |w|^p``.
+
+    The energy :func:`pggc_parametric` descends; see docs/paper.md#updates.
+
+    Args:
+        x (torch.Tensor): the features (n_v x n_f).
+        operator: the graph's operator.
+        w1_pow: ``|w_l|^p`` (n_f).
+        w2: ``W2`` (n_f x n_f), with ``θ2 = W2 W2ᵀ``.
+        sparsity: ``λ``.
+        p: the exponent, in (0, 1].
+
+    Returns:
+        The energy, a 0-dim tensor.
+    """
     xw2 = x @ w2
     return sparsity * (_abs_pow(x, p) * w1_pow).sum() + (xw2 * operator.matmul(xw2)).sum()
 
@@ -354,6 +490,15 @@ def eggc_epsilon(x: torch.Tensor, operator: GraphOperator, eps: float) -> torch.
 
     Computed once from the layer input, so the energy the K iterations descend is fixed.
     A floor of 1e-12 keeps ``(·)^((p-2)/2)`` finite when every feature coincides.
+
+    Args:
+        x: the features (n_v x n_f).
+        operator: the graph's operator (each undirected edge counts once in the mean).
+        eps: the factor.
+
+    Returns:
+        ε, a 0-dim tensor: ``eps × mean edge length + 1e-12`` (1e-12 for a graph without edges),
+        differentiable in ``x``.
     """
     return _epsilon(x, operator, eps, _edge_differences(x, operator))
 
@@ -438,6 +583,25 @@ def eggc(
     monotonically for ``1 < p <= 2``. ``M_ij = w_ij (w_ij ||x_i - x_j||² + ε²)^((p-2)/2)`` is the
     majorizer's weight; at ε = 0 it is (50) with ``w_ij^(p/2)`` for ``(1 - L_ij)^(p/2)``
     (docs/paper.md#layers). ``epsilon`` defaults to :func:`eggc_epsilon` of ``x`` with factor ``eps``.
+
+    Args:
+        x: the features (n_v x n_f), the first iterate.
+        operator: the graph's operator; its edge weights must be non-negative.
+        fidelity (float | torch.Tensor): ``λ``, a scalar or a per-feature row (n_f).
+        p: the exponent, in (1, 2] for the monotone descent (not checked here; :class:`~ggconv.nn.EGGC`
+            checks it).
+        K: the number of iterations.
+        y: the data term (n_v x n_f); ``None`` (the default) uses ``x``.
+        epsilon (float | torch.Tensor | None): the guard ε, fixed for the K iterations; ``None``
+            (the default) computes it from ``x``.
+        eps: the factor of :func:`eggc_epsilon` where ``epsilon`` is ``None`` (default 1e-3).
+
+    Returns:
+        The iterate after K steps (n_v x n_f), differentiable in ``x`` (also through ε where it is
+        computed from ``x``), ``y``, a tensor ``fidelity`` and a tensor ``epsilon``.
+
+    Raises:
+        GGConvError: the operator's edge weights are signed (its ``w_ij`` enter powers).
     """
     if not operator.nonnegative:
         raise GGConvError(
@@ -463,6 +627,17 @@ def eggc_energy(
 
     ``(1/p) sum_{edges} (||(∇x)_ij||² + ε²)^(p/2) + sum_l (λ_l / 2) ||x_l - y_l||²`` with
     ``(∇x)_ij = sqrt(w_ij)(x_i - x_j)`` (8), each undirected edge once.
+
+    Args:
+        x: the features (n_v x n_f).
+        operator: the graph's operator.
+        fidelity (float | torch.Tensor): ``λ_l``, a scalar or a per-feature row (n_f).
+        p: the exponent, in (1, 2].
+        y: the data term (n_v x n_f).
+        epsilon (float | torch.Tensor): the guard ε, e.g. :func:`eggc_epsilon` of the iteration's input.
+
+    Returns:
+        The energy, a 0-dim tensor.
     """
     i, j = operator.edges
     grad_sq = operator.edge_weight * (x[i] - x[j]).pow(2).sum(1)

@@ -59,8 +59,24 @@ class _Polar(torch.autograd.Function):
 
 
 def polar(x: torch.Tensor, mass: torch.Tensor | None = None) -> torch.Tensor:
-    """The orthonormal factor ``x (xᵀx)^-1/2`` (or ``x (xᵀBx)^-1/2`` with ``mass`` = diag B),
-    differentiable; ``x`` is n x k with n >= k and full column rank."""
+    """The orthonormal factor ``x (xᵀx)^-1/2`` (or ``x (xᵀBx)^-1/2`` with ``mass`` = diag B), differentiable.
+
+    ``x`` is n x k with n >= k and full column rank. Computed as ``U Vᵀ`` from the thin SVD
+    ``x = U Σ Vᵀ`` (with ``mass``: ``B^-1/2 polar(B^1/2 x)``), with the hand-written backward of
+    the module docstring (docs/paper.md#orthonormal-output; the mass: docs/paper.md#mass). The rank
+    is not checked: in the backward, singular values below :data:`~ggconv.linalg.RANK_TOLERANCE`
+    (1e-12) times the largest are raised to that floor.
+
+    Args:
+        x: the network output ``x̂`` (n x k, n >= k).
+        mass: the diagonal of the lumped mass B (n), or ``None`` (the default) for ``xᵀx = I``.
+
+    Returns:
+        The polar factor (n x k): ``xᵀx = I`` (``xᵀBx = I`` with ``mass``).
+
+    Raises:
+        GGConvError: ``x`` is not a 2-D matrix with at least as many rows as columns.
+    """
     if x.dim() != 2 or x.shape[0] < x.shape[1]:
         raise GGConvError(f"polar needs a tall n x k matrix (n >= k), got {tuple(x.shape)}")
     if mass is None:

@@ -11,12 +11,12 @@ from ._base import SteppedGGCLayer, spectral_norm_sq, xavier
 
 
 class SGGC(SteppedGGCLayer):
-    r"""Smoothing GGC layer.
+    r"""Smoothing GGC layer (docs/paper.md#updates).
 
     **Non-parametric** (Prop. 5.1, (31)-(33)): ``x^{l+1} = S-GGC(x^l; L) Θ`` where S-GGC runs K
     steps of ``x <- (I - 2αL - λα) x`` (32), gradient descent on
 
-    .. math:: E(x) = \tfrac{\lambda}{2}\|x\|_F^2 + \operatorname{tr}(x^T L x)   \quad (33)
+        E(x) = \tfrac{\lambda}{2}\|x\|_F^2 + \operatorname{tr}(x^T L x)   \quad (33)
 
     with ``0 < α < 2/(λ + 2||L||_2)``; ``Θ`` (in x out) is learned. ``λ = 0, α = 1/2, K = 1`` gives
     the GCN propagation ``A x Θ`` (Remark 2).
@@ -24,20 +24,26 @@ class SGGC(SteppedGGCLayer):
     **Parametric** (Prop. 5.2, (36)-(38)): K steps of ``x <- x - α[λ(x - y)θ1 + 2 L x θ2]`` (37),
     gradient descent on
 
-    .. math::
         E_\Theta(x) = \tfrac{\lambda}{2}\|(x - y)W_1\|_F^2 + \operatorname{tr}(W_2^T x^T L x W_2)  \quad (38)
 
     with learned ``θ_i = W_i W_iᵀ`` (n_f x n_f, positive semidefinite) and ``y = 0`` unless given
     (Tasks A-D, docs/paper.md#layers). The step is recomputed from ``||θ1||_2, ||θ2||_2`` on every call,
-    ``α = 1/(λ||θ1||_2 + 2||L||_2||θ2||_2)``, so the iteration stays convergent while θ trains.
+    ``α = 1/(λ||θ1||_2 + 2||L||_2||θ2||_2)``, so the iteration stays convergent while θ trains
+    (docs/paper.md#step-sizes).
 
     Args:
         channels: feature width n_f (input width).
         out_channels: output width of Θ (non-parametric only; default ``channels``).
-        parametric: choose Prop. 5.2 instead of 5.1.
-        K: iterations per forward (the paper uses K < 10).
-        fidelity: λ, the weight of the fidelity / shrinkage term of (33), (38).
-        alpha: step size; ``None`` = 1/Lipschitz (the bound above with margin 2).
+        parametric: choose Prop. 5.2 instead of 5.1 (default False: Prop. 5.1).
+        K: iterations per forward (the paper uses K < 10; default 4).
+        fidelity: λ >= 0, the weight of the fidelity / shrinkage term of (33), (38) (default 1).
+        alpha: step size; ``None`` (the default) = 1/Lipschitz (the bound above with margin 2). An
+            explicit ``alpha`` above 2/Lipschitz is refused by the non-parametric layer and capped at
+            that bound by the parametric one, on every call.
+
+    Raises:
+        GGConvError: ``K`` is not a positive integer, ``alpha`` is not positive, ``fidelity`` is
+            negative, or a parametric layer is given an ``out_channels`` other than ``channels``.
     """
 
     def __init__(
@@ -64,10 +70,29 @@ class SGGC(SteppedGGCLayer):
             self.theta = xavier(channels, out_channels or channels)
 
     def thetas(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """``θ1 = W1 W1ᵀ`` and ``θ2 = W2 W2ᵀ`` (parametric form)."""
+        """``θ1 = W1 W1ᵀ`` and ``θ2 = W2 W2ᵀ`` (parametric form, (37)-(38)).
+
+        Returns:
+            ``(θ1, θ2)``, each n_f x n_f and positive semidefinite, differentiable in ``W1``, ``W2``.
+
+        Raises:
+            AttributeError: the layer is non-parametric (it has no ``W1``, ``W2``).
+        """
         return self.w1 @ self.w1.T, self.w2 @ self.w2.T
 
     def lipschitz(self, operator: GraphOperator) -> torch.Tensor:
+        """The Lipschitz constant of the gradient of (33) or (38) (docs/paper.md#updates).
+
+        ``λ + 2||L||_2`` (non-parametric) or ``λ||θ1||_2 + 2||L||_2 ||θ2||_2`` (parametric), with
+        the operator's ``norm_bound`` for ``||L||_2``.
+
+        Args:
+            operator: the graph's operator.
+
+        Returns:
+            The constant, a 0-dim tensor: float64 for the non-parametric layer, differentiable in
+            ``W1``, ``W2`` for the parametric one.
+        """
         if self.parametric:
             return self.fidelity * spectral_norm_sq(self.w1) + 2.0 * operator.norm_bound * spectral_norm_sq(
                 self.w2
@@ -75,6 +100,21 @@ class SGGC(SteppedGGCLayer):
         return torch.tensor(self.fidelity + 2.0 * operator.norm_bound, dtype=torch.float64)
 
     def propagate(self, x, operator: GraphOperator, y=None):
+        """K steps of (32) followed by ``Θ``, or K steps of (37), with the step of :meth:`step_size`.
+
+        Args:
+            x (torch.Tensor): the layer input (n_v x n_f).
+            operator: the graph's operator.
+            y (torch.Tensor | None): the data term of (38) (n_v x n_f), parametric form only;
+                ``None`` means ``y = 0`` (docs/paper.md#layers).
+
+        Returns:
+            (torch.Tensor): The output, n_v x out_channels (non-parametric) or n_v x n_f (parametric).
+
+        Raises:
+            GGConvError: a non-parametric layer is given ``y`` ((33) has no data term), or its
+                explicit ``alpha`` exceeds the convergence bound.
+        """
         alpha = self.step_size(operator)
         if self.parametric:
             theta1, theta2 = self.thetas()
@@ -84,10 +124,25 @@ class SGGC(SteppedGGCLayer):
         return F.sggc(x, operator, float(alpha), self.fidelity, self.K) @ self.theta
 
     def energy(self, x, operator: GraphOperator, y=None) -> torch.Tensor:
-        """The energy the K iterations descend: (33) or (38)."""
+        """The energy the K iterations descend: (33) or (38).
+
+        Args:
+            x (torch.Tensor): the features (n_v x n_f).
+            operator: the graph's operator.
+            y (torch.Tensor | None): the data term of (38), ``None`` for ``y = 0``; the
+                non-parametric energy (33) ignores it.
+
+        Returns:
+            The energy, a 0-dim tensor.
+        """
         if self.parametric:
             return F.sggc_parametric_energy(x, operator, self.w1, self.w2, self.fidelity, y)
         return F.sggc_energy(x, operator, self.fidelity)
 
     def extra_repr(self) -> str:
+        """The layer's settings in its ``repr``.
+
+        Returns:
+            ``"fidelity=..., K=..., alpha=..., parametric=..."``.
+        """
         return f"fidelity={self.fidelity}, " + super().extra_repr()

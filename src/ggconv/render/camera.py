@@ -22,8 +22,23 @@ _FRONT = {"x": np.array([0, 0, 1.0]), "y": np.array([0, 0, 1.0]), "z": np.array(
 
 @dataclass
 class OrthographicCamera:
-    """An orthographic view of the pictures: parallel rays along ``-eye``, the extent
-    ``2 half_width x 2 half_height`` about ``center`` filling ``_FILL`` of the image."""
+    """An orthographic view of the pictures: parallel rays along ``-eye``.
+
+    The extent ``2 half_width x 2 half_height`` about ``center`` fills ``_FILL`` (95%) of the
+    image. :func:`orbit_cameras` builds them.
+
+    Attributes:
+        center: (3,) the point the view is centred on (the bounding-box centre).
+        radius: the bounding radius about ``center``; the ray origins lie ``3 radius`` towards
+            the viewer.
+        eye: (3,) unit vector from the centre towards the viewer.
+        up: (3,) unit vector drawn upwards in the image.
+        right: (3,) unit vector drawn rightwards in the image.
+        width: image width in pixels.
+        height: image height in pixels.
+        half_width: half the extent to fit, across the up axis.
+        half_height: half the extent to fit, along the up axis.
+    """
 
     center: np.ndarray
     radius: float
@@ -37,10 +52,19 @@ class OrthographicCamera:
 
     @property
     def pixels_per_unit(self) -> float:
+        """The scale of the image: pixels per unit length, the same across and along the up axis."""
         return _FILL * min(self.width / (2.0 * self.half_width), self.height / (2.0 * self.half_height))
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pixel coordinates (column, row; pixel centres at integers) and depth along the ray."""
+        """Pixel coordinates (column, row; pixel centres at integers) and depth along the ray.
+
+        Args:
+            points: (n, 3) positions.
+
+        Returns:
+            The columns, the rows and the depths (distance along the ray from its origin), each
+            (n,).
+        """
         d = points - self.center
         s = self.pixels_per_unit
         col = d @ self.right * s + self.width / 2.0 - 0.5
@@ -49,6 +73,12 @@ class OrthographicCamera:
         return col, row, depth
 
     def rays(self) -> tuple[np.ndarray, np.ndarray]:
+        """One ray per pixel centre (row-major): parallel, along ``-eye``.
+
+        Returns:
+            The (H W, 3) origins, on the plane ``3 radius`` from the centre towards the viewer,
+            and the (H W, 3) unit directions ``-eye``.
+        """
         s = self.pixels_per_unit
         x = (np.arange(self.width) + 0.5 - self.width / 2.0) / s
         y = (self.height / 2.0 - (np.arange(self.height) + 0.5)) / s
@@ -72,6 +102,22 @@ class PinholeCamera:
     upwards; it is orthogonalized against the viewing direction (``self.up`` is then the
     camera's true up, a unit vector). ``rays`` (Embree) and ``project`` (the numpy rasterizer,
     which then interpolates perspective-correctly, see :func:`rasterize`) agree on pixels.
+
+    Attributes:
+        eye: (3,) the camera's position (stored as float64).
+        target: (3,) the point it looks at (stored as float64).
+        up: (3,) the world direction drawn upwards; after construction the camera's true up.
+        width: image width in pixels.
+        height: image height in pixels.
+        fov_degrees: the vertical field of view, in degrees.
+        perspective: True (a class constant): the rasterizer interpolates perspective-correctly.
+        rotation: (3, 3) rows: the camera's x, y, z axes in world coordinates (set on
+            construction).
+        near: the nearest drawable depth, 1e-6 of the eye-target distance (set on construction).
+
+    Raises:
+        GGConvError: ``eye`` and ``target`` coincide, or ``up`` is parallel to the viewing
+            direction.
     """
 
     eye: np.ndarray
@@ -103,11 +149,12 @@ class PinholeCamera:
 
     @property
     def focal(self) -> float:
-        """Focal length in pixels."""
+        """Focal length in pixels: ``(H / 2) / tan(fov / 2)``."""
         return 0.5 * self.height / math.tan(math.radians(self.fov_degrees) / 2.0)
 
     @property
     def intrinsics(self) -> np.ndarray:
+        """The 3 x 3 intrinsic matrix ``[[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1]]``."""
         f = self.focal
         return np.array(
             [[f, 0.0, (self.width - 1) / 2.0], [0.0, f, (self.height - 1) / 2.0], [0.0, 0.0, 1.0]]
@@ -115,13 +162,24 @@ class PinholeCamera:
 
     @property
     def world_to_camera(self) -> np.ndarray:
+        """The 4 x 4 rigid transform from world to camera coordinates (x right, y down, z forward)."""
         m = np.eye(4)
         m[:3, :3] = self.rotation
         m[:3, 3] = -self.rotation @ self.eye
         return m
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pixel coordinates (column, row; pixel centres at integers) and depth (camera z)."""
+        """Pixel coordinates (column, row; pixel centres at integers) and depth (camera z).
+
+        Points not beyond the near plane are not divided by their depth (they land on the
+        principal point); the rasterizer drops the triangles that reach them, by their depth.
+
+        Args:
+            points: (n, 3) world positions.
+
+        Returns:
+            The columns, the rows and the depths (camera z), each (n,).
+        """
         c = (np.asarray(points, dtype=np.float64) - self.eye) @ self.rotation.T
         z = c[:, 2]
         safe = np.where(z > self.near, z, np.inf)  # behind the camera: the rasterizer drops it
@@ -129,7 +187,12 @@ class PinholeCamera:
         return f * c[:, 0] / safe + (self.width - 1) / 2.0, f * c[:, 1] / safe + (self.height - 1) / 2.0, z
 
     def rays(self) -> tuple[np.ndarray, np.ndarray]:
-        """One ray per pixel centre (row-major): origins at the eye, unit directions."""
+        """One ray per pixel centre (row-major): origins at the eye, unit directions.
+
+        Returns:
+            The (H W, 3) origins (all the eye) and the (H W, 3) unit directions through the pixel
+            centres.
+        """
         f = self.focal
         x = (np.arange(self.width) - (self.width - 1) / 2.0) / f
         y = (np.arange(self.height) - (self.height - 1) / 2.0) / f
@@ -156,6 +219,27 @@ def _parse_up(up: str) -> tuple[np.ndarray, np.ndarray]:
 def orbit_cameras(
     points: np.ndarray, size: tuple[int, int], views: int, up: str, azimuth: float, elevation: float
 ) -> list[OrthographicCamera]:
+    """The orthographic views of the pictures, framed to fit ``points`` and turned around the up axis.
+
+    Views turned around the up axis all fit the same cylinder about it through the bounding-box
+    centre (tighter than the sphere for long or flat shapes); a lifted camera (``elevation`` not
+    0) fits the bounding sphere. The default front view looks along ``-z`` for ``up="y"`` (and
+    ``"x"``) and along ``+y`` for ``up="z"``.
+
+    Args:
+        points: (n, 3) positions to frame (all the meshes shown with these cameras).
+        size: ``(width, height)`` of each view in pixels.
+        views: the number of views, turned around the up axis in equal steps.
+        up: the up axis, ``"x"``, ``"y"`` or ``"z"``, optionally signed (``"-y"``, ``"+z"``).
+        azimuth: the first view's turn around the up axis, in degrees.
+        elevation: the lift of the camera above the horizontal plane, in degrees.
+
+    Returns:
+        ``views`` cameras, one per view.
+
+    Raises:
+        GGConvError: ``up`` is not an axis.
+    """
     lo, hi = points.min(axis=0), points.max(axis=0)
     center = (lo + hi) / 2.0
     radius = float(np.sqrt(((points - center) ** 2).sum(axis=1).max()))

@@ -19,7 +19,16 @@ _LUTS: dict[str, np.ndarray] = {}
 
 
 def colormap_lut(name: str) -> np.ndarray:
-    """A 256-entry RGB table of a matplotlib colormap (colormaps only: no figure, no backend)."""
+    """A 256-entry RGB table of a matplotlib colormap (colormaps only: no figure, no backend).
+
+    Tables are computed once per name and kept.
+
+    Args:
+        name: a matplotlib colormap name (``"bwr"``, ``"viridis"``).
+
+    Returns:
+        The (256, 3) float RGB table, values in [0, 1].
+    """
     if name not in _LUTS:
         from matplotlib import colormaps
 
@@ -28,18 +37,51 @@ def colormap_lut(name: str) -> np.ndarray:
 
 
 def apply_lut(lut: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Look up values in [0, 1] in a 256-entry table (nearest entry; NaN as 0, out of range clipped).
+
+    Args:
+        lut: the (256, 3) table of :func:`colormap_lut`.
+        t: the values, any shape.
+
+    Returns:
+        The colours, of shape ``t.shape + (3,)``.
+    """
     idx = np.clip(np.rint(np.nan_to_num(t, nan=0.0) * 255.0), 0, 255).astype(np.int64)
     return lut[idx]
 
 
 @dataclass
 class ColumnStyle:
+    """The colour range of one field column (:func:`column_style`).
+
+    Attributes:
+        lo: the value drawn at the colormap's low end.
+        hi: the value drawn at its high end.
+        threshold: the absolute value below which ``thresholded`` draws gray; None for the other
+            colormaps.
+    """
+
     lo: float
     hi: float
     threshold: float | None
 
 
 def column_style(values: np.ndarray, colormap: str, threshold: float | None) -> ColumnStyle:
+    """The range (and threshold) one field column is drawn with, from its finite values.
+
+    ``sequential``: ``[min, max]`` (widened to a unit interval where the column is constant;
+    ``[0, 1]`` without finite values). ``diverging`` and ``thresholded``: ``[-m, m]`` with
+    ``m = max |column|`` (1 where that is 0).
+
+    Args:
+        values: (n_v,) the column's values.
+        colormap: ``"diverging"``, ``"thresholded"`` or ``"sequential"``.
+        threshold: the absolute threshold of ``thresholded``; None: ``1e-3 * max |column|``.
+            Ignored by the other colormaps.
+
+    Returns:
+        The column's :class:`ColumnStyle`.
+    """
     finite = values[np.isfinite(values)]
     if colormap == "sequential":
         lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
@@ -58,6 +100,22 @@ def column_style(values: np.ndarray, colormap: str, threshold: float | None) -> 
 def field_colors(
     hits: Hits, triangles: np.ndarray, values: np.ndarray, colormap: str, style: ColumnStyle
 ) -> np.ndarray:
+    """The colour of each hit pixel from the vertex values interpolated at the hit.
+
+    ``sequential`` maps ``[lo, hi]`` to viridis, the others ``[-hi, hi]`` to ``bwr``. With a
+    threshold, the vertices with ``|value| < threshold`` are marked, the mark is interpolated
+    and pixels where it exceeds one half are gray. Pixels whose value is not finite are dark gray.
+
+    Args:
+        hits: the visible triangle and barycentric weights of each hit pixel.
+        triangles: (n_t, 3) vertex indices of the triangles.
+        values: (n_v,) the column's values.
+        colormap: ``"diverging"``, ``"thresholded"`` or ``"sequential"``.
+        style: the column's range and threshold (:func:`column_style`).
+
+    Returns:
+        The (m, 3) RGB colours in [0, 1], one per hit pixel.
+    """
     corners = triangles[hits.triangle]
     vals = np.einsum("mk,mk->m", hits.weights, values[corners])
     if colormap == "sequential":

@@ -15,7 +15,23 @@ from ..mesh.ply import read_ply_fields
 
 
 def to_computational(mesh, values: np.ndarray, what: str = "field") -> np.ndarray:
-    """Rows over computational vertices; rows over file vertices are mapped with vertex_map."""
+    """Rows over computational vertices; rows over file vertices are mapped with vertex_map.
+
+    A computational vertex takes the row of the first file vertex mapped to it; a computational
+    vertex no file vertex maps to would stay NaN.
+
+    Args:
+        mesh (ggconv.mesh.Mesh): the mesh the values belong to.
+        values: the values, one row per computational vertex (returned as they are) or per file
+            vertex (``mesh.n_input_vertices`` rows).
+        what: how the error message names the values (default ``"field"``).
+
+    Returns:
+        The values with one row per computational vertex.
+
+    Raises:
+        GGConvError: the row count is neither the computational nor the file's vertex count.
+    """
     n_v, n_in = mesh.n_vertices, mesh.n_input_vertices
     if values.shape[0] == n_v:
         return values
@@ -33,6 +49,21 @@ def to_computational(mesh, values: np.ndarray, what: str = "field") -> np.ndarra
 
 
 def as_field_matrix(mesh, fields: Any, columns: Sequence[int] | None) -> tuple[np.ndarray, list[int]]:
+    """The selected columns of a field, as float64 rows over the computational vertices.
+
+    Args:
+        mesh (ggconv.mesh.Mesh): the mesh the field belongs to.
+        fields: (n,) or (n, k) numeric values over the computational or the file's vertices
+            (:func:`to_computational`).
+        columns: the columns to keep (negative ones count from the end); None keeps them all.
+
+    Returns:
+        The (n_v, len(columns)) values and the selected column numbers (non-negative).
+
+    Raises:
+        GGConvError: the field is not numeric, not (n,) or (n, k) with k >= 1, its row count does
+            not fit the mesh, a column is out of range, or ``columns`` is empty.
+    """
     try:
         values = np.asarray(fields, dtype=np.float64)
     except (TypeError, ValueError):
@@ -58,8 +89,20 @@ def as_field_matrix(mesh, fields: Any, columns: Sequence[int] | None) -> tuple[n
 
 
 def load_field(path: str | os.PathLike) -> tuple[np.ndarray, list[str] | None]:
-    """A field file: ``.npy`` ((n,) or (n, k)) or ``.ply`` (its vertex scalar properties, see
-    :func:`read_ply_fields`). Returns the (n, k) values and the column names (PLY) or None."""
+    """A field file: ``.npy`` ((n,) or (n, k)) or ``.ply`` (its vertex scalar properties).
+
+    Args:
+        path: the file, ``.npy`` (read without pickles) or ``.ply`` (see :func:`read_ply_fields`).
+
+    Returns:
+        The (n, k) float64 values, and the column names (PLY) or None (``.npy``).
+
+    Raises:
+        GGConvError: the file is missing, not a readable ``.npy`` array, not numeric, not (n,) or
+            (n, k), a PLY without per-vertex scalar fields besides x, y, z, or of another
+            extension.
+        MeshError: the PLY file is invalid (:func:`read_ply_fields`).
+    """
     path = Path(path)
     if not path.is_file():
         raise GGConvError(f"{path}: no such field file")

@@ -16,7 +16,19 @@ _MAX_PANELS_PER_ROW = 5
 
 
 def parse_size(size: Any) -> tuple[int, int]:
-    """``(W, H)``, ``"WxH"`` or a single int (square) -> validated ``(W, H)``."""
+    """``(W, H)``, ``"WxH"`` or a single int (square) -> validated ``(W, H)``.
+
+    Args:
+        size: a ``(width, height)`` pair, a string ``"WxH"`` (also ``"W*H"``, or ``"N"`` for a
+            square), or one integer (a square).
+
+    Returns:
+        The width and height in pixels.
+
+    Raises:
+        GGConvError: the size does not parse, a side is below 8 pixels, or the image would hold
+            more than 40,000,000 pixels.
+    """
     if isinstance(size, str):
         parts = size.lower().replace("*", "x").split("x")
         try:
@@ -48,10 +60,31 @@ def _font(size: int):
 
 
 def caption_height(size: tuple[int, int]) -> int:
+    """The height of a caption strip under a view of ``size``: 6% of its shorter side (at least 14) plus 6.
+
+    Args:
+        size: ``(width, height)`` of one view.
+
+    Returns:
+        The strip's height in pixels.
+    """
     return int(max(14, round(min(size) * 0.06))) + 6
 
 
 def draw_text_centered(image: np.ndarray, text: str, top: int, height: int) -> np.ndarray:
+    """Write ``text`` in black, centred across ``image`` in the band of rows from ``top``, ``height`` high.
+
+    The font is PIL's built-in one (nothing downloaded), sized to the band.
+
+    Args:
+        image: the (H, W, 3) uint8 image to write on (not changed).
+        text: the text.
+        top: the band's first row.
+        height: the band's height in pixels.
+
+    Returns:
+        A new (H, W, 3) uint8 image with the text.
+    """
     from PIL import Image, ImageDraw
 
     img = Image.fromarray(image)
@@ -70,7 +103,17 @@ def _format_value(x: float) -> str:
 
 
 def colorbar_strip(width: int, height: int, colormap: str, style: ColumnStyle) -> np.ndarray:
-    """A horizontal colour bar (60% of the width) with its end values written beside it."""
+    """A horizontal colour bar (half the width, at least 8 pixels) with its end values written beside it.
+
+    Args:
+        width: the strip's width in pixels.
+        height: the strip's height in pixels (the bar takes half of it, at least 4).
+        colormap: ``"sequential"`` draws viridis, the others ``bwr``.
+        style: the column's range; ``lo`` is written left of the bar, ``hi`` right of it.
+
+    Returns:
+        The (height, width, 3) uint8 strip on a white background.
+    """
     from PIL import Image, ImageDraw
 
     strip = np.full((height, width, 3), 255, np.uint8)
@@ -97,6 +140,15 @@ def colorbar_strip(width: int, height: int, colormap: str, style: ColumnStyle) -
 
 
 def grid(panels: list[np.ndarray], ncols: int) -> np.ndarray:
+    """Panels of one size in a grid, row by row, on a white background.
+
+    Args:
+        panels: the (h, w, 3) uint8 panels, all the size of the first.
+        ncols: panels per row.
+
+    Returns:
+        The (rows h, ncols w, 3) uint8 image; the last row's empty places stay white.
+    """
     ph, pw = panels[0].shape[:2]
     nrows = math.ceil(len(panels) / ncols)
     out = np.full((nrows * ph, ncols * pw, 3), 255, np.uint8)
@@ -107,6 +159,14 @@ def grid(panels: list[np.ndarray], ncols: int) -> np.ndarray:
 
 
 def grid_columns(k: int) -> int:
+    """How many of ``k`` panels go in one row: all of them up to 5, else as evenly as rows of at most 5 allow.
+
+    Args:
+        k: the number of panels.
+
+    Returns:
+        The number of columns of the grid.
+    """
     if k <= _MAX_PANELS_PER_ROW:
         return k
     rows = math.ceil(k / _MAX_PANELS_PER_ROW)
@@ -116,6 +176,18 @@ def grid_columns(k: int) -> int:
 def panel(
     views: list[np.ndarray], caption: str | None, size: tuple[int, int], colorbar: np.ndarray | None = None
 ) -> np.ndarray:
+    """One panel: its views side by side, then its caption strip and its colour bar below.
+
+    Args:
+        views: the (H, W, 3) uint8 views, all of one height.
+        caption: the caption, written under the views; None: no caption strip.
+        size: ``(width, height)`` of one view (sets the caption strip's height).
+        colorbar: a strip as wide as the views together (:func:`colorbar_strip`), put at the
+            bottom; None (the default): none.
+
+    Returns:
+        The panel as an uint8 image.
+    """
     body = np.concatenate(views, axis=1)
     parts = [body]
     if caption is not None:

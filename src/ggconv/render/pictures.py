@@ -53,33 +53,46 @@ def render_fields(
 ) -> np.ndarray:
     """Render a mesh, coloured by per-vertex field columns or a texture; returns (H, W, 3) uint8.
 
-    Parameters
-    ----------
-    mesh : ggconv.Mesh
-    fields : (n_v,) or (n_v, k) array, optional
-        Values over the computational vertices, or over the file's vertices (length
-        ``mesh.n_input_vertices``, mapped with ``mesh.vertex_map``). Each (selected) column is
-        one panel of a grid (at most 5 per row); None and no texture: a light-gray mesh.
-    captions : sequence of str, optional
-        One per selected column (default: the column numbers when there are several, none for
-        one column).
-    colormap : "diverging", "thresholded" or "sequential"
-        See the module docstring. ``threshold`` (absolute) applies to ``thresholded``; default
-        ``1e-3 * max |column|`` per column.
-    size : (W, H) or "WxH"
-        Pixels of one view. ``views`` > 1 puts that many views (turned around the up axis in
-        equal steps) side by side in each panel.
-    texture : path or (H, W, 3) image, optional
-        Sampled with ``mesh.corner_uvs`` (bilinear, wrapping); only without ``fields``.
-    columns : sequence of int, optional
-        Which columns of ``fields`` to show.
-    up, azimuth, elevation
-        Camera: the up axis ("x", "y", "z", "-y", ...), and the first view's turn around it and
-        lift above the horizontal plane, in degrees.
-    shading : "smooth" (interpolated vertex normals) or "flat" (face normals)
-    colorbar : bool
-        Add a colour bar with its range under each field panel.
-    backend : None (Embree if importable), "embree" or "numpy"
+    Args:
+        mesh (ggconv.mesh.Mesh): the mesh (its computational vertices and triangles are drawn).
+        fields (np.ndarray | None): (n_v,) or (n_v, k) values over the computational vertices, or
+            over the file's vertices (length ``mesh.n_input_vertices``, mapped with
+            ``mesh.vertex_map``). Each (selected) column is one panel of a grid (at most 5 per
+            row); None (the default) and no texture: a light-gray mesh.
+        captions (Sequence[str | None] | None): one per selected column (default: the column
+            numbers when there are several, none for one column); without ``fields``, the first
+            caption (or a single string) captions the one panel.
+        colormap: ``"diverging"`` (the default), ``"thresholded"`` or ``"sequential"``; see the
+            module docstring.
+        size (tuple[int, int] | str | int): pixels of one view, ``(W, H)`` or ``"WxH"``
+            (:func:`parse_size`); default 400 x 400.
+        views: the number of views (1 to 36, default 1); ``views`` > 1 puts that many views
+            (turned around the up axis in equal steps) side by side in each panel.
+        texture (str | os.PathLike | np.ndarray | None): an image path or (H, W, 3) image, sampled
+            with ``mesh.corner_uvs`` (bilinear, wrapping); only without ``fields``. None (the
+            default): no texture.
+        threshold: the absolute threshold of ``thresholded`` (non-negative); None (the default):
+            ``1e-3 * max |column|`` per column.
+        columns: which columns of ``fields`` to show (negative ones count from the end); None
+            (the default): all.
+        up: the camera's up axis (``"x"``, ``"y"``, ``"z"``, ``"-y"``, ...; default ``"y"``).
+        azimuth: the first view's turn around the up axis, in degrees (default 0).
+        elevation: the camera's lift above the horizontal plane, in degrees (default 0).
+        shading: ``"smooth"`` (interpolated vertex normals, the default) or ``"flat"`` (face
+            normals).
+        colorbar: add a colour bar with its range under each field panel (default False).
+        backend: None (Embree if importable, the default), ``"embree"`` or ``"numpy"``.
+
+    Returns:
+        The (H, W, 3) uint8 picture: the grid of panels, each with its views, caption and colour
+        bar, on a white background.
+
+    Raises:
+        GGConvError: an unknown colormap, shading or backend, a bad size, ``views`` outside 1..36,
+            a negative or non-finite threshold, a mesh without faces or with non-finite vertices,
+            both a field and a texture, a texture on a mesh without UVs or that cannot be read, a
+            field that does not fit the mesh, a column out of range, or captions that do not
+            match the columns in number.
     """
     if colormap not in COLORMAPS:
         raise GGConvError(f"unknown colormap {colormap!r}; choose one of: {', '.join(COLORMAPS)}")
@@ -182,11 +195,33 @@ def render_meshes(
 ) -> np.ndarray:
     """Several meshes with the same connectivity side by side, one camera for all of them.
 
-    ``vertex_sets``: a sequence of (n_v, 3) arrays (e.g. noisy, denoised, clean, in one frame);
-    ``triangles``: (n_t, 3); ``captions``: one per mesh; ``colors``: None (light gray), or per
-    mesh an RGB triple or (n_v, 3) per-vertex colours (0..1 floats or 0..255 integers).
-    ``shading`` defaults to ``"flat"`` so that noise and sharp features show. Returns
-    (H, W, 3) uint8.
+    The camera is framed to fit all the meshes together, so they are drawn at one scale.
+
+    Args:
+        vertex_sets (Sequence[np.ndarray]): a sequence of (n_v, 3) arrays (e.g. noisy, denoised,
+            clean, in one frame).
+        triangles (np.ndarray): (n_t, 3) vertex indices, shared by all the meshes.
+        captions (Sequence[str] | None): one per mesh; None (the default): no captions.
+        size (tuple[int, int] | str | int): pixels of each mesh's view, ``(W, H)`` or ``"WxH"``
+            (default 400 x 400).
+        colors (Sequence[np.ndarray] | np.ndarray | None): None (light gray, the default), or per
+            mesh an RGB triple or (n_v, 3) per-vertex colours (0..1 floats or 0..255 integers); a
+            single such array colours every mesh.
+        up: the camera's up axis (default ``"y"``).
+        azimuth: the view's turn around the up axis, in degrees (default 0).
+        elevation: the camera's lift above the horizontal plane, in degrees (default 0).
+        shading: defaults to ``"flat"`` so that noise and sharp features show; ``"smooth"``
+            interpolates vertex normals.
+        backend: None (Embree if importable, the default), ``"embree"`` or ``"numpy"``.
+
+    Returns:
+        The (H, W, 3) uint8 picture, one panel per mesh from left to right.
+
+    Raises:
+        GGConvError: no meshes, vertex sets of other shapes than the first's (n_v, 3), triangles
+            that are not (n_t, 3) indices into the vertices, a mesh without faces or with
+            non-finite vertices, captions or colours that do not match the meshes in number, a
+            colour of another shape, an unknown shading, up axis or backend, or a bad size.
     """
     size = parse_size(size)
     sets = [np.asarray(v, dtype=np.float64) for v in vertex_sets]
@@ -229,7 +264,18 @@ def render_meshes(
 
 
 def save_png(path: str | os.PathLike, image: np.ndarray) -> Path:
-    """Write an (H, W, 3) uint8 image as PNG, atomically (never a half-written file)."""
+    """Write an (H, W, 3) uint8 image as PNG, atomically (never a half-written file).
+
+    Args:
+        path: the file to write.
+        image: the (H, W, 3) (or (H, W, 4), RGBA) uint8 image.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        GGConvError: the image is not a three-dimensional uint8 array with 3 or 4 channels.
+    """
     from PIL import Image
 
     path = Path(path)
@@ -258,8 +304,35 @@ def render_to_file(
 ) -> tuple[Path, Any]:
     """``ggconv render``: load ``mesh_source``, an optional field file, render, save a PNG.
 
-    Returns ``(path written, mesh)``. Every check (colormap, size, texture file, field length)
-    runs before the picture is made; bad input raises :class:`~ggconv.errors.GGConvError`.
+    Every check (colormap, size, texture file, field length) runs before the picture is made;
+    bad input raises :class:`~ggconv.errors.GGConvError`. A PLY field file's property names
+    caption its columns.
+
+    Args:
+        mesh_source (Any): what :func:`~ggconv.mesh.load_mesh` takes (a path, ``"builtin:NAME"``).
+        out (str | os.PathLike): the ``.png`` file to write.
+        field (str | os.PathLike | None): a field file, ``.npy`` or ``.ply``
+            (:func:`load_field`); None (the default): the plain mesh, or its texture.
+        columns (Sequence[int] | None): which columns of the field to show; None (the default):
+            all.
+        colormap: ``"diverging"`` (the default), ``"thresholded"`` or ``"sequential"``.
+        texture (str | os.PathLike | None): an image file sampled with the mesh's UVs; None (the
+            default): none.
+        views: views per panel, turned around the up axis (default 1).
+        size (tuple[int, int] | str | int): pixels of one view (default ``"800x800"``).
+        threshold (float | None): the absolute threshold of ``thresholded``; None (the default):
+            ``1e-3 * max |column|``.
+        up: the camera's up axis (default ``"y"``).
+        shading: ``"smooth"`` (the default) or ``"flat"``.
+        colorbar: add a colour bar under each field panel (default False).
+
+    Returns:
+        The path written and the loaded mesh.
+
+    Raises:
+        GGConvError: an unknown colormap, a bad size, an output that is not ``.png``, a missing
+            texture file, a bad field file or column, or any check of :func:`render_fields`.
+        MeshError: the mesh cannot be loaded (:func:`~ggconv.mesh.load_mesh`).
     """
     if colormap not in COLORMAPS:
         raise GGConvError(f"unknown colormap {colormap!r}; choose one of: {', '.join(COLORMAPS)}")

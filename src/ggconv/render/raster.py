@@ -12,8 +12,17 @@ from .camera import Camera
 
 @dataclass
 class Hits:
-    """Per-pixel visibility: the triangle seen (-1 = background) and the barycentric weights of
-    the hit point with respect to the triangle's three corners (rows of hit pixels only)."""
+    """Per-pixel visibility: the triangle seen and the barycentric weights of the hit point.
+
+    The weights are with respect to the triangle's three corners; only the hit pixels have rows
+    (background pixels, triangle -1 in the z-buffer, are left out).
+
+    Attributes:
+        pixel: (m,) flat pixel index (``row * W + col``) of each hit.
+        triangle: (m,) int64 index of the triangle seen at each hit pixel.
+        weights: (m, 3) float64 barycentric weights of the hit point (each row sums to 1).
+        n_pixels: the image's pixel count, ``W * H``.
+    """
 
     pixel: np.ndarray  # (m,) flat pixel index of each hit
     triangle: np.ndarray  # (m,) int64
@@ -22,14 +31,29 @@ class Hits:
 
 
 def rasterize(vertices: np.ndarray, triangles: np.ndarray, cam: Camera, chunk: int = 2_000_000) -> Hits:
-    """Pure-numpy z-buffer: every (triangle, pixel-centre-in-its-bounding-box) pair is tested
-    with edge functions, the nearest covering triangle wins each pixel (ties: lowest index).
+    """Pure-numpy z-buffer: the nearest triangle covering each pixel centre, and its weights there.
+
+    Every (triangle, pixel-centre-in-its-bounding-box) pair is tested with edge functions, the
+    nearest covering triangle wins each pixel (ties: lowest index). Edge-on triangles cover no
+    pixel centre.
 
     With a perspective camera (``cam.perspective``) the screen-space weights are not those of
     the 3D point on the ray: 1/depth is affine in screen space, so the depth test compares
     interpolated 1/depth and the weights are corrected to ``w_i / z_i / sum_j w_j / z_j`` (the
     barycentric coordinates of the hit point, as Embree returns them). Triangles reaching
-    behind the camera's near plane are not drawn (the framing never puts any there)."""
+    behind the camera's near plane are not drawn (the framing never puts any there).
+
+    Args:
+        vertices: (n_v, 3) positions.
+        triangles: (n_t, 3) vertex indices of the triangles.
+        cam: the camera (:class:`~ggconv.render.camera.OrthographicCamera` or
+            :class:`~ggconv.render.camera.PinholeCamera`).
+        chunk: about how many (triangle, pixel) pairs are tested at once (default 2,000,000;
+            bounds the memory, not the result).
+
+    Returns:
+        The :class:`Hits` of the view.
+    """
     W, H = cam.width, cam.height
     perspective = bool(getattr(cam, "perspective", False))
     col, row, depth = cam.project(vertices)

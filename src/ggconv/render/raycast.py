@@ -13,6 +13,11 @@ from .raster import Hits, rasterize
 
 
 def embree_available() -> bool:
+    """Whether Embree ray casting can be used: ``embreex`` imports (a broken binary counts as absent).
+
+    Returns:
+        True where ``embreex`` and its triangle mesh construction import.
+    """
     try:
         import embreex.rtcore_scene  # noqa: F401
         from embreex.mesh_construction import TriangleMesh  # noqa: F401
@@ -22,7 +27,25 @@ def embree_available() -> bool:
 
 
 class Scene:
-    """The geometry, prepared once for several cameras (an Embree scene when available)."""
+    """The geometry, prepared once for several cameras (an Embree scene when available).
+
+    Embree works in float32, so its scene holds the vertices shifted to their bounding-box centre
+    (the rays are shifted alike).
+
+    Args:
+        vertices: (n_v, 3) positions (stored as contiguous float64).
+        triangles: (n_t, 3) vertex indices of the triangles (stored as contiguous int64).
+        backend: ``"embree"``, ``"numpy"`` (the z-buffer of :func:`~ggconv.render.raster.rasterize`)
+            or None: Embree where :func:`embree_available`, else numpy.
+
+    Attributes:
+        vertices: the positions, as given (float64).
+        triangles: the triangles (int64).
+        backend: the backend in use, ``"embree"`` or ``"numpy"``.
+
+    Raises:
+        GGConvError: an unknown backend, or ``"embree"`` without the ``embreex`` package.
+    """
 
     def __init__(self, vertices: np.ndarray, triangles: np.ndarray, backend: str | None):
         self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
@@ -49,6 +72,15 @@ class Scene:
             )
 
     def cast(self, cam: Camera) -> Hits:
+        """What each pixel of ``cam``'s image sees: one ray per pixel centre, or the z-buffer.
+
+        Args:
+            cam: the camera (orthographic or pinhole).
+
+        Returns:
+            The :class:`~ggconv.render.raster.Hits` of the view: the triangle and the barycentric
+            weights of the 3D hit point at each hit pixel.
+        """
         if self.backend == "embree":
             return self._cast_embree(cam)
         return rasterize(self.vertices, self.triangles, cam)

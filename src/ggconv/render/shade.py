@@ -16,9 +16,24 @@ _DIFFUSE = 0.7
 def lambert_intensity(
     hits: Hits, cam: OrthographicCamera, face_n: np.ndarray, vert_n: np.ndarray | None, triangles: np.ndarray
 ) -> np.ndarray:
-    """Light per hit pixel. ``face_n`` and ``vert_n`` are area-weighted, not unit, normals
-    (:mod:`ggconv.mesh.geometry` with ``unit=False``): the vertex normals are interpolated with the
-    hit's barycentric weights, then normalized; ``vert_n=None`` shades flat."""
+    """Light per hit pixel: Lambert + ambient, two-sided.
+
+    ``face_n`` and ``vert_n`` are area-weighted, not unit, normals (:mod:`ggconv.mesh.geometry`
+    with ``unit=False``): the vertex normals are interpolated with the hit's barycentric weights,
+    then normalized (the face normal where they cancel); ``vert_n=None`` shades flat. A normal
+    facing away from the viewer is flipped (two-sided lighting). The light comes from the viewer's
+    side, a little above and to the left.
+
+    Args:
+        hits: the visible triangle and barycentric weights of each hit pixel.
+        cam: the view's camera (its ``eye``, ``up`` and ``right`` place the light).
+        face_n: (n_t, 3) area-weighted face normals.
+        vert_n: (n_v, 3) area-weighted vertex normals for smooth shading, or None for flat.
+        triangles: (n_t, 3) vertex indices of the triangles.
+
+    Returns:
+        The (m,) intensities, ``0.3 + 0.7 max(0, n . light)``, one per hit pixel.
+    """
     if vert_n is not None:
         corners = triangles[hits.triangle]
         n = np.einsum("mk,mkd->md", hits.weights, vert_n[corners])
@@ -38,7 +53,17 @@ def lambert_intensity(
 
 
 def compose_image(hits: Hits, cam: OrthographicCamera, rgb: np.ndarray, intensity: np.ndarray) -> np.ndarray:
-    """The (H, W, 3) uint8 view: the hit pixels' colours times their light, white elsewhere."""
+    """The (H, W, 3) uint8 view: the hit pixels' colours times their light, white elsewhere.
+
+    Args:
+        hits: the hit pixels of the view.
+        cam: the view's camera (its ``width`` and ``height``).
+        rgb: (m, 3) colours in [0, 1], one per hit pixel.
+        intensity: (m,) light per hit pixel (:func:`lambert_intensity`).
+
+    Returns:
+        The (H, W, 3) uint8 image (the shaded colours clipped to [0, 1] and rounded).
+    """
     image = np.empty((cam.height * cam.width, 3), np.uint8)
     image[:] = _BACKGROUND
     shaded = np.clip(rgb * intensity[:, None], 0.0, 1.0)

@@ -13,6 +13,22 @@ from .raster import Hits
 
 
 def load_texture(texture: Any) -> np.ndarray:
+    """A texture image as float RGB in [0, 1], from a file or an array.
+
+    A gray (H, W) image is repeated into three channels; an alpha channel is dropped; integer
+    images are divided by 255, float ones clipped to [0, 1].
+
+    Args:
+        texture: an image path (read with PIL, converted to RGB) or an (H, W), (H, W, 3) or
+            (H, W, 4) array.
+
+    Returns:
+        The (H, W, 3) float64 image.
+
+    Raises:
+        GGConvError: the file is missing or not a readable image, or the array is not an image of
+            that shape (or has no pixels).
+    """
     if isinstance(texture, (str, os.PathLike)):
         path = Path(texture)
         if not path.is_file():
@@ -37,6 +53,18 @@ def load_texture(texture: Any) -> np.ndarray:
 
 
 def texture_colors(hits: Hits, corner_uvs: np.ndarray, tex: np.ndarray) -> np.ndarray:
+    """The texture sampled bilinearly (wrapping) at the UVs interpolated at each hit.
+
+    ``v = 0`` is the image's bottom row (UVs are taken modulo 1).
+
+    Args:
+        hits: the hit triangle and barycentric weights of each pixel.
+        corner_uvs: (n_t, 3, 2) texture coordinates at each triangle corner.
+        tex: the (H, W, 3) float texture of :func:`load_texture`.
+
+    Returns:
+        The (m, 3) float64 colours, one per hit.
+    """
     uv = np.einsum("mk,mkd->md", hits.weights, corner_uvs[hits.triangle])
     th, tw = tex.shape[:2]
     x = np.mod(uv[:, 0], 1.0) * tw - 0.5

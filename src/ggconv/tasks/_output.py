@@ -25,6 +25,18 @@ def output_dir(
     a later ``--resume`` cannot continue a run whose outputs are gone. The folder is locked for the
     run (:func:`ggconv._files.hold_folder`): a second run into it is refused while the first goes on.
 
+    Args:
+        out: the folder to use; None: ``ggconv-out/<command>-<mesh name>/`` (characters other than
+            letters, digits, ``_``, ``.`` and ``-`` in the name replaced by ``_``).
+        command: the command's name, for the default folder.
+        mesh_name: the mesh's name, for the default folder.
+        resume: the run continues an earlier one in this folder (its outputs are then expected,
+            not refused).
+        overwrite: replace an earlier run's outputs (its checkpoint is deleted).
+
+    Returns:
+        The folder, created and locked for this run.
+
     Raises:
         GGConvError: the folder holds an earlier run, is in use by another run, or is not writable.
     """
@@ -63,7 +75,18 @@ def _plain(value):
 
 
 def write_json(path: str | Path, data: dict) -> Path:
-    """Write ``data`` as indented JSON, atomically (numpy values converted, NaN -> null)."""
+    """Write ``data`` as indented JSON, atomically (numpy values converted, NaN -> null).
+
+    numpy arrays and scalars become lists and numbers, paths strings, tuples lists, keys strings,
+    and non-finite floats ``null`` (JSON has no NaN or inf).
+
+    Args:
+        path: the file to write.
+        data: the values to write.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+    """
     path = Path(path)
     with atomic_write(path, "w") as fh:
         json.dump(_plain(data), fh, indent=2)
@@ -72,6 +95,15 @@ def write_json(path: str | Path, data: dict) -> Path:
 
 
 def save_array(path: str | Path, array: np.ndarray) -> Path:
+    """Write ``array`` as a ``.npy`` file, atomically.
+
+    Args:
+        path: the file to write.
+        array: the array (anything ``np.asarray`` takes).
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+    """
     path = Path(path)
     with atomic_write(path, "wb") as fh:
         np.save(fh, np.asarray(array))

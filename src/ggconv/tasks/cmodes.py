@@ -60,6 +60,29 @@ TRAINING: dict[str, Any] = {
 
 @dataclass
 class CModesConfig:
+    """Options of one ``ggconv cmodes`` run (see the module docstring).
+
+    Attributes:
+        ne: Ne, the number of modes.
+        p: the p of the Lp norm in (24), in (0, 1].
+        method: ``"ggnn"`` (the default, the paper's) or ``"admm"``.
+        layer: the G-GNN's layer: ``"pggc-param"`` (the default, Prop. 5.4) or ``"pggc"``
+            (Prop. 5.3).
+        sparsity: S of (24): ADMM's weight, and that of the G-GNN's localization step (None, the
+            default: :data:`DEFAULT_SPARSITY` of the method).
+        layer_lam: λ of the p-GGC energy (44)/(47) (None, the default: :data:`DEFAULT_LAYER_LAM` of
+            the variant).
+        localize: G-GNN with DEC: rotate the learned modes within their span to the sparsest basis
+            (default True).
+        seed: the seed of the G-GNN's training or of ADMM's start (default 0).
+        max_iter: ADMM's iteration cap (default 10000).
+        mass: B-orthonormal modes of (D - W) with the lumped mass (ADMM's Φᵀ B Φ = I; the G-GNN's
+            SpectralConfig.mass; docs/paper.md#mass); default False.
+        decoder: False: the no-DEC variant (G-GNN only); default True.
+        training: the G-GNN's training options: SpectralConfig fields over :data:`TRAINING` (ne,
+            seed, mass and λ are set from this config); empty by default.
+    """
+
     ne: int
     p: float
     method: str = "ggnn"
@@ -87,18 +110,43 @@ class CModesConfig:
         return "ggnn-no-decoder" if self.method == "ggnn" and not self.decoder else self.method
 
     def resolved_sparsity(self) -> float:
+        """S of (24): ``sparsity``, or where None the method's :data:`DEFAULT_SPARSITY`.
+
+        Returns:
+            The weight S.
+        """
         return DEFAULT_SPARSITY[self.method] if self.sparsity is None else float(self.sparsity)
 
     def resolved_layer_lam(self) -> float:
+        """λ of the p-GGC layer: ``layer_lam``, or where None the variant's :data:`DEFAULT_LAYER_LAM`.
+
+        Returns:
+            The weight λ.
+
+        Raises:
+            KeyError: ``layer_lam`` is None and the variant has no default (``method="admm"``).
+        """
         return DEFAULT_LAYER_LAM[self.variant] if self.layer_lam is None else float(self.layer_lam)
 
     @property
     def localizes(self) -> bool:
+        """Whether the localization step runs: the G-GNN with DEC and ``localize``."""
         return self.method == "ggnn" and self.decoder and self.localize
 
     def spectral(self) -> SpectralConfig:
-        """The SpectralConfig the G-GNN trains with. The no-DEC variant has no linear output map
-        to orthonormalize or fold, so it keeps the raw output unless told otherwise."""
+        """The SpectralConfig the G-GNN trains with.
+
+        :data:`TRAINING` over SpectralConfig's defaults, then the ``training`` options, then Ne,
+        the seed, the mass and λ (:meth:`resolved_layer_lam`) from this config. The no-DEC variant
+        has no linear output map to orthonormalize or fold, so it keeps the raw output unless told
+        otherwise.
+
+        Returns:
+            The G-GNN's training options.
+
+        Raises:
+            GGConvError: ``training`` names a field SpectralConfig does not have.
+        """
         base = SpectralConfig(ne=self.ne, **TRAINING)
         if not self.decoder:
             base = replace(base, output="raw", post_step="none")
@@ -111,7 +159,18 @@ class CModesConfig:
         )
 
     def validate(self, n_vertices: int | None = None) -> None:
-        """The options alone, and with ``n_vertices`` their fit to the mesh."""
+        """Check the options alone, and with ``n_vertices`` their fit to the mesh.
+
+        Args:
+            n_vertices: the mesh's vertex count (Ne may not exceed it); None (the default) checks
+                the options alone.
+
+        Raises:
+            GGConvError: an unknown method or layer, p outside (0, 1], Ne below 1 or above
+                ``n_vertices``, a negative sparsity or (G-GNN) λ, ``max_iter`` below 1,
+                ``decoder=False`` with ADMM, or (G-GNN) invalid training options
+                (:meth:`SpectralConfig.validate`).
+        """
         if self.method not in METHODS:
             raise GGConvError(f"unknown --method {self.method!r}; choose {' or '.join(METHODS)}")
         if self.layer not in LAYERS:
@@ -136,6 +195,14 @@ class CModesConfig:
 
 @dataclass
 class CModesResult:
+    """What :func:`compute_cmodes` and :func:`run_cmodes` return.
+
+    Attributes:
+        modes: n_v x Ne, sorted by Rayleigh quotient.
+        metrics: the metrics (:func:`mode_metrics`) with the method's details and the config.
+        out_dir: the output folder, or None.
+    """
+
     modes: np.ndarray  # n_v x Ne, sorted by Rayleigh quotient
     metrics: dict
     out_dir: Path | None
@@ -143,7 +210,16 @@ class CModesResult:
 
 # ----------------------------------------------------------------------------- metrics
 def support_mask(modes: np.ndarray, threshold: float = SUPPORT_THRESHOLD) -> np.ndarray:
-    """``|ψ_il| > threshold · max_i |ψ_il|`` per column."""
+    """``|ψ_il| > threshold · max_i |ψ_il|`` per column.
+
+    Args:
+        modes: (n_v, Ne) the modes ψ.
+        threshold: relative to each column's largest magnitude (default
+            :data:`SUPPORT_THRESHOLD`, 1e-3).
+
+    Returns:
+        The (n_v, Ne) boolean support; all False for a zero column.
+    """
     a = np.abs(np.asarray(modes, dtype=np.float64))
     return a > threshold * a.max(axis=0, keepdims=True)
 
@@ -161,6 +237,17 @@ def mode_metrics(modes: np.ndarray, problem: Eigenproblem, vertices: np.ndarray,
     areas). SR is a property of the whole basis: its ``mean`` is SR of all Ne modes and
     ``per_mode[j]`` the SR with modes ``0..j`` (cumulative, in the output order). With a mass
     problem, every inner product is B's.
+
+    Args:
+        modes: (n_v, Ne) the modes, in output order.
+        problem: the eigenproblem (L, or (D - W, B)).
+        vertices: (n_v, 3) the normalized coordinates V.
+        area: (n_v,) the lumped vertex areas.
+
+    Returns:
+        ``{"EOR", "ER", "SR", "sparsity", "support_area"}`` as above, with ``zero_modes`` (the
+        number of modes zero everywhere), ``eigenvalues`` (the Rayleigh quotients) and
+        ``problem`` (its description).
     """
     x = np.asarray(modes, dtype=np.float64)
     b = problem.mass
@@ -185,7 +272,15 @@ def mode_metrics(modes: np.ndarray, problem: Eigenproblem, vertices: np.ndarray,
 
 
 def sort_by_energy(modes: np.ndarray, problem: Eigenproblem) -> np.ndarray:
-    """Columns in ascending Rayleigh quotient (20), each signed so its largest-|ψ| entry is > 0."""
+    """Columns in ascending Rayleigh quotient (20), each signed so its largest-|ψ| entry is > 0.
+
+    Args:
+        modes: (n_v, Ne) the modes.
+        problem: the eigenproblem whose Rayleigh quotients order them.
+
+    Returns:
+        The (n_v, Ne) float64 modes, reordered (a stable sort) and signed.
+    """
     order = np.argsort(metrics.rayleigh_quotients(problem.matrix, modes, problem.mass), kind="stable")
     x = np.asarray(modes, dtype=np.float64)[:, order]
     idx = np.abs(x).argmax(axis=0)
@@ -195,7 +290,16 @@ def sort_by_energy(modes: np.ndarray, problem: Eigenproblem) -> np.ndarray:
 
 
 def eigenvector_sparsity(laplacian, ne: int, mass: np.ndarray) -> dict:
-    """Sparsity and support area of the first Ne eigenvectors of L, for comparison."""
+    """Sparsity and support area of the first Ne eigenvectors of L, for comparison.
+
+    Args:
+        laplacian (scipy.sparse.csr_matrix): the (n_v, n_v) sparse normalized Laplacian L.
+        ne: Ne, the number of eigenvectors.
+        mass: (n_v,) the lumped vertex areas (for the support area).
+
+    Returns:
+        ``{"sparsity", "support_area"}``, each the mean over the eigenvectors.
+    """
     from ..baselines.admm import initial_modes
 
     vecs = initial_modes(laplacian, ne, np.ones(laplacian.shape[0]))
@@ -209,6 +313,16 @@ def eigenvector_sparsity(laplacian, ne: int, mass: np.ndarray) -> dict:
 
 @dataclass
 class Localization:
+    """What :func:`localize_modes` returns.
+
+    Attributes:
+        rotation: Ne x Ne orthogonal: the localized modes are basis @ rotation.
+        iterations: the ADMM iterations run.
+        converged: whether the stopping test was met before ``max_iter``.
+        phi_minus_q: ‖Φ - Q‖_F at the end (Q: the exactly sparse copy).
+        seconds: the wall time.
+    """
+
     rotation: np.ndarray  # Ne x Ne orthogonal: the localized modes are basis @ rotation
     iterations: int
     converged: bool
@@ -236,6 +350,20 @@ def localize_modes(
     iteration is not convex, and the growing penalty forces Φ = Q). Stops when
     ``‖Φ - Q‖ <= tol ‖Φ‖`` and the rotation moved less than ``tol``. The span — hence SR (27) — and
     the orthonormality are unchanged; ``R`` folds into DEC like the other output steps.
+
+    Args:
+        basis: (n_v, Ne) the (B-)orthonormal basis X.
+        p: the p of (24), in (0, 1] (p = 1: soft thresholding).
+        sparsity: S, the weight of ``Σ|ψ_il|^p``.
+        mass: the lumped mass B, or None (the default: the Euclidean inner product).
+        max_iter: the iteration cap (default 5000).
+        rho: the starting penalty ρ (default 1).
+        growth: ρ's factor per iteration (default 1.005).
+        tol: the relative tolerance of the stopping test (default 1e-6).
+
+    Returns:
+        The :class:`Localization`: the rotation R, the iterations, whether it converged, the final
+        ‖Φ - Q‖_F and the time.
     """
     import time
 
@@ -358,7 +486,28 @@ def compute_cmodes(
     device: str | None = "cpu",
     progress: bool = True,
 ) -> CModesResult:
-    """Compute the modes and their metrics (no files written besides the training checkpoint)."""
+    """Compute the modes and their metrics (no files written besides the training checkpoint).
+
+    The modes are sorted by energy (:func:`sort_by_energy`) and measured by :func:`mode_metrics`,
+    beside the first Ne eigenvectors (:func:`eigenvector_sparsity`).
+
+    Args:
+        mesh (ggconv.mesh.Mesh): the mesh.
+        mesh_ops (ggconv.operators.Operators): its operators.
+        config: the options (validated against the mesh here).
+        out_dir: the folder for the G-GNN's checkpoints; None (the default): none.
+        resume: continue the G-GNN's training from its checkpoint (default False; G-GNN only).
+        device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
+        progress: show a progress bar (default True).
+
+    Returns:
+        The :class:`CModesResult` (``out_dir`` as given).
+
+    Raises:
+        GGConvError: an invalid option, ``resume`` with ADMM, GST zeroing whole channels of the
+            p-GGC layer (the output loses rank: try a smaller ``layer_lam``), or an error of the
+            training.
+    """
     config.validate(mesh_ops.n_vertices)
     t0 = time.perf_counter()
     if config.method == "ggnn":
@@ -383,6 +532,22 @@ def compute_cmodes(
 
 
 def write_outputs(mesh, mesh_ops, result: CModesResult, out_dir: Path, pictures: bool = True) -> list[Path]:
+    """Write ``modes.npy``, ``modes.ply``, ``modes.png`` and ``metrics.json`` into ``out_dir``.
+
+    ``modes.ply`` is the mesh with one ``mode_<j>`` field per mode. ``result.metrics["pictures"]``
+    records the picture's path, or why none was made (also when rendering fails: a picture never
+    loses the computed modes).
+
+    Args:
+        mesh (ggconv.mesh.Mesh): the mesh.
+        mesh_ops (ggconv.operators.Operators): its operators (unused).
+        result: the computed modes and metrics.
+        out_dir: the output folder.
+        pictures: make ``modes.png`` (default True).
+
+    Returns:
+        The paths written.
+    """
     from ._output import save_array, write_json
 
     paths = [
@@ -442,7 +607,28 @@ def run_cmodes(
     pictures: bool = True,
     overwrite: bool = False,
 ) -> CModesResult:
-    """``ggconv cmodes``: load, compute, write; returns the result (``out_dir`` set)."""
+    """``ggconv cmodes``: load, compute, write; returns the result (``out_dir`` set).
+
+    Args:
+        mesh_path: what :func:`~ggconv.mesh.load_mesh` takes (a path, ``"builtin:NAME"``).
+        config: the options.
+        out: the output folder; None (the default): ``ggconv-out/cmodes-<mesh name>/``.
+        weights: the edge weights of the operators (default ``"robust"``;
+            docs/paper.md#normalization).
+        resume: continue the G-GNN's training in ``out`` (default False).
+        device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
+        progress: show a progress bar (default True).
+        pictures: make ``modes.png`` (default True).
+        overwrite: replace an earlier run's outputs in ``out`` (default False).
+
+    Returns:
+        The :class:`CModesResult`, ``out_dir`` set.
+
+    Raises:
+        GGConvError: the mesh is a point cloud, an invalid option, the folder cannot be used
+            (:func:`~ggconv.tasks._output.output_dir`), or an error of :func:`compute_cmodes`.
+        MeshError: the mesh cannot be loaded.
+    """
     from ..mesh import load_mesh
     from ..operators import build_operators
     from ._output import output_dir

@@ -48,6 +48,19 @@ def load_reference(noisy, clean_source) -> tuple[np.ndarray, dict]:
     The clean mesh must have the same vertices and faces (connectivity) as the noisy one. When
     its centroid is offset from the noisy one's by more than 1e-3 of the bounding-box diagonal
     (dmp-dragon: about 8.7 units in z), it is first translated onto it.
+
+    Args:
+        noisy (ggconv.mesh.Mesh): the loaded noisy mesh.
+        clean_source (Any): what :func:`~ggconv.mesh.load_mesh` takes (a path, ``"builtin:NAME"``).
+
+    Returns:
+        The clean mesh's (n_v, 3) vertices in the noisy mesh's normalized frame, and
+        ``{"clean_translated", "clean_offset"}`` (the translation applied, in the file's frame).
+
+    Raises:
+        GGConvError: the clean mesh's vertex counts, triangles or vertex map differ from the noisy
+            one's.
+        MeshError: the clean mesh cannot be loaded.
     """
     from ..mesh import load_mesh
 
@@ -81,8 +94,22 @@ def load_reference(noisy, clean_source) -> tuple[np.ndarray, dict]:
 def evaluate(
     result: np.ndarray, clean: np.ndarray, noisy: np.ndarray, triangles: np.ndarray, n_samples: int = 50_000
 ) -> dict:
-    """MAD (degrees) of the result and of the noisy input, SR (27), Chamfer and Hausdorff
-    (divided by the clean bounding-box diagonal), all in the noisy input's normalized frame."""
+    """MAD (degrees) of the result and of the noisy input, SR (27), Chamfer and Hausdorff.
+
+    Chamfer and Hausdorff are divided by the clean bounding-box diagonal; all in the noisy input's
+    normalized frame (docs/paper.md#frame, docs/paper.md#metrics).
+
+    Args:
+        result: (n_v, 3) the denoised positions.
+        clean: (n_v, 3) the clean positions (:func:`load_reference`).
+        noisy: (n_v, 3) the noisy positions.
+        triangles: (n_t, 3) the shared triangles.
+        n_samples: surface samples per mesh for Chamfer and Hausdorff (default 50,000).
+
+    Returns:
+        ``{"MAD", "MAD_noisy", "SR", "chamfer", "hausdorff"}`` with the definitions of SR and of the
+        distances.
+    """
     return {
         "MAD": metrics.mad(result, clean, triangles),
         "MAD_noisy": metrics.mad(noisy, clean, triangles),
@@ -98,7 +125,25 @@ def evaluate(
 
 # ----------------------------------------------------------------------------- workflows (CLI)
 def run_noise(clean_source, level: float, out, seed: int = 0) -> Path:
-    """``ggconv noise``: write a noisy copy (58) in the input's frame, vertex order and faces."""
+    """``ggconv noise``: write a noisy copy (58) in the input's frame, vertex order and faces.
+
+    The noise model is docs/paper.md#noise; the copy is of the computational mesh (its polygons
+    kept).
+
+    Args:
+        clean_source (Any): what :func:`~ggconv.mesh.load_mesh` takes (a path, ``"builtin:NAME"``).
+        level: the noise level G >= 0.
+        out (str | os.PathLike): the ``.obj`` file to write.
+        seed: the seed of the noise (default 0).
+
+    Returns:
+        The path written.
+
+    Raises:
+        GGConvError: ``level`` is negative (or NaN), ``out`` is not an ``.obj`` file, or the mesh
+            is a point cloud.
+        MeshError: the mesh cannot be loaded.
+    """
     from ..mesh import load_mesh, write_obj
 
     if not level >= 0:
@@ -134,8 +179,21 @@ def _method_params(method: str, args: dict) -> dict:
 
 
 def resolve_method(method: str | None, *, ggnn_options: bool) -> str:
-    """``method``, or, when None, ``ggnn`` where G-GNN options (a model, a config) were given and
-    :data:`DEFAULT_METHOD` otherwise."""
+    """The method to run: ``method``, or when None the G-GNN or the default method.
+
+    ``method``, or, when None, ``ggnn`` where G-GNN options (a model, a config) were given and
+    :data:`DEFAULT_METHOD` otherwise.
+
+    Args:
+        method: one of :data:`METHODS`, or None.
+        ggnn_options: whether G-GNN options (a model, a config) were given.
+
+    Returns:
+        The method's name.
+
+    Raises:
+        GGConvError: ``method`` is not one of :data:`METHODS`.
+    """
     if method is None:
         return "ggnn" if ggnn_options else DEFAULT_METHOD
     if method not in METHODS:
@@ -159,7 +217,37 @@ def run_denoise(
 ) -> tuple[Path, dict]:
     """``ggconv denoise``: denoise one mesh, write ``denoised.obj`` and ``metrics.json``.
 
-    ``method`` None: :func:`resolve_method` (the G-GNN where ``model_path`` or ``config`` is given)."""
+    ``method`` None: :func:`resolve_method` (the G-GNN where ``model_path`` or ``config`` is given).
+    Where the computational mesh differs from the file's vertices, ``vertex_map.npy`` is written
+    too; with ``pictures``, ``denoise.png``; with ``clean``, the scores of :func:`evaluate`.
+
+    Args:
+        noisy_source (Any): what :func:`~ggconv.mesh.load_mesh` takes (a path, ``"builtin:NAME"``).
+        method: ``"ggnn"``, ``"eggc-normals"``, ``"taubin"``, ``"bilateral"``, or None (the
+            default: :func:`resolve_method`).
+        config: the G-GNN's options (single instance); None (the default): ``DenoiseConfig()``.
+        model_path (str | os.PathLike | None): a model of ``ggconv denoise-train`` to apply (G-GNN
+            only); None (the default): train a single-instance G-GNN.
+        clean (Any): the clean mesh to score against (:func:`load_reference`); None (the default):
+            no scores.
+        out (str | os.PathLike | None): the output folder; None (the default):
+            ``ggconv-out/denoise-<mesh name>/``.
+        params: the classical methods' parameters by name (keys of their defaults; None values
+            keep the default); None (the default): the defaults.
+        pictures: write ``denoise.png`` (default True).
+        progress: show a progress bar (default True).
+        resume: continue the single-instance training in ``out`` (default False).
+        overwrite: replace an earlier run's outputs in ``out`` (default False).
+
+    Returns:
+        The output folder and the record written to metrics.json.
+
+    Raises:
+        GGConvError: an unknown method, ``model_path`` with another method, an invalid option, a
+            point cloud, a clean mesh that does not match, an unusable output folder, or an error of
+            the method (a model file that does not fit the mesh, a training that cannot resume).
+        MeshError: a mesh cannot be loaded.
+    """
     from ..baselines import denoise as classical
     from ..mesh import load_mesh, write_obj
     from ..operators import build_operators
@@ -253,8 +341,20 @@ def _picture(path: Path, mesh, result, reference, record) -> str | None:
 
 
 def clean_sources(sources) -> list[Path | str]:
-    """The mesh files of ``sources``: files (and ``builtin:NAME``) as given, folders expanded to the
-    mesh files directly inside them (sorted), and to ``*/clean.obj`` for a folder of noisy/clean pairs."""
+    """The mesh files of ``sources``: files as given, folders expanded to their mesh files.
+
+    Files (and ``builtin:NAME``) are kept as given; a folder is expanded to the mesh files directly
+    inside it (sorted), and to ``*/clean.obj`` for a folder of noisy/clean pairs.
+
+    Args:
+        sources (str | pathlib.Path | Sequence[str | pathlib.Path]): one source or several.
+
+    Returns:
+        The mesh files, in the order of ``sources``.
+
+    Raises:
+        GGConvError: a folder holds no mesh files (and no ``*/clean.obj``).
+    """
     from ..mesh import SUPPORTED_EXTENSIONS
 
     files: list[Path | str] = []
@@ -287,8 +387,31 @@ def run_denoise_train(
     seed: int = 0,
     progress: bool = True,
 ) -> tuple[Path, dict]:
-    """``ggconv denoise-train``: multiple-instance training on one clean mesh or several
-    (:func:`clean_sources`: files and folders); writes MODEL and MODEL.json."""
+    """``ggconv denoise-train``: multiple-instance training on one clean mesh or several.
+
+    The clean meshes are :func:`clean_sources` of ``clean_source`` (files and folders); writes MODEL
+    and MODEL.json (the record, beside the model with the suffix ``.json``).
+
+    Args:
+        clean_source (str | pathlib.Path | Sequence[str | pathlib.Path]): the clean meshes.
+        model_path (str | os.PathLike): MODEL, the file to write, ending in ``.safetensors``.
+        copies: the number of noisy training copies (default 100).
+        levels (tuple[float, float]): ``(LO, HI)``, the range of the noise levels (default 0.1 to
+            0.5).
+        config: the network's and the training's options; None (the default):
+            ``DenoiseConfig(epochs=50)``.
+        test_copies: the number of test copies (default 20).
+        seed: the seed of the training copies, of their order and of the test copies (default 0).
+        progress: show progress bars (default True).
+
+    Returns:
+        The path of MODEL.json and the record written to it.
+
+    Raises:
+        GGConvError: an invalid option (checked before any mesh is read), ``model_path`` not ending
+            in ``.safetensors``, a folder without mesh files, or a point cloud.
+        MeshError: a mesh cannot be loaded.
+    """
     from ..mesh import load_mesh
     from ._output import write_json
 

@@ -32,7 +32,20 @@ NEAREST_EIGSH_LIMIT = 200_000
 
 
 def sggc_layer(layer: str):
-    """A layer factory for :func:`train_spectral`: one S-GGC layer of width Ne."""
+    """A layer factory for :func:`train_spectral`: one S-GGC layer of width n_f (``config.hidden``).
+
+    The layer has λ = ``config.lam`` as its fidelity and ``config.K`` iterations (where None,
+    :data:`DEFAULT_K` of the layer).
+
+    Args:
+        layer: ``"sggc"`` (non-parametric, Prop. 5.1) or ``"sggc-param"`` (parametric, Prop. 5.2).
+
+    Returns:
+        (Callable[[SpectralConfig], SGGC]): The factory: a config in, a new S-GGC layer out.
+
+    Raises:
+        GGConvError: ``layer`` is not one of :data:`LAYERS`.
+    """
     if layer not in LAYERS:
         raise GGConvError(f"unknown layer {layer!r} for this task; choose one of {', '.join(LAYERS)}")
     parametric = LAYERS[layer]
@@ -51,6 +64,17 @@ def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs 
     Weyl's law (eigenvalue k of a surface grows like k) predicts from the known ones, doubled
     while short, at most 500; otherwise ``{"reason": ...}`` without indices (on a 556k-vertex mesh
     32 more pairs cost a minute).
+
+    Args:
+        problem: the eigenproblem the quotients belong to.
+        learned: the learned Rayleigh quotients.
+        known: the smallest eigenpairs already computed (the Lanczos baseline's), or None (the
+            default).
+
+    Returns:
+        ``{"indices", "distances", "method", "n_eigenvalues_computed"}``: per learned quotient the
+        index of the nearest eigenvalue and the distance to it; or, where the eigenvalues are not
+        computed, ``{"indices": None, "distances": None, "reason"}``.
     """
     import scipy.linalg
 
@@ -106,8 +130,22 @@ def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs 
 def lanczos_baseline(
     mesh_ops: Operators, vertices: np.ndarray, ne: int, mass: bool = False
 ) -> tuple[dict, Eigenpairs]:
-    """The first Ne eigenpairs of the same problem (L, or (D - W, B) with ``mass``), their
-    reconstruction SR (26)-(27) and time."""
+    """The first Ne eigenpairs of the same problem (L, or (D - W, B) with ``mass``), their SR and time.
+
+    Args:
+        mesh_ops: the mesh's operators.
+        vertices: (n_v, 3) the normalized coordinates V.
+        ne: Ne, the number of eigenpairs.
+        mass: the generalized problem with the lumped mass (default False).
+
+    Returns:
+        The summary ``{"eigenvalues", "SR", "seconds", "method"}`` (SR of the reconstruction
+        (26)-(27) from the eigenvectors) and the :class:`~ggconv.baselines.lanczos.Eigenpairs`.
+
+    Raises:
+        GGConvError: from :func:`~ggconv.baselines.lanczos.lanczos_eigenpairs` (Ne out of range,
+            too little memory for the factorization, or a failed factorization).
+    """
     problem = eigenproblem(mesh_ops, mass)
     pairs = lanczos_eigenpairs(problem.matrix, ne, mass=problem.mass)
     recon = metrics.reconstruct(pairs.vectors, vertices, problem.mass)
@@ -123,16 +161,36 @@ def lanczos_baseline(
 
 
 def order_by_rayleigh(basis: np.ndarray, mesh_ops: Operators, mass: bool = False) -> np.ndarray:
-    """Columns sorted by Rayleigh quotient (20), so column j goes with ``eigenvalues[j]``."""
+    """Columns sorted by Rayleigh quotient (20), so column j goes with ``eigenvalues[j]``.
+
+    Args:
+        basis: (n_v, Ne) the functions.
+        mesh_ops: the mesh's operators.
+        mass: the quotients of the generalized problem with the lumped mass (default False).
+
+    Returns:
+        The columns of ``basis`` in ascending Rayleigh quotient (a stable sort).
+    """
     problem = eigenproblem(mesh_ops, mass)
     quotients = metrics.rayleigh_quotients(problem.matrix, basis, problem.mass)
     return basis[:, np.argsort(quotients, kind="stable")]
 
 
 def save_model(path: Path, run: SpectralRun, config: SpectralConfig, layer: str) -> Path:
-    """``model.safetensors``: the trained G-GNN (float64, the post-step folded into DEC: the paper's
-    plain network (28)) with what rebuilds it — ``GGNN(d, Ne, Ne, [the layer])`` — and its input
-    x^0 (:mod:`ggconv.serialization`: data only)."""
+    """``model.safetensors``: the trained G-GNN with what rebuilds it and its input x^0.
+
+    The G-GNN is float64, the post-step folded into DEC: the paper's plain network (28); what
+    rebuilds it is ``GGNN(d, Ne, Ne, [the layer])`` (:mod:`ggconv.serialization`: data only).
+
+    Args:
+        path: the file to write.
+        run: the training run (its model and network input).
+        config: the run's options (stored).
+        layer: the layer's name (stored).
+
+    Returns:
+        ``path``.
+    """
     from ..serialization import save_state
 
     state = {
@@ -153,7 +211,28 @@ def write_results(
     layer: str,
     pictures: bool = True,
 ) -> dict:
-    """Everything ``ggconv eigen`` writes: metrics.json, the functions (npy, ply), figures."""
+    """Everything ``ggconv eigen`` writes: metrics.json, the functions (npy, ply), figures.
+
+    Writes ``eigenfunctions.npy`` with ``vertex_map.npy``, ``model.safetensors``,
+    ``eigenfunctions.ply`` (one ``phi_NN`` field per function), ``metrics.json`` and, with
+    ``pictures``, ``eigenvalues.png``, ``loss.png`` and ``eigenfunctions.png``. The functions
+    are sorted by Rayleigh quotient and compared with the Lanczos baseline.
+
+    Args:
+        out: the output folder.
+        mesh: the mesh.
+        mesh_ops: its operators.
+        run: the training run.
+        config: the run's options.
+        layer: the layer's name.
+        pictures: write the figures (default True).
+
+    Returns:
+        The metrics written to metrics.json.
+
+    Raises:
+        GGConvError: the Lanczos baseline fails (:func:`lanczos_baseline`).
+    """
     basis = order_by_rayleigh(run.basis, mesh_ops, config.mass)
     found = basis_metrics(basis, mesh_ops, mesh.vertices, config.mass)
     lanczos, lanczos_pairs = lanczos_baseline(mesh_ops, mesh.vertices, config.ne, config.mass)
@@ -206,7 +285,26 @@ def run_eigen(
     progress: bool = True,
     pictures: bool = True,
 ) -> dict:
-    """Train, evaluate and write the results of Task A into ``out``."""
+    """Train, evaluate and write the results of Task A into ``out``.
+
+    Args:
+        mesh: the mesh.
+        mesh_ops: its operators.
+        config: the run's options.
+        layer: ``"sggc-param"`` (the default) or ``"sggc"``.
+        out: the output folder (checkpoints and results).
+        resume: continue from the checkpoint in ``out`` (default False).
+        device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
+        progress: show a progress bar (default True).
+        pictures: write the figures (default True).
+
+    Returns:
+        The metrics written to metrics.json (:func:`write_results`).
+
+    Raises:
+        GGConvError: an unknown layer, or an error of :func:`train_spectral` or
+            :func:`write_results`.
+    """
     factory = sggc_layer(layer)
     run = train_spectral(
         mesh.vertices,

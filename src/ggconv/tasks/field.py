@@ -71,7 +71,28 @@ SR_DEFINITION = (
 
 @dataclass
 class FieldConfig:
-    """Options of one ``ggconv field`` run."""
+    """Options of one ``ggconv field`` run.
+
+    Attributes:
+        embedding: the feature embedding, one of :data:`EMBEDDINGS` (default ``"ggnn"``; see the
+            module docstring).
+        ne: N, the embedding's number of functions (default 35; sets the RFF width too).
+        epochs: passes over the training rays (default 80); chosen so that one N = 35 run on 40
+            views of 256 x 256 fits in 10 minutes on a 2-core machine
+            (benchmarks/results/fields-speed.md).
+        lr: Adam's learning rate (default 1e-3). INF uses 1e-4 over 1000 epochs; within our budget
+            1e-3 learns far faster than 1e-4 or 3e-3 (a one-off comparison on spot, lbo N = 35,
+            8 epochs; no recorded section).
+        batch_size: rays per Adam step (default 4096).
+        hidden: the MLP's hidden width (default 128).
+        layers: the MLP's number of linear layers (default 6).
+        skip: the layer at which the input is re-injected (default 3).
+        seed: the seed of the MLP's initialization, of the ray order and of the embeddings
+            (the G-GNN's, the RFF frequencies); default 0.
+        rff_scale: σ of the RFF frequencies (default :data:`RFF_SCALE`, 8).
+        ggnn_epochs: epochs of the G-GNN behind the ggnn embedding (the SpectralConfig default
+            when None, the default).
+    """
 
     embedding: str = "ggnn"
     ne: int = 35
@@ -91,6 +112,18 @@ class FieldConfig:
     ggnn_epochs: int | None = None
 
     def validate(self, n_vertices: int | None = None) -> None:
+        """Check the options alone, and with ``n_vertices`` their fit to the mesh.
+
+        Args:
+            n_vertices: the mesh's vertex count (N may not exceed it; for ``lbo`` it must be
+                smaller, the constant eigenfunction being dropped); None (the default) checks the
+                options alone.
+
+        Raises:
+            GGConvError: an unknown embedding, N below 1 or too large for the mesh, negative
+                ``epochs`` or ``ggnn_epochs``, a non-positive ``lr`` or RFF scale, or
+                ``batch_size`` below 1.
+        """
         if self.embedding not in EMBEDDINGS:
             raise GGConvError(
                 f"unknown --embedding {self.embedding!r}; choose one of {', '.join(EMBEDDINGS)}"
@@ -126,6 +159,14 @@ class Embedding:
     ``vertex_features`` (n_v, d0) float32 are interpolated with the barycentric weights of a hit;
     for ``rff`` they are the coordinates and ``frequencies`` (3, k) map the interpolated point to
     ``[cos 2πxB, sin 2πxB, x]``. ``basis`` is the unscaled spectral basis (for SR), if any.
+
+    Attributes:
+        kind: the embedding, one of :data:`EMBEDDINGS`.
+        vertex_features: (n_v, d0) float32 per-vertex features.
+        frequencies: (3, k) RFF frequencies B, or None (the default) for the other kinds.
+        basis: the unscaled spectral basis (lbo, ggnn, ggnn-paper), or None (the default).
+        info: how it was computed (eigenvalues, solver, timings, cache file, ...); empty by
+            default.
     """
 
     kind: str
@@ -136,12 +177,21 @@ class Embedding:
 
     @property
     def dim(self) -> int:
+        """The width of a ray's features: d0, or ``2k + d0`` with RFF frequencies."""
         d0 = self.vertex_features.shape[1]
         return d0 if self.frequencies is None else 2 * self.frequencies.shape[1] + d0
 
     def ray_features(self, corners: np.ndarray, bary: np.ndarray):
-        """Features of rays hitting the triangles with vertex indices ``corners`` (m, 3) at the
-        barycentric weights ``bary`` (m, 3): a float32 torch tensor (m, dim)."""
+        """Features of rays hitting the triangles with vertex indices ``corners`` at the weights ``bary``.
+
+        Args:
+            corners: (m, 3) the vertex indices of each ray's hit triangle.
+            bary: (m, 3) the barycentric weights of each hit.
+
+        Returns:
+            (torch.Tensor): The (m, dim) float32 features: the interpolated vertex features, or for
+                RFF ``[cos 2πxB, sin 2πxB, x]`` of the interpolated point x.
+        """
         import torch
 
         f = torch.from_numpy(np.ascontiguousarray(self.vertex_features, dtype=np.float32))
@@ -155,8 +205,16 @@ class Embedding:
 
 
 def unit_range(columns: np.ndarray) -> np.ndarray:
-    """Each column divided by its range ``max - min`` (INF's "standard" rescaling); a constant
-    column is left as it is."""
+    """Each column divided by its range ``max - min`` (INF's "standard" rescaling).
+
+    A constant column is left as it is.
+
+    Args:
+        columns: (n, k) the columns.
+
+    Returns:
+        The (n, k) float64 rescaled columns.
+    """
     c = np.asarray(columns, dtype=np.float64)
     span = c.max(axis=0) - c.min(axis=0)
     return c / np.where(span > 0, span, 1.0)
@@ -182,9 +240,25 @@ def _computational(vertices: np.ndarray, triangles: np.ndarray):
 def lbo_eigenfunctions(
     vertices: np.ndarray, triangles: np.ndarray, ne: int
 ) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The first ``ne`` non-constant eigenpairs of ``S φ = λ B φ`` (cotangent stiffness, lumped
-    mass), INF's embedding before its rescaling: ``(values (ne,), vectors (n_v, ne), info)``,
-    with ``vectorsᵀ B vectors = I``."""
+    """The first ``ne`` non-constant eigenpairs of ``S φ = λ B φ`` (cotangent stiffness, lumped mass).
+
+    INF's embedding before its rescaling, with ``vectorsᵀ B vectors = I``: ``ne + 1`` pairs by
+    shift-invert Lanczos with the ``cotan-clamped`` weights, the lowest (constant) one dropped
+    (docs/paper.md#mass).
+
+    Args:
+        vertices: (n_v, 3) the computational mesh's vertices.
+        triangles: (n_t, 3) its triangles.
+        ne: N, the number of eigenpairs.
+
+    Returns:
+        ``values`` (ne,), ``vectors`` (n_v, ne) and ``info`` (the eigenvalues, the dropped one, the
+        solver, its time, the number of negative cotangent weights clamped, the mass).
+
+    Raises:
+        GGConvError: the arrays are not a computational mesh (welding would change them), ``ne``
+            exceeds the ``n_v - 1`` non-constant eigenfunctions, or the eigensolver fails.
+    """
     from ..baselines.lanczos import lanczos_eigenpairs
     from ..operators import build_operators
 
@@ -208,7 +282,20 @@ def lbo_eigenfunctions(
 
 
 def ggnn_config(kind: str, ne: int, seed: int, epochs: int | None = None):
-    """The :class:`SpectralConfig` of a learned embedding (``kind`` in :data:`LEARNED`)."""
+    """The :class:`SpectralConfig` of a learned embedding (``kind`` in :data:`LEARNED`).
+
+    Args:
+        kind: ``"ggnn"`` (SpectralConfig's defaults) or ``"ggnn-paper"`` (the ``paper`` preset).
+        ne: the number of functions the G-GNN learns.
+        seed: the training's seed.
+        epochs: the G-GNN's epochs; None (the default) keeps those of the config.
+
+    Returns:
+        (ggconv.tasks.spectral.SpectralConfig): The G-GNN's options.
+
+    Raises:
+        KeyError: ``kind`` is not in :data:`LEARNED`.
+    """
     from dataclasses import replace
 
     from .spectral import SpectralConfig, with_preset
@@ -230,8 +317,24 @@ def ggnn_eigenfunctions(
     (59), trained as ``config`` says) on the normalized Laplacian (robust weights), columns sorted
     by Rayleigh quotient. ``drop_trivial``: the lowest column (≈ the null vector D^1/2 1) is
     dropped and the others mapped to ``ψ = D^-1/2 φ`` (the ``ggnn`` embedding, module docstring).
-    Returns ``(basis (n_v, ne) float64, or (n_v, ne - 1) with drop_trivial, info)``; ER and EOR
-    in ``info`` are those of the learned φ."""
+    ER and EOR in ``info`` are those of the learned φ.
+
+    Args:
+        vertices: (n_v, 3) the computational mesh's vertices (normalized frame).
+        triangles: (n_t, 3) its triangles.
+        config (ggconv.tasks.spectral.SpectralConfig): the G-GNN's options (:func:`ggnn_config`).
+        progress: show a progress bar (default True).
+        device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
+        drop_trivial: drop the lowest column and map the rest to ``D^-1/2 φ`` (default False).
+
+    Returns:
+        The basis, (n_v, ne) float64, or (n_v, ne - 1) with drop_trivial; and ``info`` (the layer,
+        the options, the weights, ER, EOR, the eigenvalues, the training's time and epochs).
+
+    Raises:
+        GGConvError: the arrays are not a computational mesh, or an error of the training.
+        KeyboardInterrupt: Ctrl-C interrupted the training (nothing is returned).
+    """
     from ..operators import build_operators
     from .eigen import order_by_rayleigh, sggc_layer
     from .spectral import basis_metrics, train_spectral
@@ -275,7 +378,16 @@ def ggnn_eigenfunctions(
 
 
 def rff_frequencies(k: int, scale: float, seed: int) -> np.ndarray:
-    """``B`` (3, k), entries N(0, scale²), from a fixed generator seeded with ``seed``."""
+    """``B`` (3, k), entries N(0, scale²), from a fixed generator seeded with ``seed``.
+
+    Args:
+        k: the number of frequencies.
+        scale: their standard deviation σ.
+        seed: the generator's seed.
+
+    Returns:
+        The (3, k) float64 frequencies.
+    """
     return np.random.default_rng(seed).standard_normal((3, k)) * scale
 
 
@@ -306,6 +418,28 @@ def compute_embedding(
     ``lbo`` and ``ggnn`` are cached on disk beside the operators (``$GGCONV_CACHE_DIR`` or
     ``~/.cache/ggconv``), keyed by the mesh, N, the seed and the G-GNN's settings, so reruns do
     not retrain the G-GNN.
+
+    Args:
+        kind: one of :data:`EMBEDDINGS`.
+        vertices: (n_v, 3) the computational mesh's vertices (normalized frame).
+        triangles: (n_t, 3) its triangles.
+        ne: N, the number of functions (RFF: the width, ``k = max(1, (N - 3) // 2)`` frequencies).
+        seed: the seed of the G-GNN's training or of the RFF frequencies (default 0).
+        rff_scale: σ of the RFF frequencies (default :data:`RFF_SCALE`).
+        ggnn_epochs: the G-GNN's epochs; None (the default): SpectralConfig's.
+        cache: read and write the on-disk cache for ``lbo`` and the G-GNN kinds (default True).
+        cache_dir (str | os.PathLike | None): the cache folder; None (the default):
+            ``$GGCONV_CACHE_DIR`` or ``~/.cache/ggconv``.
+        progress: show the G-GNN's progress bar (default True).
+        device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
+
+    Returns:
+        The :class:`Embedding`; spectral kinds rescaled by :func:`unit_range`.
+
+    Raises:
+        GGConvError: an unknown kind, N too large for the mesh, or an error of
+            :func:`lbo_eigenfunctions` or :func:`ggnn_eigenfunctions`.
+        KeyboardInterrupt: Ctrl-C interrupted the G-GNN's training.
     """
 
     if kind not in EMBEDDINGS:
@@ -370,7 +504,16 @@ def embedding_sr(embedding: Embedding, vertices: np.ndarray, span: bool = False)
 
     ``span=True``: the SR of the orthogonal projection onto the span of the basis (QR), for
     every kind — the best any combination of the N functions does, so ggnn and lbo compare on
-    equal terms whatever the orthonormality of the G-GNN output (its EOR)."""
+    equal terms whatever the orthonormality of the G-GNN output (its EOR).
+
+    Args:
+        embedding: the embedding.
+        vertices: (n_v, 3) the normalized coordinates.
+        span: project onto the span of the basis (QR) for every kind (default False).
+
+    Returns:
+        SR, or None where the embedding has no basis (rff, xyz).
+    """
     if embedding.basis is None:
         return None
     basis = embedding.basis
@@ -381,7 +524,17 @@ def embedding_sr(embedding: Embedding, vertices: np.ndarray, span: bool = False)
 
 # ----------------------------------------------------------------------------- rays
 def split_rays(embedding: Embedding, triangles: np.ndarray, views) -> tuple:
-    """Features (R, dim) and colours (R, 3) of all rays of ``views``, float32 torch tensors."""
+    """Features (R, dim) and colours (R, 3) of all rays of ``views``, float32 torch tensors.
+
+    Args:
+        embedding: the embedding.
+        triangles: (n_t, 3) the mesh's triangles.
+        views (list[ggconv.tasks.field_data.FieldView]): the views (their mask pixels are the rays).
+
+    Returns:
+        The features and the colours, the views' rays one after the other; empty (0, dim) and
+        (0, 3) for no views.
+    """
     import torch
 
     feats, cols = [], []
@@ -406,8 +559,19 @@ def _predict(model, x, chunk: int = 65536):
 
 
 def render_view(model, embedding: Embedding, triangles: np.ndarray, view) -> np.ndarray:
-    """The predicted image of ``view``: (H, W, 3) float64 in [0, 1], white background, the mask
-    pixels predicted (row-major order of ``np.flatnonzero(mask)``)."""
+    """The predicted image of ``view``: (H, W, 3) float64 in [0, 1], white background.
+
+    The mask pixels are predicted (row-major order of ``np.flatnonzero(mask)``).
+
+    Args:
+        model (ggconv.nn.field.IntrinsicField): the trained MLP.
+        embedding: the embedding it was trained on.
+        triangles: (n_t, 3) the mesh's triangles.
+        view (ggconv.tasks.field_data.FieldView): the view.
+
+    Returns:
+        The (H, W, 3) float64 image.
+    """
     corners = triangles[np.asarray(view.face, dtype=np.int64)]
     rgb = _predict(model, embedding.ray_features(corners, view.bary)).double().numpy()
     image = np.ones(view.mask.shape + (3,))
@@ -455,7 +619,26 @@ def train_field(
     (ground truth above, prediction below). Returns the metrics dict.
 
     ``seconds`` is the wall time of this call (embedding, rays, training, test views);
-    ``train_seconds`` adds up the training of every sitting of a resumed run."""
+    ``train_seconds`` adds up the training of every sitting of a resumed run. A checkpoint is
+    written after every epoch; Ctrl-C stops the training and the results so far are written.
+
+    Args:
+        data (ggconv.tasks.field_data.FieldData): the field data set.
+        config: the run's options.
+        out_dir: the output folder.
+        progress: show progress bars (default True).
+        resume: continue from the checkpoint in ``out_dir`` (default False).
+        device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
+        pictures: write the test images and the grid (default True).
+        cache: use the embedding cache (:func:`compute_embedding`; default True).
+
+    Returns:
+        The metrics written to metrics.json.
+
+    Raises:
+        GGConvError: an invalid option, a data set lacking a split or whose views do not fit its
+            mesh, a checkpoint that cannot be resumed, or an error of :func:`compute_embedding`.
+    """
     import torch
 
     from ..nn.field import IntrinsicField
@@ -684,7 +867,15 @@ def train_field(
 
 
 def view_grid(pairs: list[tuple[np.ndarray, np.ndarray]], max_views: int = 8) -> np.ndarray:
-    """Ground truth (top row) above prediction (bottom row) for up to ``max_views`` views."""
+    """Ground truth (top row) above prediction (bottom row) for up to ``max_views`` views.
+
+    Args:
+        pairs: ``(prediction, truth)`` uint8 images of one size, one pair per view.
+        max_views: the most views shown, the first ones (default 8).
+
+    Returns:
+        The grid image.
+    """
     pairs = pairs[:max_views]
     top = np.concatenate([t for _, t in pairs], axis=1)
     bottom = np.concatenate([p for p, _ in pairs], axis=1)
@@ -702,7 +893,26 @@ def run_field(
     pictures: bool = True,
     overwrite: bool = False,
 ) -> tuple[Path, dict]:
-    """``ggconv field``: load the data, validate, train, write; returns ``(out_dir, metrics)``."""
+    """``ggconv field``: load the data, validate, train, write; returns ``(out_dir, metrics)``.
+
+    Args:
+        data_path (str | os.PathLike): the field data folder (``ggconv field-data``).
+        config: the run's options.
+        out (str | os.PathLike | None): the output folder; None (the default):
+            ``ggconv-out/field-<data folder>-<embedding>-<N>/``.
+        resume: continue the run in ``out`` (default False).
+        progress: show progress bars (default True).
+        device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
+        pictures: write the test images (default True).
+        overwrite: replace an earlier run's outputs in ``out`` (default False).
+
+    Returns:
+        The output folder and the metrics (:func:`train_field`).
+
+    Raises:
+        GGConvError: an invalid option, a missing or corrupt data folder, an unusable output
+            folder, or an error of :func:`train_field`.
+    """
     from ._output import output_dir
     from .field_data import load_field_data
 

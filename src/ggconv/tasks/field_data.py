@@ -81,7 +81,16 @@ _VIEW_KEYS = ("image", "mask", "face", "bary") + _CAMERA_KEYS
 
 @dataclass
 class FieldView:
-    """One rendered view: the picture, which pixels show the object, and where they hit it."""
+    """One rendered view: the picture, which pixels show the object, and where they hit it.
+
+    Attributes:
+        split: ``"train"``, ``"val"`` or ``"test"``.
+        image: (H, W, 3) uint8, white background.
+        mask: (H, W) bool, the object pixels.
+        face: (m,) int64: the hit triangle of each mask pixel (row-major order).
+        bary: (m, 3) float32: the barycentric weights of its 3 corners (sum 1).
+        camera: eye, target, up, fov_degrees, intrinsics, world_to_camera, width, height.
+    """
 
     split: str  # "train" | "val" | "test"
     image: np.ndarray  # (H, W, 3) uint8, white background
@@ -103,7 +112,17 @@ class FieldView:
 
 @dataclass
 class FieldData:
-    """A ``field-data`` folder, loaded: the mesh the field lives on and the rendered views."""
+    """A ``field-data`` folder, loaded: the mesh the field lives on and the rendered views.
+
+    Attributes:
+        path: the folder.
+        vertices: (n_v, 3) float64, the welded computational mesh, normalized frame.
+        triangles: (n_t, 3) int64.
+        corner_uvs: (n_t, 3, 2) float64.
+        size: (width, height) of every view.
+        views: the views, in sequence order.
+        meta: the contents of field_data.json.
+    """
 
     path: Path
     vertices: np.ndarray  # (n_v, 3) float64, welded computational mesh, normalized frame
@@ -114,7 +133,17 @@ class FieldData:
     meta: dict  # the contents of field_data.json
 
     def split(self, name: str) -> list[FieldView]:
-        """The views of one split, in sequence order."""
+        """The views of one split, in sequence order.
+
+        Args:
+            name: ``"train"``, ``"val"`` or ``"test"``.
+
+        Returns:
+            The split's views.
+
+        Raises:
+            GGConvError: ``name`` is not a split.
+        """
         if name not in SPLITS:
             raise GGConvError(f"unknown split {name!r}; use one of: {', '.join(SPLITS)}")
         return [v for v in self.views if v.split == name]
@@ -131,7 +160,18 @@ class FieldData:
 
 
 def parse_split(split: Any) -> tuple[int, int, int]:
-    """``"40:5:20"`` or ``(40, 5, 20)`` -> validated (train, val, test) view counts, each >= 1."""
+    """``"40:5:20"`` or ``(40, 5, 20)`` -> validated (train, val, test) view counts, each >= 1.
+
+    Args:
+        split: a string ``"TRAIN:VAL:TEST"`` or a sequence of three counts.
+
+    Returns:
+        The three counts.
+
+    Raises:
+        GGConvError: the split does not parse, does not have three counts, a count is below 1, or
+            the views would be more than 10,000.
+    """
     if isinstance(split, str):
         parts = split.split(":")
         try:
@@ -182,6 +222,13 @@ def fibonacci_directions(n: int, seed: int = 0) -> np.ndarray:
 
     Point ``i`` has height ``1 - (2i + 1) / n`` and azimuth ``i`` golden angles: the points
     cover the sphere evenly, and consecutive points are near in height, far round.
+
+    Args:
+        n: the number of points.
+        seed: draws the rotation (uniform; the same seed gives the same directions; default 0).
+
+    Returns:
+        The (n, 3) unit vectors.
     """
     i = np.arange(n, dtype=np.float64)
     z = 1.0 - (2.0 * i + 1.0) / n
@@ -197,8 +244,18 @@ def _evenly_spaced(n: int, k: int) -> np.ndarray:
 
 
 def interleaved_splits(counts: tuple[int, int, int]) -> list[str]:
-    """The split of each view of the sequence: test views evenly spaced through it, val views
-    evenly spaced among the rest, train views everywhere else (see the module docstring)."""
+    """The split of each view of the sequence, interleaved (see the module docstring).
+
+    Test views are evenly spaced through the sequence, val views evenly spaced among the rest,
+    train views everywhere else.
+
+    Args:
+        counts: the (train, val, test) view counts.
+
+    Returns:
+        ``"train"``, ``"val"`` or ``"test"`` for each of the ``sum(counts)`` views, in sequence
+        order.
+    """
     n_train, n_val, n_test = counts
     n = n_train + n_val + n_test
     labels = np.array(["train"] * n, dtype=object)
@@ -253,9 +310,21 @@ def texture_colors(texture: Any, corner_uvs: np.ndarray, face: np.ndarray, bary:
     """(m, 3) float64 in [0, 1]: the texture sampled bilinearly (wrapping) at the UVs that the
     barycentric weights ``bary`` (m, 3) interpolate in the triangles ``face`` (m,).
 
-    ``texture`` is an image path or an (H, W, 3) array (uint8, or floats in [0, 1]). This is
-    the lookup that made the images: ``np.rint(texture_colors(...) * 255)`` on a view's stored
-    ``face`` and ``bary`` is its stored image on the mask.
+    This is the lookup that made the images: ``np.rint(texture_colors(...) * 255)`` on a view's
+    stored ``face`` and ``bary`` is its stored image on the mask.
+
+    Args:
+        texture: an image path or an (H, W, 3) array (uint8, or floats in [0, 1]).
+        corner_uvs: (n_t, 3, 2) texture coordinates at each triangle corner.
+        face: (m,) the hit triangles.
+        bary: (m, 3) the barycentric weights (used at float32 precision, as stored).
+
+    Returns:
+        The (m, 3) float64 colours, clipped to [0, 1].
+
+    Raises:
+        GGConvError: the texture cannot be read or is not an image
+            (:func:`~ggconv.render.texture.load_texture`).
     """
     from ..render.texture import load_texture
 
@@ -335,21 +404,35 @@ def make_field_data(
 ) -> FieldData:
     """Render the textured mesh from ``sum(split)`` cameras and write the folder ``out``.
 
-    Parameters
-    ----------
-    mesh : path, ``"builtin:NAME"`` or :class:`ggconv.Mesh`
-        Must have texture coordinates.
-    texture : image path or (H, W, 3) array
-    out : path of the folder to write (replaced if it is a field-data folder already)
-    split : (train, val, test) counts or ``"TRAIN:VAL:TEST"``; each at least 1
-    size : (width, height) or ``"WxH"`` of every view
-    seed : turns the Fibonacci sphere of cameras (same seed, same views)
-    fov_degrees : vertical field of view of the pinhole cameras
-    progress : a progress bar on stderr
-    backend : None (Embree when importable), ``"embree"`` or ``"numpy"``
-
     Every check (split, size, fov, output path, texture, mesh and its UVs) runs before anything
-    is written; bad input raises :class:`~ggconv.errors.GGConvError`.
+    is written; bad input raises :class:`~ggconv.errors.GGConvError`. The folder is built in a
+    temporary sibling and renamed into place (the module docstring lists its files).
+
+    Args:
+        mesh (str | os.PathLike | ggconv.mesh.Mesh): a path, ``"builtin:NAME"`` or :class:`ggconv.Mesh`; must
+            have texture coordinates.
+        texture (str | os.PathLike | np.ndarray): an image path or (H, W, 3) array; it is sampled
+            as 8-bit RGB (what ``texture.png`` holds).
+        out (str | os.PathLike): the folder to write (replaced if it is a field-data folder
+            already).
+        split (tuple[int, int, int] | str): (train, val, test) counts or ``"TRAIN:VAL:TEST"``;
+            each at least 1 (default 40:5:20).
+        size (tuple[int, int] | str | int): (width, height) or ``"WxH"`` of every view (default
+            256 x 256).
+        seed: turns the Fibonacci sphere of cameras (same seed, same views); an integer >= 0
+            (default 0).
+        fov_degrees: vertical field of view of the pinhole cameras, 1 to 150 degrees (default 40).
+        progress: a progress bar on stderr (default True).
+        backend: None (Embree when importable, the default), ``"embree"`` or ``"numpy"``.
+
+    Returns:
+        The :class:`FieldData` written: the mesh, the views and the metadata.
+
+    Raises:
+        GGConvError: a bad split, size, field of view or seed, an output path that is a file or a
+            non-empty folder other than a field-data folder, a texture that cannot be read, a mesh
+            without UVs or faces, or an unknown backend.
+        MeshError: the mesh cannot be loaded.
     """
     from ..mesh import Mesh, load_mesh
     from ..render.layout import parse_size
@@ -489,8 +572,19 @@ def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
 
 
 def load_field_data(path) -> FieldData:
-    """Read a folder written by :func:`make_field_data`; a missing or corrupt folder raises
-    :class:`~ggconv.errors.GGConvError` with one line naming the problem."""
+    """Read a folder written by :func:`make_field_data`.
+
+    Args:
+        path (str | os.PathLike): the folder.
+
+    Returns:
+        The :class:`FieldData`: the mesh, the views (bary as float32) and the metadata.
+
+    Raises:
+        GGConvError: a missing or corrupt folder, with one line naming the problem (no folder, no
+            or an unreadable field_data.json, another format or version, a missing or corrupt
+            ``.npz`` file, shapes or indices that do not fit, a view entry outside the folder).
+    """
     path = Path(path)
     if not path.is_dir():
         raise GGConvError(f"{path}: no such field-data folder")

@@ -25,8 +25,17 @@ def _save(fig, path: Path) -> None:
 
 
 def eigenvalue_plot(path: Path, learned: np.ndarray, lanczos: np.ndarray, mesh_name: str) -> None:
-    """Fig. 2: learned Rayleigh quotients (red diamonds) against the first Ne Lanczos eigenvalues
-    (blue dots), both ascending."""
+    """Fig. 2: learned Rayleigh quotients (red diamonds) against the first Ne Lanczos eigenvalues.
+
+    The Lanczos eigenvalues are blue dots; both are plotted ascending, against their index, on a
+    log scale where all are positive. The PNG is written atomically.
+
+    Args:
+        path: the PNG file to write.
+        learned: the learned Rayleigh quotients, sorted.
+        lanczos: the first Ne eigenvalues (as many as ``learned``).
+        mesh_name: the mesh's name, for the title.
+    """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     index = np.arange(1, len(learned) + 1)
@@ -42,7 +51,15 @@ def eigenvalue_plot(path: Path, learned: np.ndarray, lanczos: np.ndarray, mesh_n
 
 
 def loss_plot(path: Path, history: list[dict]) -> None:
-    """The loss (59) and the monitored ER/EOR against the epoch (log scale)."""
+    """The loss (59) and the monitored ER/EOR against the epoch (log scale).
+
+    A curve is drawn for each of ``loss``, ``L1``, ``L2``, ``L3``, ``ER``, ``EOR`` that every epoch
+    records with a positive value; an empty history writes nothing.
+
+    Args:
+        path: the PNG file to write.
+        history: one dict per recorded epoch (``epoch`` and the values), as training records it.
+    """
     if not history:
         return
     plt = _pyplot()
@@ -61,7 +78,17 @@ def loss_plot(path: Path, history: list[dict]) -> None:
 def eigenfunction_grid(path: Path, mesh, basis: np.ndarray, eigenvalues: np.ndarray) -> bool:
     """Fig. 3: every function in false colours (blue < 0 < red) on the mesh, one grid image.
 
-    Returns False (and writes nothing) where the renderer is not available.
+    Each panel (256 x 256) is captioned with the function's index and Rayleigh quotient.
+
+    Args:
+        path: the PNG file to write.
+        mesh (ggconv.mesh.Mesh): the mesh the functions live on.
+        basis: (n_v, Ne) the functions, one per column.
+        eigenvalues: their Rayleigh quotients, one per column (for the captions).
+
+    Returns:
+        True when the picture was written; False (and nothing is written) where the renderer is
+        not available.
     """
     try:
         from ..render import render_fields, save_png

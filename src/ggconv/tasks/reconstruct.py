@@ -24,7 +24,18 @@ from .spectral import SpectralConfig, basis_metrics, eigenproblem, train_spectra
 
 
 def parse_ne(values: list[str], n_vertices: int) -> list[int]:
-    """``8 15 50% 100%`` -> counts of eigenfunctions (percentages of n_v, rounded, at least 1)."""
+    """``8 15 50% 100%`` -> counts of eigenfunctions (percentages of n_v, rounded, at least 1).
+
+    Args:
+        values: the ``--ne`` values: counts, or percentages of the vertex count.
+        n_vertices: the mesh's vertex count n_v.
+
+    Returns:
+        The counts, in the order given.
+
+    Raises:
+        GGConvError: a value does not parse, or gives a count outside 1..n_v.
+    """
     result = []
     for value in values:
         match = re.fullmatch(r"(\d+(?:\.\d+)?)%", value)
@@ -51,6 +62,14 @@ def heldout_signals(mesh: Mesh, mesh_ops: Operators, seed: int = 0) -> dict[str,
       normal (the Laplace–Beltrami operator of the coordinates, with the mesh's own weights);
     * ``smooth_random_field``: ``(B + t (D - W))⁻¹ B ξ`` with ``ξ ~ N(0, 1)`` per vertex: white
       noise diffused for a time ``t = 1e-2`` (a correlation length of about 0.1 of the bounding box).
+
+    Args:
+        mesh: the mesh (its normalized coordinates V).
+        mesh_ops: its operators (the stiffness D - W and the lumped mass B).
+        seed: the seed of the white noise ξ (default 0).
+
+    Returns:
+        ``{"mean_curvature", "smooth_random_field"}``, each (n_v,).
     """
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
@@ -64,8 +83,18 @@ def heldout_signals(mesh: Mesh, mesh_ops: Operators, seed: int = 0) -> dict[str,
 
 
 def projection_error(basis: np.ndarray, signal: np.ndarray, mass: np.ndarray | None = None) -> float:
-    """``||f - Φ Φᵀ f|| / ||f||`` (B-norm and projection with ``mass``): how much of a signal the
-    span of an orthonormal basis misses."""
+    """``||f - Φ Φᵀ f|| / ||f||``: how much of a signal the span of an orthonormal basis misses.
+
+    With ``mass``, the norm and the projection are B's.
+
+    Args:
+        basis: (n_v, k) the orthonormal (B-orthonormal with ``mass``) basis Φ.
+        signal: (n_v,) the signal f.
+        mass: the lumped mass B, or None (the default).
+
+    Returns:
+        The relative error.
+    """
     f = np.asarray(signal, dtype=np.float64)[:, None]
     residual = f - metrics.reconstruct(basis, f, mass)
     weight = 1.0 if mass is None else mass[:, None]
@@ -88,7 +117,28 @@ def run_reconstruct(
     """Train one G-GNN per Ne; write reconstructions (OBJ, input frame), metrics.json, a grid picture.
 
     Each Ne keeps its own checkpoint folder ``ne<N>/`` so an interrupted sweep resumes where it
-    stopped.
+    stopped. Per Ne the learned and the Lanczos reconstructions (26) are written as
+    ``reconstruction-ggnn-ne<N>.obj`` and ``reconstruction-lanczos-ne<N>.obj`` and compared by SR
+    (27) and on :func:`heldout_signals`; an interrupted training ends the sweep. The picture is
+    ``reconstructions.png``.
+
+    Args:
+        mesh: the mesh.
+        mesh_ops: its operators.
+        base: the options shared by every Ne (``ne`` is replaced).
+        ne_values: the Ne values, in the order run (see :func:`parse_ne`).
+        layer: ``"sggc-param"`` (the default) or ``"sggc"``.
+        out: the output folder.
+        resume: continue each Ne from its checkpoint, where it has one (default False).
+        device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
+        progress: show progress bars (default True).
+        pictures: write the picture (default True).
+
+    Returns:
+        The metrics written to metrics.json: one row per Ne trained.
+
+    Raises:
+        GGConvError: an unknown layer, or an error of the training or of the Lanczos baseline.
     """
     factory = sggc_layer(layer)
     signals = heldout_signals(mesh, mesh_ops)
@@ -172,6 +222,14 @@ def _reconstruction_grid(path: Path, mesh: Mesh, shapes: list[np.ndarray], capti
 
 
 def format_table(result: dict) -> str:
+    """The table ``ggconv reconstruct`` prints: per Ne, SR of both bases, ER, EOR and the |H| error.
+
+    Args:
+        result: the metrics of :func:`run_reconstruct`.
+
+    Returns:
+        The table's lines, joined by newlines (a header, then one line per row).
+    """
     lines = [
         f"{'Ne':>6} {'SR G-GNN':>11} {'SR Lanczos':>11} {'ER':>10} {'EOR':>10} "
         f"{'|H| G-GNN':>10} {'|H| Lanczos':>11}"

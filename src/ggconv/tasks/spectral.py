@@ -44,7 +44,45 @@ LOSS_SCALES = ("mesh", "residual", "none")
 
 @dataclass
 class SpectralConfig:
-    """Options of a spectral G-GNN run (the eigen/reconstruct/cmodes flags)."""
+    """Options of a spectral G-GNN run (the eigen/reconstruct/cmodes flags).
+
+    The defaults come from benchmarks/search_spectral.py on its tuning set
+    (docs/paper.md#defaults); :data:`PRESETS` holds the paper's literal setting.
+
+    Attributes:
+        ne: Ne, the number of functions learned (the output width).
+        epochs: Adam epochs or L-BFGS iterations (default 400).
+        K: iterations of the GGC layer; None (the default): the layer's own default
+            (``eigen.DEFAULT_K``).
+        lam: λ of the GGC layer's energy (the S-GGC fidelity of (33), (38); the p-GGC weight of
+            (44), (47)); default 1.
+        gamma1: γ1 of the loss (59), the weight of the eigen-residual term L1 (default 1;
+            relative to the mesh with ``loss_scale`` other than ``"none"``).
+        gamma2: γ2 of (59), the weight of the orthonormality term L2 (default 100; no role with
+            the orthonormal output).
+        lr: Adam's learning rate (default 3e-2; L-BFGS has a line search instead).
+        seed: the seed of torch's generator before the network is built (default 0).
+        output: ``"orthonormal"`` (the default): train through x̂ (x̂ᵀx̂)^-1/2 and fold it into DEC
+            (docs/paper.md#orthonormal-output); ``"raw"``: the paper's output.
+        post_step: the closed-form step folded into DEC after training: ``"ritz"`` (Rayleigh–Ritz,
+            the default), ``"lowdin"`` (Löwdin) or ``"none"``.
+        optimizer: ``"lbfgs"`` (the default), ``"adam"`` or ``"adam+lbfgs"``.
+        lbfgs_iters: L-BFGS iterations after the Adam epochs (optimizer ``"adam+lbfgs"``; default 0).
+        dtype: training precision: ``"float32"``, ``"float64"``, or ``"auto"`` (the default: by
+            the mesh's size, :func:`training_dtype`; docs/paper.md#precision).
+        mass: learn the B-orthonormal basis of the Laplace–Beltrami problem (D - W) φ = λ B φ
+            instead of L's (docs/paper.md#mass; default False).
+        input: ENC's input: ``"xyz"``, the coordinates, or ``"degree"`` (the default), the
+            coordinates weighted by sqrt(degree / mean degree) (docs/paper.md#degree-factor).
+        input_smoothing: non-parametric S-GGC steps (32) (λ = 0, α = 1/(2||L||)) applied to the
+            input once (default 0).
+        width_factor: n_f = width_factor x Ne, the width of ENC and the GGC layer (default 2; 1:
+            the paper's n_f = Ne).
+        loss_scale: ``"mesh"`` (the default) or ``"residual"``: γ1, γ2 are relative to the mesh's
+            scales (:func:`loss_weights`, docs/paper.md#loss-scale); ``"none"``: as in (59).
+        checkpoint_every: epochs between checkpoints in the output folder (default 500; 0: only at
+            the end or on Ctrl-C).
+    """
 
     ne: int
     # Defaults from benchmarks/search_spectral.py on its tuning set (benchmarks/results/spectral-search.md):
@@ -85,10 +123,22 @@ class SpectralConfig:
 
     @property
     def hidden(self) -> int:
+        """n_f, the width of ENC and the GGC layer: ``width_factor * ne``."""
         return self.width_factor * self.ne
 
     def validate(self, n_vertices: int | None = None) -> None:
-        """The options alone, and with ``n_vertices`` their fit to the mesh."""
+        """Check the options alone, and with ``n_vertices`` their fit to the mesh.
+
+        Args:
+            n_vertices: the mesh's vertex count (Ne may not exceed it); None (the default) checks
+                the options alone.
+
+        Raises:
+            GGConvError: Ne is below 1 or above ``n_vertices``, ``epochs``, ``input_smoothing`` or
+                ``checkpoint_every`` is negative, ``K`` or ``width_factor`` is below 1, ``lr`` is not
+                positive, a γ or λ is negative (or NaN), a choice (output, post-step, dtype, input,
+                loss scale, optimizer) is unknown, or ``lbfgs_iters`` is negative.
+        """
         if self.ne < 1:
             raise GGConvError(f"--ne must be at least 1, got {self.ne}")
         if n_vertices is not None and self.ne > n_vertices:
@@ -123,8 +173,18 @@ class SpectralConfig:
 
 
 def training_dtype(dtype: str, n_vertices: int) -> str:
-    """The precision a run trains in: ``dtype`` itself, or for "auto" float32 on meshes of at least
-    :data:`FLOAT32_FROM_VERTICES` vertices and float64 below. Metrics are float64 either way."""
+    """The precision a run trains in (docs/paper.md#precision).
+
+    ``dtype`` itself, or for "auto" float32 on meshes of at least :data:`FLOAT32_FROM_VERTICES`
+    vertices and float64 below. Metrics are float64 either way.
+
+    Args:
+        dtype: ``"auto"``, ``"float32"`` or ``"float64"``.
+        n_vertices: the mesh's vertex count.
+
+    Returns:
+        ``"float32"`` or ``"float64"`` (or ``dtype`` as given, other than ``"auto"``).
+    """
     if dtype != "auto":
         return dtype
     return "float32" if n_vertices >= FLOAT32_FROM_VERTICES else "float64"
@@ -171,6 +231,18 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 def with_preset(config: SpectralConfig, preset: str | None) -> SpectralConfig:
+    """``config`` with the settings of a named preset (``--preset``) put over it.
+
+    Args:
+        config: the options to start from.
+        preset: a key of :data:`PRESETS` (``"paper"``, ``"adam-raw"``), or None: ``config`` as it is.
+
+    Returns:
+        A new config with the preset's values, or ``config`` itself for None.
+
+    Raises:
+        GGConvError: ``preset`` is not a known preset.
+    """
     if preset is None:
         return config
     if preset not in PRESETS:
@@ -180,7 +252,13 @@ def with_preset(config: SpectralConfig, preset: str | None) -> SpectralConfig:
 
 @dataclass
 class Eigenproblem:
-    """The matrix whose eigenpairs are learned: ``L φ = λ φ`` or ``(D - W) φ = λ B φ``."""
+    """The matrix whose eigenpairs are learned: ``L φ = λ φ`` or ``(D - W) φ = λ B φ``.
+
+    Attributes:
+        matrix: the normalized Laplacian L (15), or the stiffness D - W with ``mass``.
+        mass: the lumped mass B (21) of the generalized problem (docs/paper.md#mass), or None.
+        description: the problem in words, for metrics.json.
+    """
 
     matrix: sp.csr_matrix
     mass: np.ndarray | None
@@ -188,6 +266,16 @@ class Eigenproblem:
 
 
 def eigenproblem(mesh_ops: Operators, mass: bool = False) -> Eigenproblem:
+    """The eigenproblem of a run: L's (15), or with ``mass`` the generalized one (21).
+
+    Args:
+        mesh_ops: the mesh's operators.
+        mass: the Laplace–Beltrami problem ``(D - W) φ = λ B φ`` with the lumped mass
+            (docs/paper.md#mass) instead of ``L φ = λ φ`` (default False).
+
+    Returns:
+        The :class:`Eigenproblem`.
+    """
     if mass:
         return Eigenproblem(
             mesh_ops.stiffness, mesh_ops.mass, "(D - W) phi = lambda B phi, B the lumped mass (21)"
@@ -197,6 +285,20 @@ def eigenproblem(mesh_ops: Operators, mass: bool = False) -> Eigenproblem:
 
 @dataclass
 class SpectralRun:
+    """What :func:`train_spectral` returns.
+
+    Attributes:
+        basis: n_v x Ne, float64: the output of the (folded) network.
+        result: the training's :class:`~ggconv.training.TrainResult`.
+        model: the network in float64, the post-step (and the output scale) folded into DEC.
+        network_input: x^0 (n_v x d), the input the network was trained on.
+        loss_weights: γ1, γ2 as (59) used them (see :func:`loss_weights`; γ2 is 0 with the
+            orthonormal output).
+        dtype: the precision training started in.
+        float64_from: the epoch from which a float32 run went on in float64 (its L-BFGS had
+            stalled), or None.
+    """
+
     basis: np.ndarray  # n_v x Ne, float64: the output of the (folded) network
     result: TrainResult
     model: GGNN  # float64, the post-step folded into DEC
@@ -219,6 +321,15 @@ def loss_weights(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConf
     as a mesh is refined while L3 grows like n_v, so fixed γ's in (59) would mean different
     trade-offs on every mesh; on a rough (scanned) mesh the coordinates' residual also grows
     against ``λ_ref²`` with refinement, which only ``"residual"`` follows (docs/paper.md#loss-scale).
+
+    Args:
+        vertices: (n_v, 3) the normalized coordinates V.
+        mesh_ops: the mesh's operators.
+        config: the run's options (``gamma1``, ``gamma2``, ``ne``, ``mass``, ``loss_scale``).
+
+    Returns:
+        γ1 and γ2 for (59); with ``loss_scale="none"`` the configured values, and γ1 as
+        configured where the reference is not positive.
     """
     if config.loss_scale == "none":
         return config.gamma1, config.gamma2
@@ -248,6 +359,14 @@ def output_scale(n_vertices: int, config: SpectralConfig, decoder: bool = True) 
     folds into DEC after training (:meth:`~ggconv.nn.GGNN.fold_output`), so the saved network is
     the G-GNN (28); the orthonormal output is scale-free and the no-DEC variant has nothing to
     fold into, so both keep 1 (docs/paper.md#loss-scale).
+
+    Args:
+        n_vertices: the mesh's vertex count n_v.
+        config: the run's options (``loss_scale``, ``output``).
+        decoder: the network has DEC (default True); without it the factor is 1.
+
+    Returns:
+        ``1/sqrt(n_v)`` for the raw output with DEC and a mesh-scaled loss, else 1.
     """
     if config.loss_scale != "none" and config.output == "raw" and decoder:
         return 1.0 / float(np.sqrt(n_vertices))
@@ -255,9 +374,21 @@ def output_scale(n_vertices: int, config: SpectralConfig, decoder: bool = True) 
 
 
 def network_input(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> np.ndarray:
-    """``x^0``: the normalized coordinates (the paper's), or weighted by ``sqrt(d / mean d)``
-    (``input="degree"``; the low eigenvectors of the normalized L carry that D^1/2 factor), then
-    ``input_smoothing`` steps of the non-parametric S-GGC iteration (32) with λ = 0."""
+    """``x^0``: the normalized coordinates, optionally degree-weighted, then optionally smoothed.
+
+    The normalized coordinates (the paper's), or weighted by ``sqrt(d / mean d)``
+    (``input="degree"``; the low eigenvectors of the normalized L carry that D^1/2 factor,
+    docs/paper.md#degree-factor), then ``input_smoothing`` steps of the non-parametric S-GGC
+    iteration (32) with λ = 0 and α = 1/(2||L||) (``||L||`` its bound, ``mesh_ops.norm_bound``).
+
+    Args:
+        vertices: (n_v, 3) the normalized coordinates.
+        mesh_ops: the mesh's operators (its degrees and L).
+        config: the run's options (``input``, ``input_smoothing``).
+
+    Returns:
+        The (n_v, 3) float64 input.
+    """
     import torch
 
     from ..nn import functional as F
@@ -298,6 +429,35 @@ def train_spectral(
     :func:`network_input`, ``x^0``. With ``output="orthonormal"`` L2 vanishes identically, so γ2
     plays no role. The returned basis is the float64 output of the network with the post-step
     folded into DEC.
+
+    Training runs on the vertices renumbered for locality (the network is permutation-equivariant);
+    everything returned is in the file's vertex order. Under ``dtype="auto"`` a float32 L-BFGS that
+    stalls goes on in float64 where the memory allows (docs/paper.md#precision).
+
+    Args:
+        vertices: (n_v, 3) the normalized coordinates V.
+        mesh_ops: the mesh's operators.
+        config: the run's options (validated against the mesh here).
+        layer_factory: builds the GGC layer (width ``config.hidden``) from ``config``, e.g.
+            :func:`~ggconv.tasks.eigen.sggc_layer`.
+        out_dir: the folder for checkpoints; None (the default): no checkpoints.
+        resume: continue from the checkpoint in ``out_dir`` (default False).
+        device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
+        progress: show a progress bar (default True).
+        description: the progress bar's label (default ``"training"``).
+        extra_config: more options a resumed run must share with its checkpoint (default none).
+        decoder: the G-GNN has DEC (default True).
+
+    Returns:
+        The :class:`SpectralRun`: the basis, the training result, the folded float64 network, its
+        input, the loss weights used, the training precision and where float64 took over.
+
+    Raises:
+        GGConvError: an invalid option, ``decoder=False`` with another output than ``"raw"`` or a
+            post-step, too little memory for the training, or an error of
+            :func:`~ggconv.training.train` (resuming, non-finite values).
+        RankDeficientError: the trained output has fewer than Ne independent columns, so the
+            post-step cannot orthonormalize it (:func:`finish`).
     """
     import torch
 
@@ -423,9 +583,25 @@ def train_spectral(
 def finish(
     model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: SpectralConfig
 ) -> tuple[GGNN, np.ndarray]:
-    """A float64 copy of the trained network with the closed-form output step folded into DEC,
-    and its output: Rayleigh–Ritz (``post_step="ritz"``), Löwdin (``"lowdin"``, and always for
-    the orthonormal output, whose training forward ends with it), or nothing (raw, ``"none"``)."""
+    """A float64 copy of the trained network with the closed-form output step folded into DEC, and its output.
+
+    The step is Rayleigh–Ritz (``post_step="ritz"``), Löwdin (``"lowdin"``, and always for
+    the orthonormal output, whose training forward ends with it), or nothing (raw, ``"none"``)
+    (docs/paper.md#orthonormal-output).
+
+    Args:
+        model: the trained network (not changed).
+        x0: (n_v, d) float64 network input, in the file's vertex order.
+        mesh_ops: the mesh's operators.
+        config: the run's options (``post_step``, ``output``, ``mass``).
+
+    Returns:
+        The folded float64 network (on the CPU) and its (n_v, Ne) float64 output.
+
+    Raises:
+        RankDeficientError: the output has fewer than Ne independent columns (Rayleigh–Ritz and
+            Löwdin need a full-rank output).
+    """
     import torch
 
     from ..linalg import orthonormalizing_map, rayleigh_ritz
@@ -450,8 +626,20 @@ def finish(
 
 
 def basis_metrics(basis: np.ndarray, mesh_ops: Operators, vertices: np.ndarray, mass: bool = False) -> dict:
-    """ER (57), EOR (56), SR (27) of ``M^(Ne) = x xᵀ V`` (26), and sorted Rayleigh quotients (20),
-    all in float64 (with ``mass``: of the generalized problem, in B's inner product)."""
+    """ER (57), EOR (56), SR (27) of ``M^(Ne) = x xᵀ V`` (26), and sorted Rayleigh quotients (20).
+
+    All in float64 (with ``mass``: of the generalized problem, in B's inner product;
+    docs/paper.md#metrics).
+
+    Args:
+        basis: (n_v, Ne) the functions.
+        mesh_ops: the mesh's operators.
+        vertices: (n_v, 3) the normalized coordinates V.
+        mass: use the generalized problem with the lumped mass (default False).
+
+    Returns:
+        ``{"ER", "EOR", "SR", "eigenvalues"}``, the eigenvalues the ascending Rayleigh quotients.
+    """
     problem = eigenproblem(mesh_ops, mass)
     lap, b = problem.matrix, problem.mass
     return {
