@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
+import os
+import subprocess
+
 import numpy as np
 import torch
 import trimesh
@@ -96,3 +101,26 @@ def sigint_default() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def run_cli(*args, cwd=None) -> subprocess.CompletedProcess:
+    """``ggconv ARGS`` run in this process by :func:`ggconv.cli.main`, as a CompletedProcess (exit
+    status, stdout, stderr): what the command does and prints, without the seconds a fresh
+    interpreter spends importing torch. Tests of what only a process shows (signals, kills, a
+    crash of the interpreter) run ``python -m ggconv`` instead."""
+    from ggconv.cli import main
+
+    argv = [str(a) for a in args]
+    out, err = io.StringIO(), io.StringIO()
+    previous = os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(argv)
+            except SystemExit as exit_:  # --help, --version
+                code = exit_.code if isinstance(exit_.code, int) else int(exit_.code is not None)
+    finally:
+        os.chdir(previous)
+    return subprocess.CompletedProcess(["ggconv", *argv], code, out.getvalue(), err.getvalue())

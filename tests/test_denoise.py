@@ -10,14 +10,11 @@ tests/test_gradcheck.py.
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
+from helpers import run_cli
 
 from ggconv import denoise as dn
 from ggconv import metrics
@@ -26,8 +23,6 @@ from ggconv.cli import main
 from ggconv.mesh import load_mesh, mesh_from_arrays, write_obj
 from ggconv.mesh.geometry import vertex_normals
 from ggconv.tasks import denoise as tasks_denoise
-
-SRC = Path(__file__).resolve().parents[1] / "src"
 
 
 def _sphere(subdivisions=3):
@@ -515,17 +510,6 @@ def test_dmp_dragon_clean_is_translated_onto_the_noisy_one(shared_meshes):
 
 
 # ----------------------------------------------------------------------------- bad options
-def _cli(*args):
-    env = dict(os.environ, PYTHONPATH=str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run(
-        [sys.executable, "-m", "ggconv", *map(str, args)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-    )
-
-
 def test_bad_options_end_with_one_error_line(sphere_files, tmp_path):
     folder, clean, noisy = sphere_files
     other = tmp_path / "other.obj"
@@ -553,7 +537,7 @@ def test_bad_options_end_with_one_error_line(sphere_files, tmp_path):
     for name, args in cases.items():
         code = main([str(a) for a in args])
         assert code == 2, name
-    proc = _cli("noise", clean, "--level", "-1", "--out", tmp_path / "n.obj")
+    proc = run_cli("noise", clean, "--level", "-1", "--out", tmp_path / "n.obj")
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:")

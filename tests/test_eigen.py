@@ -1,13 +1,12 @@
 """Tasks A and B: the eigen and reconstruct commands and what they write."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
 import trimesh
+from helpers import run_cli
 
 from ggconv import metrics
 from ggconv.mesh import make_sphere, mesh_from_arrays
@@ -169,13 +168,9 @@ def test_parse_ne():
     assert parse_ne(["8", "15", "50%", "100%"], 152) == [8, 15, 76, 152]
 
 
-def _cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "ggconv", *args], capture_output=True, text=True, cwd=cwd)
-
-
 def test_eigen_command_writes_its_outputs(tmp_path):
     out = tmp_path / "run"
-    proc = _cli("eigen", "builtin:sphere", "--ne", "5", "--epochs", "40", "--quiet", "--out", str(out))
+    proc = run_cli("eigen", "builtin:sphere", "--ne", "5", "--epochs", "40", "--quiet", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert str(out) in proc.stdout
     result = json.loads((out / "metrics.json").read_text())
@@ -208,7 +203,7 @@ def test_eigen_command_writes_its_outputs(tmp_path):
 def test_eigen_resume_continues_to_more_epochs(tmp_path):
     out = tmp_path / "run"
     assert (
-        _cli(
+        run_cli(
             "eigen",
             "builtin:sphere",
             "--ne",
@@ -222,7 +217,7 @@ def test_eigen_resume_continues_to_more_epochs(tmp_path):
         ).returncode
         == 0
     )
-    proc = _cli(
+    proc = run_cli(
         "eigen",
         "builtin:sphere",
         "--ne",
@@ -236,11 +231,11 @@ def test_eigen_resume_continues_to_more_epochs(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     assert json.loads((out / "metrics.json").read_text())["epochs"] == 35
-    proc = _cli("eigen", "builtin:sphere", "--ne", "5", "--epochs", "40", "--quiet", "--resume", str(out))
+    proc = run_cli("eigen", "builtin:sphere", "--ne", "5", "--epochs", "40", "--quiet", "--resume", str(out))
     assert proc.returncode == 2 and proc.stderr.startswith("error:") and "ne" in proc.stderr
     # another mesh with the same options: refused, and the folder's results are left as they were
     before = (out / "metrics.json").read_bytes()
-    proc = _cli(
+    proc = run_cli(
         "eigen",
         "builtin:torus",
         "--ne",
@@ -258,7 +253,7 @@ def test_eigen_resume_continues_to_more_epochs(tmp_path):
 
 def test_reconstruct_command(tmp_path):
     out = tmp_path / "rec"
-    proc = _cli(
+    proc = run_cli(
         "reconstruct",
         "builtin:sphere",
         "--ne",
@@ -295,7 +290,7 @@ def test_reconstruct_command(tmp_path):
     ],
 )
 def test_bad_options_give_one_error_line(args, tmp_path):
-    proc = _cli(*args, "--out", str(tmp_path / "x"))
+    proc = run_cli(*args, "--out", str(tmp_path / "x"))
     assert proc.returncode == 2
     assert proc.stderr.startswith("error:") and proc.stderr.count("\n") == 1
     assert "Traceback" not in proc.stderr

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from helpers import run_cli
 
 from ggconv import metrics
 from ggconv.errors import GGConvError
@@ -253,15 +254,9 @@ def test_ssim_of_flat_images_has_its_closed_form_and_dssim_orders_degradations()
 
 
 # ----------------------------------------------------------------------------- command line
-def _cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "ggconv", *args], capture_output=True, text=True, timeout=300
-    )
-
-
 def test_field_command_writes_metrics_and_pictures(tiny_data, tmp_path):
     out = tmp_path / "run"
-    proc = _cli(
+    proc = run_cli(
         "field",
         str(tiny_data),
         "--embedding",
@@ -288,12 +283,12 @@ def test_field_command_writes_metrics_and_pictures(tiny_data, tmp_path):
 def test_field_command_refuses_n_above_the_vertex_count(tiny_data, tmp_path):
     out = tmp_path / "bad"
     for args in (("--ne", "500"), ("--ne", "162", "--embedding", "lbo"), ("--ne", "0")):
-        proc = _cli("field", str(tiny_data), *args, "--out", str(out), "--quiet")
+        proc = run_cli("field", str(tiny_data), *args, "--out", str(out), "--quiet")
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.startswith("error:") and "Traceback" not in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1
     assert not out.exists()
-    proc = _cli("field", str(tmp_path / "missing"), "--out", str(out))
+    proc = run_cli("field", str(tmp_path / "missing"), "--out", str(out))
     assert proc.returncode == 2 and proc.stderr.startswith("error:")
 
 
