@@ -7,8 +7,13 @@ from ggconv.nn.functional import gst, gst_threshold
 
 def _brute_force(z, beta, p):
     grid = np.linspace(-4, 4, 800001)  # step 1e-5
-    h = 0.5 * (grid[None, :] - z[:, None]) ** 2 + beta * np.abs(grid[None, :]) ** p
-    return grid[h.argmin(1)], h.min(1)
+    penalty = beta * np.abs(grid) ** p
+    argmin, best = np.empty(len(z)), np.empty(len(z))
+    for i, zi in enumerate(z):  # one row at a time: a 241 x 800001 matrix would not fit in cache
+        h = 0.5 * (grid - zi) ** 2 + penalty
+        k = h.argmin()
+        argmin[i], best[i] = grid[k], h[k]
+    return argmin, best
 
 
 @pytest.mark.parametrize("p", [0.1, 0.3, 0.5, 0.8, 1.0])
@@ -16,13 +21,12 @@ def _brute_force(z, beta, p):
 def test_gst_matches_brute_force_minimization_of_A9(p, beta):
     z = np.linspace(-3, 3, 241)
     s = gst(torch.tensor(z), beta, p, iters=60).numpy()
-    _, best = _brute_force(z, beta, p)
+    argmin, best = _brute_force(z, beta, p)
     h = 0.5 * (s - z) ** 2 + beta * np.abs(s) ** p
     assert np.all(h <= best + 1e-9)  # never worse than the finest grid point
     tau = float(gst_threshold(torch.tensor(beta, dtype=torch.float64), p))
     far = np.abs(np.abs(z) - tau) > 1e-3  # away from the tie at the threshold, the minimizer is unique
-    argmin, _ = _brute_force(z[far], beta, p)
-    np.testing.assert_allclose(s[far], argmin, atol=2e-5)
+    np.testing.assert_allclose(s[far], argmin[far], atol=2e-5)
     assert np.all(s[np.abs(z) <= tau] == 0)  # thresholded entries are exactly zero
 
 
