@@ -396,7 +396,9 @@ def train_multiple(
     (:func:`noisy_copy`): its own frame and its own operators, as at inference. The GGC layers
     take the operator as an argument, so one network serves every mesh. Then MAD on
     ``test_copies`` further draws (another random stream, the meshes in turn), denoised by
-    :func:`apply_model`. Ctrl-C ends the training early; the test copies are still scored.
+    :func:`apply_model`. Ctrl-C ends the training early; the test copies are still scored. The
+    steps run in :func:`ggconv.training.train`, the loop of every command (``epochs × copies``
+    steps; ``epochs`` in the result counts the complete passes).
 
     Args:
         meshes (ggconv.mesh.Mesh | list[ggconv.mesh.Mesh]): the clean mesh or meshes (a list or a
@@ -425,6 +427,7 @@ def train_multiple(
 
     from ..operators import build_operators
     from ..torch_operators import GraphOperator
+    from ..training import train
 
     check_multiple_options(config, copies, levels, test_copies)
     lo, hi = levels
@@ -441,39 +444,28 @@ def train_multiple(
             )
         )
     model = build_model(config)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    from tqdm.auto import tqdm
-
     order_rng = np.random.default_rng(seed + 1)
-    t0 = time.perf_counter()
-    bar = tqdm(
-        total=config.epochs * copies,
-        desc="denoise-train",
-        unit="step",
-        disable=not progress,
-        leave=False,
-        mininterval=0.5,
+    order: list[int] = []
+
+    def loss_fn():  # one Adam step per copy, each epoch over the copies in a new shuffled order
+        if not order:
+            order.extend(order_rng.permutation(copies).tolist())
+        v, graph_op = train_set[order.pop(0)]
+        loss = (model(v, graph_op) - v).pow(2).sum()
+        return loss, {"L3": float(loss.detach())}
+
+    result = train(
+        model,
+        loss_fn,
+        epochs=config.epochs * copies,
+        lr=config.lr,
+        description="denoise-train (steps: epochs x copies)",
+        progress=progress,
+        monitor_every=copies,
     )
-    interrupted, epochs_done, last = False, 0, None
-    try:
-        for _ in range(config.epochs):
-            for c in order_rng.permutation(copies):
-                v, graph_op = train_set[c]
-                optimizer.zero_grad(set_to_none=True)
-                loss = (model(v, graph_op) - v).pow(2).sum()
-                if not torch.isfinite(loss):
-                    raise GGConvError("the loss became non-finite; try a smaller --lr")
-                loss.backward()
-                optimizer.step()
-                last = float(loss.detach())
-                bar.update(1)
-            epochs_done += 1
-            bar.set_postfix(L3=f"{last:.3g}", refresh=False)
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        bar.close()
-    train_seconds = time.perf_counter() - t0
+    train_seconds, interrupted = result.seconds, result.interrupted
+    epochs_done = result.epochs // copies
+    last = result.history[-1]["L3"] if result.history else None
     test_rng = np.random.default_rng(seed + 2)
     tests = []
     for c, lv in enumerate(test_rng.uniform(lo, hi, test_copies)):
