@@ -248,17 +248,21 @@ def worker_kills(
     }
 
 
-def local_worker(work: Path, kills: int = 1, meshes: int = 4) -> dict:
+def local_worker(work: Path, kills: int = 1, meshes: int = 4, reference: Path | None = None) -> dict:
+    """A ``--jobs 2`` batch of ``meshes`` shapes with ``kills`` workers SIGKILLed; ``reference``: a
+    fault-free batch of the same shapes (local or Dask: they give the same outputs), else one is run."""
     runner = Runner(work)
     shapes = write_shapes(work / "shapes", meshes)
-    reference = batch_reference(runner, shapes, work / "reference", ["--jobs", "2"])
+    if reference is None:
+        reference = batch_reference(runner, shapes, work / "reference", ["--jobs", "2"])
     return {
         "fault": "a `--jobs 2` worker process SIGKILLed mid-mesh",
         **worker_kills(runner, shapes, reference, work / "faulty", ["--jobs", "2"], kills),
     }
 
 
-def dask_worker(work: Path, kills: int = 1, meshes: int = 4) -> dict:
+def dask_worker(work: Path, kills: int = 1, meshes: int = 4, reference: Path | None = None) -> dict:
+    """The same on a two-worker Dask LocalCluster (``reference`` as for :func:`local_worker`)."""
     from distributed import LocalCluster
 
     runner = Runner(work)
@@ -271,7 +275,8 @@ def dask_worker(work: Path, kills: int = 1, meshes: int = 4) -> dict:
         env={"OMP_NUM_THREADS": "1", "GGCONV_CACHE_DIR": runner.env["GGCONV_CACHE_DIR"]},
     ) as cluster:
         where = ["--scheduler", cluster.scheduler_address]
-        reference = batch_reference(runner, shapes, work / "reference", where)
+        if reference is None:
+            reference = batch_reference(runner, shapes, work / "reference", where)
         row = worker_kills(runner, shapes, reference, work / "faulty", where, kills)
     return {"fault": "a Dask worker process SIGKILLed mid-mesh (two-worker LocalCluster)", **row}
 

@@ -6,6 +6,8 @@ import contextlib
 import io
 import os
 import subprocess
+import sys
+import warnings
 
 import numpy as np
 import torch
@@ -106,9 +108,13 @@ def sigint_default() -> None:
 def run_cli(*args, cwd=None) -> subprocess.CompletedProcess:
     """``ggconv ARGS`` run in this process by :func:`ggconv.cli.main`, as a CompletedProcess (exit
     status, stdout, stderr): what the command does and prints, without the seconds a fresh
-    interpreter spends importing torch. Tests of what only a process shows (signals, kills, a
-    crash of the interpreter) run ``python -m ggconv`` instead."""
+    interpreter spends importing torch. Python warnings go to its stderr as a process would print
+    them (pytest would otherwise keep them apart). Tests of what only a process shows (signals,
+    kills, a crash of the interpreter) run ``python -m ggconv`` instead."""
     from ggconv.cli import main
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
 
     argv = [str(a) for a in args]
     out, err = io.StringIO(), io.StringIO()
@@ -116,7 +122,10 @@ def run_cli(*args, cwd=None) -> subprocess.CompletedProcess:
     try:
         if cwd is not None:
             os.chdir(cwd)
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
+            warnings.simplefilter("default")
+            warnings.filterwarnings("ignore", "Sparse CSR tensor support is in beta")  # as pyproject's
+            warnings.showwarning = show
             try:
                 code = main(argv)
             except SystemExit as exit_:  # --help, --version

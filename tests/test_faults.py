@@ -18,20 +18,29 @@ def eigen_reference(tmp_path_factory) -> Path:
     return faults.eigen_reference(faults.Runner(work), work / "reference")
 
 
+@pytest.fixture(scope="module")
+def batch_reference(tmp_path_factory) -> Path:
+    """One fault-free ``--jobs 2`` batch of the two shapes the quick worker-death cases run."""
+    work = tmp_path_factory.mktemp("faults-batch")
+    runner = faults.Runner(work)
+    shapes = faults.write_shapes(work / "shapes", 2)
+    return faults.batch_reference(runner, shapes, work / "reference", ["--jobs", "2"])
+
+
 def _no_loss(row: dict) -> None:
     assert row["injected"] >= 1, row
     assert row["completed"] == row["runs"] and row["lost"] == 0 and row["corrupted"] == 0, row
 
 
-def test_a_batch_survives_a_killed_pool_worker(tmp_path):
-    row = faults.local_worker(tmp_path, kills=1, meshes=2)
+def test_a_batch_survives_a_killed_pool_worker(tmp_path, batch_reference):
+    row = faults.local_worker(tmp_path, kills=1, meshes=2, reference=batch_reference)
     assert row["exit"] == 0, row
     _no_loss(row)
 
 
-def test_a_batch_survives_a_killed_dask_worker(tmp_path):
+def test_a_batch_survives_a_killed_dask_worker(tmp_path, batch_reference):
     pytest.importorskip("distributed")
-    row = faults.dask_worker(tmp_path, kills=1, meshes=2)
+    row = faults.dask_worker(tmp_path, kills=1, meshes=2, reference=batch_reference)
     assert row["exit"] == 0, row
     _no_loss(row)
 
