@@ -16,6 +16,11 @@ from .commands import add_commands
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``ggconv`` parser: ``--version``, ``--threads``, ``--max-memory``, then one subcommand.
+
+    Returns:
+        The parser; its parsed namespace's ``run`` attribute is the command's handler.
+    """
     parser = Parser(prog="ggconv", description="Generalized graph convolutions and G-GNNs on 3D meshes.")
     parser.add_argument("--version", action="version", version=f"ggconv {__version__}")
     parser.add_argument(
@@ -80,6 +85,16 @@ def _use_threads(n: int) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one ``ggconv`` command line in this process.
+
+    Args:
+        argv: the arguments after ``ggconv`` (default: ``sys.argv[1:]``).
+
+    Returns:
+        The exit status: 0, :data:`EXIT_BAD_INPUT` (2) after one ``error:`` line on stderr, or 130 /
+        143 after Ctrl-C / SIGTERM (the results so far written). ``--threads`` and
+        ``--max-memory`` hold for this command only.
+    """
     import signal
     import threading
 
