@@ -456,6 +456,9 @@ def _add_reconstruct(sub) -> None:
 
 
 def _cmodes(args) -> int:
+    from ..mesh import load_mesh
+    from ..operators import build_operators
+    from ..tasks._output import output_dir
     from ..tasks.cmodes import CModesConfig, run_cmodes
     from ..tasks.spectral import PRESETS
 
@@ -475,13 +478,20 @@ def _cmodes(args) -> int:
         training=training,
     )
     config.validate()  # before the mesh is read
+    mesh = load_mesh(args.mesh)
+    if mesh.is_point_cloud:  # before the operators are built
+        raise GGConvError(f"{args.mesh}: cmodes needs a surface mesh, not a point cloud")
+    config.validate(mesh.n_vertices)
+    mesh_ops = build_operators(mesh, args.weights)
+    out = output_dir(
+        args.resume or args.out, "cmodes", mesh.name, resume=bool(args.resume), overwrite=args.overwrite
+    )
     result = run_cmodes(
-        args.mesh,
+        mesh,
+        mesh_ops,
         config,
-        out=args.resume or args.out,
-        weights=args.weights,
+        out=out,
         resume=bool(args.resume),
-        overwrite=args.overwrite,
         device=args.device,
         progress=not args.quiet,
         pictures=not args.no_pictures,

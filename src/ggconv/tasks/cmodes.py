@@ -29,13 +29,17 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .. import metrics
 from ..errors import GGConvError, RankDeficientError
 from .spectral import Eigenproblem, SpectralConfig, eigenproblem
+
+if TYPE_CHECKING:
+    from ..mesh import Mesh
+    from ..operators import Operators
 
 METHODS = ("ggnn", "admm")
 LAYERS = ("pggc-param", "pggc")
@@ -596,52 +600,44 @@ def _pictures(mesh, result: CModesResult, out_dir: Path):
 
 
 def run_cmodes(
-    mesh_path: str,
+    mesh: Mesh,
+    mesh_ops: Operators,
     config: CModesConfig,
     *,
-    out: str | Path | None = None,
-    weights: str = "robust",
+    out: Path,
     resume: bool = False,
     device: str | None = "cpu",
     progress: bool = True,
     pictures: bool = True,
-    overwrite: bool = False,
 ) -> CModesResult:
-    """``ggconv cmodes``: load, compute, write; returns the result (``out_dir`` set).
+    """``ggconv cmodes``: compute the modes of a loaded mesh and write them into ``out``.
+
+    The same shape as :func:`~ggconv.tasks.eigen.run_eigen`: the command line loads the mesh,
+    builds its operators and chooses the folder.
 
     Args:
-        mesh_path: what :func:`~ggconv.mesh.load_mesh` takes (a path, ``"builtin:NAME"``).
-        config: the options.
-        out: the output folder; None (the default): ``ggconv-out/cmodes-<mesh name>/``.
-        weights: the edge weights of the operators (default ``"robust"``;
+        mesh: the surface mesh (not a point cloud).
+        mesh_ops: its operators (:func:`~ggconv.operators.build_operators`;
             docs/paper.md#normalization).
+        config: the options.
+        out: the output folder (:func:`~ggconv.tasks._output.output_dir` chose it).
         resume: continue the G-GNN's training in ``out`` (default False).
         device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
         progress: show a progress bar (default True).
         pictures: make ``modes.png`` (default True).
-        overwrite: replace an earlier run's outputs in ``out`` (default False).
 
     Returns:
         The :class:`CModesResult`, ``out_dir`` set.
 
     Raises:
-        GGConvError: the mesh is a point cloud, an invalid option, the folder cannot be used
-            (:func:`~ggconv.tasks._output.output_dir`), or an error of :func:`compute_cmodes`.
-        MeshError: the mesh cannot be loaded.
+        GGConvError: the mesh is a point cloud, an invalid option, or an error of
+            :func:`compute_cmodes`.
     """
-    from ..mesh import load_mesh
-    from ..operators import build_operators
-    from ._output import output_dir
-
-    mesh = load_mesh(mesh_path)
     if mesh.is_point_cloud:
-        raise GGConvError(f"{mesh_path}: cmodes needs a surface mesh, not a point cloud")
-    config.validate(mesh.n_vertices)
-    mesh_ops = build_operators(mesh, weights)
-    out_dir = output_dir(out, "cmodes", mesh.name, resume=resume, overwrite=overwrite)
+        raise GGConvError(f"{mesh.name}: cmodes needs a surface mesh, not a point cloud")
     result = compute_cmodes(
-        mesh, mesh_ops, config, out_dir=out_dir, resume=resume, device=device, progress=progress
+        mesh, mesh_ops, config, out_dir=out, resume=resume, device=device, progress=progress
     )
-    result.out_dir = out_dir
-    write_outputs(mesh, mesh_ops, result, out_dir, pictures)
+    result.out_dir = out
+    write_outputs(mesh, mesh_ops, result, out, pictures)
     return result
