@@ -412,6 +412,10 @@ class _Payload:
         return (self.function, self.args)
 
 
+#: the seed checkpoint's run; its resumed runs ask for more epochs than it has, so they train on
+_EIGEN_RUN = ["eigen", "builtin:sphere", "--ne", "2", "--optimizer", "adam", "--quiet", "--no-pictures"]
+
+
 def _state_seeds(folder: Path) -> dict[str, tuple[str, bytes]]:
     """Valid files of each reader: ``(reader, bytes)`` by name; ``reader`` is ``model``
     (``denoise --model``) or ``checkpoint`` (``eigen --resume``). The checkpoint run folder is
@@ -425,22 +429,7 @@ def _state_seeds(folder: Path) -> dict[str, tuple[str, bytes]]:
     config = DenoiseConfig()
     save_model(folder / "model.safetensors", build_model(config), config, [make_sphere(2), make_blob(2)], {})
     with redirect_stdout(io.StringIO()), redirect_stderr(io.StringIO()):
-        code = cli.main(
-            [
-                "eigen",
-                "builtin:sphere",
-                "--ne",
-                "2",
-                "--optimizer",
-                "adam",
-                "--epochs",
-                "5",
-                "--quiet",
-                "--no-pictures",
-                "--out",
-                str(folder / "run"),
-            ]
-        )
+        code = cli.main([*_EIGEN_RUN, "--epochs", "5", "--out", str(folder / "run")])
     if code != 0:
         raise RuntimeError("the seed checkpoint's run failed")
     return {
@@ -605,20 +594,7 @@ def state_argv(path: Path, reader: str, seeds: Path, scratch: Path) -> list[str]
         shutil.rmtree(run)
     shutil.copytree(seeds / "run", run)
     shutil.copyfile(path, run / "checkpoint.safetensors")
-    return [
-        "eigen",
-        "builtin:sphere",
-        "--ne",
-        "2",
-        "--optimizer",
-        "adam",
-        "--epochs",
-        "8",
-        "--quiet",
-        "--no-pictures",
-        "--resume",
-        str(run),
-    ]
+    return [*_EIGEN_RUN, "--epochs", "8", "--resume", str(run)]
 
 
 def run_state_files(

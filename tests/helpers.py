@@ -124,7 +124,6 @@ def run_cli(*args, cwd=None) -> subprocess.CompletedProcess:
             os.chdir(cwd)
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
             warnings.simplefilter("default")
-            warnings.filterwarnings("ignore", "Sparse CSR tensor support is in beta")  # as pyproject's
             warnings.showwarning = show
             try:
                 code = main(argv)

@@ -616,7 +616,7 @@ def run_cmodes(
     builds its operators and chooses the folder.
 
     Args:
-        mesh: the surface mesh (not a point cloud).
+        mesh: the surface mesh (``ggconv cmodes`` refuses a point cloud before it gets here).
         mesh_ops: its operators (:func:`~ggconv.operators.build_operators`;
             docs/paper.md#normalization).
         config: the options.
@@ -630,11 +630,8 @@ def run_cmodes(
         The :class:`CModesResult`, ``out_dir`` set.
 
     Raises:
-        GGConvError: the mesh is a point cloud, an invalid option, or an error of
-            :func:`compute_cmodes`.
+        GGConvError: an invalid option, or an error of :func:`compute_cmodes`.
     """
-    if mesh.is_point_cloud:
-        raise GGConvError(f"{mesh.name}: cmodes needs a surface mesh, not a point cloud")
     result = compute_cmodes(
         mesh, mesh_ops, config, out_dir=out, resume=resume, device=device, progress=progress
     )
