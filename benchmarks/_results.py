@@ -17,7 +17,7 @@ SECTIONS = Path(__file__).resolve().parent / "results"
 ROOT = SECTIONS.parents[1]
 #: the code of the spectral G-GNN runs (what their figures depend on)
 SPECTRAL_CODE = (
-    "src/ggconv/tasks/spectral.py",
+    "src/ggconv/spectral.py",
     "src/ggconv/tasks/eigen.py",
     "src/ggconv/training.py",
     "src/ggconv/nn",
@@ -28,7 +28,12 @@ SPECTRAL_CODE = (
     "src/ggconv/baselines/lanczos.py",
     "src/ggconv/mesh",
 )
-CMODES_CODE = (*SPECTRAL_CODE, "src/ggconv/tasks/cmodes.py", "src/ggconv/baselines/admm.py")
+CMODES_CODE = (
+    *SPECTRAL_CODE,
+    "src/ggconv/cmodes.py",
+    "src/ggconv/tasks/cmodes.py",
+    "src/ggconv/baselines/admm.py",
+)
 
 
 def code_commit(paths=("src",)) -> str:

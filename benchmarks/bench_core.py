@@ -170,8 +170,8 @@ def output_steps(mesh_path: Path, ne: int, repeats: int) -> list[tuple[str, floa
     from ggconv import GraphOperator, build_operators, load_mesh, losses
     from ggconv.linalg import rayleigh_ritz
     from ggconv.nn import GGNN, polar
+    from ggconv.spectral import SpectralConfig, loss_weights, network_input
     from ggconv.tasks.eigen import DEFAULT_K, sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, loss_weights, network_input
 
     mesh = load_mesh(mesh_path)
     ops = build_operators(mesh)

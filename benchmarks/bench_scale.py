@@ -60,8 +60,8 @@ def _stages(path: str) -> dict:
     from ggconv.baselines.lanczos import lanczos_eigenpairs
     from ggconv.mesh import load_mesh
     from ggconv.operators import build_operators, laplacian_norm_bound, normalized_laplacian, robust_weights
+    from ggconv.spectral import SpectralConfig, train_spectral
     from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, train_spectral
 
     out = {}
     t = time.perf_counter()

@@ -6,7 +6,7 @@ bunny, and the same network and loss written with PyTorch Geometric's MessagePas
 
 The network as printed (the ``paper`` preset: ENC → one parametric S-GGC layer with K = 1 → DEC,
 n_f = Ne = 15, float32, the raw output, Adam with lr 1e-3, γ1 = γ2 = 1) is trained by
-:func:`ggconv.tasks.spectral.train_spectral` — the ``eigen`` command's own loop, its ER/EOR monitor
+:func:`ggconv.spectral.train_spectral` — the ``eigen`` command's own loop, its ER/EOR monitor
 included, without the progress bar — for ``--epochs`` epochs (its training time, not loading or
 the operators). Then the same epoch — forward, loss (59), backward, Adam step — from the same
 initial weights, written as a PyG user writes it: the S-GGC iteration's and the loss's ``L x`` by
@@ -45,8 +45,8 @@ def _pyg_epochs(mesh, mesh_ops, config, epochs: int) -> tuple[float, float]:
 
     from ggconv.nn import GGNN
     from ggconv.operators import locality_order
+    from ggconv.spectral import loss_weights, network_input
     from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import loss_weights, network_input
     from ggconv.torch_operators import GraphOperator
 
     order = locality_order(mesh_ops.laplacian)  # as train_spectral renumbers
@@ -118,8 +118,8 @@ def _profiled(mesh, mesh_ops, config, epochs: int, **profiler_options):
     """torch.profiler over ``epochs`` of train_spectral's own loss, by Adam as its loop steps it
     (after 20 unprofiled ones): the profiler, and the seconds per epoch under it."""
     import ggconv.training as training
+    from ggconv.spectral import train_spectral
     from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import train_spectral
 
     plain_train = training.train
     profiled = {}
@@ -186,8 +186,8 @@ def main() -> None:
         sys.exit("error: torch_geometric is not installed (pip install -e .[bench])")
     from ggconv.mesh import load_mesh
     from ggconv.operators import build_operators
+    from ggconv.spectral import SpectralConfig, basis_metrics, train_spectral, with_preset
     from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral, with_preset
 
     load = os.getloadavg()
     mesh = load_mesh(MESH)

@@ -71,8 +71,8 @@ def _subdivided(name: str, level: int):
 
 
 def _adam_epoch(mesh, ops, overrides) -> float:
+    from ggconv.spectral import SpectralConfig, train_spectral
     from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, train_spectral
 
     def seconds(epochs):
         config = SpectralConfig(ne=15, epochs=epochs, optimizer="adam", checkpoint_every=0, **overrides)
@@ -87,8 +87,8 @@ def _mesh_rows(name: str, level: int, epochs: int, configs) -> dict:
     from ggconv import metrics
     from ggconv.baselines.lanczos import lanczos_eigenpairs
     from ggconv.operators import build_operators
+    from ggconv.spectral import SpectralConfig, basis_metrics, train_spectral, training_dtype
     from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral, training_dtype
 
     mesh = _subdivided(name, level)
     ops = build_operators(mesh, cache=False)

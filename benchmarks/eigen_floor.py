@@ -108,8 +108,8 @@ def _level(level: int, epochs: int, quality_epochs: int, quality_level: int, con
     from ggconv.baselines.lanczos import lanczos_eigenpairs
     from ggconv.mesh import load_mesh
     from ggconv.operators import build_operators, locality_order
+    from ggconv.spectral import SpectralConfig, basis_metrics, train_spectral
     from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral
     from ggconv.torch_operators import GraphOperator
 
     mesh = load_mesh(_mesh_file(level, WORK))
@@ -187,8 +187,8 @@ def main() -> None:
         _level(level, args.epochs, args.quality_epochs, args.quality_level, configs) for level in args.levels
     ]
     rates = {str(dtype)[6:]: _gemm_rate(dtype) for dtype in (torch.float32, torch.float64)}
+    from ggconv.spectral import SpectralConfig
     from ggconv.tasks.eigen import DEFAULT_K
-    from ggconv.tasks.spectral import SpectralConfig
 
     shape = {}  # label -> (dtype, n_f, K) of the configuration as train_spectral runs it
     for label, overrides in configs:

@@ -52,8 +52,8 @@ def _run(path: Path, scale: str, epochs: int) -> dict:
     import ggconv.training as training
     from ggconv.mesh import load_mesh
     from ggconv.operators import build_operators
+    from ggconv.spectral import SpectralConfig, basis_metrics, loss_weights, train_spectral, with_preset
     from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, loss_weights, train_spectral, with_preset
 
     mesh = load_mesh(path)
     mesh_ops = build_operators(mesh)

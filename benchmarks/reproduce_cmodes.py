@@ -62,8 +62,8 @@ METHODS = [
 
 
 def _config(ne: int, p: float, options: dict, epochs: int | None, admm_iters: int):
+    from ggconv.spectral import PRESETS
     from ggconv.tasks.cmodes import CModesConfig
-    from ggconv.tasks.spectral import PRESETS
 
     options = dict(options)
     training = dict(PRESETS[options.pop("preset")]) if "preset" in options else {}

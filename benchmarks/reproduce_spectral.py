@@ -59,7 +59,7 @@ def _setup(name: str):
 
 
 def _config(ne: int, setting: str, epochs: int | None, options: dict | None = None):
-    from ggconv.tasks.spectral import SpectralConfig, with_preset
+    from ggconv.spectral import SpectralConfig, with_preset
 
     config = with_preset(SpectralConfig(ne=ne), setting if setting in ("paper", "adam-raw") else None)
     config = replace(config, **(options or {}))

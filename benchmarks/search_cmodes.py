@@ -63,15 +63,10 @@ def _job(job: dict) -> dict:
     import torch
 
     from ggconv import build_operators, load_mesh
+    from ggconv.cmodes import localize_modes, mode_metrics, sort_by_energy
     from ggconv.errors import GGConvError
-    from ggconv.tasks.cmodes import (
-        CModesConfig,
-        compute_cmodes,
-        eigenproblem,
-        localize_modes,
-        mode_metrics,
-        sort_by_energy,
-    )
+    from ggconv.spectral import eigenproblem
+    from ggconv.tasks.cmodes import CModesConfig, compute_cmodes
 
     torch.set_num_threads(1)
     mesh = load_mesh(MESHES / job["mesh"])

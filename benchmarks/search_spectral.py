@@ -18,7 +18,7 @@ to the setting's epochs (the time of ``ggconv eigen`` on a mesh of that size).
 
 Rule: among the settings with SR ratio < 1 on every tuning mesh and a probe time within Task A's
 3 minutes, the lowest geometric-mean ER; the chosen setting becomes SpectralConfig's default
-(src/ggconv/tasks/spectral.py). Finished runs are kept under ggconv-out/search-spectral/ and
+(src/ggconv/spectral.py). Finished runs are kept under ggconv-out/search-spectral/ and
 skipped when rerun. ``--record`` writes the table into benchmarks/RESULTS.md.
 """
 
@@ -111,8 +111,8 @@ def _job(job: dict) -> dict:
     import torch
 
     from ggconv import build_operators, load_mesh
+    from ggconv.spectral import SpectralConfig, basis_metrics, train_spectral
     from ggconv.tasks.eigen import lanczos_baseline, sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, basis_metrics, train_spectral
 
     torch.set_num_threads(job["threads"])
     mesh = load_mesh(MESHES / job["mesh"])
@@ -144,8 +144,8 @@ def probe_seconds(setting: str, ne: int, epochs: int = 10) -> float:
 
     from ggconv import build_operators
     from ggconv.mesh import make_blob
+    from ggconv.spectral import SpectralConfig, train_spectral
     from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, train_spectral
 
     torch.set_num_threads(2)
     mesh = make_blob(6)

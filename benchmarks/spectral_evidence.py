@@ -52,8 +52,8 @@ def optimizer_check(epochs: int) -> list[str]:
 
     from ggconv import GraphOperator, build_operators, load_mesh, losses, metrics
     from ggconv.linalg import orthonormalizing_map
+    from ggconv.spectral import SpectralConfig, train_spectral, with_preset
     from ggconv.tasks.eigen import sggc_layer
-    from ggconv.tasks.spectral import SpectralConfig, train_spectral, with_preset
 
     mesh = load_mesh(MESHES / "bunny2503.obj")
     ops = build_operators(mesh)

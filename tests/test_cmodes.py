@@ -12,9 +12,10 @@ from helpers import sphere_mesh
 from ggconv.baselines.admm import admm_compressed_modes, initial_modes, objective
 from ggconv.baselines.admm import gst as gst_np
 from ggconv.cli import main
+from ggconv.cmodes import support_mask
 from ggconv.nn.functional import gst, gst_threshold
 from ggconv.operators import build_operators
-from ggconv.tasks.cmodes import CModesConfig, compute_cmodes, support_mask
+from ggconv.tasks.cmodes import CModesConfig, compute_cmodes
 
 
 @pytest.fixture(scope="module")
@@ -247,7 +248,7 @@ def test_cli_bad_options(argv, needle, tmp_path, capsys):
 
 def test_localization_keeps_span_and_orthonormality_and_sparsifies(small):
     from ggconv.baselines.admm import initial_modes, lp_norm_p
-    from ggconv.tasks.cmodes import localize_modes
+    from ggconv.cmodes import localize_modes
 
     mesh, ops = small
     x = initial_modes(ops.laplacian, 8, np.ones(mesh.n_vertices))

@@ -11,9 +11,9 @@ from helpers import run_cli
 from ggconv import metrics
 from ggconv.mesh import make_sphere, mesh_from_arrays
 from ggconv.operators import build_operators
+from ggconv.spectral import SpectralConfig, basis_metrics, eigenproblem, loss_weights, train_spectral
 from ggconv.tasks.eigen import nearest_eigen, sggc_layer
 from ggconv.tasks.reconstruct import parse_ne
-from ggconv.tasks.spectral import SpectralConfig, basis_metrics, eigenproblem, loss_weights, train_spectral
 from ggconv.torch_operators import GraphOperator
 
 
@@ -298,7 +298,7 @@ def test_bad_options_give_one_error_line(args, tmp_path):
 
 @pytest.mark.parametrize("threshold, expected", [(10**9, "float64"), (10, "float32")])
 def test_auto_dtype_trains_as_float64_below_the_size_and_float32_from_it(monkeypatch, threshold, expected):
-    from ggconv.tasks import spectral
+    from ggconv import spectral
 
     assert (
         spectral.training_dtype("auto", 99_999) == "float64"
@@ -330,7 +330,7 @@ def test_auto_dtype_goes_on_in_float64_where_float32_lbfgs_stalls(monkeypatch):
     """``--dtype auto``'s float32 run, told that its L-BFGS stalled at epoch 3, trains on in
     float64 and says so (``float64_from``); an explicit float32 run is left as asked."""
     import ggconv.training as training
-    from ggconv.tasks import spectral
+    from ggconv import spectral
 
     monkeypatch.setattr(spectral, "FLOAT32_FROM_VERTICES", 10)
     plain, seen = training.train, {}

@@ -130,9 +130,9 @@ def test_embeddings_are_unit_range_and_interpolated_with_the_barycentric_weights
 
 
 def test_ggnn_embedding_is_the_spectral_gnn_output_and_is_cached(tmp_path):
+    from ggconv.spectral import train_spectral
     from ggconv.tasks.eigen import sggc_layer
     from ggconv.tasks.field import ggnn_config
-    from ggconv.tasks.spectral import train_spectral
 
     vertices, triangles = _sphere()
     first = compute_embedding("ggnn", vertices, triangles, 4, seed=1, ggnn_epochs=30, progress=False)

@@ -382,7 +382,7 @@ def locality_order(matrix: sp.spmatrix) -> np.ndarray:
     The reverse Cuthill–McKee order of the matrix's graph. A sparse product gathers the rows of every
     node's neighbours; in a mesh file's order those lie anywhere (a subdivided mesh appends its new
     vertices at the end), so on a large mesh most gathers miss the cache. Training renumbers its
-    arrays by this order and maps the result back (:func:`ggconv.tasks.spectral.train_spectral`); on
+    arrays by this order and maps the result back (:func:`ggconv.spectral.train_spectral`); on
     556k vertices ``addmm`` with 30 columns took 29 ms in this order against 62 ms in the file's (a
     one-off measurement; benchmarks/bench_scale.py records the training epoch).
 

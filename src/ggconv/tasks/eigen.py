@@ -18,8 +18,8 @@ from ..errors import GGConvError
 from ..mesh import Mesh, save_vertex_arrays
 from ..nn import SGGC
 from ..operators import Operators
+from ..spectral import Eigenproblem, SpectralConfig, SpectralRun, basis_metrics, eigenproblem, train_spectral
 from ._output import write_json
-from .spectral import Eigenproblem, SpectralConfig, SpectralRun, basis_metrics, eigenproblem, train_spectral
 
 LAYERS = {"sggc": False, "sggc-param": True}
 #: K of each layer when none is given: 8 for the parametric S-GGC (benchmarks/search_spectral.py);

@@ -291,14 +291,14 @@ def ggnn_config(kind: str, ne: int, seed: int, epochs: int | None = None):
         epochs: the G-GNN's epochs; None (the default) keeps those of the config.
 
     Returns:
-        (ggconv.tasks.spectral.SpectralConfig): The G-GNN's options.
+        (ggconv.spectral.SpectralConfig): The G-GNN's options.
 
     Raises:
         KeyError: ``kind`` is not in :data:`LEARNED`.
     """
     from dataclasses import replace
 
-    from .spectral import SpectralConfig, with_preset
+    from ..spectral import SpectralConfig, with_preset
 
     config = with_preset(SpectralConfig(ne=ne, seed=seed), LEARNED[kind])
     return config if epochs is None else replace(config, epochs=epochs)
@@ -322,7 +322,7 @@ def ggnn_eigenfunctions(
     Args:
         vertices: (n_v, 3) the computational mesh's vertices (normalized frame).
         triangles: (n_t, 3) its triangles.
-        config (ggconv.tasks.spectral.SpectralConfig): the G-GNN's options (:func:`ggnn_config`).
+        config (ggconv.spectral.SpectralConfig): the G-GNN's options (:func:`ggnn_config`).
         progress: show a progress bar (default True).
         device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
         drop_trivial: drop the lowest column and map the rest to ``D^-1/2 φ`` (default False).
@@ -336,8 +336,8 @@ def ggnn_eigenfunctions(
         KeyboardInterrupt: Ctrl-C interrupted the training (nothing is returned).
     """
     from ..operators import build_operators
+    from ..spectral import basis_metrics, train_spectral
     from .eigen import order_by_rayleigh, sggc_layer
-    from .spectral import basis_metrics, train_spectral
 
     mesh = _computational(vertices, triangles)
     mesh_ops = build_operators(mesh)

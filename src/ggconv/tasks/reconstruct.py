@@ -17,10 +17,10 @@ from .. import metrics
 from ..errors import GGConvError
 from ..mesh import Mesh, write_obj
 from ..operators import Operators
+from ..spectral import SpectralConfig, basis_metrics, eigenproblem, train_spectral
 from ..training import CHECKPOINT_NAME, LEGACY_CHECKPOINTS
 from ._output import write_json
 from .eigen import lanczos_baseline, sggc_layer
-from .spectral import SpectralConfig, basis_metrics, eigenproblem, train_spectral
 
 
 def parse_ne(values: list[str], n_vertices: int) -> list[int]:

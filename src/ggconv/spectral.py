@@ -19,16 +19,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .. import metrics
-from ..errors import GGConvError
+from . import metrics
+from .errors import GGConvError
 
 if TYPE_CHECKING:  # torch is imported where it is used: the CLI reads SpectralConfig's defaults
     import scipy.sparse as sp  # to build its help, and `ggconv --help` should not wait for torch.
     import torch
 
-    from ..nn import GGNN
-    from ..operators import Operators
-    from ..training import TrainResult
+    from .nn import GGNN
+    from .operators import Operators
+    from .training import TrainResult
 
 OUTPUTS = ("orthonormal", "raw")
 POST_STEPS = ("ritz", "lowdin", "none")
@@ -163,7 +163,7 @@ class SpectralConfig:
         ):
             if choice not in choices:
                 raise GGConvError(f"unknown {flag} {choice!r}; choose one of {', '.join(choices)}")
-        from ..training import optimizer_schedule
+        from .training import optimizer_schedule
 
         optimizer_schedule(self.optimizer, self.epochs, self.lbfgs_iters)
         if self.input_smoothing < 0:
@@ -391,8 +391,8 @@ def network_input(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCon
     """
     import torch
 
-    from ..nn import functional as F
-    from ..torch_operators import GraphOperator
+    from .nn import functional as F
+    from .torch_operators import GraphOperator
 
     x = np.asarray(vertices, dtype=np.float64)
     if config.input == "degree":
@@ -461,12 +461,12 @@ def train_spectral(
     """
     import torch
 
-    from .. import losses
-    from .._memory import require, training_estimate
-    from ..nn import GGNN, polar
-    from ..operators import locality_order
-    from ..torch_operators import GraphOperator, SymmetricOperator
-    from ..training import resolve_device, resume_config, train
+    from . import losses
+    from ._memory import require, training_estimate
+    from .nn import GGNN, polar
+    from .operators import locality_order
+    from .torch_operators import GraphOperator, SymmetricOperator
+    from .training import resolve_device, resume_config, train
 
     config.validate(mesh_ops.n_vertices)
     if not decoder and (config.output != "raw" or config.post_step != "none"):
@@ -604,8 +604,8 @@ def finish(
     """
     import torch
 
-    from ..linalg import orthonormalizing_map, rayleigh_ritz
-    from ..torch_operators import GraphOperator
+    from .linalg import orthonormalizing_map, rayleigh_ritz
+    from .torch_operators import GraphOperator
 
     folded = copy.deepcopy(model).double().cpu()
     graph_op = GraphOperator.from_operators(mesh_ops, dtype=torch.float64)
