@@ -102,3 +102,40 @@ def test_fold_output_leaves_the_network_output_unchanged():
     assert np.abs(after.T @ after - np.eye(4)).max() < 1e-10
     # the folded network is a plain G-GNN: DEC is still one Linear layer
     assert isinstance(net.decoder, torch.nn.Linear) and net.decoder.weight.shape == (4, 6)
+
+
+def test_float32_inputs_are_computed_in_float64():
+    x = _tall(condition=1e3)
+    x32 = x.astype(np.float32)
+    for b32 in (None, np.random.default_rng(4).uniform(0.1, 2.0, 40).astype(np.float32)):
+        p = polar_factor(x32, b32)
+        assert p.dtype == np.float64
+        # the float32 values, converted exactly, then every step in float64
+        exact = polar_factor(x32.astype(np.float64), None if b32 is None else b32.astype(np.float64))
+        np.testing.assert_allclose(p, exact, rtol=0, atol=1e-13)
+        assert orthonormalizing_map(x32, b32).dtype == np.float64
+
+
+def test_the_rank_test_is_relative_to_the_largest_singular_value():
+    """Singular values 1e3 and 1e3 · RANK_TOLERANCE: exactly at the tolerance counts as zero, just
+    above it as independent; 1e3 and 1e-10 is rank 1 whatever the scale."""
+    from ggconv.linalg import RANK_TOLERANCE
+
+    message = (
+        r"^the output has rank 1 < 2: its columns cannot be orthonormalized "
+        r"\(a column is zero or repeats others\)$"
+    )
+    for small in (RANK_TOLERANCE * 1e3, 1e-10):
+        x = np.zeros((4, 2))
+        x[0, 0], x[1, 1] = 1e3, small
+        with pytest.raises(GGConvError, match=message):
+            polar_factor(x)
+    x[1, 1] = RANK_TOLERANCE * 1e3 * 1.01
+    assert np.abs(polar_factor(x).T @ polar_factor(x) - np.eye(2)).max() < 1e-12
+
+
+def test_an_empty_basis_is_refused_as_rank_zero():
+    with pytest.raises(GGConvError, match=r"rank 0 < 3"):
+        polar_factor(np.zeros((0, 3)))
+    with pytest.raises(GGConvError, match=r"rank 0 < 2"):
+        orthonormalizing_map(np.zeros((0, 2)))
