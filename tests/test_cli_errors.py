@@ -2,7 +2,7 @@
 
 Each case runs ``ggconv info FILE`` (in this process: an exception that escaped the command would
 fail the test as a traceback would); the files come from ``build_bad_mesh_files`` in conftest.py.
-``benchmarks/fuzz_inputs.py`` runs mutated files in processes of their own, under time and memory
+``benchmarks/robustness/fuzz_inputs.py`` runs mutated files in processes of their own, under time and memory
 limits.
 """
 

@@ -1,4 +1,4 @@
-"""Faults injected into real command lines (benchmarks/faults.py's scenarios): one quick case of
+"""Faults injected into real command lines (benchmarks/robustness/faults.py's scenarios): one quick case of
 each here, the long runs in the slow set (``python -m pytest -m slow tests/test_faults.py``)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "robustness"))
 import faults  # noqa: E402
 
 

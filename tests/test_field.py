@@ -294,7 +294,7 @@ def test_field_command_refuses_n_above_the_vertex_count(tiny_data, tmp_path):
 
 @pytest.mark.slow
 def test_reproduce_fields_tiny_sweep_runs_and_skips_finished_runs(shared_meshes, tmp_path):
-    script = Path(__file__).resolve().parents[1] / "benchmarks" / "reproduce_fields.py"
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "reproduction" / "reproduce_fields.py"
     args = [
         sys.executable,
         str(script),

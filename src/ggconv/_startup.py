@@ -9,7 +9,7 @@ with the environment of :func:`command_environment`. A setting the user has made
 free, so each large temporary is paid again in page faults: an n_v x 30 float64 array on a
 556k-vertex mesh (133 MB) copied in 90 ms instead of 15 ms, and three epochs of ``eigen``'s
 training took 96 s instead of 56 s (one-off measurements, not a script here;
-benchmarks/bench_scale.py records the end-to-end timings). glibc (2.35 and later) backs those
+benchmarks/speed/bench_scale.py records the end-to-end timings). glibc (2.35 and later) backs those
 blocks with transparent huge pages — 512 times fewer faults — when the tunable
 ``glibc.malloc.hugetlb=1`` is set. Freed blocks still go back to the system: keeping them in the
 heap instead (``M_MMAP_MAX = 0``) was as fast but fragmented the heap, 5.2 GB against 2.9 GB for

@@ -384,7 +384,7 @@ def locality_order(matrix: sp.spmatrix) -> np.ndarray:
     vertices at the end), so on a large mesh most gathers miss the cache. Training renumbers its
     arrays by this order and maps the result back (:func:`ggconv.spectral.train_spectral`); on
     556k vertices ``addmm`` with 30 columns took 29 ms in this order against 62 ms in the file's (a
-    one-off measurement; benchmarks/bench_scale.py records the training epoch).
+    one-off measurement; benchmarks/speed/bench_scale.py records the training epoch).
 
     Args:
         matrix: a sparse symmetric (n, n) matrix, e.g. ``L``; only its sparsity pattern counts.

@@ -46,7 +46,7 @@ LOSS_SCALES = ("mesh", "residual", "none")
 class SpectralConfig:
     """Options of a spectral G-GNN run (the eigen/reconstruct/cmodes flags).
 
-    The defaults come from benchmarks/search_spectral.py on its tuning set
+    The defaults come from benchmarks/search/search_spectral.py on its tuning set
     (docs/paper.md#defaults); :data:`PRESETS` holds the paper's literal setting.
 
     Attributes:
@@ -85,9 +85,10 @@ class SpectralConfig:
     """
 
     ne: int
-    # Defaults from benchmarks/search_spectral.py on its tuning set (benchmarks/results/spectral-search.md):
-    # the lowest ER among the settings that reconstruct the shape better than the first Ne
-    # eigenvectors on every tuning mesh and fit Task A's 3 minutes on a 41k-vertex mesh.
+    # Defaults from benchmarks/search/search_spectral.py on its tuning set
+    # (benchmarks/results/spectral-search.md): the lowest ER among the settings that reconstruct
+    # the shape better than the first Ne eigenvectors on every tuning mesh and fit Task A's
+    # 3 minutes on a 41k-vertex mesh.
     #: Adam epochs or L-BFGS iterations
     epochs: int = 400
     #: iterations of the GGC layer; None: the layer's own default (``eigen.DEFAULT_K``)

@@ -4,7 +4,7 @@ Shift-invert ``eigsh`` with a small negative shift σ (the normalized L is singu
 would factor a singular matrix). σ is relative to the spectrum's scale, ``-1e-6 tr(L) / tr(B)``:
 shift-invert converges by the ratios ``(λ_j - σ) / (λ_k - σ)``, and a fixed σ = -1e-3 sat far
 below the low eigenvalues of a large mesh (they shrink like 1/n_v), which cost 262 solves on 556k
-vertices against 65 (a one-off count; benchmarks/bench_scale.py times the baseline). Where the
+vertices against 65 (a one-off count; benchmarks/speed/bench_scale.py times the baseline). Where the
 factorization fails, a diagonal shift growing 10x from 1e-8 is added, up to 4 times (as DiffusionNet
 does). The factorization is kept
 (:class:`ShiftInvert`) so later eigenvalue queries on the same operator reuse it. Dense ``eigh``

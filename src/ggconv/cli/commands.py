@@ -544,13 +544,13 @@ def _add_cmodes(sub) -> None:
         type=finite_float,
         default=None,
         help="weight S of ||psi||_p^p in (24) (1/mu) on the normalized mesh: ADMM's, and the G-GNN's "
-        "localization step's (default from benchmarks/search_cmodes.py)",
+        "localization step's (default from benchmarks/search/search_cmodes.py)",
     )
     cm.add_argument(
         "--layer-lam",
         type=finite_float,
         default=None,
-        help="lambda of the p-GGC energy (44)/(47) (default from benchmarks/search_cmodes.py)",
+        help="lambda of the p-GGC energy (44)/(47) (default from benchmarks/search/search_cmodes.py)",
     )
     cm.add_argument(
         "--no-localize",
@@ -631,7 +631,7 @@ def _add_ggnn_flags(p) -> None:
     from ..denoise import DEFAULTS as d
     from ..denoise import DenoiseConfig
 
-    searched = "from benchmarks/search_denoise.py"
+    searched = "from benchmarks/search/search_denoise.py"
     p.add_argument(
         "--p",
         type=finite_float,
@@ -805,7 +805,8 @@ def _add_denoise(sub) -> None:
         "--stop-factor",
         type=finite_float,
         default=None,
-        help="discrepancy: stop at stop-factor x n sigma^2 (default 1.2, from benchmarks/search_stop.py)",
+        help="discrepancy: stop at stop-factor x n sigma^2 (default 1.2, from "
+        "benchmarks/search/search_stop.py)",
     )
     p.add_argument(
         "--model",

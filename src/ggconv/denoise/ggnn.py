@@ -14,7 +14,7 @@
   pass with the noisy mesh's own operators (what ``ggconv denoise NOISY --model M`` runs).
 * :func:`save_model` / :func:`load_model` — model files of data only (:mod:`ggconv.serialization`).
 
-The defaults of λ, p, K and F come from ``benchmarks/search_denoise.py`` (benchmarks/results/
+The defaults of λ, p, K and F come from ``benchmarks/search/search_denoise.py`` (benchmarks/results/
 denoise-search.md; docs/paper.md#defaults); ``preset="paper"`` is the literal λ = 100, p = 1.8.
 """
 
@@ -31,7 +31,7 @@ from .. import metrics
 from ..errors import GGConvError
 from .noise import estimate_noise_level, noisy_copy
 
-#: the defaults chosen by benchmarks/search_denoise.py (benchmarks/results/denoise-search.md)
+#: the defaults chosen by benchmarks/search/search_denoise.py (benchmarks/results/denoise-search.md)
 DEFAULTS: dict[str, Any] = {"lam": 100.0, "p": 1.1, "K": 3, "width": 8, "lr": 1e-2}
 #: Section 8.5 as printed: λ = 100, p = 1.8 (p = 1.1 is reported too), Adam with its default lr
 PAPER = {"lam": 100.0, "p": 1.8, "lr": 1e-3, "stop": "epochs"}
@@ -61,14 +61,14 @@ class DenoiseConfig:
             principle, the first epoch whose residual ``||x̂ - Ṽ||²`` is at most
             ``stop_factor · n_v σ̂²``, σ̂ the noise estimated from the noisy mesh itself
             (:func:`estimate_noise_level`); ``epochs`` is then a cap. The default, discrepancy at 1.2,
-            from benchmarks/search_stop.py on the tuning set (benchmarks/results/stop-search.md;
+            from benchmarks/search/search_stop.py on the tuning set (benchmarks/results/stop-search.md;
             docs/paper.md#stopping).
         stop_factor: the factor c > 0 of the discrepancy rule (``--stop-factor``).
         checkpoint_every: epochs between checkpoints in the output folder (0: only at the end or on
             Ctrl-C), >= 0 (``--checkpoint-every``).
         input_taubin: single instance: the network's input x^0 is this many Taubin iterations of the
             noisy mesh (Deep Mesh Prior's smoothed input; the target of L3 stays Ṽ); 0: x^0 = Ṽ, the
-            paper's. benchmarks/search_ggnn_ideas.py (benchmarks/results/ggnn-ideas.md) measures
+            paper's. benchmarks/studies/search_ggnn_ideas.py (benchmarks/results/ggnn-ideas.md) measures
             other counts (``--input-taubin``, >= 0).
         normal_weight: single instance: weight c of Deep Mesh Prior's bilateral-normal consistency
             term in the loss, ``L3 + β BNC(x̂)`` with ``β = c n_v σ̂² / BNC(Ṽ)`` (the term starts at c
@@ -89,7 +89,7 @@ class DenoiseConfig:
     #: when to stop: ``epochs`` (all of them) or ``discrepancy`` — Morozov's discrepancy principle,
     #: the first epoch whose residual ``||x̂ - Ṽ||²`` is at most ``stop_factor · n_v σ̂²``, σ̂ the
     #: noise estimated from the noisy mesh itself (:func:`estimate_noise_level`); ``epochs`` is then
-    #: a cap. The default, discrepancy at 1.2, from benchmarks/search_stop.py on the tuning set
+    #: a cap. The default, discrepancy at 1.2, from benchmarks/search/search_stop.py on the tuning set
     #: (benchmarks/results/stop-search.md)
     stop: str = "discrepancy"
     stop_factor: float = 1.2
@@ -97,7 +97,7 @@ class DenoiseConfig:
     checkpoint_every: int = 500
     #: single instance: the network's input x^0 is this many Taubin iterations of the noisy mesh
     #: (Deep Mesh Prior's smoothed input; the target of L3 stays Ṽ); 0: x^0 = Ṽ, the paper's.
-    #: benchmarks/search_ggnn_ideas.py (benchmarks/results/ggnn-ideas.md) measures other counts
+    #: benchmarks/studies/search_ggnn_ideas.py (benchmarks/results/ggnn-ideas.md) measures other counts
     input_taubin: int = 0
     #: single instance: weight c of Deep Mesh Prior's bilateral-normal consistency term in the loss,
     #: ``L3 + β BNC(x̂)`` with ``β = c n_v σ̂² / BNC(Ṽ)`` (the term starts at c times the residual the

@@ -16,9 +16,9 @@ import numpy as np
 from ..errors import GGConvError
 from ..mesh.geometry import face_areas, face_normals
 
-#: chosen by benchmarks/search_normals.py on the tuning set (benchmarks/results/normals-search.md, with
+#: chosen by benchmarks/search/search_normals.py on the tuning set (benchmarks/results/normals-search.md, with
 #: unit weights); ``smooth`` "auto" (:data:`AUTO_SMOOTH`) and the length weights by
-#: benchmarks/search_smooth.py ("smooth-search")
+#: benchmarks/search/search_smooth.py ("smooth-search")
 NORMAL_DEFAULTS: dict[str, Any] = {
     "p": 1.01,
     "lam": 3.0,

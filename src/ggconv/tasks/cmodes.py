@@ -45,7 +45,8 @@ if TYPE_CHECKING:
 METHODS = ("ggnn", "admm")
 LAYERS = ("pggc-param", "pggc")
 
-# Defaults chosen by benchmarks/search_cmodes.py on its tuning set (benchmarks/results/cmodes-search.md):
+# Defaults chosen by benchmarks/search/search_cmodes.py on its tuning set
+# (benchmarks/results/cmodes-search.md):
 # S, the weight of ||ψ||_p^p in (24), for ADMM and for the G-GNN's localization step; and λ of the
 # p-GGC layer (the no-DEC variant keeps GST's zeros, so its λ is its sparsity).
 DEFAULT_SPARSITY = {"admm": 1e-2, "ggnn": 1e-4}

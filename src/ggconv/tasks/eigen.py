@@ -22,7 +22,7 @@ from ..spectral import Eigenproblem, SpectralConfig, SpectralRun, basis_metrics,
 from ._output import write_json
 
 LAYERS = {"sggc": False, "sggc-param": True}
-#: K of each layer when none is given: 8 for the parametric S-GGC (benchmarks/search_spectral.py);
+#: K of each layer when none is given: 8 for the parametric S-GGC (benchmarks/search/search_spectral.py);
 #: the non-parametric one keeps the paper's 1 — it has no weights to undo the low-pass filter of
 #: more steps, and near Ne = n_v its output loses rank (bunny152, Ne = 152: rank 141 at K = 8)
 DEFAULT_K = {"sggc": 1, "sggc-param": 8}

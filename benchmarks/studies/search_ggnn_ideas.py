@@ -1,6 +1,6 @@
 """Issue 12's last untried G-GNN ideas, measured on the tuning set against the default G-GNN.
 
-    python benchmarks/search_ggnn_ideas.py [--jobs 1] [--epochs 2000] [--ideas NAME ...] [--tag ggnn-ideas] [--record]
+    python benchmarks/studies/search_ggnn_ideas.py [--jobs 1] [--epochs 2000] [--ideas NAME ...] [--tag ggnn-ideas] [--record]
 
 Each idea changes one thing of ``ggconv denoise --method ggnn`` (6 non-parametric E-GGC layers,
 p 1.1, λ 100, K 3, F 8, Adam lr 1e-2, L3 only, the discrepancy stop at 1.2, at most 2000 epochs):
@@ -27,12 +27,14 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
 from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "denoise"
+DATA = Path(__file__).resolve().parents[3] / "shared" / "meshes" / "denoise"
 IDEAS = [
     ("default", {}),
     ("mixed p-GGC p_s 1, λ_s 1e-2", {"mixed": (1.0, 1e-2)}),
@@ -100,7 +102,7 @@ def main() -> None:
     parser.add_argument(
         "--keep",
         type=Path,
-        default=Path(__file__).resolve().parents[1] / "ggconv-out" / "ggnn-ideas",
+        default=Path(__file__).resolve().parents[2] / "ggconv-out" / "ggnn-ideas",
         help="finished rows are kept here and not rerun (default: ggconv-out/ggnn-ideas)",
     )
     parser.add_argument(
@@ -136,7 +138,7 @@ def main() -> None:
     subset = "" if args.ideas is None else " --ideas " + " ".join(f"'{n}'" for n in args.ideas)
     tag = "" if args.tag == "ggnn-ideas" else f" --tag {args.tag}"
     lines = [
-        f"Command: `python benchmarks/search_ggnn_ideas.py --jobs {args.jobs}{f' --epochs {args.epochs}' if args.epochs != 2000 else ''}{subset}{tag}{' --record' if args.record else ''}`  \n"
+        f"Command: `python benchmarks/studies/search_ggnn_ideas.py --jobs {args.jobs}{f' --epochs {args.epochs}' if args.epochs != 2000 else ''}{subset}{tag}{' --record' if args.record else ''}`  \n"
         f"Commit: {commit} (the last commit of src/)  \n"
         f"Machine: {machine()}, torch {torch.__version__} "
         f"({args.jobs} job(s) at 1 thread; the machine was shared, seconds are indicative)  \n"

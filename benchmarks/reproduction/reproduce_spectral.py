@@ -1,6 +1,6 @@
 """Reproduce the spectral results of the paper (Task A, Tables 3 and 4) on the stand-in meshes.
 
-    python benchmarks/reproduce_spectral.py [--only A table3 table4] [--threads 2] [--record]
+    python benchmarks/reproduction/reproduce_spectral.py [--only A table3 table4] [--threads 2] [--record]
 
 Rows, each trained by ``ggconv eigen`` / ``ggconv reconstruct`` with the named setting:
 
@@ -27,9 +27,10 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 
 PAPER_A = {"ER": 3.27e-7, "EOR": 2.83e-5}
@@ -259,7 +260,7 @@ def main():
     commit = code_commit()
     out = ROOT / "ggconv-out" / "reproduce-spectral" / commit  # one commit of src/ per table
     text = [
-        f"Command: `python benchmarks/reproduce_spectral.py --only {' '.join(args.only)}"
+        f"Command: `python benchmarks/reproduction/reproduce_spectral.py --only {' '.join(args.only)}"
         f"{' --no-candidates' if args.no_candidates else ''}{f' --threads {args.threads}' if args.threads else ''}"
         f"{' --record' if args.record else ''}`  ",
         f"Commit: {commit} (the last commit of src/; every row, kept under ggconv-out/reproduce-spectral/<commit>/)  ",

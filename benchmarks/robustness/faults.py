@@ -1,6 +1,6 @@
 """Faults, injected and counted: dying workers, a full disk, two writers, damaged checkpoints, SIGKILL.
 
-    python benchmarks/faults.py [--kills 3] [--sigkills 20] [--seed 0] [--work DIR] [--record]
+    python benchmarks/robustness/faults.py [--kills 3] [--sigkills 20] [--seed 0] [--work DIR] [--record]
 
 Each scenario runs the real command line (``python -m ggconv``, one thread, small built-in shapes),
 injects its fault and counts what came of it against a fault-free run of the same command:
@@ -45,7 +45,8 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096  # tmpfs counts whole pages
 #: the commands faulted: deterministic (one thread), a few seconds each, a checkpoint every 20 epochs
 COMMANDS = {
@@ -641,7 +642,7 @@ def main() -> None:
     for row in rows:
         print(json.dumps(row), flush=True)
     text = (
-        f"Command: `python benchmarks/faults.py --kills {args.kills} --sigkills {args.sigkills} --seed {args.seed}"
+        f"Command: `python benchmarks/robustness/faults.py --kills {args.kills} --sigkills {args.sigkills} --seed {args.seed}"
         f"{' --record' if args.record else ''}`  \n"
         f"Commit: {code_commit()} (the last commit of src/)  \n"
         f"Machine: {machine()}; every command one thread (OMP_NUM_THREADS=1)  \n"

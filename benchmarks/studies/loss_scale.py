@@ -1,10 +1,10 @@
 """The loss (59) across mesh sizes (issue 13): do the same γ and learning rate train 2.5k, 35k and
 556k vertices alike? And what do the progress bar's metrics cost?
 
-    python benchmarks/loss_scale.py [--epochs 100] [--record]
+    python benchmarks/studies/loss_scale.py [--epochs 100] [--record]
 
 Meshes: bunny2503.obj and stanford-bunny.obj from ../shared/meshes/common, and stanford-bunny
-subdivided twice (556k vertices, built as benchmarks/bench_scale.py builds it, under --work). The
+subdivided twice (556k vertices, built as benchmarks/speed/bench_scale.py builds it, under --work). The
 network is the `adam-raw` preset's (the raw output, as printed in the paper, so that EOR measures
 what the loss's L2 term achieved; one parametric S-GGC layer, K = 1, n_f = Ne = 15, float32, Adam
 with lr 0.03, γ1 = 1, γ2 = 100), trained for --epochs epochs with ``loss_scale="none"`` ((59) as
@@ -31,7 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "speed"))  # bench_scale's subdivided bunny
 from _results import ROOT, code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 COMMON = ROOT.parent / "shared" / "meshes" / "common"
@@ -130,7 +131,7 @@ def main() -> None:
         )
     text = "\n".join(
         [
-            f"Command: `python benchmarks/loss_scale.py --epochs {args.epochs} --record`  ",
+            f"Command: `python benchmarks/studies/loss_scale.py --epochs {args.epochs} --record`  ",
             f"Commit: {code_commit()} (the last commit of src/)  ",
             f"Machine: {machine()}; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
             f"Date: {datetime.date.today().isoformat()}  ",

@@ -1,6 +1,6 @@
 """Issue 13's ``eigen`` epoch target on large meshes: a smaller network for the same training time.
 
-    python benchmarks/eigen_budget.py [--meshes rocker-arm.obj cheburashka.obj] [--level 2]
+    python benchmarks/speed/eigen_budget.py [--meshes rocker-arm.obj cheburashka.obj] [--level 2]
                                       [--epochs 400] [--configs 0 1 ...] [--record]
 
 The default network's epoch cannot reach 0.4 s at 556k vertices (eigen_floor.py): it is about
@@ -33,6 +33,7 @@ import os
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import (
     ROOT,
     SPECTRAL_CODE,
@@ -171,7 +172,7 @@ def main() -> None:
             )
     text = "\n".join(
         [
-            f"Command: `python benchmarks/eigen_budget.py --meshes {' '.join(args.meshes)} --level {args.level} "
+            f"Command: `python benchmarks/speed/eigen_budget.py --meshes {' '.join(args.meshes)} --level {args.level} "
             f"--epochs {args.epochs}"
             + (f" --configs {' '.join(map(str, args.configs))}" if args.configs else "")
             + f"{' --record' if args.record else ''}`  ",

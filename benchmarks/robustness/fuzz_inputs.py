@@ -1,6 +1,6 @@
 """Fuzz the loaders: mutated mesh files through ``ggconv info --json``, each under a time and a memory limit.
 
-    python benchmarks/fuzz_inputs.py [--count 1000] [--state-files 300] [--seed 0] [--timeout 20] [--memory-gib 4]
+    python benchmarks/robustness/fuzz_inputs.py [--count 1000] [--state-files 300] [--seed 0] [--timeout 20] [--memory-gib 4]
         [--next-stage 50] [--work DIR] [--record]
 
 Seeds: small valid files of every format we read (OBJ with UVs and a quad, OFF, ASCII and binary
@@ -50,9 +50,10 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 # ----------------------------------------------------------------------------- seeds
@@ -753,7 +754,7 @@ def main() -> None:
     largest = max(rows, key=lambda r: r["peak_bytes"])
     bad = [r for r in rows + staged + state_rows if r["class"] not in ("ok", "clean error")]
     text = (
-        f"Command: `python benchmarks/fuzz_inputs.py --count {args.count} --state-files {args.state_files} "
+        f"Command: `python benchmarks/robustness/fuzz_inputs.py --count {args.count} --state-files {args.state_files} "
         f"--seed {args.seed}"
         f"{' --record' if args.record else ''}`  \n"
         f"Commit: {commit} (the last commit of src/)  \n"

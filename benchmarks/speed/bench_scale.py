@@ -1,6 +1,6 @@
 """Scale: each stage's time and memory on stanford-bunny subdivided 0, 1, 2 (, 3) times.
 
-    python benchmarks/bench_scale.py [--levels 0 1 2] [--epochs 10] [--record]
+    python benchmarks/speed/bench_scale.py [--levels 0 1 2] [--epochs 10] [--record]
 
 Level k is ``../shared/meshes/common/stanford-bunny.obj`` subdivided k times
 (``trimesh.remesh.subdivide``: 34,834 · 4^k vertices about), written once to a PLY under
@@ -27,9 +27,10 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import code_commit, machine, record_section  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BUNNY = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
 STAGES = ("load", "weights", "laplacian", "norm_bound", "lanczos15", "adam_epoch")
 #: the commands each level runs as a user would
@@ -256,7 +257,7 @@ def main() -> None:
         )
     text = "\n".join(
         [
-            f"Command: `python benchmarks/bench_scale.py --levels {' '.join(map(str, args.levels))} --epochs {args.epochs} --record`  ",
+            f"Command: `python benchmarks/speed/bench_scale.py --levels {' '.join(map(str, args.levels))} --epochs {args.epochs} --record`  ",
             f"Commit: {commit} (the last commit of src/)  ",
             f"Machine: {machine()}; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
             f"Date: {datetime.date.today().isoformat()}  ",

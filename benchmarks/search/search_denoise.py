@@ -1,6 +1,6 @@
 """Choose the defaults of ``ggconv denoise --method ggnn`` (λ, p, K, F) on development data.
 
-    python benchmarks/search_denoise.py [--meshes gnf-fandisk0.3 dmp-bumpy ...] [--epochs 2000]
+    python benchmarks/search/search_denoise.py [--meshes gnf-fandisk0.3 dmp-bumpy ...] [--epochs 2000]
         [--grid default|small] [--jobs 1] [--record]
 
 Runs the single-instance G-GNN (6 non-parametric E-GGC layers, L3 only) for every setting of the
@@ -23,10 +23,11 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
 from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
 GRIDS = {
     # p, lam, K, width, Adam learning rate
@@ -82,7 +83,7 @@ def _table(rows, args) -> str:
     by = {(r["mesh"], r["p"], r["lam"], r["K"], r["width"], r["lr"]): r for r in rows}
     noisy = {r["mesh"]: r["MAD_noisy"] for r in rows}
     cmd = (
-        f"python benchmarks/search_denoise.py --meshes {' '.join(meshes)} --epochs {args.epochs} "
+        f"python benchmarks/search/search_denoise.py --meshes {' '.join(meshes)} --epochs {args.epochs} "
         f"--grid {args.grid} --jobs {args.jobs}{' --record' if args.record else ''}"
     )
     head = (

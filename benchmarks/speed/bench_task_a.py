@@ -1,8 +1,8 @@
 """Task A's training speed (issue 13): 10,000 epochs of the paper's network on the 35k-vertex
 bunny, and the same network and loss written with PyTorch Geometric's MessagePassing, in one run.
 
-    python benchmarks/bench_task_a.py [--epochs 10000] [--pyg-epochs 200] [--record]
-    python benchmarks/bench_task_a.py --profile 50
+    python benchmarks/speed/bench_task_a.py [--epochs 10000] [--pyg-epochs 200] [--record]
+    python benchmarks/speed/bench_task_a.py --profile 50
 
 The network as printed (the ``paper`` preset: ENC → one parametric S-GGC layer with K = 1 → DEC,
 n_f = Ne = 15, float32, the raw output, Adam with lr 1e-3, γ1 = γ2 = 1) is trained by
@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import ROOT, code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
@@ -206,7 +206,7 @@ def main() -> None:
     dense_ms = _dense_share(mesh, mesh_ops, config)
     text = "\n".join(
         [
-            f"Command: `python benchmarks/bench_task_a.py --epochs {args.epochs} --pyg-epochs {args.pyg_epochs} --record`  ",
+            f"Command: `python benchmarks/speed/bench_task_a.py --epochs {args.epochs} --pyg-epochs {args.pyg_epochs} --record`  ",
             f"Commit: {code_commit()} (the last commit of src/)  ",
             f"Machine: {machine()}, torch {torch.__version__} "
             f"({torch.get_num_threads()} threads); load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",

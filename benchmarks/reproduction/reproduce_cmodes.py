@@ -1,7 +1,7 @@
 """Task C (Section 8.3): Lp compressed modes, G-GNN with one p-GGC layer against ADMM.
 
-    python benchmarks/reproduce_cmodes.py [--epochs E] [--admm-iters 10000] [--record]
-    python benchmarks/reproduce_cmodes.py --speed [--threads 2] [--record]
+    python benchmarks/reproduction/reproduce_cmodes.py [--epochs E] [--admm-iters 10000] [--record]
+    python benchmarks/reproduction/reproduce_cmodes.py --speed [--threads 2] [--record]
 
 bunny2503 (the paper's "bunny2") with p = 0.1 and horse_quad (stand-in for the 2,500-vertex
 "hand", docs/paper.md#stand-ins) with p = 0.5, Ne = 50: the parametric p-GGC G-GNN (Prop. 5.4), the
@@ -30,9 +30,10 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 CASES = [("bunny2503.obj", 0.1, "bunny2"), ("horse_quad.obj", 0.5, "hand")]
 PAPER = {  # Section 8.3
@@ -99,7 +100,7 @@ def _speed(args) -> str:
             f"{m['sparsity']['mean']:.3f} |"
         )
     cmd = (
-        f"python benchmarks/reproduce_cmodes.py --speed --epochs {args.epochs} --admm-iters {args.admm_iters} "
+        f"python benchmarks/reproduction/reproduce_cmodes.py --speed --epochs {args.epochs} --admm-iters {args.admm_iters} "
         f"--threads {args.threads}{' --record' if args.record else ''}"
     )
     return (
@@ -219,7 +220,7 @@ def main():
     say(f"total {time.perf_counter() - t_all:.0f} s")
     if args.record:
         cmd = (
-            f"python benchmarks/reproduce_cmodes.py{f' --epochs {args.epochs}' if args.epochs else ''} "
+            f"python benchmarks/reproduction/reproduce_cmodes.py{f' --epochs {args.epochs}' if args.epochs else ''} "
             f"--admm-iters {args.admm_iters} --record"
         )
         text = (

@@ -1,6 +1,6 @@
 """The stop rule of ``ggconv denoise --method ggnn``, chosen on the tuning set.
 
-    python benchmarks/search_stop.py [--jobs 1] [--record]
+    python benchmarks/search/search_stop.py [--jobs 1] [--record]
 
 For each tuning folder (benchmarks/_denoise_sets.py) the default single-instance G-GNN with
 ``--stop epochs`` (all 2000) and with ``--stop discrepancy --stop-factor c`` for c in FACTORS
@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
 from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "denoise"
+DATA = Path(__file__).resolve().parents[3] / "shared" / "meshes" / "denoise"
 FACTORS = [1.05, 1.1, 1.2, 1.3, 1.5]
 
 
@@ -83,7 +85,7 @@ def main() -> None:
         )
     text = "\n".join(
         [
-            f"Command: `python benchmarks/search_stop.py --jobs {args.jobs}{' --record' if args.record else ''}`  ",
+            f"Command: `python benchmarks/search/search_stop.py --jobs {args.jobs}{' --record' if args.record else ''}`  ",
             f"Commit: {commit} (the last commit of src/)  ",
             f"Machine: {machine()}, {args.jobs} job(s) at 1 thread  ",
             f"Date: {datetime.date.today().isoformat()}  ",

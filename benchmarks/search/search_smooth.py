@@ -1,6 +1,6 @@
 """``ggconv denoise --eggc-smooth auto``: when to smooth after the E-GGC normal filter, and how much.
 
-    python benchmarks/search_smooth.py [--jobs 2] [--record]
+    python benchmarks/search/search_smooth.py [--jobs 2] [--record]
 
 The TV flow of ``eggc-normals`` (p 1.01) keeps the creases of piecewise-flat shapes and leaves
 false creases on curved ones; Taubin smoothing after it removes those and rounds the real ones.
@@ -41,14 +41,16 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import SYNTHETIC_SEED, SYNTHETIC_TUNING, TUNING, split_of  # noqa: E402
 from _results import code_commit, machine, record_section  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes"
 DATA = MESHES / "denoise"
 #: the curved branch's Taubin count: N = c × level² (even), level the noise level estimated from the noisy
@@ -317,7 +319,7 @@ def main() -> None:
     )
     text = "\n".join(
         [
-            "Command: `python benchmarks/search_smooth.py --record`  ",
+            "Command: `python benchmarks/search/search_smooth.py --record`  ",
             f"Commit: {commit} (the last commit of src/)  ",
             f"Machine: {machine()}, torch {torch.__version__} ({args.jobs} jobs at 1 thread)  ",
             f"Date: {datetime.date.today().isoformat()}  ",

@@ -1,7 +1,7 @@
 """Task E, multiple instance over many meshes: one G-GNN trained on noisy copies of the tuning
 meshes, applied to the evaluation folders it has never seen.
 
-    python benchmarks/mi_many.py [--copies 100] [--epochs 50] [--record]
+    python benchmarks/reproduction/mi_many.py [--copies 100] [--epochs 50] [--record]
 
 Training meshes: the clean meshes of the tuning folders and the other shapes of
 ``SYNTHETIC_TUNING`` (benchmarks/_denoise_sets.py; no evaluation shape), through
@@ -16,13 +16,15 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import sys
 import tempfile
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import SYNTHETIC_TUNING, TUNING, split_of  # noqa: E402
 from _results import code_commit, machine, record_section  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes"
 DATA = MESHES / "denoise"
 
@@ -116,7 +118,7 @@ def main() -> None:
     wins = sum(r["mi"] < min(r["taubin"], r["bilateral"]) for r in rows)
     text = "\n".join(
         [
-            f"Command: `python benchmarks/mi_many.py --copies {args.copies} --epochs {args.epochs} --record`  ",
+            f"Command: `python benchmarks/reproduction/mi_many.py --copies {args.copies} --epochs {args.epochs} --record`  ",
             f"Commit: {commit} (the last commit of src/)  ",
             f"Machine: {machine()}, torch {torch.__version__} ({torch.get_num_threads()} threads)  ",
             f"Date: {datetime.date.today().isoformat()}  ",

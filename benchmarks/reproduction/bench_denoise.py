@@ -1,8 +1,8 @@
 """Task E benchmark: MAD of every denoiser on every folder of ../shared/meshes/denoise.
 
-    python benchmarks/bench_denoise.py [--meshes NAME ...] [--epochs 2000] [--mi-copies 100]
+    python benchmarks/reproduction/bench_denoise.py [--meshes NAME ...] [--epochs 2000] [--mi-copies 100]
         [--mi-epochs 50] [--no-mi] [--jobs 1] [--keep DIR] [--record]
-    python benchmarks/bench_denoise.py --speed [--record]
+    python benchmarks/reproduction/bench_denoise.py --speed [--record]
 
 Per folder: MAD (degrees, against clean.obj, docs/paper.md#frame) of the noisy input and of
 
@@ -42,10 +42,11 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import split_of  # noqa: E402  (benchmarks/ is on sys.path)
 from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
 PUBLISHED = {
     ("tgv-fandisk", "tgv"): 2.07,
@@ -159,7 +160,7 @@ def _speed(args) -> str:
     verdict = "met" if command_seconds <= 60 else f"NOT met ({command_seconds / 60 - 1:.0%} over)"
     budget = f" --epochs {args.epochs}" if args.epochs != 2000 else ""
     return (
-        f"Command: `python benchmarks/bench_denoise.py --speed{budget}{' --record' if args.record else ''}`  \n"
+        f"Command: `python benchmarks/reproduction/bench_denoise.py --speed{budget}{' --record' if args.record else ''}`  \n"
         f"Commit: {code_commit()} (the last commit of src/)  \n"
         f"Machine: {machine()}, torch {torch.__version__} "
         f"({torch.get_num_threads()} threads); load average before {load_before[0]:.2f}, after "
@@ -174,7 +175,7 @@ def _speed(args) -> str:
 
 def _table(rows, args, commit: str) -> str:
     cmd = (
-        f"python benchmarks/bench_denoise.py --epochs {args.epochs} "
+        f"python benchmarks/reproduction/bench_denoise.py --epochs {args.epochs} "
         + (f"--mi-copies {args.mi_copies} --mi-epochs {args.mi_epochs} " if args.mi_copies else "--no-mi ")
         + f"--jobs {args.jobs} --threads {args.threads}"
         + (f" --meshes {' '.join(args.meshes)}" if args.meshes else "")

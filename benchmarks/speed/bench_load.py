@@ -1,6 +1,6 @@
 """Load: two training commands at once, and one batch of many small meshes.
 
-    python benchmarks/bench_load.py [--mesh PATH] [--variants default spin one-thread] [--epochs E]
+    python benchmarks/speed/bench_load.py [--mesh PATH] [--variants default spin one-thread] [--epochs E]
         [--repeats 3] [--meshes 200] [--record]
 
 Two at once: ``ggconv eigen MESH --no-pictures`` (stanford-bunny by default; ``--epochs E`` where
@@ -41,9 +41,10 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BUNNY = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
 VARIANTS = {
     "default": ({}, []),
@@ -220,7 +221,7 @@ def main() -> None:
     variants = " ".join(args.variants)
     epochs = f" --epochs {args.epochs}" if args.epochs else ""
     text = (
-        f"Command: `python benchmarks/bench_load.py --mesh {args.mesh.name} --variants {variants}{epochs} "
+        f"Command: `python benchmarks/speed/bench_load.py --mesh {args.mesh.name} --variants {variants}{epochs} "
         f"--repeats {args.repeats} --meshes {args.meshes}{' --record' if args.record else ''}`  \n"
         f"Commit: {commit} (the last commit of src/)  \nMachine: {machine()}  \n"
         f"Date: {datetime.date.today().isoformat()}  \n\n"

@@ -1,6 +1,6 @@
 """Mutation testing of the formula modules with mutmut: would the quick tests notice a wrong formula?
 
-    python benchmarks/mutation.py [--module functional|losses|metrics|operators ...]
+    python benchmarks/robustness/mutation.py [--module functional|losses|metrics|operators ...]
         [--max-mutants N] [--work DIR] [--fresh] [--record] [--report-only]
 
 For each module, mutmut (``pip install -e .[bench]``) rewrites one operator, constant, argument or
@@ -35,7 +35,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import ROOT, code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 #: module -> (file, the quick tests that pin its formulas: files or node ids)
@@ -373,7 +373,7 @@ def main() -> None:
             "Mutation testing: do the quick tests notice a wrong formula?",
             f"Commit: {code_commit()} (the last commit of src/), tests at "
             f"{code_commit(('tests',))}  \n"
-            f"`python benchmarks/mutation.py` (mutmut, the mutants of each module against its quick "
+            f"`python benchmarks/robustness/mutation.py` (mutmut, the mutants of each module against its quick "
             f"tests)\n\n{report(done)}\n",
         )
 

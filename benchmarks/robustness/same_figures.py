@@ -1,7 +1,7 @@
 """Do two commits compute the same figures? Quick runs of every task, fingerprinted.
 
-    python benchmarks/same_figures.py [--src DIR] [--json OUT.json]
-    python benchmarks/same_figures.py --compare A.json B.json [--record]
+    python benchmarks/robustness/same_figures.py [--src DIR] [--json OUT.json]
+    python benchmarks/robustness/same_figures.py --compare A.json B.json [--record]
 
 Issue 15 reorganized the code (the mesh and render packages, one implementation of areas, normals,
 ER and EOR, renamed parameters) and must change no result. This script runs, with the sources in
@@ -27,9 +27,10 @@ import sys
 import tempfile
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SHARED = ROOT.parent / "shared" / "meshes"
 
 
@@ -161,8 +162,8 @@ def main() -> None:
     if args.compare:
         a, b = (json.loads(p.read_text()) for p in args.compare)
         text = (
-            f"Command: `python benchmarks/same_figures.py --src SRC --json X.json` at each commit, then "
-            f"`python benchmarks/same_figures.py --compare A.json B.json{' --record' if args.record else ''}`  \n"
+            f"Command: `python benchmarks/robustness/same_figures.py --src SRC --json X.json` at each commit, then "
+            f"`python benchmarks/robustness/same_figures.py --compare A.json B.json{' --record' if args.record else ''}`  \n"
             f"Commits: {a['commit']} (before issue 15) and {b['commit']}  \n"
             f"Date: {datetime.date.today().isoformat()}  \n\n"
             + __doc__.split("\n\n")[2].strip()

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/bench_render.py [--mesh PATH] [--size 800x800] [--repeats 5] [--record]
+    python benchmarks/speed/bench_render.py [--mesh PATH] [--size 800x800] [--repeats 5] [--record]
 
 Times, as the median of ``--repeats`` runs (mesh already loaded): ``render_fields`` of the plain
 mesh and of one diverging field, with Embree (embreex) and with the numpy fallback rasterizer,
@@ -24,9 +24,10 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
 TARGET_S = 2.0
 
@@ -102,7 +103,7 @@ def _table(rows, args, n_vertices, size) -> str:
     except ImportError:
         embree = "embreex absent"
     head = (
-        f"Command: `python benchmarks/bench_render.py --size {size[0]}x{size[1]} --repeats {args.repeats}"
+        f"Command: `python benchmarks/speed/bench_render.py --size {size[0]}x{size[1]} --repeats {args.repeats}"
         f"{' --record' if args.record else ''}`  \n"
         f"Machine: {machine()} (shared with other "
         f"jobs), Python {platform.python_version()}, numpy {numpy.__version__}, trimesh {trimesh.__version__}, "

@@ -1,6 +1,6 @@
 """Defaults of ``ggconv denoise --method eggc-normals`` on the tuning set, then the evaluation set.
 
-    python benchmarks/search_normals.py [--grid first|second|final] [--record]
+    python benchmarks/search/search_normals.py [--grid first|second|final] [--record]
 
 The method (docs/paper.md#normal-filtering): the non-parametric E-GGC layer on the dual graph of
 faces, acting on the face normals, then the vertex update, in R rounds. Grid: p = 1.01, λ in
@@ -21,13 +21,15 @@ from __future__ import annotations
 import argparse
 import datetime
 import itertools
+import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import TUNING, split_of  # noqa: E402  (benchmarks/ is on sys.path)
 from _results import code_commit, machine, record_section  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
 #: (p, λ, K, rounds) of each grid tried, in order; ``--grid`` reruns an earlier one
 GRIDS = {
@@ -157,7 +159,7 @@ def main() -> None:
     )
     text = "\n".join(
         [
-            "Command: `python benchmarks/search_normals.py --record`  ",
+            "Command: `python benchmarks/search/search_normals.py --record`  ",
             f"Commit: {commit} (the last commit of src/)  ",
             f"Machine: {machine()}, torch {torch.__version__} (1 thread)  ",
             f"Date: {datetime.date.today().isoformat()}  ",

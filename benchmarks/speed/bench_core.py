@@ -3,7 +3,7 @@
 The same computation written with PyTorch Geometric's ``MessagePassing`` (the framework the paper
 used) runs in the same process on the same data, so the ratio is measured in one run.
 
-    python benchmarks/bench_core.py [--mesh PATH] [--channels 15] [--K 8] [--repeats 20] [--record]
+    python benchmarks/speed/bench_core.py [--mesh PATH] [--channels 15] [--K 8] [--repeats 20] [--record]
 
 It also times the orthonormal output's polar factor and Rayleigh–Ritz post-step against one
 training epoch of ``ggconv eigen`` (both cost O(n_v Ne²) and must stay a small fraction of it).
@@ -22,9 +22,11 @@ import time
 from pathlib import Path
 
 import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
 
 
@@ -213,7 +215,7 @@ def output_steps(mesh_path: Path, ne: int, repeats: int) -> list[tuple[str, floa
 
 def _table(rows, args, n_vertices) -> str:
     head = (
-        f"Command: `python benchmarks/bench_core.py --channels {args.channels} --K {args.K} "
+        f"Command: `python benchmarks/speed/bench_core.py --channels {args.channels} --K {args.K} "
         f"--repeats {args.repeats}{' --record' if args.record else ''}`  \n"
         f"Machine: {machine()}, "
         f"torch {torch.__version__} ({torch.get_num_threads()} threads)  \n"

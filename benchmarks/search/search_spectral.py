@@ -1,6 +1,6 @@
 """Search for the spectral training defaults (Tasks A-D) on a declared tuning set.
 
-    python benchmarks/search_spectral.py [--ne 15] [--jobs 2] [--settings NAME ...] [--tag spectral-search] [--record]
+    python benchmarks/search/search_spectral.py [--ne 15] [--jobs 2] [--settings NAME ...] [--tag spectral-search] [--record]
 
 The paper tunes γ1, γ2 "by a rough grid search"; this script compares named training settings of
 ``ggconv eigen`` on the **tuning set** below — meshes that are rows of no reported table (the
@@ -30,9 +30,10 @@ import math
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import SPECTRAL_CODE, code_commit, machine, record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 KEEP = ROOT / "ggconv-out" / "search-spectral"
 TUNING = ["woody.obj", "bumpy.off", "fertility.off", "cheburashka.obj", "rocker-arm.obj"]
@@ -96,7 +97,7 @@ for _gamma1, _suffix in ((1.0, ""), (100.0, " g100"), (1000.0, " g1000")):
         "loss_scale": "residual",
         "gamma1": _gamma1,
     }
-# today's default in float32 (issue 13: the epoch at 556k vertices, benchmarks/eigen_floor.py)
+# today's default in float32 (issue 13: the epoch at 556k vertices, benchmarks/speed/eigen_floor.py)
 SETTINGS["lbfgs K8 w2 degree 400 float32"] = {**SETTINGS["lbfgs K8 w2 degree 400"], "dtype": "float32"}
 # the raw output under the two relative loss scales (issue 13: the same γ's at every size, loss_scale.py)
 for _scale in ("mesh", "residual"):
@@ -226,7 +227,7 @@ def main():
         + " | ER (geo. mean) | worst SR÷SR_L | worst EOR | seconds (sum) | probe s (41k vertices) |"
     )
     lines = [
-        f"Command: `python benchmarks/search_spectral.py --ne {args.ne} --jobs {args.jobs} --threads {args.threads}"
+        f"Command: `python benchmarks/search/search_spectral.py --ne {args.ne} --jobs {args.jobs} --threads {args.threads}"
         f"{' --settings ' + ' '.join(repr(s) for s in args.settings) if args.settings != list(SETTINGS) else ''}"
         f"{' --tag ' + args.tag if args.tag != 'spectral-search' else ''} --record`  ",
         f"Commit: {commit} (the last commit of the code these runs execute)  ",

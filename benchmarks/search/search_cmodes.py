@@ -1,6 +1,6 @@
 """The search behind the defaults of ``ggconv cmodes`` (Task C), on a declared tuning set.
 
-    python benchmarks/search_cmodes.py [--admm-iters 5000] [--jobs 2] [--record]
+    python benchmarks/search/search_cmodes.py [--admm-iters 5000] [--jobs 2] [--record]
 
 Tuning set: fertility.off with p = 0.1 and cheburashka.obj with p = 0.5, Ne = 50 (the evaluation
 meshes of Task C, bunny2503 and horse_quad, are never used here). Grids:
@@ -34,9 +34,10 @@ import datetime
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import CMODES_CODE, code_commit, machine, record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 KEEP = ROOT / "ggconv-out" / "search-cmodes"
 TUNING = [("fertility.off", 0.1), ("cheburashka.obj", 0.5)]
@@ -188,7 +189,7 @@ def main():
         choice["ggnn"] = min(ok, key=lambda k: mean_sparsity(ggnn[k])) if ok else None
 
     lines = [
-        f"Command: `python benchmarks/search_cmodes.py --admm-iters {args.admm_iters} --jobs {args.jobs}"
+        f"Command: `python benchmarks/search/search_cmodes.py --admm-iters {args.admm_iters} --jobs {args.jobs}"
         f"{f' --epochs {args.epochs}' if args.epochs else ''}"
         f"{' --record' if args.record else ''}`  ",
         f"Commit: {commit}  ",

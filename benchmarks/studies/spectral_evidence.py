@@ -1,6 +1,6 @@
 """What the spectral figures can and cannot mean: four computed checks (Tasks A-B).
 
-    python benchmarks/spectral_evidence.py [--epochs 3000] [--record]
+    python benchmarks/studies/spectral_evidence.py [--epochs 3000] [--record]
 
 1. **The optimizer, not the model, limits the raw output.** GGNN(3, 15, 15, [parametric S-GGC])
    on bunny2503 trained as ``--preset adam-raw`` (the raw output, Adam): the spectrum of the
@@ -28,9 +28,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
 
 
@@ -181,7 +183,7 @@ def main():
         ("4. The ER scale of Task A", mixture_check()),
     ]
     lines = [
-        f"Command: `python benchmarks/spectral_evidence.py --epochs {args.epochs}{' --record' if args.record else ''}`  ",
+        f"Command: `python benchmarks/studies/spectral_evidence.py --epochs {args.epochs}{' --record' if args.record else ''}`  ",
         f"Commit: {_commit()}  ",
         f"Machine: {machine()}  ",
         f"Date: {datetime.date.today().isoformat()}  ",

@@ -1,6 +1,6 @@
 """Where would the discrepancy principle stop the default single-instance G-GNN? (tuning set only)
 
-    python benchmarks/denoise_residual.py [--meshes gnf-fandisk0.3 ...] [--every 100] [--record]
+    python benchmarks/studies/denoise_residual.py [--meshes gnf-fandisk0.3 ...] [--every 100] [--record]
 
 For each tuning folder (benchmarks/_denoise_sets.py; evaluation folders are refused): the default
 ``ggconv denoise`` training, and every ``--every`` epochs the residual ``||x̂ - Ṽ||²`` divided by
@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
 from _results import code_commit, machine, record_section  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "denoise"
+DATA = Path(__file__).resolve().parents[3] / "shared" / "meshes" / "denoise"
 
 
 def _trajectory(folder: Path, every: int) -> dict:
@@ -111,7 +113,7 @@ def main() -> None:
         )
     text = "\n".join(
         [
-            f"Command: `python benchmarks/denoise_residual.py --every {args.every} --record`  ",
+            f"Command: `python benchmarks/studies/denoise_residual.py --every {args.every} --record`  ",
             f"Commit: {commit} (the last commit of src/)  ",
             f"Machine: {machine()}, torch {torch.__version__} (1 thread)  ",
             f"Date: {datetime.date.today().isoformat()}  ",

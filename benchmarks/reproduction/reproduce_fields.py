@@ -1,8 +1,8 @@
 """Task D (Section 8.4, Table 6): intrinsic neural fields on spot, G-GNN embedding against LBO.
 
-    python benchmarks/reproduce_fields.py [--ne 5 15 25 35] [--embeddings ggnn lbo rff] [--seeds 0 1 2]
+    python benchmarks/reproduction/reproduce_fields.py [--ne 5 15 25 35] [--embeddings ggnn lbo rff] [--seeds 0 1 2]
                                           [--epochs E] [--size 256x256] [--split 40:5:20] [--record]
-    python benchmarks/reproduce_fields.py --speed [--record]
+    python benchmarks/reproduction/reproduce_fields.py --speed [--record]
 
 Renders ``../shared/meshes/spot`` (spot_triangulated.obj with spot_texture.png) into a field data
 set once (``ggconv field-data``: 40 train, 5 val, 20 test views of 256 x 256 by default), then
@@ -37,9 +37,10 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SPOT = ROOT.parent / "shared" / "meshes" / "spot"
 FULL = {
     "ne": [5, 15, 25, 35],
@@ -168,7 +169,7 @@ def _speed(args) -> None:
     after = _load()
     verdict = "met" if wall <= SPEED_TARGET_S else "NOT met"
     lines = [
-        f"Command: `python benchmarks/reproduce_fields.py --speed{' --epochs ' + str(args.epochs) if args.epochs != FieldConfig.epochs else ''}"
+        f"Command: `python benchmarks/reproduction/reproduce_fields.py --speed{' --epochs ' + str(args.epochs) if args.epochs != FieldConfig.epochs else ''}"
         f"{' --threads ' + str(args.threads) if args.threads else ''} --record`  ",
         f"Machine: {machine()}, torch {torch.__version__} "
         f"({torch.get_num_threads()} threads); before: {before}; after: {after}  ",
@@ -338,7 +339,7 @@ def main():
         and args.ggnn_epochs is None
     )
     cmd = (
-        "python benchmarks/reproduce_fields.py" + f" --ne {' '.join(map(str, args.ne))}"
+        "python benchmarks/reproduction/reproduce_fields.py" + f" --ne {' '.join(map(str, args.ne))}"
         f" --embeddings {' '.join(args.embeddings)} --seeds {' '.join(map(str, args.seeds))}"
         f" --epochs {args.epochs} --size {args.size} --split {args.split}"
         + (f" --ggnn-epochs {args.ggnn_epochs}" if args.ggnn_epochs is not None else "")

@@ -1,6 +1,6 @@
 """Issue 13's ``eigen`` epoch target (≤ 0.4 s at 556k vertices): what an epoch costs at its floor.
 
-    python benchmarks/eigen_floor.py [--levels 0 2] [--epochs 5] [--quality-epochs 400] [--quality-level 0]
+    python benchmarks/speed/eigen_floor.py [--levels 0 2] [--epochs 5] [--quality-epochs 400] [--quality-level 0]
                                      [--configs 0 1 ...] [--record]
 
 Per mesh (stanford-bunny subdivided ``level`` times, bench_scale.py's files), in one process:
@@ -32,8 +32,11 @@ import argparse
 import datetime
 import os
 import statistics
+import sys
 import time
+from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _results import code_commit, machine, record_section, restart_with_huge_pages  # noqa: E402
 from bench_scale import ROOT, _mesh_file  # noqa: E402
 
@@ -234,7 +237,7 @@ def main() -> None:
     lanczos = next((r["lanczos_sr"] for r in rows if "lanczos_sr" in r), None)
     text = "\n".join(
         [
-            f"Command: `python benchmarks/eigen_floor.py --levels {' '.join(map(str, args.levels))} --epochs {args.epochs} "
+            f"Command: `python benchmarks/speed/eigen_floor.py --levels {' '.join(map(str, args.levels))} --epochs {args.epochs} "
             f"--quality-epochs {args.quality_epochs} --quality-level {args.quality_level}"
             + (f" --configs {' '.join(map(str, args.configs))}" if args.configs else "")
             + f"{' --record' if args.record else ''}`  ",
