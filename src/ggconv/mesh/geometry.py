@@ -108,8 +108,5 @@ def face_normals_torch(x, triangles):
         (torch.Tensor): The (n_t, 3) cross products ``(v1 - v0) x (v2 - v0)`` (length twice the area),
             differentiable with respect to ``x``.
     """
-    import torch
-
-    return torch.linalg.cross(
-        x[triangles[:, 1]] - x[triangles[:, 0]], x[triangles[:, 2]] - x[triangles[:, 0]]
-    )
+    # the tensor's own method (torch.linalg.cross along the last axis): this module needs no torch
+    return (x[triangles[:, 1]] - x[triangles[:, 0]]).cross(x[triangles[:, 2]] - x[triangles[:, 0]], dim=-1)

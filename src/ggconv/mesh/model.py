@@ -199,7 +199,7 @@ class Mesh:
         Returns:
             (trimesh.Trimesh): A new mesh on copies of the vertices and triangles.
         """
-        import trimesh
+        import trimesh  # lazy: a ~1 s import that only this conversion needs, not every command's start
 
         vertices = self.vertices_input_frame() if input_frame else self.vertices
         return trimesh.Trimesh(vertices=vertices.copy(), faces=self.triangles.copy(), process=False)

@@ -44,7 +44,7 @@ def make_sphere(subdivisions: int = 3, *, normalize: bool = True) -> Mesh:
     Returns:
         The mesh, named ``"sphere"``.
     """
-    import trimesh
+    import trimesh  # lazy: a ~1 s import, for the icosphere only (not every command's start)
 
     ico = trimesh.creation.icosphere(subdivisions=subdivisions)
     return mesh_from_arrays(ico.vertices, ico.faces, name="sphere", normalize=normalize)
@@ -140,7 +140,7 @@ def make_blob(subdivisions: int = 4, *, normalize: bool = True) -> Mesh:
     Returns:
         The mesh, named ``"blob"``.
     """
-    import trimesh
+    import trimesh  # lazy: a ~1 s import, for the icosphere only (not every command's start)
 
     ico = trimesh.creation.icosphere(subdivisions=subdivisions)
     p = np.asarray(ico.vertices, dtype=np.float64)

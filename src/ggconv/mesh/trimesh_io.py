@@ -126,7 +126,7 @@ def read_stl(path: Path, normalize: bool, name: str) -> Mesh:
 
 
 def _trimesh_load(path: Path, **kwargs):
-    import trimesh
+    import trimesh  # lazy: a 1-3 s import, for these formats only (module docstring)
 
     try:
         with _quiet_readers():

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from matplotlib import colormaps
 
 from .raster import Hits
 
@@ -30,8 +31,6 @@ def colormap_lut(name: str) -> np.ndarray:
         The (256, 3) float RGB table, values in [0, 1].
     """
     if name not in _LUTS:
-        from matplotlib import colormaps
-
         _LUTS[name] = np.asarray(colormaps[name](np.linspace(0.0, 1.0, 256)))[:, :3]
     return _LUTS[name]
 

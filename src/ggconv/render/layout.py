@@ -7,6 +7,7 @@ import math
 from typing import Any
 
 import numpy as np
+from PIL import Image, ImageDraw, ImageFont
 
 from ..errors import GGConvError
 from .colormap import ColumnStyle, apply_lut, colormap_lut
@@ -51,8 +52,6 @@ def parse_size(size: Any) -> tuple[int, int]:
 
 
 def _font(size: int):
-    from PIL import ImageFont
-
     try:
         return ImageFont.load_default(size=size)  # Pillow >= 10.1 with FreeType: scalable
     except (TypeError, OSError, ImportError):
@@ -85,8 +84,6 @@ def draw_text_centered(image: np.ndarray, text: str, top: int, height: int) -> n
     Returns:
         A new (H, W, 3) uint8 image with the text.
     """
-    from PIL import Image, ImageDraw
-
     img = Image.fromarray(image)
     draw = ImageDraw.Draw(img)
     font = _font(max(10, height - 6))
@@ -114,8 +111,6 @@ def colorbar_strip(width: int, height: int, colormap: str, style: ColumnStyle) -
     Returns:
         The (height, width, 3) uint8 strip on a white background.
     """
-    from PIL import Image, ImageDraw
-
     strip = np.full((height, width, 3), 255, np.uint8)
     bar_w = max(8, int(width * 0.5))
     x0 = (width - bar_w) // 2

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from PIL import Image
 
 from .._files import atomic_write
 from ..errors import GGConvError
@@ -276,8 +277,6 @@ def save_png(path: str | os.PathLike, image: np.ndarray) -> Path:
     Raises:
         GGConvError: the image is not a three-dimensional uint8 array with 3 or 4 channels.
     """
-    from PIL import Image
-
     path = Path(path)
     image = np.asarray(image)
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] not in (3, 4):

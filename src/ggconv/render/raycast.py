@@ -11,6 +11,12 @@ from ..errors import GGConvError
 from .camera import Camera
 from .raster import Hits, rasterize
 
+try:  # optional: installed on x86-64 only (pyproject.toml)
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+except Exception:  # ImportError, or a broken binary: absent
+    rtcore_scene = TriangleMesh = None
+
 
 def embree_available() -> bool:
     """Whether Embree ray casting can be used: ``embreex`` imports (a broken binary counts as absent).
@@ -18,12 +24,7 @@ def embree_available() -> bool:
     Returns:
         True where ``embreex`` and its triangle mesh construction import.
     """
-    try:
-        import embreex.rtcore_scene  # noqa: F401
-        from embreex.mesh_construction import TriangleMesh  # noqa: F401
-    except Exception:  # ImportError, or a broken binary
-        return False
-    return True
+    return rtcore_scene is not None and TriangleMesh is not None
 
 
 class Scene:
@@ -59,9 +60,6 @@ class Scene:
         self.backend = backend
         self._embree: Any = None
         if backend == "embree":
-            from embreex import rtcore_scene
-            from embreex.mesh_construction import TriangleMesh
-
             # Embree works in float32: shift to the bounding-box centre first.
             self._shift = (self.vertices.min(axis=0) + self.vertices.max(axis=0)) / 2.0
             self._embree = rtcore_scene.EmbreeScene()

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from PIL import Image, UnidentifiedImageError
 
 from ..errors import GGConvError
 from .raster import Hits
@@ -33,8 +34,6 @@ def load_texture(texture: Any) -> np.ndarray:
         path = Path(texture)
         if not path.is_file():
             raise GGConvError(f"{path}: no such texture file")
-        from PIL import Image, UnidentifiedImageError
-
         try:
             with Image.open(path) as img:
                 arr = np.asarray(img.convert("RGB"))
