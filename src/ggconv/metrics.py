@@ -242,7 +242,7 @@ def _nearest_distances(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
     its samples on a few points, which a k-d tree cannot split (every query scans them), and a
     query nearly equidistant from all points (the centre of a sphere) prunes nothing: 50,000 such
     samples took 9 s per metric on a 642-vertex sphere collapsed to its centre, 0.2 s this way."""
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # lazy: +0.15 s on every command's start (the parser imports metrics)
 
     distinct, inverse = np.unique(queries, axis=0, return_inverse=True)
     return cKDTree(np.unique(points, axis=0)).query(distinct, workers=1)[0][inverse.reshape(-1)]
@@ -367,7 +367,7 @@ def ssim(
     Raises:
         ValueError: the images are not 3-D or differ in shape.
     """
-    from scipy.ndimage import gaussian_filter
+    from scipy.ndimage import gaussian_filter  # lazy: +0.1 s on every command's start (as cKDTree)
 
     p, t = _as_unit_image(prediction), _as_unit_image(target)
     if p.shape != t.shape or p.ndim != 3:

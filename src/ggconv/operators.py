@@ -26,8 +26,10 @@ import contextlib
 from dataclasses import dataclass
 
 import numpy as np
+import robust_laplacian
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from . import _cache
 from ._choices import WEIGHT_KINDS
@@ -116,8 +118,6 @@ def robust_weights(vertices: np.ndarray, triangles: np.ndarray) -> tuple[sp.csr_
         GGConvError: a point cloud has fewer than :data:`POINT_CLOUD_MIN_POINTS` points or all its
             points lie on one line, or robust-laplacian could not build the weights.
     """
-    import robust_laplacian
-
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     n = v.shape[0]
     if len(triangles) == 0:
@@ -392,8 +392,6 @@ def locality_order(matrix: sp.spmatrix) -> np.ndarray:
     Returns:
         The (n,) int64 ``order``: new node ``k`` is old node ``order[k]``.
     """
-    from scipy.sparse.csgraph import reverse_cuthill_mckee
-
     return np.asarray(reverse_cuthill_mckee(sp.csr_matrix(matrix), symmetric_mode=True), dtype=np.int64)
 
 

@@ -19,9 +19,15 @@ nested structure of dicts, lists, tuples, numbers, strings, tensors and numpy ar
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import struct
+import zipfile
 from pathlib import Path
+
+import numpy as np
+import safetensors.torch
+import torch
 
 from ._files import atomic_write
 from ._memory import BASE_BYTES, require
@@ -66,8 +72,6 @@ def save_state(path: str | Path, state, kind: str) -> Path:
         TypeError: ``state`` holds a value of another type (it would not come back as it was): a
             numpy array of a non-numeric dtype, a sparse tensor, or an object of another class.
     """
-    import safetensors.torch
-
     tensors: dict = {}
     tree = json.dumps(_encode(state, tensors, set()), separators=(",", ":"))
     header = {"kind": kind, "state": tree, "sha256": _digest(kind, tree, tensors)}
@@ -95,8 +99,6 @@ def load_state(path: str | Path, kind: str, *, what: str, remedy: str):
             is of another kind, or is damaged (its digest does not match).
         GGConvError: it is larger than the memory available to load it.
     """
-    import safetensors.torch
-
     path = Path(path)
     if not path.is_file():
         raise StateFileError(f"{path}: no such file" + (" (it is a folder)" if path.is_dir() else ""))
@@ -143,9 +145,6 @@ def load_state(path: str | Path, kind: str, *, what: str, remedy: str):
 def _pickle_kind(data: bytes) -> str | None:
     """What a pickle-based file is, from its bytes, or None: ``torch.save``'s zip archive (with a
     ``data.pkl`` member; the archive's table of contents is read, nothing in it), or a raw pickle."""
-    import io
-    import zipfile
-
     if data[:4] == b"PK\x03\x04":
         try:
             names = zipfile.ZipFile(io.BytesIO(data)).namelist()
@@ -177,8 +176,6 @@ def _header(data: bytes) -> dict | None:
 
 def _digest(kind: str, tree: str, tensors: dict) -> str:
     """SHA-256 of the kind, the JSON tree and each tensor's name, dtype, shape and bytes."""
-    import torch
-
     h = hashlib.sha256()
     for part in (kind, tree):
         h.update(part.encode())
@@ -191,9 +188,6 @@ def _digest(kind: str, tree: str, tensors: dict) -> str:
 
 
 def _encode(value, tensors: dict, storages: set):
-    import numpy as np
-    import torch
-
     if value is None or isinstance(value, (str, bool, int, float)):
         return value
     if isinstance(value, np.generic):

@@ -45,6 +45,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -259,8 +260,6 @@ def initial_modes(h: sp.spmatrix, ne: int, d: np.ndarray, init: str = "eigen", s
     if init != "eigen":
         raise GGConvError(f"unknown ADMM initialization {init!r}; choose eigen or random")
     if n <= 2000 or ne >= n - 1:
-        import scipy.linalg
-
         dinv = 1.0 / d
         dense = (dinv[:, None] * h.toarray()) * dinv[None, :]
         _, vecs = scipy.linalg.eigh(dense, subset_by_index=(0, ne - 1))
