@@ -18,6 +18,7 @@ from ggconv.mesh import make_sphere, mesh_from_arrays
 from ggconv.nn.field import IntrinsicField
 from ggconv.operators import build_operators
 from ggconv.tasks.field import (
+    MODEL_NAME,
     FieldConfig,
     compute_embedding,
     embedding_sr,
@@ -215,6 +216,35 @@ def test_resume_continues_from_the_checkpoint(tmp_path):
         train_field(
             data, FieldConfig(embedding="xyz", ne=3, epochs=5, lr=0.5), out, progress=False, resume=True
         )
+
+
+@pytest.mark.parametrize("stop_at", [3, 7, 12])  # mid-epoch, an epoch's first batch, its last
+def test_an_interrupted_then_resumed_run_gives_the_bytes_of_an_uninterrupted_one(
+    tmp_path, monkeypatch, stop_at
+):
+    data = _synthetic_data(lambda p: 0.5 + 0.4 * np.tanh(3 * p))  # 5400 rays: 6 batches of 1024
+    config = FieldConfig(embedding="xyz", ne=3, epochs=3, batch_size=1024)
+    straight = train_field(data, config, tmp_path / "straight", progress=False, pictures=False)
+    forward, calls = IntrinsicField.forward, {"n": 0}
+
+    def interrupted(self, x):  # Ctrl-C during the forward pass of training step `stop_at`
+        if torch.is_grad_enabled():
+            calls["n"] += 1
+            if calls["n"] == stop_at:
+                raise KeyboardInterrupt
+        return forward(self, x)
+
+    monkeypatch.setattr(IntrinsicField, "forward", interrupted)
+    out = tmp_path / "run"
+    first = train_field(data, config, out, progress=False, pictures=False)
+    assert first["interrupted"] and first["epochs"] == (stop_at - 1) // 6
+    resumed = train_field(data, config, out, progress=False, pictures=False, resume=True)
+    assert not resumed["interrupted"] and resumed["epochs"] == 3
+    assert (out / "model.safetensors").read_bytes() == (tmp_path / "straight" / MODEL_NAME).read_bytes()
+    untimed = [{k: v for k, v in h.items() if k != "seconds"} for h in straight["history"]]
+    assert [{k: v for k, v in h.items() if k != "seconds"} for h in resumed["history"]] == untimed
+    for key in ("psnr", "dssim", "best_epoch", "best_val_loss", "best_val_psnr"):
+        assert resumed[key] == straight[key]
 
 
 def test_config_refuses_bad_options():

@@ -187,3 +187,63 @@ def test_a_stalled_lbfgs_ends_unless_on_stall_changes_the_run():
     )
     assert calls and model.p.dtype == torch.float64
     torch.testing.assert_close(model.p.detach(), torch.full((2,), 100.0, dtype=torch.float64))
+
+
+class _Counter:
+    """A state of the caller's own, kept in the checkpoint through ``extra_state``."""
+
+    def __init__(self):
+        self.n = 0
+
+    def state_dict(self):
+        return {"n": self.n}
+
+    def load_state_dict(self, state):
+        self.n = int(state["n"])
+
+
+def _epochs_of_four(out_dir, resume=False, stop_at=None):
+    """12 steps as 3 epochs of 4: after_step records each epoch and counts the steps."""
+    model, loss = _problem()
+    counter, calls = _Counter(), {"n": 0}
+
+    def loss_fn():
+        calls["n"] += 1
+        if calls["n"] == stop_at:
+            raise KeyboardInterrupt
+        return loss()
+
+    def after_step(steps, value, terms, seconds):
+        counter.n += 1
+        return {"epoch": steps // 4, "loss": value} if steps % 4 == 0 else None
+
+    result = train(
+        model,
+        loss_fn,
+        epochs=12,
+        lr=1e-2,
+        out_dir=out_dir,
+        resume=resume,
+        checkpoint_every=4,
+        progress=False,
+        fused=False,
+        after_step=after_step,
+        extra_state={"counter": counter},
+        checkpoint_name="steps.safetensors",
+        checkpoint_kind="steps-checkpoint",
+    )
+    return model, counter, result
+
+
+def test_after_step_records_and_extra_state_resume_with_the_step(tmp_path):
+    straight, counter, result = _epochs_of_four(tmp_path / "straight")
+    assert [h["epoch"] for h in result.history] == [1, 2, 3] and counter.n == 12
+    first = _epochs_of_four(tmp_path / "run", stop_at=6)[2]
+    assert first.interrupted and first.epochs == 5 and (tmp_path / "run" / "steps.safetensors").exists()
+    resumed, counter, again = _epochs_of_four(tmp_path / "run", resume=True)
+    assert counter.n == 12 and again.history == result.history
+    for a, b in zip(resumed.parameters(), straight.parameters()):
+        assert torch.equal(a, b)
+    model, loss = _problem()
+    with pytest.raises(ValueError, match="after_step"):
+        train(model, loss, epochs=3, lr=1.0, optimizer="lbfgs", progress=False, after_step=lambda *a: None)

@@ -1,11 +1,13 @@
 """Training loop shared by the task commands: Adam and/or L-BFGS, progress bar, checkpoints,
 resume, Ctrl-C.
 
-A run keeps ``checkpoint.safetensors`` (:mod:`ggconv.serialization`: data only, checksummed) in its
-output folder every ``checkpoint_every`` epochs (and when it
+A run keeps ``checkpoint.safetensors`` (or the name its caller gives; :mod:`ggconv.serialization`:
+data only, checksummed) in its output folder every ``checkpoint_every`` epochs (and when it
 is interrupted); ``resume=True`` continues from it to the requested number of epochs. Ctrl-C
 stops cleanly after the current epoch: the caller still gets the model as trained so far and
-writes its results (``TrainResult.interrupted`` says so).
+writes its results (``TrainResult.interrupted`` says so). A caller that trains on mini-batches
+(``ggconv field``) counts steps as epochs and keeps its batch order, validation and records through
+``after_step`` and ``extra_state``.
 """
 
 from __future__ import annotations
@@ -13,10 +15,10 @@ from __future__ import annotations
 import contextlib
 import copy
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from ._files import array_fingerprint
 from .errors import GGConvError
@@ -211,6 +213,19 @@ class TrainResult:
     converged: bool = False
 
 
+class Stateful(Protocol):
+    """What :func:`train` keeps in its checkpoint beside the model (``extra_state``): a thing with a state.
+
+    ``state_dict()`` returns what :func:`write_checkpoint` can store; ``load_state_dict`` puts it
+    back, raising ``KeyError``, ``TypeError``, ``ValueError``, ``RuntimeError`` or ``IndexError``
+    when it does not fit (:func:`restore` then names the checkpoint).
+    """
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict, /) -> object: ...
+
+
 def resolve_device(name: str | None) -> torch.device:
     """The torch device of ``--device``: ``cpu``, ``cuda`` or None (cuda where available).
 
@@ -266,12 +281,12 @@ def optimizer_schedule(optimizer: str, epochs: int, lbfgs_iters: int = 0) -> lis
     return [(optimizer, epochs)]
 
 
-def _make_optimizer(kind: str, params, lr: float) -> torch.optim.Optimizer:
+def _make_optimizer(kind: str, params, lr: float, fused: bool = True) -> torch.optim.Optimizer:
     import torch
 
     if kind == "adam":
         # fused: one kernel for all parameters (0.07 ms a step for the spectral G-GNN's 6 against 0.16)
-        return torch.optim.Adam(params, lr=lr, fused=True)
+        return torch.optim.Adam(params, lr=lr, fused=True) if fused else torch.optim.Adam(params, lr=lr)
     # Strong-Wolfe line search: each iteration's step is accepted only with sufficient decrease,
     # so the learning rate plays no role. Tolerances far below float32 round-off: a run stops
     # early only where float64 progress has really ended.
@@ -305,6 +320,11 @@ def train(
     config: dict | None = None,
     stop: Callable[[float, dict], bool] | None = None,
     on_stall: Callable[[int], bool] | None = None,
+    fused: bool = True,
+    after_step: Callable[[int, float, dict, float], dict | None] | None = None,
+    extra_state: Mapping[str, Stateful] | None = None,
+    checkpoint_name: str = CHECKPOINT_NAME,
+    checkpoint_kind: str = "checkpoint",
 ) -> TrainResult:
     """Minimize ``loss_fn()`` over ``model``'s parameters by the phases of :func:`optimizer_schedule`.
 
@@ -316,6 +336,11 @@ def train(
     or not at all; an L-BFGS chunk goes back to its start), and with ``out_dir`` the checkpoint is
     written on the way out (docs/paper.md#precision for the float32 stall ``on_stall`` handles).
 
+    A loop whose epoch is several steps (mini-batches) passes the steps as ``epochs``, lets
+    ``loss_fn`` take the next batch, and moves on, validates and records in ``after_step``, which
+    runs inside the step; what it keeps (the batch order, the best state so far) goes into the
+    checkpoint through ``extra_state``, so that an interrupted run resumes to the same bytes.
+
     Args:
         model: the network; its parameters that require gradients are trained.
         loss_fn: returns the loss and a dict of floats (its terms).
@@ -323,7 +348,8 @@ def train(
         lr: Adam's learning rate, > 0.
         optimizer: ``"adam"`` (default), ``"lbfgs"`` or ``"adam+lbfgs"``.
         lbfgs_iters: the L-BFGS iterations after Adam of ``adam+lbfgs`` (default 0).
-        out_dir: the run folder for :data:`CHECKPOINT_NAME` (default None: no checkpoints).
+        out_dir: the run folder for the checkpoint ``checkpoint_name`` (default None: no
+            checkpoints).
         resume: continue from the checkpoint in ``out_dir`` to the requested number of epochs
             (default False).
         checkpoint_every: epochs between checkpoints (default 500; 0: only at the end or on Ctrl-C).
@@ -343,6 +369,20 @@ def train(
             epochs — its tolerances are far below float32's round-off, so in float32 that is a stall
             rather than a minimum: when it returns True (it has, say, moved the model to float64) the
             run goes on with a fresh L-BFGS. Default None: the run ends there.
+        fused: Adam's fused implementation, one kernel for all parameters (default True); False:
+            torch's default Adam, whose round-off differs.
+        after_step: (``optimizer="adam"`` only) called after each step, inside it (Ctrl-C waits for
+            it, so what it changes is saved with the step), with the steps done, the step's loss
+            (before the step), its terms and the training's seconds so far (all sittings); a dict
+            it returns is the history record of that step, shown in the progress bar. With it the
+            history holds its records only (``monitor`` and ``monitor_every`` are not used).
+            Default None.
+        extra_state: more state for the checkpoint, by name: each value's ``state_dict()`` is
+            saved with the model and, on resume, given back to its ``load_state_dict`` (a value
+            that does not fit is refused as the model's is). Default None: none.
+        checkpoint_name: the checkpoint's file name in ``out_dir`` (default
+            :data:`CHECKPOINT_NAME`).
+        checkpoint_kind: its :mod:`ggconv.serialization` kind (default ``"checkpoint"``).
 
     Returns:
         The :class:`TrainResult`: epochs done in total, seconds, whether Ctrl-C interrupted it, the
@@ -351,22 +391,25 @@ def train(
     Raises:
         GGConvError: the optimizer or an epoch count is invalid, ``lr`` is not positive, the run
             cannot be resumed (no ``out_dir``, no checkpoint, other options, or a checkpoint that does
-            not fit the model), or the loss or the parameters became non-finite.
+            not fit the model or ``extra_state``), or the loss or the parameters became non-finite.
+        ValueError: ``after_step`` with an L-BFGS optimizer.
     """
     import torch
 
     phases = optimizer_schedule(optimizer, epochs, lbfgs_iters)
     if not lr > 0:
         raise GGConvError(f"the learning rate must be positive, got {lr}")
+    if after_step is not None and optimizer != "adam":
+        raise ValueError(f"after_step needs optimizer 'adam', not {optimizer!r}")
     ends = [sum(n for _, n in phases[: i + 1]) for i in range(len(phases))]
     total = ends[-1]
     params = [p for p in model.parameters() if p.requires_grad]
     start, seconds, history, converged, saved_optimizer = 0, 0.0, [], False, None
-    checkpoint = out_dir / CHECKPOINT_NAME if out_dir is not None else None
+    checkpoint = out_dir / checkpoint_name if out_dir is not None else None
     if resume:
         if out_dir is None:
             raise GGConvError("nothing to resume: no output folder")
-        state = read_checkpoint(out_dir)
+        state = read_checkpoint(out_dir, checkpoint_name, checkpoint_kind)
         if config is not None:
             check_resume_config(out_dir, state.get("config"), config)
 
@@ -379,22 +422,25 @@ def train(
             saved_optimizer = (state.get("phase", 0), state["optimizer"])
             check_optimizer_state(saved_optimizer[1], params)
             torch.set_rng_state(state["rng"])
+            for name, value in (extra_state or {}).items():
+                value.load_state_dict(state["extra"][name])
 
-        restore(out_dir, CHECKPOINT_NAME, load)
+        restore(out_dir, checkpoint_name, load)
 
     phase = next((i for i, end in enumerate(ends) if start < end), len(phases) - 1)
-    opt = _make_optimizer(phases[phase][0], params, lr)
+    opt = _make_optimizer(phases[phase][0], params, lr, fused)
     if (
         out_dir is not None
         and saved_optimizer is not None
         and saved_optimizer[0] == phase
         and phases[phase][1] > 0
     ):
-        restore(out_dir, CHECKPOINT_NAME, lambda: opt.load_state_dict(saved_optimizer[1]))
+        restore(out_dir, checkpoint_name, lambda: opt.load_state_dict(saved_optimizer[1]))
 
     def save(epoch: int, elapsed: float) -> None:
         if checkpoint is None:
             return
+        extra = {} if extra_state is None else {"extra": {k: v.state_dict() for k, v in extra_state.items()}}
         write_checkpoint(
             checkpoint,
             {
@@ -407,7 +453,9 @@ def train(
                 "rng": torch.get_rng_state(),
                 "config": config,
                 "converged": converged,
+                **extra,
             },
+            checkpoint_kind,
         )
 
     def evaluate() -> tuple[torch.Tensor, dict]:
@@ -436,6 +484,9 @@ def train(
         if monitor is not None:
             with torch.no_grad():
                 record.update(monitor())
+        keep(record)
+
+    def keep(record: dict) -> None:
         history.append(record)
         bar.set_postfix({k: f"{v:.3g}" for k, v in record.items() if k != "epoch"}, refresh=False)
 
@@ -446,21 +497,29 @@ def train(
             while epoch < total and not converged:
                 if epoch >= ends[phase]:
                     phase += 1
-                    opt = _make_optimizer(phases[phase][0], params, lr)
+                    opt = _make_optimizer(phases[phase][0], params, lr, fused)
                     continue
                 if phases[phase][0] == "adam":
                     opt.zero_grad(set_to_none=True)
                     loss, terms = evaluate()
                     if stop is not None and stop(float(loss.detach()), terms):
                         converged = True
-                        log(float(loss.detach()), terms)
+                        if after_step is None:
+                            log(float(loss.detach()), terms)
                         break
                     with guard.step():  # a step is whole or not taken: a resumed run stays exact
                         loss.backward()
                         opt.step()
                         epoch += 1
+                        if after_step is not None:
+                            elapsed = seconds + time.perf_counter() - t0
+                            record = after_step(epoch, float(loss.detach()), terms, elapsed)
+                            if record is not None:
+                                keep(record)
                     bar.update(1)
-                    if epoch % monitor_every == 0 or epoch == total or epoch == start + 1:
+                    if after_step is None and (
+                        epoch % monitor_every == 0 or epoch == total or epoch == start + 1
+                    ):
                         log(float(loss.detach()), terms)
                 else:
                     # up to the next monitor / checkpoint point; on Ctrl-C the run goes back to the

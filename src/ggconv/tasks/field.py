@@ -33,8 +33,9 @@ rescaling). ``rff`` and ``xyz`` act on the interpolated hit point itself.
 
 The epoch with the lowest validation L1 loss is kept; the test views are rendered from it and
 compared with the ground truth: PSNR over the object pixels, DSSIM = (1 - SSIM)/2 over the
-whole image (:mod:`ggconv.metrics`). A checkpoint is written after every epoch; Ctrl-C stops
-after the current batch and the results so far are written; ``resume=True`` continues.
+whole image (:mod:`ggconv.metrics`). The training is :func:`ggconv.training.train`'s, one
+step per batch: a checkpoint is written after every epoch; Ctrl-C stops after the current batch
+and the results so far are written; ``resume=True`` continues to the bytes of an uninterrupted run.
 """
 
 from __future__ import annotations
@@ -600,6 +601,153 @@ def _check_data(data) -> None:
             raise GGConvError(f"{data.path}: a {view.split} view's hits do not match its mask")
     if np.asarray(data.triangles).size and np.asarray(data.triangles).max() >= n_v:
         raise GGConvError(f"{data.path}: a triangle indexes past the {n_v} vertices")
+    if not any(np.count_nonzero(view.mask) for view in data.split("train")):
+        raise GGConvError(f"{data.path}: the training views show no object pixel (no training rays)")
+
+
+class _RayBatches:
+    """The training rays in batches, in a new random order each epoch, and the epoch's loss so far.
+
+    An epoch's order is drawn from the generator's state at the epoch's start; that state, the
+    batches done and their summed loss are the checkpoint's (:meth:`state_dict`), so an epoch
+    interrupted anywhere resumes with the same batches.
+
+    Args:
+        n_rays: the number of training rays, at least 1.
+        batch_size: rays per batch (the last batch of an epoch may be smaller).
+        seed: the generator's seed.
+        device (torch.device): where the rays are.
+    """
+
+    def __init__(self, n_rays: int, batch_size: int, seed: int, device) -> None:
+        import torch
+
+        self.n_rays, self.batch_size, self.device = n_rays, batch_size, device
+        self.per_epoch = -(-n_rays // batch_size)
+        self.generator = torch.Generator().manual_seed(seed)
+        self.start = self.generator.get_state()  # at the start of the current epoch
+        self.done, self.loss_sum, self.order = 0, 0.0, None
+        self.rays = 0  # rays trained on in this sitting (not in the checkpoint)
+
+    def next(self):
+        """The indices of the next batch (torch.Tensor); an epoch's first batch draws its order."""
+        import torch
+
+        if self.order is None:
+            self.generator.set_state(self.start)
+            self.order = torch.randperm(self.n_rays, generator=self.generator).to(self.device)
+        first = self.done * self.batch_size
+        return self.order[first : first + self.batch_size]
+
+    def step_done(self, loss: float) -> float | None:
+        """Count the batch of :meth:`next` as trained on, with its loss.
+
+        Args:
+            loss: the batch's loss.
+
+        Returns:
+            The epoch's mean loss where the batch was its last, else None.
+        """
+        self.rays += min(self.batch_size, self.n_rays - self.done * self.batch_size)
+        self.done += 1
+        self.loss_sum += loss
+        if self.done < self.per_epoch:
+            return None
+        mean = self.loss_sum / self.done
+        self.start, self.done, self.loss_sum, self.order = self.generator.get_state(), 0, 0.0, None
+        return mean
+
+    def state_dict(self) -> dict:
+        """The generator's state at the epoch's start, the batches done and their summed loss."""
+        return {"generator": self.start, "done": self.done, "loss_sum": self.loss_sum}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from :meth:`state_dict`'s ``state``.
+
+        Args:
+            state: a checkpoint's ``state_dict()``.
+
+        Raises:
+            ValueError: it stops more batches into an epoch than an epoch has.
+            RuntimeError: its generator state is not one.
+        """
+        import torch
+
+        torch.Generator().set_state(state["generator"])
+        done = int(state["done"])
+        if not 0 <= done < self.per_epoch:
+            raise ValueError(f"it stops {done} batches into an epoch of {self.per_epoch}")
+        self.start, self.done, self.loss_sum, self.order = (
+            state["generator"],
+            done,
+            float(state["loss_sum"]),
+            None,
+        )
+
+
+class _BestEpoch:
+    """The field's validation selection: the epoch of the lowest validation L1 loss, and its weights.
+
+    Args:
+        model (ggconv.nn.field.IntrinsicField): the MLP being trained (its initial weights are
+            epoch 0's).
+        x_val (torch.Tensor): the validation rays' features.
+        y_val (torch.Tensor): their colours.
+    """
+
+    def __init__(self, model, x_val, y_val) -> None:
+        self.model, self.x_val, self.y_val = model, x_val, y_val
+        self.epoch, self.val_loss = 0, math.inf
+        self.val_psnr: float | None = None
+        self.weights = copy.deepcopy(model.state_dict())
+
+    def validate(self) -> tuple[float, float]:
+        """The model's validation L1 loss and PSNR (dB; inf for an exact fit)."""
+        pred = _predict(self.model, self.x_val)
+        l1 = float((pred - self.y_val).abs().mean())
+        mse = float(((pred - self.y_val) ** 2).mean())
+        return l1, (math.inf if mse == 0 else -10.0 * math.log10(mse))
+
+    def update(self, epoch: int) -> tuple[float, float]:
+        """Validate the model after ``epoch`` and keep it where its loss is the lowest so far.
+
+        Args:
+            epoch: the epochs done.
+
+        Returns:
+            Its validation L1 loss and PSNR.
+        """
+        self.model.eval()
+        val_loss, val_psnr = self.validate()
+        self.model.train()
+        if val_loss < self.val_loss:
+            self.epoch, self.val_loss, self.val_psnr = epoch, val_loss, val_psnr
+            self.weights = copy.deepcopy(self.model.state_dict())
+        return val_loss, val_psnr
+
+    def state_dict(self) -> dict:
+        """The best epoch, its validation loss and PSNR, and its weights."""
+        return {
+            "epoch": self.epoch,
+            "val_loss": self.val_loss,
+            "val_psnr": self.val_psnr,
+            "state": self.weights,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from :meth:`state_dict`'s ``state``.
+
+        Args:
+            state: a checkpoint's ``state_dict()``.
+
+        Raises:
+            KeyError: an entry is missing.
+            RuntimeError: its weights do not fit the model.
+        """
+        copy.deepcopy(self.model).load_state_dict(state["state"])
+        psnr = state["val_psnr"]
+        self.epoch, self.val_loss = int(state["epoch"]), float(state["val_loss"])
+        self.val_psnr, self.weights = (None if psnr is None else float(psnr)), state["state"]
 
 
 def train_field(
@@ -618,9 +766,11 @@ def train_field(
     per-vertex features the MLP saw, n_v x d0), ``test_XX.png`` and ``test_grid.png``
     (ground truth above, prediction below). Returns the metrics dict.
 
-    ``seconds`` is the wall time of this call (embedding, rays, training, test views);
+    The training is :func:`ggconv.training.train`'s, one Adam step (torch's default Adam) per
+    batch: ``seconds`` is the wall time of this call (embedding, rays, training, test views);
     ``train_seconds`` adds up the training of every sitting of a resumed run. A checkpoint is
-    written after every epoch; Ctrl-C stops the training and the results so far are written.
+    written after every epoch; Ctrl-C stops after the current batch and the results so far are
+    written; a resumed run gives the bytes of an uninterrupted one.
 
     Args:
         data (ggconv.tasks.field_data.FieldData): the field data set.
@@ -636,33 +786,24 @@ def train_field(
         The metrics written to metrics.json.
 
     Raises:
-        GGConvError: an invalid option, a data set lacking a split or whose views do not fit its
-            mesh, a checkpoint that cannot be resumed, or an error of :func:`compute_embedding`.
+        GGConvError: an invalid option, a data set lacking a split, training rays or views that fit
+            its mesh, a checkpoint that cannot be resumed, or an error of :func:`compute_embedding`.
     """
     import torch
 
     from ..nn.field import IntrinsicField
     from ..render import save_png
     from ..serialization import save_state
-    from ..training import (
-        check_optimizer_state,
-        check_resume_config,
-        read_checkpoint,
-        resolve_device,
-        restore,
-        write_checkpoint,
-    )
+    from ..training import check_resume_config, read_checkpoint, resolve_device, train
     from ._output import save_array, write_json
 
     config.validate(len(data.vertices))
     _check_data(data)
     out_dir = Path(out_dir)
-    checkpoint = out_dir / CHECKPOINT_NAME
     run_config = {k: v for k, v in asdict(config).items() if k != "epochs"}
-    state = None
-    if resume:
-        state = read_checkpoint(out_dir, CHECKPOINT_NAME, "field-checkpoint")
-        check_resume_config(out_dir, state.get("config"), run_config)
+    if resume:  # refused before the embedding is computed (train() reads the checkpoint again)
+        saved = read_checkpoint(out_dir, CHECKPOINT_NAME, "field-checkpoint")
+        check_resume_config(out_dir, saved.get("config"), run_config)
     dev = resolve_device(device)
     t_start = time.perf_counter()
     triangles = np.asarray(data.triangles, dtype=np.int64)
@@ -685,120 +826,51 @@ def train_field(
 
     torch.manual_seed(config.seed)
     model = IntrinsicField(embedding.dim, config.hidden, config.layers, config.skip).to(dev)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    generator = torch.Generator().manual_seed(config.seed)
-    epoch, train_seconds, history = 0, 0.0, []
-    best: dict[str, Any] = {"epoch": 0, "val_loss": math.inf, "state": copy.deepcopy(model.state_dict())}
-    if state is not None:
+    batches = _RayBatches(len(x_train), config.batch_size, config.seed, dev)
+    best = _BestEpoch(model, x_val, y_val)
 
-        def load() -> None:
-            nonlocal epoch, train_seconds, history, best
-            model.load_state_dict(state["model"])
-            check_optimizer_state(state["optimizer"], list(model.parameters()))
-            optimizer.load_state_dict(state["optimizer"])
-            generator.set_state(state["generator"])
-            epoch, train_seconds, history = (
-                int(state["epoch"]),
-                float(state["seconds"]),
-                list(state["history"]),
-            )
-            saved = state["best"]
-            copy.deepcopy(model).load_state_dict(saved["state"])  # the best epoch's weights fit too
-            best = {**saved, "epoch": int(saved["epoch"]), "val_loss": float(saved["val_loss"])}
+    def loss_fn():
+        idx = batches.next()
+        return (model(x_train[idx]) - y_train[idx]).abs().mean(), {}
 
-        restore(out_dir, CHECKPOINT_NAME, load)
+    def after_step(steps: int, loss: float, terms: dict, seconds: float) -> dict | None:
+        t_epoch = time.perf_counter()
+        mean = batches.step_done(loss)
+        if mean is None:
+            return None
+        val_loss, val_psnr = best.update(steps // batches.per_epoch)
+        return {
+            "epoch": steps // batches.per_epoch,
+            "loss": mean,
+            "val_loss": val_loss,
+            "val_psnr": val_psnr,
+            "seconds": seconds + time.perf_counter() - t_epoch,
+        }
 
-    def save_checkpoint() -> None:
-        write_checkpoint(
-            checkpoint,
-            {
-                "model": model.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "epoch": epoch,
-                "seconds": train_seconds,
-                "history": history,
-                "best": best,
-                "generator": generator.get_state(),
-                "config": run_config,
-            },
-            "field-checkpoint",
-        )
-
-    def validate() -> tuple[float, float]:
-        pred = _predict(model, x_val)
-        l1 = float((pred - y_val).abs().mean())
-        mse = float(((pred - y_val) ** 2).mean())
-        return l1, (math.inf if mse == 0 else -10.0 * math.log10(mse))
-
-    from tqdm.auto import tqdm
-
-    n_rays = len(x_train)
-    bar = tqdm(
-        total=config.epochs,
-        initial=min(epoch, config.epochs),
-        desc=f"field {config.embedding} N={config.ne}",
-        unit="epoch",
-        disable=not progress,
-        dynamic_ncols=True,
-        mininterval=0.5,
-        leave=False,
+    t_loop = time.perf_counter()
+    run = train(
+        model,
+        loss_fn,
+        epochs=config.epochs * batches.per_epoch,
+        lr=config.lr,
+        out_dir=out_dir,
+        resume=resume,
+        checkpoint_every=batches.per_epoch,
+        description=f"field {config.embedding} N={config.ne} (steps: epochs x batches)",
+        progress=progress,
+        config=run_config,
+        fused=False,
+        after_step=after_step,
+        extra_state={"batches": batches, "best": best},
+        checkpoint_name=CHECKPOINT_NAME,
+        checkpoint_kind="field-checkpoint",
     )
-    interrupted, rays_done = False, 0
-    t0 = t_loop = time.perf_counter()
-    try:
-        while epoch < config.epochs:
-            model.train()
-            perm = torch.randperm(n_rays, generator=generator).to(dev)
-            total, batches = 0.0, 0
-            for i in range(0, n_rays, config.batch_size):
-                idx = perm[i : i + config.batch_size]
-                optimizer.zero_grad(set_to_none=True)
-                loss = (model(x_train[idx]) - y_train[idx]).abs().mean()
-                loss.backward()
-                optimizer.step()
-                total += float(loss.detach())
-                batches += 1
-                rays_done += len(idx)
-            epoch += 1
-            model.eval()
-            val_loss, val_psnr = validate()
-            if val_loss < best["val_loss"]:
-                best = {
-                    "epoch": epoch,
-                    "val_loss": val_loss,
-                    "val_psnr": val_psnr,
-                    "state": copy.deepcopy(model.state_dict()),
-                }
-            elapsed = train_seconds + time.perf_counter() - t0
-            history.append(
-                {
-                    "epoch": epoch,
-                    "loss": total / max(batches, 1),
-                    "val_loss": val_loss,
-                    "val_psnr": val_psnr,
-                    "seconds": elapsed,
-                }
-            )
-            bar.set_postfix(
-                {"loss": f"{total / max(batches, 1):.4f}", "val PSNR": f"{val_psnr:.2f}"}, refresh=False
-            )
-            bar.update(1)
-            t_now = time.perf_counter()
-            train_seconds += t_now - t0
-            t0 = t_now
-            save_checkpoint()
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        bar.close()
-    train_seconds += time.perf_counter() - t0
-    loop_seconds = time.perf_counter() - t_loop  # this sitting only (rays_done counts this sitting)
-    if interrupted:
-        save_checkpoint()
-    if epoch == 0:  # nothing trained: the initial network
-        best["val_loss"], best["val_psnr"] = validate()
-    model.load_state_dict(best["state"])
+    loop_seconds = time.perf_counter() - t_loop  # this sitting only (batches.rays counts this sitting)
+    epoch = run.epochs // batches.per_epoch
+    model.load_state_dict(best.weights)
     model.eval()
+    if epoch == 0:  # nothing trained: the initial network
+        best.val_loss, best.val_psnr = best.validate()
 
     per_psnr, per_dssim, images = [], [], []
     t_render = time.perf_counter()
@@ -831,28 +903,28 @@ def train_field(
         "sr_span": embedding_sr(embedding, data.vertices, span=True),
         "seconds": seconds_total,
         "embedding_seconds": embedding_seconds,
-        "train_seconds": train_seconds,
+        "train_seconds": run.seconds,
         "render_seconds": render_seconds,
         # training throughput of this sitting: the whole epoch loop (steps, validation, checkpoints)
-        "rays_per_second": (rays_done / loop_seconds if rays_done and loop_seconds > 0 else None),
-        "n_train_rays": n_rays,
+        "rays_per_second": (batches.rays / loop_seconds if batches.rays and loop_seconds > 0 else None),
+        "n_train_rays": len(x_train),
         "n_val_rays": len(x_val),
         "n_views": {s: len(data.split(s)) for s in ("train", "val", "test")},
         "image_size": list(data.size),
         "epochs": epoch,
-        "best_epoch": best["epoch"],
-        "best_val_loss": best["val_loss"],
-        "best_val_psnr": best.get("val_psnr"),
-        "interrupted": interrupted,
+        "best_epoch": best.epoch,
+        "best_val_loss": best.val_loss,
+        "best_val_psnr": best.val_psnr,
+        "interrupted": run.interrupted,
         "config": asdict(config),
         "embedding_info": embedding.info,
         "torch_threads": torch.get_num_threads(),
         "device": str(dev),
-        "history": history,
+        "history": run.history,
     }
     save_state(
         out_dir / MODEL_NAME,
-        {"state_dict": best["state"], "in_features": embedding.dim, "config": asdict(config)},
+        {"state_dict": best.weights, "in_features": embedding.dim, "config": asdict(config)},
         "field-model",
     )
     save_array(out_dir / "embedding.npy", embedding.vertex_features)
