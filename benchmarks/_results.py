@@ -1,13 +1,18 @@
 """Writing a benchmark's section, benchmarks/results/<tag>.md (shared by the scripts here).
 
 benchmarks/RESULTS.md is the hand-written front page that links to the sections; a ``--record``
-run overwrites its section's file whole (history is git's)."""
+run overwrites its section's file whole (history is git's). A script opens its text with
+:func:`header` (command, commit, machine, date), adds its ``--record`` (and ``--json OUT``) with
+:func:`add_output_arguments` and ends with :func:`finish` (print, write the JSON, record)."""
 
 from __future__ import annotations
 
+import argparse
+import datetime
 import json
 import os
 import platform
+import shlex
 import subprocess
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -66,6 +71,70 @@ def machine() -> str:
     except OSError:
         pass
     return f"{platform.machine()}{f' ({model})' if model else ''}, {os.cpu_count()} cores"
+
+
+def command_line(options: str | None = None) -> str:
+    """``python benchmarks/<kind>/<script>.py OPTIONS``: the script that runs (``sys.argv[0]``),
+    relative to the repository root, then ``options`` — by default the command line's own
+    (``sys.argv[1:]``, shell-quoted). A script that records its effective settings, defaults
+    included, passes them as ``options``."""
+    script = Path(sys.argv[0]).resolve()
+    if script.is_relative_to(ROOT):
+        script = script.relative_to(ROOT)
+    if options is None:
+        options = shlex.join(sys.argv[1:])
+    return f"python {script.as_posix()}{f' {options}' if options else ''}"
+
+
+def header(
+    options: str | None = None,
+    *,
+    commit: str | None = None,
+    commit_note: str = "the last commit of src/",
+    machine_note: str = "",
+    date_note: str = "",
+    command_note: str = "",
+) -> str:
+    """The four lines a section opens with, each ending in a Markdown line break (two spaces), with
+    no newline after the last::
+
+        Command: `python benchmarks/<kind>/<script>.py OPTIONS`COMMAND_NOTE
+        Commit: COMMIT (COMMIT_NOTE)
+        Machine: <machine()>MACHINE_NOTE
+        Date: <today, ISO>DATE_NOTE
+
+    ``options``: as :func:`command_line`. ``commit``: None (the default): :func:`code_commit` of
+    src/; ``commit_note`` "" leaves out the brackets. The notes follow their line's value as given
+    (``machine_note=", torch 2.5 (2 threads)"``)."""
+    commit = code_commit() if commit is None else commit
+    return "\n".join(
+        [
+            f"Command: `{command_line(options)}`{command_note}  ",
+            f"Commit: {commit}{f' ({commit_note})' if commit_note else ''}  ",
+            f"Machine: {machine()}{machine_note}  ",
+            f"Date: {datetime.date.today().isoformat()}{date_note}  ",
+        ]
+    )
+
+
+def add_output_arguments(parser: argparse.ArgumentParser, json_help: str | None = None) -> None:
+    """``--record`` (write the section, :func:`record_section`) and, with ``json_help``, ``--json
+    OUT`` (the raw rows, for :func:`finish`)."""
+    if json_help is not None:
+        parser.add_argument("--json", type=Path, default=None, metavar="OUT", help=json_help)
+    parser.add_argument(
+        "--record", action="store_true", help="write the figures into their section, benchmarks/results/"
+    )
+
+
+def finish(args: argparse.Namespace, tag: str, title: str, text: str, data=None) -> None:
+    """A script's end: print ``text``; with ``--json OUT`` write ``data`` there (indented JSON);
+    with ``--record`` write ``text`` as section ``tag`` under ``title`` (:func:`record_section`)."""
+    print(text)
+    if data is not None and getattr(args, "json", None):
+        args.json.write_text(json.dumps(data, indent=1))
+    if args.record:
+        record_section(tag, title, text)
 
 
 def restart_with_huge_pages() -> None:

@@ -34,8 +34,6 @@ cores, the load average beside them (``<!-- denoise-speed:begin/end -->``).
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
 import sys
 import time
@@ -44,7 +42,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import split_of  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
+from _results import add_output_arguments, code_commit, finish, header, run_jobs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
@@ -160,11 +158,12 @@ def _speed(args) -> str:
     verdict = "met" if command_seconds <= 60 else f"NOT met ({command_seconds / 60 - 1:.0%} over)"
     budget = f" --epochs {args.epochs}" if args.epochs != 2000 else ""
     return (
-        f"Command: `python benchmarks/reproduction/bench_denoise.py --speed{budget}{' --record' if args.record else ''}`  \n"
-        f"Commit: {code_commit()} (the last commit of src/)  \n"
-        f"Machine: {machine()}, torch {torch.__version__} "
-        f"({torch.get_num_threads()} threads); load average before {load_before[0]:.2f}, after "
-        f"{os.getloadavg()[0]:.2f}  \nDate: {datetime.date.today().isoformat()}  \n"
+        header(
+            f"--speed{budget}{' --record' if args.record else ''}",
+            machine_note=f", torch {torch.__version__} ({torch.get_num_threads()} threads); "
+            f"load average before {load_before[0]:.2f}, after {os.getloadavg()[0]:.2f}",
+        )
+        + "\n"
         f"dmp-dragon ({mesh.n_vertices:,} vertices), `ggconv denoise NOISY` with its defaults "
         f"({record['method']}, the whole command with a picture): **{command_seconds:.1f} s** (target 60 s: "
         f"{verdict}); MAD {record['MAD_noisy']:.2f}° → {record['MAD']:.2f}°.  \n"
@@ -174,8 +173,8 @@ def _speed(args) -> str:
 
 
 def _table(rows, args, commit: str) -> str:
-    cmd = (
-        f"python benchmarks/reproduction/bench_denoise.py --epochs {args.epochs} "
+    options = (
+        f"--epochs {args.epochs} "
         + (f"--mi-copies {args.mi_copies} --mi-epochs {args.mi_epochs} " if args.mi_copies else "--no-mi ")
         + f"--jobs {args.jobs} --threads {args.threads}"
         + (f" --meshes {' '.join(args.meshes)}" if args.meshes else "")
@@ -196,11 +195,13 @@ def _table(rows, args, commit: str) -> str:
         ]
     )
     head = (
-        f"Command: `{cmd}`  \n"
-        f"Commit: {commit} (every row)  \n"
-        f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} "
-        f"thread(s) each  \n"
-        f"Date: {datetime.date.today().isoformat()}  \n"
+        header(
+            options,
+            commit=commit,
+            commit_note="every row",
+            machine_note=f", {args.jobs} job(s) at {args.threads} thread(s) each",
+        )
+        + "\n"
         f"G-GNN: 6 non-parametric E-GGC layers, L3 only, {args.epochs} epochs (single instance); defaults "
         f"{DEFAULTS}, `--preset paper` {PAPER}; multiple instance: the defaults, {args.mi_copies} copies, "
         f"{args.mi_epochs} epochs, inference on noisy.obj with its own operators and frame. MAD in degrees "
@@ -261,7 +262,6 @@ def main() -> None:
     parser.add_argument(
         "--threads", type=int, default=None, help="torch threads per job (default: cores / jobs)"
     )
-    parser.add_argument("--json", type=Path, default=None, help="also write the raw rows here")
     parser.add_argument(
         "--keep",
         type=Path,
@@ -269,13 +269,11 @@ def main() -> None:
         help="finished folders are kept here and not rerun (default: ggconv-out/bench-denoise)",
     )
     parser.add_argument("--speed", action="store_true", help="time the dmp-dragon speed target instead")
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser, json_help="also write the raw rows here")
     args = parser.parse_args()
     if args.speed:
         text = _speed(args)
-        print(text)
-        if args.record:
-            record_section("denoise-speed", "Mesh denoising (Task E): the speed target", text)
+        finish(args, "denoise-speed", "Mesh denoising (Task E): the speed target", text)
         return
     if args.no_mi:
         args.mi_copies = 0
@@ -299,11 +297,7 @@ def main() -> None:
     if args.record and others:
         sys.exit(f"error: kept rows of other commits ({', '.join(map(str, others))}) in {keep}; rerun them")
     text = _table(rows, args, commit)
-    print(text)
-    if args.json:
-        args.json.write_text(json.dumps(rows, indent=1))
-    if args.record:
-        record_section("denoise", "Mesh denoising (Task E)", text)
+    finish(args, "denoise", "Mesh denoising (Task E)", text, rows)
 
 
 if __name__ == "__main__":

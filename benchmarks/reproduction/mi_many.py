@@ -15,14 +15,13 @@ the evaluation folders are read only to score. ``--record`` writes the section `
 from __future__ import annotations
 
 import argparse
-import datetime
 import sys
 import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import SYNTHETIC_TUNING, TUNING, split_of  # noqa: E402
-from _results import code_commit, machine, record_section  # noqa: E402
+from _results import add_output_arguments, code_commit, finish, header  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes"
@@ -40,7 +39,7 @@ def main() -> None:
         "--epochs", type=int, default=50, help="passes over the copies (default 50, denoise-train's)"
     )
     parser.add_argument("--out", type=Path, default=Path("ggconv-out") / "mi-many")
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     import numpy as np
     import torch
@@ -118,10 +117,11 @@ def main() -> None:
     wins = sum(r["mi"] < min(r["taubin"], r["bilateral"]) for r in rows)
     text = "\n".join(
         [
-            f"Command: `python benchmarks/reproduction/mi_many.py --copies {args.copies} --epochs {args.epochs} --record`  ",
-            f"Commit: {commit} (the last commit of src/)  ",
-            f"Machine: {machine()}, torch {torch.__version__} ({torch.get_num_threads()} threads)  ",
-            f"Date: {datetime.date.today().isoformat()}  ",
+            header(
+                f"--copies {args.copies} --epochs {args.epochs} --record",
+                commit=commit,
+                machine_note=f", torch {torch.__version__} ({torch.get_num_threads()} threads)",
+            ),
             "",
             f"One G-GNN (`ggconv denoise-train`, its defaults: {dn.DenoiseConfig().layers} E-GGC layers, p "
             f"{dn.DenoiseConfig().p:g}) trained on {args.copies} noisy copies (levels 0.1:0.5) of {len(sources)} clean "
@@ -137,11 +137,7 @@ def main() -> None:
             f"{means['bilateral']:.2f}°)",
         ]
     )
-    print(text)
-    if args.record:
-        record_section(
-            "mi-many", "Task E: one G-GNN for many meshes (multiple instance, unseen meshes)", text
-        )
+    finish(args, "mi-many", "Task E: one G-GNN for many meshes (multiple instance, unseen meshes)", text)
 
 
 if __name__ == "__main__":

@@ -24,14 +24,13 @@ convergence or its cap) with the machine's load recorded (section ``cmodes-speed
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import add_output_arguments, finish, header, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -99,14 +98,14 @@ def _speed(args) -> str:
             f"| {label} | {stop} | {seconds:.1f} | {m['seconds']:.1f} | {m['SR']['mean']:.2e} | "
             f"{m['sparsity']['mean']:.3f} |"
         )
-    cmd = (
-        f"python benchmarks/reproduction/reproduce_cmodes.py --speed --epochs {args.epochs} --admm-iters {args.admm_iters} "
-        f"--threads {args.threads}{' --record' if args.record else ''}"
-    )
     return (
-        f"Command: `{cmd}`  \nMachine: {machine()}, torch "
-        f"{torch.__version__} ({torch.get_num_threads()} threads); load average before {load_before[0]:.2f}, "
-        f"after {os.getloadavg()[0]:.2f}  \nDate: {datetime.date.today().isoformat()}  \n"
+        header(
+            f"--speed --epochs {args.epochs} --admm-iters {args.admm_iters} "
+            f"--threads {args.threads}{' --record' if args.record else ''}",
+            machine_note=f", torch {torch.__version__} ({torch.get_num_threads()} threads); "
+            f"load average before {load_before[0]:.2f}, after {os.getloadavg()[0]:.2f}",
+        )
+        + "\n"
         f"{name} ({mesh.n_vertices:,} vertices), p = {p}, Ne = {args.ne}, default --sparsity of each method. "
         "Wall = the whole run (operators built once before; pictures not drawn); solver = the run's own "
         "`seconds` (training or iterations only).\n\n"
@@ -124,7 +123,7 @@ def main():
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("ggconv-out") / "reproduce-cmodes")
     parser.add_argument("--speed", action="store_true", help="time the speed target's two runs instead")
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     import numpy as np
     import torch
@@ -132,9 +131,7 @@ def main():
     torch.set_num_threads(args.threads)
     if args.speed:
         text = _speed(args)
-        print(text)
-        if args.record:
-            record_section("cmodes-speed", "Task C: the speed target", text)
+        finish(args, "cmodes-speed", "Task C: the speed target", text)
         return
 
     from ggconv import build_operators, load_mesh, metrics
@@ -219,14 +216,14 @@ def main():
         say(line)
     say(f"total {time.perf_counter() - t_all:.0f} s")
     if args.record:
-        cmd = (
-            f"python benchmarks/reproduction/reproduce_cmodes.py{f' --epochs {args.epochs}' if args.epochs else ''} "
-            f"--admm-iters {args.admm_iters} --record"
-        )
         text = (
-            f"Command: `{cmd}`  \nCommit: {code_commit()}  \nMachine: {machine()} "
-            f"(shared with other jobs), torch {torch.__version__} ({args.threads} thread{'s' if args.threads > 1 else ''})  \n"
-            f"Date: {datetime.date.today()}  \n"
+            header(
+                f"{f'--epochs {args.epochs} ' if args.epochs else ''}--admm-iters {args.admm_iters} --record",
+                commit_note="",
+                machine_note=f" (shared with other jobs), torch {torch.__version__} "
+                f"({args.threads} thread{'s' if args.threads > 1 else ''})",
+            )
+            + "\n"
             f"Ne = {args.ne}; G-GNN = GGNN(3, Ne, Ne, [p-GGC]) (28) trained with the loss (59), "
             f"training {TRAINING}{f' but {args.epochs} epochs' if args.epochs else ''} (a fixed budget) through the "
             "orthonormal output, then localized within the span (ADMM on (24) over rotations, weight S); the "

@@ -30,7 +30,6 @@ timed against the 10-minute target, rays per second and the machine's load recor
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
 import sys
@@ -38,7 +37,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import add_output_arguments, code_commit, finish, header, record_section  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[2]
 SPOT = ROOT.parent / "shared" / "meshes" / "spot"
@@ -169,11 +168,12 @@ def _speed(args) -> None:
     after = _load()
     verdict = "met" if wall <= SPEED_TARGET_S else "NOT met"
     lines = [
-        f"Command: `python benchmarks/reproduction/reproduce_fields.py --speed{' --epochs ' + str(args.epochs) if args.epochs != FieldConfig.epochs else ''}"
-        f"{' --threads ' + str(args.threads) if args.threads else ''} --record`  ",
-        f"Machine: {machine()}, torch {torch.__version__} "
-        f"({torch.get_num_threads()} threads); before: {before}; after: {after}  ",
-        f"Date: {datetime.date.today()}  ",
+        header(
+            f"--speed{' --epochs ' + str(args.epochs) if args.epochs != FieldConfig.epochs else ''}"
+            f"{' --threads ' + str(args.threads) if args.threads else ''} --record",
+            machine_note=f", torch {torch.__version__} ({torch.get_num_threads()} threads); "
+            f"before: {before}; after: {after}",
+        ),
         "",
         f"One `ggconv field` run, --embedding ggnn --ne 35, {m['epochs']} epochs, on spot with "
         f"{m['n_views']['train']} training views of {m['image_size'][0]}x{m['image_size'][1]} "
@@ -192,9 +192,7 @@ def _speed(args) -> None:
         f"Test PSNR {m['psnr']['mean']:.2f} dB, DSSIM {m['dssim']['mean']:.4f} (seed 0).",
     ]
     text = "\n".join(lines)
-    print(text)
-    if args.record:
-        record_section("fields-speed", "Task D: intrinsic neural field speed", text)
+    finish(args, "fields-speed", "Task D: intrinsic neural field speed", text)
 
 
 def main():
@@ -215,7 +213,7 @@ def main():
     parser.add_argument("--out", type=Path, default=Path("ggconv-out") / "reproduce-fields")
     parser.add_argument("--speed", action="store_true", help="time one N = 35 ggnn run instead of the sweep")
     parser.add_argument("--quiet", action="store_true")
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     parser.add_argument(
         "--tag",
         default="fields",
@@ -272,12 +270,12 @@ def main():
                     )
 
     # ------------------------------------------------------------------ the table
-    header = (
+    columns = (
         "| N | "
         + " | ".join(f"{LABELS[e]} PSNR (dB) | DSSIM" for e in args.embeddings)
         + " | SR ggnn / lbo |"
     )
-    rows = [header, "|---|" + "---|---|" * len(args.embeddings) + "---|"]
+    rows = [columns, "|---|" + "---|---|" * len(args.embeddings) + "---|"]
     checks, summary = [], {}
     for ne in args.ne:
         cells = []
@@ -338,8 +336,8 @@ def main():
         and args.epochs >= FieldConfig.epochs
         and args.ggnn_epochs is None
     )
-    cmd = (
-        "python benchmarks/reproduction/reproduce_fields.py" + f" --ne {' '.join(map(str, args.ne))}"
+    options = (
+        f"--ne {' '.join(map(str, args.ne))}"
         f" --embeddings {' '.join(args.embeddings)} --seeds {' '.join(map(str, args.seeds))}"
         f" --epochs {args.epochs} --size {args.size} --split {args.split}"
         + (f" --ggnn-epochs {args.ggnn_epochs}" if args.ggnn_epochs is not None else "")
@@ -389,11 +387,11 @@ def main():
     worst_eor = max(means.values(), default=0.0)
     text = "\n".join(
         [
-            f"Command: `{cmd}`  ",
-            f"Commit: {code_commit()} (the last commit of src/; every run of the table, kept under --out/<commit>/)  ",
-            f"Machine: {machine()} (shared with other jobs), torch {torch.__version__} "
-            f"({torch.get_num_threads()} threads)  ",
-            f"Date: {datetime.date.today()}  ",
+            header(
+                options,
+                commit_note="the last commit of src/; every run of the table, kept under --out/<commit>/",
+                machine_note=f" (shared with other jobs), torch {torch.__version__} ({torch.get_num_threads()} threads)",
+            ),
             "",
             label,
             "",

@@ -20,7 +20,6 @@ doubles as the speed benchmark (ms per epoch, peak memory): run it alone on the 
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import resource
 import sys
@@ -28,7 +27,7 @@ from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import add_output_arguments, code_commit, finish, header  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -249,7 +248,7 @@ def main():
         help="Task A: compute only the preset and default rows (finished candidate rows are still shown)",
     )
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     if not MESHES.exists():
         sys.exit(f"error: {MESHES} not found (the shared meshes are needed)")
@@ -260,12 +259,14 @@ def main():
     commit = code_commit()
     out = ROOT / "ggconv-out" / "reproduce-spectral" / commit  # one commit of src/ per table
     text = [
-        f"Command: `python benchmarks/reproduction/reproduce_spectral.py --only {' '.join(args.only)}"
-        f"{' --no-candidates' if args.no_candidates else ''}{f' --threads {args.threads}' if args.threads else ''}"
-        f"{' --record' if args.record else ''}`  ",
-        f"Commit: {commit} (the last commit of src/; every row, kept under ggconv-out/reproduce-spectral/<commit>/)  ",
-        f"Machine: {machine()}, torch {torch.__version__} ({torch.get_num_threads()} threads)  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
+        header(
+            f"--only {' '.join(args.only)}"
+            f"{' --no-candidates' if args.no_candidates else ''}{f' --threads {args.threads}' if args.threads else ''}"
+            f"{' --record' if args.record else ''}",
+            commit=commit,
+            commit_note="the last commit of src/; every row, kept under ggconv-out/reproduce-spectral/<commit>/",
+            machine_note=f", torch {torch.__version__} ({torch.get_num_threads()} threads)",
+        ),
         "Definitions: ER (57) with the squared norm, EOR (56), SR = ||M - M^(Ne)||_F / n_v with "
         "M^(Ne) = x xᵀ V (26), (27) first form (docs/paper.md#metrics); all in the normalized frame, float64. "
         "Settings: `paper` = `--preset paper`, `adam-raw` = `--preset adam-raw` (both the raw output), "
@@ -299,13 +300,12 @@ def main():
             )
         text += table4_text(rows)
     text = "\n".join(text)
-    print(text)
-    if args.record:
-        record_section(
-            "spectral",
-            "Tasks A and B: learned eigenfunctions and reconstruction (paper's figures beside ours)",
-            text,
-        )
+    finish(
+        args,
+        "spectral",
+        "Tasks A and B: learned eigenfunctions and reconstruction (paper's figures beside ours)",
+        text,
+    )
 
 
 if __name__ == "__main__":

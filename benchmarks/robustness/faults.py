@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import datetime
 import io
 import json
 import os
@@ -618,14 +617,14 @@ def sigkills(
 
 # ----------------------------------------------------------------------------- the record
 def main() -> None:
-    from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+    from _results import add_output_arguments, finish, header  # noqa: E402  (benchmarks/ is on sys.path)
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--kills", type=int, default=3, help="worker processes killed per batch (default 3)")
     parser.add_argument("--sigkills", type=int, default=20, help="SIGKILLed runs (default 20)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--work", type=Path, default=ROOT / "ggconv-out" / "faults")
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     if args.work.exists():
         shutil.rmtree(args.work)
@@ -642,11 +641,12 @@ def main() -> None:
     for row in rows:
         print(json.dumps(row), flush=True)
     text = (
-        f"Command: `python benchmarks/robustness/faults.py --kills {args.kills} --sigkills {args.sigkills} --seed {args.seed}"
-        f"{' --record' if args.record else ''}`  \n"
-        f"Commit: {code_commit()} (the last commit of src/)  \n"
-        f"Machine: {machine()}; every command one thread (OMP_NUM_THREADS=1)  \n"
-        f"Date: {datetime.date.today().isoformat()}; {time.perf_counter() - t0:.0f} s in all  \n\n"
+        header(
+            f"--kills {args.kills} --sigkills {args.sigkills} --seed {args.seed}{' --record' if args.record else ''}",
+            machine_note="; every command one thread (OMP_NUM_THREADS=1)",
+            date_note=f"; {time.perf_counter() - t0:.0f} s in all",
+        )
+        + "\n\n"
         "| fault | faults injected | runs | runs completed | meshes/runs lost | outputs corrupted |\n"
         "|---|---|---|---|---|---|\n"
         + "".join(
@@ -665,9 +665,7 @@ def main() -> None:
         + "; ".join(f"`{r['message']}`" for r in rows if r["fault"].startswith("disk full"))
         + ".\n"
     )
-    print(text)
-    if args.record:
-        record_section("faults", "Faults: injected and counted (issue 29)", text)
+    finish(args, "faults", "Faults: injected and counted (issue 29)", text)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import datetime
 import io
 import json
 import os
@@ -51,7 +50,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import add_output_arguments, code_commit, finish, header  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -686,7 +685,7 @@ def main() -> None:
         help="model and checkpoint files to generate and read (default 300)",
     )
     parser.add_argument("--work", type=Path, default=ROOT / "ggconv-out" / "fuzz", help="where the files go")
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     # imported once, before the forks (each child would otherwise import torch and trimesh itself)
@@ -754,13 +753,14 @@ def main() -> None:
     largest = max(rows, key=lambda r: r["peak_bytes"])
     bad = [r for r in rows + staged + state_rows if r["class"] not in ("ok", "clean error")]
     text = (
-        f"Command: `python benchmarks/robustness/fuzz_inputs.py --count {args.count} --state-files {args.state_files} "
-        f"--seed {args.seed}"
-        f"{' --record' if args.record else ''}`  \n"
-        f"Commit: {commit} (the last commit of src/)  \n"
-        f"Machine: {machine()}; one file at a time, `ggconv info FILE --json "
-        f"--no-cache` in a forked child, {args.timeout:g} s and {args.memory_gib:g} GiB limits  \n"
-        f"Date: {datetime.date.today().isoformat()}  \n\n"
+        header(
+            f"--count {args.count} --state-files {args.state_files} --seed {args.seed}"
+            f"{' --record' if args.record else ''}",
+            commit=commit,
+            machine_note="; one file at a time, `ggconv info FILE --json --no-cache` in a forked child, "
+            f"{args.timeout:g} s and {args.memory_gib:g} GiB limits",
+        )
+        + "\n\n"
         f"{len(rows)} files from {len(_seeds())} seeds (the seeds themselves: {'all ok' if seeds_ok else 'NOT all ok'}), "
         f"{time.perf_counter() - t0:.0f} s in all; slowest {slowest['seconds']:.1f} s ({slowest['file']}), "
         f"largest resident memory {largest['peak_bytes'] / 2**20:.0f} MiB ({largest['file']}).\n\n"
@@ -793,11 +793,7 @@ def main() -> None:
             f"| {r['file']} {r.get('command', r.get('reader', 'info'))} | {r['class']} | {r['stderr'].replace('|', '/')[:160]} |\n"
             for r in bad[:40]
         )
-    print(text)
-    if args.record:
-        record_section(
-            "fuzz", "Reliability: fuzzed inputs through `ggconv info`, then eigen and denoise", text
-        )
+    finish(args, "fuzz", "Reliability: fuzzed inputs through `ggconv info`, then eigen and denoise", text)
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import code_commit, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import add_output_arguments, code_commit, command_line, finish  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED = ROOT.parent / "shared" / "meshes"
@@ -155,26 +155,21 @@ def compare(a: dict, b: dict, names: tuple[str, str]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--src", type=Path, default=ROOT / "src", help="the sources to run (a src/ folder)")
-    parser.add_argument("--json", type=Path, default=None, help="write the fingerprints here")
     parser.add_argument("--compare", nargs=2, type=Path, metavar=("A.json", "B.json"))
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser, json_help="write the fingerprints here")
     args = parser.parse_args()
     if args.compare:
         a, b = (json.loads(p.read_text()) for p in args.compare)
         text = (
-            f"Command: `python benchmarks/robustness/same_figures.py --src SRC --json X.json` at each commit, then "
-            f"`python benchmarks/robustness/same_figures.py --compare A.json B.json{' --record' if args.record else ''}`  \n"
+            f"Command: `{command_line('--src SRC --json X.json')}` at each commit, then "
+            f"`{command_line('--compare A.json B.json' + (' --record' if args.record else ''))}`  \n"
             f"Commits: {a['commit']} (before issue 15) and {b['commit']}  \n"
             f"Date: {datetime.date.today().isoformat()}  \n\n"
             + __doc__.split("\n\n")[2].strip()
             + "\n\n"
             + compare(a, b, (a["commit"], b["commit"]))
         )
-        print(text)
-        if args.record:
-            record_section(
-                "same-figures", "Issue 15: the same figures before and after the reorganization", text
-            )
+        finish(args, "same-figures", "Issue 15: the same figures before and after the reorganization", text)
         return
     if not SHARED.is_dir():
         raise SystemExit(f"skipped: {SHARED} is absent (the shared meshes)")

@@ -30,12 +30,11 @@ and the choice into benchmarks/RESULTS.md.
 from __future__ import annotations
 
 import argparse
-import datetime
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import CMODES_CODE, code_commit, machine, record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import CMODES_CODE, add_output_arguments, code_commit, finish, header, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -125,7 +124,7 @@ def main():
     parser.add_argument("--ne", type=int, default=50)
     parser.add_argument("--epochs", type=int, default=None, help="G-GNN epochs (default: cmodes' own)")
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     for name, _ in TUNING:
         if not (MESHES / name).exists():
@@ -189,12 +188,14 @@ def main():
         choice["ggnn"] = min(ok, key=lambda k: mean_sparsity(ggnn[k])) if ok else None
 
     lines = [
-        f"Command: `python benchmarks/search/search_cmodes.py --admm-iters {args.admm_iters} --jobs {args.jobs}"
-        f"{f' --epochs {args.epochs}' if args.epochs else ''}"
-        f"{' --record' if args.record else ''}`  ",
-        f"Commit: {commit}  ",
-        f"Machine: {machine()}, {args.jobs} job(s) at 1 thread  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
+        header(
+            f"--admm-iters {args.admm_iters} --jobs {args.jobs}"
+            f"{f' --epochs {args.epochs}' if args.epochs else ''}"
+            f"{' --record' if args.record else ''}",
+            commit=commit,
+            commit_note="",
+            machine_note=f", {args.jobs} job(s) at 1 thread",
+        ),
         f"Tuning set (no Task C evaluation mesh): {', '.join(f'{n} (p = {p})' for n, p in TUNING)}; Ne = {args.ne}. "
         "ADMM capped at the iterations given; the G-GNN with ggconv's default training. sparsity = mean fraction "
         "of entries above 1e-3 of their mode's max |ψ| (the first Ne eigenvectors: "
@@ -231,9 +232,7 @@ def main():
         "(DEFAULT_SPARSITY and DEFAULT_LAYER_LAM in src/ggconv/tasks/cmodes.py).",
     ]
     text = "\n".join(lines) + "\n"
-    print(text)
-    if args.record:
-        record_section("cmodes-search", "Task C: the search behind the cmodes defaults", text)
+    finish(args, "cmodes-search", "Task C: the search behind the cmodes defaults", text)
 
 
 if __name__ == "__main__":

@@ -15,9 +15,7 @@ MAD (ties: faster) becomes ``ggconv.denoise.DEFAULTS`` (with the Adam learning r
 from __future__ import annotations
 
 import argparse
-import datetime
 import itertools
-import json
 import os
 import sys
 import time
@@ -25,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
+from _results import add_output_arguments, code_commit, finish, header, run_jobs  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
@@ -82,15 +80,14 @@ def _table(rows, args) -> str:
     settings = list(dict.fromkeys((r["p"], r["lam"], r["K"], r["width"], r["lr"]) for r in rows))
     by = {(r["mesh"], r["p"], r["lam"], r["K"], r["width"], r["lr"]): r for r in rows}
     noisy = {r["mesh"]: r["MAD_noisy"] for r in rows}
-    cmd = (
-        f"python benchmarks/search/search_denoise.py --meshes {' '.join(meshes)} --epochs {args.epochs} "
-        f"--grid {args.grid} --jobs {args.jobs}{' --record' if args.record else ''}"
-    )
     head = (
-        f"Command: `{cmd}`  \n"
-        f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} "
-        f"thread(s) each (the machine was shared; seconds are indicative only)  \n"
-        f"Date: {datetime.date.today().isoformat()}  \n"
+        header(
+            f"--meshes {' '.join(meshes)} --epochs {args.epochs} "
+            f"--grid {args.grid} --jobs {args.jobs}{' --record' if args.record else ''}",
+            machine_note=f", {args.jobs} job(s) at {args.threads} "
+            "thread(s) each (the machine was shared; seconds are indicative only)",
+        )
+        + "\n"
         "Single-instance G-GNN: 6 non-parametric E-GGC layers, L3 only, Adam, seed 0; "
         "MAD (degrees) against clean.obj after the last epoch (never the best epoch)\n\n"
         "| p | λ | K | F | lr | " + " | ".join(meshes) + " | mean MAD | mean s |\n"
@@ -133,14 +130,13 @@ def main() -> None:
     parser.add_argument(
         "--threads", type=int, default=None, help="torch threads per job (default: cores / jobs)"
     )
-    parser.add_argument("--json", type=Path, default=None, help="also write the raw rows here")
     parser.add_argument(
         "--keep",
         type=Path,
         default=ROOT / "ggconv-out" / "search-denoise",
         help="finished runs are kept under DIR/<commit of src/>/ and not rerun (default: ggconv-out/search-denoise)",
     )
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser, json_help="also write the raw rows here")
     args = parser.parse_args()
     args.threads = args.threads or max(1, (os.cpu_count() or 1) // args.jobs)
     outside = [m for m in args.meshes if m not in TUNING]
@@ -161,11 +157,7 @@ def main() -> None:
         key=lambda j: f"{j[0].name}-p{j[1]:g}-lam{j[2]:g}-K{j[3]}-F{j[4]}-lr{j[5]:g}-e{j[6]}",
     )
     text = _table(rows, args)
-    print(text)
-    if args.json:
-        args.json.write_text(json.dumps(rows, indent=1))
-    if args.record:
-        record_section("denoise-search", "Denoising defaults (Task E): the search", text)
+    finish(args, "denoise-search", "Denoising defaults (Task E): the search", text, rows)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ The method is deterministic, so one run per cell. ``--record`` writes the sectio
 from __future__ import annotations
 
 import argparse
-import datetime
 import itertools
 import sys
 import time
@@ -27,7 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import TUNING, split_of  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, machine, record_section  # noqa: E402
+from _results import add_output_arguments, code_commit, finish, header  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT.parent / "shared" / "meshes" / "denoise"
@@ -69,7 +68,7 @@ def main() -> None:
     parser.add_argument(
         "--grid", choices=tuple(GRIDS), default="final", help="the grid to search (default final)"
     )
-    parser.add_argument("--record", action="store_true", help="write the tables into benchmarks/RESULTS.md")
+    add_output_arguments(parser)
     args = parser.parse_args()
     if args.record and args.grid != "final":
         raise SystemExit("error: --record writes the final grid's section; run an earlier grid without it")
@@ -159,10 +158,7 @@ def main() -> None:
     )
     text = "\n".join(
         [
-            "Command: `python benchmarks/search/search_normals.py --record`  ",
-            f"Commit: {commit} (the last commit of src/)  ",
-            f"Machine: {machine()}, torch {torch.__version__} (1 thread)  ",
-            f"Date: {datetime.date.today().isoformat()}  ",
+            header("--record", commit=commit, machine_note=f", torch {torch.__version__} (1 thread)"),
             "",
             "`--method eggc-normals`: the non-parametric E-GGC layer (49) on the dual graph of faces "
             "(unit weights between edge-adjacent faces, the normalized Laplacian (15)), acting on the unit face "
@@ -182,9 +178,7 @@ def main() -> None:
             *lines,
         ]
     )
-    print(text)
-    if args.record:
-        record_section("normals-search", "Task E: E-GGC on face normals (eggc-normals)", text)
+    finish(args, "normals-search", "Task E: E-GGC on face normals (eggc-normals)", text)
 
 
 if __name__ == "__main__":

@@ -40,7 +40,6 @@ their clean meshes are read only to score. ``--record`` writes the section ``smo
 from __future__ import annotations
 
 import argparse
-import datetime
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
@@ -48,7 +47,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import SYNTHETIC_SEED, SYNTHETIC_TUNING, TUNING, split_of  # noqa: E402
-from _results import code_commit, machine, record_section  # noqa: E402
+from _results import add_output_arguments, code_commit, finish, header  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes"
@@ -230,7 +229,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--jobs", type=int, default=2, help="worker processes, one thread each (default 2)")
-    parser.add_argument("--record", action="store_true", help="write the tables into benchmarks/RESULTS.md")
+    add_output_arguments(parser)
     args = parser.parse_args()
     import numpy as np
     import torch
@@ -319,10 +318,11 @@ def main() -> None:
     )
     text = "\n".join(
         [
-            "Command: `python benchmarks/search/search_smooth.py --record`  ",
-            f"Commit: {commit} (the last commit of src/)  ",
-            f"Machine: {machine()}, torch {torch.__version__} ({args.jobs} jobs at 1 thread)  ",
-            f"Date: {datetime.date.today().isoformat()}  ",
+            header(
+                "--record",
+                commit=commit,
+                machine_note=f", torch {torch.__version__} ({args.jobs} jobs at 1 thread)",
+            ),
             "",
             "`--eggc-smooth auto`: after the E-GGC normal filter (its defaults from normals-search), where the "
             "filtered mesh's Gauss-map spread exceeds τ the noisy mesh filtered again at p_c for R_c rounds, then "
@@ -353,9 +353,7 @@ def main() -> None:
             *lines,
         ]
     )
-    print(text)
-    if args.record:
-        record_section("smooth-search", "Task E: smoothing after the normal filter (--eggc-smooth)", text)
+    finish(args, "smooth-search", "Task E: smoothing after the normal filter (--eggc-smooth)", text)
 
 
 if __name__ == "__main__":

@@ -25,13 +25,12 @@ skipped when rerun. ``--record`` writes the table into benchmarks/RESULTS.md.
 from __future__ import annotations
 
 import argparse
-import datetime
 import math
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import SPECTRAL_CODE, code_commit, machine, record_section, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import SPECTRAL_CODE, add_output_arguments, code_commit, finish, header, run_jobs  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -171,7 +170,7 @@ def main():
     parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     parser.add_argument(
         "--tag",
         default="spectral-search",
@@ -227,12 +226,14 @@ def main():
         + " | ER (geo. mean) | worst SR÷SR_L | worst EOR | seconds (sum) | probe s (41k vertices) |"
     )
     lines = [
-        f"Command: `python benchmarks/search/search_spectral.py --ne {args.ne} --jobs {args.jobs} --threads {args.threads}"
-        f"{' --settings ' + ' '.join(repr(s) for s in args.settings) if args.settings != list(SETTINGS) else ''}"
-        f"{' --tag ' + args.tag if args.tag != 'spectral-search' else ''} --record`  ",
-        f"Commit: {commit} (the last commit of the code these runs execute)  ",
-        f"Machine: {machine()}, {args.jobs} job(s) at {args.threads} thread(s)  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
+        header(
+            f"--ne {args.ne} --jobs {args.jobs} --threads {args.threads}"
+            f"{' --settings ' + ' '.join(repr(s) for s in args.settings) if args.settings != list(SETTINGS) else ''}"
+            f"{' --tag ' + args.tag if args.tag != 'spectral-search' else ''} --record",
+            commit=commit,
+            commit_note="the last commit of the code these runs execute",
+            machine_note=f", {args.jobs} job(s) at {args.threads} thread(s)",
+        ),
         f"Tuning set (no evaluation mesh): {', '.join(TUNING)}; Ne = {args.ne}; one parametric S-GGC layer. "
         "SR÷SR_L = SR of the learned basis over SR of the first Ne Lanczos eigenvectors (< 1: the learned "
         "basis reconstructs the shape better). Settings are SpectralConfig fields over `BASE` in the "
@@ -259,10 +260,8 @@ def main():
         f"Chosen: **{chosen}**" + (f" ({SETTINGS[chosen]})" if chosen else " (none eligible)") + ".",
     ]
     text = "\n".join(lines) + "\n"
-    print(text)
-    if args.record:
-        title = "Spectral training defaults: the search on the tuning set (Tasks A-D)"
-        record_section(args.tag, title if args.tag == "spectral-search" else f"{title}, {args.tag}", text)
+    title = "Spectral training defaults: the search on the tuning set (Tasks A-D)"
+    finish(args, args.tag, title if args.tag == "spectral-search" else f"{title}, {args.tag}", text)
 
 
 if __name__ == "__main__":

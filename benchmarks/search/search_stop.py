@@ -12,13 +12,12 @@ set (ties: fewer mean epochs). ``--record`` writes section ``stop-search``.
 from __future__ import annotations
 
 import argparse
-import datetime
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
+from _results import add_output_arguments, code_commit, finish, header, run_jobs  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "meshes" / "denoise"
 FACTORS = [1.05, 1.1, 1.2, 1.3, 1.5]
@@ -55,7 +54,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--jobs", type=int, default=1)
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     import numpy as np
 
@@ -85,10 +84,11 @@ def main() -> None:
         )
     text = "\n".join(
         [
-            f"Command: `python benchmarks/search/search_stop.py --jobs {args.jobs}{' --record' if args.record else ''}`  ",
-            f"Commit: {commit} (the last commit of src/)  ",
-            f"Machine: {machine()}, {args.jobs} job(s) at 1 thread  ",
-            f"Date: {datetime.date.today().isoformat()}  ",
+            header(
+                f"--jobs {args.jobs}{' --record' if args.record else ''}",
+                commit=commit,
+                machine_note=f", {args.jobs} job(s) at 1 thread",
+            ),
             "",
             "The default single-instance G-GNN (`--method ggnn`) on the tuning set, MAD in degrees against "
             "clean.obj (read only to score). Rule: lowest mean MAD, ties fewer epochs.",
@@ -98,9 +98,7 @@ def main() -> None:
             f"Chosen: {name(best)}.",
         ]
     )
-    print(text)
-    if args.record:
-        record_section("stop-search", "Task E: the G-GNN's stop rule, chosen on the tuning set", text)
+    finish(args, "stop-search", "Task E: the G-GNN's stop rule, chosen on the tuning set", text)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ training epoch of ``ggconv eigen`` (both cost O(n_v Ne²) and must stay a small 
 from __future__ import annotations
 
 import argparse
-import datetime
 import statistics
 import sys
 import time
@@ -24,7 +23,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import add_output_arguments, finish, header  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
@@ -215,11 +214,11 @@ def output_steps(mesh_path: Path, ne: int, repeats: int) -> list[tuple[str, floa
 
 def _table(rows, args, n_vertices) -> str:
     head = (
-        f"Command: `python benchmarks/speed/bench_core.py --channels {args.channels} --K {args.K} "
-        f"--repeats {args.repeats}{' --record' if args.record else ''}`  \n"
-        f"Machine: {machine()}, "
-        f"torch {torch.__version__} ({torch.get_num_threads()} threads)  \n"
-        f"Date: {datetime.date.today().isoformat()}  \n"
+        header(
+            f"--channels {args.channels} --K {args.K} --repeats {args.repeats}{' --record' if args.record else ''}",
+            machine_note=f", torch {torch.__version__} ({torch.get_num_threads()} threads)",
+        )
+        + "\n"
         f"Mesh: {args.mesh.name} ({n_vertices} vertices), {args.channels} channels, K = {args.K}, "
         f"float32, median of {args.repeats} forward+backward passes (backward from a fixed upstream gradient)\n\n"
         "| computation | ggconv (ms) | PyG MessagePassing (ms) | speed-up |\n|---|---|---|---|\n"
@@ -237,7 +236,7 @@ def main():
     parser.add_argument("--channels", type=int, default=15)
     parser.add_argument("--K", type=int, default=8)
     parser.add_argument("--repeats", type=int, default=20)
-    parser.add_argument("--record", action="store_true", help="write the table into RESULTS.md")
+    add_output_arguments(parser)
     args = parser.parse_args()
     if not args.mesh.exists():
         sys.exit(f"error: {args.mesh} not found (the shared meshes are needed)")
@@ -253,9 +252,7 @@ def main():
         "| step | ms | share of an epoch |\n|---|---|---|\n"
         + "".join(f"| {name} | {ms:.2f} | {ms / epoch_ms:.0%} |\n" for name, ms in steps)
     )
-    print(text)
-    if args.record:
-        record_section("core", "Core: sparse product and GGC layers against PyTorch Geometric", text)
+    finish(args, "core", "Core: sparse product and GGC layers against PyTorch Geometric", text)
 
 
 if __name__ == "__main__":

@@ -31,7 +31,6 @@ section ``load``.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
 import resource
@@ -42,7 +41,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import add_output_arguments, code_commit, finish, header  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[2]
 BUNNY = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
@@ -209,7 +208,7 @@ def main() -> None:
     parser.add_argument(
         "--meshes", type=int, default=200, help="meshes in the batch (default 200; 0: no batch)"
     )
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     commit = code_commit()
     with tempfile.TemporaryDirectory(prefix="ggconv-load-") as tmp:
@@ -221,10 +220,12 @@ def main() -> None:
     variants = " ".join(args.variants)
     epochs = f" --epochs {args.epochs}" if args.epochs else ""
     text = (
-        f"Command: `python benchmarks/speed/bench_load.py --mesh {args.mesh.name} --variants {variants}{epochs} "
-        f"--repeats {args.repeats} --meshes {args.meshes}{' --record' if args.record else ''}`  \n"
-        f"Commit: {commit} (the last commit of src/)  \nMachine: {machine()}  \n"
-        f"Date: {datetime.date.today().isoformat()}  \n\n"
+        header(
+            f"--mesh {args.mesh.name} --variants {variants}{epochs} --repeats {args.repeats} "
+            f"--meshes {args.meshes}{' --record' if args.record else ''}",
+            commit=commit,
+        )
+        + "\n\n"
     )
     if pairs:
         text += (
@@ -254,11 +255,7 @@ def main() -> None:
                 for r in runs
             )
         )
-    print(text)
-    if args.record:
-        record_section(
-            "load", "Load: two training commands at once, and a batch of many meshes (issue 29)", text
-        )
+    finish(args, "load", "Load: two training commands at once, and a batch of many meshes (issue 29)", text)
 
 
 if __name__ == "__main__":

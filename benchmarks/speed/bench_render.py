@@ -14,7 +14,6 @@ in a fresh process (Python start-up, imports, reading the OBJ, rendering, writin
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import platform
 import statistics
@@ -25,7 +24,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import add_output_arguments, finish, header  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
@@ -103,12 +102,12 @@ def _table(rows, args, n_vertices, size) -> str:
     except ImportError:
         embree = "embreex absent"
     head = (
-        f"Command: `python benchmarks/speed/bench_render.py --size {size[0]}x{size[1]} --repeats {args.repeats}"
-        f"{' --record' if args.record else ''}`  \n"
-        f"Machine: {machine()} (shared with other "
-        f"jobs), Python {platform.python_version()}, numpy {numpy.__version__}, trimesh {trimesh.__version__}, "
-        f"{embree}  \n"
-        f"Date: {datetime.date.today().isoformat()}  \n"
+        header(
+            f"--size {size[0]}x{size[1]} --repeats {args.repeats}{' --record' if args.record else ''}",
+            machine_note=f" (shared with other jobs), Python {platform.python_version()}, numpy {numpy.__version__}, "
+            f"trimesh {trimesh.__version__}, {embree}",
+        )
+        + "\n"
         f"Mesh: {args.mesh.name} ({n_vertices} vertices), one {size[0]}x{size[1]} view, median of "
         f"{args.repeats} runs after a warm-up\n\n"
         "| step | seconds | target (2 s) |\n|---|---|---|\n"
@@ -122,7 +121,7 @@ def main():
     parser.add_argument("--mesh", type=Path, default=DEFAULT_MESH)
     parser.add_argument("--size", default="800x800")
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--record", action="store_true", help="write the table into RESULTS.md")
+    add_output_arguments(parser)
     args = parser.parse_args()
     if not args.mesh.exists():
         sys.exit(f"error: {args.mesh} not found (the shared meshes are needed)")
@@ -131,9 +130,7 @@ def main():
     size = parse_size(args.size)
     rows, n_vertices = run(args.mesh, size, args.repeats)
     text = _table(rows, args, n_vertices, size)
-    print(text)
-    if args.record:
-        record_section("render", "Rendering: an 800x800 picture of the bunny", text)
+    finish(args, "render", "Rendering: an 800x800 picture of the bunny", text)
 
 
 if __name__ == "__main__":

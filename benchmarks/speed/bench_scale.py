@@ -17,7 +17,6 @@ Per-vertex times are divided by level 0's from the same run: the issue's target 
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
 import re
@@ -28,7 +27,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import code_commit, machine, record_section  # noqa: E402
+from _results import add_output_arguments, code_commit, header, record_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 BUNNY = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
@@ -181,7 +180,7 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=10, help="eigen training epochs per level (default 10)")
     parser.add_argument("--work", type=Path, default=Path("ggconv-out") / "bench-scale")
     parser.add_argument("--stages", metavar="MESH", help=argparse.SUPPRESS)  # the child process's entry
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     if args.stages:
         print(json.dumps(_stages(args.stages)))
@@ -257,10 +256,11 @@ def main() -> None:
         )
     text = "\n".join(
         [
-            f"Command: `python benchmarks/speed/bench_scale.py --levels {' '.join(map(str, args.levels))} --epochs {args.epochs} --record`  ",
-            f"Commit: {commit} (the last commit of src/)  ",
-            f"Machine: {machine()}; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
-            f"Date: {datetime.date.today().isoformat()}  ",
+            header(
+                f"--levels {' '.join(map(str, args.levels))} --epochs {args.epochs} --record",
+                commit=commit,
+                machine_note=f"; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}",
+            ),
             "",
             "stanford-bunny subdivided `level` times (trimesh.remesh.subdivide). Operator stages in seconds, in one "
             "fresh process per level (its peak memory):",

@@ -22,7 +22,6 @@ in dense products, which both versions share: PyG's epoch over them bounds the r
 from __future__ import annotations
 
 import argparse
-import datetime
 import importlib.util
 import os
 import sys
@@ -34,7 +33,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import ROOT, code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import ROOT, add_output_arguments, finish, header  # noqa: E402  (benchmarks/ is on sys.path)
 
 MESH = ROOT.parent / "shared" / "meshes" / "common" / "stanford-bunny.obj"
 
@@ -177,7 +176,7 @@ def main() -> None:
     )
     parser.add_argument("--epochs", type=int, default=10_000)
     parser.add_argument("--pyg-epochs", type=int, default=200)
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     parser.add_argument("--profile", type=int, default=0, metavar="N", help="profile N epochs instead")
     args = parser.parse_args()
     if not MESH.exists():
@@ -206,11 +205,11 @@ def main() -> None:
     dense_ms = _dense_share(mesh, mesh_ops, config)
     text = "\n".join(
         [
-            f"Command: `python benchmarks/speed/bench_task_a.py --epochs {args.epochs} --pyg-epochs {args.pyg_epochs} --record`  ",
-            f"Commit: {code_commit()} (the last commit of src/)  ",
-            f"Machine: {machine()}, torch {torch.__version__} "
-            f"({torch.get_num_threads()} threads); load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
-            f"Date: {datetime.date.today().isoformat()}  ",
+            header(
+                f"--epochs {args.epochs} --pyg-epochs {args.pyg_epochs} --record",
+                machine_note=f", torch {torch.__version__} ({torch.get_num_threads()} threads); "
+                f"load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}",
+            ),
             "",
             f"{MESH.name} ({mesh.n_vertices:,} vertices), the `paper` preset (one parametric S-GGC layer, K = 1, "
             "n_f = Ne = 15, float32, raw output, Adam lr 1e-3, γ1 = γ2 = 1); the first losses agree "
@@ -231,9 +230,7 @@ def main() -> None:
             f"so however fast the rest, the ratio stays below PyG's epoch over them: **{1e3 * theirs / dense_ms:.1f}x**.",
         ]
     )
-    print(text)
-    if args.record:
-        record_section("task-a-speed", "Task A: training speed against PyG (issue 13)", text)
+    finish(args, "task-a-speed", "Task A: training speed against PyG (issue 13)", text)
 
 
 if __name__ == "__main__":

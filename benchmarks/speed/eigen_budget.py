@@ -28,18 +28,18 @@ ggconv/_startup.py), so that its large temporaries cost what they cost in the co
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import (
+from _results import (  # noqa: E402
     ROOT,
     SPECTRAL_CODE,
+    add_output_arguments,
     code_commit,
-    machine,
-    record_section,  # noqa: E402
+    finish,
+    header,
     restart_with_huge_pages,
 )
 
@@ -143,7 +143,7 @@ def main() -> None:
         + "; ".join(f"{i} {label}" for i, (label, _) in enumerate(CONFIGS))
         + ")",
     )
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     missing = [m for m in args.meshes if not (MESHES / m).exists()]
     if missing:
@@ -172,14 +172,15 @@ def main() -> None:
             )
     text = "\n".join(
         [
-            f"Command: `python benchmarks/speed/eigen_budget.py --meshes {' '.join(args.meshes)} --level {args.level} "
-            f"--epochs {args.epochs}"
-            + (f" --configs {' '.join(map(str, args.configs))}" if args.configs else "")
-            + f"{' --record' if args.record else ''}`  ",
-            f"Commit: {commit} (the last commit of the code these runs execute)  ",
-            f"Machine: {machine()}, torch {torch.__version__}, "
-            f"{torch.get_num_threads()} threads; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
-            f"Date: {datetime.date.today().isoformat()}  ",
+            header(
+                f"--meshes {' '.join(args.meshes)} --level {args.level} --epochs {args.epochs}"
+                + (f" --configs {' '.join(map(str, args.configs))}" if args.configs else "")
+                + f"{' --record' if args.record else ''}",
+                commit=commit,
+                commit_note="the last commit of the code these runs execute",
+                machine_note=f", torch {torch.__version__}, {torch.get_num_threads()} threads; "
+                f"load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}",
+            ),
             "",
             f"Tuning meshes subdivided {args.level} times, trained in {results[0]['dtype']} (`--dtype auto`), "
             f"L-BFGS; each configuration gets the default's {args.epochs} epochs' time (the ratio of Adam epochs). "
@@ -189,9 +190,7 @@ def main() -> None:
             *lines,
         ]
     )
-    print(text)
-    if args.record:
-        record_section("eigen-budget", "Scale: a smaller network for the same training time (issue 13)", text)
+    finish(args, "eigen-budget", "Scale: a smaller network for the same training time (issue 13)", text)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,6 @@ rate. The process restarts itself once with glibc's huge pages, as the ``ggconv`
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import statistics
 import sys
@@ -37,7 +36,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import code_commit, machine, record_section, restart_with_huge_pages  # noqa: E402
+from _results import add_output_arguments, code_commit, finish, header, restart_with_huge_pages  # noqa: E402
 from bench_scale import ROOT, _mesh_file  # noqa: E402
 
 WORK = ROOT / "ggconv-out" / "bench-scale"
@@ -179,7 +178,7 @@ def main() -> None:
         + "; ".join(f"{i} {label}" for i, (label, _) in enumerate(CONFIGS))
         + ")",
     )
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     import torch
 
@@ -237,14 +236,15 @@ def main() -> None:
     lanczos = next((r["lanczos_sr"] for r in rows if "lanczos_sr" in r), None)
     text = "\n".join(
         [
-            f"Command: `python benchmarks/speed/eigen_floor.py --levels {' '.join(map(str, args.levels))} --epochs {args.epochs} "
-            f"--quality-epochs {args.quality_epochs} --quality-level {args.quality_level}"
-            + (f" --configs {' '.join(map(str, args.configs))}" if args.configs else "")
-            + f"{' --record' if args.record else ''}`  ",
-            f"Commit: {commit} (the last commit of src/)  ",
-            f"Machine: {machine()}, torch {torch.__version__}, "
-            f"{torch.get_num_threads()} threads; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
-            f"Date: {datetime.date.today().isoformat()}  ",
+            header(
+                f"--levels {' '.join(map(str, args.levels))} --epochs {args.epochs} "
+                f"--quality-epochs {args.quality_epochs} --quality-level {args.quality_level}"
+                + (f" --configs {' '.join(map(str, args.configs))}" if args.configs else "")
+                + f"{' --record' if args.record else ''}",
+                commit=commit,
+                machine_note=f", torch {torch.__version__}, {torch.get_num_threads()} threads; "
+                f"load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}",
+            ),
             "",
             "One sparse product L x (median of 20), one Adam epoch of `eigen --ne 15`'s network (one forward and "
             "backward), the floor (2K + 2) × that product, the epoch's dense products in GFLOP (counted: every "
@@ -258,10 +258,8 @@ def main() -> None:
             *lines,
         ]
     )
-    print(text)
-    if args.record:
-        section = "eigen-floor" if args.quality_level == 0 else f"eigen-floor-level{args.quality_level}"
-        record_section(section, "Scale: the eigen epoch's floor (issue 13)", text)
+    section = "eigen-floor" if args.quality_level == 0 else f"eigen-floor-level{args.quality_level}"
+    finish(args, section, "Scale: the eigen epoch's floor (issue 13)", text)
 
 
 if __name__ == "__main__":

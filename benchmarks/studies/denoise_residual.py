@@ -13,13 +13,12 @@ only for that comparison and the MAD). ``--record`` writes section ``denoise-res
 from __future__ import annotations
 
 import argparse
-import datetime
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, machine, record_section  # noqa: E402
+from _results import add_output_arguments, code_commit, finish, header  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "meshes" / "denoise"
 
@@ -79,7 +78,7 @@ def main() -> None:
     )
     parser.add_argument("--meshes", nargs="+", default=list(TUNING))
     parser.add_argument("--every", type=int, default=100)
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     import torch
 
@@ -113,10 +112,11 @@ def main() -> None:
         )
     text = "\n".join(
         [
-            f"Command: `python benchmarks/studies/denoise_residual.py --every {args.every} --record`  ",
-            f"Commit: {commit} (the last commit of src/)  ",
-            f"Machine: {machine()}, torch {torch.__version__} (1 thread)  ",
-            f"Date: {datetime.date.today().isoformat()}  ",
+            header(
+                f"--every {args.every} --record",
+                commit=commit,
+                machine_note=f", torch {torch.__version__} (1 thread)",
+            ),
             "",
             "The default `ggconv denoise` G-GNN on the tuning set; ratio = ||x̂ - Ṽ||² / (n_v σ̂²), "
             "`--stop discrepancy --stop-factor c` stops at the first epoch with ratio <= c. Rows every "
@@ -127,9 +127,7 @@ def main() -> None:
             *summary,
         ]
     )
-    print(text)
-    if args.record:
-        record_section("denoise-residual", "Task E: the residual against the noise energy (stop rule)", text)
+    finish(args, "denoise-residual", "Task E: the residual against the noise energy (stop rule)", text)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,6 @@ is timed by wrapping it: its share of the training time is the issue's second me
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import sys
 import time
@@ -33,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "speed"))  # bench_scale's subdivided bunny
-from _results import ROOT, code_commit, machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import ROOT, add_output_arguments, finish, header  # noqa: E402  (benchmarks/ is on sys.path)
 
 COMMON = ROOT.parent / "shared" / "meshes" / "common"
 SCALES = ("none", "mesh", "residual")
@@ -103,7 +102,7 @@ def main() -> None:
     )
     parser.add_argument("--epochs", type=int, default=100)
     parser.add_argument("--work", type=Path, default=ROOT / "ggconv-out" / "scale")
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
     load = os.getloadavg()
@@ -131,10 +130,10 @@ def main() -> None:
         )
     text = "\n".join(
         [
-            f"Command: `python benchmarks/studies/loss_scale.py --epochs {args.epochs} --record`  ",
-            f"Commit: {code_commit()} (the last commit of src/)  ",
-            f"Machine: {machine()}; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}  ",
-            f"Date: {datetime.date.today().isoformat()}  ",
+            header(
+                f"--epochs {args.epochs} --record",
+                machine_note=f"; load average at the start {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}",
+            ),
             "",
             f"The `adam-raw` network (raw output, one parametric S-GGC layer, K 1, n_f = Ne = 15, float32, Adam lr 0.03, "
             f"γ1 = 1, γ2 = 100), {args.epochs} epochs; EOR, ER, SR of the float64 output; the monitor's share of the "
@@ -146,9 +145,7 @@ def main() -> None:
             "; ".join(spread) + " (the issue's target: within 2x with the same settings).",
         ]
     )
-    print(text)
-    if args.record:
-        record_section("loss-scale", "Scale: the loss across mesh sizes (issue 13)", text)
+    finish(args, "loss-scale", "Scale: the loss across mesh sizes (issue 13)", text)
 
 
 if __name__ == "__main__":

@@ -26,13 +26,12 @@ after c 0.1 and 1 had barely moved the result, and 30 smoothing iterations after
 from __future__ import annotations
 
 import argparse
-import datetime
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
 from _denoise_sets import TUNING  # noqa: E402  (benchmarks/ is on sys.path)
-from _results import code_commit, machine, record_section, run_jobs  # noqa: E402
+from _results import add_output_arguments, code_commit, finish, header, run_jobs  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "meshes" / "denoise"
 IDEAS = [
@@ -115,7 +114,7 @@ def main() -> None:
     parser.add_argument(
         "--tag", default="ggnn-ideas", help="RESULTS.md section to record into (default ggnn-ideas)"
     )
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     import numpy as np
     import torch
@@ -138,11 +137,14 @@ def main() -> None:
     subset = "" if args.ideas is None else " --ideas " + " ".join(f"'{n}'" for n in args.ideas)
     tag = "" if args.tag == "ggnn-ideas" else f" --tag {args.tag}"
     lines = [
-        f"Command: `python benchmarks/studies/search_ggnn_ideas.py --jobs {args.jobs}{f' --epochs {args.epochs}' if args.epochs != 2000 else ''}{subset}{tag}{' --record' if args.record else ''}`  \n"
-        f"Commit: {commit} (the last commit of src/)  \n"
-        f"Machine: {machine()}, torch {torch.__version__} "
-        f"({args.jobs} job(s) at 1 thread; the machine was shared, seconds are indicative)  \n"
-        f"Date: {datetime.date.today().isoformat()}  \n\n"
+        header(
+            f"--jobs {args.jobs}{f' --epochs {args.epochs}' if args.epochs != 2000 else ''}{subset}{tag}"
+            f"{' --record' if args.record else ''}",
+            commit=commit,
+            machine_note=f", torch {torch.__version__} "
+            f"({args.jobs} job(s) at 1 thread; the machine was shared, seconds are indicative)",
+        )
+        + "\n\n"
         + __doc__.split("\n\n", 2)[2].split("Nothing reads")[0].strip()
         + "\n\n"
         "MAD in degrees against clean.obj (epochs in brackets: the stop rule's, at most 2000).\n\n"
@@ -161,10 +163,8 @@ def main() -> None:
         f"{mean['default']:.2f}°): " + (", ".join(kept) if kept else "none") + ".\n"
     )
     text = "".join(lines)
-    print(text)
-    if args.record:
-        title = "Task E: the last G-GNN ideas (p-GGC mixed with E-GGC, DMP's tricks)"
-        record_section(args.tag, title if args.tag == "ggnn-ideas" else f"{title}, {args.tag}", text)
+    title = "Task E: the last G-GNN ideas (p-GGC mixed with E-GGC, DMP's tricks)"
+    finish(args, args.tag, title if args.tag == "ggnn-ideas" else f"{title}, {args.tag}", text)
 
 
 if __name__ == "__main__":

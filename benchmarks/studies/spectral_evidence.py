@@ -21,7 +21,6 @@
 from __future__ import annotations
 
 import argparse
-import datetime
 import subprocess
 import sys
 from dataclasses import replace
@@ -30,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the shared helpers
-from _results import machine, record_section  # noqa: E402  (benchmarks/ is on sys.path)
+from _results import add_output_arguments, finish, header  # noqa: E402  (benchmarks/ is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes" / "common"
@@ -172,7 +171,7 @@ def mixture_check() -> list[str]:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--epochs", type=int, default=3000)
-    parser.add_argument("--record", action="store_true")
+    add_output_arguments(parser)
     args = parser.parse_args()
     if not MESHES.exists():
         sys.exit(f"error: {MESHES} not found (the shared meshes are needed)")
@@ -183,19 +182,16 @@ def main():
         ("4. The ER scale of Task A", mixture_check()),
     ]
     lines = [
-        f"Command: `python benchmarks/studies/spectral_evidence.py --epochs {args.epochs}{' --record' if args.record else ''}`  ",
-        f"Commit: {_commit()}  ",
-        f"Machine: {machine()}  ",
-        f"Date: {datetime.date.today().isoformat()}  ",
+        header(
+            f"--epochs {args.epochs}{' --record' if args.record else ''}", commit=_commit(), commit_note=""
+        ),
         "All figures float64; ER (57) with the squared norm, EOR (56), SR (27) first form.",
         "",
     ]
     for title, body in sections:
         lines += [f"**{title}.**", "", *body, ""]
     text = "\n".join(lines)
-    print(text)
-    if args.record:
-        record_section("spectral-evidence", "Tasks A-B: what the spectral figures can and cannot mean", text)
+    finish(args, "spectral-evidence", "Tasks A-B: what the spectral figures can and cannot mean", text)
 
 
 if __name__ == "__main__":
