@@ -95,24 +95,26 @@ def _folder(job) -> dict:
         timed(key, lambda: dn.denoise_ggnn(mesh, ops, config_of(base), progress=False).vertices)
     if mi_copies:
         model = Path(keep) / f"{folder.name}-mi{mi_copies}x{mi_epochs}.safetensors"
-        _, trained = tasks_denoise.run_denoise_train(
-            folder / "clean.obj",
-            model_path=model,
-            copies=mi_copies,
-            config=replace(base, epochs=mi_epochs),
-            test_copies=0,
+        trained = tasks_denoise.run_denoise_train(
+            [load_mesh(folder / "clean.obj")],
+            tasks_denoise.DenoiseTrainConfig(
+                replace(base, epochs=mi_epochs), copies=mi_copies, test_copies=0
+            ),
+            model,
             progress=False,
-        )
+        ).record
         row["ggnn_mi_train_s"] = trained["train_seconds"]
         with tempfile.TemporaryDirectory() as out:  # what `ggconv denoise noisy.obj --model` runs
-            _, record = tasks_denoise.run_denoise(
-                folder / "noisy.obj",
-                model_path=model,
-                clean=folder / "clean.obj",
-                out=out,
+            record = tasks_denoise.run_denoise(
+                mesh,
+                None,
+                tasks_denoise.DenoiseRun("ggnn"),
+                Path(out),
+                model=tasks_denoise.load_denoiser(model, mesh),
+                reference=tasks_denoise.load_reference(mesh, folder / "clean.obj"),
                 pictures=False,
                 progress=False,
-            )
+            ).record
         row["ggnn_mi"], row["ggnn_mi_s"] = record["MAD"], record["seconds"]
     timed("eggc_normals", lambda: dn.filter_normals_eggc(mesh.vertices, tri, dn.NormalFilterConfig()))
     timed("eggc_filter", lambda: dn.filter_normals_eggc(mesh.vertices, tri, dn.NormalFilterConfig(smooth=0)))
@@ -140,10 +142,16 @@ def _speed(args) -> str:
     folder = DATA / "dmp-dragon"
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as out:
-        t0 = time.perf_counter()
-        _, record = tasks_denoise.run_denoise(
-            folder / "noisy.obj", clean=folder / "clean.obj", out=out, progress=False
-        )
+        t0 = time.perf_counter()  # what the command runs: load, the method, the files
+        noisy = load_mesh(folder / "noisy.obj")
+        record = tasks_denoise.run_denoise(
+            noisy,
+            None,
+            tasks_denoise.DenoiseRun(),
+            Path(out),
+            reference=tasks_denoise.load_reference(noisy, folder / "clean.obj"),
+            progress=False,
+        ).record
         command_seconds = time.perf_counter() - t0
     mesh = load_mesh(folder / "noisy.obj")
     ops = build_operators(mesh)

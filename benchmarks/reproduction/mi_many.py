@@ -58,13 +58,13 @@ def main() -> None:
     )
     args.out.mkdir(parents=True, exist_ok=True)
     model = args.out / f"many-{args.copies}x{args.epochs}.safetensors"
-    _, trained = tasks_denoise.run_denoise_train(
-        sources,
-        model_path=model,
-        copies=args.copies,
-        config=dn.DenoiseConfig(epochs=args.epochs),
+    trained = tasks_denoise.run_denoise_train(
+        [load_mesh(s) for s in sources],
+        tasks_denoise.DenoiseTrainConfig(dn.DenoiseConfig(epochs=args.epochs), copies=args.copies),
+        model,
+        sources=sources,
         progress=True,
-    )
+    ).record
     print(
         f"trained in {trained['train_seconds']:.0f} s; test copies MAD {trained['MAD_noisy_test_mean']:.2f} -> "
         f"{trained['MAD_test_mean']:.2f}",
@@ -72,20 +72,30 @@ def main() -> None:
     )
     rows = []
     for folder in sorted(p for p in DATA.iterdir() if split_of(p.name) == "evaluation"):
+        mesh = load_mesh(folder / "noisy.obj")
+        reference = tasks_denoise.load_reference(mesh, folder / "clean.obj")
+        clean = reference[0]
         with tempfile.TemporaryDirectory() as out:
-            _, record = tasks_denoise.run_denoise(
-                folder / "noisy.obj",
-                model_path=model,
-                clean=folder / "clean.obj",
-                out=out,
+            record = tasks_denoise.run_denoise(
+                mesh,
+                None,
+                tasks_denoise.DenoiseRun("ggnn"),
+                Path(out),
+                model=tasks_denoise.load_denoiser(model, mesh),
+                reference=reference,
                 pictures=False,
                 progress=False,
-            )
-            _, default = tasks_denoise.run_denoise(
-                folder / "noisy.obj", clean=folder / "clean.obj", out=out, pictures=False, progress=False
-            )
-        mesh = load_mesh(folder / "noisy.obj")
-        clean = tasks_denoise.load_reference(mesh, folder / "clean.obj")[0]
+            ).record
+        with tempfile.TemporaryDirectory() as out:
+            default = tasks_denoise.run_denoise(
+                mesh,
+                None,
+                tasks_denoise.DenoiseRun(),
+                Path(out),
+                reference=reference,
+                pictures=False,
+                progress=False,
+            ).record
         v, t = mesh.vertices, mesh.triangles
         rows.append(
             {

@@ -577,9 +577,11 @@ def _parse_levels(text: str) -> tuple[float, float]:
 
 
 def _noise(args) -> int:
-    from ..tasks.denoise import run_noise
+    from ..mesh import load_mesh
+    from ..tasks.denoise import check_noise_options, run_noise
 
-    path = run_noise(args.clean, args.level, args.out, seed=args.seed)
+    check_noise_options(args.level, args.out)  # before the mesh is read
+    path = run_noise(load_mesh(args.clean), args.level, args.out, seed=args.seed)
     print(f"noise level {args.level:g} x mean edge length along vertex normals (seed {args.seed})")
     print(f"wrote {path}")
     return 0
@@ -670,7 +672,9 @@ def _add_ggnn_flags(p) -> None:
 
 
 def _denoise(args) -> int:
-    from ..tasks.denoise import resolve_method, run_denoise
+    from ..mesh import load_mesh
+    from ..tasks._output import output_dir
+    from ..tasks.denoise import DenoiseRun, load_denoiser, load_reference, resolve_method, run_denoise
 
     ggnn_only = [
         f"--{k.replace('_', '-')}"
@@ -718,7 +722,6 @@ def _denoise(args) -> int:
         )
     if method not in ("bilateral", "eggc-normals") and args.vertex_iters is not None:
         raise GGConvError("--vertex-iters applies to --method bilateral or eggc-normals only")
-    config = _denoise_config(args, 2000) if method == "ggnn" else None
     params = {
         "lamb": args.taubin_lambda,
         "nu": args.taubin_mu,
@@ -734,19 +737,30 @@ def _denoise(args) -> int:
         "smooth": args.eggc_smooth,
         "dual_weights": args.eggc_weights,
     }
-    out, record = run_denoise(
-        args.noisy,
-        method=method,
-        config=config,
-        model_path=args.model,
-        clean=args.clean,
-        out=args.resume or args.out,
-        params=params,
+    config = DenoiseRun(method, params=params)
+    if method == "ggnn":
+        config.ggnn = _denoise_config(args, 2000)
+    config.validate()  # before the mesh is read
+    mesh = load_mesh(args.noisy)
+    if mesh.is_point_cloud:
+        raise GGConvError(f"{args.noisy}: a point cloud; denoising needs a mesh with faces")
+    reference = load_reference(mesh, args.clean) if args.clean is not None else None
+    out = output_dir(
+        args.resume or args.out, "denoise", mesh.name, resume=bool(args.resume), overwrite=args.overwrite
+    )
+    result = run_denoise(
+        mesh,
+        None,  # the single-instance G-GNN builds the operators it needs
+        config,
+        out,
+        source=str(args.noisy),
+        model=load_denoiser(args.model, mesh) if args.model is not None else None,
+        reference=reference,
         pictures=not args.no_pictures,
         progress=not args.quiet,
         resume=bool(args.resume),
-        overwrite=args.overwrite,
     )
+    record = result.record
     line = f"{method}: {record['n_vertices']} vertices, {record['seconds']:.1f} s"
     if method == "ggnn":
         c = record["config"]
@@ -909,22 +923,34 @@ def _add_denoise(sub) -> None:
 
 
 def _denoise_train(args) -> int:
-    from ..tasks.denoise import run_denoise_train
+    from dataclasses import replace
 
-    levels = _parse_levels(args.levels)
-    config = _denoise_config(args, 50)
-    path, record = run_denoise_train(
-        args.clean,
-        model_path=args.model,
-        copies=args.copies,
-        levels=levels,
-        config=config,
-        test_copies=args.test_copies,
+    from ..mesh import load_mesh
+    from ..tasks.denoise import DenoiseTrainConfig, check_model_path, clean_sources, run_denoise_train
+
+    given = {"copies": args.copies, "test_copies": args.test_copies}
+    if args.levels is not None:
+        given["levels"] = _parse_levels(args.levels)
+    config = replace(
+        DenoiseTrainConfig(),
+        ggnn=_denoise_config(args, DenoiseTrainConfig().ggnn.epochs),
         seed=args.seed,
-        progress=not args.quiet,
+        **{k: v for k, v in given.items() if v is not None},
     )
+    config.validate()  # before any mesh is read
+    check_model_path(args.model)
+    sources = clean_sources(args.clean)
+    meshes = []
+    for source in sources:
+        mesh = load_mesh(source)
+        if mesh.is_point_cloud:
+            raise GGConvError(f"{source}: a point cloud; denoising needs a mesh with faces")
+        meshes.append(mesh)
+    trained = run_denoise_train(meshes, config, args.model, sources=sources, progress=not args.quiet)
+    path, record = trained.record_path, trained.record
+    lo, hi = config.levels
     print(
-        f"trained on {args.copies} noisy copies (levels {levels[0]:g}:{levels[1]:g}), "
+        f"trained on {config.copies} noisy copies (levels {lo:g}:{hi:g}), "
         f"{record['epochs']} epochs, "
         f"{record['train_seconds']:.1f} s"
     )
@@ -948,12 +974,11 @@ def _add_denoise_train(sub) -> None:
         help="the mesh(es) the noisy copies are made from: files, or folders of mesh files (or of "
         "noisy/clean pairs, their */clean.obj); a model of several meshes applies to any mesh",
     )
-    p.add_argument("--copies", type=int, default=100, help="noisy training copies (default 100)")
+    # the defaults are DenoiseTrainConfig's
+    p.add_argument("--copies", type=int, default=None, help="noisy training copies (default 100)")
+    p.add_argument("--levels", default=None, help="noise levels LO:HI, drawn uniformly (default 0.1:0.5)")
     p.add_argument(
-        "--levels", default="0.1:0.5", help="noise levels LO:HI, drawn uniformly (default 0.1:0.5)"
-    )
-    p.add_argument(
-        "--test-copies", type=int, default=20, help="further noisy draws to measure MAD on (default 20)"
+        "--test-copies", type=int, default=None, help="further noisy draws to measure MAD on (default 20)"
     )
     p.add_argument("--epochs", type=int, default=None, help="passes over the copies (default 50)")
     _add_ggnn_flags(p)

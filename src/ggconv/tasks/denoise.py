@@ -10,12 +10,14 @@ the outputs.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from .. import metrics
+from ..baselines import denoise as classical
 from ..denoise.ggnn import (
     DenoiseConfig,
     apply_model,
@@ -28,17 +30,14 @@ from ..denoise.ggnn import (
 from ..denoise.noise import noise_mesh
 from ..denoise.normal_filter import NORMAL_DEFAULTS, NormalFilterConfig, filter_normals_eggc
 from ..errors import GGConvError
+from ..mesh import SUPPORTED_EXTENSIONS, Mesh, load_mesh, write_obj
+from ..operators import Operators, build_operators
+from ._output import save_array, write_json
 
 METHODS = ("ggnn", "eggc-normals", "taubin", "bilateral")
 #: what ``ggconv denoise`` runs when neither --method nor a G-GNN option is given: the method with
 #: the lowest mean MAD on the tuning set (benchmarks/results/normals-search.md, stop-search.md)
 DEFAULT_METHOD = "eggc-normals"
-
-
-def _threads() -> int:
-    import torch
-
-    return torch.get_num_threads()
 
 
 # ----------------------------------------------------------------------------- comparison
@@ -55,15 +54,14 @@ def load_reference(noisy, clean_source) -> tuple[np.ndarray, dict]:
 
     Returns:
         The clean mesh's (n_v, 3) vertices in the noisy mesh's normalized frame, and
-        ``{"clean_translated", "clean_offset"}`` (the translation applied, in the file's frame).
+        ``{"clean_translated", "clean_offset", "clean"}`` (the translation applied, in the file's
+        frame, and ``clean_source`` as a string).
 
     Raises:
         GGConvError: the clean mesh's vertex counts, triangles or vertex map differ from the noisy
             one's.
         MeshError: the clean mesh cannot be loaded.
     """
-    from ..mesh import load_mesh
-
     clean = load_mesh(clean_source, normalize=False)
     if clean.n_vertices != noisy.n_vertices or clean.n_input_vertices != noisy.n_input_vertices:
         raise GGConvError(
@@ -87,6 +85,7 @@ def load_reference(noisy, clean_source) -> tuple[np.ndarray, dict]:
     info = {
         "clean_translated": translated,
         "clean_offset": offset.tolist() if translated else [0.0, 0.0, 0.0],
+        "clean": str(clean_source),
     }
     return noisy.to_normalized_frame(positions), info
 
@@ -124,14 +123,14 @@ def evaluate(
 
 
 # ----------------------------------------------------------------------------- workflows (CLI)
-def run_noise(clean_source, level: float, out, seed: int = 0) -> Path:
+def run_noise(mesh: Mesh, level: float, out, seed: int = 0) -> Path:
     """``ggconv noise``: write a noisy copy (58) in the input's frame, vertex order and faces.
 
     The noise model is docs/paper.md#noise; the copy is of the computational mesh (its polygons
     kept).
 
     Args:
-        clean_source (Any): what :func:`~ggconv.mesh.load_mesh` takes (a path, ``"builtin:NAME"``).
+        mesh: the loaded clean mesh.
         level: the noise level G >= 0.
         out (str | os.PathLike): the ``.obj`` file to write.
         seed: the seed of the noise (default 0).
@@ -140,34 +139,39 @@ def run_noise(clean_source, level: float, out, seed: int = 0) -> Path:
         The path written.
 
     Raises:
-        GGConvError: ``level`` is negative (or NaN), ``out`` is not an ``.obj`` file, or the mesh
-            is a point cloud.
-        MeshError: the mesh cannot be loaded.
+        GGConvError: ``level`` is negative (or NaN) or ``out`` is not an ``.obj`` file.
     """
-    from ..mesh import load_mesh, write_obj
+    check_noise_options(level, out)
+    noisy = noise_mesh(mesh, level, seed)
+    return write_obj(Path(out), mesh.to_input_frame(noisy), mesh.polygons)
 
+
+def check_noise_options(level: float, out) -> None:
+    """Check ``ggconv noise``'s options before the mesh is read.
+
+    Args:
+        level: the noise level G.
+        out (str | os.PathLike): the file to write.
+
+    Raises:
+        GGConvError: ``level`` is negative (or NaN) or ``out`` is not an ``.obj`` file.
+    """
     if not level >= 0:
         raise GGConvError(f"--level must be >= 0, got {level}")
-    out = Path(out)
-    if out.suffix.lower() != ".obj":
+    if Path(out).suffix.lower() != ".obj":
         raise GGConvError(f"--out must be an .obj file, got {out}")
-    mesh = load_mesh(clean_source)
-    noisy = noise_mesh(mesh, level, seed)
-    return write_obj(out, mesh.to_input_frame(noisy), mesh.polygons)
 
 
 def _method_params(method: str, args: dict) -> dict:
-    from ..baselines.denoise import BILATERAL_DEFAULTS, TAUBIN_DEFAULTS
-
     if method == "taubin":
         params = {
-            **TAUBIN_DEFAULTS,
-            **{k: v for k, v in args.items() if k in TAUBIN_DEFAULTS and v is not None},
+            **classical.TAUBIN_DEFAULTS,
+            **{k: v for k, v in args.items() if k in classical.TAUBIN_DEFAULTS and v is not None},
         }
     elif method == "bilateral":
         params = {
-            **BILATERAL_DEFAULTS,
-            **{k: v for k, v in args.items() if k in BILATERAL_DEFAULTS and v is not None},
+            **classical.BILATERAL_DEFAULTS,
+            **{k: v for k, v in args.items() if k in classical.BILATERAL_DEFAULTS and v is not None},
         }
     elif method == "eggc-normals":
         params = asdict(
@@ -201,85 +205,141 @@ def resolve_method(method: str | None, *, ggnn_options: bool) -> str:
     return method
 
 
+@dataclass
+class TrainedDenoiser:
+    """A model of ``ggconv denoise-train``, loaded for one mesh (:func:`load_denoiser`).
+
+    Attributes:
+        network: the trained G-GNN.
+        config: its options.
+        path: the file it was read from.
+    """
+
+    network: torch.nn.Module
+    config: DenoiseConfig
+    path: Path
+
+
+def load_denoiser(path, mesh: Mesh) -> TrainedDenoiser:
+    """Read a model of ``ggconv denoise-train`` for ``mesh`` (:func:`~ggconv.denoise.ggnn.load_model`).
+
+    Args:
+        path (str | os.PathLike): MODEL, a ``.safetensors`` file.
+        mesh: the mesh it will denoise.
+
+    Returns:
+        The :class:`TrainedDenoiser`.
+
+    Raises:
+        GGConvError: the file is not a model of ``denoise-train`` or does not fit the mesh.
+    """
+    network, config = load_model(path, mesh)
+    return TrainedDenoiser(network, config, Path(path))
+
+
+@dataclass
+class DenoiseRun:
+    """The options of one ``ggconv denoise`` run: the method and its parameters.
+
+    Attributes:
+        method: one of :data:`METHODS` (default :data:`DEFAULT_METHOD`; :func:`resolve_method`
+            picks it from the command line's options).
+        ggnn: the G-GNN's options (single instance; ``method="ggnn"`` only).
+        params: the classical methods' parameters by name (keys of their defaults; None values keep
+            the default).
+    """
+
+    method: str = DEFAULT_METHOD
+    ggnn: DenoiseConfig = field(default_factory=DenoiseConfig)
+    params: dict = field(default_factory=dict)
+
+    def validate(self) -> None:
+        """Check the options before the mesh is read.
+
+        Raises:
+            GGConvError: an unknown method or an invalid G-GNN option.
+        """
+        resolve_method(self.method, ggnn_options=False)
+        if self.method == "ggnn":
+            self.ggnn.validate()
+
+
+@dataclass
+class DenoiseResult:
+    """What :func:`run_denoise` returns.
+
+    Attributes:
+        vertices: (n_v, 3) the denoised positions, in the normalized frame (docs/paper.md#frame).
+        record: what metrics.json holds.
+        out_dir: the output folder.
+    """
+
+    vertices: np.ndarray
+    record: dict
+    out_dir: Path
+
+
 def run_denoise(
-    noisy_source,
+    mesh: Mesh,
+    mesh_ops: Operators | None,
+    config: DenoiseRun,
+    out: Path,
     *,
-    method: str | None = None,
-    config: DenoiseConfig | None = None,
-    model_path=None,
-    clean=None,
-    out=None,
-    params: dict | None = None,
+    source: str | None = None,
+    model: TrainedDenoiser | None = None,
+    reference: tuple[np.ndarray, dict] | None = None,
     pictures: bool = True,
     progress: bool = True,
     resume: bool = False,
-    overwrite: bool = False,
-) -> tuple[Path, dict]:
+) -> DenoiseResult:
     """``ggconv denoise``: denoise one mesh, write ``denoised.obj`` and ``metrics.json``.
 
-    ``method`` None: :func:`resolve_method` (the G-GNN where ``model_path`` or ``config`` is given).
     Where the computational mesh differs from the file's vertices, ``vertex_map.npy`` is written
-    too; with ``pictures``, ``denoise.png``; with ``clean``, the scores of :func:`evaluate`.
+    too; with ``pictures``, ``denoise.png``; with ``reference``, the scores of :func:`evaluate`.
 
     Args:
-        noisy_source (Any): what :func:`~ggconv.mesh.load_mesh` takes (a path, ``"builtin:NAME"``).
-        method: ``"ggnn"``, ``"eggc-normals"``, ``"taubin"``, ``"bilateral"``, or None (the
-            default: :func:`resolve_method`).
-        config: the G-GNN's options (single instance); None (the default): ``DenoiseConfig()``.
-        model_path (str | os.PathLike | None): a model of ``ggconv denoise-train`` to apply (G-GNN
-            only); None (the default): train a single-instance G-GNN.
-        clean (Any): the clean mesh to score against (:func:`load_reference`); None (the default):
-            no scores.
-        out (str | os.PathLike | None): the output folder; None (the default):
-            ``ggconv-out/denoise-<mesh name>/``.
-        params: the classical methods' parameters by name (keys of their defaults; None values
-            keep the default); None (the default): the defaults.
+        mesh: the loaded noisy mesh (not a point cloud).
+        mesh_ops: its operators, or None: built here where the method needs them (the
+            single-instance G-GNN).
+        config: the method and its options.
+        out: the output folder (:func:`~ggconv.tasks._output.output_dir`).
+        source: the input as the user named it, for metrics.json; None (the default): the mesh's
+            name.
+        model: a model of ``ggconv denoise-train`` loaded for this mesh (:func:`load_denoiser`)
+            to apply (G-GNN only); None (the default): train a single-instance G-GNN.
+        reference: the clean positions and their description (:func:`load_reference`) to score
+            against; None (the default): no scores.
         pictures: write ``denoise.png`` (default True).
         progress: show a progress bar (default True).
         resume: continue the single-instance training in ``out`` (default False).
-        overwrite: replace an earlier run's outputs in ``out`` (default False).
 
     Returns:
-        The output folder and the record written to metrics.json.
+        The :class:`DenoiseResult`.
 
     Raises:
-        GGConvError: an unknown method, ``model_path`` with another method, an invalid option, a
-            point cloud, a clean mesh that does not match, an unusable output folder, or an error of
-            the method (a model file that does not fit the mesh, a training that cannot resume).
-        MeshError: a mesh cannot be loaded.
+        GGConvError: an unknown method, ``model`` with another method, an invalid option, or an
+            error of the method (a training that cannot resume).
     """
-    from ..baselines import denoise as classical
-    from ..mesh import load_mesh, write_obj
-    from ..operators import build_operators
-    from ._output import output_dir, save_array, write_json
-
-    method = resolve_method(method, ggnn_options=model_path is not None or config is not None)
-    if method != "ggnn" and model_path is not None:
+    method = config.method
+    if method != "ggnn" and model is not None:
         raise GGConvError("--model applies to --method ggnn only")
-    config = config or DenoiseConfig()
-    if method == "ggnn":
-        config.validate()
-    mesh = load_mesh(noisy_source)
-    if mesh.is_point_cloud:
-        raise GGConvError(f"{noisy_source}: a point cloud; denoising needs a mesh with faces")
-    reference, ref_info = load_reference(mesh, clean) if clean is not None else (None, {})
-    out_dir = output_dir(out, "denoise", mesh.name, resume=resume, overwrite=overwrite)
+    config.validate()
     record: dict = {
-        "input": str(noisy_source),
+        "input": mesh.name if source is None else source,
         "method": method,
         "n_vertices": mesh.n_vertices,
         "n_triangles": mesh.n_triangles,
     }
     t0 = time.perf_counter()
     if method == "ggnn":
-        if model_path is not None:
-            model, config = load_model(model_path, mesh)
-            t0 = time.perf_counter()
-            result = apply_model(model, mesh)
-            record.update(mode="multiple instance (inference)", model=str(model_path), epochs=0)
+        ggnn = config.ggnn
+        if model is not None:
+            ggnn = model.config
+            result = apply_model(model.network, mesh)
+            record.update(mode="multiple instance (inference)", model=str(model.path), epochs=0)
         else:
-            mesh_ops = build_operators(mesh)
-            run = denoise_ggnn(mesh, mesh_ops, config, out_dir=out_dir, resume=resume, progress=progress)
+            mesh_ops = mesh_ops if mesh_ops is not None else build_operators(mesh)
+            run = denoise_ggnn(mesh, mesh_ops, ggnn, out_dir=out, resume=resume, progress=progress)
             result = run.vertices
             record.update(
                 mode="single instance",
@@ -290,10 +350,10 @@ def run_denoise(
             )
             if run.noise is not None:
                 record["noise_estimate"] = run.noise
-        record["config"] = asdict(config)
-        record["torch_threads"] = _threads()
+        record["config"] = asdict(ggnn)
+        record["torch_threads"] = torch.get_num_threads()
     else:
-        params = _method_params(method, params or {})
+        params = _method_params(method, config.params)
         if method == "taubin":
             result = classical.taubin(mesh.vertices, mesh.triangles, **params)
         elif method == "eggc-normals":
@@ -305,19 +365,21 @@ def run_denoise(
         record.update(params=params, epochs=0)
     record["seconds"] = time.perf_counter() - t0
     if reference is not None:
-        record.update(evaluate(result, reference, mesh.vertices, mesh.triangles))
-        record.update(ref_info, clean=str(clean))
-    write_obj(out_dir / "denoised.obj", mesh.to_input_frame(result), mesh.polygons)
+        clean, ref_info = reference
+        record.update(evaluate(result, clean, mesh.vertices, mesh.triangles))
+        record.update(ref_info)
+    write_obj(out / "denoised.obj", mesh.to_input_frame(result), mesh.polygons)
     if not np.array_equal(mesh.vertex_map, np.arange(mesh.n_input_vertices)):
-        save_array(out_dir / "vertex_map.npy", mesh.vertex_map)
+        save_array(out / "vertex_map.npy", mesh.vertex_map)
         record["vertex_map"] = (
             "denoised.obj holds the computational mesh; vertex_map.npy maps the "
             "file's vertices to its rows (-1: dropped)"
         )
     if pictures:
-        record["picture"] = _picture(out_dir / "denoise.png", mesh, result, reference, record)
-    write_json(out_dir / "metrics.json", record)
-    return out_dir, record
+        shown = None if reference is None else reference[0]
+        record["picture"] = _picture(out / "denoise.png", mesh, result, shown, record)
+    write_json(out / "metrics.json", record)
+    return DenoiseResult(result, record, out)
 
 
 def _picture(path: Path, mesh, result, reference, record) -> str | None:
@@ -355,8 +417,6 @@ def clean_sources(sources) -> list[Path | str]:
     Raises:
         GGConvError: a folder holds no mesh files (and no ``*/clean.obj``).
     """
-    from ..mesh import SUPPORTED_EXTENSIONS
-
     files: list[Path | str] = []
     for source in [sources] if isinstance(sources, (str, Path)) else sources:
         if str(source).startswith("builtin:"):
@@ -376,76 +436,121 @@ def clean_sources(sources) -> list[Path | str]:
     return files
 
 
-def run_denoise_train(
-    clean_source,
-    *,
-    model_path,
-    copies: int = 100,
-    levels=(0.1, 0.5),
-    config: DenoiseConfig | None = None,
-    test_copies: int = 20,
-    seed: int = 0,
-    progress: bool = True,
-) -> tuple[Path, dict]:
-    """``ggconv denoise-train``: multiple-instance training on one clean mesh or several.
+@dataclass
+class DenoiseTrainConfig:
+    """The options of ``ggconv denoise-train`` (multiple-instance training, Section 8.5).
 
-    The clean meshes are :func:`clean_sources` of ``clean_source`` (files and folders); writes MODEL
-    and MODEL.json (the record, beside the model with the suffix ``.json``).
-
-    Args:
-        clean_source (str | pathlib.Path | Sequence[str | pathlib.Path]): the clean meshes.
-        model_path (str | os.PathLike): MODEL, the file to write, ending in ``.safetensors``.
+    Attributes:
+        ggnn: the network's and the training's options (default: ``DenoiseConfig(epochs=50)``).
         copies: the number of noisy training copies (default 100).
-        levels (tuple[float, float]): ``(LO, HI)``, the range of the noise levels (default 0.1 to
-            0.5).
-        config: the network's and the training's options; None (the default):
-            ``DenoiseConfig(epochs=50)``.
+        levels: ``(LO, HI)``, the range of the noise levels (default 0.1 to 0.5).
         test_copies: the number of test copies (default 20).
         seed: the seed of the training copies, of their order and of the test copies (default 0).
-        progress: show progress bars (default True).
+    """
+
+    ggnn: DenoiseConfig = field(default_factory=lambda: DenoiseConfig(epochs=50))
+    copies: int = 100
+    levels: tuple[float, float] = (0.1, 0.5)
+    test_copies: int = 20
+    seed: int = 0
+
+    def validate(self) -> None:
+        """Check the options before any mesh is read (:func:`~ggconv.denoise.ggnn.check_multiple_options`).
+
+        Raises:
+            GGConvError: an option is out of range.
+        """
+        check_multiple_options(self.ggnn, self.copies, self.levels, self.test_copies)
+
+
+@dataclass
+class DenoiseTrainResult:
+    """What :func:`run_denoise_train` returns.
+
+    Attributes:
+        model_path: MODEL, the model file written.
+        record_path: MODEL.json, the record beside it.
+        record: what MODEL.json holds.
+    """
+
+    model_path: Path
+    record_path: Path
+    record: dict
+
+
+def check_model_path(model_path) -> Path:
+    """MODEL as a path, checked to end in ``.safetensors``.
+
+    Args:
+        model_path (str | os.PathLike): the file to write.
 
     Returns:
-        The path of MODEL.json and the record written to it.
+        The path.
 
     Raises:
-        GGConvError: an invalid option (checked before any mesh is read), ``model_path`` not ending
-            in ``.safetensors``, a folder without mesh files, or a point cloud.
-        MeshError: a mesh cannot be loaded.
+        GGConvError: it does not end in ``.safetensors``.
     """
-    from ..mesh import load_mesh
-    from ._output import write_json
-
-    config = config or DenoiseConfig(epochs=50)
-    check_multiple_options(config, copies, levels, test_copies)  # before any mesh is read
     model_path = Path(model_path)
     if model_path.suffix != ".safetensors":
         raise GGConvError(
             f"--model must end in .safetensors (a model file holds data only, not a pickle), got {model_path}"
         )
-    sources = clean_sources(clean_source)
-    meshes = []
-    for source in sources:
-        mesh = load_mesh(source)
-        if mesh.is_point_cloud:
-            raise GGConvError(f"{source}: a point cloud; denoising needs a mesh with faces")
-        meshes.append(mesh)
+    return model_path
+
+
+def run_denoise_train(
+    meshes: list[Mesh],
+    config: DenoiseTrainConfig,
+    model_path,
+    *,
+    sources: list | None = None,
+    progress: bool = True,
+) -> DenoiseTrainResult:
+    """``ggconv denoise-train``: multiple-instance training on one clean mesh or several.
+
+    Writes MODEL and MODEL.json (the record, beside the model with the suffix ``.json``).
+
+    Args:
+        meshes: the loaded clean meshes (:func:`clean_sources` names the files of folders).
+        config: the options.
+        model_path (str | os.PathLike): MODEL, the file to write, ending in ``.safetensors``.
+        sources (list[str | os.PathLike] | None): the meshes as the user named them, for the record;
+            None (the default): their names.
+        progress: show progress bars (default True).
+
+    Returns:
+        The :class:`DenoiseTrainResult`.
+
+    Raises:
+        GGConvError: an invalid option or ``model_path`` not ending in ``.safetensors``.
+    """
+    config.validate()
+    model_path = check_model_path(model_path)
+    sources = [m.name for m in meshes] if sources is None else [str(s) for s in sources]
+    ggnn = config.ggnn
     out = train_multiple(
-        meshes, config, copies=copies, levels=levels, test_copies=test_copies, seed=seed, progress=progress
+        meshes,
+        ggnn,
+        copies=config.copies,
+        levels=config.levels,
+        test_copies=config.test_copies,
+        seed=config.seed,
+        progress=progress,
     )
     model = out.pop("model")
-    save_model(model_path, model, config, meshes, {"levels": list(levels), "copies": copies})
+    save_model(model_path, model, ggnn, meshes, {"levels": list(config.levels), "copies": config.copies})
     tests = out["test"]
     record = {
-        "clean": [str(p) for p in sources] if len(sources) > 1 else str(sources[0]),
-        "copies": copies,
-        "levels": list(levels),
-        "config": asdict(config),
+        "clean": sources if len(sources) > 1 else sources[0],
+        "copies": config.copies,
+        "levels": list(config.levels),
+        "config": asdict(ggnn),
         **out,
         "seconds": out["train_seconds"],
         "MAD_test_mean": float(np.mean([t["MAD"] for t in tests])) if tests else None,
         "MAD_noisy_test_mean": float(np.mean([t["MAD_noisy"] for t in tests])) if tests else None,
         "inference_seconds_mean": float(np.mean([t["seconds"] for t in tests])) if tests else None,
-        "torch_threads": _threads(),
+        "torch_threads": torch.get_num_threads(),
     }
     json_path = write_json(model_path.with_suffix(".json"), record)
-    return json_path, record
+    return DenoiseTrainResult(model_path, json_path, record)
