@@ -1,7 +1,6 @@
 """Mutation testing of the formula modules with mutmut: would the quick tests notice a wrong formula?
 
-    python benchmarks/robustness/mutation.py [--module functional|losses|metrics|operators ...]
-        [--max-mutants N] [--work DIR] [--fresh] [--record] [--report-only]
+    python benchmarks/robustness/mutation.py [--module NAME ...] [--max-mutants N] [--work DIR] [--fresh] [--record] [--report-only]
 
 For each module, mutmut (``pip install -e .[bench]``) rewrites one operator, constant, argument or
 condition at a time and runs the quick tests of :data:`MODULES` that reach the mutated function
@@ -67,6 +66,11 @@ MODULES = {
             "tests/test_memory.py::test_each_stage_is_refused_before_it_allocates_when_the_estimate_exceeds_the_limit",
         ],
     ),
+    # the modules of the default algorithms: the E-GGC normal filter and its rules (ggconv denoise),
+    # the polar factor and Rayleigh–Ritz (every spectral output), the spectral training objective
+    "normal_filter": ("src/ggconv/denoise/normal_filter.py", ["tests/test_denoise.py"]),
+    "linalg": ("src/ggconv/linalg.py", ["tests/test_orthonormal.py"]),
+    "spectral": ("src/ggconv/spectral.py", ["tests/test_eigen.py"]),
 }
 
 #: surviving mutants (fnmatch patterns on mutmut's names) that compute the same results: why
@@ -142,6 +146,8 @@ EQUIVALENT = {
     "ggconv.metrics.x_surface_samples__mutmut_53": "searchsorted's side: a random number equal to a cumulative area has probability zero",
     "ggconv.metrics.x_surface_samples__mutmut_57": "the clip at n_t + 1 for n_t - 1: only a random number at or above the rounded cumulative sum's "
     "last value (1 up to 1e-16) reaches it",
+    # linalg.py
+    "ggconv.linalg.x__svd__mutmut_3": "full_matrices=None: falsy, the thin SVD as with False",
     # operators.py
     **{
         f"ggconv.operators.x_{function}__mutmut_{k}": "a dtype cast dropped: the callers pass float64 vertices and int64 indices already"
@@ -334,7 +340,7 @@ def main() -> None:
         "--module",
         action="append",
         choices=sorted(MODULES),
-        help="a module to mutate (repeatable; default all four)",
+        help="a module to mutate (repeatable; default all of them)",
     )
     parser.add_argument(
         "--max-mutants", type=int, default=None, help="check at most this many more per module"
