@@ -1,6 +1,9 @@
 """Mutation testing of the formula modules with mutmut: would the quick tests notice a wrong formula?
 
-    python benchmarks/robustness/mutation.py [--module NAME ...] [--max-mutants N] [--work DIR] [--fresh] [--record] [--report-only]
+    python benchmarks/robustness/mutation.py [--module NAME ...] [--max-mutants N] [--work DIR]
+        [--fresh] [--record] [--report-only]
+
+NAME: functional, losses, metrics, operators, normal_filter, linalg, spectral (default: all).
 
 For each module, mutmut (``pip install -e .[bench]``) rewrites one operator, constant, argument or
 condition at a time and runs the quick tests of :data:`MODULES` that reach the mutated function
