@@ -247,6 +247,45 @@ def test_an_interrupted_then_resumed_run_gives_the_bytes_of_an_uninterrupted_one
         assert resumed[key] == straight[key]
 
 
+def test_run_field_takes_the_loaded_mesh_and_its_operators_and_returns_a_field_result(tiny_data, tmp_path):
+    from ggconv.tasks.field import FieldResult, field_mesh, field_operators, render_view, run_field
+    from ggconv.tasks.field_data import load_field_data
+
+    data = load_field_data(tiny_data)
+    mesh = field_mesh(data.vertices, data.triangles)
+    mesh_ops = field_operators(mesh, "lbo")
+    assert mesh_ops.weights_kind == "cotan-clamped" and field_operators(mesh, "xyz") is None
+    assert field_operators(mesh, "ggnn").weights_kind == "robust"
+    config = FieldConfig(embedding="lbo", ne=5, epochs=2)
+    result = run_field(
+        mesh, mesh_ops, config, data=data, out=tmp_path / "run", progress=False, pictures=False
+    )
+    assert isinstance(result, FieldResult) and result.out_dir == tmp_path / "run"
+    assert result.metrics["epochs"] == 2 and result.embedding.dim == 5 and not result.model.training
+    view = data.split("test")[0]
+    image = render_view(result.model, result.embedding, data.triangles, view)  # the best epoch's MLP
+    assert metrics.psnr(image, view.image / 255.0, view.mask) == result.metrics["psnr"]["per_view"][0]
+    # the run of the data alone (train_field builds the operators itself) is the same
+    train_field(data, config, tmp_path / "alone", progress=False, pictures=False)
+    assert (tmp_path / "alone" / MODEL_NAME).read_bytes() == (tmp_path / "run" / MODEL_NAME).read_bytes()
+    with pytest.raises(ValueError, match="cotan-clamped operators"):
+        run_field(mesh, build_operators(mesh), config, data=data, out=tmp_path / "x", progress=False)
+    with pytest.raises(ValueError, match="not the field data's"):
+        run_field(make_sphere(1), None, FieldConfig(embedding="xyz"), data=data, out=tmp_path / "y")
+
+
+def test_field_data_without_training_rays_is_refused():
+    from ggconv.tasks.field import check_field_data
+
+    data = _synthetic_data(lambda p: np.tile([0.2, 0.6, 0.9], (len(p), 1)))
+    check_field_data(data)
+    for view in data.split("train"):
+        view.mask[:] = False
+        view.face, view.bary = view.face[:0], view.bary[:0]
+    with pytest.raises(GGConvError, match="no training rays"):
+        check_field_data(data)
+
+
 def test_config_refuses_bad_options():
     with pytest.raises(GGConvError, match="exceeds the 162 vertices"):
         FieldConfig(embedding="ggnn", ne=163).validate(162)

@@ -1041,7 +1041,9 @@ def _add_field_data(sub) -> None:
 
 
 def _field(args) -> int:
-    from ..tasks.field import FieldConfig, run_field
+    from ..tasks._output import output_dir
+    from ..tasks.field import FieldConfig, check_field_data, field_mesh, field_operators, run_field
+    from ..tasks.field_data import load_field_data
 
     config = FieldConfig(
         embedding=args.embedding,
@@ -1051,16 +1053,31 @@ def _field(args) -> int:
         seed=args.seed,
         ggnn_epochs=args.ggnn_epochs,
     )
-    out, m = run_field(
-        args.data,
-        config,
-        out=args.resume or args.out,
+    config.validate()  # before the data is read
+    data = load_field_data(args.data)
+    config.validate(len(data.vertices))
+    check_field_data(data)
+    mesh = field_mesh(data.vertices, data.triangles)
+    mesh_ops = field_operators(mesh, config.embedding)
+    out = output_dir(
+        args.resume or args.out,
+        "field",
+        f"{data.path.name}-{config.embedding}-{config.ne}",
         resume=bool(args.resume),
         overwrite=args.overwrite,
-        progress=not args.quiet,
+    )
+    result = run_field(
+        mesh,
+        mesh_ops,
+        config,
+        data=data,
+        out=out,
+        resume=bool(args.resume),
         device=args.device,
+        progress=not args.quiet,
         pictures=not args.no_pictures,
     )
+    m = result.metrics
     sr = "n/a" if m["sr"] is None else f"{m['sr']:.3e}"
     print(
         f"{args.embedding}, N = {args.ne} (input width {m['input_dim']}): "

@@ -45,7 +45,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -53,9 +53,17 @@ from .. import _cache, metrics
 from .._files import array_fingerprint
 from ..errors import GGConvError
 
+if TYPE_CHECKING:  # torch is imported where it is used
+    from ..mesh import Mesh
+    from ..nn.field import IntrinsicField
+    from ..operators import Operators
+    from .field_data import FieldData
+
 EMBEDDINGS = ("ggnn", "lbo", "rff", "xyz", "ggnn-paper")
 #: the G-GNN embeddings and the --preset of `ggconv eigen` each is trained with
 LEARNED = {"ggnn": None, "ggnn-paper": "paper"}
+#: the weights of the operators each embedding is computed with (rff and xyz use none)
+EMBEDDING_WEIGHTS = {"lbo": "cotan-clamped", "ggnn": "robust", "ggnn-paper": "robust"}
 #: INF's tf_rff configs: embed_std 8 for coordinates in a unit-size frame
 RFF_SCALE = 8.0
 CHECKPOINT_NAME = "field-checkpoint.safetensors"
@@ -221,7 +229,21 @@ def unit_range(columns: np.ndarray) -> np.ndarray:
     return c / np.where(span > 0, span, 1.0)
 
 
-def _computational(vertices: np.ndarray, triangles: np.ndarray):
+def field_mesh(vertices: np.ndarray, triangles: np.ndarray):
+    """The computational mesh of a field data set's arrays, which must be one already.
+
+    Args:
+        vertices: (n_v, 3) the field data's vertices (normalized frame).
+        triangles: (n_t, 3) its triangles.
+
+    Returns:
+        (ggconv.mesh.Mesh): The mesh (not normalized again), whose vertices are ``vertices`` in
+            their order.
+
+    Raises:
+        GGConvError: welding would merge or move vertices (a folder that ``ggconv field-data``
+            did not write).
+    """
     from ..mesh import mesh_from_arrays
 
     mesh = mesh_from_arrays(
@@ -238,8 +260,42 @@ def _computational(vertices: np.ndarray, triangles: np.ndarray):
     return mesh
 
 
+def field_operators(mesh, embedding: str):
+    """The operators of ``mesh`` that the embedding ``embedding`` is computed with.
+
+    Args:
+        mesh (ggconv.mesh.Mesh): the field data's mesh (:func:`field_mesh`).
+        embedding: one of :data:`EMBEDDINGS`.
+
+    Returns:
+        (ggconv.operators.Operators | None): The operators with the embedding's weights
+            (:data:`EMBEDDING_WEIGHTS`); None for ``rff`` and ``xyz``, which use none.
+
+    Raises:
+        GGConvError: an error of :func:`~ggconv.operators.build_operators`.
+    """
+    from ..operators import build_operators
+
+    weights = EMBEDDING_WEIGHTS.get(embedding)
+    return None if weights is None else build_operators(mesh, weights)
+
+
+def _operators_of(mesh, weights: str, mesh_ops):
+    """``mesh_ops`` where they are ``mesh``'s with ``weights``, built where None."""
+    from ..operators import build_operators
+
+    if mesh_ops is None:
+        return build_operators(mesh, weights)
+    if mesh_ops.weights_kind != weights or mesh_ops.n_vertices != mesh.n_vertices:
+        raise ValueError(
+            f"the embedding needs the {weights} operators of the {mesh.n_vertices}-vertex mesh, "
+            f"not {mesh_ops.weights_kind} ones of {mesh_ops.n_vertices} vertices"
+        )
+    return mesh_ops
+
+
 def lbo_eigenfunctions(
-    vertices: np.ndarray, triangles: np.ndarray, ne: int
+    vertices: np.ndarray, triangles: np.ndarray, ne: int, mesh_ops=None
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """The first ``ne`` non-constant eigenpairs of ``S φ = λ B φ`` (cotangent stiffness, lumped mass).
 
@@ -251,6 +307,8 @@ def lbo_eigenfunctions(
         vertices: (n_v, 3) the computational mesh's vertices.
         triangles: (n_t, 3) its triangles.
         ne: N, the number of eigenpairs.
+        mesh_ops (ggconv.operators.Operators | None): the mesh's ``cotan-clamped`` operators
+            (:func:`field_operators`); None (the default): built here.
 
     Returns:
         ``values`` (ne,), ``vectors`` (n_v, ne) and ``info`` (the eigenvalues, the dropped one, the
@@ -259,17 +317,17 @@ def lbo_eigenfunctions(
     Raises:
         GGConvError: the arrays are not a computational mesh (welding would change them), ``ne``
             exceeds the ``n_v - 1`` non-constant eigenfunctions, or the eigensolver fails.
+        ValueError: ``mesh_ops`` are not the mesh's ``cotan-clamped`` operators.
     """
     from ..baselines.lanczos import lanczos_eigenpairs
-    from ..operators import build_operators
 
-    mesh = _computational(vertices, triangles)
+    mesh = field_mesh(vertices, triangles)
     if ne + 1 > mesh.n_vertices:
         raise GGConvError(
             f"--ne {ne} exceeds the {mesh.n_vertices - 1} non-constant eigenfunctions "
             f"of the {mesh.n_vertices}-vertex mesh"
         )
-    mesh_ops = build_operators(mesh, "cotan-clamped")
+    mesh_ops = _operators_of(mesh, EMBEDDING_WEIGHTS["lbo"], mesh_ops)
     pairs = lanczos_eigenpairs(mesh_ops.stiffness, ne + 1, mass=mesh_ops.mass)
     info = {
         "eigenvalues": pairs.values[1:],
@@ -313,6 +371,7 @@ def ggnn_eigenfunctions(
     progress: bool = True,
     device: str | None = "cpu",
     drop_trivial: bool = False,
+    mesh_ops=None,
 ) -> tuple[np.ndarray, dict]:
     """Ne learned eigenfunctions: ``ggconv eigen``'s G-GNN (one parametric S-GGC layer, the loss
     (59), trained as ``config`` says) on the normalized Laplacian (robust weights), columns sorted
@@ -327,6 +386,8 @@ def ggnn_eigenfunctions(
         progress: show a progress bar (default True).
         device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
         drop_trivial: drop the lowest column and map the rest to ``D^-1/2 φ`` (default False).
+        mesh_ops (ggconv.operators.Operators | None): the mesh's ``robust`` operators
+            (:func:`field_operators`); None (the default): built here.
 
     Returns:
         The basis, (n_v, ne) float64, or (n_v, ne - 1) with drop_trivial; and ``info`` (the layer,
@@ -334,14 +395,14 @@ def ggnn_eigenfunctions(
 
     Raises:
         GGConvError: the arrays are not a computational mesh, or an error of the training.
+        ValueError: ``mesh_ops`` are not the mesh's ``robust`` operators.
         KeyboardInterrupt: Ctrl-C interrupted the training (nothing is returned).
     """
-    from ..operators import build_operators
     from ..spectral import basis_metrics, train_spectral
     from .eigen import order_by_rayleigh, sggc_layer
 
-    mesh = _computational(vertices, triangles)
-    mesh_ops = build_operators(mesh)
+    mesh = field_mesh(vertices, triangles)
+    mesh_ops = _operators_of(mesh, EMBEDDING_WEIGHTS["ggnn"], mesh_ops)
     run = train_spectral(
         mesh.vertices,
         mesh_ops,
@@ -413,6 +474,7 @@ def compute_embedding(
     cache_dir=None,
     progress: bool = True,
     device: str | None = "cpu",
+    mesh_ops=None,
 ) -> Embedding:
     """The ``kind`` embedding of a mesh (see the module docstring).
 
@@ -433,6 +495,9 @@ def compute_embedding(
             ``$GGCONV_CACHE_DIR`` or ``~/.cache/ggconv``.
         progress: show the G-GNN's progress bar (default True).
         device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
+        mesh_ops (ggconv.operators.Operators | None): the mesh's operators with the embedding's
+            weights (:func:`field_operators`); None (the default): built where they are needed
+            (``lbo`` and the G-GNN kinds, not from the cache).
 
     Returns:
         The :class:`Embedding`; spectral kinds rescaled by :func:`unit_range`.
@@ -440,6 +505,7 @@ def compute_embedding(
     Raises:
         GGConvError: an unknown kind, N too large for the mesh, or an error of
             :func:`lbo_eigenfunctions` or :func:`ggnn_eigenfunctions`.
+        ValueError: ``mesh_ops`` have other weights than the embedding's or another vertex count.
         KeyboardInterrupt: Ctrl-C interrupted the G-GNN's training.
     """
 
@@ -485,10 +551,16 @@ def compute_embedding(
         return Embedding(kind, unit_range(basis).astype(np.float32), basis=basis, info={"dim": ne, **info})
     t0 = time.perf_counter()
     if kind == "lbo":
-        values, basis, info = lbo_eigenfunctions(vertices, triangles, ne)
+        values, basis, info = lbo_eigenfunctions(vertices, triangles, ne, mesh_ops)
     else:
         basis, info = ggnn_eigenfunctions(
-            vertices, triangles, spectral, progress=progress, device=device, drop_trivial=drop_trivial
+            vertices,
+            triangles,
+            spectral,
+            progress=progress,
+            device=device,
+            drop_trivial=drop_trivial,
+            mesh_ops=mesh_ops,
         )
         values = info["eigenvalues"]
     info["seconds"] = time.perf_counter() - t0
@@ -585,7 +657,16 @@ def _to_uint8(image: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- training
-def _check_data(data) -> None:
+def check_field_data(data) -> None:
+    """Refuse a field data set that ``ggconv field`` cannot train on.
+
+    Args:
+        data (ggconv.tasks.field_data.FieldData): the loaded data set.
+
+    Raises:
+        GGConvError: a split without views, a view whose hits do not fit its mask or the mesh's
+            triangles, a triangle past the vertices, or training views without an object pixel.
+    """
     for name in ("train", "val", "test"):
         if not data.split(name):
             raise GGConvError(f"{data.path}: the field data has no {name!r} views")
@@ -750,6 +831,24 @@ class _BestEpoch:
         self.val_psnr, self.weights = (None if psnr is None else float(psnr)), state["state"]
 
 
+@dataclass
+class FieldResult:
+    """What :func:`run_field` returns.
+
+    Attributes:
+        metrics: what ``metrics.json`` holds (PSNR, DSSIM, SR, the best epoch, timings, the
+            history, the options; :func:`train_field`).
+        model: the MLP of the best validation epoch, in eval mode.
+        embedding: the embedding it was trained on.
+        out_dir: the output folder.
+    """
+
+    metrics: dict
+    model: IntrinsicField
+    embedding: Embedding
+    out_dir: Path
+
+
 def train_field(
     data,
     config: FieldConfig,
@@ -766,7 +865,8 @@ def train_field(
     per-vertex features the MLP saw, n_v x d0), ``test_XX.png`` and ``test_grid.png``
     (ground truth above, prediction below). Returns the metrics dict.
 
-    The training is :func:`ggconv.training.train`'s, one Adam step (torch's default Adam) per
+    :func:`run_field` for a data set alone: the embedding builds the operators it needs. The
+    training is :func:`ggconv.training.train`'s, one Adam step (torch's default Adam) per
     batch: ``seconds`` is the wall time of this call (embedding, rays, training, test views);
     ``train_seconds`` adds up the training of every sitting of a resumed run. A checkpoint is
     written after every epoch; Ctrl-C stops after the current batch and the results so far are
@@ -789,6 +889,23 @@ def train_field(
         GGConvError: an invalid option, a data set lacking a split, training rays or views that fit
             its mesh, a checkpoint that cannot be resumed, or an error of :func:`compute_embedding`.
     """
+    return _fit_field(
+        data,
+        config,
+        Path(out_dir),
+        None,
+        progress=progress,
+        resume=resume,
+        device=device,
+        pictures=pictures,
+        cache=cache,
+    ).metrics
+
+
+def _fit_field(
+    data, config: FieldConfig, out_dir: Path, mesh_ops, *, progress, resume, device, pictures, cache
+) -> FieldResult:
+    """:func:`train_field` and :func:`run_field`, with the embedding's operators or None."""
     import torch
 
     from ..nn.field import IntrinsicField
@@ -798,9 +915,9 @@ def train_field(
     from ._output import save_array, write_json
 
     config.validate(len(data.vertices))
-    _check_data(data)
-    out_dir = Path(out_dir)
+    check_field_data(data)
     run_config = {k: v for k, v in asdict(config).items() if k != "epochs"}
+    saved = None
     if resume:  # refused before the embedding is computed (train() reads the checkpoint again)
         saved = read_checkpoint(out_dir, CHECKPOINT_NAME, "field-checkpoint")
         check_resume_config(out_dir, saved.get("config"), run_config)
@@ -818,6 +935,7 @@ def train_field(
         cache=cache,
         progress=progress,
         device=device,
+        mesh_ops=mesh_ops,
     )
     embedding_seconds = time.perf_counter() - t_start
     x_train, y_train = split_rays(embedding, triangles, data.split("train"))
@@ -847,7 +965,6 @@ def train_field(
             "seconds": seconds + time.perf_counter() - t_epoch,
         }
 
-    t_loop = time.perf_counter()
     run = train(
         model,
         loss_fn,
@@ -865,7 +982,8 @@ def train_field(
         checkpoint_name=CHECKPOINT_NAME,
         checkpoint_kind="field-checkpoint",
     )
-    loop_seconds = time.perf_counter() - t_loop  # this sitting only (batches.rays counts this sitting)
+    # the epoch loop of this sitting only (batches.rays counts this sitting)
+    loop_seconds = run.seconds - (0.0 if saved is None else float(saved["seconds"]))
     epoch = run.epochs // batches.per_epoch
     model.load_state_dict(best.weights)
     model.eval()
@@ -935,7 +1053,7 @@ def train_field(
             save_png(out_dir / f"test_{j:02d}.png", pred)
         result["grid"] = str(save_png(out_dir / "test_grid.png", view_grid(images)))
     write_json(out_dir / "metrics.json", result)
-    return result
+    return FieldResult(result, model, embedding, out_dir)
 
 
 def view_grid(pairs: list[tuple[np.ndarray, np.ndarray]], max_views: int = 8) -> np.ndarray:
@@ -955,45 +1073,58 @@ def view_grid(pairs: list[tuple[np.ndarray, np.ndarray]], max_views: int = 8) ->
 
 
 def run_field(
-    data_path,
+    mesh: Mesh,
+    mesh_ops: Operators | None,
     config: FieldConfig,
     *,
-    out=None,
+    data: FieldData,
+    out: Path,
     resume: bool = False,
-    progress: bool = True,
     device: str | None = "cpu",
+    progress: bool = True,
     pictures: bool = True,
-    overwrite: bool = False,
-) -> tuple[Path, dict]:
-    """``ggconv field``: load the data, validate, train, write; returns ``(out_dir, metrics)``.
+) -> FieldResult:
+    """``ggconv field``: fit an INF to the views of ``data`` on its loaded mesh and write into ``out``.
+
+    The same shape as :func:`~ggconv.tasks.cmodes.run_cmodes`: the command line loads the data,
+    builds its mesh (:func:`field_mesh`) and the embedding's operators (:func:`field_operators`)
+    and chooses the folder. What is written is :func:`train_field`'s.
 
     Args:
-        data_path (str | os.PathLike): the field data folder (``ggconv field-data``).
-        config: the run's options.
-        out (str | os.PathLike | None): the output folder; None (the default):
-            ``ggconv-out/field-<data folder>-<embedding>-<N>/``.
-        resume: continue the run in ``out`` (default False).
-        progress: show progress bars (default True).
+        mesh: the field data's mesh (:func:`field_mesh`).
+        mesh_ops: its operators with the embedding's weights (:func:`field_operators`;
+            docs/paper.md#normalization); None for ``rff`` and ``xyz``, which use none (for the
+            others: built where the embedding is not in the cache).
+        config: the options.
+        data: the views, whose hits index the triangles of the data's mesh.
+        out: the output folder (:func:`~ggconv.tasks._output.output_dir` chose it).
+        resume: continue the run whose checkpoint is in ``out`` (default False).
         device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
-        pictures: write the test images (default True).
-        overwrite: replace an earlier run's outputs in ``out`` (default False).
+        progress: show progress bars (default True).
+        pictures: write the test images and the grid (default True).
 
     Returns:
-        The output folder and the metrics (:func:`train_field`).
+        The :class:`FieldResult`.
 
     Raises:
-        GGConvError: an invalid option, a missing or corrupt data folder, an unusable output
-            folder, or an error of :func:`train_field`.
+        GGConvError: an invalid option, a data set that :func:`check_field_data` refuses, a
+            checkpoint that cannot be resumed, or an error of :func:`compute_embedding`.
+        ValueError: ``mesh`` is not the data's, or ``mesh_ops`` are not its operators with the
+            embedding's weights.
     """
-    from ._output import output_dir
-    from .field_data import load_field_data
-
-    config.validate()
-    data = load_field_data(data_path)
-    config.validate(len(data.vertices))
-    _check_data(data)
-    name = f"{Path(str(data.path)).name}-{config.embedding}-{config.ne}"
-    out_dir = output_dir(out, "field", name, resume=resume, overwrite=overwrite)
-    return out_dir, train_field(
-        data, config, out_dir, progress=progress, resume=resume, device=device, pictures=pictures
+    if mesh.n_vertices != len(data.vertices) or not np.array_equal(mesh.vertices, data.vertices):
+        raise ValueError("the mesh is not the field data's (field_mesh(data.vertices, data.triangles))")
+    weights = EMBEDDING_WEIGHTS.get(config.embedding)
+    if weights is not None and mesh_ops is not None:
+        _operators_of(mesh, weights, mesh_ops)
+    return _fit_field(
+        data,
+        config,
+        Path(out),
+        mesh_ops,
+        progress=progress,
+        resume=resume,
+        device=device,
+        pictures=pictures,
+        cache=True,
     )
