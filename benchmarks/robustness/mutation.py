@@ -71,7 +71,23 @@ MODULES = {
     ),
     # the modules of the default algorithms: the E-GGC normal filter and its rules (ggconv denoise),
     # the polar factor and Rayleigh–Ritz (every spectral output), the spectral training objective
-    "normal_filter": ("src/ggconv/denoise/normal_filter.py", ["tests/test_denoise.py"]),
+    "normal_filter": (
+        "src/ggconv/denoise/normal_filter.py",
+        [
+            "tests/test_normal_filter.py",
+            *(
+                f"tests/test_denoise.py::{name}"
+                for name in (
+                    "test_eggc_normal_filter_lowers_mad_and_straightens_the_cube_creases",
+                    "test_eggc_normals_keeps_the_cube_creases_within_10_degrees",
+                    "test_gauss_map_spread_separates_flat_from_curved_shapes",
+                    "test_auto_smoothing_smooths_the_curved_shape_and_spares_the_creases",
+                    "test_whitest_taubin_stops_where_the_residual_turns_white",
+                    "test_residual_whiteness_reads_white_noise_as_white_and_a_shape_as_correlated",
+                )
+            ),
+        ],
+    ),
     "linalg": ("src/ggconv/linalg.py", ["tests/test_orthonormal.py"]),
     "spectral": ("src/ggconv/spectral.py", ["tests/test_eigen.py"]),
 }
