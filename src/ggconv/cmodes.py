@@ -21,7 +21,7 @@ import numpy as np
 from . import metrics
 from .baselines.admm import gst, initial_modes, soft_threshold
 from .linalg import polar_factor
-from .spectral import Eigenproblem
+from .spectral_config import Eigenproblem
 
 SUPPORT_THRESHOLD = 1e-3  # relative to each mode's max |ψ|
 

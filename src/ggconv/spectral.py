@@ -7,170 +7,64 @@ The paper's method trains the raw G-GNN output with Adam (``output="raw"``, ``--
 ggconv's default trains through the orthonormal factor of the output (:func:`ggconv.nn.polar`),
 then folds the closed-form post-step (Rayleigh–Ritz or Löwdin, :mod:`ggconv.linalg`) into DEC, so
 the saved model is still the paper's G-GNN (28) — see docs/paper.md#orthonormal-output.
+
+A run's options and the eigenproblem it learns are :mod:`ggconv.spectral_config` (without torch,
+for the command line's help), re-exported here.
 """
 
 from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import torch
 
-from . import metrics
+from . import losses, metrics, training
+from ._memory import require, training_estimate
 from .errors import GGConvError
+from .linalg import orthonormalizing_map, rayleigh_ritz
+from .nn import GGNN, polar
+from .nn import functional as F
+from .operators import Operators, locality_order
+from .spectral_config import (
+    DTYPES,
+    FLOAT32_FROM_VERTICES,
+    INPUTS,
+    LOSS_SCALES,
+    OUTPUTS,
+    POST_STEPS,
+    PRESETS,
+    Eigenproblem,
+    SpectralConfig,
+    eigenproblem,
+    with_preset,
+)
+from .torch_operators import GraphOperator, SymmetricOperator
 
-if TYPE_CHECKING:  # torch is imported where it is used: the CLI reads SpectralConfig's defaults
-    import scipy.sparse as sp  # to build its help, and `ggconv --help` should not wait for torch.
-    import torch
-
-    from .nn import GGNN
-    from .operators import Operators
-    from .training import TrainResult
-
-OUTPUTS = ("orthonormal", "raw")
-POST_STEPS = ("ritz", "lowdin", "none")
-DTYPES = ("auto", "float32", "float64")
-#: ``dtype="auto"`` trains in float64 below this many vertices — the spectral search's choice on
-#: its tuning set, where float32 gave the same ER (benchmarks/results/spectral-float32.md) — and in
-#: float32 from it on, where float64's epoch costs more for the same ER and SR (eigen-floor.md,
-#: eigen-floor-level1.md)
-FLOAT32_FROM_VERTICES = 100_000
-INPUTS = ("xyz", "degree")
-LOSS_SCALES = ("mesh", "residual", "none")
-
-
-@dataclass
-class SpectralConfig:
-    """Options of a spectral G-GNN run (the eigen/reconstruct/cmodes flags).
-
-    The defaults come from benchmarks/search/search_spectral.py on its tuning set
-    (docs/paper.md#defaults); :data:`PRESETS` holds the paper's literal setting.
-
-    Attributes:
-        ne: Ne, the number of functions learned (the output width).
-        epochs: Adam epochs or L-BFGS iterations (default 400).
-        K: iterations of the GGC layer; None (the default): the layer's own default
-            (``eigen.DEFAULT_K``).
-        lam: λ of the GGC layer's energy (the S-GGC fidelity of (33), (38); the p-GGC weight of
-            (44), (47)); default 1.
-        gamma1: γ1 of the loss (59), the weight of the eigen-residual term L1 (default 1;
-            relative to the mesh with ``loss_scale`` other than ``"none"``).
-        gamma2: γ2 of (59), the weight of the orthonormality term L2 (default 100; no role with
-            the orthonormal output).
-        lr: Adam's learning rate (default 3e-2; L-BFGS has a line search instead).
-        seed: the seed of torch's generator before the network is built (default 0).
-        output: ``"orthonormal"`` (the default): train through x̂ (x̂ᵀx̂)^-1/2 and fold it into DEC
-            (docs/paper.md#orthonormal-output); ``"raw"``: the paper's output.
-        post_step: the closed-form step folded into DEC after training: ``"ritz"`` (Rayleigh–Ritz,
-            the default), ``"lowdin"`` (Löwdin) or ``"none"``.
-        optimizer: ``"lbfgs"`` (the default), ``"adam"`` or ``"adam+lbfgs"``.
-        lbfgs_iters: L-BFGS iterations after the Adam epochs (optimizer ``"adam+lbfgs"``; default 0).
-        dtype: training precision: ``"float32"``, ``"float64"``, or ``"auto"`` (the default: by
-            the mesh's size, :func:`training_dtype`; docs/paper.md#precision).
-        mass: learn the B-orthonormal basis of the Laplace–Beltrami problem (D - W) φ = λ B φ
-            instead of L's (docs/paper.md#mass; default False).
-        input: ENC's input: ``"xyz"``, the coordinates, or ``"degree"`` (the default), the
-            coordinates weighted by sqrt(degree / mean degree) (docs/paper.md#degree-factor).
-        input_smoothing: non-parametric S-GGC steps (32) (λ = 0, α = 1/(2||L||)) applied to the
-            input once (default 0).
-        width_factor: n_f = width_factor x Ne, the width of ENC and the GGC layer (default 2; 1:
-            the paper's n_f = Ne).
-        loss_scale: ``"mesh"`` (the default) or ``"residual"``: γ1, γ2 are relative to the mesh's
-            scales (:func:`loss_weights`, docs/paper.md#loss-scale); ``"none"``: as in (59).
-        checkpoint_every: epochs between checkpoints in the output folder (default 500; 0: only at
-            the end or on Ctrl-C).
-    """
-
-    ne: int
-    # Defaults from benchmarks/search/search_spectral.py on its tuning set
-    # (benchmarks/results/spectral-search.md): the lowest ER among the settings that reconstruct
-    # the shape better than the first Ne eigenvectors on every tuning mesh and fit Task A's
-    # 3 minutes on a 41k-vertex mesh.
-    #: Adam epochs or L-BFGS iterations
-    epochs: int = 400
-    #: iterations of the GGC layer; None: the layer's own default (``eigen.DEFAULT_K``)
-    K: int | None = None
-    lam: float = 1.0
-    gamma1: float = 1.0
-    gamma2: float = 100.0
-    #: Adam's learning rate (L-BFGS has a line search instead)
-    lr: float = 3e-2
-    seed: int = 0
-    #: "orthonormal": train through x̂ (x̂ᵀx̂)^-1/2 and fold it into DEC; "raw": the paper's output
-    output: str = "orthonormal"
-    #: closed-form step folded into DEC after training: Rayleigh–Ritz, Löwdin or none
-    post_step: str = "ritz"
-    optimizer: str = "lbfgs"
-    #: L-BFGS iterations after the Adam epochs (optimizer "adam+lbfgs")
-    lbfgs_iters: int = 0
-    #: training precision: "float32", "float64", or "auto" (by the mesh's size: :func:`training_dtype`)
-    dtype: str = "auto"
-    #: B-orthonormal basis of the Laplace–Beltrami problem (D - W) φ = λ B φ instead of L's
-    mass: bool = False
-    #: ENC input: the coordinates, or the coordinates weighted by sqrt(degree / mean degree)
-    input: str = "degree"
-    #: non-parametric S-GGC steps (32) (λ = 0, α = 1/(2||L||)) applied to the input once
-    input_smoothing: int = 0
-    #: n_f = width_factor x Ne, the width of ENC and the GGC layer (1: the paper's n_f = Ne)
-    width_factor: int = 2
-    #: "mesh" / "residual": γ1, γ2 are relative to the mesh's scales (:func:`loss_weights`);
-    #: "none": as in (59)
-    loss_scale: str = "mesh"
-    #: epochs between checkpoints in the output folder (0: only at the end or on Ctrl-C)
-    checkpoint_every: int = 500
-
-    @property
-    def hidden(self) -> int:
-        """n_f, the width of ENC and the GGC layer: ``width_factor * ne``."""
-        return self.width_factor * self.ne
-
-    def validate(self, n_vertices: int | None = None) -> None:
-        """Check the options alone, and with ``n_vertices`` their fit to the mesh.
-
-        Args:
-            n_vertices: the mesh's vertex count (Ne may not exceed it); None (the default) checks
-                the options alone.
-
-        Raises:
-            GGConvError: Ne is below 1 or above ``n_vertices``, ``epochs``, ``input_smoothing`` or
-                ``checkpoint_every`` is negative, ``K`` or ``width_factor`` is below 1, ``lr`` is not
-                positive, a γ or λ is negative (or NaN), a choice (output, post-step, dtype, input,
-                loss scale, optimizer) is unknown, or ``lbfgs_iters`` is negative.
-        """
-        if self.ne < 1:
-            raise GGConvError(f"--ne must be at least 1, got {self.ne}")
-        if n_vertices is not None and self.ne > n_vertices:
-            raise GGConvError(f"--ne {self.ne} exceeds the {n_vertices} vertices of the mesh")
-        if self.epochs < 0:
-            raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
-        if self.K is not None and self.K < 1:
-            raise GGConvError(f"--iters must be >= 1, got {self.K}")
-        if self.checkpoint_every < 0:
-            raise GGConvError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
-        if not self.lr > 0:
-            raise GGConvError(f"--lr must be positive, got {self.lr}")
-        for flag, value in (("--gamma1", self.gamma1), ("--gamma2", self.gamma2), ("--lam", self.lam)):
-            if not value >= 0:  # also refuses NaN
-                raise GGConvError(f"{flag} must be >= 0, got {value}")
-        for flag, choice, choices in (
-            ("--output", self.output, OUTPUTS),
-            ("--post-step", self.post_step, POST_STEPS),
-            ("--dtype", self.dtype, DTYPES),
-            ("--input", self.input, INPUTS),
-            ("--loss-scale", self.loss_scale, LOSS_SCALES),
-        ):
-            if choice not in choices:
-                raise GGConvError(f"unknown {flag} {choice!r}; choose one of {', '.join(choices)}")
-        from .training import optimizer_schedule
-
-        optimizer_schedule(self.optimizer, self.epochs, self.lbfgs_iters)
-        if self.input_smoothing < 0:
-            raise GGConvError(f"--input-smoothing must be >= 0, got {self.input_smoothing}")
-        if self.width_factor < 1:
-            raise GGConvError(f"--width-factor must be >= 1, got {self.width_factor}")
+__all__ = [
+    "DTYPES",
+    "FLOAT32_FROM_VERTICES",
+    "INPUTS",
+    "LOSS_SCALES",
+    "OUTPUTS",
+    "POST_STEPS",
+    "PRESETS",
+    "Eigenproblem",
+    "SpectralConfig",
+    "SpectralRun",
+    "basis_metrics",
+    "eigenproblem",
+    "finish",
+    "loss_weights",
+    "network_input",
+    "output_scale",
+    "train_spectral",
+    "training_dtype",
+    "with_preset",
+]
 
 
 def training_dtype(dtype: str, n_vertices: int) -> str:
@@ -191,99 +85,6 @@ def training_dtype(dtype: str, n_vertices: int) -> str:
     return "float32" if n_vertices >= FLOAT32_FROM_VERTICES else "float64"
 
 
-#: Named settings (``--preset``). ``paper``: the paper's method as printed — the raw output, Adam
-#: with its default rate, one S-GGC iteration, and γ1 = γ2 = 1 (Section 7 gives no values: "tuned
-#: by a rough grid search"). ``adam-raw``: the raw output with ggconv's earlier searched Adam
-#: setting (lr 0.03, γ2 = 100), kept as a comparison row.
-PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {
-        "output": "raw",
-        "post_step": "none",
-        "optimizer": "adam",
-        "lr": 1e-3,
-        "K": 1,
-        "gamma1": 1.0,
-        "gamma2": 1.0,
-        "dtype": "float32",
-        "mass": False,
-        "input": "xyz",
-        "input_smoothing": 0,
-        "width_factor": 1,
-        "loss_scale": "none",
-        "epochs": 3000,
-    },
-    "adam-raw": {
-        "output": "raw",
-        "post_step": "none",
-        "optimizer": "adam",
-        "lr": 3e-2,
-        "K": 1,
-        "gamma1": 1.0,
-        "gamma2": 100.0,
-        "dtype": "float32",
-        "mass": False,
-        "input": "xyz",
-        "input_smoothing": 0,
-        "width_factor": 1,
-        "loss_scale": "none",
-        "epochs": 3000,
-    },
-}
-
-
-def with_preset(config: SpectralConfig, preset: str | None) -> SpectralConfig:
-    """``config`` with the settings of a named preset (``--preset``) put over it.
-
-    Args:
-        config: the options to start from.
-        preset: a key of :data:`PRESETS` (``"paper"``, ``"adam-raw"``), or None: ``config`` as it is.
-
-    Returns:
-        A new config with the preset's values, or ``config`` itself for None.
-
-    Raises:
-        GGConvError: ``preset`` is not a known preset.
-    """
-    if preset is None:
-        return config
-    if preset not in PRESETS:
-        raise GGConvError(f"unknown --preset {preset!r}; choose one of {', '.join(PRESETS)}")
-    return replace(config, **PRESETS[preset])
-
-
-@dataclass
-class Eigenproblem:
-    """The matrix whose eigenpairs are learned: ``L φ = λ φ`` or ``(D - W) φ = λ B φ``.
-
-    Attributes:
-        matrix: the normalized Laplacian L (15), or the stiffness D - W with ``mass``.
-        mass: the lumped mass B (21) of the generalized problem (docs/paper.md#mass), or None.
-        description: the problem in words, for metrics.json.
-    """
-
-    matrix: sp.csr_matrix
-    mass: np.ndarray | None
-    description: str
-
-
-def eigenproblem(mesh_ops: Operators, mass: bool = False) -> Eigenproblem:
-    """The eigenproblem of a run: L's (15), or with ``mass`` the generalized one (21).
-
-    Args:
-        mesh_ops: the mesh's operators.
-        mass: the Laplace–Beltrami problem ``(D - W) φ = λ B φ`` with the lumped mass
-            (docs/paper.md#mass) instead of ``L φ = λ φ`` (default False).
-
-    Returns:
-        The :class:`Eigenproblem`.
-    """
-    if mass:
-        return Eigenproblem(
-            mesh_ops.stiffness, mesh_ops.mass, "(D - W) phi = lambda B phi, B the lumped mass (21)"
-        )
-    return Eigenproblem(mesh_ops.laplacian, None, "L phi = lambda phi, L the normalized Laplacian (15)")
-
-
 @dataclass
 class SpectralRun:
     """What :func:`train_spectral` returns.
@@ -301,7 +102,7 @@ class SpectralRun:
     """
 
     basis: np.ndarray  # n_v x Ne, float64: the output of the (folded) network
-    result: TrainResult
+    result: training.TrainResult
     model: GGNN  # float64, the post-step folded into DEC
     network_input: np.ndarray  # x^0 (n_v x d)
     loss_weights: dict  # γ1, γ2 as (59) used them (see loss_weights)
@@ -390,11 +191,6 @@ def network_input(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCon
     Returns:
         The (n_v, 3) float64 input.
     """
-    import torch
-
-    from .nn import functional as F
-    from .torch_operators import GraphOperator
-
     x = np.asarray(vertices, dtype=np.float64)
     if config.input == "degree":
         d = mesh_ops.degrees
@@ -460,15 +256,6 @@ def train_spectral(
         RankDeficientError: the trained output has fewer than Ne independent columns, so the
             post-step cannot orthonormalize it (:func:`finish`).
     """
-    import torch
-
-    from . import losses
-    from ._memory import require, training_estimate
-    from .nn import GGNN, polar
-    from .operators import locality_order
-    from .torch_operators import GraphOperator, SymmetricOperator
-    from .training import resolve_device, resume_config, train
-
     config.validate(mesh_ops.n_vertices)
     if not decoder and (config.output != "raw" or config.post_step != "none"):
         raise GGConvError(
@@ -482,7 +269,7 @@ def train_spectral(
         f"training on {mesh_ops.n_vertices:,} vertices with n_f = {config.hidden} in {dtype}",
     )
     torch.manual_seed(config.seed)
-    dev = resolve_device(device)
+    dev = training.resolve_device(device)
     problem = eigenproblem(mesh_ops, config.mass)
     # The network is permutation-equivariant: train on the vertices renumbered for locality (a
     # large mesh's sparse products miss the cache in the file's order), keep the file's order
@@ -556,8 +343,10 @@ def train_spectral(
         return True
 
     variant = {} if decoder else {"decoder": False}
-    run_config = resume_config({**asdict(config), **variant, **(extra_config or {})}, vertices, mesh_ops)
-    result = train(
+    run_config = training.resume_config(
+        {**asdict(config), **variant, **(extra_config or {})}, vertices, mesh_ops
+    )
+    result = training.train(  # looked up at each call (a test replaces it)
         model,
         loss_fn,
         epochs=config.epochs,
@@ -603,11 +392,6 @@ def finish(
         RankDeficientError: the output has fewer than Ne independent columns (Rayleigh–Ritz and
             Löwdin need a full-rank output).
     """
-    import torch
-
-    from .linalg import orthonormalizing_map, rayleigh_ritz
-    from .torch_operators import GraphOperator
-
     folded = copy.deepcopy(model).double().cpu()
     graph_op = GraphOperator.from_operators(mesh_ops, dtype=torch.float64)
     x = torch.from_numpy(x0)

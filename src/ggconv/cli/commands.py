@@ -168,7 +168,7 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
     Options that a ``--preset`` sets default to None here, so that an explicit flag overrides the
     preset and the preset overrides SpectralConfig's default (:func:`_spectral_config`).
     """
-    from ..spectral import (
+    from ..spectral_config import (
         DTYPES,
         FLOAT32_FROM_VERTICES,
         INPUTS,
@@ -177,7 +177,7 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
         POST_STEPS,
         PRESETS,
     )
-    from ..spectral import SpectralConfig as d
+    from ..spectral_config import SpectralConfig as d
     from ..training import OPTIMIZERS
 
     parser.add_argument(
@@ -339,14 +339,14 @@ def _spectral_config(args, ne: int):
     """SpectralConfig defaults, then ``--preset``, then the flags given explicitly."""
     from dataclasses import replace
 
-    from ..spectral import SpectralConfig, with_preset
+    from ..spectral_config import SpectralConfig, with_preset
 
     return replace(with_preset(SpectralConfig(ne=ne), args.preset), **_given_training_flags(args))
 
 
 def _add_spectral_flags(parser) -> None:
     """The training flags plus the S-GGC ones (eigen, reconstruct)."""
-    from ..spectral import SpectralConfig as d
+    from ..spectral_config import SpectralConfig as d
 
     _add_training_flags(parser, "S-GGC", "8 for sggc-param, 1 for sggc")
     parser.add_argument(
@@ -458,7 +458,7 @@ def _add_reconstruct(sub) -> None:
 def _cmodes(args) -> int:
     from ..mesh import load_mesh
     from ..operators import build_operators
-    from ..spectral import PRESETS
+    from ..spectral_config import PRESETS
     from ..tasks._output import output_dir
     from ..tasks.cmodes import CModesConfig, run_cmodes
 

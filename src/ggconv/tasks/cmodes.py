@@ -36,7 +36,7 @@ import numpy as np
 from .. import metrics
 from ..cmodes import eigenvector_sparsity, localize_modes, mode_metrics, sort_by_energy
 from ..errors import GGConvError, RankDeficientError
-from ..spectral import SpectralConfig, eigenproblem
+from ..spectral_config import SpectralConfig, eigenproblem
 
 if TYPE_CHECKING:
     from ..mesh import Mesh

@@ -357,7 +357,7 @@ def ggnn_config(kind: str, ne: int, seed: int, epochs: int | None = None):
     """
     from dataclasses import replace
 
-    from ..spectral import SpectralConfig, with_preset
+    from ..spectral_config import SpectralConfig, with_preset
 
     config = with_preset(SpectralConfig(ne=ne, seed=seed), LEARNED[kind])
     return config if epochs is None else replace(config, epochs=epochs)
