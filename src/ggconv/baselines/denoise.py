@@ -48,7 +48,7 @@ def taubin(
     Raises:
         GGConvError: ``lamb`` or ``nu`` is not in (0, 1), or ``iterations`` is negative.
     """
-    import trimesh
+    import trimesh  # lazy: a ~1 s import; the command line's parser imports this module (via ggconv.denoise)
     import trimesh.smoothing
 
     if not 0 < lamb < 1 or not 0 < nu < 1:

@@ -27,9 +27,15 @@ from typing import Any
 
 import numpy as np
 
-from .. import metrics
+from .. import metrics, training
+from ..baselines.denoise import taubin
 from ..errors import GGConvError
+from ..operators import build_operators, edge_adjacent_faces
 from .noise import estimate_noise_level, noisy_copy
+
+# torch, and the modules that import it (nn, torch_operators, losses, serialization), are imported
+# in the functions that use them: the command line's parser reads this package (DenoiseConfig's
+# defaults; tasks.denoise, for its METHODS, imports this module), and `ggconv --help` must not load torch.
 
 #: the defaults chosen by benchmarks/search/search_denoise.py (benchmarks/results/denoise-search.md)
 DEFAULTS: dict[str, Any] = {"lam": 100.0, "p": 1.1, "K": 3, "width": 8, "lr": 1e-2}
@@ -164,9 +170,9 @@ def build_model(config: DenoiseConfig):
     Returns:
         (ggconv.nn.GGNN): The untrained network.
     """
-    import torch
+    import torch  # lazy: torch (see the imports above)
 
-    from ..nn import EGGC, GGNN
+    from ..nn import EGGC, GGNN  # lazy: torch (see the imports above)
 
     torch.manual_seed(config.seed)
     layers = [
@@ -236,19 +242,16 @@ def denoise_ggnn(
         GGConvError: an option is out of range, the run cannot be resumed, or the loss or the
             parameters became non-finite.
     """
-    import torch
+    import torch  # lazy: torch (see the imports above)
 
-    from .. import losses
-    from ..torch_operators import GraphOperator
-    from ..training import resume_config, train
+    from .. import losses  # lazy: torch (see the imports above)
+    from ..torch_operators import GraphOperator  # lazy: torch (see the imports above)
 
     config.validate()
     graph_op = GraphOperator.from_operators(mesh_ops)
     v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
     x0 = v
     if config.input_taubin:
-        from ..baselines.denoise import taubin
-
         x0 = torch.as_tensor(
             taubin(mesh.vertices, mesh.triangles, iterations=config.input_taubin), dtype=torch.float32
         )
@@ -260,8 +263,6 @@ def denoise_ggnn(
     if config.stop == "discrepancy":
         stop = lambda loss, terms: terms["L3"] <= config.stop_factor * residual  # noqa: E731
     if config.normal_weight:
-        from ..operators import edge_adjacent_faces
-
         tri = torch.as_tensor(mesh.triangles, dtype=torch.long)
         pairs = torch.as_tensor(edge_adjacent_faces(mesh.triangles), dtype=torch.long)
         beta = (
@@ -279,7 +280,7 @@ def denoise_ggnn(
             total = total + beta * term
         return total, terms
 
-    result = train(
+    result = training.train(
         model,
         loss_fn,
         epochs=config.epochs,
@@ -288,7 +289,7 @@ def denoise_ggnn(
         resume=resume,
         description="denoise",
         progress=progress,
-        config=resume_config(asdict(config), mesh.vertices, mesh_ops),
+        config=training.resume_config(asdict(config), mesh.vertices, mesh_ops),
         checkpoint_every=config.checkpoint_every if out_dir is not None else 0,
         stop=stop,
     )
@@ -313,9 +314,9 @@ def infer(model, vertices: np.ndarray, mesh_ops) -> np.ndarray:
     Returns:
         The network's output as a float64 array: (n_v, 3), the denoised vertices, for a denoiser.
     """
-    import torch
+    import torch  # lazy: torch (see the imports above)
 
-    from ..torch_operators import GraphOperator
+    from ..torch_operators import GraphOperator  # lazy: torch (see the imports above)
 
     model.eval()
     with torch.no_grad():
@@ -343,8 +344,6 @@ def apply_model(model, noisy, *, cache: bool = True) -> np.ndarray:
     Raises:
         GGConvError: the noisy mesh's operators cannot be built (:func:`~ggconv.operators.build_operators`).
     """
-    from ..operators import build_operators
-
     return infer(model, noisy.vertices, build_operators(noisy, cache=cache))
 
 
@@ -423,11 +422,9 @@ def train_multiple(
         GGConvError: an option is out of range (:func:`check_multiple_options`), or the loss became
             non-finite.
     """
-    import torch
+    import torch  # lazy: torch (see the imports above)
 
-    from ..operators import build_operators
-    from ..torch_operators import GraphOperator
-    from ..training import train
+    from ..torch_operators import GraphOperator  # lazy: torch (see the imports above)
 
     check_multiple_options(config, copies, levels, test_copies)
     lo, hi = levels
@@ -454,7 +451,7 @@ def train_multiple(
         loss = (model(v, graph_op) - v).pow(2).sum()
         return loss, {"L3": float(loss.detach())}
 
-    result = train(
+    result = training.train(
         model,
         loss_fn,
         epochs=config.epochs * copies,
@@ -523,7 +520,7 @@ def save_model(path: Path, model, config: DenoiseConfig, meshes, extra: dict) ->
     Raises:
         TypeError: ``extra`` holds a value that a state file cannot store.
     """
-    from ..serialization import save_state
+    from ..serialization import save_state  # lazy: torch (see the imports above)
 
     meshes = list(meshes) if isinstance(meshes, (list, tuple)) else [meshes]
     # a model of one mesh keeps that mesh's connectivity (the paper's setting, checked at
@@ -560,9 +557,9 @@ def load_model(path, mesh):
         GGConvError: the file is missing, foreign, damaged or inconsistent, or was trained on a
             mesh with other connectivity than ``mesh``.
     """
-    import torch
+    import torch  # lazy: torch (see the imports above)
 
-    from ..serialization import load_state
+    from ..serialization import load_state  # lazy: torch (see the imports above)
 
     path = Path(path)
     if not path.is_file():

@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..errors import GGConvError
 from ..mesh.geometry import vertex_normals
@@ -126,8 +127,6 @@ def estimate_noise_level(
     Returns:
         ``{"sigma": σ, "level": σ / h, "mean_edge_clean": h}``; the level is ``inf`` where ``h`` is 0.
     """
-    import scipy.sparse as sp
-
     v = np.asarray(vertices, dtype=np.float64)
     n = v.shape[0]
     i = np.concatenate([edges[:, 0], edges[:, 1]])

@@ -13,8 +13,15 @@ from typing import Any
 
 import numpy as np
 
+from ..baselines.denoise import taubin, vertex_update
 from ..errors import GGConvError
 from ..mesh.geometry import face_areas, face_normals
+from ..mesh.polygons import unique_rows
+from ..operators import dual_graph_laplacian, edge_adjacent_faces, shared_edge_lengths
+
+# torch, and the modules that import it (nn, torch_operators), are imported in the function that
+# uses them: the command line's parser reads this package (NORMAL_DEFAULTS, AUTO_SMOOTH, ...), and
+# `ggconv --help` must not load torch.
 
 #: chosen by benchmarks/search/search_normals.py on the tuning set (benchmarks/results/normals-search.md, with
 #: unit weights); ``smooth`` "auto" (:data:`AUTO_SMOOTH`) and the length weights by
@@ -53,8 +60,6 @@ def triangle_edges(triangles: np.ndarray) -> np.ndarray:
     Returns:
         An (E, 2) int64 array, ``i < j`` in each row, the rows in lexicographic order.
     """
-    from ..mesh.polygons import unique_rows
-
     sides = np.sort(np.asarray(triangles, dtype=np.int64)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
     return unique_rows(sides)[0]
 
@@ -102,7 +107,7 @@ def whitest_taubin(
         ``(positions, count, ρ)``: the (n_v, 3) float64 positions, the iterations run and the
             residual's whiteness there.
     """
-    import trimesh
+    import trimesh  # lazy: a ~1 s import; the command line's parser reads this package
     import trimesh.smoothing
 
     mesh = trimesh.Trimesh(
@@ -151,7 +156,7 @@ def gauss_map_spread(
     points = np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)], 1)
     # nearest cell point = largest dot product on the unit sphere; a k-d tree keeps memory O(F)
     # (the dense F x cells product is 18 GB at a million faces)
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # lazy: +0.15 s; the command line's parser reads this package
 
     cell = cKDTree(points).query(normals)[1]
     mass = np.sort(np.bincount(cell, weights=area, minlength=cells))[::-1]
@@ -250,12 +255,10 @@ def normal_filter_rounds(
     Returns:
         The (n_v, 3) float64 positions after the last round.
     """
-    import torch
+    import torch  # lazy: torch (see the imports above)
 
-    from ..baselines.denoise import vertex_update
-    from ..nn import functional as F
-    from ..operators import dual_graph_laplacian, edge_adjacent_faces, shared_edge_lengths
-    from ..torch_operators import GraphOperator
+    from ..nn import functional as F  # lazy: torch (see the imports above)
+    from ..torch_operators import GraphOperator  # lazy: torch (see the imports above)
 
     x = np.asarray(vertices, dtype=np.float64)
     by_length = config.dual_weights == "length"
@@ -325,8 +328,6 @@ def filter_normals_eggc(
     Raises:
         GGConvError: an option of ``config`` is out of range.
     """
-    from ..baselines.denoise import taubin
-
     config.validate()
     x = normal_filter_rounds(vertices, triangles, config, config.rounds)
     record: dict[str, Any] = {"smooth_iterations": config.smooth, "extra_rounds": 0}
