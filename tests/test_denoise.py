@@ -186,6 +186,7 @@ def test_auto_smoothing_smooths_the_curved_shape_and_spares_the_creases(shape):
     alone = dn.filter_normals_eggc(noisy.vertices, noisy.triangles, dn.NormalFilterConfig(smooth=0))
     if shape == "cube":  # flat: no smoothing, more rounds with range weights, which straighten the creases
         assert info["smooth_iterations"] == 0 and info["gauss_map_spread"] <= dn.AUTO_SMOOTH["spread"]
+        assert info["extra_rounds"] == dn.AUTO_SMOOTH["flat_rounds"]
         longer = dn.normal_filter_rounds(
             alone,
             noisy.triangles,
@@ -199,6 +200,7 @@ def test_auto_smoothing_smooths_the_curved_shape_and_spares_the_creases(shape):
         )
     else:  # curved: the noisy mesh refiltered at p_c, then Taubin until the residual is white
         assert info["extra_rounds"] == 0 and info["refiltered_p"] == dn.AUTO_SMOOTH["curved_p"]
+        assert info["refiltered_rounds"] == dn.AUTO_SMOOTH["curved_rounds"]
         refiltered = dn.normal_filter_rounds(
             noisy.vertices,
             noisy.triangles,

@@ -75,6 +75,9 @@ def test_whitest_taubin_takes_the_count_closer_to_white(seed, branch):
 
 def test_whitest_taubin_returns_an_already_white_start_unchanged():
     mesh = _sphere(2)
+    # a rough start, whose first Taubin steps make the residual anticorrelated; on a grid of 1/1024,
+    # so that adding the residual below and taking it back are exact
+    start = np.round(dn.noisy_copy(mesh, 0.4, seed=7).vertices * 1024) / 1024
     edges = dn.triangle_edges(mesh.triangles)
     # ρ exactly 0: a zero-mean residual on four vertices no two of which share an edge
     neighbours = {tuple(e) for e in edges.tolist()}
@@ -86,9 +89,9 @@ def test_whitest_taubin_returns_an_already_white_start_unchanged():
             break
     residual = np.zeros_like(mesh.vertices)
     residual[chosen] = [[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]]
-    start = mesh.vertices
     noisy = start + residual
     assert dn.residual_whiteness(noisy, start, edges) == 0.0
+    assert dn.residual_whiteness(noisy, taubin(start, mesh.triangles, iterations=2), edges) < 0
     x, count, rho = dn.whitest_taubin(start, noisy, mesh.triangles)
     assert count == 0 and rho == 0.0
     np.testing.assert_array_equal(x, start)
@@ -165,6 +168,48 @@ def test_filter_rounds_are_eggc_on_the_dual_graph_then_the_vertex_update(weights
     np.testing.assert_array_equal(dn.normal_filter_rounds(vertices, noisy.triangles, config, 0), vertices)
 
 
+def test_an_integer_smooth_is_that_many_taubin_iterations_after_the_rounds():
+    mesh = _sphere(2)
+    noisy = dn.noisy_copy(mesh, 0.4, seed=6)
+    info: dict = {}
+    out = dn.filter_normals_eggc(noisy.vertices, noisy.triangles, dn.NormalFilterConfig(smooth=4), info)
+    alone = dn.filter_normals_eggc(noisy.vertices, noisy.triangles, dn.NormalFilterConfig(smooth=0))
+    np.testing.assert_array_equal(out, taubin(alone, noisy.triangles, iterations=4))
+    assert info == {"smooth_iterations": 4, "extra_rounds": 0}
+    config = dn.NormalFilterConfig()
+    expected = dn.normal_filter_rounds(noisy.vertices, noisy.triangles, config, config.rounds)
+    np.testing.assert_array_equal(alone, expected)  # the default's rounds, nothing after them
+
+
+def _plane(n=4, tilt=0.0):
+    xs, ys = np.meshgrid(np.arange(n + 1.0), np.arange(n + 1.0))
+    vertices = np.stack([xs.ravel(), ys.ravel(), tilt * xs.ravel()], 1)
+    k = np.arange((n + 1) * n).reshape(n + 1, n)[:n, :n].ravel() + np.repeat(np.arange(n), n)
+    triangles = np.concatenate([np.stack([k, k + 1, k + n + 2], 1), np.stack([k, k + n + 2, k + n + 1], 1)])
+    return vertices, triangles
+
+
+def test_gauss_map_spread_counts_cells_by_area():
+    """One normal: one cell of 2000. Two normals, 0.9 and 0.1 of the area: the first holds 0.8
+    alone, two cells are needed for 0.95. Zero area: 0.0."""
+    vertices, triangles = _plane()
+    assert dn.gauss_map_spread(vertices, triangles) == 1 / 2000
+    assert dn.gauss_map_spread(0.01 * vertices, triangles) == 1 / 2000  # an area far below 1
+    assert dn.gauss_map_spread(vertices, triangles, cells=500) == 1 / 500
+    two = np.array([[0, 0, 0], [3, 0, 0], [0, 3, 0], [0, 0, 0], [0, 1, 0], [0, 0, 2 / 9]])
+    faces = np.array([[0, 1, 2], [3, 4, 5]])  # areas 4.5 and 1/9: 0.976 and 0.024 of the total
+    assert dn.gauss_map_spread(two, faces) == 1 / 2000
+    assert dn.gauss_map_spread(two, faces, share=0.99) == 2 / 2000
+    assert dn.gauss_map_spread(np.zeros((3, 3)), np.array([[0, 1, 2]])) == 0.0
+
+
+def test_gauss_map_spread_of_uniform_normals_is_near_the_share():
+    """Equal cells: normals spread evenly over the sphere need about ``share`` of them."""
+    s = trimesh.creation.icosphere(5)
+    spread = dn.gauss_map_spread(np.array(s.vertices), np.array(s.faces))
+    assert abs(spread - 0.8) < 0.05, spread
+
+
 @pytest.mark.parametrize(
     ("option", "value", "flag"),
     [
@@ -185,6 +230,11 @@ def test_filter_rounds_are_eggc_on_the_dual_graph_then_the_vertex_update(weights
 def test_each_filter_option_is_refused_just_outside_its_range(option, value, flag):
     with pytest.raises(GGConvError, match=f"^{flag}|unknown {flag}"):
         dn.NormalFilterConfig(**{option: value}).validate()
+
+
+def test_an_unknown_dual_weighting_is_refused_with_the_choices():
+    with pytest.raises(GGConvError, match=r"^unknown --eggc-weights 'area'; choose one of unit, length$"):
+        dn.NormalFilterConfig(dual_weights="area").validate()
 
 
 def test_the_filter_options_at_the_edges_of_their_ranges_are_accepted():

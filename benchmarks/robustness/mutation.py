@@ -165,6 +165,47 @@ EQUIVALENT = {
     "ggconv.metrics.x_surface_samples__mutmut_53": "searchsorted's side: a random number equal to a cumulative area has probability zero",
     "ggconv.metrics.x_surface_samples__mutmut_57": "the clip at n_t + 1 for n_t - 1: only a random number at or above the rounded cumulative sum's "
     "last value (1 up to 1e-16) reaches it",
+    # denoise/normal_filter.py
+    "ggconv.denoise.normal_filter.x_triangle_edges__mutmut_5": "np.sort's default axis is the last one, axis 1",
+    "ggconv.denoise.normal_filter.x_triangle_edges__mutmut_21": "reshape(-2, 2): numpy reads any negative size as 'inferred'",
+    **{
+        f"ggconv.denoise.normal_filter.x_residual_whiteness__mutmut_{k}": "one side's float64 cast dropped: its "
+        "difference with the other side, float64, is float64 all the same, from the same values"
+        for k in (4, 6, 8, 10)
+    },
+    "ggconv.denoise.normal_filter.x_residual_whiteness__mutmut_40": "upper-case einsum subscripts: the same contraction",
+    "ggconv.denoise.normal_filter.x_residual_whiteness__mutmut_45": 'float("NAN") is float("nan")',
+    "ggconv.denoise.normal_filter.x_whitest_taubin__mutmut_5": "process=None: falsy, as False",
+    **{
+        f"ggconv.denoise.normal_filter.x_whitest_taubin__mutmut_{k}": "a float64 cast dropped around trimesh's "
+        "vertices, which it stores in float64"
+        for k in (10, 12, 21, 23, 54, 56)
+    },
+    **{
+        f"ggconv.denoise.normal_filter.x_whitest_taubin__mutmut_{k}": "the Laplacian not passed to filter_taubin: "
+        "it builds the same uniform one from the same connectivity"
+        for k in (15, 43, 48)
+    },
+    "ggconv.denoise.normal_filter.x_whitest_taubin__mutmut_45": "lamb dropped: filter_taubin's default is 0.5",
+    "ggconv.denoise.normal_filter.x_whitest_taubin__mutmut_67": "rho > 0 for rho >= 0 inside the loop: at rho = 0 "
+    "exactly both return the current positions (the loop ends, and -before < 0 is False)",
+    "ggconv.denoise.normal_filter.x_whitest_taubin__mutmut_71": "<= for < between |rho before| and rho: a tie to the last bit",
+    "ggconv.denoise.normal_filter.x_gauss_map_spread__mutmut_55": "bincount's minlength dropped: the missing "
+    "trailing cells are empty and add nothing to the sorted cumulative sum",
+    "ggconv.denoise.normal_filter.x_filter_normals_eggc__mutmut_36": ">= for > at the spread threshold: a tie of floats",
+    **{
+        f"ggconv.denoise.normal_filter.x_normal_filter_rounds__mutmut_{k}": "the float64 cast of the vertices dropped: "
+        "the face normals, the shared edge lengths and the vertex update compute in float64"
+        for k in (4, 6)
+    },
+    **{
+        f"ggconv.denoise.normal_filter.x_normal_filter_rounds__mutmut_{k}": "the one-operator path taken or not: "
+        "per round, unit weights build the same operator, and E-GGC (49) steps on its majorizer, not on the "
+        "norm bound the two paths compute differently"
+        for k in (11, 14, 17, 22)
+    },
+    "ggconv.denoise.normal_filter.x_normal_filter_rounds__mutmut_24": "the one operator in torch's default dtype: "
+    "the plain dual graph's unit weights are exact in float32, and E-GGC computes in the features' float64",
     # linalg.py
     "ggconv.linalg.x__svd__mutmut_3": "full_matrices=None: falsy, the thin SVD as with False",
     # operators.py
