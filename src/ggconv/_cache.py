@@ -16,6 +16,7 @@ import hashlib
 import hmac
 import os
 import secrets
+import stat as st
 import tempfile
 from pathlib import Path
 
@@ -35,8 +36,6 @@ def cache_dir(folder=None) -> Path:
 
 
 def _owned_privately(stat) -> bool:
-    import stat as st
-
     mine = not hasattr(os, "getuid") or stat.st_uid == os.getuid()
     return st.S_ISREG(stat.st_mode) and mine and not stat.st_mode & 0o077
 

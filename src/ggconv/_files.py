@@ -14,6 +14,15 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
+import numpy as np
+
+from .errors import GGConvError
+
+try:  # not on Windows: no folder locks there (FolderLock)
+    import fcntl
+except ImportError:
+    fcntl = None  # type: ignore[assignment]
+
 # mkstemp creates files readable by the owner only; outputs should get the usual permissions.
 # Reading the umask means setting it, so do it once, at import time.
 _UMASK = os.umask(0o022)
@@ -49,8 +58,6 @@ def ensure_writable_dir(path: str | os.PathLike, create: bool = True) -> Path:
     """Create the folder ``path`` (with its parents) and check that a file can be made in it, so a
     command that cannot write its results says so before its work rather than after it.
     ``create=False`` checks without creating anything (for a command not yet sure to run)."""
-    from .errors import GGConvError
-
     folder = Path(path)
     reason = _unwritable(folder, create)
     if reason is not None:
@@ -60,8 +67,6 @@ def ensure_writable_dir(path: str | os.PathLike, create: bool = True) -> Path:
 
 def ensure_writable_file(path: str | os.PathLike) -> Path:
     """Check, changing nothing, that the file ``path`` can be written: see :func:`ensure_writable_dir`."""
-    from .errors import GGConvError
-
     target = Path(path)
     reason = (
         "it is a folder (a file name is needed)" if target.is_dir() else _unwritable(target.parent, False)
@@ -74,8 +79,6 @@ def ensure_writable_file(path: str | os.PathLike) -> Path:
 def array_fingerprint(salt: str, *arrays) -> str:
     """32 hex digits of SHA-256 over ``salt`` and each array's dtype, shape and bytes: the key of a
     cache file, and what a checkpoint records of the mesh it was trained on."""
-    import numpy as np
-
     h = hashlib.sha256(salt.encode())
     for arr in arrays:
         a = np.ascontiguousarray(arr)
@@ -117,8 +120,6 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
         GGConvError: the file could not be written (a full disk among the reasons), naming it;
             whatever was at ``path`` before is left as it was.
     """
-    from .errors import GGConvError
-
     if mode not in ("wb", "w"):
         raise ValueError(f"atomic_write mode must be 'wb' or 'w', got {mode!r}")
     target = Path(path)
@@ -179,12 +180,8 @@ class FolderLock:
 
     def acquire(self) -> FolderLock:
         self.folder.mkdir(parents=True, exist_ok=True)
-        try:
-            import fcntl
-        except ImportError:
+        if fcntl is None:
             return self
-        from .errors import GGConvError
-
         path = self.folder / LOCK_NAME
         while True:
             fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)

@@ -17,9 +17,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import plotly.graph_objects as go
 
 from ._files import atomic_write
 from .errors import GGConvError
+from .mesh import load_mesh
+from .mesh.ply import read_ply_fields
+from .render.colormap import colormap_lut
+from .render.fields import to_computational
 
 __all__ = ["write_view_html", "write_view", "view_entries_from_dir"]
 
@@ -37,8 +42,6 @@ class _Geometry:
 
 
 def _colorscale(name: str, n: int = 11) -> list:
-    from .render.colormap import colormap_lut
-
     lut = colormap_lut(name)
     idx = np.rint(np.linspace(0, 255, n)).astype(int)
     return [
@@ -74,8 +77,6 @@ def _style(values: np.ndarray) -> dict:
 
 
 def _expand_fields(mesh, fields: dict | None) -> list[tuple[str, np.ndarray]]:
-    from .render.fields import to_computational
-
     out = []
     for name, values in (fields or {}).items():
         try:
@@ -93,8 +94,6 @@ def _expand_fields(mesh, fields: dict | None) -> list[tuple[str, np.ndarray]]:
 
 
 def _figure(geometries: list[_Geometry], title: str):
-    import plotly.graph_objects as go
-
     n_entries = sum(max(1, len(g.fields)) for g in geometries)
     if n_entries > _MAX_FIELDS:
         raise GGConvError(f"{n_entries} fields: the viewer shows at most {_MAX_FIELDS}")
@@ -239,9 +238,6 @@ def view_entries_from_dir(directory: str | os.PathLike) -> list[_Geometry]:
         GGConvError: the folder holds no mesh file with faces, or a field does not fit its mesh.
         MeshError: a mesh file cannot be loaded.
     """
-    from .mesh import load_mesh
-    from .mesh.ply import read_ply_fields
-
     directory = Path(directory)
     files = sorted(
         p
@@ -284,8 +280,6 @@ def write_view(source: str | os.PathLike, out: str | os.PathLike | None = None) 
             no mesh with faces, or there are more than 200 entries.
         MeshError: a mesh cannot be loaded.
     """
-    from .mesh import load_mesh
-
     src = Path(source)
     if out is not None and Path(out).suffix.lower() not in (".html", ".htm"):
         raise GGConvError(f"{out}: the page must be an .html file")
@@ -302,7 +296,5 @@ def write_view(source: str | os.PathLike, out: str | os.PathLike | None = None) 
     path = Path(out) if out is not None else Path(f"{name}-view.html")
     fields = {"x": v[:, 0], "y": v[:, 1], "z": v[:, 2]}
     if str(source).lower().endswith(".ply"):
-        from .mesh.ply import read_ply_fields
-
         fields = {**read_ply_fields(source)[1], **fields}  # a PLY's own fields first
     return write_view_html(path, mesh, fields, title=name)
