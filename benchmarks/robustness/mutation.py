@@ -89,7 +89,22 @@ MODULES = {
         ],
     ),
     "linalg": ("src/ggconv/linalg.py", ["tests/test_orthonormal.py"]),
-    "spectral": ("src/ggconv/spectral.py", ["tests/test_eigen.py"]),
+    "spectral": (
+        "src/ggconv/spectral.py",
+        [
+            "tests/test_spectral.py",
+            *(
+                f"tests/test_eigen.py::{name}"
+                for name in (
+                    "test_the_mesh_loss_scale_starts_the_raw_output_at_the_same_column_norms_on_any_mesh",
+                    "test_loss_weights_measure_l1_against_the_coordinates_rayleigh_quotient_or_residual",
+                    "test_auto_dtype_trains_as_float64_below_the_size_and_float32_from_it",
+                    "test_auto_dtype_goes_on_in_float64_where_float32_lbfgs_stalls",
+                    "test_eigen_resume_continues_to_more_epochs",
+                )
+            ),
+        ],
+    ),
 }
 
 #: surviving mutants (fnmatch patterns on mutmut's names) that compute the same results: why
