@@ -3,3 +3,6 @@ numpy and scipy so that building the parser (``ggconv --help``) stays a tenth of
 
 #: edge weights of the Laplacian (ggconv.operators; docs/paper.md#normalization)
 WEIGHT_KINDS = ("robust", "cotan", "cotan-clamped", "uniform")
+
+#: the denoisers of ``ggconv denoise --method`` (ggconv.tasks.denoise)
+DENOISE_METHODS = ("ggnn", "eggc-normals", "taubin", "bilateral")

@@ -791,8 +791,8 @@ def _auto_or_count(text: str):
 
 
 def _add_denoise(sub) -> None:
+    from .._choices import DENOISE_METHODS as METHODS
     from ..denoise import AUTO_SMOOTH, DUAL_WEIGHTS, NORMAL_DEFAULTS, STOP_RULES, DenoiseConfig
-    from ..tasks.denoise import METHODS
 
     p = sub.add_parser("denoise", help="Task E: denoise a mesh (G-GNN of E-GGC layers, Taubin, bilateral)")
     p.add_argument("noisy", metavar="NOISY", help="noisy mesh file (OBJ/PLY/OFF/STL/GLB)")

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from .. import metrics
+from .._choices import DENOISE_METHODS
 from ..baselines import denoise as classical
 from ..denoise.ggnn import (
     DenoiseConfig,
@@ -34,7 +35,7 @@ from ..mesh import SUPPORTED_EXTENSIONS, Mesh, load_mesh, write_obj
 from ..operators import Operators, build_operators
 from ._output import save_array, write_json
 
-METHODS = ("ggnn", "eggc-normals", "taubin", "bilateral")
+METHODS = DENOISE_METHODS
 #: what ``ggconv denoise`` runs when neither --method nor a G-GNN option is given: the method with
 #: the lowest mean MAD on the tuning set (benchmarks/results/normals-search.md, stop-search.md)
 DEFAULT_METHOD = "eggc-normals"
