@@ -85,3 +85,19 @@ def test_real_valued_options_must_be_finite_numbers(capsys, flag, value):
     assert main(["eigen", "builtin:sphere", f"{flag}={value}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"error: argument {flag}: must be a")
+
+
+def test_help_loads_no_torch():
+    """Building the parser (every command's, at once) reads option defaults only: ``--help`` must
+    not wait for torch. The command re-executes itself, so the import log is asked for by the
+    environment, which the new process keeps."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPROFILEIMPORTTIME="1")
+    command = [sys.executable, "-m", "ggconv", "denoise", "--help"]
+    proc = subprocess.run(command, env=env, capture_output=True, text=True, check=True)
+    loaded = {line.rsplit("|", 1)[-1].strip() for line in proc.stderr.splitlines() if "|" in line}
+    assert "ggconv.cli.commands" in loaded  # the log is there
+    assert "torch" not in loaded
