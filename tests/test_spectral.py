@@ -69,26 +69,23 @@ def _untrained_output(seen, x0, mesh_ops):
 
 
 @pytest.mark.parametrize(
-    ("output", "mass", "loss_scale"),
+    ("output", "mass", "loss_scale", "dtype"),
     [
-        ("raw", False, "mesh"),
-        ("raw", False, "none"),
-        ("orthonormal", False, "mesh"),
-        ("raw", True, "residual"),
+        ("raw", False, "mesh", "float64"),
+        ("raw", False, "none", "float64"),
+        ("orthonormal", False, "mesh", "float64"),
+        ("orthonormal", True, "mesh", "float64"),
+        ("raw", True, "residual", "float64"),
+        ("raw", True, "residual", "float32"),
     ],
 )
-def test_the_loss_handed_to_the_loop_is_59_of_the_output(monkeypatch, ellipsoid, output, mass, loss_scale):
+def test_the_loss_handed_to_the_loop_is_59_of_the_output(
+    monkeypatch, ellipsoid, output, mass, loss_scale, dtype
+):
     mesh, ops = ellipsoid
     seen = _captured(monkeypatch)
     config = SpectralConfig(
-        ne=4,
-        epochs=0,
-        output=output,
-        post_step="none",
-        mass=mass,
-        loss_scale=loss_scale,
-        dtype="float64",
-        seed=3,
+        ne=4, epochs=0, output=output, post_step="none", mass=mass, loss_scale=loss_scale, dtype=dtype, seed=3
     )
     run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
     x0 = network_input(mesh.vertices, ops, config)
@@ -107,13 +104,15 @@ def test_the_loss_handed_to_the_loop_is_59_of_the_output(monkeypatch, ellipsoid,
     if mass:
         target = SymmetricOperator(problem.matrix, torch.float64, torch.device("cpu"))
     expected, _ = losses.ggnn_loss(out, target, torch.from_numpy(mesh.vertices), gamma1, gamma2, mass=b)
-    assert float(seen["loss"].detach()) == pytest.approx(float(expected), rel=1e-10)
-    assert seen["monitored"]["ER"] == pytest.approx(
-        float(losses.eigen_residual_loss(out, target, b)) / 4, rel=1e-9
-    )
-    assert seen["monitored"]["EOR"] == pytest.approx(
-        float(losses.orthonormality_loss(out, b)) / 4, rel=1e-9, abs=1e-20
-    )
+    assert seen["loss"].dtype == getattr(torch, dtype)  # every tensor of the loss in the training dtype
+    rel = 1e-10 if dtype == "float64" else 1e-4
+    assert float(seen["loss"].detach()) == pytest.approx(float(expected), rel=rel)
+    er = float(losses.eigen_residual_loss(out, target, b)) / 4
+    assert seen["monitored"]["ER"] == pytest.approx(er, rel=rel)
+    eor = float(losses.orthonormality_loss(out, b)) / 4
+    assert seen["monitored"]["EOR"] == pytest.approx(eor, rel=rel, abs=1e-20 if dtype == "float64" else 1e-6)
+    if dtype == "float32":
+        return  # checked in float32 above; the folded float64 copy differs at float32's round-off
     # what is returned is the folded network's float64 output in the file's order (no post-step)
     np.testing.assert_allclose(run.basis, out.numpy() if output == "raw" else polar(x, b).numpy(), atol=1e-10)
     with torch.no_grad():
@@ -122,22 +121,33 @@ def test_the_loss_handed_to_the_loop_is_59_of_the_output(monkeypatch, ellipsoid,
 
 
 @pytest.mark.parametrize(
-    ("output", "post_step"), [("raw", "ritz"), ("raw", "lowdin"), ("orthonormal", "ritz")]
+    ("output", "post_step", "mass"),
+    [
+        ("raw", "ritz", False),
+        ("raw", "lowdin", False),
+        ("orthonormal", "ritz", False),
+        ("raw", "ritz", True),
+        ("raw", "lowdin", True),
+    ],
 )
-def test_the_post_step_folded_into_dec_is_rayleigh_ritz_or_lowdin(monkeypatch, ellipsoid, output, post_step):
+def test_the_post_step_folded_into_dec_is_rayleigh_ritz_or_lowdin(
+    monkeypatch, ellipsoid, output, post_step, mass
+):
     mesh, ops = ellipsoid
     seen = _captured(monkeypatch)
-    config = SpectralConfig(ne=4, epochs=0, output=output, post_step=post_step, dtype="float64")
+    config = SpectralConfig(ne=4, epochs=0, output=output, post_step=post_step, mass=mass, dtype="float64")
     run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
     x = _untrained_output(seen, network_input(mesh.vertices, ops, config), ops).numpy()
     x = x * output_scale(mesh.n_vertices, config)
-    coefficients = (
-        rayleigh_ritz(x, ops.laplacian).coefficients if post_step == "ritz" else orthonormalizing_map(x)
-    )
+    problem = eigenproblem(ops, mass)
+    if post_step == "ritz":
+        coefficients = rayleigh_ritz(x, problem.matrix, problem.mass).coefficients
+    else:
+        coefficients = orthonormalizing_map(x, problem.mass)
     expected = x @ coefficients
     signs = np.sign(np.sum(expected * run.basis, axis=0))  # Ritz vectors are defined up to sign
     np.testing.assert_allclose(run.basis, expected * signs, atol=1e-9)
-    assert metrics.eor(run.basis) < 1e-20
+    assert metrics.eor(run.basis, problem.mass) < 1e-20
 
 
 def test_the_orthonormal_output_without_a_post_step_ends_with_lowdin(ellipsoid):
@@ -208,14 +218,41 @@ def test_the_run_is_seeded_and_its_configuration_reaches_the_checkpoint(monkeypa
     assert not np.array_equal(a.basis, c.basis)
     assert (a.dtype, a.float64_from) == ("float64", None)
     no_dec = SpectralConfig(**{**config.__dict__, "width_factor": 1})
-    train_spectral(mesh.vertices, ops, no_dec, sggc_layer("sggc-param"), progress=False, decoder=False)
-    assert seen["config"]["decoder"] is False
+    run = train_spectral(mesh.vertices, ops, no_dec, sggc_layer("sggc-param"), progress=False, decoder=False)
+    assert seen["config"]["decoder"] is False and run.model.decoder is None
+
+
+def test_the_memory_guard_reads_the_mesh_the_width_and_the_precision(monkeypatch, ellipsoid):
+    from ggconv import spectral
+    from ggconv._memory import training_estimate
+
+    mesh, ops = ellipsoid
+    asked = []
+    monkeypatch.setattr(spectral, "require", lambda estimate, what: asked.append((estimate, what)))
+    for dtype, size in (("float64", 8), ("float32", 4)):
+        config = SpectralConfig(ne=3, epochs=0, dtype=dtype)
+        train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
+        assert asked[-1] == (
+            training_estimate(mesh.n_vertices, 6, size),
+            f"training on {mesh.n_vertices:,} vertices with n_f = 6 in torch.{dtype}",
+        )
+
+
+def test_more_functions_than_vertices_are_refused(ellipsoid):
+    mesh, ops = ellipsoid
+    config = SpectralConfig(ne=50, epochs=0)
+    with pytest.raises(GGConvError, match=f"^--ne 50 exceeds the {mesh.n_vertices} vertices of the mesh$"):
+        train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False)
 
 
 def test_without_dec_only_the_raw_output_without_a_post_step_is_allowed(ellipsoid):
     mesh, ops = ellipsoid
     for config in (SpectralConfig(ne=4, epochs=0), SpectralConfig(ne=4, epochs=0, output="raw")):
-        with pytest.raises(GGConvError, match="^without DEC there is no linear output map"):
+        with pytest.raises(
+            GGConvError,
+            match="^without DEC there is no linear output map to orthonormalize or fold: "
+            "use --output raw --post-step none$",
+        ):
             train_spectral(
                 mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False, decoder=False
             )
@@ -234,3 +271,6 @@ def test_basis_metrics_are_er_eor_sr_and_the_sorted_rayleigh_quotients(ellipsoid
         quotients = metrics.rayleigh_quotients(problem.matrix, basis, problem.mass)
         np.testing.assert_array_equal(got["eigenvalues"], np.sort(quotients))
         assert not np.array_equal(quotients, np.sort(quotients)) or mass  # the sort did something
+    assert basis_metrics(basis, ops, mesh.vertices)["ER"] == metrics.er(
+        ops.laplacian, basis
+    )  # L's by default

@@ -221,6 +221,29 @@ EQUIVALENT = {
     },
     "ggconv.denoise.normal_filter.x_normal_filter_rounds__mutmut_24": "the one operator in torch's default dtype: "
     "the plain dual graph's unit weights are exact in float32, and E-GGC computes in the features' float64",
+    # spectral.py
+    "ggconv.spectral.x_train_spectral__mutmut_4": "the progress bar's default: no value changes",
+    **{
+        f"ggconv.spectral.x_train_spectral__mutmut_{k}": "device=None or no device: the CPU is the only device here "
+        "(resolve_device(None) picks CUDA only where there is one)"
+        for k in (45, 46, 65, 69, 76, 79, 86, 89, 92, 95, 98, 101, 106, 108)
+    },
+    **{
+        f"ggconv.spectral.x_train_spectral__mutmut_{k}": "the norm bound not passed: GraphOperator computes it "
+        "again, by the same function, of the same (renumbered) L"
+        for k in (63, 67)
+    },
+    "ggconv.spectral.x_train_spectral__mutmut_71": "the target always a SymmetricOperator of the problem's matrix: "
+    "without the mass that matrix is L, the same products",
+    **{
+        f"ggconv.spectral.x_finish__mutmut_{k}": "the operator in torch's default dtype: the layers take it in the "
+        "features' dtype, converted from its float64 matrix"
+        for k in (6, 8)
+    },
+    **{
+        f"ggconv.spectral.x_finish__mutmut_{k}": "'lowdin' spelled otherwise: every step but 'none' and 'ritz' is Löwdin"
+        for k in (19, 20)
+    },
     # linalg.py
     "ggconv.linalg.x__svd__mutmut_3": "full_matrices=None: falsy, the thin SVD as with False",
     # operators.py
