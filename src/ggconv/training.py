@@ -14,11 +14,15 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import signal
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
+
+from tqdm.auto import tqdm
 
 from ._files import array_fingerprint
 from .errors import GGConvError
@@ -47,7 +51,7 @@ def read_checkpoint(out_dir: Path, name: str = CHECKPOINT_NAME, kind: str = "che
             (:data:`LEGACY_CHECKPOINTS`), or it is damaged, of another kind, not a dict, or larger than
             the memory available to load it (:func:`ggconv.serialization.load_state`).
     """
-    from .serialization import load_state
+    from .serialization import load_state  # lazy: imports torch
 
     path = Path(out_dir) / name
     if not path.exists():
@@ -77,7 +81,7 @@ def write_checkpoint(path: Path, state: dict, kind: str = "checkpoint") -> None:
     Raises:
         TypeError: ``state`` holds a value of a type a state file cannot store.
     """
-    from .serialization import save_state
+    from .serialization import save_state  # lazy: imports torch
 
     save_state(path, state, kind)
 
@@ -148,7 +152,7 @@ def check_optimizer_state(saved: dict, params: list) -> None:
         ValueError: the state names a parameter that is not an index into ``params`` (or its entry
             is not a dict), or holds a tensor of another shape.
     """
-    import torch
+    import torch  # lazy: keeps torch out of `ggconv --help`
 
     total = sum(p.numel() for p in params)
     for index, entry in saved.get("state", {}).items():
@@ -238,7 +242,7 @@ def resolve_device(name: str | None) -> torch.device:
     Raises:
         GGConvError: ``cuda`` is asked for but torch sees no CUDA device, or ``name`` is unknown.
     """
-    import torch
+    import torch  # lazy: keeps torch out of `ggconv --help`
 
     if name in (None, "auto"):
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -282,7 +286,7 @@ def optimizer_schedule(optimizer: str, epochs: int, lbfgs_iters: int = 0) -> lis
 
 
 def _make_optimizer(kind: str, params, lr: float, fused: bool = True) -> torch.optim.Optimizer:
-    import torch
+    import torch  # lazy: keeps torch out of `ggconv --help`
 
     if kind == "adam":
         # fused: one kernel for all parameters (0.07 ms a step for the spectral G-GNN's 6 against 0.16)
@@ -394,7 +398,7 @@ def train(
             not fit the model or ``extra_state``), or the loss or the parameters became non-finite.
         ValueError: ``after_step`` with an L-BFGS optimizer.
     """
-    import torch
+    import torch  # lazy: keeps torch out of `ggconv --help`
 
     phases = optimizer_schedule(optimizer, epochs, lbfgs_iters)
     if not lr > 0:
@@ -575,9 +579,6 @@ class _StepGuard:
         self.in_step, self.pending, self.previous = False, None, {}
 
     def __enter__(self):
-        import signal
-        import threading
-
         if threading.current_thread() is threading.main_thread():
             for name in self._SIGNALS:
                 sig = getattr(signal, name)
@@ -585,8 +586,6 @@ class _StepGuard:
         return self
 
     def __exit__(self, *exc):
-        import signal
-
         for sig, handler in self.previous.items():
             signal.signal(sig, handler)
 
@@ -597,8 +596,6 @@ class _StepGuard:
             self._deliver(signum)
 
     def _deliver(self, signum):
-        import signal
-
         handler = self.previous.get(signum, signal.default_int_handler)
         if callable(handler):
             handler(signum, None)
@@ -618,8 +615,6 @@ class _StepGuard:
 
 
 def _progress(start: int, total: int, description: str, enabled: bool):
-    from tqdm.auto import tqdm
-
     return tqdm(
         total=total,
         initial=start,

@@ -34,9 +34,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .. import metrics
+from ..baselines.admm import admm_compressed_modes
 from ..cmodes import eigenvector_sparsity, localize_modes, mode_metrics, sort_by_energy
 from ..errors import GGConvError, RankDeficientError
+from ..nn import PGGC
+from ..render import render_fields, render_meshes, save_png
+from ..spectral import train_spectral
 from ..spectral_config import SpectralConfig, eigenproblem
+from ._output import save_array, write_json
 
 if TYPE_CHECKING:
     from ..mesh import Mesh
@@ -215,9 +220,6 @@ class CModesResult:
 
 # ----------------------------------------------------------------------------- the two methods
 def _run_ggnn(mesh, mesh_ops, config: CModesConfig, out_dir, resume, device, progress):
-    from ..nn import PGGC
-    from ..spectral import train_spectral
-
     spectral = config.spectral()
     parametric = config.layer == "pggc-param"
     try:
@@ -266,8 +268,6 @@ def _run_ggnn(mesh, mesh_ops, config: CModesConfig, out_dir, resume, device, pro
 
 
 def _run_admm(mesh, mesh_ops, config: CModesConfig):
-    from ..baselines.admm import admm_compressed_modes
-
     sparsity = config.resolved_sparsity()
     h = mesh_ops.stiffness if config.mass else mesh_ops.laplacian
     res = admm_compressed_modes(
@@ -367,8 +367,6 @@ def write_outputs(mesh, mesh_ops, result: CModesResult, out_dir: Path, pictures:
     Returns:
         The paths written.
     """
-    from ._output import save_array, write_json
-
     paths = [
         save_array(out_dir / "modes.npy", result.modes),
         mesh.write(out_dir / "modes.ply", {"mode": result.modes}),
@@ -382,10 +380,6 @@ def write_outputs(mesh, mesh_ops, result: CModesResult, out_dir: Path, pictures:
 
 def _pictures(mesh, result: CModesResult, out_dir: Path):
     """``modes.png``: four modes in the thresholded colormap and the reconstruction (Table 5)."""
-    try:
-        from ..render import render_fields, render_meshes, save_png
-    except ImportError:
-        return "skipped: ggconv.render is not available"
     try:
         modes = result.modes
         picks = np.unique(np.linspace(0, modes.shape[1] - 1, min(4, modes.shape[1])).round().astype(int))

@@ -33,6 +33,7 @@ from ..denoise.normal_filter import NORMAL_DEFAULTS, NormalFilterConfig, filter_
 from ..errors import GGConvError
 from ..mesh import SUPPORTED_EXTENSIONS, Mesh, load_mesh, write_obj
 from ..operators import Operators, build_operators
+from ..render import render_meshes, save_png
 from ._output import save_array, write_json
 
 METHODS = DENOISE_METHODS
@@ -383,11 +384,7 @@ def run_denoise(
     return DenoiseResult(result, record, out)
 
 
-def _picture(path: Path, mesh, result, reference, record) -> str | None:
-    try:
-        from ..render import render_meshes, save_png
-    except ImportError:
-        return None
+def _picture(path: Path, mesh, result, reference, record) -> str:
     sets, captions = [mesh.vertices, result], ["noisy", f"denoised ({record['method']})"]
     if reference is not None:
         captions = [f"noisy, MAD {record['MAD_noisy']:.2f}°", f"{record['method']}, MAD {record['MAD']:.2f}°"]

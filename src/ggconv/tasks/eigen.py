@@ -11,6 +11,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg
 
 from .. import metrics
 from ..baselines.lanczos import Eigenpairs, ShiftInvert, lanczos_eigenpairs
@@ -18,8 +19,10 @@ from ..errors import GGConvError
 from ..mesh import Mesh, save_vertex_arrays
 from ..nn import SGGC
 from ..operators import Operators
+from ..serialization import save_state
 from ..spectral import Eigenproblem, SpectralConfig, SpectralRun, basis_metrics, eigenproblem, train_spectral
 from ._output import write_json
+from .figures import eigenfunction_grid, eigenvalue_plot, loss_plot
 
 LAYERS = {"sggc": False, "sggc-param": True}
 #: K of each layer when none is given: 8 for the parametric S-GGC (benchmarks/search/search_spectral.py);
@@ -76,8 +79,6 @@ def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs 
         index of the nearest eigenvalue and the distance to it; or, where the eigenvalues are not
         computed, ``{"indices": None, "distances": None, "reason"}``.
     """
-    import scipy.linalg
-
     lap, mass = problem.matrix, problem.mass
     n = lap.shape[0]
     top = float(np.max(learned))
@@ -191,8 +192,6 @@ def save_model(path: Path, run: SpectralRun, config: SpectralConfig, layer: str)
     Returns:
         ``path``.
     """
-    from ..serialization import save_state
-
     state = {
         "state_dict": run.model.state_dict(),
         "layer": layer,
@@ -265,8 +264,6 @@ def write_results(
     mesh.write(out / "eigenfunctions.ply", {f"phi_{j:02d}": basis[:, j] for j in range(config.ne)})
     write_json(out / "metrics.json", result)
     if pictures:
-        from .figures import eigenfunction_grid, eigenvalue_plot, loss_plot
-
         eigenvalue_plot(out / "eigenvalues.png", found["eigenvalues"], lanczos["eigenvalues"], mesh.name)
         loss_plot(out / "loss.png", run.result.history)
         eigenfunction_grid(out / "eigenfunctions.png", mesh, basis, found["eigenvalues"])

@@ -43,7 +43,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -51,12 +51,19 @@ import numpy as np
 
 from .. import _cache, metrics
 from .._files import array_fingerprint
+from ..baselines.lanczos import lanczos_eigenpairs
 from ..errors import GGConvError
+from ..mesh import Mesh, mesh_from_arrays
+from ..operators import Operators, build_operators
+from ..spectral_config import SpectralConfig, with_preset
+from ..training import check_resume_config, read_checkpoint, resolve_device, train
+from ._output import save_array, write_json
 
-if TYPE_CHECKING:  # torch is imported where it is used
-    from ..mesh import Mesh
+# The command line's parser reads this module (EMBEDDINGS, FieldConfig's defaults), so torch, the
+# modules that import it (nn, spectral, serialization, .eigen) and ggconv.render (matplotlib) are
+# imported in the functions that use them: `ggconv --help` must not load them.
+if TYPE_CHECKING:
     from ..nn.field import IntrinsicField
-    from ..operators import Operators
     from .field_data import FieldData
 
 EMBEDDINGS = ("ggnn", "lbo", "rff", "xyz", "ggnn-paper")
@@ -201,7 +208,7 @@ class Embedding:
             (torch.Tensor): The (m, dim) float32 features: the interpolated vertex features, or for
                 RFF ``[cos 2πxB, sin 2πxB, x]`` of the interpolated point x.
         """
-        import torch
+        import torch  # lazy: keeps torch out of `ggconv --help`
 
         f = torch.from_numpy(np.ascontiguousarray(self.vertex_features, dtype=np.float32))
         idx = torch.from_numpy(np.ascontiguousarray(corners, dtype=np.int64))
@@ -244,8 +251,6 @@ def field_mesh(vertices: np.ndarray, triangles: np.ndarray):
         GGConvError: welding would merge or move vertices (a folder that ``ggconv field-data``
             did not write).
     """
-    from ..mesh import mesh_from_arrays
-
     mesh = mesh_from_arrays(
         np.asarray(vertices, dtype=np.float64),
         np.asarray(triangles, dtype=np.int64),
@@ -274,16 +279,12 @@ def field_operators(mesh, embedding: str):
     Raises:
         GGConvError: an error of :func:`~ggconv.operators.build_operators`.
     """
-    from ..operators import build_operators
-
     weights = EMBEDDING_WEIGHTS.get(embedding)
     return None if weights is None else build_operators(mesh, weights)
 
 
 def _operators_of(mesh, weights: str, mesh_ops):
     """``mesh_ops`` where they are ``mesh``'s with ``weights``, built where None."""
-    from ..operators import build_operators
-
     if mesh_ops is None:
         return build_operators(mesh, weights)
     if mesh_ops.weights_kind != weights or mesh_ops.n_vertices != mesh.n_vertices:
@@ -319,8 +320,6 @@ def lbo_eigenfunctions(
             exceeds the ``n_v - 1`` non-constant eigenfunctions, or the eigensolver fails.
         ValueError: ``mesh_ops`` are not the mesh's ``cotan-clamped`` operators.
     """
-    from ..baselines.lanczos import lanczos_eigenpairs
-
     mesh = field_mesh(vertices, triangles)
     if ne + 1 > mesh.n_vertices:
         raise GGConvError(
@@ -355,10 +354,6 @@ def ggnn_config(kind: str, ne: int, seed: int, epochs: int | None = None):
     Raises:
         KeyError: ``kind`` is not in :data:`LEARNED`.
     """
-    from dataclasses import replace
-
-    from ..spectral_config import SpectralConfig, with_preset
-
     config = with_preset(SpectralConfig(ne=ne, seed=seed), LEARNED[kind])
     return config if epochs is None else replace(config, epochs=epochs)
 
@@ -398,8 +393,8 @@ def ggnn_eigenfunctions(
         ValueError: ``mesh_ops`` are not the mesh's ``robust`` operators.
         KeyboardInterrupt: Ctrl-C interrupted the training (nothing is returned).
     """
-    from ..spectral import basis_metrics, train_spectral
-    from .eigen import order_by_rayleigh, sggc_layer
+    from ..spectral import basis_metrics, train_spectral  # lazy: imports torch
+    from .eigen import order_by_rayleigh, sggc_layer  # lazy: imports torch
 
     mesh = field_mesh(vertices, triangles)
     mesh_ops = _operators_of(mesh, EMBEDDING_WEIGHTS["ggnn"], mesh_ops)
@@ -608,7 +603,7 @@ def split_rays(embedding: Embedding, triangles: np.ndarray, views) -> tuple:
         The features and the colours, the views' rays one after the other; empty (0, dim) and
         (0, 3) for no views.
     """
-    import torch
+    import torch  # lazy: keeps torch out of `ggconv --help`
 
     feats, cols = [], []
     for view in views:
@@ -621,7 +616,7 @@ def split_rays(embedding: Embedding, triangles: np.ndarray, views) -> tuple:
 
 
 def _predict(model, x, chunk: int = 65536):
-    import torch
+    import torch  # lazy: keeps torch out of `ggconv --help`
 
     with torch.no_grad():
         return (
@@ -701,7 +696,7 @@ class _RayBatches:
     """
 
     def __init__(self, n_rays: int, batch_size: int, seed: int, device) -> None:
-        import torch
+        import torch  # lazy: keeps torch out of `ggconv --help`
 
         self.n_rays, self.batch_size, self.device = n_rays, batch_size, device
         self.per_epoch = -(-n_rays // batch_size)
@@ -712,7 +707,7 @@ class _RayBatches:
 
     def next(self):
         """The indices of the next batch (torch.Tensor); an epoch's first batch draws its order."""
-        import torch
+        import torch  # lazy: keeps torch out of `ggconv --help`
 
         if self.order is None:
             self.generator.set_state(self.start)
@@ -752,7 +747,7 @@ class _RayBatches:
             ValueError: it stops more batches into an epoch than an epoch has.
             RuntimeError: its generator state is not one.
         """
-        import torch
+        import torch  # lazy: keeps torch out of `ggconv --help`
 
         torch.Generator().set_state(state["generator"])
         done = int(state["done"])
@@ -906,13 +901,11 @@ def _fit_field(
     data, config: FieldConfig, out_dir: Path, mesh_ops, *, progress, resume, device, pictures, cache
 ) -> FieldResult:
     """:func:`train_field` and :func:`run_field`, with the embedding's operators or None."""
-    import torch
+    import torch  # lazy: keeps torch out of `ggconv --help`
 
-    from ..nn.field import IntrinsicField
-    from ..render import save_png
-    from ..serialization import save_state
-    from ..training import check_resume_config, read_checkpoint, resolve_device, train
-    from ._output import save_array, write_json
+    from ..nn.field import IntrinsicField  # lazy: imports torch
+    from ..render import save_png  # lazy: matplotlib, ~0.5 s, out of `ggconv --help`
+    from ..serialization import save_state  # lazy: imports torch
 
     config.validate(len(data.vertices))
     check_field_data(data)

@@ -48,14 +48,24 @@ import os
 import shutil
 import sys
 import tempfile
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from PIL import Image
+from tqdm.auto import tqdm
 
 from .._files import _UMASK
 from ..errors import GGConvError
+from ..mesh import Mesh, load_mesh
+from ..render.camera import PinholeCamera
+from ..render.layout import parse_size
+from ..render.raster import Hits
+from ..render.raycast import Scene
+from ..render.texture import load_texture
+from ..render.texture import texture_colors as hit_texture_colors  # this module's texture_colors wraps it
 
 __all__ = [
     "FieldView",
@@ -267,8 +277,6 @@ def interleaved_splits(counts: tuple[int, int, int]) -> list[str]:
 
 
 def _cameras(vertices: np.ndarray, n: int, size: tuple[int, int], fov: float, seed: int):
-    from ..render.camera import PinholeCamera
-
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     center = (lo + hi) / 2.0
     radius = float(np.sqrt(((vertices - center) ** 2).sum(axis=1).max()))
@@ -326,20 +334,15 @@ def texture_colors(texture: Any, corner_uvs: np.ndarray, face: np.ndarray, bary:
         GGConvError: the texture cannot be read or is not an image
             (:func:`~ggconv.render.texture.load_texture`).
     """
-    from ..render.texture import load_texture
-
     return _sample(load_texture(texture), np.asarray(corner_uvs, dtype=np.float64), face, bary)
 
 
 def _sample(tex: np.ndarray, corner_uvs: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
     """:func:`texture_colors` on a texture already loaded as floats (no per-view reload)."""
-    from ..render.raster import Hits
-    from ..render.texture import texture_colors
-
     face = np.asarray(face, dtype=np.int64)
     weights = np.asarray(bary, dtype=np.float32).astype(np.float64)  # the stored precision
     hits = Hits(np.arange(face.size), face, weights, face.size)
-    return np.clip(texture_colors(hits, corner_uvs, tex), 0.0, 1.0)
+    return np.clip(hit_texture_colors(hits, corner_uvs, tex), 0.0, 1.0)
 
 
 def _to_uint8(colors: np.ndarray) -> np.ndarray:
@@ -385,8 +388,6 @@ def _savez(path: Path, **arrays) -> None:
 
 
 def _save_png(path: Path, image: np.ndarray) -> None:
-    from PIL import Image
-
     Image.fromarray(image).save(path, format="PNG")
 
 
@@ -434,11 +435,6 @@ def make_field_data(
             without UVs or faces, or an unknown backend.
         MeshError: the mesh cannot be loaded.
     """
-    from ..mesh import Mesh, load_mesh
-    from ..render.layout import parse_size
-    from ..render.raycast import Scene
-    from ..render.texture import load_texture
-
     counts = parse_split(split)
     size = parse_size(size)
     fov = _check_fov(fov_degrees)
@@ -471,8 +467,6 @@ def make_field_data(
     cams = _cameras(vertices, n, size, fov, seed)
     width = max(3, len(str(n - 1)))
     w, h = size
-
-    from tqdm.auto import tqdm
 
     views: list[FieldView] = []
     records = []
@@ -552,8 +546,6 @@ def make_field_data(
 
 
 def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
-    import zipfile
-
     if not path.is_file():
         raise GGConvError(f"{path}: missing (not a complete field-data folder)")
     try:

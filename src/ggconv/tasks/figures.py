@@ -4,17 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
 
 from .._files import atomic_write
+from ..render import render_fields, save_png
 
 
 def _pyplot():
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     return plt
 
 
@@ -87,13 +86,8 @@ def eigenfunction_grid(path: Path, mesh, basis: np.ndarray, eigenvalues: np.ndar
         eigenvalues: their Rayleigh quotients, one per column (for the captions).
 
     Returns:
-        True when the picture was written; False (and nothing is written) where the renderer is
-        not available.
+        True: the picture was written (ggconv.render's dependencies are required ones).
     """
-    try:
-        from ..render import render_fields, save_png
-    except ImportError:
-        return False
     captions = [f"{j}: R = {value:.3g}" for j, value in enumerate(eigenvalues)]
     save_png(path, render_fields(mesh, basis, captions=captions, colormap="diverging", size=(256, 256)))
     return True

@@ -12,11 +12,14 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from .. import metrics
 from ..errors import GGConvError
 from ..mesh import Mesh, write_obj
 from ..operators import Operators
+from ..render import render_meshes, save_png
 from ..spectral import SpectralConfig, basis_metrics, eigenproblem, train_spectral
 from ..training import CHECKPOINT_NAME, LEGACY_CHECKPOINTS
 from ._output import write_json
@@ -71,9 +74,6 @@ def heldout_signals(mesh: Mesh, mesh_ops: Operators, seed: int = 0) -> dict[str,
     Returns:
         ``{"mean_curvature", "smooth_random_field"}``, each (n_v,).
     """
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
-
     stiffness = mesh_ops.stiffness
     curvature = 0.5 * np.linalg.norm((stiffness @ mesh.vertices) / mesh_ops.mass[:, None], axis=1)
     noise = np.random.default_rng(seed).standard_normal(mesh.n_vertices)
@@ -213,10 +213,6 @@ def run_reconstruct(
 
 def _reconstruction_grid(path: Path, mesh: Mesh, shapes: list[np.ndarray], captions: list[str]) -> bool:
     """Table 4: learned and Lanczos reconstructions side by side with their SR."""
-    try:
-        from ..render import render_meshes, save_png
-    except ImportError:
-        return False
     save_png(path, render_meshes(shapes, mesh.triangles, captions=captions, size=(256, 256)))
     return True
 
