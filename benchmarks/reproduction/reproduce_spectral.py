@@ -119,7 +119,7 @@ def eigen_run(
             out=folder,
             resume=(folder / CHECKPOINT_NAME).exists(),
             progress=False,
-        )
+        ).metrics
         result["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         result = _stamp(folder, result)
     return result
@@ -142,7 +142,7 @@ def reconstruct_run(out: Path, mesh_name: str, ne: list[str], setting: str, epoc
             out=folder,
             resume=True,
             progress=False,
-        )
+        ).metrics
         result = _stamp(folder, result)
     return result
 

@@ -395,7 +395,7 @@ def _eigen(args) -> int:
         device=args.device,
         progress=not args.quiet,
         pictures=not args.no_pictures,
-    )
+    ).metrics
     lz = result["lanczos"]
     print(
         f"{mesh.name}: {mesh.n_vertices} vertices, Ne = {config.ne}, {result['epochs']} epochs in "
@@ -434,7 +434,7 @@ def _reconstruct(args) -> int:
         device=args.device,
         progress=not args.quiet,
         pictures=not args.no_pictures,
-    )
+    ).metrics
     print(f"{mesh.name}: {mesh.n_vertices} vertices; SR = ||M - M^(Ne)||_F / n_v")
     print(format_table(result))
     print(f"wrote {out}/")

@@ -7,7 +7,7 @@ Lanczos eigenpairs of the same L.
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -270,6 +270,21 @@ def write_results(
     return result
 
 
+@dataclass
+class EigenResult:
+    """What :func:`run_eigen` returns.
+
+    Attributes:
+        metrics: what metrics.json holds (:func:`write_results`).
+        run: the training's :class:`~ggconv.spectral.SpectralRun` (the basis, the folded network).
+        out_dir: the output folder.
+    """
+
+    metrics: dict
+    run: SpectralRun
+    out_dir: Path
+
+
 def run_eigen(
     mesh: Mesh,
     mesh_ops: Operators,
@@ -281,7 +296,7 @@ def run_eigen(
     device: str | None = "cpu",
     progress: bool = True,
     pictures: bool = True,
-) -> dict:
+) -> EigenResult:
     """Train, evaluate and write the results of Task A into ``out``.
 
     Args:
@@ -315,4 +330,4 @@ def run_eigen(
         description=f"eigen {mesh.name}",
         extra_config={"layer": layer, "weights": mesh_ops.weights_kind},
     )
-    return write_results(out, mesh, mesh_ops, run, config, layer, pictures)
+    return EigenResult(write_results(out, mesh, mesh_ops, run, config, layer, pictures), run, out)

@@ -8,7 +8,7 @@ eigenvectors, and compared by SR (27).
 from __future__ import annotations
 
 import re
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +101,20 @@ def projection_error(basis: np.ndarray, signal: np.ndarray, mass: np.ndarray | N
     return float(np.sqrt(np.sum(weight * residual**2) / np.sum(weight * f**2)))
 
 
+@dataclass
+class ReconstructResult:
+    """What :func:`run_reconstruct` returns.
+
+    Attributes:
+        metrics: what metrics.json holds: the mesh, one row per Ne (:func:`format_table`), the
+            configuration.
+        out_dir: the output folder.
+    """
+
+    metrics: dict
+    out_dir: Path
+
+
 def run_reconstruct(
     mesh: Mesh,
     mesh_ops: Operators,
@@ -113,7 +127,7 @@ def run_reconstruct(
     device: str | None = "cpu",
     progress: bool = True,
     pictures: bool = True,
-) -> dict:
+) -> ReconstructResult:
     """Train one G-GNN per Ne; write reconstructions (OBJ, input frame), metrics.json, a grid picture.
 
     Each Ne keeps its own checkpoint folder ``ne<N>/`` so an interrupted sweep resumes where it
@@ -135,7 +149,8 @@ def run_reconstruct(
         pictures: write the picture (default True).
 
     Returns:
-        The metrics written to metrics.json: one row per Ne trained.
+        The :class:`ReconstructResult`: the metrics written to metrics.json (one row per Ne
+        trained) and the folder.
 
     Raises:
         GGConvError: an unknown layer, or an error of the training or of the Lanczos baseline.
@@ -208,7 +223,7 @@ def run_reconstruct(
     write_json(out / "metrics.json", result)
     if pictures:
         _reconstruction_grid(out / "reconstructions.png", mesh, shapes, captions)
-    return result
+    return ReconstructResult(result, out)
 
 
 def _reconstruction_grid(path: Path, mesh: Mesh, shapes: list[np.ndarray], captions: list[str]) -> bool:
