@@ -101,3 +101,17 @@ def test_help_loads_no_torch():
     loaded = {line.rsplit("|", 1)[-1].strip() for line in proc.stderr.splitlines() if "|" in line}
     assert "ggconv.cli.commands" in loaded  # the log is there
     assert "torch" not in loaded
+
+
+@pytest.mark.parametrize("checkpoint", ["checkpoint.safetensors", "field-checkpoint.safetensors"])
+def test_an_interrupted_run_s_checkpoint_marks_its_folder_and_overwrite_removes_it(tmp_path, checkpoint):
+    """A run stopped before its metrics leaves only its checkpoint: a new run there is refused, and
+    --overwrite drops the checkpoint so that no later --resume continues the old run."""
+    from ggconv.errors import GGConvError
+    from ggconv.tasks._output import output_dir
+
+    (tmp_path / checkpoint).write_bytes(b"x")
+    with pytest.raises(GGConvError, match="holds the outputs of an earlier run"):
+        output_dir(tmp_path, "field", "mesh")
+    assert output_dir(tmp_path, "field", "mesh", overwrite=True) == tmp_path
+    assert not (tmp_path / checkpoint).exists()

@@ -12,7 +12,7 @@ from .._files import atomic_write, ensure_writable_dir, hold_folder
 from ..errors import GGConvError
 
 #: files that mark a folder as holding a run's outputs (an earlier version's checkpoint among them)
-RUN_MARKERS = ("metrics.json", "checkpoint.safetensors", "checkpoint.pt")
+RUN_MARKERS = ("metrics.json", "checkpoint.safetensors", "field-checkpoint.safetensors", "checkpoint.pt")
 
 
 def output_dir(
