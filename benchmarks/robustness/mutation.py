@@ -219,6 +219,32 @@ EQUIVALENT = {
         "norm bound the two paths compute differently"
         for k in (11, 14, 17, 22)
     },
+    "ggconv.denoise.normal_filter.x_normal_filter_rounds__mutmut_45": "length times its mean for over it: a "
+    "global factor on every dual weight, which the normalized dual Laplacian (15) cancels",
+    **{
+        f"ggconv.denoise.normal_filter.x_normal_filter_rounds__mutmut_{k}": "the per-round operator's norm bound "
+        "(none, or 3) or dtype: E-GGC (49) steps on its majorizer and reads the operator's float64 matrix in the "
+        "features' dtype"
+        for k in (69, 70, 72, 80)
+    },
+    **{
+        f"ggconv.denoise.normal_filter.x_normal_filter_rounds__mutmut_{k}": "the face pairs not passed: "
+        "dual_graph_laplacian finds the same ones from the triangles"
+        for k in (76, 79)
+    },
+    **{
+        f"ggconv.denoise.normal_filter.x_normal_filter_rounds__mutmut_{k}": "E-GGC's data term y not passed: it "
+        "defaults to the input, which is y"
+        for k in (90, 97)
+    },
+    **{
+        f"ggconv.denoise.normal_filter.x_normal_filter_rounds__mutmut_{k}": "the renormalization's guard for a "
+        "zero filtered normal (its fallback or its test): no filtered normal is zero where E-GGC keeps the "
+        "fidelity to unit normals"
+        for k in (119, 123, 124, 125)
+    },
+    "ggconv.denoise.normal_filter.x_filter_normals_eggc__mutmut_21": "Taubin smoothing run with 0 iterations "
+    "where smooth is 0: it returns the positions unchanged",
     "ggconv.denoise.normal_filter.x_normal_filter_rounds__mutmut_24": "the one operator in torch's default dtype: "
     "the plain dual graph's unit weights are exact in float32, and E-GGC computes in the features' float64",
     # spectral.py
