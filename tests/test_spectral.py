@@ -258,6 +258,54 @@ def test_without_dec_only_the_raw_output_without_a_post_step_is_allowed(ellipsoi
             )
 
 
+def test_the_loop_gets_the_configured_optimizer_schedule_and_checkpoints(monkeypatch, ellipsoid):
+    mesh, ops = ellipsoid
+    seen = _captured(monkeypatch)
+    config = SpectralConfig(
+        ne=3, epochs=4, optimizer="adam+lbfgs", lbfgs_iters=3, lr=0.02, checkpoint_every=7
+    )
+    train_spectral(
+        mesh.vertices, ops, config, sggc_layer("sggc-param"), progress=False, description="eigen x"
+    )
+    assert (seen["epochs"], seen["lr"], seen["optimizer"], seen["lbfgs_iters"]) == (4, 0.02, "adam+lbfgs", 3)
+    assert seen["checkpoint_every"] == 7 and seen["description"] == "eigen x"
+
+
+def test_the_float64_switch_asks_the_memory_guard_and_stays_in_float32_when_refused(monkeypatch, ellipsoid):
+    from ggconv import spectral
+    from ggconv._memory import training_estimate
+
+    mesh, ops = ellipsoid
+    monkeypatch.setattr(spectral, "FLOAT32_FROM_VERTICES", 10)  # auto trains this mesh in float32
+    seen = _captured(monkeypatch)
+    asked = []
+
+    def guard(estimate, what):
+        asked.append((estimate, what))
+        if what == "float64 training":
+            raise GGConvError("not enough memory")
+
+    monkeypatch.setattr(spectral, "require", guard)
+    run = train_spectral(
+        mesh.vertices, ops, SpectralConfig(ne=3, epochs=0), sggc_layer("sggc-param"), progress=False
+    )
+    assert seen["on_stall"](2) is False  # refused: the run stays in float32
+    assert asked[-1] == (training_estimate(mesh.n_vertices, 6, 8), "float64 training")
+    assert next(seen["model"].parameters()).dtype == torch.float32 and run.float64_from is None
+
+
+def test_loss_weights_read_float32_vertices_in_float64_and_a_flat_coordinate_as_zero(ellipsoid):
+    mesh, ops = ellipsoid
+    v = mesh.vertices.astype(np.float32)
+    for scale in ("mesh", "residual"):
+        config = SpectralConfig(ne=3, loss_scale=scale)
+        assert loss_weights(v, ops, config) == loss_weights(v.astype(np.float64), ops, config)
+    flat = mesh.vertices.copy()
+    flat[:, 2] = 0.0  # a zero column: its unit version is zero, not 0/0
+    gamma1, gamma2 = loss_weights(flat, ops, SpectralConfig(ne=3, loss_scale="residual"))
+    assert np.isfinite(gamma1) and np.isfinite(gamma2)
+
+
 def test_basis_metrics_are_er_eor_sr_and_the_sorted_rayleigh_quotients(ellipsoid):
     mesh, ops = ellipsoid
     basis = np.random.default_rng(0).standard_normal((mesh.n_vertices, 4))

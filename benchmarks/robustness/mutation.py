@@ -248,6 +248,12 @@ EQUIVALENT = {
     "ggconv.denoise.normal_filter.x_normal_filter_rounds__mutmut_24": "the one operator in torch's default dtype: "
     "the plain dual graph's unit weights are exact in float32, and E-GGC computes in the features' float64",
     # spectral.py
+    "ggconv.spectral.x_loss_weights__mutmut_52": "2 for 1 as the divisor of a zero column: zero over anything "
+    "is zero",
+    **{
+        f"ggconv.spectral.x_train_spectral__mutmut_{k}": "the shortcut for a scale of 1 taken or not: x * 1.0 is x"
+        for k in (151, 154)
+    },
     "ggconv.spectral.x_train_spectral__mutmut_4": "the progress bar's default: no value changes",
     **{
         f"ggconv.spectral.x_train_spectral__mutmut_{k}": "device=None or no device: the CPU is the only device here "
