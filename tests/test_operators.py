@@ -655,3 +655,39 @@ def test_shared_edge_lengths_measure_the_edge_each_face_pair_shares():
         [1.0] * 4 + [2.0] * 4 + [4.0] * 4 + [np.sqrt(5.0)] * 2 + [np.sqrt(17.0)] * 2 + [np.sqrt(20.0)] * 2
     )
     np.testing.assert_allclose(sorted(lengths), expected)
+
+
+def test_shared_edge_lengths_are_the_lengths_of_the_common_sides_in_pair_order():
+    """A fan of three triangles around vertex 0: the pairs share the sides 0-2 and 0-3. Float32
+    positions are read in float64 and int32 triangles are taken as they are."""
+    from ggconv.operators import edge_adjacent_faces, shared_edge_lengths
+
+    vertices = np.array([[0, 0, 0], [1.1, 0, 0], [0.3, 0.7, 0], [-0.9, 0.2, 0.1]], dtype=np.float32)
+    triangles = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1]], dtype=np.int32)
+    pairs = edge_adjacent_faces(triangles)
+    lengths = shared_edge_lengths(vertices, triangles, pairs)
+    assert lengths.dtype == np.float64
+    v = vertices.astype(np.float64)
+    expected = []
+    for f, g in pairs:
+        (a, b) = sorted(set(triangles[f]) & set(triangles[g]))
+        expected.append(np.linalg.norm(v[a] - v[b]))
+    np.testing.assert_array_equal(lengths, expected)
+    assert len(set(np.round(lengths, 6))) == 3  # three different sides: the order matters
+
+
+def test_a_signed_cache_entry_of_another_shape_is_rebuilt(tmp_path):
+    from ggconv import _cache
+    from ggconv.operators import _cache_key
+
+    mesh = make_sphere(1)
+    built = build_operators(mesh, cache_dir=tmp_path)
+    name = f"operators-{_cache_key(mesh, 'robust')}.npz"
+    wrong = sp.identity(3, format="csr")
+    _cache.save(
+        name,
+        {"data": wrong.data, "indices": wrong.indices, "indptr": wrong.indptr, "shape": [3, 3]},
+        tmp_path,
+    )
+    again = build_operators(mesh, cache_dir=tmp_path)
+    assert (again.laplacian != built.laplacian).nnz == 0

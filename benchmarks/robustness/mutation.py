@@ -291,6 +291,26 @@ EQUIVALENT = {
         )
         for k in ks
     },
+    **{
+        f"ggconv.operators.x_shared_edge_lengths__mutmut_{k}": "the triangles' int64 cast dropped: indexing reads "
+        "any integer type alike"
+        for k in (3, 5)
+    },
+    **{
+        f"ggconv.operators.x_shared_edge_lengths__mutmut_{k}": "the order of a face's two shared corners (sort "
+        "kind, its default axis 1, a third column never read): the length of a side is symmetric in its ends"
+        for k in (16, 18, 19, 23, 24)
+    },
+    "ggconv.operators.x__operators_from__mutmut_16": "the message of an error build_operators suppresses (the "
+    "entry is rebuilt)",
+    "ggconv.operators.x_laplacian_norm_bound__mutmut_43": "eigsh's default which='LM' for 'LA': L is positive "
+    "semi-definite, so its largest-magnitude eigenvalue is its largest",
+    **{
+        f"ggconv.operators.x_robust_weights__mutmut_{k}": "the point cloud's rank tolerance scaled by the extent "
+        "over all coordinates or per point: within a small factor of the largest extent, far from the gap between "
+        "a line's rank 1 and a surface's 2"
+        for k in (23, 25, 26)
+    },
     "ggconv.operators.x_cotangent_weights__mutmut_47": "upper-case einsum subscripts: the same contraction",
     "ggconv.operators.x_cotangent_weights__mutmut_4[89]": "np.errstate's settings: warnings only, no value changes",
     "ggconv.operators.x_cotangent_weights__mutmut_5[01]": "np.errstate's settings: warnings only, no value changes",
