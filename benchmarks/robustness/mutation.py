@@ -144,6 +144,11 @@ EQUIVALENT = {
     "last vertex has an edge): no value changes",
     "ggconv.nn.functional.xǁ_EGGCStructuresǁ_matrices__mutmut_2[47]": "device: the CPU is the only device",
     "ggconv.nn.functional.xǁ_EGGCStructuresǁedge_dots__mutmut_*": "sampled_addmm's beta: the sampled pattern holds zeros, so beta * 0 adds nothing",
+    **{
+        f"ggconv.nn.functional.xǁ_SGGCChainǁforward__mutmut_{k}": "x b into the reused buffer or as a fresh "
+        "product: the same values"
+        for k in (23, 24, 27, 30, 31)
+    },
     # metrics.py
     "ggconv.metrics.x__as_unit_image__mutmut_[57]": "astype(None) is astype(float64)",
     **{
