@@ -259,6 +259,8 @@ EQUIVALENT = {
         f"ggconv.spectral.x_train_spectral__mutmut_{k}": "the shortcut for a scale of 1 taken or not: x * 1.0 is x"
         for k in (151, 154)
     },
+    "ggconv.spectral.x_train_spectral__mutmut_203": "training_estimate's value size dropped: its default is 8 "
+    "bytes, float64's",
     "ggconv.spectral.x_train_spectral__mutmut_4": "the progress bar's default: no value changes",
     **{
         f"ggconv.spectral.x_train_spectral__mutmut_{k}": "device=None or no device: the CPU is the only device here "
