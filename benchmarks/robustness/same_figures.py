@@ -3,8 +3,8 @@
     python benchmarks/robustness/same_figures.py [--src DIR] [--json OUT.json]
     python benchmarks/robustness/same_figures.py --compare A.json B.json [--record]
 
-Issue 15 reorganized the code (the mesh and render packages, one implementation of areas, normals,
-ER and EOR, renamed parameters) and must change no result. This script runs, with the sources in
+A reorganization (issue 15's mesh and render packages and renamed parameters, issue 30's layers of
+library, workflows and command line) must change no result. This script runs, with the sources in
 ``--src`` (default: this checkout's src/), the commands whose figures RESULTS.md records, on small
 inputs, one thread: ``ggconv denoise`` with its defaults on every shared noisy/clean folder (the
 default method's MAD, the figure of the denoising tables), ``eigen`` and ``cmodes`` on the built-in
@@ -163,13 +163,13 @@ def main() -> None:
         text = (
             f"Command: `{command_line('--src SRC --json X.json')}` at each commit, then "
             f"`{command_line('--compare A.json B.json' + (' --record' if args.record else ''))}`  \n"
-            f"Commits: {a['commit']} (before issue 15) and {b['commit']}  \n"
+            f"Commits: {a['commit']} (before) and {b['commit']}  \n"
             f"Date: {datetime.date.today().isoformat()}  \n\n"
             + __doc__.split("\n\n")[2].strip()
             + "\n\n"
             + compare(a, b, (a["commit"], b["commit"]))
         )
-        finish(args, "same-figures", "Issue 15: the same figures before and after the reorganization", text)
+        finish(args, "same-figures", "The same figures before and after a reorganization", text)
         return
     if not SHARED.is_dir():
         raise SystemExit(f"skipped: {SHARED} is absent (the shared meshes)")
