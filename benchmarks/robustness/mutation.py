@@ -308,6 +308,7 @@ EQUIVALENT = {
         "kind, its default axis 1, a third column never read): the length of a side is symmetric in its ends"
         for k in (16, 18, 19, 23, 24)
     },
+    "ggconv.operators.x_shared_edge_lengths__mutmut_31": "take_along_axis's default axis is the last one, 1",
     "ggconv.operators.x__operators_from__mutmut_16": "the message of an error build_operators suppresses (the "
     "entry is rebuilt)",
     "ggconv.operators.x_laplacian_norm_bound__mutmut_43": "eigsh's default which='LM' for 'LA': L is positive "
