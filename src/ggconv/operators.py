@@ -336,12 +336,9 @@ def laplacian_norm_bound(laplacian: sp.spmatrix) -> float:
     The analytic bound is 2 for non-negative weights, Gershgorin's largest absolute row sum where
     some are negative (signed cotangent weights can push the spectrum beyond 2).
 
-    Lanczos (or, up to 1,000 nodes, a dense solver) gives the largest eigenvalue ``θ`` with its
-    residual ``r``; a symmetric matrix has an eigenvalue within ``||r||`` of ``θ``, so ``θ + ||r||``
-    (plus a relative margin for round-off) bounds it. Where Lanczos does not converge within its
-    restarts, the analytic bound. Above 100,000 nodes the analytic bound: there the top of a mesh's
-    spectrum crowds against 2 (1.9960 on 556k vertices, 1.9853 on 35k), so Lanczos converges ever
-    more slowly (7 s on 556k vertices, more than the weights) for a step size 0.2% larger.
+    Below 100,000 nodes: the largest eigenvalue ``θ`` by Lanczos (a dense solver up to 1,000 nodes)
+    plus its residual's norm and a round-off margin, or the analytic bound where Lanczos does not
+    converge; from there on, the analytic bound (why: docs/paper.md#step-sizes).
 
     Args:
         laplacian: the symmetric (n, n) sparse normalized Laplacian ``L``.

@@ -114,15 +114,11 @@ class SpectralRun:
 def loss_weights(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> tuple[float, float]:
     """γ1 and γ2 of (59) as the loss uses them.
 
-    With ``loss_scale="mesh"`` or ``"residual"`` the configured values are relative: L1 is
-    measured against ``Ne r_ref`` and L2 against ``Ne``, both against L3's ``||V||²``, so that
-    ``γ1 L1 + γ2 L2 + L3 ∝ γ1 L1/(Ne r_ref) + γ2 L2/Ne + L3/||V||²`` — the same (59) with
-    ``γ1 ||V||²/(Ne r_ref)`` and ``γ2 ||V||²/Ne``. ``r_ref`` is what a unit column of the
-    coordinate functions V gives: ``"mesh"``, the square of their mean Rayleigh quotient (20),
-    ``λ_ref²``; ``"residual"``, their mean eigen residual, the terms of ER (57). Eigenvalues shrink
-    as a mesh is refined while L3 grows like n_v, so fixed γ's in (59) would mean different
-    trade-offs on every mesh; on a rough (scanned) mesh the coordinates' residual also grows
-    against ``λ_ref²`` with refinement, which only ``"residual"`` follows (docs/paper.md#loss-scale).
+    With ``loss_scale="mesh"`` or ``"residual"`` the configured values are relative to the mesh:
+    ``γ1 ||V||²/(Ne r_ref)`` and ``γ2 ||V||²/Ne``, where ``r_ref`` is what a unit column of the
+    coordinates V gives (``"mesh"``: the square of their mean Rayleigh quotient (20); ``"residual"``:
+    their mean eigen residual, the terms of ER (57)). Why, and what each scale follows under
+    refinement: docs/paper.md#loss-scale.
 
     Args:
         vertices: (n_v, 3) the normalized coordinates V.
@@ -152,15 +148,12 @@ def loss_weights(vertices: np.ndarray, mesh_ops: Operators, config: SpectralConf
 
 
 def output_scale(n_vertices: int, config: SpectralConfig, decoder: bool = True) -> float:
-    """The factor ``s`` of the raw output ``s F(x^0)`` while training: ``1/sqrt(n_v)`` when the
-    loss is scaled with the mesh (``loss_scale`` other than ``"none"``), else 1.
+    """The factor ``s`` of the raw output ``s F(x^0)`` while training.
 
-    ``F(x^0)``'s entries start O(1) whatever the mesh, so its columns' norms grow like
-    ``sqrt(n_v)`` where (59) wants unit columns: without ``s`` the weights must end
-    ``sqrt(n_v)`` times smaller on a larger mesh, while Adam's steps stay ``lr`` in size. ``s``
-    folds into DEC after training (:meth:`~ggconv.nn.GGNN.fold_output`), so the saved network is
-    the G-GNN (28); the orthonormal output is scale-free and the no-DEC variant has nothing to
-    fold into, so both keep 1 (docs/paper.md#loss-scale).
+    ``1/sqrt(n_v)`` for the raw output with DEC and a mesh-scaled loss (``loss_scale`` other than
+    ``"none"``), so that the output's columns start near unit norm on any mesh; ``s`` folds into
+    DEC after training (:meth:`~ggconv.nn.GGNN.fold_output`). The orthonormal output and the
+    no-DEC variant keep 1 (docs/paper.md#loss-scale).
 
     Args:
         n_vertices: the mesh's vertex count n_v.

@@ -108,15 +108,10 @@ def estimate_noise_level(
 ) -> dict:
     """The noise of (58) estimated from the noisy mesh alone (no clean mesh).
 
-    ``σ`` and the level ``σ / h`` (h the clean mean edge length; docs/paper.md#stopping). The normal
-    component of the umbrella vector, ``r_i = n_iᵀ(v_i - mean_{j~i} v_j)``, is ``ν_i - mean_j ν_j``
-    plus a curvature term; the second difference ``q = r - mean_{j~i} r_j`` cancels a curvature that
-    varies smoothly, and the noise part of ``q`` is a fixed linear map of ν. So
-    ``σ = MAD(q) / MAD(q of unit white noise on the same graph)`` (the MAD, 1.4826 × the median
-    absolute deviation, ignores the few vertices at sharp features). Noise lengthens the edges
-    (``E|e|² = h² + 2σ²`` across an edge), which is undone before dividing. Within 20% of the true
-    level at 0.1-0.5 on a sphere and a cube of 6k vertices (tests/test_denoise.py); where many
-    vertices lie on sharp edges or the mesh is coarse and curved, low levels read high.
+    ``σ`` and the level ``σ / h`` (h the clean mean edge length): the scaled median absolute
+    deviation of the umbrella vectors' normal components' second difference, over that of unit
+    white noise on the same graph, with the edge lengthening by noise undone (the derivation and
+    its accuracy: docs/paper.md#stopping).
 
     Args:
         vertices: (n_v, 3) noisy vertex positions.
