@@ -289,7 +289,7 @@ def _make_optimizer(kind: str, params, lr: float, fused: bool = True) -> torch.o
     import torch  # lazy: keeps torch out of `ggconv --help`
 
     if kind == "adam":
-        # fused: one kernel for all parameters (0.07 ms a step for the spectral G-GNN's 6 against 0.16)
+        # fused: one kernel for all the parameters' updates instead of one per tensor
         return torch.optim.Adam(params, lr=lr, fused=True) if fused else torch.optim.Adam(params, lr=lr)
     # Strong-Wolfe line search: each iteration's step is accepted only with sufficient decrease,
     # so the learning rate plays no role. Tolerances far below float32 round-off: a run stops
