@@ -115,3 +115,27 @@ def test_an_interrupted_run_s_checkpoint_marks_its_folder_and_overwrite_removes_
         output_dir(tmp_path, "field", "mesh")
     assert output_dir(tmp_path, "field", "mesh", overwrite=True) == tmp_path
     assert not (tmp_path / checkpoint).exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "refusal"),
+    [
+        (["denoise", "--out", "out"], "a point cloud; denoising needs a mesh with faces"),
+        (["denoise-train", "--model", "m.safetensors"], "a point cloud; denoising needs a mesh with faces"),
+        (
+            ["cmodes", "--method", "admm", "--ne", "3", "--p", "1", "--out", "out"],
+            "cmodes needs a surface mesh, not a point cloud",
+        ),
+    ],
+)
+def test_commands_that_need_faces_refuse_a_point_cloud_in_words(tmp_path, argv, refusal):
+    import numpy as np
+
+    cloud = tmp_path / "cloud.obj"
+    points = np.random.default_rng(0).standard_normal((60, 3))
+    cloud.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in points))
+    command, *options = argv
+    proc = run_cli(command, cloud, *options, cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr == f"error: {cloud}: {refusal}\n"
+    assert not (tmp_path / "out" / "metrics.json").exists() and not (tmp_path / "m.safetensors").exists()

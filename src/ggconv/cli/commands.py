@@ -455,8 +455,20 @@ def _add_reconstruct(sub) -> None:
     p.set_defaults(run=_reconstruct)
 
 
-def _cmodes(args) -> int:
+_DENOISE_NEEDS_FACES = "a point cloud; denoising needs a mesh with faces"
+
+
+def _surface(source, refusal: str):
+    """The mesh of ``source``; a point cloud is refused with ``SOURCE: refusal``."""
     from ..mesh import load_mesh
+
+    mesh = load_mesh(source)
+    if mesh.is_point_cloud:
+        raise GGConvError(f"{source}: {refusal}")
+    return mesh
+
+
+def _cmodes(args) -> int:
     from ..operators import build_operators
     from ..spectral_config import PRESETS
     from ..tasks._output import output_dir
@@ -478,9 +490,7 @@ def _cmodes(args) -> int:
         training=training,
     )
     config.validate()  # before the mesh is read
-    mesh = load_mesh(args.mesh)
-    if mesh.is_point_cloud:  # before the operators are built
-        raise GGConvError(f"{args.mesh}: cmodes needs a surface mesh, not a point cloud")
+    mesh = _surface(args.mesh, "cmodes needs a surface mesh, not a point cloud")  # before the operators
     config.validate(mesh.n_vertices)
     mesh_ops = build_operators(mesh, args.weights)
     out = output_dir(
@@ -672,7 +682,6 @@ def _add_ggnn_flags(p) -> None:
 
 
 def _denoise(args) -> int:
-    from ..mesh import load_mesh
     from ..tasks._output import output_dir
     from ..tasks.denoise import DenoiseRun, load_denoiser, load_reference, resolve_method, run_denoise
 
@@ -741,9 +750,7 @@ def _denoise(args) -> int:
     if method == "ggnn":
         config.ggnn = _denoise_config(args, 2000)
     config.validate()  # before the mesh is read
-    mesh = load_mesh(args.noisy)
-    if mesh.is_point_cloud:
-        raise GGConvError(f"{args.noisy}: a point cloud; denoising needs a mesh with faces")
+    mesh = _surface(args.noisy, _DENOISE_NEEDS_FACES)
     reference = load_reference(mesh, args.clean) if args.clean is not None else None
     out = output_dir(
         args.resume or args.out, "denoise", mesh.name, resume=bool(args.resume), overwrite=args.overwrite
@@ -925,7 +932,6 @@ def _add_denoise(sub) -> None:
 def _denoise_train(args) -> int:
     from dataclasses import replace
 
-    from ..mesh import load_mesh
     from ..tasks.denoise import DenoiseTrainConfig, check_model_path, clean_sources, run_denoise_train
 
     given = {"copies": args.copies, "test_copies": args.test_copies}
@@ -940,12 +946,7 @@ def _denoise_train(args) -> int:
     config.validate()  # before any mesh is read
     check_model_path(args.model)
     sources = clean_sources(args.clean)
-    meshes = []
-    for source in sources:
-        mesh = load_mesh(source)
-        if mesh.is_point_cloud:
-            raise GGConvError(f"{source}: a point cloud; denoising needs a mesh with faces")
-        meshes.append(mesh)
+    meshes = [_surface(source, _DENOISE_NEEDS_FACES) for source in sources]
     trained = run_denoise_train(meshes, config, args.model, sources=sources, progress=not args.quiet)
     path, record = trained.record_path, trained.record
     lo, hi = config.levels
