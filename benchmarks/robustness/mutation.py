@@ -345,8 +345,6 @@ EQUIVALENT = {
     },
     "ggconv.operators.x_robust_weights__mutmut_77": "<= for < before the scatter: with every vertex referenced it is the identity",
     "ggconv.operators.x_uniform_weights__mutmut_11": "reshape(-2, 2): numpy reads any negative size as 'inferred'",
-    "ggconv.operators.xǁOperatorsǁtorch__mutmut_[26]": "the norm bound not passed: GraphOperator computes it again, by the same function",
-    "ggconv.operators.xǁOperatorsǁtorch__mutmut_[48]": "device=None: the CPU is the only device here",
     "ggconv.operators.xǁOperatorsǁweight_stats__mutmut_5": "triu with the diagonal: W's diagonal holds no entries",
 }
 

@@ -798,14 +798,14 @@ def _auto_or_count(text: str):
 
 
 def _add_denoise(sub) -> None:
-    from .._choices import DENOISE_METHODS as METHODS
+    from .._choices import DENOISE_METHODS
     from ..denoise import AUTO_SMOOTH, DUAL_WEIGHTS, NORMAL_DEFAULTS, STOP_RULES, DenoiseConfig
 
     p = sub.add_parser("denoise", help="Task E: denoise a mesh (G-GNN of E-GGC layers, Taubin, bilateral)")
     p.add_argument("noisy", metavar="NOISY", help="noisy mesh file (OBJ/PLY/OFF/STL/GLB)")
     p.add_argument(
         "--method",
-        choices=METHODS,
+        choices=DENOISE_METHODS,
         default=None,
         help="eggc-normals: the E-GGC layer on the face normals (dual graph) + vertex update "
         "(the default); ggnn: the single-instance G-GNN of the paper (the default when a "

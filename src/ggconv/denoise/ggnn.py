@@ -35,7 +35,7 @@ from .noise import estimate_noise_level, noisy_copy
 
 # torch, and the modules that import it (nn, torch_operators, losses, serialization), are imported
 # in the functions that use them: the command line's parser reads this package (DenoiseConfig's
-# defaults; tasks.denoise, for its METHODS, imports this module), and `ggconv --help` must not load torch.
+# defaults), and `ggconv --help` must not load torch.
 
 #: the defaults chosen by benchmarks/search/search_denoise.py (benchmarks/results/denoise-search.md)
 DEFAULTS: dict[str, Any] = {"lam": 100.0, "p": 1.1, "K": 3, "width": 8, "lr": 1e-2}

@@ -36,7 +36,6 @@ from ..operators import Operators, build_operators
 from ..render import render_meshes, save_png
 from ._output import save_array, write_json
 
-METHODS = DENOISE_METHODS
 #: what ``ggconv denoise`` runs when neither --method nor a G-GNN option is given: the method with
 #: the lowest mean MAD on the tuning set (benchmarks/results/normals-search.md, stop-search.md)
 DEFAULT_METHOD = "eggc-normals"
@@ -191,19 +190,19 @@ def resolve_method(method: str | None, *, ggnn_options: bool) -> str:
     :data:`DEFAULT_METHOD` otherwise.
 
     Args:
-        method: one of :data:`METHODS`, or None.
+        method: one of ``DENOISE_METHODS``, or None.
         ggnn_options: whether G-GNN options (a model, a config) were given.
 
     Returns:
         The method's name.
 
     Raises:
-        GGConvError: ``method`` is not one of :data:`METHODS`.
+        GGConvError: ``method`` is not one of ``DENOISE_METHODS``.
     """
     if method is None:
         return "ggnn" if ggnn_options else DEFAULT_METHOD
-    if method not in METHODS:
-        raise GGConvError(f"unknown --method {method!r}; choose one of {', '.join(METHODS)}")
+    if method not in DENOISE_METHODS:
+        raise GGConvError(f"unknown --method {method!r}; choose one of {', '.join(DENOISE_METHODS)}")
     return method
 
 
@@ -244,7 +243,7 @@ class DenoiseRun:
     """The options of one ``ggconv denoise`` run: the method and its parameters.
 
     Attributes:
-        method: one of :data:`METHODS` (default :data:`DEFAULT_METHOD`; :func:`resolve_method`
+        method: one of ``DENOISE_METHODS`` (default :data:`DEFAULT_METHOD`; :func:`resolve_method`
             picks it from the command line's options).
         ggnn: the G-GNN's options (single instance; ``method="ggnn"`` only).
         params: the classical methods' parameters by name (keys of their defaults; None values keep
