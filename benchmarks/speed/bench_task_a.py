@@ -79,7 +79,7 @@ def _pyg_epochs(mesh, mesh_ops, config, epochs: int) -> tuple[float, float]:
     x0 = torch.as_tensor(network_input(mesh.vertices, mesh_ops, config)[order], dtype=torch.float32)
     v = torch.as_tensor(mesh.vertices[order], dtype=torch.float32)
     torch.manual_seed(config.seed)  # the same initial weights as train_spectral's
-    model = GGNN(x0.shape[1], config.hidden, config.ne, [sggc_layer("sggc-param")(config)])
+    model = GGNN(x0.shape[1], config.hidden, config.ne, sggc_layer("sggc-param")(config))
     layer = model.layers[0]
     gamma1, gamma2 = loss_weights(mesh.vertices, mesh_ops, config)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)

@@ -161,6 +161,24 @@ class _SpectralTerms(torch.autograd.Function):
         return grad, None, None, None
 
 
+def trace_loss(x: torch.Tensor, operator) -> tuple[torch.Tensor, dict[str, float]]:
+    """The trace objective ``tr(xᵀLx)`` of an orthonormal output, and its value by name.
+
+    Over outputs with ``xᵀx = I`` (``xᵀBx = I`` with the mass) its minimum is the sum of the Ne
+    smallest eigenvalues, reached exactly by the bases of the lowest eigenspace (Ky Fan), where (59)
+    is minimal on any Ne eigenvectors (docs/paper.md#trace-loss).
+
+    Args:
+        x: the orthonormal output (n_v x Ne).
+        operator: ``L``, anything with a ``matmul`` (with a mass, the stiffness of (21)).
+
+    Returns:
+        ``tr(xᵀLx)`` (a 0-dim tensor differentiable in ``x``) and ``{"trace": its value}``.
+    """
+    total = (x * operator.matmul(x)).sum()
+    return total, {"trace": float(total.detach())}
+
+
 def ggnn_loss(
     x: torch.Tensor,
     operator: GraphOperator,

@@ -61,6 +61,7 @@ __all__ = [
     "loss_weights",
     "network_input",
     "output_scale",
+    "select_lowest",
     "train_spectral",
     "training_dtype",
     "with_preset",
@@ -211,7 +212,10 @@ def train_spectral(
     extra_config: dict | None = None,
     decoder: bool = True,
 ) -> SpectralRun:
-    """Train ``GGNN(d, Ne, Ne, [layer])`` on one mesh with (59): ``γ1 L1 + γ2 L2 + L3``.
+    """Train ``GGNN(d, n_f, Ne, layers)`` on one mesh with (59), ``γ1 L1 + γ2 L2 + L3``, or the trace.
+
+    ``config.loss`` ``"trace"`` trains on tr(xᵀLx) of the orthonormal output
+    (:func:`~ggconv.losses.trace_loss`); ``"paper"`` or None on (59).
 
     ``decoder=False``: the variant without DEC (the basis is the layer's output itself; needs
     ``output="raw"`` and no post-step). ``vertices`` are the normalized coordinates
@@ -228,8 +232,8 @@ def train_spectral(
         vertices: (n_v, 3) the normalized coordinates V.
         mesh_ops: the mesh's operators.
         config: the run's options (validated against the mesh here).
-        layer_factory: builds the GGC layer (width ``config.hidden``) from ``config``, e.g.
-            :func:`~ggconv.tasks.eigen.sggc_layer`.
+        layer_factory: builds the GGC layer or layers (width ``config.hidden``) from ``config``,
+            e.g. :func:`~ggconv.tasks.eigen.sggc_layer`.
         out_dir: the folder for checkpoints; None (the default): no checkpoints.
         resume: continue from the checkpoint in ``out_dir`` (default False).
         device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
@@ -290,9 +294,7 @@ def train_spectral(
         )
 
     graph_op, target_op, mass, x0, v = tensors(dtype)
-    model = GGNN(x0.shape[1], config.hidden, config.ne, [layer_factory(config)], decoder=decoder).to(
-        dev, dtype
-    )
+    model = GGNN(x0.shape[1], config.hidden, config.ne, layer_factory(config), decoder=decoder).to(dev, dtype)
     orthonormal = config.output == "orthonormal"
     gamma1, gamma2 = loss_weights(vertices, mesh_ops, config)
     if orthonormal:
@@ -300,19 +302,27 @@ def train_spectral(
 
     scale = output_scale(mesh_ops.n_vertices, config, decoder)
 
+    trace = config.loss == "trace"  # validated: the orthonormal output, so DEC is there
+
     def output():
+        if trace:  # the trace of the n_f features; DEC selects the lowest Ne after training
+            return polar(model.features(x0, graph_op), mass)
         x = model(x0, graph_op)
         if orthonormal:
             return polar(x, mass)
         return x if scale == 1.0 else x * scale
 
     def loss_fn():
+        if trace:
+            return losses.trace_loss(output(), target_op)
         return losses.ggnn_loss(output(), target_op, v, gamma1, gamma2, mass=mass)
 
     def monitor():
         # ER and EOR while training, from the loss's twins in the training dtype (basis_metrics
-        # reports the float64 ones)
+        # reports the float64 ones); with the trace, of the features' Ne lowest Ritz vectors
         x = output()
+        if trace:
+            x = x @ x.new_tensor(_lowest_ritz(x.double().cpu().numpy(), problem, config.ne, order))
         return {
             "ER": float(losses.eigen_residual_loss(x, target_op, mass)) / config.ne,
             "EOR": float(losses.orthonormality_loss(x, mass)) / config.ne,
@@ -342,7 +352,7 @@ def train_spectral(
     result = training.train(  # looked up at each call (a test replaces it)
         model,
         loss_fn,
-        epochs=config.epochs,
+        epochs=config.epoch_budget,
         lr=config.lr,
         optimizer=config.optimizer,
         lbfgs_iters=config.lbfgs_iters,
@@ -357,10 +367,48 @@ def train_spectral(
     )
     if scale != 1.0:
         model.fold_output(np.eye(config.ne) * scale)
+    if trace:
+        select_lowest(model, x0_np, mesh_ops, config)
     folded, basis = finish(model, x0_np, mesh_ops, config)
     return SpectralRun(
         basis, result, folded, x0_np, {"gamma1": gamma1, "gamma2": gamma2}, dtype_name, float64_from
     )
+
+
+def _lowest_ritz(features: np.ndarray, problem: Eigenproblem, ne: int, order: np.ndarray | None = None):
+    """The n_f x Ne coefficients of the Ne lowest Ritz vectors in the span of ``features``
+    (rows in the vertex ``order`` of training, or the file's for None)."""
+    matrix, mass = problem.matrix, problem.mass
+    if order is not None:
+        matrix, mass = matrix[order][:, order], None if mass is None else mass[order]
+    return rayleigh_ritz(features, matrix, mass).coefficients[:, :ne]
+
+
+def select_lowest(model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> None:
+    """Set DEC to the Ne lowest Ritz vectors of the features' span (the trace loss's last step).
+
+    DEC becomes ``h ↦ h C`` with ``C`` the n_f x Ne coefficients of Rayleigh–Ritz on the features
+    ``h`` (the network before DEC) and no bias, so the output is the lowest Ne Ritz vectors of the
+    n_f-dimensional span the trace loss trained (docs/paper.md#trace-loss).
+
+    Args:
+        model: the trained network (its DEC is replaced in place).
+        x0: (n_v, d) float64 network input, in the file's vertex order.
+        mesh_ops: the mesh's operators.
+        config: the run's options (``ne``, ``mass``).
+
+    Raises:
+        RankDeficientError: the features have fewer than n_f independent columns.
+    """
+    assert model.decoder is not None  # train_spectral refuses the trace without DEC
+    probe = copy.deepcopy(model).double().cpu()
+    with torch.no_grad():
+        h = probe.features(torch.from_numpy(x0), GraphOperator.from_operators(mesh_ops, dtype=torch.float64))
+    c = _lowest_ritz(h.numpy(), eigenproblem(mesh_ops, config.mass), config.ne)
+    weight = model.decoder.weight
+    with torch.no_grad():
+        weight.copy_(torch.as_tensor(c.T, dtype=weight.dtype, device=weight.device))
+        model.decoder.bias.zero_()
 
 
 def finish(

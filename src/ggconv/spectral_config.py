@@ -30,6 +30,15 @@ DTYPES = ("auto", "float32", "float64")
 FLOAT32_FROM_VERTICES = 100_000
 INPUTS = ("xyz", "degree")
 LOSS_SCALES = ("mesh", "residual", "none")
+LOSSES = ("trace", "paper")
+#: the epochs of a run whose ``epochs`` is None (``ggconv eigen``'s layers have their own,
+#: :data:`EIGEN_EPOCHS`)
+DEFAULT_EPOCHS = 400
+#: ``ggconv eigen``'s epochs and M (the number of GGC layers) per layer where the config leaves them
+#: None: 400 epochs and one layer for the stepped S-GGC layers, as in the paper; for the solved
+#: layer the choice of benchmarks/search/search_solved.py (benchmarks/results/eigen-solved-search.md)
+EIGEN_EPOCHS = {"sggc-solve": 20, "sggc-param": DEFAULT_EPOCHS, "sggc": DEFAULT_EPOCHS}
+EIGEN_LAYERS = {"sggc-solve": 6, "sggc-param": 1, "sggc": 1}
 
 
 @dataclass
@@ -41,9 +50,15 @@ class SpectralConfig:
 
     Attributes:
         ne: Ne, the number of functions learned (the output width).
-        epochs: Adam epochs or L-BFGS iterations (default 400).
+        epochs: Adam epochs or L-BFGS iterations; None (the default): :data:`DEFAULT_EPOCHS` (400),
+            or the command's own (:data:`EIGEN_EPOCHS`).
         K: iterations of the GGC layer; None (the default): the layer's own default
             (``eigen.DEFAULT_K``).
+        layers: M, the number of GGC layers; None (the default): the layer's own default
+            (:data:`EIGEN_LAYERS`).
+        loss: ``"trace"``: tr(xᵀLx) of the orthonormal output (docs/paper.md#trace-loss);
+            ``"paper"``: (59); None (the default): the command's own (``eigen``: trace;
+            reconstruct, cmodes and the field embedding: paper).
         lam: λ of the GGC layer's energy (the S-GGC fidelity of (33), (38); the p-GGC weight of
             (44), (47)); default 1.
         gamma1: γ1 of the loss (59), the weight of the eigen-residual term L1 (default 1;
@@ -80,10 +95,14 @@ class SpectralConfig:
     # (benchmarks/results/spectral-search.md): the lowest ER among the settings that reconstruct
     # the shape better than the first Ne eigenvectors on every tuning mesh and fit Task A's
     # 3 minutes on a 41k-vertex mesh.
-    #: Adam epochs or L-BFGS iterations
-    epochs: int = 400
+    #: Adam epochs or L-BFGS iterations; None: DEFAULT_EPOCHS or the command's own
+    epochs: int | None = None
     #: iterations of the GGC layer; None: the layer's own default (``eigen.DEFAULT_K``)
     K: int | None = None
+    #: M, the number of GGC layers; None: the layer's own default (:data:`EIGEN_LAYERS`)
+    layers: int | None = None
+    #: "trace" (tr(xᵀLx) of the orthonormal output) or "paper" ((59)); None: the command's own
+    loss: str | None = None
     lam: float = 1.0
     gamma1: float = 1.0
     gamma2: float = 100.0
@@ -116,6 +135,11 @@ class SpectralConfig:
     checkpoint_every: int = 500
 
     @property
+    def epoch_budget(self) -> int:
+        """``epochs``, or :data:`DEFAULT_EPOCHS` where it is None."""
+        return DEFAULT_EPOCHS if self.epochs is None else self.epochs
+
+    @property
     def hidden(self) -> int:
         """n_f, the width of ENC and the GGC layer: ``width_factor * ne``."""
         return self.width_factor * self.ne
@@ -131,16 +155,21 @@ class SpectralConfig:
             GGConvError: Ne is below 1 or above ``n_vertices``, ``epochs``, ``input_smoothing`` or
                 ``checkpoint_every`` is negative, ``K`` or ``width_factor`` is below 1, ``lr`` is not
                 positive, a γ or λ is negative (or NaN), a choice (output, post-step, dtype, input,
-                loss scale, optimizer) is unknown, or ``lbfgs_iters`` is negative.
+                loss scale, loss, optimizer) is unknown, ``lbfgs_iters`` is negative, ``layers`` is
+                below 1, or the trace loss is asked of the raw output.
         """
         if self.ne < 1:
             raise GGConvError(f"--ne must be at least 1, got {self.ne}")
         if n_vertices is not None and self.ne > n_vertices:
             raise GGConvError(f"--ne {self.ne} exceeds the {n_vertices} vertices of the mesh")
-        if self.epochs < 0:
+        if self.epochs is not None and self.epochs < 0:
             raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
         if self.K is not None and self.K < 1:
             raise GGConvError(f"--iters must be >= 1, got {self.K}")
+        if self.layers is not None and self.layers < 1:
+            raise GGConvError(f"--layers must be >= 1, got {self.layers}")
+        if self.loss == "trace" and self.output != "orthonormal":
+            raise GGConvError("--loss trace needs --output orthonormal (a raw output's trace falls to 0)")
         if self.checkpoint_every < 0:
             raise GGConvError(f"--checkpoint-every must be >= 0, got {self.checkpoint_every}")
         if not self.lr > 0:
@@ -157,7 +186,9 @@ class SpectralConfig:
         ):
             if choice not in choices:
                 raise GGConvError(f"unknown {flag} {choice!r}; choose one of {', '.join(choices)}")
-        optimizer_schedule(self.optimizer, self.epochs, self.lbfgs_iters)
+        if self.loss is not None and self.loss not in LOSSES:
+            raise GGConvError(f"unknown --loss {self.loss!r}; choose one of {', '.join(LOSSES)}")
+        optimizer_schedule(self.optimizer, self.epoch_budget, self.lbfgs_iters)
         if self.input_smoothing < 0:
             raise GGConvError(f"--input-smoothing must be >= 0, got {self.input_smoothing}")
         if self.width_factor < 1:
@@ -184,6 +215,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "width_factor": 1,
         "loss_scale": "none",
         "epochs": 3000,
+        "loss": "paper",
+        "layers": 1,
     },
     "adam-raw": {
         "output": "raw",
@@ -200,6 +233,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "width_factor": 1,
         "loss_scale": "none",
         "epochs": 3000,
+        "loss": "paper",
+        "layers": 1,
     },
 }
 

@@ -12,8 +12,10 @@ import warnings
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 import torch
 
+from ._memory import factorization_estimate, require
 from .errors import GGConvError
 from .operators import Operators, laplacian_norm_bound, normalized_laplacian
 
@@ -197,6 +199,74 @@ class SymmetricOperator:
         return symmetric_matmul(self.matrix, x)
 
 
+class ShiftedInverse:
+    """``(λI + 2L)^-1`` of one graph, factored once (SuperLU), for the solved S-GGC layer.
+
+    ``λI + 2L`` is the Hessian of the S-GGC energy (33) with a data term,
+    ``λ/2 ||x - y||² + tr(xᵀLx)``; its minimizer is ``λ (λI + 2L)^-1 y``
+    (docs/paper.md#solved-sggc). The matrix is symmetric positive definite for λ > 0.
+
+    Args:
+        laplacian: the (n, n) normalized Laplacian ``L`` (scipy sparse, float64).
+        lam: λ > 0.
+
+    Raises:
+        GGConvError: λ is not positive, or the factors need more memory than is available.
+    """
+
+    def __init__(self, laplacian: sp.spmatrix, lam: float):
+        if not lam > 0:
+            raise GGConvError(f"the solved S-GGC layer needs λ > 0, got {lam}")
+        n = laplacian.shape[0]
+        require(factorization_estimate(n), f"the solved S-GGC layer's factorization of {n:,} vertices")
+        self.lam = float(lam)
+        hessian = 2.0 * sp.csc_matrix(laplacian) + self.lam * sp.identity(n, format="csc")
+        self._lu = spla.splu(hessian.tocsc())
+
+    def minimizer(self, y: np.ndarray) -> np.ndarray:
+        """``λ (λI + 2L)^-1 y``, the minimizer of ``λ/2 ||x - y||² + tr(xᵀLx)``.
+
+        Args:
+            y: the (n,) or (n, c) float64 data term.
+
+        Returns:
+            The minimizer, of ``y``'s shape, float64.
+        """
+        return self.lam * self._lu.solve(np.asarray(y, dtype=np.float64))
+
+
+class _Minimizer(torch.autograd.Function):
+    """``λ (λI + 2L)^-1 y`` in float64 whatever ``y``'s dtype; the backward is the same solve
+    (the matrix is symmetric)."""
+
+    @staticmethod
+    def forward(ctx, y, inverse):
+        ctx.inverse = inverse
+        out = inverse.minimizer(y.detach().cpu().double().numpy())
+        return torch.from_numpy(out).to(dtype=y.dtype, device=y.device)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad):
+        out = ctx.inverse.minimizer(grad.cpu().double().numpy())
+        return torch.from_numpy(out).to(dtype=grad.dtype, device=grad.device), None
+
+
+def shifted_minimizer(inverse: ShiftedInverse, y: torch.Tensor) -> torch.Tensor:
+    """``λ (λI + 2L)^-1 y`` for a tensor, differentiable in ``y`` (docs/paper.md#solved-sggc).
+
+    The solve runs on the CPU in float64; the result has ``y``'s dtype and device.
+
+    Args:
+        inverse: the factored ``λI + 2L``.
+        y: the (n, c) data term.
+
+    Returns:
+        The (n, c) minimizer.
+    """
+    return _Minimizer.apply(y, inverse)
+
+
 def _csr_tensor(matrix: sp.csr_matrix, dtype, device) -> torch.Tensor:
     # 32-bit indices take MKL's faster sparse kernels (measured 0.30 ms against 0.42 ms for 64-bit
     # on a 35k-vertex Laplacian with 15 channels).
@@ -264,6 +334,7 @@ class GraphOperator:
         self.num_nodes = int(laplacian.shape[0])
         self.norm_bound = float(laplacian_norm_bound(laplacian) if norm_bound is None else norm_bound)
         self._scipy = laplacian
+        self._inverses: dict[float, ShiftedInverse] = {}
         upper = sp.triu(laplacian, k=1).tocoo()
         self.laplacian = _csr_tensor(laplacian, dtype, device)
         self.edges = torch.from_numpy(np.vstack([upper.row, upper.col]).astype(np.int64)).to(device)
@@ -333,6 +404,22 @@ class GraphOperator:
             The float64 CSR matrix the operator was built from (not a copy).
         """
         return self._scipy
+
+    def shifted_inverse(self, lam: float) -> ShiftedInverse:
+        """``(λI + 2L)^-1``, factored on the first call for each λ and kept with the operator.
+
+        Args:
+            lam: λ > 0.
+
+        Returns:
+            The :class:`ShiftedInverse`.
+
+        Raises:
+            GGConvError: from :class:`ShiftedInverse` (λ not positive, too little memory).
+        """
+        if lam not in self._inverses:
+            self._inverses[lam] = ShiftedInverse(self._scipy, lam)
+        return self._inverses[lam]
 
     @classmethod
     def from_edge_index(

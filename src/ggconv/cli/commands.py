@@ -162,13 +162,14 @@ def _add_overwrite_flag(parser) -> None:
     )
 
 
-def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
+def _add_training_flags(parser, layer_name: str, default_k: str, epochs_note: str = "") -> None:
     """Flags of every command that trains a spectral G-GNN (eigen, reconstruct, cmodes).
 
     Options that a ``--preset`` sets default to None here, so that an explicit flag overrides the
     preset and the preset overrides SpectralConfig's default (:func:`_spectral_config`).
     """
     from ..spectral_config import (
+        DEFAULT_EPOCHS,
         DTYPES,
         FLOAT32_FROM_VERTICES,
         INPUTS,
@@ -191,7 +192,10 @@ def _add_training_flags(parser, layer_name: str, default_k: str) -> None:
         "adam-raw: the raw output with the earlier Adam defaults (lr 0.03, γ2 100)",
     )
     parser.add_argument(
-        "--epochs", type=int, default=None, help=f"Adam epochs or L-BFGS iterations (default: {d.epochs})"
+        "--epochs",
+        type=int,
+        default=None,
+        help=f"Adam epochs or L-BFGS iterations (default: {DEFAULT_EPOCHS}{epochs_note})",
     )
     parser.add_argument(
         "--iters",
@@ -320,6 +324,8 @@ _TRAINING_FLAGS = {
     "input_smoothing": "input_smoothing",
     "width_factor": "width_factor",
     "lam": "lam",
+    "layers": "layers",
+    "loss": "loss",
     "loss_scale": "loss_scale",
     "seed": "seed",
     "checkpoint_every": "checkpoint_every",
@@ -344,19 +350,50 @@ def _spectral_config(args, ne: int):
     return replace(with_preset(SpectralConfig(ne=ne), args.preset), **_given_training_flags(args))
 
 
-def _add_spectral_flags(parser) -> None:
-    """The training flags plus the S-GGC ones (eigen, reconstruct)."""
+def _add_spectral_flags(parser, eigen: bool = False) -> None:
+    """The training flags plus the S-GGC ones (eigen, reconstruct); ``eigen`` adds the solved layer
+    and the trace loss."""
+    from ..spectral_config import EIGEN_EPOCHS, EIGEN_LAYERS, LOSSES
     from ..spectral_config import SpectralConfig as d
 
-    _add_training_flags(parser, "S-GGC", "8 for sggc-param, 1 for sggc")
+    note = f"; eigen's sggc-solve: {EIGEN_EPOCHS['sggc-solve']}" if eigen else ""
+    _add_training_flags(parser, "S-GGC", "8 for sggc-param, 1 for sggc", note)
+    layers = ("sggc-solve", "sggc-param", "sggc") if eigen else ("sggc-param", "sggc")
     parser.add_argument(
         "--layer",
-        choices=("sggc-param", "sggc"),
-        default="sggc-param",
-        help="parametric (Prop. 5.2, default) or non-parametric (Prop. 5.1) S-GGC",
+        choices=layers,
+        default=None if eigen else "sggc-param",
+        help=(
+            "sggc-solve: S-GGC solved to convergence, one sparse solve per layer (default; "
+            "--preset: sggc-param), "
+            if eigen
+            else ""
+        )
+        + "sggc-param: parametric S-GGC (Prop. 5.2"
+        + (")" if eigen else ", default)")
+        + ", sggc: non-parametric (Prop. 5.1)",
     )
     parser.add_argument(
-        "--lam", type=finite_float, default=None, help=f"λ of the S-GGC energy (default: {d.lam})"
+        "--layers",
+        type=int,
+        default=None,
+        metavar="M",
+        help=f"number M of GGC layers (default: {EIGEN_LAYERS['sggc-solve']} for sggc-solve, 1 otherwise)"
+        if eigen
+        else "number M of GGC layers (default: 1)",
+    )
+    parser.add_argument(
+        "--loss",
+        choices=LOSSES,
+        default=None,
+        help="trace: tr(xᵀLx) of the orthonormal output, minimal only on the lowest eigenspace; "
+        "paper: (59) (default: " + ("trace" if eigen else "paper") + ")",
+    )
+    parser.add_argument(
+        "--lam",
+        type=finite_float,
+        default=None,
+        help=f"λ of the S-GGC energy (default: {d.lam}; sggc-solve: λ = LAM / n_v)",
     )
 
 
@@ -382,14 +419,14 @@ def _spectral_setup(args, command: str, ne_of):
 
 
 def _eigen(args) -> int:
-    from ..tasks.eigen import run_eigen
+    from ..tasks.eigen import DEFAULT_LAYER, nearest_summary, run_eigen
 
     mesh, mesh_ops, config, out = _spectral_setup(args, "eigen", lambda n: args.ne)
     result = run_eigen(
         mesh,
         mesh_ops,
         config,
-        args.layer,
+        args.layer or ("sggc-param" if args.preset else DEFAULT_LAYER),
         out=out,
         resume=bool(args.resume),
         device=args.device,
@@ -401,6 +438,7 @@ def _eigen(args) -> int:
         f"{mesh.name}: {mesh.n_vertices} vertices, Ne = {config.ne}, {result['epochs']} epochs in "
         f"{result['seconds']:.1f} s\n"
         f"  G-GNN    ER {result['ER']:.3e}  EOR {result['EOR']:.3e}  SR {result['SR']:.3e}\n"
+        f"           {nearest_summary(result)}\n"
         f"  Lanczos  SR {lz['SR']:.3e} ({lz['seconds']:.2f} s)"
     )
     print(f"wrote {out}/")
@@ -408,10 +446,8 @@ def _eigen(args) -> int:
 
 
 def _add_eigen(sub) -> None:
-    p = sub.add_parser(
-        "eigen", help="Task A: learned Laplacian eigenfunctions (Shape-DNA) with one S-GGC layer"
-    )
-    _add_spectral_flags(p)
+    p = sub.add_parser("eigen", help="Task A: learned Laplacian eigenfunctions (Shape-DNA), the lowest Ne")
+    _add_spectral_flags(p, eigen=True)
     p.add_argument("--ne", type=int, default=15, help="number of eigenfunctions Ne = n_f (default: 15)")
     p.set_defaults(run=_eigen)
 

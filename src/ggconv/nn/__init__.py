@@ -5,6 +5,6 @@ from .eggc import EGGC
 from .ggnn import GGNN
 from .orthonormal import polar
 from .pggc import PGGC
-from .sggc import SGGC
+from .sggc import SGGC, SolvedSGGC
 
-__all__ = ["SGGC", "PGGC", "EGGC", "GGNN", "polar", "functional"]
+__all__ = ["SGGC", "SolvedSGGC", "PGGC", "EGGC", "GGNN", "polar", "functional"]

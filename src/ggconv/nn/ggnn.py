@@ -128,9 +128,27 @@ class GGNN(torch.nn.Module):
                 E-GGC on signed edge weights).
             TypeError: ``operator`` is none of the accepted types (with GGC layers).
         """
+        h = self.features(x, operator, edge_weight)
+        return h if self.decoder is None else tall_linear(h, self.decoder.weight, self.decoder.bias)
+
+    def features(self, x: torch.Tensor, operator, edge_weight: torch.Tensor | None = None) -> torch.Tensor:
+        """``GGC_M ∘ ... ∘ GGC_1 ∘ ENC(x^0)``: the network before DEC (docs/paper.md#ggnn).
+
+        Args:
+            x: the input ``x^0`` (n_v x in_channels).
+            operator (GraphOperator | Operators | torch.Tensor): the graph, as in :meth:`forward`.
+            edge_weight: with an ``edge_index``, its E edge weights (default 1 for every edge).
+
+        Returns:
+            The last GGC layer's output (n_v x hidden_channels).
+
+        Raises:
+            GGConvError: as :meth:`forward`.
+            TypeError: as :meth:`forward`.
+        """
         h = self.encode(x)
         if self.layers and not isinstance(operator, GraphOperator):
             operator = cast(GGCLayer, self.layers[0]).operator(h, operator, edge_weight)
         for layer in self.layers:
             h = layer(h, operator)
-        return h if self.decoder is None else tall_linear(h, self.decoder.weight, self.decoder.bias)
+        return h

@@ -5,9 +5,10 @@ from __future__ import annotations
 import torch
 
 from ..errors import GGConvError
-from ..torch_operators import GraphOperator
+from ..torch_operators import GraphOperator, shifted_minimizer
 from . import functional as F
-from ._base import SteppedGGCLayer, spectral_norm_sq, xavier
+from ._base import GGCLayer, SteppedGGCLayer, spectral_norm_sq, xavier
+from .orthonormal import polar
 
 
 class SGGC(SteppedGGCLayer):
@@ -146,3 +147,90 @@ class SGGC(SteppedGGCLayer):
             ``"fidelity=..., K=..., alpha=..., parametric=..."``.
         """
         return f"fidelity={self.fidelity}, " + super().extra_repr()
+
+
+class SolvedSGGC(GGCLayer):
+    r"""S-GGC solved to convergence: the minimizer of (33) with the layer's input as its data term.
+
+    ``x^{l+1} = λ (λI + 2L)^-1 x^l``, the minimizer of
+
+        E(x) = \tfrac{\lambda}{2}\|x - x^l\|_F^2 + \operatorname{tr}(x^T L x),
+
+    the limit K → ∞ of the parametric S-GGC iteration (37) with ``θ1 = θ2 = I`` and ``y = x^l``,
+    reached in one sparse solve (:class:`~ggconv.torch_operators.ShiftedInverse`, factored once per
+    graph). Each eigencomponent of ``x^l`` is multiplied by ``λ / (λ + 2μ)`` (μ its eigenvalue of L),
+    so a stack of these layers is block inverse iteration: the smooth part of the features
+    grows against the rest by the ratios ``(λ + 2μ_j) / (λ + 2μ_i)`` per layer. With
+    ``orthonormalize`` (the default) the output is replaced by its orthonormal factor
+    (:func:`~ggconv.nn.polar`), which keeps the stack's columns independent. The layer has no weights;
+    it takes no ``y`` (its data term is its input). λ is relative to the graph's size,
+    ``λ = fidelity / n``: the low eigenvalues of a surface mesh's normalized L fall like 1/n
+    (docs/paper.md#solved-sggc).
+
+    Args:
+        channels: feature width n_f (kept).
+        fidelity: λ·n > 0 (default 1).
+        orthonormalize: return the orthonormal factor of the minimizer (default True).
+
+    Raises:
+        GGConvError: ``fidelity`` is not positive.
+    """
+
+    def __init__(self, channels: int, *, fidelity: float = 1.0, orthonormalize: bool = True):
+        super().__init__(1, False)
+        if not fidelity > 0:
+            raise GGConvError(f"the solved S-GGC layer needs a positive fidelity (λ), got {fidelity}")
+        self.channels = channels
+        self.fidelity = float(fidelity)
+        self.orthonormalize = orthonormalize
+
+    def lam(self, operator: GraphOperator) -> float:
+        """λ on this graph: ``fidelity / n``.
+
+        Args:
+            operator: the graph's operator.
+
+        Returns:
+            λ.
+        """
+        return self.fidelity / operator.num_nodes
+
+    def propagate(self, x, operator: GraphOperator, y=None):
+        """The minimizer ``λ (λI + 2L)^-1 x``, orthonormalized where asked.
+
+        Args:
+            x (torch.Tensor): the layer input and data term (n_v x n_f).
+            operator: the graph's operator.
+            y: must be None (the data term is ``x``).
+
+        Returns:
+            (torch.Tensor): The output, n_v x n_f.
+
+        Raises:
+            GGConvError: ``y`` is given, or the factorization does not fit in memory.
+        """
+        if y is not None:
+            raise GGConvError("the solved S-GGC layer's data term is its input; it takes no y")
+        out = shifted_minimizer(operator.shifted_inverse(self.lam(operator)), x)
+        return polar(out) if self.orthonormalize else out
+
+    def energy(self, x, operator: GraphOperator, y) -> torch.Tensor:
+        """``λ/2 ||x - y||² + tr(xᵀLx)``, the energy the layer minimizes for the input ``y``.
+
+        Args:
+            x (torch.Tensor): the features (n_v x n_f).
+            operator: the graph's operator.
+            y (torch.Tensor): the data term (the layer's input).
+
+        Returns:
+            The energy, a 0-dim tensor.
+        """
+        return 0.5 * self.lam(operator) * (x - y).pow(2).sum() + (x * operator.matmul(x)).sum()
+
+    def extra_repr(self) -> str:
+        """The layer's settings in its ``repr``.
+
+        Returns:
+            ``"fidelity=..., orthonormalize=..."``.
+        """
+        return f"fidelity={self.fidelity}, orthonormalize={self.orthonormalize}"

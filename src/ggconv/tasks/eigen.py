@@ -7,7 +7,7 @@ Lanczos eigenpairs of the same L.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,44 +17,63 @@ from .. import metrics
 from ..baselines.lanczos import Eigenpairs, ShiftInvert, lanczos_eigenpairs
 from ..errors import GGConvError
 from ..mesh import Mesh, save_vertex_arrays
-from ..nn import SGGC
+from ..nn import SGGC, SolvedSGGC
 from ..operators import Operators
 from ..serialization import save_state
 from ..spectral import Eigenproblem, SpectralConfig, SpectralRun, basis_metrics, eigenproblem, train_spectral
+from ..spectral_config import EIGEN_EPOCHS, EIGEN_LAYERS
 from ._output import write_json
 from .figures import eigenfunction_grid, eigenvalue_plot, loss_plot
 
-LAYERS = {"sggc": False, "sggc-param": True}
+LAYERS = ("sggc-solve", "sggc-param", "sggc")
+#: the layer of ``ggconv eigen`` when none is given (``--preset`` gives the paper's sggc-param)
+DEFAULT_LAYER = "sggc-solve"
+#: the loss of ``ggconv eigen`` when none is given, for the orthonormal output: the trace, minimal
+#: only on the lowest eigenspace (docs/paper.md#trace-loss); the raw output and ``--loss paper``
+#: train on (59)
+DEFAULT_LOSS = "trace"
 #: K of each layer when none is given: 8 for the parametric S-GGC (benchmarks/search/search_spectral.py);
 #: the non-parametric one keeps the paper's 1 — it has no weights to undo the low-pass filter of
-#: more steps, and near Ne = n_v its output loses rank (bunny152, Ne = 152: rank 141 at K = 8)
-DEFAULT_K = {"sggc": 1, "sggc-param": 8}
+#: more steps, and near Ne = n_v its output loses rank (bunny152, Ne = 152: rank 141 at K = 8);
+#: the solved layer has no K (one solve)
+DEFAULT_K = {"sggc": 1, "sggc-param": 8, "sggc-solve": 1}
 NEAREST_DENSE_LIMIT = 5000
 NEAREST_MAX_PAIRS = 500
 NEAREST_EIGSH_LIMIT = 200_000
+#: eigenvalues within this relative distance count as one (a degenerate cluster) in nearest_eigen
+TIE_TOLERANCE = 1e-7
 
 
 def sggc_layer(layer: str):
-    """A layer factory for :func:`train_spectral`: one S-GGC layer of width n_f (``config.hidden``).
+    """A layer factory for :func:`train_spectral`: M S-GGC layers of width n_f (``config.hidden``).
 
-    The layer has λ = ``config.lam`` as its fidelity and ``config.K`` iterations (where None,
-    :data:`DEFAULT_K` of the layer).
+    M is ``config.layers`` (where None, ``EIGEN_LAYERS`` of the layer, :mod:`ggconv.spectral_config`).
+    The stepped layers have λ = ``config.lam`` as their fidelity and ``config.K`` iterations (where None,
+    :data:`DEFAULT_K` of the layer); the solved layer (:class:`~ggconv.nn.SolvedSGGC`) has
+    λ = ``config.lam`` / n_v.
 
     Args:
-        layer: ``"sggc"`` (non-parametric, Prop. 5.1) or ``"sggc-param"`` (parametric, Prop. 5.2).
+        layer: ``"sggc-solve"`` (S-GGC solved to convergence), ``"sggc-param"`` (parametric,
+            Prop. 5.2) or ``"sggc"`` (non-parametric, Prop. 5.1).
 
     Returns:
-        (Callable[[SpectralConfig], SGGC]): The factory: a config in, a new S-GGC layer out.
+        (Callable[[SpectralConfig], list[torch.nn.Module]]): The factory: a config in, the new
+        layers out.
 
     Raises:
         GGConvError: ``layer`` is not one of :data:`LAYERS`.
     """
     if layer not in LAYERS:
         raise GGConvError(f"unknown layer {layer!r} for this task; choose one of {', '.join(LAYERS)}")
-    parametric = LAYERS[layer]
-    return lambda c: SGGC(
-        c.hidden, parametric=parametric, K=DEFAULT_K[layer] if c.K is None else c.K, fidelity=c.lam
-    )
+
+    def build(c: SpectralConfig) -> list:
+        count = EIGEN_LAYERS[layer] if c.layers is None else c.layers
+        if layer == "sggc-solve":
+            return [SolvedSGGC(c.hidden, fidelity=c.lam) for _ in range(count)]
+        k = DEFAULT_K[layer] if c.K is None else c.K
+        return [SGGC(c.hidden, parametric=layer == "sggc-param", K=k, fidelity=c.lam) for _ in range(count)]
+
+    return build
 
 
 def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs | None = None) -> dict:
@@ -66,7 +85,9 @@ def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs 
     vertices, ``eigsh`` — on the baseline's factorization when it has one — for as many pairs as
     Weyl's law (eigenvalue k of a surface grows like k) predicts from the known ones, doubled
     while short, at most 500; otherwise ``{"reason": ...}`` without indices (on a 556k-vertex mesh
-    32 more pairs cost a minute).
+    32 more pairs cost a minute). Eigenvalues equal to :data:`TIE_TOLERANCE` (relative) are one
+    eigenvalue: the learned quotient of rank j nearest to such a cluster gets the cluster's index
+    nearest to j.
 
     Args:
         problem: the eigenproblem the quotients belong to.
@@ -120,12 +141,57 @@ def nearest_eigen(problem: Eigenproblem, learned: np.ndarray, known: Eigenpairs 
             else:
                 k *= 2
     index = np.abs(spectrum[None, :] - learned[:, None]).argmin(axis=1)
+    # a cluster of equal eigenvalues (a symmetric shape's, equal to 1e-7) is one eigenvalue: its
+    # members go to the learned quotients in rank order, not all to the cluster's first index
+    ties = (
+        np.abs(spectrum[None, :] - spectrum[index][:, None])
+        <= TIE_TOLERANCE * np.abs(spectrum[index])[:, None]
+    )
+    rank = np.arange(len(learned))[:, None]
+    index = np.where(ties, np.abs(np.arange(len(spectrum))[None, :] - rank), np.inf).argmin(axis=1)
     return {
         "indices": index.tolist(),
         "distances": np.abs(spectrum[index] - learned).tolist(),
         "method": method,
         "n_eigenvalues_computed": int(len(spectrum)),
     }
+
+
+def ritz_relative_errors(learned: np.ndarray, true: np.ndarray) -> list[float | None]:
+    """``|θ_j - λ_j| / λ_j`` per learned Rayleigh quotient against the true eigenvalue of its rank.
+
+    Args:
+        learned: the ascending learned Rayleigh quotients θ.
+        true: the ascending true eigenvalues λ (at least as many).
+
+    Returns:
+        The relative errors, None where λ_j is 0 (to round-off: below 1e-12 of the largest), so the
+        constant function's eigenvalue 0 is reported apart.
+    """
+    true = np.asarray(true, dtype=np.float64)[: len(learned)]
+    floor = 1e-12 * float(np.max(np.abs(true))) if len(true) else 0.0
+    return [None if abs(t) <= floor else float(abs(v - t) / abs(t)) for v, t in zip(learned, true)]
+
+
+def nearest_summary(result: dict) -> str:
+    """One line on the learned quotients: their nearest true eigenvalues and the Ritz error.
+
+    Args:
+        result: what :func:`write_results` returns (``nearest_eigen``, ``ritz_relative_errors``).
+
+    Returns:
+        E.g. ``"nearest eigenvalues 1..15 (the lowest 15); max relative error 3.9e-05"``.
+    """
+    near = result["nearest_eigen"]
+    errors = [e for e in result["ritz_relative_errors"] if e is not None]
+    error = f"max relative error against Lanczos {max(errors):.2e}" if errors else "no relative error"
+    if near["indices"] is None:
+        return f"nearest eigenvalues not computed ({near['reason']}); {error}"
+    indices = [i + 1 for i in near["indices"]]
+    ne = len(indices)
+    if indices == list(range(1, ne + 1)):
+        return f"nearest eigenvalues 1..{ne} (the lowest {ne}); {error}"
+    return f"nearest eigenvalues {', '.join(map(str, indices))} (not the lowest {ne}); {error}"
 
 
 def lanczos_baseline(
@@ -252,6 +318,7 @@ def write_results(
         "interrupted": run.result.interrupted,
         "lanczos": lanczos,
         "nearest_eigen": nearest_eigen(problem, found["eigenvalues"], lanczos_pairs),
+        "ritz_relative_errors": ritz_relative_errors(found["eigenvalues"], lanczos["eigenvalues"]),
         "config": asdict(config),
         "training_dtype": run.dtype,
         "float64_from_epoch": run.float64_from,
@@ -289,7 +356,7 @@ def run_eigen(
     mesh: Mesh,
     mesh_ops: Operators,
     config: SpectralConfig,
-    layer: str = "sggc-param",
+    layer: str = DEFAULT_LAYER,
     *,
     out: Path,
     resume: bool = False,
@@ -302,8 +369,10 @@ def run_eigen(
     Args:
         mesh: the mesh.
         mesh_ops: its operators.
-        config: the run's options.
-        layer: ``"sggc-param"`` (the default) or ``"sggc"``.
+        config: the run's options; a ``loss`` of None becomes :data:`DEFAULT_LOSS` (the trace) for the
+            orthonormal output and (59) for the raw one, ``epochs`` of None the layer's
+            ``EIGEN_EPOCHS`` (:mod:`ggconv.spectral_config`).
+        layer: ``"sggc-solve"`` (the default), ``"sggc-param"`` or ``"sggc"``.
         out: the output folder (checkpoints and results).
         resume: continue from the checkpoint in ``out`` (default False).
         device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
@@ -318,6 +387,10 @@ def run_eigen(
             :func:`write_results`.
     """
     factory = sggc_layer(layer)
+    if config.loss is None:
+        config = replace(config, loss=DEFAULT_LOSS if config.output == "orthonormal" else "paper")
+    if config.epochs is None:
+        config = replace(config, epochs=EIGEN_EPOCHS[layer])
     run = train_spectral(
         mesh.vertices,
         mesh_ops,
