@@ -274,8 +274,17 @@ def main():
         "",
     ]
     if "A" in args.only:
+        from ggconv.tasks.eigen import DEFAULT_LAYER
+
         rows = {
-            s: eigen_run(out, "stanford-bunny.obj", 15, "sggc-param", s, PRESET_EPOCHS["A"])
+            s: eigen_run(
+                out,
+                "stanford-bunny.obj",
+                15,
+                DEFAULT_LAYER if s == "default" else "sggc-param",
+                s,
+                PRESET_EPOCHS["A"],
+            )
             for s in ("paper", "adam-raw", "default")
         }
         for label, options in TASK_A_CANDIDATES.items():

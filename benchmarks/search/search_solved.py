@@ -29,9 +29,11 @@ MESHES = ROOT.parent / "shared" / "meshes" / "common"
 KEEP = ROOT / "ggconv-out" / "search-solved"
 TUNING = ["woody.obj", "bumpy.off", "fertility.off", "cheburashka.obj", "rocker-arm.obj"]
 NE = 15
-SETTINGS = [(m, e, 1.0) for m in (4, 6, 8) for e in (0, 10, 20)] + [
-    (6, 20, lam) for lam in (0.1, 0.3, 3.0, 10.0)
-]
+SETTINGS = (
+    [(m, e, 1.0) for m in (4, 6, 8) for e in (0, 10, 20)]
+    + [(6, 20, lam) for lam in (0.1, 0.3, 3.0, 10.0)]
+    + [(8, 3, 1.0), (8, 5, 1.0), (10, 5, 1.0), (10, 10, 1.0), (12, 5, 1.0)]
+)
 TARGETS = {"ritz": 1e-4, "ER": 3.3e-8}
 
 

@@ -384,7 +384,7 @@ def _lowest_ritz(features: np.ndarray, problem: Eigenproblem, ne: int, order: np
     return rayleigh_ritz(features, matrix, mass).coefficients[:, :ne]
 
 
-def select_lowest(model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> None:
+def select_lowest(model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: SpectralConfig) -> np.ndarray:
     """Set DEC to the Ne lowest Ritz vectors of the features' span (the trace loss's last step).
 
     DEC becomes ``h ↦ h C`` with ``C`` the n_f x Ne coefficients of Rayleigh–Ritz on the features
@@ -397,6 +397,9 @@ def select_lowest(model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: Spec
         mesh_ops: the mesh's operators.
         config: the run's options (``ne``, ``mass``).
 
+    Returns:
+        The new output, (n_v, Ne) float64: the Ritz vectors ``h C``.
+
     Raises:
         RankDeficientError: the features have fewer than n_f independent columns.
     """
@@ -404,11 +407,13 @@ def select_lowest(model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: Spec
     probe = copy.deepcopy(model).double().cpu()
     with torch.no_grad():
         h = probe.features(torch.from_numpy(x0), GraphOperator.from_operators(mesh_ops, dtype=torch.float64))
-    c = _lowest_ritz(h.numpy(), eigenproblem(mesh_ops, config.mass), config.ne)
+    features = h.numpy()
+    c = _lowest_ritz(features, eigenproblem(mesh_ops, config.mass), config.ne)
     weight = model.decoder.weight
     with torch.no_grad():
         weight.copy_(torch.as_tensor(c.T, dtype=weight.dtype, device=weight.device))
         model.decoder.bias.zero_()
+    return features @ c
 
 
 def finish(

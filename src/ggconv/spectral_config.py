@@ -37,8 +37,12 @@ DEFAULT_EPOCHS = 400
 #: ``ggconv eigen``'s epochs and M (the number of GGC layers) per layer where the config leaves them
 #: None: 400 epochs and one layer for the stepped S-GGC layers, as in the paper; for the solved
 #: layer the choice of benchmarks/search/search_solved.py (benchmarks/results/eigen-solved-search.md)
-EIGEN_EPOCHS = {"sggc-solve": 20, "sggc-param": DEFAULT_EPOCHS, "sggc": DEFAULT_EPOCHS}
-EIGEN_LAYERS = {"sggc-solve": 6, "sggc-param": 1, "sggc": 1}
+EIGEN_EPOCHS = {"sggc-solve": 3, "sggc-param": DEFAULT_EPOCHS, "sggc": DEFAULT_EPOCHS}
+EIGEN_LAYERS = {"sggc-solve": 8, "sggc-param": 1, "sggc": 1}
+#: ``ggconv eigen``'s loss per layer where the config leaves it None (and the output is
+#: orthonormal): the trace for the solved layer, built to reach the lowest eigenspace
+#: (docs/paper.md#trace-loss); (59) for the stepped layers, as in the paper
+EIGEN_LOSS = {"sggc-solve": "trace", "sggc-param": "paper", "sggc": "paper"}
 
 
 @dataclass
@@ -162,6 +166,11 @@ class SpectralConfig:
             raise GGConvError(f"--ne must be at least 1, got {self.ne}")
         if n_vertices is not None and self.ne > n_vertices:
             raise GGConvError(f"--ne {self.ne} exceeds the {n_vertices} vertices of the mesh")
+        if n_vertices is not None and self.loss == "trace" and self.hidden > n_vertices:
+            raise GGConvError(
+                f"--loss trace orthonormalizes the n_f = {self.hidden} features, more than the "
+                f"{n_vertices} vertices: lower --width-factor or use --loss paper"
+            )
         if self.epochs is not None and self.epochs < 0:
             raise GGConvError(f"--epochs must be >= 0, got {self.epochs}")
         if self.K is not None and self.K < 1:
@@ -290,3 +299,63 @@ def eigenproblem(mesh_ops: Operators, mass: bool = False) -> Eigenproblem:
             mesh_ops.stiffness, mesh_ops.mass, "(D - W) phi = lambda B phi, B the lumped mass (21)"
         )
     return Eigenproblem(mesh_ops.laplacian, None, "L phi = lambda phi, L the normalized Laplacian (15)")
+
+
+@dataclass
+class PretrainedConfig:
+    """Options of ``ggconv eigen-train`` and of the network a model file rebuilds (:mod:`ggconv.eigen_model`).
+
+    Attributes:
+        ne: Ne, the eigenpairs the model gives (default 15).
+        width_factor: n_f = width_factor x Ne, the features the solved layers carry (default 2).
+        layers: M, the solved S-GGC layers (default: ``EIGEN_LAYERS["sggc-solve"]``, as ``eigen``).
+        lam: λ·n_v of the solved layers (default 1).
+        epochs: L-BFGS iterations over all the training meshes at once (default 20).
+        seed: torch's seed before the network is built (default 0).
+        checkpoint_every: iterations between checkpoints (default 10; 0: only at the end or on
+            Ctrl-C).
+    """
+
+    ne: int = 15
+    width_factor: int = 2
+    layers: int = EIGEN_LAYERS["sggc-solve"]
+    lam: float = 1.0
+    epochs: int = 20
+    seed: int = 0
+    checkpoint_every: int = 10
+
+    def validate(self) -> None:
+        """Check the options.
+
+        Raises:
+            GGConvError: ``ne``, ``width_factor`` or ``layers`` is below 1, ``epochs`` or
+                ``checkpoint_every`` is negative, or ``lam`` is not positive.
+        """
+        for flag, value in (
+            ("--ne", self.ne),
+            ("--width-factor", self.width_factor),
+            ("--layers", self.layers),
+        ):
+            if value < 1:
+                raise GGConvError(f"{flag} must be at least 1, got {value}")
+        for flag, value in (("--epochs", self.epochs), ("--checkpoint-every", self.checkpoint_every)):
+            if value < 0:
+                raise GGConvError(f"{flag} must be >= 0, got {value}")
+        if not self.lam > 0:
+            raise GGConvError(f"--lam must be positive, got {self.lam}")
+
+    def spectral(self) -> SpectralConfig:
+        """The per-mesh options of the same network (``ggconv eigen``'s trace loss, degree input).
+
+        Returns:
+            The :class:`~ggconv.spectral_config.SpectralConfig`.
+        """
+        return SpectralConfig(
+            ne=self.ne,
+            width_factor=self.width_factor,
+            layers=self.layers,
+            lam=self.lam,
+            loss="trace",
+            epochs=self.epochs,
+            seed=self.seed,
+        )

@@ -387,7 +387,7 @@ def _add_spectral_flags(parser, eigen: bool = False) -> None:
         choices=LOSSES,
         default=None,
         help="trace: tr(xᵀLx) of the orthonormal output, minimal only on the lowest eigenspace; "
-        "paper: (59) (default: " + ("trace" if eigen else "paper") + ")",
+        "paper: (59) (default: " + ("trace for sggc-solve, paper otherwise" if eigen else "paper") + ")",
     )
     parser.add_argument(
         "--lam",
@@ -419,8 +419,13 @@ def _spectral_setup(args, command: str, ne_of):
 
 
 def _eigen(args) -> int:
-    from ..tasks.eigen import DEFAULT_LAYER, nearest_summary, run_eigen
+    from ..tasks.eigen import DEFAULT_LAYER, load_model, nearest_summary, run_eigen
 
+    if args.refine is not None and args.refine < 1:
+        raise GGConvError(f"--refine must be at least 1, got {args.refine}")
+    pretrained = None if args.model is None else load_model(args.model)
+    if pretrained is not None and args.ne != pretrained.config.ne:
+        raise GGConvError(f"the model gives Ne = {pretrained.config.ne}, not --ne {args.ne}")
     mesh, mesh_ops, config, out = _spectral_setup(args, "eigen", lambda n: args.ne)
     result = run_eigen(
         mesh,
@@ -432,15 +437,26 @@ def _eigen(args) -> int:
         device=args.device,
         progress=not args.quiet,
         pictures=not args.no_pictures,
+        pretrained=pretrained,
+        refine_iterations=args.refine or 0,
+        baseline=not args.no_baseline,
     ).metrics
-    lz = result["lanczos"]
-    print(
-        f"{mesh.name}: {mesh.n_vertices} vertices, Ne = {config.ne}, {result['epochs']} epochs in "
-        f"{result['seconds']:.1f} s\n"
-        f"  G-GNN    ER {result['ER']:.3e}  EOR {result['EOR']:.3e}  SR {result['SR']:.3e}\n"
-        f"           {nearest_summary(result)}\n"
-        f"  Lanczos  SR {lz['SR']:.3e} ({lz['seconds']:.2f} s)"
+    how = (
+        f"{result['epochs']} epochs in {result['seconds']:.1f} s"
+        if pretrained is None
+        else f"model {args.model}, one forward pass in {result['seconds']:.1f} s"
     )
+    if "refine" in result:
+        how += f", {result['refine']['iterations']} LOBPCG iterations in {result['refine']['seconds']:.1f} s"
+    lines = [
+        f"{mesh.name}: {mesh.n_vertices} vertices, Ne = {config.ne}, {how}",
+        f"  G-GNN    ER {result['ER']:.3e}  EOR {result['EOR']:.3e}  SR {result['SR']:.3e}",
+    ]
+    lz = result["lanczos"]
+    if lz is not None:
+        lines.append(f"           {nearest_summary(result)}; span loss {result['span_loss']:.2e}")
+        lines.append(f"  Lanczos  SR {lz['SR']:.3e} ({lz['seconds']:.2f} s)")
+    print("\n".join(lines))
     print(f"wrote {out}/")
     return exit_status(result["interrupted"], out)
 
@@ -448,8 +464,98 @@ def _eigen(args) -> int:
 def _add_eigen(sub) -> None:
     p = sub.add_parser("eigen", help="Task A: learned Laplacian eigenfunctions (Shape-DNA), the lowest Ne")
     _add_spectral_flags(p, eigen=True)
-    p.add_argument("--ne", type=int, default=15, help="number of eigenfunctions Ne = n_f (default: 15)")
+    p.add_argument("--ne", type=int, default=15, help="number of eigenfunctions Ne (default: 15)")
+    p.add_argument(
+        "--model",
+        metavar="M",
+        help="apply a model of 'ggconv eigen-train' (or 'default', the one shipped) instead of "
+        "training: one forward pass and Rayleigh-Ritz; the training flags are the model's",
+    )
+    p.add_argument(
+        "--refine",
+        type=int,
+        default=None,
+        metavar="N",
+        help="then at most N LOBPCG iterations preconditioned by algebraic multigrid (sparse "
+        "products only, memory linear in the vertices); reported apart",
+    )
+    p.add_argument(
+        "--no-baseline",
+        action="store_true",
+        help="skip the Lanczos baseline and what compares with it (span loss, nearest eigenvalues)",
+    )
     p.set_defaults(run=_eigen)
+
+
+def _eigen_train(args) -> int:
+    from ..operators import build_operators
+    from ..spectral_config import PretrainedConfig
+    from ..tasks._output import check_model_path, clean_sources
+    from ..tasks.eigen import run_eigen_train
+
+    given = {
+        "ne": args.ne,
+        "layers": args.layers,
+        "width_factor": args.width_factor,
+        "lam": args.lam,
+        "epochs": args.epochs,
+        "seed": args.seed,
+        "checkpoint_every": args.checkpoint_every,
+    }
+    config = PretrainedConfig(**{k: v for k, v in given.items() if v is not None})
+    config.validate()  # before any mesh is read
+    check_model_path(args.model)
+    sources = clean_sources(args.meshes)
+    meshes = [_surface(source, "a point cloud; eigen-train needs meshes with faces") for source in sources]
+    mesh_ops = [build_operators(mesh, args.weights) for mesh in meshes]
+    trained = run_eigen_train(
+        meshes, mesh_ops, config, args.model, sources=sources, resume=args.resume, progress=not args.quiet
+    )
+    record = trained.record
+    print(
+        f"trained on {len(meshes)} meshes ({min(record['n_vertices']):,}-{max(record['n_vertices']):,} "
+        f"vertices), {record['epochs']} L-BFGS iterations in {record['seconds']:.1f} s"
+    )
+    print(f"wrote {args.model} and {record['record_path']}")
+    return exit_status(bool(record["interrupted"]))
+
+
+def _add_eigen_train(sub) -> None:
+    from ..spectral_config import PretrainedConfig as d
+
+    p = sub.add_parser(
+        "eigen-train",
+        help="Task A: one G-GNN trained on many meshes that gives any mesh's lowest eigenpairs "
+        "(apply it with 'ggconv eigen MESH --model M')",
+    )
+    p.add_argument(
+        "meshes", metavar="MESHES", nargs="+", help="mesh files, builtin:NAME, or folders of mesh files"
+    )
+    p.add_argument("--model", required=True, metavar="M", help="the model file to write (.safetensors)")
+    p.add_argument("--ne", type=int, default=None, help=f"eigenpairs the model gives (default: {d.ne})")
+    p.add_argument("--layers", type=int, default=None, metavar="M", help=f"solved S-GGC layers ({d.layers})")
+    p.add_argument(
+        "--width-factor", type=int, default=None, metavar="F", help=f"n_f = F Ne (default: {d.width_factor})"
+    )
+    p.add_argument("--lam", type=finite_float, default=None, help=f"λ·n_v of the layers (default: {d.lam:g})")
+    p.add_argument("--epochs", type=int, default=None, help=f"L-BFGS iterations (default: {d.epochs})")
+    p.add_argument("--seed", type=int, default=None, help=f"random seed (default: {d.seed})")
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"iterations between checkpoints beside the model (default: {d.checkpoint_every})",
+    )
+    p.add_argument("--resume", action="store_true", help="continue from the model's checkpoint")
+    p.add_argument(
+        "--weights",
+        choices=WEIGHT_KINDS,
+        default="robust",
+        help="the Laplacian's edge weights (default: robust)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=_eigen_train)
 
 
 def _reconstruct(args) -> int:
@@ -968,7 +1074,8 @@ def _add_denoise(sub) -> None:
 def _denoise_train(args) -> int:
     from dataclasses import replace
 
-    from ..tasks.denoise import DenoiseTrainConfig, check_model_path, clean_sources, run_denoise_train
+    from ..tasks._output import check_model_path, clean_sources
+    from ..tasks.denoise import DenoiseTrainConfig, run_denoise_train
 
     given = {"copies": args.copies, "test_copies": args.test_copies}
     if args.levels is not None:
@@ -1185,6 +1292,7 @@ def _add_field(sub) -> None:
 COMMANDS = [
     _add_info,
     _add_eigen,
+    _add_eigen_train,
     _add_reconstruct,
     _add_cmodes,
     _add_render,

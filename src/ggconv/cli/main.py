@@ -52,6 +52,7 @@ _OUTPUTS = {
     "view": [("out", "file")],
     "noise": [("out", "file")],
     "denoise-train": [("model", "file")],
+    "eigen-train": [("model", "file")],
     "field-data": [("out", "parent")],
     **{
         c: [("out", "dir"), ("resume", "resume")]

@@ -10,6 +10,7 @@ import numpy as np
 
 from .._files import atomic_write, ensure_writable_dir, hold_folder
 from ..errors import GGConvError
+from ..mesh import SUPPORTED_EXTENSIONS
 
 #: files that mark a folder as holding a run's outputs (an earlier version's checkpoint among them)
 RUN_MARKERS = ("metrics.json", "checkpoint.safetensors", "field-checkpoint.safetensors", "checkpoint.pt")
@@ -108,3 +109,57 @@ def save_array(path: str | Path, array: np.ndarray) -> Path:
     with atomic_write(path, "wb") as fh:
         np.save(fh, np.asarray(array))
     return path
+
+
+def check_model_path(model_path) -> Path:
+    """MODEL as a path, checked to end in ``.safetensors``.
+
+    Args:
+        model_path (str | os.PathLike): the file to write.
+
+    Returns:
+        The path.
+
+    Raises:
+        GGConvError: it does not end in ``.safetensors``.
+    """
+    model_path = Path(model_path)
+    if model_path.suffix != ".safetensors":
+        raise GGConvError(
+            f"--model must end in .safetensors (a model file holds data only, not a pickle), got {model_path}"
+        )
+    return model_path
+
+
+def clean_sources(sources) -> list[Path | str]:
+    """The mesh files of ``sources``: files as given, folders expanded to their mesh files.
+
+    Files (and ``builtin:NAME``) are kept as given; a folder is expanded to the mesh files directly
+    inside it (sorted), and to ``*/clean.obj`` for a folder of noisy/clean pairs.
+
+    Args:
+        sources (str | pathlib.Path | Sequence[str | pathlib.Path]): one source or several.
+
+    Returns:
+        The mesh files, in the order of ``sources``.
+
+    Raises:
+        GGConvError: a folder holds no mesh files (and no ``*/clean.obj``).
+    """
+    files: list[Path | str] = []
+    for source in [sources] if isinstance(sources, (str, Path)) else sources:
+        if str(source).startswith("builtin:"):
+            files.append(str(source))  # a shape generated in code, as load_mesh takes it
+            continue
+        source = Path(source)
+        if source.is_dir():
+            found = sorted(
+                p for p in source.iterdir() if p.is_file() and p.suffix.lower() in SUPPORTED_EXTENSIONS
+            )
+            found = found or sorted(source.glob("*/clean.obj"))
+            if not found:
+                raise GGConvError(f"{source}: no mesh files in this folder")
+            files.extend(found)
+        else:
+            files.append(source)
+    return files

@@ -31,10 +31,10 @@ from ..denoise.ggnn import (
 from ..denoise.noise import noise_mesh
 from ..denoise.normal_filter import NORMAL_DEFAULTS, NormalFilterConfig, filter_normals_eggc
 from ..errors import GGConvError
-from ..mesh import SUPPORTED_EXTENSIONS, Mesh, load_mesh, write_obj
+from ..mesh import Mesh, load_mesh, write_obj
 from ..operators import Operators, build_operators
 from ..render import render_meshes, save_png
-from ._output import save_array, write_json
+from ._output import check_model_path, save_array, write_json
 
 #: what ``ggconv denoise`` runs when neither --method nor a G-GNN option is given: the method with
 #: the lowest mean MAD on the tuning set (benchmarks/results/normals-search.md, stop-search.md)
@@ -399,40 +399,6 @@ def _picture(path: Path, mesh, result, reference, record) -> str:
     return str(path)
 
 
-def clean_sources(sources) -> list[Path | str]:
-    """The mesh files of ``sources``: files as given, folders expanded to their mesh files.
-
-    Files (and ``builtin:NAME``) are kept as given; a folder is expanded to the mesh files directly
-    inside it (sorted), and to ``*/clean.obj`` for a folder of noisy/clean pairs.
-
-    Args:
-        sources (str | pathlib.Path | Sequence[str | pathlib.Path]): one source or several.
-
-    Returns:
-        The mesh files, in the order of ``sources``.
-
-    Raises:
-        GGConvError: a folder holds no mesh files (and no ``*/clean.obj``).
-    """
-    files: list[Path | str] = []
-    for source in [sources] if isinstance(sources, (str, Path)) else sources:
-        if str(source).startswith("builtin:"):
-            files.append(str(source))  # a shape generated in code, as load_mesh takes it
-            continue
-        source = Path(source)
-        if source.is_dir():
-            found = sorted(
-                p for p in source.iterdir() if p.is_file() and p.suffix.lower() in SUPPORTED_EXTENSIONS
-            )
-            found = found or sorted(source.glob("*/clean.obj"))
-            if not found:
-                raise GGConvError(f"{source}: no mesh files in this folder")
-            files.extend(found)
-        else:
-            files.append(source)
-    return files
-
-
 @dataclass
 class DenoiseTrainConfig:
     """The options of ``ggconv denoise-train`` (multiple-instance training, Section 8.5).
@@ -473,26 +439,6 @@ class DenoiseTrainResult:
     model_path: Path
     record_path: Path
     record: dict
-
-
-def check_model_path(model_path) -> Path:
-    """MODEL as a path, checked to end in ``.safetensors``.
-
-    Args:
-        model_path (str | os.PathLike): the file to write.
-
-    Returns:
-        The path.
-
-    Raises:
-        GGConvError: it does not end in ``.safetensors``.
-    """
-    model_path = Path(model_path)
-    if model_path.suffix != ".safetensors":
-        raise GGConvError(
-            f"--model must end in .safetensors (a model file holds data only, not a pickle), got {model_path}"
-        )
-    return model_path
 
 
 def run_denoise_train(

@@ -7,6 +7,8 @@ Lanczos eigenpairs of the same L.
 
 from __future__ import annotations
 
+import resource
+import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -15,23 +17,38 @@ import scipy.linalg
 
 from .. import metrics
 from ..baselines.lanczos import Eigenpairs, ShiftInvert, lanczos_eigenpairs
+from ..eigen_model import (
+    PretrainedConfig,
+    load_pretrained,
+    predict,
+    refine,
+    save_pretrained,
+    span_loss,
+    train_pretrained,
+    training_mesh,
+)
 from ..errors import GGConvError
 from ..mesh import Mesh, save_vertex_arrays
-from ..nn import SGGC, SolvedSGGC
+from ..nn import GGNN, SGGC, SolvedSGGC
 from ..operators import Operators
 from ..serialization import save_state
-from ..spectral import Eigenproblem, SpectralConfig, SpectralRun, basis_metrics, eigenproblem, train_spectral
-from ..spectral_config import EIGEN_EPOCHS, EIGEN_LAYERS
-from ._output import write_json
+from ..spectral import (
+    Eigenproblem,
+    SpectralConfig,
+    SpectralRun,
+    basis_metrics,
+    eigenproblem,
+    network_input,
+    train_spectral,
+)
+from ..spectral_config import EIGEN_EPOCHS, EIGEN_LAYERS, EIGEN_LOSS
+from ..training import TrainResult
+from ._output import check_model_path, write_json
 from .figures import eigenfunction_grid, eigenvalue_plot, loss_plot
 
 LAYERS = ("sggc-solve", "sggc-param", "sggc")
 #: the layer of ``ggconv eigen`` when none is given (``--preset`` gives the paper's sggc-param)
 DEFAULT_LAYER = "sggc-solve"
-#: the loss of ``ggconv eigen`` when none is given, for the orthonormal output: the trace, minimal
-#: only on the lowest eigenspace (docs/paper.md#trace-loss); the raw output and ``--loss paper``
-#: train on (59)
-DEFAULT_LOSS = "trace"
 #: K of each layer when none is given: 8 for the parametric S-GGC (benchmarks/search/search_spectral.py);
 #: the non-parametric one keeps the paper's 1 — it has no weights to undo the low-pass filter of
 #: more steps, and near Ne = n_v its output loses rank (bunny152, Ne = 152: rank 141 at K = 8);
@@ -194,6 +211,11 @@ def nearest_summary(result: dict) -> str:
     return f"nearest eigenvalues {', '.join(map(str, indices))} (not the lowest {ne}); {error}"
 
 
+def peak_memory_bytes() -> int:
+    """This process's peak resident memory so far (``getrusage``'s maximum RSS), in bytes."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
 def lanczos_baseline(
     mesh_ops: Operators, vertices: np.ndarray, ne: int, mass: bool = False
 ) -> tuple[dict, Eigenpairs]:
@@ -275,6 +297,9 @@ def write_results(
     config: SpectralConfig,
     layer: str,
     pictures: bool = True,
+    *,
+    baseline: bool = True,
+    extra: dict | None = None,
 ) -> dict:
     """Everything ``ggconv eigen`` writes: metrics.json, the functions (npy, ply), figures.
 
@@ -291,6 +316,9 @@ def write_results(
         config: the run's options.
         layer: the layer's name.
         pictures: write the figures (default True).
+        baseline: compute the Lanczos baseline and what compares with it (nearest eigenvalues, Ritz
+            errors, span loss); False leaves them None (default True).
+        extra: more entries for metrics.json (the pretrained model, the refinement).
 
     Returns:
         The metrics written to metrics.json.
@@ -300,8 +328,21 @@ def write_results(
     """
     basis = order_by_rayleigh(run.basis, mesh_ops, config.mass)
     found = basis_metrics(basis, mesh_ops, mesh.vertices, config.mass)
-    lanczos, lanczos_pairs = lanczos_baseline(mesh_ops, mesh.vertices, config.ne, config.mass)
     problem = eigenproblem(mesh_ops, config.mass)
+    compared: dict = {
+        "lanczos": None,
+        "nearest_eigen": {"indices": None, "distances": None, "reason": "no baseline (--no-baseline)"},
+        "ritz_relative_errors": None,
+        "span_loss": None,
+    }
+    if baseline:
+        lanczos, lanczos_pairs = lanczos_baseline(mesh_ops, mesh.vertices, config.ne, config.mass)
+        compared = {
+            "lanczos": lanczos,
+            "nearest_eigen": nearest_eigen(problem, found["eigenvalues"], lanczos_pairs),
+            "ritz_relative_errors": ritz_relative_errors(found["eigenvalues"], lanczos["eigenvalues"]),
+            "span_loss": span_loss(basis, lanczos_pairs.vectors, problem.mass),
+        }
     result = {
         "mesh": mesh.name,
         "n_vertices": mesh.n_vertices,
@@ -316,9 +357,9 @@ def write_results(
         "epochs": run.result.epochs,
         "seconds": run.result.seconds,
         "interrupted": run.result.interrupted,
-        "lanczos": lanczos,
-        "nearest_eigen": nearest_eigen(problem, found["eigenvalues"], lanczos_pairs),
-        "ritz_relative_errors": ritz_relative_errors(found["eigenvalues"], lanczos["eigenvalues"]),
+        **compared,
+        **(extra or {}),
+        "peak_memory_bytes": peak_memory_bytes(),
         "config": asdict(config),
         "training_dtype": run.dtype,
         "float64_from_epoch": run.float64_from,
@@ -331,8 +372,10 @@ def write_results(
     mesh.write(out / "eigenfunctions.ply", {f"phi_{j:02d}": basis[:, j] for j in range(config.ne)})
     write_json(out / "metrics.json", result)
     if pictures:
-        eigenvalue_plot(out / "eigenvalues.png", found["eigenvalues"], lanczos["eigenvalues"], mesh.name)
-        loss_plot(out / "loss.png", run.result.history)
+        if baseline:
+            eigenvalue_plot(out / "eigenvalues.png", found["eigenvalues"], lanczos["eigenvalues"], mesh.name)
+        if run.result.history:
+            loss_plot(out / "loss.png", run.result.history)
         eigenfunction_grid(out / "eigenfunctions.png", mesh, basis, found["eigenvalues"])
     return result
 
@@ -363,44 +406,210 @@ def run_eigen(
     device: str | None = "cpu",
     progress: bool = True,
     pictures: bool = True,
+    pretrained: Pretrained | None = None,
+    refine_iterations: int = 0,
+    baseline: bool = True,
 ) -> EigenResult:
-    """Train, evaluate and write the results of Task A into ``out``.
+    """Train (or apply a pretrained model), evaluate and write the results of Task A into ``out``.
 
     Args:
         mesh: the mesh.
         mesh_ops: its operators.
-        config: the run's options; a ``loss`` of None becomes :data:`DEFAULT_LOSS` (the trace) for the
-            orthonormal output and (59) for the raw one, ``epochs`` of None the layer's
-            ``EIGEN_EPOCHS`` (:mod:`ggconv.spectral_config`).
+        config: the run's options; a ``loss`` of None becomes the layer's ``EIGEN_LOSS`` for the orthonormal
+            output (the trace for sggc-solve) and (59) for the raw one, ``epochs`` of None the
+            layer's ``EIGEN_EPOCHS`` (:mod:`ggconv.spectral_config`). With ``pretrained`` only ``mass`` is
+            read: the rest is the model's.
         layer: ``"sggc-solve"`` (the default), ``"sggc-param"`` or ``"sggc"``.
         out: the output folder (checkpoints and results).
         resume: continue from the checkpoint in ``out`` (default False).
         device: ``"cpu"`` (the default), ``"cuda"``, or None (CUDA where available).
         progress: show a progress bar (default True).
         pictures: write the figures (default True).
+        pretrained: a model of ``ggconv eigen-train`` to apply instead of training (default None).
+        refine_iterations: LOBPCG iterations with an AMG preconditioner after the network
+            (:func:`~ggconv.eigen_model.refine`; default 0: none).
+        baseline: compute the Lanczos baseline and the comparisons with it (default True).
 
     Returns:
-        The metrics written to metrics.json (:func:`write_results`).
+        The :class:`EigenResult`.
 
     Raises:
-        GGConvError: an unknown layer, or an error of :func:`train_spectral` or
+        GGConvError: an unknown layer, or an error of :func:`train_spectral`,
+            :func:`~ggconv.eigen_model.predict`, :func:`~ggconv.eigen_model.refine` or
             :func:`write_results`.
     """
-    factory = sggc_layer(layer)
-    if config.loss is None:
-        config = replace(config, loss=DEFAULT_LOSS if config.output == "orthonormal" else "paper")
-    if config.epochs is None:
-        config = replace(config, epochs=EIGEN_EPOCHS[layer])
-    run = train_spectral(
-        mesh.vertices,
-        mesh_ops,
-        config,
-        factory,
-        out_dir=out,
-        resume=resume,
-        device=device,
-        progress=progress,
-        description=f"eigen {mesh.name}",
-        extra_config={"layer": layer, "weights": mesh_ops.weights_kind},
+    extra: dict = {}
+    if pretrained is not None:
+        layer = "sggc-solve"
+        config = replace(pretrained.config.spectral(), mass=config.mass)
+        run = apply_pretrained(pretrained, mesh, mesh_ops, config)
+        extra["pretrained"] = {
+            "model": pretrained.source,
+            "seconds": run.result.seconds,
+            "record": pretrained.record,
+        }
+    else:
+        factory = sggc_layer(layer)
+        if config.loss is None:
+            config = replace(config, loss=EIGEN_LOSS[layer] if config.output == "orthonormal" else "paper")
+        if config.epochs is None:
+            config = replace(config, epochs=EIGEN_EPOCHS[layer])
+        run = train_spectral(
+            mesh.vertices,
+            mesh_ops,
+            config,
+            factory,
+            out_dir=out,
+            resume=resume,
+            device=device,
+            progress=progress,
+            description=f"eigen {mesh.name}",
+            extra_config={"layer": layer, "weights": mesh_ops.weights_kind},
+        )
+    if refine_iterations:
+        problem = eigenproblem(mesh_ops, config.mass)
+        network = np.sort(metrics.rayleigh_quotients(problem.matrix, run.basis, problem.mass))
+        refined = refine(run.basis, problem.matrix, problem.mass, config.ne, refine_iterations)
+        run = replace(run, basis=refined.basis)
+        extra["refine"] = {
+            "iterations": refined.iterations,
+            "seconds": refined.seconds,
+            "network_eigenvalues": network,
+        }
+    return EigenResult(
+        write_results(out, mesh, mesh_ops, run, config, layer, pictures, baseline=baseline, extra=extra),
+        run,
+        out,
     )
-    return EigenResult(write_results(out, mesh, mesh_ops, run, config, layer, pictures), run, out)
+
+
+@dataclass
+class Pretrained:
+    """A model of ``ggconv eigen-train``, loaded (:func:`~ggconv.eigen_model.load_pretrained`).
+
+    Attributes:
+        model: the network.
+        config: its options.
+        record: what trained it.
+        source: the file as named (``"default"`` for the shipped model).
+    """
+
+    model: GGNN
+    config: PretrainedConfig
+    record: dict
+    source: str
+
+
+def load_model(source: str) -> Pretrained:
+    """A model file (or ``"default"``, the shipped one), loaded safely.
+
+    Args:
+        source: the path, or ``"default"``.
+
+    Returns:
+        The :class:`Pretrained` model.
+
+    Raises:
+        StateFileError: the file is missing, foreign, of another kind or damaged.
+        GGConvError: its options are unknown or its weights do not fit them.
+    """
+    model, config, record = load_pretrained(source)
+    return Pretrained(model, config, record, str(source))
+
+
+def apply_pretrained(
+    pretrained: Pretrained, mesh: Mesh, mesh_ops: Operators, config: SpectralConfig
+) -> SpectralRun:
+    """The pretrained network's basis on one mesh, as a run of no training epochs.
+
+    Args:
+        pretrained: the model.
+        mesh: the mesh.
+        mesh_ops: its operators.
+        config: the model's per-mesh options (``mass`` from the command).
+
+    Returns:
+        A :class:`~ggconv.spectral.SpectralRun` whose result holds the forward pass's seconds.
+    """
+    t0 = time.perf_counter()
+    folded, basis = predict(pretrained.model, pretrained.config, mesh.vertices, mesh_ops, config.mass)
+    seconds = time.perf_counter() - t0
+    x0 = network_input(mesh.vertices, mesh_ops, config)
+    return SpectralRun(basis, TrainResult(0, seconds, False), folded, x0, {}, "float64", None)
+
+
+@dataclass
+class EigenTrainResult:
+    """What :func:`run_eigen_train` returns.
+
+    Attributes:
+        model_path: the model file written.
+        record: what MODEL.json holds.
+    """
+
+    model_path: Path
+    record: dict
+
+
+def run_eigen_train(
+    meshes: list[Mesh],
+    mesh_ops: list[Operators],
+    config: PretrainedConfig,
+    model_path,
+    *,
+    sources: list | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    record_extra: dict | None = None,
+) -> EigenTrainResult:
+    """``ggconv eigen-train``: one network for the lowest eigenpairs of any mesh.
+
+    Writes MODEL, MODEL.json (the record) and, while training, MODEL's checkpoint
+    (``<stem>-checkpoint.safetensors`` beside it, removed at the end).
+
+    Args:
+        meshes: the training meshes.
+        mesh_ops: their operators.
+        config: the options.
+        model_path (str | os.PathLike): MODEL, ending in ``.safetensors``.
+        sources (list | None): the meshes as the user named them (default: their names).
+        resume: continue from MODEL's checkpoint (default False).
+        progress: show a progress bar (default True).
+        record_extra: more entries for the record (e.g. the commit that trained a shipped model).
+
+    Returns:
+        The :class:`EigenTrainResult`.
+
+    Raises:
+        GGConvError: an invalid option, MODEL not ending in ``.safetensors``, a mesh with fewer
+            vertices than n_f, or an error of :func:`~ggconv.eigen_model.train_pretrained`.
+    """
+    config.validate()
+    model_path = check_model_path(model_path)
+    sources = [m.name for m in meshes] if sources is None else [str(s) for s in sources]
+    hidden = config.width_factor * config.ne
+    for mesh in meshes:
+        if mesh.n_vertices < hidden:
+            raise GGConvError(
+                f"{mesh.name}: {mesh.n_vertices} vertices, fewer than the n_f = {hidden} features"
+            )
+    training_set = [training_mesh(m.name, m.vertices, o, config) for m, o in zip(meshes, mesh_ops)]
+    checkpoint = model_path.with_name(model_path.stem + "-checkpoint.safetensors")
+    model, result = train_pretrained(
+        training_set, config, checkpoint=checkpoint, resume=resume, progress=progress
+    )
+    record = {
+        "meshes": sources,
+        "n_vertices": [m.n_vertices for m in meshes],
+        "epochs": result.epochs,
+        "seconds": result.seconds,
+        "interrupted": result.interrupted,
+        "loss": result.history[-1]["loss"] if result.history else None,
+        "config": asdict(config),
+        **(record_extra or {}),
+    }
+    save_pretrained(model_path, model, config, record)
+    json_path = write_json(model_path.with_suffix(".json"), record)
+    if not result.interrupted and checkpoint.exists():
+        checkpoint.unlink()
+    return EigenTrainResult(model_path, {**record, "record_path": str(json_path)})
