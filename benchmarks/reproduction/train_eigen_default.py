@@ -46,7 +46,12 @@ def main():
         PretrainedConfig(epochs=args.epochs),
         DEFAULT_MODEL,
         sources=[Path(s).name if not str(s).startswith("builtin:") else s for s in sources],
-        record_extra={"command": command_line(), "commit": code_commit(), "machine": machine()},
+        # the code's commit: src/ without the models folder this script writes into
+        record_extra={
+            "command": command_line(),
+            "commit": code_commit(("src", ":!src/ggconv/models")),
+            "machine": machine(),
+        },
     )
     print(
         f"wrote {trained.model_path}: {trained.record['epochs']} iterations in {trained.record['seconds']:.0f} s"

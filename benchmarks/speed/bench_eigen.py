@@ -11,7 +11,8 @@ search_spectral.py / search_solved.py or in the training set of train_eigen_defa
 its operators are loaded (not timed: the same for every method), 2 threads, and reports its seconds
 and the process's peak memory:
 
-* ``ggconv eigen`` (per mesh): the default command's training and network (meshes under 100k);
+* ``ggconv eigen`` (per mesh): the default command's training and network (not on the subdivided
+  bunnies);
 * pretrained: ``--model default``, one forward pass and Rayleigh–Ritz;
 * pretrained + refine: then ``--refine N`` LOBPCG iterations with the AMG preconditioner;
 * eigsh: the Lanczos baseline ``ggconv eigen`` reports (shift-invert, SuperLU);
@@ -40,7 +41,6 @@ ROOT = Path(__file__).resolve().parents[2]
 COMMON = ROOT.parent / "shared" / "meshes" / "common"
 NE = 15
 METHODS = ("per-mesh", "pretrained", "pretrained+refine", "eigsh", "lobpcg-amg")
-PER_MESH_LIMIT = 100_000
 
 
 def _mesh_path(name: str, work: Path) -> Path:
@@ -137,9 +137,9 @@ def main():
         for method in order:
             if method not in args.methods and method != "eigsh":
                 continue
+            if method == "per-mesh" and name.startswith("bunny-sub"):
+                continue  # the subdivided bunnies have over PER_MESH_LIMIT vertices
             row = _run(path, method, args.work, args.refine)
-            if method == "per-mesh" and row.get("n_vertices", 0) >= PER_MESH_LIMIT:
-                continue
             row["mesh"] = name
             rows.append(row)
             print(json.dumps(row), flush=True)
