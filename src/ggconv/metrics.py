@@ -10,6 +10,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .mesh.geometry import cross3, face_areas, face_normals
+from .operators import edge_adjacent_faces
 
 
 def _as_f64(x) -> np.ndarray:
@@ -134,6 +135,43 @@ def reconstruct(basis, coordinates, mass=None) -> np.ndarray:
     basis = _as_f64(basis)
     coordinates = _as_f64(coordinates)
     return basis @ (basis.T @ _weighted(coordinates, mass))
+
+
+def smooth_reconstruct(basis, coordinates, degrees) -> np.ndarray:
+    """The shape of a basis of the normalized L drawn as a user expects: through ``ψ = D^-1/2 x``.
+
+    The low eigenvectors of the normalized L carry a ``D^1/2`` factor, so the projection (26)
+    ``x xᵀ V`` weights each vertex by its degree and comes out spiky; projecting instead onto the
+    span of ``ψ = D^-1/2 x`` in D's inner product (``ψᵀDψ = xᵀx = I``) gives
+    ``D^-1/2 x xᵀ D^1/2 V``, the smooth low-pass shape (docs/paper.md#degree-factor). SR (27) keeps
+    the paper's (26).
+
+    Args:
+        basis (numpy.ndarray | torch.Tensor): ``x`` (n_v x Ne), orthonormal.
+        coordinates (numpy.ndarray | torch.Tensor): ``V`` (n_v x 3).
+        degrees (numpy.ndarray): the weighted degrees ``d`` (n_v), positive.
+
+    Returns:
+        ``D^-1/2 x xᵀ D^1/2 V`` (n_v x 3, float64).
+    """
+    root = np.sqrt(np.asarray(degrees, dtype=np.float64))[:, None]
+    return reconstruct(_as_f64(basis) / root, coordinates, root[:, 0] ** 2)
+
+
+def adjacent_face_angle(vertices, triangles) -> float:
+    """The mean angle in degrees between the normals of faces that share an edge: how spiky a shape is.
+
+    Args:
+        vertices (numpy.ndarray): (n_v, 3) positions.
+        triangles (numpy.ndarray): (n_f, 3) vertex indices.
+
+    Returns:
+        The mean over the interior edges (0 for a plane).
+    """
+    normals = face_normals(_as_f64(vertices), triangles)
+    pairs = edge_adjacent_faces(np.asarray(triangles))
+    cosines = np.clip(np.einsum("ij,ij->i", normals[pairs[:, 0]], normals[pairs[:, 1]]), -1.0, 1.0)
+    return float(np.degrees(np.arccos(cosines)).mean())
 
 
 def sr(coordinates, reconstruction) -> float:

@@ -174,19 +174,20 @@ def network_input(vertices: np.ndarray, mesh_ops: Operators, config: SpectralCon
 
     The normalized coordinates (the paper's), or weighted by ``sqrt(d / mean d)``
     (``input="degree"``; the low eigenvectors of the normalized L carry that D^1/2 factor,
-    docs/paper.md#degree-factor), then ``input_smoothing`` steps of the non-parametric S-GGC
+    docs/paper.md#degree-factor; with ``mass`` the Laplace–Beltrami eigenfunctions do not, and the
+    coordinates are taken as they are), then ``input_smoothing`` steps of the non-parametric S-GGC
     iteration (32) with λ = 0 and α = 1/(2||L||) (``||L||`` its bound, ``mesh_ops.norm_bound``).
 
     Args:
         vertices: (n_v, 3) the normalized coordinates.
         mesh_ops: the mesh's operators (its degrees and L).
-        config: the run's options (``input``, ``input_smoothing``).
+        config: the run's options (``input``, ``input_smoothing``, ``mass``).
 
     Returns:
         The (n_v, 3) float64 input.
     """
     x = np.asarray(vertices, dtype=np.float64)
-    if config.input == "degree":
+    if config.input == "degree" and not config.mass:  # (D - W, B)'s eigenfunctions lack the factor
         d = mesh_ops.degrees
         x = np.sqrt(d / d.mean())[:, None] * x
     if config.input_smoothing:
@@ -279,6 +280,8 @@ def train_spectral(
         graph_op = GraphOperator(
             mesh_ops.laplacian[order][:, order], mesh_ops.norm_bound, dtype=dtype, device=dev
         )
+        if problem.mass is not None:  # the solved layers iterate on the generalized problem
+            graph_op.with_problem(problem.matrix[order][:, order], problem.mass[order])
         target_op = (
             graph_op
             if problem.mass is None
@@ -375,6 +378,21 @@ def train_spectral(
     )
 
 
+def layer_operator(mesh_ops: Operators, mass: bool = False) -> GraphOperator:
+    """The float64 operator the layers run on: L, with the generalized problem attached for ``mass``.
+
+    Args:
+        mesh_ops: the mesh's operators.
+        mass: attach ``(D - W, B)`` for the solved layers
+            (:meth:`~ggconv.torch_operators.GraphOperator.with_problem`; default False).
+
+    Returns:
+        The :class:`~ggconv.torch_operators.GraphOperator`.
+    """
+    graph_op = GraphOperator.from_operators(mesh_ops, dtype=torch.float64)
+    return graph_op.with_problem(mesh_ops.stiffness, mesh_ops.mass) if mass else graph_op
+
+
 def _lowest_ritz(features: np.ndarray, problem: Eigenproblem, ne: int, order: np.ndarray | None = None):
     """The n_f x Ne coefficients of the Ne lowest Ritz vectors in the span of ``features``
     (rows in the vertex ``order`` of training, or the file's for None)."""
@@ -406,7 +424,7 @@ def select_lowest(model: GGNN, x0: np.ndarray, mesh_ops: Operators, config: Spec
     assert model.decoder is not None  # train_spectral refuses the trace without DEC
     probe = copy.deepcopy(model).double().cpu()
     with torch.no_grad():
-        h = probe.features(torch.from_numpy(x0), GraphOperator.from_operators(mesh_ops, dtype=torch.float64))
+        h = probe.features(torch.from_numpy(x0), layer_operator(mesh_ops, config.mass))
     features = h.numpy()
     c = _lowest_ritz(features, eigenproblem(mesh_ops, config.mass), config.ne)
     weight = model.decoder.weight
@@ -439,7 +457,7 @@ def finish(
             Löwdin need a full-rank output).
     """
     folded = copy.deepcopy(model).double().cpu()
-    graph_op = GraphOperator.from_operators(mesh_ops, dtype=torch.float64)
+    graph_op = layer_operator(mesh_ops, config.mass)
     x = torch.from_numpy(x0)
     with torch.no_grad():
         basis = folded(x, graph_op).numpy()

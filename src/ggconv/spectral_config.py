@@ -82,7 +82,8 @@ class SpectralConfig:
         mass: learn the B-orthonormal basis of the Laplace–Beltrami problem (D - W) φ = λ B φ
             instead of L's (docs/paper.md#mass; default False).
         input: ENC's input: ``"xyz"``, the coordinates, or ``"degree"`` (the default), the
-            coordinates weighted by sqrt(degree / mean degree) (docs/paper.md#degree-factor).
+            coordinates weighted by sqrt(degree / mean degree) (docs/paper.md#degree-factor) for L's
+            problem; with ``mass`` the coordinates as they are.
         input_smoothing: non-parametric S-GGC steps (32) (λ = 0, α = 1/(2||L||)) applied to the
             input once (default 0).
         width_factor: n_f = width_factor x Ne, the width of ENC and the GGC layer (default 2; 1:

@@ -200,31 +200,35 @@ class SymmetricOperator:
 
 
 class ShiftedInverse:
-    """``(λI + 2L)^-1`` of one graph, factored once (SuperLU), for the solved S-GGC layer.
+    """``(λB + 2L)^-1 B`` of one graph, factored once (SuperLU), for the solved S-GGC layer.
 
-    ``λI + 2L`` is the Hessian of the S-GGC energy (33) with a data term,
-    ``λ/2 ||x - y||² + tr(xᵀLx)``; its minimizer is ``λ (λI + 2L)^-1 y``
-    (docs/paper.md#solved-sggc). The matrix is symmetric positive definite for λ > 0.
+    ``λB + 2L`` is the Hessian of the S-GGC energy (33) with a data term,
+    ``λ/2 ||x - y||²_B + tr(xᵀLx)``; its minimizer is ``λ (λB + 2L)^-1 B y``
+    (docs/paper.md#solved-sggc). ``B = I`` for the normalized L; with a mass, ``L`` is the
+    stiffness and ``B`` the lumped mass (docs/paper.md#mass). The matrix is symmetric positive
+    definite for λ > 0.
 
     Args:
-        laplacian: the (n, n) normalized Laplacian ``L`` (scipy sparse, float64).
+        laplacian: the (n, n) ``L`` (scipy sparse, float64).
         lam: λ > 0.
+        mass: the diagonal of B (n), or None for ``B = I`` (the default).
 
     Raises:
         GGConvError: λ is not positive, or the factors need more memory than is available.
     """
 
-    def __init__(self, laplacian: sp.spmatrix, lam: float):
+    def __init__(self, laplacian: sp.spmatrix, lam: float, mass: np.ndarray | None = None):
         if not lam > 0:
             raise GGConvError(f"the solved S-GGC layer needs λ > 0, got {lam}")
         n = laplacian.shape[0]
         require(factorization_estimate(n), f"the solved S-GGC layer's factorization of {n:,} vertices")
         self.lam = float(lam)
-        hessian = 2.0 * sp.csc_matrix(laplacian) + self.lam * sp.identity(n, format="csc")
-        self._lu = spla.splu(hessian.tocsc())
+        self.mass = None if mass is None else np.asarray(mass, dtype=np.float64)
+        diagonal = sp.identity(n, format="csc") if mass is None else sp.diags(self.mass, format="csc")
+        self._lu = spla.splu((2.0 * sp.csc_matrix(laplacian) + self.lam * diagonal).tocsc())
 
     def minimizer(self, y: np.ndarray) -> np.ndarray:
-        """``λ (λI + 2L)^-1 y``, the minimizer of ``λ/2 ||x - y||² + tr(xᵀLx)``.
+        """``λ (λB + 2L)^-1 B y``, the minimizer of ``λ/2 ||x - y||²_B + tr(xᵀLx)``.
 
         Args:
             y: the (n,) or (n, c) float64 data term.
@@ -232,7 +236,10 @@ class ShiftedInverse:
         Returns:
             The minimizer, of ``y``'s shape, float64.
         """
-        return self.lam * self._lu.solve(np.asarray(y, dtype=np.float64))
+        y = np.asarray(y, dtype=np.float64)
+        if self.mass is not None:
+            y = self.mass[:, None] * y if y.ndim == 2 else self.mass * y
+        return self.lam * self._lu.solve(y)
 
 
 class _Minimizer(torch.autograd.Function):
@@ -335,6 +342,9 @@ class GraphOperator:
         self.norm_bound = float(laplacian_norm_bound(laplacian) if norm_bound is None else norm_bound)
         self._scipy = laplacian
         self._inverses: dict[float, ShiftedInverse] = {}
+        #: the generalized problem the solved S-GGC layer iterates on, (stiffness, lumped mass), or
+        #: None for L's own (:meth:`with_problem`)
+        self.problem: tuple[sp.csr_matrix, np.ndarray] | None = None
         upper = sp.triu(laplacian, k=1).tocoo()
         self.laplacian = _csr_tensor(laplacian, dtype, device)
         self.edges = torch.from_numpy(np.vstack([upper.row, upper.col]).astype(np.int64)).to(device)
@@ -405,8 +415,42 @@ class GraphOperator:
         """
         return self._scipy
 
+    def with_problem(self, stiffness: sp.spmatrix, mass: np.ndarray) -> GraphOperator:
+        """This operator with the generalized problem ``(D - W) φ = λ B φ`` for the solved layer.
+
+        The stepped layers still propagate with L; the solved S-GGC layer iterates on
+        ``(stiffness, mass)`` instead (docs/paper.md#solved-sggc, #mass).
+
+        Args:
+            stiffness: the (n, n) stiffness ``D - W``.
+            mass: the (n,) lumped mass.
+
+        Returns:
+            ``self``, changed in place.
+        """
+        self.problem = (sp.csr_matrix(stiffness, dtype=np.float64), np.asarray(mass, dtype=np.float64))
+        self._inverses.clear()
+        return self
+
+    @property
+    def mass(self) -> torch.Tensor | None:
+        """The lumped mass of :meth:`with_problem` as a tensor of the operator's dtype, or None."""
+        if self.problem is None:
+            return None
+        return torch.as_tensor(self.problem[1], dtype=self.dtype, device=self.device)
+
+    @property
+    def spectral_scale(self) -> float:
+        """The mean of ``diag(L) / B`` of the solved layer's problem: 1 for the normalized L."""
+        if self.problem is None:
+            return 1.0
+        stiffness, mass = self.problem
+        return float(np.mean(stiffness.diagonal() / mass))
+
     def shifted_inverse(self, lam: float) -> ShiftedInverse:
-        """``(λI + 2L)^-1``, factored on the first call for each λ and kept with the operator.
+        """``(λB + 2L)^-1 B``, factored on the first call for each λ and kept with the operator.
+
+        ``L`` and ``B`` are the problem of :meth:`with_problem` where one is set, else L and I.
 
         Args:
             lam: λ > 0.
@@ -418,7 +462,8 @@ class GraphOperator:
             GGConvError: from :class:`ShiftedInverse` (λ not positive, too little memory).
         """
         if lam not in self._inverses:
-            self._inverses[lam] = ShiftedInverse(self._scipy, lam)
+            matrix, mass = (self._scipy, None) if self.problem is None else self.problem
+            self._inverses[lam] = ShiftedInverse(matrix, lam, mass)
         return self._inverses[lam]
 
     @classmethod

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from ..errors import GGConvError
-from ..torch_operators import GraphOperator, shifted_minimizer
+from ..torch_operators import GraphOperator, SymmetricOperator, shifted_minimizer
 from . import functional as F
 from ._base import GGCLayer, SteppedGGCLayer, spectral_norm_sq, xavier
 from .orthonormal import polar
@@ -185,7 +185,7 @@ class SolvedSGGC(GGCLayer):
         self.orthonormalize = orthonormalize
 
     def lam(self, operator: GraphOperator) -> float:
-        """λ on this graph: ``fidelity / n``.
+        """λ on this graph: ``fidelity / n`` (times the mean of ``diag(L) / B`` with a mass problem).
 
         Args:
             operator: the graph's operator.
@@ -193,7 +193,7 @@ class SolvedSGGC(GGCLayer):
         Returns:
             λ.
         """
-        return self.fidelity / operator.num_nodes
+        return self.fidelity * operator.spectral_scale / operator.num_nodes
 
     def propagate(self, x, operator: GraphOperator, y=None):
         """The minimizer ``λ (λI + 2L)^-1 x``, orthonormalized where asked.
@@ -212,10 +212,13 @@ class SolvedSGGC(GGCLayer):
         if y is not None:
             raise GGConvError("the solved S-GGC layer's data term is its input; it takes no y")
         out = shifted_minimizer(operator.shifted_inverse(self.lam(operator)), x)
-        return polar(out) if self.orthonormalize else out
+        return polar(out, operator.mass) if self.orthonormalize else out
 
     def energy(self, x, operator: GraphOperator, y) -> torch.Tensor:
-        """``λ/2 ||x - y||² + tr(xᵀLx)``, the energy the layer minimizes for the input ``y``.
+        """``λ/2 ||x - y||²_B + tr(xᵀLx)``, the energy the layer minimizes for the input ``y``.
+
+        ``B = I`` and L the normalized Laplacian, or the mass problem of
+        :meth:`~ggconv.torch_operators.GraphOperator.with_problem`.
 
         Args:
             x (torch.Tensor): the features (n_v x n_f).
@@ -225,7 +228,12 @@ class SolvedSGGC(GGCLayer):
         Returns:
             The energy, a 0-dim tensor.
         """
-        return 0.5 * self.lam(operator) * (x - y).pow(2).sum() + (x * operator.matmul(x)).sum()
+        if operator.problem is None:
+            return 0.5 * self.lam(operator) * (x - y).pow(2).sum() + (x * operator.matmul(x)).sum()
+        stiffness, mass = operator.problem
+        b = torch.as_tensor(mass, dtype=x.dtype, device=x.device).unsqueeze(1)
+        kx = SymmetricOperator(stiffness, x.dtype, x.device).matmul(x)
+        return 0.5 * self.lam(operator) * (b * (x - y).pow(2)).sum() + (x * kx).sum()
 
     def extra_repr(self) -> str:
         """The layer's settings in its ``repr``.

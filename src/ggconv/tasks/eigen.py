@@ -304,8 +304,9 @@ def write_results(
     """Everything ``ggconv eigen`` writes: metrics.json, the functions (npy, ply), figures.
 
     Writes ``eigenfunctions.npy`` with ``vertex_map.npy``, ``model.safetensors``,
-    ``eigenfunctions.ply`` (one ``phi_NN`` field per function), ``metrics.json`` and, with
-    ``pictures``, ``eigenvalues.png``, ``loss.png`` and ``eigenfunctions.png``. The functions
+    ``eigenfunctions.ply`` (one ``phi_NN`` field per function and, for L's basis, ``psi_NN`` =
+    D^-1/2 phi), ``metrics.json`` and, with ``pictures``, ``eigenvalues.png``, ``loss.png`` and
+    ``eigenfunctions.png`` (psi, which it says). The functions
     are sorted by Rayleigh quotient and compared with the Lanczos baseline.
 
     Args:
@@ -369,14 +370,21 @@ def write_results(
     }
     save_vertex_arrays(out, "eigenfunctions", basis, mesh)
     save_model(out / "model.safetensors", run, config, layer)
-    mesh.write(out / "eigenfunctions.ply", {f"phi_{j:02d}": basis[:, j] for j in range(config.ne)})
+    # the low eigenvectors of the normalized L carry a D^1/2 factor: the PLY and the picture add
+    # psi = D^-1/2 phi, the smooth functions a user expects (docs/paper.md#degree-factor)
+    psi = basis if config.mass else basis / np.sqrt(mesh_ops.degrees)[:, None]
+    fields = {f"phi_{j:02d}": basis[:, j] for j in range(config.ne)}
+    if not config.mass:
+        fields.update({f"psi_{j:02d}": psi[:, j] for j in range(config.ne)})
+    mesh.write(out / "eigenfunctions.ply", fields)
     write_json(out / "metrics.json", result)
     if pictures:
         if baseline:
             eigenvalue_plot(out / "eigenvalues.png", found["eigenvalues"], lanczos["eigenvalues"], mesh.name)
         if run.result.history:
             loss_plot(out / "loss.png", run.result.history)
-        eigenfunction_grid(out / "eigenfunctions.png", mesh, basis, found["eigenvalues"])
+        drawn = "phi" if config.mass else "psi = D^-1/2 phi"
+        eigenfunction_grid(out / "eigenfunctions.png", mesh, psi, found["eigenvalues"], drawn)
     return result
 
 

@@ -74,20 +74,23 @@ def loss_plot(path: Path, history: list[dict]) -> None:
     _save(fig, path)
 
 
-def eigenfunction_grid(path: Path, mesh, basis: np.ndarray, eigenvalues: np.ndarray) -> bool:
+def eigenfunction_grid(path: Path, mesh, basis: np.ndarray, eigenvalues: np.ndarray, drawn: str = "") -> bool:
     """Fig. 3: every function in false colours (blue < 0 < red) on the mesh, one grid image.
 
-    Each panel (256 x 256) is captioned with the function's index and Rayleigh quotient.
+    Each panel (256 x 256) is captioned with the function's index, what is drawn and its Rayleigh
+    quotient.
 
     Args:
         path: the PNG file to write.
         mesh (ggconv.mesh.Mesh): the mesh the functions live on.
-        basis: (n_v, Ne) the functions, one per column.
+        basis: (n_v, Ne) the functions drawn, one per column.
         eigenvalues: their Rayleigh quotients, one per column (for the captions).
+        drawn: what the columns are, for the captions (e.g. ``"psi = D^-1/2 phi"``; default: nothing).
 
     Returns:
         True: the picture was written (ggconv.render's dependencies are required ones).
     """
-    captions = [f"{j}: R = {value:.3g}" for j, value in enumerate(eigenvalues)]
+    label = f" {drawn}," if drawn else ""
+    captions = [f"{j}:{label} R = {value:.3g}" for j, value in enumerate(eigenvalues)]
     save_png(path, render_fields(mesh, basis, captions=captions, colormap="diverging", size=(256, 256)))
     return True

@@ -178,8 +178,10 @@ def run_reconstruct(
         found = basis_metrics(run.basis, mesh_ops, mesh.vertices, config.mass)
         lanczos, pairs = lanczos_baseline(mesh_ops, mesh.vertices, ne, config.mass)
         mass = eigenproblem(mesh_ops, config.mass).mass
-        learned_shape = metrics.reconstruct(run.basis, mesh.vertices, mass)
-        lanczos_shape = metrics.reconstruct(pairs.vectors, mesh.vertices, mass)
+        learned_shape = written_shape(run.basis, mesh, mesh_ops, mass)
+        lanczos_shape = written_shape(pairs.vectors, mesh, mesh_ops, mass)
+        mass_lanczos = lanczos_baseline(mesh_ops, mesh.vertices, ne, True)[1] if mass is None else pairs
+        mass_shape = metrics.reconstruct(mass_lanczos.vectors, mesh.vertices, mesh_ops.mass)
         write_obj(out / f"reconstruction-ggnn-ne{ne}.obj", mesh.to_input_frame(learned_shape), mesh.polygons)
         write_obj(
             out / f"reconstruction-lanczos-ne{ne}.obj", mesh.to_input_frame(lanczos_shape), mesh.polygons
@@ -198,6 +200,11 @@ def run_reconstruct(
                 "SR_lanczos": lanczos["SR"],
                 "ER": found["ER"],
                 "EOR": found["EOR"],
+                "face_angle": {
+                    "ggnn": metrics.adjacent_face_angle(learned_shape, mesh.triangles),
+                    "lanczos": metrics.adjacent_face_angle(lanczos_shape, mesh.triangles),
+                    "mass_lanczos": metrics.adjacent_face_angle(mass_shape, mesh.triangles),
+                },
                 "heldout": heldout,
                 "epochs": run.result.epochs,
                 "seconds": run.result.seconds,
@@ -206,7 +213,11 @@ def run_reconstruct(
             }
         )
         shapes += [learned_shape, lanczos_shape]
-        captions += [f"G-GNN Ne={ne} SR={found['SR']:.2e}", f"Lanczos Ne={ne} SR={lanczos['SR']:.2e}"]
+        drawn = "" if mass is not None else " psi"  # drawn through psi = D^-1/2 x (written_shape)
+        captions += [
+            f"G-GNN Ne={ne}{drawn} SR={found['SR']:.1e}",
+            f"Lanczos Ne={ne}{drawn} SR={lanczos['SR']:.1e}",
+        ]
         if run.result.interrupted:
             break
     result = {
@@ -219,11 +230,36 @@ def run_reconstruct(
         "heldout_definition": "||f - Phi Phi^T f|| / ||f|| for signals the loss never sees: the mean "
         "curvature magnitude and a smooth random field (heldout_signals)",
         "weights": mesh_ops.weights_kind,
+        "face_angle_mesh": metrics.adjacent_face_angle(mesh.vertices, mesh.triangles),
+        "face_angle_definition": "mean angle in degrees between the normals of faces sharing an edge, "
+        "of the written reconstructions (through psi = D^-1/2 x without --mass, smooth_reconstruct) "
+        "and of the mass-Lanczos reconstruction at the same Ne",
     }
     write_json(out / "metrics.json", result)
     if pictures:
         _reconstruction_grid(out / "reconstructions.png", mesh, shapes, captions)
     return ReconstructResult(result, out)
+
+
+def written_shape(basis: np.ndarray, mesh: Mesh, mesh_ops: Operators, mass: np.ndarray | None) -> np.ndarray:
+    """The reconstruction ``reconstruct`` writes and draws: through ψ = D^-1/2 x for L's basis.
+
+    Without a mass, :func:`~ggconv.metrics.smooth_reconstruct` (the D-weighted projection onto
+    ψ = D^-1/2 x: the smooth low-pass shape, where the paper's ``x xᵀ V`` weights every vertex by
+    its degree and comes out spiky); with it, the B-orthogonal projection (26). SR stays the paper's.
+
+    Args:
+        basis: (n_v, Ne) the orthonormal (B-orthonormal) basis.
+        mesh: the mesh.
+        mesh_ops: its operators (the degrees).
+        mass: the diagonal of B, or None.
+
+    Returns:
+        (n_v, 3) the reconstructed coordinates.
+    """
+    if mass is not None:
+        return metrics.reconstruct(basis, mesh.vertices, mass)
+    return metrics.smooth_reconstruct(basis, mesh.vertices, mesh_ops.degrees)
 
 
 def _reconstruction_grid(path: Path, mesh: Mesh, shapes: list[np.ndarray], captions: list[str]) -> bool:
@@ -243,12 +279,18 @@ def format_table(result: dict) -> str:
     """
     lines = [
         f"{'Ne':>6} {'SR G-GNN':>11} {'SR Lanczos':>11} {'ER':>10} {'EOR':>10} "
-        f"{'|H| G-GNN':>10} {'|H| Lanczos':>11}"
+        f"{'|H| G-GNN':>10} {'|H| Lanczos':>11} {'angle G-GNN':>11} {'Lanczos':>8} {'mass-L.':>8}"
     ]
     for row in result["rows"]:
         h = row["heldout"]["mean_curvature"]
+        a = row["face_angle"]
         lines.append(
             f"{row['ne']:>6} {row['SR_ggnn']:>11.3e} {row['SR_lanczos']:>11.3e} "
-            f"{row['ER']:>10.3e} {row['EOR']:>10.3e} {h['ggnn']:>10.3f} {h['lanczos']:>11.3f}"
+            f"{row['ER']:>10.3e} {row['EOR']:>10.3e} {h['ggnn']:>10.3f} {h['lanczos']:>11.3f} "
+            f"{a['ggnn']:>10.1f}° {a['lanczos']:>7.1f}° {a['mass_lanczos']:>7.1f}°"
         )
+    lines.append(
+        f"angle: mean angle between adjacent faces of the written reconstructions "
+        f"(the mesh: {result['face_angle_mesh']:.1f}°)"
+    )
     return "\n".join(lines)
