@@ -11,8 +11,10 @@ search_spectral.py / search_solved.py or in the training set of train_eigen_defa
 its operators are loaded (not timed: the same for every method), 2 threads, and reports its seconds
 and the process's peak memory:
 
-* ``ggconv eigen`` (per mesh): the default command's training and network (not on the subdivided
-  bunnies);
+* command: the whole default ``ggconv eigen MESH --no-pictures`` as a user runs it (loading,
+  operators, training, the Lanczos baseline, the outputs): its wall seconds and peak memory (not on
+  the subdivided bunnies);
+* per-mesh: that command's training alone (``train_spectral`` with eigen's defaults);
 * pretrained: ``--model default``, one forward pass and Rayleigh–Ritz;
 * pretrained + refine: then ``--refine N`` LOBPCG iterations with the AMG preconditioner;
 * eigsh: the Lanczos baseline ``ggconv eigen`` reports (shift-invert, SuperLU);
@@ -40,7 +42,7 @@ from _results import add_output_arguments, finish, header  # noqa: E402  (benchm
 ROOT = Path(__file__).resolve().parents[2]
 COMMON = ROOT.parent / "shared" / "meshes" / "common"
 NE = 15
-METHODS = ("per-mesh", "pretrained", "pretrained+refine", "eigsh", "lobpcg-amg")
+METHODS = ("command", "per-mesh", "pretrained", "pretrained+refine", "eigsh", "lobpcg-amg")
 
 
 def _mesh_path(name: str, work: Path) -> Path:
@@ -59,7 +61,7 @@ def _worker(path: str, method: str, work: str, refine_n: int) -> dict:
     import numpy as np
     import torch
 
-    from ggconv import build_operators, load_mesh
+    from ggconv import build_operators, load_mesh, metrics
     from ggconv.baselines.lanczos import lanczos_eigenpairs
     from ggconv.eigen_model import load_pretrained, predict, refine, span_loss
     from ggconv.spectral import SpectralConfig, train_spectral
@@ -97,7 +99,15 @@ def _worker(path: str, method: str, work: str, refine_n: int) -> dict:
         seconds = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     values = np.sort(np.einsum("ij,ij->j", basis, ops.laplacian @ basis))
-    row = {"method": method, "n_vertices": mesh.n_vertices, "seconds": seconds, "peak_bytes": peak, **extra}
+    row = {
+        "method": method,
+        "n_vertices": mesh.n_vertices,
+        "seconds": seconds,
+        "peak_bytes": peak,
+        "ER": metrics.er(ops.laplacian, basis),
+        "EOR": metrics.eor(basis),
+        **extra,
+    }
     if reference.exists():
         true = np.load(reference)
         row["span_loss"] = span_loss(basis, true["vectors"])
@@ -105,6 +115,38 @@ def _worker(path: str, method: str, work: str, refine_n: int) -> dict:
             np.max(np.abs(values[1:] - true["values"][1:]) / true["values"][1:])
         )
     return row
+
+
+def _command(path: Path, work: Path) -> dict:
+    """The whole default ``ggconv eigen`` in a fresh process: wall seconds, peak memory, figures."""
+    out = work / f"command-{path.stem}"
+    t0 = time.perf_counter()
+    # GNU time reports the command's own peak (ggconv restarts itself once: the largest of the two)
+    command = [sys.executable, "-m", "ggconv", "--threads", "2", "eigen", str(path), "--out", str(out)]
+    done = subprocess.run(
+        ["/usr/bin/time", "-f", "peak-kb %M", *command, "--overwrite", "--quiet", "--no-pictures"],
+        capture_output=True,
+        text=True,
+    )
+    seconds = time.perf_counter() - t0
+    if done.returncode != 0:
+        return {
+            "method": "command",
+            "error": done.stderr.strip().splitlines()[-1] if done.stderr else "failed",
+        }
+    result = json.loads((out / "metrics.json").read_text())
+    errors = [e for e in result["ritz_relative_errors"] if e is not None]
+    return {
+        "method": "command",
+        "n_vertices": result["n_vertices"],
+        "seconds": seconds,
+        "peak_bytes": int(done.stderr.rsplit("peak-kb", 1)[1].split()[0]) * 1024,
+        "ER": result["ER"],
+        "EOR": result["EOR"],
+        "span_loss": result["span_loss"],
+        "max_eigenvalue_error": max(errors),
+        "nearest": [i + 1 for i in result["nearest_eigen"]["indices"]],
+    }
 
 
 def _run(path: Path, method: str, work: Path, refine_n: int) -> dict:
@@ -137,25 +179,30 @@ def main():
         for method in order:
             if method not in args.methods and method != "eigsh":
                 continue
-            if method == "per-mesh" and name.startswith("bunny-sub"):
-                continue  # the subdivided bunnies have over PER_MESH_LIMIT vertices
-            row = _run(path, method, args.work, args.refine)
+            if method in ("command", "per-mesh") and name.startswith("bunny-sub"):
+                continue  # per-mesh training is not the path at these sizes
+            row = (
+                _command(path, args.work)
+                if method == "command"
+                else _run(path, method, args.work, args.refine)
+            )
             row["mesh"] = name
             rows.append(row)
             print(json.dumps(row), flush=True)
     eigsh = {r["mesh"]: r["seconds"] for r in rows if r["method"] == "eigsh" and "seconds" in r}
     table = [
-        "| mesh | n_v | method | span loss | max eigenvalue error 2..15 | seconds | ÷ eigsh | peak memory | bytes/vertex |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| mesh | n_v | method | span loss | max eigenvalue error 2..15 | ER | EOR | seconds | ÷ eigsh "
+        "| peak memory | bytes/vertex |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         if "error" in r:
-            table.append(f"| {r['mesh']} | | {r['method']} | failed: {r['error']} | | | | | |")
+            table.append(f"| {r['mesh']} | | {r['method']} | failed: {r['error']} | | | | | | | |")
             continue
         label = r["method"] + (f" ({r['iterations']} it.)" if "iterations" in r else "")
         table.append(
             f"| {r['mesh']} | {r['n_vertices']:,} | {label} | {r.get('span_loss', float('nan')):.2e} | "
-            f"{r.get('max_eigenvalue_error', float('nan')):.2e} | {r['seconds']:.1f} | "
+            f"{r.get('max_eigenvalue_error', float('nan')):.2e} | {r['ER']:.1e} | {r['EOR']:.1e} | {r['seconds']:.1f} | "
             f"{r['seconds'] / eigsh[r['mesh']]:.2f} | {r['peak_bytes'] / 2**30:.2f} GiB | "
             f"{r['peak_bytes'] / r['n_vertices']:,.0f} |"
         )
@@ -165,9 +212,17 @@ def main():
             "",
             f"Ne = {NE}; each method in a fresh process on 2 threads, after the mesh and its operators "
             "are loaded (not timed); peak memory is the process's (mesh and operators included). "
-            f"Refinement: at most {args.refine} LOBPCG iterations. Span loss and errors against eigsh.",
+            f"Refinement: at most {args.refine} LOBPCG iterations. Span loss and errors against eigsh; the "
+            "command's against its own Lanczos baseline, its seconds the whole command's wall time (its "
+            "nearest eigenvalue indices below the table).",
             "",
             *table,
+            "",
+            *(
+                f"- {r['mesh']}: `ggconv eigen` nearest eigenvalues {r['nearest']}"
+                for r in rows
+                if "nearest" in r
+            ),
         ]
     )
     finish(
