@@ -30,7 +30,7 @@ def examples(out: Path) -> list[tuple[str, str, str | None]]:
         ("render", f"ggconv render builtin:blob --views 2 --out {o}/render.png", "render.png"),
         (
             "eigen",
-            f"ggconv eigen builtin:blob --epochs 200 --out {o}/eigen --overwrite",
+            f"ggconv eigen builtin:blob --out {o}/eigen --overwrite",
             "eigen/eigenfunctions.png",
         ),
         (

@@ -24,7 +24,7 @@ ENV = dict(
 
 #: (command line without --out, the output compared, how to read it); Adam epochs enough for the
 #: signal, sent when the first checkpoint (epoch 10) appears, to arrive during training on a fast
-#: machine too (eigen: about 5 ms an epoch on this sphere)
+#: machine too (eigen's 8 solved layers: about 12 ms an epoch on this sphere)
 COMMANDS = {
     "eigen": (
         [
@@ -35,7 +35,7 @@ COMMANDS = {
             "--optimizer",
             "adam",
             "--epochs",
-            "400",
+            "150",
             "--checkpoint-every",
             "10",
             "--quiet",

@@ -165,3 +165,46 @@ def test_nearest_eigen_counts_a_degenerate_cluster_once():
     # eigenvalues 1e-3 apart are not a cluster
     apart = Eigenproblem(sp.diags([0.0, 1.0, 1.001, 2.0]).tocsr(), None, "")
     assert nearest_eigen(apart, np.array([0.0, 1.0, 1.0, 2.0]))["indices"] == [0, 1, 1, 3]
+
+
+def test_mass_problem_layer_is_the_generalized_minimizer(blob):
+    _, ops, _ = blob
+    op = GraphOperator.from_operators(ops, dtype=torch.float64).with_problem(ops.stiffness, ops.mass)
+    y = torch.randn(op.num_nodes, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    layer = SolvedSGGC(4, orthonormalize=False)
+    x = layer(y, op).requires_grad_(True)
+    (grad,) = torch.autograd.grad(layer.energy(x, op, y), x)
+    assert float(grad.abs().max()) < 1e-9 * float(y.abs().max())
+    out = SolvedSGGC(4)(y, op)  # B-orthonormal
+    b = torch.from_numpy(ops.mass).unsqueeze(1)
+    assert torch.allclose(out.T @ (b * out), torch.eye(4, dtype=torch.float64), atol=1e-10)
+    assert layer.lam(op) == pytest.approx(float(np.mean(ops.stiffness.diagonal() / ops.mass)) / op.num_nodes)
+
+
+def test_mass_training_gives_the_lowest_laplace_beltrami_pairs():
+    mesh = make_blob(2)
+    ops = build_operators(mesh, cache=False)
+    config = SpectralConfig(ne=6, epochs=2, loss="trace", layers=6, mass=True)
+    run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-solve"), progress=False)
+    values = scipy.linalg.eigvalsh(ops.stiffness.toarray(), np.diag(ops.mass))[:6]
+    basis = run.basis
+    ritz = np.sort(np.einsum("ij,ij->j", basis, ops.stiffness @ basis))
+    assert np.allclose(basis.T @ (ops.mass[:, None] * basis), np.eye(6), atol=1e-10)
+    assert np.max(np.abs(ritz[1:] - values[1:]) / values[1:]) < 1e-3
+
+
+def test_smooth_reconstruction_and_face_angle():
+    from ggconv import metrics
+    from ggconv.mesh import make_grid
+
+    grid = make_grid(6, 6)
+    assert metrics.adjacent_face_angle(grid.vertices, grid.triangles) == pytest.approx(0.0, abs=1e-9)
+    folded = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    assert metrics.adjacent_face_angle(folded, np.array([[0, 1, 2], [0, 3, 1]])) == pytest.approx(90.0)
+    mesh = make_blob(2)
+    ops = build_operators(mesh, cache=False)
+    root = np.sqrt(ops.degrees)
+    null = (root / np.linalg.norm(root))[:, None]  # L's null vector, orthonormal
+    shape = metrics.smooth_reconstruct(null, mesh.vertices, ops.degrees)
+    centroid = (ops.degrees[:, None] * mesh.vertices).sum(0) / ops.degrees.sum()
+    assert np.allclose(shape, centroid[None, :], atol=1e-12)  # the D-weighted mean, not a spiky x xᵀ V

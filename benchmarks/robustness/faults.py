@@ -49,7 +49,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: the
 PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096  # tmpfs counts whole pages
 #: the commands faulted: deterministic (one thread), a few seconds each, a checkpoint every 20 epochs
 COMMANDS = {
-    "eigen": ["--ne", "4", "--epochs", "200", "--checkpoint-every", "20", "--quiet", "--no-pictures"],
+    "eigen": ["--ne", "4", "--epochs", "30", "--checkpoint-every", "3", "--quiet", "--no-pictures"],
     "denoise": [
         "--method",
         "ggnn",
@@ -80,7 +80,7 @@ EIGEN_ADAM = [
     "--quiet",
     "--no-pictures",
 ]
-BATCH_FLAGS = ["--ne", "4", "--optimizer", "adam", "--epochs", "400", "--quiet", "--no-pictures"]
+BATCH_FLAGS = ["--ne", "4", "--optimizer", "adam", "--epochs", "100", "--quiet", "--no-pictures"]
 #: files whose bytes hold timings (the rest of a run's outputs must be bit-identical)
 TIMED = ("metrics.json", "checkpoint.safetensors")
 

@@ -19,7 +19,6 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
-import pyamg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import torch
@@ -235,6 +234,8 @@ def refine(
         raise GGConvError(f"--refine must be at least 1, got {iterations}")
     if start.shape[1] < ne:
         raise GGConvError(f"a block of {start.shape[1]} columns cannot give {ne} eigenpairs")
+    import pyamg  # noqa: PLC0415 - 0.4 s on every eigen command's start, used only by --refine
+
     t0 = time.perf_counter()
     n = matrix.shape[0]
     b = sp.identity(n, format="csr") if mass is None else sp.diags(mass, format="csr")

@@ -385,14 +385,17 @@ class GraphOperator:
             dtype (torch.dtype | None): the copy's floating dtype (default None: this operator's).
 
         Returns:
-            A new :class:`GraphOperator`, built again from the same float64 ``L`` and norm bound.
+            A new :class:`GraphOperator`, built again from the same float64 ``L`` and norm bound,
+            with the same :attr:`problem`.
         """
-        return GraphOperator(
+        copy = GraphOperator(
             self._scipy,
             self.norm_bound,
             dtype=dtype or self.dtype,
             device=device if device is not None else self.device,
         )
+        copy.problem = self.problem
+        return copy
 
     def matmul(self, x: torch.Tensor) -> torch.Tensor:
         """``L @ x`` with the one-product backward (``L`` is symmetric).
