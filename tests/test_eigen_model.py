@@ -3,6 +3,7 @@ eigen-train``, ``ggconv eigen --model``; docs/paper.md#pretrained)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -181,3 +182,24 @@ def test_cli_refusals(tmp_path, args, message):
     done = run_cli("eigen", "builtin:sphere", *args, "--out", str(tmp_path / "o"), "--quiet")
     assert done.returncode == 2 and done.stderr.startswith("error:") and message in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        {"ne": "15"},  # a string
+        {"ne": True},  # a bool is no count
+        {"surprise": 1},  # an option this version does not know
+        {"ne": 10**6, "width_factor": 10**4},  # a network of 10^16 weights
+    ],
+)
+def test_a_forged_model_file_is_refused_in_words(trained, tmp_path, config):
+    from ggconv.serialization import save_state
+
+    model, good, _, _ = trained
+    options = {**dataclasses.asdict(good), **config}
+    path = save_state(
+        tmp_path / "f.safetensors", {"state_dict": model.state_dict(), "config": options}, "eigen-pretrained"
+    )
+    with pytest.raises(GGConvError):
+        load_pretrained(path)

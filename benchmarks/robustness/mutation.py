@@ -60,6 +60,7 @@ MODULES = {
             "tests/test_denoise.py::test_sr_chamfer_hausdorff_on_hand_computed_cases",
             "tests/test_field.py::test_psnr_counts_the_masked_pixels_only",
             "tests/test_field.py::test_ssim_of_flat_images_has_its_closed_form_and_dssim_orders_degradations",
+            "tests/test_solved.py::test_smooth_reconstruction_and_face_angle",
         ],
     ),
     "operators": (
@@ -103,8 +104,11 @@ MODULES = {
                     "test_eigen_resume_continues_to_more_epochs",
                 )
             ),
+            "tests/test_solved.py",
         ],
     ),
+    # the model of eigen-train and eigen --model (issue 31)
+    "eigen_model": ("src/ggconv/eigen_model.py", ["tests/test_eigen_model.py"]),
 }
 
 #: surviving mutants (fnmatch patterns on mutmut's names) that compute the same results: why

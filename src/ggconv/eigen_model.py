@@ -35,6 +35,9 @@ from .torch_operators import GraphOperator
 #: the model ``--model default`` names, shipped in the package (data only)
 DEFAULT_MODEL = Path(__file__).parent / "models" / "eigen-default.safetensors"
 MODEL_KIND = "eigen-pretrained"
+#: the most weights a model file may ask for (ENC and DEC; the shipped one has 930): a file is data,
+#: and a forged configuration must not allocate gigabytes before its weights are read
+MAX_WEIGHTS = 10_000_000
 
 
 def build_network(config: PretrainedConfig) -> GGNN:
@@ -315,17 +318,26 @@ def load_pretrained(path: Path | str) -> tuple[GGNN, PretrainedConfig, dict]:
     path = DEFAULT_MODEL if str(path) == "default" else Path(path)
     remedy = "train one with 'ggconv eigen-train MESHES... --model M'"
     state = load_state(path, MODEL_KIND, what="an eigen model written by 'ggconv eigen-train'", remedy=remedy)
-    known = {f.name for f in fields(PretrainedConfig)}
-    options = state.get("config", {})
-    if not isinstance(options, dict) or set(options) - known:
-        raise GGConvError(
-            f"{path}: options this version does not know: {sorted(set(options) - known)}; {remedy}"
-        )
+    options = state.get("config") if isinstance(state, dict) else None
+    types = {f.name: (float, int) if f.name == "lam" else int for f in fields(PretrainedConfig)}
+    if (
+        not isinstance(options, dict)
+        or set(options) != set(types)
+        or any(isinstance(v, bool) or not isinstance(v, types[k]) for k, v in options.items())
+    ):
+        raise GGConvError(f"{path}: its options are not those of this version's eigen models; {remedy}")
     config = PretrainedConfig(**options)
     config.validate()
+    hidden = config.width_factor * config.ne
+    weights = hidden * (3 + config.ne + 2)
+    if weights > MAX_WEIGHTS:
+        raise GGConvError(
+            f"{path}: asks for a network of {weights:,} weights (at most {MAX_WEIGHTS:,}); {remedy}"
+        )
     model = build_network(config)
     try:
         model.load_state_dict(state["state_dict"])
-    except (RuntimeError, KeyError) as exc:
+    except (RuntimeError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise GGConvError(f"{path}: its weights do not fit its options ({exc}); {remedy}") from None
-    return model, config, state.get("record", {})
+    record = state.get("record", {})
+    return model, config, record if isinstance(record, dict) else {}
