@@ -201,6 +201,21 @@ def test_smooth_reconstruction_and_face_angle():
     assert metrics.adjacent_face_angle(grid.vertices, grid.triangles) == pytest.approx(0.0, abs=1e-9)
     folded = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
     assert metrics.adjacent_face_angle(folded, np.array([[0, 1, 2], [0, 3, 1]])) == pytest.approx(90.0)
+    # rotated, a flat pair's normals meet at a cosine of 1 + 2e-16 and a pair folded back onto
+    # itself at -1 - 2e-16: the clip keeps arccos finite (0° and 180°)
+    from scipy.spatial.transform import Rotation
+
+    pair = np.array([[0, 1, 2], [1, 3, 2]])
+    flat = (
+        np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
+        @ Rotation.random(random_state=1).as_matrix().T
+    )
+    back = (
+        np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, -1, 0]])
+        @ Rotation.random(random_state=3).as_matrix().T
+    )
+    assert metrics.adjacent_face_angle(flat, pair) == pytest.approx(0.0, abs=1e-6)
+    assert metrics.adjacent_face_angle(back, pair) == pytest.approx(180.0)
     mesh = make_blob(2)
     ops = build_operators(mesh, cache=False)
     root = np.sqrt(ops.degrees)

@@ -24,9 +24,11 @@ from ggconv.spectral import (
     SpectralConfig,
     basis_metrics,
     eigenproblem,
+    layer_operator,
     loss_weights,
     network_input,
     output_scale,
+    select_lowest,
     train_spectral,
 )
 from ggconv.tasks.eigen import sggc_layer
@@ -322,3 +324,55 @@ def test_basis_metrics_are_er_eor_sr_and_the_sorted_rayleigh_quotients(ellipsoid
     assert basis_metrics(basis, ops, mesh.vertices)["ER"] == metrics.er(
         ops.laplacian, basis
     )  # L's by default
+
+
+@pytest.mark.parametrize("mass", [False, True])
+def test_the_trace_handed_to_the_loop_is_that_of_the_orthonormal_features(monkeypatch, ellipsoid, mass):
+    mesh, ops = ellipsoid
+    seen = _captured(monkeypatch)
+    config = SpectralConfig(ne=3, epochs=0, loss="trace", layers=2, mass=mass, seed=3, dtype="float64")
+    run = train_spectral(mesh.vertices, ops, config, sggc_layer("sggc-solve"), progress=False)
+    x0 = network_input(mesh.vertices, ops, config)
+    model = seen["model"]
+    with torch.no_grad():
+        for p, start in zip(model.parameters(), seen["start"], strict=True):
+            p.copy_(start)
+        h = model.double().features(torch.from_numpy(x0), layer_operator(ops, mass))
+    problem = eigenproblem(ops, mass)
+    b = None if problem.mass is None else torch.from_numpy(problem.mass)
+    x = polar(h, b)  # B-orthonormal features with the mass
+    target = (
+        SymmetricOperator(problem.matrix, torch.float64, torch.device("cpu"))
+        if mass
+        else GraphOperator.from_operators(ops, dtype=torch.float64)
+    )
+    assert float(seen["loss"].detach()) == pytest.approx(float(losses.trace_loss(x, target)[0]), rel=1e-10)
+    assert seen["terms"] == {"trace": pytest.approx(float(losses.trace_loss(x, target)[0]), rel=1e-10)}
+    # the monitor: ER and EOR of the features' 3 lowest Ritz vectors
+    lowest = x @ torch.from_numpy(rayleigh_ritz(x.numpy(), problem.matrix, problem.mass).coefficients[:, :3])
+    er = float(losses.eigen_residual_loss(lowest, target, b)) / 3
+    assert seen["monitored"]["ER"] == pytest.approx(er, rel=1e-8)
+    assert seen["monitored"]["EOR"] == pytest.approx(0.0, abs=1e-20)
+    # after training DEC is the selection: the returned basis is those Ritz vectors
+    assert basis_metrics(run.basis, ops, mesh.vertices, mass)["EOR"] < 1e-20
+
+
+def test_select_lowest_sets_dec_to_the_lowest_ritz_vectors_and_leaves_the_rest(ellipsoid):
+    from ggconv.nn import GGNN, SolvedSGGC
+
+    mesh, ops = ellipsoid
+    torch.manual_seed(0)
+    model = GGNN(3, 6, 3, [SolvedSGGC(6)])  # float32, as trained on a large mesh
+    encoder = model.encoder.weight.detach().clone()
+    config = SpectralConfig(ne=3)
+    x0 = network_input(mesh.vertices, ops, config)
+    out = select_lowest(model, x0, ops, config)
+    assert model.encoder.weight.dtype == torch.float32 and torch.equal(model.encoder.weight, encoder)
+    with torch.no_grad():
+        h = model.double().features(torch.from_numpy(x0), layer_operator(ops, False)).numpy()
+    ritz = rayleigh_ritz(h, ops.laplacian)
+    np.testing.assert_allclose(out, h @ ritz.coefficients[:, :3], atol=1e-6)
+    np.testing.assert_allclose(
+        np.sort(metrics.rayleigh_quotients(ops.laplacian, out)), ritz.values[:3], rtol=1e-6
+    )
+    assert float(model.decoder.bias.detach().abs().max()) == 0.0

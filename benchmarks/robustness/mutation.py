@@ -261,15 +261,20 @@ EQUIVALENT = {
     "is zero",
     **{
         f"ggconv.spectral.x_train_spectral__mutmut_{k}": "the shortcut for a scale of 1 taken or not: x * 1.0 is x"
-        for k in (151, 154)
+        for k in (154, 168, 171)
     },
-    "ggconv.spectral.x_train_spectral__mutmut_203": "training_estimate's value size dropped: its default is 8 "
+    "ggconv.spectral.x_train_spectral__mutmut_234": "training_estimate's value size dropped: its default is 8 "
     "bytes, float64's",
     "ggconv.spectral.x_train_spectral__mutmut_4": "the progress bar's default: no value changes",
     **{
         f"ggconv.spectral.x_train_spectral__mutmut_{k}": "device=None or no device: the CPU is the only device here "
         "(resolve_device(None) picks CUDA only where there is one)"
-        for k in (45, 46, 65, 69, 76, 79, 86, 89, 92, 95, 98, 101, 106, 108)
+        for k in (45, 46, 65, 69, 76, 81, 84, 91, 94, 97, 100, 103, 106, 111, 113)
+    },
+    **{
+        f"ggconv.spectral.x_select_lowest__mutmut_{k}": "the Ritz coefficients' tensor without the weight's "
+        "dtype or device: copy_ casts the float64 values into the weight, on the CPU, the only device here"
+        for k in (30, 31, 33, 34)
     },
     **{
         f"ggconv.spectral.x_train_spectral__mutmut_{k}": "the norm bound not passed: GraphOperator computes it "
@@ -279,13 +284,20 @@ EQUIVALENT = {
     "ggconv.spectral.x_train_spectral__mutmut_71": "the target always a SymmetricOperator of the problem's matrix: "
     "without the mass that matrix is L, the same products",
     **{
-        f"ggconv.spectral.x_finish__mutmut_{k}": "the operator in torch's default dtype: the layers take it in the "
-        "features' dtype, converted from its float64 matrix"
-        for k in (6, 8)
+        f"ggconv.spectral.x_layer_operator__mutmut_{k}": "the operator in torch's default dtype: the layers take it in "
+        "the features' dtype, converted from its float64 matrix"
+        for k in (3, 5)
     },
     **{
         f"ggconv.spectral.x_finish__mutmut_{k}": "'lowdin' spelled otherwise: every step but 'none' and 'ritz' is Löwdin"
         for k in (19, 20)
+    },
+    # metrics.py's issue-31 functions
+    "ggconv.metrics.x_adjacent_face_angle__mutmut_24": "upper-case einsum subscripts: the same contraction",
+    **{
+        f"ggconv.metrics.x_smooth_reconstruct__mutmut_{k}": "the float64 cast dropped: the degrees of "
+        "build_operators are float64 already"
+        for k in (4, 6)
     },
     # linalg.py
     "ggconv.linalg.x__svd__mutmut_3": "full_matrices=None: falsy, the thin SVD as with False",

@@ -378,13 +378,13 @@ def train_spectral(
     )
 
 
-def layer_operator(mesh_ops: Operators, mass: bool = False) -> GraphOperator:
+def layer_operator(mesh_ops: Operators, mass: bool) -> GraphOperator:
     """The float64 operator the layers run on: L, with the generalized problem attached for ``mass``.
 
     Args:
         mesh_ops: the mesh's operators.
         mass: attach ``(D - W, B)`` for the solved layers
-            (:meth:`~ggconv.torch_operators.GraphOperator.with_problem`; default False).
+            (:meth:`~ggconv.torch_operators.GraphOperator.with_problem`).
 
     Returns:
         The :class:`~ggconv.torch_operators.GraphOperator`.
