@@ -51,7 +51,14 @@ MODULES = {
             "tests/test_operators.py::test_eggc_refuses_signed_weights",
         ],
     ),
-    "losses": ("src/ggconv/losses.py", ["tests/test_losses_metrics.py"]),
+    "losses": (
+        "src/ggconv/losses.py",
+        [
+            "tests/test_losses_metrics.py",
+            "tests/test_solved.py::test_trace_minimum_is_the_sum_of_the_smallest_eigenvalues",
+            "tests/test_spectral.py::test_the_trace_handed_to_the_loop_is_that_of_the_orthonormal_features",
+        ],
+    ),
     "metrics": (
         "src/ggconv/metrics.py",
         [
