@@ -128,6 +128,9 @@ def test_config_validation():
         with pytest.raises(GGConvError):
             PretrainedConfig(**bad).validate()
     assert build_network(PretrainedConfig(ne=4, layers=2)).decoder.weight.shape == (4, 8)
+    tiny = make_blob(0)  # fewer vertices than the default model's 30 features
+    with pytest.raises(GGConvError, match="fewer than the model's n_f = 30"):
+        training_mesh("tiny", tiny.vertices, build_operators(tiny, cache=False), PretrainedConfig())
 
 
 def test_cli_train_then_apply(tmp_path):

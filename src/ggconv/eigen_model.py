@@ -50,9 +50,8 @@ def build_network(config: PretrainedConfig) -> GGNN:
         The network.
     """
     torch.manual_seed(config.seed)
-    hidden = config.width_factor * config.ne
-    layers = [SolvedSGGC(hidden, fidelity=config.lam) for _ in range(config.layers)]
-    return GGNN(3, hidden, config.ne, layers).double()
+    layers = [SolvedSGGC(config.hidden, fidelity=config.lam) for _ in range(config.layers)]
+    return GGNN(3, config.hidden, config.ne, layers).double()
 
 
 @dataclass
@@ -83,7 +82,11 @@ def training_mesh(
 
     Returns:
         The :class:`TrainingMesh`.
+
+    Raises:
+        GGConvError: the mesh has fewer vertices than the n_f features.
     """
+    config.check_fits(mesh_ops.n_vertices, name)
     x0 = network_input(vertices, mesh_ops, config.spectral())
     return TrainingMesh(
         name, torch.from_numpy(x0), GraphOperator.from_operators(mesh_ops, dtype=torch.float64)
@@ -175,13 +178,10 @@ def predict(
         The network with this mesh's DEC (float64) and its (n_v, Ne) orthonormal output.
 
     Raises:
-        GGConvError: Ne exceeds the mesh's vertices.
+        GGConvError: the mesh has fewer vertices than the n_f features.
         RankDeficientError: the features have fewer than n_f independent columns.
     """
-    if config.width_factor * config.ne > mesh_ops.n_vertices:
-        raise GGConvError(
-            f"the model's {config.width_factor * config.ne} features exceed {mesh_ops.n_vertices} vertices"
-        )
+    config.check_fits(mesh_ops.n_vertices)
     spectral = replace(config.spectral(), mass=mass)
     x0 = network_input(vertices, mesh_ops, spectral)
     mine = copy.deepcopy(model).double()
@@ -203,6 +203,19 @@ class Refined:
     values: np.ndarray
     iterations: int
     seconds: float
+
+
+def check_refine(iterations: int) -> None:
+    """Refuse a refinement of fewer than one iteration (``--refine N``).
+
+    Args:
+        iterations: N.
+
+    Raises:
+        GGConvError: N is below 1.
+    """
+    if iterations < 1:
+        raise GGConvError(f"--refine must be at least 1, got {iterations}")
 
 
 def refine(
@@ -233,8 +246,7 @@ def refine(
     Raises:
         GGConvError: ``iterations`` is below 1 or the block is narrower than ``ne``.
     """
-    if iterations < 1:
-        raise GGConvError(f"--refine must be at least 1, got {iterations}")
+    check_refine(iterations)
     if start.shape[1] < ne:
         raise GGConvError(f"a block of {start.shape[1]} columns cannot give {ne} eigenpairs")
     import pyamg  # noqa: PLC0415 - 0.4 s on every eigen command's start, used only by --refine
@@ -328,8 +340,7 @@ def load_pretrained(path: Path | str) -> tuple[GGNN, PretrainedConfig, dict]:
         raise GGConvError(f"{path}: its options are not those of this version's eigen models; {remedy}")
     config = PretrainedConfig(**options)
     config.validate()
-    hidden = config.width_factor * config.ne
-    weights = hidden * (3 + config.ne + 2)
+    weights = config.hidden * (3 + config.ne + 2)
     if weights > MAX_WEIGHTS:
         raise GGConvError(
             f"{path}: asks for a network of {weights:,} weights (at most {MAX_WEIGHTS:,}); {remedy}"

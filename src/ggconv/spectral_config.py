@@ -208,44 +208,28 @@ class SpectralConfig:
 #: Named settings (``--preset``). ``paper``: the paper's method as printed — the raw output, Adam
 #: with its default rate, one S-GGC iteration, and γ1 = γ2 = 1 (Section 7 gives no values: "tuned
 #: by a rough grid search"). ``adam-raw``: the raw output with ggconv's earlier searched Adam
-#: setting (lr 0.03, γ2 = 100), kept as a comparison row.
+#: setting (lr 0.03, γ2 = 100), kept as a comparison row: the paper's otherwise.
+_PAPER: dict[str, Any] = {
+    "output": "raw",
+    "post_step": "none",
+    "optimizer": "adam",
+    "lr": 1e-3,
+    "K": 1,
+    "gamma1": 1.0,
+    "gamma2": 1.0,
+    "dtype": "float32",
+    "mass": False,
+    "input": "xyz",
+    "input_smoothing": 0,
+    "width_factor": 1,
+    "loss_scale": "none",
+    "epochs": 3000,
+    "loss": "paper",
+    "layers": 1,
+}
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {
-        "output": "raw",
-        "post_step": "none",
-        "optimizer": "adam",
-        "lr": 1e-3,
-        "K": 1,
-        "gamma1": 1.0,
-        "gamma2": 1.0,
-        "dtype": "float32",
-        "mass": False,
-        "input": "xyz",
-        "input_smoothing": 0,
-        "width_factor": 1,
-        "loss_scale": "none",
-        "epochs": 3000,
-        "loss": "paper",
-        "layers": 1,
-    },
-    "adam-raw": {
-        "output": "raw",
-        "post_step": "none",
-        "optimizer": "adam",
-        "lr": 3e-2,
-        "K": 1,
-        "gamma1": 1.0,
-        "gamma2": 100.0,
-        "dtype": "float32",
-        "mass": False,
-        "input": "xyz",
-        "input_smoothing": 0,
-        "width_factor": 1,
-        "loss_scale": "none",
-        "epochs": 3000,
-        "loss": "paper",
-        "layers": 1,
-    },
+    "paper": _PAPER,
+    "adam-raw": {**_PAPER, "lr": 3e-2, "gamma2": 100.0},
 }
 
 
@@ -344,6 +328,26 @@ class PretrainedConfig:
                 raise GGConvError(f"{flag} must be >= 0, got {value}")
         if not self.lam > 0:
             raise GGConvError(f"--lam must be positive, got {self.lam}")
+
+    @property
+    def hidden(self) -> int:
+        """n_f, the features the solved layers carry: ``width_factor * ne``."""
+        return self.width_factor * self.ne
+
+    def check_fits(self, n_vertices: int, mesh: str = "the mesh") -> None:
+        """Refuse a mesh with fewer vertices than the n_f features (they could not be orthonormal).
+
+        Args:
+            n_vertices: the mesh's vertex count.
+            mesh: its name, for the message.
+
+        Raises:
+            GGConvError: ``n_vertices`` is below n_f.
+        """
+        if n_vertices < self.hidden:
+            raise GGConvError(
+                f"{mesh}: {n_vertices} vertices, fewer than the model's n_f = {self.hidden} features"
+            )
 
     def spectral(self) -> SpectralConfig:
         """The per-mesh options of the same network (``ggconv eigen``'s trace loss, degree input).

@@ -44,16 +44,21 @@ def _info(args) -> int:
     return 0
 
 
-def _add_info(sub) -> None:
-    info = sub.add_parser("info", help="counts, topology and operator statistics of a mesh")
-    info.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME")
-    info.add_argument("--json", action="store_true", help="print one JSON object")
-    info.add_argument(
+def _add_weights_flag(parser) -> None:
+    """``--weights``: the edge weights of the Laplacian, for every command that builds it from a mesh."""
+    parser.add_argument(
         "--weights",
         choices=WEIGHT_KINDS,
         default="robust",
         help="edge weights of the Laplacian (default: robust)",
     )
+
+
+def _add_info(sub) -> None:
+    info = sub.add_parser("info", help="counts, topology and operator statistics of a mesh")
+    info.add_argument("mesh", metavar="MESH", help="OBJ/PLY/OFF/STL/GLB file, or builtin:NAME")
+    info.add_argument("--json", action="store_true", help="print one JSON object")
+    _add_weights_flag(info)
     info.add_argument("--no-cache", action="store_true", help="do not read or write the operator cache")
     info.set_defaults(run=_info)
 
@@ -290,12 +295,7 @@ def _add_training_flags(parser, layer_name: str, default_k: str, epochs_note: st
         help=f"n_f = F x Ne, the width of ENC and the GGC layer (default: {d.width_factor}; the paper's: 1)",
     )
     parser.add_argument("--seed", type=int, default=d.seed, help=f"random seed (default: {d.seed})")
-    parser.add_argument(
-        "--weights",
-        choices=WEIGHT_KINDS,
-        default="robust",
-        help="edge weights of the Laplacian (default: robust)",
-    )
+    _add_weights_flag(parser)
     parser.add_argument(
         "--device", choices=("cpu", "cuda"), default="cpu", help="where to train (default: cpu)"
     )
@@ -419,10 +419,11 @@ def _spectral_setup(args, command: str, ne_of):
 
 
 def _eigen(args) -> int:
+    from ..eigen_model import check_refine
     from ..tasks.eigen import DEFAULT_LAYER, load_model, nearest_summary, run_eigen
 
-    if args.refine is not None and args.refine < 1:
-        raise GGConvError(f"--refine must be at least 1, got {args.refine}")
+    if args.refine is not None:
+        check_refine(args.refine)
     pretrained = None if args.model is None else load_model(args.model)
     if pretrained is not None and args.ne != pretrained.config.ne:
         raise GGConvError(f"the model gives Ne = {pretrained.config.ne}, not --ne {args.ne}")
@@ -516,7 +517,7 @@ def _eigen_train(args) -> int:
         f"trained on {len(meshes)} meshes ({min(record['n_vertices']):,}-{max(record['n_vertices']):,} "
         f"vertices), {record['epochs']} L-BFGS iterations in {record['seconds']:.1f} s"
     )
-    print(f"wrote {args.model} and {record['record_path']}")
+    print(f"wrote {args.model} and {trained.record_path}")
     return exit_status(bool(record["interrupted"]))
 
 
@@ -548,12 +549,7 @@ def _add_eigen_train(sub) -> None:
         help=f"iterations between checkpoints beside the model (default: {d.checkpoint_every})",
     )
     p.add_argument("--resume", action="store_true", help="continue from the model's checkpoint")
-    p.add_argument(
-        "--weights",
-        choices=WEIGHT_KINDS,
-        default="robust",
-        help="the Laplacian's edge weights (default: robust)",
-    )
+    _add_weights_flag(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=_eigen_train)
 

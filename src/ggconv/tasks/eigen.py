@@ -51,9 +51,9 @@ LAYERS = ("sggc-solve", "sggc-param", "sggc")
 DEFAULT_LAYER = "sggc-solve"
 #: K of each layer when none is given: 8 for the parametric S-GGC (benchmarks/search/search_spectral.py);
 #: the non-parametric one keeps the paper's 1 — it has no weights to undo the low-pass filter of
-#: more steps, and near Ne = n_v its output loses rank (bunny152, Ne = 152: rank 141 at K = 8);
-#: the solved layer has no K (one solve)
-DEFAULT_K = {"sggc": 1, "sggc-param": 8, "sggc-solve": 1}
+#: more steps, and near Ne = n_v its output loses rank (bunny152, Ne = 152: rank 141 at K = 8)
+#: (the solved layer has no K: one solve)
+DEFAULT_K = {"sggc": 1, "sggc-param": 8}
 NEAREST_DENSE_LIMIT = 5000
 NEAREST_MAX_PAIRS = 500
 NEAREST_EIGSH_LIMIT = 200_000
@@ -552,10 +552,12 @@ class EigenTrainResult:
 
     Attributes:
         model_path: the model file written.
+        record_path: MODEL.json, the record beside it.
         record: what MODEL.json holds.
     """
 
     model_path: Path
+    record_path: Path
     record: dict
 
 
@@ -595,12 +597,6 @@ def run_eigen_train(
     config.validate()
     model_path = check_model_path(model_path)
     sources = [m.name for m in meshes] if sources is None else [str(s) for s in sources]
-    hidden = config.width_factor * config.ne
-    for mesh in meshes:
-        if mesh.n_vertices < hidden:
-            raise GGConvError(
-                f"{mesh.name}: {mesh.n_vertices} vertices, fewer than the n_f = {hidden} features"
-            )
     training_set = [training_mesh(m.name, m.vertices, o, config) for m, o in zip(meshes, mesh_ops)]
     checkpoint = model_path.with_name(model_path.stem + "-checkpoint.safetensors")
     model, result = train_pretrained(
@@ -620,4 +616,4 @@ def run_eigen_train(
     json_path = write_json(model_path.with_suffix(".json"), record)
     if not result.interrupted and checkpoint.exists():
         checkpoint.unlink()
-    return EigenTrainResult(model_path, {**record, "record_path": str(json_path)})
+    return EigenTrainResult(model_path, json_path, record)

@@ -158,6 +158,7 @@ def run_reconstruct(
     factory = sggc_layer(layer)
     signals = heldout_signals(mesh, mesh_ops)
     rows, shapes, captions = [], [], []
+    mass_lanczos = None  # the face angle's reference without --mass: the first mass-Lanczos pairs
     for ne in ne_values:
         config = replace(base, ne=ne)
         sub = out / f"ne{ne}"
@@ -180,8 +181,13 @@ def run_reconstruct(
         mass = eigenproblem(mesh_ops, config.mass).mass
         learned_shape = written_shape(run.basis, mesh, mesh_ops, mass)
         lanczos_shape = written_shape(pairs.vectors, mesh, mesh_ops, mass)
-        mass_lanczos = lanczos_baseline(mesh_ops, mesh.vertices, ne, True)[1] if mass is None else pairs
-        mass_shape = metrics.reconstruct(mass_lanczos.vectors, mesh.vertices, mesh_ops.mass)
+        if mass is not None:
+            reference = pairs.vectors
+        else:
+            if mass_lanczos is None:  # the first max(Ne) pairs serve every Ne
+                mass_lanczos = lanczos_baseline(mesh_ops, mesh.vertices, max(ne_values), True)[1]
+            reference = mass_lanczos.vectors[:, :ne]
+        mass_shape = metrics.reconstruct(reference, mesh.vertices, mesh_ops.mass)
         write_obj(out / f"reconstruction-ggnn-ne{ne}.obj", mesh.to_input_frame(learned_shape), mesh.polygons)
         write_obj(
             out / f"reconstruction-lanczos-ne{ne}.obj", mesh.to_input_frame(lanczos_shape), mesh.polygons
