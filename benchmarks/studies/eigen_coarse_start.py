@@ -142,7 +142,7 @@ def main():
     t0 = time.perf_counter()
     true = lanczos_eigenpairs(lap, NE)
     eigsh_seconds = time.perf_counter() - t0
-    rows = [("eigsh", 0, eigsh_seconds, 0.0, 0.0)]
+    rows = []  # (method, iterations, seconds, span loss, max eigenvalue error)
 
     def row(method, iteration, seconds, x):
         x = np.asarray(x)[:, :NE]
@@ -198,6 +198,7 @@ def main():
     table = [
         "| method | iterations | seconds | ÷ eigsh | span loss | max eigenvalue error 2..15 |",
         "|---|---|---|---|---|---|",
+        f"| eigsh (the reference) | – | {eigsh_seconds:.1f} | 1.00 | – | – |",
         *(
             f"| {m} | {i} | {s:.1f} | {s / eigsh_seconds:.2f} | {sl:.2e} | {e:.2e} |"
             for m, i, s, sl, e in rows
@@ -214,7 +215,8 @@ def main():
             *table,
         ]
     )
-    finish(args, "eigen-coarse-start", "Task A: the shipped model on a coarse level, then LOBPCG", text, rows)
+    data = {"eigsh_seconds": eigsh_seconds, "rows": rows}
+    finish(args, "eigen-coarse-start", "Task A: the shipped model on a coarse level, then LOBPCG", text, data)
 
 
 if __name__ == "__main__":
