@@ -46,3 +46,23 @@ SYNTHETIC_TUNING = (
     ),
 )
 SYNTHETIC_SEED = 1
+
+
+#: The learned filter's training meshes (benchmarks/reproduction/train_denoise_default.py):
+#: clean meshes under ../shared/meshes no evaluation folder holds — the tuning folders' clean
+#: meshes and the common shapes of SYNTHETIC_TUNING — and built-in shapes. The bunny, fandisk.obj,
+#: the dragon and the other evaluation shapes are left out.
+TRAINING_MESHES = (
+    "common/camelhead.off",
+    "common/lion.off",
+    "common/rocker-arm.obj",
+    "common/cheburashka.obj",
+    "common/fertility.off",
+    "common/cow.obj",
+    "denoise/gnf-fandisk0.3/clean.obj",
+    "denoise/dmp-bumpy/clean.obj",
+    "denoise/gnf-twelve0.5imp/clean.obj",
+)
+TRAINING_BUILTINS = ("builtin:blob", "builtin:torus", "builtin:box")
+#: the tuning folder whose MAD the shipped model's record holds (the test reproduces it)
+CHECK_FOLDER = "gnf-twelve0.5imp"

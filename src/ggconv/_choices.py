@@ -5,4 +5,6 @@ numpy and scipy so that building the parser (``ggconv --help``) stays a tenth of
 WEIGHT_KINDS = ("robust", "cotan", "cotan-clamped", "uniform")
 
 #: the denoisers of ``ggconv denoise --method`` (ggconv.tasks.denoise)
-DENOISE_METHODS = ("ggnn", "eggc-normals", "taubin", "bilateral")
+DENOISE_METHODS = ("learned", "ggnn", "eggc-normals", "taubin", "bilateral")
+#: what ``ggconv denoise-train --method`` trains (ggconv.tasks.denoise)
+DENOISE_TRAIN_METHODS = ("learned", "ggnn")

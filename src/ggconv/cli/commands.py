@@ -821,7 +821,14 @@ def _add_ggnn_flags(p) -> None:
 
 def _denoise(args) -> int:
     from ..tasks._output import output_dir
-    from ..tasks.denoise import DenoiseRun, load_denoiser, load_reference, resolve_method, run_denoise
+    from ..tasks.denoise import (
+        DenoiseRun,
+        load_denoiser,
+        load_learned,
+        load_reference,
+        resolve_method,
+        run_denoise,
+    )
 
     ggnn_only = [
         f"--{k.replace('_', '-')}"
@@ -842,9 +849,12 @@ def _denoise(args) -> int:
         if getattr(args, k) is not None
     ] + (["--preset"] if args.preset else [])
     method = resolve_method(args.method, ggnn_options=bool(ggnn_only or args.model or args.resume))
-    if method != "ggnn" and (ggnn_only or args.model):
-        named = ggnn_only + (["--model"] if args.model else [])
-        raise GGConvError(f"{', '.join(named)} appl{'ies' if len(named) == 1 else 'y'} to --method ggnn only")
+    if method != "ggnn" and (ggnn_only or (args.model and method != "learned")):
+        named = ggnn_only + (["--model"] if args.model and method != "learned" else [])
+        raise GGConvError(
+            f"{', '.join(named)} appl{'ies' if len(named) == 1 else 'y'} to --method ggnn only"
+            + (" (--model also to --method learned)" if "--model" in named else "")
+        )
     if method != "taubin" and any(
         v is not None for v in (args.taubin_lambda, args.taubin_mu, args.taubin_iters)
     ):
@@ -888,6 +898,7 @@ def _denoise(args) -> int:
     if method == "ggnn":
         config.ggnn = _denoise_config(args, 2000)
     config.validate()  # before the mesh is read
+    learned = load_learned(args.model or "default") if method == "learned" else None
     mesh = _surface(args.noisy, _DENOISE_NEEDS_FACES)
     reference = load_reference(mesh, args.clean) if args.clean is not None else None
     out = output_dir(
@@ -899,7 +910,7 @@ def _denoise(args) -> int:
         config,
         out,
         source=str(args.noisy),
-        model=load_denoiser(args.model, mesh) if args.model is not None else None,
+        model=learned or (load_denoiser(args.model, mesh) if args.model is not None else None),
         reference=reference,
         pictures=not args.no_pictures,
         progress=not args.quiet,
@@ -945,7 +956,9 @@ def _add_denoise(sub) -> None:
         "--method",
         choices=DENOISE_METHODS,
         default=None,
-        help="eggc-normals: the E-GGC layer on the face normals (dual graph) + vertex update "
+        help="learned: the learned normal filter (parametric E-GGC rounds on the dual graph + vertex "
+        "update, trained once on many meshes; --model, default the shipped one); eggc-normals: the "
+        "fixed E-GGC layer on the face normals (dual graph) + vertex update "
         "(the default); ggnn: the single-instance G-GNN of the paper (the default when a "
         "G-GNN option such as --epochs, --model or --resume is given); taubin: lambda|mu "
         "smoothing; bilateral: bilateral normal filtering + vertex update",
@@ -971,7 +984,8 @@ def _add_denoise(sub) -> None:
         "--model",
         metavar="MODEL.safetensors",
         default=None,
-        help="infer with a model from 'ggconv denoise-train' instead of training",
+        help="ggnn: infer with a model from 'ggconv denoise-train --method ggnn' instead of training; "
+        "learned: the filter from 'ggconv denoise-train' to apply (default: the shipped one)",
     )
     p.add_argument("--taubin-lambda", type=finite_float, default=None, help="Taubin lambda (default 0.5)")
     p.add_argument("--taubin-mu", type=finite_float, default=None, help="Taubin mu, positive (default 0.53)")
@@ -1067,7 +1081,54 @@ def _add_denoise(sub) -> None:
     p.set_defaults(run=_denoise)
 
 
+_GGNN_TRAIN_FLAGS = ("copies", "test_copies", "epochs", "p", "lam", "layers", "iters", "width", "preset")
+
+
 def _denoise_train(args) -> int:
+    ggnn_only = [f"--{k.replace('_', '-')}" for k in _GGNN_TRAIN_FLAGS if getattr(args, k) is not None]
+    method = args.method or ("ggnn" if ggnn_only else "learned")
+    if method == "learned":
+        if ggnn_only:
+            raise GGConvError(f"{', '.join(ggnn_only)} apply to --method ggnn only")
+        return _filter_train(args)
+    if args.steps is not None or args.impulsive is not None or args.target is not None or args.resume:
+        raise GGConvError("--steps, --impulsive, --target and --resume apply to --method learned only")
+    return _ggnn_train(args)
+
+
+def _filter_train(args) -> int:
+    from dataclasses import replace
+
+    from ..denoise.learned_config import FilterTrainConfig
+    from ..tasks._output import check_model_path, clean_sources
+    from ..tasks.denoise import run_filter_train
+
+    given = {"steps": args.steps, "lr": args.lr, "impulsive": args.impulsive, "target": args.target}
+    if args.levels is not None:
+        given["levels"] = _parse_levels(args.levels)
+    config = replace(FilterTrainConfig(seed=args.seed), **{k: v for k, v in given.items() if v is not None})
+    config.validate()  # before any mesh is read
+    check_model_path(args.model)
+    sources = clean_sources(args.clean)
+    meshes = [_surface(source, _DENOISE_NEEDS_FACES) for source in sources]
+    trained = run_filter_train(
+        meshes, config, args.model, sources=sources, resume=args.resume, progress=not args.quiet
+    )
+    record = trained.record
+    lo, hi = config.levels
+    print(
+        f"trained the learned filter on {len(meshes)} mesh(es), {record['steps']} steps "
+        f"(noisy pairs, levels {lo:g}:{hi:g}, target {config.target}), {record['seconds']:.1f} s"
+    )
+    print(
+        f"{len(record['test'])} test copies (level {record['test_level']:g}): MAD "
+        f"{record['MAD_noisy_test_mean']:.2f} -> {record['MAD_test_mean']:.2f} deg"
+    )
+    print(f"wrote {args.model} and {trained.record_path}")
+    return exit_status(bool(record.get("interrupted")))
+
+
+def _ggnn_train(args) -> int:
     from dataclasses import replace
 
     from ..tasks._output import check_model_path, clean_sources
@@ -1104,8 +1165,15 @@ def _denoise_train(args) -> int:
 
 
 def _add_denoise_train(sub) -> None:
+    from .._choices import DENOISE_TRAIN_METHODS
+    from ..denoise.learned_config import FilterTrainConfig
+
+    f = FilterTrainConfig()
+
     p = sub.add_parser(
-        "denoise-train", help="Task E: multiple-instance G-GNN training on noisy copies of meshes"
+        "denoise-train",
+        help="Task E: train a denoiser once on noisy copies of many meshes (the learned normal filter, "
+        "or the multiple-instance G-GNN)",
     )
     p.add_argument(
         "clean",
@@ -1114,13 +1182,48 @@ def _add_denoise_train(sub) -> None:
         help="the mesh(es) the noisy copies are made from: files, or folders of mesh files (or of "
         "noisy/clean pairs, their */clean.obj); a model of several meshes applies to any mesh",
     )
-    # the defaults are DenoiseTrainConfig's
-    p.add_argument("--copies", type=int, default=None, help="noisy training copies (default 100)")
-    p.add_argument("--levels", default=None, help="noise levels LO:HI, drawn uniformly (default 0.1:0.5)")
     p.add_argument(
-        "--test-copies", type=int, default=None, help="further noisy draws to measure MAD on (default 20)"
+        "--method",
+        choices=DENOISE_TRAIN_METHODS,
+        default=None,
+        help="learned: the learned normal filter, trained on pairs of independent noisy copies "
+        "(Noise2Noise: no clean mesh in the loss; the default); ggnn: the multiple-instance G-GNN "
+        "of Section 8.5 (the default when a G-GNN option such as --copies or --epochs is given)",
     )
-    p.add_argument("--epochs", type=int, default=None, help="passes over the copies (default 50)")
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help=f"learned: Adam steps, one noisy pair each (default {f.steps})",
+    )
+    p.add_argument(
+        "--impulsive",
+        type=finite_float,
+        default=None,
+        help=f"learned: the share of pairs with impulsive noise (default {f.impulsive:g})",
+    )
+    p.add_argument(
+        "--target",
+        choices=("noisy", "clean"),
+        default=None,
+        help="learned: noisy (Noise2Noise, the default) or clean (supervised on the training meshes)",
+    )
+    p.add_argument(
+        "--resume", action="store_true", help="learned: continue from MODEL's checkpoint (bit for bit)"
+    )
+    p.add_argument("--copies", type=int, default=None, help="ggnn: noisy training copies (default 100)")
+    p.add_argument(
+        "--levels",
+        default=None,
+        help="noise levels LO:HI, drawn uniformly (default learned 0.1:0.7, ggnn 0.1:0.5)",
+    )
+    p.add_argument(
+        "--test-copies",
+        type=int,
+        default=None,
+        help="ggnn: further noisy draws to measure MAD on (default 20)",
+    )
+    p.add_argument("--epochs", type=int, default=None, help="ggnn: passes over the copies (default 50)")
     _add_ggnn_flags(p)
     p.add_argument(
         "--model",

@@ -63,7 +63,7 @@ def add_noise(
     return v + np.asarray(rng.standard_normal(v.shape[0]))[:, None] * sigma * vertex_normals(v, triangles)
 
 
-def noise_mesh(mesh, level: float, seed: int = 0) -> np.ndarray:
+def noise_mesh(mesh, level: float, seed: int | np.random.Generator = 0) -> np.ndarray:
     """Noisy positions of a loaded mesh, in its normalized frame (σ relative to its edges).
 
     Args:

@@ -149,8 +149,23 @@ def gauss_map_spread(
         The spread, the number of cells (the largest first) that hold ``share`` of the area over
             ``cells``; 0.0 where the area is zero.
     """
-    area = face_areas(vertices, triangles)
-    normals = face_normals(vertices, triangles)
+    return spread_of_normals(face_normals(vertices, triangles), face_areas(vertices, triangles), cells, share)
+
+
+def spread_of_normals(normals: np.ndarray, areas: np.ndarray, cells: int = 2000, share: float = 0.8) -> float:
+    """:func:`gauss_map_spread` of given unit face normals and face areas.
+
+    Args:
+        normals: (n_t, 3) unit face normals.
+        areas: (n_t,) the faces' areas.
+        cells: the number of cells of the sphere (default 2000).
+        share: the share of the area to hold (default 0.8).
+
+    Returns:
+        The number of cells (the largest first) that hold ``share`` of the area over ``cells``;
+            0.0 where the area is zero.
+    """
+    area = np.asarray(areas, dtype=np.float64)
     i = np.arange(cells) + 0.5
     polar, azimuth = np.arccos(1 - 2 * i / cells), np.pi * (1 + 5**0.5) * i
     points = np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)], 1)

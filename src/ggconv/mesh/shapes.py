@@ -154,8 +154,29 @@ def make_blob(subdivisions: int = 4, *, normalize: bool = True) -> Mesh:
     return mesh_from_arrays(vertices, ico.faces, name="blob", normalize=normalize)
 
 
+def make_box(subdivisions: int = 4, *, normalize: bool = True) -> Mesh:
+    """A box of sides 1, 0.8 and 0.6, its 12 triangles subdivided: a piecewise-flat shape with sharp
+    creases and corners (the denoisers' CAD stand-in); 1,538 vertices at 4 subdivisions.
+
+    Args:
+        subdivisions: midpoint subdivisions of the 12 triangles (default 4).
+        normalize: apply the normalization of docs/paper.md#frame (the default); ``False``
+            keeps the generated coordinates.
+
+    Returns:
+        The mesh, named ``"box"``.
+    """
+    import trimesh  # lazy: a ~1 s import
+
+    box = trimesh.creation.box(extents=(1.0, 0.8, 0.6))
+    for _ in range(subdivisions):
+        box = box.subdivide()
+    return mesh_from_arrays(box.vertices, box.faces, name="box", normalize=normalize)
+
+
 BUILTIN_SHAPES: dict[str, Callable[..., Mesh]] = {
     "blob": make_blob,
+    "box": make_box,
     "sphere": make_sphere,
     "torus": make_torus,
     "grid": make_grid,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -27,6 +28,15 @@ from ..denoise.ggnn import (
     load_model,
     save_model,
     train_multiple,
+)
+from ..denoise.learned import (
+    FilterTrainConfig,
+    LearnedFilterConfig,
+    LearnedNormalFilter,
+    apply_learned_filter,
+    load_filter,
+    save_filter,
+    train_learned_filter,
 )
 from ..denoise.noise import noise_mesh
 from ..denoise.normal_filter import NORMAL_DEFAULTS, NormalFilterConfig, filter_normals_eggc
@@ -239,6 +249,39 @@ def load_denoiser(path, mesh: Mesh) -> TrainedDenoiser:
 
 
 @dataclass
+class LearnedDenoiser:
+    """A learned normal filter (``--method learned``), loaded (:func:`load_learned`).
+
+    Attributes:
+        network: the trained filter.
+        record: what trained it (meshes, options, command, commit).
+        path: the file it was read from.
+    """
+
+    network: LearnedNormalFilter
+    record: dict
+    path: Path
+
+
+def load_learned(path="default") -> LearnedDenoiser:
+    """Read a learned filter of ``ggconv denoise-train`` (:func:`~ggconv.denoise.learned.load_filter`).
+
+    Args:
+        path (str | os.PathLike): MODEL, a ``.safetensors`` file, or "default" (the shipped model).
+
+    Returns:
+        The :class:`LearnedDenoiser`.
+
+    Raises:
+        GGConvError: the file is not a learned filter of ``denoise-train``.
+    """
+    from ..denoise.learned import DEFAULT_MODEL
+
+    network, record = load_filter(path)
+    return LearnedDenoiser(network, record, DEFAULT_MODEL if str(path) == "default" else Path(path))
+
+
+@dataclass
 class DenoiseRun:
     """The options of one ``ggconv denoise`` run: the method and its parameters.
 
@@ -287,7 +330,7 @@ def run_denoise(
     out: Path,
     *,
     source: str | None = None,
-    model: TrainedDenoiser | None = None,
+    model: TrainedDenoiser | LearnedDenoiser | None = None,
     reference: tuple[np.ndarray, dict] | None = None,
     pictures: bool = True,
     progress: bool = True,
@@ -306,8 +349,9 @@ def run_denoise(
         out: the output folder (:func:`~ggconv.tasks._output.output_dir`).
         source: the input as the user named it, for metrics.json; None (the default): the mesh's
             name.
-        model: a model of ``ggconv denoise-train`` loaded for this mesh (:func:`load_denoiser`)
-            to apply (G-GNN only); None (the default): train a single-instance G-GNN.
+        model: a model of ``ggconv denoise-train`` to apply: a G-GNN loaded for this mesh
+            (:func:`load_denoiser`, ``method="ggnn"``; None: train a single-instance G-GNN) or a
+            learned filter (:func:`load_learned`, ``method="learned"``; None: the shipped one).
         reference: the clean positions and their description (:func:`load_reference`) to score
             against; None (the default): no scores.
         pictures: write ``denoise.png`` (default True).
@@ -322,8 +366,11 @@ def run_denoise(
             error of the method (a training that cannot resume).
     """
     method = config.method
-    if method != "ggnn" and model is not None:
-        raise GGConvError("--model applies to --method ggnn only")
+    if model is not None and (method, type(model)) not in (
+        ("ggnn", TrainedDenoiser),
+        ("learned", LearnedDenoiser),
+    ):
+        raise GGConvError(f"this --model is not a model of --method {method}")
     config.validate()
     record: dict = {
         "input": mesh.name if source is None else source,
@@ -334,7 +381,7 @@ def run_denoise(
     t0 = time.perf_counter()
     if method == "ggnn":
         ggnn = config.ggnn
-        if model is not None:
+        if isinstance(model, TrainedDenoiser):
             ggnn = model.config
             result = apply_model(model.network, mesh)
             record.update(mode="multiple instance (inference)", model=str(model.path), epochs=0)
@@ -353,6 +400,16 @@ def run_denoise(
                 record["noise_estimate"] = run.noise
         record["config"] = asdict(ggnn)
         record["torch_threads"] = torch.get_num_threads()
+    elif method == "learned":
+        learned = model if isinstance(model, LearnedDenoiser) else load_learned()
+        result = apply_learned_filter(learned.network, mesh.vertices, mesh.triangles)
+        record.update(
+            model=str(learned.path),
+            config=asdict(learned.network.config),
+            trained=learned.record,
+            epochs=0,
+            torch_threads=torch.get_num_threads(),
+        )
     else:
         params = _method_params(method, config.params)
         if method == "taubin":
@@ -496,4 +553,97 @@ def run_denoise_train(
         "torch_threads": torch.get_num_threads(),
     }
     json_path = write_json(model_path.with_suffix(".json"), record)
+    return DenoiseTrainResult(model_path, json_path, record)
+
+
+#: the test copies' noise level and seed in :func:`run_filter_train`'s record (one per mesh)
+TEST_LEVEL, TEST_SEED = 0.3, 12345
+
+
+def run_filter_train(
+    meshes: list[Mesh],
+    train: FilterTrainConfig,
+    model_path,
+    *,
+    network: LearnedFilterConfig | None = None,
+    sources: list | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    record_extra: dict | None = None,
+) -> DenoiseTrainResult:
+    """``ggconv denoise-train`` (``--method learned``): train the learned normal filter on many meshes.
+
+    Noise2Noise by default (``train.target`` "noisy": each step a pair of independent noisy copies
+    (58), no clean mesh in the loss; :func:`~ggconv.denoise.learned.train_learned_filter`). Writes
+    MODEL (data only, with its record), MODEL.json and, while training, MODEL's checkpoint
+    (``<stem>-checkpoint.safetensors`` beside it, removed at the end). The record scores one test
+    copy per training mesh (level :data:`TEST_LEVEL`, its own seed) against that mesh.
+
+    Args:
+        meshes: the loaded clean training meshes.
+        train: the training's options.
+        model_path (str | os.PathLike): MODEL, ending in ``.safetensors``.
+        network: the filter's shape (default None: :class:`LearnedFilterConfig`'s defaults).
+        sources (list[str | os.PathLike] | None): the meshes as the user named them, for the record.
+        resume: continue from MODEL's checkpoint (default False).
+        progress: show a progress bar (default True).
+        record_extra: more entries for the record (the command and commit of a shipped model).
+
+    Returns:
+        The :class:`DenoiseTrainResult`.
+
+    Raises:
+        GGConvError: an invalid option, ``model_path`` not ending in ``.safetensors``, or a
+            checkpoint that cannot be resumed.
+    """
+    network = network or LearnedFilterConfig()
+    train.validate()
+    network.validate()
+    model_path = check_model_path(model_path)
+    sources = [m.name for m in meshes] if sources is None else [str(s) for s in sources]
+    checkpoint = model_path.stem + "-checkpoint.safetensors"
+    out = train_learned_filter(
+        meshes,
+        network,
+        train,
+        out_dir=model_path.parent,
+        checkpoint_name=checkpoint,
+        resume=resume,
+        progress=progress,
+    )
+    tests: list[dict[str, Any]] = []
+    rng = np.random.default_rng(TEST_SEED)
+    for mesh in meshes:
+        noisy = noise_mesh(mesh, TEST_LEVEL, rng)
+        start = time.perf_counter()
+        result = apply_learned_filter(out["model"], noisy, mesh.triangles)
+        tests.append(
+            {
+                "mesh": mesh.name,
+                "MAD_noisy": metrics.mad(noisy, mesh.vertices, mesh.triangles),
+                "MAD": metrics.mad(result, mesh.vertices, mesh.triangles),
+                "seconds": time.perf_counter() - start,
+            }
+        )
+    record = {
+        "method": "learned",
+        "meshes": sources,
+        "n_vertices": [m.n_vertices for m in meshes],
+        "train": asdict(train),
+        "config": asdict(network),
+        "steps": out["steps"],
+        "seconds": out["seconds"],
+        "interrupted": out["interrupted"],
+        "final_loss": out["history"][-1]["loss"] if out["history"] else None,
+        "test_level": TEST_LEVEL,
+        "test": tests,
+        "MAD_test_mean": float(np.mean([float(test["MAD"]) for test in tests])),
+        "MAD_noisy_test_mean": float(np.mean([float(test["MAD_noisy"]) for test in tests])),
+        "torch_threads": torch.get_num_threads(),
+        **(record_extra or {}),
+    }
+    save_filter(model_path, out["model"], record)
+    json_path = write_json(model_path.with_suffix(".json"), record)
+    if not out["interrupted"] and (model_path.parent / checkpoint).exists():
+        (model_path.parent / checkpoint).unlink()
     return DenoiseTrainResult(model_path, json_path, record)

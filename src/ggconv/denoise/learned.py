@@ -1,0 +1,594 @@
+"""The learned normal filter (``--method learned``): the E-GGC normal filter made trainable.
+
+A G-GNN on the dual graph of faces whose rounds are parametric E-GGC layers: each round filters
+the face normals of the current vertices with its own exponent p, per-face fidelity λ and range
+width σ (bilateral filtering's range weight on the dual edges), then moves the vertices to the
+filtered normals (the fixed vertex update); a learned Taubin finish ends it. The round's
+parameters are functions of features the network reads from the noisy mesh alone — the
+estimated noise level, the Gauss-map spread and per-face spreads of the pre-filtered normals —
+so the branch rules of ``--eggc-smooth auto`` become learned weights. It is trained by
+:func:`train_learned_filter` on pairs of independent noisy copies (58) of many meshes
+(Noise2Noise: no clean mesh enters the loss), or on noisy → clean pairs (the supervised
+variant). Docs/paper.md#learned-filter.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .. import training
+from ..errors import GGConvError
+from ..mesh.geometry import face_areas, face_normals, vertex_normals
+from ..operators import edge_adjacent_faces
+from .learned_config import (
+    DEFAULT_MODEL,
+    FACE_FEATURES,
+    GLOBAL_FEATURES,
+    MODEL_KIND,
+    FilterTrainConfig,
+    LearnedFilterConfig,
+)
+from .noise import mean_edge_length
+from .normal_filter import triangle_edges
+
+#: the range stage's strength below which it is skipped (in training too: no gradient reopens it there)
+GATE_OFF = 0.01
+_MODEL_FILE = "a learned filter written by 'ggconv denoise-train'"
+_RETRAIN = "train one with 'ggconv denoise-train CLEAN... --model MODEL.safetensors'"
+
+
+class MeshStructure:
+    """A mesh's connectivity as torch index tensors, built once and shared by every noisy copy.
+
+    Args:
+        triangles: (n_t, 3) vertex indices of the triangles.
+        n_vertices: the number of vertices.
+
+    Attributes:
+        triangles (torch.Tensor): (n_t, 3) int64.
+        pairs (torch.Tensor): (P, 2) the dual edges, faces that share an edge
+            (:func:`~ggconv.operators.edge_adjacent_faces`).
+        shared (torch.Tensor): (P, 2) the vertices of the edge each pair shares.
+        edges (torch.Tensor): (E, 2) the mesh's unique edges (for the Taubin finish).
+        vertex_faces (torch.Tensor): (n_v,) the number of faces at each vertex, at least 1.
+        vertex_degree (torch.Tensor): (n_v,) the number of edges at each vertex, at least 1.
+    """
+
+    def __init__(self, triangles: np.ndarray, n_vertices: int):
+        t = np.asarray(triangles, dtype=np.int64)
+        pairs = edge_adjacent_faces(t)
+        first, second = t[pairs[:, 0]], t[pairs[:, 1]]
+        on_second = (first[:, :, None] == second[:, None, :]).any(axis=2)
+        corners = np.argsort(~on_second, axis=1, kind="stable")[:, :2]
+        edges = triangle_edges(t)
+        self.n_vertices, self.n_faces = int(n_vertices), int(t.shape[0])
+        self.triangles = torch.from_numpy(t)
+        self.pairs = torch.from_numpy(pairs)
+        self.shared = torch.from_numpy(np.take_along_axis(first, corners, axis=1))
+        self.edges = torch.from_numpy(edges)
+        self.vertex_faces = torch.from_numpy(
+            np.maximum(np.bincount(t.ravel(), minlength=n_vertices), 1).astype(np.float64)
+        )
+        self.vertex_degree = torch.from_numpy(
+            np.maximum(np.bincount(edges.ravel(), minlength=n_vertices), 1).astype(np.float64)
+        )
+
+
+def _scatter(values: torch.Tensor, index: torch.Tensor, n: int) -> torch.Tensor:
+    return values.new_zeros((n, *values.shape[1:])).index_add_(0, index, values)
+
+
+def area_normals_t(x: torch.Tensor, triangles: torch.Tensor) -> torch.Tensor:
+    """``(x_1 - x_0) × (x_2 - x_0)`` per face: twice the area times the unit normal, differentiable.
+
+    Bilinear in the positions with no squared term of one vertex, so for noise independent across
+    vertices with zero mean its expectation is the clean mesh's: a Noise2Noise target for normals
+    (docs/paper.md#learned-filter).
+    """
+    return torch.linalg.cross(
+        x[triangles[:, 1]] - x[triangles[:, 0]], x[triangles[:, 2]] - x[triangles[:, 0]]
+    )
+
+
+def _norm(v: torch.Tensor) -> torch.Tensor:
+    """Row norms with a finite gradient at zero (a degenerate face, a collapsed edge)."""
+    return (v.pow(2).sum(1) + 1e-30).sqrt()
+
+
+def _unit(n: torch.Tensor) -> torch.Tensor:
+    return n / _norm(n)[:, None]
+
+
+def face_normals_t(x: torch.Tensor, triangles: torch.Tensor) -> torch.Tensor:
+    """The unit face normals of positions ``x``, differentiable (zero for a degenerate face)."""
+    return _unit(area_normals_t(x, triangles))
+
+
+def vertex_update_t(x: torch.Tensor, normals: torch.Tensor, mesh: MeshStructure, iterations: int):
+    """The vertex update of Sun et al. (2007) in torch, differentiable in ``x`` and ``normals``.
+
+    ``p_v <- p_v + (1/|F(v)|) Σ_{f∋v} n_f <n_f, c_f - p_v>``, the same iteration as
+    :func:`ggconv.baselines.denoise.vertex_update` (docs/paper.md#normal-filtering).
+    """
+    t = mesh.triangles
+    count = mesh.vertex_faces.to(x.dtype)[:, None]
+    for _ in range(iterations):
+        c = x[t].mean(dim=1)  # (n_t, 3) centroids
+        along = torch.einsum("fc,fkc->fk", normals, c[:, None, :] - x[t])  # (n_t, 3 corners)
+        move = _scatter((along[:, :, None] * normals[:, None, :]).reshape(-1, 3), t.reshape(-1), x.shape[0])
+        x = x + move / count
+    return x
+
+
+def eggc_step(n, y, w, fidelity, p, eps_sq, pairs):
+    """One E-GGC iteration (49) on the dual graph with per-face fidelity: ``n <- (M n + λ y)/(M 1 + λ)``.
+
+    ``M_fg = w_fg (w_fg |n_f - n_g|² + ε²)^((p-2)/2)`` on the dual edges ``pairs`` (each once); the
+    Jacobi step on the quadratic majorizer of :func:`eggc_energy`, so it descends that energy for
+    1 < p <= 2 (docs/paper.md#layers).
+    """
+    i, j = pairs[:, 0], pairs[:, 1]
+    s = w * (n[i] - n[j]).pow(2).sum(1) + eps_sq
+    m = w * s.pow((p - 2.0) / 2.0)
+    rows = torch.cat([i, j])
+    mn = _scatter(torch.cat([m[:, None] * n[j], m[:, None] * n[i]]), rows, n.shape[0])
+    degree = _scatter(torch.cat([m, m]), rows, n.shape[0])[:, None]
+    return (mn + fidelity * y) / (degree + fidelity)
+
+
+def eggc_energy(n, y, w, fidelity, p, eps, pairs) -> torch.Tensor:
+    """The ε-smoothed E-GGC energy :func:`eggc_step` descends, with per-face fidelity λ_f.
+
+    ``(1/p) Σ_(f,g) (w_fg |n_f - n_g|² + ε²)^(p/2) + Σ_f (λ_f/2) |n_f - y_f|²`` (docs/paper.md#layers).
+    """
+    i, j = pairs[:, 0], pairs[:, 1]
+    smooth = (w * (n[i] - n[j]).pow(2).sum(1) + eps**2).pow(p / 2.0).sum() / p
+    return smooth + 0.5 * (fidelity * (n - y).pow(2)).sum()
+
+
+def normalized_dual_weights(a: torch.Tensor, pairs: torch.Tensor, n_faces: int) -> torch.Tensor:
+    """``w_fg = a_fg / sqrt(d_f d_g)``, the normalized Laplacian's (15) weights of the dual graph."""
+    # the floor and the product of square roots keep float32 finite where range weights vanish
+    root = _scatter(torch.cat([a, a]), torch.cat([pairs[:, 0], pairs[:, 1]]), n_faces).clamp_min(1e-12).sqrt()
+    return a / (root[pairs[:, 0]] * root[pairs[:, 1]])
+
+
+def mesh_features(
+    vertices: np.ndarray, triangles: np.ndarray, mesh: MeshStructure
+) -> tuple[np.ndarray, np.ndarray]:
+    """The features the network reads, from the noisy mesh alone (docs/paper.md#learned-filter).
+
+    The normals are pre-filtered once by the fixed E-GGC (p 1.01, λ 0.3, 40 iterations, length
+    weights), without a vertex update: strong enough that the spread of a piecewise-flat shape
+    falls below a curved one's at the same noise. Global: 1, the estimated noise
+    level σ̂/h (:func:`~ggconv.denoise.noise.estimate_noise_level`) and the Gauss-map spread of
+    the pre-filtered normals over the noisy areas. Per face: ``1 - |mean of the pre-filtered
+    normals of the face and its dual neighbours|`` and the angle (radians) between the noisy and
+    the pre-filtered normal.
+
+    Args:
+        vertices: (n_v, 3) noisy positions.
+        triangles: (n_t, 3) vertex indices of the triangles.
+        mesh: the connectivity (:class:`MeshStructure`).
+
+    Returns:
+        ``(g, phi)``: the (3,) global and the (n_t, 2) per-face features, float64.
+    """
+    from .noise import estimate_noise_level
+    from .normal_filter import spread_of_normals
+
+    v = np.asarray(vertices, dtype=np.float64)
+    noisy = face_normals(v, triangles)
+    pairs = mesh.pairs
+    with torch.no_grad():
+        x = torch.from_numpy(v)
+        y = torch.from_numpy(noisy)
+        length = (x[mesh.shared[:, 0]] - x[mesh.shared[:, 1]]).norm(dim=1)
+        w = normalized_dual_weights(length / length.mean().clamp_min(1e-30), pairs, mesh.n_faces)
+        eps = 1e-3 * (y[pairs[:, 0]] - y[pairs[:, 1]]).norm(dim=1).mean() + 1e-12
+        n = y
+        for _ in range(40):
+            n = eggc_step(n, y, w, 0.3, 1.01, eps**2, pairs)
+        n = n / n.norm(dim=1, keepdim=True).clamp_min(1e-30)
+        ring = _scatter(
+            torch.cat([n[pairs[:, 1]], n[pairs[:, 0]]]), torch.cat([pairs[:, 0], pairs[:, 1]]), mesh.n_faces
+        )
+        count = _scatter(
+            torch.ones(2 * len(pairs), dtype=n.dtype), torch.cat([pairs[:, 0], pairs[:, 1]]), mesh.n_faces
+        )
+        local = 1.0 - ((ring + n).norm(dim=1) / (count + 1.0))
+        residual = torch.atan2(torch.linalg.cross(n, y).norm(dim=1), (n * y).sum(1))
+    level = estimate_noise_level(v, triangles, mesh.edges.numpy())["level"]
+    spread = spread_of_normals(n.numpy(), face_areas(v, triangles))
+    g = np.array([1.0, min(float(level), 2.0), spread])
+    return g, np.stack([local.numpy(), residual.numpy()], axis=1)
+
+
+class LearnedNormalFilter(torch.nn.Module):
+    """Parametric E-GGC rounds on the dual graph, the vertex update, a learned Taubin finish.
+
+    Round r, from the current positions x (docs/paper.md#learned-filter):
+
+    * the dual edge (f, g) gets ``a_fg = (ℓ_fg / mean ℓ) exp(-|n_f - n_g|² / 2σ_r²)`` (ℓ the shared
+      edge's length, n the round's starting normals), normalized as in (15);
+    * K E-GGC iterations (49) on the normals with exponent ``p_r = 1 + sigmoid(α_r·g)`` and per-face
+      fidelity ``λ_rf = exp(β_r·g + γ_r·φ_f)``, the data term the round's starting normals;
+    * the renormalized normals drive :func:`vertex_update_t`.
+
+    ``σ_r = exp(δ_r·g)``; ``g`` the global features (bias, level, spread), ``φ_f`` the per-face ones
+    (:func:`mesh_features`). The finish: ``finish_pairs`` Taubin steps with ``λ = 0.5 s``,
+    ``μ = 0.53 s``, ``s = sigmoid(κ·g)``. At initialization every round is the fixed filter's
+    (p ≈ 1.05, λ 3, a weak range weight) and the finish is light.
+
+    Args:
+        config: the shape (rounds, K, vertex iterations, finish pairs, ε).
+    """
+
+    def __init__(self, config: LearnedFilterConfig | None = None):
+        super().__init__()
+        self.config = config = config or LearnedFilterConfig()
+        config.validate()
+        r, ng, nf = config.rounds, len(GLOBAL_FEATURES), len(FACE_FEATURES)
+
+        def start(bias: float, rows: int = r, cols: int = ng) -> torch.nn.Parameter:
+            w = torch.zeros(rows, cols, dtype=torch.float64)
+            w[:, 0] = bias
+            return torch.nn.Parameter(w)
+
+        # rows 0..rounds-1: the rounds; row `rounds`: the range stage's shared round
+        # p from 1.01 (spread 0.1) to 1.8 (spread 0.4): the fixed filter's two exponents
+        self.alpha = start(-6.6, rows=r + 1)
+        with torch.no_grad():
+            self.alpha[:r, 2] = 20.0
+        self.beta = start(math.log(3.0), rows=r + 1)
+        self.gamma = torch.nn.Parameter(torch.zeros(r + 1, nf, dtype=torch.float64))
+        self.delta = start(math.log(30.0), rows=r + 1)  # no range weight
+        with torch.no_grad():
+            self.delta[r, 0] = math.log(0.2)
+            self.beta[r, 0] = math.log(1.0)
+        # the range stage where the pre-filtered spread is small for the noise level
+        # (piecewise-flat shapes), the finish light
+        self.gate = torch.nn.Parameter(torch.tensor([[3.0, 8.0, -20.0]], dtype=torch.float64))
+        self.kappa = torch.nn.Parameter(torch.tensor([[-6.0, 0.0, 20.0]], dtype=torch.float64))
+
+    def round_parameters(self, g: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The rounds' p, σ, λ and the stages' strengths for global features ``g``.
+
+        Args:
+            g: the (3,) global features (:func:`mesh_features`).
+
+        Returns:
+            ``{"p", "sigma", "lam"}``: (rounds + 1,) each, the last entry the range stage's round
+                (``lam`` the fidelity of a face with zero per-face features); ``"gate"``: the range
+                stage's strength and ``"finish"``: the Taubin finish's, in (0, 1).
+        """
+        return {
+            "p": 1.0 + torch.sigmoid(self.alpha @ g),
+            "sigma": (self.delta @ g).exp(),
+            "lam": (self.beta @ g).exp(),
+            "gate": torch.sigmoid(self.gate @ g)[0],
+            "finish": torch.sigmoid(self.kappa @ g)[0],
+        }
+
+    def _round(self, x, mesh: MeshStructure, p, sigma, lam) -> torch.Tensor:
+        """One round: range-weighted E-GGC on the normals of ``x``, then the vertex update."""
+        cfg, pairs = self.config, mesh.pairs
+        n0 = face_normals_t(x, mesh.triangles)
+        length = _norm(x[mesh.shared[:, 0]] - x[mesh.shared[:, 1]])
+        a_length = length / length.mean().clamp_min(1e-30)
+        diff_sq = (n0[pairs[:, 0]] - n0[pairs[:, 1]]).pow(2).sum(1)
+        eps = cfg.eps * diff_sq.detach().sqrt().mean() + 1e-12
+        n = n0
+        for k in range(cfg.K):
+            if k == 0 or cfg.range_each_iteration:  # the range weights of the current iterate
+                d = diff_sq if k == 0 else (_unit(n)[pairs[:, 0]] - _unit(n)[pairs[:, 1]]).pow(2).sum(1)
+                w = normalized_dual_weights(a_length * torch.exp(-d / (2 * sigma**2)), pairs, mesh.n_faces)
+            n = eggc_step(n, n0, w, lam, p, eps**2, pairs)
+        return vertex_update_t(x, _unit(n), mesh, cfg.vertex_iterations)
+
+    def forward(
+        self, x: torch.Tensor, mesh: MeshStructure, g: torch.Tensor, phi: torch.Tensor
+    ) -> torch.Tensor:
+        """Denoise the positions ``x``.
+
+        Args:
+            x: (n_v, 3) noisy positions.
+            mesh: the connectivity (:class:`MeshStructure`).
+            g: (3,) global features; phi: (n_t, 2) per-face features (:func:`mesh_features`).
+
+        Returns:
+            (n_v, 3) positions, differentiable in the parameters (through the range stage's last
+                ``config.range_grad`` repeats only).
+        """
+        cfg = self.config
+        dtype = x.dtype
+        g, phi = g.to(dtype), phi.to(dtype)
+        params = {k: v.to(dtype) for k, v in self.round_parameters(g.to(self.alpha.dtype)).items()}
+        lam_face = (self.gamma.to(dtype) @ phi.T).T.exp()  # (n_t, rounds + 1)
+
+        def round_of(x, r):
+            lam = (params["lam"][r] * lam_face[:, r])[:, None]
+            return self._round(x, mesh, params["p"][r], params["sigma"][r], lam)
+
+        for r in range(cfg.rounds):
+            x = round_of(x, r)
+        gate = params["gate"]
+        if cfg.range_rounds and float(gate.detach()) > GATE_OFF:
+            for i in range(cfg.range_rounds):
+                with torch.set_grad_enabled(
+                    torch.is_grad_enabled() and i >= cfg.range_rounds - cfg.range_grad
+                ):
+                    x = x.detach() if not torch.is_grad_enabled() else x
+                    x = x + gate * (round_of(x, cfg.rounds) - x)
+        if cfg.finish_pairs:
+            s = params["finish"]
+            e, deg = mesh.edges, mesh.vertex_degree.to(dtype)[:, None]
+            rows = torch.cat([e[:, 0], e[:, 1]])
+            for _ in range(cfg.finish_pairs):
+                for step in (0.5 * s, -0.53 * s):
+                    mean = _scatter(torch.cat([x[e[:, 1]], x[e[:, 0]]]), rows, x.shape[0]) / deg
+                    x = x + step * (mean - x)
+        return x
+
+
+# ----------------------------------------------------------------------------- noise for training
+def noise_pair_positions(
+    vertices: np.ndarray,
+    triangles: np.ndarray,
+    edges: np.ndarray,
+    level: float,
+    kind: str,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """One noisy copy (58) of ``vertices``: Gaussian along the normals, or impulsive.
+
+    ``gaussian``: every vertex moves ``ν n``, ``ν ~ N(0, (level h)²)``. ``impulsive``: a random
+    10% of the vertices move ``ν n`` with ``ν ~ N(0, (level h / sqrt(0.1))²)`` (the same power
+    in all; docs/paper.md#noise).
+
+    Returns:
+        (n_v, 3) float64 noisy positions.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    sigma = level * mean_edge_length(v, edges)
+    nu = np.asarray(rng.standard_normal(v.shape[0])) * sigma
+    if kind == "impulsive":
+        nu = np.where(np.asarray(rng.random(v.shape[0])) < 0.1, nu / math.sqrt(0.1), 0.0)
+    return v + nu[:, None] * vertex_normals(v, triangles)
+
+
+class _Counter:
+    """The step counter the loss function reads, kept in the checkpoint for a bit-exact resume."""
+
+    def __init__(self):
+        self.step = 0
+
+    def state_dict(self) -> dict:
+        return {"step": self.step}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.step = int(state["step"])
+
+
+def train_learned_filter(
+    meshes: Sequence,
+    config: LearnedFilterConfig,
+    train: FilterTrainConfig,
+    *,
+    out_dir: Path | None = None,
+    checkpoint_name: str = training.CHECKPOINT_NAME,
+    resume: bool = False,
+    progress: bool = True,
+    dtype: torch.dtype = torch.float32,
+    log: Callable[[int, float], None] | None = None,
+) -> dict[str, Any]:
+    """Train :class:`LearnedNormalFilter` on noisy pairs of ``meshes`` (Noise2Noise or supervised).
+
+    Step s takes mesh ``s mod len(meshes)``, a level uniform in ``train.levels`` and a kind
+    (impulsive with probability ``train.impulsive``), draws the input copy and, for the "noisy"
+    target, a second independent copy of the same level and kind; the loss is the mean of
+    ``|x̂_v - t_v|² / h²`` over the vertices (h the input copy's mean edge length). With L2 and
+    zero-mean noise in the target, the minimizer is the noisy → clean one's (Noise2Noise); the
+    clean positions are read only to make the copies. The steps run in
+    :func:`ggconv.training.train` (checkpoints, Ctrl-C, bit-exact resume).
+
+    Args:
+        meshes: the training meshes (:class:`~ggconv.mesh.Mesh` with faces).
+        config: the network's shape.
+        train: the training options.
+        out_dir: the folder of the checkpoint (default None: none).
+        checkpoint_name: its file name there (default :data:`ggconv.training.CHECKPOINT_NAME`).
+        resume: continue from its checkpoint (default False).
+        progress: show a progress bar (default True).
+        dtype: the training's float type (default float32).
+        log: called with (step, loss) after each step (default None).
+
+    Returns:
+        ``{"model", "seconds", "steps", "interrupted", "history"}``.
+
+    Raises:
+        GGConvError: an option is out of range, a mesh has no faces, or the loss became non-finite.
+    """
+    config.validate()
+    train.validate()
+    if not meshes:
+        raise GGConvError("denoise-train needs at least one training mesh")
+    data = []
+    for m in meshes:
+        if m.is_point_cloud:
+            raise GGConvError(f"{m.name}: the learned filter needs a mesh with faces")
+        v = np.asarray(m.vertices, dtype=np.float64)
+        structure = MeshStructure(m.triangles, m.n_vertices)
+        data.append((v, np.asarray(m.triangles), structure.edges.numpy(), structure))
+    torch.manual_seed(train.seed)
+    model = LearnedNormalFilter(config)
+    counter = _Counter()
+    lo, hi = train.levels
+
+    def loss_fn():
+        s = counter.step
+        v, tri, edges, structure = data[s % len(data)]
+        rng = np.random.default_rng([train.seed, s])
+        level = float(rng.uniform(lo, hi))
+        kind = "impulsive" if rng.random() < train.impulsive else "gaussian"
+        noisy = noise_pair_positions(v, tri, edges, level, kind, rng)
+        target = noise_pair_positions(v, tri, edges, level, kind, rng) if train.target == "noisy" else v
+        g, phi = mesh_features(noisy, tri, structure)
+        h2 = mean_edge_length(noisy, edges) ** 2  # a scale only, from the input copy
+        out = model(
+            torch.as_tensor(noisy, dtype=dtype), structure, torch.from_numpy(g), torch.from_numpy(phi)
+        )
+        error = out.double() - torch.from_numpy(target)
+        position = error.pow(2).sum(1).mean() / h2
+        e = structure.edges
+        gradient = (error[e[:, 0]] - error[e[:, 1]]).pow(2).sum(1).mean() / h2
+        t = structure.triangles
+        target_t = torch.from_numpy(target)
+        normal = (area_normals_t(out.double(), t) - area_normals_t(target_t, t)).pow(2).sum(1).mean() / h2**2
+        loss = position + train.edge_weight * gradient + train.normal_weight * normal
+        terms = {
+            k: float(v.detach())
+            for k, v in (("position", position), ("edges", gradient), ("normals", normal))
+        }
+        return loss, {"loss": float(loss.detach()), **terms}
+
+    def after(step, loss, terms, seconds):
+        counter.step = step
+        if log is not None:
+            log(step, loss)
+        return {"step": step, **terms} if step % 25 == 0 or step == train.steps else None
+
+    result = training.train(
+        model,
+        loss_fn,
+        epochs=train.steps,
+        lr=train.lr,
+        out_dir=out_dir,
+        resume=resume,
+        checkpoint_every=50,
+        checkpoint_name=checkpoint_name,
+        description="denoise-train (learned filter)",
+        progress=progress,
+        config={"filter": asdict(config), "train": asdict(train), "meshes": [m.name for m in meshes]},
+        after_step=after,
+        extra_state={"counter": counter},
+        fused=False,
+    )
+    return {
+        "model": model,
+        "seconds": result.seconds,
+        "steps": result.epochs,
+        "interrupted": result.interrupted,
+        "history": result.history,
+    }
+
+
+def apply_learned_filter(
+    model: LearnedNormalFilter, vertices: np.ndarray, triangles: np.ndarray
+) -> np.ndarray:
+    """Denoise a noisy mesh with a trained filter (float64, no gradients; reads the noisy mesh only).
+
+    Args:
+        model: the trained network.
+        vertices: (n_v, 3) noisy positions.
+        triangles: (n_t, 3) vertex indices of the triangles.
+
+    Returns:
+        The (n_v, 3) float64 denoised positions, in the same vertex order.
+    """
+    structure = MeshStructure(triangles, len(vertices))
+    g, phi = mesh_features(vertices, triangles, structure)
+    with torch.no_grad():
+        out = model(
+            torch.as_tensor(np.asarray(vertices), dtype=torch.float64),
+            structure,
+            torch.from_numpy(g),
+            torch.from_numpy(phi),
+        )
+    return out.numpy()
+
+
+# ----------------------------------------------------------------------------- model files
+def save_filter(path: Path, model: LearnedNormalFilter, record: dict) -> Path:
+    """Write MODEL, a data-only :mod:`ggconv.serialization` file of a trained filter.
+
+    Args:
+        path: the file to write (atomically).
+        model: the trained network.
+        record: what trained it (meshes, options, command, commit), stored with the weights.
+
+    Returns:
+        ``path``.
+    """
+    from ..serialization import save_state
+
+    state = {"state_dict": model.state_dict(), "config": asdict(model.config), "record": record}
+    return save_state(path, state, MODEL_KIND)
+
+
+def load_filter(path) -> tuple[LearnedNormalFilter, dict]:
+    """The trained filter in ``path`` (:func:`save_filter`) and its record, read as data only.
+
+    The configuration is validated and the weights' shapes compared with the network it describes
+    before the network is built (a file cannot make ggconv allocate more than it holds).
+
+    Args:
+        path (str | pathlib.Path): the model file, or "default" for :data:`DEFAULT_MODEL`.
+
+    Returns:
+        ``(model, record)``.
+
+    Raises:
+        GGConvError: the file is missing, foreign, damaged or inconsistent.
+    """
+    from ..serialization import load_state
+
+    path = DEFAULT_MODEL if str(path) == "default" else Path(path)
+    if not path.is_file():
+        raise GGConvError(f"{path}: no such model file")
+    state = load_state(path, MODEL_KIND, what=_MODEL_FILE, remedy=_RETRAIN)
+    try:
+        config = LearnedFilterConfig(**state["config"])
+        config.validate()
+        if config.rounds > 1000 or config.K > 1000 or config.vertex_iterations > 1000:
+            raise ValueError("its rounds or iterations exceed 1000")
+        with torch.device("meta"):
+            expected = {k: tuple(v.shape) for k, v in LearnedNormalFilter(config).state_dict().items()}
+        weights = state["state_dict"]
+        if {k: tuple(v.shape) for k, v in weights.items()} != expected:
+            raise ValueError("its weights are not those of the network its configuration describes")
+        if not all(torch.isfinite(v).all() for v in weights.values()):
+            raise ValueError("its weights are not finite")
+        record = dict(state.get("record") or {})
+    except (KeyError, TypeError, ValueError, AttributeError, GGConvError) as exc:
+        raise GGConvError(f"{path}: not {_MODEL_FILE} ({exc})") from None
+    model = LearnedNormalFilter(config)
+    model.load_state_dict(weights)
+    return model, record
+
+
+__all__ = [
+    "DEFAULT_MODEL",
+    "MODEL_KIND",
+    "load_filter",
+    "save_filter",
+    "FACE_FEATURES",
+    "GLOBAL_FEATURES",
+    "FilterTrainConfig",
+    "LearnedFilterConfig",
+    "LearnedNormalFilter",
+    "MeshStructure",
+    "apply_learned_filter",
+    "eggc_energy",
+    "eggc_step",
+    "mesh_features",
+    "noise_pair_positions",
+    "train_learned_filter",
+]
