@@ -209,3 +209,19 @@ def test_denoise_train_refuses_impossible_options(tmp_path, capsys, argv, messag
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and message in err[0], err
     assert not model.exists()
+
+
+def test_training_resumes_bit_for_bit(tmp_path):
+    sphere = load_mesh("builtin:sphere")
+
+    def run(steps, resume=False):
+        config = FilterTrainConfig(steps=steps, seed=3, impulsive=0.5)
+        out = train_learned_filter([sphere], SMALL, config, out_dir=tmp_path, resume=resume, progress=False)
+        return out["model"].state_dict()
+
+    whole = run(4)
+    (tmp_path / "checkpoint.safetensors").unlink()
+    run(2)
+    resumed = run(4, resume=True)
+    for name in whole:
+        assert torch.equal(whole[name], resumed[name]), name

@@ -223,12 +223,16 @@ class LearnedNormalFilter(torch.nn.Module):
     * the renormalized normals drive :func:`vertex_update_t`.
 
     ``σ_r = exp(δ_r·g)``; ``g`` the global features (bias, level, spread), ``φ_f`` the per-face ones
-    (:func:`mesh_features`). The finish: ``finish_pairs`` Taubin steps with ``λ = 0.5 s``,
-    ``μ = 0.53 s``, ``s = sigmoid(κ·g)``. At initialization every round is the fixed filter's
-    (p ≈ 1.05, λ 3, a weak range weight) and the finish is light.
+    (:func:`mesh_features`). Then the range stage: one more round (its own p, σ, λ) repeated
+    ``range_rounds`` times, each repeat blended in by ``s = sigmoid(gate·g)``
+    (``x <- x + s (round(x) - x)``; skipped below :data:`GATE_OFF`). The finish:
+    ``finish_pairs`` Taubin pairs with ``λ = 0.5 t``, ``μ = 0.53 t``, ``t = sigmoid(κ·g)``. At
+    initialization the weights are the fixed filter's rule made smooth: p from 1.01 (spread 0.1)
+    to 1.8 (spread 0.4), λ 3, no range weight in the rounds; the range stage (σ 0.2, λ 1) on where
+    the spread is small for the noise level; the finish stronger as the spread grows.
 
     Args:
-        config: the shape (rounds, K, vertex iterations, finish pairs, ε).
+        config: the shape (rounds, K, vertex iterations, range stage, finish pairs, ε).
     """
 
     def __init__(self, config: LearnedFilterConfig | None = None):
@@ -256,6 +260,7 @@ class LearnedNormalFilter(torch.nn.Module):
         # the range stage where the pre-filtered spread is small for the noise level
         # (piecewise-flat shapes), the finish light
         self.gate = torch.nn.Parameter(torch.tensor([[3.0, 8.0, -20.0]], dtype=torch.float64))
+        # the finish where the range stage is off, stronger where the spread is large
         self.kappa = torch.nn.Parameter(torch.tensor([[-6.0, 0.0, 20.0]], dtype=torch.float64))
 
     def round_parameters(self, g: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -364,6 +369,42 @@ def noise_pair_positions(
     return v + nu[:, None] * vertex_normals(v, triangles)
 
 
+def noise2noise_terms(out, noisy, target, mesh: MeshStructure) -> dict[str, torch.Tensor]:
+    """The three terms of the Noise2Noise loss (docs/paper.md#learned-filter), each unbiased.
+
+    ``position``: ``mean_v |x̂_v - t_v|² / h²``; ``edges``: the error's differences across the
+    edges, ``mean_(i,j) |e_i - e_j|² / h²``; ``normals``: ``mean_f |N_f(x̂) - N_f(t)|² / |N_f(Ṽ)|²``
+    with ``N_f`` the area-weighted normal (:func:`area_normals_t`), bilinear in the positions, and
+    ``Ṽ`` the input copy. ``h`` is the input copy's mean edge length. The weights depend on the
+    input only, so with target noise of zero mean, independent of the input's, each term's
+    expectation is the clean target's plus a constant.
+
+    Args:
+        out: (n_v, 3) the filter's output for ``noisy``.
+        noisy: (n_v, 3) the input copy Ṽ.
+        target: (n_v, 3) the target (a second noisy copy, or the clean mesh).
+        mesh: the connectivity.
+
+    Returns:
+        ``{"position", "edges", "normals"}``, 0-dim tensors differentiable in ``out``.
+    """
+    e, t = mesh.edges, mesh.triangles
+    h2 = (noisy[e[:, 0]] - noisy[e[:, 1]]).norm(dim=1).mean() ** 2
+    error = out - target
+    scale = area_normals_t(noisy, t).pow(2).sum(1).clamp_min(1e-12 * h2**2)
+    return {
+        "position": error.pow(2).sum(1).mean() / h2,
+        "edges": (error[e[:, 0]] - error[e[:, 1]]).pow(2).sum(1).mean() / h2,
+        "normals": ((area_normals_t(out, t) - area_normals_t(target, t)).pow(2).sum(1) / scale).mean(),
+    }
+
+
+def mean_angle(out, clean, triangles) -> torch.Tensor:
+    """MAD in radians between the faces of ``out`` and ``clean``, differentiable (the supervised loss)."""
+    a, b = area_normals_t(out, triangles), area_normals_t(clean, triangles)
+    return torch.atan2(_norm(torch.linalg.cross(a, b)), (a * b).sum(1)).mean()
+
+
 class _Counter:
     """The step counter the loss function reads, kept in the checkpoint for a bit-exact resume."""
 
@@ -441,23 +482,17 @@ def train_learned_filter(
         noisy = noise_pair_positions(v, tri, edges, level, kind, rng)
         target = noise_pair_positions(v, tri, edges, level, kind, rng) if train.target == "noisy" else v
         g, phi = mesh_features(noisy, tri, structure)
-        h2 = mean_edge_length(noisy, edges) ** 2  # a scale only, from the input copy
         out = model(
             torch.as_tensor(noisy, dtype=dtype), structure, torch.from_numpy(g), torch.from_numpy(phi)
         )
-        error = out.double() - torch.from_numpy(target)
-        position = error.pow(2).sum(1).mean() / h2
-        e = structure.edges
-        gradient = (error[e[:, 0]] - error[e[:, 1]]).pow(2).sum(1).mean() / h2
-        t = structure.triangles
-        target_t = torch.from_numpy(target)
-        normal = (area_normals_t(out.double(), t) - area_normals_t(target_t, t)).pow(2).sum(1).mean() / h2**2
-        loss = position + train.edge_weight * gradient + train.normal_weight * normal
-        terms = {
-            k: float(v.detach())
-            for k, v in (("position", position), ("edges", gradient), ("normals", normal))
-        }
-        return loss, {"loss": float(loss.detach()), **terms}
+        if train.target == "clean":  # supervised: MAD itself (radians), which needs the clean mesh
+            loss = mean_angle(out.double(), torch.from_numpy(target), structure.triangles)
+            return loss, {"loss": float(loss.detach())}
+        terms = noise2noise_terms(out.double(), torch.from_numpy(noisy), torch.from_numpy(target), structure)
+        # over level²: each step's loss O(1) whatever its noise (a weight known to the sampler)
+        weights = {"position": 1.0, "edges": train.edge_weight, "normals": train.normal_weight}
+        loss = sum(weights[k] * terms[k] for k in terms) / max(level, 0.05) ** 2
+        return loss, {"loss": float(loss.detach()), **{k: float(v.detach()) for k, v in terms.items()}}
 
     def after(step, loss, terms, seconds):
         counter.step = step
@@ -476,7 +511,12 @@ def train_learned_filter(
         checkpoint_name=checkpoint_name,
         description="denoise-train (learned filter)",
         progress=progress,
-        config={"filter": asdict(config), "train": asdict(train), "meshes": [m.name for m in meshes]},
+        # the steps may grow on resume; everything else must match
+        config={
+            "filter": asdict(config),
+            "train": {k: v for k, v in asdict(train).items() if k != "steps"},
+            "meshes": [m.name for m in meshes],
+        },
         after_step=after,
         extra_state={"counter": counter},
         fused=False,

@@ -41,7 +41,7 @@ class LearnedFilterConfig:
             guidance within the round), not only from the round's starting normals.
     """
 
-    # the shape that fits 60 s at 556k vertices (benchmarks/results/learned-filter.md)
+    # sized for 5 s on dmp-dragon and 60 s at 556k vertices (benchmarks/results/learned-denoise-speed.md)
     rounds: int = 10
     K: int = 5
     vertex_iterations: int = 10
@@ -81,21 +81,22 @@ class FilterTrainConfig:
         levels: ``(LO, HI)``, the range of the uniform noise levels of the pairs.
         impulsive: the share of pairs with impulsive noise, in [0, 1].
         target: "noisy" (Noise2Noise: a second independent noisy copy, no clean mesh in the loss)
-            or "clean" (the supervised variant: the training mesh itself).
+            or "clean" (the supervised variant: MAD against the training mesh itself).
         edge_weight: the weight of the edge term (the error's differences across the edges; a
             linear map of it, so Noise2Noise stays unbiased), >= 0.
-        normal_weight: the weight of the normal term (the area-weighted face normals' error; the
-            target's are unbiased, docs/paper.md#learned-filter), >= 0.
+        normal_weight: the weight of the normal term (each face's area-weighted normal error over
+            its input area; unbiased, docs/paper.md#learned-filter), >= 0.
         seed: the seed of the pairs (step s draws from ``default_rng([seed, s])``).
     """
 
-    steps: int = 600
-    lr: float = 0.03
+    # chosen on the tuning set among the losses and rates of benchmarks/results/learned-denoise.md
+    steps: int = 300
+    lr: float = 0.01
     levels: tuple[float, float] = (0.1, 0.7)
     impulsive: float = 0.2
     target: str = "noisy"
-    edge_weight: float = 10.0
-    normal_weight: float = 0.0
+    edge_weight: float = 0.0
+    normal_weight: float = 1.0
     seed: int = 0
 
     def validate(self) -> None:
