@@ -33,8 +33,8 @@ DATA = ROOT.parent / "shared" / "meshes" / "denoise"
 #: MeshLab's grids (the best of each per folder, by MAD against the clean mesh)
 TWOSTEP_GRID = [
     {"stepsmoothnum": s, "normalthr": a, "stepnormalnum": 20, "stepfitnum": 20}
-    for s in (1, 3, 6, 10)
-    for a in (30.0, 60.0)
+    for s in (1, 3, 6, 10, 20)
+    for a in (30.0, 60.0, 90.0)
 ]
 HC_GRID = (1, 2, 3, 5, 10)
 
@@ -182,7 +182,7 @@ def main() -> None:
             f"{record.get('commit', '?')} ({record.get('steps', '?')} steps, {record.get('seconds', 0):.0f} s, "
             f"target {record.get('train', {}).get('target', '?')}) on {', '.join(record.get('meshes', []))}. "
             "MeshLab's columns are the best of a grid by MAD against the clean mesh (TwoStep: smoothing steps "
-            "1/3/6/10 x normal threshold 30°/60°; HC-Laplacian applied 1/2/3/5/10 times): they favour MeshLab. "
+            "1/3/6/10/20 x normal threshold 30°/60°/90°; HC-Laplacian applied 1/2/3/5/10 times): they favour MeshLab. "
             "MAD in degrees.",
             "",
             *lines,

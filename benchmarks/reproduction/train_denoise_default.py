@@ -1,6 +1,7 @@
 """Train the learned denoiser shipped in the package (``ggconv denoise NOISY --method learned``).
 
     python benchmarks/reproduction/train_denoise_default.py [--steps 300] [--target noisy] [--out PATH]
+        [--resume] [--check-only]
 
 ``ggconv denoise-train``'s learned filter with its defaults (Noise2Noise: each step a pair of
 independent noisy copies (58) of one training mesh, levels uniform in 0.1:0.7, 20% impulsive) on
@@ -55,7 +56,19 @@ def main():
     parser.add_argument("--target", choices=("noisy", "clean"), default="noisy")
     parser.add_argument("--out", type=Path, default=DEFAULT_MODEL)
     parser.add_argument("--resume", action="store_true", help="continue from the checkpoint beside --out")
+    parser.add_argument(
+        "--check-only",
+        action="store_true",
+        help="no training: recompute the record's check MAD of the model in --out (after a change of inference)",
+    )
     args = parser.parse_args()
+    if args.check_only:
+        model, record = load_filter(args.out)
+        record["check"] = check_mad(model)
+        save_filter(args.out, model, record)
+        write_json(args.out.with_suffix(".json"), record)
+        print(f"{args.out}: {CHECK_FOLDER} MAD {record['check']['MAD']:.4f}")
+        return
     missing = [m for m in TRAINING_MESHES if not (MESHES / m).exists()]
     if missing:
         sys.exit(f"error: training meshes not found in {MESHES}: {', '.join(missing)}")

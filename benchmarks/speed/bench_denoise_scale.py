@@ -28,10 +28,14 @@ ROOT = Path(__file__).resolve().parents[2]
 MESHES = ROOT.parent / "shared" / "meshes"
 
 
-def command(noisy: Path, clean: Path, method: str, work: Path) -> dict:
+def command(noisy: Path, clean_vertices, method: str, work: Path) -> dict:
+    """The command a user runs (no --clean: the scores are computed here, from denoised.obj)."""
+    from ggconv.mesh import load_mesh
+    from ggconv.metrics import mad
+
     out = work / f"out-{noisy.stem}-{method}"
     peak = work / "peak.txt"
-    cmd = [sys.executable, "-m", "ggconv", "denoise", str(noisy), "--method", method, "--clean", str(clean)]
+    cmd = [sys.executable, "-m", "ggconv", "denoise", str(noisy), "--method", method]
     t = time.perf_counter()
     proc = subprocess.run(
         ["/usr/bin/time", "-f", "%M", "-o", str(peak), *cmd, "--no-pictures", "--quiet", "--out", str(out)],
@@ -42,12 +46,14 @@ def command(noisy: Path, clean: Path, method: str, work: Path) -> dict:
     if proc.returncode:
         raise SystemExit(f"error: {' '.join(cmd)} failed: {proc.stderr.strip()[-500:]}")
     record = json.loads((out / "metrics.json").read_text())
+    result = load_mesh(out / "denoised.obj", normalize=False)
+    noisy_v = load_mesh(noisy, normalize=False)
     return {
         "seconds": seconds,
         "method_seconds": record["seconds"],
         "peak_gib": float(peak.read_text().split()[-1]) / 2**20,
-        "MAD": record["MAD"],
-        "MAD_noisy": record["MAD_noisy"],
+        "MAD": mad(result.vertices, clean_vertices, result.triangles),
+        "MAD_noisy": mad(noisy_v.vertices, clean_vertices, noisy_v.triangles),
     }
 
 
@@ -114,9 +120,9 @@ def main() -> None:
             mesh = load_mesh(noisy, normalize=False)
             clean_v = load_mesh(clean, normalize=False).vertices
             row = {"case": name, "n_v": mesh.n_vertices}
-            row["learned"] = command(noisy, clean, "learned", work)
+            row["learned"] = command(noisy, clean_v, "learned", work)
             if args.fixed:
-                row["fixed"] = command(noisy, clean, "eggc-normals", work)
+                row["fixed"] = command(noisy, clean_v, "eggc-normals", work)
             try:
                 row.update(meshlab(noisy, clean_v, mesh.triangles))
             except ImportError:
