@@ -62,6 +62,17 @@ def examples(out: Path) -> list[tuple[str, str, str | None]]:
             None,
         ),
         (
+            "denoise-learned",
+            f"ggconv denoise {o}/scans/blob.obj --method learned --clean builtin:blob "
+            f"--out {o}/denoise-learned --overwrite",
+            None,
+        ),
+        (
+            "denoise-train-learned",
+            f"ggconv denoise-train builtin:box builtin:torus --steps 20 --model {o}/filter.safetensors",
+            None,
+        ),
+        (
             "denoise-train",
             f"ggconv denoise-train builtin:sphere builtin:torus --copies 20 --levels 0.1:0.5 "
             f"--epochs 10 --model {o}/denoiser.safetensors",

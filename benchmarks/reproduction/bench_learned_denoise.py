@@ -181,7 +181,13 @@ def main() -> None:
             f"The learned filter: `{learned.path.name}`, trained by `{record.get('command', '?')}` at commit "
             f"{record.get('commit', '?')} ({record.get('steps', '?')} steps, {record.get('seconds', 0):.0f} s, "
             f"target {record.get('train', {}).get('target', '?')}) on {', '.join(record.get('meshes', []))}. "
-            "MeshLab's columns are the best of a grid by MAD against the clean mesh (TwoStep: smoothing steps "
+            + (
+                f"The supervised column: `{supervised.path.name}`, trained by `{supervised.record.get('command', '?')}` "
+                f"({supervised.record.get('steps', '?')} steps, {supervised.record.get('seconds', 0):.0f} s). "
+                if supervised is not None
+                else ""
+            )
+            + "MeshLab's columns are the best of a grid by MAD against the clean mesh (TwoStep: smoothing steps "
             "1/3/6/10/20 x normal threshold 30°/60°/90°; HC-Laplacian applied 1/2/3/5/10 times): they favour MeshLab. "
             "MAD in degrees.",
             "",

@@ -290,11 +290,9 @@ class LearnedNormalFilter(torch.nn.Module):
         a_length = length / length.mean().clamp_min(1e-30)
         diff_sq = (n0[pairs[:, 0]] - n0[pairs[:, 1]]).pow(2).sum(1)
         eps = cfg.eps * diff_sq.detach().sqrt().mean() + 1e-12
+        w = normalized_dual_weights(a_length * torch.exp(-diff_sq / (2 * sigma**2)), pairs, mesh.n_faces)
         n = n0
-        for k in range(cfg.K):
-            if k == 0 or cfg.range_each_iteration:  # the range weights of the current iterate
-                d = diff_sq if k == 0 else (_unit(n)[pairs[:, 0]] - _unit(n)[pairs[:, 1]]).pow(2).sum(1)
-                w = normalized_dual_weights(a_length * torch.exp(-d / (2 * sigma**2)), pairs, mesh.n_faces)
+        for _ in range(cfg.K):
             n = eggc_step(n, n0, w, lam, p, eps**2, pairs)
         return vertex_update_t(x, _unit(n), mesh, cfg.vertex_iterations)
 
@@ -619,19 +617,26 @@ def load_filter(path) -> tuple[LearnedNormalFilter, dict]:
 
 __all__ = [
     "DEFAULT_MODEL",
-    "MODEL_KIND",
-    "load_filter",
-    "save_filter",
     "FACE_FEATURES",
+    "GATE_OFF",
     "GLOBAL_FEATURES",
+    "MODEL_KIND",
     "FilterTrainConfig",
     "LearnedFilterConfig",
     "LearnedNormalFilter",
     "MeshStructure",
     "apply_learned_filter",
+    "area_normals_t",
     "eggc_energy",
     "eggc_step",
+    "face_normals_t",
+    "load_filter",
+    "mean_angle",
     "mesh_features",
+    "noise2noise_terms",
     "noise_pair_positions",
+    "normalized_dual_weights",
+    "save_filter",
     "train_learned_filter",
+    "vertex_update_t",
 ]

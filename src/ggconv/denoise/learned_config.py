@@ -37,8 +37,6 @@ class LearnedFilterConfig:
         range_grad: the repeats (the last ones) that training backpropagates through, >= 1.
         finish_pairs: the Taubin pairs (λ, μ steps) of the learned finish, >= 0.
         eps: the E-GGC guard ε > 0 as a fraction of the normals' mean difference over the dual edges.
-        range_each_iteration: recompute the range weights from every E-GGC iterate (a rolling
-            guidance within the round), not only from the round's starting normals.
     """
 
     # sized for 5 s on dmp-dragon and 60 s at 556k vertices (benchmarks/results/learned-denoise-speed.md)
@@ -49,7 +47,6 @@ class LearnedFilterConfig:
     range_grad: int = 4
     finish_pairs: int = 40
     eps: float = 1e-3
-    range_each_iteration: bool = False
 
     def validate(self) -> None:
         """Check every option against its range.
