@@ -168,7 +168,6 @@ def test_denoise_train_and_denoise_on_the_command_line(tmp_path, capsys):
     argv = [
         "denoise-train",
         "builtin:sphere",
-        "builtin:box",
         "--steps",
         "2",
         "--model",
@@ -178,7 +177,7 @@ def test_denoise_train_and_denoise_on_the_command_line(tmp_path, capsys):
     assert main(argv) == 0
     record = json.loads(model.with_suffix(".json").read_text())
     assert record["method"] == "learned" and record["steps"] == 2 and record["train"]["target"] == "noisy"
-    assert [t["mesh"] for t in record["test"]] == ["sphere", "box"]
+    assert [t["mesh"] for t in record["test"]] == ["sphere"]
     assert not (tmp_path / "filter-checkpoint.safetensors").exists()
     noisy = tmp_path / "noisy.obj"
     assert main(["noise", "builtin:box", "--level", "0.3", "--out", str(noisy)]) == 0

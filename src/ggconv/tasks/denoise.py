@@ -30,6 +30,7 @@ from ..denoise.ggnn import (
     train_multiple,
 )
 from ..denoise.learned import (
+    DEFAULT_MODEL,
     FilterTrainConfig,
     LearnedFilterConfig,
     LearnedNormalFilter,
@@ -275,8 +276,6 @@ def load_learned(path="default") -> LearnedDenoiser:
     Raises:
         GGConvError: the file is not a learned filter of ``denoise-train``.
     """
-    from ..denoise.learned import DEFAULT_MODEL
-
     network, record = load_filter(path)
     return LearnedDenoiser(network, record, DEFAULT_MODEL if str(path) == "default" else Path(path))
 
