@@ -103,7 +103,7 @@ def test_noise2noise_loss_reads_no_clean_position(monkeypatch):
 
     def train(source):
         served = iter(copies)
-        monkeypatch.setattr(learned, "noise_pair_positions", lambda *args: next(served))
+        monkeypatch.setattr(learned, "add_noise", lambda *args: next(served))
         config = FilterTrainConfig(steps=3, seed=0)
         return train_learned_filter([source], SMALL, config, progress=False)["model"].state_dict()
 

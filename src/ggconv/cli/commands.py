@@ -1096,11 +1096,19 @@ def _denoise_train(args) -> int:
     return _ggnn_train(args)
 
 
+def _training_meshes(args) -> tuple[list, list]:
+    """``denoise-train``'s inputs: MODEL checked writable, then the CLEAN sources and their meshes."""
+    from ..tasks._output import check_model_path, clean_sources
+
+    check_model_path(args.model)
+    sources = clean_sources(args.clean)
+    return sources, [_surface(source, _DENOISE_NEEDS_FACES) for source in sources]
+
+
 def _filter_train(args) -> int:
     from dataclasses import replace
 
     from ..denoise.learned_config import FilterTrainConfig
-    from ..tasks._output import check_model_path, clean_sources
     from ..tasks.denoise import run_filter_train
 
     given = {"steps": args.steps, "lr": args.lr, "impulsive": args.impulsive, "target": args.target}
@@ -1108,9 +1116,7 @@ def _filter_train(args) -> int:
         given["levels"] = _parse_levels(args.levels)
     config = replace(FilterTrainConfig(seed=args.seed), **{k: v for k, v in given.items() if v is not None})
     config.validate()  # before any mesh is read
-    check_model_path(args.model)
-    sources = clean_sources(args.clean)
-    meshes = [_surface(source, _DENOISE_NEEDS_FACES) for source in sources]
+    sources, meshes = _training_meshes(args)
     trained = run_filter_train(
         meshes, config, args.model, sources=sources, resume=args.resume, progress=not args.quiet
     )
@@ -1131,7 +1137,6 @@ def _filter_train(args) -> int:
 def _ggnn_train(args) -> int:
     from dataclasses import replace
 
-    from ..tasks._output import check_model_path, clean_sources
     from ..tasks.denoise import DenoiseTrainConfig, run_denoise_train
 
     given = {"copies": args.copies, "test_copies": args.test_copies}
@@ -1144,9 +1149,7 @@ def _ggnn_train(args) -> int:
         **{k: v for k, v in given.items() if v is not None},
     )
     config.validate()  # before any mesh is read
-    check_model_path(args.model)
-    sources = clean_sources(args.clean)
-    meshes = [_surface(source, _DENOISE_NEEDS_FACES) for source in sources]
+    sources, meshes = _training_meshes(args)
     trained = run_denoise_train(meshes, config, args.model, sources=sources, progress=not args.quiet)
     path, record = trained.record_path, trained.record
     lo, hi = config.levels

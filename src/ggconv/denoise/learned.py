@@ -15,7 +15,7 @@ variant). Docs/paper.md#learned-filter.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -25,8 +25,9 @@ import torch
 
 from .. import training
 from ..errors import GGConvError
-from ..mesh.geometry import face_areas, face_normals, vertex_normals
+from ..mesh.geometry import face_areas, face_normals
 from ..operators import edge_adjacent_faces
+from ..serialization import load_state, save_state
 from .learned_config import (
     DEFAULT_MODEL,
     FACE_FEATURES,
@@ -35,8 +36,8 @@ from .learned_config import (
     FilterTrainConfig,
     LearnedFilterConfig,
 )
-from .noise import mean_edge_length
-from .normal_filter import triangle_edges
+from .noise import add_noise, estimate_noise_level
+from .normal_filter import spread_of_normals, triangle_edges
 
 #: the range stage's strength below which it is skipped (in training too: no gradient reopens it there)
 GATE_OFF = 0.01
@@ -181,9 +182,6 @@ def mesh_features(
     Returns:
         ``(g, phi)``: the (3,) global and the (n_t, 2) per-face features, float64.
     """
-    from .noise import estimate_noise_level
-    from .normal_filter import spread_of_normals
-
     v = np.asarray(vertices, dtype=np.float64)
     noisy = face_normals(v, triangles)
     pairs = mesh.pairs
@@ -328,7 +326,6 @@ class LearnedNormalFilter(torch.nn.Module):
                 with torch.set_grad_enabled(
                     torch.is_grad_enabled() and i >= cfg.range_rounds - cfg.range_grad
                 ):
-                    x = x.detach() if not torch.is_grad_enabled() else x
                     x = x + gate * (round_of(x, cfg.rounds) - x)
         if cfg.finish_pairs:
             s = params["finish"]
@@ -342,31 +339,6 @@ class LearnedNormalFilter(torch.nn.Module):
 
 
 # ----------------------------------------------------------------------------- noise for training
-def noise_pair_positions(
-    vertices: np.ndarray,
-    triangles: np.ndarray,
-    edges: np.ndarray,
-    level: float,
-    kind: str,
-    rng: np.random.Generator,
-) -> np.ndarray:
-    """One noisy copy (58) of ``vertices``: Gaussian along the normals, or impulsive.
-
-    ``gaussian``: every vertex moves ``ν n``, ``ν ~ N(0, (level h)²)``. ``impulsive``: a random
-    10% of the vertices move ``ν n`` with ``ν ~ N(0, (level h / sqrt(0.1))²)`` (the same power
-    in all; docs/paper.md#noise).
-
-    Returns:
-        (n_v, 3) float64 noisy positions.
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    sigma = level * mean_edge_length(v, edges)
-    nu = np.asarray(rng.standard_normal(v.shape[0])) * sigma
-    if kind == "impulsive":
-        nu = np.where(np.asarray(rng.random(v.shape[0])) < 0.1, nu / math.sqrt(0.1), 0.0)
-    return v + nu[:, None] * vertex_normals(v, triangles)
-
-
 def noise2noise_terms(out, noisy, target, mesh: MeshStructure) -> dict[str, torch.Tensor]:
     """The three terms of the Noise2Noise loss (docs/paper.md#learned-filter), each unbiased.
 
@@ -426,7 +398,6 @@ def train_learned_filter(
     resume: bool = False,
     progress: bool = True,
     dtype: torch.dtype = torch.float32,
-    log: Callable[[int, float], None] | None = None,
 ) -> dict[str, Any]:
     """Train :class:`LearnedNormalFilter` on noisy pairs of ``meshes`` (Noise2Noise or supervised).
 
@@ -447,7 +418,6 @@ def train_learned_filter(
         resume: continue from its checkpoint (default False).
         progress: show a progress bar (default True).
         dtype: the training's float type (default float32).
-        log: called with (step, loss) after each step (default None).
 
     Returns:
         ``{"model", "seconds", "steps", "interrupted", "history"}``.
@@ -477,8 +447,8 @@ def train_learned_filter(
         rng = np.random.default_rng([train.seed, s])
         level = float(rng.uniform(lo, hi))
         kind = "impulsive" if rng.random() < train.impulsive else "gaussian"
-        noisy = noise_pair_positions(v, tri, edges, level, kind, rng)
-        target = noise_pair_positions(v, tri, edges, level, kind, rng) if train.target == "noisy" else v
+        noisy = add_noise(v, tri, edges, level, rng, kind)
+        target = add_noise(v, tri, edges, level, rng, kind) if train.target == "noisy" else v
         g, phi = mesh_features(noisy, tri, structure)
         out = model(
             torch.as_tensor(noisy, dtype=dtype), structure, torch.from_numpy(g), torch.from_numpy(phi)
@@ -494,8 +464,6 @@ def train_learned_filter(
 
     def after(step, loss, terms, seconds):
         counter.step = step
-        if log is not None:
-            log(step, loss)
         return {"step": step, **terms} if step % 25 == 0 or step == train.steps else None
 
     result = training.train(
@@ -568,8 +536,6 @@ def save_filter(path: Path, model: LearnedNormalFilter, record: dict) -> Path:
     Returns:
         ``path``.
     """
-    from ..serialization import save_state
-
     state = {"state_dict": model.state_dict(), "config": asdict(model.config), "record": record}
     return save_state(path, state, MODEL_KIND)
 
@@ -589,8 +555,6 @@ def load_filter(path) -> tuple[LearnedNormalFilter, dict]:
     Raises:
         GGConvError: the file is missing, foreign, damaged or inconsistent.
     """
-    from ..serialization import load_state
-
     path = DEFAULT_MODEL if str(path) == "default" else Path(path)
     if not path.is_file():
         raise GGConvError(f"{path}: no such model file")
@@ -634,7 +598,6 @@ __all__ = [
     "mean_angle",
     "mesh_features",
     "noise2noise_terms",
-    "noise_pair_positions",
     "normalized_dual_weights",
     "save_filter",
     "train_learned_filter",

@@ -16,7 +16,6 @@ GLOBAL_FEATURES = ("bias", "level", "spread")
 #: the per-face features: the spread of the pre-filtered normals over the face's dual neighbours,
 #: and the angle between the noisy and the pre-filtered normal (large at impulsive outliers)
 FACE_FEATURES = ("local_spread", "residual")
-NOISE_KINDS = ("gaussian", "impulsive")
 TARGETS = ("noisy", "clean")
 #: the model ``ggconv denoise`` uses (``--method learned`` without ``--model``), shipped in the
 #: package (data only) with its record (the command and commit that trained it) beside it

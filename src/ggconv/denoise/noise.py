@@ -13,6 +13,10 @@ import scipy.sparse as sp
 from ..errors import GGConvError
 from ..mesh.geometry import vertex_normals
 
+NOISE_KINDS = ("gaussian", "impulsive")
+#: the share of the vertices impulsive noise moves
+IMPULSIVE_SHARE = 0.1
+
 
 def mean_edge_length(vertices: np.ndarray, edges: np.ndarray) -> float:
     """The mean length of ``edges``, the ``h`` of the noise model (docs/paper.md#noise).
@@ -35,12 +39,14 @@ def add_noise(
     edges: np.ndarray,
     level: float,
     rng: np.random.Generator | int | None = 0,
+    kind: str = "gaussian",
 ) -> np.ndarray:
     """The degradation model (58): ``Ṽ = V + ν n``, ``ν_i ~ N(0, (level × mean edge)²)``.
 
     One Gaussian scalar per vertex along its unit (area-weighted) normal, as in the denoising
     literature (BASELINES.md); ``σ = level × h`` with ``h`` the mean length of ``edges``
-    (docs/paper.md#noise). Same vertex order; the faces are untouched.
+    (docs/paper.md#noise). ``kind="impulsive"``: only a random 10% of the vertices move, with
+    ``σ / sqrt(0.1)`` (the same power). Same vertex order; the faces are untouched.
 
     Args:
         vertices: (n_v, 3) clean vertex positions (normalized frame).
@@ -48,19 +54,26 @@ def add_noise(
         edges: (E, 2) vertex index pairs of the edges (for ``h``).
         level: the noise level G >= 0.
         rng: a generator, used as it is, or the seed of a new one (default 0).
+        kind: "gaussian" (the default) or "impulsive".
 
     Returns:
         The (n_v, 3) float64 noisy positions ``Ṽ``.
 
     Raises:
-        GGConvError: ``level`` is negative (or NaN).
+        GGConvError: ``level`` is negative (or NaN), or ``kind`` is unknown.
     """
     if not level >= 0:
         raise GGConvError(f"the noise level must be >= 0, got {level}")
+    if kind not in NOISE_KINDS:
+        raise GGConvError(f"unknown noise kind {kind!r}; choose one of {', '.join(NOISE_KINDS)}")
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     v = np.asarray(vertices, dtype=np.float64)
     sigma = level * mean_edge_length(v, edges)
-    return v + np.asarray(rng.standard_normal(v.shape[0]))[:, None] * sigma * vertex_normals(v, triangles)
+    scale = np.asarray(rng.standard_normal(v.shape[0]))[:, None] * sigma
+    if kind == "impulsive":
+        hit = np.asarray(rng.random(v.shape[0]))[:, None] < IMPULSIVE_SHARE
+        scale = np.where(hit, scale / np.sqrt(IMPULSIVE_SHARE), 0.0)
+    return v + scale * vertex_normals(v, triangles)
 
 
 def noise_mesh(mesh, level: float, seed: int | np.random.Generator = 0) -> np.ndarray:
