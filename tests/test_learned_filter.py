@@ -96,6 +96,25 @@ def test_a_few_steps_on_a_noisy_sphere_lower_mad_on_an_unseen_cube():
     assert after < metrics.mad(untrained, box.vertices, box.triangles)
 
 
+def test_every_round_learns_through_an_open_range_stage():
+    """The range stage's untracked repeats pass the gradient on: the first round still gets one."""
+    box = cube(2)
+    noisy = noise_mesh(box, 0.3, seed=1)
+    s = MeshStructure(box.triangles, box.n_vertices)
+    g, phi = mesh_features(noisy, box.triangles, s)
+    model = LearnedNormalFilter(SMALL)
+    assert float(model.round_parameters(torch.from_numpy(g))["gate"]) > learned.GATE_OFF
+    out = model(torch.from_numpy(noisy), s, torch.from_numpy(g), torch.from_numpy(phi))
+    learned.mean_angle(out, torch.from_numpy(box.vertices), s.triangles).backward()
+    assert model.beta.grad[0].abs().sum() > 0 and model.alpha.grad[0].abs().sum() > 0
+    with torch.no_grad():  # and the untracked repeats' values are those of the tracked ones
+        tracked = LearnedNormalFilter(SMALL)
+        tracked.config = LearnedFilterConfig(**{**vars(SMALL), "range_grad": SMALL.range_rounds})
+        x = torch.from_numpy(noisy)
+        same = tracked(x, s, torch.from_numpy(g), torch.from_numpy(phi))
+        assert torch.equal(model(x, s, torch.from_numpy(g), torch.from_numpy(phi)), same)
+
+
 def test_noise2noise_loss_reads_no_clean_position(monkeypatch):
     """With target "noisy" the clean positions only make the copies: NaN ones change nothing."""
     mesh = load_mesh("builtin:sphere")

@@ -306,7 +306,8 @@ class LearnedNormalFilter(torch.nn.Module):
 
         Returns:
             (n_v, 3) positions, differentiable in the parameters (through the range stage's last
-                ``config.range_grad`` repeats only).
+                ``config.range_grad`` repeats; the earlier ones pass the gradient on as the
+                identity).
         """
         cfg = self.config
         dtype = x.dtype
@@ -322,11 +323,16 @@ class LearnedNormalFilter(torch.nn.Module):
             x = round_of(x, r)
         gate = params["gate"]
         if cfg.range_rounds and float(gate.detach()) > GATE_OFF:
-            for i in range(cfg.range_rounds):
-                with torch.set_grad_enabled(
-                    torch.is_grad_enabled() and i >= cfg.range_rounds - cfg.range_grad
-                ):
-                    x = x + gate * (round_of(x, cfg.rounds) - x)
+            untracked = max(cfg.range_rounds - cfg.range_grad, 0)
+            with torch.no_grad():
+                y = x
+                for _ in range(untracked):
+                    y = y + gate * (round_of(y, cfg.rounds) - y)
+            # the untracked repeats pass the gradient on as the identity (their values exactly y),
+            # so the rounds before the stage still learn
+            x = y + (x - x.detach())
+            for _ in range(cfg.range_rounds - untracked):
+                x = x + gate * (round_of(x, cfg.rounds) - x)
         if cfg.finish_pairs:
             s = params["finish"]
             e, deg = mesh.edges, mesh.vertex_degree.to(dtype)[:, None]

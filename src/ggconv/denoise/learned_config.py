@@ -33,7 +33,8 @@ class LearnedFilterConfig:
         vertex_iterations: the vertex update's iterations per round, >= 1.
         range_rounds: the repeats of the range stage's shared round, each blended in by the
             stage's learned strength (skipped where it is below 0.01), >= 0.
-        range_grad: the repeats (the last ones) that training backpropagates through, >= 1.
+        range_grad: the repeats (the last ones) that training backpropagates through (the
+            earlier ones pass the gradient on as the identity), >= 1.
         finish_pairs: the Taubin pairs (λ, μ steps) of the learned finish, >= 0.
         eps: the E-GGC guard ε > 0 as a fraction of the normals' mean difference over the dual edges.
     """
