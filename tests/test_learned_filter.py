@@ -35,7 +35,9 @@ from ggconv.mesh import load_mesh
 from ggconv.mesh.geometry import face_normals
 from ggconv.mesh.shapes import make_sphere
 
-SMALL = LearnedFilterConfig(rounds=3, K=3, vertex_iterations=5, range_rounds=3, range_grad=1, finish_pairs=5)
+SMALL = LearnedFilterConfig(
+    rounds=3, K=3, vertex_iterations=5, range_rounds=3, range_grad=1, curved_rounds=2, finish_max_pairs=20
+)
 
 
 def cube(subdivisions: int = 3):

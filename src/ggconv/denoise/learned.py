@@ -37,7 +37,7 @@ from .learned_config import (
     LearnedFilterConfig,
 )
 from .noise import add_noise, estimate_noise_level
-from .normal_filter import spread_of_normals, triangle_edges
+from .normal_filter import residual_whiteness, spread_of_normals, triangle_edges
 
 #: the range stage's strength below which it is skipped (in training too: no gradient reopens it there)
 GATE_OFF = 0.01
@@ -210,7 +210,7 @@ def mesh_features(
 
 
 class LearnedNormalFilter(torch.nn.Module):
-    """Parametric E-GGC rounds on the dual graph, the vertex update, a learned Taubin finish.
+    """Two branches of parametric E-GGC rounds on the dual graph, blended by a learned gate.
 
     Round r, from the current positions x (docs/paper.md#learned-filter):
 
@@ -221,63 +221,59 @@ class LearnedNormalFilter(torch.nn.Module):
     * the renormalized normals drive :func:`vertex_update_t`.
 
     ``σ_r = exp(δ_r·g)``; ``g`` the global features (bias, level, spread), ``φ_f`` the per-face ones
-    (:func:`mesh_features`). Then the range stage: one more round (its own p, σ, λ) repeated
-    ``range_rounds`` times, each repeat blended in by ``s = sigmoid(gate·g)``
-    (``x <- x + s (round(x) - x)``; skipped below :data:`GATE_OFF`). The finish:
-    ``finish_pairs`` Taubin pairs with ``λ = 0.5 t``, ``μ = 0.53 t``, ``t = sigmoid(κ·g)``. At
-    initialization the weights are the fixed filter's rule made smooth: p from 1.01 (spread 0.1)
-    to 1.8 (spread 0.4), λ 3, no range weight in the rounds; the range stage (σ 0.2, λ 1) on where
-    the spread is small for the noise level; the finish stronger as the spread grows.
+    (:func:`mesh_features`). The piecewise-flat branch: ``rounds`` rounds, then the range stage, one
+    more round (its own p, σ, λ) repeated ``range_rounds`` times. The curved branch:
+    ``curved_rounds`` rounds from the noisy mesh, then Taubin pairs (``λ = 0.5 t``, ``μ = 0.53 t``,
+    ``t = 1.5 sigmoid(κ·g)``) until the residual against the noisy mesh turns white
+    (:func:`~ggconv.denoise.normal_filter.whitest_taubin`'s rule, at most ``finish_max_pairs``).
+    The output is ``s flat + (1 - s) curved`` with ``s = sigmoid(gate·g)``; a branch whose weight
+    is below :data:`GATE_OFF` is skipped. At initialization the weights are the fixed filter's
+    (``--eggc-smooth auto``): p 1.01, λ 3 and no range weight in the flat rounds, σ 0.2 in its
+    range stage; p 1.8 in the curved rounds, the finish at λ 0.5, μ 0.53; the gate a steep step
+    to the flat branch where the pre-filtered spread is below ``0.06 + 0.6 level``.
 
     Args:
-        config: the shape (rounds, K, vertex iterations, range stage, finish pairs, ε).
+        config: the shape (rounds, K, vertex iterations, range stage, curved rounds, finish, ε).
     """
 
     def __init__(self, config: LearnedFilterConfig | None = None):
         super().__init__()
         self.config = config = config or LearnedFilterConfig()
         config.validate()
-        r, ng, nf = config.rounds, len(GLOBAL_FEATURES), len(FACE_FEATURES)
+        r, c, ng, nf = config.rounds, config.curved_rounds, len(GLOBAL_FEATURES), len(FACE_FEATURES)
+        rows = r + 1 + c  # the flat rounds, the range stage's round, the curved rounds
 
-        def start(bias: float, rows: int = r, cols: int = ng) -> torch.nn.Parameter:
-            w = torch.zeros(rows, cols, dtype=torch.float64)
-            w[:, 0] = bias
+        def start(*biases: tuple[int, float]) -> torch.nn.Parameter:
+            w = torch.zeros(rows, ng, dtype=torch.float64)
+            for first, bias in biases:
+                w[first:, 0] = bias
             return torch.nn.Parameter(w)
 
-        # rows 0..rounds-1: the rounds; row `rounds`: the range stage's shared round
-        # p from 1.01 (spread 0.1) to 1.8 (spread 0.4): the fixed filter's two exponents
-        self.alpha = start(-6.6, rows=r + 1)
-        with torch.no_grad():
-            self.alpha[:r, 2] = 20.0
-        self.beta = start(math.log(3.0), rows=r + 1)
-        self.gamma = torch.nn.Parameter(torch.zeros(r + 1, nf, dtype=torch.float64))
-        self.delta = start(math.log(30.0), rows=r + 1)  # no range weight
-        with torch.no_grad():
-            self.delta[r, 0] = math.log(0.2)
-            self.beta[r, 0] = math.log(1.0)
-        # the range stage where the pre-filtered spread is small for the noise level
-        # (piecewise-flat shapes), the finish light
-        self.gate = torch.nn.Parameter(torch.tensor([[3.0, 8.0, -20.0]], dtype=torch.float64))
-        # the finish where the range stage is off, stronger where the spread is large
-        self.kappa = torch.nn.Parameter(torch.tensor([[-6.0, 0.0, 20.0]], dtype=torch.float64))
+        self.alpha = start((0, math.log(0.01 / 0.99)), (r + 1, math.log(0.8 / 0.2)))  # p 1.01, 1.8
+        self.beta = start((0, math.log(3.0)))
+        self.gamma = torch.nn.Parameter(torch.zeros(rows, nf, dtype=torch.float64))
+        self.delta = start((0, math.log(30.0)), (r, math.log(0.2)), (r + 1, math.log(30.0)))
+        self.gate = torch.nn.Parameter(torch.tensor([[6.0, 60.0, -100.0]], dtype=torch.float64))
+        self.kappa = torch.nn.Parameter(torch.tensor([[math.log(2.0), 0.0, 0.0]], dtype=torch.float64))
 
     def round_parameters(self, g: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The rounds' p, σ, λ and the stages' strengths for global features ``g``.
+        """The rounds' p, σ, λ, the gate and the finish's strength for global features ``g``.
 
         Args:
             g: the (3,) global features (:func:`mesh_features`).
 
         Returns:
-            ``{"p", "sigma", "lam"}``: (rounds + 1,) each, the last entry the range stage's round
-                (``lam`` the fidelity of a face with zero per-face features); ``"gate"``: the range
-                stage's strength and ``"finish"``: the Taubin finish's, in (0, 1).
+            ``{"p", "sigma", "lam"}``: (rounds + 1 + curved_rounds,) each: the flat rounds, the
+                range stage's round, the curved rounds (``lam`` the fidelity of a face with zero
+                per-face features); ``"gate"``: the flat branch's weight in (0, 1); ``"finish"``:
+                the Taubin finish's step scale ``t`` in (0, 1.5).
         """
         return {
             "p": 1.0 + torch.sigmoid(self.alpha @ g),
             "sigma": (self.delta @ g).exp(),
             "lam": (self.beta @ g).exp(),
             "gate": torch.sigmoid(self.gate @ g)[0],
-            "finish": torch.sigmoid(self.kappa @ g)[0],
+            "finish": 1.5 * torch.sigmoid(self.kappa @ g)[0],
         }
 
     def _round(self, x, mesh: MeshStructure, p, sigma, lam) -> torch.Tensor:
@@ -294,6 +290,28 @@ class LearnedNormalFilter(torch.nn.Module):
             n = eggc_step(n, n0, w, lam, p, eps**2, pairs)
         return vertex_update_t(x, _unit(n), mesh, cfg.vertex_iterations)
 
+    def _whitest_finish(self, x, noisy, mesh: MeshStructure, t) -> torch.Tensor:
+        """Taubin pairs scaled by ``t`` until the residual is white (the count is not differentiated)."""
+        e, deg = mesh.edges, mesh.vertex_degree.to(x.dtype)[:, None]
+        rows, edges = torch.cat([e[:, 0], e[:, 1]]), e.numpy()
+        reference = noisy.detach().double().numpy()
+
+        def rho(y):
+            return residual_whiteness(reference, y.detach().double().numpy(), edges)
+
+        whiteness = rho(x)
+        for _ in range(self.config.finish_max_pairs):
+            if whiteness >= 0:  # NaN: no residual yet, go on
+                break
+            before = (x, whiteness)
+            for step in (0.5 * t, -0.53 * t):
+                mean = _scatter(torch.cat([x[e[:, 1]], x[e[:, 0]]]), rows, x.shape[0]) / deg
+                x = x + step * (mean - x)
+            whiteness = rho(x)
+            if whiteness >= 0 and -before[1] < whiteness:
+                return before[0]
+        return x
+
     def forward(
         self, x: torch.Tensor, mesh: MeshStructure, g: torch.Tensor, phi: torch.Tensor
     ) -> torch.Tensor:
@@ -307,41 +325,45 @@ class LearnedNormalFilter(torch.nn.Module):
         Returns:
             (n_v, 3) positions, differentiable in the parameters (through the range stage's last
                 ``config.range_grad`` repeats; the earlier ones pass the gradient on as the
-                identity).
+                identity; the gate only where both branches run).
         """
         cfg = self.config
         dtype = x.dtype
         g, phi = g.to(dtype), phi.to(dtype)
         params = {k: v.to(dtype) for k, v in self.round_parameters(g.to(self.alpha.dtype)).items()}
-        lam_face = (self.gamma.to(dtype) @ phi.T).T.exp()  # (n_t, rounds + 1)
+        lam_face = (self.gamma.to(dtype) @ phi.T).T.exp()  # (n_t, rows)
 
         def round_of(x, r):
             lam = (params["lam"][r] * lam_face[:, r])[:, None]
             return self._round(x, mesh, params["p"][r], params["sigma"][r], lam)
 
-        for r in range(cfg.rounds):
-            x = round_of(x, r)
         gate = params["gate"]
-        if cfg.range_rounds and float(gate.detach()) > GATE_OFF:
+        s = float(gate.detach())
+        flat = curved = None
+        if s > GATE_OFF:
+            flat = x
+            for r in range(cfg.rounds):
+                flat = round_of(flat, r)
             untracked = max(cfg.range_rounds - cfg.range_grad, 0)
             with torch.no_grad():
-                y = x
+                y = flat
                 for _ in range(untracked):
-                    y = y + gate * (round_of(y, cfg.rounds) - y)
+                    y = round_of(y, cfg.rounds)
             # the untracked repeats pass the gradient on as the identity (their values exactly y),
             # so the rounds before the stage still learn
-            x = y + (x - x.detach())
+            flat = y + (flat - flat.detach())
             for _ in range(cfg.range_rounds - untracked):
-                x = x + gate * (round_of(x, cfg.rounds) - x)
-        if cfg.finish_pairs:
-            s = params["finish"]
-            e, deg = mesh.edges, mesh.vertex_degree.to(dtype)[:, None]
-            rows = torch.cat([e[:, 0], e[:, 1]])
-            for _ in range(cfg.finish_pairs):
-                for step in (0.5 * s, -0.53 * s):
-                    mean = _scatter(torch.cat([x[e[:, 1]], x[e[:, 0]]]), rows, x.shape[0]) / deg
-                    x = x + step * (mean - x)
-        return x
+                flat = round_of(flat, cfg.rounds)
+        if s < 1.0 - GATE_OFF:
+            curved = x
+            for r in range(cfg.rounds + 1, cfg.rounds + 1 + cfg.curved_rounds):
+                curved = round_of(curved, r)
+            curved = self._whitest_finish(curved, x, mesh, params["finish"])
+        if curved is None:
+            return flat
+        if flat is None:
+            return curved
+        return curved + gate * (flat - curved)
 
 
 # ----------------------------------------------------------------------------- noise for training
@@ -568,7 +590,10 @@ def load_filter(path) -> tuple[LearnedNormalFilter, dict]:
     try:
         config = LearnedFilterConfig(**state["config"])
         config.validate()
-        if config.rounds > 1000 or config.K > 1000 or config.vertex_iterations > 1000:
+        if (
+            max(config.rounds, config.K, config.vertex_iterations, config.curved_rounds, config.range_rounds)
+            > 1000
+        ):
             raise ValueError("its rounds or iterations exceed 1000")
         with torch.device("meta"):
             expected = {k: tuple(v.shape) for k, v in LearnedNormalFilter(config).state_dict().items()}

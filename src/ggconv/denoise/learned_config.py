@@ -28,24 +28,27 @@ class LearnedFilterConfig:
     """The learned normal filter's shape (docs/paper.md#learned-filter).
 
     Args:
-        rounds: the filter-then-update rounds, >= 1.
+        rounds: the piecewise-flat branch's filter-then-update rounds before its range stage, >= 1.
         K: the E-GGC iterations per round, >= 1.
         vertex_iterations: the vertex update's iterations per round, >= 1.
-        range_rounds: the repeats of the range stage's shared round, each blended in by the
-            stage's learned strength (skipped where it is below 0.01), >= 0.
+        range_rounds: the repeats of the range stage's shared round, >= 0.
         range_grad: the repeats (the last ones) that training backpropagates through (the
             earlier ones pass the gradient on as the identity), >= 1.
-        finish_pairs: the Taubin pairs (λ, μ steps) of the learned finish, >= 0.
+        curved_rounds: the curved branch's rounds, >= 1.
+        finish_max_pairs: the most Taubin pairs (λ, μ steps) of the curved branch's finish,
+            which stops where the residual turns white, >= 0.
         eps: the E-GGC guard ε > 0 as a fraction of the normals' mean difference over the dual edges.
     """
 
-    # sized for 5 s on dmp-dragon and 60 s at 556k vertices (benchmarks/results/learned-denoise-speed.md)
+    # the fixed filter's depths (--method eggc-normals); the curved branch alone sized for 5 s on
+    # dmp-dragon and 60 s at 556k vertices (benchmarks/results/learned-denoise-speed.md)
     rounds: int = 10
-    K: int = 5
-    vertex_iterations: int = 10
-    range_rounds: int = 40
+    K: int = 10
+    vertex_iterations: int = 20
+    range_rounds: int = 60
     range_grad: int = 4
-    finish_pairs: int = 40
+    curved_rounds: int = 5
+    finish_max_pairs: int = 500
     eps: float = 1e-3
 
     def validate(self) -> None:
@@ -54,7 +57,7 @@ class LearnedFilterConfig:
         Raises:
             GGConvError: naming the first option out of range.
         """
-        for name in ("rounds", "K", "vertex_iterations"):
+        for name in ("rounds", "K", "vertex_iterations", "curved_rounds"):
             if int(getattr(self, name)) < 1:
                 raise GGConvError(f"learned filter: {name} must be >= 1, got {getattr(self, name)}")
         if self.range_rounds < 0 or self.range_grad < 1:
@@ -62,8 +65,8 @@ class LearnedFilterConfig:
                 f"learned filter: range_rounds must be >= 0 and range_grad >= 1, got "
                 f"{self.range_rounds} and {self.range_grad}"
             )
-        if self.finish_pairs < 0:
-            raise GGConvError(f"learned filter: finish_pairs must be >= 0, got {self.finish_pairs}")
+        if self.finish_max_pairs < 0:
+            raise GGConvError(f"learned filter: finish_max_pairs must be >= 0, got {self.finish_max_pairs}")
         if not self.eps > 0:
             raise GGConvError(f"learned filter: eps must be positive, got {self.eps}")
 
