@@ -53,6 +53,7 @@ def main():
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=FilterTrainConfig.steps)
+    parser.add_argument("--lr", type=float, default=FilterTrainConfig.lr)
     parser.add_argument("--target", choices=("noisy", "clean"), default="noisy")
     parser.add_argument("--out", type=Path, default=DEFAULT_MODEL)
     parser.add_argument("--resume", action="store_true", help="continue from the checkpoint beside --out")
@@ -76,7 +77,7 @@ def main():
     meshes = [load_mesh(s) for s in sources]
     trained = run_filter_train(
         meshes,
-        replace(FilterTrainConfig(), steps=args.steps, target=args.target),
+        replace(FilterTrainConfig(), steps=args.steps, lr=args.lr, target=args.target),
         args.out,
         sources=list(TRAINING_MESHES) + list(TRAINING_BUILTINS),
         resume=args.resume,

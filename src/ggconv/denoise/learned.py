@@ -223,13 +223,13 @@ class LearnedNormalFilter(torch.nn.Module):
     ``σ_r = exp(δ_r·g)``; ``g`` the global features (bias, level, spread), ``φ_f`` the per-face ones
     (:func:`mesh_features`). The piecewise-flat branch: ``rounds`` rounds, then the range stage, one
     more round (its own p, σ, λ) repeated ``range_rounds`` times. The curved branch:
-    ``curved_rounds`` rounds from the noisy mesh, then Taubin pairs (``λ = 0.5 t``, ``μ = 0.53 t``,
-    ``t = 1.5 sigmoid(κ·g)``) until the residual against the noisy mesh turns white
-    (:func:`~ggconv.denoise.normal_filter.whitest_taubin`'s rule, at most ``finish_max_pairs``).
+    ``curved_rounds`` rounds from the noisy mesh, then Taubin pairs (λ 0.5, μ 0.53) until the
+    residual against the noisy mesh turns white (:func:`~ggconv.denoise.normal_filter.whitest_taubin`'s
+    rule, at most ``finish_max_pairs``: its count, not a learned step, sets the smoothing).
     The output is ``s flat + (1 - s) curved`` with ``s = sigmoid(gate·g)``; a branch whose weight
     is below :data:`GATE_OFF` is skipped. At initialization the weights are the fixed filter's
     (``--eggc-smooth auto``): p 1.01, λ 3 and no range weight in the flat rounds, σ 0.2 in its
-    range stage; p 1.8 in the curved rounds, the finish at λ 0.5, μ 0.53; the gate a steep step
+    range stage; p 1.8 in the curved rounds; the gate a steep step
     to the flat branch where the pre-filtered spread is below ``0.06 + 0.6 level``.
 
     Args:
@@ -254,10 +254,9 @@ class LearnedNormalFilter(torch.nn.Module):
         self.gamma = torch.nn.Parameter(torch.zeros(rows, nf, dtype=torch.float64))
         self.delta = start((0, math.log(30.0)), (r, math.log(0.2)), (r + 1, math.log(30.0)))
         self.gate = torch.nn.Parameter(torch.tensor([[6.0, 60.0, -100.0]], dtype=torch.float64))
-        self.kappa = torch.nn.Parameter(torch.tensor([[math.log(2.0), 0.0, 0.0]], dtype=torch.float64))
 
     def round_parameters(self, g: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The rounds' p, σ, λ, the gate and the finish's strength for global features ``g``.
+        """The rounds' p, σ, λ and the gate for global features ``g``.
 
         Args:
             g: the (3,) global features (:func:`mesh_features`).
@@ -265,15 +264,13 @@ class LearnedNormalFilter(torch.nn.Module):
         Returns:
             ``{"p", "sigma", "lam"}``: (rounds + 1 + curved_rounds,) each: the flat rounds, the
                 range stage's round, the curved rounds (``lam`` the fidelity of a face with zero
-                per-face features); ``"gate"``: the flat branch's weight in (0, 1); ``"finish"``:
-                the Taubin finish's step scale ``t`` in (0, 1.5).
+                per-face features); ``"gate"``: the flat branch's weight in (0, 1).
         """
         return {
             "p": 1.0 + torch.sigmoid(self.alpha @ g),
             "sigma": (self.delta @ g).exp(),
             "lam": (self.beta @ g).exp(),
             "gate": torch.sigmoid(self.gate @ g)[0],
-            "finish": 1.5 * torch.sigmoid(self.kappa @ g)[0],
         }
 
     def _round(self, x, mesh: MeshStructure, p, sigma, lam) -> torch.Tensor:
@@ -290,8 +287,8 @@ class LearnedNormalFilter(torch.nn.Module):
             n = eggc_step(n, n0, w, lam, p, eps**2, pairs)
         return vertex_update_t(x, _unit(n), mesh, cfg.vertex_iterations)
 
-    def _whitest_finish(self, x, noisy, mesh: MeshStructure, t) -> torch.Tensor:
-        """Taubin pairs scaled by ``t`` until the residual is white (the count is not differentiated)."""
+    def _whitest_finish(self, x, noisy, mesh: MeshStructure) -> torch.Tensor:
+        """Taubin pairs until the residual against ``noisy`` is white (the count not differentiated)."""
         e, deg = mesh.edges, mesh.vertex_degree.to(x.dtype)[:, None]
         rows, edges = torch.cat([e[:, 0], e[:, 1]]), e.numpy()
         reference = noisy.detach().double().numpy()
@@ -304,7 +301,7 @@ class LearnedNormalFilter(torch.nn.Module):
             if whiteness >= 0:  # NaN: no residual yet, go on
                 break
             before = (x, whiteness)
-            for step in (0.5 * t, -0.53 * t):
+            for step in (0.5, -0.53):
                 mean = _scatter(torch.cat([x[e[:, 1]], x[e[:, 0]]]), rows, x.shape[0]) / deg
                 x = x + step * (mean - x)
             whiteness = rho(x)
@@ -358,12 +355,12 @@ class LearnedNormalFilter(torch.nn.Module):
             curved = x
             for r in range(cfg.rounds + 1, cfg.rounds + 1 + cfg.curved_rounds):
                 curved = round_of(curved, r)
-            curved = self._whitest_finish(curved, x, mesh, params["finish"])
-        if curved is None:
-            return flat
-        if flat is None:
-            return curved
-        return curved + gate * (flat - curved)
+            curved = self._whitest_finish(curved, x, mesh)
+        if flat is not None and curved is not None:
+            return curved + gate * (flat - curved)
+        result = flat if curved is None else curved
+        assert result is not None  # GATE_OFF < 1/2: a branch always runs
+        return result
 
 
 # ----------------------------------------------------------------------------- noise for training
