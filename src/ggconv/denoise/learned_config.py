@@ -89,9 +89,10 @@ class FilterTrainConfig:
         seed: the seed of the pairs (step s draws from ``default_rng([seed, s])``).
     """
 
-    # chosen on the tuning set among the losses and rates of benchmarks/results/learned-denoise.md
+    # chosen on the tuning set among the losses and rates of benchmarks/results/tried.md (rate:
+    # benchmarks/results/learned-search.md)
     steps: int = 300
-    lr: float = 0.01
+    lr: float = 0.003
     levels: tuple[float, float] = (0.1, 0.7)
     impulsive: float = 0.2
     target: str = "noisy"
