@@ -98,6 +98,22 @@ def test_a_few_steps_on_a_noisy_sphere_lower_mad_on_an_unseen_cube():
     assert after < metrics.mad(untrained, box.vertices, box.triangles)
 
 
+def test_untrained_network_is_the_fixed_rule():
+    """At its starting weights the network is ``--eggc-smooth auto``: on a flat box (range stage)
+    and a curved blob (the whiteness-stopped finish) MAD within 0.05° of the fixed filter's."""
+    from ggconv.denoise.normal_filter import NormalFilterConfig, filter_normals_eggc
+
+    for name in ("builtin:box", "builtin:blob"):
+        mesh = load_mesh(name)
+        noisy = noise_mesh(mesh, 0.3, seed=2)
+        ours = apply_learned_filter(LearnedNormalFilter(), noisy, mesh.triangles)
+        fixed = filter_normals_eggc(noisy, mesh.triangles, NormalFilterConfig())
+        difference = metrics.mad(ours, mesh.vertices, mesh.triangles) - metrics.mad(
+            fixed, mesh.vertices, mesh.triangles
+        )
+        assert abs(difference) < 0.05, name
+
+
 def test_every_round_learns_through_an_open_range_stage():
     """The range stage's untracked repeats pass the gradient on: the first round still gets one."""
     box = cube(2)

@@ -39,7 +39,7 @@ from .learned_config import (
 from .noise import add_noise, estimate_noise_level
 from .normal_filter import residual_whiteness, spread_of_normals, triangle_edges
 
-#: the range stage's strength below which it is skipped (in training too: no gradient reopens it there)
+#: a branch's weight below which it is skipped (in training too: no gradient reopens it there)
 GATE_OFF = 0.01
 _MODEL_FILE = "a learned filter written by 'ggconv denoise-train'"
 _RETRAIN = "train one with 'ggconv denoise-train CLEAN... --model MODEL.safetensors'"
