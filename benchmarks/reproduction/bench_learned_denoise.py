@@ -7,7 +7,8 @@ filters, MeshLab's and the published methods.
 Per folder of ../shared/meshes/denoise (tuning and evaluation split of ``_denoise_sets.py``):
 the shipped learned filter (``ggconv denoise noisy.obj --method learned``: trained by
 train_denoise_default.py, Noise2Noise, on meshes none of these folders holds), optionally the
-supervised variant (``--supervised MODEL``, noisy -> clean of the same training meshes), the fixed
+supervised variant (``--supervised MODEL``, noisy -> clean of the same training meshes), the
+untrained network (its starting weights, the fixed rule's: what training added), the fixed
 ``eggc-normals`` with ``--eggc-smooth auto``, Taubin (50 iterations) and bilateral at their
 defaults, and — when ``pymeshlab`` is installed — MeshLab's TwoStep and HC-Laplacian smoothing at
 their best parameters of a small grid **chosen with the clean mesh** (favouring them), and the
@@ -94,7 +95,9 @@ def main() -> None:
 
     learned = load_learned(args.model)
     supervised = load_learned(args.supervised) if args.supervised else None
-    from ggconv.denoise.learned import apply_learned_filter
+    from ggconv.denoise.learned import LearnedNormalFilter, apply_learned_filter
+
+    untrained = LearnedNormalFilter()
 
     rows = []
     folders = sorted(p for p in DATA.iterdir() if (p / "noisy.obj").exists())
@@ -115,6 +118,7 @@ def main() -> None:
         row["learned"], row["learned_s"] = timed(lambda: apply_learned_filter(learned.network, v, t))
         if supervised is not None:
             row["supervised"], _ = timed(lambda: apply_learned_filter(supervised.network, v, t))
+        row["untrained"], _ = timed(lambda: apply_learned_filter(untrained, v, t))
         row["fixed"], row["fixed_s"] = timed(lambda: filter_normals_eggc(v, t, NormalFilterConfig()))
         row["taubin"], _ = timed(lambda: taubin(v, t))
         row["bilateral"], _ = timed(lambda: bilateral(v, t))
@@ -133,7 +137,12 @@ def main() -> None:
     cols = [("learned", "learned (N2N)")]
     if supervised is not None:
         cols.append(("supervised", "learned (supervised)"))
-    cols += [("fixed", "eggc-normals auto"), ("taubin", "Taubin"), ("bilateral", "bilateral")]
+    cols += [
+        ("untrained", "untrained (starting weights)"),
+        ("fixed", "eggc-normals auto"),
+        ("taubin", "Taubin"),
+        ("bilateral", "bilateral"),
+    ]
     if rows and "twostep" in rows[0]:
         cols += [
             ("twostep", "MeshLab TwoStep (best, clean-chosen)"),
@@ -164,11 +173,12 @@ def main() -> None:
             + " | | |"
         )
         below_both = sum(r["learned"] < min(r["taubin"], r["bilateral"]) for r in sel)
-        below_fixed = sum(r["learned"] < r["fixed"] for r in sel)
+        below_fixed = {k: sum(r[k] < r["fixed"] for r in sel) for k in ("learned", "untrained")}
         summary.append(
             f"- {split}: the learned filter below Taubin and bilateral on {below_both} of {len(sel)}, below "
-            f"the fixed eggc-normals auto on {below_fixed} of {len(sel)}; mean MAD {means['learned']:.2f}° "
-            f"(fixed {means['fixed']:.2f}°)"
+            f"the fixed eggc-normals auto on {below_fixed['learned']} of {len(sel)} (untrained "
+            f"{below_fixed['untrained']}); mean MAD {means['learned']:.2f}° (untrained "
+            f"{means['untrained']:.2f}°, fixed {means['fixed']:.2f}°)"
         )
     record = learned.record
     text = "\n".join(

@@ -428,10 +428,11 @@ def train_learned_filter(
 
     Step s takes mesh ``s mod len(meshes)``, a level uniform in ``train.levels`` and a kind
     (impulsive with probability ``train.impulsive``), draws the input copy and, for the "noisy"
-    target, a second independent copy of the same level and kind; the loss is the mean of
-    ``|x̂_v - t_v|² / h²`` over the vertices (h the input copy's mean edge length). With L2 and
-    zero-mean noise in the target, the minimizer is the noisy → clean one's (Noise2Noise); the
-    clean positions are read only to make the copies. The steps run in
+    target, a second independent copy of the same level and kind; the loss is
+    :func:`noise2noise_terms` weighted by ``train`` (position 1, ``edge_weight``,
+    ``normal_weight``) over the level². Each term is unbiased, so with zero-mean noise in the
+    target the minimizer is the noisy → clean one's (Noise2Noise); the clean positions are read
+    only to make the copies. The "clean" target fits :func:`mean_angle` instead (supervised). The steps run in
     :func:`ggconv.training.train` (checkpoints, Ctrl-C, bit-exact resume).
 
     Args:
